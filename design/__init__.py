@@ -1,0 +1,1 @@
+"""design/: robot model, Lagrangian derivation, decentralized split, gains."""

@@ -1,0 +1,29 @@
+"""Built-in designs: the TOML files in this folder, by file stem."""
+
+from __future__ import annotations
+
+from importlib import resources
+
+from dracon.errors import DesignError
+
+__all__ = ["case_names", "case_text", "load_case"]
+
+
+def case_names():
+    """Sorted list of str: the built-in design names."""
+    root = resources.files(__name__)
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def case_text(name):
+    """str: the TOML text of built-in design ``name``."""
+    if name not in case_names():
+        raise DesignError([f"case: unknown built-in design {name!r} (known: {', '.join(case_names())})"])
+    return resources.files(__name__).joinpath(f"{name}.toml").read_text(encoding="utf-8")
+
+
+def load_case(name):
+    """Design: the validated built-in design ``name``."""
+    from ..config import loads_design
+
+    return loads_design(case_text(name), f"case {name}")

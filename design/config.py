@@ -1,0 +1,620 @@
+"""Design files: TOML in, a validated frozen :class:`Design` out.
+
+Validation happens once, here, at the boundary. Every problem of a file is
+collected with its key path (``robot.links[1].mass: must be > 0, got -3``)
+and raised together as one :class:`~dracon.errors.DesignError`. Nothing from
+a file is evaluated as code: values are read by ``tomllib`` and checked as
+plain numbers, strings and tables. Names that may later reach C identifiers
+or file paths must match ``[A-Za-z][A-Za-z0-9_]*`` (at most 32 characters,
+no ``__``, no C keyword).
+
+Layout of a design file (every key is documented in ``examples/``)::
+
+    name = "my-design"
+    robot = "yuan-book-1988-arm"   # a built-in model, or a [robot] table
+    gravity = true
+    beta = 0.001                   # number, per-joint list, or "optimal"
+
+    [defaults]                     # optional; any per-joint key
+    ...
+
+    [[joints]]                     # one table per joint, base to tip
+    reference = { a1 = -1.0, a2 = -2.0, beta_m = 1.0 }
+    Q = [[2.0, 0.0], [0.0, 2.0]]
+    rho = 1000.0
+    delta = 5.0
+    alpha = 2000.0
+    position = [0.0, 1.5]          # workspace box of q_i, rad
+    velocity = [-0.5, 0.5]         # workspace box of dq_i, rad/s
+    trajectory = { kind = "trapezoid", q0 = 0.0, qf = 1.5, duration = 5.0, v_max = 0.4 }
+
+    [claims]                       # optional: published numbers to check
+    ...
+"""
+
+from __future__ import annotations
+
+import keyword
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dracon.errors import DesignError
+
+from . import models
+from .gains import ReferenceModel
+from .robot import DHLink, PlanarLink, PointMass, dh_chain, planar_chain
+from .trajectory import Quintic, TrajectoryError, Trapezoid
+
+__all__ = ["Design", "JointDesign", "Claims", "load_design", "loads_design", "parse_design", "MAX_FILE_BYTES"]
+
+MAX_FILE_BYTES = 1 << 20
+MAX_DEPTH = 8
+MAX_JOINTS = 32
+
+_NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
+_CASE_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+_C_KEYWORDS = frozenset(
+    """auto break case char const continue default do double else enum extern
+    float for goto if inline int long register restrict return short signed
+    sizeof static struct switch typedef union unsigned void volatile while
+    _Bool _Complex _Imaginary main errno assert""".split()
+)
+
+
+@dataclass(frozen=True)
+class JointDesign:
+    """Design choices for one joint.
+
+    Attributes
+    ----------
+    name : str
+    reference : ReferenceModel
+    Q : (2, 2) array
+    rho, delta, alpha : float
+    position, velocity : (2,) arrays
+        [low, high] of the workspace box for q_i and dq_i.
+    trajectory : Trapezoid or Quintic
+    """
+
+    name: str
+    reference: ReferenceModel
+    Q: np.ndarray
+    rho: float
+    delta: float
+    alpha: float
+    position: np.ndarray
+    velocity: np.ndarray
+    trajectory: object
+
+
+@dataclass(frozen=True)
+class Claims:
+    """Numbers a source states about the design, to be checked, not trusted.
+
+    Each attribute is None when not stated.
+    """
+
+    source: str = ""
+    inertia_eigenvalues: tuple | None = None
+    K_x: tuple | None = None
+    K_b: float | None = None
+    P: tuple | None = None
+    matching: bool | None = None
+    accel_time: float | None = None
+    acceleration: float | None = None
+
+
+@dataclass(frozen=True)
+class Design:
+    """A validated design.
+
+    Attributes
+    ----------
+    name : str
+    description : str
+    robot : SerialChain
+        With gravity already removed when ``gravity`` is false.
+    gravity : bool
+    beta : (n,) array or str
+        Per-joint beta, or ``"optimal"`` (resolved by the design step).
+    joints : tuple of JointDesign
+    claims : Claims
+    source : str
+        File path or built-in case name.
+    """
+
+    name: str
+    description: str
+    robot: object
+    gravity: bool
+    beta: object
+    joints: tuple
+    claims: Claims = field(default_factory=Claims)
+    source: str = ""
+
+    @property
+    def n(self):
+        return len(self.joints)
+
+    @property
+    def q_box(self):
+        """(lo, hi): (n,) arrays of the joint-position box."""
+        b = np.array([j.position for j in self.joints])
+        return b[:, 0], b[:, 1]
+
+    @property
+    def dq_box(self):
+        """(lo, hi): (n,) arrays of the joint-velocity box."""
+        b = np.array([j.velocity for j in self.joints])
+        return b[:, 0], b[:, 1]
+
+
+# --------------------------------------------------------------------------
+# A small collecting validator.
+
+
+class _V:
+    def __init__(self):
+        self.problems = []
+
+    def err(self, path, msg):
+        self.problems.append(f"{path}: {msg}")
+
+    def table(self, path, obj, allowed, required=()):
+        if not isinstance(obj, dict):
+            self.err(path, f"must be a table, got {_show(obj)}")
+            return None
+        for k in obj:
+            if k not in allowed:
+                self.err(f"{path}.{k}" if path else k, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+        for k in required:
+            if k not in obj:
+                self.err(f"{path}.{k}" if path else k, "missing")
+        return obj
+
+    def num(self, path, v, lo=None, lo_strict=False, hi=None):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.err(path, f"must be a number, got {_show(v)}")
+            return None
+        v = float(v)
+        if not math.isfinite(v):
+            self.err(path, f"must be finite, got {v}")
+            return None
+        if abs(v) > 1e12:
+            self.err(path, f"magnitude must be <= 1e12, got {v:g}")
+            return None
+        if lo is not None and (v <= lo if lo_strict else v < lo):
+            self.err(path, f"must be {'>' if lo_strict else '>='} {lo:g}, got {v:g}")
+            return None
+        if hi is not None and v > hi:
+            self.err(path, f"must be <= {hi:g}, got {v:g}")
+            return None
+        return v
+
+    def vec(self, path, v, size=None, **kw):
+        if not isinstance(v, list):
+            self.err(path, f"must be a list of numbers, got {_show(v)}")
+            return None
+        if size is not None and len(v) != size:
+            self.err(path, f"must have {size} entries, got {len(v)}")
+            return None
+        out = [self.num(f"{path}[{i}]", x, **kw) for i, x in enumerate(v)]
+        return None if any(x is None for x in out) else out
+
+    def mat(self, path, v, rows, cols):
+        if not isinstance(v, list) or len(v) != rows:
+            self.err(path, f"must be a {rows}x{cols} list of lists, got {_show(v)}")
+            return None
+        out = [self.vec(f"{path}[{i}]", r, cols) for i, r in enumerate(v)]
+        return None if any(r is None for r in out) else np.array(out)
+
+    def spd(self, path, v, size, semi=False):
+        m = self.mat(path, v, size, size)
+        if m is None:
+            return None
+        scale = max(np.abs(m).max(), 1e-300)
+        if np.abs(m - m.T).max() > 1e-12 * scale:
+            self.err(path, f"must be symmetric, got {m.tolist()}")
+            return None
+        w = np.linalg.eigvalsh(m)
+        if (w.min() < -1e-12 * scale) if semi else (w.min() <= 1e-12 * scale):
+            kind = "positive semi-definite" if semi else "positive definite"
+            self.err(path, f"must be {kind}, got eigenvalues {w.tolist()}")
+            return None
+        return m
+
+    def name(self, path, v):
+        if not isinstance(v, str):
+            self.err(path, f"must be a string, got {_show(v)}")
+            return None
+        if not _NAME_RE.match(v) or "__" in v or v in _C_KEYWORDS or keyword.iskeyword(v):
+            self.err(
+                path,
+                f"must be an identifier [A-Za-z][A-Za-z0-9_]* of at most 32 characters, "
+                f"without '__' and not a C keyword, got {_show(v)}",
+            )
+            return None
+        return v
+
+    def interval(self, path, v):
+        x = self.vec(path, v, 2)
+        if x is None:
+            return None
+        if not x[0] < x[1]:
+            self.err(path, f"must be [low, high] with low < high, got {x}")
+            return None
+        return np.array(x)
+
+
+def _any_none(*xs):
+    return any(x is None for x in xs)
+
+
+def _show(v):
+    s = repr(v)
+    return s if len(s) <= 60 else s[:57] + "..."
+
+
+def _depth(obj, d=0):
+    if d > MAX_DEPTH:
+        return d
+    if isinstance(obj, dict):
+        return max([_depth(v, d + 1) for v in obj.values()] or [d + 1])
+    if isinstance(obj, list):
+        return max([_depth(v, d + 1) for v in obj] or [d + 1])
+    return d
+
+
+# --------------------------------------------------------------------------
+# Robot
+
+
+_PLANAR_LINK = {"name", "length", "mass", "com", "inertia", "point_masses"}
+_DH_LINK = {"name", "a", "alpha", "d", "offset", "mass", "com", "inertia"}
+
+
+def _robot(v, raw):
+    if isinstance(raw, str):
+        if raw not in models.MODELS:
+            v.err("robot", f"unknown built-in model {_show(raw)} (known: {', '.join(models.MODELS)})")
+            return None
+        return models.MODELS[raw]()
+    t = v.table("robot", raw, {"name", "kind", "gravity", "convention", "links", "source"},
+                ("name", "kind", "links"))
+    if t is None:
+        return None
+    name = t.get("name")
+    if not isinstance(name, str) or not _CASE_RE.match(name):
+        v.err("robot.name", f"must be a name [A-Za-z0-9][A-Za-z0-9_.-]* (<= 64), got {_show(name)}")
+    kind = t.get("kind")
+    if kind not in ("planar", "dh"):
+        v.err("robot.kind", f"must be 'planar' or 'dh', got {_show(kind)}")
+        return None
+    default_g = [0.0, -9.81, 0.0] if kind == "planar" else [0.0, 0.0, -9.81]
+    grav = v.vec("robot.gravity", t.get("gravity", default_g), 3)
+    src = t.get("source", "")
+    if not isinstance(src, str):
+        v.err("robot.source", f"must be a string, got {_show(src)}")
+    conv = t.get("convention", "standard")
+    if kind == "planar" and "convention" in t:
+        v.err("robot.convention", "only for kind = 'dh'")
+    elif conv not in ("standard", "modified"):
+        v.err("robot.convention", f"must be 'standard' or 'modified', got {_show(conv)}")
+    links = t.get("links")
+    if not isinstance(links, list) or not links:
+        v.err("robot.links", f"must be a non-empty list of tables, got {_show(links)}")
+        return None
+    if len(links) > MAX_JOINTS:
+        v.err("robot.links", f"at most {MAX_JOINTS} links, got {len(links)}")
+        return None
+    parsed = []
+    for i, lk in enumerate(links):
+        p = f"robot.links[{i}]"
+        parsed.append(_planar_link(v, p, lk) if kind == "planar" else _dh_link(v, p, lk))
+    names = [lk.name for lk in parsed if lk is not None]
+    for nm in {x for x in names if names.count(x) > 1}:
+        v.err("robot.links", f"duplicate link name {_show(nm)}")
+    if any(lk is None for lk in parsed) or grav is None or v.problems:
+        return None
+    if kind == "planar":
+        return planar_chain(name, parsed, grav, src)
+    return dh_chain(name, parsed, conv, grav, src)
+
+
+def _planar_link(v, p, raw):
+    t = v.table(p, raw, _PLANAR_LINK, ("name", "length", "mass", "com", "inertia"))
+    if t is None:
+        return None
+    name = v.name(f"{p}.name", t.get("name"))
+    length = v.num(f"{p}.length", t.get("length"), lo=0, lo_strict=True) if "length" in t else None
+    mass = v.num(f"{p}.mass", t.get("mass"), lo=0, lo_strict=True) if "mass" in t else None
+    com = v.num(f"{p}.com", t.get("com")) if "com" in t else None
+    inertia = v.num(f"{p}.inertia", t.get("inertia"), lo=0) if "inertia" in t else None
+    pms = []
+    raw_pm = t.get("point_masses", [])
+    if not isinstance(raw_pm, list):
+        v.err(f"{p}.point_masses", f"must be a list of tables, got {_show(raw_pm)}")
+        raw_pm = []
+    for k, pm in enumerate(raw_pm):
+        q = f"{p}.point_masses[{k}]"
+        tt = v.table(q, pm, {"position", "mass"}, ("position", "mass"))
+        if tt is None or "position" not in tt or "mass" not in tt:
+            continue
+        pos = v.num(f"{q}.position", tt["position"])
+        m = v.num(f"{q}.mass", tt["mass"], lo=0, lo_strict=True)
+        if pos is not None and m is not None:
+            pms.append(PointMass(pos, m))
+    if _any_none(name, length, mass, com, inertia):
+        return None
+    return PlanarLink(name, length, mass, com, inertia, tuple(pms))
+
+
+def _dh_link(v, p, raw):
+    t = v.table(p, raw, _DH_LINK, ("name", "a", "alpha", "d", "mass", "com", "inertia"))
+    if t is None:
+        return None
+    name = v.name(f"{p}.name", t.get("name"))
+    vals = {k: v.num(f"{p}.{k}", t[k]) if k in t else None for k in ("a", "alpha", "d")}
+    offset = v.num(f"{p}.offset", t.get("offset", 0.0))
+    mass = v.num(f"{p}.mass", t["mass"], lo=0, lo_strict=True) if "mass" in t else None
+    com = v.vec(f"{p}.com", t["com"], 3) if "com" in t else None
+    inertia = v.spd(f"{p}.inertia", t["inertia"], 3) if "inertia" in t else None
+    if inertia is not None:
+        w = np.linalg.eigvalsh(inertia)
+        # Principal moments of a real body satisfy the triangle inequality.
+        if w[0] + w[1] < w[2] * (1 - 1e-9):
+            v.err(f"{p}.inertia", f"principal moments {w.tolist()} violate the triangle inequality")
+            inertia = None
+    if _any_none(name, offset, mass, com, inertia, *vals.values()):
+        return None
+    return DHLink(name, vals["a"], vals["alpha"], vals["d"], offset, mass, tuple(com),
+                  tuple(map(tuple, inertia)))
+
+
+# --------------------------------------------------------------------------
+# Joints
+
+
+_JOINT_KEYS = {"name", "reference", "Q", "rho", "delta", "alpha", "position", "velocity", "trajectory"}
+
+
+def _joint(v, p, raw, defaults, robot_name):
+    t = v.table(p, raw, _JOINT_KEYS)
+    if t is None:
+        return None
+    merged = {**defaults, **t}
+
+    def get(k):
+        if k not in merged:
+            v.err(f"{p}.{k}", "missing (and no [defaults] entry)")
+            return None
+        return merged[k]
+
+    def where(k):
+        return f"{p}.{k}" if k in t else f"defaults.{k}"
+
+    name = t.get("name", robot_name)
+    if "name" in t:
+        name = v.name(f"{p}.name", name)
+    ref = None
+    r = get("reference")
+    if r is not None:
+        rp = where("reference")
+        rt = v.table(rp, r, {"a1", "a2", "beta_m"}, ("a1", "a2", "beta_m"))
+        if rt is not None and all(k in rt for k in ("a1", "a2", "beta_m")):
+            a1 = v.num(f"{rp}.a1", rt["a1"])
+            a2 = v.num(f"{rp}.a2", rt["a2"])
+            bm = v.num(f"{rp}.beta_m", rt["beta_m"], lo=0, lo_strict=True)
+            if None not in (a1, a2, bm):
+                ref = ReferenceModel(a1, a2, bm)
+                if not ref.hurwitz:
+                    v.err(rp, f"reference model is not stable: A_m = [[0, 1], [{a1:g}, {a2:g}]] "
+                              f"has eigenvalues {np.round(ref.poles, 6).tolist()} (need a1 < 0 and a2 < 0)")
+                    ref = None
+    Q = v.spd(where("Q"), get("Q"), 2) if "Q" in merged else get("Q")
+    rho = v.num(where("rho"), get("rho"), lo=0, lo_strict=True) if "rho" in merged else get("rho")
+    delta = v.num(where("delta"), get("delta"), lo=0, lo_strict=True) if "delta" in merged else get("delta")
+    alpha = v.num(where("alpha"), get("alpha"), lo=0, lo_strict=True) if "alpha" in merged else get("alpha")
+    pos = v.interval(where("position"), get("position")) if "position" in merged else get("position")
+    vel = v.interval(where("velocity"), get("velocity")) if "velocity" in merged else get("velocity")
+    traj = _trajectory(v, where("trajectory"), get("trajectory")) if "trajectory" in merged else None
+    if _any_none(name, ref, Q, rho, delta, alpha, pos, vel, traj):
+        return None
+    # The desired trajectory must stay in the operating set it is verified on.
+    ts = np.linspace(0.0, traj.duration, 2001)
+    q, dq, _ = traj.evaluate(ts)
+    if q.min() < pos[0] - 1e-12 or q.max() > pos[1] + 1e-12:
+        v.err(f"{where('trajectory')}", f"leaves the position box {pos.tolist()}: "
+                                       f"q ranges over [{q.min():g}, {q.max():g}]")
+        return None
+    if dq.min() < vel[0] - 1e-12 or dq.max() > vel[1] + 1e-12:
+        v.err(f"{where('trajectory')}", f"leaves the velocity box {vel.tolist()}: "
+                                       f"dq ranges over [{dq.min():g}, {dq.max():g}]")
+        return None
+    return JointDesign(name, ref, Q, rho, delta, alpha, pos, vel, traj)
+
+
+def _trajectory(v, p, raw):
+    if not isinstance(raw, dict):
+        v.err(p, f"must be a table, got {_show(raw)}")
+        return None
+    kind = raw.get("kind")
+    keys = {"trapezoid": ("q0", "qf", "duration", "v_max"), "quintic": ("q0", "qf", "duration")}
+    if kind not in keys:
+        v.err(f"{p}.kind", f"must be 'trapezoid' or 'quintic', got {_show(kind)}")
+        return None
+    t = v.table(p, raw, {"kind", *keys[kind]}, keys[kind])
+    if t is None or any(k not in t for k in keys[kind]):
+        return None
+    vals = {k: v.num(f"{p}.{k}", t[k]) for k in keys[kind]}
+    if _any_none(*vals.values()):
+        return None
+    try:
+        return (Trapezoid if kind == "trapezoid" else Quintic)(**vals)
+    except TrajectoryError as exc:
+        for part in str(exc).split("; "):
+            key, _, msg = part.partition(": ")
+            v.err(f"{p}.{key}", f"{msg} (trajectory infeasible)")
+        return None
+
+
+# --------------------------------------------------------------------------
+# Claims
+
+
+def _claims(v, raw, n):
+    t = v.table("claims", raw, {"source", "inertia_eigenvalues", "K_x", "K_b", "P", "matching",
+                                "accel_time", "acceleration"})
+    if t is None:
+        return Claims()
+    kw = {}
+    if "source" in t:
+        if isinstance(t["source"], str):
+            kw["source"] = t["source"]
+        else:
+            v.err("claims.source", f"must be a string, got {_show(t['source'])}")
+    if "inertia_eigenvalues" in t:
+        x = v.vec("claims.inertia_eigenvalues", t["inertia_eigenvalues"], 2, lo=0, lo_strict=True)
+        kw["inertia_eigenvalues"] = tuple(x) if x else None
+    if "K_x" in t:
+        x = v.vec("claims.K_x", t["K_x"], 2)
+        kw["K_x"] = tuple(x) if x else None
+    if "K_b" in t:
+        kw["K_b"] = v.num("claims.K_b", t["K_b"])
+    if "P" in t:
+        m = v.mat("claims.P", t["P"], 2, 2)
+        kw["P"] = tuple(map(tuple, m)) if m is not None else None
+    if "matching" in t:
+        if isinstance(t["matching"], bool):
+            kw["matching"] = t["matching"]
+        else:
+            v.err("claims.matching", f"must be true or false, got {_show(t['matching'])}")
+    for k in ("accel_time", "acceleration"):
+        if k in t:
+            kw[k] = v.num(f"claims.{k}", t[k], lo=0)
+    return Claims(**kw)
+
+
+# --------------------------------------------------------------------------
+
+_TOP = {"name", "description", "robot", "gravity", "beta", "defaults", "joints", "claims"}
+
+
+def parse_design(data, source="<memory>"):
+    """Validate a parsed design (a dict as ``tomllib`` returns it).
+
+    Parameters
+    ----------
+    data : dict
+    source : str
+        For error messages.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    DesignError
+        With every problem found.
+    """
+    v = _V()
+    if _depth(data) > MAX_DEPTH:
+        raise DesignError([f"<file>: nesting deeper than {MAX_DEPTH} levels"], source)
+    t = v.table("", data, _TOP, ("name", "robot", "joints"))
+    if t is None:
+        raise DesignError(v.problems, source)
+    name = t.get("name")
+    if "name" in t and (not isinstance(name, str) or not _CASE_RE.match(name)):
+        v.err("name", f"must be a name [A-Za-z0-9][A-Za-z0-9_.-]* (<= 64), got {_show(name)}")
+    desc = t.get("description", "")
+    if not isinstance(desc, str) or len(desc) > 4000:
+        v.err("description", "must be a string of at most 4000 characters")
+    gravity = t.get("gravity", True)
+    if not isinstance(gravity, bool):
+        v.err("gravity", f"must be true or false, got {_show(gravity)}")
+    robot = _robot(v, t["robot"]) if "robot" in t else None
+
+    defaults = t.get("defaults", {})
+    if v.table("defaults", defaults, _JOINT_KEYS - {"name"}) is None:
+        defaults = {}
+    joints_raw = t.get("joints")
+    joints = []
+    if "joints" in t:
+        if not isinstance(joints_raw, list) or not joints_raw:
+            v.err("joints", f"must be a non-empty list of tables ([[joints]]), got {_show(joints_raw)}")
+        elif robot is not None and len(joints_raw) != robot.n:
+            v.err("joints", f"robot {robot.name!r} has {robot.n} joints, the design gives {len(joints_raw)}")
+        else:
+            for i, jr in enumerate(joints_raw[:MAX_JOINTS]):
+                rname = robot.joint_names[i] if robot is not None else f"j{i + 1}"
+                joints.append(_joint(v, f"joints[{i}]", jr, defaults, rname))
+
+    beta = t.get("beta", "optimal")
+    n = robot.n if robot is not None else len(joints)
+    if isinstance(beta, str):
+        if beta != "optimal":
+            v.err("beta", f"must be a number, a list of {n} numbers, or \"optimal\", got {_show(beta)}")
+    elif isinstance(beta, list):
+        b = v.vec("beta", beta, n, lo=0, lo_strict=True)
+        beta = np.array(b) if b is not None else None
+    else:
+        b = v.num("beta", beta, lo=0, lo_strict=True)
+        beta = np.full(n, b) if b is not None else None
+    claims = _claims(v, t["claims"], n) if "claims" in t else Claims()
+    if v.problems:
+        raise DesignError(v.problems, source)
+    if not gravity:
+        robot = robot.without_gravity()
+    return Design(name, desc, robot, gravity, beta, tuple(joints), claims, source)
+
+
+def load_design(path):
+    """Read and validate a TOML design file.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    DesignError
+        Missing or oversized file, malformed TOML, or invalid content.
+    """
+    p = Path(path)
+    src = str(p)
+    try:
+        size = p.stat().st_size
+    except OSError as exc:
+        raise DesignError([f"<file>: cannot read: {exc.strerror or exc}"], src) from None
+    if not p.is_file():
+        raise DesignError(["<file>: not a regular file"], src)
+    if size > MAX_FILE_BYTES:
+        raise DesignError([f"<file>: {size} bytes exceeds the limit of {MAX_FILE_BYTES}"], src)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DesignError([f"<file>: not UTF-8 ({exc.reason} at byte {exc.start})"], src) from None
+    except OSError as exc:
+        raise DesignError([f"<file>: cannot read: {exc.strerror or exc}"], src) from None
+    return loads_design(text, src)
+
+
+def loads_design(text, source="<string>"):
+    """Parse and validate design TOML text (see :func:`load_design`)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError([f"<file>: malformed TOML: {exc}"], source) from None
+    except RecursionError:
+        raise DesignError([f"<file>: nesting deeper than {MAX_DEPTH} levels"], source) from None
+    return parse_design(data, source)

@@ -1,0 +1,266 @@
+"""Lagrangian dynamics of a serial chain, derived symbolically (METHOD.md s.1).
+
+One derivation, two faces:
+
+- :func:`derive` builds CasADi SX expressions and named ``casadi.Function``
+  objects used for every number dracon computes;
+- :func:`derive_sympy` runs the same kinematics in sympy, for display
+  (LaTeX) and as an independent cross-check in the tests.
+
+Both compute the kinetic energy T(q, q') and potential energy V(q) from the
+link kinematics, then
+
+    M = d^2 T / dq'^2,
+    C_ij = sum_k Gamma_ijk q'_k,
+    Gamma_ijk = (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) / 2   (Christoffel),
+    c = C q',  g = dV/dq,
+
+so that M q'' + C q' + g = tau (2-1), (2-2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Dynamics", "derive", "derive_sympy", "SympyDynamics"]
+
+
+def _casadi_ops():
+    def mat(rows):
+        return ca.vertcat(*[ca.horzcat(*r) for r in rows])
+
+    return SimpleNamespace(
+        sin=ca.sin, cos=ca.cos, mat=mat, jvp=lambda f, x, v: ca.jacobian(f, x) @ v, const=ca.DM
+    )
+
+
+def _sympy_ops():
+    import sympy as sp
+
+    def const(a):
+        a = np.asarray(a, dtype=float)
+        if a.ndim == 1:
+            return sp.Matrix([sp.Float(v) for v in a])
+        return sp.Matrix([[sp.Float(v) for v in row] for row in a])
+
+    return SimpleNamespace(
+        sin=sp.sin,
+        cos=sp.cos,
+        mat=sp.Matrix,
+        jvp=lambda f, x, v: f.jacobian(x) @ v,
+        const=const,
+    )
+
+
+def _axis_rotation(ops, axis, angle):
+    """Homogeneous rotation about a fixed unit axis (Rodrigues), 4x4."""
+    x, y, z = (float(v) for v in axis)
+    c, s = ops.cos(angle), ops.sin(angle)
+    v = 1 - c
+    # Exact special cases keep the expressions small for the common z axis.
+    if (x, y, z) == (0.0, 0.0, 1.0):
+        return ops.mat([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    return ops.mat(
+        [
+            [x * x * v + c, x * y * v - z * s, x * z * v + y * s, 0],
+            [x * y * v + z * s, y * y * v + c, y * z * v - x * s, 0],
+            [x * z * v - y * s, y * z * v + x * s, z * z * v + c, 0],
+            [0, 0, 0, 1],
+        ]
+    )
+
+
+def _energies(chain, q, dq, ops, qi):
+    """Kinetic and potential energy of ``chain``.
+
+    ``qi(k)`` returns the k-th joint coordinate as a scalar expression.
+    """
+    T = 0
+    V = 0
+    pose = ops.const(np.eye(4))
+    omega = ops.const(np.zeros(3))
+    grav = ops.const(chain.gravity)
+    for k, joint in enumerate(chain.joints):
+        pose = pose @ ops.const(joint.origin)
+        axis_w = pose[:3, :3] @ ops.const(joint.axis)
+        omega = omega + axis_w * dq[k]
+        pose = pose @ _axis_rotation(ops, joint.axis, qi(k) + joint.offset)
+        pose = pose @ ops.const(joint.post)
+        b = joint.body
+        rot = pose[:3, :3]
+        p_com = pose[:3, :3] @ ops.const(b.com) + pose[:3, 3]
+        v_com = ops.jvp(p_com, q, dq)  # d p_com / dt = J_v dq
+        T = T + 0.5 * b.mass * (v_com.T @ v_com)[0, 0]
+        if np.any(b.inertia != 0):
+            w_b = rot.T @ omega
+            T = T + 0.5 * (w_b.T @ ops.const(b.inertia) @ w_b)[0, 0]
+        V = V - b.mass * (grav.T @ p_com)[0, 0]
+    return T, V
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """CasADi face of a derived model.
+
+    Attributes
+    ----------
+    chain : SerialChain
+        The description it was derived from.
+    q, dq, tau, beta : casadi.SX
+        (n, 1) symbols: joint positions, velocities, torques, and the
+        diagonal of the decentralization matrix beta.
+    M_expr, C_expr, g_expr : casadi.SX
+        (n, n), (n, n), (n, 1) expressions.
+    M, C, c, g, fd, energy, E, D : casadi.Function
+        Named functions: ``M(q)``, ``C(q, dq)``, ``c(q, dq) = C dq``,
+        ``g(q)``, ``fd(q, dq, tau) -> ddq``, ``energy(q, dq) -> (T, V)``,
+        ``E(q, beta) = beta^-1 M^-1 - I`` and
+        ``D(q, dq, beta) = -beta^-1 M^-1 (c + g)`` (2-4) to (2-7).
+    """
+
+    chain: object
+    q: ca.SX
+    dq: ca.SX
+    tau: ca.SX
+    beta: ca.SX
+    M_expr: ca.SX
+    C_expr: ca.SX
+    g_expr: ca.SX
+    M: ca.Function
+    C: ca.Function
+    c: ca.Function
+    g: ca.Function
+    fd: ca.Function
+    energy: ca.Function
+    E: ca.Function
+    D: ca.Function
+
+    @property
+    def n(self):
+        """Number of joints."""
+        return self.chain.n
+
+
+def derive(chain):
+    """Derive M, C, c, g and the decentralized split of ``chain`` in CasADi.
+
+    Parameters
+    ----------
+    chain : SerialChain
+
+    Returns
+    -------
+    Dynamics
+    """
+    n = chain.n
+    q = ca.SX.sym("q", n)
+    dq = ca.SX.sym("dq", n)
+    tau = ca.SX.sym("tau", n)
+    beta = ca.SX.sym("beta", n)
+    T, V = _energies(chain, q, dq, _casadi_ops(), lambda k: q[k])
+    M = ca.hessian(T, dq)[0]
+    M = 0.5 * (M + M.T)  # exact already; removes round-off asymmetry in SX
+    # Christoffel matrix in matrix form: with Mdot = sum_k dM/dq_k dq_k and
+    # J = d(M dq)/dq (dq held fixed), Gamma_ijk dq_k summed over k gives
+    # C = (Mdot + J - J^T) / 2.
+    Mdot = ca.reshape(ca.jtimes(ca.vec(M), q, dq), n, n)
+    J = ca.jacobian(M @ dq, q)
+    C = 0.5 * (Mdot + J - J.T)
+    g = ca.gradient(V, q)
+    cvec = C @ dq
+    Minv_rhs = ca.solve(M, tau - cvec - g)
+    Minv = ca.solve(M, ca.SX.eye(n))
+    binv = ca.diag(1.0 / beta)
+    E = binv @ Minv - ca.SX.eye(n)  # (2-4): E = beta^-1 M^-1 - I
+    D = -binv @ Minv @ (cvec + g)  # (2-4): D = -beta^-1 M^-1 (c + g)
+    f = ca.Function
+    return Dynamics(
+        chain=chain,
+        q=q,
+        dq=dq,
+        tau=tau,
+        beta=beta,
+        M_expr=M,
+        C_expr=C,
+        g_expr=g,
+        M=f("M", [q], [M], ["q"], ["M"]),
+        C=f("C", [q, dq], [C], ["q", "dq"], ["C"]),
+        c=f("c", [q, dq], [cvec], ["q", "dq"], ["c"]),
+        g=f("g", [q], [g], ["q"], ["g"]),
+        fd=f("fd", [q, dq, tau], [Minv_rhs], ["q", "dq", "tau"], ["ddq"]),
+        energy=f("energy", [q, dq], [T, V], ["q", "dq"], ["T", "V"]),
+        E=f("E", [q, beta], [E], ["q", "beta"], ["E"]),
+        D=f("D", [q, dq, beta], [D], ["q", "dq", "beta"], ["D"]),
+    )
+
+
+@dataclass(frozen=True)
+class SympyDynamics:
+    """sympy face of a derived model, for display and cross-checks.
+
+    Attributes
+    ----------
+    q, dq : tuple of sympy.Symbol
+        Joint positions ``q1..qn`` and velocities ``dq1..dqn``.
+    T, V : sympy.Expr
+        Kinetic and potential energy.
+    M : sympy.Matrix
+        (n, n) inertia matrix.
+    C : sympy.Matrix
+        (n, n) Christoffel matrix, c = C dq.
+    g : sympy.Matrix
+        (n, 1) gravity vector.
+    """
+
+    q: tuple
+    dq: tuple
+    T: object
+    V: object
+    M: object
+    C: object
+    g: object
+
+    def latex(self):
+        """dict of str: LaTeX of ``M``, ``C`` and ``g``."""
+        import sympy as sp
+
+        return {k: sp.latex(getattr(self, k)) for k in ("M", "C", "g")}
+
+
+def derive_sympy(chain):
+    """Derive the same model in sympy (no simplification of large matrices).
+
+    Parameters
+    ----------
+    chain : SerialChain
+
+    Returns
+    -------
+    SympyDynamics
+    """
+    import sympy as sp
+
+    n = chain.n
+    # Symbol names are ours (q1, dq1, ...), never taken from an input file.
+    qs = sp.symbols(f"q1:{n + 1}", real=True)
+    dqs = sp.symbols(f"dq1:{n + 1}", real=True)
+    q = sp.Matrix(qs)
+    dq = sp.Matrix(dqs)
+    T, V = _energies(chain, q, dq, _sympy_ops(), lambda k: qs[k])
+    T = sp.expand(T)
+    M = sp.hessian(T, dqs)
+    C = sp.zeros(n, n)
+    for i in range(n):
+        for j in range(n):
+            C[i, j] = sum(
+                sp.Rational(1, 2)
+                * (sp.diff(M[i, j], qs[k]) + sp.diff(M[i, k], qs[j]) - sp.diff(M[j, k], qs[i]))
+                * dqs[k]
+                for k in range(n)
+            )
+    g = sp.Matrix([sp.diff(V, x) for x in qs])
+    return SympyDynamics(qs, dqs, T, V, M, C, g)

@@ -1,0 +1,39 @@
+"""Exceptions of dracon.
+
+A small hierarchy, in the manner of python-control's ``exception.py``: every
+error that dracon raises on purpose derives from :class:`DraconError`, so a
+caller (and the CLI) can tell a user mistake from a bug.
+"""
+
+from __future__ import annotations
+
+__all__ = ["DraconError", "DesignError", "NotComputedError"]
+
+
+class DraconError(Exception):
+    """Base class of every error that dracon raises deliberately."""
+
+
+class DesignError(DraconError):
+    """An invalid design or robot description.
+
+    Parameters
+    ----------
+    problems : list of str
+        Every problem found, each starting with the key path of the offending
+        field, e.g. ``"robot.links[1].mass: must be > 0, got -3"``.
+    source : str, optional
+        Where the description came from (a file path or a case name).
+    """
+
+    def __init__(self, problems, source=None):
+        self.problems = list(problems)
+        self.source = source
+        head = f"invalid design {source}" if source else "invalid design"
+        lines = [f"{head}: {len(self.problems)} problem(s)"]
+        lines += [f"  - {p}" for p in self.problems]
+        super().__init__("\n".join(lines))
+
+
+class NotComputedError(DraconError):
+    """A result was read before the step that computes it was run."""
