@@ -118,7 +118,10 @@ class EigenRange:
 
 
 def _multistart(f, x, g, lbx, ubx, starts, sign):
-    """Minimize sign*f subject to g == 0 from several starts; best (value, x)."""
+    """Minimize sign*f subject to g == 0 from several starts.
+
+    Returns (f, x) at the best converged start (f unsigned), or (nan, None).
+    """
     solver = ca.nlpsol("s", "ipopt", {"x": x, "f": sign * f, "g": g}, _IPOPT)
     ng = g.numel()
     best = (np.inf, None)
@@ -131,7 +134,7 @@ def _multistart(f, x, g, lbx, ubx, starts, sign):
         val = float(sol["f"])
         if val < best[0]:
             best = (val, xs)
-    return best
+    return (sign * best[0], best[1]) if best[1] is not None else (np.nan, None)
 
 
 def inertia_eigen_range(dyn, q_lo, q_hi, n_samples=256, n_starts=8, seed=0):
@@ -169,7 +172,7 @@ def inertia_eigen_range(dyn, q_lo, q_hi, n_samples=256, n_starts=8, seed=0):
         starts = [np.r_[pts[k], V[k, :, col]] for k in order]
         val, xs = _multistart(rq, x, ca.vertcat(ca.dot(v, v) - 1), lbx, ubx, starts, sign)
         k0 = order[0]
-        if xs is None or sign * val > sign * vals[k0]:
+        if xs is None or not sign * val < sign * vals[k0]:
             out[which] = (float(vals[k0]), pts[k0].copy())
         else:
             qs = np.clip(xs[:n], q_lo, q_hi)
@@ -240,7 +243,7 @@ def sup_norm_E(dyn, beta, q_lo, q_hi, n_samples=256, n_starts=8, seed=0):
         starts.append(np.r_[pts[k], U[:, 0], Vt[0]])
     lbx = np.r_[q_lo, -2 * np.ones(2 * n)]
     ubx = np.r_[q_hi, 2 * np.ones(2 * n)]
-    val, xs = _multistart(f, x, g, lbx, ubx, starts, -1.0)
+    _, xs = _multistart(f, x, g, lbx, ubx, starts, -1.0)
     k0 = order[0]
     best_q, best = pts[k0].copy(), float(norms[k0])
     if xs is not None:
