@@ -181,7 +181,11 @@ class _V:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self.err(path, f"must be a number, got {_show(v)}")
             return None
-        v = float(v)
+        try:
+            v = float(v)
+        except OverflowError:
+            self.err(path, f"magnitude must be <= 1e12, got an integer of {len(str(v))} digits")
+            return None
         if not math.isfinite(v):
             self.err(path, f"must be finite, got {v}")
             return None
@@ -226,13 +230,13 @@ class _V:
             kind = "positive semi-definite" if semi else "positive definite"
             self.err(path, f"must be {kind}, got eigenvalues {w.tolist()}")
             return None
-        return m
+        return 0.5 * (m + m.T)  # symmetric to the last bit from here on
 
     def name(self, path, v):
         if not isinstance(v, str):
             self.err(path, f"must be a string, got {_show(v)}")
             return None
-        if not _NAME_RE.match(v) or "__" in v or v in _C_KEYWORDS or keyword.iskeyword(v):
+        if not _NAME_RE.fullmatch(v) or "__" in v or v in _C_KEYWORDS or keyword.iskeyword(v):
             self.err(
                 path,
                 f"must be an identifier [A-Za-z][A-Za-z0-9_]* of at most 32 characters, "
@@ -284,12 +288,13 @@ def _robot(v, raw):
             v.err("robot", f"unknown built-in model {_show(raw)} (known: {', '.join(models.MODELS)})")
             return None
         return models.MODELS[raw]()
+    before = len(v.problems)
     t = v.table("robot", raw, {"name", "kind", "gravity", "convention", "links", "source"},
                 ("name", "kind", "links"))
     if t is None:
         return None
     name = t.get("name")
-    if not isinstance(name, str) or not _CASE_RE.match(name):
+    if not isinstance(name, str) or not _CASE_RE.fullmatch(name):
         v.err("robot.name", f"must be a name [A-Za-z0-9][A-Za-z0-9_.-]* (<= 64), got {_show(name)}")
     kind = t.get("kind")
     if kind not in ("planar", "dh"):
@@ -319,7 +324,7 @@ def _robot(v, raw):
     names = [lk.name for lk in parsed if lk is not None]
     for nm in {x for x in names if names.count(x) > 1}:
         v.err("robot.links", f"duplicate link name {_show(nm)}")
-    if any(lk is None for lk in parsed) or grav is None or v.problems:
+    if any(lk is None for lk in parsed) or grav is None or len(v.problems) > before:
         return None
     if kind == "planar":
         return planar_chain(name, parsed, grav, src)
@@ -330,7 +335,7 @@ def _planar_link(v, p, raw):
     t = v.table(p, raw, _PLANAR_LINK, ("name", "length", "mass", "com", "inertia"))
     if t is None:
         return None
-    name = v.name(f"{p}.name", t.get("name"))
+    name = v.name(f"{p}.name", t["name"]) if "name" in t else None
     length = v.num(f"{p}.length", t.get("length"), lo=0, lo_strict=True) if "length" in t else None
     mass = v.num(f"{p}.mass", t.get("mass"), lo=0, lo_strict=True) if "mass" in t else None
     com = v.num(f"{p}.com", t.get("com")) if "com" in t else None
@@ -358,7 +363,7 @@ def _dh_link(v, p, raw):
     t = v.table(p, raw, _DH_LINK, ("name", "a", "alpha", "d", "mass", "com", "inertia"))
     if t is None:
         return None
-    name = v.name(f"{p}.name", t.get("name"))
+    name = v.name(f"{p}.name", t["name"]) if "name" in t else None
     vals = {k: v.num(f"{p}.{k}", t[k]) if k in t else None for k in ("a", "alpha", "d")}
     offset = v.num(f"{p}.offset", t.get("offset", 0.0))
     mass = v.num(f"{p}.mass", t["mass"], lo=0, lo_strict=True) if "mass" in t else None
@@ -422,7 +427,7 @@ def _joint(v, p, raw, defaults, robot_name):
     alpha = v.num(where("alpha"), get("alpha"), lo=0, lo_strict=True) if "alpha" in merged else get("alpha")
     pos = v.interval(where("position"), get("position")) if "position" in merged else get("position")
     vel = v.interval(where("velocity"), get("velocity")) if "velocity" in merged else get("velocity")
-    traj = _trajectory(v, where("trajectory"), get("trajectory")) if "trajectory" in merged else None
+    traj = _trajectory(v, where("trajectory"), get("trajectory")) if "trajectory" in merged else get("trajectory")
     if _any_none(name, ref, Q, rho, delta, alpha, pos, vel, traj):
         return None
     # The desired trajectory must stay in the operating set it is verified on.
@@ -445,7 +450,7 @@ def _trajectory(v, p, raw):
         return None
     kind = raw.get("kind")
     keys = {"trapezoid": ("q0", "qf", "duration", "v_max"), "quintic": ("q0", "qf", "duration")}
-    if kind not in keys:
+    if not isinstance(kind, str) or kind not in keys:
         v.err(f"{p}.kind", f"must be 'trapezoid' or 'quintic', got {_show(kind)}")
         return None
     t = v.table(p, raw, {"kind", *keys[kind]}, keys[kind])
@@ -530,7 +535,7 @@ def parse_design(data, source="<memory>"):
     if t is None:
         raise DesignError(v.problems, source)
     name = t.get("name")
-    if "name" in t and (not isinstance(name, str) or not _CASE_RE.match(name)):
+    if "name" in t and (not isinstance(name, str) or not _CASE_RE.fullmatch(name)):
         v.err("name", f"must be a name [A-Za-z0-9][A-Za-z0-9_.-]* (<= 64), got {_show(name)}")
     desc = t.get("description", "")
     if not isinstance(desc, str) or len(desc) > 4000:
@@ -617,4 +622,6 @@ def loads_design(text, source="<string>"):
         raise DesignError([f"<file>: malformed TOML: {exc}"], source) from None
     except RecursionError:
         raise DesignError([f"<file>: nesting deeper than {MAX_DEPTH} levels"], source) from None
+    except ValueError as exc:  # e.g. an integer beyond Python's digit limit
+        raise DesignError([f"<file>: unreadable value: {exc}"], source) from None
     return parse_design(data, source)

@@ -34,7 +34,8 @@ def _casadi_ops():
         return ca.vertcat(*[ca.horzcat(*r) for r in rows])
 
     return SimpleNamespace(
-        sin=ca.sin, cos=ca.cos, mat=mat, jvp=lambda f, x, v: ca.jacobian(f, x) @ v, const=ca.DM
+        sin=ca.sin, cos=ca.cos, mat=mat, jvp=lambda f, x, v: ca.jacobian(f, x) @ v,
+        const=ca.DM, vcat=lambda xs: ca.vertcat(*xs),
     )
 
 
@@ -52,6 +53,7 @@ def _sympy_ops():
         cos=sp.cos,
         mat=sp.Matrix,
         jvp=lambda f, x, v: f.jacobian(x) @ v,
+        vcat=lambda xs: sp.Matrix.vstack(*xs),
         const=const,
     )
 
@@ -79,21 +81,25 @@ def _energies(chain, q, dq, ops, qi):
 
     ``qi(k)`` returns the k-th joint coordinate as a scalar expression.
     """
-    T = 0
-    V = 0
     pose = ops.const(np.eye(4))
     omega = ops.const(np.zeros(3))
     grav = ops.const(chain.gravity)
+    frames = []
     for k, joint in enumerate(chain.joints):
         pose = pose @ ops.const(joint.origin)
         axis_w = pose[:3, :3] @ ops.const(joint.axis)
-        omega = omega + axis_w * dq[k]
+        omega = omega + axis_w * dq[k]  # angular velocity of body k, base frame
         pose = pose @ _axis_rotation(ops, joint.axis, qi(k) + joint.offset)
         pose = pose @ ops.const(joint.post)
+        p_com = pose[:3, :3] @ ops.const(joint.body.com) + pose[:3, 3]
+        frames.append((pose[:3, :3], omega, p_com))
+    # One Jacobian of all centres of mass at once: v_com = J_v dq.
+    v_all = ops.jvp(ops.vcat([f[2] for f in frames]), q, dq)
+    T = 0
+    V = 0
+    for k, (joint, (rot, omega, p_com)) in enumerate(zip(chain.joints, frames)):
         b = joint.body
-        rot = pose[:3, :3]
-        p_com = pose[:3, :3] @ ops.const(b.com) + pose[:3, 3]
-        v_com = ops.jvp(p_com, q, dq)  # d p_com / dt = J_v dq
+        v_com = v_all[3 * k : 3 * k + 3, 0]
         T = T + 0.5 * b.mass * (v_com.T @ v_com)[0, 0]
         if np.any(b.inertia != 0):
             w_b = rot.T @ omega
@@ -171,7 +177,10 @@ def derive(chain):
     J = ca.jacobian(M @ dq, q)
     C = 0.5 * (Mdot + J - J.T)
     g = ca.gradient(V, q)
-    cvec = C @ dq
+    # c = C dq, built in Lagrange's form Mdot dq - (1/2) d(dq^T M dq)/dq, which
+    # is the same vector with a far smaller expression graph than C @ dq:
+    # With J as above, Mdot dq = J dq and d(dq^T M dq)/dq = J^T dq.
+    cvec = J @ dq - 0.5 * (J.T @ dq)
     Minv_rhs = ca.solve(M, tau - cvec - g)
     Minv = ca.solve(M, ca.SX.eye(n))
     binv = ca.diag(1.0 / beta)

@@ -55,9 +55,22 @@ def trans(x=0.0, y=0.0, z=0.0):
     return t
 
 
+def _cos_sin(a):
+    """cos and sin, exact (0, +-1) at multiples of pi/2.
+
+    DH twists such as pi/2 would otherwise leave cos = 6.1e-17 in every
+    expression built from them: physically nothing, but it bloats symbolic
+    expressions (and sympy's far more than CasADi's).
+    """
+    k = a / (math.pi / 2)
+    if abs(k - round(k)) < 1e-12:
+        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[round(k) % 4]
+    return math.cos(a), math.sin(a)
+
+
 def rot_x(a):
     """(4, 4) array: rotation by ``a`` rad about x."""
-    c, s = math.cos(a), math.sin(a)
+    c, s = _cos_sin(a)
     t = np.eye(4)
     t[1:3, 1:3] = [[c, -s], [s, c]]
     return t
@@ -65,7 +78,7 @@ def rot_x(a):
 
 def rot_z(a):
     """(4, 4) array: rotation by ``a`` rad about z."""
-    c, s = math.cos(a), math.sin(a)
+    c, s = _cos_sin(a)
     t = np.eye(4)
     t[0:2, 0:2] = [[c, -s], [s, c]]
     return t

@@ -13,7 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dynamics import derive
-from .gains import joint_gains
+from dracon.errors import DesignError
+
+from .gains import LyapunovError, joint_gains
 from .split import inertia_eigen_range, optimal_beta, sup_norm_E
 
 __all__ = ["Finding", "DesignResult", "compute_design"]
@@ -196,7 +198,15 @@ def compute_design(design):
     bo = optimal_beta(dyn, q_lo, q_hi, eig)
     beta = bo.diagonal if isinstance(design.beta, str) else np.asarray(design.beta, float)
     match = sup_norm_E(dyn, beta, q_lo, q_hi)
-    joints = tuple(joint_gains(b, jd.reference, jd.Q) for b, jd in zip(beta, design.joints))
+    joints, problems = [], []
+    for i, (b, jd) in enumerate(zip(beta, design.joints)):
+        try:
+            joints.append(joint_gains(b, jd.reference, jd.Q))
+        except LyapunovError as exc:
+            problems.append(f"joints[{i}]: (3-4) with this reference model and Q: {exc}")
+    if problems:
+        raise DesignError(problems, design.source)
+    joints = tuple(joints)
     findings = _findings(design, eig, match, bo, beta, joints)
     return DesignResult(design, dyn, beta, joints, eig, match, bo, tuple(findings))
 

@@ -27,7 +27,9 @@ class DesignError(DraconError):
     """
 
     def __init__(self, problems, source=None):
-        self.problems = list(problems)
+        # The same problem found twice (e.g. a [defaults] value inherited by
+        # several joints) is reported once.
+        self.problems = list(dict.fromkeys(problems))
         self.source = source
         head = f"invalid design {source}" if source else "invalid design"
         lines = [f"{head}: {len(self.problems)} problem(s)"]
