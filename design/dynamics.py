@@ -33,10 +33,7 @@ def _casadi_ops():
     def mat(rows):
         return ca.vertcat(*[ca.horzcat(*r) for r in rows])
 
-    return SimpleNamespace(
-        sin=ca.sin, cos=ca.cos, mat=mat, jvp=lambda f, x, v: ca.jacobian(f, x) @ v,
-        const=ca.DM, vcat=lambda xs: ca.vertcat(*xs),
-    )
+    return SimpleNamespace(sin=ca.sin, cos=ca.cos, mat=mat, const=ca.DM)
 
 
 def _sympy_ops():
@@ -52,8 +49,6 @@ def _sympy_ops():
         sin=sp.sin,
         cos=sp.cos,
         mat=sp.Matrix,
-        jvp=lambda f, x, v: f.jacobian(x) @ v,
-        vcat=lambda xs: sp.Matrix.vstack(*xs),
         const=const,
     )
 
@@ -76,34 +71,56 @@ def _axis_rotation(ops, axis, angle):
     )
 
 
+def _cross(ops, a, b):
+    return ops.mat(
+        [
+            [a[1, 0] * b[2, 0] - a[2, 0] * b[1, 0]],
+            [a[2, 0] * b[0, 0] - a[0, 0] * b[2, 0]],
+            [a[0, 0] * b[1, 0] - a[1, 0] * b[0, 0]],
+        ]
+    )
+
+
+def _fixed(ops, T, omega, v):
+    """Carry a frame's (omega, v), both in its own axes, through fixed T."""
+    Rt = ops.const(T[:3, :3].T)
+    return Rt @ omega, Rt @ (v + _cross(ops, omega, ops.const(T[:3, 3])))
+
+
 def _energies(chain, q, dq, ops, qi):
     """Kinetic and potential energy of ``chain``.
 
+    Velocities are propagated in body-fixed axes (as in Featherstone's
+    recursive algorithms): each body's angular velocity and its origin's
+    velocity are expressed in the body's own frame, so the kinetic energy,
+    and hence M, carries no dependence on the base joints that cannot
+    change it (for a planar chain M depends on q_2..q_n only). Keeping such
+    spurious dependences out of the expressions also keeps interval
+    enclosures of them tight (dracon.verify). The potential energy needs the
+    world position of each centre of mass, from forward kinematics.
+
     ``qi(k)`` returns the k-th joint coordinate as a scalar expression.
     """
+    zero3 = ops.const(np.zeros(3))
+    omega, v = zero3, zero3  # base frame at rest
     pose = ops.const(np.eye(4))
-    omega = ops.const(np.zeros(3))
     grav = ops.const(chain.gravity)
-    frames = []
-    for k, joint in enumerate(chain.joints):
-        pose = pose @ ops.const(joint.origin)
-        axis_w = pose[:3, :3] @ ops.const(joint.axis)
-        omega = omega + axis_w * dq[k]  # angular velocity of body k, base frame
-        pose = pose @ _axis_rotation(ops, joint.axis, qi(k) + joint.offset)
-        pose = pose @ ops.const(joint.post)
-        p_com = pose[:3, :3] @ ops.const(joint.body.com) + pose[:3, 3]
-        frames.append((pose[:3, :3], omega, p_com))
-    # One Jacobian of all centres of mass at once: v_com = J_v dq.
-    v_all = ops.jvp(ops.vcat([f[2] for f in frames]), q, dq)
     T = 0
     V = 0
-    for k, (joint, (rot, omega, p_com)) in enumerate(zip(chain.joints, frames)):
+    for k, joint in enumerate(chain.joints):
         b = joint.body
-        v_com = v_all[3 * k : 3 * k + 3, 0]
+        omega, v = _fixed(ops, joint.origin, omega, v)
+        rot = _axis_rotation(ops, joint.axis, qi(k) + joint.offset)
+        Rt = rot[:3, :3].T
+        omega = Rt @ (omega + ops.const(joint.axis) * dq[k])
+        v = Rt @ v
+        omega, v = _fixed(ops, joint.post, omega, v)
+        v_com = v + _cross(ops, omega, ops.const(b.com))
         T = T + 0.5 * b.mass * (v_com.T @ v_com)[0, 0]
         if np.any(b.inertia != 0):
-            w_b = rot.T @ omega
-            T = T + 0.5 * (w_b.T @ ops.const(b.inertia) @ w_b)[0, 0]
+            T = T + 0.5 * (omega.T @ ops.const(b.inertia) @ omega)[0, 0]
+        pose = pose @ ops.const(joint.origin) @ rot @ ops.const(joint.post)
+        p_com = pose[:3, :3] @ ops.const(b.com) + pose[:3, 3]
         V = V - b.mass * (grav.T @ p_com)[0, 0]
     return T, V
 
@@ -151,6 +168,32 @@ class Dynamics:
         return self.chain.n
 
 
+def _spd_solve(M, B):
+    """Symbolic M^-1 B for symmetric positive definite M by LDL^T (no sqrt).
+
+    Chosen over CasADi's symbolic QR because its only divisions are by the
+    pivots d_k > 0 (M > 0), with no square roots, which keeps the expressions
+    small and lets interval arithmetic enclose them (dracon.verify).
+    """
+    n = M.shape[0]
+    L = [[None] * n for _ in range(n)]
+    d = [None] * n
+    for k in range(n):
+        d[k] = M[k, k] - sum((L[k][j] * L[k][j] * d[j] for j in range(k)), ca.SX(0))
+        for i in range(k + 1, n):
+            L[i][k] = (M[i, k] - sum((L[i][j] * L[k][j] * d[j] for j in range(k)), ca.SX(0))) / d[k]
+    cols = []
+    for c in range(B.shape[1]):
+        y = [None] * n
+        for i in range(n):  # L y = b
+            y[i] = B[i, c] - sum((L[i][j] * y[j] for j in range(i)), ca.SX(0))
+        x = [None] * n
+        for i in reversed(range(n)):  # D L^T x = y
+            x[i] = y[i] / d[i] - sum((L[j][i] * x[j] for j in range(i + 1, n)), ca.SX(0))
+        cols.append(ca.vertcat(*x))
+    return ca.horzcat(*cols)
+
+
 def derive(chain):
     """Derive M, C, c, g and the decentralized split of ``chain`` in CasADi.
 
@@ -181,8 +224,8 @@ def derive(chain):
     # is the same vector with a far smaller expression graph than C @ dq:
     # With J as above, Mdot dq = J dq and d(dq^T M dq)/dq = J^T dq.
     cvec = J @ dq - 0.5 * (J.T @ dq)
-    Minv_rhs = ca.solve(M, tau - cvec - g)
-    Minv = ca.solve(M, ca.SX.eye(n))
+    Minv_rhs = _spd_solve(M, tau - cvec - g)
+    Minv = _spd_solve(M, ca.SX.eye(n))
     binv = ca.diag(1.0 / beta)
     E = binv @ Minv - ca.SX.eye(n)  # (2-4): E = beta^-1 M^-1 - I
     D = -binv @ Minv @ (cvec + g)  # (2-4): D = -beta^-1 M^-1 (c + g)

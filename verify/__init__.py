@@ -1,0 +1,1 @@
+"""verify/: certified bounds over operating boxes (interval branch and bound)."""

@@ -1,0 +1,442 @@
+"""Bound verification: every workspace sup by two methods, and the verdicts.
+
+For each quantity of METHOD.md s.5 over the operating set (position box,
+velocity box, reference input range) dracon reports
+
+- ``lower``: a value attained at a point of the set (multi-start IPOPT via
+  :mod:`dracon.verify.sup`, or the branch and bound's best point), so the
+  true sup is at least this;
+- ``upper``: a certified enclosure from outward-rounded interval branch and
+  bound, so the true sup is at most this;
+- their relative gap.
+
+Checks then get a verdict: ``pass`` (certified), ``fail`` (with a witness
+point of the set where the condition breaks, or a proof that no finite rho
+exists by a form), or ``undecided`` (budget ran out before the gap closed).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .exact import linear_abs_sup, lyapunov_certificate
+from .operating import operating_set, quantities
+from .rho import boundary_layer, elementwise_form, pointwise_lp, scalar_form
+from .sup import smooth_abs, sup_local
+
+__all__ = ["Bound", "Check", "VerifyResult", "verify", "CHECK_NAMES"]
+
+CHECK_NAMES = ("reference_model", "lyapunov", "matching", "scalar_form", "elementwise_form", "rho")
+
+
+@dataclass(frozen=True)
+class Bound:
+    """A workspace sup, bracketed.
+
+    Attributes
+    ----------
+    name : str
+    lower : float
+        Attained.
+    upper : float
+        Certified (inf when no finite enclosure was found in the budget).
+    witness : (3n,) array
+        Point of the operating set attaining ``lower``.
+    status : str
+        "converged" or "budget".
+    seconds : float
+    """
+
+    name: str
+    lower: float
+    upper: float
+    witness: np.ndarray
+    status: str
+    seconds: float
+
+    @property
+    def gap(self):
+        """(upper - lower) / max(|lower|, 1e-300)."""
+        return (self.upper - self.lower) / max(abs(self.lower), 1e-300)
+
+    def to_dict(self):
+        return {
+            "name": self.name,
+            "lower": _num(self.lower),
+            "upper": _num(self.upper),
+            "gap": _num(self.gap),
+            "witness": self.witness.tolist(),
+            "status": self.status,
+            "seconds": self.seconds,
+        }
+
+
+@dataclass(frozen=True)
+class Check:
+    """A verdict.
+
+    Attributes
+    ----------
+    name : str
+    verdict : str
+        "pass", "fail" or "undecided".
+    lower, upper : float or None
+        The bracketed quantity the verdict rests on.
+    witness : list or None
+        Point of the operating set where the condition breaks (``fail``).
+    message : str
+    """
+
+    name: str
+    verdict: str
+    lower: float | None
+    upper: float | None
+    witness: list | None
+    message: str
+
+    @property
+    def gap(self):
+        if self.lower is None or self.upper is None:
+            return None
+        return (self.upper - self.lower) / max(abs(self.lower), 1e-300)
+
+    def to_dict(self):
+        return {
+            "name": self.name,
+            "verdict": self.verdict,
+            "lower": _num(self.lower),
+            "upper": _num(self.upper),
+            "gap": _num(self.gap),
+            "witness": self.witness,
+            "message": self.message,
+        }
+
+
+def _num(x):
+    """JSON-safe number: inf and nan become strings."""
+    if x is None:
+        return None
+    x = float(x)
+    if math.isfinite(x):
+        return x
+    return "inf" if x > 0 else ("-inf" if x < 0 else "nan")
+
+
+@dataclass(frozen=True)
+class VerifyResult:
+    """Everything ``dracon verify`` computes.
+
+    Attributes
+    ----------
+    design : DesignResult
+    opset : OperatingSet
+    bounds : dict of str -> Bound
+    rho_required : dict
+        ``{"scalar", "jointwise", "pointwise"}``: each a per-joint list (from
+        certified upper bounds, hence sufficient) or None (no finite rho by
+        that form), plus ``*_lower`` variants from attained values.
+    checks : tuple of Check
+    boundary_layer : list of dict
+    seconds : float
+    """
+
+    design: object
+    opset: object
+    bounds: dict
+    rho_required: dict
+    checks: tuple
+    boundary_layer: list
+    notes: list = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def passed(self):
+        return all(c.verdict == "pass" for c in self.checks)
+
+    def to_dict(self):
+        bo = self.design.beta_optimal
+        return {
+            "case": self.design.design.name,
+            "beta": self.design.beta.tolist(),
+            "operating_set": {"lo": self.opset.lo.tolist(), "hi": self.opset.hi.tolist(),
+                              "variables": "X = [q (n), dq (n), r (n)]"},
+            "checks": [c.to_dict() for c in self.checks],
+            "quantities": [b.to_dict() for b in self.bounds.values()],
+            "rho_required": self.rho_required,
+            "rho_design": [j.rho for j in self.design.design.joints],
+            "beta_optimal": {"scalar": bo.scalar, "diagonal": bo.diagonal.tolist()},
+            "boundary_layer": self.boundary_layer,
+            "notes": self.notes,
+            "passed": self.passed,
+            "seconds": self.seconds,
+        }
+
+    def summary(self):
+        lines = [f"verify {self.design.design.name}: beta = {self.design.beta.tolist()}", ""]
+        lines.append(f"{'quantity':<22} {'attained (lower)':>18} {'certified (upper)':>18} {'gap':>9}")
+        for b in self.bounds.values():
+            lines.append(f"{b.name:<22} {b.lower:>18.8g} {b.upper:>18.8g} {b.gap:>9.2%}")
+        lines.append("")
+        lines.append("rho required (certified, sufficient) / from attained values (necessary):")
+        for form in ("scalar", "jointwise", "pointwise"):
+            hi, lo = self.rho_required[form], self.rho_required[form + "_lower"]
+            fmt = lambda v: "no finite rho" if v is None else "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
+            lines.append(f"  {form:<10} {fmt(hi)}  /  {fmt(lo)}")
+        lines.append(f"  design rho {[j.rho for j in self.design.design.joints]}")
+        lines.append("")
+        for bl, jd in zip(self.boundary_layer, self.design.design.joints):
+            lines.append(
+                f"boundary layer {jd.name}: ultimate bound ||e|| <= {bl['ultimate_bound']:.4g}, "
+                f"psi = {bl['gain'][0]:.4g} e1 + {bl['gain'][1]:.4g} e2 inside, "
+                f"|s| reaches delta only for ||e|| >= {bl['e_reach']:.4g}"
+            )
+        lines.append("")
+        for c in self.checks:
+            lines.append(f"[{c.verdict.upper():>9}] {c.name}: {c.message}")
+        lines.append("")
+        lines.append("all checks pass" if self.passed else "NOT all checks pass")
+        return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------
+
+
+class _Budget:
+    def __init__(self, total, parts):
+        self.end = time.perf_counter() + total
+        self.left = parts
+
+    def take(self):
+        rem = max(self.end - time.perf_counter(), 0.05)
+        share = rem / max(self.left, 1)
+        self.left -= 1
+        return share
+
+
+def _restrict(expr, X, lo, hi):
+    """Keep only the components of X that ``expr`` depends on."""
+    dep = np.array(ca.which_depends(expr, X, 1, False), bool)
+    if not dep.any():
+        dep[0] = True
+    idx = np.flatnonzero(dep)
+    Xr = ca.SX.sym("x", idx.size)
+    sub = ca.substitute(expr, X[idx.tolist()], Xr)
+    mid = 0.5 * (lo + hi)
+    return Xr, sub, idx, mid
+
+
+def _bracket(engine, name, expr, X, lo, hi, gap, seconds, smooth=None, hints=(), absolute=False):
+    """Attained and certified sup of a scalar (or max over a vector) expression."""
+    t0 = time.perf_counter()
+    expr = ca.SX(expr)
+    vec_max = expr.numel() > 1
+    Xr, sub, idx, mid = _restrict(expr, X, lo, hi)
+    # Attained value by local optimization (of the max over outputs).
+    scal = sub
+    if vec_max:
+        scal = sub[0]
+        for k in range(1, sub.numel()):
+            scal = ca.fmax(scal, sub[k])
+    if absolute:
+        scal = ca.fabs(scal)
+    local = sup_local(Xr, scal, lo[idx], hi[idx], smooth=None if smooth is None else ca.substitute(smooth, X[idx.tolist()], Xr),
+                      extra_points=[np.asarray(h)[idx] for h in hints])
+    F = engine.IntervalFunction.from_expr(sub, Xr)
+    out = list(range(sub.numel())) if vec_max else None
+    res = engine.certified_max(F, lo[idx], hi[idx], output=out, absolute=absolute, gap=gap,
+                               budget_s=seconds, lower_hint=np.atleast_2d(local.argmax))
+    lower, wx = (res.lower, res.x) if res.x is not None and res.lower >= local.value else (local.value, local.argmax)
+    w = mid.copy()
+    w[idx] = wx
+    return Bound(name, float(lower), float(res.upper), w, res.status, time.perf_counter() - t0)
+
+
+def _spd_margin_expr(S):
+    """Leading principal minors of a symmetric SX matrix, each must be > 0."""
+    n = S.shape[0]
+    return [ca.det(S[:k, :k]) for k in range(1, n + 1)]
+
+
+def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
+    """Verify a design's bounds over its operating set.
+
+    Parameters
+    ----------
+    result : DesignResult
+    gap : float
+        Target relative gap between attained and certified values.
+    budget : float
+        Seconds for all certification together (shared out as it goes).
+    engine : module, optional
+        Certified evaluator with ``IntervalFunction`` and ``certified_max``
+        (default :mod:`dracon.verify.interval`).
+    progress : callable(str), optional
+
+    Returns
+    -------
+    VerifyResult
+    """
+    if engine is None:
+        from . import interval as engine
+    t_start = time.perf_counter()
+    say = progress or (lambda s: None)
+    design = result.design
+    n = design.n
+    opset = operating_set(design)
+    Q = quantities(result)
+    X, lo, hi = Q.X, opset.lo, opset.hi
+    rho_d = np.array([j.rho for j in design.joints])
+    n_quant = n * n + n + 1 + 1 + 1
+    budget_ = _Budget(budget, n_quant)
+    bounds = {}
+
+    def br(name, expr, **kw):
+        say(f"certifying {name} ...")
+        b = _bracket(engine, name, expr, X, lo, hi, gap, budget_.take(), **kw)
+        bounds[name] = b
+        say(f"  {name}: [{b.lower:.8g}, {b.upper:.8g}] gap {b.gap:.2%} ({b.seconds:.2f} s, {b.status})")
+        return b
+
+    eps = 1e-9
+    for i in range(n):
+        for j in range(n):
+            br(f"Ebar[{i},{j}]", Q.E[i, j], absolute=True, smooth=smooth_abs(Q.E[i, j], eps))
+    for i in range(n):
+        br(f"d[{i}]", Q.D[i], absolute=True, smooth=smooth_abs(Q.D[i], eps))
+    rows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) for j in range(n)) for i in range(n)])
+    br("norm_inf_E", rows)
+    # Linear quantities: exact corners.
+    k_sup, kx_sup, kb_sup = [], [], []
+    qlo, qhi = opset.part("q")
+    dlo, dhi = opset.part("dq")
+    rlo, rhi = opset.part("r")
+    for j, g in enumerate(result.joints):
+        k_sup.append(linear_abs_sup([g.K_x[0], g.K_x[1], g.K_b], [qlo[j], dlo[j], rlo[j]], [qhi[j], dhi[j], rhi[j]])[0])
+        kx_sup.append(linear_abs_sup(g.K_x, [qlo[j], dlo[j]], [qhi[j], dhi[j]])[0])
+        kb_sup.append(linear_abs_sup([g.K_b], [rlo[j]], [rhi[j]])[0])
+    k_sup = np.array(k_sup)
+    Ebar_lo = np.array([[bounds[f"Ebar[{i},{j}]"].lower for j in range(n)] for i in range(n)])
+    Ebar_hi = np.array([[bounds[f"Ebar[{i},{j}]"].upper for j in range(n)] for i in range(n)])
+    d_lo = np.array([bounds[f"d[{i}]"].lower for i in range(n)])
+    d_hi = np.array([bounds[f"d[{i}]"].upper for i in range(n)])
+    Einf = bounds["norm_inf_E"]
+
+    rho_req = {}
+    rho_req["scalar"] = scalar_form(Einf.upper, d_hi.max(), max(kx_sup), max(kb_sup), n)
+    rho_req["scalar_lower"] = scalar_form(Einf.lower, d_lo.max(), max(kx_sup), max(kb_sup), n)
+    rho_req["jointwise"], rad_hi = elementwise_form(Ebar_hi, d_hi, k_sup) if np.all(np.isfinite(Ebar_hi)) else (None, math.inf)
+    rho_req["jointwise_lower"], rad_lo = elementwise_form(Ebar_lo, d_lo, k_sup)
+
+    # Pointwise form: least rho on sampled points (LP), exchange, then certify.
+    from .propose import _symbolic, _terms  # same LP machinery as the design helper
+    from dracon.design.split import sample_box
+
+    _, _, _, _, _, ab = _symbolic(result, n)
+    S = sample_box(lo, hi, 256, 0)
+    S = np.vstack([S] + [b.witness for b in bounds.values()])
+    a, B = _terms(ab, S, np.asarray(result.beta, float), n)
+    lp = pointwise_lp(a, B)
+    rho_req["pointwise_lower"] = lp.rho.tolist() if lp.feasible else None
+    rho_req["pointwise"] = None
+    checks = []
+
+    # Reference models: Hurwitz iff a1 < 0 and a2 < 0 (exact comparisons).
+    bad = [jd.name for jd in design.joints if not (jd.reference.a1 < 0 and jd.reference.a2 < 0)]
+    poles = [max(p.real for p in g.reference.poles) for g in result.joints]
+    checks.append(Check("reference_model", "fail" if bad else "pass", max(poles), max(poles), None,
+                        f"not Hurwitz: {bad}" if bad else "every A_mi is Hurwitz (a_mi1 < 0 and a_mi2 < 0, exact)"))
+    # Lyapunov (3-4), certified in ball arithmetic.
+    certs = [lyapunov_certificate(g.reference.A, g.P, g.Q) for g in result.joints]
+    ok = all(c.passed for c in certs)
+    res_up = max(c.residual_upper for c in certs)
+    checks.append(Check("lyapunov", "pass" if ok else "fail", res_up, res_up, None,
+                        "P > 0 and A_m^T P + P A_m < 0 certified in ball arithmetic; residual/||Q|| <= "
+                        f"{res_up:.2e}" if ok else f"certificate failed: {certs}"))
+
+    # Matching (2-7a) in the 2-norm (sup from the design step, attained) and
+    # in the infinity norm (certified above).
+    m2 = result.matching
+    if m2.value >= 1.0:
+        checks.append(Check("matching", "fail", m2.value, None, _full_point(m2.argmax, opset),
+                            f"sup ||E||_2 >= {m2.value:.6g} >= 1 (attained) at the witness; "
+                            f"sup ||E||_inf in [{Einf.lower:.6g}, {Einf.upper:.6g}]"))
+    elif Einf.upper < 1.0:
+        checks.append(Check("matching", "pass", Einf.lower, Einf.upper, None,
+                            f"sup ||E||_inf <= {Einf.upper:.6g} < 1 (certified); sup ||E||_2 >= {m2.value:.6g} attained"))
+    else:
+        checks.append(Check("matching", "undecided", m2.value, Einf.upper, None,
+                            f"sup ||E||_2 >= {m2.value:.6g} (attained, < 1) but no certified induced norm < 1 "
+                            f"(sup ||E||_inf <= {Einf.upper:.6g})"))
+    # Scalar form (3-10).
+    checks.append(_form_check("scalar_form", "(3-10) needs sup ||E||_inf < 1", Einf.lower, Einf.upper,
+                              Einf.witness, rho_req["scalar"], rho_req["scalar_lower"], rho_d))
+    checks.append(_form_check("elementwise_form", "needs spectral radius of Ebar < 1", rad_lo, rad_hi,
+                              None, rho_req["jointwise"], rho_req["jointwise_lower"], rho_d))
+
+    # The design's rho against the pointwise condition (the least conservative).
+    from .rho import pointwise_lhs
+
+    ratio = pointwise_lhs(Q, rho_d)
+    bratio = br("pointwise_ratio", ratio)
+    if bratio.upper <= 1.0:
+        checks.append(Check("rho", "pass", bratio.lower, bratio.upper, None,
+                            f"design rho {rho_d.tolist()} satisfies the pointwise form: max_i sup ratio_i <= "
+                            f"{bratio.upper:.6g} <= 1 (certified)"))
+    elif bratio.lower > 1.0:
+        checks.append(Check("rho", "fail", bratio.lower, bratio.upper, _full_point(bratio.witness, opset),
+                            f"design rho {rho_d.tolist()} is too small: the pointwise bound needs ratio <= 1, "
+                            f"attained {bratio.lower:.6g} at the witness"))
+    else:
+        checks.append(Check("rho", "undecided", bratio.lower, bratio.upper, None,
+                            f"ratio in [{bratio.lower:.6g}, {bratio.upper:.6g}] straddles 1"))
+    notes = []
+    if not lp.feasible:
+        notes.append("pointwise form: the LP for the least rho is infeasible on the sampled operating points, "
+                     "which proves that no finite rho exists by this form at this beta")
+    else:
+        # Certify the LP's rho (+1 %); failing that, report it as necessary only.
+        cand = lp.rho * 1.01
+        bc = br("pointwise_ratio_least_rho", pointwise_lhs(Q, cand))
+        if bc.upper <= 1.0:
+            rho_req["pointwise"] = cand.tolist()
+        else:
+            notes.append(f"pointwise form: least rho on samples {lp.rho.tolist()} (+1 %) not certified "
+                         f"(ratio upper {bc.upper:.6g})")
+
+    bl = []
+    for g, jd in zip(result.joints, design.joints):
+        f = boundary_layer(g, jd.rho, jd.delta)
+        bl.append({"joint": jd.name, "ultimate_bound": f.ultimate_bound, "gain": f.gain.tolist(),
+                   "e_reach": f.e_reach})
+    return VerifyResult(result, opset, bounds, rho_req, tuple(checks), bl, notes,
+                        time.perf_counter() - t_start)
+
+
+def _full_point(x, opset):
+    x = np.asarray(x, float)
+    if x.size == opset.lo.size:
+        return x.tolist()
+    # A q-only witness: complete with the centre of the other components.
+    full = 0.5 * (opset.lo + opset.hi)
+    full[: x.size] = x
+    return full.tolist()
+
+
+def _form_check(name, cond, lower, upper, witness, rho_hi, rho_lo, rho_d):
+    if lower is not None and lower >= 1.0:
+        return Check(name, "fail", lower, upper, None if witness is None else witness.tolist(),
+                     f"{cond}: attained {lower:.6g} >= 1, so no finite rho exists by this form")
+    if rho_hi is not None and np.all(np.asarray(rho_hi) <= rho_d):
+        return Check(name, "pass", lower, upper, None,
+                     f"{cond} holds (<= {upper:.6g}); it requires rho = {np.round(rho_hi, 6).tolist()}, "
+                     f"the design has {rho_d.tolist()}")
+    if rho_lo is not None and np.any(np.asarray(rho_lo) > rho_d):
+        return Check(name, "fail", lower, upper, None,
+                     f"{cond} holds, but it requires rho >= {np.round(rho_lo, 6).tolist()} "
+                     f"(from attained values), more than the design's {rho_d.tolist()}")
+    return Check(name, "undecided", lower, upper, None, f"{cond}: not decided within the budget")

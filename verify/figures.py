@@ -1,0 +1,206 @@
+"""Figures of a simulation: the counterparts of the paper's Figures 2-7, and more.
+
+``write_figures(sim_result, out_dir)`` writes each figure as SVG and PNG:
+
+=========================  ==============================================
+file stem                  content (paper counterpart for two joints)
+=========================  ==============================================
+``positions``              joint positions, (3-5) without w (Fig. 2)
+``velocities``             joint velocities, (3-5) without w (Fig. 3)
+``position_error_<k>_<j>`` position error of joint j, with and without w
+                           (Figs. 4, 5)
+``velocity_error_<k>_<j>`` velocity error of joint j, with and without w
+                           (Figs. 6, 7)
+``torques``                joint torques of every run
+``sliding_variable``       s_i = b_i^T P_i e_i against the layer +-delta_i
+``baselines``              position errors of every run, with the PD and
+                           computed-torque baselines
+=========================  ==============================================
+
+Errors are model minus plant, e_i = x_mi - x_i (METHOD.md s.4). Matplotlib
+runs on the Agg canvas without pyplot (no global state); every path is
+resolved and must lie inside ``out_dir``.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.backends.backend_svg import FigureCanvasSVG
+from matplotlib.figure import Figure
+
+from dracon.errors import DraconError
+
+__all__ = ["write_figures", "FigureError"]
+
+_STYLE = {
+    "adaptive": ("C0", "-"),
+    "adaptive_integral": ("C1", "--"),
+    "adaptive_integral_sampled": ("C2", ":"),
+    "pd": ("C3", "-."),
+    "computed_torque": ("C4", (0, (5, 1, 1, 1))),
+}
+_SHORT = {
+    "adaptive": "(3-5), no integral",
+    "adaptive_integral": "(3-13), with integral w",
+    "adaptive_integral_sampled": "(3-13) sampled-data",
+    "pd": "PD baseline",
+    "computed_torque": "computed torque",
+}
+
+
+class FigureError(DraconError):
+    """A figure cannot be written where asked."""
+
+
+def _safe(name):
+    return re.sub(r"[^A-Za-z0-9_]", "_", name)[:32] or "joint"
+
+
+def _target(out, stem, ext):
+    p = (out / f"{stem}.{ext}").resolve()
+    if not p.is_relative_to(out):
+        raise FigureError(f"refusing to write {p}: outside the output directory {out}")
+    return p
+
+
+def _save(fig, out, stem, written):
+    for ext, canvas in (("svg", FigureCanvasSVG), ("png", FigureCanvasAgg)):
+        p = _target(out, stem, ext)
+        canvas(fig)
+        # Fixed metadata keeps the files reproducible.
+        meta = {"Date": None} if ext == "svg" else {"Software": None}
+        try:
+            with matplotlib.rc_context({"svg.hashsalt": "dracon"}):
+                fig.savefig(p, format=ext, dpi=120, metadata=meta)
+        except OSError as exc:
+            raise FigureError(f"cannot write {p}: {exc.strerror or exc}") from None
+        written.append(p)
+
+
+def _fig(nrows, title):
+    fig = Figure(figsize=(7.5, 2.6 * nrows + 0.8), layout="constrained")
+    axes = fig.subplots(nrows, 1, squeeze=False, sharex=True)[:, 0]
+    fig.suptitle(title, fontsize=11)
+    return fig, axes
+
+
+def _cf(n, number):
+    return f" (cf. paper Fig. {number})" if n == 2 and number else ""
+
+
+def _line(ax, run, y, name=None):
+    color, ls = _STYLE.get(run.name, ("k", "-"))
+    ax.plot(run.t, y, color=color, linestyle=ls, linewidth=1.3, label=name or _SHORT.get(run.name, run.name))
+
+
+def write_figures(sim_result, out_dir):
+    """Write the figures of a simulation as SVG and PNG.
+
+    Parameters
+    ----------
+    sim_result : SimulationResult
+    out_dir : str or Path
+        Created if missing; nothing is written outside it.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+
+    Raises
+    ------
+    FigureError
+        If a target path resolves outside ``out_dir``, or cannot be written.
+    """
+    out = Path(out_dir).resolve()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FigureError(f"cannot create the output directory {out}: {exc.strerror or exc}") from None
+    runs = sim_result.runs
+    joints = sim_result.design_result.design.joints
+    n = len(joints)
+    name = sim_result.design_name
+    written = []
+    base = runs["adaptive"]
+
+    # Figs. 2 and 3: positions and velocities without the integral signal.
+    for stem, attr, dattr, unit, number, what in (
+        ("positions", "q", "qd", "rad", 2, "joint positions"),
+        ("velocities", "dq", "dqd", "rad/s", 3, "joint velocities"),
+    ):
+        fig, axes = _fig(n, f"{name}: {what}, (3-5) without the integral signal{_cf(n, number)}")
+        for i, (ax, jd) in enumerate(zip(axes, joints)):
+            ax.plot(base.t, getattr(base, dattr)[:, i], "k--", linewidth=1.0, label="desired")
+            _line(ax, base, getattr(base, attr)[:, i], "plant")
+            ax.set_ylabel(f"{jd.name} [{unit}]")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=8, loc="best")
+        axes[-1].set_xlabel("time [s]")
+        _save(fig, out, stem, written)
+
+    # Figs. 4-7: errors of each joint with and without the integral signal.
+    pair = [runs[k] for k in ("adaptive", "adaptive_integral") if k in runs]
+    for kind, attr, mattr, unit, first in (("position", "q", "qm", "rad", 4),
+                                           ("velocity", "dq", "dqm", "rad/s", 6)):
+        for i, jd in enumerate(joints):
+            fig, axes = _fig(1, f"{name}: {kind} error of joint {jd.name}, with and without "
+                                f"the integral signal{_cf(n, first + i)}")
+            ax = axes[0]
+            for r in pair:
+                _line(ax, r, getattr(r, mattr)[:, i] - getattr(r, attr)[:, i])
+            ax.axhline(0.0, color="0.6", linewidth=0.6)
+            ax.set_ylabel(f"e [{unit}] (model - plant)")
+            ax.set_xlabel("time [s]")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=8, loc="best")
+            _save(fig, out, f"{kind}_error_{i + 1}_{_safe(jd.name)}", written)
+
+    # Torques of every run.
+    fig, axes = _fig(n, f"{name}: joint torques")
+    for i, (ax, jd) in enumerate(zip(axes, joints)):
+        for r in runs.values():
+            _line(ax, r, r.tau[:, i])
+        ax.set_ylabel(f"{jd.name} torque [N m]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("time [s]")
+    _save(fig, out, "torques", written)
+
+    # Sliding variable and boundary layer.
+    fig, axes = _fig(n, f"{name}: s = b^T P e and the boundary layer |s| <= delta")
+    for i, (ax, jd) in enumerate(zip(axes, joints)):
+        for r in pair:
+            _line(ax, r, r.s[:, i])
+        smax = max(np.max(np.abs(r.s[:, i])) for r in pair)
+        if jd.delta <= 20 * smax:
+            for sgn in (1, -1):
+                ax.axhline(sgn * jd.delta, color="0.3", linewidth=0.8, linestyle=":")
+            note = f"delta = {jd.delta:g} (dotted)"
+        else:
+            note = f"delta = {jd.delta:g}, {jd.delta / max(smax, 1e-300):.3g} x max |s|: off the scale"
+        ax.set_title(note, fontsize=8, loc="right")
+        # s = beta_i (P_i e_i)_2 carries beta's unit 1/(kg m^2) times P e's.
+        ax.set_ylabel(f"s, {jd.name} [1/(kg m^2) x P e]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("time [s]")
+    _save(fig, out, "sliding_variable", written)
+
+    # Baselines: position error with respect to the desired trajectory.
+    fig, axes = _fig(n, f"{name}: position error q_d - q of every run, with the baselines")
+    for i, (ax, jd) in enumerate(zip(axes, joints)):
+        for r in runs.values():
+            _line(ax, r, r.qd[:, i] - r.q[:, i])
+        ax.axhline(0.0, color="0.6", linewidth=0.6)
+        ax.set_ylabel(f"{jd.name} error [rad]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("time [s]")
+    _save(fig, out, "baselines", written)
+    return written

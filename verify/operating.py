@@ -1,0 +1,175 @@
+"""The operating set over which bounds are verified, and its quantities.
+
+The operating set (METHOD.md s.5) is the design's joint-position box, its
+joint-velocity box, and the reference input r over its trajectory. Every
+workspace quantity is a scalar CasADi function of one stacked vector
+
+    X = [q (n), dq (n), r (n)],
+
+so one optimizer and one interval branch and bound serve them all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from dracon.errors import DesignError
+
+__all__ = ["OperatingSet", "reference_range", "operating_set", "Quantities", "quantities"]
+
+
+def _segments(traj):
+    """Breakpoints of a trajectory's piecewise-polynomial pieces, and the degree."""
+    T = traj.duration
+    if hasattr(traj, "accel_time"):
+        ta = traj.accel_time
+        pts = sorted({0.0, ta, T - ta, T})
+        return [p for p in pts if 0.0 <= p <= T], 2
+    return [0.0, T], 5
+
+
+def reference_range(traj, ref):
+    """Range of r(t) = (q_d'' - a2 q_d' - a1 q_d) / beta_m over t >= 0.
+
+    On each polynomial piece of the trajectory r is a polynomial of known
+    degree in t; it is fitted exactly (to rounding) on Chebyshev nodes, and
+    its extremes are taken at the piece's one-sided end values and at the
+    real roots of its derivative inside the piece. After the move r is
+    constant at -a1 q_f / beta_m. The range is widened by 1e-9 (relative
+    plus absolute) to cover rounding in this computation.
+
+    Parameters
+    ----------
+    traj : Trapezoid or Quintic
+    ref : ReferenceModel
+
+    Returns
+    -------
+    (float, float)
+    """
+    bps, deg = _segments(traj)
+    vals = []
+    for a, b in zip(bps[:-1], bps[1:]):
+        if b - a <= 0:
+            continue
+        k = np.arange(deg + 3)
+        nodes = a + (b - a) * (1 - np.cos(np.pi * (k + 0.5) / (deg + 3))) / 2
+        r = ref.reference_input(*traj.evaluate(nodes))
+        poly = np.polynomial.Polynomial.fit(nodes, r, deg, domain=[a, b])
+        cand = [a, b]
+        for root in poly.deriv().roots():
+            if abs(root.imag) < 1e-12 and a <= root.real <= b:
+                cand.append(root.real)
+        vals.extend(poly(np.array(cand)))
+    q, dq, ddq = traj.evaluate(np.array([traj.duration * 2 + 1.0]))
+    vals.extend(ref.reference_input(q, dq, ddq))
+    lo, hi = float(min(vals)), float(max(vals))
+    pad = 1e-9 * (1.0 + max(abs(lo), abs(hi)))
+    return lo - pad, hi + pad
+
+
+@dataclass(frozen=True)
+class OperatingSet:
+    """Box of X = [q, dq, r].
+
+    Attributes
+    ----------
+    lo, hi : (3n,) arrays
+    n : int
+    """
+
+    lo: np.ndarray
+    hi: np.ndarray
+    n: int
+
+    def part(self, name):
+        """(lo, hi) of ``"q"``, ``"dq"`` or ``"r"``: (n,) arrays."""
+        k = {"q": 0, "dq": 1, "r": 2}[name]
+        s = slice(k * self.n, (k + 1) * self.n)
+        return self.lo[s], self.hi[s]
+
+
+def operating_set(design):
+    """The operating set of a validated design.
+
+    Parameters
+    ----------
+    design : Design
+
+    Returns
+    -------
+    OperatingSet
+
+    Raises
+    ------
+    DesignError
+        For an empty, inverted or non-finite box.
+    """
+    q_lo, q_hi = design.q_box
+    dq_lo, dq_hi = design.dq_box
+    rr = np.array([reference_range(j.trajectory, j.reference) for j in design.joints])
+    lo = np.r_[q_lo, dq_lo, rr[:, 0]]
+    hi = np.r_[q_hi, dq_hi, rr[:, 1]]
+    bad = [i for i in range(lo.size) if not (np.isfinite(lo[i]) and np.isfinite(hi[i]) and lo[i] <= hi[i])]
+    if bad:
+        raise DesignError([f"operating set: component {i}: [{lo[i]}, {hi[i]}] is empty or not finite" for i in bad])
+    return OperatingSet(lo, hi, design.n)
+
+
+@dataclass(frozen=True)
+class Quantities:
+    """CasADi functions of X for every workspace quantity of METHOD.md s.5.
+
+    Attributes
+    ----------
+    X : casadi.SX
+        (3n, 1) symbol.
+    E : casadi.SX
+        (n, n) E(q) for the design's beta.
+    D : casadi.SX
+        (n, 1) D(q, dq).
+    k : casadi.SX
+        (n, 1) K_xj x_j + K_bj r_j (signed).
+    Kx_x, Kb_r : casadi.SX
+        (n, 1) the two parts of ``k`` separately.
+    M : casadi.SX
+        (n, n) M(q).
+    """
+
+    X: ca.SX
+    E: ca.SX
+    D: ca.SX
+    k: ca.SX
+    Kx_x: ca.SX
+    Kb_r: ca.SX
+    M: ca.SX
+
+    def function(self, name, expr):
+        """casadi.Function X -> expr, with named input and output."""
+        return ca.Function(name, [self.X], [expr], ["X"], [name])
+
+
+def quantities(result):
+    """Build the workspace quantities of a design result.
+
+    Parameters
+    ----------
+    result : DesignResult
+
+    Returns
+    -------
+    Quantities
+    """
+    dyn = result.dynamics
+    n = dyn.n
+    X = ca.SX.sym("X", 3 * n)
+    q, dq, r = X[:n], X[n : 2 * n], X[2 * n :]
+    beta = ca.DM(np.asarray(result.beta, float))
+    E = dyn.E(q, beta)
+    D = dyn.D(q, dq, beta)
+    kx = ca.vertcat(*[ca.dot(ca.DM(g.K_x), ca.vertcat(q[j], dq[j])) for j, g in enumerate(result.joints)])
+    kb = ca.vertcat(*[g.K_b * r[j] for j, g in enumerate(result.joints)])
+    return Quantities(X, E, D, kx + kb, kx, kb, dyn.M(q))

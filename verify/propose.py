@@ -1,0 +1,186 @@
+"""Design helper: a per-joint beta and a rho that satisfy the pointwise form.
+
+For a given beta the least rho of the pointwise form (METHOD.md s.5) on a
+finite set S of operating points is a linear program (:func:`pointwise_lp`).
+The helper
+
+1. minimizes, over log beta (Nelder-Mead), the torque the design may ask
+   for, sum_i (k_i + rho_i), with rho from the LP on S (k_i = sup
+   |K_xi x_i + K_bi r_i| grows as 1/beta_i, rho falls as beta grows: the
+   trade-off the paper's beta = 0.001 misses);
+2. exchanges points: at the chosen beta it searches the whole operating set
+   for the configuration where the LP's rho fails worst, adds it to S and
+   solves again, until the optimizer finds no violation above 1e-6;
+3. returns rho enlarged by the stated margin, to be certified by interval
+   branch and bound in :mod:`dracon.verify.checks`.
+
+When the LP is infeasible on S for every beta tried, the helper says so: an
+infeasible LP on a finite subset proves that the pointwise form has no
+finite rho at that beta.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import minimize
+
+from dracon.design.split import sample_box
+
+from .exact import linear_abs_sup
+from .rho import pointwise_lp
+from .sup import smooth_abs, sup_local
+
+__all__ = ["Proposal", "propose"]
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """Outcome of the design helper.
+
+    Attributes
+    ----------
+    feasible : bool
+    beta : (n,) array
+        Best beta found (also when infeasible: the one tried last).
+    rho : (n,) array or None
+        Least rho on the final point set times (1 + margin).
+    rho_least : (n,) array or None
+        Least rho on the final point set (no margin).
+    k : (n,) array
+        sup |K_xi x_i + K_bi r_i| at beta (certified, linear).
+    torque_bound : (n,) array or None
+        k + rho: a bound on |u_i - w_i| the design may command.
+    margin : float
+    points : int
+        Size of the final point set.
+    message : str
+    """
+
+    feasible: bool
+    beta: np.ndarray
+    rho: np.ndarray | None
+    rho_least: np.ndarray | None
+    k: np.ndarray
+    torque_bound: np.ndarray | None
+    margin: float
+    points: int
+    message: str
+
+
+def _k_sup(result, opset, beta):
+    n = opset.n
+    q_lo, q_hi = opset.part("q")
+    dq_lo, dq_hi = opset.part("dq")
+    r_lo, r_hi = opset.part("r")
+    out = []
+    for j, jd in enumerate(result.design.joints):
+        ref = jd.reference
+        coef = np.array([ref.a1, ref.a2, ref.beta_m]) / beta[j]
+        out.append(linear_abs_sup(coef, [q_lo[j], dq_lo[j], r_lo[j]], [q_hi[j], dq_hi[j], r_hi[j]])[0])
+    return np.array(out)
+
+
+def _symbolic(result, n):
+    dyn = result.dynamics
+    X = ca.SX.sym("X", 3 * n)
+    b = ca.SX.sym("b", n)
+    q, dq, r = X[:n], X[n : 2 * n], X[2 * n :]
+    E = dyn.E(q, b)
+    D = dyn.D(q, dq, b)
+    ks = []
+    for j, jd in enumerate(result.design.joints):
+        ref = jd.reference
+        ks.append((ref.a1 * q[j] + ref.a2 * dq[j] + ref.beta_m * r[j]) / b[j])
+    k = ca.vertcat(*ks)
+    a = ca.vertcat(*[ca.fabs(D[i]) + sum(ca.fabs(E[i, j]) * ca.fabs(k[j]) for j in range(n)) for i in range(n)])
+    B = ca.vertcat(*[ca.fabs(E[i, j]) for j in range(n) for i in range(n)])  # column-major vec
+    ab = ca.Function("ab", [X, b], [a, B])
+    return X, b, E, D, k, ab
+
+
+def _terms(ab, pts, beta, n):
+    m = pts.shape[0]
+    a, B = ab.map(m)(pts.T, np.tile(beta[:, None], (1, m)))
+    a = np.array(a).T
+    B = np.array(B).T.reshape(m, n, n, order="F")
+    return a, B
+
+
+def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
+    """Propose beta and rho that satisfy the pointwise form of METHOD.md s.5.
+
+    Parameters
+    ----------
+    result : DesignResult
+        Supplies the model, reference models and boxes (its beta is ignored).
+    opset : OperatingSet
+    margin : float
+        rho is the least rho found times (1 + margin).
+    seed : int
+    max_exchange : int
+    progress : callable(str), optional
+
+    Returns
+    -------
+    Proposal
+    """
+    n = opset.n
+    X, bsym, E, D, k, ab = _symbolic(result, n)
+    S = sample_box(opset.lo, opset.hi, 256, seed)
+
+    def cost(logb):
+        beta = np.exp(logb)
+        a, B = _terms(ab, S, beta, n)
+        lp = pointwise_lp(a, B)
+        if not lp.feasible:
+            return 1e30
+        return float(np.sum(_k_sup(result, opset, beta) + lp.rho))
+
+    # Start from the equal beta that minimizes sup ||E||_2 and a few spread ones.
+    b0 = result.beta_optimal.scalar
+    starts = [np.full(n, np.log(b0))]
+    rng = np.random.default_rng(seed)
+    starts += [np.log(b0) + rng.normal(0.0, 1.0, n) for _ in range(4)]
+    best = None
+    for s in starts:
+        res = minimize(cost, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 600})
+        if best is None or res.fun < best.fun:
+            best = res
+        if progress:
+            progress(f"beta search: start {len(starts)}, cost {res.fun:.6g}")
+    beta = np.exp(best.x)
+    if best.fun >= 1e30:
+        return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
+                        "no beta tried gives a finite rho by the pointwise form on the sampled "
+                        "operating points (the LP is infeasible there, which proves it for those betas)")
+    # Exchange: add the worst point of the whole set until none is found.
+    Ef = ca.Function("Ek", [X, bsym], [E, D, k])
+    for it in range(max_exchange):
+        a, B = _terms(ab, S, beta, n)
+        lp = pointwise_lp(a, B)
+        if not lp.feasible:
+            return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
+                            f"the LP became infeasible after adding worst-case points (exchange round {it})")
+        rho = lp.rho
+        worst, worst_x = 0.0, None
+        Eb, Db, kb = Ef(X, ca.DM(beta))
+        for i in range(n):
+            expr = (ca.fabs(Db[i]) + sum(ca.fabs(Eb[i, j]) * (ca.fabs(kb[j]) + rho[j]) for j in range(n))) / rho[i]
+            eps = 1e-9
+            smooth = (smooth_abs(Db[i], eps) + sum(smooth_abs(Eb[i, j], eps) * (smooth_abs(kb[j], eps) + rho[j])
+                                                   for j in range(n))) / rho[i]
+            s = sup_local(X, expr, opset.lo, opset.hi, smooth=smooth, n_samples=256, n_starts=4, seed=seed + it)
+            if s.value > worst:
+                worst, worst_x = s.value, s.argmax
+        if progress:
+            progress(f"exchange {it}: {len(S)} points, worst ratio {worst:.9f}")
+        if worst <= 1.0 + 1e-6:
+            break
+        S = np.vstack([S, worst_x])
+    kk = _k_sup(result, opset, beta)
+    rho_m = rho * (1.0 + margin)
+    return Proposal(True, beta, rho_m, rho, kk, kk + rho_m, margin, len(S),
+                    f"pointwise form feasible on {len(S)} points; rho includes a {margin:.0%} margin")

@@ -1,0 +1,216 @@
+"""The bound rho in its three forms (METHOD.md s.5), and boundary-layer facts (s.6).
+
+Every form needs sups over the operating set. They are passed in as
+numbers, so each form can be evaluated twice: with the attained values an
+optimizer found (lower bounds of the sups: a rho computed from them is
+*necessary* for that form, never sufficient) and with certified upper bounds
+(a rho from them is *sufficient*).
+
+- Scalar form (3-10), one rho for every joint, infinity norm:
+  rho = (1 - ||E||)^-1 [||D|| + ||E|| (||K_x x|| + ||K_b r||)], needs ||E|| < 1.
+- Elementwise joint-wise form: rho = (I - Ebar)^-1 (d + Ebar k), needs the
+  spectral radius of Ebar < 1.
+- Pointwise joint-wise form: rho works iff for all X in the set and all i,
+  |D_i(X)| + sum_j |E_ij(q)| (|k_j(X)| + rho_j) <= rho_i. The least rho on a
+  finite set of points is a linear program; an infeasible LP on any finite
+  subset proves that no finite rho exists by this form.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import linprog
+
+__all__ = [
+    "scalar_form",
+    "elementwise_form",
+    "pointwise_lhs",
+    "pointwise_lp",
+    "PointwiseLP",
+    "boundary_layer",
+    "BoundaryLayer",
+]
+
+
+def scalar_form(E_inf, D_inf, Kx_inf, Kb_inf, n):
+    """rho of (3-10) with infinity norms, the same for every joint.
+
+    Parameters
+    ----------
+    E_inf : float
+        sup over the set of ||E(q)||_inf (max row sum of |E_ij|).
+    D_inf : float
+        sup ||D||_inf = max_i sup |D_i|.
+    Kx_inf, Kb_inf : float
+        sup ||K_x x||_inf and sup ||K_b r||_inf.
+    n : int
+
+    Returns
+    -------
+    list of float or None
+        (n,) rho, or None when E_inf >= 1 (no finite rho by this form).
+    """
+    if not E_inf < 1.0:
+        return None
+    rho = (D_inf + E_inf * (Kx_inf + Kb_inf)) / (1.0 - E_inf)
+    return [float(rho)] * n
+
+
+def elementwise_form(Ebar, d, k):
+    """Least rho with rho >= d + Ebar (k + rho), elementwise.
+
+    Parameters
+    ----------
+    Ebar : (n, n) array
+        sup |E_ij|, entry by entry.
+    d : (n,) array
+        sup |D_i|.
+    k : (n,) array
+        sup |K_xj x_j + K_bj r_j|.
+
+    Returns
+    -------
+    rho : list of float or None
+        None when the spectral radius of Ebar is >= 1.
+    radius : float
+        Spectral radius of Ebar.
+    """
+    Ebar, d, k = (np.asarray(a, float) for a in (Ebar, d, k))
+    radius = float(np.max(np.abs(np.linalg.eigvals(Ebar))))
+    if not radius < 1.0:
+        return None, radius
+    rho = np.linalg.solve(np.eye(len(d)) - Ebar, d + Ebar @ k)
+    return rho.tolist(), radius
+
+
+def pointwise_lhs(q, rho):
+    """CasADi (n, 1) expression of the pointwise form's left sides over rho_i.
+
+    ratio_i(X) = (|D_i| + sum_j |E_ij| (|k_j| + rho_j)) / rho_i; rho works iff
+    max_i sup_X ratio_i <= 1.
+
+    Parameters
+    ----------
+    q : Quantities
+    rho : (n,) array_like
+
+    Returns
+    -------
+    casadi.SX
+    """
+    rho = np.asarray(rho, float)
+    n = rho.size
+    out = []
+    for i in range(n):
+        s = ca.fabs(q.D[i])
+        for j in range(n):
+            s = s + ca.fabs(q.E[i, j]) * (ca.fabs(q.k[j]) + rho[j])
+        out.append(s / rho[i])
+    return ca.vertcat(*out)
+
+
+@dataclass(frozen=True)
+class PointwiseLP:
+    """The least rho of the pointwise form on a finite set of points.
+
+    Attributes
+    ----------
+    feasible : bool
+    rho : (n,) array or None
+    witness : (m,) array or None
+        When infeasible: points proving it (any rho fails at one of them).
+    """
+
+    feasible: bool
+    rho: np.ndarray | None
+    witness: np.ndarray | None = None
+
+
+def pointwise_terms(fun_aB, points):
+    """a (k, n) and B (k, n, n) of LHS = a + B rho at each point."""
+    k = points.shape[0]
+    a, B = fun_aB.map(k)(points.T)
+    n = int(np.sqrt(B.shape[0]))
+    a = np.array(a).T
+    B = np.array(B).T.reshape(k, n, n, order="F")
+    return a, B
+
+
+def ab_function(q):
+    """casadi.Function X -> (a, vec(B)): pointwise left sides a_i + sum_j B_ij rho_j."""
+    n = q.D.numel()
+    a = ca.vertcat(*[ca.fabs(q.D[i]) + sum(ca.fabs(q.E[i, j]) * ca.fabs(q.k[j]) for j in range(n))
+                     for i in range(n)])
+    B = ca.SX(n, n)
+    for i in range(n):
+        for j in range(n):
+            B[i, j] = ca.fabs(q.E[i, j])
+    return ca.Function("ab", [q.X], [a, ca.vec(B)], ["X"], ["a", "B"])
+
+
+def pointwise_lp(a, B, weights=None):
+    """Least rho (sum weighted) with rho >= a_k + B_k rho at every point k.
+
+    Parameters
+    ----------
+    a : (k, n) array
+    B : (k, n, n) array
+    weights : (n,) array, optional
+        Objective weights (default ones).
+
+    Returns
+    -------
+    PointwiseLP
+    """
+    k, n = a.shape
+    c = np.ones(n) if weights is None else np.asarray(weights, float)
+    # (B_k - I) rho <= -a_k
+    A_ub = (B - np.eye(n)[None]).reshape(k * n, n)
+    b_ub = -a.reshape(k * n)
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(0, None)] * n, method="highs")
+    if res.status == 0:
+        return PointwiseLP(True, res.x)
+    return PointwiseLP(False, None)
+
+
+@dataclass(frozen=True)
+class BoundaryLayer:
+    """Facts of the boundary layer |s_i| <= delta_i for one joint (METHOD.md s.6).
+
+    Attributes
+    ----------
+    ultimate_bound : float
+        sqrt(rho delta lambda_max(P) / (2 lambda_min(Q) lambda_min(P))): the
+        bound on ||e_i|| that V' <= -e^T Q e + rho delta / 2 gives (no w).
+    gain : (2,) array
+        Inside the layer psi = (rho / delta) s = gain @ e.
+    e_reach : float
+        Smallest ||e_i|| at which |s_i| can reach delta_i:
+        delta / ||b_i^T P_i||.
+    """
+
+    ultimate_bound: float
+    gain: np.ndarray
+    e_reach: float
+
+
+def boundary_layer(g, rho, delta):
+    """Boundary-layer facts for one joint.
+
+    Parameters
+    ----------
+    g : JointGains
+    rho, delta : float
+
+    Returns
+    -------
+    BoundaryLayer
+    """
+    wP = np.linalg.eigvalsh(g.P)
+    wQ = np.linalg.eigvalsh(g.Q)
+    ub = np.sqrt(rho * delta * wP[-1] / (2.0 * wQ[0] * wP[0]))
+    bP = g.b @ g.P
+    return BoundaryLayer(float(ub), (rho / delta) * bP, float(delta / np.linalg.norm(bP)))
