@@ -126,6 +126,9 @@ class Design:
     claims : Claims
     source : str
         File path or built-in case name.
+    simulate : dict
+        The ``[simulate]`` table (keys of ``SIMULATE_KEYS``), checked for
+        meaning by ``dracon.verify.simulate.SimOptions``.
     """
 
     name: str
@@ -136,6 +139,7 @@ class Design:
     joints: tuple
     claims: Claims = field(default_factory=Claims)
     source: str = ""
+    simulate: dict = field(default_factory=dict)
 
     @property
     def n(self):
@@ -507,7 +511,37 @@ def _claims(v, raw, n):
 
 # --------------------------------------------------------------------------
 
-_TOP = {"name", "description", "robot", "gravity", "beta", "defaults", "joints", "claims"}
+_TOP = {"name", "description", "robot", "gravity", "beta", "defaults", "joints", "claims", "simulate"}
+
+# Simulation settings are checked for meaning by dracon.verify.simulate
+# (SimOptions); here only their keys and value types.
+SIMULATE_KEYS = {"t_end", "settle", "output_step", "period", "q_offset", "dq_offset",
+                 "payload", "mass_scale", "rtol", "atol", "baselines"}
+
+
+def _simulate(v, raw):
+    t = v.table("simulate", raw, SIMULATE_KEYS)
+    if t is None:
+        return {}
+    out = {}
+    for k, val in t.items():
+        if k not in SIMULATE_KEYS:
+            continue
+        p = f"simulate.{k}"
+        if k == "baselines":
+            if isinstance(val, bool):
+                out[k] = val
+            else:
+                v.err(p, f"must be true or false, got {_show(val)}")
+        elif k in ("q_offset", "dq_offset", "mass_scale") and isinstance(val, list):
+            x = v.vec(p, val)
+            if x is not None:
+                out[k] = tuple(x)
+        else:
+            x = v.num(p, val)
+            if x is not None:
+                out[k] = x
+    return out
 
 
 def parse_design(data, source="<memory>"):
@@ -572,11 +606,12 @@ def parse_design(data, source="<memory>"):
         b = v.num("beta", beta, lo=0, lo_strict=True)
         beta = np.full(n, b) if b is not None else None
     claims = _claims(v, t["claims"], n) if "claims" in t else Claims()
+    simulate = _simulate(v, t["simulate"]) if "simulate" in t else {}
     if v.problems:
         raise DesignError(v.problems, source)
     if not gravity:
         robot = robot.without_gravity()
-    return Design(name, desc, robot, gravity, beta, tuple(joints), claims, source)
+    return Design(name, desc, robot, gravity, beta, tuple(joints), claims, source, simulate)
 
 
 def load_design(path):

@@ -72,3 +72,87 @@ def design(file=None, case=None):
         ``.summary()`` is the readable text, ``.to_dict()`` the JSON form.
     """
     return compute_design(load(file, case))
+
+
+def simulate(file=None, case=None, **options):
+    """Simulate the closed loop (the paper's Figures 2 to 7 and baselines).
+
+    Parameters
+    ----------
+    file, case
+        As in :func:`design`.
+    **options
+        Fields of :class:`dracon.verify.simulate.SimOptions`; they override
+        the design file's ``[simulate]`` table.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    from dracon.verify.simulate import SimOptions, simulate as _simulate
+
+    result = design(file, case)
+    opts = SimOptions(**{**result.design.simulate, **options})
+    return _simulate(result, opts)
+
+
+def verify(file=None, case=None, gap=0.01, budget=5.0, checks=None, progress=None):
+    """Verify the design's bounds by workspace optimization and certificates.
+
+    Parameters
+    ----------
+    file, case
+        As in :func:`design`.
+    gap : float
+        Target relative gap between attained and certified values (> 0).
+    budget : float
+        Seconds for all certification together (> 0).
+    checks : sequence of str, optional
+        Keep only these checks (names in ``dracon.verify.checks.CHECK_NAMES``).
+    progress : callable(str), optional
+
+    Returns
+    -------
+    VerifyResult
+    """
+    from dataclasses import replace
+
+    from dracon.verify.checks import CHECK_NAMES, verify as _verify
+
+    problems = []
+    if not (isinstance(gap, (int, float)) and 0 < gap < 10):
+        problems.append(f"--gap: must be a number in (0, 10), got {gap!r}")
+    if not (isinstance(budget, (int, float)) and 0 < budget <= 3600):
+        problems.append(f"--budget: must be a number of seconds in (0, 3600], got {budget!r}")
+    for c in checks or ():
+        if c not in CHECK_NAMES:
+            problems.append(f"--check: unknown check {c!r} (known: {', '.join(CHECK_NAMES)})")
+    if problems:
+        raise DesignError(problems)
+    res = _verify(design(file, case), gap=gap, budget=budget, progress=progress)
+    if checks:
+        res = replace(res, checks=tuple(c for c in res.checks if c.name in checks))
+    return res
+
+
+def propose(file=None, case=None, margin=0.05, progress=None):
+    """Propose a per-joint beta and rho satisfying the pointwise form.
+
+    Parameters
+    ----------
+    file, case
+        As in :func:`design`; its beta and rho are replaced.
+    margin : float
+        rho = least rho found times (1 + margin), margin in [0, 1].
+
+    Returns
+    -------
+    Proposal
+    """
+    from dracon.verify.operating import operating_set
+    from dracon.verify.propose import propose as _propose
+
+    if not (isinstance(margin, (int, float)) and 0 <= margin <= 1):
+        raise DesignError([f"--margin: must be in [0, 1], got {margin!r}"])
+    result = design(file, case)
+    return _propose(result, operating_set(result.design), margin=margin, progress=progress)

@@ -1,7 +1,8 @@
 """``dracon`` command line: parses, calls :mod:`dracon.api`, prints.
 
 Exit status: 0 success, 2 bad input (with every problem listed on stderr,
-no traceback), 1 reserved for checks that fail (``verify``).
+no traceback), 1 when a check fails or is undecided (``verify``) or no
+passing design is found (``propose``).
 """
 
 from __future__ import annotations
@@ -34,9 +35,54 @@ def _parser():
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p = sub.add_parser("design", help="derive the model, split, gains; check stated numbers")
     _add_source(p)
+    p = sub.add_parser("verify", help="bound verification: workspace optimization and certificates")
+    _add_source(p)
+    p.add_argument("--gap", type=float, default=0.01, help="target relative gap (default 0.01)")
+    p.add_argument("--budget", type=float, default=5.0, help="seconds for all certification (default 5)")
+    p.add_argument("--check", action="append", help="keep only this check (repeatable)")
+    p = sub.add_parser("propose", help="propose a per-joint beta and rho that pass the pointwise form")
+    _add_source(p)
+    p.add_argument("--margin", type=float, default=0.05, help="relative margin on rho (default 0.05)")
+    p = sub.add_parser("simulate", help="closed-loop simulation, the paper's Figures 2-7, baselines")
+    _add_source(p)
+    p.add_argument("--out", help="write figures (SVG and PNG) into this directory")
+    p.add_argument("--t-end", type=float, dest="t_end", help="final time, s")
+    p.add_argument("--period", type=float, help="sampling period of the sampled-data run, s")
+    p.add_argument("--no-sampled", action="store_true", help="skip the sampled-data run")
+    p.add_argument("--payload", type=float, help="extra tip mass in the simulated plant, kg")
+    p.add_argument("--mass-scale", type=float, dest="mass_scale", help="factor on the plant's masses")
+    p.add_argument("--no-baselines", action="store_true", help="skip PD and computed torque")
     return ap
 
 
+
+
+def _progress(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _simulate(args):
+    opts = {}
+    for k in ("t_end", "period", "payload", "mass_scale"):
+        if getattr(args, k) is not None:
+            opts[k] = getattr(args, k)
+    if args.no_sampled:
+        opts["period"] = None
+    if args.no_baselines:
+        opts["baselines"] = False
+    res = api.simulate(args.file, args.case, **opts)
+    paths = []
+    if args.out:
+        from dracon.verify.figures import write_figures
+
+        paths = write_figures(res, args.out)
+    if args.json:
+        _print_json({**res.to_dict(), "figures": [str(p) for p in paths]})
+    else:
+        print(res.summary())
+        for p in paths:
+            print(f"wrote {p}")
+    return 0
 
 
 def _print_json(obj):
@@ -73,6 +119,37 @@ def main(argv=None):
             else:
                 print(result.summary())
             return 0
+        if args.command == "verify":
+            progress = None if args.json else _progress
+            res = api.verify(args.file, args.case, gap=args.gap, budget=args.budget,
+                             checks=args.check, progress=progress)
+            if args.json:
+                _print_json(res.to_dict())
+            else:
+                print(res.summary())
+            return 0 if res.passed else 1
+        if args.command == "propose":
+            prop = api.propose(args.file, args.case, margin=args.margin,
+                               progress=None if args.json else _progress)
+            out = {
+                "feasible": prop.feasible,
+                "beta": prop.beta.tolist(),
+                "rho": None if prop.rho is None else prop.rho.tolist(),
+                "rho_least": None if prop.rho_least is None else prop.rho_least.tolist(),
+                "k": prop.k.tolist(),
+                "torque_bound": None if prop.torque_bound is None else prop.torque_bound.tolist(),
+                "margin": prop.margin,
+                "points": prop.points,
+                "message": prop.message,
+            }
+            if args.json:
+                _print_json(out)
+            else:
+                for key, val in out.items():
+                    print(f"{key}: {val}")
+            return 0 if prop.feasible else 1
+        if args.command == "simulate":
+            return _simulate(args)
     except DraconError as exc:
         print(f"dracon {args.command}: {exc}", file=sys.stderr)
         return 2

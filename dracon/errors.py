@@ -31,7 +31,7 @@ class DesignError(DraconError):
         # several joints) is reported once.
         self.problems = list(dict.fromkeys(problems))
         self.source = source
-        head = f"invalid design {source}" if source else "invalid design"
+        head = f"invalid design {source}" if source else "invalid input"
         lines = [f"{head}: {len(self.problems)} problem(s)"]
         lines += [f"  - {p}" for p in self.problems]
         super().__init__("\n".join(lines))
