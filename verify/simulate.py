@@ -41,6 +41,7 @@ import numpy as np
 from dracon.design.dynamics import derive
 from dracon.errors import DesignError, DraconError
 
+from .rho import boundary_layer
 from .closed_loop import (Law, Run, _call_into, _local_grid, _Loop, _segments, desired,
                           perturbed_chain, trajectory_pieces)
 
@@ -443,9 +444,7 @@ def ultimate_bound(joint_gains, rho, delta):
     float
         The bound on ||e_i||_2 (not squared).
     """
-    lp = np.linalg.eigvalsh(joint_gains.P)
-    lq = np.linalg.eigvalsh(joint_gains.Q)
-    return float(math.sqrt(rho * delta * lp[-1] / (2.0 * lq[0] * lp[0])))
+    return boundary_layer(joint_gains, rho, delta).ultimate_bound
 
 
 def _trapz(y, t):

@@ -1,0 +1,191 @@
+"""Bound verification: operating set, brackets, verdicts, CLI.
+
+Independent references: the hand-computed M(q2) of the paper's arm (E then
+depends on q2 only, so a fine 1-D grid gives its sups), dense sampling,
+closed forms for the boundary-layer facts. Tolerances are stated per test.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from dracon import api
+from dracon.cli import main
+from dracon.design.cases import case_text
+from dracon.verify.checks import CHECK_NAMES, verify
+from dracon.verify.operating import operating_set, reference_range
+from dracon.verify.rho import elementwise_form, pointwise_lp, scalar_form
+
+
+def yb_M(q2):
+    c = np.cos(q2)
+    return np.array([[912 + 657 * c, 309 + 328.5 * c], [309 + 328.5 * c, 309.0]])
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return api.design()
+
+
+@pytest.fixture(scope="module")
+def paper_verify(paper):
+    return verify(paper, gap=0.01, budget=6.0)
+
+
+def test_reference_range_paper(paper):
+    # r = q'' + 2 q' + q for the paper's reference model; on a 10^6-point time
+    # grid its extremes are 0.32 (t = 0) and 2.05 (end of cruise, t = 3.75 s).
+    jd = paper.design.joints[0]
+    lo, hi = reference_range(jd.trajectory, jd.reference)
+    t = np.union1d(np.linspace(0, 6, 1_000_001), [3.75 - 1e-12])
+    r = jd.reference.reference_input(*jd.trajectory.evaluate(t))
+    assert lo <= r.min() and r.max() <= hi
+    assert lo == pytest.approx(0.32, abs=1e-8) and hi == pytest.approx(2.05, abs=1e-8)
+
+
+def test_reference_range_quintic():
+    # Quintic pieces: the range encloses 10^6 samples and is tight to 1e-8.
+    from dracon.design.gains import ReferenceModel
+    from dracon.design.trajectory import Quintic
+
+    tr, ref = Quintic(-0.4, 1.2, 1.7), ReferenceModel(-9.0, -5.0, 3.0)
+    lo, hi = reference_range(tr, ref)
+    t = np.linspace(0, 3, 1_000_001)
+    r = ref.reference_input(*tr.evaluate(t))
+    assert lo <= r.min() <= lo + 1e-8 and hi - 1e-8 <= r.max() <= hi
+
+
+def test_brackets_contain_grid_sups(paper_verify):
+    # E = M^-1 / 0.001 - I depends on q2 only: its entries' sups on a grid of
+    # 20001 points (plus q2 = 0) must lie inside [lower, upper] up to the grid's
+    # own error (lower <= true sup, grid <= true sup <= upper; 1e-3 slack on lower).
+    q2 = np.union1d(np.linspace(-0.1, 1.6, 20001), [0.0])
+    E = np.array([np.linalg.inv(yb_M(x)) / 0.001 - np.eye(2) for x in q2])
+    for i in range(2):
+        for j in range(2):
+            b = paper_verify.bounds[f"Ebar[{i},{j}]"]
+            grid = np.abs(E[:, i, j]).max()
+            assert grid <= b.upper * (1 + 1e-12)
+            assert b.lower <= grid * (1 + 1e-9) + 1e-12
+            assert b.lower >= grid * (1 - 1e-3)
+            assert b.gap <= 0.011
+    rows = np.abs(E).sum(axis=2).max()
+    b = paper_verify.bounds["norm_inf_E"]
+    assert b.lower <= rows * (1 + 1e-9) and rows <= b.upper * (1 + 1e-12)
+
+
+def test_d_bracket_contains_samples(paper, paper_verify):
+    # 2*10^5 random points of the (q, dq) box: every |D_i| <= certified upper,
+    # and the attained lower is reached (evaluating D at the witness).
+    rng = np.random.default_rng(7)
+    op = operating_set(paper.design)
+    lo, hi = op.lo[:4], op.hi[:4]
+    pts = lo + rng.random((200_000, 4)) * (hi - lo)
+    f = paper.dynamics.D.map(len(pts))
+    D = np.abs(np.array(f(pts[:, :2].T, pts[:, 2:].T, np.tile([[0.001], [0.001]], (1, len(pts))))))
+    for i in range(2):
+        b = paper_verify.bounds[f"d[{i}]"]
+        assert D[i].max() <= b.upper
+        w = b.witness
+        val = abs(float(paper.dynamics.D(w[:2], w[2:4], [0.001, 0.001])[i]))
+        assert val == pytest.approx(b.lower, rel=1e-9)
+        assert np.all(w >= op.lo) and np.all(w <= op.hi)
+
+
+def test_paper_verdicts(paper, paper_verify):
+    # Independent: lambda_min(M) at q2 = 0 gives sup ||E||_2 = 1/(0.001 lmin) - 1
+    # (about 22.4) >= 1, so matching fails; every rho form fails with it.
+    lmin = np.linalg.eigvalsh(yb_M(0.0))[0]
+    v = {c.name: c for c in paper_verify.checks}
+    assert set(v) == set(CHECK_NAMES)
+    assert v["reference_model"].verdict == "pass"
+    assert v["lyapunov"].verdict == "pass"
+    assert v["matching"].verdict == "fail"
+    assert v["matching"].lower == pytest.approx(1 / (0.001 * lmin) - 1, rel=1e-8)
+    w = np.array(v["matching"].witness)
+    op = operating_set(paper.design)
+    assert np.all(w >= op.lo) and np.all(w <= op.hi)
+    assert v["scalar_form"].verdict == "fail"
+    assert v["elementwise_form"].verdict == "fail"
+    assert v["rho"].verdict == "fail"
+    assert paper_verify.rho_required["scalar"] is None
+    assert paper_verify.rho_required["jointwise"] is None
+    assert paper_verify.rho_required["pointwise"] is None
+    assert not paper_verify.passed
+
+
+def test_boundary_layer_closed_form(paper_verify):
+    # P = [[3,1],[1,1]]: eigenvalues 2 -+ sqrt 2; Q = 2I; rho = 1000, delta = 5,
+    # beta = 0.001 -> ultimate bound sqrt(rho delta lmax(P) / (2 lmin(Q) lmin(P))),
+    # psi = (rho/delta) beta (e1 + e2), |s| = delta needs ||e|| >= delta / (beta sqrt 2).
+    ub = math.sqrt(1000 * 5 * (2 + math.sqrt(2)) / (2 * 2 * (2 - math.sqrt(2))))
+    for bl in paper_verify.boundary_layer:
+        assert bl["ultimate_bound"] == pytest.approx(ub, rel=1e-12)
+        np.testing.assert_allclose(bl["gain"], [0.2, 0.2], rtol=1e-12)
+        assert bl["e_reach"] == pytest.approx(5 / (0.001 * math.sqrt(2)), rel=1e-12)
+
+
+def test_rho_forms_closed_form():
+    # Scalar (3-10): (D + E (kx + kb)) / (1 - E); elementwise: (I - Ebar)^-1 (d + Ebar k)
+    # solves rho = d + Ebar (k + rho) (residual 1e-12); both None when the condition fails.
+    assert scalar_form(0.5, 10.0, 2.0, 3.0, 2) == [pytest.approx(25.0)] * 2
+    assert scalar_form(1.0, 10.0, 2.0, 3.0, 2) is None
+    Eb, d, k = np.array([[0.2, 0.3], [0.1, 0.4]]), np.array([1.0, 2.0]), np.array([5.0, 6.0])
+    rho, rad = elementwise_form(Eb, d, k)
+    np.testing.assert_allclose(rho, d + Eb @ (k + np.array(rho)), rtol=1e-12)
+    assert rad < 1
+    assert elementwise_form(np.array([[0.9, 0.5], [0.5, 0.9]]), d, k)[0] is None
+
+
+def test_pointwise_lp_matches_fixed_point_and_detects_infeasible():
+    # One point: rho = a + B rho has the solution (I - B)^-1 a when rho(B) < 1,
+    # which is also the least feasible rho; with rho(B) > 1 the LP is infeasible.
+    a = np.array([[1.0, 2.0]])
+    B = np.array([[[0.2, 0.3], [0.1, 0.4]]])
+    lp = pointwise_lp(a, B)
+    np.testing.assert_allclose(lp.rho, np.linalg.solve(np.eye(2) - B[0], a[0]), rtol=1e-9)
+    assert not pointwise_lp(a, np.array([[[1.1, 0.0], [0.0, 0.5]]])).feasible
+
+
+def test_cli_verify_paper_exit_1_and_json(capsys):
+    assert main(["verify", "--json", "--budget", "3"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    names = {c["name"] for c in out["checks"]}
+    assert {"matching", "rho", "reference_model", "lyapunov"} <= names
+    for c in out["checks"]:
+        assert set(c) >= {"name", "verdict", "lower", "upper", "gap", "witness"}
+    assert set(out["rho_required"]) >= {"scalar", "jointwise", "pointwise"}
+    assert set(out["beta_optimal"]) == {"scalar", "diagonal"}
+
+
+@pytest.mark.parametrize(
+    "argv,fragment",
+    [
+        (["verify", "--check", "nosuch"], "--check: unknown check 'nosuch'"),
+        (["verify", "--gap", "nan"], "--gap"),
+        (["verify", "--budget", "-1"], "--budget"),
+        (["verify", "--budget", "inf"], "--budget"),
+    ],
+)
+def test_cli_verify_bad_arguments(argv, fragment, capsys):
+    assert main(argv) == 2
+    assert fragment in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "old,new,fragment",
+    [
+        ("position = [-0.1, 1.6]", "position = [1.6, -0.1]", "defaults.position: must be [low, high]"),
+        ("position = [-0.1, 1.6]", "position = [0.5, 0.5]", "defaults.position: must be [low, high]"),
+        ("velocity = [-0.5, 0.5]", "velocity = [nan, 0.5]", "defaults.velocity[0]: must be finite"),
+    ],
+)
+def test_cli_verify_bad_boxes(tmp_path, old, new, fragment, capsys):
+    p = tmp_path / "d.toml"
+    text = case_text("yuan-book-1988")
+    assert old in text
+    p.write_text(text.replace(old, new))
+    assert main(["verify", str(p)]) == 2
+    assert fragment in capsys.readouterr().err
