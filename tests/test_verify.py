@@ -107,8 +107,10 @@ def test_paper_verdicts(paper, paper_verify):
     w = np.array(v["matching"].witness)
     op = operating_set(paper.design)
     assert np.all(w >= op.lo) and np.all(w <= op.hi)
-    assert v["scalar_form"].verdict == "fail"
-    assert v["elementwise_form"].verdict == "fail"
+    f = {c.name: c for c in paper_verify.forms}
+    assert f["scalar_form"].verdict == "fail"
+    assert f["elementwise_form"].verdict == "fail"
+    assert f["pointwise_form"].verdict == "fail"
     assert v["rho"].verdict == "fail"
     assert paper_verify.rho_required["scalar"] is None
     assert paper_verify.rho_required["jointwise"] is None

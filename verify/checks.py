@@ -29,9 +29,11 @@ from .operating import operating_set, quantities
 from .rho import boundary_layer, elementwise_form, pointwise_lp, scalar_form
 from .sup import smooth_abs, sup_local
 
-__all__ = ["Bound", "Check", "VerifyResult", "verify", "CHECK_NAMES"]
+__all__ = ["Bound", "Check", "VerifyResult", "verify", "CHECK_NAMES", "FORM_NAMES"]
 
-CHECK_NAMES = ("reference_model", "lyapunov", "matching", "scalar_form", "elementwise_form", "rho")
+CHECK_NAMES = ("reference_model", "lyapunov", "matching", "rho")
+FORM_NAMES = ("scalar_form", "elementwise_form", "pointwise_form")
+_EXCHANGE_ROUNDS = 4
 
 
 @dataclass(frozen=True)
@@ -141,6 +143,10 @@ class VerifyResult:
         certified upper bounds, hence sufficient) or None (no finite rho by
         that form), plus ``*_lower`` variants from attained values.
     checks : tuple of Check
+        The verdicts the exit status rests on (``CHECK_NAMES``).
+    forms : tuple of Check
+        Whether a finite rho exists by each form of the bound
+        (``FORM_NAMES``); reported, not part of the exit status.
     boundary_layer : list of dict
     seconds : float
     """
@@ -150,6 +156,7 @@ class VerifyResult:
     bounds: dict
     rho_required: dict
     checks: tuple
+    forms: tuple
     boundary_layer: list
     notes: list = field(default_factory=list)
     seconds: float = 0.0
@@ -166,6 +173,7 @@ class VerifyResult:
             "operating_set": {"lo": self.opset.lo.tolist(), "hi": self.opset.hi.tolist(),
                               "variables": "X = [q (n), dq (n), r (n)]"},
             "checks": [c.to_dict() for c in self.checks],
+            "forms": [c.to_dict() for c in self.forms],
             "quantities": [b.to_dict() for b in self.bounds.values()],
             "rho_required": self.rho_required,
             "rho_design": [j.rho for j in self.design.design.joints],
@@ -196,8 +204,15 @@ class VerifyResult:
                 f"|s| reaches delta only for ||e|| >= {bl['e_reach']:.4g}"
             )
         lines.append("")
+        lines.append("forms of the bound (reported; not part of the verdict):")
+        for c in self.forms:
+            lines.append(f"  [{c.verdict.upper():>9}] {c.name}: {c.message}")
+        for note in self.notes:
+            lines.append(f"  note: {note}")
+        lines.append("")
+        lines.append("checks:")
         for c in self.checks:
-            lines.append(f"[{c.verdict.upper():>9}] {c.name}: {c.message}")
+            lines.append(f"  [{c.verdict.upper():>9}] {c.name}: {c.message}")
         lines.append("")
         lines.append("all checks pass" if self.passed else "NOT all checks pass")
         return "\n".join(lines)
@@ -246,7 +261,8 @@ def _bracket(engine, name, expr, X, lo, hi, gap, seconds, smooth=None, hints=(),
         scal = ca.fabs(scal)
     local = sup_local(Xr, scal, lo[idx], hi[idx], smooth=None if smooth is None else ca.substitute(smooth, X[idx.tolist()], Xr),
                       extra_points=[np.asarray(h)[idx] for h in hints])
-    F = engine.IntervalFunction.from_expr(sub, Xr)
+    F = getattr(engine, "VecFunction", None) or engine.IntervalFunction
+    F = F.from_expr(sub, Xr)
     out = list(range(sub.numel())) if vec_max else None
     res = engine.certified_max(F, lo[idx], hi[idx], output=out, absolute=absolute, gap=gap,
                                budget_s=seconds, lower_hint=np.atleast_2d(local.argmax))
@@ -273,8 +289,10 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     budget : float
         Seconds for all certification together (shared out as it goes).
     engine : module, optional
-        Certified evaluator with ``IntervalFunction`` and ``certified_max``
-        (default :mod:`dracon.verify.interval`).
+        Certified evaluator with ``VecFunction`` (or ``IntervalFunction``) and
+        ``certified_max``: default :mod:`dracon.verify.ivec` (vectorized,
+        outward-rounded floats); :mod:`dracon.verify.interval` (arb balls) is
+        the slower second opinion.
     progress : callable(str), optional
 
     Returns
@@ -282,7 +300,7 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     VerifyResult
     """
     if engine is None:
-        from . import interval as engine
+        from . import ivec as engine
     t_start = time.perf_counter()
     say = progress or (lambda s: None)
     design = result.design
@@ -291,7 +309,7 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     Q = quantities(result)
     X, lo, hi = Q.X, opset.lo, opset.hi
     rho_d = np.array([j.rho for j in design.joints])
-    n_quant = n * n + n + 1 + 1 + 1
+    n_quant = n * n + n + 3 + 1 + _EXCHANGE_ROUNDS
     budget_ = _Budget(budget, n_quant)
     bounds = {}
 
@@ -310,6 +328,19 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
         br(f"d[{i}]", Q.D[i], absolute=True, smooth=smooth_abs(Q.D[i], eps))
     rows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) for j in range(n)) for i in range(n)])
     br("norm_inf_E", rows)
+    # The rho-weighted infinity norm ||W^-1 |E| W||_inf, W = diag(design rho):
+    # the induced norm the pointwise form needs below 1.
+    wrows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) * (rho_d[j] / rho_d[i]) for j in range(n)) for i in range(n)])
+    br("norm_inf_E_weighted", wrows)
+    # The 2-norm: exact for n = 2 (largest singular value in closed form),
+    # the Frobenius norm (an upper bound) beyond.
+    fro2 = ca.sumsqr(Q.E)
+    if n == 2:
+        det = Q.E[0, 0] * Q.E[1, 1] - Q.E[0, 1] * Q.E[1, 0]
+        norm2 = ca.sqrt(0.5 * (fro2 + ca.sqrt(ca.fmax(fro2 * fro2 - 4 * det * det, 0))))
+        br("norm_2_E", norm2)
+    else:
+        br("norm_F_E", ca.sqrt(fro2))
     # Linear quantities: exact corners.
     k_sup, kx_sup, kb_sup = [], [], []
     qlo, qhi = opset.part("q")
@@ -339,9 +370,6 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     _, _, _, _, _, ab = _symbolic(result, n)
     S = sample_box(lo, hi, 256, 0)
     S = np.vstack([S] + [b.witness for b in bounds.values()])
-    a, B = _terms(ab, S, np.asarray(result.beta, float), n)
-    lp = pointwise_lp(a, B)
-    rho_req["pointwise_lower"] = lp.rho.tolist() if lp.feasible else None
     rho_req["pointwise"] = None
     checks = []
 
@@ -358,31 +386,38 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
                         "P > 0 and A_m^T P + P A_m < 0 certified in ball arithmetic; residual/||Q|| <= "
                         f"{res_up:.2e}" if ok else f"certificate failed: {certs}"))
 
-    # Matching (2-7a) in the 2-norm (sup from the design step, attained) and
-    # in the infinity norm (certified above).
+    # Matching (2-7a): ||E|| < 1 in an induced norm. Each norm is reported; the
+    # check passes when one of them is certified < 1.
+    norms = [("2", bounds.get("norm_2_E")), ("inf", Einf), ("rho-weighted inf", bounds["norm_inf_E_weighted"])]
+    if "norm_F_E" in bounds:
+        norms[0] = ("Frobenius (>= 2)", bounds["norm_F_E"])
+    text = "; ".join(f"sup ||E||_{nm} in [{b.lower:.6g}, {b.upper:.6g}]" for nm, b in norms)
     m2 = result.matching
-    if m2.value >= 1.0:
+    good = [nm for nm, b in norms if b.upper < 1.0 and not nm.startswith("Frobenius")] + \
+           [nm for nm, b in norms if nm.startswith("Frobenius") and b.upper < 1.0]
+    if good:
+        checks.append(Check("matching", "pass", min(b.lower for _, b in norms), min(b.upper for _, b in norms), None,
+                            f"certified < 1 in the {', '.join(good)} norm; {text}"))
+    elif all(b.lower >= 1.0 for nm, b in norms if not nm.startswith("Frobenius")) and m2.value >= 1.0:
         checks.append(Check("matching", "fail", m2.value, None, _full_point(m2.argmax, opset),
-                            f"sup ||E||_2 >= {m2.value:.6g} >= 1 (attained) at the witness; "
-                            f"sup ||E||_inf in [{Einf.lower:.6g}, {Einf.upper:.6g}]"))
-    elif Einf.upper < 1.0:
-        checks.append(Check("matching", "pass", Einf.lower, Einf.upper, None,
-                            f"sup ||E||_inf <= {Einf.upper:.6g} < 1 (certified); sup ||E||_2 >= {m2.value:.6g} attained"))
+                            f"sup ||E|| >= 1 (attained) in every norm checked: {text}; the witness is "
+                            f"where the 2-norm reaches {m2.value:.6g}"))
     else:
-        checks.append(Check("matching", "undecided", m2.value, Einf.upper, None,
-                            f"sup ||E||_2 >= {m2.value:.6g} (attained, < 1) but no certified induced norm < 1 "
-                            f"(sup ||E||_inf <= {Einf.upper:.6g})"))
+        checks.append(Check("matching", "undecided", m2.value, None, None,
+                            f"no norm certified < 1 within the budget: {text}"))
     # Scalar form (3-10).
-    checks.append(_form_check("scalar_form", "(3-10) needs sup ||E||_inf < 1", Einf.lower, Einf.upper,
-                              Einf.witness, rho_req["scalar"], rho_req["scalar_lower"], rho_d))
-    checks.append(_form_check("elementwise_form", "needs spectral radius of Ebar < 1", rad_lo, rad_hi,
-                              None, rho_req["jointwise"], rho_req["jointwise_lower"], rho_d))
+    forms = [
+        _form_check("scalar_form", "(3-10) needs sup ||E||_inf < 1", Einf.lower, Einf.upper,
+                    Einf.witness, rho_req["scalar"], rho_req["scalar_lower"]),
+        _form_check("elementwise_form", "needs spectral radius of Ebar < 1", rad_lo, rad_hi,
+                    None, rho_req["jointwise"], rho_req["jointwise_lower"]),
+    ]
 
-    # The design's rho against the pointwise condition (the least conservative).
+    # The design's rho against the pointwise condition (the least conservative
+    # form): this is the `rho` check.
     from .rho import pointwise_lhs
 
-    ratio = pointwise_lhs(Q, rho_d)
-    bratio = br("pointwise_ratio", ratio)
+    bratio = br("pointwise_ratio", pointwise_lhs(Q, rho_d))
     if bratio.upper <= 1.0:
         checks.append(Check("rho", "pass", bratio.lower, bratio.upper, None,
                             f"design rho {rho_d.tolist()} satisfies the pointwise form: max_i sup ratio_i <= "
@@ -394,26 +429,44 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     else:
         checks.append(Check("rho", "undecided", bratio.lower, bratio.upper, None,
                             f"ratio in [{bratio.lower:.6g}, {bratio.upper:.6g}] straddles 1"))
+
+    # The least rho of the pointwise form: LP on points, certified, with the
+    # certified search's worst points added until the certificate holds.
     notes = []
-    if not lp.feasible:
-        notes.append("pointwise form: the LP for the least rho is infeasible on the sampled operating points, "
-                     "which proves that no finite rho exists by this form at this beta")
-    else:
-        # Certify the LP's rho (+1 %); failing that, report it as necessary only.
-        cand = lp.rho * 1.01
-        bc = br("pointwise_ratio_least_rho", pointwise_lhs(Q, cand))
+    beta = np.asarray(result.beta, float)
+    for rnd in range(_EXCHANGE_ROUNDS):
+        a, B = _terms(ab, S, beta, n)
+        lp = pointwise_lp(a, B)
+        if not lp.feasible:
+            rho_req["pointwise_lower"] = None
+            forms.append(Check("pointwise_form", "fail", None, None, None,
+                               f"the LP for the least rho is infeasible on {len(S)} operating points: no finite "
+                               f"rho exists by the pointwise form at this beta"))
+            break
+        rho_req["pointwise_lower"] = lp.rho.tolist()
+        # Grow the safety factor as rounds go: the certified rho is then a
+        # little above the least one, and says by how much.
+        factor = (1.001, 1.01, 1.03, 1.1)[rnd]
+        cand = lp.rho * factor
+        bc = br(f"pointwise_ratio_least_rho[{rnd}]", pointwise_lhs(Q, cand))
         if bc.upper <= 1.0:
             rho_req["pointwise"] = cand.tolist()
-        else:
-            notes.append(f"pointwise form: least rho on samples {lp.rho.tolist()} (+1 %) not certified "
-                         f"(ratio upper {bc.upper:.6g})")
+            forms.append(Check("pointwise_form", "pass", bc.lower, bc.upper, None,
+                               f"certified sufficient rho = {np.round(cand, 6).tolist()} (least on {len(S)} points "
+                               f"x {factor:g}); the design has {rho_d.tolist()}"))
+            break
+        S = np.vstack([S, bc.witness])
+    else:
+        forms.append(Check("pointwise_form", "undecided", None, None, None,
+                           f"least rho on {len(S)} points {np.round(lp.rho, 6).tolist()} not certified "
+                           f"after {_EXCHANGE_ROUNDS} rounds"))
 
     bl = []
     for g, jd in zip(result.joints, design.joints):
         f = boundary_layer(g, jd.rho, jd.delta)
         bl.append({"joint": jd.name, "ultimate_bound": f.ultimate_bound, "gain": f.gain.tolist(),
                    "e_reach": f.e_reach})
-    return VerifyResult(result, opset, bounds, rho_req, tuple(checks), bl, notes,
+    return VerifyResult(result, opset, bounds, rho_req, tuple(checks), tuple(forms), bl, notes,
                         time.perf_counter() - t_start)
 
 
@@ -427,16 +480,14 @@ def _full_point(x, opset):
     return full.tolist()
 
 
-def _form_check(name, cond, lower, upper, witness, rho_hi, rho_lo, rho_d):
+def _form_check(name, cond, lower, upper, witness, rho_hi, rho_lo):
+    """Verdict on a form of the bound: does a finite rho exist by it?"""
     if lower is not None and lower >= 1.0:
         return Check(name, "fail", lower, upper, None if witness is None else witness.tolist(),
                      f"{cond}: attained {lower:.6g} >= 1, so no finite rho exists by this form")
-    if rho_hi is not None and np.all(np.asarray(rho_hi) <= rho_d):
+    if rho_hi is not None:
         return Check(name, "pass", lower, upper, None,
-                     f"{cond} holds (<= {upper:.6g}); it requires rho = {np.round(rho_hi, 6).tolist()}, "
-                     f"the design has {rho_d.tolist()}")
-    if rho_lo is not None and np.any(np.asarray(rho_lo) > rho_d):
-        return Check(name, "fail", lower, upper, None,
-                     f"{cond} holds, but it requires rho >= {np.round(rho_lo, 6).tolist()} "
-                     f"(from attained values), more than the design's {rho_d.tolist()}")
-    return Check(name, "undecided", lower, upper, None, f"{cond}: not decided within the budget")
+                     f"{cond} holds (<= {upper:.6g}); it requires rho = {np.round(rho_hi, 6).tolist()} "
+                     f"(certified sufficient)")
+    return Check(name, "undecided", lower, upper, None,
+                 f"{cond}: not decided within the budget (attained {lower:.6g})")

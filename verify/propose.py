@@ -11,8 +11,11 @@ The helper
 2. exchanges points: at the chosen beta it searches the whole operating set
    for the configuration where the LP's rho fails worst, adds it to S and
    solves again, until the optimizer finds no violation above 1e-6;
-3. returns rho enlarged by the stated margin, to be certified by interval
-   branch and bound in :mod:`dracon.verify.checks`.
+3. asks for a real margin: every ratio of the pointwise form must stay below
+   1 / (1 + margin) on the points (a contraction margin, which also shapes
+   the choice of beta; scaling rho afterwards would not give one when the
+   E-part of the ratio is near 1), to be certified by interval branch and
+   bound in :mod:`dracon.verify.checks`.
 
 When the LP is infeasible on S for every beta tried, the helper says so: an
 infeasible LP on a finite subset proves that the pointwise form has no
@@ -46,9 +49,9 @@ class Proposal:
     beta : (n,) array
         Best beta found (also when infeasible: the one tried last).
     rho : (n,) array or None
-        Least rho on the final point set times (1 + margin).
+        Least rho on the final point set with every ratio <= 1 / (1 + margin).
     rho_least : (n,) array or None
-        Least rho on the final point set (no margin).
+        Least rho on the final point set without margin, at the same beta.
     k : (n,) array
         sup |K_xi x_i + K_bi r_i| at beta (certified, linear).
     torque_bound : (n,) array or None
@@ -118,7 +121,7 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
         Supplies the model, reference models and boxes (its beta is ignored).
     opset : OperatingSet
     margin : float
-        rho is the least rho found times (1 + margin).
+        Every ratio of the pointwise form must be <= 1 / (1 + margin).
     seed : int
     max_exchange : int
     progress : callable(str), optional
@@ -130,11 +133,12 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
     n = opset.n
     X, bsym, E, D, k, ab = _symbolic(result, n)
     S = sample_box(opset.lo, opset.hi, 256, seed)
+    scale = 1.0 / (1.0 + margin)
 
     def cost(logb):
         beta = np.exp(logb)
         a, B = _terms(ab, S, beta, n)
-        lp = pointwise_lp(a, B)
+        lp = pointwise_lp(a, B, scale=scale)
         if not lp.feasible:
             return 1e30
         return float(np.sum(_k_sup(result, opset, beta) + lp.rho))
@@ -160,7 +164,7 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
     Ef = ca.Function("Ek", [X, bsym], [E, D, k])
     for it in range(max_exchange):
         a, B = _terms(ab, S, beta, n)
-        lp = pointwise_lp(a, B)
+        lp = pointwise_lp(a, B, scale=scale)
         if not lp.feasible:
             return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
                             f"the LP became infeasible after adding worst-case points (exchange round {it})")
@@ -177,10 +181,11 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
                 worst, worst_x = s.value, s.argmax
         if progress:
             progress(f"exchange {it}: {len(S)} points, worst ratio {worst:.9f}")
-        if worst <= 1.0 + 1e-6:
+        if worst <= scale * (1.0 + 1e-6):
             break
         S = np.vstack([S, worst_x])
     kk = _k_sup(result, opset, beta)
-    rho_m = rho * (1.0 + margin)
-    return Proposal(True, beta, rho_m, rho, kk, kk + rho_m, margin, len(S),
-                    f"pointwise form feasible on {len(S)} points; rho includes a {margin:.0%} margin")
+    a, B = _terms(ab, S, beta, n)
+    least = pointwise_lp(a, B)
+    return Proposal(True, beta, rho, least.rho if least.feasible else None, kk, kk + rho, margin, len(S),
+                    f"pointwise form feasible on {len(S)} points with every ratio <= 1/(1 + {margin:g})")

@@ -151,8 +151,8 @@ def ab_function(q):
     return ca.Function("ab", [q.X], [a, ca.vec(B)], ["X"], ["a", "B"])
 
 
-def pointwise_lp(a, B, weights=None):
-    """Least rho (sum weighted) with rho >= a_k + B_k rho at every point k.
+def pointwise_lp(a, B, weights=None, scale=1.0):
+    """Least rho (sum weighted) with a_k + B_k rho <= scale * rho at every point k.
 
     Parameters
     ----------
@@ -160,6 +160,9 @@ def pointwise_lp(a, B, weights=None):
     B : (k, n, n) array
     weights : (n,) array, optional
         Objective weights (default ones).
+    scale : float
+        1 for the pointwise form itself; 1 / (1 + margin) asks every ratio
+        of the form to stay below 1 / (1 + margin).
 
     Returns
     -------
@@ -167,8 +170,8 @@ def pointwise_lp(a, B, weights=None):
     """
     k, n = a.shape
     c = np.ones(n) if weights is None else np.asarray(weights, float)
-    # (B_k - I) rho <= -a_k
-    A_ub = (B - np.eye(n)[None]).reshape(k * n, n)
+    # (B_k - scale I) rho <= -a_k
+    A_ub = (B - scale * np.eye(n)[None]).reshape(k * n, n)
     b_ub = -a.reshape(k * n)
     res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(0, None)] * n, method="highs")
     if res.status == 0:

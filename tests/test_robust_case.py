@@ -1,0 +1,55 @@
+"""The shipped passing design and the design helper that proposes it.
+
+The built-in case ``yuan-book-1988-robust`` is claimed (README, case file)
+to pass every check of ``dracon verify``; this test certifies it afresh.
+"""
+
+import numpy as np
+import pytest
+
+from dracon import api
+from dracon.cli import main
+from dracon.verify.checks import CHECK_NAMES
+
+
+@pytest.fixture(scope="module")
+def robust():
+    return api.verify(case="yuan-book-1988-robust", gap=0.01, budget=10.0)
+
+
+def test_robust_case_passes_every_check(robust):
+    assert {c.name for c in robust.checks} == set(CHECK_NAMES)
+    for c in robust.checks:
+        assert c.verdict == "pass", (c.name, c.message)
+    assert robust.passed
+    # The pass rests on certified uppers strictly below 1.
+    rho = next(c for c in robust.checks if c.name == "rho")
+    assert rho.upper <= 1.0 and rho.lower <= rho.upper
+
+
+def test_robust_case_same_arm_and_references_as_paper(robust):
+    # Only beta and rho differ from the paper's design.
+    paper = api.load(case="yuan-book-1988")
+    d = robust.design.design
+    assert d.robot.name == paper.robot.name
+    for a, b in zip(d.joints, paper.joints):
+        assert a.reference == b.reference
+        np.testing.assert_array_equal(a.Q, b.Q)
+        assert (a.delta, a.alpha, a.trajectory) == (b.delta, b.alpha, b.trajectory)
+        np.testing.assert_array_equal(a.position, b.position)
+        np.testing.assert_array_equal(a.velocity, b.velocity)
+
+
+def test_cli_exit_zero_for_robust_case(capsys):
+    assert main(["verify", "--case", "yuan-book-1988-robust", "--budget", "10"]) == 0
+    assert "all checks pass" in capsys.readouterr().out
+
+
+def test_propose_on_paper_case_is_feasible_and_has_margin():
+    # The helper's rho must keep every pointwise ratio <= 1/(1 + margin) on its
+    # points, and its k must be the exact corner bound of |K_x x + K_b r|.
+    prop = api.propose(case="yuan-book-1988", margin=0.05)
+    assert prop.feasible, prop.message
+    assert np.all(prop.beta > 0) and np.all(prop.rho > 0)
+    assert np.all(prop.rho >= prop.rho_least)
+    np.testing.assert_allclose(prop.torque_bound, prop.k + prop.rho)
