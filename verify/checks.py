@@ -199,9 +199,9 @@ class VerifyResult:
         lines.append("")
         for bl, jd in zip(self.boundary_layer, self.design.design.joints):
             lines.append(
-                f"boundary layer {jd.name}: ultimate bound ||e|| <= {bl['ultimate_bound']:.4g}, "
-                f"psi = {bl['gain'][0]:.4g} e1 + {bl['gain'][1]:.4g} e2 inside, "
-                f"|s| reaches delta only for ||e|| >= {bl['e_reach']:.4g}"
+                f"boundary layer {jd.name}: ultimate bound ||e|| <= {bl['ultimate_bound']:.4g} "
+                f"(box margin {bl['box_margin']:.4g}), psi = {bl['gain'][0]:.4g} e1 + {bl['gain'][1]:.4g} e2 "
+                f"inside, |s| reaches delta only for ||e|| >= {bl['e_reach']:.4g}"
             )
         lines.append("")
         lines.append("forms of the bound (reported; not part of the verdict):")
@@ -464,10 +464,27 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     bl = []
     for g, jd in zip(result.joints, design.joints):
         f = boundary_layer(g, jd.rho, jd.delta)
+        margin = _trajectory_margin(jd)
         bl.append({"joint": jd.name, "ultimate_bound": f.ultimate_bound, "gain": f.gain.tolist(),
-                   "e_reach": f.e_reach})
+                   "e_reach": f.e_reach, "box_margin": margin,
+                   "within_operating_set": bool(f.ultimate_bound <= margin)})
+        if f.ultimate_bound > margin:
+            notes.append(
+                f"joint {jd.name}: the ultimate bound ||e|| <= {f.ultimate_bound:.4g} exceeds the distance "
+                f"{margin:.4g} from the desired trajectory to the edge of the operating box, so the guarantee "
+                f"does not keep the state inside the set on which rho was verified (a smaller delta_i shrinks "
+                f"the bound as sqrt(delta_i))")
     return VerifyResult(result, opset, bounds, rho_req, tuple(checks), tuple(forms), bl, notes,
                         time.perf_counter() - t_start)
+
+
+def _trajectory_margin(jd, samples=20001):
+    """Smallest distance of the desired state to the edge of the joint's box."""
+    t = np.linspace(0.0, jd.trajectory.duration, samples)
+    q, dq, _ = jd.trajectory.evaluate(t)
+    mq = np.minimum(q - jd.position[0], jd.position[1] - q).min()
+    mv = np.minimum(dq - jd.velocity[0], jd.velocity[1] - dq).min()
+    return float(min(mq, mv))
 
 
 def _full_point(x, opset):

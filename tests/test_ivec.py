@@ -1,0 +1,468 @@
+"""Tests of dracon.verify.ivec (vectorized interval evaluator, RELIABILITY.md 18-19).
+
+References are independent of the code under test: exact rational arithmetic
+(``fractions.Fraction``) for the basic operations, python-flint's arb balls
+for sin/cos/exp/log and for whole graphs, CasADi's own float evaluation at
+sampled points, closed-form maxima, and the arb branch and bound of
+``dracon.verify.interval``. Each tolerance is stated at its assert; every RNG
+is ``np.random.default_rng(seed)``.
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+
+import casadi as ca
+import numpy as np
+import pytest
+from flint import arb, ctx
+
+from dracon.verify import interval as iv
+from dracon.verify import ivec
+
+PREC = 120  # arb references: 120 bits, far beyond double precision (ctx.workprec)
+
+
+def _arb_inside(ball, lo, hi):
+    """The whole arb ball lies in [lo, hi] (exact comparisons)."""
+    return bool(ball.is_finite() and arb(lo) <= ball.lower() and ball.upper() <= arb(hi))
+
+
+# ---------------------------------------------------------------------------
+# elementary operations
+# ---------------------------------------------------------------------------
+
+
+def test_fpu_environment():
+    ivec.check_fpu()  # round-to-nearest with subnormals, else RuntimeError
+
+
+def _random_intervals(rng, k, scale):
+    a = rng.standard_normal(k) * scale
+    b = a + np.abs(rng.standard_normal(k)) * scale * rng.choice([0.0, 1e-12, 1e-3, 1.0], k)
+    return a, b
+
+
+def test_basic_ops_contain_exact_rational_results():
+    # For +, -, *, /, sq, fabs, inv, x^k and every pair of points taken from
+    # the operand intervals (endpoints and random interior points), the exact
+    # rational result lies in the computed interval: tolerance 0.
+    rng = np.random.default_rng(1)
+    k = 400
+    x = _random_intervals(rng, k, 10.0)
+    y = _random_intervals(rng, k, 3.0)
+    ops2 = {
+        "add": (ivec._add, lambda u, v: u + v),
+        "sub": (ivec._sub, lambda u, v: u - v),
+        "mul": (ivec._mul, lambda u, v: u * v),
+        "div": (ivec._div, lambda u, v: u / v),
+    }
+    ops1 = {
+        "sq": (ivec._sq, lambda u: u * u),
+        "fabs": (ivec._fabs, abs),
+        "inv": (ivec._inv, lambda u: 1 / u),
+        "pow3": (lambda t: ivec._ipow(t, 3), lambda u: u**3),
+        "pow4": (lambda t: ivec._ipow(t, 4), lambda u: u**4),
+        "pow-3": (lambda t: ivec._ipow(t, -3), lambda u: u**-3),
+        "mulc": (lambda t: ivec._mulc(t, -0.1), lambda u: u * Fraction(-0.1)),
+    }
+
+    def pts(lo, hi, j):
+        t = rng.random(3)
+        return [lo[j], hi[j]] + [lo[j] + float(s) * (hi[j] - lo[j]) for s in t]
+
+    checked = 0
+    for name, (f, ref) in ops2.items():
+        lo, hi = f(x, y)
+        for j in range(k):
+            if not (np.isfinite(lo[j]) and np.isfinite(hi[j])):
+                assert name == "div" and y[0][j] <= 0 <= y[1][j]
+                continue
+            for u in pts(x[0], x[1], j):
+                for v in pts(y[0], y[1], j):
+                    if name == "div" and v == 0:
+                        continue
+                    e = ref(Fraction(u), Fraction(v))
+                    assert Fraction(lo[j]) <= e <= Fraction(hi[j]), (name, j, u, v)
+                    checked += 1
+    for name, (f, ref) in ops1.items():
+        lo, hi = f(x)
+        for j in range(k):
+            if not (np.isfinite(lo[j]) and np.isfinite(hi[j])):
+                assert name in ("inv", "pow-3") and x[0][j] <= 0 <= x[1][j]
+                continue
+            for u in pts(x[0], x[1], j):
+                if u == 0 and name in ("inv", "pow-3"):
+                    continue
+                e = ref(Fraction(u))
+                assert Fraction(lo[j]) <= e <= Fraction(hi[j]), (name, j, u)
+                checked += 1
+    assert checked > 50_000
+
+
+def test_sqrt_contains_exact_root():
+    # sqrt: lo^2 <= u <= hi^2 exactly (Fraction) for points u of the interval.
+    rng = np.random.default_rng(2)
+    a = np.abs(rng.standard_normal(2000)) * 10.0 ** rng.integers(-300, 300, 2000)
+    b = a * (1 + rng.random(2000) * rng.choice([0, 1e-10, 1], 2000))
+    lo, hi = ivec._sqrt((a, b))
+    for j in range(a.size):
+        for u in (a[j], b[j]):
+            assert Fraction(lo[j]) ** 2 <= Fraction(u) <= Fraction(hi[j]) ** 2
+    lo, hi = ivec._sqrt((np.array([-1e-300, -1.0]), np.array([4.0, 1.0])))
+    assert np.all(np.isnan(lo)) and np.all(np.isnan(hi))  # domain error: poison
+
+
+def test_library_functions_within_assumed_ulps():
+    # The enclosure widens numpy's sin/cos/exp/log by >= 16 ulp; the library
+    # must be within 2 ulp of the arb value on this machine (measured 0.51).
+    rng = np.random.default_rng(3)
+    x = np.concatenate(
+        [rng.uniform(-10, 10, 3000), rng.uniform(-1e6, 1e6, 1000),
+         10.0 ** rng.uniform(-300, 5, 1000) * rng.choice([-1, 1], 1000)]
+    )
+    for name, f, dom in (("sin", np.sin, x), ("cos", np.cos, x),
+                         ("exp", np.exp, x[np.abs(x) < 700]), ("log", np.log, np.abs(x))):
+        y = f(dom)
+        with ctx.workprec(PREC):
+            for xi, yi in zip(dom, y):
+                t = getattr(arb(float(xi)), name)()
+                err = abs(arb(float(yi)) - t)
+                assert float(err.upper()) <= 2 * math.ulp(float(t.mid())) + 1e-300, (name, xi)
+
+
+def _trig_cases(rng):
+    k = 6000
+    a = rng.uniform(-20, 20, k)
+    w = rng.choice([0.0, 1e-12, 1e-6, 0.1, 1.0, 3.0, 6.2, 6.3, 100.0], k)
+    cases = [(a, a + w)]
+    # intervals ending within a few ulp of critical points k pi/2
+    m = rng.integers(-30, 30, 3000)
+    c = m * (math.pi / 2)
+    d = rng.choice([1, 2, 8, 1000], 3000) * np.spacing(np.abs(c) + 1e-300)
+    side = rng.integers(0, 3, 3000)
+    lo = np.where(side == 0, c - d, np.where(side == 1, c, c - 3 * d))
+    hi = np.where(side == 0, c, np.where(side == 1, c + d, c - d))
+    cases.append((lo, hi))
+    # large magnitudes, huge widths, degenerate points
+    big = rng.uniform(-2e6, 2e6, 500)
+    cases.append((big, big + rng.choice([0.0, 1e-3, 1.0], 500)))
+    cases.append((np.array([-1e300, -5.0, 0.0, 1e15]), np.array([1e300, 1e10, 0.0, 1e15 + 1.0])))
+    return [(np.asarray(u, float), np.asarray(v, float)) for u, v in cases]
+
+
+@pytest.mark.parametrize("name", ["sin", "cos"])
+def test_trig_enclosures_contain_arb_values(name):
+    # For ~10^4 intervals (random; straddling or touching k pi/2 to within a
+    # few ulp; huge) the arb value at the endpoints and random interior points
+    # lies in the enclosure (tolerance 0), and an interval that contains a
+    # maximum (minimum) point, by an exact arb test, has upper bound 1 (lower -1).
+    with ctx.workprec(PREC):
+        _trig_check(name, np.random.default_rng(4))
+
+
+def _trig_check(name, rng):
+    f = ivec._sin if name == "sin" else ivec._cos
+    pi = arb.pi()
+    shift = pi / 2 if name == "sin" else arb(0)  # maxima at shift + 2 k pi
+    checked = n_crit = 0
+    for a, b in _trig_cases(rng):
+        lo, hi = f((a, b))
+        assert np.all(lo <= hi) and np.all(lo >= -1) and np.all(hi <= 1)
+        for j in range(a.size):
+            A, B = arb(float(a[j])), arb(float(b[j]))
+            if b[j] - a[j] >= 2 * math.pi or max(abs(a[j]), abs(b[j])) > 2.0**20:
+                assert (lo[j], hi[j]) == (-1.0, 1.0)  # a full period, or too large
+            pts = [A, B] + [A + (B - A) * arb(float(t)) for t in rng.random(2)]
+            if b[j] - a[j] < 50 and abs(a[j]) < 1e7:
+                kmin = math.floor(float(((A - shift) / (2 * pi)).mid())) - 1
+                for kk in range(kmin, kmin + int((b[j] - a[j]) / 6) + 4):
+                    crit = ((shift + 2 * kk * pi, True), (shift + pi + 2 * kk * pi, False))
+                    for p, is_max in crit:
+                        if A <= p and p <= B:  # certainly inside: value exactly +-1
+                            n_crit += 1
+                            if is_max:
+                                assert hi[j] == 1.0
+                            else:
+                                assert lo[j] == -1.0
+            for p in pts:
+                v = p.sin() if name == "sin" else p.cos()
+                # |sin| <= 1 exactly; arb's ball may stick out past +-1
+                ok_hi = v.upper() <= arb(float(hi[j])) or hi[j] == 1.0
+                ok_lo = v.lower() >= arb(float(lo[j])) or lo[j] == -1.0
+                assert v.is_finite() and ok_hi and ok_lo, (name, a[j], b[j], lo[j], hi[j])
+                checked += 1
+    assert checked > 35_000 and n_crit > 3000
+
+
+def test_poison_semantics():
+    # Division by an interval containing 0, sqrt/log below 0 and bounded
+    # functions of such values give non-finite enclosures, never finite ones.
+    x = ca.SX.sym("x", 1)
+    for expr in (1 / x, 3 / (x - 0.25), ca.sin(1 / x), ca.fmin(1 / x, 1), ca.sqrt(x),
+                 ca.cos(ca.sqrt(x)) + 2, ca.atan(1 / x), ca.exp(-1 / ca.fabs(x))):
+        F = ivec.VecFunction.from_expr(expr, x)
+        for method in ("natural", "centred"):
+            L, U = F.enclose([-1.0], [1.0], method=method)
+            assert L[0] == -math.inf and U[0] == math.inf, (str(expr), method)
+    F = ivec.VecFunction.from_expr(1 / x, x)
+    r = ivec.certified_max(F, [-1.0], [1.0], budget_s=0.5)
+    assert r.upper == math.inf and r.status == "budget"
+
+
+def test_unsupported_operation_is_an_error():
+    # tan, a non-integer power and a non-constant exponent have no enclosure
+    # here: a clear error when the function is built, never a silent bound.
+    x = ca.SX.sym("x", 2)
+    for expr in (ca.tan(x[0]), x[0] ** 2.5, x[0] ** x[1]):
+        with pytest.raises(ivec.UnsupportedOperationError):
+            ivec.VecFunction.from_expr(expr, x)
+
+
+def test_decimal_parameters_are_bracketed():
+    # p = "0.1" is entered as the two doubles around 1/10: the enclosure of
+    # p * x at x = 3 contains 3/10 exactly.
+    x, p = ca.SX.sym("x", 1), ca.SX.sym("p", 1)
+    F = ivec.VecFunction.from_expr(p * x, x, p, ["0.1"])
+    L, U = F.enclose([3.0], [3.0])
+    assert Fraction(L[0]) <= Fraction(3, 10) <= Fraction(U[0])
+    assert Fraction(L[0]) < Fraction(3 * 0.1) or Fraction(U[0]) > Fraction(3 * 0.1)
+
+
+# ---------------------------------------------------------------------------
+# whole graphs: enclosures contain sampled values
+# ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def paper():
+    from dracon import api
+
+    return api.design()
+
+
+@pytest.fixture(scope="module")
+def paper_q(paper):
+    from dracon.verify import operating
+
+    return operating.operating_set(paper.design), operating.quantities(paper)
+
+
+def _check_enclosures(F, lo0, hi0, rng, n_boxes=2000, per_box=50, arb_check=None,
+                      sizes=(-4, -0.5), min_finite=0.9):
+    """Random sub-boxes of [lo0, hi0]; float values of samples inside the
+    enclosures; returns the number of values checked on finite enclosures."""
+    n = F.n
+    span = hi0 - lo0
+    frac = 10.0 ** rng.uniform(*sizes, (n_boxes, 1))
+    w = span * frac * rng.random((n_boxes, n))
+    blo = lo0 + (span - w) * rng.random((n_boxes, n))
+    bhi = blo + w
+    checked = 0
+    for method in ("centred", "natural"):
+        L, U = F.enclose(blo, bhi, method=method)
+        X = blo[:, None, :] + (bhi - blo)[:, None, :] * rng.random((n_boxes, per_box, n))
+        V = F.eval_float_many(X.reshape(-1, n)).reshape(n_boxes, per_box, F.m)
+        fin = np.isfinite(L) & np.isfinite(U)
+        assert fin.mean() > min_finite  # the test is about finite enclosures
+        # CasADi's float evaluation has its own rounding error: allowance
+        # 1e-10 * max(1, |v|) (relative error of a few hundred flops, generous)
+        tol = 1e-10 * np.maximum(1.0, np.abs(V))
+        ok = (V >= L[:, None, :] - tol) & (V <= U[:, None, :] + tol)
+        assert np.all(ok | ~fin[:, None, :]), method
+        checked += int(np.sum(fin[:, None, :] & np.ones_like(ok)))
+        if arb_check is not None and method == "centred":
+            # exact check without tolerance: arb values at 300 sampled points
+            with ctx.workprec(PREC):
+                for b in range(0, n_boxes, max(1, n_boxes // 300)):
+                    vals = arb_check.eval_arb(X[b, 0])
+                    for kk, v in enumerate(vals):
+                        if fin[b, kk]:
+                            assert _arb_inside(v, L[b, kk], U[b, kk])
+    return checked
+
+
+def test_enclosures_two_link_contain_samples(paper_q):
+    os_, Q = paper_q
+    rng = np.random.default_rng(5)
+    expr = ca.vertcat(ca.vec(Q.E), Q.D)
+    F = ivec.VecFunction.from_expr(expr, Q.X)
+    Fa = iv.IntervalFunction.from_expr(expr, Q.X)
+    checked = _check_enclosures(F, os_.lo, os_.hi, rng, arb_check=Fa)
+    assert checked >= 100_000
+
+
+def test_enclosures_three_link_contain_samples():
+    from dracon.design import models
+    from dracon.design.dynamics import derive
+
+    dyn = derive(models.planar_n_link(3))
+    q, dq = ca.SX.sym("q", 3), ca.SX.sym("dq", 3)
+    beta = ca.DM([0.05, 0.1, 0.2])
+    X = ca.vertcat(q, dq)
+    expr = ca.vertcat(ca.vec(dyn.E(q, beta)), dyn.D(q, dq, beta))
+    F = ivec.VecFunction.from_expr(expr, X)
+    Fa = iv.IntervalFunction.from_expr(expr, X)
+    rng = np.random.default_rng(6)
+    # natural interval elimination of the 3x3 M loses definiteness quickly
+    # (only ~80 % of 0.01-wide boxes have finite bounds, as with arb), so the
+    # boxes are small here
+    lo0 = np.r_[-np.pi * np.ones(3), -2 * np.ones(3)]
+    checked = _check_enclosures(F, lo0, -lo0, rng, n_boxes=1500, per_box=20, arb_check=Fa,
+                                sizes=(-5, -2.5), min_finite=0.6)
+    assert checked >= 100_000
+
+
+# ---------------------------------------------------------------------------
+# branch and bound
+# ---------------------------------------------------------------------------
+
+
+def test_known_maximum_bracketed_and_converged():
+    # max of sin(x0) cos(x1) on [0, 3] x [-1, 0.5] is 1, at (pi/2, 0).
+    x = ca.SX.sym("x", 2)
+    F = ivec.VecFunction.from_expr(ca.sin(x[0]) * ca.cos(x[1]), x)
+    for gap in (1e-2, 1e-9):
+        r = ivec.certified_max(F, [0.0, -1.0], [3.0, 0.5], gap=gap, budget_s=10)
+        assert r.status == "converged"
+        assert r.lower <= 1.0 <= r.upper and r.upper - r.lower <= gap * 1.0
+        assert np.all(r.x >= [0.0, -1.0]) and np.all(r.x <= [3.0, 0.5])
+    # |.| of a function whose minimum (-1, at (3 pi/2, 0)) is the larger side
+    F2 = ivec.VecFunction.from_expr(ca.sin(x[0]) * ca.cos(x[1]) * 0.5 + 0.25 * ca.cos(x[1]), x)
+    r = ivec.certified_max_abs(F2, [3.5, -1.0], [6.0, 0.5], gap=1e-6)
+    assert r.status == "converged" and r.lower <= 0.25 <= r.upper
+
+
+def test_monotone_and_independent_dimensions():
+    # x0^2 + 0 * x2 structure: the maximum of 3 x0 - x1^2 on a box is at
+    # x0 = hi, x1 = 0 (interior) and the unused x2 is never split.
+    x = ca.SX.sym("x", 3)
+    F = ivec.VecFunction.from_expr(3 * x[0] - x[1] ** 2, x)
+    r = ivec.certified_max(F, [-1.0, -2.0, -5.0], [2.0, 1.0, 5.0], gap=1e-10)
+    assert r.status == "converged"
+    assert r.lower <= 6.0 <= r.upper and r.upper - 6.0 <= 1e-9
+    assert r.cells < 2000
+
+
+def _bump(x, c, scale):
+    # rational spike of height ~1 and half-width sqrt(scale)
+    return scale / (scale + x)
+
+
+def _planted():
+    x = ca.SX.sym("x", 3)
+    base = 0.5 + 0.1 * ca.sin(3 * x[0]) * ca.cos(2 * x[1]) + 0.05 * x[2]
+    spikes = {
+        "interior": _bump((x[0] - 0.37) ** 2 + (x[1] - 0.61) ** 2 + (x[2] - 0.2) ** 2, 0, 1e-8),
+        "edge": _bump((x[0] - 1.0) ** 2 + (x[1] - 0.5) ** 2, 0, 1e-8),
+        "sliver": _bump((x[0] + x[1] - 1.234) ** 2, 0, 1e-10),
+    }
+    return x, base, spikes
+
+
+@pytest.mark.parametrize("kind", ["interior", "edge", "sliver"])
+def test_planted_violation_fails_with_witness(kind):
+    # base <= 0.65 < 1 on [0, 1]^3; the spike pushes the value to ~1.5 on a
+    # tiny region. The verdict must be "fail" with a witness inside the box
+    # whose float value exceeds the threshold, never "pass".
+    x, base, spikes = _planted()
+    F = ivec.VecFunction.from_expr(base + spikes[kind], x)
+    lo, hi = np.zeros(3), np.ones(3)
+    r = ivec.certify_le(F, lo, hi, 1.2, budget_s=10)
+    assert r.verdict == "fail", r.reason
+    assert np.all(r.x >= lo) and np.all(r.x <= hi)
+    assert F.eval_float(r.x)[0] > 1.2 and r.value_float > 1.2
+    # the same base without the spike passes
+    G = ivec.VecFunction.from_expr(base, x)
+    assert ivec.certify_le(G, lo, hi, 1.2, budget_s=10).verdict == "pass"
+    # a threshold above base + spike (<= 0.65 + 1) passes
+    assert ivec.certify_le(F, lo, hi, "1.7", budget_s=10).verdict == "pass"
+
+
+def test_unfound_violation_is_never_pass():
+    # A spike of half-width 1e-7 and a 0.3 s budget: the branch and bound may
+    # not reach it, but every cell containing it keeps an upper bound above
+    # the threshold, so the verdict is "fail" or "undecided", never "pass".
+    x, base, _ = _planted()
+    F = ivec.VecFunction.from_expr(
+        base + _bump((x[0] - 0.123) ** 2 + (x[1] - 0.877) ** 2 + (x[2] - 0.5) ** 2, 0, 1e-14), x
+    )
+    r = ivec.certify_le(F, np.zeros(3), np.ones(3), 1.2, budget_s=0.3)
+    assert r.verdict in ("fail", "undecided") and r.upper > 1.2
+
+
+def test_random_functions_bracket_grid_maxima():
+    # 30 random smooth functions of 2 variables on random boxes: the
+    # certified upper bound is >= the max over a 301 x 301 float grid
+    # (allowance 1e-12 for the grid's float evaluation), the attained lower
+    # bound is <= upper, the witness lies in the box, and certify_le never
+    # passes a threshold that a grid point exceeds.
+    rng = np.random.default_rng(8)
+    x = ca.SX.sym("x", 2)
+    for trial in range(30):
+        a = rng.standard_normal(6)
+        f = (a[0] * ca.sin(a[1] * x[0] + x[1]) * ca.cos(2 * x[1]) + a[2] * x[0] * x[1]
+             + a[3] / (1 + (x[0] - a[4]) ** 2) + a[5] * ca.sqrt(1 + x[1] ** 2))
+        F = ivec.VecFunction.from_expr(f, x)
+        lo = rng.uniform(-3, 0, 2)
+        hi = lo + rng.uniform(0.1, 4, 2)
+        g0, g1 = np.meshgrid(np.linspace(lo[0], hi[0], 301), np.linspace(lo[1], hi[1], 301))
+        G = np.c_[g0.ravel(), g1.ravel()]
+        V = F.eval_float_many(G)[:, 0]
+        ab = bool(trial % 2)
+        gmax = float(np.max(np.abs(V) if ab else V))
+        r = ivec.certified_max(F, lo, hi, absolute=ab, gap=1e-4, budget_s=5)
+        assert r.status == "converged"
+        assert r.upper >= gmax - 1e-12 * max(1.0, abs(gmax)) and r.lower <= r.upper
+        assert np.all(r.x >= lo) and np.all(r.x <= hi)
+        thr = gmax - 1e-6 * max(1.0, abs(gmax))
+        assert ivec.certify_le(F, lo, hi, thr, absolute=ab, budget_s=2).verdict != "pass"
+
+
+def test_agrees_with_arb_engine(paper_q):
+    # Both engines bracket the same maxima: each upper >= the other's attained
+    # lower and >= the max of 2*10^4 sampled float values.
+    os_, Q = paper_q
+    lo = os_.lo.copy()
+    hi = os_.hi.copy()
+    hi[:4] = lo[:4] + 0.25 * (hi[:4] - lo[:4])  # a sub-box keeps the arb run short
+    rng = np.random.default_rng(7)
+    X = lo + (hi - lo) * rng.random((20_000, 6))
+    for expr in (Q.E[1, 1], Q.D[0]):
+        F = ivec.VecFunction.from_expr(expr, Q.X)
+        Fa = iv.IntervalFunction.from_expr(expr, Q.X)
+        rv = ivec.certified_max_abs(F, lo, hi, gap=1e-3, budget_s=5)
+        ra = iv.certified_max_abs(Fa, lo, hi, gap=1e-2, budget_s=5)
+        smax = float(np.max(np.abs(F.eval_float_many(X))))
+        assert rv.status == "converged"
+        for r in (rv, ra):
+            assert r.upper >= smax and r.upper >= max(rv.lower, ra.lower)
+        # the witness of the vectorized run is certain in arb too
+        w = Fa.eval_arb(rv.x)[0]
+        assert abs(w).upper() >= rv.lower - 1e-12 * abs(rv.lower)
+
+
+def test_paper_quantities_reach_one_percent(paper_q):
+    # sup |E_ij|, sup |D_i|, the max row sum and the pointwise ratio with
+    # rho = 1000 each to a 1 % relative gap (all together took ~1 s here;
+    # the 15 s bound leaves room for slower machines).
+    os_, Q = paper_q
+    E, D, k = Q.E, Q.D, Q.k
+    quantities = [(E[i, j], True) for i in range(2) for j in range(2)]
+    quantities += [(D[i], True) for i in range(2)]
+    quantities.append((ca.vertcat(*[ca.fabs(E[i, 0]) + ca.fabs(E[i, 1]) for i in range(2)]), False))
+    rho = 1000.0
+    quantities.append(
+        (ca.vertcat(*[(ca.fabs(D[i]) + sum(ca.fabs(E[i, j]) * (ca.fabs(k[j]) + rho)
+                                          for j in range(2))) / rho for i in range(2)]), False)
+    )
+    total = 0.0
+    for expr, ab in quantities:
+        F = ivec.VecFunction.from_expr(expr, Q.X)
+        r = ivec.certified_max(F, os_.lo, os_.hi, output=list(range(F.m)), absolute=ab,
+                               gap=1e-2, budget_s=10)
+        assert r.status == "converged" and r.rel_gap <= 1e-2
+        assert abs(r.value_float - r.lower) <= 1e-9 * abs(r.lower)
+        total += r.elapsed
+    assert total < 15.0
