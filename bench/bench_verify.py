@@ -1,0 +1,121 @@
+"""Benchmark of ``dracon verify``: certified workspace sups.
+
+Targets (issue "verify/"):
+
+- the paper's arm (``yuan-book-1988``): every sup certified to a relative gap
+  of at most 1 % within 5 s, all checks together;
+- a 3-joint planar chain (``planar-3-link``): at most 5 % within 60 s.
+
+Printed beside them, measured in the same run on the paper's arm:
+
+- a dense sample of 10^6 random points of the operating set per quantity:
+  what it finds and what it costs (a value that is reached, no certificate);
+- plain interval boxes (the natural interval extension, no centred form) given
+  the same time per quantity as the centred branch and bound took: the gap
+  they reach.
+
+Run: ``python bench/bench_verify.py`` (about 1.5 minutes). Exit status 1 if a
+target is missed.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import casadi as ca
+import numpy as np
+
+from dracon import api
+from dracon.verify import ivec
+from dracon.verify.checks import _restrict, verify
+from dracon.verify.operating import operating_set, quantities
+from dracon.verify.rho import pointwise_lhs
+
+
+def run_case(case, gap, budget):
+    result = api.design(case=case)
+    t0 = time.perf_counter()
+    v = verify(result, gap=gap, budget=budget)
+    return result, v, time.perf_counter() - t0
+
+
+def table(v):
+    rows = [f"  {'quantity':<28} {'lower':>14} {'upper':>14} {'gap':>8} {'s':>6}"]
+    for b in v.bounds.values():
+        rows.append(f"  {b.name:<28} {b.lower:>14.7g} {b.upper:>14.7g} {b.gap:>8.2%} {b.seconds:>6.2f}")
+    return "\n".join(rows)
+
+
+def paper_expressions(result):
+    """The paper case's quantities as (name, expr, absolute) over X."""
+    Q = quantities(result)
+    n = result.design.n
+    out = []
+    for i in range(n):
+        for j in range(n):
+            out.append((f"Ebar[{i},{j}]", Q.E[i, j], True))
+    for i in range(n):
+        out.append((f"d[{i}]", Q.D[i], True))
+    rows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) for j in range(n)) for i in range(n)])
+    out.append(("norm_inf_E", rows, False))
+    rho = np.array([j.rho for j in result.design.joints])
+    out.append(("pointwise_ratio", pointwise_lhs(Q, rho), False))
+    return Q, out
+
+
+def dense_and_plain(result, v, n_points=1_000_000, seed=0):
+    op = operating_set(result.design)
+    Q, exprs = paper_expressions(result)
+    rng = np.random.default_rng(seed)
+    pts = op.lo + rng.random((n_points, op.lo.size)) * (op.hi - op.lo)
+    lines = [f"  {'quantity':<20} {'dense 1e6 max':>14} {'s':>6} {'<= upper?':>9}"
+             f" {'plain-box upper':>16} {'plain gap':>10} {'centred gap':>12}"]
+    for name, expr, absolute in exprs:
+        e = ca.fabs(expr) if absolute else expr
+        if e.numel() > 1:
+            m = e[0]
+            for k in range(1, e.numel()):
+                m = ca.fmax(m, e[k])
+            e = m
+        f = ca.Function("f", [Q.X], [e]).map(n_points, "serial")
+        t0 = time.perf_counter()
+        vals = np.array(f(pts.T)).ravel()
+        t_dense = time.perf_counter() - t0
+        b = v.bounds[name]
+        Xr, sub, idx, _ = _restrict(ca.SX(expr), Q.X, op.lo, op.hi)
+        F = ivec.VecFunction.from_expr(sub, Xr)
+        out = list(range(sub.numel())) if sub.numel() > 1 else None
+        res = ivec.certified_max(F, op.lo[idx], op.hi[idx], output=out, absolute=absolute, gap=0.0,
+                                 budget_s=max(b.seconds, 0.05), method="natural")
+        plain_gap = (res.upper - b.lower) / abs(b.lower)
+        lines.append(f"  {name:<20} {vals.max():>14.7g} {t_dense:>6.2f} {str(vals.max() <= b.upper):>9}"
+                     f" {res.upper:>16.7g} {plain_gap:>10.2%} {b.gap:>12.2%}")
+    return "\n".join(lines)
+
+
+def main():
+    ok = True
+    print(f"casadi {ca.__version__}, numpy {np.__version__}")
+    print("\n== yuan-book-1988 (2 joints): target every gap <= 1 % within 5 s ==")
+    result, v, secs = run_case("yuan-book-1988", 0.01, 5.0)
+    print(table(v))
+    worst = max(b.gap for b in v.bounds.values())
+    hit = worst <= 0.01 and secs <= 5.0
+    ok &= hit
+    print(f"  total {secs:.2f} s, worst gap {worst:.2%}: {'PASS' if hit else 'FAIL'}")
+    print("\n  baselines in the same run (same quantities, paper's arm):")
+    print(dense_and_plain(result, v))
+
+    print("\n== planar-3-link (3 joints): target every gap <= 5 % within 60 s ==")
+    _, v3, secs3 = run_case("planar-3-link", 0.05, 60.0)
+    print(table(v3))
+    worst3 = max(b.gap for b in v3.bounds.values())
+    hit3 = worst3 <= 0.05 and secs3 <= 60.0
+    ok &= hit3
+    print(f"  total {secs3:.2f} s, worst gap {worst3:.2%}: {'PASS' if hit3 else 'FAIL'}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
