@@ -276,11 +276,19 @@ class SympyDynamics:
     C: object
     g: object
 
-    def latex(self):
-        """dict of str: LaTeX of ``M``, ``C`` and ``g``."""
+    def latex(self, simplify=True):
+        """dict of str: LaTeX of ``M``, ``C`` and ``g``.
+
+        With ``simplify``, each entry is passed through ``trigsimp`` on its
+        own (display only; meant for the small models the CLI allows).
+        """
         import sympy as sp
 
-        return {k: sp.latex(getattr(self, k)) for k in ("M", "C", "g")}
+        out = {}
+        for k in ("M", "C", "g"):
+            m = getattr(self, k)
+            out[k] = sp.latex(m.applyfunc(sp.trigsimp) if simplify else m)
+        return out
 
 
 def derive_sympy(chain):

@@ -16,7 +16,11 @@ from dracon.design.config import load_design
 from dracon.design.synthesis import compute_design
 from dracon.errors import DesignError
 
-__all__ = ["DEFAULT_CASE", "cases", "load", "design"]
+__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose"]
+
+# Above this many joints the sympy face is not built (its expressions grow
+# too large to be worth displaying).
+LATEX_MAX_JOINTS = 3
 
 DEFAULT_CASE = "yuan-book-1988"
 
@@ -72,6 +76,33 @@ def design(file=None, case=None):
         ``.summary()`` is the readable text, ``.to_dict()`` the JSON form.
     """
     return compute_design(load(file, case))
+
+
+def latex(file=None, case=None):
+    """LaTeX of the sympy face of the design's model: M(q), C(q, dq), g(q).
+
+    Parameters
+    ----------
+    file, case
+        As in :func:`design`.
+
+    Returns
+    -------
+    dict of str
+        Keys ``"M"``, ``"C"``, ``"g"``.
+
+    Raises
+    ------
+    DesignError
+        For robots with more than ``LATEX_MAX_JOINTS`` joints.
+    """
+    from dracon.design.dynamics import derive_sympy
+
+    d = load(file, case)
+    if d.n > LATEX_MAX_JOINTS:
+        raise DesignError([f"--latex: the sympy face is only built for up to {LATEX_MAX_JOINTS} joints, "
+                           f"this robot has {d.n}"])
+    return derive_sympy(d.robot).latex()
 
 
 def simulate(file=None, case=None, **options):

@@ -35,6 +35,7 @@ def _parser():
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p = sub.add_parser("design", help="derive the model, split, gains; check stated numbers")
     _add_source(p)
+    p.add_argument("--latex", action="store_true", help="print M, C, g as LaTeX (sympy face)")
     p = sub.add_parser("verify", help="bound verification: workspace optimization and certificates")
     _add_source(p)
     p.add_argument("--gap", type=float, default=0.01, help="target relative gap (default 0.01)")
@@ -111,6 +112,14 @@ def main(argv=None):
                 width = max(len(n) for n, _ in rows)
                 for n, d in rows:
                     print(f"{n:<{width}}  {d}")
+            return 0
+        if args.command == "design" and args.latex:
+            tex = api.latex(args.file, args.case)
+            if args.json:
+                _print_json(tex)
+            else:
+                for k in ("M", "C", "g"):
+                    print(f"{k} = {tex[k]}\n")
             return 0
         if args.command == "design":
             result = api.design(args.file, args.case)

@@ -322,3 +322,17 @@ def test_console_script_bad_input_exit_2(tmp_path):
     assert "Traceback" not in proc.stderr
     assert "robot: unknown built-in model 'no-such-robot'" in proc.stderr
     assert "nmae: unknown key" in proc.stderr
+
+
+def test_design_latex_matches_closed_form(capsys):
+    # The sympy face, simplified for display, shows the hand-computed
+    # M11 = 912 + 657 cos q2 of the paper's arm (uniform-rod assumption).
+    from dracon.cli import main
+
+    assert main(["design", "--latex"]) == 0
+    out = capsys.readouterr().out
+    assert "657.0 \\cos{\\left(q_{2} \\right)} + 912.0" in out
+    assert main(["design", "--case", "yuan-book-1988", "--latex", "--json"]) == 0
+    import json
+
+    assert set(json.loads(capsys.readouterr().out)) == {"M", "C", "g"}
