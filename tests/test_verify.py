@@ -191,3 +191,17 @@ def test_cli_verify_bad_boxes(tmp_path, old, new, fragment, capsys):
     p.write_text(text.replace(old, new))
     assert main(["verify", str(p)]) == 2
     assert fragment in capsys.readouterr().err
+
+
+def test_eigen_and_k_brackets(paper_verify):
+    # lambda(M) over q2 in [-0.1, 1.6]: both extremes at q2 = 0 (hand M); the
+    # bracket must contain them, with the gap <= 1 % (+ rounding).
+    lmin, lmax = np.linalg.eigvalsh(yb_M(0.0))
+    b = paper_verify.bounds["lambda_min_M"]
+    assert b.lower <= lmin <= b.upper * (1 + 1e-12) and b.gap <= 0.0101
+    b = paper_verify.bounds["lambda_max_M"]
+    assert b.lower * (1 - 1e-12) <= lmax <= b.upper and b.gap <= 0.0101
+    # k_j = sup |K_x x + K_b r| = |-1000 (-0.1) - 2000 (-0.5) + 1000 (2.05)| = 3150 exactly.
+    for j in range(2):
+        k = paper_verify.bounds[f"k[{j}]"]
+        assert k.lower == 3150.0 and 3150.0 <= k.upper <= 3150.0 * (1 + 1e-15)

@@ -186,7 +186,9 @@ class VerifyResult:
 
     def summary(self):
         lines = [f"verify {self.design.design.name}: beta = {self.design.beta.tolist()}", ""]
-        lines.append(f"{'quantity':<22} {'attained (lower)':>18} {'certified (upper)':>18} {'gap':>9}")
+        lines.append("every sup: lower = attained at a point of the set, upper = certified enclosure")
+        lines.append("(lambda_min_M is an inf: there the lower end is certified and the upper attained)")
+        lines.append(f"{'quantity':<22} {'lower':>18} {'upper':>18} {'gap':>9}")
         for b in self.bounds.values():
             lines.append(f"{b.name:<22} {b.lower:>18.8g} {b.upper:>18.8g} {b.gap:>9.2%}")
         lines.append("")
@@ -309,7 +311,7 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     Q = quantities(result)
     X, lo, hi = Q.X, opset.lo, opset.hi
     rho_d = np.array([j.rho for j in design.joints])
-    n_quant = n * n + n + 3 + 1 + _EXCHANGE_ROUNDS
+    n_quant = 2 + n * n + n + 3 + 1 + _EXCHANGE_ROUNDS
     budget_ = _Budget(budget, n_quant)
     bounds = {}
 
@@ -321,6 +323,7 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
         return b
 
     eps = 1e-9
+    _eigen_bounds(engine, result, Q, lo, hi, gap, budget_, bounds, say)
     for i in range(n):
         for j in range(n):
             br(f"Ebar[{i},{j}]", Q.E[i, j], absolute=True, smooth=smooth_abs(Q.E[i, j], eps))
@@ -351,6 +354,14 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
         kx_sup.append(linear_abs_sup(g.K_x, [qlo[j], dlo[j]], [qhi[j], dhi[j]])[0])
         kb_sup.append(linear_abs_sup([g.K_b], [rlo[j]], [rhi[j]])[0])
     k_sup = np.array(k_sup)
+    for j, g in enumerate(result.joints):
+        # Linear in (q_j, dq_j, r_j): the sup is at a corner, exactly.
+        up_, corner = linear_abs_sup([g.K_x[0], g.K_x[1], g.K_b], [qlo[j], dlo[j], rlo[j]],
+                                     [qhi[j], dhi[j], rhi[j]])
+        w = 0.5 * (lo + hi)
+        w[[j, n + j, 2 * n + j]] = corner
+        val = abs(g.K_x[0] * corner[0] + g.K_x[1] * corner[1] + g.K_b * corner[2])
+        bounds[f"k[{j}]"] = Bound(f"k[{j}]", float(val), up_, w, "exact (linear)", 0.0)
     Ebar_lo = np.array([[bounds[f"Ebar[{i},{j}]"].lower for j in range(n)] for i in range(n)])
     Ebar_hi = np.array([[bounds[f"Ebar[{i},{j}]"].upper for j in range(n)] for i in range(n)])
     d_lo = np.array([bounds[f"d[{i}]"].lower for i in range(n)])
@@ -476,6 +487,50 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
                 f"the bound as sqrt(delta_i))")
     return VerifyResult(result, opset, bounds, rho_req, tuple(checks), tuple(forms), bl, notes,
                         time.perf_counter() - t_start)
+
+
+def _eigen_bounds(engine, result, Q, lo, hi, gap, budget_, bounds, say):
+    """Certified range of the eigenvalues of M over the position box.
+
+    n = 2: the eigenvalues in closed form, tr/2 -+ sqrt(((M11 - M22)/2)^2 +
+    M12^2), bracketed like every other quantity. n > 2: from the attained
+    values of the design step, a bound L (U) is certified by showing every
+    leading principal minor of M - L I (U I - M) positive over the box
+    (Sylvester), with L = lambda_min / (1 + gap) and U = lambda_max (1 + gap).
+    """
+    n = result.design.n
+    eig = result.eigen
+    X = Q.X
+    full = lambda qpt: np.r_[qpt, 0.5 * (lo[n:] + hi[n:])]
+    if n == 2:
+        M = Q.M
+        half = 0.5 * (M[0, 0] + M[1, 1])
+        rad = ca.sqrt(0.25 * (M[0, 0] - M[1, 1]) ** 2 + M[0, 1] ** 2)
+        t = budget_.take()
+        b = _bracket(engine, "lambda_max_M", half + rad, X, lo, hi, gap, t, hints=[full(eig.argmax)])
+        bounds["lambda_max_M"] = b
+        t = budget_.take()
+        b = _bracket(engine, "neg", -(half - rad), X, lo, hi, gap, t, hints=[full(eig.argmin)])
+        # An inf: the attained value is the upper end, the certified one the lower.
+        bounds["lambda_min_M"] = Bound("lambda_min_M", -b.upper, -b.lower, b.witness, b.status, b.seconds)
+    else:
+        for name, att, sign, qpt in (("lambda_min_M", eig.min, 1.0, eig.argmin),
+                                     ("lambda_max_M", eig.max, -1.0, eig.argmax)):
+            t0 = time.perf_counter()
+            L = att / (1 + gap) if sign > 0 else att * (1 + gap)
+            S = sign * (Q.M - L * ca.SX.eye(n))
+            minors = ca.vertcat(*[-ca.det(S[:k, :k]) / abs(L) ** k for k in range(1, n + 1)])
+            Xr, sub, idx, _ = _restrict(minors, X, lo, hi)
+            F = (getattr(engine, "VecFunction", None) or engine.IntervalFunction).from_expr(sub, Xr)
+            res = engine.certify_le(F, lo[idx], hi[idx], -1e-12, output=list(range(n)),
+                                    budget_s=budget_.take())
+            cert = L if res.verdict == "pass" else (-math.inf if sign > 0 else math.inf)
+            lo_b, hi_b = (cert, att) if sign > 0 else (att, cert)
+            bounds[name] = Bound(name, lo_b, hi_b, full(qpt), "converged" if res.verdict == "pass" else "budget",
+                                 time.perf_counter() - t0)
+    for name in ("lambda_min_M", "lambda_max_M"):
+        b = bounds[name]
+        say(f"  {name}: [{b.lower:.8g}, {b.upper:.8g}] gap {b.gap:.2%} ({b.seconds:.2f} s, {b.status})")
 
 
 def _trajectory_margin(jd, samples=20001):
