@@ -201,7 +201,8 @@ def test_eigen_and_k_brackets(paper_verify):
     assert b.lower <= lmin <= b.upper * (1 + 1e-12) and b.gap <= 0.0101
     b = paper_verify.bounds["lambda_max_M"]
     assert b.lower * (1 - 1e-12) <= lmax <= b.upper and b.gap <= 0.0101
-    # k_j = sup |K_x x + K_b r| = |-1000 (-0.1) - 2000 (-0.5) + 1000 (2.05)| = 3150 exactly.
+    # k_j = sup |K_x x + K_b r| = |-1000 (-0.1) - 2000 (-0.5) + 1000 (2.05)| = 3150
+    # (the r range is padded outward by 1e-9 relative, hence 1e-8 here).
     for j in range(2):
         k = paper_verify.bounds[f"k[{j}]"]
-        assert k.lower == 3150.0 and 3150.0 <= k.upper <= 3150.0 * (1 + 1e-15)
+        assert 3150.0 <= k.lower <= k.upper <= 3150.0 * (1 + 1e-8)
