@@ -127,7 +127,7 @@ def simulate(file=None, case=None, **options):
     return _simulate(result, opts)
 
 
-def verify(file=None, case=None, gap=0.01, budget=5.0, checks=None, progress=None):
+def verify(file=None, case=None, gap=0.01, budget=5.0, checks=None, progress=None, engine="vec"):
     """Verify the design's bounds by workspace optimization and certificates.
 
     Parameters
@@ -141,6 +141,9 @@ def verify(file=None, case=None, gap=0.01, budget=5.0, checks=None, progress=Non
     checks : sequence of str, optional
         Keep only these checks (names in ``dracon.verify.checks.CHECK_NAMES``).
     progress : callable(str), optional
+    engine : {"vec", "arb"}
+        Certified evaluator: :mod:`dracon.verify.ivec` (vectorized,
+        outward-rounded floats) or :mod:`dracon.verify.interval` (arb balls).
 
     Returns
     -------
@@ -158,9 +161,14 @@ def verify(file=None, case=None, gap=0.01, budget=5.0, checks=None, progress=Non
     for c in checks or ():
         if c not in CHECK_NAMES:
             problems.append(f"--check: unknown check {c!r} (known: {', '.join(CHECK_NAMES)})")
+    if engine not in ("vec", "arb"):
+        problems.append(f"--engine: must be 'vec' or 'arb', got {engine!r}")
     if problems:
         raise DesignError(problems)
-    res = _verify(design(file, case), gap=gap, budget=budget, progress=progress)
+    from dracon.verify import interval, ivec
+
+    mod = ivec if engine == "vec" else interval
+    res = _verify(design(file, case), gap=gap, budget=budget, progress=progress, engine=mod)
     if checks:
         res = replace(res, checks=tuple(c for c in res.checks if c.name in checks))
     return res

@@ -41,6 +41,8 @@ def _parser():
     p.add_argument("--gap", type=float, default=0.01, help="target relative gap (default 0.01)")
     p.add_argument("--budget", type=float, default=5.0, help="seconds for all certification (default 5)")
     p.add_argument("--check", action="append", help="keep only this check (repeatable)")
+    p.add_argument("--engine", choices=("vec", "arb"), default="vec",
+                   help="certified evaluator: vectorized outward-rounded floats (default) or arb balls")
     p = sub.add_parser("propose", help="propose a per-joint beta and rho that pass the pointwise form")
     _add_source(p)
     p.add_argument("--margin", type=float, default=0.05, help="relative margin on rho (default 0.05)")
@@ -131,7 +133,7 @@ def main(argv=None):
         if args.command == "verify":
             progress = None if args.json else _progress
             res = api.verify(args.file, args.case, gap=args.gap, budget=args.budget,
-                             checks=args.check, progress=progress)
+                             checks=args.check, progress=progress, engine=args.engine)
             if args.json:
                 _print_json(res.to_dict())
             else:

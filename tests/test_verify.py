@@ -206,3 +206,15 @@ def test_eigen_and_k_brackets(paper_verify):
     for j in range(2):
         k = paper_verify.bounds[f"k[{j}]"]
         assert 3150.0 <= k.lower <= k.upper <= 3150.0 * (1 + 1e-8)
+
+
+def test_two_engines_agree(paper, paper_verify):
+    # The arb-ball engine and the vectorized one are independent evaluators:
+    # their brackets of every quantity must overlap and the verdicts agree.
+    from dracon.verify import interval
+
+    other = verify(paper, gap=0.01, budget=10.0, engine=interval)
+    for name, b in paper_verify.bounds.items():
+        o = other.bounds[name]
+        assert max(b.lower, o.lower) <= min(b.upper, o.upper), name
+    assert [c.verdict for c in other.checks] == [c.verdict for c in paper_verify.checks]

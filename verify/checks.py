@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from dracon.errors import DraconError
+
 from .exact import linear_abs_sup, lyapunov_certificate
 from .operating import operating_set, quantities
 from .rho import boundary_layer, elementwise_form, pointwise_lp, scalar_form
@@ -268,6 +270,11 @@ def _bracket(engine, name, expr, X, lo, hi, gap, seconds, smooth=None, hints=(),
     out = list(range(sub.numel())) if vec_max else None
     res = engine.certified_max(F, lo[idx], hi[idx], output=out, absolute=absolute, gap=gap,
                                budget_s=seconds, lower_hint=np.atleast_2d(local.argmax))
+    # Independent re-check: the optimizer's attained value must lie inside the
+    # certified enclosure; if not, one of the two is wrong and nothing is reported.
+    if local.value > res.upper:
+        raise DraconError(f"{name}: attained value {local.value!r} exceeds the certified upper bound "
+                          f"{res.upper!r}: inconsistent certificate, please report")
     lower, wx = (res.lower, res.x) if res.x is not None and res.lower >= local.value else (local.value, local.argmax)
     w = mid.copy()
     w[idx] = wx
