@@ -53,3 +53,24 @@ def test_propose_on_paper_case_is_feasible_and_has_margin():
     assert np.all(prop.beta > 0) and np.all(prop.rho > 0)
     assert np.all(prop.rho >= prop.rho_least)
     np.testing.assert_allclose(prop.torque_bound, prop.k + prop.rho)
+
+
+def test_rho_just_below_necessary_never_passes(robust):
+    # Planted violation at the check level: rho at 98 % of the least rho the LP
+    # finds on operating points (a necessary value: some point of the set then
+    # has ratio > 1) must give "fail" with a witness in the set, never "pass".
+    from dracon.design.cases import case_text
+    from dracon.design.config import loads_design
+    from dracon.design.synthesis import compute_design
+    from dracon.verify.checks import verify
+
+    need = np.array(robust.rho_required["pointwise_lower"])
+    text = case_text("yuan-book-1988-robust")
+    for old, new in zip(("rho = 77460.0", "rho = 35120.0"), 0.98 * need):
+        assert old in text
+        text = text.replace(old, f"rho = {float(new)!r}")
+    res = verify(compute_design(loads_design(text)), gap=0.01, budget=6.0)
+    rho = next(c for c in res.checks if c.name == "rho")
+    assert rho.verdict == "fail", rho.message
+    w = np.array(rho.witness)
+    assert np.all(w >= res.opset.lo) and np.all(w <= res.opset.hi)
