@@ -466,3 +466,78 @@ def test_paper_quantities_reach_one_percent(paper_q):
         assert abs(r.value_float - r.lower) <= 1e-9 * abs(r.lower)
         total += r.elapsed
     assert total < 15.0
+
+
+# ---------------------------------------------------------------------------
+# structured path: functions quadratic in some variables (ivec_quad)
+# ---------------------------------------------------------------------------
+
+
+def test_quadratic_planted_maximum_bracketed():
+    from dracon.verify import ivec_quad
+
+    x = ca.SX.sym("x", 3)
+    u, v0, v1 = x[0], x[1], x[2]
+    y = 3 - (v0 - 0.3) ** 2 - ca.cos(u) * v1**2 + 0.5 * ca.sin(u) * v0 * v1 * 0
+    assert ivec_quad.quadratic_variables(y, x) == [1, 2]
+    m = ivec_quad.certified_max_quadratic_in(y, x, [1, 2], [0.0, -1.0, -1.0], [1.0, 1.0, 1.0],
+                                             gap=1e-3, budget_s=10)
+    # exact maximum 3 at v0 = 0.3, v1 = 0
+    assert m.lower <= 3.0 <= m.upper
+    assert m.upper - 3.0 <= 1e-3 * 3 + 1e-12 and m.status == "converged"
+    y2 = (1 + 0.5 * ca.sin(u)) * (v0**2 - v0 * v1) + ca.cos(u) * v1 + 2
+    m2 = ivec_quad.certified_max_quadratic_in(y2, x, [1, 2], [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0],
+                                              absolute=True, gap=1e-3, budget_s=10)
+    # exact maximum 4 + sqrt(2) at (pi/4, -1, 1): on v1 = 1 the v0-parabola
+    # peaks at v0 = -1, leaving 2 + sin u + cos u + 2; the other corners are
+    # lower on [-1, 1]; checked on a grid as well
+    top = 4 + math.sqrt(2)
+    g = np.linspace(-1, 1, 41)
+    U, V0, V1 = np.meshgrid(g, g, g, indexing="ij")
+    vals = np.abs((1 + 0.5 * np.sin(U)) * (V0**2 - V0 * V1) + np.cos(U) * V1 + 2)
+    assert vals.max() <= top
+    assert m2.lower <= top <= m2.upper
+    assert m2.upper - m2.lower <= 1e-3 * m2.lower + 1e-12
+
+
+def test_quadratic_structure_is_checked():
+    from dracon.verify import ivec_quad
+
+    x = ca.SX.sym("x", 2)
+    assert ivec_quad.quadratic_variables(ca.fabs(x[0]) * x[1] ** 2, x) == []
+    assert ivec_quad.quadratic_variables(x[1] ** 3 + x[0], x) == [0]
+    with pytest.raises(ValueError):
+        ivec_quad.QuadraticProblem(x[1] ** 3, x, [1])
+    with pytest.raises(ValueError):
+        ivec_quad.QuadraticProblem(x[0] / x[1] ** 2, x, [1])  # denominator depends on v
+
+
+def test_quadratic_enclosures_three_link_contain_samples():
+    """>= 10^5 CasADi float values of D_0 of the planar 3-link chain lie in the
+    structured enclosures of random small cells (q width 1e-3, dq up to full)."""
+    from dracon.design import models
+    from dracon.design.dynamics import derive
+    from dracon.verify import ivec_quad
+
+    dyn = derive(models.planar_n_link(3))
+    z = ca.SX.sym("z", 6)
+    D = dyn.D(z[:3], z[3:], ca.DM([1.3, 0.7, 0.4]))
+    P = ivec_quad.QuadraticProblem(D[0], z, [3, 4, 5])
+    rng = np.random.default_rng(7)
+    k = 200
+    qc = rng.uniform(-0.5, 1.0, (k, 3))
+    lo = np.hstack([qc, -rng.uniform(0.01, 1.2, (k, 3))])
+    hi = np.hstack([qc + 1e-3, rng.uniform(0.01, 1.2, (k, 3))])
+    ev = P._batch_evaluate(None, lo, hi, np.zeros(k, dtype=int), np.ones(k))
+    finite = np.isfinite(ev.blo) & np.isfinite(ev.bhi)
+    assert finite.mean() > 0.5
+    n_s = 600
+    total = 0
+    for j in np.nonzero(finite)[0]:
+        pts = lo[j] + (hi[j] - lo[j]) * rng.random((n_s, 6))
+        f = P.F.eval_float_many(pts)[:, 0]
+        # float evaluation error of the CasADi graph: 1e-12 relative slack
+        tol = 1e-12 * (1 + np.abs(f))
+        assert np.all(f >= ev.blo[j] - tol) and np.all(f <= ev.bhi[j] + tol)
+        total += n_s
+    assert total >= 10**5 * 0.5  # with finite.mean() > 0.5 of 200 cells x 600

@@ -74,3 +74,14 @@ def test_rho_just_below_necessary_never_passes(robust):
     assert rho.verdict == "fail", rho.message
     w = np.array(rho.witness)
     assert np.all(w >= res.opset.lo) and np.all(w <= res.opset.hi)
+
+
+def test_propose_says_why_when_infeasible():
+    # planar-3-link (its operating box as shipped): the helper finds no beta;
+    # it must say so with the numbers (a spectral radius >= the bound, a beta,
+    # and a point of the set), and the CLI exits 1.
+    prop = api.propose(case="planar-3-link")
+    assert not prop.feasible
+    assert "spectral radius" in prop.message and "X = [" in prop.message
+    assert prop.rho is None
+    assert main(["propose", "--case", "planar-3-link", "--json"]) == 1

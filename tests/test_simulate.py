@@ -329,3 +329,26 @@ def test_figures_refuse_symlink_escape(paper_sim, tmp_path):
     with pytest.raises(FigureError):
         write_figures(paper_sim, out)
     assert not outside.exists()
+
+
+def test_design_file_simulate_table(tmp_path):
+    # The [simulate] table of a design file sets the options (here t_end,
+    # payload, no sampled run); a bad value is a DesignError naming the field.
+    from dracon import api
+    from dracon.design.cases import case_text
+    from dracon.errors import DesignError
+
+    text = case_text("yuan-book-1988") + "\n[simulate]\nt_end = 1.5\npayload = 5.0\nbaselines = false\n"
+    p = tmp_path / "d.toml"
+    p.write_text(text)
+    res = api.simulate(file=str(p), period=None)
+    d = res.to_dict()
+    assert d["options"]["t_end"] == 1.5 and d["options"]["payload"] == 5.0
+    p.write_text(case_text("yuan-book-1988") + "\n[simulate]\nt_end = -1.0\n")
+    with pytest.raises(DesignError) as ei:
+        api.simulate(file=str(p))
+    assert any(x.startswith("simulate.t_end") for x in ei.value.problems)
+    p.write_text(case_text("yuan-book-1988") + "\n[simulate]\nt_ned = 1.0\n")
+    with pytest.raises(DesignError) as ei:
+        api.simulate(file=str(p))
+    assert any(x.startswith("simulate.t_ned: unknown key") for x in ei.value.problems)

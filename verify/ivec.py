@@ -1170,6 +1170,11 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, budget_s, hints, batch, pr
          centred, seed=0):
     t0 = time.perf_counter()
     kern = fun.kernel(sel)
+    # structured problems (ivec_quad) bring their own sound batch evaluator
+    evaluate = getattr(fun, "_batch_evaluate", None)
+    if evaluate is None:
+        def evaluate(kern_, L, H, ck, cs, cen):
+            return _evaluate(fun, kern_, L, H, ck, cs, cen)
     lo, hi = _box(fun, lo, hi)
     n, ms = fun.n, len(sel)
     comps_k = np.array([k for k in range(ms) for _ in ((1, -1) if absolute else (1,))])
@@ -1225,8 +1230,7 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, budget_s, hints, batch, pr
 
     pool = _Pool(n)
     nc = comps_k.size
-    ev = _evaluate(fun, kern, np.tile(lo, (nc, 1)), np.tile(hi, (nc, 1)), comps_k, comps_s,
-                   centred)
+    ev = evaluate(kern, np.tile(lo, (nc, 1)), np.tile(hi, (nc, 1)), comps_k, comps_s, centred)
     cells = nc
     offer(ev.c, objective_lower(ev.clo, ev.chi))
 
@@ -1308,7 +1312,7 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, budget_s, hints, batch, pr
         cpar = np.concatenate([pub[s_idx], pub[s_idx], pub[g_idx]])
         if ccomp.size == 0:
             continue
-        ev = _evaluate(fun, kern, CL, CH, comps_k[ccomp], comps_s[ccomp], centred)
+        ev = evaluate(kern, CL, CH, comps_k[ccomp], comps_s[ccomp], centred)
         cells += ccomp.size
         offer(ev.c, objective_lower(ev.clo, ev.chi))
         absorb(CL, CH, ccomp, ev, cpar)

@@ -135,7 +135,12 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
     S = sample_box(opset.lo, opset.hi, 256, seed)
     scale = 1.0 / (1.0 + margin)
 
+    lb_lo, lb_hi = np.log(result.beta_optimal.scalar) - np.log(1e3), np.log(result.beta_optimal.scalar) + np.log(1e3)
+
     def cost(logb):
+        # Search beta within three decades of the equal beta minimizing sup ||E||_2.
+        if np.any(logb < lb_lo) or np.any(logb > lb_hi):
+            return 1e30
         beta = np.exp(logb)
         a, B = _terms(ab, S, beta, n)
         lp = pointwise_lp(a, B, scale=scale)
@@ -148,6 +153,24 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
     starts = [np.full(n, np.log(b0))]
     rng = np.random.default_rng(seed)
     starts += [np.log(b0) + rng.normal(0.0, 1.0, n) for _ in range(4)]
+    def perron(logb):
+        if np.any(logb < lb_lo) or np.any(logb > lb_hi):
+            return 1e30
+        _, B = _terms(ab, S, np.exp(logb), n)
+        return float(np.max(np.abs(np.linalg.eigvals(B))))
+
+    # Phase 1: where the LP is infeasible the cost is flat, so first drive the
+    # largest spectral radius of |E(q)| over the points below 1/(1 + margin)
+    # (necessary for a finite rho) from each start.
+    phase1 = []
+    for idx, s in enumerate(starts):
+        if cost(s) < 1e30:
+            continue
+        res = minimize(perron, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 800})
+        phase1.append((res.fun, res.x))
+        starts[idx] = res.x
+        if progress:
+            progress(f"beta search, phase 1: max spectral radius of |E| {res.fun:.6g}")
     best = None
     for s in starts:
         res = minimize(cost, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 600})
@@ -157,9 +180,21 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
             progress(f"beta search: start {len(starts)}, cost {res.fun:.6g}")
     beta = np.exp(best.x)
     if best.fun >= 1e30:
+        # The numbers that show it: at each beta tried, some operating point
+        # has spectral radius of |E(q)| >= 1/(1+margin), which rules out every
+        # finite rho (the pointwise condition needs it below that everywhere).
+        worst = []
+        for s in starts + [best.x]:
+            _, B = _terms(ab, S, np.exp(s), n)
+            radii = np.max(np.abs(np.linalg.eigvals(B)), axis=1)
+            top = int(np.argmax(radii))
+            worst.append((radii[top], np.exp(s), S[top]))
+        r, b, x = min(worst, key=lambda w: w[0])
         return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
-                        "no beta tried gives a finite rho by the pointwise form on the sampled "
-                        "operating points (the LP is infeasible there, which proves it for those betas)")
+                        f"no beta tried gives a finite rho by the pointwise form: the LP is infeasible on "
+                        f"the sampled operating points for every one; the best beta tried, {np.round(b, 6).tolist()}, "
+                        f"still has spectral radius of |E(q)| = {r:.4g} (>= {scale:.4g} needed below) at "
+                        f"X = {np.round(x, 6).tolist()}")
     # Exchange: add the worst point of the whole set until none is found.
     Ef = ca.Function("Ek", [X, bsym], [E, D, k])
     for it in range(max_exchange):

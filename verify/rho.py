@@ -170,13 +170,24 @@ def pointwise_lp(a, B, weights=None, scale=1.0):
     """
     k, n = a.shape
     c = np.ones(n) if weights is None else np.asarray(weights, float)
+    # Solve for rho / amax so that the solver's absolute feasibility tolerance
+    # (1e-7 in HiGHS) is small against the data whatever its units.
+    amax = float(np.max(a))
+    if not np.isfinite(amax) or amax <= 0:
+        return PointwiseLP(False, None)
     # (B_k - scale I) rho <= -a_k
     A_ub = (B - scale * np.eye(n)[None]).reshape(k * n, n)
-    b_ub = -a.reshape(k * n)
+    b_ub = -(a / amax).reshape(k * n)
     res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(0, None)] * n, method="highs")
-    if res.status == 0:
-        return PointwiseLP(True, res.x)
-    return PointwiseLP(False, None)
+    if res.status != 0:
+        return PointwiseLP(False, None)
+    rho = res.x * amax
+    # Re-check in the original units; a rho_i of 0 would make the form's
+    # ratio undefined and is never a design.
+    viol = np.max(a + np.einsum("kij,j->ki", B, rho) - scale * rho[None, :])
+    if np.any(rho <= 0) or viol > 1e-9 * amax:
+        return PointwiseLP(False, None)
+    return PointwiseLP(True, rho)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,318 @@
+"""Affine-arithmetic evaluation of ivec tapes (first-order, dependency-aware).
+
+Interval evaluation of a graph such as CasADi's symbolic ``M(q)`` (built as
+the Hessian of the kinetic energy, full of ``sin^2 + cos^2``-type
+cancellations) loses every correlation between intermediates; the centred
+form of :mod:`dracon.verify.ivec` only helps at the outputs. Here every node
+carries an affine form
+
+    x = c + sum_i v_i eps_i + e eps',   eps_i, eps' in [-1, 1],
+
+with ``eps_i`` the normalised box variable ``(x_i - m_i) / r_i`` shared by all
+nodes (so linear correlations cancel exactly) and ``e >= 0`` collecting
+nonlinear and rounding errors, together with an interval (the intersection of
+the affine range and the natural interval rule applied to the operands'
+intervals). The output interval is intersected with ivec's other enclosures.
+
+Soundness argument
+------------------
+*Invariant.* For every point ``x`` of the cell, the exact real value ``y`` of
+a node satisfies ``y = c + sum_i v_i eps_i(x) + t`` with ``|t| <= e`` (``c``,
+``v``, ``e`` doubles) and ``lo <= y <= hi``. Inputs: ``c = m_i``, ``v_i = r_i``
+with ``r_i >= max(hi_i - m_i, m_i - lo_i)`` (rounded up), so ``eps_i(x) =
+(x_i - m_i) / r_i`` is in ``[-1, 1]``; constants are exact.
+
+*Rounding.* Every double computed for ``c`` or ``v`` is a sum of at most two
+rounded products (or one rounded quotient), so its error is at most ``3 *
+2^-53`` times the sum of the magnitudes of the terms, plus ``2^-1074`` per
+operation for subnormals; each operation adds ``2^-50`` times that sum of
+magnitudes plus ``2^-1000`` to ``e`` (a factor 2 of slack that also covers the
+rounding of the bound's own computation). Every sum or product of the
+nonnegative error terms is multiplied by ``1 + 2^-40`` and increased by
+``2^-1000`` (a float sum of ``N < 8000`` nonnegative terms has relative error
+below ``N 2^-53 < 2^-40``). The range ``[c - R, c + R]``, ``R`` an upper bound
+of ``sum |v_i| + e``, is rounded outward with ivec's ``_dn`` / ``_up``.
+
+*Operations.* ``x +- y``, ``-x``, ``2x``, ``k x``, ``x / k`` (k a constant
+double): coefficient-wise, exact up to the rounding above. ``x y``: with
+``R_x = sum |v^x_i| + e_x``, ``x y = c_x c_y + sum (c_x v^y_i + c_y v^x_i)
+eps_i + t`` with ``|t| <= |c_x| e_y + |c_y| e_x + R_x R_y``. ``x^2``: the
+quadratic part lies in ``[0, R_x^2]``, so the centre is shifted by ``h =
+R_x^2 / 2`` and ``h`` is added to ``e``. A smooth unary ``f`` (sin, cos,
+exp, log, sqrt, atan, tanh, 1/x) on the node interval ``[a, b]``: with ``m``
+in ``[a, b]``, ``[F]`` ivec's enclosure of ``f(m)``, ``[P]`` ivec's
+enclosure of ``f'`` over ``[a, b]`` (finite only where ``f`` is C^1 there,
+e.g. ``0`` outside the interval for 1/x, ``a > 0`` for sqrt and log), ``f_m``
+and ``s`` the midpoints of ``[F]`` and ``[P]``: for ``x`` in ``[a, b]`` the
+mean-value theorem gives ``f(x) = f(m) + f'(xi) (x - m)`` with ``f'(xi)`` in
+``[P]``, so ``f(x) = f_m + s (c - m) + s sum v_i eps_i + t`` with ``|t| <=
+rad[F] + |s| e + max|[P] - s| max(b - m, m - a)``. ``x / y = x (1/y)``.
+Every other operation (and any case above with a non-finite ingredient) is
+evaluated by ivec's interval rule on the operand intervals and re-entered as
+``c = midpoint``, ``v = 0``, ``e = radius``: sound by ivec's argument.
+
+*Poison.* The natural interval of a node is ivec's rule applied to the
+operands' intervals; NaN propagates through the intersection (``np.maximum``
+/ ``np.minimum``), so a domain error or overflow still gives a non-finite
+output, as ivec requires.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dracon.verify import ivec as _iv
+
+__all__ = ["run_affine"]
+
+_E = 2.0**-50
+_TINY = 2.0**-1000
+_S = 1.0 + 2.0**-40
+
+
+def _absum(v):
+    """Upper bound of sum_i |v_i| (v: (n, k) array or the scalar 0)."""
+    if np.ndim(v) == 2:
+        return np.sum(np.abs(v), axis=0) * _S + _TINY
+    return np.abs(v)
+
+
+def _uadd(*xs):
+    """Upper bound of a sum of nonnegative terms."""
+    s = xs[0]
+    for x in xs[1:]:
+        s = s + x
+    return s * _S + _TINY
+
+
+def _umul(a, b):
+    """Upper bound of a product of nonnegative terms."""
+    return a * b * _S + _TINY
+
+
+class _Node:
+    __slots__ = ("c", "v", "e", "lo", "hi")
+
+    def __init__(self, c, v, e, nat):
+        self.c, self.v, self.e = c, v, e
+        with np.errstate(all="ignore"):
+            R = _uadd(_absum(v), e)
+            lo = _iv._dn(c - R)
+            hi = _iv._up(c + R)
+        # np.maximum / np.minimum propagate NaN from either side (poison)
+        self.lo = np.maximum(lo, nat[0])
+        self.hi = np.minimum(hi, nat[1])
+
+    @property
+    def iv(self):
+        return (self.lo, self.hi)
+
+
+def _from_interval(nat):
+    lo, hi = nat
+    with np.errstate(all="ignore"):
+        c = 0.5 * lo + 0.5 * hi
+        e = _iv._up(np.maximum(hi - c, c - lo))
+    return _Node(c, 0.0, e, nat)
+
+
+def _const(a):
+    return _Node(a, 0.0, 0.0, (a, a))
+
+
+def _rnd(*mags):
+    """Rounding allowance for coefficients whose terms have these magnitudes."""
+    return _uadd(*[(_absum(m) if np.ndim(m) == 2 else np.abs(m)) * _E for m in mags]) + _TINY
+
+
+def _add(x, y):
+    c = x.c + y.c
+    v = x.v + y.v
+    e = _uadd(x.e, y.e, _rnd(x.c, y.c, x.v, y.v))
+    return _Node(c, v, e, _iv._add(x.iv, y.iv))
+
+
+def _sub(x, y):
+    c = x.c - y.c
+    v = x.v - y.v
+    e = _uadd(x.e, y.e, _rnd(x.c, y.c, x.v, y.v))
+    return _Node(c, v, e, _iv._sub(x.iv, y.iv))
+
+
+def _neg(x):
+    return _Node(-x.c, -x.v, x.e, _iv._neg(x.iv))
+
+
+def _twice(x):
+    return _Node(2.0 * x.c, 2.0 * x.v, 2.0 * x.e, _iv._twice(x.iv))
+
+
+def _mulc(x, k):
+    c = x.c * k
+    v = x.v * k
+    e = _uadd(_umul(x.e, abs(k)), _rnd(c, v))
+    return _Node(c, v, e, _iv._mulc(x.iv, k))
+
+
+def _divc(x, k):
+    nat = _iv._divc(x.iv, k)
+    if not (k != 0 and np.isfinite(k)):
+        return _from_interval(nat)
+    c = x.c / k
+    v = x.v / k
+    e = _uadd(x.e / abs(k) * _S + _TINY, _rnd(c, v))
+    return _Node(c, v, e, nat)
+
+
+def _mul(x, y):
+    c = x.c * y.c
+    a = x.c * y.v
+    b = y.c * x.v
+    v = a + b
+    rx = _uadd(_absum(x.v), x.e)
+    ry = _uadd(_absum(y.v), y.e)
+    e = _uadd(_umul(np.abs(x.c), y.e), _umul(np.abs(y.c), x.e), _umul(rx, ry), _rnd(c, a, b))
+    return _Node(c, v, e, _iv._mul(x.iv, y.iv))
+
+
+def _sq(x):
+    c0 = x.c * x.c
+    v = (2.0 * x.c) * x.v
+    rx = _uadd(_absum(x.v), x.e)
+    h = 0.5 * _umul(rx, rx)
+    c = c0 + h
+    e = _uadd(_umul(2.0 * np.abs(x.c), x.e), h, _rnd(c0, h, v))
+    return _Node(c, v, e, _iv._sq(x.iv))
+
+
+def _linearize(fn, dfn):
+    """Affine rule for a smooth unary function with interval derivative dfn."""
+
+    def op(x):
+        nat = fn(x.iv)
+        a, b = x.lo, x.hi
+        with np.errstate(all="ignore"):
+            m = np.minimum(np.maximum(x.c, a), b)
+            F0, F1 = fn((m, m))
+            fm = 0.5 * F0 + 0.5 * F1
+            er0 = _iv._up(np.maximum(F1 - fm, fm - F0))
+            P0, P1 = dfn((a, b))
+            s = 0.5 * P0 + 0.5 * P1
+            dev = _iv._up(np.maximum(P1 - s, s - P0))
+            dist = _iv._up(np.maximum(b - m, m - a))
+            sd = s * (x.c - m)
+            c = fm + sd
+            v = s * x.v
+            e = _uadd(_umul(np.abs(s), x.e), er0, _umul(dev, dist), _rnd(fm, sd, c, v),
+                      _umul(np.abs(s), np.abs(x.c - m)) * _E)
+            good = np.isfinite(c) & np.isfinite(e) & np.isfinite(dev) & np.isfinite(dist)
+        if np.all(good):
+            return _Node(c, v, e, nat)
+        fb = _from_interval(nat)
+        c = np.where(good, c, fb.c)
+        e = np.where(good, e, fb.e)
+        v = np.where(good, v, 0.0) if np.ndim(v) == 2 else 0.0
+        return _Node(c, v, e, nat)
+
+    return op
+
+
+def _d_inv(x):
+    return _iv._neg(_iv._sq(_iv._inv(x)))
+
+
+def _d_sqrt(x):
+    return _iv._mulc(_iv._inv(_iv._sqrt(x)), 0.5)
+
+
+def _d_atan(x):
+    return _iv._inv(_iv._add(_iv._sq(x), (1.0, 1.0)))
+
+
+def _d_tanh(x):
+    return _iv._sub((1.0, 1.0), _iv._sq(_iv._tanh(x)))
+
+
+def _d_cos(x):
+    return _iv._neg(_iv._sin(x))
+
+
+_inv = _linearize(_iv._inv, _d_inv)
+
+_UN = {
+    _iv._neg: _neg,
+    _iv._twice: _twice,
+    _iv._sq: _sq,
+    _iv._inv: _inv,
+    _iv._sqrt: _linearize(_iv._sqrt, _d_sqrt),
+    _iv._sin: _linearize(_iv._sin, _iv._cos),
+    _iv._cos: _linearize(_iv._cos, _d_cos),
+    _iv._exp: _linearize(_iv._exp, _iv._exp),
+    _iv._log: _linearize(_iv._log, _iv._inv),
+    _iv._atan: _linearize(_iv._atan, _d_atan),
+    _iv._tanh: _linearize(_iv._tanh, _d_tanh),
+}
+
+
+def _div(x, y):
+    r = _mul(x, _inv(y))
+    nat = _iv._div(x.iv, y.iv)
+    return _Node(r.c, r.v, r.e, (np.maximum(r.lo, nat[0]), np.minimum(r.hi, nat[1])))
+
+
+_BIN = {_iv._add: _add, _iv._sub: _sub, _iv._mul: _mul, _iv._div: _div}
+
+
+def run_affine(tape, zlo, zhi, n):
+    """Affine evaluation of an ivec ``_Tape`` over cells.
+
+    Parameters
+    ----------
+    tape : ivec._Tape
+    zlo, zhi : (n_in, k) arrays
+        Cells; rows ``>= n`` (fixed parameters) are entered as intervals.
+    n : int
+        Number of box variables (the first ``n`` rows) that get noise symbols.
+
+    Returns
+    -------
+    lo, hi : (n_out, k) arrays
+        Enclosures of the outputs (NaN / inf where not finite).
+    """
+    k = zlo.shape[1]
+    w = [None] * tape.nw
+    ylo = np.zeros((tape.n_out, k))
+    yhi = np.zeros((tape.n_out, k))
+    with np.errstate(all="ignore"):
+        mid = np.minimum(np.maximum(0.5 * zlo + 0.5 * zhi, zlo), zhi)
+        rad = _iv._up(np.maximum(zhi - mid, mid - zlo))
+        for kind, o, a, b in tape.ops:
+            if kind == _iv._B:
+                f = _BIN.get(b)
+                x, y = w[a[0]], w[a[1]]
+                w[o] = f(x, y) if f is not None else _from_interval(b(x.iv, y.iv))
+            elif kind == _iv._U:
+                f = _UN.get(b)
+                x = w[a]
+                w[o] = f(x) if f is not None else _from_interval(b(x.iv))
+            elif kind == _iv._MULC:
+                w[o] = _mulc(w[a], b)
+            elif kind == _iv._IN:
+                if a < n:
+                    v = np.zeros((n, k))
+                    v[a] = np.where(zhi[a] > zlo[a], rad[a], 0.0)
+                    w[o] = _Node(mid[a], v, 0.0, (zlo[a], zhi[a]))
+                else:
+                    w[o] = _from_interval((zlo[a], zhi[a]))
+            elif kind == _iv._CONST:
+                w[o] = _const(a)
+            elif kind == _iv._OUT:
+                ylo[o], yhi[o] = w[a].lo, w[a].hi
+            elif kind == _iv._DIVC:
+                w[o] = _divc(w[a], b)
+            elif kind == _iv._IPOW:
+                x = w[a]
+                w[o] = _sq(x) if b == 2 else (x if b == 1 else _from_interval(_iv._ipow(x.iv, b)))
+            else:  # _ASSIGN
+                w[o] = w[a]
+    return ylo, yhi
