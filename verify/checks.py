@@ -28,7 +28,10 @@ from dracon.errors import DraconError
 
 from .exact import linear_abs_sup, lyapunov_certificate
 from .operating import operating_set, quantities
-from .rho import boundary_layer, elementwise_form, pointwise_lp, scalar_form
+from dracon.design.split import sample_box
+
+from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function, pointwise_lhs,
+                  pointwise_lp, scalar_form)
 from .sup import smooth_abs, sup_local
 
 __all__ = ["Bound", "Check", "VerifyResult", "verify", "CHECK_NAMES", "FORM_NAMES"]
@@ -281,12 +284,6 @@ def _bracket(engine, name, expr, X, lo, hi, gap, seconds, smooth=None, hints=(),
     return Bound(name, float(lower), float(res.upper), w, res.status, time.perf_counter() - t0)
 
 
-def _spd_margin_expr(S):
-    """Leading principal minors of a symmetric SX matrix, each must be > 0."""
-    n = S.shape[0]
-    return [ca.det(S[:k, :k]) for k in range(1, n + 1)]
-
-
 def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     """Verify a design's bounds over its operating set.
 
@@ -382,10 +379,7 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     rho_req["jointwise_lower"], rad_lo = elementwise_form(Ebar_lo, d_lo, k_sup)
 
     # Pointwise form: least rho on sampled points (LP), exchange, then certify.
-    from .propose import _symbolic, _terms  # same LP machinery as the design helper
-    from dracon.design.split import sample_box
-
-    _, _, _, _, _, ab = _symbolic(result, n)
+    ab = lp_terms_function(result)
     S = sample_box(lo, hi, 256, 0)
     S = np.vstack([S] + [b.witness for b in bounds.values()])
     rho_req["pointwise"] = None
@@ -426,15 +420,13 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     # Scalar form (3-10).
     forms = [
         _form_check("scalar_form", "(3-10) needs sup ||E||_inf < 1", Einf.lower, Einf.upper,
-                    Einf.witness, rho_req["scalar"], rho_req["scalar_lower"]),
+                    Einf.witness, rho_req["scalar"]),
         _form_check("elementwise_form", "needs spectral radius of Ebar < 1", rad_lo, rad_hi,
-                    None, rho_req["jointwise"], rho_req["jointwise_lower"]),
+                    None, rho_req["jointwise"]),
     ]
 
     # The design's rho against the pointwise condition (the least conservative
     # form): this is the `rho` check.
-    from .rho import pointwise_lhs
-
     bratio = br("pointwise_ratio", pointwise_lhs(Q, rho_d))
     if bratio.upper <= 1.0:
         checks.append(Check("rho", "pass", bratio.lower, bratio.upper, None,
@@ -453,7 +445,7 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     notes = []
     beta = np.asarray(result.beta, float)
     for rnd in range(_EXCHANGE_ROUNDS):
-        a, B = _terms(ab, S, beta, n)
+        a, B = lp_terms(ab, S, beta)
         lp = pointwise_lp(a, B)
         if not lp.feasible:
             rho_req["pointwise_lower"] = None
@@ -559,7 +551,7 @@ def _full_point(x, opset):
     return full.tolist()
 
 
-def _form_check(name, cond, lower, upper, witness, rho_hi, rho_lo):
+def _form_check(name, cond, lower, upper, witness, rho_hi):
     """Verdict on a form of the bound: does a finite rho exist by it?"""
     if lower is not None and lower >= 1.0:
         return Check(name, "fail", lower, upper, None if witness is None else witness.tolist(),

@@ -133,8 +133,6 @@ class Quantities:
         (n, 1) D(q, dq).
     k : casadi.SX
         (n, 1) K_xj x_j + K_bj r_j (signed).
-    Kx_x, Kb_r : casadi.SX
-        (n, 1) the two parts of ``k`` separately.
     M : casadi.SX
         (n, n) M(q).
     """
@@ -143,13 +141,7 @@ class Quantities:
     E: ca.SX
     D: ca.SX
     k: ca.SX
-    Kx_x: ca.SX
-    Kb_r: ca.SX
     M: ca.SX
-
-    def function(self, name, expr):
-        """casadi.Function X -> expr, with named input and output."""
-        return ca.Function(name, [self.X], [expr], ["X"], [name])
 
 
 def quantities(result):
@@ -172,4 +164,4 @@ def quantities(result):
     D = dyn.D(q, dq, beta)
     kx = ca.vertcat(*[ca.dot(ca.DM(g.K_x), ca.vertcat(q[j], dq[j])) for j, g in enumerate(result.joints)])
     kb = ca.vertcat(*[g.K_b * r[j] for j, g in enumerate(result.joints)])
-    return Quantities(X, E, D, kx + kb, kx, kb, dyn.M(q))
+    return Quantities(X, E, D, kx + kb, dyn.M(q))

@@ -33,8 +33,8 @@ from scipy.optimize import minimize
 from dracon.design.split import sample_box
 
 from .exact import linear_abs_sup
-from .rho import pointwise_lp
-from .sup import smooth_abs, sup_local
+from .rho import lp_terms, lp_terms_function, pointwise_lp
+from .sup import sup_local
 
 __all__ = ["Proposal", "propose"]
 
@@ -86,32 +86,6 @@ def _k_sup(result, opset, beta):
     return np.array(out)
 
 
-def _symbolic(result, n):
-    dyn = result.dynamics
-    X = ca.SX.sym("X", 3 * n)
-    b = ca.SX.sym("b", n)
-    q, dq, r = X[:n], X[n : 2 * n], X[2 * n :]
-    E = dyn.E(q, b)
-    D = dyn.D(q, dq, b)
-    ks = []
-    for j, jd in enumerate(result.design.joints):
-        ref = jd.reference
-        ks.append((ref.a1 * q[j] + ref.a2 * dq[j] + ref.beta_m * r[j]) / b[j])
-    k = ca.vertcat(*ks)
-    a = ca.vertcat(*[ca.fabs(D[i]) + sum(ca.fabs(E[i, j]) * ca.fabs(k[j]) for j in range(n)) for i in range(n)])
-    B = ca.vertcat(*[ca.fabs(E[i, j]) for j in range(n) for i in range(n)])  # column-major vec
-    ab = ca.Function("ab", [X, b], [a, B])
-    return X, b, E, D, k, ab
-
-
-def _terms(ab, pts, beta, n):
-    m = pts.shape[0]
-    a, B = ab.map(m)(pts.T, np.tile(beta[:, None], (1, m)))
-    a = np.array(a).T
-    B = np.array(B).T.reshape(m, n, n, order="F")
-    return a, B
-
-
 def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
     """Propose beta and rho that satisfy the pointwise form of METHOD.md s.5.
 
@@ -131,7 +105,7 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
     Proposal
     """
     n = opset.n
-    X, bsym, E, D, k, ab = _symbolic(result, n)
+    ab = lp_terms_function(result)
     S = sample_box(opset.lo, opset.hi, 256, seed)
     scale = 1.0 / (1.0 + margin)
 
@@ -142,7 +116,7 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
         if np.any(logb < lb_lo) or np.any(logb > lb_hi):
             return 1e30
         beta = np.exp(logb)
-        a, B = _terms(ab, S, beta, n)
+        a, B = lp_terms(ab, S, beta)
         lp = pointwise_lp(a, B, scale=scale)
         if not lp.feasible:
             return 1e30
@@ -156,7 +130,7 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
     def perron(logb):
         if np.any(logb < lb_lo) or np.any(logb > lb_hi):
             return 1e30
-        _, B = _terms(ab, S, np.exp(logb), n)
+        _, B = lp_terms(ab, S, np.exp(logb))
         return float(np.max(np.abs(np.linalg.eigvals(B))))
 
     # Phase 1: where the LP is infeasible the cost is flat, so first drive the
@@ -185,7 +159,7 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
         # finite rho (the pointwise condition needs it below that everywhere).
         worst = []
         for s in starts + [best.x]:
-            _, B = _terms(ab, S, np.exp(s), n)
+            _, B = lp_terms(ab, S, np.exp(s))
             radii = np.max(np.abs(np.linalg.eigvals(B)), axis=1)
             top = int(np.argmax(radii))
             worst.append((radii[top], np.exp(s), S[top]))
@@ -196,22 +170,21 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
                         f"still has spectral radius of |E(q)| = {r:.4g} (>= {scale:.4g} needed below) at "
                         f"X = {np.round(x, 6).tolist()}")
     # Exchange: add the worst point of the whole set until none is found.
-    Ef = ca.Function("Ek", [X, bsym], [E, D, k])
+    X = ca.SX.sym("X", 3 * n)
     for it in range(max_exchange):
-        a, B = _terms(ab, S, beta, n)
+        a, B = lp_terms(ab, S, beta)
         lp = pointwise_lp(a, B, scale=scale)
         if not lp.feasible:
             return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
                             f"the LP became infeasible after adding worst-case points (exchange round {it})")
         rho = lp.rho
         worst, worst_x = 0.0, None
-        Eb, Db, kb = Ef(X, ca.DM(beta))
+        a_x, B_x = ab(X, ca.DM(beta))
+        lhs = a_x + ca.reshape(B_x, n, n) @ ca.DM(rho)
         for i in range(n):
-            expr = (ca.fabs(Db[i]) + sum(ca.fabs(Eb[i, j]) * (ca.fabs(kb[j]) + rho[j]) for j in range(n))) / rho[i]
-            eps = 1e-9
-            smooth = (smooth_abs(Db[i], eps) + sum(smooth_abs(Eb[i, j], eps) * (smooth_abs(kb[j], eps) + rho[j])
-                                                   for j in range(n))) / rho[i]
-            s = sup_local(X, expr, opset.lo, opset.hi, smooth=smooth, n_samples=256, n_starts=4, seed=seed + it)
+            # The kinks of |.| are left to IPOPT: sup_local keeps the best of its
+            # samples and local solves, evaluated exactly.
+            s = sup_local(X, lhs[i] / rho[i], opset.lo, opset.hi, n_samples=256, n_starts=4, seed=seed + it)
             if s.value > worst:
                 worst, worst_x = s.value, s.argmax
         if progress:
@@ -220,7 +193,7 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
             break
         S = np.vstack([S, worst_x])
     kk = _k_sup(result, opset, beta)
-    a, B = _terms(ab, S, beta, n)
+    a, B = lp_terms(ab, S, beta)
     least = pointwise_lp(a, B)
     return Proposal(True, beta, rho, least.rho if least.feasible else None, kk, kk + rho, margin, len(S),
                     f"pointwise form feasible on {len(S)} points with every ratio <= 1/(1 + {margin:g})")

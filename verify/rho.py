@@ -28,6 +28,8 @@ __all__ = [
     "scalar_form",
     "elementwise_form",
     "pointwise_lhs",
+    "lp_terms_function",
+    "lp_terms",
     "pointwise_lp",
     "PointwiseLP",
     "boundary_layer",
@@ -129,26 +131,43 @@ class PointwiseLP:
     witness: np.ndarray | None = None
 
 
-def pointwise_terms(fun_aB, points):
-    """a (k, n) and B (k, n, n) of LHS = a + B rho at each point."""
-    k = points.shape[0]
-    a, B = fun_aB.map(k)(points.T)
-    n = int(np.sqrt(B.shape[0]))
-    a = np.array(a).T
-    B = np.array(B).T.reshape(k, n, n, order="F")
-    return a, B
+def lp_terms_function(result):
+    """casadi.Function ``ab(X, beta) -> (a, vec(B))`` of the pointwise form.
+
+    At a point X the pointwise left sides are a_i(X) + sum_j B_ij(X) rho_j
+    with a_i = |D_i| + sum_j |E_ij| |k_j| and B_ij = |E_ij|, where E, D and
+    k = K_x x + K_b r depend on beta (K_xj = [a_mj1, a_mj2] / beta_j,
+    K_bj = beta_mj / beta_j), so beta is an input.
+
+    Parameters
+    ----------
+    result : DesignResult
+
+    Returns
+    -------
+    casadi.Function
+    """
+    dyn = result.dynamics
+    n = dyn.n
+    X = ca.SX.sym("X", 3 * n)
+    b = ca.SX.sym("beta", n)
+    q, dq, r = X[:n], X[n : 2 * n], X[2 * n :]
+    E = dyn.E(q, b)
+    D = dyn.D(q, dq, b)
+    k = ca.vertcat(*[(jd.reference.a1 * q[j] + jd.reference.a2 * dq[j] + jd.reference.beta_m * r[j]) / b[j]
+                     for j, jd in enumerate(result.design.joints)])
+    a = ca.vertcat(*[ca.fabs(D[i]) + sum(ca.fabs(E[i, j]) * ca.fabs(k[j]) for j in range(n)) for i in range(n)])
+    B = ca.vertcat(*[ca.fabs(E[i, j]) for j in range(n) for i in range(n)])  # column-major vec
+    return ca.Function("ab", [X, b], [a, B], ["X", "beta"], ["a", "B"])
 
 
-def ab_function(q):
-    """casadi.Function X -> (a, vec(B)): pointwise left sides a_i + sum_j B_ij rho_j."""
-    n = q.D.numel()
-    a = ca.vertcat(*[ca.fabs(q.D[i]) + sum(ca.fabs(q.E[i, j]) * ca.fabs(q.k[j]) for j in range(n))
-                     for i in range(n)])
-    B = ca.SX(n, n)
-    for i in range(n):
-        for j in range(n):
-            B[i, j] = ca.fabs(q.E[i, j])
-    return ca.Function("ab", [q.X], [a, ca.vec(B)], ["X"], ["a", "B"])
+def lp_terms(ab, points, beta):
+    """a (k, n) and B (k, n, n) of the pointwise form at (k, 3n) points."""
+    m = points.shape[0]
+    beta = np.asarray(beta, float)
+    n = beta.size
+    a, B = ab.map(m)(points.T, np.tile(beta[:, None], (1, m)))
+    return np.array(a).T, np.array(B).T.reshape(m, n, n, order="F")
 
 
 def pointwise_lp(a, B, weights=None, scale=1.0):
