@@ -1,0 +1,554 @@
+"""Compiling CasADi SX graphs into arb tapes; :class:`IntervalFunction`.
+
+Part of :mod:`dracon.verify.interval`. ``_compile`` turns the algorithm of
+an SX ``casadi.Function`` into a ``_Tape``: a list of ``(op, out, a, b)``
+tuples plus two generated Python evaluators, one on arb balls (kernels of
+:mod:`dracon.verify.interval_ops`) and one on first-order Taylor forms
+(:mod:`dracon.verify.interval_affine`). :class:`IntervalFunction` wraps a
+CasADi function (box variables, fixed parameters, output labels) and
+caches a compiled ``_Kernel`` (values, and values + Jacobian) per selection
+of outputs; its :meth:`~IntervalFunction.enclose` bounds outputs on a box
+with :mod:`dracon.verify.interval_cell`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from flint import arb
+
+from dracon.verify.interval_affine import _AFF, _ANAMESPACE
+from dracon.verify.interval_cell import _cell_bounds
+from dracon.verify.interval_ops import (
+    _NAMESPACE,
+    _OP_NAMES,
+    _OPS,
+    ZERO,
+    UnsupportedOperationError,
+    _ipow,
+    _nearest_float,
+    _sq,
+    to_arb,
+)
+
+__all__ = ["IntervalFunction"]
+
+# ---------------------------------------------------------------------------
+# Tape: a CasADi SX algorithm as a list of (op, out, in1, in2) tuples
+# ---------------------------------------------------------------------------
+
+_IN, _OUT, _CONST, _SQ_MUL, _IPOW = "in", "out", "const", "sqmul", "ipow"
+
+
+@dataclass
+class _Tape:
+    """A compiled CasADi SX algorithm.
+
+    ``ops`` holds tuples ``(op, out, a, b)``: ``op`` is a CasADi op code, or
+    ``"in"`` (``w[out] = z[a]``), ``"out"`` (``y[out] = w[a]``), ``"const"``
+    (``w[out] = consts[a]``), ``"sqmul"`` (``w[out] = w[a]**2`` for a
+    product of a work variable with itself), ``"ipow"`` (``w[out] = w[a] **
+    b`` for a constant int exponent ``b``).
+    """
+
+    ops: list
+    consts: list
+    n_in: int
+    n_out: int
+    jumps: bool
+    source: str
+    fn: object
+    asource: str = ""
+    afn: object = None
+    kinks: bool = False
+
+    def __call__(self, z):
+        return self.fn(z)
+
+    def affine(self, X, R):
+        """Evaluate on first-order Taylor forms.
+
+        Parameters
+        ----------
+        X : list of tuple
+            (n_in,) input nodes ``(ball, arb_mat (1, d) or None)``.
+        R : flint.arb_mat
+            (d, 1) balls ``0 +/- r_i``.
+
+        Returns
+        -------
+        list of tuple
+            (n_out,) output nodes.
+        """
+        return self.afn(X, R)
+
+    def interpret(self, z):
+        """Evaluate by walking ``ops`` (slow reference for the generated code)."""
+        w = {}
+        y = [ZERO] * self.n_out
+        for op, o, a, b in self.ops:
+            if op == _IN:
+                w[o] = z[a]
+            elif op == _OUT:
+                y[o] = w[a]
+            elif op == _CONST:
+                w[o] = self.consts[a]
+            elif op == _SQ_MUL:
+                w[o] = _sq(w[a])
+            elif op == _IPOW:
+                w[o] = _ipow(w[a], b)
+            else:
+                arity, _, f, _ = _OPS[op]
+                w[o] = f(w[a]) if arity == 1 else f(w[a], w[b])
+        return y
+
+
+def _compile(fun, out_pos, n_out):
+    """Compile an SX ``casadi.Function`` with one dense column input.
+
+    Parameters
+    ----------
+    fun : casadi.Function
+        SX function, input 0 dense (n_in, 1).
+    out_pos : callable
+        ``out_pos(i_out, nz) -> int``: flat position of nonzero ``nz`` of
+        output ``i_out``.
+    n_out : int
+        Length of the flat output vector; structural zeros stay exactly 0.
+
+    Returns
+    -------
+    _Tape
+    """
+    if not fun.is_a("SXFunction"):
+        raise TypeError("expected an SX casadi.Function (call .expand() on MX functions)")
+    if fun.n_in() != 1 or not fun.sparsity_in(0).is_dense() or fun.size2_in(0) != 1:
+        raise ValueError("the function must have exactly one dense column-vector input")
+    ops, consts, lines, alines = [], [], [], []
+    const_of = {}  # work index -> constant value currently stored there
+    jumps = False
+    for k in range(fun.n_instructions()):
+        op = fun.instruction_id(k)
+        ins = list(fun.instruction_input(k))
+        outs = list(fun.instruction_output(k))
+        if op == ca.OP_INPUT:
+            if ins[0] != 0:
+                raise ValueError("only one input is supported")
+            ops.append((_IN, outs[0], ins[1], -1))
+            lines.append(f"w{outs[0]} = z[{ins[1]}]")
+            alines.append(f"w{outs[0]} = z[{ins[1]}]")
+            const_of.pop(outs[0], None)
+            continue
+        if op == ca.OP_OUTPUT:
+            pos = out_pos(outs[0], outs[1])
+            if not 0 <= pos < n_out:
+                raise AssertionError("output position out of range")
+            ops.append((_OUT, pos, ins[0], -1))
+            lines.append(f"y[{pos}] = w{ins[0]}")
+            alines.append(f"y[{pos}] = w{ins[0]}")
+            continue
+        o = outs[0]
+        if op == ca.OP_CONST:
+            v = float(fun.instruction_constant(k))
+            consts.append(arb(v))  # the stored double, exactly (inf/nan poison)
+            ops.append((_CONST, o, len(consts) - 1, -1))
+            lines.append(f"w{o} = C[{len(consts) - 1}]")
+            alines.append(f"w{o} = CA[{len(consts) - 1}]")
+            const_of[o] = v
+            continue
+        if op not in _OPS:
+            name = _OP_NAMES.get(op, str(op))
+            raise UnsupportedOperationError(
+                f"CasADi operation {name} (instruction {k} of {fun.name()!r}) has no "
+                "interval enclosure here; supported: "
+                + ", ".join(sorted(_OP_NAMES[c] for c in _OPS))
+            )
+        arity, tmpl, _, jump = _OPS[op]
+        jumps = jumps or jump
+        a = ins[0]
+        b = ins[1] if arity == 2 else -1
+        if op == ca.OP_MUL and a == b:
+            ops.append((_SQ_MUL, o, a, -1))
+            lines.append(f"w{o} = _sq(w{a})")
+            alines.append(f"w{o} = _asq(w{a}, R)")
+        elif (
+            op in (ca.OP_POW, ca.OP_CONSTPOW)
+            and b in const_of
+            and math.isfinite(const_of[b])
+            and float(const_of[b]).is_integer()
+            and abs(const_of[b]) <= 1024
+        ):
+            kexp = int(const_of[b])
+            ops.append((_IPOW, o, a, kexp))
+            lines.append(f"w{o} = _ipow(w{a}, {kexp})")
+            alines.append(f"w{o} = _aipow(w{a}, {kexp}, R)")
+        else:
+            ops.append((op, o, a, b))
+            args = [f"w{a}"] + ([f"w{b}"] if arity == 2 else [])
+            lines.append(f"w{o} = " + tmpl.format(*args))
+            alines.append(f"w{o} = " + _AFF[op].format(*args))
+        const_of.pop(o, None)
+    # The generated source contains only integer indices and fixed helper
+    # names; no string from a model or a user reaches it.
+    src = "def _tape(z):\n    y = [ZERO] * %d\n" % n_out
+    src += "".join(f"    {ln}\n" for ln in lines)
+    src += "    return y\n"
+    ns = dict(_NAMESPACE)
+    ns["C"] = tuple(consts)
+    exec(compile(src, f"<interval tape {fun.name()}>", "exec"), ns)  # noqa: S102
+    asrc = "def _atape(z, R):\n    y = [ZNODE] * %d\n" % n_out
+    asrc += "".join(f"    {ln}\n" for ln in alines)
+    asrc += "    return y\n"
+    ans = dict(_ANAMESPACE)
+    ans["CA"] = tuple((c, None) for c in consts)
+    exec(compile(asrc, f"<affine tape {fun.name()}>", "exec"), ans)  # noqa: S102
+    kinks = any(op[0] in (ca.OP_FABS, ca.OP_FMIN, ca.OP_FMAX) for op in ops)
+    return _Tape(
+        ops, consts, fun.nnz_in(0), n_out, jumps, src, ns["_tape"], asrc, ans["_atape"], kinks
+    )
+
+
+@dataclass
+class _Kernel:
+    """Tapes for a selection of outputs: values, and values + Jacobian."""
+
+    sel: tuple
+    val: _Tape  # z -> y[sel]
+    full: _Tape  # z -> [y[sel], J (len(sel) x n, row-major)]
+    jrows: list  # jrows[k]: structural nonzero columns of J row k
+    smooth: bool  # no jumps: Lipschitz on domains, mean-value forms valid
+    c1: bool  # also no kinks (fabs, fmin, fmax): monotonicity test valid
+    deps: list  # input dimensions the selected outputs depend on
+
+
+# ---------------------------------------------------------------------------
+# IntervalFunction
+# ---------------------------------------------------------------------------
+
+
+def _flatten_values(vals, size):
+    arr = np.asarray(vals, dtype=object)
+    if arr.ndim == 2:
+        arr = arr.flatten(order="F")  # column-major like CasADi
+    arr = arr.reshape(-1)
+    if arr.size != size:
+        raise ValueError(f"expected {size} values, got {arr.size}")
+    return [to_arb(v) for v in arr]
+
+
+class IntervalFunction:
+    """A CasADi SX function prepared for interval (arb) evaluation.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        SX function (MX functions are expanded) with ONE dense column input
+        ``x`` of shape (n, 1) and any number of outputs; the outputs are
+        flattened column-major and concatenated into one vector ``y`` (m,).
+
+    Attributes
+    ----------
+    n : int
+        Number of varying inputs (box dimensions).
+    m : int
+        Number of flat outputs.
+    labels : list of str
+        (m,) name of every flat output, e.g. ``"E[0,1]"``.
+    params : list of flint.arb
+        Values of the fixed parameters (empty unless built by
+        :meth:`from_function` / :meth:`from_expr` with fixed values).
+    smooth : bool
+        False if the graph contains a jump (comparison, if_else, sign,
+        atan2); then no mean-value / second-order form is used.
+
+    Notes
+    -----
+    Build from an expression with :meth:`from_expr`, or from a function with
+    several named inputs (some held fixed) with :meth:`from_function`.
+    """
+
+    def __init__(self, f, *, _internal=None):
+        if _internal is not None:
+            x, p, y, pvals, labels = _internal
+        else:
+            if not isinstance(f, ca.Function):
+                raise TypeError("expected a casadi.Function")
+            if not f.is_a("SXFunction"):
+                f = f.expand()
+            if f.n_in() != 1 or not f.sparsity_in(0).is_dense() or f.size2_in(0) != 1:
+                raise ValueError("the function must have exactly one dense column-vector input")
+            x = ca.SX.sym("x", f.size1_in(0))
+            outs = f.call([x])
+            y = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
+            p = ca.SX(0, 1)
+            pvals = []
+            labels = []
+            for i, o in enumerate(outs):
+                labels += _labels(f.name_out(i), o.shape)
+        self._x = x
+        self._p = p
+        self._y = y
+        self.params = list(pvals)
+        self.n = int(x.numel())
+        self.n_params = int(p.numel())
+        self.m = int(y.numel())
+        self.labels = labels
+        self._pfloat = [_nearest_float(v) for v in self.params]
+        self._z = ca.vertcat(x, p)
+        self._ffun = ca.Function("ffloat", [x, p], [y])
+        self._kernels = {}
+        self._smooth = None
+
+    @property
+    def smooth(self):
+        """bool: False if the graph contains a jump (centred form off)."""
+        if self._smooth is None:
+            f = ca.Function("val", [self._z], [self._y])
+            rows = f.sparsity_out(0).row()
+            tape = _compile(f, lambda i, nz: rows[nz], self.m)
+            self._smooth = not tape.jumps
+        return self._smooth
+
+    # -- constructors ------------------------------------------------------
+
+    @classmethod
+    def from_expr(cls, expr, x, p=None, p_values=None, labels=None):
+        """Build from an SX expression.
+
+        Parameters
+        ----------
+        expr : casadi.SX
+            Expression (any shape; flattened column-major to (m,)).
+        x : casadi.SX
+            (n, 1) column of symbols: the box variables.
+        p : casadi.SX, optional
+            (k, 1) column of symbols held fixed at ``p_values``.
+        p_values : sequence, optional
+            (k,) values; str (exact decimal), int, Fraction, float (exact
+            double) or arb.
+        labels : list of str, optional
+
+        Returns
+        -------
+        IntervalFunction
+        """
+        expr = ca.SX(expr)
+        x = ca.SX(x)
+        for sym, what in ((x, "x"), (p, "p")):
+            if sym is None:
+                continue
+            sym = ca.SX(sym)
+            if sym.size2() != 1 or not all(sym[i].is_symbolic() for i in range(sym.numel())):
+                raise ValueError(f"{what} must be a column of distinct SX symbols")
+        p = ca.SX(0, 1) if p is None else ca.SX(p)
+        pvals = [] if p.numel() == 0 else _flatten_values(p_values, p.numel())
+        y = ca.vec(ca.densify(expr))
+        if labels is None:
+            labels = _labels("y", expr.shape)
+        return cls(None, _internal=(x, p, y, pvals, list(labels)))
+
+    @classmethod
+    def from_function(cls, f, vary, fixed=None):
+        """Build from a function with several named inputs.
+
+        Parameters
+        ----------
+        f : casadi.Function
+            E.g. ``Dynamics.D`` with inputs ``(q, dq, beta)``.
+        vary : sequence of str
+            Input names making up the box vector ``x`` in this order (each
+            flattened column-major).
+        fixed : dict, optional
+            ``{name: values}`` for every other input; values as in
+            :func:`to_arb` (str for exact decimals).
+
+        Returns
+        -------
+        IntervalFunction
+
+        Examples
+        --------
+        >>> F = IntervalFunction.from_function(dyn.D, ["q", "dq"], {"beta": [0.012, 0.012]})
+        """
+        fixed = dict(fixed or {})
+        if not f.is_a("SXFunction"):
+            f = f.expand()
+        names = [f.name_in(i) for i in range(f.n_in())]
+        unknown = [nm for nm in list(vary) + list(fixed) if nm not in names]
+        if unknown:
+            raise ValueError(f"unknown inputs {unknown}; the function has {names}")
+        missing = [nm for nm in names if nm not in vary and nm not in fixed]
+        if missing or len(set(vary) | set(fixed)) != len(vary) + len(fixed):
+            raise ValueError(f"every input must be in exactly one of vary/fixed: {names}")
+        syms = {nm: ca.SX.sym(nm, f.sparsity_in(i).shape) for i, nm in enumerate(names)}
+        for nm in names:
+            if not f.sparsity_in(names.index(nm)).is_dense():
+                raise ValueError(f"input {nm} is not dense")
+        outs = f.call([syms[nm] for nm in names])
+        y = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
+        x = ca.vertcat(*[ca.vec(syms[nm]) for nm in vary])
+        p = ca.vertcat(*[ca.vec(syms[nm]) for nm in fixed]) if fixed else ca.SX(0, 1)
+        pvals = []
+        for nm in fixed:
+            pvals += _flatten_values(fixed[nm], syms[nm].numel())
+        labels = []
+        for i, o in enumerate(outs):
+            labels += _labels(f.name_out(i), o.shape)
+        return cls(None, _internal=(x, p, y, pvals, labels))
+
+    # -- evaluation --------------------------------------------------------
+
+    def index(self, label):
+        """Flat output index of ``label`` (e.g. ``"E[0,1]"``)."""
+        return self.labels.index(label)
+
+    def kernel(self, sel):
+        """Compiled tapes for the outputs ``sel`` (cached).
+
+        Parameters
+        ----------
+        sel : tuple of int
+
+        Returns
+        -------
+        _Kernel
+        """
+        sel = tuple(int(s) for s in sel)
+        if sel in self._kernels:
+            return self._kernels[sel]
+        for s in sel:
+            if not 0 <= s < self.m:
+                raise IndexError(f"output index {s} out of range (m = {self.m})")
+        ms, n = len(sel), self.n
+        # common subexpressions merged (same operations on the same operands,
+        # so the same real function), then the gradient by CasADi's AD
+        cse = getattr(ca, "cse", lambda e: e)
+        ys = cse(ca.vertcat(*[self._y[s] for s in sel]))
+        J = ca.jacobian(ys, self._x)  # (ms, n), sparse
+        val_f = ca.Function("val", [self._z], [ys])
+        full_f = ca.Function("full", [self._z], [cse(ca.vertcat(ys, ca.vec(J.T)))])
+        rows_y = val_f.sparsity_out(0).row()
+        val = _compile(val_f, lambda i, nz: rows_y[nz], ms)
+        # full output: y (ms entries), then J row-major: position ms + k n + i
+        rows_f = full_f.sparsity_out(0).row()
+        full = _compile(full_f, lambda i, nz: rows_f[nz], ms + ms * n)
+        sp_J = J.sparsity()
+        jrows = [[] for _ in range(ms)]
+        for r, c in zip(sp_J.row(), sp_J.get_col()):
+            jrows[r].append(c)
+        # dimensions the outputs depend on at all (splitting others is useless)
+        deps = [i for i in range(n) if ca.depends_on(ys, self._x[i])]
+        kern = _Kernel(
+            sel, val, full, [sorted(r) for r in jrows], not val.jumps,
+            not (val.jumps or val.kinks), deps,
+        )
+        self._kernels[sel] = kern
+        return kern
+
+    def _zvec(self, xs):
+        return list(xs) + self.params
+
+    def eval_float(self, x):
+        """CasADi's float value of ``y`` at ``x`` (an evaluator independent of
+        the interval tapes).
+
+        Parameters
+        ----------
+        x : array_like
+            (n,) point, or (k, n) points.
+
+        Returns
+        -------
+        numpy.ndarray
+            (m,) values, or (k, m); NaN/inf as CasADi computes them.
+        """
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 2:
+            k = x.shape[0]
+            if x.shape[1] != self.n:
+                raise ValueError(f"points must have {self.n} coordinates")
+            p = np.tile(np.reshape(self._pfloat, (-1, 1)), k)
+            return np.asarray(self._ffun.map(k)(x.T, p), dtype=float).reshape(self.m, k).T
+        x = x.reshape(self.n)
+        return np.asarray(self._ffun(x, self._pfloat), dtype=float).reshape(self.m)
+
+    def eval_arb(self, x, output=None):
+        """Enclosures of ``y`` at the exact double point ``x``.
+
+        Parameters
+        ----------
+        x : array_like
+            (n,) point (doubles, taken exactly).
+        output : int or sequence of int, optional
+            Outputs to evaluate (default all).
+
+        Returns
+        -------
+        list of flint.arb
+        """
+        sel = _sel(self, output)
+        x = np.asarray(x, dtype=float).reshape(self.n)
+        return self.kernel(sel).val(self._zvec([arb(float(v)) for v in x]))
+
+    def enclose(self, lo, hi, output=None, method="taylor"):
+        """Certified outer bounds of the outputs over the box ``[lo, hi]``.
+
+        Parameters
+        ----------
+        lo, hi : array_like
+            (n,) box corners (doubles), ``lo <= hi``.
+        output : int or sequence of int, optional
+            Outputs (default all).
+        method : {"taylor", "affine", "centred", "natural"}
+            ``"taylor"``: first-order Taylor forms of y and of its gradient
+            through the graph, intersected with the second-order centred
+            bound built from the gradient's forms (the default);
+            ``"affine"``: first-order Taylor forms of y only;
+            ``"centred"``: natural enclosure intersected with the mean-value
+            form ``y(c) + J(X)(X - c)``; ``"natural"``: plain intervals.
+
+        Returns
+        -------
+        lower, upper : numpy.ndarray
+            (k,) doubles with ``lower <= y_k(x) <= upper`` for every x in the
+            box (``-inf``/``inf`` where no finite enclosure exists).
+        """
+        sel = _sel(self, output)
+        kern = self.kernel(sel)
+        lo, hi = _box(self, lo, hi)
+        L, U = _cell_bounds(self, kern, lo, hi, method)[:2]
+        return np.array(L), np.array(U)
+
+
+def _labels(name, shape):
+    r, c = shape
+    if r * c == 1:
+        return [name]
+    if c == 1:
+        return [f"{name}[{i}]" for i in range(r)]
+    return [f"{name}[{i},{j}]" for j in range(c) for i in range(r)]
+
+
+def _sel(fun, output):
+    if output is None:
+        return tuple(range(fun.m))
+    if isinstance(output, (int, np.integer)):
+        return (int(output),)
+    if isinstance(output, str):
+        return (fun.index(output),)
+    return tuple(fun.index(o) if isinstance(o, str) else int(o) for o in output)
+
+
+def _box(fun, lo, hi):
+    lo = np.asarray(lo, dtype=float).reshape(-1)
+    hi = np.asarray(hi, dtype=float).reshape(-1)
+    if lo.shape != (fun.n,) or hi.shape != (fun.n,):
+        raise ValueError(f"lo and hi must have shape ({fun.n},)")
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError("box corners must be finite")
+    if np.any(lo > hi):
+        raise ValueError("need lo <= hi")
+    return [float(v) for v in lo], [float(v) for v in hi]
