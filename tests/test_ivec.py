@@ -541,3 +541,68 @@ def test_quadratic_enclosures_three_link_contain_samples():
         assert np.all(f >= ev.blo[j] - tol) and np.all(f <= ev.bhi[j] + tol)
         total += n_s
     assert total >= 10**5 * 0.5  # with finite.mean() > 0.5 of 200 cells x 600
+
+
+# ---------------------------------------------------------------------------
+# affine arithmetic (ivec_affine)
+# ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mode", [True, "full"])
+def test_affine_enclosures_contain_samples(mode):
+    """Random graphs using every affine rule (and fallbacks): >= 10^5 CasADi
+    float values lie in the affine enclosures of random cells."""
+    x = ca.SX.sym("x", 3)
+    a, b, c = x[0], x[1], x[2]
+    exprs = [
+        ca.sin(a) * ca.cos(b) ** 2 - ca.sin(a) * ca.sin(b) ** 2 + c / (2 + ca.cos(a * b)),
+        ca.sqrt(1.5 + a) * ca.exp(0.3 * b) - ca.log(2 + c * c) + ca.atan(a - c),
+        ca.tanh(a * b * c) + (a - b) ** 3 + 1 / (3 + a) - 2 * ca.fabs(b) + ca.fmax(a, c),
+    ]
+    F = ivec.VecFunction.from_expr(ca.vertcat(*exprs), x)
+    F.affine = mode
+    rng = np.random.default_rng(11)
+    k = 400
+    lo = rng.uniform(-1.2, 0.8, (k, 3))
+    hi = lo + rng.uniform(0.0, 0.6, (k, 3)) * (rng.random((k, 3)) > 0.1)
+    L, U = F.enclose(lo, hi)  # (k, 3)
+    assert np.all(np.isfinite(L)) and np.all(np.isfinite(U))
+    total = 0
+    for j in range(k):
+        pts = lo[j] + (hi[j] - lo[j]) * rng.random((100, 3))
+        f = F.eval_float_many(pts)
+        tol = 1e-12 * (1 + np.abs(f))  # CasADi's float evaluation error
+        assert np.all(f >= L[j] - tol) and np.all(f <= U[j] + tol)
+        total += f.size
+    assert total >= 10**5
+
+
+def test_affine_three_link_tighter_and_sound():
+    """M and D of the 3-link chain: affine enclosures contain >= 10^5 sampled
+    values and are on average tighter than plain intervals."""
+    from dracon.design import models
+    from dracon.design.dynamics import derive
+
+    dyn = derive(models.planar_n_link(3))
+    z = ca.SX.sym("z", 6)
+    expr = ca.vertcat(ca.vec(dyn.M(z[:3])), dyn.D(z[:3], z[3:], ca.DM([1.3, 0.7, 0.4])))
+    F = ivec.VecFunction.from_expr(expr, z)
+    rng = np.random.default_rng(5)
+    k = 150
+    lo = np.hstack([rng.uniform(-0.5, 1.0, (k, 3)), rng.uniform(-1.2, 0.9, (k, 3))])
+    hi = lo + np.hstack([np.full((k, 3), 2e-3), rng.uniform(0, 0.3, (k, 3))])
+    widths = {}
+    for mode in (False, "full"):
+        F.affine = mode
+        L, U = F.enclose(lo, hi)
+        widths[mode] = np.where(np.isfinite(U - L), U - L, np.nan)
+        total = 0
+        for j in range(k):
+            pts = lo[j] + (hi[j] - lo[j]) * rng.random((60, 6))
+            f = F.eval_float_many(pts)
+            tol = 1e-12 * (1 + np.abs(f))
+            ok = np.isfinite(L[j]) & np.isfinite(U[j])
+            assert np.all((f >= L[j] - tol) & (f <= U[j] + tol) | ~ok)
+            total += int(np.sum(ok)) * 60
+        assert total >= 10**5
+    assert np.nanmean(widths["full"]) < np.nanmean(widths[False])

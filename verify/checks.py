@@ -268,11 +268,24 @@ def _bracket(engine, name, expr, X, lo, hi, gap, seconds, smooth=None, hints=(),
         scal = ca.fabs(scal)
     local = sup_local(Xr, scal, lo[idx], hi[idx], smooth=None if smooth is None else ca.substitute(smooth, X[idx.tolist()], Xr),
                       extra_points=[np.asarray(h)[idx] for h in hints])
-    F = getattr(engine, "VecFunction", None) or engine.IntervalFunction
-    F = F.from_expr(sub, Xr)
-    out = list(range(sub.numel())) if vec_max else None
-    res = engine.certified_max(F, lo[idx], hi[idx], output=out, absolute=absolute, gap=gap,
-                               budget_s=seconds, lower_hint=np.atleast_2d(local.argmax))
+    quad = []
+    if not vec_max and getattr(engine, "__name__", "").endswith(".ivec"):
+        from . import ivec_quad
+
+        quad = ivec_quad.quadratic_variables(sub, Xr)
+    if quad and len(quad) < Xr.numel():
+        # Quadratic in some variables (D in dq): the structured path bounds
+        # the quadratic part exactly per cell of the others (ivec_quad).
+        from . import ivec_quad
+
+        res = ivec_quad.certified_max_quadratic_in(sub, Xr, quad, lo[idx], hi[idx], absolute=absolute, gap=gap,
+                                                   budget_s=seconds, lower_hint=np.atleast_2d(local.argmax))
+    else:
+        F = getattr(engine, "VecFunction", None) or engine.IntervalFunction
+        F = F.from_expr(sub, Xr)
+        out = list(range(sub.numel())) if vec_max else None
+        res = engine.certified_max(F, lo[idx], hi[idx], output=out, absolute=absolute, gap=gap,
+                                   budget_s=seconds, lower_hint=np.atleast_2d(local.argmax))
     # Independent re-check: the optimizer's attained value must lie inside the
     # certified enclosure; if not, one of the two is wrong and nothing is reported.
     if local.value > res.upper:

@@ -100,6 +100,16 @@ If the value graph itself contains a jump (comparisons, ``if_else``,
 (:attr:`VecFunction.smooth`); a non-finite ``J(X)`` falls back to the natural
 enclosure on that cell.
 
+*Affine arithmetic.* With :attr:`VecFunction.affine` = ``"full"`` (the
+default) the value+Jacobian tape of the centred form is evaluated by
+:func:`dracon.verify.ivec_affine.run_affine` instead of plain intervals:
+every node carries an affine form in the normalised box variables plus an
+error term, intersected node by node with the interval rule above (see that
+module's docstring for its soundness argument). It encloses the same node
+values at every point of the cell, so the natural enclosure, ``J(X)`` and
+everything built on them above stay valid; ``True`` only intersects the
+output values with the affine enclosure, ``False`` is plain intervals.
+
 *Branch and bound.* The cells of the pool together with the discarded ones
 cover the box: a bisection shares the split coordinate (a double strictly
 between the ends); a cell is discarded only when its certified upper bound is
@@ -789,6 +799,10 @@ class VecFunction:
         self._ffun = ca.Function("ffloat", [x, p], [y])
         self._kernels = {}
         self._maps = {}
+        #: affine arithmetic (ivec_affine) in the centred form: "full" runs the
+        #: value+Jacobian tape in it, True only intersects the values with
+        #: it, False is plain interval arithmetic
+        self.affine = "full"
         f0 = ca.Function("val", [self._z], [self._y])
         self.smooth = not _Tape(f0, lambda i, nz: f0.sparsity_out(0).row()[nz], self.m).jumps
 
@@ -1063,7 +1077,14 @@ def _evaluate(fun, kern, lo, hi, comp_k, comp_s, centred=True):
     fclo, fchi = yclo[comp_k, ar], ychi[comp_k, ar]
     centred = centred and kern.smooth
     zlo, zhi = fun._z_arrays(lo.T.copy(), hi.T.copy())
-    if centred:
+    aff = getattr(fun, "affine", False)
+    if centred and aff == "full":
+        # every node (values and Jacobian entries) in affine arithmetic
+        # intersected with the interval rule (ivec_affine)
+        from dracon.verify.ivec_affine import run_affine
+
+        Flo, Fhi = run_affine(kern.full, zlo, zhi, n)
+    elif centred:
         Flo, Fhi = kern.full.run(zlo, zhi)
     else:
         Flo, Fhi = kern.val.run(zlo, zhi)
@@ -1099,6 +1120,15 @@ def _evaluate(fun, kern, lo, hi, comp_k, comp_s, centred=True):
         mv = jok & np.isfinite(slo) & np.isfinite(shi)
         blo = np.where(mv, np.maximum(blo, slo), blo)
         bhi = np.where(mv, np.minimum(bhi, shi), bhi)
+        if aff is True:
+            # affine-arithmetic enclosure (ivec_affine), intersected where finite
+            from dracon.verify.ivec_affine import run_affine
+
+            Alo, Ahi = run_affine(kern.val, zlo, zhi, n)
+            alo, ahi = Alo[comp_k, ar], Ahi[comp_k, ar]
+            af = np.isfinite(alo) & np.isfinite(ahi)
+            blo = np.where(af, np.maximum(blo, alo), blo)
+            bhi = np.where(af, np.minimum(bhi, ahi), bhi)
         s = comp_s[:, None]
         sJlo = np.where(s > 0, Jlo, -Jhi)
         sJhi = np.where(s > 0, Jhi, -Jlo)

@@ -12,8 +12,11 @@ cell ``U x V`` is bounded by
     d = v - v_c,  a = y(., v_c),  l = grad_v y(., v_c),  H = hess_v y,
 
 with ``a``, ``l``, ``H`` enclosed over ``U`` (``v`` held at the centre
-``v_c``) by ivec's centred form in the ``u`` dimensions only, and the
-polynomial in ``d`` bounded by interval arithmetic over ``V - v_c``.
+``v_c``) by ivec's centred form in the ``u`` dimensions only (its tape in
+affine arithmetic, :mod:`dracon.verify.ivec_affine`), and the polynomial in
+``d`` bounded by interval arithmetic over ``V - v_c``. The result is
+intersected with ivec's generic enclosure of ``y`` on the whole cell (plain
+intervals; both are sound, so is their intersection).
 
 Soundness argument
 ------------------
@@ -128,7 +131,7 @@ def quadratic_variables(expr, x):
         h = ca.jacobian(ca.jacobian(y, x[i]), x[i])
         if not ca.depends_on(h, x[i]):
             cand.append(i)
-    if not cand or len(cand) == x.numel() and False:
+    if not cand:
         return []
     return cand if _structure_error(y, x, cand) is None else []
 
@@ -183,6 +186,10 @@ class QuadraticProblem:
         outs = [y] + [g[i] for i in range(nv)] + [H[i, j] for i, j in self._pairs]
         self.F = ivec.VecFunction.from_expr(y, x)
         self.G = ivec.VecFunction.from_expr(ca.vertcat(*outs), x)
+        # coefficients in affine arithmetic; the intersection with the generic
+        # enclosure of y stays in plain intervals (cheap)
+        self.G.affine = "full"
+        self.F.affine = False
         self.nv = nv
 
     # -- VecFunction face ----------------------------------------------------
@@ -216,7 +223,12 @@ class QuadraticProblem:
         mG = self.G.m
         kern = self.G.kernel(tuple(range(mG)))
         c = np.minimum(np.maximum(0.5 * (L + U), L), U)
-        Flo, Fhi = kern.full.run(L.T.copy(), U.T.copy())
+        if getattr(self.G, "affine", False) == "full":
+            from dracon.verify.ivec_affine import run_affine
+
+            Flo, Fhi = run_affine(kern.full, L.T.copy(), U.T.copy(), n)
+        else:
+            Flo, Fhi = kern.full.run(L.T.copy(), U.T.copy())
         nlo, nhi = Flo[:mG], Fhi[:mG]
         width = U - L
         active = width > 0
