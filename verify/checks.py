@@ -332,12 +332,30 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     budget_ = _Budget(budget, n_quant)
     bounds = {}
 
-    def br(name, expr, **kw):
+    specs = {}
+
+    def br(name, expr, seconds=None, **kw):
         say(f"certifying {name} ...")
-        b = _bracket(engine, name, expr, X, lo, hi, gap, budget_.take(), **kw)
+        specs[name] = (expr, kw)
+        b = _bracket(engine, name, expr, X, lo, hi, gap, budget_.take() if seconds is None else seconds, **kw)
+        old = bounds.get(name)
+        if old is not None:  # a refinement: keep the tighter of both brackets
+            b = Bound(name, max(b.lower, old.lower), min(b.upper, old.upper),
+                      b.witness if b.lower >= old.lower else old.witness, b.status, b.seconds + old.seconds)
         bounds[name] = b
         say(f"  {name}: [{b.lower:.8g}, {b.upper:.8g}] gap {b.gap:.2%} ({b.seconds:.2f} s, {b.status})")
         return b
+
+    def refine(reserve):
+        # Time the first pass left over goes to the widest gaps, in turn.
+        while True:
+            left = budget_.end - time.perf_counter() - reserve
+            open_ = [b for nm, b in bounds.items() if nm in specs and b.gap > gap]
+            if left < 0.5 or not open_:
+                return
+            worst = max(open_, key=lambda b: b.gap)
+            expr, kw = specs[worst.name]
+            br(worst.name, expr, seconds=min(left, 2 * worst.seconds + 1.0), **kw)
 
     eps = 1e-9
     _eigen_bounds(engine, result, Q, lo, hi, gap, budget_, bounds, say)
@@ -361,6 +379,9 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
         br("norm_2_E", norm2)
     else:
         br("norm_F_E", ca.sqrt(fro2))
+    # The ratio and the exchange rounds still to come keep a quarter of the
+    # budget; the rest may go to the quantities whose gap is still open.
+    refine(0.25 * budget)
     # Linear quantities: exact corners.
     k_sup, kx_sup, kb_sup = [], [], []
     qlo, qhi = opset.part("q")
@@ -440,7 +461,9 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
 
     # The design's rho against the pointwise condition (the least conservative
     # form): this is the `rho` check.
-    bratio = br("pointwise_ratio", pointwise_lhs(Q, rho_d))
+    br("pointwise_ratio", pointwise_lhs(Q, rho_d))
+    refine(0.1 * budget)
+    bratio = bounds["pointwise_ratio"]
     if bratio.upper <= 1.0:
         checks.append(Check("rho", "pass", bratio.lower, bratio.upper, None,
                             f"design rho {rho_d.tolist()} satisfies the pointwise form: max_i sup ratio_i <= "
