@@ -244,11 +244,33 @@ class _Loop:
         self._cache = {}
         self._maps = {}
 
-    def out_map(self, N):
-        """``out`` mapped over N samples (cached)."""
-        if N not in self._maps:
-            self._maps[N] = self.out.map(N)
-        return self._maps[N]
+    _CHUNK = 512
+
+    def outputs(self, tl, X, P):
+        """``out`` at N samples: dict of (N, n) arrays (tau, s, psi, qd, dqd).
+
+        Evaluated through one map of fixed size, built once and applied chunk
+        by chunk: building a map of all N samples costs ~1 us per sample,
+        more than evaluating it.
+        """
+        N, n = X.shape[0], self.n
+        m = self._CHUNK
+        if m not in self._maps:
+            self._maps[m] = self.out.map(m, "serial")
+        F = self._maps[m]
+        names = ("tau", "s", "psi", "qd", "dqd")
+        outs = {k: np.empty((N, n)) for k in names}
+        for a in range(0, N, m):
+            b = min(a + m, N)
+            pad = m - (b - a)
+            args = {"t": tl[a:b], "x": X[a:b], "p": P[a:b]}
+            if pad:
+                args = {k: np.concatenate([v, np.repeat(v[-1:], pad, axis=0)]) for k, v in args.items()}
+            res = {k: np.empty((m, n)) for k in names}
+            _call_into(F, args, res)
+            for k in names:
+                outs[k][a:b] = res[k][: b - a]
+        return outs
 
     def integrator(self, local_grid, rtol, atol):
         """cvodes over [0, local_grid[-1]] with outputs at local_grid (cached)."""

@@ -306,8 +306,7 @@ def run_law(design_result, law, options=None, *, plant=None, method="cvodes",
         k += len(grid)
     wall = time.perf_counter() - t0
     # Algebraic outputs (tau, s, psi, q_d, dq_d) at every sample, in one call.
-    outs = {name: np.empty((N, n)) for name in ("tau", "s", "psi", "qd", "dqd")}
-    _call_into(loop.out_map(N), {"t": tl, "x": X, "p": P}, outs)
+    outs = loop.outputs(tl, X, P)
     q, dq, qm, dqm, w = (X[:, j * n:(j + 1) * n] for j in range(5))
     info = {"integrator": method, "rtol": rtol, "atol": atol,
             "rhs_evaluations": None if method == "cvodes" else fevals,
