@@ -18,6 +18,8 @@ import numpy as np
 
 from dracon.errors import DesignError
 
+from .compact import compact_model
+
 __all__ = ["OperatingSet", "reference_range", "operating_set", "Quantities", "quantities"]
 
 
@@ -144,12 +146,16 @@ class Quantities:
     M: ca.SX
 
 
-def quantities(result):
+def quantities(result, compact=True):
     """Build the workspace quantities of a design result.
 
     Parameters
     ----------
     result : DesignResult
+    compact : bool
+        Use the compact (trigsimp-ed, run-time checked) expressions of
+        :func:`dracon.verify.compact.compact_model` for E, D and M when the
+        chain is small enough; else (or for larger chains) the derived ones.
 
     Returns
     -------
@@ -159,9 +165,15 @@ def quantities(result):
     n = dyn.n
     X = ca.SX.sym("X", 3 * n)
     q, dq, r = X[:n], X[n : 2 * n], X[2 * n :]
-    beta = ca.DM(np.asarray(result.beta, float))
-    E = dyn.E(q, beta)
-    D = dyn.D(q, dq, beta)
+    cm = compact_model(result) if compact else None
+    if cm is not None:
+        # Same function, trig identities cancelled: far tighter enclosures.
+        E, D, M = ca.substitute([cm.E, cm.D, cm.M], [cm.q, cm.dq], [q, dq])
+    else:
+        beta = ca.DM(np.asarray(result.beta, float))
+        E = dyn.E(q, beta)
+        D = dyn.D(q, dq, beta)
+        M = dyn.M(q)
     kx = ca.vertcat(*[ca.dot(ca.DM(g.K_x), ca.vertcat(q[j], dq[j])) for j, g in enumerate(result.joints)])
     kb = ca.vertcat(*[g.K_b * r[j] for j, g in enumerate(result.joints)])
-    return Quantities(X, E, D, kx + kb, dyn.M(q))
+    return Quantities(X, E, D, kx + kb, M)

@@ -24,6 +24,8 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import linprog
 
+from .compact import compact_model
+
 __all__ = [
     "scalar_form",
     "elementwise_form",
@@ -152,8 +154,12 @@ def lp_terms_function(result):
     X = ca.SX.sym("X", 3 * n)
     b = ca.SX.sym("beta", n)
     q, dq, r = X[:n], X[n : 2 * n], X[2 * n :]
-    E = dyn.E(q, b)
-    D = dyn.D(q, dq, b)
+    cm = compact_model(result, symbolic_beta=True)
+    if cm is not None:
+        E, D = ca.substitute([cm.E, cm.D], [cm.q, cm.dq, cm.beta], [q, dq, b])
+    else:
+        E = dyn.E(q, b)
+        D = dyn.D(q, dq, b)
     k = ca.vertcat(*[(jd.reference.a1 * q[j] + jd.reference.a2 * dq[j] + jd.reference.beta_m * r[j]) / b[j]
                      for j, jd in enumerate(result.design.joints)])
     a = ca.vertcat(*[ca.fabs(D[i]) + sum(ca.fabs(E[i, j]) * ca.fabs(k[j]) for j in range(n)) for i in range(n)])
