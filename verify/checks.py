@@ -479,6 +479,9 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     # The least rho of the pointwise form: LP on points, certified, with the
     # certified search's worst points added until the certificate holds.
     notes = []
+    if n <= 3:
+        notes.append("E, D and M were certified on their compact (trigsimp-ed) graph, checked equal to the "
+                     "derived model to 1e-9 at 256 sample points of the operating set (dracon.verify.compact)")
     beta = np.asarray(result.beta, float)
     for rnd in range(_EXCHANGE_ROUNDS):
         a, B = lp_terms(ab, S, beta)
@@ -552,7 +555,8 @@ def _eigen_bounds(engine, result, Q, lo, hi, gap, budget_, bounds, say):
         for name, att, sign, qpt in (("lambda_min_M", eig.min, 1.0, eig.argmin),
                                      ("lambda_max_M", eig.max, -1.0, eig.argmax)):
             t0 = time.perf_counter()
-            L = att / (1 + gap) if sign > 0 else att * (1 + gap)
+            g99 = 0.99 * gap  # a hair inside the target, so rounding cannot cross it
+            L = att / (1 + g99) if sign > 0 else att * (1 + g99)
             S = sign * (Q.M - L * ca.SX.eye(n))
             minors = ca.vertcat(*[-ca.det(S[:k, :k]) / abs(L) ** k for k in range(1, n + 1)])
             Xr, sub, idx, _ = _restrict(minors, X, lo, hi)
