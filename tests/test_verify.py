@@ -218,3 +218,49 @@ def test_two_engines_agree(paper, paper_verify):
         o = other.bounds[name]
         assert max(b.lower, o.lower) <= min(b.upper, o.upper), name
     assert [c.verdict for c in other.checks] == [c.verdict for c in paper_verify.checks]
+
+
+PENDULUM = """
+name = "pendulum-test"
+robot = "pendulum"
+gravity = true
+beta = 0.8
+
+[[joints]]
+reference = { a1 = -4.0, a2 = -4.0, beta_m = 4.0 }
+Q = [[1.0, 0.0], [0.0, 1.0]]
+rho = 20.0
+delta = 0.1
+alpha = 1.0
+position = [-1.0, 0.5]
+velocity = [-1.0, 1.0]
+trajectory = { kind = "quintic", q0 = 0.0, qf = 0.4, duration = 2.0 }
+"""
+
+
+def test_pendulum_closed_forms():
+    # Point-mass pendulum, l = m = 1: M = 1, E = 1/(beta M) - 1 = 0.25 everywhere,
+    # D = -(g / (beta l)) cos q, so sup |D| = 9.81 / 0.8 at q = 0 (inside the box).
+    # Brackets must contain the closed forms, within 1 %.
+    from dracon.design.config import loads_design
+    from dracon.design.synthesis import compute_design
+
+    res = verify(compute_design(loads_design(PENDULUM)), gap=0.01, budget=5.0)
+    b = res.bounds
+    assert b["lambda_min_M"].lower <= 1.0 <= b["lambda_min_M"].upper * (1 + 1e-12)
+    assert b["lambda_max_M"].lower * (1 - 1e-12) <= 1.0 <= b["lambda_max_M"].upper
+    assert b["Ebar[0,0]"].lower <= 0.25 * (1 + 1e-12) and 0.25 <= b["Ebar[0,0]"].upper * (1 + 1e-12)
+    d = 9.81 / 0.8
+    assert b["d[0]"].lower <= d * (1 + 1e-12) and d <= b["d[0]"].upper and b["d[0]"].gap <= 0.01
+    # The pointwise ratio (|D| + |E| (|k| + rho)) / rho with the closed forms
+    # D = 12.2625 cos q, E = 0.25, k = 5 (r - q - dq), on a 101^3 grid of
+    # (q, dq, r): the grid max lies inside the certified bracket.
+    checks = {c.name: c.verdict for c in res.checks}
+    assert checks["matching"] == "pass"
+    r_lo, r_hi = res.opset.part("r")
+    q, dq, r = np.meshgrid(np.linspace(-1, 0.5, 101), np.linspace(-1, 1, 101),
+                           np.linspace(r_lo[0], r_hi[0], 101), indexing="ij")
+    ratio = (d * np.abs(np.cos(q)) + 0.25 * (np.abs(5 * (r - q - dq)) + 20.0)) / 20.0
+    br = b["pointwise_ratio"]
+    assert ratio.max() <= br.upper and br.lower >= ratio.max() * (1 - 1e-3)
+    assert checks["rho"] == ("pass" if br.upper <= 1 else "fail" if br.lower > 1 else "undecided")

@@ -411,6 +411,11 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     rho_req["scalar_lower"] = scalar_form(Einf.lower, d_lo.max(), max(kx_sup), max(kb_sup), n)
     rho_req["jointwise"], rad_hi = elementwise_form(Ebar_hi, d_hi, k_sup) if np.all(np.isfinite(Ebar_hi)) else (None, math.inf)
     rho_req["jointwise_lower"], rad_lo = elementwise_form(Ebar_lo, d_lo, k_sup)
+    # Perron-Frobenius: the spectral radius of a nonnegative matrix grows with
+    # its entries, so the radii at the bracket ends bracket that of Ebar (the
+    # eigenvalue itself is computed in floats, not outward-rounded).
+    bounds["spectral_radius_Ebar"] = Bound("spectral_radius_Ebar", rad_lo, rad_hi, 0.5 * (lo + hi),
+                                           "derived from the Ebar brackets", 0.0)
 
     # Pointwise form: least rho on sampled points (LP), exchange, then certify.
     ab = lp_terms_function(result)
