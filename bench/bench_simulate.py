@@ -11,6 +11,7 @@ it measures.
 from __future__ import annotations
 
 import argparse
+import sys
 import statistics
 import time
 
@@ -50,12 +51,14 @@ def main(argv=None):
         return _both(dr, opts, _Loop(dr, dr.dynamics, "decentralized"), "cvodes")
 
     med, best, _ = _time(cold, max(3, args.repeat // 4))
-    print(f"cvodes, cold (build + run):      median {med * 1e3:8.2f} ms, best {best * 1e3:8.2f} ms")
+    print(f"cvodes, cold (build + run):      median {med * 1e3:8.2f} ms, best {best * 1e3:8.2f} ms"
+          f" -> target 20 ms {'met' if med <= 0.020 else 'MISSED'}")
     loop = _Loop(dr, dr.dynamics, "decentralized")
     _both(dr, opts, loop, "cvodes")  # builds and caches the integrators
     med_cv, best_cv, runs = _time(lambda: _both(dr, opts, loop, "cvodes"), args.repeat)
     print(f"cvodes, warm (integrators built): median {med_cv * 1e3:8.2f} ms, best {best_cv * 1e3:8.2f} ms"
           f" -> target 20 ms {'met' if med_cv <= 0.020 else 'MISSED'}")
+    ok = med <= 0.020 and med_cv <= 0.020
 
     ref = [run_law(dr, law, opts, _loop=loop, rtol=1e-12, atol=1e-13) for law in LAWS]
     for rtol, atol in ((opts.rtol, opts.atol), (1e-6, 1e-8)):
@@ -66,7 +69,9 @@ def main(argv=None):
               f"max |q, dq - tight cvodes| = {err:.2e}; ratio RK45 / cvodes warm = {med_rk / med_cv:.1f}")
     err_cv = max(float(np.max(np.abs(a.state[:, :4] - b.state[:, :4]))) for a, b in zip(runs, ref))
     print(f"cvodes at rtol {opts.rtol:g}: max |q, dq - tight cvodes| = {err_cv:.2e}")
+    print("target (both controllers, 5 s, <= 20 ms cold and warm):", "PASS" if ok else "FAIL")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
