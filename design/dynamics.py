@@ -26,7 +26,7 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
-__all__ = ["Dynamics", "derive", "derive_sympy", "SympyDynamics"]
+__all__ = ["Dynamics", "derive", "derive_sympy", "SympyDynamics", "spd_solve"]
 
 
 def _casadi_ops():
@@ -168,28 +168,59 @@ class Dynamics:
         return self.chain.n
 
 
-def _spd_solve(M, B):
+def spd_solve(M, B):
     """Symbolic M^-1 B for symmetric positive definite M by LDL^T (no sqrt).
 
     Chosen over CasADi's symbolic QR because its only divisions are by the
     pivots d_k > 0 (M > 0), with no square roots, which keeps the expressions
     small and lets interval arithmetic enclose them (dracon.verify).
+
+    Parameters
+    ----------
+    M : casadi.SX
+        (n, n), symmetric positive definite for every value of its symbols.
+    B : casadi.SX or casadi.DM
+        (n, m). Entries that are structurally zero are skipped.
+
+    Returns
+    -------
+    casadi.SX
+        (n, m).
     """
     n = M.shape[0]
+    # Scalars once: element access on SX matrices is costly from Python.
+    m = [[M[i, j] for j in range(i + 1)] for i in range(n)]  # lower triangle
     L = [[None] * n for _ in range(n)]
     d = [None] * n
     for k in range(n):
-        d[k] = M[k, k] - sum((L[k][j] * L[k][j] * d[j] for j in range(k)), ca.SX(0))
+        acc = m[k][k]
+        for j in range(k):
+            acc = acc - L[k][j] * (L[k][j] * d[j])
+        d[k] = acc
         for i in range(k + 1, n):
-            L[i][k] = (M[i, k] - sum((L[i][j] * L[k][j] * d[j] for j in range(k)), ca.SX(0))) / d[k]
+            acc = m[i][k]
+            for j in range(k):
+                acc = acc - L[i][j] * (L[k][j] * d[j])
+            L[i][k] = acc / d[k]
+    Bs = ca.SX(B)
     cols = []
-    for c in range(B.shape[1]):
+    for c in range(Bs.shape[1]):
+        col = Bs[:, c]
         y = [None] * n
         for i in range(n):  # L y = b
-            y[i] = B[i, c] - sum((L[i][j] * y[j] for j in range(i)), ca.SX(0))
+            acc = None if col[i].is_zero() else col[i]
+            for j in range(i):
+                if y[j] is not None:
+                    t = L[i][j] * y[j]
+                    acc = -t if acc is None else acc - t
+            y[i] = acc
         x = [None] * n
         for i in reversed(range(n)):  # D L^T x = y
-            x[i] = y[i] / d[i] - sum((L[j][i] * x[j] for j in range(i + 1, n)), ca.SX(0))
+            acc = None if y[i] is None else y[i] / d[i]
+            for j in range(i + 1, n):
+                t = L[j][i] * x[j]
+                acc = -t if acc is None else acc - t
+            x[i] = ca.SX(0) if acc is None else acc
         cols.append(ca.vertcat(*x))
     return ca.horzcat(*cols)
 
@@ -224,8 +255,8 @@ def derive(chain):
     # is the same vector with a far smaller expression graph than C @ dq:
     # With J as above, Mdot dq = J dq and d(dq^T M dq)/dq = J^T dq.
     cvec = J @ dq - 0.5 * (J.T @ dq)
-    Minv_rhs = _spd_solve(M, tau - cvec - g)
-    Minv = _spd_solve(M, ca.SX.eye(n))
+    Minv = spd_solve(M, ca.SX.eye(n))
+    Minv_rhs = Minv @ (tau - cvec - g)
     binv = ca.diag(1.0 / beta)
     E = binv @ Minv - ca.SX.eye(n)  # (2-4): E = beta^-1 M^-1 - I
     D = -binv @ Minv @ (cvec + g)  # (2-4): D = -beta^-1 M^-1 (c + g)

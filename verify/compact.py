@@ -276,11 +276,11 @@ def compact_model(result, max_joints=3, symbolic_beta=False, solve=None, check=T
         beta = None
         binv = ca.diag(ca.DM(1.0 / np.asarray(result.beta, float)))
     if solve == "ldl":
-        from dracon.design.dynamics import _spd_solve
+        from dracon.design.dynamics import spd_solve
 
-        Minv = _spd_solve(b.M, ca.SX.eye(n))
+        Minv = spd_solve(b.M, ca.SX.eye(n))
         E = binv @ Minv - ca.SX.eye(n)
-        D = -binv @ _spd_solve(b.M, b.c + b.g)
+        D = -binv @ spd_solve(b.M, b.c + b.g)
     elif solve == "adjugate":
         E = binv @ (b.adj / b.det) - ca.SX.eye(n)
         D = -binv @ (b.adj_rhs / b.det)
