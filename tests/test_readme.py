@@ -1,0 +1,37 @@
+"""Every example in the README runs (the shell lines through the CLI in-process)."""
+
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from dracon.cli import main
+
+README = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+
+
+def blocks(lang):
+    return re.findall(rf"```{lang}\n(.*?)```", README, flags=re.S)
+
+
+def test_python_example_runs():
+    (code,) = blocks("python")
+    ns = {}
+    exec(compile(code, "README.md", "exec"), ns)  # our own documentation, not input
+    assert ns["r"].eigen.min > 0
+
+
+USE = [line.split("#")[0].strip() for line in blocks("sh")[2].splitlines() if line.strip()]
+
+
+@pytest.mark.parametrize("line", USE)
+def test_use_lines_run(line, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    argv = shlex.split(line)
+    assert argv[0] == "dracon"
+    argv = [str(tmp_path / "figures") if a == "figures/" else a for a in argv[1:]]
+    status = main(argv)
+    # verify of the paper's case fails its checks by design (exit 1); all else 0.
+    expected = 1 if argv[:1] == ["verify"] and "yuan-book-1988-robust" not in argv else 0
+    assert status == expected, capsys.readouterr().err
