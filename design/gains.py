@@ -15,7 +15,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
 from dracon.errors import DraconError
@@ -115,6 +114,8 @@ def lyapunov_P(A_m, Q):
         np.linalg.cholesky(Q)
     except np.linalg.LinAlgError:
         raise LyapunovError("Q is not positive definite") from None
+    import control  # ~1 s to import; only the design step needs it
+
     P = control.lyap(A_m.T, Q)  # lyap(A, Q): A X + X A^T + Q = 0
     residual = float(np.linalg.norm(A_m.T @ P + P @ A_m + Q) / np.linalg.norm(Q))
     if residual > 1e-10:
