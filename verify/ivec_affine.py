@@ -61,7 +61,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dracon.verify import ivec as _iv
+from dracon.verify import ivec_kernels as _iv
 
 __all__ = ["run_affine"]
 

@@ -1,0 +1,398 @@
+"""Interval kernels of :mod:`dracon.verify.ivec`: rounding, one rule per operation.
+
+Outward-rounding helpers (``_dn``/``_up`` for correctly rounded operations,
+``_dnl``/``_upl`` for library functions), the interval rule of every
+supported CasADi operation on ``(lo, hi)`` pairs of numpy arrays, the tables
+mapping CasADi operation codes to them (:data:`SUPPORTED`), the instruction
+kinds of a compiled tape, and :func:`check_fpu`. The soundness argument for
+all of them is the docstring of :mod:`dracon.verify.ivec`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["check_fpu", "SUPPORTED"]
+
+_INF = math.inf
+_NAN = math.nan
+_C = 2.0**-51
+_T = 2.0**-969
+_CL = 2.0**-48  # library functions: >= 16 ulp
+_GL = 1e-300
+_PI = math.pi
+_PIO2 = math.pi / 2
+_TWOPI = 2 * math.pi
+_TRIG_MAX = 2.0**20
+_ENL = 1e-9
+
+
+def check_fpu():
+    """Raise RuntimeError unless numpy float64 rounds to nearest with subnormals.
+
+    ``1 + 3*2^-54`` rounds up to ``1 + 2^-52`` only under round-to-nearest or
+    upward; ``-(1 + 3*2^-54)`` rounds to ``-(1 + 2^-52)`` only under
+    round-to-nearest or downward; ``2^-1022 * 0.5`` is a subnormal (0 under
+    flush-to-zero) and ``2^-1023 * 2`` is ``2^-1022`` (0 under
+    denormals-are-zero).
+    """
+    a = np.array([1.0, -1.0, 2.0**-1022, 2.0**-1023])
+    b = np.array([3 * 2.0**-54, -3 * 2.0**-54, 0.0, 0.0])
+    s = a + b
+    t = a[2:] * np.array([0.5, 2.0])
+    ok = (s[0] == 1 + 2.0**-52 and s[1] == -(1 + 2.0**-52) and t[0] == 2.0**-1023
+          and t[1] == 2.0**-1022)
+    if not ok:
+        raise RuntimeError(
+            "floating-point environment is not IEEE round-to-nearest with subnormals "
+            "(rounding mode changed, or flush-to-zero set by a library); "
+            "interval bounds would not be sound"
+        )
+
+
+# ---------------------------------------------------------------------------
+# Interval operations on (lo, hi) pairs of float arrays (or Python floats)
+# ---------------------------------------------------------------------------
+
+
+def _dn(x):
+    return x - (np.abs(x) + _T) * _C
+
+
+def _up(x):
+    return x + (np.abs(x) + _T) * _C
+
+
+def _dnl(x):
+    return x - (np.abs(x) * _CL + _GL)
+
+
+def _upl(x):
+    return x + (np.abs(x) * _CL + _GL)
+
+
+def _pz(*xs):
+    """0 where every endpoint given is finite, NaN otherwise (poison term)."""
+    acc = 0.0
+    for x in xs:
+        acc = acc + (x - x)
+    return acc
+
+
+def _finite(lo, hi):
+    return np.isfinite(lo) & np.isfinite(hi)
+
+
+def _add(x, y):
+    return _dn(x[0] + y[0]), _up(x[1] + y[1])
+
+
+def _sub(x, y):
+    return _dn(x[0] - y[1]), _up(x[1] - y[0])
+
+
+def _neg(x):
+    return -x[1], -x[0]
+
+
+def _twice(x):
+    return 2.0 * x[0], 2.0 * x[1]  # exact (overflow gives inf: poison)
+
+
+def _mul(x, y):
+    a, b = x
+    c, d = y
+    p1, p2, p3, p4 = a * c, a * d, b * c, b * d
+    lo = np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))
+    hi = np.maximum(np.maximum(p1, p2), np.maximum(p3, p4))
+    return _dn(lo), _up(hi)
+
+
+def _mulc(x, c):
+    """x times the exact double c."""
+    if c >= 0:
+        return _dn(x[0] * c), _up(x[1] * c)
+    return _dn(x[1] * c), _up(x[0] * c)
+
+
+def _mag_lo(lo, hi):
+    """min |t| over [lo, hi] (0 if it straddles 0). May be finite for a NaN
+    input; the matching upper magnitude ``max(-lo, hi)`` then carries the NaN."""
+    return np.where(lo >= 0, lo, np.where(hi <= 0, -hi, 0.0))
+
+
+def _sq(x):
+    lo, hi = x
+    m0 = _mag_lo(lo, hi)
+    m1 = np.maximum(-lo, hi)
+    return np.maximum(_dn(m0 * m0), 0.0), _up(m1 * m1)
+
+
+def _fabs(x):
+    lo, hi = x
+    return _mag_lo(lo, hi), np.maximum(-lo, hi)
+
+
+def _nonzero_ok(lo, hi):
+    # NaN compares false; an infinite endpoint is rejected (1/inf = 0 would
+    # turn a poison into a finite value)
+    return ((lo > 0) | (hi < 0)) & (np.abs(lo) < _INF) & (np.abs(hi) < _INF)
+
+
+def _div(x, y):
+    a, b = x
+    c, d = y
+    ok = _nonzero_ok(c, d)
+    with np.errstate(all="ignore"):
+        q1, q2, q3, q4 = a / c, a / d, b / c, b / d
+    lo = np.minimum(np.minimum(q1, q2), np.minimum(q3, q4))
+    hi = np.maximum(np.maximum(q1, q2), np.maximum(q3, q4))
+    return np.where(ok, _dn(lo), _NAN), np.where(ok, _up(hi), _NAN)
+
+
+def _divc(x, c):
+    """x divided by the exact double c (constant)."""
+    if not (c != 0 and math.isfinite(c)):
+        return x[0] + _NAN, x[1] + _NAN
+    if c > 0:
+        return _dn(x[0] / c), _up(x[1] / c)
+    return _dn(x[1] / c), _up(x[0] / c)
+
+
+def _inv(y):
+    c, d = y
+    ok = _nonzero_ok(c, d)
+    with np.errstate(all="ignore"):
+        lo, hi = 1.0 / d, 1.0 / c
+    return np.where(ok, _dn(lo), _NAN), np.where(ok, _up(hi), _NAN)
+
+
+def _sqrt(x):
+    lo, hi = x
+    ok = lo >= 0
+    with np.errstate(all="ignore"):
+        slo, shi = np.sqrt(np.where(ok, lo, 0.0)), np.sqrt(hi)
+    return np.where(ok, np.maximum(_dn(slo), 0.0), _NAN), np.where(ok, _up(shi), _NAN)
+
+
+def _trig(x, fn, pmax, pmin):
+    """Range of sin (fn = np.sin, critical points pmax = pi/2, pmin = -pi/2
+    modulo 2 pi) or cos (0, pi)."""
+    a, b = x
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    with np.errstate(all="ignore"):
+        fa, fb = fn(a), fn(b)
+        lo = _dnl(np.minimum(fa, fb))
+        hi = _upl(np.maximum(fa, fb))
+        ea = a - _ENL * (1.0 + np.abs(a))
+        eb = b + _ENL * (1.0 + np.abs(b))
+        has_max = np.ceil((ea - pmax) / _TWOPI) <= np.floor((eb - pmax) / _TWOPI)
+        has_min = np.ceil((ea - pmin) / _TWOPI) <= np.floor((eb - pmin) / _TWOPI)
+        full = ~((b - a) < _TWOPI) | ~(np.abs(a) <= _TRIG_MAX) | ~(np.abs(b) <= _TRIG_MAX)
+    hi = np.where(has_max | full, 1.0, np.minimum(hi, 1.0))
+    lo = np.where(has_min | full, -1.0, np.maximum(lo, -1.0))
+    p = _pz(a, b)  # infinite or NaN argument: poison
+    return lo + p, hi + p
+
+
+def _sin(x):
+    return _trig(x, np.sin, _PIO2, -_PIO2)
+
+
+def _cos(x):
+    return _trig(x, np.cos, 0.0, _PI)
+
+
+def _exp(x):
+    lo, hi = x
+    with np.errstate(all="ignore"):
+        p = _pz(lo, hi)
+        return np.maximum(_dnl(np.exp(lo)), 0.0) + p, _upl(np.exp(hi)) + p
+
+
+def _log(x):
+    lo, hi = x
+    ok = lo > 0
+    with np.errstate(all="ignore"):
+        llo, lhi = np.log(np.where(ok, lo, 1.0)), np.log(hi)
+    return np.where(ok, _dnl(llo), _NAN), np.where(ok, _upl(lhi), _NAN)
+
+
+def _monotone_bounded(fn, bound):
+    def op(x):
+        lo, hi = x
+        with np.errstate(all="ignore"):
+            p = _pz(lo, hi)
+            return np.maximum(_dnl(fn(lo)), -bound) + p, np.minimum(_upl(fn(hi)), bound) + p
+
+    return op
+
+
+_atan = _monotone_bounded(np.arctan, _PIO2 + 1e-15)
+_tanh = _monotone_bounded(np.tanh, 1.0)
+
+
+def _fmax(x, y):
+    p = _pz(x[0], x[1], y[0], y[1])
+    return np.maximum(x[0], y[0]) + p, np.maximum(x[1], y[1]) + p
+
+
+def _fmin(x, y):
+    p = _pz(x[0], x[1], y[0], y[1])
+    return np.minimum(x[0], y[0]) + p, np.minimum(x[1], y[1]) + p
+
+
+def _boolean(one, zero, p):
+    """{0,1}-valued interval: [1,1] where ``one``, [0,0] where ``zero``, else [0,1]."""
+    return np.where(one, 1.0, 0.0) + p, np.where(zero, 0.0, 1.0) + p
+
+
+def _lt(x, y):
+    return _boolean(x[1] < y[0], x[0] >= y[1], _pz(x[0], x[1], y[0], y[1]))
+
+
+def _le(x, y):
+    return _boolean(x[1] <= y[0], x[0] > y[1], _pz(x[0], x[1], y[0], y[1]))
+
+
+def _eq(x, y):
+    one = (x[0] == x[1]) & (y[0] == y[1]) & (x[0] == y[0])
+    zero = (x[1] < y[0]) | (y[1] < x[0])
+    return _boolean(one, zero, _pz(x[0], x[1], y[0], y[1]))
+
+
+def _ne(x, y):
+    lo, hi = _eq(x, y)
+    return 1.0 - hi, 1.0 - lo
+
+
+def _is_zero(x):
+    return (x[0] == 0) & (x[1] == 0)
+
+
+def _not_zero(x):
+    return (x[0] > 0) | (x[1] < 0)
+
+
+def _not(x):
+    return _boolean(_is_zero(x), _not_zero(x), _pz(x[0], x[1]))
+
+
+def _and(x, y):
+    return _boolean(
+        _not_zero(x) & _not_zero(y), _is_zero(x) | _is_zero(y), _pz(x[0], x[1], y[0], y[1])
+    )
+
+
+def _or(x, y):
+    return _boolean(
+        _not_zero(x) | _not_zero(y), _is_zero(x) & _is_zero(y), _pz(x[0], x[1], y[0], y[1])
+    )
+
+
+def _sign(x):
+    p = _pz(x[0], x[1])
+    return np.sign(x[0]) + p, np.sign(x[1]) + p  # sign is nondecreasing
+
+
+def _if_else_zero(c, x):
+    # CasADi: c == 0 ? 0 : x (x is not looked at when c is exactly 0)
+    pc = _pz(c[0], c[1])
+    z = _is_zero(c)
+    t = _not_zero(c)
+    px = np.where(z, 0.0, _pz(x[0], x[1]))
+    lo = np.where(z, 0.0, np.where(t, x[0], np.minimum(x[0], 0.0)))
+    hi = np.where(z, 0.0, np.where(t, x[1], np.maximum(x[1], 0.0)))
+    return lo + pc + px, hi + pc + px
+
+
+def _pow_mag(m, k, down):
+    """m**k for m >= 0 (array) and int k >= 1 with directed rounding per step."""
+    r = None
+    base = m
+    rnd = _dn if down else _up
+    while k:
+        if k & 1:
+            r = base if r is None else rnd(r * base)
+        k >>= 1
+        if k:
+            base = rnd(base * base)
+    return np.maximum(r, 0.0) if down else r
+
+
+def _ipow(x, k):
+    lo, hi = x
+    if k == 0:
+        p = _pz(lo, hi)
+        return 1.0 + p, 1.0 + p  # CasADi: pow(x, 0) = 1
+    if k < 0:
+        return _inv(_ipow(x, -k))
+    if k == 1:
+        return x
+    if k == 2:
+        return _sq(x)
+    if k % 2 == 0:
+        m0 = _mag_lo(lo, hi)
+        m1 = np.maximum(-lo, hi)
+        return _pow_mag(m0, k, True), _pow_mag(m1, k, False)
+    # odd k: x^k is increasing; sign(t) |t|^k with the magnitude rounded
+    # away from the bound's side
+    alo, ahi = np.abs(lo), np.abs(hi)
+    lo_k = np.where(lo >= 0, _pow_mag(alo, k, True), -_pow_mag(alo, k, False))
+    hi_k = np.where(hi >= 0, _pow_mag(ahi, k, False), -_pow_mag(ahi, k, True))
+    return lo_k, hi_k
+
+
+_UNARY = {
+    ca.OP_NEG: _neg,
+    ca.OP_TWICE: _twice,
+    ca.OP_SQ: _sq,
+    ca.OP_INV: _inv,
+    ca.OP_SQRT: _sqrt,
+    ca.OP_SIN: _sin,
+    ca.OP_COS: _cos,
+    ca.OP_FABS: _fabs,
+    ca.OP_EXP: _exp,
+    ca.OP_LOG: _log,
+    ca.OP_ATAN: _atan,
+    ca.OP_TANH: _tanh,
+    ca.OP_SIGN: _sign,
+    ca.OP_NOT: _not,
+}
+_BINARY = {
+    ca.OP_ADD: _add,
+    ca.OP_SUB: _sub,
+    ca.OP_MUL: _mul,
+    ca.OP_DIV: _div,
+    ca.OP_FMAX: _fmax,
+    ca.OP_FMIN: _fmin,
+    ca.OP_LT: _lt,
+    ca.OP_LE: _le,
+    ca.OP_EQ: _eq,
+    ca.OP_NE: _ne,
+    ca.OP_AND: _and,
+    ca.OP_OR: _or,
+    ca.OP_IF_ELSE_ZERO: _if_else_zero,
+}
+# operations with discontinuities: mean-value form and monotonicity rule off
+_JUMPS = {
+    ca.OP_SIGN, ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_NOT, ca.OP_AND,
+    ca.OP_OR, ca.OP_IF_ELSE_ZERO,
+}
+_OP_NAMES = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
+#: names of the supported CasADi operations
+SUPPORTED = tuple(
+    sorted(
+        [_OP_NAMES[o] for o in list(_UNARY) + list(_BINARY)]
+        + ["OP_CONST", "OP_INPUT", "OP_OUTPUT", "OP_ASSIGN",
+           "OP_POW (constant integer exponent)", "OP_CONSTPOW (constant integer exponent)"]
+    )
+)
+
+
+# instruction kinds of a compiled tape (ivec_tape._Tape; also read by ivec_affine)
+_IN, _OUT, _CONST, _ASSIGN, _U, _B, _MULC, _DIVC, _IPOW = range(9)

@@ -1,0 +1,657 @@
+"""Compilation of CasADi SX graphs to tapes, and their batch evaluation.
+
+Part of :mod:`dracon.verify.ivec` (soundness argument in its docstring):
+:class:`_Tape` (an SX algorithm as a list of interval instructions),
+:class:`VecFunction` (a function prepared for vectorized interval
+evaluation, with cached value and value+Jacobian tapes) and
+:func:`_evaluate`, the natural / mean-value enclosure of a batch of cells
+that the branch and bound of :mod:`dracon.verify.ivec_bb` is built on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+
+import casadi as ca
+import numpy as np
+
+from dracon.verify.interval import UnsupportedOperationError
+from dracon.verify.ivec_kernels import (
+    _ASSIGN,
+    _B,
+    _BINARY,
+    _CONST,
+    _DIVC,
+    _IN,
+    _INF,
+    _IPOW,
+    _JUMPS,
+    _MULC,
+    _OP_NAMES,
+    _OUT,
+    _U,
+    _UNARY,
+    SUPPORTED,
+    _add,
+    _divc,
+    _dn,
+    _ipow,
+    _mul,
+    _mulc,
+    _up,
+    check_fpu,
+)
+
+__all__ = ["VecFunction"]
+
+
+# ---------------------------------------------------------------------------
+# Tape
+# ---------------------------------------------------------------------------
+
+
+class _Tape:
+    """A compiled SX algorithm: list of (kind, out, a, b) instructions.
+
+    ``run(zlo, zhi)`` takes (n_in, k) arrays and returns (n_out, k) arrays
+    ``lo``, ``hi``; structural zeros of the outputs are exactly 0.
+    """
+
+    def __init__(self, fun, out_pos, n_out):
+        if not fun.is_a("SXFunction"):
+            raise TypeError("expected an SX casadi.Function (call .expand() on MX functions)")
+        if fun.n_in() != 1 or not fun.sparsity_in(0).is_dense() or fun.size2_in(0) != 1:
+            raise ValueError("the function must have exactly one dense column-vector input")
+        self.n_in = fun.nnz_in(0)
+        self.n_out = n_out
+        self.nw = int(fun.sz_w())
+        ops = []
+        const_of = {}  # work slot -> constant value currently stored there
+        jumps = False
+        # bit masks over the inputs: dep[w] = inputs slot w depends on;
+        # pdep[w] = inputs of the operands of domain-restricted operations
+        # (denominators, sqrt/log arguments) upstream of w: the dimensions to
+        # split when an enclosure is not finite
+        dep, pdep = {}, {}
+        self.out_pdep = [0] * n_out
+        for k in range(fun.n_instructions()):
+            op = fun.instruction_id(k)
+            ins = list(fun.instruction_input(k))
+            outs = list(fun.instruction_output(k))
+            if op == ca.OP_INPUT:
+                if ins[0] != 0:
+                    raise ValueError("only one input is supported")
+                ops.append((_IN, outs[0], ins[1], None))
+                const_of.pop(outs[0], None)
+                dep[outs[0]], pdep[outs[0]] = 1 << ins[1], 0
+                continue
+            if op == ca.OP_OUTPUT:
+                pos = out_pos(outs[0], outs[1])
+                if not 0 <= pos < n_out:
+                    raise ValueError("output position out of range")
+                ops.append((_OUT, pos, ins[0], None))
+                self.out_pdep[pos] = pdep.get(ins[0], 0)
+                continue
+            o = outs[0]
+            if op == ca.OP_CONST:
+                v = float(fun.instruction_constant(k))
+                ops.append((_CONST, o, v, None))
+                const_of[o] = v
+                dep[o], pdep[o] = 0, 0
+                continue
+            if op == ca.OP_ASSIGN:
+                ops.append((_ASSIGN, o, ins[0], None))
+                dep[o], pdep[o] = dep.get(ins[0], 0), pdep.get(ins[0], 0)
+                if ins[0] in const_of:
+                    const_of[o] = const_of[ins[0]]
+                else:
+                    const_of.pop(o, None)
+                continue
+            a = ins[0]
+            b = ins[1] if len(ins) > 1 else -1
+            da, db = dep.get(a, 0), dep.get(b, 0)
+            pd = pdep.get(a, 0) | pdep.get(b, 0)
+            if op == ca.OP_DIV:
+                pd |= db
+            elif op in (ca.OP_POW, ca.OP_CONSTPOW):
+                pd |= da
+            elif op in (ca.OP_INV, ca.OP_SQRT, ca.OP_LOG):
+                pd |= da
+            dep[o], pdep[o] = da | db, pd
+            if op in (ca.OP_POW, ca.OP_CONSTPOW):
+                e = const_of.get(b)
+                if e is None or not math.isfinite(e) or not e.is_integer() or abs(e) > 1024:
+                    raise UnsupportedOperationError(
+                        f"{_OP_NAMES[op]} with a non-constant or non-integer exponent "
+                        f"(instruction {k} of {fun.name()!r}) is not supported"
+                    )
+                ops.append((_IPOW, o, a, int(e)))
+            elif op == ca.OP_MUL and (a in const_of or b in const_of):
+                if a in const_of and b in const_of:
+                    ops.append((_B, o, (a, b), _mul))
+                elif a in const_of:
+                    ops.append((_MULC, o, b, const_of[a]))
+                else:
+                    ops.append((_MULC, o, a, const_of[b]))
+            elif op == ca.OP_DIV and b in const_of and a not in const_of:
+                ops.append((_DIVC, o, a, const_of[b]))
+            elif op in _UNARY:
+                ops.append((_U, o, a, _UNARY[op]))
+            elif op in _BINARY:
+                ops.append((_B, o, (a, b), _BINARY[op]))
+            else:
+                raise UnsupportedOperationError(
+                    f"CasADi operation {_OP_NAMES.get(op, op)} (instruction {k} of "
+                    f"{fun.name()!r}) has no vectorized interval enclosure; supported: "
+                    + ", ".join(SUPPORTED)
+                )
+            jumps = jumps or op in _JUMPS
+            const_of.pop(o, None)
+        self.ops = ops
+        self.jumps = jumps
+
+    def run(self, zlo, zhi):
+        k = zlo.shape[1]
+        w = [None] * self.nw
+        ylo = np.zeros((self.n_out, k))
+        yhi = np.zeros((self.n_out, k))
+        with np.errstate(all="ignore"):
+            for kind, o, a, b in self.ops:
+                if kind == _B:
+                    w[o] = b(w[a[0]], w[a[1]])
+                elif kind == _U:
+                    w[o] = b(w[a])
+                elif kind == _MULC:
+                    w[o] = _mulc(w[a], b)
+                elif kind == _IN:
+                    w[o] = (zlo[a], zhi[a])
+                elif kind == _CONST:
+                    w[o] = (a, a)
+                elif kind == _OUT:
+                    ylo[o], yhi[o] = w[a]
+                elif kind == _DIVC:
+                    w[o] = _divc(w[a], b)
+                elif kind == _IPOW:
+                    w[o] = _ipow(w[a], b)
+                else:  # _ASSIGN
+                    w[o] = w[a]
+        return ylo, yhi
+
+
+@dataclass
+class _Kernel:
+    """Tapes for a selection of outputs."""
+
+    sel: tuple
+    val: _Tape  # z -> y[sel]
+    full: _Tape  # z -> [y[sel], J (len(sel) x n, row-major)]
+    jmask: np.ndarray  # (len(sel), n) bool: structurally nonzero J entries
+    pmask: np.ndarray  # (len(sel), n) bool: inputs of domain-restricted operands (values)
+    pmask_full: np.ndarray  # (len(sel), n) same for the value + Jacobian row
+    smooth: bool
+
+
+# ---------------------------------------------------------------------------
+# VecFunction
+# ---------------------------------------------------------------------------
+
+
+def _float_bounds(v):
+    """Doubles (lo, hi) with lo <= v <= hi for an exactly given number.
+
+    float, int: exact when representable; str (a decimal) and Fraction: the
+    two neighbouring doubles (equal when the number is a double).
+    """
+    if isinstance(v, bool):
+        raise TypeError("bool is not a number here")
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if not math.isfinite(v):
+            raise ValueError(f"non-finite value {v!r}")
+        return v, v
+    if isinstance(v, (int, np.integer)):
+        v = Fraction(int(v))
+    elif isinstance(v, str):
+        try:
+            v = Fraction(v.strip())
+        except (ValueError, ZeroDivisionError) as exc:
+            raise ValueError(f"not a decimal number: {v!r}") from exc
+    elif not isinstance(v, Fraction):
+        raise TypeError(f"cannot enter {type(v).__name__} exactly as a number")
+    f = float(v)
+    if not math.isfinite(f):
+        raise ValueError(f"value {v} out of the double range")
+    lo = hi = f
+    if Fraction(f) > v:
+        lo = math.nextafter(f, -_INF)
+    elif Fraction(f) < v:
+        hi = math.nextafter(f, _INF)
+    return lo, hi
+
+
+def _nearest(v):
+    """Nearest double of an exactly given number (see :func:`_float_bounds`)."""
+    if isinstance(v, str):
+        return float(Fraction(v.strip()))
+    return float(v)
+
+
+def _labels(name, shape):
+    r, c = shape
+    if r * c == 1:
+        return [name]
+    if c == 1:
+        return [f"{name}[{i}]" for i in range(r)]
+    return [f"{name}[{i},{j}]" for j in range(c) for i in range(r)]
+
+
+def _flat_values(vals, size):
+    """[(value as given, (lo, hi))] for ``size`` values (2-D: column-major)."""
+    arr = np.asarray(vals, dtype=object)
+    if arr.ndim == 2:
+        arr = arr.flatten(order="F")
+    arr = arr.reshape(-1)
+    if arr.size != size:
+        raise ValueError(f"expected {size} values, got {arr.size}")
+    return [(v, _float_bounds(v)) for v in arr]
+
+
+class VecFunction:
+    """A CasADi SX function prepared for vectorized interval evaluation.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        Function (MX functions are expanded) with ONE dense column input
+        ``x`` (n, 1); its outputs are flattened column-major and
+        concatenated into ``y`` (m,).
+
+    Attributes
+    ----------
+    n, m : int
+        Box dimension and number of flat outputs.
+    labels : list of str
+        (m,) output names, e.g. ``"E[0,1]"``.
+    params : list of (float, float)
+        Intervals of the fixed parameters (empty unless built with fixed
+        values).
+    smooth : bool
+        False if the value graph contains a jump (comparison, if_else,
+        sign): mean-value form and monotonicity rule are then off.
+    """
+
+    def __init__(self, f, *, _internal=None):
+        if _internal is not None:
+            x, p, y, pvals, labels = _internal
+        else:
+            if not isinstance(f, ca.Function):
+                raise TypeError("expected a casadi.Function")
+            if not f.is_a("SXFunction"):
+                f = f.expand()
+            if f.n_in() != 1 or not f.sparsity_in(0).is_dense() or f.size2_in(0) != 1:
+                raise ValueError("the function must have exactly one dense column-vector input")
+            x = ca.SX.sym("x", f.size1_in(0))
+            outs = f.call([x])
+            y = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
+            p, pvals, labels = ca.SX(0, 1), [], []
+            for i, o in enumerate(outs):
+                labels += _labels(f.name_out(i), o.shape)
+        self._x, self._p, self._y = x, p, y
+        self.n = int(x.numel())
+        self.n_params = int(p.numel())
+        self.m = int(y.numel())
+        self.labels = list(labels)
+        self._pexact = [v for v, _ in pvals]  # as given (str, Fraction, float, int)
+        self.params = [b for _, b in pvals]
+        self._plo = np.array([a for a, _ in self.params], dtype=float).reshape(-1, 1)
+        self._phi = np.array([b for _, b in self.params], dtype=float).reshape(-1, 1)
+        self._pfloat = [_nearest(v) for v in self._pexact]
+        self._z = ca.vertcat(x, p)
+        self._ffun = ca.Function("ffloat", [x, p], [y])
+        self._kernels = {}
+        self._maps = {}
+        #: affine arithmetic (ivec_affine) in the centred form: "full" runs the
+        #: value+Jacobian tape in it, True only intersects the values with
+        #: it, False is plain interval arithmetic
+        self.affine = "full"
+        f0 = ca.Function("val", [self._z], [self._y])
+        self.smooth = not _Tape(f0, lambda i, nz: f0.sparsity_out(0).row()[nz], self.m).jumps
+
+    @classmethod
+    def from_expr(cls, expr, x, p=None, p_values=None, labels=None):
+        """Build from an SX expression (as ``IntervalFunction.from_expr``).
+
+        Parameters
+        ----------
+        expr : casadi.SX
+            Any shape; flattened column-major to (m,).
+        x : casadi.SX
+            (n, 1) column of distinct symbols: the box variables.
+        p : casadi.SX, optional
+            (k, 1) symbols held fixed at ``p_values``.
+        p_values : sequence, optional
+            (k,) values: float (exact double), int, str (exact decimal) or
+            Fraction; non-doubles are entered as the enclosing double interval.
+        labels : list of str, optional
+
+        Returns
+        -------
+        VecFunction
+        """
+        expr, x = ca.SX(expr), ca.SX(x)
+        for sym, what in ((x, "x"), (p, "p")):
+            if sym is None:
+                continue
+            sym = ca.SX(sym)
+            if sym.size2() != 1 or not all(sym[i].is_symbolic() for i in range(sym.numel())):
+                raise ValueError(f"{what} must be a column of distinct SX symbols")
+        p = ca.SX(0, 1) if p is None else ca.SX(p)
+        pvals = [] if p.numel() == 0 else _flat_values(p_values, p.numel())
+        y = ca.vec(ca.densify(expr))
+        if labels is None:
+            labels = _labels("y", expr.shape)
+        return cls(None, _internal=(x, p, y, pvals, list(labels)))
+
+    @classmethod
+    def from_function(cls, f, vary, fixed=None):
+        """Build from a function with several named inputs.
+
+        Parameters
+        ----------
+        f : casadi.Function
+            E.g. ``Dynamics.D`` with inputs ``(q, dq, beta)``.
+        vary : sequence of str
+            Inputs making up the box vector, in this order.
+        fixed : dict, optional
+            ``{name: values}`` for every other input (see :meth:`from_expr`).
+
+        Returns
+        -------
+        VecFunction
+        """
+        fixed = dict(fixed or {})
+        if not f.is_a("SXFunction"):
+            f = f.expand()
+        names = [f.name_in(i) for i in range(f.n_in())]
+        unknown = [nm for nm in list(vary) + list(fixed) if nm not in names]
+        if unknown:
+            raise ValueError(f"unknown inputs {unknown}; the function has {names}")
+        missing = [nm for nm in names if nm not in vary and nm not in fixed]
+        if missing or len(set(vary) | set(fixed)) != len(vary) + len(fixed):
+            raise ValueError(f"every input must be in exactly one of vary/fixed: {names}")
+        for i, nm in enumerate(names):
+            if not f.sparsity_in(i).is_dense():
+                raise ValueError(f"input {nm} is not dense")
+        syms = {nm: ca.SX.sym(nm, f.sparsity_in(i).shape) for i, nm in enumerate(names)}
+        outs = f.call([syms[nm] for nm in names])
+        y = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
+        x = ca.vertcat(*[ca.vec(syms[nm]) for nm in vary])
+        p = ca.vertcat(*[ca.vec(syms[nm]) for nm in fixed]) if fixed else ca.SX(0, 1)
+        pvals = []
+        for nm in fixed:
+            pvals += _flat_values(fixed[nm], syms[nm].numel())
+        labels = []
+        for i, o in enumerate(outs):
+            labels += _labels(f.name_out(i), o.shape)
+        return cls(None, _internal=(x, p, y, pvals, labels))
+
+    # -- compilation -------------------------------------------------------
+
+    def index(self, label):
+        """Flat output index of ``label``."""
+        return self.labels.index(label)
+
+    def kernel(self, sel):
+        """Compiled value and value+Jacobian tapes for outputs ``sel`` (cached)."""
+        sel = tuple(int(s) for s in sel)
+        if sel in self._kernels:
+            return self._kernels[sel]
+        for s in sel:
+            if not 0 <= s < self.m:
+                raise IndexError(f"output index {s} out of range (m = {self.m})")
+        ys = ca.vertcat(*[self._y[s] for s in sel])
+        ms, n = len(sel), self.n
+        # CasADi does not merge repeated subexpressions (e.g. the same
+        # sin(q_1) built twice); cse() does, without changing any value
+        val_f = ca.Function("val", [self._z], [ca.cse(ys)])
+        rows_v = val_f.sparsity_out(0).row()
+        val = _Tape(val_f, lambda i, nz: rows_v[nz], ms)
+        J = ca.jacobian(ys, self._x)
+        full_f = ca.Function("full", [self._z], ca.cse([ys, J]))
+        rows_y = full_f.sparsity_out(0).row()
+        spJ = full_f.sparsity_out(1)
+        rJ, cJ = spJ.row(), spJ.get_col()
+
+        def pos(i, nz):
+            return rows_y[nz] if i == 0 else ms + rJ[nz] * n + cJ[nz]
+
+        full = _Tape(full_f, pos, ms + ms * n)
+        jmask = np.zeros((ms, n), dtype=bool)
+        for r, c in zip(rJ, cJ):
+            jmask[r, c] = True
+
+        def bits(mask_int):
+            return np.array([(mask_int >> i) & 1 for i in range(n)], dtype=bool)
+
+        pmask = np.array([bits(val.out_pdep[r]) for r in range(ms)]).reshape(ms, n)
+        pmask_full = np.array(
+            [
+                bits(full.out_pdep[r] | _or_all(full.out_pdep[ms + r * n : ms + (r + 1) * n]))
+                for r in range(ms)
+            ]
+        ).reshape(ms, n)
+        # no domain-restricted operation: split along the structural dependencies
+        pmask = np.where(pmask.any(axis=1, keepdims=True), pmask, jmask)
+        pmask_full = np.where(pmask_full.any(axis=1, keepdims=True), pmask_full, jmask)
+        kern = _Kernel(sel, val, full, jmask, pmask, pmask_full, not val.jumps)
+        self._kernels[sel] = kern
+        return kern
+
+    # -- evaluation --------------------------------------------------------
+
+    def _z_arrays(self, xlo, xhi):
+        """(n + n_params, k) input arrays from (n, k) box arrays."""
+        k = xlo.shape[1]
+        if self.n_params == 0:
+            return xlo, xhi
+        return (
+            np.vstack([xlo, np.broadcast_to(self._plo, (self.n_params, k))]),
+            np.vstack([xhi, np.broadcast_to(self._phi, (self.n_params, k))]),
+        )
+
+    def eval_points(self, X, output=None):
+        """Interval enclosures of outputs at the exact double points ``X``.
+
+        Parameters
+        ----------
+        X : array_like
+            (k, n) points (or (n,)).
+        output : int, str or sequence, optional
+
+        Returns
+        -------
+        lo, hi : numpy.ndarray
+            (k, len(sel)) with ``lo <= y(x) <= hi`` (NaN/inf where undefined).
+        """
+        sel = _sel(self, output)
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        check_fpu()
+        zlo, zhi = self._z_arrays(X.T.copy(), X.T.copy())
+        lo, hi = self.kernel(sel).val.run(zlo, zhi)
+        return lo.T, hi.T
+
+    def enclose(self, lo, hi, output=None, method="centred"):
+        """Certified bounds of outputs over one box or a batch of boxes.
+
+        Parameters
+        ----------
+        lo, hi : array_like
+            (n,) or (k, n) box corners, ``lo <= hi``.
+        output : int, str or sequence, optional
+        method : {"centred", "natural"}
+            Natural enclosure, or natural intersected with the mean-value form.
+
+        Returns
+        -------
+        L, U : numpy.ndarray
+            (len(sel),) or (k, len(sel)); ``-inf``/``inf`` where no finite
+            enclosure exists.
+        """
+        sel = _sel(self, output)
+        single = np.ndim(lo) == 1
+        lo = np.atleast_2d(np.asarray(lo, dtype=float))
+        hi = np.atleast_2d(np.asarray(hi, dtype=float))
+        if lo.shape != hi.shape or lo.shape[1] != self.n or np.any(lo > hi):
+            raise ValueError(f"need lo <= hi of shape (k, {self.n})")
+        kern = self.kernel(sel)
+        ms = len(sel)
+        comp_k = np.repeat(np.arange(ms), lo.shape[0])
+        cl, ch = np.tile(lo, (ms, 1)), np.tile(hi, (ms, 1))
+        ev = _evaluate(self, kern, cl, ch, comp_k, np.ones(comp_k.size), method == "centred")
+        L = ev.blo.reshape(ms, -1).T
+        U = ev.bhi.reshape(ms, -1).T
+        return (L[0], U[0]) if single else (L, U)
+
+    def eval_float(self, x):
+        """CasADi's float value of ``y`` at the (n,) point ``x`` (parameters at
+        their nearest doubles)."""
+        x = np.asarray(x, dtype=float).reshape(self.n)
+        return np.asarray(self._ffun(x, self._pfloat), dtype=float).reshape(self.m)
+
+    def eval_float_many(self, X):
+        """CasADi float values at (k, n) points: (k, m) array (``Function.map``)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        k = X.shape[0]
+        fm = self._maps.get(k)
+        if fm is None:
+            if len(self._maps) > 8:
+                self._maps.clear()
+            fm = self._maps[k] = self._ffun.map(k)
+        P = np.tile(np.asarray(self._pfloat, float).reshape(-1, 1), (1, k))
+        return np.asarray(fm(X.T, P), dtype=float).reshape(self.m, k).T
+
+
+def _or_all(xs):
+    acc = 0
+    for x in xs:
+        acc |= x
+    return acc
+
+
+def _sel(fun, output):
+    if output is None:
+        return tuple(range(fun.m))
+    if isinstance(output, (int, np.integer)):
+        return (int(output),)
+    if isinstance(output, str):
+        return (fun.index(output),)
+    return tuple(fun.index(o) if isinstance(o, str) else int(o) for o in output)
+
+
+# ---------------------------------------------------------------------------
+# Batch of cells
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class _Eval:
+    """Bounds of a batch of items (cell, output row, sign)."""
+
+    blo: np.ndarray  # (k,) lower bound of y_row on the cell
+    bhi: np.ndarray  # (k,) upper bound
+    ub: np.ndarray  # (k,) upper bound of s * y_row (inf if unresolved)
+    c: np.ndarray  # (k, n) centres
+    clo: np.ndarray  # (k, ms) lower enclosure of every selected output at c
+    chi: np.ndarray  # (k, ms)
+    score: np.ndarray  # (k, n) bisection score
+    inc: np.ndarray  # (k, n) bool: s * y_row certainly increasing in x_i
+    dec: np.ndarray  # (k, n) bool: certainly decreasing
+    flat: np.ndarray  # (k, n) bool: J_row,i == [0, 0]
+
+
+def _evaluate(fun, kern, lo, hi, comp_k, comp_s, centred=True):
+    """Enclose output ``comp_k[j]`` (times sign ``comp_s[j]``) on cell j.
+
+    Parameters
+    ----------
+    lo, hi : (k, n) arrays
+    comp_k : (k,) int array of rows into ``kern.sel``
+    comp_s : (k,) array of +1 / -1
+    """
+    check_fpu()
+    k, n = lo.shape
+    ms = len(kern.sel)
+    ar = np.arange(k)
+    c = np.minimum(np.maximum(0.5 * (lo + hi), lo), hi)
+    zlo, zhi = fun._z_arrays(c.T.copy(), c.T.copy())
+    yclo, ychi = kern.val.run(zlo, zhi)  # (ms, k) enclosures at the centres
+    fclo, fchi = yclo[comp_k, ar], ychi[comp_k, ar]
+    centred = centred and kern.smooth
+    zlo, zhi = fun._z_arrays(lo.T.copy(), hi.T.copy())
+    aff = getattr(fun, "affine", False)
+    if centred and aff == "full":
+        # every node (values and Jacobian entries) in affine arithmetic
+        # intersected with the interval rule (ivec_affine)
+        from dracon.verify.ivec_affine import run_affine
+
+        Flo, Fhi = run_affine(kern.full, zlo, zhi, n)
+    elif centred:
+        Flo, Fhi = kern.full.run(zlo, zhi)
+    else:
+        Flo, Fhi = kern.val.run(zlo, zhi)
+    nlo, nhi = Flo[comp_k, ar], Fhi[comp_k, ar]
+    width = hi - lo
+    active = width > 0
+    mask = kern.jmask[comp_k] & active  # (k, n)
+    blo, bhi = nlo.copy(), nhi.copy()
+    inc = np.zeros((k, n), dtype=bool)
+    dec = np.zeros((k, n), dtype=bool)
+    flat = np.zeros((k, n), dtype=bool)
+    ok = np.isfinite(nlo) & np.isfinite(nhi)
+    # without derivative information: widest first among the dimensions that
+    # can make the enclosure finite / the derivative bounded
+    pm = np.where(ok[:, None], kern.pmask_full[comp_k], kern.pmask[comp_k]) & active
+    pm = np.where(pm.any(axis=1, keepdims=True), pm, mask)
+    score = np.where(pm, width, 0.0)
+    if centred:
+        rows = ms + comp_k[:, None] * n + np.arange(n)[None, :]  # (k, n)
+        Jlo = Flo[rows, ar[:, None]]
+        Jhi = Fhi[rows, ar[:, None]]
+        with np.errstate(all="ignore"):
+            jok = np.all(np.isfinite(Jlo) & np.isfinite(Jhi), axis=1)
+            dlo = np.where(active, _dn(lo - c), 0.0)
+            dhi = np.where(active, _up(hi - c), 0.0)
+            plo, phi = _mul((Jlo, Jhi), (dlo, dhi))
+            plo = np.where(active, plo, 0.0)
+            phi = np.where(active, phi, 0.0)
+            slo, shi = fclo, fchi
+            for i in range(n):
+                if np.any(active[:, i]):
+                    slo, shi = _add((slo, shi), (plo[:, i], phi[:, i]))
+        mv = jok & np.isfinite(slo) & np.isfinite(shi)
+        blo = np.where(mv, np.maximum(blo, slo), blo)
+        bhi = np.where(mv, np.minimum(bhi, shi), bhi)
+        if aff is True:
+            # affine-arithmetic enclosure (ivec_affine), intersected where finite
+            from dracon.verify.ivec_affine import run_affine
+
+            Alo, Ahi = run_affine(kern.val, zlo, zhi, n)
+            alo, ahi = Alo[comp_k, ar], Ahi[comp_k, ar]
+            af = np.isfinite(alo) & np.isfinite(ahi)
+            blo = np.where(af, np.maximum(blo, alo), blo)
+            bhi = np.where(af, np.minimum(bhi, ahi), bhi)
+        s = comp_s[:, None]
+        sJlo = np.where(s > 0, Jlo, -Jhi)
+        sJhi = np.where(s > 0, Jhi, -Jlo)
+        good = (jok & np.isfinite(nlo) & np.isfinite(nhi))[:, None] & active
+        inc = good & (sJlo > 0)
+        dec = good & (sJhi < 0)
+        flat = good & (Jlo == 0) & (Jhi == 0)
+        mag = np.maximum(np.abs(Jlo), np.abs(Jhi))
+        score = np.where((jok & ok)[:, None], np.where(active, mag * width, 0.0), score)
+    blo = np.where(ok, blo, -_INF)
+    bhi = np.where(ok, bhi, _INF)
+    ub = np.where(comp_s > 0, bhi, -blo)
+    return _Eval(blo, bhi, ub, c, yclo.T, ychi.T, score, inc, dec, flat)
