@@ -266,8 +266,13 @@ def _bracket(engine, name, expr, X, lo, hi, gap, seconds, smooth=None, hints=(),
             scal = ca.fmax(scal, sub[k])
     if absolute:
         scal = ca.fabs(scal)
+    # The local search counts against this quantity's share of the budget;
+    # with little time left it shrinks to one start, then to sampling alone.
+    starts = 6 if seconds >= 0.5 else (1 if seconds >= 0.2 else 0)
     local = sup_local(Xr, scal, lo[idx], hi[idx], smooth=None if smooth is None else ca.substitute(smooth, X[idx.tolist()], Xr),
-                      extra_points=[np.asarray(h)[idx] for h in hints])
+                      extra_points=[np.asarray(h)[idx] for h in hints],
+                      n_samples=512 if starts == 6 else 256, n_starts=starts)
+    seconds = max(seconds - (time.perf_counter() - t0), 0.05)
     quad = []
     if not vec_max and getattr(engine, "__name__", "").endswith(".ivec"):
         from . import ivec_quad

@@ -85,7 +85,7 @@ def sup_local(X, expr, lo, hi, smooth=None, n_samples=512, n_starts=6, seed=0, e
     order = np.argsort(-vals)
     best_v, best_x = float(vals[order[0]]), pts[order[0]].copy()
     free = hi > lo
-    if not np.any(free):
+    if not np.any(free) or n_starts <= 0:
         return LocalSup(best_v, best_x, 0)
     obj = smooth if smooth is not None else expr
     solver = ca.nlpsol("sup", "ipopt", {"x": X, "f": -obj}, _IPOPT)
