@@ -24,6 +24,8 @@ resolved and must lie inside ``out_dir``.
 
 from __future__ import annotations
 
+import textwrap
+
 import re
 from pathlib import Path
 
@@ -85,7 +87,8 @@ def _save(fig, out, stem, written):
 def _fig(nrows, title):
     fig = Figure(figsize=(7.5, 2.6 * nrows + 0.8), layout="constrained")
     axes = fig.subplots(nrows, 1, squeeze=False, sharex=True)[:, 0]
-    fig.suptitle(title, fontsize=11)
+    # Long titles wrap instead of running off the figure.
+    fig.suptitle(textwrap.fill(title, 80), fontsize=11)
     return fig, axes
 
 
