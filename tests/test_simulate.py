@@ -352,3 +352,39 @@ def test_design_file_simulate_table(tmp_path):
     with pytest.raises(DesignError) as ei:
         api.simulate(file=str(p))
     assert any(x.startswith("simulate.t_ned: unknown key") for x in ei.value.problems)
+
+
+def test_chattering_flagged_for_a_thin_layer_not_for_a_wide_one():
+    # RELIABILITY item 20: a boundary layer far thinner than the motion makes
+    # psi switch between +-rho (the sampled run at 1 ms shows it), a wide one
+    # does not. Pendulum with gravity on and a wrong beta, so eta != 0.
+    from dracon import api
+    from dracon.design.config import loads_design
+    from dracon.design.synthesis import compute_design
+    from dracon.verify.simulate import SimOptions, simulate
+
+    base = """
+name = "pend-chatter"
+robot = "pendulum"
+gravity = true
+beta = 0.5
+[[joints]]
+reference = {{ a1 = -4.0, a2 = -4.0, beta_m = 4.0 }}
+Q = [[1.0, 0.0], [0.0, 1.0]]
+rho = 30.0
+delta = {delta}
+alpha = 1.0
+position = [-1.0, 1.0]
+velocity = [-2.0, 2.0]
+trajectory = {{ kind = "quintic", q0 = 0.0, qf = 0.5, duration = 2.0 }}
+"""
+    flags = {}
+    for delta in (1e-6, 10.0):
+        res = compute_design(loads_design(base.format(delta=delta)))
+        sim = simulate(res, SimOptions(t_end=2.0, period=1e-3, baselines=False, check=False))
+        m = sim.to_dict()
+        runs = {r["name"]: r for r in m["runs"]} if isinstance(m["runs"], list) else m["runs"]
+        sampled = runs["adaptive_integral_sampled"]
+        joints = sampled["joints"] if isinstance(sampled, dict) and "joints" in sampled else sampled
+        flags[delta] = joints[0]["chattering"]
+    assert flags[1e-6] is True and flags[10.0] is False

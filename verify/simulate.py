@@ -457,6 +457,16 @@ def _sign_changes(x, tol):
     return int(np.count_nonzero(sg[1:] != sg[:-1]))
 
 
+CHATTER_PER_S = 20.0  # full-magnitude reversals of psi per second flagged as chattering
+
+
+def _full_reversals(psi, rho):
+    """Sign changes of psi between samples where |psi| is at (99 % of) rho."""
+    sat = np.sign(psi) * (np.abs(psi) >= 0.99 * rho)
+    nz = sat[sat != 0]
+    return int(np.count_nonzero(np.diff(nz) != 0))
+
+
 def joint_metrics(run, design_result):
     """list of dict: per-joint metrics of ``run``."""
     t = run.t
@@ -503,6 +513,11 @@ def joint_metrics(run, design_result):
             "delta": jd.delta,
             "fraction_in_boundary_layer": _trapz(inside, t) / span if span > 0 else float(inside[0]),
             "final_w": float(run.w[-1, i]),
+            # Chattering: reversals of psi at full magnitude, i.e. s crossing
+            # the whole layer back and forth (RELIABILITY.md item 20). With a
+            # layer wider than the sampling of s this stays 0.
+            "psi_full_reversals_per_s": _full_reversals(run.psi[:, i], jd.rho) / span if span > 0 else 0.0,
+            "chattering": bool(span > 0 and _full_reversals(run.psi[:, i], jd.rho) / span > CHATTER_PER_S),
             "velocity_sign_changes": _sign_changes(run.dq[:, i], 1e-6),
             "velocity_error_sign_changes": _sign_changes(em_dq, 1e-6),
             "ultimate_bound": {
@@ -597,6 +612,11 @@ class SimulationResult:
                              f"by up to {box['max_position_excursion']:.3g} rad, "
                              f"{box['max_velocity_excursion']:.3g} rad/s, "
                              f"{box['fraction_outside']:.0%} of the time")
+        for name, per_joint in self.metrics.items():
+            for m in per_joint:
+                if m.get("chattering"):
+                    lines.append(f"CHATTERING: run {name}, joint {m['joint']}: psi reverses at full "
+                                 f"magnitude {m['psi_full_reversals_per_s']:.3g} times per second")
         return "\n".join(lines)
 
 
