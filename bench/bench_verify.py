@@ -8,8 +8,9 @@ Targets (issue "verify/"):
 
 Printed beside them, measured in the same run on the paper's arm:
 
-- a dense sample of 10^6 random points of the operating set per quantity:
-  what it finds and what it costs (a value that is reached, no certificate);
+- a dense regular grid of about 10^6 points per quantity (over the variables
+  it depends on): what it finds and what it costs (a value that is reached,
+  no certificate);
 - plain interval boxes (the natural interval extension, no centred form) given
   the same time per quantity as the centred branch and bound took: the gap
   they reach.
@@ -64,12 +65,10 @@ def paper_expressions(result):
     return Q, out
 
 
-def dense_and_plain(result, v, n_points=1_000_000, seed=0):
+def dense_and_plain(result, v, n_points=1_000_000):
     op = operating_set(result.design)
     Q, exprs = paper_expressions(result)
-    rng = np.random.default_rng(seed)
-    pts = op.lo + rng.random((n_points, op.lo.size)) * (op.hi - op.lo)
-    lines = [f"  {'quantity':<20} {'dense 1e6 max':>14} {'s':>6} {'<= upper?':>9}"
+    lines = [f"  {'quantity':<20} {'grid 1e6 max':>14} {'s':>6} {'<= upper?':>9}"
              f" {'plain-box upper':>16} {'plain gap':>10} {'centred gap':>12}"]
     for name, expr, absolute in exprs:
         e = ca.fabs(expr) if absolute else expr
@@ -78,12 +77,17 @@ def dense_and_plain(result, v, n_points=1_000_000, seed=0):
             for k in range(1, e.numel()):
                 m = ca.fmax(m, e[k])
             e = m
-        f = ca.Function("f", [Q.X], [e]).map(n_points, "serial")
+        b = v.bounds[name]
+        Xr, sub, idx, _ = _restrict(ca.SX(expr), Q.X, op.lo, op.hi)
+        # A regular grid of about 10^6 points over the variables it depends on.
+        k = max(2, int(round(n_points ** (1.0 / idx.size))))
+        axes = [np.linspace(op.lo[i], op.hi[i], k) for i in idx]
+        pts = np.tile(0.5 * (op.lo + op.hi), (k ** idx.size, 1))
+        pts[:, idx] = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, idx.size)
+        f = ca.Function("f", [Q.X], [e]).map(pts.shape[0], "serial")
         t0 = time.perf_counter()
         vals = np.array(f(pts.T)).ravel()
         t_dense = time.perf_counter() - t0
-        b = v.bounds[name]
-        Xr, sub, idx, _ = _restrict(ca.SX(expr), Q.X, op.lo, op.hi)
         F = ivec.VecFunction.from_expr(sub, Xr)
         out = list(range(sub.numel())) if sub.numel() > 1 else None
         res = ivec.certified_max(F, op.lo[idx], op.hi[idx], output=out, absolute=absolute, gap=0.0,
