@@ -107,6 +107,8 @@ class Claims:
     matching: bool | None = None
     accel_time: float | None = None
     acceleration: float | None = None
+    positions_converge: bool | None = None
+    integral_faster: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -478,7 +480,7 @@ def _trajectory(v, p, raw):
 
 def _claims(v, raw, n):
     t = v.table("claims", raw, {"source", "inertia_eigenvalues", "K_x", "K_b", "P", "matching",
-                                "accel_time", "acceleration"})
+                                "accel_time", "acceleration", "positions_converge", "integral_faster"})
     if t is None:
         return Claims()
     kw = {}
@@ -498,11 +500,12 @@ def _claims(v, raw, n):
     if "P" in t:
         m = v.mat("claims.P", t["P"], 2, 2)
         kw["P"] = tuple(map(tuple, m)) if m is not None else None
-    if "matching" in t:
-        if isinstance(t["matching"], bool):
-            kw["matching"] = t["matching"]
-        else:
-            v.err("claims.matching", f"must be true or false, got {_show(t['matching'])}")
+    for key in ("matching", "positions_converge", "integral_faster"):
+        if key in t:
+            if isinstance(t[key], bool):
+                kw[key] = t[key]
+            else:
+                v.err(f"claims.{key}", f"must be true or false, got {_show(t[key])}")
     for k in ("accel_time", "acceleration"):
         if k in t:
             kw[k] = v.num(f"claims.{k}", t[k], lo=0)

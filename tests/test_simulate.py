@@ -388,3 +388,36 @@ trajectory = {{ kind = "quintic", q0 = 0.0, qf = 0.5, duration = 2.0 }}
         joints = sampled["joints"] if isinstance(sampled, dict) and "joints" in sampled else sampled
         flags[delta] = joints[0]["chattering"]
     assert flags[1e-6] is True and flags[10.0] is False
+
+
+def test_response_claims_are_checked():
+    # A stated "positions converge" is held against the final error: for a
+    # constant-inertia pendulum with beta = 1/M and no gravity the plant tracks
+    # exactly (E = D = 0), so the claim holds; a claim that the integral
+    # signal is faster is judged on RMS errors and reported either way.
+    from dracon.design.config import loads_design
+    from dracon.design.synthesis import compute_design
+    from dracon.verify.simulate import SimOptions, simulate
+
+    text = """
+name = "pend-claims"
+robot = "pendulum"
+gravity = false
+beta = 1.0
+[[joints]]
+reference = { a1 = -4.0, a2 = -4.0, beta_m = 4.0 }
+Q = [[1.0, 0.0], [0.0, 1.0]]
+rho = 1.0
+delta = 0.1
+alpha = 1.0
+position = [-1.0, 1.0]
+velocity = [-2.0, 2.0]
+trajectory = { kind = "quintic", q0 = 0.0, qf = 0.5, duration = 2.0 }
+[claims]
+positions_converge = true
+integral_faster = true
+"""
+    sim = simulate(compute_design(loads_design(text)), SimOptions(t_end=2.5, period=None, baselines=False))
+    claims = {c["claim"]: c for c in sim.checks["claims"]}
+    assert claims["positions_converge"]["measured"] is True and claims["positions_converge"]["holds"]
+    assert "integral_faster" in claims and isinstance(claims["integral_faster"]["holds"], bool)

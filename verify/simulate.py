@@ -612,6 +612,9 @@ class SimulationResult:
                              f"by up to {box['max_position_excursion']:.3g} rad, "
                              f"{box['max_velocity_excursion']:.3g} rad/s, "
                              f"{box['fraction_outside']:.0%} of the time")
+        for cl in self.checks.get("claims", []):
+            verdict = "holds" if cl["holds"] else "DOES NOT HOLD"
+            lines.append(f"claim {cl['claim']}: {verdict}: {cl['message']}")
         for name, per_joint in self.metrics.items():
             for m in per_joint:
                 if m.get("chattering"):
@@ -703,4 +706,44 @@ def simulate(design_result, options=None):
                         f"{opts.payload:g} kg payload at the tip"),
         "controller": "nominal design (gains, and the model of the computed-torque baseline)",
     }
+    checks["claims"] = _claims(d, metrics)
     return SimulationResult(d.name, dr, opts, runs, metrics, checks, plant_info)
+
+
+CONVERGED_FRACTION = 0.01  # |final position error| <= 1 % of the joint's move
+
+
+def _claims(design, metrics):
+    """Check the source's statements about the responses (Figures 2 to 7).
+
+    ``positions_converge``: every joint's final position error (desired
+    minus plant) under (3-5) is at most 1 % of its move. ``integral_faster``:
+    with (3-13) every joint's RMS position error is below that of (3-5).
+    """
+    c = design.claims
+    out = []
+    src = f" ({c.source})" if c.source else ""
+    if c.positions_converge is not None and "adaptive" in metrics:
+        rows = []
+        ok = True
+        for m, jd in zip(metrics["adaptive"], design.joints):
+            move = abs(jd.trajectory.qf - jd.trajectory.q0) or 1.0
+            final = abs(m["position_error_vs_desired"]["final"])
+            ok &= final <= CONVERGED_FRACTION * move
+            rows.append(f"{m['joint']} {final:.3g} rad ({final / move:.1%} of the move)")
+        out.append({"claim": "positions_converge", "stated": c.positions_converge, "measured": bool(ok),
+                    "holds": bool(ok) == c.positions_converge,
+                    "message": f"stated {c.positions_converge}{src}; final position error under (3-5): "
+                               f"{', '.join(rows)}; criterion <= {CONVERGED_FRACTION:.0%} of the move"})
+    if c.integral_faster is not None and {"adaptive", "adaptive_integral"} <= set(metrics):
+        rows = []
+        ok = True
+        for a, b in zip(metrics["adaptive"], metrics["adaptive_integral"]):
+            ra, rb = a["position_error_vs_desired"]["rms"], b["position_error_vs_desired"]["rms"]
+            ok &= rb < ra
+            rows.append(f"{a['joint']} {ra:.4g} -> {rb:.4g} rad ({(ra - rb) / ra:+.2%})")
+        out.append({"claim": "integral_faster", "stated": c.integral_faster, "measured": bool(ok),
+                    "holds": bool(ok) == c.integral_faster,
+                    "message": f"stated {c.integral_faster}{src}; RMS position error (3-5) -> (3-13): "
+                               f"{', '.join(rows)}"})
+    return out
