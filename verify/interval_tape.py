@@ -21,6 +21,7 @@ import numpy as np
 from flint import arb
 
 from dracon.verify.interval_affine import _AFF, _ANAMESPACE
+from dracon.verify.sxgraph import labels, prepare_expr, prepare_function
 from dracon.verify.interval_cell import _cell_bounds
 from dracon.verify.interval_ops import (
     _NAMESPACE,
@@ -335,20 +336,7 @@ class IntervalFunction:
         -------
         IntervalFunction
         """
-        expr = ca.SX(expr)
-        x = ca.SX(x)
-        for sym, what in ((x, "x"), (p, "p")):
-            if sym is None:
-                continue
-            sym = ca.SX(sym)
-            if sym.size2() != 1 or not all(sym[i].is_symbolic() for i in range(sym.numel())):
-                raise ValueError(f"{what} must be a column of distinct SX symbols")
-        p = ca.SX(0, 1) if p is None else ca.SX(p)
-        pvals = [] if p.numel() == 0 else _flatten_values(p_values, p.numel())
-        y = ca.vec(ca.densify(expr))
-        if labels is None:
-            labels = _labels("y", expr.shape)
-        return cls(None, _internal=(x, p, y, pvals, list(labels)))
+        return cls(None, _internal=prepare_expr(expr, x, p, p_values, labels, _flatten_values))
 
     @classmethod
     def from_function(cls, f, vary, fixed=None):
@@ -373,31 +361,7 @@ class IntervalFunction:
         --------
         >>> F = IntervalFunction.from_function(dyn.D, ["q", "dq"], {"beta": [0.012, 0.012]})
         """
-        fixed = dict(fixed or {})
-        if not f.is_a("SXFunction"):
-            f = f.expand()
-        names = [f.name_in(i) for i in range(f.n_in())]
-        unknown = [nm for nm in list(vary) + list(fixed) if nm not in names]
-        if unknown:
-            raise ValueError(f"unknown inputs {unknown}; the function has {names}")
-        missing = [nm for nm in names if nm not in vary and nm not in fixed]
-        if missing or len(set(vary) | set(fixed)) != len(vary) + len(fixed):
-            raise ValueError(f"every input must be in exactly one of vary/fixed: {names}")
-        syms = {nm: ca.SX.sym(nm, f.sparsity_in(i).shape) for i, nm in enumerate(names)}
-        for nm in names:
-            if not f.sparsity_in(names.index(nm)).is_dense():
-                raise ValueError(f"input {nm} is not dense")
-        outs = f.call([syms[nm] for nm in names])
-        y = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
-        x = ca.vertcat(*[ca.vec(syms[nm]) for nm in vary])
-        p = ca.vertcat(*[ca.vec(syms[nm]) for nm in fixed]) if fixed else ca.SX(0, 1)
-        pvals = []
-        for nm in fixed:
-            pvals += _flatten_values(fixed[nm], syms[nm].numel())
-        labels = []
-        for i, o in enumerate(outs):
-            labels += _labels(f.name_out(i), o.shape)
-        return cls(None, _internal=(x, p, y, pvals, labels))
+        return cls(None, _internal=prepare_function(f, vary, fixed, _flatten_values))
 
     # -- evaluation --------------------------------------------------------
 
@@ -523,13 +487,7 @@ class IntervalFunction:
         return np.array(L), np.array(U)
 
 
-def _labels(name, shape):
-    r, c = shape
-    if r * c == 1:
-        return [name]
-    if c == 1:
-        return [f"{name}[{i}]" for i in range(r)]
-    return [f"{name}[{i},{j}]" for j in range(c) for i in range(r)]
+_labels = labels  # shared with the other engine (verify/sxgraph.py)
 
 
 def _sel(fun, output):

@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from dracon.verify.interval import UnsupportedOperationError
+from dracon.verify.sxgraph import labels, prepare_expr, prepare_function
 from dracon.verify.ivec_kernels import (
     _ASSIGN,
     _B,
@@ -238,13 +239,7 @@ def _nearest(v):
     return float(v)
 
 
-def _labels(name, shape):
-    r, c = shape
-    if r * c == 1:
-        return [name]
-    if c == 1:
-        return [f"{name}[{i}]" for i in range(r)]
-    return [f"{name}[{i},{j}]" for j in range(c) for i in range(r)]
+_labels = labels  # shared with the other engine (verify/sxgraph.py)
 
 
 def _flat_values(vals, size):
@@ -340,19 +335,7 @@ class VecFunction:
         -------
         VecFunction
         """
-        expr, x = ca.SX(expr), ca.SX(x)
-        for sym, what in ((x, "x"), (p, "p")):
-            if sym is None:
-                continue
-            sym = ca.SX(sym)
-            if sym.size2() != 1 or not all(sym[i].is_symbolic() for i in range(sym.numel())):
-                raise ValueError(f"{what} must be a column of distinct SX symbols")
-        p = ca.SX(0, 1) if p is None else ca.SX(p)
-        pvals = [] if p.numel() == 0 else _flat_values(p_values, p.numel())
-        y = ca.vec(ca.densify(expr))
-        if labels is None:
-            labels = _labels("y", expr.shape)
-        return cls(None, _internal=(x, p, y, pvals, list(labels)))
+        return cls(None, _internal=prepare_expr(expr, x, p, p_values, labels, _flat_values))
 
     @classmethod
     def from_function(cls, f, vary, fixed=None):
@@ -371,31 +354,7 @@ class VecFunction:
         -------
         VecFunction
         """
-        fixed = dict(fixed or {})
-        if not f.is_a("SXFunction"):
-            f = f.expand()
-        names = [f.name_in(i) for i in range(f.n_in())]
-        unknown = [nm for nm in list(vary) + list(fixed) if nm not in names]
-        if unknown:
-            raise ValueError(f"unknown inputs {unknown}; the function has {names}")
-        missing = [nm for nm in names if nm not in vary and nm not in fixed]
-        if missing or len(set(vary) | set(fixed)) != len(vary) + len(fixed):
-            raise ValueError(f"every input must be in exactly one of vary/fixed: {names}")
-        for i, nm in enumerate(names):
-            if not f.sparsity_in(i).is_dense():
-                raise ValueError(f"input {nm} is not dense")
-        syms = {nm: ca.SX.sym(nm, f.sparsity_in(i).shape) for i, nm in enumerate(names)}
-        outs = f.call([syms[nm] for nm in names])
-        y = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
-        x = ca.vertcat(*[ca.vec(syms[nm]) for nm in vary])
-        p = ca.vertcat(*[ca.vec(syms[nm]) for nm in fixed]) if fixed else ca.SX(0, 1)
-        pvals = []
-        for nm in fixed:
-            pvals += _flat_values(fixed[nm], syms[nm].numel())
-        labels = []
-        for i, o in enumerate(outs):
-            labels += _labels(f.name_out(i), o.shape)
-        return cls(None, _internal=(x, p, y, pvals, labels))
+        return cls(None, _internal=prepare_function(f, vary, fixed, _flat_values))
 
     # -- compilation -------------------------------------------------------
 
