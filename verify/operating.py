@@ -18,30 +18,22 @@ import numpy as np
 
 from dracon.errors import DesignError
 
+from .closed_loop import trajectory_pieces
+
 from .compact import compact_model
 
 __all__ = ["OperatingSet", "reference_range", "operating_set", "Quantities", "quantities"]
 
 
-def _segments(traj):
-    """Breakpoints of a trajectory's piecewise-polynomial pieces, and the degree."""
-    T = traj.duration
-    if hasattr(traj, "accel_time"):
-        ta = traj.accel_time
-        pts = sorted({0.0, ta, T - ta, T})
-        return [p for p in pts if 0.0 <= p <= T], 2
-    return [0.0, T], 5
-
-
 def reference_range(traj, ref):
     """Range of r(t) = (q_d'' - a2 q_d' - a1 q_d) / beta_m over t >= 0.
 
-    On each polynomial piece of the trajectory r is a polynomial of known
-    degree in t; it is fitted exactly (to rounding) on Chebyshev nodes, and
-    its extremes are taken at the piece's one-sided end values and at the
-    real roots of its derivative inside the piece. After the move r is
-    constant at -a1 q_f / beta_m. The range is widened by 1e-9 (relative
-    plus absolute) to cover rounding in this computation.
+    On each polynomial piece of the trajectory (exact coefficients from
+    :func:`dracon.verify.closed_loop.trajectory_pieces`, the same pieces the
+    simulation integrates) r is a polynomial in t; its extremes are taken at
+    the piece's one-sided end values and at the real roots of its derivative
+    inside the piece. After the move r is constant. The range is widened by
+    1e-9 (relative plus absolute) to cover rounding in this computation.
 
     Parameters
     ----------
@@ -52,22 +44,15 @@ def reference_range(traj, ref):
     -------
     (float, float)
     """
-    bps, deg = _segments(traj)
     vals = []
-    for a, b in zip(bps[:-1], bps[1:]):
-        if b - a <= 0:
-            continue
-        k = np.arange(deg + 3)
-        nodes = a + (b - a) * (1 - np.cos(np.pi * (k + 0.5) / (deg + 3))) / 2
-        r = ref.reference_input(*traj.evaluate(nodes))
-        poly = np.polynomial.Polynomial.fit(nodes, r, deg, domain=[a, b])
-        cand = [a, b]
-        for root in poly.deriv().roots():
-            if abs(root.imag) < 1e-12 and a <= root.real <= b:
-                cand.append(root.real)
-        vals.extend(poly(np.array(cand)))
-    q, dq, ddq = traj.evaluate(np.array([traj.duration * 2 + 1.0]))
-    vals.extend(ref.reference_input(q, dq, ddq))
+    for start, end, c in trajectory_pieces(traj):
+        q = np.polynomial.Polynomial(c)
+        r = (q.deriv(2) - ref.a2 * q.deriv() - ref.a1 * q) / ref.beta_m
+        width = end - start
+        cand = [0.0] if not np.isfinite(width) else [0.0, width]
+        if np.isfinite(width):
+            cand += [x.real for x in r.deriv().roots() if abs(x.imag) < 1e-12 and 0.0 <= x.real <= width]
+        vals.extend(r(np.array(cand)))
     lo, hi = float(min(vals)), float(max(vals))
     pad = 1e-9 * (1.0 + max(abs(lo), abs(hi)))
     return lo - pad, hi + pad
