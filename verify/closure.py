@@ -220,8 +220,13 @@ def state_margin(pieces, lo, hi, derivative=False):
     Returns
     -------
     Margin
+        Computed at ``PREC`` bits (or the caller's precision, if higher).
     """
-    qlo, qhi = _q(lo), _q(hi)
+    with ctx.workprec(max(PREC, ctx.prec)):
+        return _state_margin(pieces, _q(lo), _q(hi), derivative)
+
+
+def _state_margin(pieces, qlo, qhi, derivative):
     cands = []  # (ball of the distance, t, edge)
     for start, width, p in pieces:
         if derivative:
@@ -368,14 +373,13 @@ def _joint(name, g, jd, e0):
     if all(m > 0 for m in marg):
         r = [ext[k] / marg[k] for k in range(2)]
         ratio = (max(down(x) for x in r), max(up(x) for x in r))
-    else:
-        ratio = (math.inf if any(m <= 0 for m in marg) else 0.0, math.inf)
+    else:  # a margin not certainly positive: no finite ratio to report
+        ratio = (math.inf, math.inf)
     dmax, note = _delta_max(marg, pinv, V0, rho, lam)
     wQ = _eig2(q11, q12, q22)
     wP = _eig2(p11, p12, p22)
     ub = (rho * delta * wP[1] / (2 * wQ[0] * wP[0])).sqrt()
-    fl = _Floats(c, ext, marg, (mq, mv), pinv)
-    witness = _witness(g.P, jd, fl) if verdict == "fail" else None
+    witness = _witness(g.P, jd, c, ext, marg, (mq, mv)) if verdict == "fail" else None
     jc = dict(joint=name, verdict=verdict, rho=float(jd.rho), delta=float(jd.delta),
               initial_error=tuple(float(x) for x in e0), level=up(c), level_initial=up(V0),
               level_layer=up(c_layer), lambda_max=up(lam), extent=tuple(up(x) for x in ext),
@@ -386,15 +390,6 @@ def _joint(name, g, jd, e0):
 
 class _Undecidable(Exception):
     """Internal: the arithmetic cannot decide a precondition of the argument."""
-
-
-@dataclass(frozen=True)
-class _Floats:
-    c: arb
-    ext: list
-    marg: list
-    margins: tuple
-    pinv: tuple
 
 
 def _delta_max(marg, pinv, V0, rho, lam):
@@ -413,13 +408,13 @@ def _delta_max(marg, pinv, V0, rho, lam):
     return math.nextafter(down(d), 0.0), "largest delta closing the loop at this rho (a double just below it)"
 
 
-def _witness(P, jd, fl):
+def _witness(P, jd, c, ext, marg, margins):
     """Boundary point of Omega beyond the box along the worst coordinate (floats)."""
-    r = [float(fl.ext[k].mid()) / max(float(fl.marg[k].mid()), 1e-300) for k in range(2)]
+    r = [float(ext[k].mid()) / max(float(marg[k].mid()), 1e-300) for k in range(2)]
     k = int(np.argmax(r))
     Pinv = np.linalg.inv(np.asarray(P, float))
-    e = math.sqrt(float(fl.c.mid())) * Pinv[:, k] / math.sqrt(Pinv[k, k])  # e_k = extent_k
-    m = fl.margins[k]
+    e = math.sqrt(float(c.mid())) * Pinv[:, k] / math.sqrt(Pinv[k, k])  # e_k = extent_k
+    m = margins[k]
     # x = x_d - e: at a lower edge the state moves down by e_k, at an upper up.
     if m.edge == "upper":
         e = -e
@@ -495,7 +490,9 @@ class ClosureResult(Result):
     @property
     def message(self):
         if self.verdict == "pass":
-            text = "every joint's V-level set (initial error and boundary layer) lies inside its boxes (certified)"
+            text = ("every joint's V-level set (initial error and boundary layer) lies inside its boxes (certified), "
+                    "so the state stays where rho was verified; this rests on the rho check (|eta_i| <= rho_i "
+                    "on the boxes)")
         else:
             text = "; ".join(f"{j.joint}: {j.message}" for j in self.joints if j.verdict != "pass")
         return f"{text}; {self.limitation}"
