@@ -79,6 +79,24 @@ def float_reference(g, jd, e0, t_grid):
     return dict(lam=lam, c=c, ext=ext, margin=np.array([mq, mv]), ub=ub, delta_max=2 * cmax / (jd.rho * lam))
 
 
+def errors_and_levels(run, result):
+    """(N, 2) errors e_i = x_mi - x_i and V_i(t) of every joint of a run."""
+    out = []
+    for i, g in enumerate(result.joints):
+        e = np.c_[run.qm[:, i] - run.q[:, i], run.dqm[:, i] - run.dq[:, i]]
+        out.append((e, np.einsum("ki,ij,kj->k", e, g.P, e)))
+    return out
+
+
+def inside_boxes(run, result):
+    """True when every joint's q and q' stay strictly inside their boxes."""
+    ok = True
+    for i, jd in enumerate(result.design.joints):
+        ok &= bool(np.all((run.q[:, i] > jd.position[0]) & (run.q[:, i] < jd.position[1])))
+        ok &= bool(np.all((run.dq[:, i] > jd.velocity[0]) & (run.dq[:, i] < jd.velocity[1])))
+    return ok
+
+
 @pytest.mark.parametrize("case", CASES)
 def test_published_and_robust_cases_fail_and_delta_max_closes_them(designs, case):
     res = designs[case]
@@ -218,11 +236,9 @@ def test_invariance_in_simulation():
     for e0 in starts:
         e0 = e0 * (1 - 1e-9)
         run = run_closed_loop(res, [e0], settle=2.0)
-        e = np.c_[run.qm[:, 0] - run.q[:, 0], run.dqm[:, 0] - run.dq[:, 0]]
-        V = np.einsum("ki,ij,kj->k", e, P, e)
+        (e, V), = errors_and_levels(run, res)
         assert V.max() <= c * (1 + 1e-6)
-        assert np.all((run.q[:, 0] > jd.position[0]) & (run.q[:, 0] < jd.position[1]))
-        assert np.all((run.dq[:, 0] > jd.velocity[0]) & (run.dq[:, 0] < jd.velocity[1]))
+        assert inside_boxes(run, res)
         D = [float(res.dynamics.D(q, dq, res.beta)) for q, dq in zip(run.q[::20, 0], run.dq[::20, 0])]
         assert max(abs(x) for x in D) < jd.rho
         reached = max(reached, float(np.max(np.abs(e[:, 0]))))
@@ -247,3 +263,26 @@ def test_summary_lines_check_args_and_json(designs):
     assert d["verdict"] == "fail" and len(d["joints"]) == res.design.n
     assert d["joints"][0]["delta_max"] == pytest.approx(j1.delta_max, rel=0)
     assert repr(cl) == "<ClosureResult yuan-book-1988-robust: fail>"
+
+
+def test_robust_arm_in_simulation_leaves_at_design_delta_and_stays_at_delta_max(designs):
+    # The two coupled joints of the robust case. At the design's delta = 5 the
+    # closure fails and the simulated arm does leave the operating box (it sags
+    # ~2.75 rad). At 0.9 x delta_max it passes, and from 4 points on the
+    # boundary of every joint's Omega at once (V_i = c_i (1 - 1e-9)) no joint
+    # leaves its boxes and V_i(t) <= c_i (1 + 1e-6) (integrator rtol 1e-8); the
+    # rho check certifies |eta_i| <= rho_i on the boxes (tests/test_robust_case.py).
+    res = designs["yuan-book-1988-robust"]
+    run = run_closed_loop(res, [np.zeros(2)] * 2, settle=0.0)
+    assert not inside_boxes(run, res)
+    base = closure(res)
+    res = with_delta(res, [0.9 * j.delta_max for j in base.joints])
+    cl = closure(res)
+    assert cl.verdict == "pass", cl.message
+    for ang in (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi):
+        u = np.array([np.cos(ang), np.sin(ang)])
+        e0 = [u * math.sqrt(j.level / (u @ g.P @ u)) * (1 - 1e-9) for g, j in zip(res.joints, cl.joints)]
+        run = run_closed_loop(res, e0, settle=2.0)
+        assert inside_boxes(run, res)
+        for (e, V), j in zip(errors_and_levels(run, res), cl.joints):
+            assert V.max() <= j.level * (1 + 1e-6)
