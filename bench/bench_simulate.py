@@ -18,13 +18,13 @@ import time
 import numpy as np
 
 from dracon import api
-from dracon.verify.simulate import Law, SimOptions, _Loop, run_law
+from dracon.simulate import ClosedLoop, Law, SimOptions, run_law
 
 LAWS = (Law("decentralized", True, False), Law("decentralized", True, True))
 
 
 def _both(dr, opts, loop, method, rtol=None, atol=None):
-    return [run_law(dr, law, opts, method=method, _loop=loop, rtol=rtol, atol=atol) for law in LAWS]
+    return [run_law(dr, law, opts, method=method, loop=loop, rtol=rtol, atol=atol) for law in LAWS]
 
 
 def _time(fn, repeat):
@@ -48,19 +48,19 @@ def main(argv=None):
 
     # Cold: closed-loop SX graph and cvodes integrators built inside the timing.
     def cold():
-        return _both(dr, opts, _Loop(dr, dr.dynamics, "decentralized"), "cvodes")
+        return _both(dr, opts, ClosedLoop(dr, dr.dynamics, "decentralized"), "cvodes")
 
     med, best, _ = _time(cold, max(3, args.repeat // 4))
     print(f"cvodes, cold (build + run):      median {med * 1e3:8.2f} ms, best {best * 1e3:8.2f} ms"
           f" -> target 20 ms {'met' if med <= 0.020 else 'MISSED'}")
-    loop = _Loop(dr, dr.dynamics, "decentralized")
+    loop = ClosedLoop(dr, dr.dynamics, "decentralized")
     _both(dr, opts, loop, "cvodes")  # builds and caches the integrators
     med_cv, best_cv, runs = _time(lambda: _both(dr, opts, loop, "cvodes"), args.repeat)
     print(f"cvodes, warm (integrators built): median {med_cv * 1e3:8.2f} ms, best {best_cv * 1e3:8.2f} ms"
           f" -> target 20 ms {'met' if med_cv <= 0.020 else 'MISSED'}")
     ok = med <= 0.020 and med_cv <= 0.020
 
-    ref = [run_law(dr, law, opts, _loop=loop, rtol=1e-12, atol=1e-13) for law in LAWS]
+    ref = [run_law(dr, law, opts, loop=loop, rtol=1e-12, atol=1e-13) for law in LAWS]
     for rtol, atol in ((opts.rtol, opts.atol), (1e-6, 1e-8)):
         med_rk, best_rk, rk = _time(lambda: _both(dr, opts, loop, "RK45", rtol, atol), 3)
         err = max(float(np.max(np.abs(a.state[:, :4] - b.state[:, :4]))) for a, b in zip(rk, ref))

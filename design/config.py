@@ -130,7 +130,7 @@ class Design:
         File path or built-in case name.
     simulate : dict
         The ``[simulate]`` table (keys of ``SIMULATE_KEYS``), checked for
-        meaning by ``dracon.verify.simulate.SimOptions``.
+        meaning by ``dracon.simulate.SimOptions``.
     """
 
     name: str
@@ -516,7 +516,7 @@ def _claims(v, raw, n):
 
 _TOP = {"name", "description", "robot", "gravity", "beta", "defaults", "joints", "claims", "simulate"}
 
-# Simulation settings are checked for meaning by dracon.verify.simulate
+# Simulation settings are checked for meaning by dracon.simulate
 # (SimOptions); here only their keys and value types.
 SIMULATE_KEYS = {"t_end", "settle", "output_step", "period", "q_offset", "dq_offset",
                  "payload", "mass_scale", "rtol", "atol", "baselines"}

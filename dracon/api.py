@@ -113,14 +113,14 @@ def simulate(file=None, case=None, **options):
     file, case
         As in :func:`design`.
     **options
-        Fields of :class:`dracon.verify.simulate.SimOptions`; they override
+        Fields of :class:`dracon.simulate.SimOptions`; they override
         the design file's ``[simulate]`` table.
 
     Returns
     -------
     SimulationResult
     """
-    from dracon.verify.simulate import SimOptions, simulate as _simulate
+    from dracon.simulate import SimOptions, simulate as _simulate
 
     result = design(file, case)
     opts = SimOptions(**{**result.design.simulate, **options})

@@ -76,7 +76,7 @@ def _simulate(args):
     res = api.simulate(args.file, args.case, **opts)
     paths = []
     if args.out:
-        from dracon.verify.figures import write_figures
+        from dracon.reports.figures import write_figures
 
         paths = write_figures(res, args.out)
     if args.json:

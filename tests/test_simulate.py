@@ -1,4 +1,4 @@
-"""Tests of the closed-loop simulation (verify/simulate.py, verify/figures.py).
+"""Tests of the closed-loop simulation (simulate/, reports/figures.py).
 
 They test that the simulation is right (closed forms, invariants,
 independent integrators, limits), never that the paper's claims hold. Each
@@ -22,16 +22,15 @@ from dracon.design.dynamics import derive
 from dracon.design.synthesis import compute_design
 from dracon.design.trajectory import Quintic, Trapezoid
 from dracon.errors import DesignError
-from dracon.verify.closed_loop import desired
-from dracon.verify.figures import FigureError, write_figures
-from dracon.verify.simulate import (
+from dracon.design.trajectory import desired, trajectory_pieces
+from dracon.reports.figures import FigureError, write_figures
+from dracon.simulate import (
     Law,
     SimOptions,
     perturbed_chain,
     run_law,
     run_sampled,
     simulate,
-    trajectory_pieces,
     ultimate_bound,
 )
 
@@ -104,7 +103,7 @@ def test_desired_matches_evaluate(paper):
     # desired() (right-continuous pieces) equals Trapezoid.evaluate for q and
     # dq everywhere, and for ddq off the breakpoints. Tolerance 1e-12.
     t = np.linspace(0.0, 6.0, 6001)
-    qd, dqd, ddqd = desired(paper.design, t)
+    qd, dqd, ddqd = desired([j.trajectory for j in paper.design.joints], t)
     for i, jd in enumerate(paper.design.joints):
         q, dq, ddq = jd.trajectory.evaluate(t)
         assert _max(qd[:, i] - q) < 1e-12 and _max(dqd[:, i] - dq) < 1e-12
@@ -361,7 +360,7 @@ def test_chattering_flagged_for_a_thin_layer_not_for_a_wide_one():
     from dracon import api
     from dracon.design.config import loads_design
     from dracon.design.synthesis import compute_design
-    from dracon.verify.simulate import SimOptions, simulate
+    from dracon.simulate import SimOptions, simulate
 
     base = """
 name = "pend-chatter"
@@ -397,7 +396,7 @@ def test_response_claims_are_checked():
     # signal is faster is judged on RMS errors and reported either way.
     from dracon.design.config import loads_design
     from dracon.design.synthesis import compute_design
-    from dracon.verify.simulate import SimOptions, simulate
+    from dracon.simulate import SimOptions, simulate
 
     text = """
 name = "pend-claims"

@@ -582,13 +582,11 @@ def _eigen_bounds(engine, result, Q, lo, hi, gap, budget_, bounds, say):
         say(f"  {name}: [{b.lower:.8g}, {b.upper:.8g}] gap {b.gap:.2%} ({b.seconds:.2f} s, {b.status})")
 
 
-def _trajectory_margin(jd, samples=20001):
-    """Smallest distance of the desired state to the edge of the joint's box."""
-    t = np.linspace(0.0, jd.trajectory.duration, samples)
-    q, dq, _ = jd.trajectory.evaluate(t)
-    mq = np.minimum(q - jd.position[0], jd.position[1] - q).min()
-    mv = np.minimum(dq - jd.velocity[0], jd.velocity[1] - dq).min()
-    return float(min(mq, mv))
+def _trajectory_margin(jd):
+    """Exact smallest distance of the desired state to the edge of the joint's box (PPoly roots)."""
+    from dracon.design.trajectory import box_margin  # here, not at the top, to keep the merge with checks.py local
+
+    return box_margin(jd.trajectory, jd.position, jd.velocity)
 
 
 def _full_point(x, opset):

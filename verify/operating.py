@@ -16,9 +16,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from dracon.design.trajectory import reference_input_range
 from dracon.errors import DesignError
-
-from .closed_loop import trajectory_pieces
 
 from .compact import compact_model
 
@@ -26,14 +25,10 @@ __all__ = ["OperatingSet", "reference_range", "operating_set", "Quantities", "qu
 
 
 def reference_range(traj, ref):
-    """Range of r(t) = (q_d'' - a2 q_d' - a1 q_d) / beta_m over t >= 0.
+    """Exact range of r(t) = (q_d'' - a2 q_d' - a1 q_d) / beta_m over t >= 0, widened by 1e-9.
 
-    On each polynomial piece of the trajectory (exact coefficients from
-    :func:`dracon.verify.closed_loop.trajectory_pieces`, the same pieces the
-    simulation integrates) r is a polynomial in t; its extremes are taken at
-    the piece's one-sided end values and at the real roots of its derivative
-    inside the piece. After the move r is constant. The range is widened by
-    1e-9 (relative plus absolute) to cover rounding in this computation.
+    :func:`dracon.design.trajectory.reference_input_range` (from the
+    trajectory's PPoly, the same pieces the simulation integrates).
 
     Parameters
     ----------
@@ -44,18 +39,7 @@ def reference_range(traj, ref):
     -------
     (float, float)
     """
-    vals = []
-    for start, end, c in trajectory_pieces(traj):
-        q = np.polynomial.Polynomial(c)
-        r = (q.deriv(2) - ref.a2 * q.deriv() - ref.a1 * q) / ref.beta_m
-        width = end - start
-        cand = [0.0] if not np.isfinite(width) else [0.0, width]
-        if np.isfinite(width):
-            cand += [x.real for x in r.deriv().roots() if abs(x.imag) < 1e-12 and 0.0 <= x.real <= width]
-        vals.extend(r(np.array(cand)))
-    lo, hi = float(min(vals)), float(max(vals))
-    pad = 1e-9 * (1.0 + max(abs(lo), abs(hi)))
-    return lo - pad, hi + pad
+    return reference_input_range(traj, ref)
 
 
 @dataclass(frozen=True)

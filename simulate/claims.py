@@ -1,0 +1,65 @@
+"""The source's statements about the responses (the paper's Figures 2 to 7), held against a simulation."""
+
+from __future__ import annotations
+
+__all__ = ["response_claims", "CONVERGED_FRACTION"]
+
+CONVERGED_FRACTION = 0.01  # |final position error| <= 1 % of the joint's move
+
+
+def _positions_converge(design, metrics, src):
+    c = design.claims
+    rows = []
+    ok = True
+    for m, jd in zip(metrics["adaptive"], design.joints):
+        move = abs(jd.trajectory.qf - jd.trajectory.q0) or 1.0
+        final = abs(m.position_error_vs_desired.final)
+        ok &= final <= CONVERGED_FRACTION * move
+        rows.append(f"{m.joint} {final:.3g} rad ({final / move:.1%} of the move)")
+    return {"claim": "positions_converge", "stated": c.positions_converge, "measured": bool(ok),
+            "holds": bool(ok) == c.positions_converge,
+            "message": f"stated {c.positions_converge}{src}; final position error under (3-5): "
+                       f"{', '.join(rows)}; criterion <= {CONVERGED_FRACTION:.0%} of the move"}
+
+
+def _integral_faster(design, metrics, src):
+    c = design.claims
+    rows = []
+    ok = True
+    for a, b in zip(metrics["adaptive"], metrics["adaptive_integral"]):
+        ra, rb = a.position_error_vs_desired.rms, b.position_error_vs_desired.rms
+        ok &= rb < ra
+        rows.append(f"{a.joint} {ra:.4g} -> {rb:.4g} rad ({(ra - rb) / ra:+.2%})")
+    return {"claim": "integral_faster", "stated": c.integral_faster, "measured": bool(ok),
+            "holds": bool(ok) == c.integral_faster,
+            "message": f"stated {c.integral_faster}{src}; RMS position error (3-5) -> (3-13): "
+                       f"{', '.join(rows)}"}
+
+
+def response_claims(design, metrics):
+    """Check the source's statements about the responses.
+
+    ``positions_converge``: every joint's final position error (desired
+    minus plant) under (3-5) is at most 1 % of its move. ``integral_faster``:
+    with (3-13) every joint's RMS position error is below that of (3-5).
+
+    Parameters
+    ----------
+    design : Design
+        Its ``claims``.
+    metrics : dict of str to tuple of JointMetrics
+        Per run name (``adaptive``, ``adaptive_integral`` are used).
+
+    Returns
+    -------
+    list of dict
+        Per stated claim: claim, stated, measured, holds, message.
+    """
+    c = design.claims
+    src = f" ({c.source})" if c.source else ""
+    out = []
+    if c.positions_converge is not None and "adaptive" in metrics:
+        out.append(_positions_converge(design, metrics, src))
+    if c.integral_faster is not None and {"adaptive", "adaptive_integral"} <= set(metrics):
+        out.append(_integral_faster(design, metrics, src))
+    return out
