@@ -24,9 +24,8 @@ resolved and must lie inside ``out_dir``.
 
 from __future__ import annotations
 
-import textwrap
-
 import re
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -101,6 +100,104 @@ def _line(ax, run, y, name=None):
     ax.plot(run.t, y, color=color, linestyle=ls, linewidth=1.3, label=name or _SHORT.get(run.name, run.name))
 
 
+def _finish(fig, axes, out, stem, written, legend_first=True):
+    """Legend on the first axes, time label on the last, then save."""
+    if legend_first:
+        axes[0].legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("time [s]")
+    _save(fig, out, stem, written)
+
+
+def _states(sim_result, out, written):
+    """Figs. 2 and 3: positions and velocities without the integral signal."""
+    base = sim_result.runs["adaptive"]
+    joints = sim_result.design_result.design.joints
+    n, name = len(joints), sim_result.design_name
+    for stem, attr, dattr, unit, number, what in (
+        ("positions", "q", "qd", "rad", 2, "joint positions"),
+        ("velocities", "dq", "dqd", "rad/s", 3, "joint velocities"),
+    ):
+        fig, axes = _fig(n, f"{name}: {what}, (3-5) without the integral signal{_cf(n, number)}")
+        for i, (ax, jd) in enumerate(zip(axes, joints)):
+            ax.plot(base.t, getattr(base, dattr)[:, i], "k--", linewidth=1.0, label="desired")
+            _line(ax, base, getattr(base, attr)[:, i], "plant")
+            ax.set_ylabel(f"{jd.name} [{unit}]")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=8, loc="best")
+        _finish(fig, axes, out, stem, written, legend_first=False)
+
+
+def _pair(runs):
+    return [runs[k] for k in ("adaptive", "adaptive_integral") if k in runs]
+
+
+def _errors(sim_result, out, written):
+    """Figs. 4-7: errors of each joint with and without the integral signal."""
+    pair = _pair(sim_result.runs)
+    joints = sim_result.design_result.design.joints
+    n, name = len(joints), sim_result.design_name
+    for kind, attr, mattr, unit, first in (("position", "q", "qm", "rad", 4),
+                                           ("velocity", "dq", "dqm", "rad/s", 6)):
+        for i, jd in enumerate(joints):
+            fig, axes = _fig(1, f"{name}: {kind} error of joint {jd.name}, with and without "
+                                f"the integral signal{_cf(n, first + i)}")
+            ax = axes[0]
+            for r in pair:
+                _line(ax, r, getattr(r, mattr)[:, i] - getattr(r, attr)[:, i])
+            ax.axhline(0.0, color="0.6", linewidth=0.6)
+            ax.set_ylabel(f"e [{unit}] (model - plant)")
+            ax.grid(True, alpha=0.3)
+            _finish(fig, axes, out, f"{kind}_error_{i + 1}_{_safe(jd.name)}", written)
+
+
+def _torques(sim_result, out, written):
+    """Torques of every run."""
+    joints = sim_result.design_result.design.joints
+    fig, axes = _fig(len(joints), f"{sim_result.design_name}: joint torques")
+    for i, (ax, jd) in enumerate(zip(axes, joints)):
+        for r in sim_result.runs.values():
+            _line(ax, r, r.tau[:, i])
+        ax.set_ylabel(f"{jd.name} torque [N m]")
+        ax.grid(True, alpha=0.3)
+    _finish(fig, axes, out, "torques", written)
+
+
+def _sliding(sim_result, out, written):
+    """Sliding variable and boundary layer."""
+    pair = _pair(sim_result.runs)
+    joints = sim_result.design_result.design.joints
+    fig, axes = _fig(len(joints), f"{sim_result.design_name}: s = b^T P e and the boundary layer |s| <= delta")
+    for i, (ax, jd) in enumerate(zip(axes, joints)):
+        for r in pair:
+            _line(ax, r, r.s[:, i])
+        smax = max(np.max(np.abs(r.s[:, i])) for r in pair)
+        if jd.delta <= 20 * smax:
+            for sgn in (1, -1):
+                ax.axhline(sgn * jd.delta, color="0.3", linewidth=0.8, linestyle=":")
+            note = f"delta = {jd.delta:g} (dotted)"
+        else:
+            note = f"delta = {jd.delta:g}, {jd.delta / max(smax, 1e-300):.3g} x max |s|: off the scale"
+        ax.set_title(note, fontsize=8, loc="right")
+        # s = beta_i (P_i e_i)_2 carries beta's unit 1/(kg m^2) times P e's.
+        ax.set_ylabel(f"s, {jd.name} [1/(kg m^2) x P e]")
+        ax.grid(True, alpha=0.3)
+    _finish(fig, axes, out, "sliding_variable", written)
+
+
+def _baselines(sim_result, out, written):
+    """Position error with respect to the desired trajectory, every run."""
+    joints = sim_result.design_result.design.joints
+    fig, axes = _fig(len(joints), f"{sim_result.design_name}: position error q_d - q of every run, "
+                                  f"with the baselines")
+    for i, (ax, jd) in enumerate(zip(axes, joints)):
+        for r in sim_result.runs.values():
+            _line(ax, r, r.qd[:, i] - r.q[:, i])
+        ax.axhline(0.0, color="0.6", linewidth=0.6)
+        ax.set_ylabel(f"{jd.name} error [rad]")
+        ax.grid(True, alpha=0.3)
+    _finish(fig, axes, out, "baselines", written)
+
+
 def write_figures(sim_result, out_dir):
     """Write the figures of a simulation as SVG and PNG.
 
@@ -125,85 +222,7 @@ def write_figures(sim_result, out_dir):
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise FigureError(f"cannot create the output directory {out}: {exc.strerror or exc}") from None
-    runs = sim_result.runs
-    joints = sim_result.design_result.design.joints
-    n = len(joints)
-    name = sim_result.design_name
     written = []
-    base = runs["adaptive"]
-
-    # Figs. 2 and 3: positions and velocities without the integral signal.
-    for stem, attr, dattr, unit, number, what in (
-        ("positions", "q", "qd", "rad", 2, "joint positions"),
-        ("velocities", "dq", "dqd", "rad/s", 3, "joint velocities"),
-    ):
-        fig, axes = _fig(n, f"{name}: {what}, (3-5) without the integral signal{_cf(n, number)}")
-        for i, (ax, jd) in enumerate(zip(axes, joints)):
-            ax.plot(base.t, getattr(base, dattr)[:, i], "k--", linewidth=1.0, label="desired")
-            _line(ax, base, getattr(base, attr)[:, i], "plant")
-            ax.set_ylabel(f"{jd.name} [{unit}]")
-            ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=8, loc="best")
-        axes[-1].set_xlabel("time [s]")
-        _save(fig, out, stem, written)
-
-    # Figs. 4-7: errors of each joint with and without the integral signal.
-    pair = [runs[k] for k in ("adaptive", "adaptive_integral") if k in runs]
-    for kind, attr, mattr, unit, first in (("position", "q", "qm", "rad", 4),
-                                           ("velocity", "dq", "dqm", "rad/s", 6)):
-        for i, jd in enumerate(joints):
-            fig, axes = _fig(1, f"{name}: {kind} error of joint {jd.name}, with and without "
-                                f"the integral signal{_cf(n, first + i)}")
-            ax = axes[0]
-            for r in pair:
-                _line(ax, r, getattr(r, mattr)[:, i] - getattr(r, attr)[:, i])
-            ax.axhline(0.0, color="0.6", linewidth=0.6)
-            ax.set_ylabel(f"e [{unit}] (model - plant)")
-            ax.set_xlabel("time [s]")
-            ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=8, loc="best")
-            _save(fig, out, f"{kind}_error_{i + 1}_{_safe(jd.name)}", written)
-
-    # Torques of every run.
-    fig, axes = _fig(n, f"{name}: joint torques")
-    for i, (ax, jd) in enumerate(zip(axes, joints)):
-        for r in runs.values():
-            _line(ax, r, r.tau[:, i])
-        ax.set_ylabel(f"{jd.name} torque [N m]")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8, loc="best")
-    axes[-1].set_xlabel("time [s]")
-    _save(fig, out, "torques", written)
-
-    # Sliding variable and boundary layer.
-    fig, axes = _fig(n, f"{name}: s = b^T P e and the boundary layer |s| <= delta")
-    for i, (ax, jd) in enumerate(zip(axes, joints)):
-        for r in pair:
-            _line(ax, r, r.s[:, i])
-        smax = max(np.max(np.abs(r.s[:, i])) for r in pair)
-        if jd.delta <= 20 * smax:
-            for sgn in (1, -1):
-                ax.axhline(sgn * jd.delta, color="0.3", linewidth=0.8, linestyle=":")
-            note = f"delta = {jd.delta:g} (dotted)"
-        else:
-            note = f"delta = {jd.delta:g}, {jd.delta / max(smax, 1e-300):.3g} x max |s|: off the scale"
-        ax.set_title(note, fontsize=8, loc="right")
-        # s = beta_i (P_i e_i)_2 carries beta's unit 1/(kg m^2) times P e's.
-        ax.set_ylabel(f"s, {jd.name} [1/(kg m^2) x P e]")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8, loc="best")
-    axes[-1].set_xlabel("time [s]")
-    _save(fig, out, "sliding_variable", written)
-
-    # Baselines: position error with respect to the desired trajectory.
-    fig, axes = _fig(n, f"{name}: position error q_d - q of every run, with the baselines")
-    for i, (ax, jd) in enumerate(zip(axes, joints)):
-        for r in runs.values():
-            _line(ax, r, r.qd[:, i] - r.q[:, i])
-        ax.axhline(0.0, color="0.6", linewidth=0.6)
-        ax.set_ylabel(f"{jd.name} error [rad]")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8, loc="best")
-    axes[-1].set_xlabel("time [s]")
-    _save(fig, out, "baselines", written)
+    for figure in (_states, _errors, _torques, _sliding, _baselines):
+        figure(sim_result, out, written)
     return written
