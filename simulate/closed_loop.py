@@ -9,9 +9,9 @@ c_k (t - t_s)^k (:func:`dracon.design.trajectory.segments`, built on the
 trajectory's PPoly), so cvodes, restarted at every breakpoint, never steps
 across the trapezoid's acceleration jumps.
 
-The decentralized law is the design's law Function
-(:func:`dracon.design.law.arm_law`), called on the loop's SX symbols (which
-inlines it): the law is written once, in ``design/law.py``. Without the
+The decentralized law is the design's per-joint law Functions
+(:func:`dracon.design.law.joint_laws`, the ones ``arm_law`` stacks), called
+on the loop's SX symbols (which inlines them): the law is written once, in ``design/law.py``. Without the
 integral signal it is the same law with w held at 0 (w(0) = 0 and w'
 multiplied by the run's w_on flag); without psi it is the Function built
 with ``psi=False``.
@@ -25,7 +25,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from dracon.design.law import arm_law
+from dracon.design.law import joint_laws
 from dracon.design.trajectory import DEGREE, segments
 
 from .options import SimOptions, SimulationError
@@ -60,6 +60,17 @@ def _reference(design_result, p, t_abs, qm, dqm):
         dqm_dot.append(ref.a1 * qm[i] + ref.a2 * dqm[i] + ref.beta_m * ri)  # (3-1)
     V = ca.vertcat
     return V(*qd), V(*dqd), V(*ddqd), V(*r), V(*dqm_dot)
+
+
+def _law(design_result, psi, *signals):
+    """u, s, psi, w_dot ((n,) SX each): joint i's law Function on joint i's signals.
+
+    The same per-joint Functions :func:`dracon.design.law.arm_law` stacks
+    (calling them here, on SX, inlines them; skipping the stacked Function
+    saves its construction in every loop built).
+    """
+    outs = [f(*(x[i] for x in signals)) for i, f in enumerate(joint_laws(design_result, psi=psi))]
+    return tuple(ca.vertcat(*(o[k] for o in outs)) for k in range(4))
 
 
 def _pd_baseline(design_result, q, dq, qd, dqd, r):
@@ -112,7 +123,7 @@ class ClosedLoop:
         w_on = p[0]
         qd, dqd, ddqd, r, dqm_dot = _reference(dr, p, p[1] + tl, qm, dqm)
         # The law's s and psi are recorded for every kind (as signals of the run).
-        u, s, psi_v, w_dot = arm_law(dr, psi=self.psi)(q, dq, qm, dqm, r, w)
+        u, s, psi_v, w_dot = _law(dr, self.psi, q, dq, qm, dqm, r, w)
         if kind == "decentralized":
             tau, w_dot = u, w_on * w_dot  # (3-5) / (3-13); w' = 0 keeps w at w(0) = 0
         else:
