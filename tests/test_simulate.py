@@ -7,6 +7,7 @@ test states its tolerance.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import xml.etree.ElementTree as ET
@@ -301,6 +302,59 @@ def test_result_json_and_metrics(paper, paper_sim):
     lmax, lmin = 2 + math.sqrt(2), 2 - math.sqrt(2)
     want = math.sqrt(1000 * 5 * lmax / (2 * 2 * lmin))
     assert ultimate_bound(paper.joints[0], 1000.0, 5.0) == pytest.approx(want, rel=1e-12)
+
+
+JOINT_KEYS = ["joint", "operating_box", "position_error_vs_model", "velocity_error_vs_model",
+              "position_error_vs_desired", "velocity_error_vs_desired", "peak_abs_torque", "max_abs_s",
+              "delta", "fraction_in_boundary_layer", "final_w", "psi_full_reversals_per_s", "chattering",
+              "velocity_sign_changes", "velocity_error_sign_changes", "ultimate_bound"]
+
+
+def _numpy_scalars(o, path="result"):
+    """Paths of numpy scalars anywhere inside o (dataclass fields, dicts, lists)."""
+    if isinstance(o, np.generic):
+        return [path]
+    if isinstance(o, dict):
+        return [p for k, v in o.items() for p in _numpy_scalars(v, f"{path}[{k!r}]")]
+    if isinstance(o, (list, tuple)):
+        return [p for i, v in enumerate(o) for p in _numpy_scalars(v, f"{path}[{i}]")]
+    if dataclasses.is_dataclass(o) and not isinstance(o, type):
+        return [p for f in dataclasses.fields(o) for p in _numpy_scalars(getattr(o, f.name), f"{path}.{f.name}")]
+    return []
+
+
+def test_result_printing_keys_and_plain_values(paper_sim):
+    # One-line reprs (arrays never print); the metrics' JSON keys are
+    # exactly those of dracon simulate --json before the dataclasses; no
+    # numpy scalar in any metric, check, plant field or run info.
+    assert "\n" not in repr(paper_sim) and len(repr(paper_sim)) < 120
+    run = paper_sim.runs["adaptive"]
+    assert repr(run) == "<Run adaptive: 2 joints, 5001 samples, 0 .. 5 s>"
+    assert str(paper_sim) == paper_sim.summary()
+    d = paper_sim.to_dict()
+    assert list(d) == ["case", "source", "options", "plant", "runs", "checks"]
+    m = d["runs"]["adaptive"]["joints"][0]
+    assert list(m) == JOINT_KEYS
+    assert list(m["operating_box"]) == ["position", "velocity", "max_position_excursion",
+                                        "max_velocity_excursion", "fraction_outside"]
+    assert list(m["position_error_vs_model"]) == ["max_abs", "rms", "final"]
+    assert list(m["ultimate_bound"]) == ["bound_norm_e", "max_norm_e", "holds_from", "holds", "note"]
+    found = _numpy_scalars([paper_sim.metrics, paper_sim.checks, paper_sim.plant,
+                            [r.info for r in paper_sim.runs.values()]])
+    assert found == []
+
+
+def test_non_finite_numbers_use_the_one_encoding(paper):
+    # A non-finite number is the string "inf" in the JSON (dracon.results'
+    # one encoder), not null as before. Here: a final_w of inf put into a
+    # copy of real metrics; the dataclass itself keeps the float.
+    sim = simulate(paper, SimOptions(t_end=0.5, period=None, baselines=False, check=False))
+    m = sim.metrics["adaptive"][0]
+    bad = dataclasses.replace(m, final_w=math.inf)
+    assert bad.to_dict()["final_w"] == math.inf
+    res = dataclasses.replace(sim, metrics={**sim.metrics, "adaptive": (bad, *sim.metrics["adaptive"][1:])})
+    assert res.to_dict()["runs"]["adaptive"]["joints"][0]["final_w"] == "inf"
+    json.dumps(res.to_dict(), allow_nan=False)
 
 
 def test_write_figures(paper_sim, tmp_path):
