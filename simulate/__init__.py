@@ -8,7 +8,7 @@ the trajectories' pieces) and ``dracon.verify.rho`` (the ultimate bound);
 nothing upstream imports it.
 """
 
-from .claims import CONVERGED_FRACTION, response_claims
+from .claims import CONVERGED_FRACTION, ClaimCheck, response_claims
 from .closed_loop import ClosedLoop, run_law
 from .metrics import (CHATTER_PER_S, BoxExcursion, ErrorStats, JointMetrics, UltimateBoundCheck,
                       joint_metrics, ultimate_bound)
@@ -17,7 +17,8 @@ from .plant import initial_state, perturbed_chain, simulated_plant
 from .result import SimulationResult
 from .run import Law, Run
 from .sampled import run_sampled
-from .simulation import TIGHT_ATOL, TIGHT_RTOL, simulate
+from .simulation import (TIGHT_ATOL, TIGHT_RTOL, RunDifference, SimulationChecks, ToleranceCheck,
+                         simulate)
 
 __all__ = [
     "simulate",
@@ -38,6 +39,10 @@ __all__ = [
     "ErrorStats",
     "BoxExcursion",
     "UltimateBoundCheck",
+    "SimulationChecks",
+    "ToleranceCheck",
+    "RunDifference",
+    "ClaimCheck",
     "response_claims",
     "CHATTER_PER_S",
     "CONVERGED_FRACTION",

@@ -2,9 +2,38 @@
 
 from __future__ import annotations
 
-__all__ = ["response_claims", "CONVERGED_FRACTION"]
+from dataclasses import dataclass
+
+__all__ = ["ClaimCheck", "response_claims", "CONVERGED_FRACTION"]
 
 CONVERGED_FRACTION = 0.01  # |final position error| <= 1 % of the joint's move
+
+
+@dataclass(frozen=True)
+class ClaimCheck:
+    """One stated claim against the simulation.
+
+    Attributes
+    ----------
+    claim : str
+        ``positions_converge`` or ``integral_faster``.
+    stated, measured : bool
+        What the source says and what the simulation shows.
+    holds : bool
+        stated == measured.
+    message : str
+        The numbers behind the verdict.
+    """
+
+    claim: str
+    stated: bool
+    measured: bool
+    holds: bool
+    message: str
+
+    def to_dict(self):
+        return {"claim": self.claim, "stated": self.stated, "measured": self.measured,
+                "holds": self.holds, "message": self.message}
 
 
 def _positions_converge(design, metrics, src):
@@ -16,10 +45,9 @@ def _positions_converge(design, metrics, src):
         final = abs(m.position_error_vs_desired.final)
         ok &= final <= CONVERGED_FRACTION * move
         rows.append(f"{m.joint} {final:.3g} rad ({final / move:.1%} of the move)")
-    return {"claim": "positions_converge", "stated": c.positions_converge, "measured": bool(ok),
-            "holds": bool(ok) == c.positions_converge,
-            "message": f"stated {c.positions_converge}{src}; final position error under (3-5): "
-                       f"{', '.join(rows)}; criterion <= {CONVERGED_FRACTION:.0%} of the move"}
+    return ClaimCheck("positions_converge", bool(c.positions_converge), bool(ok), bool(ok) == c.positions_converge,
+                      f"stated {c.positions_converge}{src}; final position error under (3-5): "
+                      f"{', '.join(rows)}; criterion <= {CONVERGED_FRACTION:.0%} of the move")
 
 
 def _integral_faster(design, metrics, src):
@@ -30,10 +58,8 @@ def _integral_faster(design, metrics, src):
         ra, rb = a.position_error_vs_desired.rms, b.position_error_vs_desired.rms
         ok &= rb < ra
         rows.append(f"{a.joint} {ra:.4g} -> {rb:.4g} rad ({(ra - rb) / ra:+.2%})")
-    return {"claim": "integral_faster", "stated": c.integral_faster, "measured": bool(ok),
-            "holds": bool(ok) == c.integral_faster,
-            "message": f"stated {c.integral_faster}{src}; RMS position error (3-5) -> (3-13): "
-                       f"{', '.join(rows)}"}
+    return ClaimCheck("integral_faster", bool(c.integral_faster), bool(ok), bool(ok) == c.integral_faster,
+                      f"stated {c.integral_faster}{src}; RMS position error (3-5) -> (3-13): {', '.join(rows)}")
 
 
 def response_claims(design, metrics):
@@ -52,8 +78,8 @@ def response_claims(design, metrics):
 
     Returns
     -------
-    list of dict
-        Per stated claim: claim, stated, measured, holds, message.
+    tuple of ClaimCheck
+        One per stated claim.
     """
     c = design.claims
     src = f" ({c.source})" if c.source else ""
@@ -62,4 +88,4 @@ def response_claims(design, metrics):
         out.append(_positions_converge(design, metrics, src))
     if c.integral_faster is not None and {"adaptive", "adaptive_integral"} <= set(metrics):
         out.append(_integral_faster(design, metrics, src))
-    return out
+    return tuple(out)

@@ -24,8 +24,8 @@ class SimulationResult(Result):
         ``adaptive_integral_sampled``, ``pd``, ``computed_torque``.
     metrics : dict of str to tuple of JointMetrics
         Per run, per joint (see :func:`~dracon.simulate.joint_metrics`).
-    checks : dict
-        Tolerance cross-check, reference-model check, the source's claims.
+    checks : SimulationChecks
+        Reference-model check, tolerance cross-check, the source's claims.
     plant : dict
         How the simulated plant differs from the design's.
     """
@@ -55,7 +55,7 @@ class SimulationResult(Result):
                        "joints": [m.to_dict() for m in self.metrics[name]]}
                 for name, r in self.runs.items()
             },
-            "checks": self.checks,
+            "checks": self.checks.to_dict(),
         })
 
     def summary(self):
@@ -63,16 +63,16 @@ class SimulationResult(Result):
         lines = [f"simulation of {self.design_name}: 0 .. {self.options.t_end:g} s"
                  f"{'' if self.plant['nominal'] else ' on a perturbed plant: ' + self.plant['description']}"]
         lines += self._table()
-        tol = self.checks.get("tolerance")
-        if tol:
-            lines.append(f"integrator check: max |difference| to a run at rtol {tol['tight_rtol']:g} = "
-                         f"{tol['max_abs_diff']:.3g}")
+        tol = self.checks.tolerance
+        if tol is not None:
+            lines.append(f"integrator check: max |difference| to a run at rtol {tol.tight_rtol:g} = "
+                         f"{tol.max_abs_diff:.3g}")
         lines.append(f"reference model vs desired trajectory: max |x_m - x_d| = "
-                     f"{self.checks['reference_model_max_abs_diff']:.3g}")
+                     f"{self.checks.reference_model_max_abs_diff:.3g}")
         lines += self._bounds()
-        for cl in self.checks.get("claims", []):
-            verdict = "holds" if cl["holds"] else "DOES NOT HOLD"
-            lines.append(f"claim {cl['claim']}: {verdict}: {cl['message']}")
+        for cl in self.checks.claims:
+            verdict = "holds" if cl.holds else "DOES NOT HOLD"
+            lines.append(f"claim {cl.claim}: {verdict}: {cl.message}")
         for name, per_joint in self.metrics.items():
             for m in per_joint:
                 if m.chattering:

@@ -29,6 +29,8 @@ computed-torque baseline keeps the nominal model.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .claims import response_claims
@@ -40,10 +42,73 @@ from .result import SimulationResult
 from .run import Law
 from .sampled import run_sampled
 
-__all__ = ["simulate", "TIGHT_RTOL", "TIGHT_ATOL"]
+__all__ = ["simulate", "SimulationChecks", "ToleranceCheck", "RunDifference", "TIGHT_RTOL", "TIGHT_ATOL"]
 
 # Tolerances of the tighter cross-check run.
 TIGHT_RTOL, TIGHT_ATOL = 1e-12, 1e-13
+
+
+@dataclass(frozen=True)
+class RunDifference:
+    """Largest |difference| of one run to its re-run at the tight tolerances."""
+
+    q: float
+    dq: float
+    w: float
+    tau: float
+
+    def to_dict(self):
+        return {"q": self.q, "dq": self.dq, "w": self.w, "tau": self.tau}
+
+
+@dataclass(frozen=True)
+class ToleranceCheck:
+    """The adaptive runs against re-runs at rtol 1e-12, atol 1e-13.
+
+    Attributes
+    ----------
+    rtol, atol, tight_rtol, tight_atol : float
+    max_abs_diff : float
+        Over q and dq of every re-run run.
+    per_run : dict of str to RunDifference
+    """
+
+    rtol: float
+    atol: float
+    tight_rtol: float
+    tight_atol: float
+    max_abs_diff: float
+    per_run: dict
+
+    def to_dict(self):
+        return {"rtol": self.rtol, "atol": self.atol, "tight_rtol": self.tight_rtol,
+                "tight_atol": self.tight_atol, "max_abs_diff": self.max_abs_diff,
+                "per_run": {k: v.to_dict() for k, v in self.per_run.items()}}
+
+
+@dataclass(frozen=True)
+class SimulationChecks:
+    """What checks the simulation itself, and the source's claims.
+
+    Attributes
+    ----------
+    reference_model_max_abs_diff : float
+        max |x_m - x_d| over every run (x_m is integrated from x_d(0)).
+    tolerance : ToleranceCheck or None
+        None when not asked (``SimOptions.check`` false).
+    claims : tuple of ClaimCheck
+    """
+
+    reference_model_max_abs_diff: float
+    tolerance: ToleranceCheck | None
+    claims: tuple
+
+    def to_dict(self):
+        out = {"reference_model_max_abs_diff": self.reference_model_max_abs_diff}
+        if self.tolerance is not None:
+            out["tolerance"] = self.tolerance.to_dict()
+        out["claims"] = [c.to_dict() for c in self.claims]
+        return out
 
 
 def _runs(dr, opts, plant, loop):
@@ -75,10 +140,10 @@ def _tolerance_check(dr, opts, runs, loop):
     for name in ("adaptive", "adaptive_integral"):
         r = runs[name]
         tight = run_law(dr, r.law, opts, loop=loop, rtol=TIGHT_RTOL, atol=TIGHT_ATOL)
-        diffs[name] = {"q": _max_abs(tight.q - r.q), "dq": _max_abs(tight.dq - r.dq),
-                       "w": _max_abs(tight.w - r.w), "tau": _max_abs(tight.tau - r.tau)}
-    return {"rtol": opts.rtol, "atol": opts.atol, "tight_rtol": TIGHT_RTOL, "tight_atol": TIGHT_ATOL,
-            "max_abs_diff": max(max(v["q"], v["dq"]) for v in diffs.values()), "per_run": diffs}
+        diffs[name] = RunDifference(_max_abs(tight.q - r.q), _max_abs(tight.dq - r.dq),
+                                    _max_abs(tight.w - r.w), _max_abs(tight.tau - r.tau))
+    return ToleranceCheck(float(opts.rtol), float(opts.atol), TIGHT_RTOL, TIGHT_ATOL,
+                          max(max(v.q, v.dq) for v in diffs.values()), diffs)
 
 
 def _plant_info(opts, n, nominal):
@@ -121,11 +186,9 @@ def simulate(design_result, options=None):
     loop = ClosedLoop(dr, plant, "decentralized", psi=True)
     runs = _runs(dr, opts, plant, loop)
     # x_m is integrated from x_d(0): it must equal x_d up to the integrator's error.
-    checks = {"reference_model_max_abs_diff": max(
-        max(_max_abs(r.qm - r.qd), _max_abs(r.dqm - r.dqd)) for r in runs.values())}
-    if opts.check:
-        checks["tolerance"] = _tolerance_check(dr, opts, runs, loop)
+    ref_diff = max(max(_max_abs(r.qm - r.qd), _max_abs(r.dqm - r.dqd)) for r in runs.values())
+    tolerance = _tolerance_check(dr, opts, runs, loop) if opts.check else None
     metrics = {name: joint_metrics(r, dr) for name, r in runs.items()}
-    checks["claims"] = response_claims(d, metrics)
+    checks = SimulationChecks(ref_diff, tolerance, response_claims(d, metrics))
     return SimulationResult(d.name, dr, opts, runs, metrics, checks,
                             _plant_info(opts, d.n, plant is dr.dynamics))

@@ -471,6 +471,6 @@ positions_converge = true
 integral_faster = true
 """
     sim = simulate(compute_design(loads_design(text)), SimOptions(t_end=2.5, period=None, baselines=False))
-    claims = {c["claim"]: c for c in sim.checks["claims"]}
-    assert claims["positions_converge"]["measured"] is True and claims["positions_converge"]["holds"]
-    assert "integral_faster" in claims and isinstance(claims["integral_faster"]["holds"], bool)
+    claims = {c.claim: c for c in sim.checks.claims}
+    assert claims["positions_converge"].measured is True and claims["positions_converge"].holds
+    assert "integral_faster" in claims and isinstance(claims["integral_faster"].holds, bool)
