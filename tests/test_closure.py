@@ -57,7 +57,7 @@ def with_delta(result, deltas):
 
 def run_closed_loop(result, e0, settle):
     """The robust law (3-5) without w from plant offset -e0 (the one simulation import)."""
-    from dracon.verify.simulate import Law, SimOptions, run_law
+    from dracon.simulate import Law, SimOptions, run_law
 
     opts = SimOptions(q_offset=[-e[0] for e in e0], dq_offset=[-e[1] for e in e0], period=None,
                       baselines=False, check=False, settle=settle)
