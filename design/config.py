@@ -111,7 +111,7 @@ class Claims:
     integral_faster: bool | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Design:
     """A validated design.
 
@@ -146,6 +146,10 @@ class Design:
     @property
     def n(self):
         return len(self.joints)
+
+    def __repr__(self):
+        beta = self.beta if isinstance(self.beta, str) else "[" + ", ".join(f"{b:g}" for b in self.beta) + "]"
+        return f"<Design {self.name}: robot {self.robot.name}, {self.n} joints, beta = {beta}>"
 
     @property
     def q_box(self):
@@ -603,10 +607,14 @@ def parse_design(data, source="<memory>"):
         if beta != "optimal":
             v.err("beta", f"must be a number, a list of {n} numbers, or \"optimal\", got {_show(beta)}")
     elif isinstance(beta, list):
-        b = v.vec("beta", beta, n, lo=0, lo_strict=True)
+        if len(beta) == n:
+            b = [_beta_value(v, f"beta[{i}]", x) for i, x in enumerate(beta)]
+            b = None if any(x is None for x in b) else b
+        else:
+            b = v.vec("beta", beta, n, lo=0, lo_strict=True)
         beta = np.array(b) if b is not None else None
     else:
-        b = v.num("beta", beta, lo=0, lo_strict=True)
+        b = _beta_value(v, "beta", beta)
         beta = np.full(n, b) if b is not None else None
     claims = _claims(v, t["claims"], n) if "claims" in t else Claims()
     simulate = _simulate(v, t["simulate"]) if "simulate" in t else {}
@@ -615,6 +623,34 @@ def parse_design(data, source="<memory>"):
     if not gravity:
         robot = robot.without_gravity()
     return Design(name, desc, robot, gravity, beta, tuple(joints), claims, source, simulate)
+
+
+# beta scales the whole design: the gains K_x = [a1, a2] / beta (3-2) and
+# K_b = beta_m / beta (3-3), E = beta^-1 M^-1 - I and D = -beta^-1 M^-1 (c + g)
+# of the split (2-3) to (2-8) grow as 1/beta, and q'' = beta (tau + E tau + D) as
+# beta. Verification multiplies and squares these, so outside this range
+# float64 overflows (to inf, then nan) before any check can decide.
+# The upper end is the limit of every number of a design (_V.num).
+BETA_RANGE = (1e-12, 1e12)
+
+
+def _beta_value(v, path, x):
+    """One beta: a number > 0 within BETA_RANGE, or None (problem recorded)."""
+    lo, hi = BETA_RANGE
+    f = x if isinstance(x, float) else math.nan  # ints and non-numbers: v.num alone
+    if isinstance(x, int) and not isinstance(x, bool) and abs(x) <= 10**15:
+        f = float(x)
+    if math.isfinite(f) and f > 0 and not lo <= f <= hi:
+        if f < lo:
+            v.err(path, f"must be >= {lo:g}, got {f:g}: too small, the gains K_x = [a1, a2]/beta, "
+                        f"K_b = beta_m/beta and E = beta^-1 M^-1 - I grow as 1/beta and their products "
+                        f"in the verification overflow float64")
+        else:
+            v.err(path, f"magnitude must be <= 1e12, got {f:g}: too large, the plant's acceleration "
+                        f"q'' = beta (tau + E tau + D) grows as beta and its products in the verification "
+                        f"overflow float64")
+        return None
+    return v.num(path, x, lo=0, lo_strict=True)
 
 
 def load_design(path):

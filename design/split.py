@@ -92,7 +92,7 @@ def _batch(fun, *args):
     return res
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class EigenRange:
     """Range of the eigenvalues of M(q) over a joint-position box.
 
@@ -115,6 +115,10 @@ class EigenRange:
     def condition(self):
         """lambda_max / lambda_min over the box."""
         return self.max / self.min
+
+    def __repr__(self):
+        return (f"<EigenRange [{self.min:.6g}, {self.max:.6g}], min at q = {_short(self.argmin)}, "
+                f"max at q = {_short(self.argmax)}>")
 
 
 def _multistart(f, x, g, lbx, ubx, starts, sign):
@@ -182,7 +186,7 @@ def inertia_eigen_range(dyn, q_lo, q_hi, n_samples=256, n_starts=8, seed=0):
     return EigenRange(out["min"][0], out["max"][0], out["min"][1], out["max"][1])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class NormSup:
     """sup over a box of ||E(q)||_2 for a given beta (attained value).
 
@@ -201,6 +205,10 @@ class NormSup:
     def satisfied(self):
         """Matching condition (2-7a): sup ||E||_2 < 1."""
         return self.value < 1.0
+
+    def __repr__(self):
+        return (f"<NormSup sup ||E||_2 = {self.value:.6g} at q = {_short(self.argmax)} "
+                f"for beta = {_short(self.beta)}>")
 
 
 def _norm2_E(dyn, pts, beta):
@@ -254,7 +262,7 @@ def sup_norm_E(dyn, beta, q_lo, q_hi, n_samples=256, n_starts=8, seed=0):
     return NormSup(best, best_q, beta)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class BetaOptimal:
     """The beta minimizing sup ||E||_2 over the workspace.
 
@@ -274,6 +282,15 @@ class BetaOptimal:
     scalar_norm: float
     diagonal: np.ndarray
     diagonal_norm: float
+
+    def __repr__(self):
+        return (f"<BetaOptimal scalar {self.scalar:.6g} (sup ||E||_2 = {self.scalar_norm:.6g}), "
+                f"diagonal {_short(self.diagonal)} (sup ||E||_2 = {self.diagonal_norm:.6g})>")
+
+
+def _short(a):
+    """Text of a vector on one line, 4 significant digits."""
+    return "[" + ", ".join(f"{float(x) + 0.0:.4g}" for x in np.ravel(a)) + "]"
 
 
 def optimal_beta(dyn, q_lo, q_hi, eig=None, seed=0, max_rounds=8):

@@ -14,6 +14,7 @@ import numpy as np
 
 from .dynamics import derive
 from dracon.errors import DesignError
+from dracon.results import Result, jsonable
 
 from .gains import LyapunovError, joint_gains
 from .split import inertia_eigen_range, optimal_beta, sup_norm_E
@@ -44,9 +45,12 @@ class Finding:
     severity: str = "discrepancy"
 
 
-@dataclass(frozen=True)
-class DesignResult:
+@dataclass(frozen=True, repr=False)
+class DesignResult(Result):
     """Everything the design step computes.
+
+    ``repr`` is one line, ``str`` the readable summary (:meth:`summary`),
+    :meth:`to_dict` the JSON form of ``dracon design --json``.
 
     Attributes
     ----------
@@ -72,10 +76,17 @@ class DesignResult:
     beta_optimal: object
     findings: tuple
 
+    def headline(self):
+        """str: name, joints, matching verdict and number of findings."""
+        d, m = self.design, self.matching
+        verdict = "satisfied" if m.satisfied else "violated"
+        return (f"{d.name}: {d.n} joints, beta = {_fmt(self.beta)}, matching {verdict} "
+                f"(sup ||E||_2 = {m.value:.4g}), {len(self.findings)} finding(s)")
+
     def to_dict(self):
-        """dict: the JSON form printed by ``dracon design --json``."""
+        """dict: the JSON form printed by ``dracon design --json`` (plain values)."""
         d = self.design
-        return {
+        return jsonable({
             "case": d.name,
             "source": d.source,
             "robot": {
@@ -127,7 +138,7 @@ class DesignResult:
             "findings": [
                 {"code": f.code, "severity": f.severity, "message": f.message} for f in self.findings
             ],
-        }
+        })
 
     def summary(self):
         """str: the readable summary printed by ``dracon design``."""

@@ -1,19 +1,40 @@
 """The commands of the ``dracon`` CLI as plain Python functions.
 
 Each returns a result object; the CLI (:mod:`dracon.cli`) only parses
-arguments, calls one of these and prints. A notebook can call them directly::
+arguments, calls one of these and prints. A notebook can call them directly
+and chain them: a stage given a :class:`DesignResult` uses it as it is,
+without redoing the design::
 
     >>> from dracon import api
-    >>> result = api.design(case="yuan-book-1988")
+    >>> result = api.design("yuan-book-1988")
     >>> result.matching.satisfied
     False
+    >>> checked = api.verify(result)          # no second design step
+
+Sources
+-------
+Every function takes its design as ``source``, one of
+
+- a :class:`~dracon.design.synthesis.DesignResult` (used as it is),
+- a :class:`~dracon.design.config.Design` (validated, not yet designed),
+- a path to a TOML design file (``str`` or :class:`pathlib.Path`),
+- the name of a built-in design (``str``, see :func:`cases`),
+
+or by the keywords ``file=`` (a path) or ``case=`` (a built-in name). With
+none of these, the paper's case :data:`DEFAULT_CASE` is used. A ``str`` is a
+built-in name when it is one, else a path.
+
+Errors name the offending parameter (``gap: must be ...``); the CLI shows
+them with its flags (``--gap: must be ...``).
 """
 
 from __future__ import annotations
 
+from pathlib import Path, PurePath
+
 from dracon.design.cases import case_names, load_case
-from dracon.design.config import load_design
-from dracon.design.synthesis import compute_design
+from dracon.design.config import Design, load_design
+from dracon.design.synthesis import DesignResult, compute_design
 from dracon.errors import DesignError
 
 __all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose"]
@@ -23,6 +44,8 @@ __all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "veri
 LATEX_MAX_JOINTS = 3
 
 DEFAULT_CASE = "yuan-book-1988"
+
+_SOURCE_KINDS = "a DesignResult, a Design, a path (str or Path) or a built-in design name"
 
 
 def cases():
@@ -36,14 +59,67 @@ def cases():
     return [(name, load_case(name).description) for name in case_names()]
 
 
-def load(file=None, case=None):
-    """Load a design from a TOML file or a built-in case (default: the paper's).
+def _resolve(source=None, file=None, case=None):
+    """The one place a source is taken: a Design or a DesignResult.
 
     Parameters
     ----------
+    source : DesignResult, Design, str, Path or None
     file : str or Path, optional
     case : str, optional
-        Built-in design name; exclusive with ``file``.
+
+    Returns
+    -------
+    Design or DesignResult
+        A DesignResult only when one was given (it is never recomputed).
+
+    Raises
+    ------
+    DesignError
+        Naming the parameter: an unknown type, more than one source, an
+        unknown case or an invalid file.
+    """
+    given = [k for k, v in (("source", source), ("file", file), ("case", case)) if v is not None]
+    if len(given) > 1:
+        raise DesignError([f"{given[-1]}: give one source (source, file or case), got {' and '.join(given)}"])
+    if file is not None:
+        if not isinstance(file, (str, PurePath)):
+            raise DesignError([f"file: must be a path (str or Path), got {type(file).__name__}"])
+        return load_design(file)
+    if case is not None:
+        if not isinstance(case, str):
+            raise DesignError([f"case: must be a built-in design name (str), got {type(case).__name__}"])
+        return load_case(case)
+    if source is None:
+        return load_case(DEFAULT_CASE)
+    if isinstance(source, (DesignResult, Design)):
+        return source
+    if isinstance(source, PurePath):
+        return load_design(source)
+    if isinstance(source, str):
+        if source in case_names():
+            return load_case(source)
+        if _looks_like_path(source):
+            return load_design(source)
+        raise DesignError([f"source: {source!r} is neither a built-in design (known: "
+                           f"{', '.join(case_names())}) nor an existing file"])
+    raise DesignError([f"source: must be {_SOURCE_KINDS}, got {type(source).__name__}"])
+
+
+def _looks_like_path(text):
+    p = Path(text)
+    return p.exists() or p.suffix != "" or len(p.parts) > 1
+
+
+def load(source=None, *, file=None, case=None):
+    """Load a design (default: the paper's) without running the design step.
+
+    Parameters
+    ----------
+    source : DesignResult, Design, str or Path, optional
+        See the module's Sources; a DesignResult gives its ``design``.
+    file : str or Path, optional
+    case : str, optional
 
     Returns
     -------
@@ -53,18 +129,17 @@ def load(file=None, case=None):
     ------
     DesignError
     """
-    if file is not None and case is not None:
-        raise DesignError(["arguments: give a FILE or --case, not both"])
-    if file is not None:
-        return load_design(file)
-    return load_case(case or DEFAULT_CASE)
+    d = _resolve(source, file, case)
+    return d.design if isinstance(d, DesignResult) else d
 
 
-def design(file=None, case=None):
+def design(source=None, *, file=None, case=None):
     """Run the design step (model, split, gains, findings).
 
     Parameters
     ----------
+    source : DesignResult, Design, str or Path, optional
+        See the module's Sources; a DesignResult is returned as it is.
     file : str or Path, optional
         A TOML design file.
     case : str, optional
@@ -73,18 +148,19 @@ def design(file=None, case=None):
     Returns
     -------
     DesignResult
-        ``.summary()`` is the readable text, ``.to_dict()`` the JSON form.
+        ``str()`` is the readable summary, ``.to_dict()`` the JSON form.
     """
-    return compute_design(load(file, case))
+    d = _resolve(source, file, case)
+    return d if isinstance(d, DesignResult) else compute_design(d)
 
 
-def latex(file=None, case=None):
+def latex(source=None, *, file=None, case=None):
     """LaTeX of the sympy face of the design's model: M(q), C(q, dq), g(q).
 
     Parameters
     ----------
-    file, case
-        As in :func:`design`.
+    source, file, case
+        As in :func:`design` (no design step is run).
 
     Returns
     -------
@@ -98,20 +174,20 @@ def latex(file=None, case=None):
     """
     from dracon.design.dynamics import derive_sympy
 
-    d = load(file, case)
+    d = load(source, file=file, case=case)
     if d.n > LATEX_MAX_JOINTS:
-        raise DesignError([f"--latex: the sympy face is only built for up to {LATEX_MAX_JOINTS} joints, "
+        raise DesignError([f"latex: the sympy face is only built for up to {LATEX_MAX_JOINTS} joints, "
                            f"this robot has {d.n}"])
     return derive_sympy(d.robot).latex()
 
 
-def simulate(file=None, case=None, **options):
+def simulate(source=None, *, file=None, case=None, **options):
     """Simulate the closed loop (the paper's Figures 2 to 7 and baselines).
 
     Parameters
     ----------
-    file, case
-        As in :func:`design`.
+    source, file, case
+        As in :func:`design`; a DesignResult is used as it is.
     **options
         Fields of :class:`dracon.verify.simulate.SimOptions`; they override
         the design file's ``[simulate]`` table.
@@ -122,18 +198,19 @@ def simulate(file=None, case=None, **options):
     """
     from dracon.verify.simulate import SimOptions, simulate as _simulate
 
-    result = design(file, case)
+    result = design(source, file=file, case=case)
     opts = SimOptions(**{**result.design.simulate, **options})
     return _simulate(result, opts)
 
 
-def verify(file=None, case=None, gap=0.01, budget=5.0, checks=None, progress=None, engine="vec"):
+def verify(source=None, *, file=None, case=None, gap=0.01, budget=5.0, checks=None, progress=None,
+           engine="vec"):
     """Verify the design's bounds by workspace optimization and certificates.
 
     Parameters
     ----------
-    file, case
-        As in :func:`design`.
+    source, file, case
+        As in :func:`design`; a DesignResult is used as it is.
     gap : float
         Target relative gap between attained and certified values (> 0).
     budget : float
@@ -155,32 +232,34 @@ def verify(file=None, case=None, gap=0.01, budget=5.0, checks=None, progress=Non
 
     problems = []
     if not (isinstance(gap, (int, float)) and 0 < gap < 10):
-        problems.append(f"--gap: must be a number in (0, 10), got {gap!r}")
+        problems.append(f"gap: must be a number in (0, 10), got {gap!r}")
     if not (isinstance(budget, (int, float)) and 0 < budget <= 3600):
-        problems.append(f"--budget: must be a number of seconds in (0, 3600], got {budget!r}")
+        problems.append(f"budget: must be a number of seconds in (0, 3600], got {budget!r}")
     for c in checks or ():
         if c not in CHECK_NAMES:
-            problems.append(f"--check: unknown check {c!r} (known: {', '.join(CHECK_NAMES)})")
+            problems.append(f"checks: unknown check {c!r} (known: {', '.join(CHECK_NAMES)})")
     if engine not in ("vec", "arb"):
-        problems.append(f"--engine: must be 'vec' or 'arb', got {engine!r}")
+        problems.append(f"engine: must be 'vec' or 'arb', got {engine!r}")
     if problems:
         raise DesignError(problems)
     from dracon.verify import interval, ivec
 
     mod = ivec if engine == "vec" else interval
-    res = _verify(design(file, case), gap=gap, budget=budget, progress=progress, engine=mod)
+    result = design(source, file=file, case=case)
+    res = _verify(result, gap=gap, budget=budget, progress=progress, engine=mod)
     if checks:
         res = replace(res, checks=tuple(c for c in res.checks if c.name in checks))
     return res
 
 
-def propose(file=None, case=None, margin=0.05, progress=None):
+def propose(source=None, *, file=None, case=None, margin=0.05, progress=None):
     """Propose a per-joint beta and rho satisfying the pointwise form.
 
     Parameters
     ----------
-    file, case
-        As in :func:`design`; its beta and rho are replaced.
+    source, file, case
+        As in :func:`design` (a DesignResult is used as it is); its beta
+        and rho are replaced.
     margin : float
         rho = least rho found times (1 + margin), margin in [0, 1].
 
@@ -192,6 +271,6 @@ def propose(file=None, case=None, margin=0.05, progress=None):
     from dracon.verify.propose import propose as _propose
 
     if not (isinstance(margin, (int, float)) and 0 <= margin <= 1):
-        raise DesignError([f"--margin: must be in [0, 1], got {margin!r}"])
-    result = design(file, case)
+        raise DesignError([f"margin: must be in [0, 1], got {margin!r}"])
+    result = design(source, file=file, case=case)
     return _propose(result, operating_set(result.design), margin=margin, progress=progress)

@@ -1,67 +1,251 @@
 """``dracon`` command line: parses, calls :mod:`dracon.api`, prints.
 
-Exit status: 0 success, 2 bad input (with every problem listed on stderr,
-no traceback), 1 when a check fails or is undecided (``verify``) or no
-passing design is found (``propose``).
+Exit status
+-----------
+0
+    Success (``verify``: every check passes; ``propose``: a passing design).
+1
+    No passing result: a check fails or is undecided (``verify``), no
+    passing design is found (``propose``), or a numerical solver (CasADi)
+    failed on this input.
+2
+    Bad input: every problem is listed, with the flag or the design file's
+    key path it concerns (with ``--json``: ``{"errors": [...]}`` on stdout).
+    Also a model the certified engine does not support.
+3
+    Internal error: a bug in dracon, said in one line (please report it).
+130
+    Interrupted (Ctrl-C).
+
+No exception reaches the terminal as a traceback. The API names its
+parameters in errors (``gap: must be ...``); this module shows them with the
+command's flags (``--gap: must be ...``).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import re
 import sys
+import textwrap
+from pathlib import Path
 
 from dracon import __version__, api
-from dracon.errors import DraconError
+from dracon.errors import DesignError, DraconError
+from dracon.results import to_json
 
-__all__ = ["main"]
+__all__ = ["main", "EXIT_OK", "EXIT_NOT_PASSED", "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
+
+EXIT_OK, EXIT_NOT_PASSED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+# API parameters whose CLI spelling differs from the argparse dest.
+_PARAM_ALIASES = {"checks": "check", "source": "file", "arithmetic": "engine"}
+
+_EXIT_LINES = {
+    0: "success",
+    1: "a numerical solver (CasADi) failed on this input",
+    2: "bad input, every problem listed (with --json: {\"errors\": [...]} on stdout)",
+    3: "internal error, a bug in dracon (please report it)",
+    130: "interrupted (Ctrl-C)",
+}
+
+
+def _exit_epilog(**meaning):
+    """The 'exit status' section of a --help, with command-specific meanings."""
+    lines = {**_EXIT_LINES, **{int(k[1:]): v for k, v in meaning.items()}}
+    return "exit status:\n" + "\n".join(f"  {k:<4} {v}" for k, v in sorted(lines.items()))
+
+
+class UsageError(Exception):
+    """A command line argparse rejects (unknown flag, bad value, ...)."""
+
+    def __init__(self, parser, message):
+        super().__init__(message)
+        self.parser = parser
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Shows every default; a None or off-switch default is said in the help text."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default in (None, False) or "default" in text:
+            return text
+        return super()._get_help_string(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser that raises UsageError and records each dest's flag."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        if kwargs.get("description"):  # raw text (for the epilog), so wrap it here
+            kwargs["description"] = textwrap.fill(kwargs["description"], 79)
+        self.flags = {}
+        self.commands = {}
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs):
+        action = super().add_argument(*args, **kwargs)
+        if action.option_strings:
+            self.flags[action.dest] = max(action.option_strings, key=len)
+        else:
+            self.flags[action.dest] = action.metavar or action.dest.upper()
+        return action
+
+    def error(self, message):
+        raise UsageError(self, message)
 
 
 def _add_source(p):
-    p.add_argument("file", nargs="?", help="TOML design file")
-    p.add_argument("--case", help=f"built-in design (default {api.DEFAULT_CASE}); see `dracon cases`")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("file", nargs="?", help="TOML design file (default: the built-in --case)")
+    p.add_argument("--case", help=f"built-in design, when no FILE is given (default: {api.DEFAULT_CASE}); "
+                                  "see `dracon cases`")
+    p.add_argument("--json", action="store_true", help="print one JSON object (default: readable text)")
 
 
 def _parser():
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="dracon",
         description="Decentralized robust adaptive control (Yuan & Book, ACC 1988): "
         "design, verification and C code generation.",
+        epilog=_exit_epilog(_1="a check fails or is undecided (verify), no passing design (propose), "
+                               "or a numerical solver failed"),
     )
     ap.add_argument("--version", action="version", version=f"dracon {__version__}")
-    sub = ap.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("cases", help="list the built-in designs")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p = sub.add_parser("design", help="derive the model, split, gains; check stated numbers")
-    _add_source(p)
-    p.add_argument("--latex", action="store_true", help="print M, C, g as LaTeX (sympy face)")
-    p = sub.add_parser("verify", help="bound verification: workspace optimization and certificates")
-    _add_source(p)
-    p.add_argument("--gap", type=float, default=0.01, help="target relative gap (default 0.01)")
-    p.add_argument("--budget", type=float, default=5.0, help="seconds for all certification (default 5)")
-    p.add_argument("--check", action="append", help="keep only this check (repeatable)")
-    p.add_argument("--engine", choices=("vec", "arb"), default="vec",
-                   help="certified evaluator: vectorized outward-rounded floats (default) or arb balls")
-    p = sub.add_parser("propose", help="propose a per-joint beta and rho that pass the pointwise form")
-    _add_source(p)
-    p.add_argument("--margin", type=float, default=0.05, help="relative margin on rho (default 0.05)")
-    p = sub.add_parser("simulate", help="closed-loop simulation, the paper's Figures 2-7, baselines")
-    _add_source(p)
-    p.add_argument("--out", help="write figures (SVG and PNG) into this directory")
-    p.add_argument("--t-end", type=float, dest="t_end", help="final time, s")
-    p.add_argument("--period", type=float, help="sampling period of the sampled-data run, s")
-    p.add_argument("--no-sampled", action="store_true", help="skip the sampled-data run")
-    p.add_argument("--payload", type=float, help="extra tip mass in the simulated plant, kg")
-    p.add_argument("--mass-scale", type=float, dest="mass_scale", help="factor on the plant's masses")
-    p.add_argument("--no-baselines", action="store_true", help="skip PD and computed torque")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, build in _COMMANDS.items():
+        ap.commands[name] = build(sub)
     return ap
 
 
+def _cases_parser(sub):
+    p = sub.add_parser("cases", help="list the built-in designs",
+                       description="List the built-in designs (names for --case) and what each is.",
+                       epilog=_exit_epilog())
+    p.add_argument("--json", action="store_true", help="print one JSON object (default: readable text)")
+    return p
+
+
+def _design_parser(sub):
+    p = sub.add_parser(
+        "design", help="derive the model, split, gains; check stated numbers",
+        description="Run the design step: derive M, C, g of the robot, resolve beta, evaluate the "
+        "matching condition (2-7a) over the position box, compute each joint's gains (3-2) to (3-4) "
+        "and compare every number the design's source states ([claims]) with what dracon computes.",
+        epilog=_exit_epilog())
+    _add_source(p)
+    p.add_argument("--latex", action="store_true",
+                   help="print M, C, g as LaTeX from the sympy face instead (default: the design summary)")
+    return p
+
+
+def _verify_parser(sub):
+    p = sub.add_parser(
+        "verify", help="bound verification: workspace optimization and certificates",
+        description="Bracket every workspace sup of the method (attained by local optimization, "
+        "certified by outward-rounded branch and bound) and decide the checks: reference model, "
+        "Lyapunov equation, matching condition, rho.",
+        epilog=_exit_epilog(_0="every check passes", _1="a check fails or is undecided, or a solver failed"))
+    _add_source(p)
+    p.add_argument("--gap", type=float, default=0.01, help="target relative gap between attained and "
+                                                           "certified values")
+    p.add_argument("--budget", type=float, default=5.0, help="seconds for all certification together")
+    p.add_argument("--check", action="append",
+                   help="keep only this check, repeatable (default: all of reference_model, lyapunov, "
+                        "matching, rho)")
+    p.add_argument("--engine", choices=("vec", "arb"), default="vec",
+                   help="certified evaluator: vectorized outward-rounded floats (vec) or arb balls (arb)")
+    return p
+
+
+def _propose_parser(sub):
+    p = sub.add_parser(
+        "propose", help="propose a per-joint beta and rho that pass the pointwise form",
+        description="Design helper: choose a per-joint beta minimizing the torque the design may ask "
+        "for, and the least rho of the pointwise form with a margin, by point exchange over the "
+        "operating set.",
+        epilog=_exit_epilog(_0="a passing design was found", _1="no passing design found, or a solver failed"))
+    _add_source(p)
+    p.add_argument("--margin", type=float, default=0.05,
+                   help="relative margin: every ratio of the pointwise form stays below 1 / (1 + margin)")
+    return p
+
+
+def _simulate_parser(sub):
+    p = sub.add_parser(
+        "simulate", help="closed-loop simulation, the paper's Figures 2-7, baselines",
+        description="Simulate the closed loop of the adaptive controllers (3-5) and (3-13), a sampled-data "
+        "run and the PD and computed-torque baselines, and measure tracking. Options not given come "
+        "from the design's [simulate] table.",
+        epilog=_exit_epilog(_1="a numerical solver (the integrator) failed"))
+    _add_source(p)
+    p.add_argument("--out", help="write figures (SVG and PNG) into this directory (default: no figures)")
+    p.add_argument("--t-end", type=float, dest="t_end",
+                   help="final time, s (default: the design's [simulate] t_end, else the trajectory's end)")
+    p.add_argument("--period", type=float,
+                   help="sampling period of the sampled-data run, s (default: [simulate] period, else 0.001)")
+    p.add_argument("--no-sampled", action="store_true", help="skip the sampled-data run (default: run it)")
+    p.add_argument("--payload", type=float,
+                   help="extra tip mass in the simulated plant, kg (default: [simulate] payload, else 0)")
+    p.add_argument("--mass-scale", type=float, dest="mass_scale",
+                   help="factor on the plant's masses (default: [simulate] mass_scale, else 1)")
+    p.add_argument("--no-baselines", action="store_true",
+                   help="skip PD and computed torque (default: run them)")
+    return p
+
+
+# ---------------------------------------------------------------------------
+# The commands: each takes the parsed arguments and returns the exit status.
 
 
 def _progress(msg):
     print(msg, file=sys.stderr, flush=True)
+
+
+def _source(args):
+    """The api's source keywords from FILE and --case."""
+    if args.file is not None and args.case is not None:
+        raise DesignError(["--case: give a FILE or --case, not both"])
+    return {"file": args.file, "case": args.case}
+
+
+def _cases(args):
+    rows = api.cases()
+    if args.json:
+        print(to_json({"cases": [{"name": n, "description": d} for n, d in rows]}))
+    else:
+        width = max(len(n) for n, _ in rows)
+        for n, d in rows:
+            print(f"{n:<{width}}  {d}")
+    return EXIT_OK
+
+
+def _design(args):
+    if args.latex:
+        tex = api.latex(**_source(args))
+        if args.json:
+            print(to_json(tex))
+        else:
+            for k in ("M", "C", "g"):
+                print(f"{k} = {tex[k]}\n")
+        return EXIT_OK
+    result = api.design(**_source(args))
+    print(to_json(result) if args.json else result.summary())
+    return EXIT_OK
+
+
+def _verify(args):
+    res = api.verify(**_source(args), gap=args.gap, budget=args.budget, checks=args.check,
+                     progress=None if args.json else _progress, engine=args.engine)
+    print(to_json(res) if args.json else res.summary())
+    return EXIT_OK if res.passed else EXIT_NOT_PASSED
+
+
+def _propose(args):
+    prop = api.propose(**_source(args), margin=args.margin, progress=None if args.json else _progress)
+    print(to_json(prop) if args.json else prop.summary())
+    return EXIT_OK if prop.feasible else EXIT_NOT_PASSED
 
 
 def _simulate(args):
@@ -73,98 +257,150 @@ def _simulate(args):
         opts["period"] = None
     if args.no_baselines:
         opts["baselines"] = False
-    res = api.simulate(args.file, args.case, **opts)
+    res = api.simulate(**_source(args), **opts)
     paths = []
     if args.out:
         from dracon.verify.figures import write_figures
 
         paths = write_figures(res, args.out)
     if args.json:
-        _print_json({**res.to_dict(), "figures": [str(p) for p in paths]})
+        print(to_json({**res.to_dict(), "figures": [str(p) for p in paths]}))
     else:
         print(res.summary())
         for p in paths:
             print(f"wrote {p}")
-    return 0
+    return EXIT_OK
 
 
-def _print_json(obj):
-    print(json.dumps(obj, indent=2, allow_nan=False))
+_COMMANDS = {"cases": _cases_parser, "design": _design_parser, "verify": _verify_parser,
+             "propose": _propose_parser, "simulate": _simulate_parser}
+_RUN = {"cases": _cases, "design": _design, "verify": _verify, "propose": _propose, "simulate": _simulate}
+
+
+# ---------------------------------------------------------------------------
+# Errors: every kind ends in one report and one exit status.
+
+_PROBLEM_HEAD = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(?=(\[\d+\])*: )")
+
+
+def flagged(problem, flags):
+    """A problem with its leading API parameter name replaced by the CLI flag.
+
+    Parameters
+    ----------
+    problem : str
+        ``"gap: must be ..."``; problems about a design file's keys
+        (``"joints[1].rho: ..."``) have no flag and are returned unchanged.
+    flags : dict of str to str
+        argparse dest -> flag (``{"gap": "--gap", "file": "FILE"}``).
+
+    Returns
+    -------
+    str
+    """
+    m = _PROBLEM_HEAD.match(problem)
+    if m is None:
+        return problem
+    name = _PARAM_ALIASES.get(m.group(1), m.group(1))
+    if name not in flags:
+        return problem
+    return flags[name] + problem[m.end(1):]
+
+
+def _one_line(text, limit=400):
+    """Text of an engine's message on one line, without its source locations."""
+    text = re.sub(r"\s*(at )?\.\.\./casadi/\S+:\d+:?", "", str(text))
+    text = " ".join(part.strip() for part in text.splitlines() if part.strip())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _raised_in_casadi(exc):
+    tb = exc.__traceback__
+    while tb is not None:
+        if "casadi" in Path(tb.tb_frame.f_code.co_filename).parts:
+            return True
+        tb = tb.tb_next
+    return False
+
+
+class _Failure:
+    """How an exception is reported: exit status, messages, and their source."""
+
+    def __init__(self, status, messages, source=None, listed=False):
+        self.status, self.messages, self.source, self.listed = status, messages, source, listed
+
+    def report(self, command, as_json):
+        if as_json:
+            out = {"errors": self.messages}
+            if self.source:
+                out["source"] = self.source
+            print(to_json(out))
+            return
+        prefix = f"dracon {command}" if command else "dracon"
+        if not self.listed:
+            print(f"{prefix}: {self.messages[0]}", file=sys.stderr)
+            return
+        head = f"invalid design {self.source}" if self.source else "invalid input"
+        lines = [f"{prefix}: {head}: {len(self.messages)} problem(s)"] + [f"  - {m}" for m in self.messages]
+        print("\n".join(lines), file=sys.stderr)
+
+
+def _classify(exc, flags):
+    """The _Failure of an exception (flags: dest -> flag of the command)."""
+    if isinstance(exc, DesignError):
+        return _Failure(EXIT_BAD_INPUT, [flagged(p, flags) for p in exc.problems], exc.source, listed=True)
+    if isinstance(exc, DraconError):
+        return _Failure(EXIT_BAD_INPUT, [_one_line(exc)])
+    # Matched by name: the certified engine's error class lives in its own module.
+    if any(c.__name__ == "UnsupportedOperationError" for c in type(exc).__mro__):
+        return _Failure(EXIT_BAD_INPUT, [f"the certified engine does not support this model: {_one_line(exc)}"])
+    if isinstance(exc, RuntimeError) and _raised_in_casadi(exc):
+        return _Failure(EXIT_NOT_PASSED, [f"a CasADi solver failed: {_one_line(exc)}"])
+    return _Failure(EXIT_INTERNAL, [f"internal error ({type(exc).__name__}: {_one_line(exc, 200)}); "
+                                    "please report it with the command that caused it"])
+
+
+def _usage(exc, as_json):
+    if as_json:
+        print(to_json({"errors": [exc.args[0]]}))
+    else:
+        exc.parser.print_usage(sys.stderr)
+        print(f"{exc.parser.prog}: error: {exc.args[0]}", file=sys.stderr)
+    return EXIT_BAD_INPUT
 
 
 def main(argv=None):
-    """Entry point of the ``dracon`` console script.
+    """Entry point of the ``dracon`` console script and ``python -m dracon``.
 
     Parameters
     ----------
     argv : list of str, optional
+        Default ``sys.argv[1:]``.
 
     Returns
     -------
     int
-        Exit status.
+        Exit status (see the module docstring).
     """
-    args = _parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    as_json = "--json" in argv
+    command = next((a for a in argv if a in _COMMANDS), None)  # until argparse says
+    parser = None
     try:
-        if args.command == "cases":
-            rows = api.cases()
-            if args.json:
-                _print_json({"cases": [{"name": n, "description": d} for n, d in rows]})
-            else:
-                width = max(len(n) for n, _ in rows)
-                for n, d in rows:
-                    print(f"{n:<{width}}  {d}")
-            return 0
-        if args.command == "design" and args.latex:
-            tex = api.latex(args.file, args.case)
-            if args.json:
-                _print_json(tex)
-            else:
-                for k in ("M", "C", "g"):
-                    print(f"{k} = {tex[k]}\n")
-            return 0
-        if args.command == "design":
-            result = api.design(args.file, args.case)
-            if args.json:
-                _print_json(result.to_dict())
-            else:
-                print(result.summary())
-            return 0
-        if args.command == "verify":
-            progress = None if args.json else _progress
-            res = api.verify(args.file, args.case, gap=args.gap, budget=args.budget,
-                             checks=args.check, progress=progress, engine=args.engine)
-            if args.json:
-                _print_json(res.to_dict())
-            else:
-                print(res.summary())
-            return 0 if res.passed else 1
-        if args.command == "propose":
-            prop = api.propose(args.file, args.case, margin=args.margin,
-                               progress=None if args.json else _progress)
-            out = {
-                "feasible": prop.feasible,
-                "beta": prop.beta.tolist(),
-                "rho": None if prop.rho is None else prop.rho.tolist(),
-                "rho_least": None if prop.rho_least is None else prop.rho_least.tolist(),
-                "k": prop.k.tolist(),
-                "torque_bound": None if prop.torque_bound is None else prop.torque_bound.tolist(),
-                "margin": prop.margin,
-                "points": prop.points,
-                "message": prop.message,
-            }
-            if args.json:
-                _print_json(out)
-            else:
-                for key, val in out.items():
-                    print(f"{key}: {val}")
-            return 0 if prop.feasible else 1
-        if args.command == "simulate":
-            return _simulate(args)
-    except DraconError as exc:
-        print(f"dracon {args.command}: {exc}", file=sys.stderr)
-        return 2
-    return 2
+        parser = _parser()
+        args = parser.parse_args(argv)
+        command = args.command
+        return _RUN[command](args)
+    except UsageError as exc:
+        return _usage(exc, as_json)
+    except KeyboardInterrupt:
+        print(f"dracon{' ' + command if command else ''}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # noqa: BLE001 - every kind becomes one report, never a traceback
+        flags = {} if parser is None else parser.commands[command].flags if command else parser.flags
+        failure = _classify(exc, flags)
+        failure.report(command, as_json)
+        return failure.status
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from dracon.errors import DraconError
+from dracon.results import Result, jsonable, plain
 
 from .exact import linear_abs_sup, lyapunov_certificate
 from .operating import operating_set, quantities
@@ -41,8 +42,8 @@ FORM_NAMES = ("scalar_form", "elementwise_form", "pointwise_form")
 _EXCHANGE_ROUNDS = 4
 
 
-@dataclass(frozen=True)
-class Bound:
+@dataclass(frozen=True, repr=False)
+class Bound(Result):
     """A workspace sup, bracketed.
 
     Attributes
@@ -71,20 +72,30 @@ class Bound:
         """(upper - lower) / max(|lower|, 1e-300)."""
         return (self.upper - self.lower) / max(abs(self.lower), 1e-300)
 
+    def __post_init__(self):
+        for k in ("lower", "upper", "seconds"):
+            object.__setattr__(self, k, plain(getattr(self, k)))
+
+    def headline(self):
+        return f"{self.name}: [{self.lower:.8g}, {self.upper:.8g}] gap {self.gap:.2%}, {self.status}"
+
+    def summary(self):
+        return f"{self.headline()} ({self.seconds:.2f} s)"
+
     def to_dict(self):
-        return {
+        return jsonable({
             "name": self.name,
-            "lower": _num(self.lower),
-            "upper": _num(self.upper),
-            "gap": _num(self.gap),
-            "witness": self.witness.tolist(),
+            "lower": self.lower,
+            "upper": self.upper,
+            "gap": self.gap,
+            "witness": self.witness,
             "status": self.status,
             "seconds": self.seconds,
-        }
+        })
 
 
-@dataclass(frozen=True)
-class Check:
+@dataclass(frozen=True, repr=False)
+class Check(Result):
     """A verdict.
 
     Attributes
@@ -112,30 +123,30 @@ class Check:
             return None
         return (self.upper - self.lower) / max(abs(self.lower), 1e-300)
 
+    def __post_init__(self):
+        for k in ("lower", "upper"):
+            object.__setattr__(self, k, plain(getattr(self, k)))
+
+    def headline(self):
+        return f"{self.name}: {self.verdict}"
+
+    def summary(self):
+        return f"[{self.verdict.upper():>9}] {self.name}: {self.message}"
+
     def to_dict(self):
-        return {
+        return jsonable({
             "name": self.name,
             "verdict": self.verdict,
-            "lower": _num(self.lower),
-            "upper": _num(self.upper),
-            "gap": _num(self.gap),
+            "lower": self.lower,
+            "upper": self.upper,
+            "gap": self.gap,
             "witness": self.witness,
             "message": self.message,
-        }
+        })
 
 
-def _num(x):
-    """JSON-safe number: inf and nan become strings."""
-    if x is None:
-        return None
-    x = float(x)
-    if math.isfinite(x):
-        return x
-    return "inf" if x > 0 else ("-inf" if x < 0 else "nan")
-
-
-@dataclass(frozen=True)
-class VerifyResult:
+@dataclass(frozen=True, repr=False)
+class VerifyResult(Result):
     """Everything ``dracon verify`` computes.
 
     Attributes
@@ -170,9 +181,15 @@ class VerifyResult:
     def passed(self):
         return all(c.verdict == "pass" for c in self.checks)
 
+    def headline(self):
+        counts = [sum(c.verdict == v for c in self.checks) for v in ("pass", "fail", "undecided")]
+        return (f"{self.design.design.name}: {'passed' if self.passed else 'NOT passed'} "
+                f"({counts[0]} pass, {counts[1]} fail, {counts[2]} undecided), "
+                f"{len(self.bounds)} bounds, {self.seconds:.1f} s")
+
     def to_dict(self):
         bo = self.design.beta_optimal
-        return {
+        return jsonable({
             "case": self.design.design.name,
             "beta": self.design.beta.tolist(),
             "operating_set": {"lo": self.opset.lo.tolist(), "hi": self.opset.hi.tolist(),
@@ -187,7 +204,7 @@ class VerifyResult:
             "notes": self.notes,
             "passed": self.passed,
             "seconds": self.seconds,
-        }
+        })
 
     def summary(self):
         lines = [f"verify {self.design.design.name}: beta = {self.design.beta.tolist()}", ""]
@@ -213,13 +230,13 @@ class VerifyResult:
         lines.append("")
         lines.append("forms of the bound (reported; not part of the verdict):")
         for c in self.forms:
-            lines.append(f"  [{c.verdict.upper():>9}] {c.name}: {c.message}")
+            lines.append(f"  {c.summary()}")
         for note in self.notes:
             lines.append(f"  note: {note}")
         lines.append("")
         lines.append("checks:")
         for c in self.checks:
-            lines.append(f"  [{c.verdict.upper():>9}] {c.name}: {c.message}")
+            lines.append(f"  {c.summary()}")
         lines.append("")
         lines.append("all checks pass" if self.passed else "NOT all checks pass")
         return "\n".join(lines)

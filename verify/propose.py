@@ -31,6 +31,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from dracon.design.split import sample_box
+from dracon.results import Result, jsonable
 
 from .exact import linear_abs_sup
 from .rho import lp_terms, lp_terms_function, pointwise_lp
@@ -39,8 +40,8 @@ from .sup import sup_local
 __all__ = ["Proposal", "propose"]
 
 
-@dataclass(frozen=True)
-class Proposal:
+@dataclass(frozen=True, repr=False)
+class Proposal(Result):
     """Outcome of the design helper.
 
     Attributes
@@ -71,6 +72,31 @@ class Proposal:
     margin: float
     points: int
     message: str
+
+    def headline(self):
+        beta = "[" + ", ".join(f"{b:.4g}" for b in self.beta) + "]"
+        if not self.feasible:
+            return f"infeasible, last beta = {beta}"
+        rho = "[" + ", ".join(f"{r:.4g}" for r in self.rho) + "]"
+        return f"feasible, beta = {beta}, rho = {rho}, margin {self.margin:g}, {self.points} points"
+
+    def to_dict(self):
+        """dict: the JSON form of ``dracon propose --json`` (plain values)."""
+        return jsonable({
+            "feasible": self.feasible,
+            "beta": self.beta,
+            "rho": self.rho,
+            "rho_least": self.rho_least,
+            "k": self.k,
+            "torque_bound": self.torque_bound,
+            "margin": self.margin,
+            "points": self.points,
+            "message": self.message,
+        })
+
+    def summary(self):
+        """str: one ``key: value`` line per field, as ``dracon propose`` prints."""
+        return "\n".join(f"{key}: {val}" for key, val in self.to_dict().items())
 
 
 def _k_sup(result, opset, beta):

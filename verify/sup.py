@@ -26,6 +26,9 @@ _IPOPT = {
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
     "print_time": False,
+    # An objective that overflows at a trial point is IPOPT's to handle
+    # (it backtracks); CasADi's "nlp_f failed: Inf detected" is noise.
+    "show_eval_warnings": False,
     "ipopt.tol": 1e-10,
     "ipopt.max_iter": 200,
 }
