@@ -25,8 +25,12 @@ command's flags (``--gap: must be ...``).
 from __future__ import annotations
 
 import argparse
+import io
+import _thread
 import re
+import signal
 import sys
+import threading
 import textwrap
 from pathlib import Path
 
@@ -34,7 +38,7 @@ from dracon import __version__, api
 from dracon.errors import DesignError, DraconError
 from dracon.results import to_json
 
-__all__ = ["main", "EXIT_OK", "EXIT_NOT_PASSED", "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
+__all__ = ["main", "CtrlC", "flagged", "EXIT_OK", "EXIT_NOT_PASSED", "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
 
 EXIT_OK, EXIT_NOT_PASSED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -369,6 +373,66 @@ def _usage(exc, as_json):
     return EXIT_BAD_INPUT
 
 
+class CtrlC:
+    """SIGINT handling that a solver cannot swallow (a context manager).
+
+    CasADi turns a KeyboardInterrupt raised while IPOPT or an integrator
+    runs into a failed solve (``NonIpopt_Exception_Thrown``) and carries on,
+    so one Ctrl-C would not end a long ``verify``. After the first Ctrl-C
+    this re-delivers the interrupt every ``period`` seconds until Python
+    code receives it and :meth:`stop` is called. In between, what is
+    written to ``sys.stderr`` (CasADi's ``WARNING("KeyboardInterruptException")``,
+    progress) is dropped, so that the interruption ends with one line.
+    """
+
+    def __init__(self, period=0.1):
+        self.period = period
+        self.pressed = threading.Event()
+        self.stopped = threading.Event()
+        self.previous = None
+        self.stderr = None
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+
+    def stop(self):
+        """The interrupt was received: no further re-delivery, later ones ignored."""
+        self.stopped.set()
+        if self.stderr is not None:
+            sys.stderr, self.stderr = self.stderr, None
+
+    def _handler(self, signum, frame):
+        if self.stopped.is_set():
+            return
+        if not self.pressed.is_set():
+            self.pressed.set()
+            self.stderr, sys.stderr = sys.stderr, io.StringIO()
+            threading.Thread(target=self._redeliver, daemon=True).start()
+        raise KeyboardInterrupt
+
+    def _redeliver(self):
+        while not self.stopped.wait(self.period):
+            _thread.interrupt_main()
+
+
+def _interrupted(command, ctrl_c):
+    # A re-delivered interrupt may still land before stop() takes effect.
+    while True:
+        try:
+            ctrl_c.stop()
+            print(f"dracon{' ' + command if command else ''}: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except KeyboardInterrupt:
+            continue
+
+
 def main(argv=None):
     """Entry point of the ``dracon`` console script and ``python -m dracon``.
 
@@ -382,7 +446,11 @@ def main(argv=None):
     int
         Exit status (see the module docstring).
     """
-    argv = sys.argv[1:] if argv is None else list(argv)
+    with CtrlC() as ctrl_c:
+        return _main(sys.argv[1:] if argv is None else list(argv), ctrl_c)
+
+
+def _main(argv, ctrl_c):
     as_json = "--json" in argv
     command = next((a for a in argv if a in _COMMANDS), None)  # until argparse says
     parser = None
@@ -394,8 +462,7 @@ def main(argv=None):
     except UsageError as exc:
         return _usage(exc, as_json)
     except KeyboardInterrupt:
-        print(f"dracon{' ' + command if command else ''}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted(command, ctrl_c)
     except Exception as exc:  # noqa: BLE001 - every kind becomes one report, never a traceback
         flags = {} if parser is None else parser.commands[command].flags if command else parser.flags
         failure = _classify(exc, flags)

@@ -1,8 +1,10 @@
 """The ``dracon`` command line (dracon/cli.py), run in-process through
-``main(argv)`` plus one subprocess run of the installed console script.
+``main(argv)`` plus a few subprocess runs (the console script, ``python -m
+dracon``, Ctrl-C).
 
-Exit status: 0 success, 2 bad input with every problem on stderr and no
-traceback. The paper's numbers (METHOD.md s.7) are checked against
+Exit status: 0 success, 1 no passing result, 2 bad input with every problem
+on stderr (or as JSON with --json) and no traceback, 3 internal error, 130
+interrupted. The paper's numbers (METHOD.md s.7) are checked against
 independent computations, never against the code's own output.
 """
 
@@ -12,8 +14,11 @@ import contextlib
 import io
 import json
 import math
+import re
 import shutil
+import signal
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -300,14 +305,15 @@ def test_unreadable_files_exit_2(kind, tmp_path, capsys):
 
 
 def test_argument_errors_exit_2(capsys):
-    # argparse reports usage errors by SystemExit(2), also clean.
-    with pytest.raises(SystemExit) as info:
-        main(["design", "--no-such-flag"])
-    assert info.value.code == 2
-    with pytest.raises(SystemExit) as info:
-        main([])
-    assert info.value.code == 2
-    assert "Traceback" not in capsys.readouterr().err
+    # argparse's usage errors: usage and one message on stderr, exit 2.
+    assert main(["design", "--no-such-flag"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "unrecognized arguments: --no-such-flag" in err and "Traceback" not in err
+    assert main([]) == 2
+    assert "usage: dracon" in capsys.readouterr().err
+    assert main(["verify", "--gap", "abc", "--json"]) == 2
+    out, err = capsys.readouterr()
+    assert json.loads(out) == {"errors": ["argument --gap: invalid float value: 'abc'"]} and err == ""
 
 
 def test_console_script_bad_input_exit_2(tmp_path):
@@ -336,3 +342,160 @@ def test_design_latex_matches_closed_form(capsys):
     import json
 
     assert set(json.loads(capsys.readouterr().out)) == {"M", "C", "g"}
+
+
+# --------------------------------------------------------------------------
+# Errors: flags in messages, JSON errors, engine and internal errors, Ctrl-C
+
+
+def test_api_parameters_become_flags(capsys):
+    assert main(["verify", "--gap", "-1", "--budget", "0", "--check", "nope", "--case", "yuan-book-1988"]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    listed = [line[4:] for line in err.splitlines() if line.startswith("  - ")]
+    assert [p.split(":")[0] for p in listed] == ["--gap", "--budget", "--check"], err
+    assert main(["propose", "--margin", "2"]) == 2
+    assert "  - --margin: must be in [0, 1], got 2.0" in capsys.readouterr().err
+    assert main(["design", "--case", "no-such-case"]) == 2
+    assert "  - --case: unknown built-in design 'no-such-case'" in capsys.readouterr().err
+
+
+def test_flagged_maps_only_parameters():
+    from dracon.cli import flagged
+
+    flags = {"gap": "--gap", "check": "--check", "file": "FILE", "t_end": "--t-end"}
+    assert flagged("gap: must be > 0", flags) == "--gap: must be > 0"
+    assert flagged("checks: unknown check 'x'", flags) == "--check: unknown check 'x'"  # API name != dest
+    assert flagged("source: must be a path", flags) == "FILE: must be a path"
+    assert flagged("t_end[0]: must be > 0", flags) == "--t-end[0]: must be > 0"
+    # Keys of a design file are not parameters: unchanged.
+    for p in ("joints[1].rho: must be > 0", "beta: must be > 0", "<file>: not UTF-8", "simulate.t_end: x"):
+        assert flagged(p, flags) == p
+
+
+def test_json_errors_on_stdout(tmp_path, capsys):
+    assert main(["verify", "--gap", "-1", "--json"]) == 2
+    out, err = capsys.readouterr()
+    assert err == "" and json.loads(out) == {"errors": ["--gap: must be a number in (0, 10), got -1.0"]}
+    p = tmp_path / "bad.toml"
+    p.write_text(EXAMPLE.read_text(encoding="utf-8").replace("delta = 5.0", "delta = -1.0"), encoding="utf-8")
+    assert main(["design", str(p), "--json"]) == 2
+    data = json.loads(capsys.readouterr().out)
+    assert data == {"errors": ["defaults.delta: must be > 0, got -1"], "source": str(p)}
+
+
+def test_internal_error_is_one_line_exit_3(monkeypatch, capsys):
+    from dracon import api
+
+    def broken(design):
+        return 1 / 0
+
+    monkeypatch.setattr(api, "compute_design", broken)
+    assert main(["design"]) == 3
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith("dracon design: internal error (ZeroDivisionError: division by zero)")
+    assert "please report" in err
+    assert main(["design", "--json"]) == 3
+    (message,) = json.loads(capsys.readouterr().out)["errors"]
+    assert "internal error" in message
+
+
+def test_engine_errors_are_clean(monkeypatch, capsys):
+    import casadi as ca
+
+    from dracon import api
+
+    class UnsupportedOperationError(ValueError):  # matched by name, wherever the engine defines it
+        pass
+
+    def unsupported(design):
+        raise UnsupportedOperationError("operation OP_ATAN2 on a box\nsecond line")
+
+    monkeypatch.setattr(api, "compute_design", unsupported)
+    assert main(["design"]) == 2
+    err = capsys.readouterr().err
+    assert err == "dracon design: the certified engine does not support this model: " \
+                  "operation OP_ATAN2 on a box second line\n"
+
+    def casadi_fails(design):
+        x = ca.SX.sym("x")
+        ca.Function("f", [x], [ca.SX.sym("free")])  # a free variable: CasADi raises RuntimeError
+
+    monkeypatch.setattr(api, "compute_design", casadi_fails)
+    assert main(["design"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("dracon design: a CasADi solver failed: ") and err.count("\n") == 1
+    assert "casadi/core" not in err and "free" in err
+
+
+def test_keyboard_interrupt_is_exit_130(monkeypatch, capsys):
+    from dracon import api
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(api, "cases", interrupted)
+    assert main(["cases", "--json"]) == 130
+    out, err = capsys.readouterr()
+    assert out == "" and err == "dracon cases: interrupted\n"
+
+
+# --------------------------------------------------------------------------
+# --help: description, every default, exit statuses
+
+OPTION_DEFAULTS = {"--case": "yuan-book-1988", "--gap": "0.01", "--budget": "5.0", "--engine": "vec",
+                   "--margin": "0.05", "--period": "0.001"}
+
+
+@pytest.mark.parametrize("command", ["cases", "design", "verify", "propose", "simulate"])
+def test_help_has_description_defaults_and_exit_statuses(command, capsys):
+    with pytest.raises(SystemExit) as info:
+        main([command, "--help"])
+    assert info.value.code == 0
+    text = capsys.readouterr().out
+    head, _, rest = text.partition("\n\n")
+    description, _, rest = rest.partition("\n\n")
+    assert len(description.split()) >= 5 and not description.startswith(("positional", "options"))
+    options = rest[rest.index("options:"):rest.index("exit status:")]
+    entries = re.split(r"\n  (?=-)", options)[1:]
+    assert entries
+    for entry in entries:
+        if entry.startswith("-h"):
+            continue
+        flat = " ".join(entry.split())
+        assert "default" in flat, entry
+        flag = entry.split()[0]
+        if flag in OPTION_DEFAULTS:
+            assert OPTION_DEFAULTS[flag] in re.sub(r"-\s+", "-", flat), flat  # argparse wraps at hyphens
+    statuses = rest[rest.index("exit status:"):]
+    for code in ("0", "1", "2", "3", "130"):
+        assert re.search(rf"^  {code}\s+\S", statuses, flags=re.M), (code, statuses)
+
+
+# --------------------------------------------------------------------------
+# Real processes: python -m dracon, Ctrl-C
+
+
+def test_python_m_dracon(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "dracon", "verify", "--gap", "-1", "--json"],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr == ""
+    assert json.loads(proc.stdout) == {"errors": ["--gap: must be a number in (0, 10), got -1.0"]}
+
+
+def test_ctrl_c_ends_with_one_line_and_130(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "dracon", "verify", "--budget", "60"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        first = proc.stderr.readline()  # the first progress line: verification is under way
+        assert first.strip(), "no progress line"
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    # Progress lines may precede it; after Ctrl-C comes one line (CasADi's own
+    # "KeyboardInterruptException" warning, when IPOPT was running, is not shown).
+    assert err.endswith("\ndracon verify: interrupted\n") or err == "dracon verify: interrupted\n", err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err and out == ""
