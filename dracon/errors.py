@@ -21,7 +21,10 @@ class DesignError(DraconError):
     ----------
     problems : list of str
         Every problem found, each starting with the key path of the offending
-        field, e.g. ``"robot.links[1].mass: must be > 0, got -3"``.
+        field, e.g. ``"robot.links[1].mass: must be > 0, got -3"``, or, for
+        an argument of a :mod:`dracon.api` function, with the parameter's
+        name (``"gap: must be a number in (0, 10), got -1"``), which the CLI
+        shows as its flag (``--gap``).
     source : str, optional
         Where the description came from (a file path or a case name).
     """
