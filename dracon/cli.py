@@ -38,7 +38,8 @@ from dracon import __version__, api
 from dracon.errors import DesignError, DraconError
 from dracon.results import to_json
 
-__all__ = ["main", "CtrlC", "flagged", "EXIT_OK", "EXIT_NOT_PASSED", "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
+__all__ = ["main", "CtrlC", "UsageError", "flagged",
+           "EXIT_OK", "EXIT_NOT_PASSED", "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
 
 EXIT_OK, EXIT_NOT_PASSED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -54,9 +55,9 @@ _EXIT_LINES = {
 }
 
 
-def _exit_epilog(**meaning):
-    """The 'exit status' section of a --help, with command-specific meanings."""
-    lines = {**_EXIT_LINES, **{int(k[1:]): v for k, v in meaning.items()}}
+def _exit_epilog(meaning=None):
+    """The 'exit status' section of a --help; ``meaning``: status -> command-specific text."""
+    lines = {**_EXIT_LINES, **(meaning or {})}
     return "exit status:\n" + "\n".join(f"  {k:<4} {v}" for k, v in sorted(lines.items()))
 
 
@@ -72,6 +73,7 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescrip
     """Shows every default; a None or off-switch default is said in the help text."""
 
     def _get_help_string(self, action):
+        # The hook ArgumentDefaultsHelpFormatter itself uses to add "(default: ...)".
         text = action.help or ""
         if action.default in (None, False) or "default" in text:
             return text
@@ -113,8 +115,8 @@ def _parser():
         prog="dracon",
         description="Decentralized robust adaptive control (Yuan & Book, ACC 1988): "
         "design, verification and C code generation.",
-        epilog=_exit_epilog(_1="a check fails or is undecided (verify), no passing design (propose), "
-                               "or a numerical solver failed"),
+        epilog=_exit_epilog({1: "a check fails or is undecided (verify), no passing design (propose), "
+                                   "or a numerical solver failed"}),
     )
     ap.add_argument("--version", action="version", version=f"dracon {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -150,7 +152,7 @@ def _verify_parser(sub):
         description="Bracket every workspace sup of the method (attained by local optimization, "
         "certified by outward-rounded branch and bound) and decide the checks: reference model, "
         "Lyapunov equation, matching condition, rho.",
-        epilog=_exit_epilog(_0="every check passes", _1="a check fails or is undecided, or a solver failed"))
+        epilog=_exit_epilog({0: "every check passes", 1: "a check fails or is undecided, or a solver failed"}))
     _add_source(p)
     p.add_argument("--gap", type=float, default=0.01, help="target relative gap between attained and "
                                                            "certified values")
@@ -169,7 +171,7 @@ def _propose_parser(sub):
         description="Design helper: choose a per-joint beta minimizing the torque the design may ask "
         "for, and the least rho of the pointwise form with a margin, by point exchange over the "
         "operating set.",
-        epilog=_exit_epilog(_0="a passing design was found", _1="no passing design found, or a solver failed"))
+        epilog=_exit_epilog({0: "a passing design was found", 1: "no passing design found, or a solver failed"}))
     _add_source(p)
     p.add_argument("--margin", type=float, default=0.05,
                    help="relative margin: every ratio of the pointwise form stays below 1 / (1 + margin)")
@@ -182,7 +184,7 @@ def _simulate_parser(sub):
         description="Simulate the closed loop of the adaptive controllers (3-5) and (3-13), a sampled-data "
         "run and the PD and computed-torque baselines, and measure tracking. Options not given come "
         "from the design's [simulate] table.",
-        epilog=_exit_epilog(_1="a numerical solver (the integrator) failed"))
+        epilog=_exit_epilog({1: "a numerical solver (the integrator) failed"}))
     _add_source(p)
     p.add_argument("--out", help="write figures (SVG and PNG) into this directory (default: no figures)")
     p.add_argument("--t-end", type=float, dest="t_end",
