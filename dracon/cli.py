@@ -79,6 +79,10 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescrip
             return text
         return super()._get_help_string(action)
 
+    def _split_lines(self, text, width):
+        # As argparse's, but names such as yuan-book-1988 stay whole.
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+
 
 class _Parser(argparse.ArgumentParser):
     """ArgumentParser that raises UsageError and records each dest's flag."""
@@ -104,7 +108,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_source(p):
-    p.add_argument("file", nargs="?", help="TOML design file (default: the built-in --case)")
+    p.add_argument("file", nargs="?", metavar="FILE", help="TOML design file (default: the built-in --case)")
     p.add_argument("--case", help=f"built-in design, when no FILE is given (default: {api.DEFAULT_CASE}); "
                                   "see `dracon cases`")
     p.add_argument("--json", action="store_true", help="print one JSON object (default: readable text)")

@@ -467,7 +467,7 @@ def test_help_has_description_defaults_and_exit_statuses(command, capsys):
         assert "default" in flat, entry
         flag = entry.split()[0]
         if flag in OPTION_DEFAULTS:
-            assert OPTION_DEFAULTS[flag] in re.sub(r"-\s+", "-", flat), flat  # argparse wraps at hyphens
+            assert OPTION_DEFAULTS[flag] in flat, flat
     statuses = rest[rest.index("exit status:"):]
     for code in ("0", "1", "2", "3", "130"):
         assert re.search(rf"^  {code}\s+\S", statuses, flags=re.M), (code, statuses)
