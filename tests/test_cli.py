@@ -474,17 +474,12 @@ def test_help_has_description_defaults_and_exit_statuses(command, capsys):
 
 
 # --------------------------------------------------------------------------
-# Real processes: python -m dracon, Ctrl-C
-
-
-def test_python_m_dracon(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "dracon", "verify", "--gap", "-1", "--json"],
-                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    assert proc.returncode == 2 and proc.stderr == ""
-    assert json.loads(proc.stdout) == {"errors": ["--gap: must be a number in (0, 10), got -1.0"]}
+# A real process: python -m dracon and Ctrl-C
 
 
 def test_ctrl_c_ends_with_one_line_and_130(tmp_path):
+    # Also the test of `python -m dracon`. SIGINT while verification runs, often inside
+    # IPOPT, where CasADi catches the KeyboardInterrupt (dracon.cli.CtrlC re-delivers it).
     proc = subprocess.Popen([sys.executable, "-m", "dracon", "verify", "--budget", "60"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
