@@ -16,6 +16,13 @@ link kinematics, then
     c = C q',  g = dV/dq,
 
 so that M q'' + C q' + g = tau (2-1), (2-2).
+
+Motors and friction (:class:`~dracon.design.robot.Drive`): each joint's
+armature J_m G^2 adds J_m G^2 q'_i^2 / 2 to T (so it lands on M's diagonal
+and in the energy), and the friction torque f(q') = B q' + F_c sign(q')
+joins the plant, M q'' + c + g + f = tau, and the uncertainty,
+D = -beta^-1 M^-1 (c + g + f) (METHOD.md s.2). Without friction the graphs
+are exactly those of the frictionless derivation.
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
-__all__ = ["Dynamics", "derive", "derive_sympy", "SympyDynamics", "spd_solve"]
+__all__ = ["Dynamics", "derive", "derive_sympy", "SympyDynamics", "spd_solve", "friction_expr"]
 
 
 def _casadi_ops():
@@ -58,9 +65,13 @@ def _axis_rotation(ops, axis, angle):
     x, y, z = (float(v) for v in axis)
     c, s = ops.cos(angle), ops.sin(angle)
     v = 1 - c
-    # Exact special cases keep the expressions small for the common z axis.
+    # Exact special cases keep the expressions small for the common axes.
     if (x, y, z) == (0.0, 0.0, 1.0):
         return ops.mat([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    if (x, y, z) == (0.0, 1.0, 0.0):
+        return ops.mat([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1]])
+    if (x, y, z) == (1.0, 0.0, 0.0):
+        return ops.mat([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1]])
     return ops.mat(
         [
             [x * x * v + c, x * y * v - z * s, x * z * v + y * s, 0],
@@ -119,6 +130,9 @@ def _energies(chain, q, dq, ops, qi):
         T = T + 0.5 * b.mass * (v_com.T @ v_com)[0, 0]
         if np.any(b.inertia != 0):
             T = T + 0.5 * (omega.T @ ops.const(b.inertia) @ omega)[0, 0]
+        if joint.drive.armature != 0:
+            # The rotor, J_m (G q'_k)^2 / 2: armature J_m G^2 on M's diagonal.
+            T = T + 0.5 * joint.drive.armature * (dq[k] * dq[k])
         pose = pose @ ops.const(joint.origin) @ rot @ ops.const(joint.post)
         p_com = pose[:3, :3] @ ops.const(b.com) + pose[:3, 3]
         V = V - b.mass * (grav.T @ p_com)[0, 0]
@@ -136,13 +150,14 @@ class Dynamics:
     q, dq, tau, beta : casadi.SX
         (n, 1) symbols: joint positions, velocities, torques, and the
         diagonal of the decentralization matrix beta.
-    M_expr, C_expr, g_expr : casadi.SX
-        (n, n), (n, n), (n, 1) expressions.
-    M, C, c, g, fd, energy, E, D : casadi.Function
+    M_expr, C_expr, g_expr, f_expr : casadi.SX
+        (n, n), (n, n), (n, 1), (n, 1) expressions (``f_expr`` in ``dq``).
+    M, C, c, g, friction, fd, energy, E, D : casadi.Function
         Named functions: ``M(q)``, ``C(q, dq)``, ``c(q, dq) = C dq``,
-        ``g(q)``, ``fd(q, dq, tau) -> ddq``, ``energy(q, dq) -> (T, V)``,
-        ``E(q, beta) = beta^-1 M^-1 - I`` and
-        ``D(q, dq, beta) = -beta^-1 M^-1 (c + g)`` (2-4) to (2-7).
+        ``g(q)``, ``friction(dq) -> f``, ``fd(q, dq, tau) -> ddq``
+        (M q'' + c + g + f = tau), ``energy(q, dq) -> (T, V)`` (T includes
+        the rotors), ``E(q, beta) = beta^-1 M^-1 - I`` and
+        ``D(q, dq, beta) = -beta^-1 M^-1 (c + g + f)`` (2-4) to (2-7).
     """
 
     chain: object
@@ -153,10 +168,12 @@ class Dynamics:
     M_expr: ca.SX
     C_expr: ca.SX
     g_expr: ca.SX
+    f_expr: ca.SX
     M: ca.Function
     C: ca.Function
     c: ca.Function
     g: ca.Function
+    friction: ca.Function
     fd: ca.Function
     energy: ca.Function
     E: ca.Function
@@ -166,6 +183,11 @@ class Dynamics:
     def n(self):
         """Number of joints."""
         return self.chain.n
+
+    @property
+    def has_friction(self):
+        """True when the chain has viscous or Coulomb friction (f is not 0)."""
+        return self.chain.has_friction
 
 
 def spd_solve(M, B):
@@ -225,6 +247,25 @@ def spd_solve(M, B):
     return ca.horzcat(*cols)
 
 
+def friction_expr(chain, dq):
+    """(n, 1) SX: joint friction f_i = B_i dq_i + F_ci sign(dq_i).
+
+    Coulomb friction uses CasADi's ``sign`` (see
+    :class:`~dracon.design.robot.Drive` for why, not a smooth
+    approximation). Joints without friction give a structural zero.
+    """
+    out = []
+    for k, joint in enumerate(chain.joints):
+        d = joint.drive
+        e = ca.SX(0)
+        if d.viscous != 0:
+            e = e + d.viscous * dq[k]
+        if d.coulomb != 0:
+            e = e + d.coulomb * ca.sign(dq[k])
+        out.append(e)
+    return ca.vertcat(*out)
+
+
 def derive(chain):
     """Derive M, C, c, g and the decentralized split of ``chain`` in CasADi.
 
@@ -255,11 +296,14 @@ def derive(chain):
     # is the same vector with a far smaller expression graph than C @ dq:
     # With J as above, Mdot dq = J dq and d(dq^T M dq)/dq = J^T dq.
     cvec = J @ dq - 0.5 * (J.T @ dq)
+    fric = friction_expr(chain, dq)
+    # Frictionless chains keep exactly the graphs (and numbers) they had.
+    load = cvec + g + fric if chain.has_friction else cvec + g
     Minv = spd_solve(M, ca.SX.eye(n))
-    Minv_rhs = Minv @ (tau - cvec - g)
+    Minv_rhs = Minv @ (tau - load)
     binv = ca.diag(1.0 / beta)
     E = binv @ Minv - ca.SX.eye(n)  # (2-4): E = beta^-1 M^-1 - I
-    D = -binv @ Minv @ (cvec + g)  # (2-4): D = -beta^-1 M^-1 (c + g)
+    D = -binv @ Minv @ load  # (2-4): D = -beta^-1 M^-1 (c + g + f)
     f = ca.Function
     return Dynamics(
         chain=chain,
@@ -270,10 +314,12 @@ def derive(chain):
         M_expr=M,
         C_expr=C,
         g_expr=g,
+        f_expr=fric,
         M=f("M", [q], [M], ["q"], ["M"]),
         C=f("C", [q, dq], [C], ["q", "dq"], ["C"]),
         c=f("c", [q, dq], [cvec], ["q", "dq"], ["c"]),
         g=f("g", [q], [g], ["q"], ["g"]),
+        friction=f("friction", [dq], [fric], ["dq"], ["f"]),
         fd=f("fd", [q, dq, tau], [Minv_rhs], ["q", "dq", "tau"], ["ddq"]),
         energy=f("energy", [q, dq], [T, V], ["q", "dq"], ["T", "V"]),
         E=f("E", [q, beta], [E], ["q", "beta"], ["E"]),

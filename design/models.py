@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import math
 
-from .robot import DHLink, PlanarLink, PointMass, dh_chain, planar_chain
+from .robot import DHLink, Drive, PlanarLink, PointMass, dh_chain, planar_chain
 
 __all__ = [
     "pendulum",
     "yuan_book_arm",
     "planar_n_link",
     "puma560",
+    "puma560_nomotor",
+    "PUMA560_MOTORS",
     "spatial_7dof",
     "MODELS",
     "YUAN_BOOK_ASSUMPTIONS",
@@ -79,13 +81,47 @@ def planar_n_link(n, length=1.0, mass=1.0):
     return _planar(f"planar-{n}-link", links, G0, "uniform slender rods")
 
 
+# Rotor inertia J_m (kg m^2, motor side) and gear ratio G per joint, from
+# Armstrong, Khatib & Burdick (1986) as entered in P. Corke's Robotics Toolbox
+# for MATLAB, models/mdl_puma560akb.m (L(i).Jm, L(i).G; the same file's link
+# parameters are those of puma560_nomotor). The sign of G is Corke's
+# direction convention; the armature J_m G^2 does not depend on it. The same
+# file gives no friction ("viscous friction (motor referenced) unknown",
+# "Coulomb friction ... unknown"), so none is added.
+PUMA560_MOTORS = (
+    (291e-6, -62.6111),
+    (409e-6, 107.815),
+    (299e-6, -53.7063),
+    (35e-6, 76.0364),
+    (35e-6, 71.923),
+    (35e-6, 76.686),
+)
+
+_AKB = "Armstrong, Khatib & Burdick (1986), via Corke's mdl_puma560akb"
+
+
 def puma560():
+    """Unimation PUMA 560 with its motors: :func:`puma560_nomotor` plus each
+    joint's rotor inertia J_m behind its gear ratio G (armature J_m G^2),
+    ``PUMA560_MOTORS``, from Armstrong, Khatib & Burdick (1986) as in Corke's
+    ``mdl_puma560akb``. Armatures (kg m^2): 1.141, 4.754, 0.862, 0.202,
+    0.181, 0.206; they dominate the wrist's diagonal of M (link inertias
+    there are ~1e-3).
+    """
+    drives = [Drive.from_motor(jm, g) for jm, g in PUMA560_MOTORS]
+    base = puma560_nomotor()
+    return base.with_drives(drives, name="puma560",
+                            source=f"{_AKB} (links, rotor inertias Jm and gear ratios G; no friction given)")
+
+
+def puma560_nomotor():
     """Unimation PUMA 560, modified DH, inertial parameters of Armstrong,
     Khatib & Burdick (1986), "The Explicit Dynamic Model and Inertial
     Parameters of the PUMA 560 Arm", Proc. IEEE ICRA, as tabulated in
     P. Corke's Robotics Toolbox (``mdl_puma560akb``). Motor armature inertia
-    and gearing are not included. Link 1 has no mass entry (its centre of
-    mass lies on its axis), only its inertia about that axis.
+    and gearing are not included (:func:`puma560` has them). Link 1 has no
+    mass entry (its centre of mass lies on its axis), only its inertia about
+    that axis.
     """
     half = math.pi / 2
     alpha = (0.0, -half, 0.0, half, -half, half)
@@ -121,13 +157,8 @@ def puma560():
         )
         for i in range(6)
     ]
-    return dh_chain(
-        "puma560",
-        links,
-        "modified",
-        (0.0, 0.0, -G0),
-        "Armstrong, Khatib & Burdick (1986), via Corke's mdl_puma560akb",
-    )
+    return dh_chain("puma560-nomotor", links, "modified", (0.0, 0.0, -G0),
+                    f"{_AKB}; motors not included")
 
 
 def spatial_7dof():
@@ -166,5 +197,6 @@ MODELS = {
     "yuan-book-1988-arm": yuan_book_arm,
     "planar-3-link": lambda: planar_n_link(3),
     "puma560": puma560,
+    "puma560-nomotor": puma560_nomotor,
     "spatial-7dof": spatial_7dof,
 }

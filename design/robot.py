@@ -29,6 +29,7 @@ import numpy as np
 
 __all__ = [
     "Body",
+    "Drive",
     "Joint",
     "SerialChain",
     "PointMass",
@@ -132,6 +133,74 @@ class Body:
         return Body(m, c, inertia)
 
 
+def _nonneg(name, v):
+    v = float(v)
+    if not (math.isfinite(v) and v >= 0):
+        raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class Drive:
+    """A joint's motor and friction, all referred to the joint side.
+
+    The rotor of a motor with inertia J_m behind a gear of ratio G (motor
+    turns per joint turn) adds the armature J_m G^2 to the joint's diagonal
+    entry of M (its kinetic energy J_m (G q')^2 / 2; the rotor's gyroscopic
+    coupling to the other joints is neglected, as in Pinocchio's
+    ``armature`` and Corke's toolbox). Friction is
+
+        f_i(q'_i) = viscous_i q'_i + coulomb_i sign(q'_i)
+
+    and enters the plant as M q'' + c + g + f = tau. Coulomb friction is
+    modelled by CasADi's ``sign`` (sliding friction, no stiction, f = 0 at
+    q' = 0 exactly): that is the physical law itself, and both certified
+    engines enclose ``sign`` over an interval containing 0 by [-1, 1], which
+    contains every value of the set-valued (Filippov) friction law, so
+    bounds on D stay sound. A smooth approximation (tanh(q'/eps)) would
+    understate |f| near q' = 0 and make the bound a bound on another plant.
+
+    Parameters
+    ----------
+    armature : float
+        J_m G^2, kg m^2 (>= 0).
+    viscous : float
+        N m s / rad (>= 0).
+    coulomb : float
+        N m (>= 0).
+    rotor_inertia, gear_ratio : float or None
+        J_m (kg m^2) and G, when the armature was given through them
+        (provenance only; :meth:`from_motor`).
+    """
+
+    armature: float = 0.0
+    viscous: float = 0.0
+    coulomb: float = 0.0
+    rotor_inertia: float | None = None
+    gear_ratio: float | None = None
+
+    def __post_init__(self):
+        for k in ("armature", "viscous", "coulomb"):
+            object.__setattr__(self, k, _nonneg(k, getattr(self, k)))
+
+    @staticmethod
+    def from_motor(rotor_inertia, gear_ratio, viscous=0.0, coulomb=0.0):
+        """Drive of a rotor J_m behind a gear G: armature J_m G^2.
+
+        The sign of ``gear_ratio`` (a direction convention in Corke's
+        toolbox) does not change the armature.
+        """
+        jm, g = _nonneg("rotor_inertia", rotor_inertia), float(gear_ratio)
+        if not math.isfinite(g) or g == 0:
+            raise ValueError(f"gear_ratio: must be finite and nonzero, got {gear_ratio!r}")
+        return Drive(jm * g * g, viscous, coulomb, jm, g)
+
+    @property
+    def has_friction(self):
+        """True when viscous or Coulomb friction is nonzero."""
+        return self.viscous != 0 or self.coulomb != 0
+
+
 @dataclass(frozen=True)
 class Joint:
     """A revolute joint and the body it moves.
@@ -150,6 +219,15 @@ class Joint:
         Constant added to q_i before the rotation (DH theta offset), rad.
     body : Body
         The body moved by this joint, in the body frame.
+    drive : Drive
+        Motor armature and friction (default: none).
+    position_limit : (float, float) or None
+        [lower, upper] of q_i, rad (URDF ``<limit>``; None: unlimited, e.g. a
+        continuous joint). The default position box of a design.
+    velocity_limit : float or None
+        |q'_i| limit, rad/s: the default velocity box is [-v, v].
+    effort_limit : float or None
+        |tau_i| limit, N m (kept for torque checks).
     """
 
     name: str
@@ -158,8 +236,25 @@ class Joint:
     post: np.ndarray
     offset: float
     body: Body
+    drive: Drive = field(default_factory=Drive)
+    position_limit: tuple | None = None
+    velocity_limit: float | None = None
+    effort_limit: float | None = None
 
     def __post_init__(self):
+        if self.position_limit is not None:
+            lo, hi = (float(x) for x in self.position_limit)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ValueError(f"joint {self.name!r}: position_limit must be finite, lower < upper, "
+                                 f"got {self.position_limit!r}")
+            object.__setattr__(self, "position_limit", (lo, hi))
+        for k in ("velocity_limit", "effort_limit"):
+            v = getattr(self, k)
+            if v is not None:
+                v = float(v)
+                if not (math.isfinite(v) and v > 0):
+                    raise ValueError(f"joint {self.name!r}: {k} must be finite and > 0, got {v!r}")
+                object.__setattr__(self, k, v)
         object.__setattr__(self, "origin", _freeze(self.origin, (4, 4)))
         ax = np.array(self.axis, dtype=float).reshape(3)
         ax = ax / np.linalg.norm(ax)
@@ -207,6 +302,42 @@ class SerialChain:
     def without_gravity(self):
         """The same chain with zero gravity."""
         return replace(self, gravity=np.zeros(3))
+
+    @property
+    def armature(self):
+        """(n,) array: each joint's armature J_m G^2, kg m^2."""
+        return np.array([j.drive.armature for j in self.joints])
+
+    @property
+    def has_friction(self):
+        """True when any joint has viscous or Coulomb friction."""
+        return any(j.drive.has_friction for j in self.joints)
+
+    @property
+    def has_drives(self):
+        """True when any joint has armature or friction."""
+        return any(j.drive != Drive() for j in self.joints)
+
+    def with_drives(self, drives, name=None, source=None):
+        """The same chain with these drives (motors and friction).
+
+        Parameters
+        ----------
+        drives : sequence of Drive
+            One per joint, base to tip.
+        name, source : str, optional
+            Replace the chain's name and source text.
+
+        Returns
+        -------
+        SerialChain
+        """
+        drives = tuple(drives)
+        if len(drives) != self.n:
+            raise ValueError(f"drives: need {self.n}, got {len(drives)}")
+        joints = tuple(replace(j, drive=d) for j, d in zip(self.joints, drives))
+        return replace(self, joints=joints, name=name or self.name,
+                       source=self.source if source is None else source)
 
 
 @dataclass(frozen=True)

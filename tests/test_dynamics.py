@@ -133,7 +133,8 @@ def ref_jacobians(chain, q):
 
 def ref_M(chain, q):
     n = chain.n
-    M = np.zeros((n, n))
+    # Rotors: armature J_m G^2 on the diagonal (Drive's model; 0 without motors).
+    M = np.diag(chain.armature).astype(float)
     for m, R, I, _p, Jv, Jw in ref_jacobians(chain, q):
         M += m * Jv.T @ Jv + Jw.T @ (R @ I @ R.T) @ Jw
     return M

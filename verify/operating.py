@@ -150,7 +150,8 @@ def quantities(result, compact=True):
     n = dyn.n
     X = ca.SX.sym("X", 3 * n)
     q, dq, r = X[:n], X[n : 2 * n], X[2 * n :]
-    cm = compact_model(result) if compact else None
+    # The compact model has no friction term: chains with friction use the derived D.
+    cm = compact_model(result) if compact and not dyn.has_friction else None
     if cm is not None:
         # Same function, trig identities cancelled: far tighter enclosures.
         E, D, M = ca.substitute([cm.E, cm.D, cm.M], [cm.q, cm.dq], [q, dq])

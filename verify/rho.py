@@ -154,7 +154,8 @@ def lp_terms_function(result):
     X = ca.SX.sym("X", 3 * n)
     b = ca.SX.sym("beta", n)
     q, dq, r = X[:n], X[n : 2 * n], X[2 * n :]
-    cm = compact_model(result, symbolic_beta=True)
+    # The compact model has no friction term: chains with friction use the derived D.
+    cm = None if dyn.has_friction else compact_model(result, symbolic_beta=True)
     if cm is not None:
         E, D = ca.substitute([cm.E, cm.D], [cm.q, cm.dq, cm.beta], [q, dq, b])
     else:
