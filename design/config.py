@@ -47,7 +47,7 @@ from dracon.errors import DesignError
 
 from . import models
 from .gains import ReferenceModel
-from .robot import DHLink, PlanarLink, PointMass, dh_chain, planar_chain
+from .robot import DHLink, Drive, PlanarLink, PointMass, dh_chain, planar_chain
 from .trajectory import Quintic, TrajectoryError, Trapezoid
 
 __all__ = ["Design", "JointDesign", "Claims", "load_design", "loads_design", "parse_design", "MAX_FILE_BYTES"]
@@ -288,34 +288,83 @@ _PLANAR_LINK = {"name", "length", "mass", "com", "inertia", "point_masses"}
 _DH_LINK = {"name", "a", "alpha", "d", "offset", "mass", "com", "inertia"}
 
 
-def _robot(v, raw):
+_ROBOT_KEYS = {"name", "kind", "gravity", "convention", "links", "source", "urdf", "base", "tip",
+               "armature", "rotor_inertia", "gear_ratio", "viscous", "coulomb"}
+_DRIVE_KEYS = ("armature", "rotor_inertia", "gear_ratio", "viscous", "coulomb")
+
+
+def _robot(v, raw, base_dir=None):
     if isinstance(raw, str):
         if raw not in models.MODELS:
             v.err("robot", f"unknown built-in model {_show(raw)} (known: {', '.join(models.MODELS)})")
             return None
         return models.MODELS[raw]()
     before = len(v.problems)
-    t = v.table("robot", raw, {"name", "kind", "gravity", "convention", "links", "source"},
-                ("name", "kind", "links"))
+    t = v.table("robot", raw, _ROBOT_KEYS, ("name", "kind"))
     if t is None:
         return None
     name = t.get("name")
     if not isinstance(name, str) or not _CASE_RE.fullmatch(name):
         v.err("robot.name", f"must be a name [A-Za-z0-9][A-Za-z0-9_.-]* (<= 64), got {_show(name)}")
     kind = t.get("kind")
-    if kind not in ("planar", "dh"):
-        v.err("robot.kind", f"must be 'planar' or 'dh', got {_show(kind)}")
+    if kind not in ("planar", "dh", "urdf"):
+        v.err("robot.kind", f"must be 'planar', 'dh' or 'urdf', got {_show(kind)}")
         return None
     default_g = [0.0, -9.81, 0.0] if kind == "planar" else [0.0, 0.0, -9.81]
     grav = v.vec("robot.gravity", t.get("gravity", default_g), 3)
     src = t.get("source", "")
     if not isinstance(src, str):
         v.err("robot.source", f"must be a string, got {_show(src)}")
+    if kind == "urdf":
+        chain = _urdf_robot(v, t, name, grav, src, base_dir)
+    else:
+        chain = _link_robot(v, t, kind, name, grav, src)
+    if chain is None or len(v.problems) > before:
+        return None
+    return _drives(v, t, chain)
+
+
+def _urdf_robot(v, t, name, grav, src, base_dir):
+    """The chain of a ``kind = "urdf"`` robot table (path relative to the design file)."""
+    from .urdf import load_urdf
+
+    for k in ("links", "convention"):
+        if k in t:
+            v.err(f"robot.{k}", "not for kind = 'urdf' (the URDF file gives the links)")
+    vals = {}
+    for k in ("urdf", "base", "tip"):
+        x = t.get(k)
+        if not isinstance(x, str) or not x or len(x) > 4096:
+            v.err(f"robot.{k}", f"must be a non-empty string, got {_show(x)}" if k in t else "missing")
+        vals[k] = x
+    if any(not isinstance(x, str) or not x for x in vals.values()) or grav is None:
+        return None
+    path = Path(vals["urdf"])
+    if not path.is_absolute():
+        path = Path(base_dir or ".") / path
+    try:
+        return load_urdf(path, vals["base"], vals["tip"], name=name, gravity=grav,
+                         source=src or f"URDF {vals['urdf']}")
+    except DesignError as exc:
+        for p in exc.problems:
+            v.err("robot.urdf", p)
+        return None
+
+
+def _link_robot(v, t, kind, name, grav, src):
+    """The chain of a ``kind = "planar"`` or ``"dh"`` robot table."""
+    before = len(v.problems)
+    for k in ("urdf", "base", "tip"):
+        if k in t:
+            v.err(f"robot.{k}", "only for kind = 'urdf'")
     conv = t.get("convention", "standard")
     if kind == "planar" and "convention" in t:
         v.err("robot.convention", "only for kind = 'dh'")
     elif conv not in ("standard", "modified"):
         v.err("robot.convention", f"must be 'standard' or 'modified', got {_show(conv)}")
+    if "links" not in t:
+        v.err("robot.links", "missing")
+        return None
     links = t.get("links")
     if not isinstance(links, list) or not links:
         v.err("robot.links", f"must be a non-empty list of tables, got {_show(links)}")
@@ -335,6 +384,44 @@ def _robot(v, raw):
     if kind == "planar":
         return planar_chain(name, parsed, grav, src)
     return dh_chain(name, parsed, conv, grav, src)
+
+
+def _drives(v, t, chain):
+    """``chain`` with the table's per-joint motor and friction lists applied.
+
+    ``armature`` (J_m G^2) or ``rotor_inertia`` with ``gear_ratio``; then
+    ``viscous`` and ``coulomb``, which replace a URDF's ``<dynamics>``
+    values when given. Each is a list with one number per joint.
+    """
+    given = {k: t[k] for k in _DRIVE_KEYS if k in t}
+    if not given:
+        return chain
+    before = len(v.problems)
+    n = chain.n
+    vals = {}
+    for k, raw in given.items():
+        vals[k] = v.vec(f"robot.{k}", raw, n, **({} if k == "gear_ratio" else {"lo": 0}))
+    if "armature" in given and ("rotor_inertia" in given or "gear_ratio" in given):
+        v.err("robot.armature", "give either armature or rotor_inertia with gear_ratio, not both")
+    if ("rotor_inertia" in given) != ("gear_ratio" in given):
+        v.err("robot.rotor_inertia" if "gear_ratio" in given else "robot.gear_ratio",
+              "rotor_inertia and gear_ratio go together")
+    if vals.get("gear_ratio") is not None:
+        for i, g in enumerate(vals["gear_ratio"]):
+            if g == 0:
+                v.err(f"robot.gear_ratio[{i}]", "must be nonzero")
+    if len(v.problems) > before:
+        return None
+    drives = []
+    for i, j in enumerate(chain.joints):
+        visc = vals["viscous"][i] if "viscous" in vals else j.drive.viscous
+        coul = vals["coulomb"][i] if "coulomb" in vals else j.drive.coulomb
+        if "rotor_inertia" in vals:
+            drives.append(Drive.from_motor(vals["rotor_inertia"][i], vals["gear_ratio"][i], visc, coul))
+        else:
+            arm = vals["armature"][i] if "armature" in vals else j.drive.armature
+            drives.append(Drive(arm, visc, coul))
+    return chain.with_drives(drives)
 
 
 def _planar_link(v, p, raw):
@@ -394,11 +481,23 @@ def _dh_link(v, p, raw):
 _JOINT_KEYS = {"name", "reference", "Q", "rho", "delta", "alpha", "position", "velocity", "trajectory"}
 
 
-def _joint(v, p, raw, defaults, robot_name):
+def _limit_defaults(rj):
+    """Position and velocity boxes a robot joint's URDF limits give (if any)."""
+    out = {}
+    if rj is not None and rj.position_limit is not None:
+        out["position"] = list(rj.position_limit)
+    if rj is not None and rj.velocity_limit is not None:
+        out["velocity"] = [-rj.velocity_limit, rj.velocity_limit]
+    return out
+
+
+def _joint(v, p, raw, defaults, robot_name, robot_joint=None):
     t = v.table(p, raw, _JOINT_KEYS)
     if t is None:
         return None
-    merged = {**defaults, **t}
+    # Boxes: the joint's table, else [defaults], else the robot's limits.
+    limits = _limit_defaults(robot_joint)
+    merged = {**limits, **defaults, **t}
 
     def get(k):
         if k not in merged:
@@ -407,7 +506,9 @@ def _joint(v, p, raw, defaults, robot_name):
         return merged[k]
 
     def where(k):
-        return f"{p}.{k}" if k in t else f"defaults.{k}"
+        if k in t:
+            return f"{p}.{k}"
+        return f"defaults.{k}" if k in defaults or k not in limits else f"robot.joints[{robot_name}].limit"
 
     name = t.get("name", robot_name)
     if "name" in t:
@@ -547,7 +648,7 @@ def _simulate(v, raw):
     return out
 
 
-def parse_design(data, source="<memory>"):
+def parse_design(data, source="<memory>", base_dir=None):
     """Validate a parsed design (a dict as ``tomllib`` returns it).
 
     Parameters
@@ -555,6 +656,9 @@ def parse_design(data, source="<memory>"):
     data : dict
     source : str
         For error messages.
+    base_dir : str or Path, optional
+        Directory a robot's relative ``urdf`` path is taken from (the design
+        file's; default the current directory).
 
     Returns
     -------
@@ -580,7 +684,7 @@ def parse_design(data, source="<memory>"):
     gravity = t.get("gravity", True)
     if not isinstance(gravity, bool):
         v.err("gravity", f"must be true or false, got {_show(gravity)}")
-    robot = _robot(v, t["robot"]) if "robot" in t else None
+    robot = _robot(v, t["robot"], base_dir) if "robot" in t else None
 
     defaults = t.get("defaults", {})
     if v.table("defaults", defaults, _JOINT_KEYS - {"name"}) is None:
@@ -595,7 +699,8 @@ def parse_design(data, source="<memory>"):
         else:
             for i, jr in enumerate(joints_raw[:MAX_JOINTS]):
                 rname = robot.joint_names[i] if robot is not None else f"j{i + 1}"
-                joints.append(_joint(v, f"joints[{i}]", jr, defaults, rname))
+                rj = robot.joints[i] if robot is not None else None
+                joints.append(_joint(v, f"joints[{i}]", jr, defaults, rname, rj))
 
     beta = t.get("beta", "optimal")
     n = robot.n if robot is not None else len(joints)
@@ -649,11 +754,11 @@ def load_design(path):
         raise DesignError([f"<file>: not UTF-8 ({exc.reason} at byte {exc.start})"], src) from None
     except OSError as exc:
         raise DesignError([f"<file>: cannot read: {exc.strerror or exc}"], src) from None
-    return loads_design(text, src)
+    return loads_design(text, src, p.parent)
 
 
-def loads_design(text, source="<string>"):
-    """Parse and validate design TOML text (see :func:`load_design`)."""
+def loads_design(text, source="<string>", base_dir=None):
+    """Parse and validate design TOML text (see :func:`load_design`, :func:`parse_design`)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -662,4 +767,4 @@ def loads_design(text, source="<string>"):
         raise DesignError([f"<file>: nesting deeper than {MAX_DEPTH} levels"], source) from None
     except ValueError as exc:  # e.g. an integer beyond Python's digit limit
         raise DesignError([f"<file>: unreadable value: {exc}"], source) from None
-    return parse_design(data, source)
+    return parse_design(data, source, base_dir)

@@ -18,7 +18,11 @@ __all__ = [
     "puma560_nomotor",
     "PUMA560_MOTORS",
     "spatial_7dof",
+    "franka_panda",
+    "ur5",
+    "packaged_urdf",
     "MODELS",
+    "MODEL_URDF",
     "YUAN_BOOK_ASSUMPTIONS",
 ]
 
@@ -192,6 +196,70 @@ def spatial_7dof():
     return dh_chain("spatial-7dof", links, "standard", (0.0, 0.0, -G0), "synthetic")
 
 
+def packaged_urdf(relpath):
+    """Path of a URDF shipped by the PyPI package ``example-robot-data``.
+
+    The package installs its robots under
+    ``cmeel.prefix/share/example-robot-data/robots``; nothing is downloaded.
+
+    Parameters
+    ----------
+    relpath : str
+        Path below ``robots/``, e.g. ``"panda_description/urdf/panda.urdf"``.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from importlib import metadata
+    from pathlib import Path
+
+    from dracon.errors import DesignError
+
+    try:
+        dist = metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError:
+        raise DesignError(["robot: the URDF comes from the package example-robot-data, which is not "
+                           "installed (pip install example-robot-data)"]) from None
+    return Path(dist.locate_file(f"cmeel.prefix/share/example-robot-data/robots/{relpath}"))
+
+
+def franka_panda():
+    """Franka Emika Panda, 7 joints, from ``panda.urdf`` of example-robot-data
+    (upstream ``franka_ros`` ``franka_description``, Apache-2.0), base
+    ``panda_link0``, tip ``panda_link8`` (the hand is folded in; the two
+    prismatic fingers are left out). Its inertial parameters are those
+    identified by Gaz, Cognetti, Oliva, Robuffo Giordano & De Luca, "Dynamic
+    Identification of the Franka Emika Panda Robot With Retrieval of Feasible
+    Parameters Using Penalty-Based Optimization", IEEE RA-L 4(4), 2019, as
+    adopted by franka_description; joint damping 0.003 N m s/rad from the
+    file. No rotor inertias are published: armature 0.
+    """
+    from .urdf import load_urdf
+
+    path = packaged_urdf("panda_description/urdf/panda.urdf")
+    return load_urdf(path, "panda_link0", "panda_link8", name="franka-panda",
+                     source="example-robot-data panda.urdf (franka_description; inertias of Gaz et al., "
+                            "RA-L 2019); no armature published")
+
+
+def ur5():
+    """Universal Robots UR5, 6 joints, from ``ur5_robot.urdf`` of
+    example-robot-data (upstream ROS-Industrial ``universal_robot``
+    ``ur_description``, BSD), base ``base_link``, tip ``wrist_3_link``.
+    Link masses and centre-of-mass offsets are Universal Robots' published
+    values ("Parameters for calculations of kinematics and dynamics"); the
+    inertia tensors are ur_description's uniform-cylinder approximations.
+    No friction (damping 0 in the file), no armature published.
+    """
+    from .urdf import load_urdf
+
+    path = packaged_urdf("ur_description/urdf/ur5_robot.urdf")
+    return load_urdf(path, "base_link", "wrist_3_link", name="ur5",
+                     source="example-robot-data ur5_robot.urdf (ROS-Industrial ur_description: UR's published "
+                            "masses, cylinder-approximated inertias); no armature published")
+
+
 MODELS = {
     "pendulum": pendulum,
     "yuan-book-1988-arm": yuan_book_arm,
@@ -199,4 +267,12 @@ MODELS = {
     "puma560": puma560,
     "puma560-nomotor": puma560_nomotor,
     "spatial-7dof": spatial_7dof,
+    "franka-panda": franka_panda,
+    "ur5": ur5,
+}
+
+# The file each built-in model is read from (None: entered in this module).
+MODEL_URDF = {
+    "franka-panda": "example-robot-data:panda_description/urdf/panda.urdf",
+    "ur5": "example-robot-data:ur_description/urdf/ur5_robot.urdf",
 }

@@ -390,7 +390,9 @@ def test_unknown_builtin_robot(name):
 
 
 def test_robot_kind_and_convention():
-    find(problems(set_in(planar_design(), "robot.kind", "urdf")), "robot.kind", "'urdf'")
+    find(problems(set_in(planar_design(), "robot.kind", "sdf")), "robot.kind", "'sdf'")
+    # kind = "urdf" takes its links from the file (tests/test_urdf.py)
+    find(problems(set_in(planar_design(), "robot.kind", "urdf")), "robot.links", "not for kind = 'urdf'")
     find(problems(set_in(dh_design(), "robot.convention", "craig")), "robot.convention", "'craig'")
     find(problems(set_in(planar_design(), "robot.convention", "standard")), "robot.convention", "only for kind = 'dh'")
 
