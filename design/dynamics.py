@@ -33,7 +33,10 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
-__all__ = ["Dynamics", "derive", "derive_sympy", "SympyDynamics", "spd_solve", "friction_expr"]
+from dracon.results import Result
+
+__all__ = ["Dynamics", "derive", "derive_sympy", "SympyDynamics", "spd_solve", "friction_expr", "ModelState",
+           "evaluate"]
 
 
 def _casadi_ops():
@@ -324,6 +327,66 @@ def derive(chain):
         energy=f("energy", [q, dq], [T, V], ["q", "dq"], ["T", "V"]),
         E=f("E", [q, beta], [E], ["q", "beta"], ["E"]),
         D=f("D", [q, dq, beta], [D], ["q", "dq", "beta"], ["D"]),
+    )
+
+
+@dataclass(frozen=True, repr=False)
+class ModelState(Result):
+    """M(q), c(q, q'), g(q) and the friction torque at one state.
+
+    Attributes
+    ----------
+    model : str
+    q, dq : (n,) arrays
+    M : (n, n) array
+    c, g, friction : (n,) arrays
+        c = C(q, q') q'; friction f(q') = B q' + F_c sign(q').
+    """
+
+    model: str
+    q: np.ndarray
+    dq: np.ndarray
+    M: np.ndarray
+    c: np.ndarray
+    g: np.ndarray
+    friction: np.ndarray
+
+    def headline(self):
+        return f"{self.model} at q = {np.round(self.q, 6).tolist()}"
+
+    def summary(self):
+        lines = [f"model {self.model}", f"q  = {self.q.tolist()}", f"dq = {self.dq.tolist()}", "M ="]
+        lines += [f"  {row.tolist()}" for row in self.M]
+        lines += [f"c = {self.c.tolist()}", f"g = {self.g.tolist()}", f"friction = {self.friction.tolist()}"]
+        return "\n".join(lines)
+
+    def to_dict(self):
+        return {"model": self.model, "q": self.q, "dq": self.dq, "M": self.M, "c": self.c, "g": self.g,
+                "friction": self.friction}
+
+
+def evaluate(dyn, q, dq=None):
+    """The model's terms at one state.
+
+    Parameters
+    ----------
+    dyn : Dynamics
+    q : (n,) array_like
+    dq : (n,) array_like, optional
+        Default zero.
+
+    Returns
+    -------
+    ModelState
+    """
+    q = np.asarray(q, float).reshape(dyn.n)
+    dq = np.zeros(dyn.n) if dq is None else np.asarray(dq, float).reshape(dyn.n)
+    return ModelState(
+        dyn.chain.name, q, dq,
+        np.array(dyn.M(q)),
+        np.array(dyn.c(q, dq)).ravel(),
+        np.array(dyn.g(q)).ravel(),
+        np.array(dyn.friction(dq)).ravel(),
     )
 
 

@@ -278,12 +278,15 @@ class SerialChain:
         (e.g. ``[0, -9.81, 0]`` for a vertical x-y plane).
     source : str
         Where the parameters come from (citation or assumption).
+    urdf : str or None
+        The URDF file the chain was read from (None otherwise).
     """
 
     name: str
     joints: tuple
     gravity: np.ndarray
     source: str = ""
+    urdf: str | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "joints", tuple(self.joints))

@@ -302,7 +302,7 @@ def _base_transform(path):
     return T
 
 
-def parse_urdf(data, base, tip, where="<urdf>", name=None, gravity=(0.0, 0.0, -9.81), source=None):
+def parse_urdf(data, base, tip, where="<urdf>", name=None, gravity=(0.0, 0.0, -9.81), source=None, path=None):
     """Build a :class:`SerialChain` from URDF bytes.
 
     Parameters
@@ -320,6 +320,8 @@ def parse_urdf(data, base, tip, where="<urdf>", name=None, gravity=(0.0, 0.0, -9
         In the base link's frame, m/s^2 (URDF convention: z up).
     source : str, optional
         Citation text; the loader appends what it left out.
+    path : str, optional
+        Recorded as the chain's ``urdf``.
 
     Returns
     -------
@@ -333,9 +335,9 @@ def parse_urdf(data, base, tip, where="<urdf>", name=None, gravity=(0.0, 0.0, -9
     if isinstance(data, str):
         data = data.encode("utf-8")
     model = _robot_model(_safe_tree(data, where), where)
-    path = _path(model, base, tip, where)
+    route = _path(model, base, tip, where)
     problems = []
-    joints, left_out = _chain_joints(model, path, problems)
+    joints, left_out = _chain_joints(model, route, problems)
     if not joints and not problems:
         problems.append(f"chain {base!r} -> {tip!r}: no revolute or continuous joint")
     if problems:
@@ -344,7 +346,7 @@ def parse_urdf(data, base, tip, where="<urdf>", name=None, gravity=(0.0, 0.0, -9
     if left_out:
         text += "; left out (behind joints not in the chain): " + ", ".join(
             f"{j.child} ({j.name}, {j.type})" for j in left_out)
-    return SerialChain(name or model.name or tip, tuple(joints), gravity, text)
+    return SerialChain(name or model.name or tip, tuple(joints), gravity, text, path)
 
 
 def load_urdf(path, base, tip, name=None, gravity=(0.0, 0.0, -9.81), source=None):
@@ -367,4 +369,4 @@ def load_urdf(path, base, tip, name=None, gravity=(0.0, 0.0, -9.81), source=None
         invalid URDF content (see :func:`parse_urdf`).
     """
     data = _read(path)
-    return parse_urdf(data, base, tip, Path(path).name, name, gravity, source)
+    return parse_urdf(data, base, tip, Path(path).name, name, gravity, source, str(Path(path).resolve()))

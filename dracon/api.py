@@ -16,7 +16,7 @@ from dracon.design.config import load_design
 from dracon.design.synthesis import compute_design
 from dracon.errors import DesignError
 
-__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose"]
+__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose", "dynamics"]
 
 # Above this many joints the sympy face is not built (its expressions grow
 # too large to be worth displaying).
@@ -195,3 +195,44 @@ def propose(file=None, case=None, margin=0.05, progress=None):
         raise DesignError([f"--margin: must be in [0, 1], got {margin!r}"])
     result = design(file, case)
     return _propose(result, operating_set(result.design), margin=margin, progress=progress)
+
+
+def dynamics(file=None, case=None, q=None, qd=None):
+    """M(q), c(q, q'), g(q) and the friction torque of a design's robot at one state.
+
+    Parameters
+    ----------
+    file, case
+        As in :func:`design` (only the robot is used).
+    q : sequence of float
+        n joint positions, rad.
+    qd : sequence of float, optional
+        n joint velocities, rad/s (default zero).
+
+    Returns
+    -------
+    ModelState
+
+    Raises
+    ------
+    DesignError
+        Wrong number of entries or non-finite values (naming --q / --qd).
+    """
+    import math
+
+    from dracon.design.dynamics import derive, evaluate
+
+    d = load(file, case)
+    problems = []
+    for flag, vals in (("--q", q), ("--qd", qd)):
+        if vals is None:
+            if flag == "--q":
+                problems.append(f"--q: missing (give {d.n} comma-separated joint positions)")
+            continue
+        if len(vals) != d.n:
+            problems.append(f"{flag}: robot {d.robot.name!r} has {d.n} joints, got {len(vals)} values")
+        elif not all(isinstance(x, (int, float)) and math.isfinite(x) for x in vals):
+            problems.append(f"{flag}: values must be finite numbers, got {list(vals)}")
+    if problems:
+        raise DesignError(problems)
+    return evaluate(derive(d.robot), q, qd)

@@ -13,6 +13,7 @@ import sys
 
 from dracon import __version__, api
 from dracon.errors import DraconError
+from dracon.results import jsonable
 
 __all__ = ["main"]
 
@@ -55,7 +56,27 @@ def _parser():
     p.add_argument("--payload", type=float, help="extra tip mass in the simulated plant, kg")
     p.add_argument("--mass-scale", type=float, dest="mass_scale", help="factor on the plant's masses")
     p.add_argument("--no-baselines", action="store_true", help="skip PD and computed torque")
+    _add_dynamics(sub)
     return ap
+
+
+def _numbers(flag):
+    """argparse type: comma-separated floats; a bad value names ``flag`` (exit 2)."""
+
+    def parse(text):
+        try:
+            return [float(x) for x in text.split(",")]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag}: must be comma-separated numbers, got {text!r}") from None
+
+    return parse
+
+
+def _add_dynamics(sub):
+    p = sub.add_parser("dynamics", help="print M(q), c(q, dq), g(q) and the friction torque at one state")
+    _add_source(p)
+    p.add_argument("--q", type=_numbers("--q"), required=True, help="joint positions Q1,Q2,... (rad)")
+    p.add_argument("--qd", type=_numbers("--qd"), help="joint velocities (rad/s, default 0)")
 
 
 
@@ -109,7 +130,9 @@ def main(argv=None):
         if args.command == "cases":
             rows = api.cases()
             if args.json:
-                _print_json({"cases": [{"name": n, "description": d} for n, d in rows]})
+                from dracon.design.cases import case_info
+
+                _print_json({"cases": [case_info(n) for n, _ in rows]})
             else:
                 width = max(len(n) for n, _ in rows)
                 for n, d in rows:
@@ -161,6 +184,14 @@ def main(argv=None):
             return 0 if prop.feasible else 1
         if args.command == "simulate":
             return _simulate(args)
+        if args.command == "dynamics":
+            st = api.dynamics(args.file, args.case, q=args.q, qd=args.qd)
+            if args.json:
+                d = st.to_dict()
+                _print_json(jsonable({k: d[k] for k in ("M", "c", "g", "friction")}))
+            else:
+                print(st.summary())
+            return 0
     except DraconError as exc:
         print(f"dracon {args.command}: {exc}", file=sys.stderr)
         return 2

@@ -6,7 +6,7 @@ from importlib import resources
 
 from dracon.errors import DesignError
 
-__all__ = ["case_names", "case_text", "load_case"]
+__all__ = ["case_names", "case_text", "load_case", "case_info"]
 
 
 def case_names():
@@ -27,3 +27,14 @@ def load_case(name):
     from ..config import loads_design
 
     return loads_design(case_text(name), f"case {name}")
+
+
+def case_info(name):
+    """dict: ``{name, description, joints, robot, urdf}`` of built-in design ``name``.
+
+    ``urdf`` is the file the robot was read from (None for a model entered
+    in :mod:`dracon.design.models`); ``source`` cites the robot's parameters.
+    """
+    d = load_case(name)
+    return {"name": name, "description": d.description, "joints": d.n, "robot": d.robot.name,
+            "urdf": d.robot.urdf, "source": d.robot.source}
