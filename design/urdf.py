@@ -150,14 +150,24 @@ def _path(model, base, tip, where):
                 for role, nm in (("base", base), ("tip", tip)) if nm not in links]
     if problems:
         raise DesignError(problems)
+    for j in model.joints:
+        for role, nm in (("parent", j.parent), ("child", j.child)):
+            if nm not in links:
+                problems.append(f"urdf: {where}: joint {j.name!r}: {role} link {nm!r} not in the file")
+    children = [j.child for j in model.joints]
+    for nm in sorted({c for c in children if children.count(c) > 1}):
+        problems.append(f"urdf: {where}: link {nm!r} is the child of more than one joint (not a tree)")
+    if problems:
+        raise DesignError(problems)
     parent_joint = {j.child: j for j in model.joints}
-    path, link = [], tip
+    path, link, seen = [], tip, {tip}
     while link != base:
         j = parent_joint.get(link)
-        if j is None:
+        if j is None or j.parent in seen:
             raise DesignError([f"urdf: {where}: tip link {tip!r} is not reachable from base link {base!r}"])
         path.append(j)
         link = j.parent
+        seen.add(link)
     return path[::-1]
 
 
@@ -216,6 +226,9 @@ def _rigid_group(model, link_name, problems, required):
         if b is not None:
             parts.append(_in_frame(b, T))
         for j in children.get(name, ()):
+            if j.child in frames:  # a loop of fixed joints (each link has one parent)
+                problems.append(f"joint {j.name!r}: closes a loop of links (not a tree)")
+                continue
             if j.type == "fixed":
                 Tc = T @ _pose(j.origin)
                 frames[j.child] = Tc

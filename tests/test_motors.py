@@ -218,3 +218,26 @@ def test_rotor_inertia_and_gear_ratio_give_the_armature():
     chain = loads_design(text).robot
     # J_m G^2 = 0.25 and 0.08, exact up to rounding (1e-15 relative)
     np.testing.assert_allclose(chain.armature, [0.25, 0.08], rtol=1e-15)
+
+
+def test_compact_path_carries_the_armature():
+    # Armature without friction: n = 2 takes the compact (trigsimp-ed) path,
+    # whose M comes from the sympy face; E must include the rotors.
+    text = (_FRICTION_DESIGN.format(extra="")
+            .replace("viscous = [0.3, 0.1]\n", "").replace("coulomb = [0.5, 0.2]\n", ""))
+    result = compute_design(loads_design(text))
+    assert not result.dynamics.has_friction
+    qs = quantities(result)
+    E = ca.Function("E", [qs.X], [qs.E])
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        q = rng.uniform(-0.2, 1.2, 2)
+        M = np.array(result.dynamics.M(q))
+        # reference: M with the armature added by hand to the rigid-body M
+        M_rigid = np.array(derive(models.planar_n_link(2)).M(q))
+        # the design's links differ from planar_n_link only in the stated inertia 0.08 vs 1/12
+        M_ref = M_rigid + np.diag([0.2, 0.1]) + (0.08 - 1 / 12) * np.array([[2.0, 1.0], [1.0, 1.0]])
+        np.testing.assert_allclose(M, M_ref, rtol=1e-12)  # 1e-12 relative
+        # E = beta^-1 M^-1 - I from the compact path: 1e-9 relative (its stated agreement)
+        E_ref = np.linalg.inv(M_ref) / result.beta[:, None] - np.eye(2)
+        np.testing.assert_allclose(np.array(E(np.r_[q, 0.0, 0.0, 0.0, 0.0])), E_ref, rtol=1e-9, atol=1e-12)

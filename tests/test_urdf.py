@@ -262,3 +262,33 @@ def test_cli_exit_status_2_names_the_link(tmp_path, capsys):
     assert main(["design", str(p)]) == 2
     err = capsys.readouterr().err
     assert "robot.urdf" in err and "link 'l2': missing <inertial>" in err
+
+
+def test_joint_naming_a_missing_link_and_non_tree():
+    bad = two_link().replace('<child link="l2"/>', '<child link="zz"/>')
+    assert "joint 'j2': child link 'zz' not in the file" in problems_of(bad, tip="l1")
+    twice = two_link() + ""
+    twice = twice.replace("</robot>", """
+  <joint name="j3" type="fixed"><parent link="base"/><child link="l2"/></joint>
+</robot>""")
+    assert "link 'l2' is the child of more than one joint" in problems_of(twice)
+
+
+def test_revolute_without_limit_and_zero_axis_name_the_joint():
+    no_limit = two_link().replace('<limit lower="-1.5" upper="2.0" velocity="3.0" effort="40"/>', "", 1)
+    assert "joint 'j1': revolute joint without <limit" in problems_of(no_limit)
+    zero_axis = two_link().replace('<axis xyz="0 0 1"/>', '<axis xyz="0 0 0"/>', 1)
+    assert "joint 'j1': axis must be a nonzero finite vector" in problems_of(zero_axis)
+
+
+def test_packaged_panda_limits_become_the_design_boxes():
+    from dracon.design.cases import load_case
+
+    d = load_case("franka-panda")
+    # panda.urdf: joint4 limits [-3.0718, -0.0698], joint6 [-0.0175, 3.7525]; velocity 2.175 / 2.61
+    np.testing.assert_array_equal(d.joints[3].position, [-3.0718, -0.0698])
+    np.testing.assert_array_equal(d.joints[5].position, [-0.0175, 3.7525])
+    np.testing.assert_array_equal(d.joints[0].velocity, [-2.175, 2.175])
+    np.testing.assert_array_equal(d.joints[6].velocity, [-2.61, 2.61])
+    assert d.robot.joints[0].effort_limit == 87.0 and d.robot.joints[6].effort_limit == 12.0
+    assert d.robot.n == 7 and "panda_leftfinger" in d.robot.source
