@@ -489,9 +489,12 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     # The least rho of the pointwise form: LP on points, certified, with the
     # certified search's worst points added until the certificate holds.
     notes = []
-    if n <= 3:
+    if n <= 3 and not result.dynamics.has_friction:
         notes.append("E, D and M were certified on their compact (trigsimp-ed) graph, checked equal to the "
                      "derived model to 1e-9 at 256 sample points of the operating set (dracon.verify.compact)")
+    elif result.dynamics.has_friction:
+        notes.append("D includes joint friction (Coulomb by sign, enclosed by [-1, 1] across dq = 0); "
+                     "E, D and M were certified on the derived graph")
     beta = np.asarray(result.beta, float)
     for rnd in range(_EXCHANGE_ROUNDS):
         a, B = lp_terms(ab, S, beta)
