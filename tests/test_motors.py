@@ -241,3 +241,30 @@ def test_compact_path_carries_the_armature():
         # E = beta^-1 M^-1 - I from the compact path: 1e-9 relative (its stated agreement)
         E_ref = np.linalg.inv(M_ref) / result.beta[:, None] - np.eye(2)
         np.testing.assert_allclose(np.array(E(np.r_[q, 0.0, 0.0, 0.0, 0.0])), E_ref, rtol=1e-9, atol=1e-12)
+
+
+def test_certified_bound_on_D_covers_friction(tmp_path):
+    # The certified upper bound on sup |D_i| (verify) must cover the
+    # frictional D sampled here with a numpy reference: friction is not
+    # ignored by the certified path.
+    from dracon import api
+
+    p = tmp_path / "fric2.toml"
+    p.write_text(_FRICTION_DESIGN.format(extra=""))
+    res = api.verify(p, budget=10.0)
+    assert any("D includes joint friction" in nt for nt in res.notes)
+    dyn = derive(loads_design(p.read_text()).robot)
+    beta = np.array([0.5, 2.0])
+    rng = np.random.default_rng(8)
+    Q = rng.uniform(-0.2, 1.2, (400, 2))
+    DQ = rng.uniform(-1.2, 1.2, (400, 2))
+    sampled = np.zeros(2)
+    for q, dq in zip(Q, DQ):
+        M = np.array(dyn.M(q))
+        load = (np.array(dyn.c(q, dq)).ravel() + np.array(dyn.g(q)).ravel()
+                + np.array([0.3, 0.1]) * dq + np.array([0.5, 0.2]) * np.sign(dq))
+        sampled = np.maximum(sampled, np.abs(np.linalg.solve(M, load) / beta))
+    for i in range(2):
+        b = res.bounds[f"d[{i}]"]
+        # an enclosure contains every sampled value (no tolerance: outward rounding)
+        assert b.upper >= sampled[i]
