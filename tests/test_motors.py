@@ -268,3 +268,14 @@ def test_certified_bound_on_D_covers_friction(tmp_path):
         b = res.bounds[f"d[{i}]"]
         # an enclosure contains every sampled value (no tolerance: outward rounding)
         assert b.upper >= sampled[i]
+
+
+def test_puma_case_design_lambda_min_respects_the_motors():
+    # The design step's attained lambda_min(M) over the box is >= the true
+    # infimum >= min_i J_m G^2 (Weyl, M_rigid > 0): 0.1811 kg m^2 here,
+    # against 3.9e-5 for the arm without motors (README).
+    from dracon import api
+
+    r = api.design(case="puma560")
+    assert r.eigen.min >= models.puma560().armature.min()
+    assert r.matching.satisfied
