@@ -103,3 +103,19 @@ def test_armature_from_a_design_agrees_with_pinocchio():
     # 1e-9 relative, max-norm
     assert max(worst.values()) <= RTOL, worst
     assert chain.armature[0] == pytest.approx(0.3, rel=1e-12)  # 3e-5 * 100^2
+
+
+def test_example_urdf_design_agrees_with_pinocchio():
+    # examples/two-link-urdf.toml: a shipped URDF with a folded fixed tool,
+    # its armature from rotor_inertia and gear_ratio in the design file.
+    from pathlib import Path
+
+    from dracon.design.config import load_design
+
+    root = Path(__file__).resolve().parents[1] / "examples"
+    chain = load_design(root / "two-link-urdf.toml").robot
+    model = pin_from_urdf(root / "urdf" / "two_link.urdf", chain)
+    worst = worst_relative(chain, model, np.zeros(chain.n), seed=13)
+    # 1e-9 relative, max-norm
+    assert max(worst.values()) <= RTOL, worst
+    np.testing.assert_allclose(model.armature, [1.0, 0.32], rtol=1e-12)  # J_m G^2 of the file
