@@ -56,7 +56,7 @@ import numpy as np
 
 from dracon.errors import DesignError
 
-from .robot import Body, Drive, Joint, SerialChain, trans
+from .robot import Body, Drive, Joint, SerialChain
 
 __all__ = ["MAX_URDF_BYTES", "load_urdf", "parse_urdf", "rpy_matrix"]
 
