@@ -213,6 +213,41 @@ def _progress(msg):
     print(msg, file=sys.stderr, flush=True)
 
 
+def _numbers(flag):
+    """argparse type: comma-separated floats; a bad value names ``flag`` (exit 2)."""
+
+    def parse(text):
+        try:
+            return [float(x) for x in text.split(",")]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag}: must be comma-separated numbers, got {text!r}") from None
+
+    return parse
+
+
+def _dynamics_parser(sub):
+    p = sub.add_parser(
+        "dynamics", help="print M(q), c(q, dq), g(q) and the friction torque at one state",
+        description="Evaluate the derived model at one state: the inertia matrix M(q), the "
+        "Coriolis/centrifugal torque c(q, dq) = C(q, dq) dq, gravity g(q) and the friction torque, "
+        "to compare with other tools.",
+        epilog=_exit_epilog())
+    _add_source(p)
+    p.add_argument("--q", type=_numbers("--q"), required=True, help="joint positions Q1,Q2,... (rad)")
+    p.add_argument("--qd", type=_numbers("--qd"), help="joint velocities (rad/s, default 0)")
+    return p
+
+
+def _dynamics(args):
+    st = api.dynamics(**_source(args), q=args.q, qd=args.qd)
+    if args.json:
+        d = st.to_dict()
+        print(to_json({k: d[k] for k in ("M", "c", "g", "friction")}))
+    else:
+        print(st.summary())
+    return EXIT_OK
+
+
 def _source(args):
     """The api's source keywords from FILE and --case."""
     if args.file is not None and args.case is not None:
@@ -223,7 +258,9 @@ def _source(args):
 def _cases(args):
     rows = api.cases()
     if args.json:
-        print(to_json({"cases": [{"name": n, "description": d} for n, d in rows]}))
+        from dracon.design.cases import case_info
+
+        print(to_json({"cases": [case_info(n) for n, _ in rows]}))
     else:
         width = max(len(n) for n, _ in rows)
         for n, d in rows:
@@ -283,8 +320,9 @@ def _simulate(args):
 
 
 _COMMANDS = {"cases": _cases_parser, "design": _design_parser, "verify": _verify_parser,
-             "propose": _propose_parser, "simulate": _simulate_parser}
-_RUN = {"cases": _cases, "design": _design, "verify": _verify, "propose": _propose, "simulate": _simulate}
+             "propose": _propose_parser, "simulate": _simulate_parser, "dynamics": _dynamics_parser}
+_RUN = {"cases": _cases, "design": _design, "verify": _verify, "propose": _propose, "simulate": _simulate,
+        "dynamics": _dynamics}
 
 
 # ---------------------------------------------------------------------------
