@@ -15,6 +15,9 @@ Printed beside them, measured in the same run on the paper's arm:
   the same time per quantity as the centred branch and bound took: the gap
   they reach.
 
+Certification runs with the default work (a count of cells per quantity, no
+clock cap); the table prints the cells each quantity used beside its time.
+
 Run: ``python bench/bench_verify.py`` (about 1.5 minutes). Exit status 1 if a
 target is missed.
 """
@@ -34,17 +37,18 @@ from dracon.verify.operating import operating_set, quantities
 from dracon.verify.rho import pointwise_lhs
 
 
-def run_case(case, gap, budget):
+def run_case(case, gap):
     result = api.design(case=case)
     t0 = time.perf_counter()
-    v = verify(result, gap=gap, budget=budget)
+    v = verify(result, gap=gap)  # the default work, no clock cap
     return result, v, time.perf_counter() - t0
 
 
 def table(v):
-    rows = [f"  {'quantity':<28} {'lower':>14} {'upper':>14} {'gap':>8} {'s':>6}"]
+    rows = [f"  {'quantity':<28} {'lower':>14} {'upper':>14} {'gap':>8} {'cells':>7} {'s':>6}"]
     for b in v.bounds.values():
-        rows.append(f"  {b.name:<28} {b.lower:>14.7g} {b.upper:>14.7g} {b.gap:>8.2%} {b.seconds:>6.2f}")
+        rows.append(f"  {b.name:<28} {b.lower:>14.7g} {b.upper:>14.7g} {b.gap:>8.2%} {b.work:>7d}"
+                    f" {b.seconds:>6.2f}")
     return "\n".join(rows)
 
 
@@ -91,7 +95,7 @@ def dense_and_plain(result, v, n_points=1_000_000):
         F = ivec.VecFunction.from_expr(sub, Xr)
         out = list(range(sub.numel())) if sub.numel() > 1 else None
         res = ivec.certified_max(F, op.lo[idx], op.hi[idx], output=out, absolute=absolute, gap=0.0,
-                                 budget_s=max(b.seconds, 0.05), method="natural")
+                                 work=10**9, max_seconds=max(b.seconds, 0.05), method="natural")
         plain_gap = (res.upper - b.lower) / abs(b.lower)
         lines.append(f"  {name:<20} {vals.max():>14.7g} {t_dense:>6.2f} {str(vals.max() <= b.upper):>9}"
                      f" {res.upper:>16.7g} {plain_gap:>10.2%} {b.gap:>12.2%}")
@@ -102,22 +106,24 @@ def main():
     ok = True
     print(f"casadi {ca.__version__}, numpy {np.__version__}")
     print("\n== yuan-book-1988 (2 joints): target every gap <= 1 % within 5 s ==")
-    result, v, secs = run_case("yuan-book-1988", 0.01, 5.0)
+    result, v, secs = run_case("yuan-book-1988", 0.01)
     print(table(v))
     worst = max(b.gap for b in v.bounds.values())
     hit = worst <= 0.01 and secs <= 5.0
     ok &= hit
-    print(f"  total {secs:.2f} s, worst gap {worst:.2%}: {'PASS' if hit else 'FAIL'}")
+    cells = sum(b.work for b in v.bounds.values())
+    print(f"  total {secs:.2f} s, {cells} cells, worst gap {worst:.2%}: {'PASS' if hit else 'FAIL'}")
     print("\n  baselines in the same run (same quantities, paper's arm):")
     print(dense_and_plain(result, v))
 
     print("\n== planar-3-link (3 joints): target every gap <= 5 % within 60 s ==")
-    _, v3, secs3 = run_case("planar-3-link", 0.05, 60.0)
+    _, v3, secs3 = run_case("planar-3-link", 0.05)
     print(table(v3))
     worst3 = max(b.gap for b in v3.bounds.values())
     hit3 = worst3 <= 0.05 and secs3 <= 60.0
     ok &= hit3
-    print(f"  total {secs3:.2f} s, worst gap {worst3:.2%}: {'PASS' if hit3 else 'FAIL'}")
+    cells3 = sum(b.work for b in v3.bounds.values())
+    print(f"  total {secs3:.2f} s, {cells3} cells, worst gap {worst3:.2%}: {'PASS' if hit3 else 'FAIL'}")
     return 0 if ok else 1
 
 

@@ -127,8 +127,13 @@ def simulate(file=None, case=None, **options):
     return _simulate(result, opts)
 
 
-def verify(file=None, case=None, gap=0.01, budget=5.0, checks=None, progress=None, engine="vec"):
+def verify(file=None, case=None, gap=0.01, work=None, max_seconds=None, checks=None, progress=None,
+           arithmetic="float", *, budget=None, engine=None):
     """Verify the design's bounds by workspace optimization and certificates.
+
+    The verdicts and numbers depend only on the input and ``work``, not on
+    the machine: the budget is a count of cells, the wall clock is an
+    optional cap.
 
     Parameters
     ----------
@@ -136,14 +141,23 @@ def verify(file=None, case=None, gap=0.01, budget=5.0, checks=None, progress=Non
         As in :func:`design`.
     gap : float
         Target relative gap between attained and certified values (> 0).
-    budget : float
-        Seconds for all certification together (> 0).
+    work : int, optional
+        Most cells the certified branch and bound evaluates per quantity
+        (default :data:`dracon.verify.checks.DEFAULT_WORK`, which converges
+        the built-in cases).
+    max_seconds : float, optional
+        Wall-clock cap on the whole certification (default: none). With a
+        cap a slower machine can leave a quantity undecided.
     checks : sequence of str, optional
         Keep only these checks (names in ``dracon.verify.checks.CHECK_NAMES``).
     progress : callable(str), optional
-    engine : {"vec", "arb"}
-        Certified evaluator: :mod:`dracon.verify.ivec` (vectorized,
-        outward-rounded floats) or :mod:`dracon.verify.interval` (arb balls).
+    arithmetic : {"float", "arb"}
+        Certified arithmetic: outward-rounded float64 vectors (default) or
+        arb balls (slower, independent).
+    budget : float, optional
+        Former name of ``max_seconds`` (seconds), kept so old calls work.
+    engine : {"vec", "float", "arb"}, optional
+        Former name of ``arithmetic`` ("vec" means "float").
 
     Returns
     -------
@@ -151,24 +165,29 @@ def verify(file=None, case=None, gap=0.01, budget=5.0, checks=None, progress=Non
     """
     from dataclasses import replace
 
-    from dracon.verify.checks import CHECK_NAMES, verify as _verify
+    from dracon.verify.checks import ARITHMETICS, CHECK_NAMES, DEFAULT_WORK, verify as _verify
 
+    if max_seconds is None and budget is not None:
+        max_seconds = budget
+    if engine is not None:
+        arithmetic = "float" if engine == "vec" else engine
+    work = DEFAULT_WORK if work is None else work
     problems = []
     if not (isinstance(gap, (int, float)) and 0 < gap < 10):
-        problems.append(f"--gap: must be a number in (0, 10), got {gap!r}")
-    if not (isinstance(budget, (int, float)) and 0 < budget <= 3600):
-        problems.append(f"--budget: must be a number of seconds in (0, 3600], got {budget!r}")
+        problems.append(f"gap: must be a number in (0, 10), got {gap!r}")
+    if isinstance(work, bool) or not isinstance(work, int) or not 1 <= work <= 10**9:
+        problems.append(f"work: must be a whole number of cells in [1, 10^9], got {work!r}")
+    if max_seconds is not None and not (isinstance(max_seconds, (int, float)) and 0 < max_seconds <= 86400):
+        problems.append(f"max_seconds: must be a number of seconds in (0, 86400] or none, got {max_seconds!r}")
     for c in checks or ():
         if c not in CHECK_NAMES:
-            problems.append(f"--check: unknown check {c!r} (known: {', '.join(CHECK_NAMES)})")
-    if engine not in ("vec", "arb"):
-        problems.append(f"--engine: must be 'vec' or 'arb', got {engine!r}")
+            problems.append(f"checks: unknown check {c!r} (known: {', '.join(CHECK_NAMES)})")
+    if arithmetic not in ARITHMETICS:
+        problems.append(f"arithmetic: must be one of {', '.join(map(repr, ARITHMETICS))}, got {arithmetic!r}")
     if problems:
         raise DesignError(problems)
-    from dracon.verify import interval, ivec
-
-    mod = ivec if engine == "vec" else interval
-    res = _verify(design(file, case), gap=gap, budget=budget, progress=progress, engine=mod)
+    res = _verify(design(file, case), gap=gap, work=work, max_seconds=max_seconds, arithmetic=arithmetic,
+                  progress=progress)
     if checks:
         res = replace(res, checks=tuple(c for c in res.checks if c.name in checks))
     return res
@@ -192,6 +211,6 @@ def propose(file=None, case=None, margin=0.05, progress=None):
     from dracon.verify.propose import propose as _propose
 
     if not (isinstance(margin, (int, float)) and 0 <= margin <= 1):
-        raise DesignError([f"--margin: must be in [0, 1], got {margin!r}"])
+        raise DesignError([f"margin: must be in [0, 1], got {margin!r}"])
     result = design(file, case)
     return _propose(result, operating_set(result.design), margin=margin, progress=progress)

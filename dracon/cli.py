@@ -39,10 +39,18 @@ def _parser():
     p = sub.add_parser("verify", help="bound verification: workspace optimization and certificates")
     _add_source(p)
     p.add_argument("--gap", type=float, default=0.01, help="target relative gap (default 0.01)")
-    p.add_argument("--budget", type=float, default=5.0, help="seconds for all certification (default 5)")
+    p.add_argument("--work", type=int, default=None, metavar="N",
+                   help="most cells the certified branch and bound evaluates per quantity (default "
+                   "100000, which converges the built-in cases; the verdict depends only on the input and N)")
+    p.add_argument("--max-seconds", type=float, default=None, dest="max_seconds", metavar="S",
+                   help="optional wall-clock cap on all certification (default none; with a cap a slow "
+                   "machine can leave a quantity undecided)")
+    p.add_argument("--budget", type=float, dest="max_seconds", metavar="SECONDS",
+                   help="alias of --max-seconds (its former name)")
     p.add_argument("--check", action="append", help="keep only this check (repeatable)")
-    p.add_argument("--engine", choices=("vec", "arb"), default="vec",
-                   help="certified evaluator: vectorized outward-rounded floats (default) or arb balls")
+    p.add_argument("--engine", choices=("float", "arb", "vec"), default="float",
+                   help="certified arithmetic: outward-rounded float64 vectors (float, default) or arb "
+                   "balls (arb); vec is an alias of float")
     p = sub.add_parser("propose", help="propose a per-joint beta and rho that pass the pointwise form")
     _add_source(p)
     p.add_argument("--margin", type=float, default=0.05, help="relative margin on rho (default 0.05)")
@@ -132,8 +140,9 @@ def main(argv=None):
             return 0
         if args.command == "verify":
             progress = None if args.json else _progress
-            res = api.verify(args.file, args.case, gap=args.gap, budget=args.budget,
-                             checks=args.check, progress=progress, engine=args.engine)
+            res = api.verify(args.file, args.case, gap=args.gap, work=args.work, max_seconds=args.max_seconds,
+                             checks=args.check, progress=progress,
+                             arithmetic="float" if args.engine == "vec" else args.engine)
             if args.json:
                 _print_json(res.to_dict())
             else:

@@ -213,12 +213,12 @@ def test_known_maximum_sin_cos(method):
     to ~1e-33, below every tolerance used); converged to the 1e-2 gap."""
     x = ca.SX.sym("x", 2)
     F = iv.IntervalFunction.from_expr(ca.sin(x[0]) * ca.cos(x[1]), x)
-    r = iv.certified_max(F, [0, -1], [3, 1.5], gap=1e-2, budget_s=10, method=method)
+    r = iv.certified_max(F, [0, -1], [3, 1.5], gap=1e-2, method=method)
     assert r.status == "converged"
     assert r.lower <= 1.0 <= r.upper
     assert r.upper - r.lower <= 1e-2 * abs(r.lower)
     assert np.all(r.x >= [0, -1]) and np.all(r.x <= [3, 1.5])
-    r6 = iv.certified_max(F, [0, -1], [3, 1.5], gap=1e-9, budget_s=10, method=method)
+    r6 = iv.certified_max(F, [0, -1], [3, 1.5], gap=1e-9, method=method)
     assert r6.lower <= 1.0 <= r6.upper and r6.upper - r6.lower <= 1e-9
 
 
@@ -250,15 +250,14 @@ def test_nonsmooth_and_jump_graphs():
     assert r.status == "converged" and r.lower <= 1.5 <= r.upper
     G = iv.IntervalFunction.from_expr(ca.if_else(x[0] > 0.5, x[0], 2 - x[0]) * (1 + 0 * x[1]), x)
     assert not G.smooth
-    r = iv.certified_max(G, [0, 0], [1, 1], gap=1e-6, budget_s=10)
+    r = iv.certified_max(G, [0, 0], [1, 1], gap=1e-6)
     assert r.status == "converged" and r.lower <= 2.0 <= r.upper
 
 
 @pytest.mark.parametrize("quantity", ["E[0,0]", "E[1,0]", "E[1,1]", "D[0]", "D[1]"])
 def test_arm_quantities_to_one_percent(quantity, arm):
     """The paper's arm: |E_ij(q)|, |D_i(q, dq)| over q in [-0.1, 1.6]^2,
-    dq in [-0.5, 0.5]^2, beta = 0.012: certified to a 1e-2 gap within the 5 s
-    budget (about 0.4 s for D_i, a few ms for E_ij on the reference machine),
+    dq in [-0.5, 0.5]^2, beta = 0.012: certified to a 1e-2 gap within the default work,
     and the local optimizer's value (scipy, 8 starts) never exceeds the
     certified upper bound (tolerance 1e-9 relative for its float rounding)."""
     if quantity.startswith("E"):
@@ -268,7 +267,7 @@ def test_arm_quantities_to_one_percent(quantity, arm):
         F = iv.IntervalFunction.from_function(arm.D, ["q", "dq"], {"beta": BETA})
         lo, hi = Q_LO + DQ_LO, Q_HI + DQ_HI
     k = F.index(quantity)
-    r = iv.certified_max_abs(F, lo, hi, output=k, gap=1e-2, budget_s=5)
+    r = iv.certified_max_abs(F, lo, hi, output=k, gap=1e-2)
     assert r.status == "converged", r
     assert r.upper - r.lower <= 1e-2 * r.lower
     rng = np.random.default_rng(5)
@@ -280,7 +279,7 @@ def test_arm_quantities_to_one_percent(quantity, arm):
     assert r.lower <= best * (1 + 1e-9) and best <= r.upper * (1 + 1e-9)
     # the optimizer's point as a hint: the attained lower bound reaches its
     # value (up to arb's enclosure of it, 1e-9 relative)
-    rh = iv.certified_max_abs(F, lo, hi, output=k, gap=1e-2, budget_s=5, lower_hint=xbest)
+    rh = iv.certified_max_abs(F, lo, hi, output=k, gap=1e-2, lower_hint=xbest)
     assert rh.status == "converged" and rh.lower >= best * (1 - 1e-9)
 
 
@@ -311,20 +310,20 @@ def test_planted_violation_fails_with_witness(case):
     x = ca.SX.sym("x", 2)
     F = iv.IntervalFunction.from_expr(PLANTED[case](x), x)
     threshold = 2.5
-    r = iv.certify_le(F, [0, 0], [1, 1], threshold, budget_s=10)
+    r = iv.certify_le(F, [0, 0], [1, 1], threshold)
     assert r.verdict == "fail", r
     assert np.all(r.x >= 0) and np.all(r.x <= 1)
     assert F.eval_float(r.x)[0] > threshold and r.value_float > threshold
     assert F.eval_arb(r.x)[0] > arb(threshold)
     # the maximum itself: the certified upper bound is above the witness value
-    assert iv.certified_max(F, [0, 0], [1, 1], gap=1e-3, budget_s=0.5).upper >= r.value_float
+    assert iv.certified_max(F, [0, 0], [1, 1], gap=1e-3, work=2000).upper >= r.value_float
 
 
 def test_threshold_above_planted_peak_passes():
     """Same interior spike, threshold 52 > peak 51: certified "pass"."""
     x = ca.SX.sym("x", 2)
     F = iv.IntervalFunction.from_expr(PLANTED["interior spike"](x), x)
-    r = iv.certify_le(F, [0, 0], [1, 1], 52, budget_s=10)
+    r = iv.certify_le(F, [0, 0], [1, 1], 52)
     assert r.verdict == "pass" and r.upper <= 52
 
 
@@ -335,9 +334,9 @@ def test_division_by_interval_containing_zero(method):
     x = ca.SX.sym("x")
     for expr in (1 / x, ca.atan(1 / x) * 0 + 1 / x, ca.sin(1 / x) + 1 / (x * x)):
         F = iv.IntervalFunction.from_expr(expr, x)
-        r = iv.certified_max(F, [-1], [1], budget_s=0.5, method=method)
+        r = iv.certified_max(F, [-1], [1], work=2000, method=method)
         assert r.status == "budget" and r.upper == math.inf
-        le = iv.certify_le(F, [-1], [1], 100.0, budget_s=0.5, method=method)
+        le = iv.certify_le(F, [-1], [1], 100.0, work=2000, method=method)
         assert le.verdict in ("fail", "undecided")
         if le.verdict == "fail":
             assert -1 <= le.x[0] <= 1 and F.eval_float(le.x)[0] > 100
@@ -367,10 +366,10 @@ def test_threshold_exactly_at_corner_maximum(expr_fn, hi, thr):
     "undecided", never "fail" (no point has a value above the threshold)."""
     x = ca.SX.sym("x", 2)
     F = iv.IntervalFunction.from_expr(expr_fn(x), x)
-    r = iv.certify_le(F, [0.0, 0.0], hi, thr, budget_s=1.0)
+    r = iv.certify_le(F, [0.0, 0.0], hi, thr)
     assert r.verdict in ("pass", "undecided"), r
     # just below the maximum it is a true failure, witnessed near the corner
-    r2 = iv.certify_le(F, [0.0, 0.0], hi, thr - 1e-6, budget_s=5.0)
+    r2 = iv.certify_le(F, [0.0, 0.0], hi, thr - 1e-6)
     assert r2.verdict == "fail" and F.eval_float(r2.x)[0] > thr - 1e-6
 
 

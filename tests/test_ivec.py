@@ -207,7 +207,7 @@ def test_poison_semantics():
             L, U = F.enclose([-1.0], [1.0], method=method)
             assert L[0] == -math.inf and U[0] == math.inf, (str(expr), method)
     F = ivec.VecFunction.from_expr(1 / x, x)
-    r = ivec.certified_max(F, [-1.0], [1.0], budget_s=0.5)
+    r = ivec.certified_max(F, [-1.0], [1.0], work=2000)
     assert r.upper == math.inf and r.status == "budget"
 
 
@@ -324,7 +324,7 @@ def test_known_maximum_bracketed_and_converged():
     x = ca.SX.sym("x", 2)
     F = ivec.VecFunction.from_expr(ca.sin(x[0]) * ca.cos(x[1]), x)
     for gap in (1e-2, 1e-9):
-        r = ivec.certified_max(F, [0.0, -1.0], [3.0, 0.5], gap=gap, budget_s=10)
+        r = ivec.certified_max(F, [0.0, -1.0], [3.0, 0.5], gap=gap)
         assert r.status == "converged"
         assert r.lower <= 1.0 <= r.upper and r.upper - r.lower <= gap * 1.0
         assert np.all(r.x >= [0.0, -1.0]) and np.all(r.x <= [3.0, 0.5])
@@ -369,26 +369,26 @@ def test_planted_violation_fails_with_witness(kind):
     x, base, spikes = _planted()
     F = ivec.VecFunction.from_expr(base + spikes[kind], x)
     lo, hi = np.zeros(3), np.ones(3)
-    r = ivec.certify_le(F, lo, hi, 1.2, budget_s=10)
+    r = ivec.certify_le(F, lo, hi, 1.2)
     assert r.verdict == "fail", r.reason
     assert np.all(r.x >= lo) and np.all(r.x <= hi)
     assert F.eval_float(r.x)[0] > 1.2 and r.value_float > 1.2
     # the same base without the spike passes
     G = ivec.VecFunction.from_expr(base, x)
-    assert ivec.certify_le(G, lo, hi, 1.2, budget_s=10).verdict == "pass"
+    assert ivec.certify_le(G, lo, hi, 1.2).verdict == "pass"
     # a threshold above base + spike (<= 0.65 + 1) passes
-    assert ivec.certify_le(F, lo, hi, "1.7", budget_s=10).verdict == "pass"
+    assert ivec.certify_le(F, lo, hi, "1.7").verdict == "pass"
 
 
 def test_unfound_violation_is_never_pass():
-    # A spike of half-width 1e-7 and a 0.3 s budget: the branch and bound may
+    # A spike of half-width 1e-7 and a budget of 20000 cells: the branch and bound may
     # not reach it, but every cell containing it keeps an upper bound above
     # the threshold, so the verdict is "fail" or "undecided", never "pass".
     x, base, _ = _planted()
     F = ivec.VecFunction.from_expr(
         base + _bump((x[0] - 0.123) ** 2 + (x[1] - 0.877) ** 2 + (x[2] - 0.5) ** 2, 0, 1e-14), x
     )
-    r = ivec.certify_le(F, np.zeros(3), np.ones(3), 1.2, budget_s=0.3)
+    r = ivec.certify_le(F, np.zeros(3), np.ones(3), 1.2, work=20_000)
     assert r.verdict in ("fail", "undecided") and r.upper > 1.2
 
 
@@ -412,12 +412,12 @@ def test_random_functions_bracket_grid_maxima():
         V = F.eval_float_many(G)[:, 0]
         ab = bool(trial % 2)
         gmax = float(np.max(np.abs(V) if ab else V))
-        r = ivec.certified_max(F, lo, hi, absolute=ab, gap=1e-4, budget_s=5)
+        r = ivec.certified_max(F, lo, hi, absolute=ab, gap=1e-4)
         assert r.status == "converged"
         assert r.upper >= gmax - 1e-12 * max(1.0, abs(gmax)) and r.lower <= r.upper
         assert np.all(r.x >= lo) and np.all(r.x <= hi)
         thr = gmax - 1e-6 * max(1.0, abs(gmax))
-        assert ivec.certify_le(F, lo, hi, thr, absolute=ab, budget_s=2).verdict != "pass"
+        assert ivec.certify_le(F, lo, hi, thr, absolute=ab).verdict != "pass"
 
 
 def test_agrees_with_arb_engine(paper_q):
@@ -432,8 +432,8 @@ def test_agrees_with_arb_engine(paper_q):
     for expr in (Q.E[1, 1], Q.D[0]):
         F = ivec.VecFunction.from_expr(expr, Q.X)
         Fa = iv.IntervalFunction.from_expr(expr, Q.X)
-        rv = ivec.certified_max_abs(F, lo, hi, gap=1e-3, budget_s=5)
-        ra = iv.certified_max_abs(Fa, lo, hi, gap=1e-2, budget_s=5)
+        rv = ivec.certified_max_abs(F, lo, hi, gap=1e-3)
+        ra = iv.certified_max_abs(Fa, lo, hi, gap=1e-2)
         smax = float(np.max(np.abs(F.eval_float_many(X))))
         assert rv.status == "converged"
         for r in (rv, ra):
@@ -461,7 +461,7 @@ def test_paper_quantities_reach_one_percent(paper_q):
     for expr, ab in quantities:
         F = ivec.VecFunction.from_expr(expr, Q.X)
         r = ivec.certified_max(F, os_.lo, os_.hi, output=list(range(F.m)), absolute=ab,
-                               gap=1e-2, budget_s=10)
+                               gap=1e-2)
         assert r.status == "converged" and r.rel_gap <= 1e-2
         assert abs(r.value_float - r.lower) <= 1e-9 * abs(r.lower)
         total += r.elapsed
@@ -481,13 +481,13 @@ def test_quadratic_planted_maximum_bracketed():
     y = 3 - (v0 - 0.3) ** 2 - ca.cos(u) * v1**2 + 0.5 * ca.sin(u) * v0 * v1 * 0
     assert ivec_quad.quadratic_variables(y, x) == [1, 2]
     m = ivec_quad.certified_max_quadratic_in(y, x, [1, 2], [0.0, -1.0, -1.0], [1.0, 1.0, 1.0],
-                                             gap=1e-3, budget_s=10)
+                                             gap=1e-3)
     # exact maximum 3 at v0 = 0.3, v1 = 0
     assert m.lower <= 3.0 <= m.upper
     assert m.upper - 3.0 <= 1e-3 * 3 + 1e-12 and m.status == "converged"
     y2 = (1 + 0.5 * ca.sin(u)) * (v0**2 - v0 * v1) + ca.cos(u) * v1 + 2
     m2 = ivec_quad.certified_max_quadratic_in(y2, x, [1, 2], [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0],
-                                              absolute=True, gap=1e-3, budget_s=10)
+                                              absolute=True, gap=1e-3)
     # exact maximum 4 + sqrt(2) at (pi/4, -1, 1): on v1 = 1 the v0-parabola
     # peaks at v0 = -1, leaving 2 + sin u + cos u + 2; the other corners are
     # lower on [-1, 1]; checked on a grid as well

@@ -14,7 +14,7 @@ from dracon.verify.checks import CHECK_NAMES
 
 @pytest.fixture(scope="module")
 def robust():
-    return api.verify(case="yuan-book-1988-robust", gap=0.01, budget=10.0)
+    return api.verify(case="yuan-book-1988-robust", gap=0.01)
 
 
 def test_robust_case_passes_every_check(robust):
@@ -41,7 +41,8 @@ def test_robust_case_same_arm_and_references_as_paper(robust):
 
 
 def test_cli_exit_zero_for_robust_case(capsys):
-    assert main(["verify", "--case", "yuan-book-1988-robust", "--budget", "10"]) == 0
+    # --budget is the former name of --max-seconds; old commands keep working
+    assert main(["verify", "--case", "yuan-book-1988-robust", "--budget", "600"]) == 0
     assert "all checks pass" in capsys.readouterr().out
 
 
@@ -69,7 +70,7 @@ def test_rho_just_below_necessary_never_passes(robust):
     for old, new in zip(("rho = 77460.0", "rho = 35120.0"), 0.98 * need):
         assert old in text
         text = text.replace(old, f"rho = {float(new)!r}")
-    res = verify(compute_design(loads_design(text)), gap=0.01, budget=6.0)
+    res = verify(compute_design(loads_design(text)), gap=0.01)
     rho = next(c for c in res.checks if c.name == "rho")
     assert rho.verdict == "fail", rho.message
     w = np.array(rho.witness)

@@ -31,7 +31,7 @@ def paper():
 
 @pytest.fixture(scope="module")
 def paper_verify(paper):
-    return verify(paper, gap=0.01, budget=6.0)
+    return verify(paper, gap=0.01)
 
 
 def test_reference_range_paper(paper):
@@ -152,7 +152,7 @@ def test_pointwise_lp_matches_fixed_point_and_detects_infeasible():
 
 
 def test_cli_verify_paper_exit_1_and_json(capsys):
-    assert main(["verify", "--json", "--budget", "3"]) == 1
+    assert main(["verify", "--json"]) == 1
     out = json.loads(capsys.readouterr().out)
     names = {c["name"] for c in out["checks"]}
     assert {"matching", "rho", "reference_model", "lyapunov"} <= names
@@ -165,10 +165,12 @@ def test_cli_verify_paper_exit_1_and_json(capsys):
 @pytest.mark.parametrize(
     "argv,fragment",
     [
-        (["verify", "--check", "nosuch"], "--check: unknown check 'nosuch'"),
-        (["verify", "--gap", "nan"], "--gap"),
-        (["verify", "--budget", "-1"], "--budget"),
-        (["verify", "--budget", "inf"], "--budget"),
+        # fragments hold whether the message names the parameter or its flag
+        (["verify", "--check", "nosuch"], "unknown check 'nosuch'"),
+        (["verify", "--gap", "nan"], "gap"),
+        (["verify", "--budget", "-1"], "seconds"),
+        (["verify", "--max-seconds", "inf"], "seconds"),
+        (["verify", "--work", "0"], "work"),
     ],
 )
 def test_cli_verify_bad_arguments(argv, fragment, capsys):
@@ -211,9 +213,8 @@ def test_eigen_and_k_brackets(paper_verify):
 def test_two_engines_agree(paper, paper_verify):
     # The arb-ball engine and the vectorized one are independent evaluators:
     # their brackets of every quantity must overlap and the verdicts agree.
-    from dracon.verify import interval
-
-    other = verify(paper, gap=0.01, budget=10.0, engine=interval)
+    other = verify(paper, gap=0.01, arithmetic="arb")
+    assert {b.arithmetic for b in other.bounds.values() if b.work} == {"arb"}
     for name, b in paper_verify.bounds.items():
         o = other.bounds[name]
         assert max(b.lower, o.lower) <= min(b.upper, o.upper), name
@@ -245,7 +246,7 @@ def test_pendulum_closed_forms():
     from dracon.design.config import loads_design
     from dracon.design.synthesis import compute_design
 
-    res = verify(compute_design(loads_design(PENDULUM)), gap=0.01, budget=5.0)
+    res = verify(compute_design(loads_design(PENDULUM)), gap=0.01)
     b = res.bounds
     assert b["lambda_min_M"].lower <= 1.0 <= b["lambda_min_M"].upper * (1 + 1e-12)
     assert b["lambda_max_M"].lower * (1 - 1e-12) <= 1.0 <= b["lambda_max_M"].upper
@@ -264,3 +265,58 @@ def test_pendulum_closed_forms():
     br = b["pointwise_ratio"]
     assert ratio.max() <= br.upper and br.lower >= ratio.max() * (1 - 1e-3)
     assert checks["rho"] == ("pass" if br.upper <= 1 else "fail" if br.lower > 1 else "undecided")
+
+
+def _numbers(res):
+    """Everything of a verification except the elapsed times."""
+    d = res.to_dict()
+    d.pop("seconds")
+    for q in d["quantities"]:
+        q.pop("seconds")
+    return d
+
+
+def test_same_input_same_numbers(paper, paper_verify):
+    # The budget is a count of cells: a second run gives identical numbers,
+    # verdicts and work, bit for bit (no tolerance).
+    again = verify(paper, gap=0.01)
+    assert _numbers(again) == _numbers(paper_verify)
+    assert all(b.work >= 1 for b in again.bounds.values() if b.arithmetic == "float")
+
+
+def test_slow_clock_changes_nothing(paper, paper_verify, monkeypatch):
+    # A clock that runs 1000 s per reading (a very slow or loaded machine)
+    # must not change any number or verdict when no max_seconds is set.
+    import time as time_module
+
+    ticks = iter(range(10**9))
+    monkeypatch.setattr(time_module, "perf_counter", lambda: 1000.0 * next(ticks))
+    slow = verify(paper, gap=0.01)
+    monkeypatch.undo()
+    assert _numbers(slow) == _numbers(paper_verify)
+
+
+def test_max_seconds_caps_and_stays_sound(paper, paper_verify, monkeypatch):
+    # With a cap and the same slow clock every branch and bound stops early:
+    # the quantities that needed bisection end "budget", and each bracket
+    # still contains the converged one's attained value (soundness).
+    import time as time_module
+
+    ticks = iter(range(10**9))
+    monkeypatch.setattr(time_module, "perf_counter", lambda: 1000.0 * next(ticks))
+    capped = verify(paper, gap=0.01, max_seconds=1.0)
+    monkeypatch.undo()
+    assert any(b.status == "budget" for b in capped.bounds.values())
+    for name, b in capped.bounds.items():
+        ref = paper_verify.bounds[name]
+        assert b.upper >= ref.lower * (1 - 1e-12), name
+
+
+def test_work_cap_is_counted(paper, paper_verify):
+    # work = 50 cells per quantity: d[0] needs about 2000, so it stops at the
+    # cap ("budget"), within one round of bisection, and stays sound.
+    small = verify(paper, gap=0.01, work=50)
+    b, ref = small.bounds["d[0]"], paper_verify.bounds["d[0]"]
+    assert b.status == "budget" and ref.status == "converged"
+    assert 50 <= b.work <= 52
+    assert b.upper >= ref.lower and b.lower <= ref.upper

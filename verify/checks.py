@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -30,15 +30,24 @@ from .exact import linear_abs_sup, lyapunov_certificate
 from .operating import operating_set, quantities
 from dracon.design.split import sample_box
 
+from . import interval as arb_engine
+from . import ivec as float_engine
+from . import ivec_quad
 from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function, pointwise_lhs,
                   pointwise_lp, scalar_form)
 from .sup import smooth_abs, sup_local
 
-__all__ = ["Bound", "Check", "VerifyResult", "verify", "CHECK_NAMES", "FORM_NAMES"]
+__all__ = ["Bound", "Check", "VerifyResult", "verify", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
+           "ARITHMETICS"]
 
 CHECK_NAMES = ("reference_model", "lyapunov", "matching", "rho")
 FORM_NAMES = ("scalar_form", "elementwise_form", "pointwise_form")
 _EXCHANGE_ROUNDS = 4
+ARITHMETICS = ("float", "arb")
+# Cells of the certified branch and bound per quantity. It converges every
+# built-in case to the default 1 % gap (bench/bench_verify.py prints the cells
+# each quantity used); a quantity that reaches it is reported "budget".
+DEFAULT_WORK = 100_000
 
 
 @dataclass(frozen=True)
@@ -57,6 +66,12 @@ class Bound:
     status : str
         "converged" or "budget".
     seconds : float
+        Elapsed wall time (reported, never decides anything).
+    work : int
+        Cells the certified branch and bound evaluated for this quantity.
+    arithmetic : str
+        "float" (outward-rounded float64), "arb" (arb balls), or how the
+        bound was obtained when no branch and bound ran ("exact", "derived").
     """
 
     name: str
@@ -65,6 +80,8 @@ class Bound:
     witness: np.ndarray
     status: str
     seconds: float
+    work: int = 0
+    arithmetic: str = ""
 
     @property
     def gap(self):
@@ -80,6 +97,8 @@ class Bound:
             "witness": self.witness.tolist(),
             "status": self.status,
             "seconds": self.seconds,
+            "work": self.work,
+            "arithmetic": self.arithmetic,
         }
 
 
@@ -228,16 +247,24 @@ class VerifyResult:
 # ---------------------------------------------------------------------------
 
 
-class _Budget:
-    def __init__(self, total, parts):
-        self.end = time.perf_counter() + total
-        self.left = parts
+class _Limits:
+    """The work each certified quantity may use, and the optional clock cap.
 
-    def take(self):
-        rem = max(self.end - time.perf_counter(), 0.05)
-        share = rem / max(self.left, 1)
-        self.left -= 1
-        return share
+    ``work`` is a count of cells, the same for every quantity, so a verdict
+    depends only on the input; ``max_seconds`` (None by default) caps the
+    whole run's wall time on top of it, and only then can the machine's
+    speed change a result.
+    """
+
+    def __init__(self, work, max_seconds):
+        self.work = int(work)
+        self.end = None if max_seconds is None else time.perf_counter() + float(max_seconds)
+
+    def seconds_left(self):
+        """Seconds left under the cap (None without a cap)."""
+        if self.end is None:
+            return None
+        return max(self.end - time.perf_counter(), 0.0)
 
 
 def _restrict(expr, X, lo, hi):
@@ -252,57 +279,87 @@ def _restrict(expr, X, lo, hi):
     return Xr, sub, idx, mid
 
 
-def _bracket(engine, name, expr, X, lo, hi, gap, seconds, smooth=None, hints=(), absolute=False):
-    """Attained and certified sup of a scalar (or max over a vector) expression."""
-    t0 = time.perf_counter()
-    expr = ca.SX(expr)
-    vec_max = expr.numel() > 1
-    Xr, sub, idx, mid = _restrict(expr, X, lo, hi)
-    # Attained value by local optimization (of the max over outputs).
-    scal = sub
-    if vec_max:
-        scal = sub[0]
-        for k in range(1, sub.numel()):
-            scal = ca.fmax(scal, sub[k])
-    if absolute:
-        scal = ca.fabs(scal)
-    # The local search counts against this quantity's share of the budget;
-    # with little time left it shrinks to one start, then to sampling alone.
-    starts = 6 if seconds >= 0.5 else (1 if seconds >= 0.2 else 0)
-    local = sup_local(Xr, scal, lo[idx], hi[idx], smooth=None if smooth is None else ca.substitute(smooth, X[idx.tolist()], Xr),
-                      extra_points=[np.asarray(h)[idx] for h in hints],
-                      n_samples=512 if starts == 6 else 256, n_starts=starts)
-    seconds = max(seconds - (time.perf_counter() - t0), 0.05)
-    quad = []
-    if not vec_max and getattr(engine, "__name__", "").endswith(".ivec"):
-        from . import ivec_quad
-
-        quad = ivec_quad.quadratic_variables(sub, Xr)
-    if quad and len(quad) < Xr.numel():
-        # Quadratic in some variables (D in dq): the structured path bounds
-        # the quadratic part exactly per cell of the others (ivec_quad).
-        from . import ivec_quad
-
-        res = ivec_quad.certified_max_quadratic_in(sub, Xr, quad, lo[idx], hi[idx], absolute=absolute, gap=gap,
-                                                   budget_s=seconds, lower_hint=np.atleast_2d(local.argmax))
-    else:
-        F = getattr(engine, "VecFunction", None) or engine.IntervalFunction
-        F = F.from_expr(sub, Xr)
-        out = list(range(sub.numel())) if vec_max else None
-        res = engine.certified_max(F, lo[idx], hi[idx], output=out, absolute=absolute, gap=gap,
-                                   budget_s=seconds, lower_hint=np.atleast_2d(local.argmax))
-    # Independent re-check: the optimizer's attained value must lie inside the
-    # certified enclosure; if not, one of the two is wrong and nothing is reported.
-    if local.value > res.upper:
-        raise DraconError(f"{name}: attained value {local.value!r} exceeds the certified upper bound "
-                          f"{res.upper!r}: inconsistent certificate, please report")
-    lower, wx = (res.lower, res.x) if res.x is not None and res.lower >= local.value else (local.value, local.argmax)
-    w = mid.copy()
-    w[idx] = wx
-    return Bound(name, float(lower), float(res.upper), w, res.status, time.perf_counter() - t0)
+def _max_over_outputs(sub, absolute):
+    """The scalar the local search maximizes: max over outputs, |.| if asked."""
+    scal = sub[0]
+    for k in range(1, sub.numel()):
+        scal = ca.fmax(scal, sub[k])
+    return ca.fabs(scal) if absolute else scal
 
 
-def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
+class _Run:
+    """One verification run: what every certified quantity shares.
+
+    Parameters
+    ----------
+    result : DesignResult
+    gap : float
+    limits : _Limits
+    arithmetic : {"float", "arb"}
+    say : callable(str)
+    """
+
+    def __init__(self, result, gap, limits, arithmetic, say):
+        self.result, self.gap, self.limits, self.arithmetic, self.say = result, gap, limits, arithmetic, say
+        self.engine = arb_engine if arithmetic == "arb" else float_engine
+        self.opset = operating_set(result.design)
+        self.Q = quantities(result)
+        self.X, self.lo, self.hi = self.Q.X, self.opset.lo, self.opset.hi
+        self.bounds = {}
+
+    def compile(self, sub, Xr):
+        """The certified evaluator of ``sub(Xr)`` in this run's arithmetic."""
+        if self.arithmetic == "arb":
+            return self.engine.IntervalFunction.from_expr(sub, Xr)
+        return self.engine.VecFunction.from_expr(sub, Xr)
+
+    def bracket(self, name, expr, smooth=None, hints=(), absolute=False):
+        """Attained and certified sup of a scalar (or max over a vector) expression."""
+        self.say(f"certifying {name} ...")
+        b = self._bracket(name, expr, smooth, hints, absolute)
+        self.bounds[name] = b
+        self.report(b)
+        return b
+
+    def report(self, b):
+        self.say(f"  {b.name}: [{b.lower:.8g}, {b.upper:.8g}] gap {b.gap:.2%} "
+                 f"({b.work} cells, {b.seconds:.2f} s, {b.status})")
+
+    def _bracket(self, name, expr, smooth, hints, absolute):
+        t0 = time.perf_counter()
+        X, lo, hi = self.X, self.lo, self.hi
+        expr = ca.SX(expr)
+        vec_max = expr.numel() > 1
+        Xr, sub, idx, mid = _restrict(expr, X, lo, hi)
+        # Attained value by local optimization (of the max over outputs); a
+        # fixed number of starts, so it never depends on the clock.
+        local = sup_local(Xr, _max_over_outputs(sub, absolute), lo[idx], hi[idx],
+                          smooth=None if smooth is None else ca.substitute(smooth, X[idx.tolist()], Xr),
+                          extra_points=[np.asarray(h)[idx] for h in hints], n_samples=512, n_starts=6)
+        limits = dict(gap=self.gap, work=self.limits.work, max_seconds=self.limits.seconds_left(),
+                      lower_hint=np.atleast_2d(local.argmax), absolute=absolute)
+        quad = [] if vec_max or self.arithmetic == "arb" else ivec_quad.quadratic_variables(sub, Xr)
+        if quad and len(quad) < Xr.numel():
+            # Quadratic in some variables (D in dq): the structured path bounds
+            # the quadratic part exactly per cell of the others (ivec_quad).
+            res = ivec_quad.certified_max_quadratic_in(sub, Xr, quad, lo[idx], hi[idx], **limits)
+        else:
+            out = list(range(sub.numel())) if vec_max else None
+            res = self.engine.certified_max(self.compile(sub, Xr), lo[idx], hi[idx], output=out, **limits)
+        # Independent re-check: the optimizer's attained value must lie inside the
+        # certified enclosure; if not, one of the two is wrong and nothing is reported.
+        if local.value > res.upper:
+            raise DraconError(f"{name}: attained value {local.value!r} exceeds the certified upper bound "
+                              f"{res.upper!r}: inconsistent certificate, please report")
+        better = res.x is not None and res.lower >= local.value
+        lower, wx = (res.lower, res.x) if better else (local.value, local.argmax)
+        w = mid.copy()
+        w[idx] = wx
+        return Bound(name, float(lower), float(res.upper), w, res.status, time.perf_counter() - t0,
+                     int(res.cells), self.arithmetic)
+
+
+def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="float", progress=None):
     """Verify a design's bounds over its operating set.
 
     Parameters
@@ -310,218 +367,215 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
     result : DesignResult
     gap : float
         Target relative gap between attained and certified values.
-    budget : float
-        Seconds for all certification together (shared out as it goes).
-    engine : module, optional
-        Certified evaluator with ``VecFunction`` (or ``IntervalFunction``) and
-        ``certified_max``: default :mod:`dracon.verify.ivec` (vectorized,
-        outward-rounded floats); :mod:`dracon.verify.interval` (arb balls) is
-        the slower second opinion.
+    work : int
+        Most cells the certified branch and bound evaluates for each
+        quantity (:data:`DEFAULT_WORK` converges the built-in cases). The
+        verdicts and numbers depend only on the input and this count.
+    max_seconds : float or None
+        Optional wall-clock cap on the whole run (None: no cap). With a cap
+        a slow machine can leave a quantity undecided.
+    arithmetic : {"float", "arb"}
+        Certified evaluator: outward-rounded float64 vectors (default) or arb
+        balls (the slower, independent second opinion).
     progress : callable(str), optional
 
     Returns
     -------
     VerifyResult
     """
-    if engine is None:
-        from . import ivec as engine
     t_start = time.perf_counter()
-    say = progress or (lambda s: None)
-    design = result.design
-    n = design.n
-    opset = operating_set(design)
-    Q = quantities(result)
-    X, lo, hi = Q.X, opset.lo, opset.hi
+    run = _Run(result, gap, _Limits(work, max_seconds), arithmetic, progress or _quiet)
+    design, opset, bounds, Q = result.design, run.opset, run.bounds, run.Q
     rho_d = np.array([j.rho for j in design.joints])
-    n_quant = 2 + n * n + n + 3 + 1 + _EXCHANGE_ROUNDS
-    budget_ = _Budget(budget, n_quant)
-    bounds = {}
+    _eigen_bounds(run)
+    _model_bounds(run, rho_d)
+    k_sup, kx_sup, kb_sup = _linear_bounds(run)
+    rho_req, rad = _elementwise_forms(run, k_sup, kx_sup, kb_sup)
+    Einf = bounds["norm_inf_E"]
+    checks = [_reference_check(result), _lyapunov_check(result), _matching_check(run)]
+    forms = [
+        _form_check("scalar_form", "(3-10) needs sup ||E||_inf < 1", Einf.lower, Einf.upper,
+                    Einf.witness, rho_req["scalar"]),
+        _form_check("elementwise_form", "needs spectral radius of Ebar < 1", rad[0], rad[1],
+                    None, rho_req["jointwise"]),
+    ]
+    # The design's rho against the pointwise condition (the least conservative
+    # form): this is the `rho` check.
+    checks.append(_rho_check(run.bracket("pointwise_ratio", pointwise_lhs(Q, rho_d)), rho_d, opset))
+    notes = []
+    if design.n <= 3:
+        notes.append("E, D and M were certified on their compact (trigsimp-ed) graph, checked equal to the "
+                     "derived model to 1e-9 at 256 sample points of the operating set (dracon.verify.compact)")
+    forms.append(_pointwise_form(run, rho_req, rho_d))
+    bl = _boundary_layers(result, notes)
+    return VerifyResult(result, opset, bounds, rho_req, tuple(checks), tuple(forms), bl, notes,
+                        time.perf_counter() - t_start)
 
-    specs = {}
 
-    def br(name, expr, seconds=None, **kw):
-        say(f"certifying {name} ...")
-        specs[name] = (expr, kw)
-        b = _bracket(engine, name, expr, X, lo, hi, gap, budget_.take() if seconds is None else seconds, **kw)
-        old = bounds.get(name)
-        if old is not None:  # a refinement: keep the tighter of both brackets
-            b = Bound(name, max(b.lower, old.lower), min(b.upper, old.upper),
-                      b.witness if b.lower >= old.lower else old.witness, b.status, b.seconds + old.seconds)
-        bounds[name] = b
-        say(f"  {name}: [{b.lower:.8g}, {b.upper:.8g}] gap {b.gap:.2%} ({b.seconds:.2f} s, {b.status})")
-        return b
+def _quiet(_message):
+    """The progress callback when none is given."""
 
-    def refine(reserve):
-        # Time the first pass left over goes to the widest gaps, in turn.
-        while True:
-            left = budget_.end - time.perf_counter() - reserve
-            open_ = [b for nm, b in bounds.items() if nm in specs and b.gap > gap]
-            if left < 0.5 or not open_:
-                return
-            worst = max(open_, key=lambda b: b.gap)
-            expr, kw = specs[worst.name]
-            br(worst.name, expr, seconds=min(left, 2 * worst.seconds + 1.0), **kw)
 
+def _model_bounds(run, rho_d):
+    """Ebar, d and the norms of E (the brackets the rho forms rest on)."""
+    Q, n = run.Q, run.result.design.n
     eps = 1e-9
-    _eigen_bounds(engine, result, Q, lo, hi, gap, budget_, bounds, say)
     for i in range(n):
         for j in range(n):
-            br(f"Ebar[{i},{j}]", Q.E[i, j], absolute=True, smooth=smooth_abs(Q.E[i, j], eps))
+            run.bracket(f"Ebar[{i},{j}]", Q.E[i, j], absolute=True, smooth=smooth_abs(Q.E[i, j], eps))
     for i in range(n):
-        br(f"d[{i}]", Q.D[i], absolute=True, smooth=smooth_abs(Q.D[i], eps))
+        run.bracket(f"d[{i}]", Q.D[i], absolute=True, smooth=smooth_abs(Q.D[i], eps))
     rows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) for j in range(n)) for i in range(n)])
-    br("norm_inf_E", rows)
+    run.bracket("norm_inf_E", rows)
     # The rho-weighted infinity norm ||W^-1 |E| W||_inf, W = diag(design rho):
     # the induced norm the pointwise form needs below 1.
     wrows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) * (rho_d[j] / rho_d[i]) for j in range(n)) for i in range(n)])
-    br("norm_inf_E_weighted", wrows)
+    run.bracket("norm_inf_E_weighted", wrows)
     # The 2-norm: exact for n = 2 (largest singular value in closed form),
     # the Frobenius norm (an upper bound) beyond.
     fro2 = ca.sumsqr(Q.E)
     if n == 2:
         det = Q.E[0, 0] * Q.E[1, 1] - Q.E[0, 1] * Q.E[1, 0]
-        norm2 = ca.sqrt(0.5 * (fro2 + ca.sqrt(ca.fmax(fro2 * fro2 - 4 * det * det, 0))))
-        br("norm_2_E", norm2)
+        run.bracket("norm_2_E", ca.sqrt(0.5 * (fro2 + ca.sqrt(ca.fmax(fro2 * fro2 - 4 * det * det, 0)))))
     else:
-        br("norm_F_E", ca.sqrt(fro2))
-    # The ratio and the exchange rounds still to come keep a quarter of the
-    # budget; the rest may go to the quantities whose gap is still open.
-    refine(0.25 * budget)
-    # Linear quantities: exact corners.
-    k_sup, kx_sup, kb_sup = [], [], []
+        run.bracket("norm_F_E", ca.sqrt(fro2))
+
+
+def _linear_bounds(run):
+    """k_j = |K_x x_j + K_b r_j| and its parts: linear, so exact at corners."""
+    result, opset, lo, hi = run.result, run.opset, run.lo, run.hi
+    n = result.design.n
     qlo, qhi = opset.part("q")
     dlo, dhi = opset.part("dq")
     rlo, rhi = opset.part("r")
+    k_sup, kx_sup, kb_sup = [], [], []
     for j, g in enumerate(result.joints):
-        k_sup.append(linear_abs_sup([g.K_x[0], g.K_x[1], g.K_b], [qlo[j], dlo[j], rlo[j]], [qhi[j], dhi[j], rhi[j]])[0])
+        coef = [g.K_x[0], g.K_x[1], g.K_b]
+        up_, corner = linear_abs_sup(coef, [qlo[j], dlo[j], rlo[j]], [qhi[j], dhi[j], rhi[j]])
+        k_sup.append(up_)
         kx_sup.append(linear_abs_sup(g.K_x, [qlo[j], dlo[j]], [qhi[j], dhi[j]])[0])
         kb_sup.append(linear_abs_sup([g.K_b], [rlo[j]], [rhi[j]])[0])
-    k_sup = np.array(k_sup)
-    for j, g in enumerate(result.joints):
-        # Linear in (q_j, dq_j, r_j): the sup is at a corner, exactly.
-        up_, corner = linear_abs_sup([g.K_x[0], g.K_x[1], g.K_b], [qlo[j], dlo[j], rlo[j]],
-                                     [qhi[j], dhi[j], rhi[j]])
         w = 0.5 * (lo + hi)
         w[[j, n + j, 2 * n + j]] = corner
         val = abs(g.K_x[0] * corner[0] + g.K_x[1] * corner[1] + g.K_b * corner[2])
-        bounds[f"k[{j}]"] = Bound(f"k[{j}]", float(val), up_, w, "exact (linear)", 0.0)
+        run.bounds[f"k[{j}]"] = Bound(f"k[{j}]", float(val), up_, w, "exact (linear)", 0.0, 0, "exact")
+    return np.array(k_sup), kx_sup, kb_sup
+
+
+def _elementwise_forms(run, k_sup, kx_sup, kb_sup):
+    """rho by the scalar (3-10) and elementwise forms, from the brackets."""
+    bounds, n = run.bounds, run.result.design.n
     Ebar_lo = np.array([[bounds[f"Ebar[{i},{j}]"].lower for j in range(n)] for i in range(n)])
     Ebar_hi = np.array([[bounds[f"Ebar[{i},{j}]"].upper for j in range(n)] for i in range(n)])
     d_lo = np.array([bounds[f"d[{i}]"].lower for i in range(n)])
     d_hi = np.array([bounds[f"d[{i}]"].upper for i in range(n)])
     Einf = bounds["norm_inf_E"]
-
     rho_req = {}
     rho_req["scalar"] = scalar_form(Einf.upper, d_hi.max(), max(kx_sup), max(kb_sup), n)
     rho_req["scalar_lower"] = scalar_form(Einf.lower, d_lo.max(), max(kx_sup), max(kb_sup), n)
-    rho_req["jointwise"], rad_hi = elementwise_form(Ebar_hi, d_hi, k_sup) if np.all(np.isfinite(Ebar_hi)) else (None, math.inf)
+    rho_req["jointwise"], rad_hi = (elementwise_form(Ebar_hi, d_hi, k_sup) if np.all(np.isfinite(Ebar_hi))
+                                    else (None, math.inf))
     rho_req["jointwise_lower"], rad_lo = elementwise_form(Ebar_lo, d_lo, k_sup)
     # Perron-Frobenius: the spectral radius of a nonnegative matrix grows with
     # its entries, so the radii at the bracket ends bracket that of Ebar (the
     # eigenvalue itself is computed in floats, not outward-rounded).
-    bounds["spectral_radius_Ebar"] = Bound("spectral_radius_Ebar", rad_lo, rad_hi, 0.5 * (lo + hi),
-                                           "derived from the Ebar brackets", 0.0)
-
-    # Pointwise form: least rho on sampled points (LP), exchange, then certify.
-    ab = lp_terms_function(result)
-    S = sample_box(lo, hi, 256, 0)
-    S = np.vstack([S] + [b.witness for b in bounds.values()])
+    bounds["spectral_radius_Ebar"] = Bound("spectral_radius_Ebar", rad_lo, rad_hi, 0.5 * (run.lo + run.hi),
+                                           "derived from the Ebar brackets", 0.0, 0, "derived")
     rho_req["pointwise"] = None
-    checks = []
+    return rho_req, (rad_lo, rad_hi)
 
-    # Reference models: Hurwitz iff a1 < 0 and a2 < 0 (exact comparisons).
-    bad = [jd.name for jd in design.joints if not (jd.reference.a1 < 0 and jd.reference.a2 < 0)]
+
+def _reference_check(result):
+    """Reference models: Hurwitz iff a1 < 0 and a2 < 0 (exact comparisons)."""
+    bad = [jd.name for jd in result.design.joints if not (jd.reference.a1 < 0 and jd.reference.a2 < 0)]
     poles = [max(p.real for p in g.reference.poles) for g in result.joints]
-    checks.append(Check("reference_model", "fail" if bad else "pass", max(poles), max(poles), None,
-                        f"not Hurwitz: {bad}" if bad else "every A_mi is Hurwitz (a_mi1 < 0 and a_mi2 < 0, exact)"))
-    # Lyapunov (3-4), certified in ball arithmetic.
+    return Check("reference_model", "fail" if bad else "pass", max(poles), max(poles), None,
+                 f"not Hurwitz: {bad}" if bad else "every A_mi is Hurwitz (a_mi1 < 0 and a_mi2 < 0, exact)")
+
+
+def _lyapunov_check(result):
+    """Lyapunov (3-4), certified in ball arithmetic."""
     certs = [lyapunov_certificate(g.reference.A, g.P, g.Q) for g in result.joints]
     ok = all(c.passed for c in certs)
     res_up = max(c.residual_upper for c in certs)
-    checks.append(Check("lyapunov", "pass" if ok else "fail", res_up, res_up, None,
-                        "P > 0 and A_m^T P + P A_m < 0 certified in ball arithmetic; residual/||Q|| <= "
-                        f"{res_up:.2e}" if ok else f"certificate failed: {certs}"))
+    return Check("lyapunov", "pass" if ok else "fail", res_up, res_up, None,
+                 "P > 0 and A_m^T P + P A_m < 0 certified in ball arithmetic; residual/||Q|| <= "
+                 f"{res_up:.2e}" if ok else f"certificate failed: {certs}")
 
-    # Matching (2-7a): ||E|| < 1 in an induced norm. Each norm is reported; the
-    # check passes when one of them is certified < 1.
-    norms = [("2", bounds.get("norm_2_E")), ("inf", Einf), ("rho-weighted inf", bounds["norm_inf_E_weighted"])]
+
+def _matching_check(run):
+    """Matching (2-7a): ||E|| < 1 in an induced norm; passes when one is certified < 1."""
+    bounds = run.bounds
+    norms = [("2", bounds.get("norm_2_E")), ("inf", bounds["norm_inf_E"]),
+             ("rho-weighted inf", bounds["norm_inf_E_weighted"])]
     if "norm_F_E" in bounds:
         norms[0] = ("Frobenius (>= 2)", bounds["norm_F_E"])
     text = "; ".join(f"sup ||E||_{nm} in [{b.lower:.6g}, {b.upper:.6g}]" for nm, b in norms)
-    m2 = result.matching
+    m2 = run.result.matching
     good = [nm for nm, b in norms if b.upper < 1.0 and not nm.startswith("Frobenius")] + \
            [nm for nm, b in norms if nm.startswith("Frobenius") and b.upper < 1.0]
     if good:
-        checks.append(Check("matching", "pass", min(b.lower for _, b in norms), min(b.upper for _, b in norms), None,
-                            f"certified < 1 in the {', '.join(good)} norm; {text}"))
-    elif all(b.lower >= 1.0 for nm, b in norms if not nm.startswith("Frobenius")) and m2.value >= 1.0:
-        checks.append(Check("matching", "fail", m2.value, None, _full_point(m2.argmax, opset),
-                            f"sup ||E|| >= 1 (attained) in every norm checked: {text}; the witness is "
-                            f"where the 2-norm reaches {m2.value:.6g}"))
-    else:
-        checks.append(Check("matching", "undecided", m2.value, None, None,
-                            f"no norm certified < 1 within the budget: {text}"))
-    # Scalar form (3-10).
-    forms = [
-        _form_check("scalar_form", "(3-10) needs sup ||E||_inf < 1", Einf.lower, Einf.upper,
-                    Einf.witness, rho_req["scalar"]),
-        _form_check("elementwise_form", "needs spectral radius of Ebar < 1", rad_lo, rad_hi,
-                    None, rho_req["jointwise"]),
-    ]
+        return Check("matching", "pass", min(b.lower for _, b in norms), min(b.upper for _, b in norms), None,
+                     f"certified < 1 in the {', '.join(good)} norm; {text}")
+    if all(b.lower >= 1.0 for nm, b in norms if not nm.startswith("Frobenius")) and m2.value >= 1.0:
+        return Check("matching", "fail", m2.value, None, _full_point(m2.argmax, run.opset),
+                     f"sup ||E|| >= 1 (attained) in every norm checked: {text}; the witness is "
+                     f"where the 2-norm reaches {m2.value:.6g}")
+    return Check("matching", "undecided", m2.value, None, None,
+                 f"no norm certified < 1 within the budget: {text}")
 
-    # The design's rho against the pointwise condition (the least conservative
-    # form): this is the `rho` check.
-    br("pointwise_ratio", pointwise_lhs(Q, rho_d))
-    refine(0.1 * budget)
-    bratio = bounds["pointwise_ratio"]
+
+def _rho_check(bratio, rho_d, opset):
+    """The design's rho against the pointwise ratio bracket."""
     if bratio.upper <= 1.0:
-        checks.append(Check("rho", "pass", bratio.lower, bratio.upper, None,
-                            f"design rho {rho_d.tolist()} satisfies the pointwise form: max_i sup ratio_i <= "
-                            f"{bratio.upper:.6g} <= 1 (certified)"))
-    elif bratio.lower > 1.0:
-        checks.append(Check("rho", "fail", bratio.lower, bratio.upper, _full_point(bratio.witness, opset),
-                            f"design rho {rho_d.tolist()} is too small: the pointwise bound needs ratio <= 1, "
-                            f"attained {bratio.lower:.6g} at the witness"))
-    else:
-        checks.append(Check("rho", "undecided", bratio.lower, bratio.upper, None,
-                            f"ratio in [{bratio.lower:.6g}, {bratio.upper:.6g}] straddles 1"))
+        return Check("rho", "pass", bratio.lower, bratio.upper, None,
+                     f"design rho {rho_d.tolist()} satisfies the pointwise form: max_i sup ratio_i <= "
+                     f"{bratio.upper:.6g} <= 1 (certified)")
+    if bratio.lower > 1.0:
+        return Check("rho", "fail", bratio.lower, bratio.upper, _full_point(bratio.witness, opset),
+                     f"design rho {rho_d.tolist()} is too small: the pointwise bound needs ratio <= 1, "
+                     f"attained {bratio.lower:.6g} at the witness")
+    return Check("rho", "undecided", bratio.lower, bratio.upper, None,
+                 f"ratio in [{bratio.lower:.6g}, {bratio.upper:.6g}] straddles 1")
 
-    # The least rho of the pointwise form: LP on points, certified, with the
-    # certified search's worst points added until the certificate holds.
-    notes = []
-    if n <= 3:
-        notes.append("E, D and M were certified on their compact (trigsimp-ed) graph, checked equal to the "
-                     "derived model to 1e-9 at 256 sample points of the operating set (dracon.verify.compact)")
+
+def _pointwise_form(run, rho_req, rho_d):
+    """The least rho of the pointwise form: LP on points, certified, with the
+    certified search's worst points added until the certificate holds."""
+    result, lo, hi = run.result, run.lo, run.hi
+    ab = lp_terms_function(result)
+    S = sample_box(lo, hi, 256, 0)
+    S = np.vstack([S] + [b.witness for b in run.bounds.values()])
     beta = np.asarray(result.beta, float)
     for rnd in range(_EXCHANGE_ROUNDS):
         a, B = lp_terms(ab, S, beta)
         lp = pointwise_lp(a, B)
         if not lp.feasible:
             rho_req["pointwise_lower"] = None
-            forms.append(Check("pointwise_form", "fail", None, None, None,
-                               f"the LP for the least rho is infeasible on {len(S)} operating points: no finite "
-                               f"rho exists by the pointwise form at this beta"))
-            break
+            return Check("pointwise_form", "fail", None, None, None,
+                         f"the LP for the least rho is infeasible on {len(S)} operating points: no finite "
+                         f"rho exists by the pointwise form at this beta")
         rho_req["pointwise_lower"] = lp.rho.tolist()
         # Grow the safety factor as rounds go: the certified rho is then a
         # little above the least one, and says by how much.
         factor = (1.001, 1.01, 1.03, 1.1)[rnd]
         cand = lp.rho * factor
-        bc = br(f"pointwise_ratio_least_rho[{rnd}]", pointwise_lhs(Q, cand))
+        bc = run.bracket(f"pointwise_ratio_least_rho[{rnd}]", pointwise_lhs(run.Q, cand))
         if bc.upper <= 1.0:
             rho_req["pointwise"] = cand.tolist()
-            forms.append(Check("pointwise_form", "pass", bc.lower, bc.upper, None,
-                               f"certified sufficient rho = {np.round(cand, 6).tolist()} (least on {len(S)} points "
-                               f"x {factor:g}); the design has {rho_d.tolist()}"))
-            break
+            return Check("pointwise_form", "pass", bc.lower, bc.upper, None,
+                         f"certified sufficient rho = {np.round(cand, 6).tolist()} (least on {len(S)} points "
+                         f"x {factor:g}); the design has {rho_d.tolist()}")
         S = np.vstack([S, bc.witness])
-    else:
-        forms.append(Check("pointwise_form", "undecided", None, None, None,
-                           f"least rho on {len(S)} points {np.round(lp.rho, 6).tolist()} not certified "
-                           f"after {_EXCHANGE_ROUNDS} rounds"))
+    return Check("pointwise_form", "undecided", None, None, None,
+                 f"least rho on {len(S)} points {np.round(lp.rho, 6).tolist()} not certified "
+                 f"after {_EXCHANGE_ROUNDS} rounds")
 
+
+def _boundary_layers(result, notes):
+    """Boundary-layer facts per joint; a note where the bound leaves the box."""
     bl = []
-    for g, jd in zip(result.joints, design.joints):
+    for g, jd in zip(result.joints, result.design.joints):
         f = boundary_layer(g, jd.rho, jd.delta)
         margin = _trajectory_margin(jd)
         bl.append({"joint": jd.name, "ultimate_bound": f.ultimate_bound, "gain": f.gain.tolist(),
@@ -533,11 +587,10 @@ def verify(result, gap=0.01, budget=5.0, engine=None, progress=None):
                 f"{margin:.4g} from the desired trajectory to the edge of the operating box, so the guarantee "
                 f"does not keep the state inside the set on which rho was verified (a smaller delta_i shrinks "
                 f"the bound as sqrt(delta_i))")
-    return VerifyResult(result, opset, bounds, rho_req, tuple(checks), tuple(forms), bl, notes,
-                        time.perf_counter() - t_start)
+    return bl
 
 
-def _eigen_bounds(engine, result, Q, lo, hi, gap, budget_, bounds, say):
+def _eigen_bounds(run):
     """Certified range of the eigenvalues of M over the position box.
 
     n = 2: the eigenvalues in closed form, tr/2 -+ sqrt(((M11 - M22)/2)^2 +
@@ -546,40 +599,39 @@ def _eigen_bounds(engine, result, Q, lo, hi, gap, budget_, bounds, say):
     leading principal minor of M - L I (U I - M) positive over the box
     (Sylvester), with L = lambda_min / (1 + gap) and U = lambda_max (1 + gap).
     """
-    n = result.design.n
-    eig = result.eigen
-    X = Q.X
+    n, eig, lo, hi = run.result.design.n, run.result.eigen, run.lo, run.hi
     full = lambda qpt: np.r_[qpt, 0.5 * (lo[n:] + hi[n:])]
     if n == 2:
-        M = Q.M
+        M = run.Q.M
         half = 0.5 * (M[0, 0] + M[1, 1])
         rad = ca.sqrt(0.25 * (M[0, 0] - M[1, 1]) ** 2 + M[0, 1] ** 2)
-        t = budget_.take()
-        b = _bracket(engine, "lambda_max_M", half + rad, X, lo, hi, gap, t, hints=[full(eig.argmax)])
-        bounds["lambda_max_M"] = b
-        t = budget_.take()
-        b = _bracket(engine, "neg", -(half - rad), X, lo, hi, gap, t, hints=[full(eig.argmin)])
+        run.bounds["lambda_max_M"] = run._bracket("lambda_max_M", half + rad, None, [full(eig.argmax)], False)
+        b = run._bracket("neg", -(half - rad), None, [full(eig.argmin)], False)
         # An inf: the attained value is the upper end, the certified one the lower.
-        bounds["lambda_min_M"] = Bound("lambda_min_M", -b.upper, -b.lower, b.witness, b.status, b.seconds)
+        run.bounds["lambda_min_M"] = replace(b, name="lambda_min_M", lower=-b.upper, upper=-b.lower)
     else:
         for name, att, sign, qpt in (("lambda_min_M", eig.min, 1.0, eig.argmin),
                                      ("lambda_max_M", eig.max, -1.0, eig.argmax)):
-            t0 = time.perf_counter()
-            g99 = 0.99 * gap  # a hair inside the target, so rounding cannot cross it
-            L = att / (1 + g99) if sign > 0 else att * (1 + g99)
-            S = sign * (Q.M - L * ca.SX.eye(n))
-            minors = ca.vertcat(*[-ca.det(S[:k, :k]) / abs(L) ** k for k in range(1, n + 1)])
-            Xr, sub, idx, _ = _restrict(minors, X, lo, hi)
-            F = (getattr(engine, "VecFunction", None) or engine.IntervalFunction).from_expr(sub, Xr)
-            res = engine.certify_le(F, lo[idx], hi[idx], -1e-12, output=list(range(n)),
-                                    budget_s=budget_.take())
-            cert = L if res.verdict == "pass" else (-math.inf if sign > 0 else math.inf)
-            lo_b, hi_b = (cert, att) if sign > 0 else (att, cert)
-            bounds[name] = Bound(name, lo_b, hi_b, full(qpt), "converged" if res.verdict == "pass" else "budget",
-                                 time.perf_counter() - t0)
+            run.bounds[name] = _sylvester_bound(run, name, att, sign, full(qpt))
     for name in ("lambda_min_M", "lambda_max_M"):
-        b = bounds[name]
-        say(f"  {name}: [{b.lower:.8g}, {b.upper:.8g}] gap {b.gap:.2%} ({b.seconds:.2f} s, {b.status})")
+        run.report(run.bounds[name])
+
+
+def _sylvester_bound(run, name, att, sign, witness):
+    """An eigenvalue bound of M certified by the leading minors (n > 2)."""
+    t0 = time.perf_counter()
+    n = run.result.design.n
+    g99 = 0.99 * run.gap  # a hair inside the target, so rounding cannot cross it
+    L = att / (1 + g99) if sign > 0 else att * (1 + g99)
+    S = sign * (run.Q.M - L * ca.SX.eye(n))
+    minors = ca.vertcat(*[-ca.det(S[:k, :k]) / abs(L) ** k for k in range(1, n + 1)])
+    Xr, sub, idx, _ = _restrict(minors, run.X, run.lo, run.hi)
+    res = run.engine.certify_le(run.compile(sub, Xr), run.lo[idx], run.hi[idx], -1e-12, output=list(range(n)),
+                                work=run.limits.work, max_seconds=run.limits.seconds_left())
+    cert = L if res.verdict == "pass" else (-math.inf if sign > 0 else math.inf)
+    lo_b, hi_b = (cert, att) if sign > 0 else (att, cert)
+    return Bound(name, lo_b, hi_b, witness, "converged" if res.verdict == "pass" else "budget",
+                 time.perf_counter() - t0, int(res.cells), run.arithmetic)
 
 
 def _trajectory_margin(jd, samples=20001):

@@ -99,6 +99,7 @@ from dracon.verify import (
     interval_tape,
 )
 from dracon.verify.interval_bb import (
+    DEFAULT_WORK,
     LeResult,
     MaxResult,
     certified_max,
@@ -127,6 +128,7 @@ __all__ = [
     "certified_max",
     "certified_max_abs",
     "certify_le",
+    "DEFAULT_WORK",
     "arb_upper_float",
     "arb_lower_float",
     "to_arb",

@@ -28,7 +28,11 @@ from dracon.verify.interval_ops import (
 )
 from dracon.verify.interval_tape import _box, _sel
 
-__all__ = ["MaxResult", "LeResult", "certified_max", "certified_max_abs", "certify_le"]
+__all__ = ["MaxResult", "LeResult", "certified_max", "certified_max_abs", "certify_le", "DEFAULT_WORK"]
+
+# Cells one certified maximum may evaluate unless told otherwise (an arb cell
+# costs about a thousand times a float one).
+DEFAULT_WORK = 100_000
 
 @dataclass
 class MaxResult:
@@ -131,7 +135,7 @@ def _objective_float(fun, sel, absolute, x):
     return float(np.max(y)) if np.all(np.isfinite(y)) else math.nan
 
 
-def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, budget_s, hints, progress, thr, method):
+def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, progress, thr, method):
     """Branch and bound shared by :func:`certified_max` (mode "max") and
     :func:`certify_le` (mode "le", ``thr = (T_lo, T_hi, T_float)``)."""
     kern = fun.kernel(sel)
@@ -286,9 +290,12 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, budget_s, hints, progress,
             break
         if not heap:
             break
+        if cells >= work:
+            reason = "work budget"
+            break
         now = time.perf_counter()
-        if now - t0 > budget_s:
-            reason = "time budget"
+        if max_seconds is not None and now - t0 > max_seconds:
+            reason = "time cap"
             break
         if progress is not None and now - last_report > 0.25:
             last_report = now
@@ -376,7 +383,8 @@ def certified_max(
     absolute=False,
     gap=1e-2,
     tiny=1e-12,
-    budget_s=5.0,
+    work=DEFAULT_WORK,
+    max_seconds=None,
     lower_hint=None,
     progress=None,
     method="taylor",
@@ -398,8 +406,10 @@ def certified_max(
         Stop when ``upper - lower <= gap * max(|lower|, tiny)``.
     tiny : float
         Floor of the gap scale (absolute tolerance ``gap * tiny`` near 0).
-    budget_s : float
-        Wall-clock budget in seconds.
+    work : int
+        Most cells to evaluate (the deterministic budget).
+    max_seconds : float or None
+        Optional wall-clock cap on top of ``work`` (None: none).
     lower_hint : array_like, optional
         (k, n) or (n,) points (e.g. from an optimizer), projected into the
         box, whose values seed the attained lower bound.
@@ -423,7 +433,7 @@ def certified_max(
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
     with ctx.workprec(int(prec)):
         r = _run(
-            fun, lo, hi, sel, absolute, "max", gap, tiny, budget_s, lower_hint, progress, None,
+            fun, lo, hi, sel, absolute, "max", gap, tiny, work, max_seconds, lower_hint, progress, None,
             method,
         )
         lower, x = r["best"]
@@ -477,7 +487,8 @@ def certify_le(
     *,
     output=None,
     absolute=False,
-    budget_s=5.0,
+    work=DEFAULT_WORK,
+    max_seconds=None,
     lower_hint=None,
     progress=None,
     method="taylor",
@@ -492,7 +503,7 @@ def certify_le(
         (n,) box corners.
     threshold : float, int, str or Fraction
         Entered exactly (:func:`to_arb`).
-    output, absolute, budget_s, lower_hint, progress, method, prec
+    output, absolute, work, max_seconds, lower_hint, progress, method, prec
         As in :func:`certified_max`.
 
     Returns
@@ -510,7 +521,7 @@ def certify_le(
         T = to_arb(threshold)
         thr = (arb_lower_float(T), arb_upper_float(T), _nearest_float(T), T)
         r = _run(
-            fun, lo, hi, sel, absolute, "le", 0.0, 0.0, budget_s, lower_hint, progress, thr,
+            fun, lo, hi, sel, absolute, "le", 0.0, 0.0, work, max_seconds, lower_hint, progress, thr,
             method,
         )
         lower, x = r["best"]

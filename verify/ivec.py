@@ -141,6 +141,7 @@ from dracon.verify.interval import LeResult, MaxResult, UnsupportedOperationErro
 #   ivec_bb       branch and bound: certified_max, certified_max_abs, certify_le
 # the private names below are re-exported for ivec_quad, the tests and bench/
 from dracon.verify.ivec_bb import (  # noqa: F401
+    DEFAULT_WORK,
     _box,
     _Pool,
     _recheck,
@@ -188,6 +189,7 @@ __all__ = [
     "certified_max",
     "certified_max_abs",
     "certify_le",
+    "DEFAULT_WORK",
     "check_fpu",
     "SUPPORTED",
     "MaxResult",

@@ -18,7 +18,10 @@ from dracon.verify.interval import LeResult, MaxResult, UnsupportedOperationErro
 from dracon.verify.ivec_kernels import _INF
 from dracon.verify.ivec_tape import _evaluate, _float_bounds, _sel
 
-__all__ = ["certified_max", "certified_max_abs", "certify_le"]
+__all__ = ["certified_max", "certified_max_abs", "certify_le", "DEFAULT_WORK"]
+
+# Cells one certified maximum may evaluate unless told otherwise.
+DEFAULT_WORK = 100_000
 
 
 # ---------------------------------------------------------------------------
@@ -73,8 +76,8 @@ class _Pool:
         return out
 
 
-def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, budget_s, hints, batch, progress, thr,
-         centred, seed=0):
+def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, batch, progress,
+         thr, centred, seed=0):
     t0 = time.perf_counter()
     kern = fun.kernel(sel)
     # structured problems (ivec_quad) bring their own sound batch evaluator
@@ -181,9 +184,12 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, budget_s, hints, batch, pr
             break
         if not len(pool):
             break
+        if cells >= work:
+            reason = "work budget"
+            break
         now = time.perf_counter()
-        if now - t0 > budget_s:
-            reason = "time budget"
+        if max_seconds is not None and now - t0 > max_seconds:
+            reason = "time cap"
             break
         if progress is not None and now - last > 0.25:
             last = now
@@ -194,7 +200,8 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, budget_s, hints, batch, pr
             pool.keep(pool.ub > best["v"])
         if not len(pool):
             break
-        b = min(batch, len(pool))
+        # never bisect more cells than the work left allows (two children each)
+        b = min(batch, len(pool), max(1, (work - cells) // 2))
         idx = np.argpartition(-pool.ub, b - 1)[:b] if b < len(pool) else np.arange(len(pool))
         plo_, phi_, pcomp, pub, pscore, pdirty = pool.take(idx)
         d = np.argmax(pscore, axis=1)
@@ -259,7 +266,8 @@ _METHOD = "vec-centred"
 
 
 def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e-12,
-                  budget_s=5.0, lower_hint=None, batch=4096, progress=None, method="centred"):
+                  work=DEFAULT_WORK, max_seconds=None, lower_hint=None, batch=4096, progress=None,
+                  method="centred"):
     """Certified maximum of an output (or the max of several) over a box.
 
     Parameters
@@ -276,8 +284,12 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
         Stop when ``upper - lower <= gap * max(|lower|, tiny)``.
     tiny : float
         Floor of the gap scale.
-    budget_s : float
-        Wall-clock budget (seconds).
+    work : int
+        Most cells to evaluate (the deterministic budget: the same call gives
+        the same result on any machine).
+    max_seconds : float or None
+        Optional wall-clock cap on top of ``work`` (None: no cap; with a cap
+        the result may depend on the machine's speed).
     lower_hint : array_like, optional
         (k, n) or (n,) points (projected into the box) seeding the attained
         value.
@@ -299,7 +311,7 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
     if method not in ("centred", "natural"):
         raise ValueError("method must be 'centred' or 'natural'")
-    r = _run(fun, lo, hi, sel, absolute, "max", gap, tiny, budget_s, lower_hint, batch,
+    r = _run(fun, lo, hi, sel, absolute, "max", gap, tiny, work, max_seconds, lower_hint, batch,
              progress, None, method == "centred")
     lower, x = r["best"]["v"], r["best"]["x"]
     upper = r["upper"]
@@ -348,8 +360,8 @@ def _arb_confirm(fun, sel, absolute, x, threshold):
     return False
 
 
-def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, budget_s=5.0,
-               lower_hint=None, batch=4096, progress=None, method="centred"):
+def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFAULT_WORK,
+               max_seconds=None, lower_hint=None, batch=4096, progress=None, method="centred"):
     """Decide whether the objective is <= ``threshold`` on the whole box.
 
     Parameters
@@ -359,7 +371,7 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, budget_s=
         (n,) box corners.
     threshold : float, int, str or Fraction
         Entered exactly (a str as the decimal it spells, bracketed by doubles).
-    output, absolute, budget_s, lower_hint, batch, progress, method
+    output, absolute, work, max_seconds, lower_hint, batch, progress, method
         As in :func:`certified_max`.
 
     Returns
@@ -376,7 +388,7 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, budget_s=
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
     tlo, thi = _float_bounds(threshold)
     thr = (tlo, thi, 0.5 * (tlo + thi))
-    r = _run(fun, lo, hi, sel, absolute, "le", 0.0, 0.0, budget_s, lower_hint, batch,
+    r = _run(fun, lo, hi, sel, absolute, "le", 0.0, 0.0, work, max_seconds, lower_hint, batch,
              progress, thr, method == "centred")
     meth = "vec-" + method
     lower, x = r["best"]["v"], r["best"]["x"]

@@ -367,7 +367,8 @@ class QuadraticProblem:
 
 
 def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-2, tiny=1e-12,
-                               budget_s=5.0, lower_hint=None, batch=4096, progress=None):
+                               work=ivec.DEFAULT_WORK, max_seconds=None, lower_hint=None, batch=4096,
+                               progress=None):
     """Certified maximum of a scalar ``expr(x)`` quadratic in ``x[quad]``.
 
     Same contract as :func:`ivec.certified_max` (``method`` of the result is
@@ -384,7 +385,7 @@ def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-
         Variables ``expr`` is quadratic in (see :func:`quadratic_variables`).
     lo, hi : array_like
         (n,) box.
-    absolute, gap, tiny, budget_s, lower_hint, batch, progress
+    absolute, gap, tiny, work, max_seconds, lower_hint, batch, progress
         As in :func:`ivec.certified_max`.
 
     Returns
@@ -398,7 +399,7 @@ def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-
     """
     P = expr if isinstance(expr, QuadraticProblem) else QuadraticProblem(expr, x, quad)
     sel = (0,)
-    r = ivec._run(P, lo, hi, sel, absolute, "max", gap, tiny, budget_s, lower_hint, batch,
+    r = ivec._run(P, lo, hi, sel, absolute, "max", gap, tiny, work, max_seconds, lower_hint, batch,
                   progress, None, True)
     lower, xb = r["best"]["v"], r["best"]["x"]
     upper = r["upper"]
