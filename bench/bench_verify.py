@@ -31,8 +31,8 @@ import casadi as ca
 import numpy as np
 
 from dracon import api
-from dracon.verify import ivec
-from dracon.verify.checks import _restrict, verify
+from dracon.verify.certify import float_engine
+from dracon.verify.checks import restrict, verify
 from dracon.verify.operating import operating_set, quantities
 from dracon.verify.rho import pointwise_lhs
 
@@ -82,7 +82,7 @@ def dense_and_plain(result, v, n_points=1_000_000):
                 m = ca.fmax(m, e[k])
             e = m
         b = v.bounds[name]
-        Xr, sub, idx, _ = _restrict(ca.SX(expr), Q.X, op.lo, op.hi)
+        Xr, sub, idx, _ = restrict(ca.SX(expr), Q.X, op.lo, op.hi)
         # A regular grid of about 10^6 points over the variables it depends on.
         k = max(2, int(round(n_points ** (1.0 / idx.size))))
         axes = [np.linspace(op.lo[i], op.hi[i], k) for i in idx]
@@ -92,9 +92,9 @@ def dense_and_plain(result, v, n_points=1_000_000):
         t0 = time.perf_counter()
         vals = np.array(f(pts.T)).ravel()
         t_dense = time.perf_counter() - t0
-        F = ivec.VecFunction.from_expr(sub, Xr)
+        F = float_engine.FloatFunction.from_expr(sub, Xr)
         out = list(range(sub.numel())) if sub.numel() > 1 else None
-        res = ivec.certified_max(F, op.lo[idx], op.hi[idx], output=out, absolute=absolute, gap=0.0,
+        res = float_engine.certified_max(F, op.lo[idx], op.hi[idx], output=out, absolute=absolute, gap=0.0,
                                  work=10**9, max_seconds=max(b.seconds, 0.05), method="natural")
         plain_gap = (res.upper - b.lower) / abs(b.lower)
         lines.append(f"  {name:<20} {vals.max():>14.7g} {t_dense:>6.2f} {str(vals.max() <= b.upper):>9}"

@@ -1,1 +1,11 @@
-"""verify/: certified bounds over operating boxes (interval branch and bound)."""
+"""verify/: the robotics verification of a design.
+
+Modules: ``operating`` (the operating set and the quantities over it),
+``local_search`` (attained sups by multi-start IPOPT), ``closed_form``
+(exact and ball-arithmetic certificates: Lyapunov, linear sups), ``trig_model``
+(the compact trigonometric model of E, D, M), ``rho`` (the forms of the rho
+bound), ``checks`` (brackets and verdicts), ``propose`` (the design helper).
+The certified arithmetic they rest on is the subpackage :mod:`dracon.verify.certify`.
+"""
+
+__all__: list[str] = []

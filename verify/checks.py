@@ -4,7 +4,7 @@ For each quantity of METHOD.md s.5 over the operating set (position box,
 velocity box, reference input range) dracon reports
 
 - ``lower``: a value attained at a point of the set (multi-start IPOPT via
-  :mod:`dracon.verify.sup`, or the branch and bound's best point), so the
+  :mod:`dracon.verify.local_search`, or the branch and bound's best point), so the
   true sup is at least this;
 - ``upper``: a certified enclosure from outward-rounded interval branch and
   bound, so the true sup is at most this;
@@ -26,18 +26,18 @@ import numpy as np
 
 from dracon.errors import DraconError
 
-from .exact import linear_abs_sup, lyapunov_certificate
+from .closed_form import linear_abs_sup, lyapunov_certificate
 from .operating import operating_set, quantities
 from dracon.design.split import sample_box
 
-from . import interval as arb_engine
-from . import ivec as float_engine
-from . import ivec_quad
+from .certify import arb_engine
+from .certify import float_engine
+from .certify import quadratic
 from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function, pointwise_lhs,
                   pointwise_lp, scalar_form)
-from .sup import smooth_abs, sup_local
+from .local_search import smooth_abs, sup_local
 
-__all__ = ["Bound", "Check", "VerifyResult", "verify", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
+__all__ = ["Bound", "Check", "VerifyResult", "verify", "restrict", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
            "ARITHMETICS"]
 
 CHECK_NAMES = ("reference_model", "lyapunov", "matching", "rho")
@@ -267,7 +267,7 @@ class _Limits:
         return max(self.end - time.perf_counter(), 0.0)
 
 
-def _restrict(expr, X, lo, hi):
+def restrict(expr, X, lo, hi):
     """Keep only the components of X that ``expr`` depends on."""
     dep = np.array(ca.which_depends(expr, X, 1, False), bool)
     if not dep.any():
@@ -310,8 +310,8 @@ class _Run:
     def compile(self, sub, Xr):
         """The certified evaluator of ``sub(Xr)`` in this run's arithmetic."""
         if self.arithmetic == "arb":
-            return self.engine.IntervalFunction.from_expr(sub, Xr)
-        return self.engine.VecFunction.from_expr(sub, Xr)
+            return self.engine.ArbFunction.from_expr(sub, Xr)
+        return self.engine.FloatFunction.from_expr(sub, Xr)
 
     def bracket(self, name, expr, smooth=None, hints=(), absolute=False):
         """Attained and certified sup of a scalar (or max over a vector) expression."""
@@ -330,7 +330,7 @@ class _Run:
         X, lo, hi = self.X, self.lo, self.hi
         expr = ca.SX(expr)
         vec_max = expr.numel() > 1
-        Xr, sub, idx, mid = _restrict(expr, X, lo, hi)
+        Xr, sub, idx, mid = restrict(expr, X, lo, hi)
         # Attained value by local optimization (of the max over outputs); a
         # fixed number of starts, so it never depends on the clock.
         local = sup_local(Xr, _max_over_outputs(sub, absolute), lo[idx], hi[idx],
@@ -338,11 +338,11 @@ class _Run:
                           extra_points=[np.asarray(h)[idx] for h in hints], n_samples=512, n_starts=6)
         limits = dict(gap=self.gap, work=self.limits.work, max_seconds=self.limits.seconds_left(),
                       lower_hint=np.atleast_2d(local.argmax), absolute=absolute)
-        quad = [] if vec_max or self.arithmetic == "arb" else ivec_quad.quadratic_variables(sub, Xr)
+        quad = [] if vec_max or self.arithmetic == "arb" else quadratic.quadratic_variables(sub, Xr)
         if quad and len(quad) < Xr.numel():
             # Quadratic in some variables (D in dq): the structured path bounds
             # the quadratic part exactly per cell of the others (ivec_quad).
-            res = ivec_quad.certified_max_quadratic_in(sub, Xr, quad, lo[idx], hi[idx], **limits)
+            res = quadratic.certified_max_quadratic_in(sub, Xr, quad, lo[idx], hi[idx], **limits)
         else:
             out = list(range(sub.numel())) if vec_max else None
             res = self.engine.certified_max(self.compile(sub, Xr), lo[idx], hi[idx], output=out, **limits)
@@ -405,7 +405,7 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
     notes = []
     if design.n <= 3:
         notes.append("E, D and M were certified on their compact (trigsimp-ed) graph, checked equal to the "
-                     "derived model to 1e-9 at 256 sample points of the operating set (dracon.verify.compact)")
+                     "derived model to 1e-9 at 256 sample points of the operating set (dracon.verify.trig_model)")
     forms.append(_pointwise_form(run, rho_req, rho_d))
     bl = _boundary_layers(result, notes)
     return VerifyResult(result, opset, bounds, rho_req, tuple(checks), tuple(forms), bl, notes,
@@ -625,7 +625,7 @@ def _sylvester_bound(run, name, att, sign, witness):
     L = att / (1 + g99) if sign > 0 else att * (1 + g99)
     S = sign * (run.Q.M - L * ca.SX.eye(n))
     minors = ca.vertcat(*[-ca.det(S[:k, :k]) / abs(L) ** k for k in range(1, n + 1)])
-    Xr, sub, idx, _ = _restrict(minors, run.X, run.lo, run.hi)
+    Xr, sub, idx, _ = restrict(minors, run.X, run.lo, run.hi)
     res = run.engine.certify_le(run.compile(sub, Xr), run.lo[idx], run.hi[idx], -1e-12, output=list(range(n)),
                                 work=run.limits.work, max_seconds=run.limits.seconds_left())
     cert = L if res.verdict == "pass" else (-math.inf if sign > 0 else math.inf)

@@ -20,7 +20,7 @@ from dracon.errors import DesignError
 
 from .closed_loop import trajectory_pieces
 
-from .compact import compact_model
+from .trig_model import compact_model
 
 __all__ = ["OperatingSet", "reference_range", "operating_set", "Quantities", "quantities"]
 
@@ -139,7 +139,7 @@ def quantities(result, compact=True):
     result : DesignResult
     compact : bool
         Use the compact (trigsimp-ed, run-time checked) expressions of
-        :func:`dracon.verify.compact.compact_model` for E, D and M when the
+        :func:`dracon.verify.trig_model.compact_model` for E, D and M when the
         chain is small enough; else (or for larger chains) the derived ones.
 
     Returns

@@ -32,9 +32,9 @@ from scipy.optimize import minimize
 
 from dracon.design.split import sample_box
 
-from .exact import linear_abs_sup
+from .closed_form import linear_abs_sup
 from .rho import lp_terms, lp_terms_function, pointwise_lp
-from .sup import sup_local
+from .local_search import sup_local
 
 __all__ = ["Proposal", "propose"]
 

@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import linprog
 
-from .compact import compact_model
+from .trig_model import compact_model
 
 __all__ = [
     "scalar_form",

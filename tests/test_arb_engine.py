@@ -1,4 +1,4 @@
-"""Tests of dracon.verify.interval (arb branch and bound; RELIABILITY.md 18-19).
+"""Tests of dracon.verify.certify.arb_engine (arb branch and bound; RELIABILITY.md 18-19).
 
 References are independent of the code under test: CasADi's own float
 evaluation at densely sampled points, closed-form maxima, and scipy's local
@@ -19,7 +19,7 @@ from flint import arb
 from scipy.optimize import minimize
 
 from dracon.design import dynamics, models
-from dracon.verify import interval as iv
+from dracon.verify.certify import arb_engine
 
 BETA = [0.012, 0.012]  # the paper's arm: beta as in the brief
 Q_LO, Q_HI = [-0.1, -0.1], [1.6, 1.6]
@@ -37,11 +37,11 @@ def chain3():
 
 
 def _quantities(dyn, beta):
-    """(name, IntervalFunction, n_q, n_dq) for M, E and D of a derived model."""
+    """(name, ArbFunction, n_q, n_dq) for M, E and D of a derived model."""
     return [
-        ("M", iv.IntervalFunction.from_function(dyn.M, ["q"]), dyn.n, 0),
-        ("E", iv.IntervalFunction.from_function(dyn.E, ["q"], {"beta": beta}), dyn.n, 0),
-        ("D", iv.IntervalFunction.from_function(dyn.D, ["q", "dq"], {"beta": beta}), dyn.n, dyn.n),
+        ("M", arb_engine.ArbFunction.from_function(dyn.M, ["q"]), dyn.n, 0),
+        ("E", arb_engine.ArbFunction.from_function(dyn.E, ["q"], {"beta": beta}), dyn.n, 0),
+        ("D", arb_engine.ArbFunction.from_function(dyn.D, ["q", "dq"], {"beta": beta}), dyn.n, dyn.n),
     ]
 
 
@@ -96,10 +96,10 @@ def test_enclosures_contain_dense_samples(model, arm, chain3):
         assert n_finite == 40, (name, n_finite)
 
 
-@pytest.mark.parametrize("method", iv.METHODS)
+@pytest.mark.parametrize("method", arb_engine.METHODS)
 def test_all_methods_enclose_arm_D(method, arm):
     """Each enclosure method contains 2000 samples (tolerance 1e-9 (1 + |v|))."""
-    F = iv.IntervalFunction.from_function(arm.D, ["q", "dq"], {"beta": BETA})
+    F = arb_engine.ArbFunction.from_function(arm.D, ["q", "dq"], {"beta": BETA})
     rng = np.random.default_rng(7)
     for _ in range(8):
         h = rng.uniform(1e-3, 0.01, 4)
@@ -137,14 +137,14 @@ OP_CASES = {
 
 
 @pytest.mark.parametrize("case", list(OP_CASES))
-@pytest.mark.parametrize("method", iv.METHODS)
+@pytest.mark.parametrize("method", arb_engine.METHODS)
 def test_every_operation_encloses_samples(case, method):
     """Each supported operation: 30 random sub-boxes x 200 samples inside the
     enclosure (tolerance 1e-12 (1 + |v|) for the float rounding of these
     small graphs), with finite enclosures on boxes inside the domain."""
     fn, (a, b) = OP_CASES[case]
     X = ca.SX.sym("x", 2)
-    F = iv.IntervalFunction.from_expr(fn(X[0], X[1]), X)
+    F = arb_engine.ArbFunction.from_expr(fn(X[0], X[1]), X)
     rng = np.random.default_rng(sorted(OP_CASES).index(case))
     for _ in range(30):
         h = rng.uniform(0, 0.3 * (b - a), 2) * rng.choice([1e-4, 1e-2, 1.0], 2)
@@ -159,7 +159,7 @@ def test_every_operation_encloses_samples(case, method):
 
 def test_generated_code_matches_tape_interpreter(arm):
     """The generated evaluator and the op-by-op interpreter give identical balls."""
-    F = iv.IntervalFunction.from_function(arm.D, ["q", "dq"], {"beta": BETA})
+    F = arb_engine.ArbFunction.from_function(arm.D, ["q", "dq"], {"beta": BETA})
     k = F.kernel((0, 1))
     rng = np.random.default_rng(3)
     for _ in range(20):
@@ -173,8 +173,8 @@ def test_generated_code_matches_tape_interpreter(arm):
 def test_exact_decimal_parameters(arm):
     """beta given as decimal strings is entered exactly; bounds agree with the
     double beta to the relative size of the double rounding (1e-12)."""
-    Fd = iv.IntervalFunction.from_function(arm.E, ["q"], {"beta": BETA})
-    Fs = iv.IntervalFunction.from_function(arm.E, ["q"], {"beta": ["0.012", "0.012"]})
+    Fd = arb_engine.ArbFunction.from_function(arm.E, ["q"], {"beta": BETA})
+    Fs = arb_engine.ArbFunction.from_function(arm.E, ["q"], {"beta": ["0.012", "0.012"]})
     assert not Fs.params[0].is_exact() and Fs.params[0].contains(arb("0.012"))
     Ld, Ud = Fd.enclose([0.3, 0.4], [0.31, 0.41])
     Ls, Us = Fs.enclose([0.3, 0.4], [0.31, 0.41])
@@ -185,18 +185,18 @@ def test_exact_decimal_parameters(arm):
 def test_conversion_rounds_outward():
     """arb_upper_float / arb_lower_float bracket the ball exactly."""
     for b in [arb(1) / 3, -arb(2) / 7, arb(10) ** 300 / 3, arb(1) / 10**300, arb(0.5, 1e-20)]:
-        u, lo = iv.arb_upper_float(b), iv.arb_lower_float(b)
+        u, lo = arb_engine.arb_upper_float(b), arb_engine.arb_lower_float(b)
         assert arb(u) >= b.upper() and arb(lo) <= b.lower()
         assert math.nextafter(u, -math.inf) < float(b.upper()) + abs(float(b.upper())) * 1e-15
-    assert iv.arb_upper_float(arb.nan()) == math.inf
-    assert iv.arb_lower_float(arb(0, math.inf)) == -math.inf
+    assert arb_engine.arb_upper_float(arb.nan()) == math.inf
+    assert arb_engine.arb_lower_float(arb(0, math.inf)) == -math.inf
 
 
 def test_unsupported_operation_raises():
     x = ca.SX.sym("x", 2)
     for expr in (ca.floor(x[0]), ca.fmod(x[0], x[1])):
-        F = iv.IntervalFunction.from_expr(expr, x)
-        with pytest.raises(iv.UnsupportedOperationError, match="OP_"):
+        F = arb_engine.ArbFunction.from_expr(expr, x)
+        with pytest.raises(arb_engine.UnsupportedOperationError, match="OP_"):
             F.kernel((0,))
 
 
@@ -212,13 +212,13 @@ def test_known_maximum_sin_cos(method):
     lower <= 1 <= upper exactly (the max of the double-valued model is 1 up
     to ~1e-33, below every tolerance used); converged to the 1e-2 gap."""
     x = ca.SX.sym("x", 2)
-    F = iv.IntervalFunction.from_expr(ca.sin(x[0]) * ca.cos(x[1]), x)
-    r = iv.certified_max(F, [0, -1], [3, 1.5], gap=1e-2, method=method)
+    F = arb_engine.ArbFunction.from_expr(ca.sin(x[0]) * ca.cos(x[1]), x)
+    r = arb_engine.certified_max(F, [0, -1], [3, 1.5], gap=1e-2, method=method)
     assert r.status == "converged"
     assert r.lower <= 1.0 <= r.upper
     assert r.upper - r.lower <= 1e-2 * abs(r.lower)
     assert np.all(r.x >= [0, -1]) and np.all(r.x <= [3, 1.5])
-    r6 = iv.certified_max(F, [0, -1], [3, 1.5], gap=1e-9, method=method)
+    r6 = arb_engine.certified_max(F, [0, -1], [3, 1.5], gap=1e-9, method=method)
     assert r6.lower <= 1.0 <= r6.upper and r6.upper - r6.lower <= 1e-9
 
 
@@ -226,31 +226,31 @@ def test_known_maximum_on_box_face():
     """x0 + sin(x1) on [0, 1] x [0, 3]: max 2 on the face x0 = 1 (monotone in
     x0); lower <= 2 <= upper, converged to 1e-6."""
     x = ca.SX.sym("x", 2)
-    F = iv.IntervalFunction.from_expr(x[0] + ca.sin(x[1]), x)
-    r = iv.certified_max(F, [0, 0], [1, 3], gap=1e-6)
+    F = arb_engine.ArbFunction.from_expr(x[0] + ca.sin(x[1]), x)
+    r = arb_engine.certified_max(F, [0, 0], [1, 3], gap=1e-6)
     assert r.status == "converged" and r.lower <= 2.0 <= r.upper
 
 
 def test_max_over_several_outputs():
     """max(sin x, cos x, x / 2) on [0, 2]: max 1 (sin at pi/2), lower <= 1 <= upper."""
     x = ca.SX.sym("x")
-    F = iv.IntervalFunction.from_expr(ca.vertcat(ca.sin(x), ca.cos(x), x / 2), x)
-    r = iv.certified_max(F, [0], [2], output=[0, 1, 2], gap=1e-8)
+    F = arb_engine.ArbFunction.from_expr(ca.vertcat(ca.sin(x), ca.cos(x), x / 2), x)
+    r = arb_engine.certified_max(F, [0], [2], output=[0, 1, 2], gap=1e-8)
     assert r.status == "converged" and r.lower <= 1.0 <= r.upper
     with pytest.raises(ValueError):
-        iv.certified_max(F, [0], [2])  # vector output needs output=
+        arb_engine.certified_max(F, [0], [2])  # vector output needs output=
 
 
 def test_nonsmooth_and_jump_graphs():
     """|sin x0 - 0.5| + x1 on [0, 3] x [0, 1] (max 1.5 at x0 = 0 and 3pi/2 is
     outside: max is max(0.5, 0.5) + 1 = 1.5) and if_else (max 2 at x0 = 0)."""
     x = ca.SX.sym("x", 2)
-    F = iv.IntervalFunction.from_expr(ca.fabs(ca.sin(x[0]) - 0.5) + x[1], x)
-    r = iv.certified_max(F, [0, 0], [3, 1], gap=1e-6)
+    F = arb_engine.ArbFunction.from_expr(ca.fabs(ca.sin(x[0]) - 0.5) + x[1], x)
+    r = arb_engine.certified_max(F, [0, 0], [3, 1], gap=1e-6)
     assert r.status == "converged" and r.lower <= 1.5 <= r.upper
-    G = iv.IntervalFunction.from_expr(ca.if_else(x[0] > 0.5, x[0], 2 - x[0]) * (1 + 0 * x[1]), x)
+    G = arb_engine.ArbFunction.from_expr(ca.if_else(x[0] > 0.5, x[0], 2 - x[0]) * (1 + 0 * x[1]), x)
     assert not G.smooth
-    r = iv.certified_max(G, [0, 0], [1, 1], gap=1e-6)
+    r = arb_engine.certified_max(G, [0, 0], [1, 1], gap=1e-6)
     assert r.status == "converged" and r.lower <= 2.0 <= r.upper
 
 
@@ -261,13 +261,13 @@ def test_arm_quantities_to_one_percent(quantity, arm):
     and the local optimizer's value (scipy, 8 starts) never exceeds the
     certified upper bound (tolerance 1e-9 relative for its float rounding)."""
     if quantity.startswith("E"):
-        F = iv.IntervalFunction.from_function(arm.E, ["q"], {"beta": BETA})
+        F = arb_engine.ArbFunction.from_function(arm.E, ["q"], {"beta": BETA})
         lo, hi = Q_LO, Q_HI
     else:
-        F = iv.IntervalFunction.from_function(arm.D, ["q", "dq"], {"beta": BETA})
+        F = arb_engine.ArbFunction.from_function(arm.D, ["q", "dq"], {"beta": BETA})
         lo, hi = Q_LO + DQ_LO, Q_HI + DQ_HI
     k = F.index(quantity)
-    r = iv.certified_max_abs(F, lo, hi, output=k, gap=1e-2)
+    r = arb_engine.certified_max_abs(F, lo, hi, output=k, gap=1e-2)
     assert r.status == "converged", r
     assert r.upper - r.lower <= 1e-2 * r.lower
     rng = np.random.default_rng(5)
@@ -279,7 +279,7 @@ def test_arm_quantities_to_one_percent(quantity, arm):
     assert r.lower <= best * (1 + 1e-9) and best <= r.upper * (1 + 1e-9)
     # the optimizer's point as a hint: the attained lower bound reaches its
     # value (up to arb's enclosure of it, 1e-9 relative)
-    rh = iv.certified_max_abs(F, lo, hi, output=k, gap=1e-2, lower_hint=xbest)
+    rh = arb_engine.certified_max_abs(F, lo, hi, output=k, gap=1e-2, lower_hint=xbest)
     assert rh.status == "converged" and rh.lower >= best * (1 - 1e-9)
 
 
@@ -308,35 +308,35 @@ def test_planted_violation_fails_with_witness(case):
     box whose value exceeds the threshold (arb lower endpoint > threshold,
     exact; CasADi float > threshold); never "pass"."""
     x = ca.SX.sym("x", 2)
-    F = iv.IntervalFunction.from_expr(PLANTED[case](x), x)
+    F = arb_engine.ArbFunction.from_expr(PLANTED[case](x), x)
     threshold = 2.5
-    r = iv.certify_le(F, [0, 0], [1, 1], threshold)
+    r = arb_engine.certify_le(F, [0, 0], [1, 1], threshold)
     assert r.verdict == "fail", r
     assert np.all(r.x >= 0) and np.all(r.x <= 1)
     assert F.eval_float(r.x)[0] > threshold and r.value_float > threshold
     assert F.eval_arb(r.x)[0] > arb(threshold)
     # the maximum itself: the certified upper bound is above the witness value
-    assert iv.certified_max(F, [0, 0], [1, 1], gap=1e-3, work=2000).upper >= r.value_float
+    assert arb_engine.certified_max(F, [0, 0], [1, 1], gap=1e-3, work=2000).upper >= r.value_float
 
 
 def test_threshold_above_planted_peak_passes():
     """Same interior spike, threshold 52 > peak 51: certified "pass"."""
     x = ca.SX.sym("x", 2)
-    F = iv.IntervalFunction.from_expr(PLANTED["interior spike"](x), x)
-    r = iv.certify_le(F, [0, 0], [1, 1], 52)
+    F = arb_engine.ArbFunction.from_expr(PLANTED["interior spike"](x), x)
+    r = arb_engine.certify_le(F, [0, 0], [1, 1], 52)
     assert r.verdict == "pass" and r.upper <= 52
 
 
-@pytest.mark.parametrize("method", iv.METHODS)
+@pytest.mark.parametrize("method", arb_engine.METHODS)
 def test_division_by_interval_containing_zero(method):
     """1/x0 on [-1, 1] is unbounded: the certified max is never finite, and
     certify_le never passes (a fail must carry a true witness)."""
     x = ca.SX.sym("x")
     for expr in (1 / x, ca.atan(1 / x) * 0 + 1 / x, ca.sin(1 / x) + 1 / (x * x)):
-        F = iv.IntervalFunction.from_expr(expr, x)
-        r = iv.certified_max(F, [-1], [1], work=2000, method=method)
+        F = arb_engine.ArbFunction.from_expr(expr, x)
+        r = arb_engine.certified_max(F, [-1], [1], work=2000, method=method)
         assert r.status == "budget" and r.upper == math.inf
-        le = iv.certify_le(F, [-1], [1], 100.0, work=2000, method=method)
+        le = arb_engine.certify_le(F, [-1], [1], 100.0, work=2000, method=method)
         assert le.verdict in ("fail", "undecided")
         if le.verdict == "fail":
             assert -1 <= le.x[0] <= 1 and F.eval_float(le.x)[0] > 100
@@ -347,8 +347,8 @@ def test_bounded_range_ops_do_not_hide_a_pole():
     finite enclosure (NaN is never laundered into a bounded range)."""
     x = ca.SX.sym("x")
     for expr in (ca.atan(1 / x), ca.sin(1 / x), ca.exp(-1 / x), ca.tanh(1 / x)):
-        F = iv.IntervalFunction.from_expr(expr, x)
-        for method in iv.METHODS:
+        F = arb_engine.ArbFunction.from_expr(expr, x)
+        for method in arb_engine.METHODS:
             L, U = F.enclose([-0.5], [0.25], method=method)
             assert U[0] == math.inf and L[0] == -math.inf, (expr, method)
 
@@ -365,22 +365,22 @@ def test_threshold_exactly_at_corner_maximum(expr_fn, hi, thr):
     """Max attained at a corner and equal to the threshold: "pass" or
     "undecided", never "fail" (no point has a value above the threshold)."""
     x = ca.SX.sym("x", 2)
-    F = iv.IntervalFunction.from_expr(expr_fn(x), x)
-    r = iv.certify_le(F, [0.0, 0.0], hi, thr)
+    F = arb_engine.ArbFunction.from_expr(expr_fn(x), x)
+    r = arb_engine.certify_le(F, [0.0, 0.0], hi, thr)
     assert r.verdict in ("pass", "undecided"), r
     # just below the maximum it is a true failure, witnessed near the corner
-    r2 = iv.certify_le(F, [0.0, 0.0], hi, thr - 1e-6)
+    r2 = arb_engine.certify_le(F, [0.0, 0.0], hi, thr - 1e-6)
     assert r2.verdict == "fail" and F.eval_float(r2.x)[0] > thr - 1e-6
 
 
 def test_input_validation():
     x = ca.SX.sym("x", 2)
-    F = iv.IntervalFunction.from_expr(x[0] * x[1], x)
+    F = arb_engine.ArbFunction.from_expr(x[0] * x[1], x)
     with pytest.raises(ValueError):
-        iv.certified_max(F, [1, 0], [0, 1])  # lo > hi
+        arb_engine.certified_max(F, [1, 0], [0, 1])  # lo > hi
     with pytest.raises(ValueError):
-        iv.certified_max(F, [0, 0], [1, math.inf])
+        arb_engine.certified_max(F, [0, 0], [1, math.inf])
     with pytest.raises(ValueError):
-        iv.to_arb(math.nan)
+        arb_engine.to_arb(math.nan)
     with pytest.raises(ValueError):
-        iv.certified_max(F, [0, 0], [1, 1], method="bogus")
+        arb_engine.certified_max(F, [0, 0], [1, 1], method="bogus")

@@ -1,6 +1,6 @@
 """Certified maxima of functions that are quadratic polynomials in some variables.
 
-Structured path of :mod:`dracon.verify.ivec` for ``y(u, v)`` that is, for
+Structured path of :mod:`dracon.verify.certify.float_engine` for ``y(u, v)`` that is, for
 every fixed ``u``, a polynomial of degree <= 2 in ``v`` (e.g. the dynamics
 term ``D(q, dq) = -beta^-1 M^-1(q) (c(q, dq) + g(q))``, quadratic in ``dq``).
 The generic mean-value form bounds the ``v``-dependence through an interval
@@ -13,7 +13,7 @@ cell ``U x V`` is bounded by
 
 with ``a``, ``l``, ``H`` enclosed over ``U`` (``v`` held at the centre
 ``v_c``) by ivec's centred form in the ``u`` dimensions only (its tape in
-affine arithmetic, :mod:`dracon.verify.ivec_affine`), and the polynomial in
+affine arithmetic, :mod:`dracon.verify.certify.float_affine`), and the polynomial in
 ``d`` bounded by interval arithmetic over ``V - v_c``. The result is
 intersected with ivec's generic enclosure of ``y`` on the whole cell (plain
 intervals; both are sound, so is their intersection).
@@ -55,7 +55,7 @@ exactness), enclosed the same way; if ``s dy/dv_i > 0`` on the cell, ``s y``
 attains its maximum over the cell on the face ``v_i = hi_i`` (ivec's rule).
 No monotonicity rule is applied in ``u``.
 
-*Branch and bound and attained values* are ivec's (``ivec._run``): the pool
+*Branch and bound and attained values* are ivec's (``float_bb.run_branch_and_bound``): the pool
 covers the box, cells are discarded only below a value attained at a point
 (interval evaluation of ``y`` itself at the point), and the witness is
 re-evaluated in CasADi floats.
@@ -68,8 +68,8 @@ import math
 import casadi as ca
 import numpy as np
 
-from dracon.verify import ivec
-from dracon.verify.interval import MaxResult
+from dracon.verify.certify import float_bb, float_ops, float_tape
+from dracon.verify.certify.results import MaxResult
 
 __all__ = ["QuadraticProblem", "quadratic_variables", "certified_max_quadratic_in"]
 
@@ -91,7 +91,7 @@ def _structure_error(y, x, quad):
     f = ca.Function("y", [x], [y])
     if not _only_smooth_ops(f):
         return "the graph has non-smooth operations (fabs, fmin, fmax, comparisons, ...)"
-    tape = ivec._Tape(f, lambda i, nz: 0, 1)
+    tape = float_tape.Tape(f, lambda i, nz: 0, 1)
     pd = tape.out_pdep[0]
     if any((pd >> i) & 1 for i in quad):
         return "a denominator or sqrt/log argument depends on the quadratic variables"
@@ -142,9 +142,9 @@ class _Kern:
 
 
 class QuadraticProblem:
-    """A scalar ``y(x)`` quadratic in ``x[quad]``, prepared for ``ivec._run``.
+    """A scalar ``y(x)`` quadratic in ``x[quad]``, prepared for ``float_bb.run_branch_and_bound``.
 
-    Behaves like a one-output :class:`ivec.VecFunction` (``n``, ``m``,
+    Behaves like a one-output :class:`float_tape.FloatFunction` (``n``, ``m``,
     ``labels``, ``eval_points``, ``eval_float``) and provides the structured
     batch evaluator of the module docstring.
 
@@ -184,15 +184,15 @@ class QuadraticProblem:
         H = ca.hessian(y, v)[0]
         self._pairs = [(i, j) for i in range(nv) for j in range(i, nv)]
         outs = [y] + [g[i] for i in range(nv)] + [H[i, j] for i, j in self._pairs]
-        self.F = ivec.VecFunction.from_expr(y, x)
-        self.G = ivec.VecFunction.from_expr(ca.vertcat(*outs), x)
+        self.F = float_tape.FloatFunction.from_expr(y, x)
+        self.G = float_tape.FloatFunction.from_expr(ca.vertcat(*outs), x)
         # coefficients in affine arithmetic; the intersection with the generic
         # enclosure of y stays in plain intervals (cheap)
         self.G.affine = "full"
         self.F.affine = False
         self.nv = nv
 
-    # -- VecFunction face ----------------------------------------------------
+    # -- FloatFunction face ----------------------------------------------------
 
     def kernel(self, sel):
         if tuple(sel) != (0,):
@@ -216,7 +216,7 @@ class QuadraticProblem:
 
         One pass of the value+Jacobian tape for all outputs; per output the
         natural enclosure is intersected with the mean-value form
-        ``G(c) + sum_i J_i(X) (X_i - c_i)`` exactly as in ``ivec._evaluate``
+        ``G(c) + sum_i J_i(X) (X_i - c_i)`` exactly as in ``float_tape.evaluate_cells``
         (same soundness argument: the graph is smooth, see (i)).
         """
         k, n = L.shape
@@ -224,7 +224,7 @@ class QuadraticProblem:
         kern = self.G.kernel(tuple(range(mG)))
         c = np.minimum(np.maximum(0.5 * (L + U), L), U)
         if getattr(self.G, "affine", False) == "full":
-            from dracon.verify.ivec_affine import run_affine
+            from dracon.verify.certify.float_affine import run_affine
 
             Flo, Fhi = run_affine(kern.full, L.T.copy(), U.T.copy(), n)
         else:
@@ -238,15 +238,15 @@ class QuadraticProblem:
         if centred:
             pclo, pchi = kern.val.run(c.T.copy(), c.T.copy())
             with np.errstate(all="ignore"):
-                dlo = np.where(active, ivec._dn(L - c), 0.0).T  # (n, k)
-                dhi = np.where(active, ivec._up(U - c), 0.0).T
+                dlo = np.where(active, float_ops.round_down(L - c), 0.0).T  # (n, k)
+                dhi = np.where(active, float_ops.round_up(U - c), 0.0).T
                 Jlo = Flo[mG:].reshape(mG, n, k)
                 Jhi = Fhi[mG:].reshape(mG, n, k)
                 slo, shi = pclo, pchi
                 for i in range(n):
                     if np.any(active[:, i]):
-                        plo, phi = ivec._mul((Jlo[:, i], Jhi[:, i]), (dlo[i], dhi[i]))
-                        slo, shi = ivec._add((slo, shi), (np.where(active[:, i], plo, 0.0),
+                        plo, phi = float_ops.mul((Jlo[:, i], Jhi[:, i]), (dlo[i], dhi[i]))
+                        slo, shi = float_ops.add((slo, shi), (np.where(active[:, i], plo, 0.0),
                                                           np.where(active[:, i], phi, 0.0)))
                 jok = np.all(np.isfinite(Jlo) & np.isfinite(Jhi), axis=1)
                 mv = jok & np.isfinite(slo) & np.isfinite(shi)
@@ -260,8 +260,8 @@ class QuadraticProblem:
         bhi = np.where(ok, bhi, math.inf)
         return blo, bhi, score, (Jlo, Jhi)
 
-    def _batch_evaluate(self, kern, lo, hi, comp_k, comp_s, centred=True):
-        ivec.check_fpu()
+    def batch_evaluate(self, kern, lo, hi, comp_k, comp_s, centred=True):
+        float_ops.check_fpu()
         k, n = lo.shape
         nv, qv = self.nv, self.quad
         c = np.minimum(np.maximum(0.5 * (lo + hi), lo), hi)
@@ -273,8 +273,8 @@ class QuadraticProblem:
         mG = self.G.m
         Clo, Chi, gscore, (GJlo, GJhi) = self._coefficients(L, U, centred)
         with np.errstate(all="ignore"):
-            dlo = ivec._dn(lo[:, qv] - c[:, qv])  # (k, nv)
-            dhi = ivec._up(hi[:, qv] - c[:, qv])
+            dlo = float_ops.round_down(lo[:, qv] - c[:, qv])  # (k, nv)
+            dhi = float_ops.round_up(hi[:, qv] - c[:, qv])
             act = hi[:, qv] > lo[:, qv]
             dlo = np.where(act, dlo, 0.0)
             dhi = np.where(act, dhi, 0.0)
@@ -287,23 +287,23 @@ class QuadraticProblem:
             s = a
             for i in range(nv):
                 di = (dlo[:, i], dhi[:, i])
-                s = ivec._add(s, ivec._mul(l[i], di))
-                s = ivec._add(s, ivec._mul(ivec._mulc(Hm[i, i], 0.5), ivec._sq(di)))
+                s = float_ops.add(s, float_ops.mul(l[i], di))
+                s = float_ops.add(s, float_ops.mul(float_ops.mulc(Hm[i, i], 0.5), float_ops.sq(di)))
                 for j in range(i + 1, nv):
                     dj = (dlo[:, j], dhi[:, j])
-                    s = ivec._add(s, ivec._mul(Hm[i, j], ivec._mul(di, dj)))
+                    s = float_ops.add(s, float_ops.mul(Hm[i, j], float_ops.mul(di, dj)))
             # derivatives in v over the cell
             der = []
             for i in range(nv):
                 t_ = l[i]
                 for j in range(nv):
-                    t_ = ivec._add(t_, ivec._mul(Hm[i, j], (dlo[:, j], dhi[:, j])))
+                    t_ = float_ops.add(t_, float_ops.mul(Hm[i, j], (dlo[:, j], dhi[:, j])))
                 der.append(t_)
         ok = np.all(np.isfinite(Clo) & np.isfinite(Chi), axis=0) & np.isfinite(s[0]) & \
             np.isfinite(s[1])
         # ivec's generic enclosure of y on the whole cell, intersected (both are
         # sound, so is their intersection)
-        evf = ivec._evaluate(self.F, self.F.kernel((0,)), lo, hi, np.zeros(k, dtype=int),
+        evf = float_tape.evaluate_cells(self.F, self.F.kernel((0,)), lo, hi, np.zeros(k, dtype=int),
                              comp_s, centred)
         blo = np.maximum(np.where(ok, s[0], -math.inf), evf.blo)
         bhi = np.minimum(np.where(ok, s[1], math.inf), evf.bhi)
@@ -340,15 +340,15 @@ class QuadraticProblem:
                 t_ = (GJlo[0, col], GJhi[0, col])
                 for i in range(nv):
                     di = (dlo[:, i], dhi[:, i])
-                    t_ = ivec._add(t_, ivec._mul((GJlo[1 + i, col], GJhi[1 + i, col]), di))
+                    t_ = float_ops.add(t_, float_ops.mul((GJlo[1 + i, col], GJhi[1 + i, col]), di))
                 for t, (i, j) in enumerate(self._pairs):
                     Jij = (GJlo[1 + nv + t, col], GJhi[1 + nv + t, col])
                     di = (dlo[:, i], dhi[:, i])
                     if i == j:
-                        term = ivec._mul(ivec._mulc(Jij, 0.5), ivec._sq(di))
+                        term = float_ops.mul(float_ops.mulc(Jij, 0.5), float_ops.sq(di))
                     else:
-                        term = ivec._mul(Jij, ivec._mul(di, (dlo[:, j], dhi[:, j])))
-                    t_ = ivec._add(t_, term)
+                        term = float_ops.mul(Jij, float_ops.mul(di, (dlo[:, j], dhi[:, j])))
+                    t_ = float_ops.add(t_, term)
                 dl, dh = t_
                 good = ok & (width[:, col] > 0) & np.isfinite(dl) & np.isfinite(dh)
                 sl = np.where(comp_s > 0, dl, -dh)
@@ -363,15 +363,15 @@ class QuadraticProblem:
         inc = np.where(nb, evf.inc, inc)
         dec = np.where(nb, evf.dec, dec)
         flat = np.where(nb, evf.flat, flat)
-        return ivec._Eval(blo, bhi, ub, c, yclo, ychi, score, inc, dec, flat)
+        return float_tape.CellBounds(blo, bhi, ub, c, yclo, ychi, score, inc, dec, flat)
 
 
 def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-2, tiny=1e-12,
-                               work=ivec.DEFAULT_WORK, max_seconds=None, lower_hint=None, batch=4096,
+                               work=float_bb.DEFAULT_WORK, max_seconds=None, lower_hint=None, batch=4096,
                                progress=None):
     """Certified maximum of a scalar ``expr(x)`` quadratic in ``x[quad]``.
 
-    Same contract as :func:`ivec.certified_max` (``method`` of the result is
+    Same contract as :func:`float_bb.certified_max` (``method`` of the result is
     ``"vec-quadratic"``); the enclosure is the structured one of the module
     docstring.
 
@@ -386,7 +386,7 @@ def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-
     lo, hi : array_like
         (n,) box.
     absolute, gap, tiny, work, max_seconds, lower_hint, batch, progress
-        As in :func:`ivec.certified_max`.
+        As in :func:`float_bb.certified_max`.
 
     Returns
     -------
@@ -399,7 +399,7 @@ def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-
     """
     P = expr if isinstance(expr, QuadraticProblem) else QuadraticProblem(expr, x, quad)
     sel = (0,)
-    r = ivec._run(P, lo, hi, sel, absolute, "max", gap, tiny, work, max_seconds, lower_hint, batch,
+    r = float_bb.run_branch_and_bound(P, lo, hi, sel, absolute, "max", gap, tiny, work, max_seconds, lower_hint, batch,
                   progress, None, True)
     lower, xb = r["best"]["v"], r["best"]["x"]
     upper = r["upper"]
@@ -408,7 +408,7 @@ def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-
         notes.append(f"{r['stuck']} cell(s) could not be split further")
     if not math.isfinite(upper):
         notes.append("no finite enclosure on some cell (singularity, domain error or overflow?)")
-    vf = ivec._recheck(P, sel, absolute, xb, lower, upper)
+    vf = float_bb.recheck(P, sel, absolute, xb, lower, upper)
     g = upper - lower if xb is not None else math.inf
     return MaxResult(
         lower=lower, upper=upper, x=None if xb is None else np.array(xb), value_float=vf,

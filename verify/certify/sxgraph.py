@@ -1,7 +1,7 @@
 """Preparing CasADi SX graphs for the certified evaluators.
 
-Both certified engines (:mod:`dracon.verify.interval`, arb balls, and
-:mod:`dracon.verify.ivec`, outward-rounded floats) take an expression or a
+Both certified engines (:mod:`dracon.verify.certify.arb_engine`, arb balls, and
+:mod:`dracon.verify.certify.float_engine`, outward-rounded floats) take an expression or a
 function, split its inputs into box variables x and fixed parameters p, and
 flatten its outputs column-major into one vector y with labels. That front
 end is shared here; the arithmetic of the two engines stays independent.

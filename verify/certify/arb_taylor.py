@@ -1,6 +1,6 @@
 """First-order Taylor forms of the CasADi operations (the "affine" evaluation).
 
-Part of :mod:`dracon.verify.interval`. A node is a pair ``(v, a)``: ``v``
+Part of :mod:`dracon.verify.certify.arb_engine`. A node is a pair ``(v, a)``: ``v``
 an arb ball, ``a`` an arb_mat (1, d) of balls or None (no linear part).
 With ``delta = x - c`` over the cell (``|delta_i| <= r_i``) it encloses the
 node's value as::
@@ -22,49 +22,47 @@ both in the interval U). Operations without a rule (or outside the rule's
 domain) use the plain range ``g(U)`` with no linear part, which is always a
 valid enclosure.
 
-``_AFF`` maps op codes to source templates and ``_ANAMESPACE`` holds the
-names the generated affine tape runs in (:mod:`dracon.verify.interval_tape`);
-``_TLS.kinks`` counts kinks met during one evaluation (read by
-:mod:`dracon.verify.interval_cell`).
+``AFFINE_TEMPLATES`` maps op codes to source templates and ``AFFINE_NAMESPACE`` holds the
+names the generated affine tape runs in (:mod:`dracon.verify.certify.arb_tape`);
+the tape's argument ``K`` counts the kinks met during one evaluation (read
+by :mod:`dracon.verify.certify.arb_cell`).
 """
 
 from __future__ import annotations
 
-import threading
-
 import casadi as ca
 from flint import arb
 
-from dracon.verify.interval_ops import (
-    _ACOS,
-    _ACOSH,
-    _ASIN,
-    _ASINH,
-    _ATANH,
-    _NAMESPACE,
+from dracon.verify.certify.arb_ops import (
+    ACOS,
+    ACOSH,
+    ASIN,
+    ASINH,
+    ATANH,
+    NAMESPACE,
     NAN,
     ONE,
     TWO,
     ZERO,
-    _atan2,
-    _fabs,
-    _fmax,
-    _fmin,
-    _if_else_zero,
-    _ipow,
-    _sq,
-    _truth,
+    atan2,
+    fabs,
+    fmax,
+    fmin,
+    if_else_zero,
+    ipow,
+    sq,
+    truth,
 )
 
 # The interface used by the tape compiler and the cell evaluator (private
-# to dracon.verify.interval*).
-__all__ = ["_AFF", "_ANAMESPACE", "_HALF", "_RULES", "_TLS", "_rng"]
+# to dracon.verify.certify.arb_engine*).
+__all__ = ["AFFINE_TEMPLATES", "AFFINE_NAMESPACE", "HALF", "node_range"]
 
-_HALF = arb(0.5)
+HALF = arb(0.5)
 _POISON = (NAN, None)
 
 
-def _rng(u, R):
+def node_range(u, R):
     v, a = u
     return v if a is None else v + (a * R)[0, 0]
 
@@ -100,8 +98,8 @@ def _amul(u, w, R):
 def _asq(u, R):
     v, a = u
     if a is None:
-        return (_sq(v), None)
-    return (_sq(v) + _sq((a * R)[0, 0]), a * (v * TWO))
+        return (sq(v), None)
+    return (sq(v) + sq((a * R)[0, 0]), a * (v * TWO))
 
 
 def _aun(u, R, rule):
@@ -119,7 +117,7 @@ def _aun(u, R, rule):
     u0 = v.mid()
     g0, g1 = g01(u0)
     T = (v - u0) + La
-    vn = g0 + g1 * (v - u0) + g2(U) * _sq(T) * _HALF
+    vn = g0 + g1 * (v - u0) + g2(U) * sq(T) * HALF
     if vn.rad() > U.rad():  # cheap test first: remainder large?
         nat = grange(U)
         if nat.is_finite() and nat.rad() < vn.rad():
@@ -145,7 +143,7 @@ def _tan01(u0):
 
 def _tan2(U):
     t = U.tan()
-    return TWO * t * (ONE + _sq(t))
+    return TWO * t * (ONE + sq(t))
 
 
 def _exp01(u0):
@@ -165,7 +163,7 @@ def _tanh01(u0):
 
 def _tanh2(U):
     t = U.tanh()
-    return -TWO * t * (ONE - _sq(t))
+    return -TWO * t * (ONE - sq(t))
 
 
 def _asin01(u0):
@@ -177,17 +175,17 @@ def _acos01(u0):
 
 
 def _asin2(U):
-    q = ONE - _sq(U)
+    q = ONE - sq(U)
     return U / (q * q.sqrt())
 
 
 def _asinh2(U):
-    q = ONE + _sq(U)
+    q = ONE + sq(U)
     return -U / (q * q.sqrt())
 
 
 def _acosh2(U):
-    q = _sq(U) - ONE
+    q = sq(U) - ONE
     return -U / (q * q.sqrt())
 
 
@@ -223,52 +221,52 @@ _RULES = {
     ca.OP_COS: (_cs, lambda U: -U.cos(), arb.cos, None),
     ca.OP_TAN: (_tan01, _tan2, arb.tan, None),
     ca.OP_EXP: (_exp01, arb.exp, arb.exp, None),
-    ca.OP_LOG: (lambda u0: (u0.log(), ONE / u0), lambda U: -ONE / _sq(U), arb.log, _pos),
+    ca.OP_LOG: (lambda u0: (u0.log(), ONE / u0), lambda U: -ONE / sq(U), arb.log, _pos),
     ca.OP_SQRT: (_sqrt01, lambda U: -ONE / (4 * U * U.sqrt()), arb.sqrt, _pos),
     ca.OP_INV: (
         lambda u0: (ONE / u0, -ONE / (u0 * u0)),
-        lambda U: TWO / _ipow(U, 3),
+        lambda U: TWO / ipow(U, 3),
         lambda U: ONE / U,
         _nonzero,
     ),
     ca.OP_ATAN: (
         lambda u0: (u0.atan(), ONE / (ONE + u0 * u0)),
-        lambda U: -TWO * U / _sq(ONE + _sq(U)),
+        lambda U: -TWO * U / sq(ONE + sq(U)),
         arb.atan,
         None,
     ),
     ca.OP_SINH: (lambda u0: u0.sinh_cosh(), arb.sinh, arb.sinh, None),
     ca.OP_COSH: (lambda u0: u0.sinh_cosh()[::-1], arb.cosh, arb.cosh, None),
     ca.OP_TANH: (_tanh01, _tanh2, arb.tanh, None),
-    ca.OP_ASIN: (_asin01, _asin2, _ASIN, _inside1),
-    ca.OP_ACOS: (_acos01, lambda U: -_asin2(U), _ACOS, _inside1),
+    ca.OP_ASIN: (_asin01, _asin2, ASIN, _inside1),
+    ca.OP_ACOS: (_acos01, lambda U: -_asin2(U), ACOS, _inside1),
     ca.OP_ASINH: (
         lambda u0: (u0.asinh(), ONE / (ONE + u0 * u0).sqrt()),
         _asinh2,
-        _ASINH,
+        ASINH,
         None,
     ),
     ca.OP_ACOSH: (
         lambda u0: (u0.acosh(), ONE / (u0 * u0 - ONE).sqrt()),
         _acosh2,
-        _ACOSH,
+        ACOSH,
         _gt1,
     ),
     ca.OP_ATANH: (
         lambda u0: (u0.atanh(), ONE / (ONE - u0 * u0)),
-        lambda U: TWO * U / _sq(ONE - _sq(U)),
-        _ATANH,
+        lambda U: TWO * U / sq(ONE - sq(U)),
+        ATANH,
         _inside1,
     ),
     ca.OP_ERF: (
         _erf01,
-        lambda U: -TWO * _TWO_OVER_SQRT_PI * U * (-_sq(U)).exp(),
+        lambda U: -TWO * _TWO_OVER_SQRT_PI * U * (-sq(U)).exp(),
         arb.erf,
         None,
     ),
     ca.OP_LOG1P: (
         lambda u0: (u0.log1p(), ONE / (ONE + u0)),
-        lambda U: -ONE / _sq(ONE + U),
+        lambda U: -ONE / sq(ONE + U),
         arb.log1p,
         _gtm1,
     ),
@@ -280,13 +278,13 @@ def _ipow_rule(k):
     """Taylor rule of u -> u**k for an int k (k not in {0, 1, 2})."""
 
     def g01(u0):
-        p = _ipow(u0, k - 1)
+        p = ipow(u0, k - 1)
         return p * u0, p * k
 
     def g2(U):
-        return _ipow(U, k - 2) * (k * (k - 1))
+        return ipow(U, k - 2) * (k * (k - 1))
 
-    return (g01, g2, lambda U: _ipow(U, k), None if k > 0 else _nonzero)
+    return (g01, g2, lambda U: ipow(U, k), None if k > 0 else _nonzero)
 
 
 _IPOW_RULES = {}
@@ -294,7 +292,7 @@ _IPOW_RULES = {}
 
 def _aipow(u, k, R):
     if k == 0:
-        return (ONE if _rng(u, R).is_finite() else NAN, None)
+        return (ONE if node_range(u, R).is_finite() else NAN, None)
     if k == 1:
         return u
     if k == 2:
@@ -324,49 +322,50 @@ def _apow(u, w, R):
     return _aun(_amul(w, _aun(u, R, _RULES[ca.OP_LOG]), R), R, _RULES[ca.OP_EXP])
 
 
-# Per-thread count of kinks (fabs / fmin / fmax whose argument straddles the
-# kink) met during one affine evaluation: the monotonicity test needs C^1.
-_TLS = threading.local()
+# Kinks (fabs / fmin / fmax whose argument straddles the kink) met during one
+# affine evaluation are counted in ``K``, a one-element list the caller passes
+# to the tape (the monotonicity test needs C^1): an explicit argument, no
+# shared state.
 
 
-def _kink():
-    _TLS.kinks = getattr(_TLS, "kinks", 0) + 1
+def _kink(K):
+    K[0] += 1
 
 
-def _afabs(u, R):
-    U = _rng(u, R)
+def _afabs(u, R, K):
+    U = node_range(u, R)
     if not U.is_finite():
         return _POISON
     if U >= 0:
         return u
     if U <= 0:
         return _aneg(u)
-    _kink()
-    return (_fabs(U), None)
+    _kink(K)
+    return (fabs(U), None)
 
 
-def _afmax(u, w, R):
-    U, W = _rng(u, R), _rng(w, R)
+def _afmax(u, w, R, K):
+    U, W = node_range(u, R), node_range(w, R)
     if not (U.is_finite() and W.is_finite()):
         return _POISON
     if U >= W:
         return u
     if W >= U:
         return w
-    _kink()
-    return (_fmax(U, W), None)
+    _kink(K)
+    return (fmax(U, W), None)
 
 
-def _afmin(u, w, R):
-    U, W = _rng(u, R), _rng(w, R)
+def _afmin(u, w, R, K):
+    U, W = node_range(u, R), node_range(w, R)
     if not (U.is_finite() and W.is_finite()):
         return _POISON
     if U <= W:
         return u
     if W <= U:
         return w
-    _kink()
-    return (_fmin(U, W), None)
+    _kink(K)
+    return (fmin(U, W), None)
 
 
 def _ahypot(u, w, R):
@@ -374,35 +373,35 @@ def _ahypot(u, w, R):
 
 
 def _aatan2(y, x, R):
-    X = _rng(x, R)
+    X = node_range(x, R)
     if X > 0:  # atan2(y, x) = atan(y / x) for x > 0: smooth, keep the linear part
         return _aun(_adiv(y, x, R), R, _RULES[ca.OP_ATAN])
-    return (_atan2(_rng(y, R), X), None)
+    return (atan2(node_range(y, R), X), None)
 
 
 def _a0(f, u, R):
     """Range-only evaluation of a piecewise constant unary operation."""
-    return (f(_rng(u, R)), None)
+    return (f(node_range(u, R)), None)
 
 
 def _a02(f, u, w, R):
-    return (f(_rng(u, R), _rng(w, R)), None)
+    return (f(node_range(u, R), node_range(w, R)), None)
 
 
 def _aifz(c, x, R):
-    C = _rng(c, R)
+    C = node_range(c, R)
     if not C.is_finite():
         return _POISON
-    t = _truth(C)
+    t = truth(C)
     if t == 0:
         return (ZERO, None)
     if t == 1:
         return x
-    return (_if_else_zero(C, _rng(x, R)), None)
+    return (if_else_zero(C, node_range(x, R)), None)
 
 
 # op code -> template of the affine evaluation
-_AFF = {
+AFFINE_TEMPLATES = {
     ca.OP_ASSIGN: "{0}",
     ca.OP_ADD: "_aadd({0}, {1})",
     ca.OP_SUB: "_asub({0}, {1})",
@@ -412,11 +411,11 @@ _AFF = {
     ca.OP_TWICE: "_atwice({0})",
     ca.OP_INV: "_ainv({0}, R)",
     ca.OP_SQ: "_asq({0}, R)",
-    ca.OP_FABS: "_afabs({0}, R)",
+    ca.OP_FABS: "_afabs({0}, R, K)",
     ca.OP_POW: "_apow({0}, {1}, R)",
     ca.OP_CONSTPOW: "_apow({0}, {1}, R)",
-    ca.OP_FMAX: "_afmax({0}, {1}, R)",
-    ca.OP_FMIN: "_afmin({0}, {1}, R)",
+    ca.OP_FMAX: "_afmax({0}, {1}, R, K)",
+    ca.OP_FMIN: "_afmin({0}, {1}, R, K)",
     ca.OP_HYPOT: "_ahypot({0}, {1}, R)",
     ca.OP_ATAN2: "_aatan2({0}, {1}, R)",
     ca.OP_SIGN: "_a0(_sign, {0}, R)",
@@ -430,14 +429,14 @@ _AFF = {
     ca.OP_IF_ELSE_ZERO: "_aifz({0}, {1}, R)",
 }
 for _op in _RULES:
-    _AFF.setdefault(_op, "_aun({0}, R, RULES[%d])" % _op)
+    AFFINE_TEMPLATES.setdefault(_op, "_aun({0}, R, RULES[%d])" % _op)
 
 
-_ANAMESPACE = dict(_NAMESPACE)
+AFFINE_NAMESPACE = dict(NAMESPACE)
 for _f in (
     _aadd, _asub, _aneg, _atwice, _amul, _asq, _aun, _aipow, _ainv, _adiv, _apow,
     _afabs, _afmax, _afmin, _ahypot, _aatan2, _a0, _a02, _aifz,
 ):
-    _ANAMESPACE[_f.__name__] = _f
-_ANAMESPACE["RULES"] = _RULES
-_ANAMESPACE["ZNODE"] = (ZERO, None)
+    AFFINE_NAMESPACE[_f.__name__] = _f
+AFFINE_NAMESPACE["RULES"] = _RULES
+AFFINE_NAMESPACE["ZNODE"] = (ZERO, None)

@@ -5,7 +5,7 @@ IPOPT (CasADi ``nlpsol``), started from the best points of a quasi-random
 sample. The value it returns is the function evaluated exactly (in floats)
 at the returned point, which lies in the box: it is attained, so it is a
 lower bound on the sup. Certified upper bounds come from
-:mod:`dracon.verify.interval`.
+:mod:`dracon.verify.certify.arb_engine`.
 
 Non-smooth expressions (|.|, max) are searched through a smooth surrogate
 (``smooth``), but the reported value is always the exact expression's.

@@ -1,10 +1,10 @@
-"""Tests of dracon.verify.ivec (vectorized interval evaluator, RELIABILITY.md 18-19).
+"""Tests of dracon.verify.certify.float_engine (vectorized interval evaluator, RELIABILITY.md 18-19).
 
 References are independent of the code under test: exact rational arithmetic
 (``fractions.Fraction``) for the basic operations, python-flint's arb balls
 for sin/cos/exp/log and for whole graphs, CasADi's own float evaluation at
 sampled points, closed-form maxima, and the arb branch and bound of
-``dracon.verify.interval``. Each tolerance is stated at its assert; every RNG
+``dracon.verify.certify.arb_engine``. Each tolerance is stated at its assert; every RNG
 is ``np.random.default_rng(seed)``.
 """
 
@@ -18,8 +18,9 @@ import numpy as np
 import pytest
 from flint import arb, ctx
 
-from dracon.verify import interval as iv
-from dracon.verify import ivec
+from dracon.verify.certify import arb_engine
+from dracon.verify.certify import float_engine
+from dracon.verify.certify import float_ops
 
 PREC = 120  # arb references: 120 bits, far beyond double precision (ctx.workprec)
 
@@ -35,7 +36,7 @@ def _arb_inside(ball, lo, hi):
 
 
 def test_fpu_environment():
-    ivec.check_fpu()  # round-to-nearest with subnormals, else RuntimeError
+    float_engine.check_fpu()  # round-to-nearest with subnormals, else RuntimeError
 
 
 def _random_intervals(rng, k, scale):
@@ -53,19 +54,19 @@ def test_basic_ops_contain_exact_rational_results():
     x = _random_intervals(rng, k, 10.0)
     y = _random_intervals(rng, k, 3.0)
     ops2 = {
-        "add": (ivec._add, lambda u, v: u + v),
-        "sub": (ivec._sub, lambda u, v: u - v),
-        "mul": (ivec._mul, lambda u, v: u * v),
-        "div": (ivec._div, lambda u, v: u / v),
+        "add": (float_ops.add, lambda u, v: u + v),
+        "sub": (float_ops.sub, lambda u, v: u - v),
+        "mul": (float_ops.mul, lambda u, v: u * v),
+        "div": (float_ops.div, lambda u, v: u / v),
     }
     ops1 = {
-        "sq": (ivec._sq, lambda u: u * u),
-        "fabs": (ivec._fabs, abs),
-        "inv": (ivec._inv, lambda u: 1 / u),
-        "pow3": (lambda t: ivec._ipow(t, 3), lambda u: u**3),
-        "pow4": (lambda t: ivec._ipow(t, 4), lambda u: u**4),
-        "pow-3": (lambda t: ivec._ipow(t, -3), lambda u: u**-3),
-        "mulc": (lambda t: ivec._mulc(t, -0.1), lambda u: u * Fraction(-0.1)),
+        "sq": (float_ops.sq, lambda u: u * u),
+        "fabs": (float_ops.fabs, abs),
+        "inv": (float_ops.inv, lambda u: 1 / u),
+        "pow3": (lambda t: float_ops.ipow(t, 3), lambda u: u**3),
+        "pow4": (lambda t: float_ops.ipow(t, 4), lambda u: u**4),
+        "pow-3": (lambda t: float_ops.ipow(t, -3), lambda u: u**-3),
+        "mulc": (lambda t: float_ops.mulc(t, -0.1), lambda u: u * Fraction(-0.1)),
     }
 
     def pts(lo, hi, j):
@@ -106,11 +107,11 @@ def test_sqrt_contains_exact_root():
     rng = np.random.default_rng(2)
     a = np.abs(rng.standard_normal(2000)) * 10.0 ** rng.integers(-300, 300, 2000)
     b = a * (1 + rng.random(2000) * rng.choice([0, 1e-10, 1], 2000))
-    lo, hi = ivec._sqrt((a, b))
+    lo, hi = float_ops.sqrt((a, b))
     for j in range(a.size):
         for u in (a[j], b[j]):
             assert Fraction(lo[j]) ** 2 <= Fraction(u) <= Fraction(hi[j]) ** 2
-    lo, hi = ivec._sqrt((np.array([-1e-300, -1.0]), np.array([4.0, 1.0])))
+    lo, hi = float_ops.sqrt((np.array([-1e-300, -1.0]), np.array([4.0, 1.0])))
     assert np.all(np.isnan(lo)) and np.all(np.isnan(hi))  # domain error: poison
 
 
@@ -163,7 +164,7 @@ def test_trig_enclosures_contain_arb_values(name):
 
 
 def _trig_check(name, rng):
-    f = ivec._sin if name == "sin" else ivec._cos
+    f = float_ops.sin if name == "sin" else float_ops.cos
     pi = arb.pi()
     shift = pi / 2 if name == "sin" else arb(0)  # maxima at shift + 2 k pi
     checked = n_crit = 0
@@ -202,12 +203,12 @@ def test_poison_semantics():
     x = ca.SX.sym("x", 1)
     for expr in (1 / x, 3 / (x - 0.25), ca.sin(1 / x), ca.fmin(1 / x, 1), ca.sqrt(x),
                  ca.cos(ca.sqrt(x)) + 2, ca.atan(1 / x), ca.exp(-1 / ca.fabs(x))):
-        F = ivec.VecFunction.from_expr(expr, x)
+        F = float_engine.FloatFunction.from_expr(expr, x)
         for method in ("natural", "centred"):
             L, U = F.enclose([-1.0], [1.0], method=method)
             assert L[0] == -math.inf and U[0] == math.inf, (str(expr), method)
-    F = ivec.VecFunction.from_expr(1 / x, x)
-    r = ivec.certified_max(F, [-1.0], [1.0], work=2000)
+    F = float_engine.FloatFunction.from_expr(1 / x, x)
+    r = float_engine.certified_max(F, [-1.0], [1.0], work=2000)
     assert r.upper == math.inf and r.status == "budget"
 
 
@@ -216,15 +217,15 @@ def test_unsupported_operation_is_an_error():
     # here: a clear error when the function is built, never a silent bound.
     x = ca.SX.sym("x", 2)
     for expr in (ca.tan(x[0]), x[0] ** 2.5, x[0] ** x[1]):
-        with pytest.raises(ivec.UnsupportedOperationError):
-            ivec.VecFunction.from_expr(expr, x)
+        with pytest.raises(float_engine.UnsupportedOperationError):
+            float_engine.FloatFunction.from_expr(expr, x)
 
 
 def test_decimal_parameters_are_bracketed():
     # p = "0.1" is entered as the two doubles around 1/10: the enclosure of
     # p * x at x = 3 contains 3/10 exactly.
     x, p = ca.SX.sym("x", 1), ca.SX.sym("p", 1)
-    F = ivec.VecFunction.from_expr(p * x, x, p, ["0.1"])
+    F = float_engine.FloatFunction.from_expr(p * x, x, p, ["0.1"])
     L, U = F.enclose([3.0], [3.0])
     assert Fraction(L[0]) <= Fraction(3, 10) <= Fraction(U[0])
     assert Fraction(L[0]) < Fraction(3 * 0.1) or Fraction(U[0]) > Fraction(3 * 0.1)
@@ -287,8 +288,8 @@ def test_enclosures_two_link_contain_samples(paper_q):
     os_, Q = paper_q
     rng = np.random.default_rng(5)
     expr = ca.vertcat(ca.vec(Q.E), Q.D)
-    F = ivec.VecFunction.from_expr(expr, Q.X)
-    Fa = iv.IntervalFunction.from_expr(expr, Q.X)
+    F = float_engine.FloatFunction.from_expr(expr, Q.X)
+    Fa = arb_engine.ArbFunction.from_expr(expr, Q.X)
     checked = _check_enclosures(F, os_.lo, os_.hi, rng, arb_check=Fa)
     assert checked >= 100_000
 
@@ -302,8 +303,8 @@ def test_enclosures_three_link_contain_samples():
     beta = ca.DM([0.05, 0.1, 0.2])
     X = ca.vertcat(q, dq)
     expr = ca.vertcat(ca.vec(dyn.E(q, beta)), dyn.D(q, dq, beta))
-    F = ivec.VecFunction.from_expr(expr, X)
-    Fa = iv.IntervalFunction.from_expr(expr, X)
+    F = float_engine.FloatFunction.from_expr(expr, X)
+    Fa = arb_engine.ArbFunction.from_expr(expr, X)
     rng = np.random.default_rng(6)
     # natural interval elimination of the 3x3 M loses definiteness quickly
     # (only ~80 % of 0.01-wide boxes have finite bounds, as with arb), so the
@@ -322,15 +323,15 @@ def test_enclosures_three_link_contain_samples():
 def test_known_maximum_bracketed_and_converged():
     # max of sin(x0) cos(x1) on [0, 3] x [-1, 0.5] is 1, at (pi/2, 0).
     x = ca.SX.sym("x", 2)
-    F = ivec.VecFunction.from_expr(ca.sin(x[0]) * ca.cos(x[1]), x)
+    F = float_engine.FloatFunction.from_expr(ca.sin(x[0]) * ca.cos(x[1]), x)
     for gap in (1e-2, 1e-9):
-        r = ivec.certified_max(F, [0.0, -1.0], [3.0, 0.5], gap=gap)
+        r = float_engine.certified_max(F, [0.0, -1.0], [3.0, 0.5], gap=gap)
         assert r.status == "converged"
         assert r.lower <= 1.0 <= r.upper and r.upper - r.lower <= gap * 1.0
         assert np.all(r.x >= [0.0, -1.0]) and np.all(r.x <= [3.0, 0.5])
     # |.| of a function whose minimum (-1, at (3 pi/2, 0)) is the larger side
-    F2 = ivec.VecFunction.from_expr(ca.sin(x[0]) * ca.cos(x[1]) * 0.5 + 0.25 * ca.cos(x[1]), x)
-    r = ivec.certified_max_abs(F2, [3.5, -1.0], [6.0, 0.5], gap=1e-6)
+    F2 = float_engine.FloatFunction.from_expr(ca.sin(x[0]) * ca.cos(x[1]) * 0.5 + 0.25 * ca.cos(x[1]), x)
+    r = float_engine.certified_max_abs(F2, [3.5, -1.0], [6.0, 0.5], gap=1e-6)
     assert r.status == "converged" and r.lower <= 0.25 <= r.upper
 
 
@@ -338,8 +339,8 @@ def test_monotone_and_independent_dimensions():
     # x0^2 + 0 * x2 structure: the maximum of 3 x0 - x1^2 on a box is at
     # x0 = hi, x1 = 0 (interior) and the unused x2 is never split.
     x = ca.SX.sym("x", 3)
-    F = ivec.VecFunction.from_expr(3 * x[0] - x[1] ** 2, x)
-    r = ivec.certified_max(F, [-1.0, -2.0, -5.0], [2.0, 1.0, 5.0], gap=1e-10)
+    F = float_engine.FloatFunction.from_expr(3 * x[0] - x[1] ** 2, x)
+    r = float_engine.certified_max(F, [-1.0, -2.0, -5.0], [2.0, 1.0, 5.0], gap=1e-10)
     assert r.status == "converged"
     assert r.lower <= 6.0 <= r.upper and r.upper - 6.0 <= 1e-9
     assert r.cells < 2000
@@ -367,17 +368,17 @@ def test_planted_violation_fails_with_witness(kind):
     # tiny region. The verdict must be "fail" with a witness inside the box
     # whose float value exceeds the threshold, never "pass".
     x, base, spikes = _planted()
-    F = ivec.VecFunction.from_expr(base + spikes[kind], x)
+    F = float_engine.FloatFunction.from_expr(base + spikes[kind], x)
     lo, hi = np.zeros(3), np.ones(3)
-    r = ivec.certify_le(F, lo, hi, 1.2)
+    r = float_engine.certify_le(F, lo, hi, 1.2)
     assert r.verdict == "fail", r.reason
     assert np.all(r.x >= lo) and np.all(r.x <= hi)
     assert F.eval_float(r.x)[0] > 1.2 and r.value_float > 1.2
     # the same base without the spike passes
-    G = ivec.VecFunction.from_expr(base, x)
-    assert ivec.certify_le(G, lo, hi, 1.2).verdict == "pass"
+    G = float_engine.FloatFunction.from_expr(base, x)
+    assert float_engine.certify_le(G, lo, hi, 1.2).verdict == "pass"
     # a threshold above base + spike (<= 0.65 + 1) passes
-    assert ivec.certify_le(F, lo, hi, "1.7").verdict == "pass"
+    assert float_engine.certify_le(F, lo, hi, "1.7").verdict == "pass"
 
 
 def test_unfound_violation_is_never_pass():
@@ -385,10 +386,10 @@ def test_unfound_violation_is_never_pass():
     # not reach it, but every cell containing it keeps an upper bound above
     # the threshold, so the verdict is "fail" or "undecided", never "pass".
     x, base, _ = _planted()
-    F = ivec.VecFunction.from_expr(
+    F = float_engine.FloatFunction.from_expr(
         base + _bump((x[0] - 0.123) ** 2 + (x[1] - 0.877) ** 2 + (x[2] - 0.5) ** 2, 0, 1e-14), x
     )
-    r = ivec.certify_le(F, np.zeros(3), np.ones(3), 1.2, work=20_000)
+    r = float_engine.certify_le(F, np.zeros(3), np.ones(3), 1.2, work=20_000)
     assert r.verdict in ("fail", "undecided") and r.upper > 1.2
 
 
@@ -404,7 +405,7 @@ def test_random_functions_bracket_grid_maxima():
         a = rng.standard_normal(6)
         f = (a[0] * ca.sin(a[1] * x[0] + x[1]) * ca.cos(2 * x[1]) + a[2] * x[0] * x[1]
              + a[3] / (1 + (x[0] - a[4]) ** 2) + a[5] * ca.sqrt(1 + x[1] ** 2))
-        F = ivec.VecFunction.from_expr(f, x)
+        F = float_engine.FloatFunction.from_expr(f, x)
         lo = rng.uniform(-3, 0, 2)
         hi = lo + rng.uniform(0.1, 4, 2)
         g0, g1 = np.meshgrid(np.linspace(lo[0], hi[0], 301), np.linspace(lo[1], hi[1], 301))
@@ -412,12 +413,12 @@ def test_random_functions_bracket_grid_maxima():
         V = F.eval_float_many(G)[:, 0]
         ab = bool(trial % 2)
         gmax = float(np.max(np.abs(V) if ab else V))
-        r = ivec.certified_max(F, lo, hi, absolute=ab, gap=1e-4)
+        r = float_engine.certified_max(F, lo, hi, absolute=ab, gap=1e-4)
         assert r.status == "converged"
         assert r.upper >= gmax - 1e-12 * max(1.0, abs(gmax)) and r.lower <= r.upper
         assert np.all(r.x >= lo) and np.all(r.x <= hi)
         thr = gmax - 1e-6 * max(1.0, abs(gmax))
-        assert ivec.certify_le(F, lo, hi, thr, absolute=ab).verdict != "pass"
+        assert float_engine.certify_le(F, lo, hi, thr, absolute=ab).verdict != "pass"
 
 
 def test_agrees_with_arb_engine(paper_q):
@@ -430,10 +431,10 @@ def test_agrees_with_arb_engine(paper_q):
     rng = np.random.default_rng(7)
     X = lo + (hi - lo) * rng.random((20_000, 6))
     for expr in (Q.E[1, 1], Q.D[0]):
-        F = ivec.VecFunction.from_expr(expr, Q.X)
-        Fa = iv.IntervalFunction.from_expr(expr, Q.X)
-        rv = ivec.certified_max_abs(F, lo, hi, gap=1e-3)
-        ra = iv.certified_max_abs(Fa, lo, hi, gap=1e-2)
+        F = float_engine.FloatFunction.from_expr(expr, Q.X)
+        Fa = arb_engine.ArbFunction.from_expr(expr, Q.X)
+        rv = float_engine.certified_max_abs(F, lo, hi, gap=1e-3)
+        ra = arb_engine.certified_max_abs(Fa, lo, hi, gap=1e-2)
         smax = float(np.max(np.abs(F.eval_float_many(X))))
         assert rv.status == "converged"
         for r in (rv, ra):
@@ -459,8 +460,8 @@ def test_paper_quantities_reach_one_percent(paper_q):
     )
     total = 0.0
     for expr, ab in quantities:
-        F = ivec.VecFunction.from_expr(expr, Q.X)
-        r = ivec.certified_max(F, os_.lo, os_.hi, output=list(range(F.m)), absolute=ab,
+        F = float_engine.FloatFunction.from_expr(expr, Q.X)
+        r = float_engine.certified_max(F, os_.lo, os_.hi, output=list(range(F.m)), absolute=ab,
                                gap=1e-2)
         assert r.status == "converged" and r.rel_gap <= 1e-2
         assert abs(r.value_float - r.lower) <= 1e-9 * abs(r.lower)
@@ -469,24 +470,24 @@ def test_paper_quantities_reach_one_percent(paper_q):
 
 
 # ---------------------------------------------------------------------------
-# structured path: functions quadratic in some variables (ivec_quad)
+# structured path: functions quadratic in some variables (quadratic)
 # ---------------------------------------------------------------------------
 
 
 def test_quadratic_planted_maximum_bracketed():
-    from dracon.verify import ivec_quad
+    from dracon.verify.certify import quadratic as quadratic
 
     x = ca.SX.sym("x", 3)
     u, v0, v1 = x[0], x[1], x[2]
     y = 3 - (v0 - 0.3) ** 2 - ca.cos(u) * v1**2 + 0.5 * ca.sin(u) * v0 * v1 * 0
-    assert ivec_quad.quadratic_variables(y, x) == [1, 2]
-    m = ivec_quad.certified_max_quadratic_in(y, x, [1, 2], [0.0, -1.0, -1.0], [1.0, 1.0, 1.0],
+    assert quadratic.quadratic_variables(y, x) == [1, 2]
+    m = quadratic.certified_max_quadratic_in(y, x, [1, 2], [0.0, -1.0, -1.0], [1.0, 1.0, 1.0],
                                              gap=1e-3)
     # exact maximum 3 at v0 = 0.3, v1 = 0
     assert m.lower <= 3.0 <= m.upper
     assert m.upper - 3.0 <= 1e-3 * 3 + 1e-12 and m.status == "converged"
     y2 = (1 + 0.5 * ca.sin(u)) * (v0**2 - v0 * v1) + ca.cos(u) * v1 + 2
-    m2 = ivec_quad.certified_max_quadratic_in(y2, x, [1, 2], [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0],
+    m2 = quadratic.certified_max_quadratic_in(y2, x, [1, 2], [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0],
                                               absolute=True, gap=1e-3)
     # exact maximum 4 + sqrt(2) at (pi/4, -1, 1): on v1 = 1 the v0-parabola
     # peaks at v0 = -1, leaving 2 + sin u + cos u + 2; the other corners are
@@ -501,15 +502,15 @@ def test_quadratic_planted_maximum_bracketed():
 
 
 def test_quadratic_structure_is_checked():
-    from dracon.verify import ivec_quad
+    from dracon.verify.certify import quadratic as quadratic
 
     x = ca.SX.sym("x", 2)
-    assert ivec_quad.quadratic_variables(ca.fabs(x[0]) * x[1] ** 2, x) == []
-    assert ivec_quad.quadratic_variables(x[1] ** 3 + x[0], x) == [0]
+    assert quadratic.quadratic_variables(ca.fabs(x[0]) * x[1] ** 2, x) == []
+    assert quadratic.quadratic_variables(x[1] ** 3 + x[0], x) == [0]
     with pytest.raises(ValueError):
-        ivec_quad.QuadraticProblem(x[1] ** 3, x, [1])
+        quadratic.QuadraticProblem(x[1] ** 3, x, [1])
     with pytest.raises(ValueError):
-        ivec_quad.QuadraticProblem(x[0] / x[1] ** 2, x, [1])  # denominator depends on v
+        quadratic.QuadraticProblem(x[0] / x[1] ** 2, x, [1])  # denominator depends on v
 
 
 def test_quadratic_enclosures_three_link_contain_samples():
@@ -517,18 +518,18 @@ def test_quadratic_enclosures_three_link_contain_samples():
     structured enclosures of random small cells (q width 1e-3, dq up to full)."""
     from dracon.design import models
     from dracon.design.dynamics import derive
-    from dracon.verify import ivec_quad
+    from dracon.verify.certify import quadratic as quadratic
 
     dyn = derive(models.planar_n_link(3))
     z = ca.SX.sym("z", 6)
     D = dyn.D(z[:3], z[3:], ca.DM([1.3, 0.7, 0.4]))
-    P = ivec_quad.QuadraticProblem(D[0], z, [3, 4, 5])
+    P = quadratic.QuadraticProblem(D[0], z, [3, 4, 5])
     rng = np.random.default_rng(7)
     k = 200
     qc = rng.uniform(-0.5, 1.0, (k, 3))
     lo = np.hstack([qc, -rng.uniform(0.01, 1.2, (k, 3))])
     hi = np.hstack([qc + 1e-3, rng.uniform(0.01, 1.2, (k, 3))])
-    ev = P._batch_evaluate(None, lo, hi, np.zeros(k, dtype=int), np.ones(k))
+    ev = P.batch_evaluate(None, lo, hi, np.zeros(k, dtype=int), np.ones(k))
     finite = np.isfinite(ev.blo) & np.isfinite(ev.bhi)
     assert finite.mean() > 0.5
     n_s = 600
@@ -559,7 +560,7 @@ def test_affine_enclosures_contain_samples(mode):
         ca.sqrt(1.5 + a) * ca.exp(0.3 * b) - ca.log(2 + c * c) + ca.atan(a - c),
         ca.tanh(a * b * c) + (a - b) ** 3 + 1 / (3 + a) - 2 * ca.fabs(b) + ca.fmax(a, c),
     ]
-    F = ivec.VecFunction.from_expr(ca.vertcat(*exprs), x)
+    F = float_engine.FloatFunction.from_expr(ca.vertcat(*exprs), x)
     F.affine = mode
     rng = np.random.default_rng(11)
     k = 400
@@ -586,7 +587,7 @@ def test_affine_three_link_tighter_and_sound():
     dyn = derive(models.planar_n_link(3))
     z = ca.SX.sym("z", 6)
     expr = ca.vertcat(ca.vec(dyn.M(z[:3])), dyn.D(z[:3], z[3:], ca.DM([1.3, 0.7, 0.4])))
-    F = ivec.VecFunction.from_expr(expr, z)
+    F = float_engine.FloatFunction.from_expr(expr, z)
     rng = np.random.default_rng(5)
     k = 150
     lo = np.hstack([rng.uniform(-0.5, 1.0, (k, 3)), rng.uniform(-1.2, 0.9, (k, 3))])

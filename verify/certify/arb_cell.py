@@ -1,11 +1,11 @@
 """Certified bounds of selected outputs on one cell of a box.
 
-Part of :mod:`dracon.verify.interval`. ``_cell_bounds`` evaluates a compiled
-``_Kernel`` (:mod:`dracon.verify.interval_tape`) on one cell with one of
+Part of :mod:`dracon.verify.certify.arb_engine`. ``cell_bounds`` evaluates a compiled
+``_Kernel`` (:mod:`dracon.verify.certify.arb_tape`) on one cell with one of
 :data:`METHODS` and returns outward-rounded float bounds per output, the
 enclosures at the cell centre, a bisection score per dimension and, for
 ``"taylor"``, the certain gradient signs used by the monotonicity test of
-the branch and bound (:mod:`dracon.verify.interval_bb`). ``_second_order``
+the branch and bound (:mod:`dracon.verify.certify.arb_bb`). ``_second_order``
 is the second-order centred bound built from the Taylor forms of the
 gradient.
 """
@@ -16,9 +16,9 @@ import math
 
 from flint import arb, arb_mat
 
-from dracon.verify.interval_affine import _HALF, _TLS, _rng
-from dracon.verify.interval_ops import (
-    _INF,
+from dracon.verify.certify.arb_taylor import HALF, node_range
+from dracon.verify.certify.arb_ops import (
+    INF,
     ONE,
     TWO,
     ZERO,
@@ -36,7 +36,7 @@ def _qmax(p, A, r):
 
     ``p``, ``A``, ``r`` are exact arbs (``r >= 0``); returns an exact arb.
     """
-    best = (p * r + A * r * r * _HALF).upper()
+    best = (p * r + A * r * r * HALF).upper()
     if best < 0:
         best = ZERO  # s = 0
     if A < 0:
@@ -94,7 +94,7 @@ def _second_order(fc, rows, active, R):
             for q in range(len(rows)):
                 if q != p:
                     cross = cross + a[0, q].abs_upper() * (r * rs[q])
-    cross = cross * _HALF
+    cross = cross * HALF
     return (lo - cross).lower(), (up + cross).upper()
 
 
@@ -112,7 +112,7 @@ def _cell_setup(lo, hi):
             m = 0.5 * (a + b)
             if not a <= m <= b:  # overflow of a + b
                 m = min(max(a + 0.5 * (b - a), a), b)
-            r = math.nextafter(max(b - m, m - a), _INF)  # >= the exact radius
+            r = math.nextafter(max(b - m, m - a), INF)  # >= the exact radius
             X.append(arb(m, r))  # contains [a, b]
             Cb.append(arb(m))
             R.append(arb(0, r))  # contains X - m
@@ -142,15 +142,15 @@ def _inf_score(score, deps, R):
     """No finite enclosure: prefer the dimensions the output depends on."""
     for i in deps:
         if R[i] is not None:
-            score[i] = _INF
+            score[i] = INF
 
 
-def _cell_bounds(fun, kern, lo, hi, method="taylor", units=None):
+def cell_bounds(fun, kern, lo, hi, method="taylor", units=None):
     """Bounds of the selected outputs on one cell.
 
     Parameters
     ----------
-    fun : IntervalFunction
+    fun : ArbFunction
     kern : _Kernel
     lo, hi : list of float
         (n,) cell corners.
@@ -197,15 +197,15 @@ def _cell_bounds(fun, kern, lo, hi, method="taylor", units=None):
                 p += 1
         Z += [(b, None) for b in P]
         Rm = arb_mat(len(active), 1, [R[i] for i in active]) if active else None
-        _TLS.kinks = 0
-        out = kern.full.affine(Z, Rm)
-        smooth_here = kern.c1 or (kern.smooth and _TLS.kinks == 0)
+        kinks = [0]
+        out = kern.full.affine(Z, Rm, kinks)
+        smooth_here = kern.c1 or (kern.smooth and kinks[0] == 0)
         for k in range(ms):
             v, a = out[k]
             rng = v if a is None else v + (a * Rm)[0, 0]
             if not rng.is_finite():
-                L.append(-_INF)
-                U.append(_INF)
+                L.append(-INF)
+                U.append(INF)
                 _inf_score(score, kern.jrows[k], R)
                 continue
             lk, uk = down(rng), up(rng)
@@ -214,7 +214,7 @@ def _cell_bounds(fun, kern, lo, hi, method="taylor", units=None):
             for i in active:
                 node = out[base + i]
                 rows.append(node)
-                rngs.append(_rng(node, Rm))
+                rngs.append(node_range(node, Rm))
             if all(g.is_finite() for g in rngs):
                 for p, i in enumerate(active):
                     score[i] += float(rngs[p].abs_upper()) * (hi[i] - lo[i])
@@ -251,8 +251,8 @@ def _cell_bounds(fun, kern, lo, hi, method="taylor", units=None):
             v, a = out[k]
             rng = v if a is None else v + (a * Rm)[0, 0]
             if not rng.is_finite():
-                L.append(-_INF)
-                U.append(_INF)
+                L.append(-INF)
+                U.append(INF)
                 _inf_score(score, kern.jrows[k], R)
                 continue
             L.append(down(rng))
@@ -268,8 +268,8 @@ def _cell_bounds(fun, kern, lo, hi, method="taylor", units=None):
     for k in range(ms):
         nat = out[k]
         if not nat.is_finite():
-            L.append(-_INF)
-            U.append(_INF)
+            L.append(-INF)
+            U.append(INF)
             _inf_score(score, kern.jrows[k], R)
             continue
         lk, uk = down(nat), up(nat)
@@ -291,7 +291,7 @@ def _cell_bounds(fun, kern, lo, hi, method="taylor", units=None):
                     if j.is_finite():
                         score[i] += float(j.abs_upper()) * (hi[i] - lo[i])
                     else:
-                        score[i] = _INF
+                        score[i] = INF
         else:
             for i in kern.jrows[k]:  # no derivative information: widest first
                 score[i] = max(score[i], hi[i] - lo[i])

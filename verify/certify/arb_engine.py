@@ -66,7 +66,7 @@ with the gradient enclosure containing its (Clarke) generalized gradient:
 true for graphs of smooth elementary functions on their domains plus
 ``fabs``, ``fmin``, ``fmax``. They are switched off when the function graph
 contains a jump (comparison, ``if_else``, ``sign``, ``atan2`` with its branch
-cut): ``IntervalFunction.smooth``. The monotonicity test needs C^1 and is
+cut): ``ArbFunction.smooth``. The monotonicity test needs C^1 and is
 also off when the graph contains ``fabs``/``fmin``/``fmax`` (use
 ``absolute=True`` for ``|y|`` of a C^1 ``y`` instead).
 
@@ -74,54 +74,43 @@ Modules
 -------
 This module is the public facade; the implementation is split into
 
-- :mod:`dracon.verify.interval_ops`: arb conversions (:func:`to_arb`,
+- :mod:`dracon.verify.certify.arb_ops`: arb conversions (:func:`to_arb`,
   :func:`arb_upper_float`, :func:`arb_lower_float`) and the interval
   kernels of the CasADi operations;
-- :mod:`dracon.verify.interval_affine`: the same operations on first-order
+- :mod:`dracon.verify.certify.arb_taylor`: the same operations on first-order
   Taylor forms;
-- :mod:`dracon.verify.interval_tape`: compiling an SX graph into tapes
-  (generated evaluators), :class:`IntervalFunction`;
-- :mod:`dracon.verify.interval_cell`: bounds on one cell for each of
+- :mod:`dracon.verify.certify.arb_tape`: compiling an SX graph into tapes
+  (generated evaluators), :class:`ArbFunction`;
+- :mod:`dracon.verify.certify.arb_cell`: bounds on one cell for each of
   :data:`METHODS`;
-- :mod:`dracon.verify.interval_bb`: the branch and bound,
+- :mod:`dracon.verify.certify.arb_bb`: the branch and bound,
   :func:`certified_max`, :func:`certified_max_abs`, :func:`certify_le`.
 
-Every name of the former single module stays importable from here.
 """
 
 from __future__ import annotations
 
-from dracon.verify import (
-    interval_affine,
-    interval_bb,
-    interval_cell,
-    interval_ops,
-    interval_tape,
-)
-from dracon.verify.interval_bb import (
-    DEFAULT_WORK,
-    LeResult,
-    MaxResult,
+from dracon.verify.certify.results import DEFAULT_WORK, LeResult, MaxResult, UnsupportedOperationError
+from dracon.verify.certify.arb_bb import (
     certified_max,
     certified_max_abs,
     certify_le,
 )
-from dracon.verify.interval_cell import METHODS
-from dracon.verify.interval_ops import (
+from dracon.verify.certify.arb_cell import METHODS
+from dracon.verify.certify.arb_ops import (
     NAN,
     ONE,
     TWO,
     ZERO,
-    UnsupportedOperationError,
     arb_lower_float,
     arb_upper_float,
     to_arb,
 )
-from dracon.verify.interval_tape import IntervalFunction
+from dracon.verify.certify.arb_tape import ArbFunction
 
 __all__ = [
     "METHODS",
-    "IntervalFunction",
+    "ArbFunction",
     "MaxResult",
     "LeResult",
     "UnsupportedOperationError",
@@ -133,15 +122,3 @@ __all__ = [
     "arb_lower_float",
     "to_arb",
 ]
-
-_PARTS = (interval_ops, interval_affine, interval_tape, interval_cell, interval_bb)
-
-
-def __getattr__(name):
-    """Private helpers of the former single module (``_sq``, ``_compile``,
-    ``_cell_bounds``, ...), looked up in the part that defines them."""
-    if not name.startswith("__"):
-        for mod in _PARTS:
-            if name in vars(mod):
-                return vars(mod)[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

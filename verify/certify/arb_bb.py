@@ -1,8 +1,8 @@
 """Branch and bound over boxes: :func:`certified_max`, :func:`certify_le`.
 
-Part of :mod:`dracon.verify.interval` (see there for what is proved). The
+Part of :mod:`dracon.verify.certify.arb_engine` (see there for what is proved). The
 box is bisected into cells bounded by
-:mod:`dracon.verify.interval_cell`; cells are pruned against a certainly
+:mod:`dracon.verify.certify.arb_cell`; cells are pruned against a certainly
 attained value (or, for :func:`certify_le`, the threshold) and by the
 monotonicity test, and the witness is re-checked with CasADi's own float
 evaluation. Results are :class:`MaxResult` and :class:`LeResult`.
@@ -13,122 +13,26 @@ from __future__ import annotations
 import heapq
 import math
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from flint import arb, ctx
 
-from dracon.verify.interval_cell import METHODS, _cell_bounds
-from dracon.verify.interval_ops import (
-    _INF,
-    _nearest_float,
+from dracon.verify.certify.results import DEFAULT_WORK, LeResult, MaxResult
+from dracon.verify.certify.arb_cell import METHODS, cell_bounds
+from dracon.verify.certify.arb_ops import (
+    INF,
+    nearest_float,
     arb_lower_float,
     arb_upper_float,
     to_arb,
 )
-from dracon.verify.interval_tape import _box, _sel
+from dracon.verify.certify.arb_tape import check_box, select_outputs
 
-__all__ = ["MaxResult", "LeResult", "certified_max", "certified_max_abs", "certify_le", "DEFAULT_WORK"]
-
-# Cells one certified maximum may evaluate unless told otherwise (an arb cell
-# costs about a thousand times a float one).
-DEFAULT_WORK = 100_000
-
-@dataclass
-class MaxResult:
-    """Outcome of :func:`certified_max`.
-
-    Attributes
-    ----------
-    lower : float
-        Certainly attained: ``objective(x) >= lower`` exactly (arb).
-    upper : float
-        Certified: ``objective <= upper`` on the whole box (``inf`` if no
-        finite bound was found).
-    x : numpy.ndarray
-        (n,) witness point in the box attaining ``lower``.
-    value_float : float
-        CasADi's float value of the objective at ``x`` (re-check).
-    gap : float
-        ``upper - lower``.
-    rel_gap : float
-        ``gap / max(|lower|, tiny)``.
-    cells : int
-        Cells evaluated.
-    open_cells : int
-        Cells still unresolved at the end.
-    elapsed : float
-        Seconds.
-    status : str
-        ``"converged"`` (gap reached) or ``"budget"`` (time ran out, or the
-        cells reached the resolution of doubles).
-    output : tuple of int
-        Selected outputs; the objective is their max (of ``|y_k|`` if
-        ``absolute``).
-    absolute : bool
-    method : str
-        Cell enclosure used.
-    notes : list of str
-    """
-
-    lower: float
-    upper: float
-    x: np.ndarray
-    value_float: float
-    gap: float
-    rel_gap: float
-    cells: int
-    open_cells: int
-    elapsed: float
-    status: str
-    output: tuple
-    absolute: bool
-    method: str
-    notes: list = field(default_factory=list)
+__all__ = ["certified_max", "certified_max_abs", "certify_le"]
 
 
-@dataclass
-class LeResult:
-    """Outcome of :func:`certify_le`.
 
-    Attributes
-    ----------
-    verdict : str
-        ``"pass"`` (certified max <= threshold), ``"fail"`` (a point ``x`` in
-        the box with objective > threshold, certain in arb and confirmed in
-        floats) or ``"undecided"``.
-    threshold : float
-        The threshold (nearest double if given as a string).
-    upper : float
-        Certified upper bound on the objective over the cells examined
-        (for ``"pass"``: over the whole box, <= threshold).
-    lower : float
-        Best certainly attained value.
-    x : numpy.ndarray or None
-        (n,) witness for ``"fail"`` (else the best point found).
-    value_float : float
-        CasADi's float value at ``x``.
-    cells, elapsed, output, absolute, method
-        As in :class:`MaxResult`.
-    reason : str
-        Why the verdict was reached.
-    """
-
-    verdict: str
-    threshold: float
-    upper: float
-    lower: float
-    x: np.ndarray
-    value_float: float
-    cells: int
-    elapsed: float
-    output: tuple
-    absolute: bool
-    method: str
-    reason: str
-
-
-def _objective_float(fun, sel, absolute, x):
+def objective_float(fun, sel, absolute, x):
     y = fun.eval_float(x)[list(sel)]
     if absolute:
         y = np.abs(y)
@@ -139,14 +43,14 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, 
     """Branch and bound shared by :func:`certified_max` (mode "max") and
     :func:`certify_le` (mode "le", ``thr = (T_lo, T_hi, T_float)``)."""
     kern = fun.kernel(sel)
-    lo, hi = _box(fun, lo, hi)
+    lo, hi = check_box(fun, lo, hi)
     n = fun.n
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}")
     t0 = time.perf_counter()
     down = arb_lower_float
     units = {}
-    best = [-_INF, None]  # certainly attained value, its point
+    best = [-INF, None]  # certainly attained value, its point
     state = dict(fail=None, arb_only=0)
 
     def point_values(yc, x):
@@ -160,7 +64,7 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, 
                 best[0], best[1] = lv, list(x)
             if mode == "le" and state["fail"] is None and v > thr[3]:
                 # certainly above the threshold in arb; confirm in floats
-                vf = _objective_float(fun, sel, absolute, x)
+                vf = objective_float(fun, sel, absolute, x)
                 if vf > thr[2]:
                     state["fail"] = (list(x), vf, lv)
                 else:
@@ -210,7 +114,7 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, 
         return "drop"
 
     def evaluate(clo, chi):
-        L, U, yc, c, score, mono = _cell_bounds(fun, kern, clo, chi, method, units)
+        L, U, yc, c, score, mono = cell_bounds(fun, kern, clo, chi, method, units)
         if absolute:
             u = max(max(uk, -lk) for lk, uk in zip(L, U))
         else:
@@ -266,22 +170,22 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, 
         size = sum(b - a for a, b in zip(clo, chi))
         heapq.heappush(heap, (-u, size, seq, clo, chi, sc))
 
-    stuck_u = -_INF  # max bound of cells that doubles cannot split further
+    stuck_u = -INF  # max bound of cells that doubles cannot split further
     stuck_n = 0
-    pruned_u = -_INF  # (le mode) max bound of cells discarded as <= threshold
-    add(lo, hi, _INF)
+    pruned_u = -INF  # (le mode) max bound of cells discarded as <= threshold
+    add(lo, hi, INF)
     status = "budget"
     reason = ""
     last_report = t0
 
     def current_upper():
-        top = -heap[0][0] if heap else -_INF
+        top = -heap[0][0] if heap else -INF
         return max(top, stuck_u, best[0], pruned_u)
 
     while True:
         if mode == "max":
             upper = current_upper()
-            if math.isfinite(upper) and best[0] > -_INF:
+            if math.isfinite(upper) and best[0] > -INF:
                 if upper - best[0] <= gap * max(abs(best[0]), tiny):
                     status = "converged"
                     break
@@ -354,7 +258,7 @@ def _recheck(fun, sel, absolute, x, upper):
     """
     if x is None:
         return math.nan
-    vf = _objective_float(fun, sel, absolute, x)
+    vf = objective_float(fun, sel, absolute, x)
     if not math.isfinite(vf):
         return vf
     balls = fun.kernel(sel).val([arb(float(v)) for v in x] + fun.params)
@@ -394,7 +298,7 @@ def certified_max(
 
     Parameters
     ----------
-    fun : IntervalFunction
+    fun : ArbFunction
     lo, hi : array_like
         (n,) box corners (doubles). A zero-width dimension is a fixed value.
     output : int, str, sequence or None
@@ -416,7 +320,7 @@ def certified_max(
     progress : callable, optional
         Called about every 0.25 s with a dict (lower, upper, cells, elapsed).
     method : {"taylor", "affine", "centred", "natural"}
-        Cell enclosure (see :meth:`IntervalFunction.enclose`). With
+        Cell enclosure (see :meth:`ArbFunction.enclose`). With
         ``"taylor"`` a monotonicity test also discards cells on which the
         objective certainly increases towards a neighbouring cell.
     prec : int
@@ -428,7 +332,7 @@ def certified_max(
     -------
     MaxResult
     """
-    sel = _sel(fun, output)
+    sel = select_outputs(fun, output)
     if output is None and fun.m != 1:
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
     with ctx.workprec(int(prec)):
@@ -451,14 +355,14 @@ def certified_max(
             f"monotonicity test: {r['mono_drop']} cell(s) dropped, "
             f"{r['mono_face']} reduced to a face of the box"
         )
-    g = upper - lower if x is not None else _INF
+    g = upper - lower if x is not None else INF
     return MaxResult(
         lower=lower,
         upper=upper,
         x=None if x is None else np.array(x),
         value_float=vf,
         gap=g,
-        rel_gap=g / max(abs(lower), tiny) if x is not None else _INF,
+        rel_gap=g / max(abs(lower), tiny) if x is not None else INF,
         cells=r["cells"],
         open_cells=r["open"],
         elapsed=r["elapsed"],
@@ -498,7 +402,7 @@ def certify_le(
 
     Parameters
     ----------
-    fun : IntervalFunction
+    fun : ArbFunction
     lo, hi : array_like
         (n,) box corners.
     threshold : float, int, str or Fraction
@@ -514,12 +418,12 @@ def certify_le(
         whose value is certainly > threshold in arb and > threshold in
         CasADi floats; otherwise ``"undecided"``.
     """
-    sel = _sel(fun, output)
+    sel = select_outputs(fun, output)
     if output is None and fun.m != 1:
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
     with ctx.workprec(int(prec)):
         T = to_arb(threshold)
-        thr = (arb_lower_float(T), arb_upper_float(T), _nearest_float(T), T)
+        thr = (arb_lower_float(T), arb_upper_float(T), nearest_float(T), T)
         r = _run(
             fun, lo, hi, sel, absolute, "le", 0.0, 0.0, work, max_seconds, lower_hint, progress, thr,
             method,

@@ -1,6 +1,6 @@
 """Arb-ball kernels of the CasADi operations, and exact float conversions.
 
-Part of :mod:`dracon.verify.interval` (see there for what is certified and
+Part of :mod:`dracon.verify.certify.arb_engine` (see there for what is certified and
 for the semantics of undefined points). This module is the plain interval
 layer every other part builds on:
 
@@ -8,10 +8,10 @@ layer every other part builds on:
   number exactly; :func:`arb_upper_float` / :func:`arb_lower_float` round a
   ball outward to doubles;
 - tight, poison-propagating interval versions of the supported CasADi
-  operations (``_sq``, ``_ipow``, ``_fmax``, comparisons, ``if_else``, ...);
-- ``_OPS`` (op code -> arity, source template, callable, jump?) and
-  ``_NAMESPACE``, the helper names the generated tape code runs in
-  (:mod:`dracon.verify.interval_tape`).
+  operations (``sq``, ``ipow``, ``fmax``, comparisons, ``if_else``, ...);
+- ``OPS`` (op code -> arity, source template, callable, jump?) and
+  ``NAMESPACE``, the helper names the generated tape code runs in
+  (:mod:`dracon.verify.certify.arb_tape`).
 """
 
 from __future__ import annotations
@@ -23,18 +23,19 @@ import casadi as ca
 import numpy as np
 from flint import arb
 
+from dracon.verify.certify.results import UnsupportedOperationError
+
 __all__ = [
     "NAN",
     "ONE",
     "TWO",
     "ZERO",
-    "UnsupportedOperationError",
     "arb_lower_float",
     "arb_upper_float",
     "to_arb",
 ]
 
-_INF = math.inf
+INF = math.inf
 ZERO = arb(0)
 ONE = arb(1)
 TWO = arb(2)
@@ -45,10 +46,6 @@ NAN = arb.nan()
 _UNIT = arb(0.5, 0.5).nonnegative_part()  # contains [0, 1]
 _PM1 = arb(0, 1)  # contains [-1, 1]
 _NEG01 = -_UNIT  # contains [-1, 0]
-
-
-class UnsupportedOperationError(ValueError):
-    """The SX graph contains an operation the interval evaluator cannot enclose."""
 
 
 # ---------------------------------------------------------------------------
@@ -72,26 +69,26 @@ def arb_upper_float(b):
         endpoint proves it is not below.
     """
     if not b.is_finite():
-        return _INF
+        return INF
     u = b.upper()
     x = float(u)
     if math.isnan(x):
-        return _INF
+        return INF
     while arb(x) < u:  # exact comparison of two exact numbers
-        x = math.nextafter(x, _INF)
+        x = math.nextafter(x, INF)
     return x
 
 
 def arb_lower_float(b):
     """A double <= every real number in the ball ``b`` (``-inf`` if not finite)."""
     if not b.is_finite():
-        return -_INF
+        return -INF
     lo = b.lower()
     x = float(lo)
     if math.isnan(x):
-        return -_INF
+        return -INF
     while arb(x) > lo:
-        x = math.nextafter(x, -_INF)
+        x = math.nextafter(x, -INF)
     return x
 
 
@@ -130,7 +127,7 @@ def to_arb(v):
     raise TypeError(f"cannot enter {type(v).__name__} exactly as a number")
 
 
-def _nearest_float(b):
+def nearest_float(b):
     return float(b.mid())
 
 
@@ -139,7 +136,7 @@ def _nearest_float(b):
 # ---------------------------------------------------------------------------
 
 
-def _sq(x):
+def sq(x):
     """Tight square: [min|x|^2, max|x|^2] (x * x would be [-r^2, r^2] around 0)."""
     if x.is_exact():
         return x * x
@@ -150,7 +147,7 @@ def _sq(x):
     return (a * a).union(b * b).nonnegative_part()
 
 
-def _fabs(x):
+def fabs(x):
     """Tight |x| (arb's abs of a ball around 0 keeps a negative part)."""
     if not x.is_finite():
         return NAN
@@ -170,19 +167,19 @@ def _pow_exact_int(a, k):
     return r
 
 
-def _ipow(x, k):
+def ipow(x, k):
     """x ** k for an int exponent k, tight (arb's own pow is loose on balls)."""
     if not x.is_finite():
         return NAN
     if k == 0:
         return ONE  # CasADi: pow(x, 0) = 1 for every finite x
     if k < 0:
-        p = _ipow(x, -k)
+        p = ipow(x, -k)
         return ONE / p if p.is_finite() else NAN
     if k == 1:
         return x
     if k == 2:
-        return _sq(x)
+        return sq(x)
     if k % 2 == 0:
         lo, hi = _pow_exact_int(x.abs_lower(), k), _pow_exact_int(x.abs_upper(), k)
         return lo.union(hi).nonnegative_part()
@@ -193,18 +190,18 @@ def _pow(x, y):
     if not (x.is_finite() and y.is_finite()):
         return NAN
     if y.is_exact() and y.is_integer() and abs(y) <= 1024:
-        return _ipow(x, int(y.unique_fmpz()))
+        return ipow(x, int(y.unique_fmpz()))
     return x**y  # real power: NaN when x may be < 0, as in the reals
 
 
-def _fmax(a, b):
+def fmax(a, b):
     if not (a.is_finite() and b.is_finite()):
         return NAN
     la, lb, ua, ub = a.lower(), b.lower(), a.upper(), b.upper()
     return (la if la >= lb else lb).union(ua if ua >= ub else ub)
 
 
-def _fmin(a, b):
+def fmin(a, b):
     if not (a.is_finite() and b.is_finite()):
         return NAN
     la, lb, ua, ub = a.lower(), b.lower(), a.upper(), b.upper()
@@ -262,7 +259,7 @@ def _ne(a, b):
     return r if r is NAN else ONE - r
 
 
-def _truth(a):
+def truth(a):
     """1 if a is certainly nonzero, 0 if exactly zero, None if undecided."""
     if a != 0:
         return 1
@@ -274,14 +271,14 @@ def _truth(a):
 def _not(a):
     if not a.is_finite():
         return NAN
-    t = _truth(a)
+    t = truth(a)
     return _UNIT if t is None else (ZERO if t else ONE)
 
 
 def _and(a, b):
     if not (a.is_finite() and b.is_finite()):
         return NAN
-    ta, tb = _truth(a), _truth(b)
+    ta, tb = truth(a), truth(b)
     if ta == 0 or tb == 0:
         return ZERO
     if ta == 1 and tb == 1:
@@ -292,7 +289,7 @@ def _and(a, b):
 def _or(a, b):
     if not (a.is_finite() and b.is_finite()):
         return NAN
-    ta, tb = _truth(a), _truth(b)
+    ta, tb = truth(a), truth(b)
     if ta == 1 or tb == 1:
         return ONE
     if ta == 0 and tb == 0:
@@ -300,10 +297,10 @@ def _or(a, b):
     return _UNIT
 
 
-def _if_else_zero(c, x):
+def if_else_zero(c, x):
     if not c.is_finite():
         return NAN
-    t = _truth(c)
+    t = truth(c)
     if t == 0:
         return ZERO
     if not x.is_finite():
@@ -339,14 +336,14 @@ def _monotone(f, lo_dom, hi_dom):
     return g
 
 
-_ASIN = _monotone(arb.asin, -ONE, ONE)
-_ACOS = _monotone(arb.acos, -ONE, ONE)
-_ACOSH = _monotone(arb.acosh, ONE, None)
-_ATANH = _monotone(arb.atanh, -ONE, ONE)
-_ASINH = _monotone(arb.asinh, None, None)
+ASIN = _monotone(arb.asin, -ONE, ONE)
+ACOS = _monotone(arb.acos, -ONE, ONE)
+ACOSH = _monotone(arb.acosh, ONE, None)
+ATANH = _monotone(arb.atanh, -ONE, ONE)
+ASINH = _monotone(arb.asinh, None, None)
 
 
-def _atan2(y, x):
+def atan2(y, x):
     if not (y.is_finite() and x.is_finite()):
         return NAN
     return arb.atan2(y, x)
@@ -361,14 +358,14 @@ def _inv(a):
 
 
 def _hypot(a, b):
-    return (_sq(a) + _sq(b)).sqrt()
+    return (sq(a) + sq(b)).sqrt()
 
 
 # op code -> (arity, python source template or None, callable, jump?)
 # "jump" marks operations with discontinuities: if the *function* graph
 # contains one, the mean-value form is not valid and is switched off.
 _G = _guard1
-_OPS = {
+OPS = {
     ca.OP_ASSIGN: (1, "{0}", lambda a: a, False),
     ca.OP_ADD: (2, "{0} + {1}", lambda a, b: a + b, False),
     ca.OP_SUB: (2, "{0} - {1}", lambda a, b: a - b, False),
@@ -377,32 +374,32 @@ _OPS = {
     ca.OP_NEG: (1, "-{0}", lambda a: -a, False),
     ca.OP_TWICE: (1, "{0} * TWO", lambda a: a * TWO, False),
     ca.OP_INV: (1, "(ONE / {0} if {0}.is_finite() else NAN)", _inv, False),
-    ca.OP_SQ: (1, "_sq({0})", _sq, False),
+    ca.OP_SQ: (1, "sq({0})", sq, False),
     ca.OP_SQRT: (1, "{0}.sqrt()", lambda a: a.sqrt(), False),
-    ca.OP_FABS: (1, "_fabs({0})", _fabs, False),
+    ca.OP_FABS: (1, "fabs({0})", fabs, False),
     ca.OP_SIN: (1, "({0}.sin() if {0}.is_finite() else NAN)", _G(arb.sin), False),
     ca.OP_COS: (1, "({0}.cos() if {0}.is_finite() else NAN)", _G(arb.cos), False),
     ca.OP_TAN: (1, "_tan({0})", _G(arb.tan), False),
     ca.OP_EXP: (1, "_exp({0})", _G(arb.exp), False),
     ca.OP_LOG: (1, "{0}.log()", lambda a: a.log(), False),
-    ca.OP_ASIN: (1, "_asin({0})", _ASIN, False),
-    ca.OP_ACOS: (1, "_acos({0})", _ACOS, False),
+    ca.OP_ASIN: (1, "_asin({0})", ASIN, False),
+    ca.OP_ACOS: (1, "_acos({0})", ACOS, False),
     ca.OP_ATAN: (1, "_atan({0})", _G(arb.atan), False),
     ca.OP_SINH: (1, "_sinh({0})", _G(arb.sinh), False),
     ca.OP_COSH: (1, "_cosh({0})", _G(arb.cosh), False),
     ca.OP_TANH: (1, "_tanh({0})", _G(arb.tanh), False),
-    ca.OP_ASINH: (1, "_asinh({0})", _ASINH, False),
-    ca.OP_ACOSH: (1, "_acosh({0})", _ACOSH, False),
-    ca.OP_ATANH: (1, "_atanh({0})", _ATANH, False),
+    ca.OP_ASINH: (1, "_asinh({0})", ASINH, False),
+    ca.OP_ACOSH: (1, "_acosh({0})", ACOSH, False),
+    ca.OP_ATANH: (1, "_atanh({0})", ATANH, False),
     ca.OP_ERF: (1, "_erf({0})", _G(arb.erf), False),
     ca.OP_LOG1P: (1, "_log1p({0})", _G(arb.log1p), False),
     ca.OP_EXPM1: (1, "_expm1({0})", _G(arb.expm1), False),
     ca.OP_POW: (2, "_pow({0}, {1})", _pow, False),
     ca.OP_CONSTPOW: (2, "_pow({0}, {1})", _pow, False),
-    ca.OP_FMAX: (2, "_fmax({0}, {1})", _fmax, False),
-    ca.OP_FMIN: (2, "_fmin({0}, {1})", _fmin, False),
+    ca.OP_FMAX: (2, "fmax({0}, {1})", fmax, False),
+    ca.OP_FMIN: (2, "fmin({0}, {1})", fmin, False),
     ca.OP_HYPOT: (2, "_hypot({0}, {1})", _hypot, False),
-    ca.OP_ATAN2: (2, "_atan2({0}, {1})", _atan2, True),  # branch cut
+    ca.OP_ATAN2: (2, "atan2({0}, {1})", atan2, True),  # branch cut
     ca.OP_SIGN: (1, "_sign({0})", _sign, True),
     ca.OP_LT: (2, "_lt({0}, {1})", _lt, True),
     ca.OP_LE: (2, "_le({0}, {1})", _le, True),
@@ -411,23 +408,23 @@ _OPS = {
     ca.OP_NOT: (1, "_not({0})", _not, True),
     ca.OP_AND: (2, "_and({0}, {1})", _and, True),
     ca.OP_OR: (2, "_or({0}, {1})", _or, True),
-    ca.OP_IF_ELSE_ZERO: (2, "_if_else_zero({0}, {1})", _if_else_zero, True),
+    ca.OP_IF_ELSE_ZERO: (2, "if_else_zero({0}, {1})", if_else_zero, True),
 }
-_OP_NAMES = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
+OP_NAMES = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
 
-_NAMESPACE = {
+NAMESPACE = {
     "NAN": NAN,
     "ONE": ONE,
     "TWO": TWO,
     "ZERO": ZERO,
-    "_sq": _sq,
-    "_fabs": _fabs,
-    "_ipow": _ipow,
+    "sq": sq,
+    "fabs": fabs,
+    "ipow": ipow,
     "_pow": _pow,
-    "_fmax": _fmax,
-    "_fmin": _fmin,
+    "fmax": fmax,
+    "fmin": fmin,
     "_hypot": _hypot,
-    "_atan2": _atan2,
+    "atan2": atan2,
     "_sign": _sign,
     "_lt": _lt,
     "_le": _le,
@@ -436,8 +433,8 @@ _NAMESPACE = {
     "_not": _not,
     "_and": _and,
     "_or": _or,
-    "_if_else_zero": _if_else_zero,
+    "if_else_zero": if_else_zero,
 }
 for _name in "tan exp atan sinh cosh tanh erf log1p expm1".split():
-    _NAMESPACE["_" + _name] = _G(getattr(arb, _name))
-_NAMESPACE.update(_asin=_ASIN, _acos=_ACOS, _asinh=_ASINH, _acosh=_ACOSH, _atanh=_ATANH)
+    NAMESPACE["_" + _name] = _G(getattr(arb, _name))
+NAMESPACE.update(_asin=ASIN, _acos=ACOS, _asinh=ASINH, _acosh=ACOSH, _atanh=ATANH)

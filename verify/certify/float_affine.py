@@ -3,7 +3,7 @@
 Interval evaluation of a graph such as CasADi's symbolic ``M(q)`` (built as
 the Hessian of the kinetic energy, full of ``sin^2 + cos^2``-type
 cancellations) loses every correlation between intermediates; the centred
-form of :mod:`dracon.verify.ivec` only helps at the outputs. Here every node
+form of :mod:`dracon.verify.certify.float_engine` only helps at the outputs. Here every node
 carries an affine form
 
     x = c + sum_i v_i eps_i + e eps',   eps_i, eps' in [-1, 1],
@@ -61,7 +61,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dracon.verify import ivec_kernels as _iv
+from dracon.verify.certify import float_ops
 
 __all__ = ["run_affine"]
 
@@ -97,8 +97,8 @@ class _Node:
         self.c, self.v, self.e = c, v, e
         with np.errstate(all="ignore"):
             R = _uadd(_absum(v), e)
-            lo = _iv._dn(c - R)
-            hi = _iv._up(c + R)
+            lo = float_ops.round_down(c - R)
+            hi = float_ops.round_up(c + R)
         # np.maximum / np.minimum propagate NaN from either side (poison)
         self.lo = np.maximum(lo, nat[0])
         self.hi = np.minimum(hi, nat[1])
@@ -112,7 +112,7 @@ def _from_interval(nat):
     lo, hi = nat
     with np.errstate(all="ignore"):
         c = 0.5 * lo + 0.5 * hi
-        e = _iv._up(np.maximum(hi - c, c - lo))
+        e = float_ops.round_up(np.maximum(hi - c, c - lo))
     return _Node(c, 0.0, e, nat)
 
 
@@ -129,33 +129,33 @@ def _add(x, y):
     c = x.c + y.c
     v = x.v + y.v
     e = _uadd(x.e, y.e, _rnd(x.c, y.c, x.v, y.v))
-    return _Node(c, v, e, _iv._add(x.iv, y.iv))
+    return _Node(c, v, e, float_ops.add(x.iv, y.iv))
 
 
 def _sub(x, y):
     c = x.c - y.c
     v = x.v - y.v
     e = _uadd(x.e, y.e, _rnd(x.c, y.c, x.v, y.v))
-    return _Node(c, v, e, _iv._sub(x.iv, y.iv))
+    return _Node(c, v, e, float_ops.sub(x.iv, y.iv))
 
 
 def _neg(x):
-    return _Node(-x.c, -x.v, x.e, _iv._neg(x.iv))
+    return _Node(-x.c, -x.v, x.e, float_ops.neg(x.iv))
 
 
 def _twice(x):
-    return _Node(2.0 * x.c, 2.0 * x.v, 2.0 * x.e, _iv._twice(x.iv))
+    return _Node(2.0 * x.c, 2.0 * x.v, 2.0 * x.e, float_ops.twice(x.iv))
 
 
 def _mulc(x, k):
     c = x.c * k
     v = x.v * k
     e = _uadd(_umul(x.e, abs(k)), _rnd(c, v))
-    return _Node(c, v, e, _iv._mulc(x.iv, k))
+    return _Node(c, v, e, float_ops.mulc(x.iv, k))
 
 
 def _divc(x, k):
-    nat = _iv._divc(x.iv, k)
+    nat = float_ops.divc(x.iv, k)
     if not (k != 0 and np.isfinite(k)):
         return _from_interval(nat)
     c = x.c / k
@@ -172,7 +172,7 @@ def _mul(x, y):
     rx = _uadd(_absum(x.v), x.e)
     ry = _uadd(_absum(y.v), y.e)
     e = _uadd(_umul(np.abs(x.c), y.e), _umul(np.abs(y.c), x.e), _umul(rx, ry), _rnd(c, a, b))
-    return _Node(c, v, e, _iv._mul(x.iv, y.iv))
+    return _Node(c, v, e, float_ops.mul(x.iv, y.iv))
 
 
 def _sq(x):
@@ -182,7 +182,7 @@ def _sq(x):
     h = 0.5 * _umul(rx, rx)
     c = c0 + h
     e = _uadd(_umul(2.0 * np.abs(x.c), x.e), h, _rnd(c0, h, v))
-    return _Node(c, v, e, _iv._sq(x.iv))
+    return _Node(c, v, e, float_ops.sq(x.iv))
 
 
 def _linearize(fn, dfn):
@@ -195,11 +195,11 @@ def _linearize(fn, dfn):
             m = np.minimum(np.maximum(x.c, a), b)
             F0, F1 = fn((m, m))
             fm = 0.5 * F0 + 0.5 * F1
-            er0 = _iv._up(np.maximum(F1 - fm, fm - F0))
+            er0 = float_ops.round_up(np.maximum(F1 - fm, fm - F0))
             P0, P1 = dfn((a, b))
             s = 0.5 * P0 + 0.5 * P1
-            dev = _iv._up(np.maximum(P1 - s, s - P0))
-            dist = _iv._up(np.maximum(b - m, m - a))
+            dev = float_ops.round_up(np.maximum(P1 - s, s - P0))
+            dist = float_ops.round_up(np.maximum(b - m, m - a))
             sd = s * (x.c - m)
             c = fm + sd
             v = s * x.v
@@ -218,49 +218,49 @@ def _linearize(fn, dfn):
 
 
 def _d_inv(x):
-    return _iv._neg(_iv._sq(_iv._inv(x)))
+    return float_ops.neg(float_ops.sq(float_ops.inv(x)))
 
 
 def _d_sqrt(x):
-    return _iv._mulc(_iv._inv(_iv._sqrt(x)), 0.5)
+    return float_ops.mulc(float_ops.inv(float_ops.sqrt(x)), 0.5)
 
 
 def _d_atan(x):
-    return _iv._inv(_iv._add(_iv._sq(x), (1.0, 1.0)))
+    return float_ops.inv(float_ops.add(float_ops.sq(x), (1.0, 1.0)))
 
 
 def _d_tanh(x):
-    return _iv._sub((1.0, 1.0), _iv._sq(_iv._tanh(x)))
+    return float_ops.sub((1.0, 1.0), float_ops.sq(float_ops.tanh(x)))
 
 
 def _d_cos(x):
-    return _iv._neg(_iv._sin(x))
+    return float_ops.neg(float_ops.sin(x))
 
 
-_inv = _linearize(_iv._inv, _d_inv)
+_inv = _linearize(float_ops.inv, _d_inv)
 
 _UN = {
-    _iv._neg: _neg,
-    _iv._twice: _twice,
-    _iv._sq: _sq,
-    _iv._inv: _inv,
-    _iv._sqrt: _linearize(_iv._sqrt, _d_sqrt),
-    _iv._sin: _linearize(_iv._sin, _iv._cos),
-    _iv._cos: _linearize(_iv._cos, _d_cos),
-    _iv._exp: _linearize(_iv._exp, _iv._exp),
-    _iv._log: _linearize(_iv._log, _iv._inv),
-    _iv._atan: _linearize(_iv._atan, _d_atan),
-    _iv._tanh: _linearize(_iv._tanh, _d_tanh),
+    float_ops.neg: _neg,
+    float_ops.twice: _twice,
+    float_ops.sq: _sq,
+    float_ops.inv: _inv,
+    float_ops.sqrt: _linearize(float_ops.sqrt, _d_sqrt),
+    float_ops.sin: _linearize(float_ops.sin, float_ops.cos),
+    float_ops.cos: _linearize(float_ops.cos, _d_cos),
+    float_ops.exp: _linearize(float_ops.exp, float_ops.exp),
+    float_ops.log: _linearize(float_ops.log, float_ops.inv),
+    float_ops.atan: _linearize(float_ops.atan, _d_atan),
+    float_ops.tanh: _linearize(float_ops.tanh, _d_tanh),
 }
 
 
 def _div(x, y):
     r = _mul(x, _inv(y))
-    nat = _iv._div(x.iv, y.iv)
+    nat = float_ops.div(x.iv, y.iv)
     return _Node(r.c, r.v, r.e, (np.maximum(r.lo, nat[0]), np.minimum(r.hi, nat[1])))
 
 
-_BIN = {_iv._add: _add, _iv._sub: _sub, _iv._mul: _mul, _iv._div: _div}
+_BIN = {float_ops.add: _add, float_ops.sub: _sub, float_ops.mul: _mul, float_ops.div: _div}
 
 
 def run_affine(tape, zlo, zhi, n):
@@ -268,7 +268,7 @@ def run_affine(tape, zlo, zhi, n):
 
     Parameters
     ----------
-    tape : ivec._Tape
+    tape : float_tape.Tape
     zlo, zhi : (n_in, k) arrays
         Cells; rows ``>= n`` (fixed parameters) are entered as intervals.
     n : int
@@ -285,34 +285,34 @@ def run_affine(tape, zlo, zhi, n):
     yhi = np.zeros((tape.n_out, k))
     with np.errstate(all="ignore"):
         mid = np.minimum(np.maximum(0.5 * zlo + 0.5 * zhi, zlo), zhi)
-        rad = _iv._up(np.maximum(zhi - mid, mid - zlo))
+        rad = float_ops.round_up(np.maximum(zhi - mid, mid - zlo))
         for kind, o, a, b in tape.ops:
-            if kind == _iv._B:
+            if kind == float_ops.K_BINARY:
                 f = _BIN.get(b)
                 x, y = w[a[0]], w[a[1]]
                 w[o] = f(x, y) if f is not None else _from_interval(b(x.iv, y.iv))
-            elif kind == _iv._U:
+            elif kind == float_ops.K_UNARY:
                 f = _UN.get(b)
                 x = w[a]
                 w[o] = f(x) if f is not None else _from_interval(b(x.iv))
-            elif kind == _iv._MULC:
+            elif kind == float_ops.K_MULC:
                 w[o] = _mulc(w[a], b)
-            elif kind == _iv._IN:
+            elif kind == float_ops.K_IN:
                 if a < n:
                     v = np.zeros((n, k))
                     v[a] = np.where(zhi[a] > zlo[a], rad[a], 0.0)
                     w[o] = _Node(mid[a], v, 0.0, (zlo[a], zhi[a]))
                 else:
                     w[o] = _from_interval((zlo[a], zhi[a]))
-            elif kind == _iv._CONST:
+            elif kind == float_ops.K_CONST:
                 w[o] = _const(a)
-            elif kind == _iv._OUT:
+            elif kind == float_ops.K_OUT:
                 ylo[o], yhi[o] = w[a].lo, w[a].hi
-            elif kind == _iv._DIVC:
+            elif kind == float_ops.K_DIVC:
                 w[o] = _divc(w[a], b)
-            elif kind == _iv._IPOW:
+            elif kind == float_ops.K_IPOW:
                 x = w[a]
-                w[o] = _sq(x) if b == 2 else (x if b == 1 else _from_interval(_iv._ipow(x.iv, b)))
+                w[o] = _sq(x) if b == 2 else (x if b == 1 else _from_interval(float_ops.ipow(x.iv, b)))
             else:  # _ASSIGN
                 w[o] = w[a]
     return ylo, yhi

@@ -1,6 +1,6 @@
 """Vectorized interval evaluation of CasADi SX graphs and certified maxima.
 
-A faster companion of :mod:`dracon.verify.interval` (arb balls, one cell at a
+A faster companion of :mod:`dracon.verify.certify.arb_engine` (arb balls, one cell at a
 time): here every SX node holds two numpy arrays ``lo``, ``hi`` of shape
 (k,), one entry per cell, so a whole batch of cells is bounded by one pass
 over the graph. :func:`certified_max`, :func:`certify_le` and
@@ -97,12 +97,12 @@ set of positive length its derivative vanishes almost everywhere there), so
 the increment lies in ``J(X) . (x - c)``. The result is intersected with the natural enclosure.
 If the value graph itself contains a jump (comparisons, ``if_else``,
 ``sign``) the mean-value form and the monotonicity rule are switched off
-(:attr:`VecFunction.smooth`); a non-finite ``J(X)`` falls back to the natural
+(:attr:`FloatFunction.smooth`); a non-finite ``J(X)`` falls back to the natural
 enclosure on that cell.
 
-*Affine arithmetic.* With :attr:`VecFunction.affine` = ``"full"`` (the
+*Affine arithmetic.* With :attr:`FloatFunction.affine` = ``"full"`` (the
 default) the value+Jacobian tape of the centred form is evaluated by
-:func:`dracon.verify.ivec_affine.run_affine` instead of plain intervals:
+:func:`dracon.verify.certify.float_affine.run_affine` instead of plain intervals:
 every node carries an affine form in the normalised box variables plus an
 error term, intersected node by node with the interval rule above (see that
 module's docstring for its soundness argument). It encloses the same node
@@ -132,60 +132,14 @@ raise :class:`UnsupportedOperationError` when the function is compiled.
 
 from __future__ import annotations
 
-# result types and the error class are shared with the arb engine
-from dracon.verify.interval import LeResult, MaxResult, UnsupportedOperationError
-
-# the implementation, by layer (no module imports a later one):
-#   ivec_kernels  rounding helpers, interval rule per operation, check_fpu
-#   ivec_tape     SX graph -> tape compilation, VecFunction, batch evaluation
-#   ivec_bb       branch and bound: certified_max, certified_max_abs, certify_le
-# the private names below are re-exported for ivec_quad, the tests and bench/
-from dracon.verify.ivec_bb import (  # noqa: F401
-    DEFAULT_WORK,
-    _box,
-    _Pool,
-    _recheck,
-    _run,
-    certified_max,
-    certified_max_abs,
-    certify_le,
-)
-from dracon.verify.ivec_kernels import (  # noqa: F401
-    SUPPORTED,
-    _add,
-    _atan,
-    _cos,
-    _div,
-    _divc,
-    _dn,
-    _exp,
-    _fabs,
-    _inv,
-    _ipow,
-    _log,
-    _mul,
-    _mulc,
-    _neg,
-    _sin,
-    _sq,
-    _sqrt,
-    _sub,
-    _tanh,
-    _twice,
-    _up,
-    check_fpu,
-)
-from dracon.verify.ivec_tape import (  # noqa: F401
-    VecFunction,
-    _Eval,
-    _evaluate,
-    _Kernel,
-    _sel,
-    _Tape,
-)
+from dracon.verify.certify.results import LeResult, MaxResult, UnsupportedOperationError
+from dracon.verify.certify.results import DEFAULT_WORK
+from dracon.verify.certify.float_bb import certified_max, certified_max_abs, certify_le
+from dracon.verify.certify.float_ops import SUPPORTED, check_fpu
+from dracon.verify.certify.float_tape import FloatFunction
 
 __all__ = [
-    "VecFunction",
+    "FloatFunction",
     "certified_max",
     "certified_max_abs",
     "certify_le",

@@ -1,11 +1,11 @@
-"""Interval kernels of :mod:`dracon.verify.ivec`: rounding, one rule per operation.
+"""Interval kernels of :mod:`dracon.verify.certify.float_engine`: rounding, one rule per operation.
 
-Outward-rounding helpers (``_dn``/``_up`` for correctly rounded operations,
+Outward-rounding helpers (``round_down``/``round_up`` for correctly rounded operations,
 ``_dnl``/``_upl`` for library functions), the interval rule of every
 supported CasADi operation on ``(lo, hi)`` pairs of numpy arrays, the tables
 mapping CasADi operation codes to them (:data:`SUPPORTED`), the instruction
 kinds of a compiled tape, and :func:`check_fpu`. The soundness argument for
-all of them is the docstring of :mod:`dracon.verify.ivec`.
+all of them is the docstring of :mod:`dracon.verify.certify.float_engine`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 
 __all__ = ["check_fpu", "SUPPORTED"]
 
-_INF = math.inf
+INF = math.inf
 _NAN = math.nan
 _C = 2.0**-51
 _T = 2.0**-969
@@ -58,11 +58,11 @@ def check_fpu():
 # ---------------------------------------------------------------------------
 
 
-def _dn(x):
+def round_down(x):
     return x - (np.abs(x) + _T) * _C
 
 
-def _up(x):
+def round_up(x):
     return x + (np.abs(x) + _T) * _C
 
 
@@ -86,36 +86,36 @@ def _finite(lo, hi):
     return np.isfinite(lo) & np.isfinite(hi)
 
 
-def _add(x, y):
-    return _dn(x[0] + y[0]), _up(x[1] + y[1])
+def add(x, y):
+    return round_down(x[0] + y[0]), round_up(x[1] + y[1])
 
 
-def _sub(x, y):
-    return _dn(x[0] - y[1]), _up(x[1] - y[0])
+def sub(x, y):
+    return round_down(x[0] - y[1]), round_up(x[1] - y[0])
 
 
-def _neg(x):
+def neg(x):
     return -x[1], -x[0]
 
 
-def _twice(x):
+def twice(x):
     return 2.0 * x[0], 2.0 * x[1]  # exact (overflow gives inf: poison)
 
 
-def _mul(x, y):
+def mul(x, y):
     a, b = x
     c, d = y
     p1, p2, p3, p4 = a * c, a * d, b * c, b * d
     lo = np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))
     hi = np.maximum(np.maximum(p1, p2), np.maximum(p3, p4))
-    return _dn(lo), _up(hi)
+    return round_down(lo), round_up(hi)
 
 
-def _mulc(x, c):
+def mulc(x, c):
     """x times the exact double c."""
     if c >= 0:
-        return _dn(x[0] * c), _up(x[1] * c)
-    return _dn(x[1] * c), _up(x[0] * c)
+        return round_down(x[0] * c), round_up(x[1] * c)
+    return round_down(x[1] * c), round_up(x[0] * c)
 
 
 def _mag_lo(lo, hi):
@@ -124,14 +124,14 @@ def _mag_lo(lo, hi):
     return np.where(lo >= 0, lo, np.where(hi <= 0, -hi, 0.0))
 
 
-def _sq(x):
+def sq(x):
     lo, hi = x
     m0 = _mag_lo(lo, hi)
     m1 = np.maximum(-lo, hi)
-    return np.maximum(_dn(m0 * m0), 0.0), _up(m1 * m1)
+    return np.maximum(round_down(m0 * m0), 0.0), round_up(m1 * m1)
 
 
-def _fabs(x):
+def fabs(x):
     lo, hi = x
     return _mag_lo(lo, hi), np.maximum(-lo, hi)
 
@@ -139,10 +139,10 @@ def _fabs(x):
 def _nonzero_ok(lo, hi):
     # NaN compares false; an infinite endpoint is rejected (1/inf = 0 would
     # turn a poison into a finite value)
-    return ((lo > 0) | (hi < 0)) & (np.abs(lo) < _INF) & (np.abs(hi) < _INF)
+    return ((lo > 0) | (hi < 0)) & (np.abs(lo) < INF) & (np.abs(hi) < INF)
 
 
-def _div(x, y):
+def div(x, y):
     a, b = x
     c, d = y
     ok = _nonzero_ok(c, d)
@@ -150,32 +150,32 @@ def _div(x, y):
         q1, q2, q3, q4 = a / c, a / d, b / c, b / d
     lo = np.minimum(np.minimum(q1, q2), np.minimum(q3, q4))
     hi = np.maximum(np.maximum(q1, q2), np.maximum(q3, q4))
-    return np.where(ok, _dn(lo), _NAN), np.where(ok, _up(hi), _NAN)
+    return np.where(ok, round_down(lo), _NAN), np.where(ok, round_up(hi), _NAN)
 
 
-def _divc(x, c):
+def divc(x, c):
     """x divided by the exact double c (constant)."""
     if not (c != 0 and math.isfinite(c)):
         return x[0] + _NAN, x[1] + _NAN
     if c > 0:
-        return _dn(x[0] / c), _up(x[1] / c)
-    return _dn(x[1] / c), _up(x[0] / c)
+        return round_down(x[0] / c), round_up(x[1] / c)
+    return round_down(x[1] / c), round_up(x[0] / c)
 
 
-def _inv(y):
+def inv(y):
     c, d = y
     ok = _nonzero_ok(c, d)
     with np.errstate(all="ignore"):
         lo, hi = 1.0 / d, 1.0 / c
-    return np.where(ok, _dn(lo), _NAN), np.where(ok, _up(hi), _NAN)
+    return np.where(ok, round_down(lo), _NAN), np.where(ok, round_up(hi), _NAN)
 
 
-def _sqrt(x):
+def sqrt(x):
     lo, hi = x
     ok = lo >= 0
     with np.errstate(all="ignore"):
         slo, shi = np.sqrt(np.where(ok, lo, 0.0)), np.sqrt(hi)
-    return np.where(ok, np.maximum(_dn(slo), 0.0), _NAN), np.where(ok, _up(shi), _NAN)
+    return np.where(ok, np.maximum(round_down(slo), 0.0), _NAN), np.where(ok, round_up(shi), _NAN)
 
 
 def _trig(x, fn, pmax, pmin):
@@ -199,22 +199,22 @@ def _trig(x, fn, pmax, pmin):
     return lo + p, hi + p
 
 
-def _sin(x):
+def sin(x):
     return _trig(x, np.sin, _PIO2, -_PIO2)
 
 
-def _cos(x):
+def cos(x):
     return _trig(x, np.cos, 0.0, _PI)
 
 
-def _exp(x):
+def exp(x):
     lo, hi = x
     with np.errstate(all="ignore"):
         p = _pz(lo, hi)
         return np.maximum(_dnl(np.exp(lo)), 0.0) + p, _upl(np.exp(hi)) + p
 
 
-def _log(x):
+def log(x):
     lo, hi = x
     ok = lo > 0
     with np.errstate(all="ignore"):
@@ -232,8 +232,8 @@ def _monotone_bounded(fn, bound):
     return op
 
 
-_atan = _monotone_bounded(np.arctan, _PIO2 + 1e-15)
-_tanh = _monotone_bounded(np.tanh, 1.0)
+atan = _monotone_bounded(np.arctan, _PIO2 + 1e-15)
+tanh = _monotone_bounded(np.tanh, 1.0)
 
 
 def _fmax(x, y):
@@ -314,7 +314,7 @@ def _pow_mag(m, k, down):
     """m**k for m >= 0 (array) and int k >= 1 with directed rounding per step."""
     r = None
     base = m
-    rnd = _dn if down else _up
+    rnd = round_down if down else round_up
     while k:
         if k & 1:
             r = base if r is None else rnd(r * base)
@@ -324,17 +324,17 @@ def _pow_mag(m, k, down):
     return np.maximum(r, 0.0) if down else r
 
 
-def _ipow(x, k):
+def ipow(x, k):
     lo, hi = x
     if k == 0:
         p = _pz(lo, hi)
         return 1.0 + p, 1.0 + p  # CasADi: pow(x, 0) = 1
     if k < 0:
-        return _inv(_ipow(x, -k))
+        return inv(ipow(x, -k))
     if k == 1:
         return x
     if k == 2:
-        return _sq(x)
+        return sq(x)
     if k % 2 == 0:
         m0 = _mag_lo(lo, hi)
         m1 = np.maximum(-lo, hi)
@@ -347,27 +347,27 @@ def _ipow(x, k):
     return lo_k, hi_k
 
 
-_UNARY = {
-    ca.OP_NEG: _neg,
-    ca.OP_TWICE: _twice,
-    ca.OP_SQ: _sq,
-    ca.OP_INV: _inv,
-    ca.OP_SQRT: _sqrt,
-    ca.OP_SIN: _sin,
-    ca.OP_COS: _cos,
-    ca.OP_FABS: _fabs,
-    ca.OP_EXP: _exp,
-    ca.OP_LOG: _log,
-    ca.OP_ATAN: _atan,
-    ca.OP_TANH: _tanh,
+UNARY_RULES = {
+    ca.OP_NEG: neg,
+    ca.OP_TWICE: twice,
+    ca.OP_SQ: sq,
+    ca.OP_INV: inv,
+    ca.OP_SQRT: sqrt,
+    ca.OP_SIN: sin,
+    ca.OP_COS: cos,
+    ca.OP_FABS: fabs,
+    ca.OP_EXP: exp,
+    ca.OP_LOG: log,
+    ca.OP_ATAN: atan,
+    ca.OP_TANH: tanh,
     ca.OP_SIGN: _sign,
     ca.OP_NOT: _not,
 }
-_BINARY = {
-    ca.OP_ADD: _add,
-    ca.OP_SUB: _sub,
-    ca.OP_MUL: _mul,
-    ca.OP_DIV: _div,
+BINARY_RULES = {
+    ca.OP_ADD: add,
+    ca.OP_SUB: sub,
+    ca.OP_MUL: mul,
+    ca.OP_DIV: div,
     ca.OP_FMAX: _fmax,
     ca.OP_FMIN: _fmin,
     ca.OP_LT: _lt,
@@ -379,20 +379,20 @@ _BINARY = {
     ca.OP_IF_ELSE_ZERO: _if_else_zero,
 }
 # operations with discontinuities: mean-value form and monotonicity rule off
-_JUMPS = {
+JUMP_OPS = {
     ca.OP_SIGN, ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_NOT, ca.OP_AND,
     ca.OP_OR, ca.OP_IF_ELSE_ZERO,
 }
-_OP_NAMES = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
+OP_NAMES = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
 #: names of the supported CasADi operations
 SUPPORTED = tuple(
     sorted(
-        [_OP_NAMES[o] for o in list(_UNARY) + list(_BINARY)]
+        [OP_NAMES[o] for o in list(UNARY_RULES) + list(BINARY_RULES)]
         + ["OP_CONST", "OP_INPUT", "OP_OUTPUT", "OP_ASSIGN",
            "OP_POW (constant integer exponent)", "OP_CONSTPOW (constant integer exponent)"]
     )
 )
 
 
-# instruction kinds of a compiled tape (ivec_tape._Tape; also read by ivec_affine)
-_IN, _OUT, _CONST, _ASSIGN, _U, _B, _MULC, _DIVC, _IPOW = range(9)
+# instruction kinds of a compiled tape (ivec_tape.Tape; also read by ivec_affine)
+K_IN, K_OUT, K_CONST, K_ASSIGN, K_UNARY, K_BINARY, K_MULC, K_DIVC, K_IPOW = range(9)

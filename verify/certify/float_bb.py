@@ -1,10 +1,10 @@
-"""Branch and bound of :mod:`dracon.verify.ivec`: certified maxima and ``<=`` checks.
+"""Branch and bound of :mod:`dracon.verify.certify.float_engine`: certified maxima and ``<=`` checks.
 
 :func:`certified_max`, :func:`certified_max_abs` and :func:`certify_le` over
-a box, on top of the batch evaluator :func:`dracon.verify.ivec_tape._evaluate`
-(or a problem's own ``_batch_evaluate``, see :mod:`dracon.verify.ivec_quad`).
+a box, on top of the batch evaluator :func:`dracon.verify.certify.float_tape.evaluate_cells`
+(or a problem's own ``batch_evaluate``, see :mod:`dracon.verify.certify.quadratic`).
 Soundness argument ("Branch and bound"): the docstring of
-:mod:`dracon.verify.ivec`.
+:mod:`dracon.verify.certify.float_engine`.
 """
 
 from __future__ import annotations
@@ -14,14 +14,12 @@ import time
 
 import numpy as np
 
-from dracon.verify.interval import LeResult, MaxResult, UnsupportedOperationError
-from dracon.verify.ivec_kernels import _INF
-from dracon.verify.ivec_tape import _evaluate, _float_bounds, _sel
+from dracon.verify.certify.results import DEFAULT_WORK, LeResult, MaxResult, UnsupportedOperationError
+from dracon.verify.certify.float_ops import INF
+from dracon.verify.certify.float_tape import evaluate_cells, float_bounds, select_outputs
 
-__all__ = ["certified_max", "certified_max_abs", "certify_le", "DEFAULT_WORK"]
-
-# Cells one certified maximum may evaluate unless told otherwise.
-DEFAULT_WORK = 100_000
+__all__ = ["certified_max", "certified_max_abs", "certify_le", "run_branch_and_bound", "recheck", "Pool",
+           "check_box"]
 
 
 # ---------------------------------------------------------------------------
@@ -29,7 +27,7 @@ DEFAULT_WORK = 100_000
 # ---------------------------------------------------------------------------
 
 
-def _box(fun, lo, hi):
+def check_box(fun, lo, hi):
     lo = np.asarray(lo, dtype=float).reshape(-1)
     hi = np.asarray(hi, dtype=float).reshape(-1)
     if lo.shape != (fun.n,) or hi.shape != (fun.n,):
@@ -41,7 +39,7 @@ def _box(fun, lo, hi):
     return lo, hi
 
 
-class _Pool:
+class Pool:
     """Open items: cell corners, output row, sign, bound, split data."""
 
     def __init__(self, n):
@@ -76,28 +74,28 @@ class _Pool:
         return out
 
 
-def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, batch, progress,
+def run_branch_and_bound(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, batch, progress,
          thr, centred, seed=0):
     t0 = time.perf_counter()
     kern = fun.kernel(sel)
     # structured problems (ivec_quad) bring their own sound batch evaluator
-    evaluate = getattr(fun, "_batch_evaluate", None)
+    evaluate = getattr(fun, "batch_evaluate", None)
     if evaluate is None:
         def evaluate(kern_, L, H, ck, cs, cen):
-            return _evaluate(fun, kern_, L, H, ck, cs, cen)
-    lo, hi = _box(fun, lo, hi)
+            return evaluate_cells(fun, kern_, L, H, ck, cs, cen)
+    lo, hi = check_box(fun, lo, hi)
     n, ms = fun.n, len(sel)
     comps_k = np.array([k for k in range(ms) for _ in ((1, -1) if absolute else (1,))])
     comps_s = np.array([s for _ in range(ms) for s in ((1.0, -1.0) if absolute else (1.0,))])
     use_mono = centred and kern.smooth
-    best = {"v": -_INF, "x": None}
+    best = {"v": -INF, "x": None}
     state = {"fail": None, "float_only": 0}
 
     def objective_lower(clo, chi):
         """(k,) certain lower bound of the objective at points, from (k, ms)."""
         with np.errstate(invalid="ignore"):
             v = np.maximum(clo, -chi) if absolute else clo.copy()
-        v = np.where(np.isfinite(clo) & np.isfinite(chi), v, -_INF)
+        v = np.where(np.isfinite(clo) & np.isfinite(chi), v, -INF)
         return np.max(v, axis=1)
 
     def offer(points, vals):
@@ -109,7 +107,7 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, 
             if above.size:
                 # certain in interval arithmetic; confirm in CasADi floats
                 for j in above[np.argsort(-vals[above])][:8]:
-                    vf = _objective_float(fun, sel, absolute, points[j])
+                    vf = objective_float(fun, sel, absolute, points[j])
                     if vf > thr[2]:
                         state["fail"] = (points[j].copy(), vf, float(vals[j]))
                         break
@@ -138,7 +136,7 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, 
     plo, phi = fun.eval_points(P, output=sel)
     offer(P, objective_lower(plo, phi))
 
-    pool = _Pool(n)
+    pool = Pool(n)
     nc = comps_k.size
     ev = evaluate(kern, np.tile(lo, (nc, 1)), np.tile(hi, (nc, 1)), comps_k, comps_s, centred)
     cells = nc
@@ -158,19 +156,19 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, 
         cut = thr[0] if mode == "le" else best["v"]
         keep = ub > cut
         if mode == "le":
-            dropped = float(np.max(ub[~keep], initial=-_INF))
-            state["pruned"] = max(state.get("pruned", -_INF), dropped)
+            dropped = float(np.max(ub[~keep], initial=-INF))
+            state["pruned"] = max(state.get("pruned", -INF), dropped)
         pool.add(clo[keep], chi[keep], comp[keep], ub[keep], score[keep], dirty[keep])
 
     absorb(np.tile(lo, (nc, 1)), np.tile(hi, (nc, 1)), np.arange(nc), ev,
-           np.full(nc, _INF))
-    stuck_ub, stuck_n = -_INF, 0
+           np.full(nc, INF))
+    stuck_ub, stuck_n = -INF, 0
     status, reason = "budget", ""
     last = t0
 
     def upper_now():
-        top = float(np.max(pool.ub)) if len(pool) else -_INF
-        return max(top, stuck_ub, best["v"], state.get("pruned", -_INF))
+        top = float(np.max(pool.ub)) if len(pool) else -INF
+        return max(top, stuck_ub, best["v"], state.get("pruned", -INF))
 
     while True:
         if mode == "max":
@@ -235,22 +233,22 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, 
         kern=kern, best=best, upper=upper_now(), cells=cells, open=len(pool) + stuck_n,
         stuck=stuck_n, elapsed=time.perf_counter() - t0, status=status, reason=reason,
         fail=state["fail"], empty=not len(pool), float_only=state["float_only"],
-        pruned=state.get("pruned", -_INF),
+        pruned=state.get("pruned", -INF),
     )
 
 
-def _objective_float(fun, sel, absolute, x):
+def objective_float(fun, sel, absolute, x):
     y = fun.eval_float(x)[list(sel)]
     if absolute:
         y = np.abs(y)
     return float(np.max(y)) if np.all(np.isfinite(y)) else math.nan
 
 
-def _recheck(fun, sel, absolute, x, lower, upper):
+def recheck(fun, sel, absolute, x, lower, upper):
     """CasADi float value at the witness; raise if it contradicts the bounds."""
     if x is None:
         return math.nan
-    vf = _objective_float(fun, sel, absolute, x)
+    vf = objective_float(fun, sel, absolute, x)
     scale = max(1.0, abs(lower) if math.isfinite(lower) else 1.0)
     if math.isfinite(vf) and math.isfinite(upper) and vf > upper + 1e-9 * scale:
         raise RuntimeError(
@@ -272,7 +270,7 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
 
     Parameters
     ----------
-    fun : VecFunction
+    fun : FloatFunction
     lo, hi : array_like
         (n,) box corners (doubles); a zero-width dimension is a fixed value.
     output : int, str, sequence or None
@@ -306,12 +304,12 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
     MaxResult
         ``method`` is ``"vec-centred"`` or ``"vec-natural"``.
     """
-    sel = _sel(fun, output)
+    sel = select_outputs(fun, output)
     if output is None and fun.m != 1:
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
     if method not in ("centred", "natural"):
         raise ValueError("method must be 'centred' or 'natural'")
-    r = _run(fun, lo, hi, sel, absolute, "max", gap, tiny, work, max_seconds, lower_hint, batch,
+    r = run_branch_and_bound(fun, lo, hi, sel, absolute, "max", gap, tiny, work, max_seconds, lower_hint, batch,
              progress, None, method == "centred")
     lower, x = r["best"]["v"], r["best"]["x"]
     upper = r["upper"]
@@ -322,11 +320,11 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
         notes.append("no finite enclosure on some cell (singularity, domain error or overflow?)")
     if method == "centred" and not r["kern"].smooth:
         notes.append("graph has jumps: mean-value form off, natural enclosure only")
-    vf = _recheck(fun, sel, absolute, x, lower, upper)
-    g = upper - lower if x is not None else _INF
+    vf = recheck(fun, sel, absolute, x, lower, upper)
+    g = upper - lower if x is not None else INF
     return MaxResult(
         lower=lower, upper=upper, x=None if x is None else np.array(x), value_float=vf,
-        gap=g, rel_gap=g / max(abs(lower), tiny) if x is not None else _INF,
+        gap=g, rel_gap=g / max(abs(lower), tiny) if x is not None else INF,
         cells=r["cells"], open_cells=r["open"], elapsed=r["elapsed"], status=r["status"],
         output=sel, absolute=absolute, method="vec-" + method, notes=notes,
     )
@@ -341,11 +339,11 @@ def _arb_confirm(fun, sel, absolute, x, threshold):
     """True/False if interval.py's arb evaluator confirms objective(x) > threshold,
     None if it cannot be run (e.g. unsupported operation)."""
     try:
-        from dracon.verify.interval import IntervalFunction, to_arb
+        from dracon.verify.certify.results import ArbFunction, to_arb
     except ImportError:  # pragma: no cover
         return None
     try:
-        F = IntervalFunction.from_expr(
+        F = ArbFunction.from_expr(
             fun._y, fun._x, fun._p if fun.n_params else None,
             fun._pexact if fun.n_params else None,
         )
@@ -366,7 +364,7 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFA
 
     Parameters
     ----------
-    fun : VecFunction
+    fun : FloatFunction
     lo, hi : array_like
         (n,) box corners.
     threshold : float, int, str or Fraction
@@ -383,12 +381,12 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFA
         > threshold in CasADi floats (and, where interval.py can evaluate
         the graph, in arb); otherwise ``"undecided"``.
     """
-    sel = _sel(fun, output)
+    sel = select_outputs(fun, output)
     if output is None and fun.m != 1:
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
-    tlo, thi = _float_bounds(threshold)
+    tlo, thi = float_bounds(threshold)
     thr = (tlo, thi, 0.5 * (tlo + thi))
-    r = _run(fun, lo, hi, sel, absolute, "le", 0.0, 0.0, work, max_seconds, lower_hint, batch,
+    r = run_branch_and_bound(fun, lo, hi, sel, absolute, "le", 0.0, 0.0, work, max_seconds, lower_hint, batch,
              progress, thr, method == "centred")
     meth = "vec-" + method
     lower, x = r["best"]["v"], r["best"]["x"]
@@ -404,7 +402,7 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFA
             reason += "; confirmed by the arb evaluator"
         return LeResult("fail", thr[2], r["upper"], lw, np.array(xw), vf, r["cells"],
                         r["elapsed"], sel, absolute, meth, reason)
-    vf = _recheck(fun, sel, absolute, x, lower, r["upper"]) if x is not None else math.nan
+    vf = recheck(fun, sel, absolute, x, lower, r["upper"]) if x is not None else math.nan
     if r["empty"] and r["stuck"] == 0 and r["upper"] <= tlo:
         verdict, reason = "pass", "every cell of the cover is certified <= threshold"
     else:

@@ -309,14 +309,12 @@ def check_equivalence(result, cm, points=_N_CHECK, seed=0, rtol=_RTOL):
     float
         The largest relative difference found.
     """
-    from .operating import operating_set
-
     dyn = result.dynamics
     n = dyn.n
-    opset = operating_set(result.design)
     rng = np.random.default_rng(seed)
-    qlo, qhi = opset.part("q")
-    dlo, dhi = opset.part("dq")
+    # the (q, dq) part of the operating set, read from the design itself
+    qlo, qhi = (np.asarray(b, float) for b in result.design.q_box)
+    dlo, dhi = (np.asarray(b, float) for b in result.design.dq_box)
     Q = rng.uniform(qlo, qhi, (points, n))
     DQ = rng.uniform(dlo, dhi, (points, n))
     beta = np.asarray(result.beta, float)

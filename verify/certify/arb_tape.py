@@ -1,14 +1,14 @@
-"""Compiling CasADi SX graphs into arb tapes; :class:`IntervalFunction`.
+"""Compiling CasADi SX graphs into arb tapes; :class:`ArbFunction`.
 
-Part of :mod:`dracon.verify.interval`. ``_compile`` turns the algorithm of
+Part of :mod:`dracon.verify.certify.arb_engine`. ``_compile`` turns the algorithm of
 an SX ``casadi.Function`` into a ``_Tape``: a list of ``(op, out, a, b)``
 tuples plus two generated Python evaluators, one on arb balls (kernels of
-:mod:`dracon.verify.interval_ops`) and one on first-order Taylor forms
-(:mod:`dracon.verify.interval_affine`). :class:`IntervalFunction` wraps a
+:mod:`dracon.verify.certify.arb_ops`) and one on first-order Taylor forms
+(:mod:`dracon.verify.certify.arb_taylor`). :class:`ArbFunction` wraps a
 CasADi function (box variables, fixed parameters, output labels) and
 caches a compiled ``_Kernel`` (values, and values + Jacobian) per selection
-of outputs; its :meth:`~IntervalFunction.enclose` bounds outputs on a box
-with :mod:`dracon.verify.interval_cell`.
+of outputs; its :meth:`~ArbFunction.enclose` bounds outputs on a box
+with :mod:`dracon.verify.certify.arb_cell`.
 """
 
 from __future__ import annotations
@@ -20,22 +20,22 @@ import casadi as ca
 import numpy as np
 from flint import arb
 
-from dracon.verify.interval_affine import _AFF, _ANAMESPACE
-from dracon.verify.sxgraph import labels, prepare_expr, prepare_function
-from dracon.verify.interval_cell import _cell_bounds
-from dracon.verify.interval_ops import (
-    _NAMESPACE,
-    _OP_NAMES,
-    _OPS,
+from dracon.verify.certify.arb_taylor import AFFINE_TEMPLATES, AFFINE_NAMESPACE
+from dracon.verify.certify.sxgraph import labels, prepare_expr, prepare_function
+from dracon.verify.certify.arb_cell import cell_bounds
+from dracon.verify.certify.arb_ops import (
+    NAMESPACE,
+    OP_NAMES,
+    OPS,
     ZERO,
     UnsupportedOperationError,
-    _ipow,
-    _nearest_float,
-    _sq,
+    ipow,
+    nearest_float,
+    sq,
     to_arb,
 )
 
-__all__ = ["IntervalFunction"]
+__all__ = ["ArbFunction"]
 
 # ---------------------------------------------------------------------------
 # Tape: a CasADi SX algorithm as a list of (op, out, in1, in2) tuples
@@ -69,7 +69,7 @@ class _Tape:
     def __call__(self, z):
         return self.fn(z)
 
-    def affine(self, X, R):
+    def affine(self, X, R, K=None):
         """Evaluate on first-order Taylor forms.
 
         Parameters
@@ -78,13 +78,16 @@ class _Tape:
             (n_in,) input nodes ``(ball, arb_mat (1, d) or None)``.
         R : flint.arb_mat
             (d, 1) balls ``0 +/- r_i``.
+        K : list of int, optional
+            One-element counter; the kinks met (fabs / fmin / fmax whose
+            argument straddles its kink) are added to ``K[0]``.
 
         Returns
         -------
         list of tuple
             (n_out,) output nodes.
         """
-        return self.afn(X, R)
+        return self.afn(X, R, [0] if K is None else K)
 
     def interpret(self, z):
         """Evaluate by walking ``ops`` (slow reference for the generated code)."""
@@ -98,11 +101,11 @@ class _Tape:
             elif op == _CONST:
                 w[o] = self.consts[a]
             elif op == _SQ_MUL:
-                w[o] = _sq(w[a])
+                w[o] = sq(w[a])
             elif op == _IPOW:
-                w[o] = _ipow(w[a], b)
+                w[o] = ipow(w[a], b)
             else:
-                arity, _, f, _ = _OPS[op]
+                arity, _, f, _ = OPS[op]
                 w[o] = f(w[a]) if arity == 1 else f(w[a], w[b])
         return y
 
@@ -160,20 +163,20 @@ def _compile(fun, out_pos, n_out):
             alines.append(f"w{o} = CA[{len(consts) - 1}]")
             const_of[o] = v
             continue
-        if op not in _OPS:
-            name = _OP_NAMES.get(op, str(op))
+        if op not in OPS:
+            name = OP_NAMES.get(op, str(op))
             raise UnsupportedOperationError(
                 f"CasADi operation {name} (instruction {k} of {fun.name()!r}) has no "
                 "interval enclosure here; supported: "
-                + ", ".join(sorted(_OP_NAMES[c] for c in _OPS))
+                + ", ".join(sorted(OP_NAMES[c] for c in OPS))
             )
-        arity, tmpl, _, jump = _OPS[op]
+        arity, tmpl, _, jump = OPS[op]
         jumps = jumps or jump
         a = ins[0]
         b = ins[1] if arity == 2 else -1
         if op == ca.OP_MUL and a == b:
             ops.append((_SQ_MUL, o, a, -1))
-            lines.append(f"w{o} = _sq(w{a})")
+            lines.append(f"w{o} = sq(w{a})")
             alines.append(f"w{o} = _asq(w{a}, R)")
         elif (
             op in (ca.OP_POW, ca.OP_CONSTPOW)
@@ -184,26 +187,26 @@ def _compile(fun, out_pos, n_out):
         ):
             kexp = int(const_of[b])
             ops.append((_IPOW, o, a, kexp))
-            lines.append(f"w{o} = _ipow(w{a}, {kexp})")
+            lines.append(f"w{o} = ipow(w{a}, {kexp})")
             alines.append(f"w{o} = _aipow(w{a}, {kexp}, R)")
         else:
             ops.append((op, o, a, b))
             args = [f"w{a}"] + ([f"w{b}"] if arity == 2 else [])
             lines.append(f"w{o} = " + tmpl.format(*args))
-            alines.append(f"w{o} = " + _AFF[op].format(*args))
+            alines.append(f"w{o} = " + AFFINE_TEMPLATES[op].format(*args))
         const_of.pop(o, None)
     # The generated source contains only integer indices and fixed helper
     # names; no string from a model or a user reaches it.
     src = "def _tape(z):\n    y = [ZERO] * %d\n" % n_out
     src += "".join(f"    {ln}\n" for ln in lines)
     src += "    return y\n"
-    ns = dict(_NAMESPACE)
+    ns = dict(NAMESPACE)
     ns["C"] = tuple(consts)
     exec(compile(src, f"<interval tape {fun.name()}>", "exec"), ns)  # noqa: S102
-    asrc = "def _atape(z, R):\n    y = [ZNODE] * %d\n" % n_out
+    asrc = "def _atape(z, R, K):\n    y = [ZNODE] * %d\n" % n_out
     asrc += "".join(f"    {ln}\n" for ln in alines)
     asrc += "    return y\n"
-    ans = dict(_ANAMESPACE)
+    ans = dict(AFFINE_NAMESPACE)
     ans["CA"] = tuple((c, None) for c in consts)
     exec(compile(asrc, f"<affine tape {fun.name()}>", "exec"), ans)  # noqa: S102
     kinks = any(op[0] in (ca.OP_FABS, ca.OP_FMIN, ca.OP_FMAX) for op in ops)
@@ -226,7 +229,7 @@ class _Kernel:
 
 
 # ---------------------------------------------------------------------------
-# IntervalFunction
+# ArbFunction
 # ---------------------------------------------------------------------------
 
 
@@ -240,7 +243,7 @@ def _flatten_values(vals, size):
     return [to_arb(v) for v in arr]
 
 
-class IntervalFunction:
+class ArbFunction:
     """A CasADi SX function prepared for interval (arb) evaluation.
 
     Parameters
@@ -297,7 +300,7 @@ class IntervalFunction:
         self.n_params = int(p.numel())
         self.m = int(y.numel())
         self.labels = labels
-        self._pfloat = [_nearest_float(v) for v in self.params]
+        self._pfloat = [nearest_float(v) for v in self.params]
         self._z = ca.vertcat(x, p)
         self._ffun = ca.Function("ffloat", [x, p], [y])
         self._kernels = {}
@@ -334,7 +337,7 @@ class IntervalFunction:
 
         Returns
         -------
-        IntervalFunction
+        ArbFunction
         """
         return cls(None, _internal=prepare_expr(expr, x, p, p_values, labels, _flatten_values))
 
@@ -355,11 +358,11 @@ class IntervalFunction:
 
         Returns
         -------
-        IntervalFunction
+        ArbFunction
 
         Examples
         --------
-        >>> F = IntervalFunction.from_function(dyn.D, ["q", "dq"], {"beta": [0.012, 0.012]})
+        >>> F = ArbFunction.from_function(dyn.D, ["q", "dq"], {"beta": [0.012, 0.012]})
         """
         return cls(None, _internal=prepare_function(f, vary, fixed, _flatten_values))
 
@@ -453,7 +456,7 @@ class IntervalFunction:
         -------
         list of flint.arb
         """
-        sel = _sel(self, output)
+        sel = select_outputs(self, output)
         x = np.asarray(x, dtype=float).reshape(self.n)
         return self.kernel(sel).val(self._zvec([arb(float(v)) for v in x]))
 
@@ -480,17 +483,17 @@ class IntervalFunction:
             (k,) doubles with ``lower <= y_k(x) <= upper`` for every x in the
             box (``-inf``/``inf`` where no finite enclosure exists).
         """
-        sel = _sel(self, output)
+        sel = select_outputs(self, output)
         kern = self.kernel(sel)
-        lo, hi = _box(self, lo, hi)
-        L, U = _cell_bounds(self, kern, lo, hi, method)[:2]
+        lo, hi = check_box(self, lo, hi)
+        L, U = cell_bounds(self, kern, lo, hi, method)[:2]
         return np.array(L), np.array(U)
 
 
 _labels = labels  # shared with the other engine (verify/sxgraph.py)
 
 
-def _sel(fun, output):
+def select_outputs(fun, output):
     if output is None:
         return tuple(range(fun.m))
     if isinstance(output, (int, np.integer)):
@@ -500,7 +503,7 @@ def _sel(fun, output):
     return tuple(fun.index(o) if isinstance(o, str) else int(o) for o in output)
 
 
-def _box(fun, lo, hi):
+def check_box(fun, lo, hi):
     lo = np.asarray(lo, dtype=float).reshape(-1)
     hi = np.asarray(hi, dtype=float).reshape(-1)
     if lo.shape != (fun.n,) or hi.shape != (fun.n,):

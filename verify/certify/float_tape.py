@@ -1,11 +1,11 @@
 """Compilation of CasADi SX graphs to tapes, and their batch evaluation.
 
-Part of :mod:`dracon.verify.ivec` (soundness argument in its docstring):
-:class:`_Tape` (an SX algorithm as a list of interval instructions),
-:class:`VecFunction` (a function prepared for vectorized interval
+Part of :mod:`dracon.verify.certify.float_engine` (soundness argument in its docstring):
+:class:`Tape` (an SX algorithm as a list of interval instructions),
+:class:`FloatFunction` (a function prepared for vectorized interval
 evaluation, with cached value and value+Jacobian tapes) and
-:func:`_evaluate`, the natural / mean-value enclosure of a batch of cells
-that the branch and bound of :mod:`dracon.verify.ivec_bb` is built on.
+:func:`evaluate_cells`, the natural / mean-value enclosure of a batch of cells
+that the branch and bound of :mod:`dracon.verify.certify.float_bb` is built on.
 """
 
 from __future__ import annotations
@@ -17,35 +17,35 @@ from fractions import Fraction
 import casadi as ca
 import numpy as np
 
-from dracon.verify.interval import UnsupportedOperationError
-from dracon.verify.sxgraph import labels, prepare_expr, prepare_function
-from dracon.verify.ivec_kernels import (
-    _ASSIGN,
-    _B,
-    _BINARY,
-    _CONST,
-    _DIVC,
-    _IN,
-    _INF,
-    _IPOW,
-    _JUMPS,
-    _MULC,
-    _OP_NAMES,
-    _OUT,
-    _U,
-    _UNARY,
+from dracon.verify.certify.results import UnsupportedOperationError
+from dracon.verify.certify.sxgraph import labels, prepare_expr, prepare_function
+from dracon.verify.certify.float_ops import (
+    K_ASSIGN,
+    K_BINARY,
+    BINARY_RULES,
+    K_CONST,
+    K_DIVC,
+    K_IN,
+    INF,
+    K_IPOW,
+    JUMP_OPS,
+    K_MULC,
+    OP_NAMES,
+    K_OUT,
+    K_UNARY,
+    UNARY_RULES,
     SUPPORTED,
-    _add,
-    _divc,
-    _dn,
-    _ipow,
-    _mul,
-    _mulc,
-    _up,
+    add,
+    divc,
+    round_down,
+    ipow,
+    mul,
+    mulc,
+    round_up,
     check_fpu,
 )
 
-__all__ = ["VecFunction"]
+__all__ = ["FloatFunction"]
 
 
 # ---------------------------------------------------------------------------
@@ -53,7 +53,7 @@ __all__ = ["VecFunction"]
 # ---------------------------------------------------------------------------
 
 
-class _Tape:
+class Tape:
     """A compiled SX algorithm: list of (kind, out, a, b) instructions.
 
     ``run(zlo, zhi)`` takes (n_in, k) arrays and returns (n_out, k) arrays
@@ -84,7 +84,7 @@ class _Tape:
             if op == ca.OP_INPUT:
                 if ins[0] != 0:
                     raise ValueError("only one input is supported")
-                ops.append((_IN, outs[0], ins[1], None))
+                ops.append((K_IN, outs[0], ins[1], None))
                 const_of.pop(outs[0], None)
                 dep[outs[0]], pdep[outs[0]] = 1 << ins[1], 0
                 continue
@@ -92,18 +92,18 @@ class _Tape:
                 pos = out_pos(outs[0], outs[1])
                 if not 0 <= pos < n_out:
                     raise ValueError("output position out of range")
-                ops.append((_OUT, pos, ins[0], None))
+                ops.append((K_OUT, pos, ins[0], None))
                 self.out_pdep[pos] = pdep.get(ins[0], 0)
                 continue
             o = outs[0]
             if op == ca.OP_CONST:
                 v = float(fun.instruction_constant(k))
-                ops.append((_CONST, o, v, None))
+                ops.append((K_CONST, o, v, None))
                 const_of[o] = v
                 dep[o], pdep[o] = 0, 0
                 continue
             if op == ca.OP_ASSIGN:
-                ops.append((_ASSIGN, o, ins[0], None))
+                ops.append((K_ASSIGN, o, ins[0], None))
                 dep[o], pdep[o] = dep.get(ins[0], 0), pdep.get(ins[0], 0)
                 if ins[0] in const_of:
                     const_of[o] = const_of[ins[0]]
@@ -125,30 +125,30 @@ class _Tape:
                 e = const_of.get(b)
                 if e is None or not math.isfinite(e) or not e.is_integer() or abs(e) > 1024:
                     raise UnsupportedOperationError(
-                        f"{_OP_NAMES[op]} with a non-constant or non-integer exponent "
+                        f"{OP_NAMES[op]} with a non-constant or non-integer exponent "
                         f"(instruction {k} of {fun.name()!r}) is not supported"
                     )
-                ops.append((_IPOW, o, a, int(e)))
+                ops.append((K_IPOW, o, a, int(e)))
             elif op == ca.OP_MUL and (a in const_of or b in const_of):
                 if a in const_of and b in const_of:
-                    ops.append((_B, o, (a, b), _mul))
+                    ops.append((K_BINARY, o, (a, b), mul))
                 elif a in const_of:
-                    ops.append((_MULC, o, b, const_of[a]))
+                    ops.append((K_MULC, o, b, const_of[a]))
                 else:
-                    ops.append((_MULC, o, a, const_of[b]))
+                    ops.append((K_MULC, o, a, const_of[b]))
             elif op == ca.OP_DIV and b in const_of and a not in const_of:
-                ops.append((_DIVC, o, a, const_of[b]))
-            elif op in _UNARY:
-                ops.append((_U, o, a, _UNARY[op]))
-            elif op in _BINARY:
-                ops.append((_B, o, (a, b), _BINARY[op]))
+                ops.append((K_DIVC, o, a, const_of[b]))
+            elif op in UNARY_RULES:
+                ops.append((K_UNARY, o, a, UNARY_RULES[op]))
+            elif op in BINARY_RULES:
+                ops.append((K_BINARY, o, (a, b), BINARY_RULES[op]))
             else:
                 raise UnsupportedOperationError(
-                    f"CasADi operation {_OP_NAMES.get(op, op)} (instruction {k} of "
+                    f"CasADi operation {OP_NAMES.get(op, op)} (instruction {k} of "
                     f"{fun.name()!r}) has no vectorized interval enclosure; supported: "
                     + ", ".join(SUPPORTED)
                 )
-            jumps = jumps or op in _JUMPS
+            jumps = jumps or op in JUMP_OPS
             const_of.pop(o, None)
         self.ops = ops
         self.jumps = jumps
@@ -160,34 +160,34 @@ class _Tape:
         yhi = np.zeros((self.n_out, k))
         with np.errstate(all="ignore"):
             for kind, o, a, b in self.ops:
-                if kind == _B:
+                if kind == K_BINARY:
                     w[o] = b(w[a[0]], w[a[1]])
-                elif kind == _U:
+                elif kind == K_UNARY:
                     w[o] = b(w[a])
-                elif kind == _MULC:
-                    w[o] = _mulc(w[a], b)
-                elif kind == _IN:
+                elif kind == K_MULC:
+                    w[o] = mulc(w[a], b)
+                elif kind == K_IN:
                     w[o] = (zlo[a], zhi[a])
-                elif kind == _CONST:
+                elif kind == K_CONST:
                     w[o] = (a, a)
-                elif kind == _OUT:
+                elif kind == K_OUT:
                     ylo[o], yhi[o] = w[a]
-                elif kind == _DIVC:
-                    w[o] = _divc(w[a], b)
-                elif kind == _IPOW:
-                    w[o] = _ipow(w[a], b)
-                else:  # _ASSIGN
+                elif kind == K_DIVC:
+                    w[o] = divc(w[a], b)
+                elif kind == K_IPOW:
+                    w[o] = ipow(w[a], b)
+                else:  # K_ASSIGN
                     w[o] = w[a]
         return ylo, yhi
 
 
 @dataclass
-class _Kernel:
+class Kernel:
     """Tapes for a selection of outputs."""
 
     sel: tuple
-    val: _Tape  # z -> y[sel]
-    full: _Tape  # z -> [y[sel], J (len(sel) x n, row-major)]
+    val: Tape  # z -> y[sel]
+    full: Tape  # z -> [y[sel], J (len(sel) x n, row-major)]
     jmask: np.ndarray  # (len(sel), n) bool: structurally nonzero J entries
     pmask: np.ndarray  # (len(sel), n) bool: inputs of domain-restricted operands (values)
     pmask_full: np.ndarray  # (len(sel), n) same for the value + Jacobian row
@@ -195,11 +195,11 @@ class _Kernel:
 
 
 # ---------------------------------------------------------------------------
-# VecFunction
+# FloatFunction
 # ---------------------------------------------------------------------------
 
 
-def _float_bounds(v):
+def float_bounds(v):
     """Doubles (lo, hi) with lo <= v <= hi for an exactly given number.
 
     float, int: exact when representable; str (a decimal) and Fraction: the
@@ -226,14 +226,14 @@ def _float_bounds(v):
         raise ValueError(f"value {v} out of the double range")
     lo = hi = f
     if Fraction(f) > v:
-        lo = math.nextafter(f, -_INF)
+        lo = math.nextafter(f, -INF)
     elif Fraction(f) < v:
-        hi = math.nextafter(f, _INF)
+        hi = math.nextafter(f, INF)
     return lo, hi
 
 
 def _nearest(v):
-    """Nearest double of an exactly given number (see :func:`_float_bounds`)."""
+    """Nearest double of an exactly given number (see :func:`float_bounds`)."""
     if isinstance(v, str):
         return float(Fraction(v.strip()))
     return float(v)
@@ -250,10 +250,10 @@ def _flat_values(vals, size):
     arr = arr.reshape(-1)
     if arr.size != size:
         raise ValueError(f"expected {size} values, got {arr.size}")
-    return [(v, _float_bounds(v)) for v in arr]
+    return [(v, float_bounds(v)) for v in arr]
 
 
-class VecFunction:
+class FloatFunction:
     """A CasADi SX function prepared for vectorized interval evaluation.
 
     Parameters
@@ -312,11 +312,11 @@ class VecFunction:
         #: it, False is plain interval arithmetic
         self.affine = "full"
         f0 = ca.Function("val", [self._z], [self._y])
-        self.smooth = not _Tape(f0, lambda i, nz: f0.sparsity_out(0).row()[nz], self.m).jumps
+        self.smooth = not Tape(f0, lambda i, nz: f0.sparsity_out(0).row()[nz], self.m).jumps
 
     @classmethod
     def from_expr(cls, expr, x, p=None, p_values=None, labels=None):
-        """Build from an SX expression (as ``IntervalFunction.from_expr``).
+        """Build from an SX expression (as ``ArbFunction.from_expr``).
 
         Parameters
         ----------
@@ -333,7 +333,7 @@ class VecFunction:
 
         Returns
         -------
-        VecFunction
+        FloatFunction
         """
         return cls(None, _internal=prepare_expr(expr, x, p, p_values, labels, _flat_values))
 
@@ -352,7 +352,7 @@ class VecFunction:
 
         Returns
         -------
-        VecFunction
+        FloatFunction
         """
         return cls(None, _internal=prepare_function(f, vary, fixed, _flat_values))
 
@@ -376,7 +376,7 @@ class VecFunction:
         # sin(q_1) built twice); cse() does, without changing any value
         val_f = ca.Function("val", [self._z], [ca.cse(ys)])
         rows_v = val_f.sparsity_out(0).row()
-        val = _Tape(val_f, lambda i, nz: rows_v[nz], ms)
+        val = Tape(val_f, lambda i, nz: rows_v[nz], ms)
         J = ca.jacobian(ys, self._x)
         full_f = ca.Function("full", [self._z], ca.cse([ys, J]))
         rows_y = full_f.sparsity_out(0).row()
@@ -386,7 +386,7 @@ class VecFunction:
         def pos(i, nz):
             return rows_y[nz] if i == 0 else ms + rJ[nz] * n + cJ[nz]
 
-        full = _Tape(full_f, pos, ms + ms * n)
+        full = Tape(full_f, pos, ms + ms * n)
         jmask = np.zeros((ms, n), dtype=bool)
         for r, c in zip(rJ, cJ):
             jmask[r, c] = True
@@ -404,7 +404,7 @@ class VecFunction:
         # no domain-restricted operation: split along the structural dependencies
         pmask = np.where(pmask.any(axis=1, keepdims=True), pmask, jmask)
         pmask_full = np.where(pmask_full.any(axis=1, keepdims=True), pmask_full, jmask)
-        kern = _Kernel(sel, val, full, jmask, pmask, pmask_full, not val.jumps)
+        kern = Kernel(sel, val, full, jmask, pmask, pmask_full, not val.jumps)
         self._kernels[sel] = kern
         return kern
 
@@ -434,7 +434,7 @@ class VecFunction:
         lo, hi : numpy.ndarray
             (k, len(sel)) with ``lo <= y(x) <= hi`` (NaN/inf where undefined).
         """
-        sel = _sel(self, output)
+        sel = select_outputs(self, output)
         X = np.atleast_2d(np.asarray(X, dtype=float))
         check_fpu()
         zlo, zhi = self._z_arrays(X.T.copy(), X.T.copy())
@@ -458,7 +458,7 @@ class VecFunction:
             (len(sel),) or (k, len(sel)); ``-inf``/``inf`` where no finite
             enclosure exists.
         """
-        sel = _sel(self, output)
+        sel = select_outputs(self, output)
         single = np.ndim(lo) == 1
         lo = np.atleast_2d(np.asarray(lo, dtype=float))
         hi = np.atleast_2d(np.asarray(hi, dtype=float))
@@ -468,7 +468,7 @@ class VecFunction:
         ms = len(sel)
         comp_k = np.repeat(np.arange(ms), lo.shape[0])
         cl, ch = np.tile(lo, (ms, 1)), np.tile(hi, (ms, 1))
-        ev = _evaluate(self, kern, cl, ch, comp_k, np.ones(comp_k.size), method == "centred")
+        ev = evaluate_cells(self, kern, cl, ch, comp_k, np.ones(comp_k.size), method == "centred")
         L = ev.blo.reshape(ms, -1).T
         U = ev.bhi.reshape(ms, -1).T
         return (L[0], U[0]) if single else (L, U)
@@ -499,7 +499,7 @@ def _or_all(xs):
     return acc
 
 
-def _sel(fun, output):
+def select_outputs(fun, output):
     if output is None:
         return tuple(range(fun.m))
     if isinstance(output, (int, np.integer)):
@@ -515,7 +515,7 @@ def _sel(fun, output):
 
 
 @dataclass
-class _Eval:
+class CellBounds:
     """Bounds of a batch of items (cell, output row, sign)."""
 
     blo: np.ndarray  # (k,) lower bound of y_row on the cell
@@ -530,7 +530,7 @@ class _Eval:
     flat: np.ndarray  # (k, n) bool: J_row,i == [0, 0]
 
 
-def _evaluate(fun, kern, lo, hi, comp_k, comp_s, centred=True):
+def evaluate_cells(fun, kern, lo, hi, comp_k, comp_s, centred=True):
     """Enclose output ``comp_k[j]`` (times sign ``comp_s[j]``) on cell j.
 
     Parameters
@@ -553,7 +553,7 @@ def _evaluate(fun, kern, lo, hi, comp_k, comp_s, centred=True):
     if centred and aff == "full":
         # every node (values and Jacobian entries) in affine arithmetic
         # intersected with the interval rule (ivec_affine)
-        from dracon.verify.ivec_affine import run_affine
+        from dracon.verify.certify.float_affine import run_affine
 
         Flo, Fhi = run_affine(kern.full, zlo, zhi, n)
     elif centred:
@@ -580,21 +580,21 @@ def _evaluate(fun, kern, lo, hi, comp_k, comp_s, centred=True):
         Jhi = Fhi[rows, ar[:, None]]
         with np.errstate(all="ignore"):
             jok = np.all(np.isfinite(Jlo) & np.isfinite(Jhi), axis=1)
-            dlo = np.where(active, _dn(lo - c), 0.0)
-            dhi = np.where(active, _up(hi - c), 0.0)
-            plo, phi = _mul((Jlo, Jhi), (dlo, dhi))
+            dlo = np.where(active, round_down(lo - c), 0.0)
+            dhi = np.where(active, round_up(hi - c), 0.0)
+            plo, phi = mul((Jlo, Jhi), (dlo, dhi))
             plo = np.where(active, plo, 0.0)
             phi = np.where(active, phi, 0.0)
             slo, shi = fclo, fchi
             for i in range(n):
                 if np.any(active[:, i]):
-                    slo, shi = _add((slo, shi), (plo[:, i], phi[:, i]))
+                    slo, shi = add((slo, shi), (plo[:, i], phi[:, i]))
         mv = jok & np.isfinite(slo) & np.isfinite(shi)
         blo = np.where(mv, np.maximum(blo, slo), blo)
         bhi = np.where(mv, np.minimum(bhi, shi), bhi)
         if aff is True:
             # affine-arithmetic enclosure (ivec_affine), intersected where finite
-            from dracon.verify.ivec_affine import run_affine
+            from dracon.verify.certify.float_affine import run_affine
 
             Alo, Ahi = run_affine(kern.val, zlo, zhi, n)
             alo, ahi = Alo[comp_k, ar], Ahi[comp_k, ar]
@@ -610,7 +610,7 @@ def _evaluate(fun, kern, lo, hi, comp_k, comp_s, centred=True):
         flat = good & (Jlo == 0) & (Jhi == 0)
         mag = np.maximum(np.abs(Jlo), np.abs(Jhi))
         score = np.where((jok & ok)[:, None], np.where(active, mag * width, 0.0), score)
-    blo = np.where(ok, blo, -_INF)
-    bhi = np.where(ok, bhi, _INF)
+    blo = np.where(ok, blo, -INF)
+    bhi = np.where(ok, bhi, INF)
     ub = np.where(comp_s > 0, bhi, -blo)
-    return _Eval(blo, bhi, ub, c, yclo.T, ychi.T, score, inc, dec, flat)
+    return CellBounds(blo, bhi, ub, c, yclo.T, ychi.T, score, inc, dec, flat)

@@ -7,8 +7,8 @@ import sympy as sp
 
 from dracon import api
 from dracon.errors import DraconError
-from dracon.verify.compact import check_equivalence, compact_model, to_casadi
-from dracon.verify.ivec import VecFunction
+from dracon.verify.trig_model import check_equivalence, compact_model, to_casadi
+from dracon.verify.certify.float_engine import FloatFunction
 from dracon.verify.operating import operating_set
 
 CASES = [None, "yuan-book-1988-robust", "planar-3-link"]
@@ -115,12 +115,12 @@ def test_compact_M_encloses_tighter_3link():
     op = operating_set(r.design)
     n = dyn.n
     lo, hi = op.lo[:2 * n], op.hi[:2 * n]
-    L0, U0 = VecFunction.from_expr(dyn.M_expr[0, 0], ca.vertcat(dyn.q, dyn.dq)).enclose(lo, hi)
-    L1, U1 = VecFunction.from_expr(cm.M[0, 0], ca.vertcat(cm.q, cm.dq)).enclose(lo, hi)
+    L0, U0 = FloatFunction.from_expr(dyn.M_expr[0, 0], ca.vertcat(dyn.q, dyn.dq)).enclose(lo, hi)
+    L1, U1 = FloatFunction.from_expr(cm.M[0, 0], ca.vertcat(cm.q, cm.dq)).enclose(lo, hi)
     assert L1[0] >= L0[0] - 1e-12 and U1[0] <= U0[0] + 1e-12
     assert (U1[0] - L1[0]) * 3 <= U0[0] - L0[0]
     # and D gets a finite enclosure over the whole box (the derived one does not)
-    L, U = VecFunction.from_expr(cm.D, ca.vertcat(cm.q, cm.dq)).enclose(lo, hi)
+    L, U = FloatFunction.from_expr(cm.D, ca.vertcat(cm.q, cm.dq)).enclose(lo, hi)
     assert np.all(np.isfinite(L)) and np.all(np.isfinite(U))
 
 
