@@ -22,13 +22,14 @@ from flint import arb
 
 from dracon.verify.certify.arb_taylor import AFFINE_TEMPLATES, AFFINE_NAMESPACE
 from dracon.verify.certify.sxgraph import labels, prepare_expr, prepare_function
+from dracon.verify.certify.results import UnsupportedOperationError
+from dracon.verify.certify.tape import CONST, IN, OUT, compile_sx
 from dracon.verify.certify.arb_cell import cell_bounds
 from dracon.verify.certify.arb_ops import (
     NAMESPACE,
     OP_NAMES,
     OPS,
     ZERO,
-    UnsupportedOperationError,
     ipow,
     nearest_float,
     sq,
@@ -113,6 +114,10 @@ class _Tape:
 def _compile(fun, out_pos, n_out):
     """Compile an SX ``casadi.Function`` with one dense column input.
 
+    The graph is read by the shared compiler
+    (:func:`dracon.verify.certify.tape.compile_sx`); each step is lowered
+    to an arb instruction and a line of each generated evaluator.
+
     Parameters
     ----------
     fun : casadi.Function
@@ -127,74 +132,13 @@ def _compile(fun, out_pos, n_out):
     -------
     _Tape
     """
-    if not fun.is_a("SXFunction"):
-        raise TypeError("expected an SX casadi.Function (call .expand() on MX functions)")
-    if fun.n_in() != 1 or not fun.sparsity_in(0).is_dense() or fun.size2_in(0) != 1:
-        raise ValueError("the function must have exactly one dense column-vector input")
+    tape = compile_sx(fun, out_pos, n_out)
     ops, consts, lines, alines = [], [], [], []
-    const_of = {}  # work index -> constant value currently stored there
-    jumps = False
-    for k in range(fun.n_instructions()):
-        op = fun.instruction_id(k)
-        ins = list(fun.instruction_input(k))
-        outs = list(fun.instruction_output(k))
-        if op == ca.OP_INPUT:
-            if ins[0] != 0:
-                raise ValueError("only one input is supported")
-            ops.append((_IN, outs[0], ins[1], -1))
-            lines.append(f"w{outs[0]} = z[{ins[1]}]")
-            alines.append(f"w{outs[0]} = z[{ins[1]}]")
-            const_of.pop(outs[0], None)
-            continue
-        if op == ca.OP_OUTPUT:
-            pos = out_pos(outs[0], outs[1])
-            if not 0 <= pos < n_out:
-                raise AssertionError("output position out of range")
-            ops.append((_OUT, pos, ins[0], -1))
-            lines.append(f"y[{pos}] = w{ins[0]}")
-            alines.append(f"y[{pos}] = w{ins[0]}")
-            continue
-        o = outs[0]
-        if op == ca.OP_CONST:
-            v = float(fun.instruction_constant(k))
-            consts.append(arb(v))  # the stored double, exactly (inf/nan poison)
-            ops.append((_CONST, o, len(consts) - 1, -1))
-            lines.append(f"w{o} = C[{len(consts) - 1}]")
-            alines.append(f"w{o} = CA[{len(consts) - 1}]")
-            const_of[o] = v
-            continue
-        if op not in OPS:
-            name = OP_NAMES.get(op, str(op))
-            raise UnsupportedOperationError(
-                f"CasADi operation {name} (instruction {k} of {fun.name()!r}) has no "
-                "interval enclosure here; supported: "
-                + ", ".join(sorted(OP_NAMES[c] for c in OPS))
-            )
-        arity, tmpl, _, jump = OPS[op]
-        jumps = jumps or jump
-        a = ins[0]
-        b = ins[1] if arity == 2 else -1
-        if op == ca.OP_MUL and a == b:
-            ops.append((_SQ_MUL, o, a, -1))
-            lines.append(f"w{o} = sq(w{a})")
-            alines.append(f"w{o} = _asq(w{a}, R)")
-        elif (
-            op in (ca.OP_POW, ca.OP_CONSTPOW)
-            and b in const_of
-            and math.isfinite(const_of[b])
-            and float(const_of[b]).is_integer()
-            and abs(const_of[b]) <= 1024
-        ):
-            kexp = int(const_of[b])
-            ops.append((_IPOW, o, a, kexp))
-            lines.append(f"w{o} = ipow(w{a}, {kexp})")
-            alines.append(f"w{o} = _aipow(w{a}, {kexp}, R)")
-        else:
-            ops.append((op, o, a, b))
-            args = [f"w{a}"] + ([f"w{b}"] if arity == 2 else [])
-            lines.append(f"w{o} = " + tmpl.format(*args))
-            alines.append(f"w{o} = " + AFFINE_TEMPLATES[op].format(*args))
-        const_of.pop(o, None)
+    for k, ins in enumerate(tape.code):
+        op, line, aline = _lower(ins, k, tape.name, consts)
+        ops.append(op)
+        lines.append(line)
+        alines.append(aline)
     # The generated source contains only integer indices and fixed helper
     # names; no string from a model or a user reaches it.
     src = "def _tape(z):\n    y = [ZERO] * %d\n" % n_out
@@ -202,17 +146,51 @@ def _compile(fun, out_pos, n_out):
     src += "    return y\n"
     ns = dict(NAMESPACE)
     ns["C"] = tuple(consts)
-    exec(compile(src, f"<interval tape {fun.name()}>", "exec"), ns)  # noqa: S102
+    exec(compile(src, "<interval tape>", "exec"), ns)  # noqa: S102
     asrc = "def _atape(z, R, K):\n    y = [ZNODE] * %d\n" % n_out
     asrc += "".join(f"    {ln}\n" for ln in alines)
     asrc += "    return y\n"
     ans = dict(AFFINE_NAMESPACE)
     ans["CA"] = tuple((c, None) for c in consts)
-    exec(compile(asrc, f"<affine tape {fun.name()}>", "exec"), ans)  # noqa: S102
-    kinks = any(op[0] in (ca.OP_FABS, ca.OP_FMIN, ca.OP_FMAX) for op in ops)
-    return _Tape(
-        ops, consts, fun.nnz_in(0), n_out, jumps, src, ns["_tape"], asrc, ans["_atape"], kinks
-    )
+    exec(compile(asrc, "<affine tape>", "exec"), ans)  # noqa: S102
+    return _Tape(ops, consts, tape.n_in, n_out, tape.jumps, src, ns["_tape"], asrc, ans["_atape"], tape.kinks)
+
+
+def _lower(ins, k, name, consts):
+    """One shared-tape instruction as (arb instruction, value line, Taylor line).
+
+    Constants are appended to ``consts`` (the stored double, exactly: inf
+    and nan become poison balls). Only integer indices, integer exponents
+    and the fixed templates of :data:`OPS` / :data:`AFFINE_TEMPLATES` reach
+    the lines.
+    """
+    o, a, b = ins.out, ins.a, ins.b
+    if ins.kind == IN:
+        return (_IN, o, a, -1), f"w{o} = z[{a}]", f"w{o} = z[{a}]"
+    if ins.kind == OUT:
+        return (_OUT, o, a, -1), f"y[{o}] = w{a}", f"y[{o}] = w{a}"
+    if ins.kind == CONST:
+        consts.append(arb(ins.value))
+        j = len(consts) - 1
+        return (_CONST, o, j, -1), f"w{o} = C[{j}]", f"w{o} = CA[{j}]"
+    op = ins.op
+    if op not in OPS:
+        raise UnsupportedOperationError(
+            f"CasADi operation {OP_NAMES.get(op, str(op))} (instruction {k} of {name!r}) has no "
+            "interval enclosure here; supported: " + ", ".join(sorted(OP_NAMES[c] for c in OPS))
+        )
+    arity, tmpl = OPS[op][0], OPS[op][1]
+    b = b if arity == 2 else -1
+    e = ins.const_b
+    if op == ca.OP_MUL and a == b:
+        return (_SQ_MUL, o, a, -1), f"w{o} = sq(w{a})", f"w{o} = _asq(w{a}, R)"
+    if (op in (ca.OP_POW, ca.OP_CONSTPOW) and e is not None and math.isfinite(e) and e.is_integer()
+            and abs(e) <= 1024):
+        kexp = int(e)
+        return (_IPOW, o, a, kexp), f"w{o} = ipow(w{a}, {kexp})", f"w{o} = _aipow(w{a}, {kexp}, R)"
+    args = [f"w{a}"] + ([f"w{b}"] if arity == 2 else [])
+    return ((op, o, a, b), f"w{o} = " + tmpl.format(*args),
+            f"w{o} = " + AFFINE_TEMPLATES[op].format(*args))
 
 
 @dataclass

@@ -19,6 +19,7 @@ import numpy as np
 
 from dracon.verify.certify.results import UnsupportedOperationError
 from dracon.verify.certify.sxgraph import labels, prepare_expr, prepare_function
+from dracon.verify.certify.tape import CONST, IN, OUT, compile_sx
 from dracon.verify.certify.float_ops import (
     K_ASSIGN,
     K_BINARY,
@@ -28,7 +29,6 @@ from dracon.verify.certify.float_ops import (
     K_IN,
     INF,
     K_IPOW,
-    JUMP_OPS,
     K_MULC,
     OP_NAMES,
     K_OUT,
@@ -53,105 +53,60 @@ __all__ = ["FloatFunction"]
 # ---------------------------------------------------------------------------
 
 
-class Tape:
-    """A compiled SX algorithm: list of (kind, out, a, b) instructions.
+def _lower(ins, k, name):
+    """One shared-tape instruction as a float interval instruction."""
+    if ins.kind == IN:
+        return (K_IN, ins.out, ins.a, None)
+    if ins.kind == OUT:
+        return (K_OUT, ins.out, ins.a, None)
+    if ins.kind == CONST:
+        return (K_CONST, ins.out, ins.value, None)
+    op, o, a, b = ins.op, ins.out, ins.a, ins.b
+    if op == ca.OP_ASSIGN:
+        return (K_ASSIGN, o, a, None)
+    if op in (ca.OP_POW, ca.OP_CONSTPOW):
+        e = ins.const_b
+        if e is None or not math.isfinite(e) or not e.is_integer() or abs(e) > 1024:
+            raise UnsupportedOperationError(
+                f"{OP_NAMES[op]} with a non-constant or non-integer exponent "
+                f"(instruction {k} of {name!r}) is not supported"
+            )
+        return (K_IPOW, o, a, int(e))
+    if op == ca.OP_MUL and (ins.const_a is not None or ins.const_b is not None):
+        if ins.const_a is not None and ins.const_b is not None:
+            return (K_BINARY, o, (a, b), mul)
+        if ins.const_a is not None:
+            return (K_MULC, o, b, ins.const_a)
+        return (K_MULC, o, a, ins.const_b)
+    if op == ca.OP_DIV and ins.const_b is not None and ins.const_a is None:
+        return (K_DIVC, o, a, ins.const_b)
+    if op in UNARY_RULES:
+        return (K_UNARY, o, a, UNARY_RULES[op])
+    if op in BINARY_RULES:
+        return (K_BINARY, o, (a, b), BINARY_RULES[op])
+    raise UnsupportedOperationError(
+        f"CasADi operation {OP_NAMES.get(op, op)} (instruction {k} of "
+        f"{name!r}) has no vectorized interval enclosure; supported: " + ", ".join(SUPPORTED)
+    )
 
+
+class Tape:
+    """A compiled SX algorithm lowered to float interval instructions.
+
+    The graph is read by the shared compiler
+    (:func:`dracon.verify.certify.tape.compile_sx`); here each of its steps
+    becomes a ``(kind, out, a, b)`` instruction of this arithmetic.
     ``run(zlo, zhi)`` takes (n_in, k) arrays and returns (n_out, k) arrays
     ``lo``, ``hi``; structural zeros of the outputs are exactly 0.
     """
 
     def __init__(self, fun, out_pos, n_out):
-        if not fun.is_a("SXFunction"):
-            raise TypeError("expected an SX casadi.Function (call .expand() on MX functions)")
-        if fun.n_in() != 1 or not fun.sparsity_in(0).is_dense() or fun.size2_in(0) != 1:
-            raise ValueError("the function must have exactly one dense column-vector input")
-        self.n_in = fun.nnz_in(0)
-        self.n_out = n_out
-        self.nw = int(fun.sz_w())
-        ops = []
-        const_of = {}  # work slot -> constant value currently stored there
-        jumps = False
-        # bit masks over the inputs: dep[w] = inputs slot w depends on;
-        # pdep[w] = inputs of the operands of domain-restricted operations
-        # (denominators, sqrt/log arguments) upstream of w: the dimensions to
-        # split when an enclosure is not finite
-        dep, pdep = {}, {}
-        self.out_pdep = [0] * n_out
-        for k in range(fun.n_instructions()):
-            op = fun.instruction_id(k)
-            ins = list(fun.instruction_input(k))
-            outs = list(fun.instruction_output(k))
-            if op == ca.OP_INPUT:
-                if ins[0] != 0:
-                    raise ValueError("only one input is supported")
-                ops.append((K_IN, outs[0], ins[1], None))
-                const_of.pop(outs[0], None)
-                dep[outs[0]], pdep[outs[0]] = 1 << ins[1], 0
-                continue
-            if op == ca.OP_OUTPUT:
-                pos = out_pos(outs[0], outs[1])
-                if not 0 <= pos < n_out:
-                    raise ValueError("output position out of range")
-                ops.append((K_OUT, pos, ins[0], None))
-                self.out_pdep[pos] = pdep.get(ins[0], 0)
-                continue
-            o = outs[0]
-            if op == ca.OP_CONST:
-                v = float(fun.instruction_constant(k))
-                ops.append((K_CONST, o, v, None))
-                const_of[o] = v
-                dep[o], pdep[o] = 0, 0
-                continue
-            if op == ca.OP_ASSIGN:
-                ops.append((K_ASSIGN, o, ins[0], None))
-                dep[o], pdep[o] = dep.get(ins[0], 0), pdep.get(ins[0], 0)
-                if ins[0] in const_of:
-                    const_of[o] = const_of[ins[0]]
-                else:
-                    const_of.pop(o, None)
-                continue
-            a = ins[0]
-            b = ins[1] if len(ins) > 1 else -1
-            da, db = dep.get(a, 0), dep.get(b, 0)
-            pd = pdep.get(a, 0) | pdep.get(b, 0)
-            if op == ca.OP_DIV:
-                pd |= db
-            elif op in (ca.OP_POW, ca.OP_CONSTPOW):
-                pd |= da
-            elif op in (ca.OP_INV, ca.OP_SQRT, ca.OP_LOG):
-                pd |= da
-            dep[o], pdep[o] = da | db, pd
-            if op in (ca.OP_POW, ca.OP_CONSTPOW):
-                e = const_of.get(b)
-                if e is None or not math.isfinite(e) or not e.is_integer() or abs(e) > 1024:
-                    raise UnsupportedOperationError(
-                        f"{OP_NAMES[op]} with a non-constant or non-integer exponent "
-                        f"(instruction {k} of {fun.name()!r}) is not supported"
-                    )
-                ops.append((K_IPOW, o, a, int(e)))
-            elif op == ca.OP_MUL and (a in const_of or b in const_of):
-                if a in const_of and b in const_of:
-                    ops.append((K_BINARY, o, (a, b), mul))
-                elif a in const_of:
-                    ops.append((K_MULC, o, b, const_of[a]))
-                else:
-                    ops.append((K_MULC, o, a, const_of[b]))
-            elif op == ca.OP_DIV and b in const_of and a not in const_of:
-                ops.append((K_DIVC, o, a, const_of[b]))
-            elif op in UNARY_RULES:
-                ops.append((K_UNARY, o, a, UNARY_RULES[op]))
-            elif op in BINARY_RULES:
-                ops.append((K_BINARY, o, (a, b), BINARY_RULES[op]))
-            else:
-                raise UnsupportedOperationError(
-                    f"CasADi operation {OP_NAMES.get(op, op)} (instruction {k} of "
-                    f"{fun.name()!r}) has no vectorized interval enclosure; supported: "
-                    + ", ".join(SUPPORTED)
-                )
-            jumps = jumps or op in JUMP_OPS
-            const_of.pop(o, None)
-        self.ops = ops
-        self.jumps = jumps
+        tape = compile_sx(fun, out_pos, n_out)
+        self.n_in, self.n_out, self.nw = tape.n_in, n_out, tape.n_work
+        self.out_pdep = list(tape.out_pdep)
+        self.jumps = tape.jumps
+        self.ops = [_lower(ins, k, tape.name) for k, ins in enumerate(tape.code)]
+
 
     def run(self, zlo, zhi):
         k = zlo.shape[1]
