@@ -1,80 +1,125 @@
-"""Branch and bound over boxes: :func:`certified_max`, :func:`certify_le`.
+"""The arb back end of the branch and bound: certified maxima and ``<=`` checks.
 
-Part of :mod:`dracon.verify.certify.arb_engine` (see there for what is proved). The
-box is bisected into cells bounded by
-:mod:`dracon.verify.certify.arb_cell`; cells are pruned against a certainly
-attained value (or, for :func:`certify_le`, the threshold) and by the
-monotonicity test, and the witness is re-checked with CasADi's own float
-evaluation. Results are :class:`MaxResult` and :class:`LeResult`.
+:class:`ArbBackend` bounds cells one at a time in arb balls
+(:func:`dracon.verify.certify.arb_cell.cell_bounds`, one of
+:data:`~dracon.verify.certify.arb_cell.METHODS`) for the shared driver
+:func:`dracon.verify.certify.branch.branch_and_bound`, with the monotonicity
+test below; :func:`certified_max`, :func:`certified_max_abs` and
+:func:`certify_le` wrap it. What is proved: the docstring of
+:mod:`dracon.verify.certify.arb_engine`; why the search is sound: that of
+:mod:`dracon.verify.certify.branch`.
 """
 
 from __future__ import annotations
 
-import heapq
 import math
-import time
 
 import numpy as np
 from flint import arb, ctx
 
-from dracon.verify.certify.results import DEFAULT_WORK, LeResult, MaxResult
 from dracon.verify.certify.arb_cell import METHODS, cell_bounds
-from dracon.verify.certify.arb_ops import (
-    INF,
-    nearest_float,
-    arb_lower_float,
-    arb_upper_float,
-    to_arb,
-)
-from dracon.verify.certify.arb_tape import check_box, select_outputs
+from dracon.verify.certify.arb_ops import arb_lower_float, arb_upper_float, nearest_float, to_arb
+from dracon.verify.certify.branch import Evaluated, Goal, branch_and_bound, le_result, max_result
+from dracon.verify.certify.results import DEFAULT_WORK
+from dracon.verify.certify.sxgraph import check_box, select_outputs
 
-__all__ = ["certified_max", "certified_max_abs", "certify_le"]
+__all__ = ["ArbBackend", "certified_max", "certified_max_abs", "certify_le"]
+
+_INF = math.inf
 
 
+class ArbBackend:
+    """Bounds of the objective (max of the selected outputs, of ``|y|`` if
+    ``absolute``) on cells, one at a time, in arb balls.
 
-def objective_float(fun, sel, absolute, x):
-    y = fun.eval_float(x)[list(sel)]
-    if absolute:
-        y = np.abs(y)
-    return float(np.max(y)) if np.all(np.isfinite(y)) else math.nan
+    Parameters
+    ----------
+    fun : ArbFunction
+    sel : tuple of int
+    absolute : bool
+    method : str
+        One of :data:`METHODS`; with ``"taylor"`` (and a C^1 graph) the
+        monotonicity test of :meth:`monotone` is on.
+    box_lo, box_hi : (n,) arrays
+        The whole box (the test needs to know its faces).
+    """
 
+    def __init__(self, fun, sel, absolute, method, box_lo, box_hi):
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}")
+        self.fun, self.sel, self.absolute, self.method = fun, sel, absolute, method
+        self.n = fun.n
+        self.kern = fun.kernel(sel)
+        self.box_lo, self.box_hi = list(box_lo), list(box_hi)
+        self.use_mono = method == "taylor" and self.kern.smooth
+        self.units = {}
+        self.mono_drop = self.mono_face = 0
 
-def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, progress, thr, method):
-    """Branch and bound shared by :func:`certified_max` (mode "max") and
-    :func:`certify_le` (mode "le", ``thr = (T_lo, T_hi, T_float)``)."""
-    kern = fun.kernel(sel)
-    lo, hi = check_box(fun, lo, hi)
-    n = fun.n
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}")
-    t0 = time.perf_counter()
-    down = arb_lower_float
-    units = {}
-    best = [-INF, None]  # certainly attained value, its point
-    state = dict(fail=None, arb_only=0)
+    def components(self):
+        return np.zeros(1, dtype=int)
 
-    def point_values(yc, x):
-        """Update the best attained value from enclosures at the point x."""
-        vals = [abs(v) for v in yc] if absolute else yc
-        for v in vals:
-            if not v.is_finite():
-                continue
-            lv = down(v)
-            if lv > best[0]:
-                best[0], best[1] = lv, list(x)
-            if mode == "le" and state["fail"] is None and v > thr[3]:
-                # certainly above the threshold in arb; confirm in floats
-                vf = objective_float(fun, sel, absolute, x)
-                if vf > thr[2]:
-                    state["fail"] = (list(x), vf, lv)
-                else:
-                    state["arb_only"] += 1
+    def seed_points(self, lo, hi, hints):
+        """The hint points, projected into the box (the cells' centres follow)."""
+        if hints is None:
+            return np.zeros((0, self.n))
+        H = np.atleast_2d(np.asarray(hints, dtype=float))
+        if H.shape[1] != self.n:
+            raise ValueError(f"lower_hint points must have {self.n} coordinates")
+        H = H[np.all(np.isfinite(H), axis=1)]
+        return np.minimum(np.maximum(H, lo), hi)
 
-    box_lo, box_hi = lo, hi
-    stats = dict(mono_drop=0, mono_face=0)
-    use_mono = method == "taylor" and kern.smooth
+    def _balls(self, x):
+        vals = self.kern.val([arb(float(v)) for v in x] + self.fun.params)
+        return [abs(v) for v in vals] if self.absolute else vals
 
-    def monotone(L, U, mono, clo, chi):
+    def _lower_of(self, balls):
+        """Certainly attained objective value from output enclosures at a point."""
+        return max((arb_lower_float(v) for v in balls if v.is_finite()), default=-_INF)
+
+    def points_lower(self, P):
+        return np.array([self._lower_of(self._balls(x)) for x in P])
+
+    def evaluate(self, lo, hi, comp):
+        k = lo.shape[0]
+        out = dict(lo=lo.copy(), hi=hi.copy(), ub=np.empty(k), keep=np.ones(k, dtype=bool),
+                   score=np.zeros((k, self.n)), points=np.empty((k, self.n)), point_lower=np.empty(k))
+        count = 0
+        for j in range(k):
+            count += self._evaluate_one(lo[j].tolist(), hi[j].tolist(), j, out)
+        return Evaluated(out["lo"], out["hi"], out["ub"], out["keep"], np.zeros(k, dtype=bool), out["score"],
+                         out["points"], out["point_lower"], count)
+
+    def _evaluate_one(self, clo, chi, j, out):
+        """Bound cell j; a cell whose maximum is on a face of the box becomes that face (evaluated again)."""
+        u_par, best, count = _INF, (-_INF, None), 0
+        while True:
+            L, U, yc, c, score, mono = cell_bounds(self.fun, self.kern, clo, chi, self.method, self.units)
+            count += 1
+            u = max(max(uk, -lk) for lk, uk in zip(L, U)) if self.absolute else max(U)
+            u = min(u, u_par)  # the parent's bound holds on the child too
+            v = self._lower_of([abs(y) for y in yc] if self.absolute else yc)
+            if best[1] is None or v > best[0]:
+                best = (v, c)
+            act = self.monotone(L, U, mono, clo, chi) if self.use_mono else "keep"
+            if act == "drop":
+                self.mono_drop += 1
+                out["keep"][j] = False
+                break
+            if act == "keep":
+                break
+            i, side = act  # the cell's maximum is on its face at the box boundary
+            self.mono_face += 1
+            clo, chi = list(clo), list(chi)
+            if side > 0:
+                clo[i] = chi[i]
+            else:
+                chi[i] = clo[i]
+            u_par = u
+        out["lo"][j], out["hi"][j], out["ub"][j], out["score"][j] = clo, chi, u, score
+        out["point_lower"][j], out["points"][j] = best
+        return count
+
+    def monotone(self, L, U, mono, clo, chi):
         """Monotonicity test: "keep", "drop" or (i, side) to keep one face.
 
         If on the (closed) cell the objective certainly increases along
@@ -88,24 +133,20 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, 
             m = mono[k]
             if m is None:
                 return "keep"
-            if absolute:
-                if L[k] > 0:
-                    sk = 1
-                elif U[k] < 0:
-                    sk = -1
-                else:
+            sk = 1
+            if self.absolute:
+                if not (L[k] > 0 or U[k] < 0):
                     return "keep"
-            else:
-                sk = 1
+                sk = 1 if L[k] > 0 else -1
             excluded = False
             for i, sg in m:
                 if sg * sk > 0:
-                    if chi[i] < box_hi[i]:
+                    if chi[i] < self.box_hi[i]:
                         excluded = True
                         break
                     face = face or (i, 1)
                 else:
-                    if clo[i] > box_lo[i]:
+                    if clo[i] > self.box_lo[i]:
                         excluded = True
                         break
                     face = face or (i, -1)
@@ -113,187 +154,32 @@ def _run(fun, lo, hi, sel, absolute, mode, gap, tiny, work, max_seconds, hints, 
                 return face if (len(L) == 1 and face is not None) else "keep"
         return "drop"
 
-    def evaluate(clo, chi):
-        L, U, yc, c, score, mono = cell_bounds(fun, kern, clo, chi, method, units)
-        if absolute:
-            u = max(max(uk, -lk) for lk, uk in zip(L, U))
-        else:
-            u = max(U)
-        point_values(yc, c)
-        act = monotone(L, U, mono, clo, chi) if use_mono else "keep"
-        return u, score, act
-
-    if hints is not None:
-        H = np.atleast_2d(np.asarray(hints, dtype=float))
-        if H.shape[1] != n:
-            raise ValueError(f"lower_hint points must have {n} coordinates")
-        for h in H:
-            if not np.all(np.isfinite(h)):
-                continue
-            h = np.minimum(np.maximum(h, lo), hi)  # projected into the box
-            xs = [float(v) for v in h]
-            point_values(kern.val([arb(v) for v in xs] + fun.params), xs)
-
-    seq = 0
-    cells = 0
-    heap = []
-
-    def add(clo, chi, u_par):
-        """Evaluate a cell and queue it (after pruning and the monotonicity test)."""
-        nonlocal seq, cells, pruned_u
-        while True:
-            u, sc, act = evaluate(clo, chi)
-            cells += 1
-            u = min(u, u_par)  # the parent's bound holds on the child too
-            if act == "drop":
-                stats["mono_drop"] += 1
-                return
-            if act == "keep":
-                break
-            i, side = act  # the cell's maximum is on its face at the box boundary
-            stats["mono_face"] += 1
-            clo, chi = list(clo), list(chi)
-            if side > 0:
-                clo[i] = chi[i]
-            else:
-                chi[i] = clo[i]
-            u_par = u
-        if mode == "le":
-            if u <= thr[0]:
-                pruned_u = max(pruned_u, u)
-                return
-        elif u <= best[0]:
-            return
-        seq += 1
-        # highest bound first; among equal bounds the smallest cell (a dive
-        # into saturated regions such as a thin spike finds witnesses fast)
-        size = sum(b - a for a, b in zip(clo, chi))
-        heapq.heappush(heap, (-u, size, seq, clo, chi, sc))
-
-    stuck_u = -INF  # max bound of cells that doubles cannot split further
-    stuck_n = 0
-    pruned_u = -INF  # (le mode) max bound of cells discarded as <= threshold
-    add(lo, hi, INF)
-    status = "budget"
-    reason = ""
-    last_report = t0
-
-    def current_upper():
-        top = -heap[0][0] if heap else -INF
-        return max(top, stuck_u, best[0], pruned_u)
-
-    while True:
-        if mode == "max":
-            upper = current_upper()
-            if math.isfinite(upper) and best[0] > -INF:
-                if upper - best[0] <= gap * max(abs(best[0]), tiny):
-                    status = "converged"
+    def choose_split(self, lo, hi, score):
+        """The splittable dimension of largest score (then width) among those
+        the objective depends on, per cell; -1 if none."""
+        d = np.full(lo.shape[0], -1)
+        for j in range(lo.shape[0]):
+            order = sorted(self.kern.deps, key=lambda i: (score[j, i], hi[j, i] - lo[j, i]), reverse=True)
+            for i in order:
+                a, b = lo[j, i], hi[j, i]
+                if a < 0.5 * (a + b) < b:
+                    d[j] = i
                     break
-        elif state["fail"] is not None:
-            reason = "witness certain in arb and confirmed in floats"
-            break
-        if not heap:
-            break
-        if cells >= work:
-            reason = "work budget"
-            break
-        now = time.perf_counter()
-        if max_seconds is not None and now - t0 > max_seconds:
-            reason = "time cap"
-            break
-        if progress is not None and now - last_report > 0.25:
-            last_report = now
-            progress(dict(lower=best[0], upper=current_upper(), cells=cells, elapsed=now - t0))
-        negu, _, _, clo, chi, score = heapq.heappop(heap)
-        u_par = -negu
-        if mode == "max" and u_par <= best[0]:
-            continue  # max over this cell <= an attained value
-        if mode == "le" and u_par <= thr[0]:
-            pruned_u = max(pruned_u, u_par)
-            continue
-        # the splittable dimension with the largest score, among those the
-        # objective depends on
-        order = sorted(kern.deps, key=lambda i: (score[i], chi[i] - clo[i]), reverse=True)
-        d = None
-        for i in order:
-            a, b = clo[i], chi[i]
-            mid = 0.5 * (a + b)
-            if a < mid < b:
-                d = i
-                break
-        if d is None:
-            stuck_u = max(stuck_u, u_par)
-            stuck_n += 1
-            continue
-        for half in (0, 1):
-            nlo, nhi = list(clo), list(chi)
-            if half == 0:
-                nhi[d] = mid
-            else:
-                nlo[d] = mid
-            add(nlo, nhi, u_par)
-    return dict(
-        kern=kern,
-        best=best,
-        upper=current_upper(),
-        cells=cells,
-        open=len(heap) + stuck_n,
-        stuck=stuck_n,
-        elapsed=time.perf_counter() - t0,
-        status=status,
-        reason=reason,
-        fail=state["fail"],
-        heap_empty=not heap,
-        arb_only=state["arb_only"],
-        **stats,
-    )
+        return d
+
+    def objective_float(self, x):
+        y = self.fun.eval_float(x)[list(self.sel)]
+        if self.absolute:
+            y = np.abs(y)
+        return float(np.max(y)) if np.all(np.isfinite(y)) else math.nan
+
+    def point_enclosure(self, x):
+        balls = self._balls(x)
+        return max(arb_lower_float(b) for b in balls), max(arb_upper_float(b) for b in balls)
 
 
-def _recheck(fun, sel, absolute, x, upper):
-    """Independent re-check of the witness with CasADi's float evaluation.
-
-    The float value must agree with the arb enclosure at the point (a
-    mismatch means the tape does not compute CasADi's function) and must not
-    exceed the certified upper bound.
-    """
-    if x is None:
-        return math.nan
-    vf = objective_float(fun, sel, absolute, x)
-    if not math.isfinite(vf):
-        return vf
-    balls = fun.kernel(sel).val([arb(float(v)) for v in x] + fun.params)
-    balls = [abs(b) for b in balls] if absolute else balls
-    lo_b = max(arb_lower_float(b) for b in balls)
-    up_b = max(arb_upper_float(b) for b in balls)
-    tol = 1e-8 * max(1.0, abs(vf)) + 10 * (up_b - lo_b)
-    if not (lo_b - tol <= vf <= up_b + tol):
-        raise RuntimeError(
-            f"inconsistent evaluators at {x}: CasADi float {vf!r}, arb [{lo_b!r}, {up_b!r}]"
-        )
-    if vf > upper + tol:
-        raise RuntimeError(
-            f"inconsistent certificate: float value {vf!r} at {x} exceeds the "
-            f"certified upper bound {upper!r}"
-        )
-    return vf
-
-
-def certified_max(
-    fun,
-    lo,
-    hi,
-    *,
-    output=None,
-    absolute=False,
-    gap=1e-2,
-    tiny=1e-12,
-    work=DEFAULT_WORK,
-    max_seconds=None,
-    lower_hint=None,
-    progress=None,
-    method="taylor",
-    prec=53,
-):
+def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK,
+                  max_seconds=None, lower_hint=None, progress=None, method="taylor", prec=53):
     """Certified maximum of an output (or the max of several) over a box.
 
     Parameters
@@ -318,7 +204,7 @@ def certified_max(
         (k, n) or (n,) points (e.g. from an optimizer), projected into the
         box, whose values seed the attained lower bound.
     progress : callable, optional
-        Called about every 0.25 s with a dict (lower, upper, cells, elapsed).
+        Called about every 0.25 s with a dict (lower, upper, cells, elapsed, open).
     method : {"taylor", "affine", "centred", "natural"}
         Cell enclosure (see :meth:`ArbFunction.enclose`). With
         ``"taylor"`` a monotonicity test also discards cells on which the
@@ -335,43 +221,18 @@ def certified_max(
     sel = select_outputs(fun, output)
     if output is None and fun.m != 1:
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
+    lo, hi = check_box(fun, lo, hi)
     with ctx.workprec(int(prec)):
-        r = _run(
-            fun, lo, hi, sel, absolute, "max", gap, tiny, work, max_seconds, lower_hint, progress, None,
-            method,
-        )
-        lower, x = r["best"]
-        upper = r["upper"]
-        vf = _recheck(fun, sel, absolute, x, upper)
-    notes = []
-    if r["stuck"]:
-        notes.append(f"{r['stuck']} cell(s) reached the resolution of doubles")
-    if not math.isfinite(upper):
-        notes.append("no finite enclosure on some cell (singularity or domain error?)")
-    if method in ("taylor", "centred") and not r["kern"].smooth:
-        notes.append("graph has jumps: mean-value / second-order forms off")
-    if r["mono_drop"] or r["mono_face"]:
-        notes.append(
-            f"monotonicity test: {r['mono_drop']} cell(s) dropped, "
-            f"{r['mono_face']} reduced to a face of the box"
-        )
-    g = upper - lower if x is not None else INF
-    return MaxResult(
-        lower=lower,
-        upper=upper,
-        x=None if x is None else np.array(x),
-        value_float=vf,
-        gap=g,
-        rel_gap=g / max(abs(lower), tiny) if x is not None else INF,
-        cells=r["cells"],
-        open_cells=r["open"],
-        elapsed=r["elapsed"],
-        status=r["status"],
-        output=sel,
-        absolute=absolute,
-        method=method,
-        notes=notes,
-    )
+        be = ArbBackend(fun, sel, absolute, method, lo, hi)
+        goal = Goal("max", gap, tiny, None, int(work), max_seconds, 1, progress)
+        r = branch_and_bound(be, lo, hi, goal, lower_hint)
+        notes = []
+        if method in ("taylor", "centred") and not be.kern.smooth:
+            notes.append("graph has jumps: mean-value / second-order forms off")
+        if be.mono_drop or be.mono_face:
+            notes.append(f"monotonicity test: {be.mono_drop} cell(s) dropped, "
+                         f"{be.mono_face} reduced to a face of the box")
+        return max_result(r, be, sel, absolute, method, tiny, notes)
 
 
 def certified_max_abs(fun, lo, hi, **kw):
@@ -383,21 +244,8 @@ def certified_max_abs(fun, lo, hi, **kw):
     return certified_max(fun, lo, hi, absolute=True, **kw)
 
 
-def certify_le(
-    fun,
-    lo,
-    hi,
-    threshold,
-    *,
-    output=None,
-    absolute=False,
-    work=DEFAULT_WORK,
-    max_seconds=None,
-    lower_hint=None,
-    progress=None,
-    method="taylor",
-    prec=53,
-):
+def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFAULT_WORK, max_seconds=None,
+               lower_hint=None, progress=None, method="taylor", prec=53):
     """Decide whether the objective is <= ``threshold`` on the whole box.
 
     Parameters
@@ -421,34 +269,11 @@ def certify_le(
     sel = select_outputs(fun, output)
     if output is None and fun.m != 1:
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
+    lo, hi = check_box(fun, lo, hi)
     with ctx.workprec(int(prec)):
         T = to_arb(threshold)
-        thr = (arb_lower_float(T), arb_upper_float(T), nearest_float(T), T)
-        r = _run(
-            fun, lo, hi, sel, absolute, "le", 0.0, 0.0, work, max_seconds, lower_hint, progress, thr,
-            method,
-        )
-        lower, x = r["best"]
-        vf = _recheck(fun, sel, absolute, x, r["upper"]) if r["fail"] is None else math.nan
-    if r["fail"] is not None:
-        xw, vf, lw = r["fail"]
-        return LeResult(
-            "fail", thr[2], r["upper"], lw, np.array(xw), vf, r["cells"], r["elapsed"],
-            sel, absolute, method, r["reason"],
-        )
-    if r["heap_empty"] and r["stuck"] == 0 and r["upper"] <= thr[0]:
-        verdict, reason = "pass", "every cell of the cover is certified <= threshold"
-    else:
-        verdict = "undecided"
-        if r["reason"]:
-            reason = r["reason"]
-        elif r["stuck"]:
-            reason = "cells at the resolution of doubles still exceed the threshold"
-        else:
-            reason = "undecided"
-        if r["arb_only"]:
-            reason += "; arb found values above the threshold that floats did not confirm"
-    return LeResult(
-        verdict, thr[2], r["upper"], lower, None if x is None else np.array(x), vf,
-        r["cells"], r["elapsed"], sel, absolute, method, reason,
-    )
+        thr = (arb_lower_float(T), arb_upper_float(T), nearest_float(T))
+        be = ArbBackend(fun, sel, absolute, method, lo, hi)
+        r = branch_and_bound(be, lo, hi, Goal("le", 0.0, 0.0, thr, int(work), max_seconds, 1, progress),
+                             lower_hint)
+        return le_result(r, be, thr, sel, absolute, method)

@@ -21,7 +21,7 @@ import numpy as np
 from flint import arb
 
 from dracon.verify.certify.arb_taylor import AFFINE_TEMPLATES, AFFINE_NAMESPACE
-from dracon.verify.certify.sxgraph import labels, prepare_expr, prepare_function
+from dracon.verify.certify.sxgraph import check_box, labels, prepare_expr, prepare_function, select_outputs
 from dracon.verify.certify.results import UnsupportedOperationError
 from dracon.verify.certify.tape import CONST, IN, OUT, compile_sx
 from dracon.verify.certify.arb_cell import cell_bounds
@@ -464,30 +464,8 @@ class ArbFunction:
         sel = select_outputs(self, output)
         kern = self.kernel(sel)
         lo, hi = check_box(self, lo, hi)
-        L, U = cell_bounds(self, kern, lo, hi, method)[:2]
+        L, U = cell_bounds(self, kern, lo.tolist(), hi.tolist(), method)[:2]
         return np.array(L), np.array(U)
 
 
 _labels = labels  # shared with the other engine (verify/sxgraph.py)
-
-
-def select_outputs(fun, output):
-    if output is None:
-        return tuple(range(fun.m))
-    if isinstance(output, (int, np.integer)):
-        return (int(output),)
-    if isinstance(output, str):
-        return (fun.index(output),)
-    return tuple(fun.index(o) if isinstance(o, str) else int(o) for o in output)
-
-
-def check_box(fun, lo, hi):
-    lo = np.asarray(lo, dtype=float).reshape(-1)
-    hi = np.asarray(hi, dtype=float).reshape(-1)
-    if lo.shape != (fun.n,) or hi.shape != (fun.n,):
-        raise ValueError(f"lo and hi must have shape ({fun.n},)")
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        raise ValueError("box corners must be finite")
-    if np.any(lo > hi):
-        raise ValueError("need lo <= hi")
-    return [float(v) for v in lo], [float(v) for v in hi]

@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from dracon.verify.certify.results import UnsupportedOperationError
-from dracon.verify.certify.sxgraph import labels, prepare_expr, prepare_function
+from dracon.verify.certify.sxgraph import labels, prepare_expr, prepare_function, select_outputs
 from dracon.verify.certify.tape import CONST, IN, OUT, compile_sx
 from dracon.verify.certify.float_ops import (
     K_ASSIGN,
@@ -375,6 +375,14 @@ class FloatFunction:
             np.vstack([xhi, np.broadcast_to(self._phi, (self.n_params, k))]),
         )
 
+    def graph(self):
+        """``(y, x, p, p_values)`` the function was built from (``p`` and
+        ``p_values`` None without parameters): what a second arithmetic
+        needs to evaluate the same graph."""
+        if self.n_params:
+            return self._y, self._x, self._p, self._pexact
+        return self._y, self._x, None, None
+
     def eval_points(self, X, output=None):
         """Interval enclosures of outputs at the exact double points ``X``.
 
@@ -452,16 +460,6 @@ def _or_all(xs):
     for x in xs:
         acc |= x
     return acc
-
-
-def select_outputs(fun, output):
-    if output is None:
-        return tuple(range(fun.m))
-    if isinstance(output, (int, np.integer)):
-        return (int(output),)
-    if isinstance(output, str):
-        return (fun.index(output),)
-    return tuple(fun.index(o) if isinstance(o, str) else int(o) for o in output)
 
 
 # ---------------------------------------------------------------------------

@@ -55,7 +55,7 @@ exactness), enclosed the same way; if ``s dy/dv_i > 0`` on the cell, ``s y``
 attains its maximum over the cell on the face ``v_i = hi_i`` (ivec's rule).
 No monotonicity rule is applied in ``u``.
 
-*Branch and bound and attained values* are ivec's (``float_bb.run_branch_and_bound``): the pool
+*Branch and bound and attained values* are ivec's (``dracon.verify.certify.branch``): the pool
 covers the box, cells are discarded only below a value attained at a point
 (interval evaluation of ``y`` itself at the point), and the witness is
 re-evaluated in CasADi floats.
@@ -68,8 +68,11 @@ import math
 import casadi as ca
 import numpy as np
 
-from dracon.verify.certify import float_bb, float_ops, float_tape
-from dracon.verify.certify.results import MaxResult
+from dracon.verify.certify import float_ops, float_tape
+from dracon.verify.certify.branch import Goal, branch_and_bound, max_result
+from dracon.verify.certify.float_bb import FloatBackend
+from dracon.verify.certify.results import DEFAULT_WORK
+from dracon.verify.certify.sxgraph import check_box
 
 __all__ = ["QuadraticProblem", "quadratic_variables", "certified_max_quadratic_in"]
 
@@ -142,7 +145,7 @@ class _Kern:
 
 
 class QuadraticProblem:
-    """A scalar ``y(x)`` quadratic in ``x[quad]``, prepared for ``float_bb.run_branch_and_bound``.
+    """A scalar ``y(x)`` quadratic in ``x[quad]``, prepared for ``dracon.verify.certify.branch``.
 
     Behaves like a one-output :class:`float_tape.FloatFunction` (``n``, ``m``,
     ``labels``, ``eval_points``, ``eval_float``) and provides the structured
@@ -367,11 +370,11 @@ class QuadraticProblem:
 
 
 def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-2, tiny=1e-12,
-                               work=float_bb.DEFAULT_WORK, max_seconds=None, lower_hint=None, batch=4096,
+                               work=DEFAULT_WORK, max_seconds=None, lower_hint=None, batch=4096,
                                progress=None):
     """Certified maximum of a scalar ``expr(x)`` quadratic in ``x[quad]``.
 
-    Same contract as :func:`float_bb.certified_max` (``method`` of the result is
+    Same contract as :func:`dracon.verify.certify.float_bb.certified_max` (``method`` of the result is
     ``"vec-quadratic"``); the enclosure is the structured one of the module
     docstring.
 
@@ -386,7 +389,7 @@ def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-
     lo, hi : array_like
         (n,) box.
     absolute, gap, tiny, work, max_seconds, lower_hint, batch, progress
-        As in :func:`float_bb.certified_max`.
+        As in :func:`dracon.verify.certify.float_bb.certified_max`.
 
     Returns
     -------
@@ -399,20 +402,7 @@ def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-
     """
     P = expr if isinstance(expr, QuadraticProblem) else QuadraticProblem(expr, x, quad)
     sel = (0,)
-    r = float_bb.run_branch_and_bound(P, lo, hi, sel, absolute, "max", gap, tiny, work, max_seconds, lower_hint, batch,
-                  progress, None, True)
-    lower, xb = r["best"]["v"], r["best"]["x"]
-    upper = r["upper"]
-    notes = []
-    if r["stuck"]:
-        notes.append(f"{r['stuck']} cell(s) could not be split further")
-    if not math.isfinite(upper):
-        notes.append("no finite enclosure on some cell (singularity, domain error or overflow?)")
-    vf = float_bb.recheck(P, sel, absolute, xb, lower, upper)
-    g = upper - lower if xb is not None else math.inf
-    return MaxResult(
-        lower=lower, upper=upper, x=None if xb is None else np.array(xb), value_float=vf,
-        gap=g, rel_gap=g / max(abs(lower), tiny) if xb is not None else math.inf,
-        cells=r["cells"], open_cells=r["open"], elapsed=r["elapsed"], status=r["status"],
-        output=sel, absolute=absolute, method="vec-quadratic", notes=notes,
-    )
+    lo, hi = check_box(P, lo, hi)
+    be = FloatBackend(P, sel, absolute, True)
+    goal = Goal("max", gap, tiny, None, int(work), max_seconds, int(batch), progress)
+    return max_result(branch_and_bound(be, lo, hi, goal, lower_hint), be, sel, absolute, "vec-quadratic", tiny, [])

@@ -10,8 +10,9 @@ end is shared here; the arithmetic of the two engines stays independent.
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
-__all__ = ["labels", "prepare_expr", "prepare_function"]
+__all__ = ["labels", "prepare_expr", "prepare_function", "select_outputs", "check_box"]
 
 
 def labels(name, shape):
@@ -93,3 +94,27 @@ def prepare_function(f, vary, fixed, flatten):
     for i, o in enumerate(outs):
         labs += labels(f.name_out(i), o.shape)
     return x, p, y, pvals, labs
+
+
+def select_outputs(fun, output):
+    """Output positions of a function: None (all), an index, a label or a sequence of them."""
+    if output is None:
+        return tuple(range(fun.m))
+    if isinstance(output, (int, np.integer)):
+        return (int(output),)
+    if isinstance(output, str):
+        return (fun.index(output),)
+    return tuple(fun.index(o) if isinstance(o, str) else int(o) for o in output)
+
+
+def check_box(fun, lo, hi):
+    """The box corners as (n,) float arrays; ValueError unless finite with lo <= hi."""
+    lo = np.asarray(lo, dtype=float).reshape(-1)
+    hi = np.asarray(hi, dtype=float).reshape(-1)
+    if lo.shape != (fun.n,) or hi.shape != (fun.n,):
+        raise ValueError(f"lo and hi must have shape ({fun.n},)")
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError("box corners must be finite")
+    if np.any(lo > hi):
+        raise ValueError("need lo <= hi")
+    return lo, hi
