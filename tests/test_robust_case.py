@@ -40,10 +40,36 @@ def test_robust_case_same_arm_and_references_as_paper(robust):
         np.testing.assert_array_equal(a.velocity, b.velocity)
 
 
-def test_cli_exit_zero_for_robust_case(capsys):
-    # --budget is the former name of --max-seconds; old commands keep working
-    assert main(["verify", "--case", "yuan-book-1988-robust", "--budget", "600"]) == 0
+@pytest.fixture(scope="module")
+def planar_proposal():
+    return api.propose(case="planar-3-link")
+
+
+def _recording(result, calls):
+    """A stand-in for an api function: records its arguments, returns ``result``."""
+
+    def call(*args, **kwargs):
+        calls.append((args, kwargs))
+        return result
+
+    return call
+
+
+def test_cli_exit_zero_for_robust_case(robust, capsys, monkeypatch):
+    # The CLI prints the verification of the module's fixture and exits 0;
+    # --budget (the former name of --max-seconds) and --engine vec (of
+    # float) still reach the API as those parameters.
+    calls = []
+    monkeypatch.setattr(api, "verify", _recording(robust, calls))
+    assert main(["verify", "--case", "yuan-book-1988-robust", "--budget", "600", "--engine", "vec"]) == 0
     assert "all checks pass" in capsys.readouterr().out
+    (_, kwargs), = calls
+    assert kwargs["max_seconds"] == 600.0 and kwargs["arithmetic"] == "float" and kwargs["work"] is None
+    calls.clear()
+    assert main(["verify", "--case", "yuan-book-1988-robust", "--work", "123", "--max-seconds", "7",
+                 "--engine", "arb"]) == 0
+    (_, kwargs), = calls
+    assert (kwargs["work"], kwargs["max_seconds"], kwargs["arithmetic"]) == (123, 7.0, "arb")
 
 
 def test_propose_on_paper_case_is_feasible_and_has_margin():
@@ -77,12 +103,14 @@ def test_rho_just_below_necessary_never_passes(robust):
     assert np.all(w >= res.opset.lo) and np.all(w <= res.opset.hi)
 
 
-def test_propose_says_why_when_infeasible():
+def test_propose_says_why_when_infeasible(planar_proposal, monkeypatch, capsys):
     # planar-3-link (its operating box as shipped): the helper finds no beta;
     # it must say so with the numbers (a spectral radius >= the bound, a beta,
-    # and a point of the set), and the CLI exits 1.
-    prop = api.propose(case="planar-3-link")
+    # and a point of the set), and the CLI exits 1 on that proposal.
+    prop = planar_proposal
     assert not prop.feasible
     assert "spectral radius" in prop.message and "X = [" in prop.message
     assert prop.rho is None
+    monkeypatch.setattr(api, "propose", _recording(prop, []))
     assert main(["propose", "--case", "planar-3-link", "--json"]) == 1
+    assert '"feasible": false' in capsys.readouterr().out

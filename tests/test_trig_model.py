@@ -108,8 +108,13 @@ def test_converter_values():
     assert float(f([a, b])) == pytest.approx(ref, rel=1e-14)
 
 
-def test_compact_M_encloses_tighter_3link():
-    r = api.design(case="planar-3-link")
+@pytest.fixture(scope="module")
+def planar():
+    return api.design(case="planar-3-link")
+
+
+def test_compact_M_encloses_tighter_3link(planar):
+    r = planar
     cm = compact_model(r)
     dyn = r.dynamics
     op = operating_set(r.design)
@@ -124,10 +129,10 @@ def test_compact_M_encloses_tighter_3link():
     assert np.all(np.isfinite(L)) and np.all(np.isfinite(U))
 
 
-def test_quantities_use_compact():
+def test_quantities_use_compact(planar):
     from dracon.verify.operating import quantities
 
-    r = api.design(case="planar-3-link")
+    r = planar
     Qc = quantities(r)
     Qo = quantities(r, compact=False)
     f = ca.Function("f", [Qc.X], [Qc.E, Qc.D, Qc.M])

@@ -83,8 +83,15 @@ This module is the public facade; the implementation is split into
   (generated evaluators), :class:`ArbFunction`;
 - :mod:`dracon.verify.certify.arb_cell`: bounds on one cell for each of
   :data:`METHODS`;
-- :mod:`dracon.verify.certify.arb_bb`: the branch and bound,
-  :func:`certified_max`, :func:`certified_max_abs`, :func:`certify_le`.
+- :mod:`dracon.verify.certify.arb_bb`: the arb back end of the shared
+  branch and bound (:mod:`dracon.verify.certify.branch`), with the
+  monotonicity test, :func:`certified_max`, :func:`certified_max_abs`,
+  :func:`certify_le`.
+
+The tapes come from the compiler shared with the float arithmetic
+(:mod:`dracon.verify.certify.tape`); the generated evaluators
+(``exec``) contain only integer indices, integer exponents and fixed helper
+names, never a string from a model or a user.
 
 """
 

@@ -1,4 +1,4 @@
-"""Affine-arithmetic evaluation of ivec tapes (first-order, dependency-aware).
+"""Affine-arithmetic evaluation of float tapes (first-order, dependency-aware).
 
 Interval evaluation of a graph such as CasADi's symbolic ``M(q)`` (built as
 the Hessian of the kinetic energy, full of ``sin^2 + cos^2``-type
@@ -12,7 +12,7 @@ with ``eps_i`` the normalised box variable ``(x_i - m_i) / r_i`` shared by all
 nodes (so linear correlations cancel exactly) and ``e >= 0`` collecting
 nonlinear and rounding errors, together with an interval (the intersection of
 the affine range and the natural interval rule applied to the operands'
-intervals). The output interval is intersected with ivec's other enclosures.
+intervals). The output interval is intersected with the float engine's other enclosures.
 
 Soundness argument
 ------------------
@@ -31,7 +31,7 @@ rounding of the bound's own computation). Every sum or product of the
 nonnegative error terms is multiplied by ``1 + 2^-40`` and increased by
 ``2^-1000`` (a float sum of ``N < 8000`` nonnegative terms has relative error
 below ``N 2^-53 < 2^-40``). The range ``[c - R, c + R]``, ``R`` an upper bound
-of ``sum |v_i| + e``, is rounded outward with ivec's ``_dn`` / ``_up``.
+of ``sum |v_i| + e``, is rounded outward with the float engine's ``round_down`` / ``round_up``.
 
 *Operations.* ``x +- y``, ``-x``, ``2x``, ``k x``, ``x / k`` (k a constant
 double): coefficient-wise, exact up to the rounding above. ``x y``: with
@@ -40,7 +40,7 @@ eps_i + t`` with ``|t| <= |c_x| e_y + |c_y| e_x + R_x R_y``. ``x^2``: the
 quadratic part lies in ``[0, R_x^2]``, so the centre is shifted by ``h =
 R_x^2 / 2`` and ``h`` is added to ``e``. A smooth unary ``f`` (sin, cos,
 exp, log, sqrt, atan, tanh, 1/x) on the node interval ``[a, b]``: with ``m``
-in ``[a, b]``, ``[F]`` ivec's enclosure of ``f(m)``, ``[P]`` ivec's
+in ``[a, b]``, ``[F]`` the float engine's enclosure of ``f(m)``, ``[P]`` the float engine's
 enclosure of ``f'`` over ``[a, b]`` (finite only where ``f`` is C^1 there,
 e.g. ``0`` outside the interval for 1/x, ``a > 0`` for sqrt and log), ``f_m``
 and ``s`` the midpoints of ``[F]`` and ``[P]``: for ``x`` in ``[a, b]`` the
@@ -48,13 +48,13 @@ mean-value theorem gives ``f(x) = f(m) + f'(xi) (x - m)`` with ``f'(xi)`` in
 ``[P]``, so ``f(x) = f_m + s (c - m) + s sum v_i eps_i + t`` with ``|t| <=
 rad[F] + |s| e + max|[P] - s| max(b - m, m - a)``. ``x / y = x (1/y)``.
 Every other operation (and any case above with a non-finite ingredient) is
-evaluated by ivec's interval rule on the operand intervals and re-entered as
-``c = midpoint``, ``v = 0``, ``e = radius``: sound by ivec's argument.
+evaluated by the float engine's interval rule on the operand intervals and re-entered as
+``c = midpoint``, ``v = 0``, ``e = radius``: sound by the float engine's argument.
 
-*Poison.* The natural interval of a node is ivec's rule applied to the
+*Poison.* The natural interval of a node is the float engine's rule applied to the
 operands' intervals; NaN propagates through the intersection (``np.maximum``
 / ``np.minimum``), so a domain error or overflow still gives a non-finite
-output, as ivec requires.
+output, as the float engine requires.
 """
 
 from __future__ import annotations
@@ -264,7 +264,7 @@ _BIN = {float_ops.add: _add, float_ops.sub: _sub, float_ops.mul: _mul, float_ops
 
 
 def run_affine(tape, zlo, zhi, n):
-    """Affine evaluation of an ivec ``_Tape`` over cells.
+    """Affine evaluation of a float ``Tape`` over cells.
 
     Parameters
     ----------

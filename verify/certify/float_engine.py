@@ -52,7 +52,7 @@ error of 4 ulp. Each value ``f`` is widened by ``d = |f| 2^-48 + 1e-300`` (at
 least 16 ulp; the rounding of ``f - d`` costs at most one more; the absolute
 guard covers subnormal results), then clamped to the function's range
 (``[-1, 1]`` for sin/cos). The accuracy of the library on the machine is
-checked against arb in ``tests/test_ivec.py`` (measured here: 0.51 ulp).
+checked against arb in ``tests/test_float_engine.py`` (measured here: 0.51 ulp).
 Arguments of sin/cos beyond ``2^20`` in magnitude give
 ``[-1, 1]``. For ``[a, b]`` with ``b - a < 2 pi`` the range of sin is the
 hull of ``sin a``, ``sin b`` plus +1 if the interval contains a point ``pi/2
@@ -76,7 +76,7 @@ result (division, reciprocal, sin, cos, exp, atan, tanh, sign, fmin, fmax,
 comparisons, ``pow(x, 0)``) return NaN explicitly, and so do a denominator
 interval containing 0, ``sqrt`` of an interval reaching below 0 and ``log`` of
 one reaching 0. So an output is finite on a cell only if every intermediate
-of its graph is finite there (the semantics of ``interval.py``), and a
+of its graph is finite there (the semantics of the arb engine), and a
 non-finite output makes the cell's bound infinite: an undefined point or an
 overflow can leave a cell unresolved but never produce a finite wrong bound.
 Since overflow is poison, the widening formulas above only need to hold for

@@ -394,5 +394,5 @@ SUPPORTED = tuple(
 )
 
 
-# instruction kinds of a compiled tape (ivec_tape.Tape; also read by ivec_affine)
+# instruction kinds of a compiled tape (float_tape.Tape; also read by float_affine)
 K_IN, K_OUT, K_CONST, K_ASSIGN, K_UNARY, K_BINARY, K_MULC, K_DIVC, K_IPOW = range(9)

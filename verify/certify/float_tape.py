@@ -262,7 +262,7 @@ class FloatFunction:
         self._ffun = ca.Function("ffloat", [x, p], [y])
         self._kernels = {}
         self._maps = {}
-        #: affine arithmetic (ivec_affine) in the centred form: "full" runs the
+        #: affine arithmetic (float_affine) in the centred form: "full" runs the
         #: value+Jacobian tape in it, True only intersects the values with
         #: it, False is plain interval arithmetic
         self.affine = "full"
@@ -505,7 +505,7 @@ def evaluate_cells(fun, kern, lo, hi, comp_k, comp_s, centred=True):
     aff = getattr(fun, "affine", False)
     if centred and aff == "full":
         # every node (values and Jacobian entries) in affine arithmetic
-        # intersected with the interval rule (ivec_affine)
+        # intersected with the interval rule (float_affine)
         from dracon.verify.certify.float_affine import run_affine
 
         Flo, Fhi = run_affine(kern.full, zlo, zhi, n)
@@ -546,7 +546,7 @@ def evaluate_cells(fun, kern, lo, hi, comp_k, comp_s, centred=True):
         blo = np.where(mv, np.maximum(blo, slo), blo)
         bhi = np.where(mv, np.minimum(bhi, shi), bhi)
         if aff is True:
-            # affine-arithmetic enclosure (ivec_affine), intersected where finite
+            # affine-arithmetic enclosure (float_affine), intersected where finite
             from dracon.verify.certify.float_affine import run_affine
 
             Alo, Ahi = run_affine(kern.val, zlo, zhi, n)

@@ -12,10 +12,10 @@ cell ``U x V`` is bounded by
     d = v - v_c,  a = y(., v_c),  l = grad_v y(., v_c),  H = hess_v y,
 
 with ``a``, ``l``, ``H`` enclosed over ``U`` (``v`` held at the centre
-``v_c``) by ivec's centred form in the ``u`` dimensions only (its tape in
+``v_c``) by the float engine's centred form in the ``u`` dimensions only (its tape in
 affine arithmetic, :mod:`dracon.verify.certify.float_affine`), and the polynomial in
 ``d`` bounded by interval arithmetic over ``V - v_c``. The result is
-intersected with ivec's generic enclosure of ``y`` on the whole cell (plain
+intersected with the float engine's generic enclosure of ``y`` on the whole cell (plain
 intervals; both are sound, so is their intersection).
 
 Soundness argument
@@ -25,15 +25,15 @@ uses only operations that are C-infinity on the open set where they are
 defined: + - * / neg, twice, sq, inv, sqrt, sin, cos, exp, log, atan, tanh,
 constant integer powers (no fabs, fmin, fmax, comparisons, sign, if_else).
 (ii) No domain-restricted operand (denominator, argument of sqrt / log /
-negative power) depends on ``v`` (the input-dependency masks of ivec's tape).
+negative power) depends on ``v`` (the input-dependency masks of the float engine's tape).
 (iii) CasADi's symbolic Hessian ``H = d^2 y / dv^2`` does not depend on
 ``v`` (``casadi.depends_on``: structural, so the formula of ``H`` contains
 no ``v`` symbol at all).
 
 *Definedness on the cell.* The coefficient tape contains the whole graph of
-``y`` (it is evaluated at ``(U, v_c)``, not substituted), and ivec's
+``y`` (it is evaluated at ``(U, v_c)``, not substituted), and the float engine's
 enclosures are finite only when every intermediate is finite (poison rule,
-see ivec). A finite enclosure of ``a`` on ``(U, v_c)`` therefore shows every
+see float_engine). A finite enclosure of ``a`` on ``(U, v_c)`` therefore shows every
 domain-restricted operand in its domain for all ``u`` in ``U``; by (ii) these
 operands do not depend on ``v``, so they are in their domains on all of
 ``U x V``, and every other operation of (i) is total. Hence ``y`` is
@@ -44,18 +44,18 @@ are its true derivatives there.
 t d)`` is C^2 with ``phi''(t) = d^T H(u) d`` constant by (iii), so Taylor's
 formula with integral remainder gives ``y(u, v) = a(u) + l(u).d + 1/2 d^T
 H(u) d`` exactly for every ``v`` in ``V``. With ``a(u) in [a]``, ``l_i(u) in
-[l_i]``, ``H_ij(u) in [H_ij]`` (ivec's centred-form enclosures over
-``(U, v_c)``, each sound by ivec's argument), ``d_i in [d_i]`` (``V_i - v_c``
+[l_i]``, ``H_ij(u) in [H_ij]`` (the float engine's centred-form enclosures over
+``(U, v_c)``, each sound by the float engine's argument), ``d_i in [d_i]`` (``V_i - v_c``
 rounded outward), and the interval rules of ivec (sq for ``d_i^2``,
 products for ``d_i d_j``, every step rounded outward), the evaluated
 polynomial contains ``y(u, v)`` for every point of the cell.
 
 *Monotonicity in v.* ``dy/dv_i = l_i(u) + sum_j H_ij(u) d_j`` (same
 exactness), enclosed the same way; if ``s dy/dv_i > 0`` on the cell, ``s y``
-attains its maximum over the cell on the face ``v_i = hi_i`` (ivec's rule).
+attains its maximum over the cell on the face ``v_i = hi_i`` (the float engine's rule).
 No monotonicity rule is applied in ``u``.
 
-*Branch and bound and attained values* are ivec's (``dracon.verify.certify.branch``): the pool
+*Branch and bound and attained values* are the float engine's (``dracon.verify.certify.branch``): the pool
 covers the box, cells are discarded only below a value attained at a point
 (interval evaluation of ``y`` itself at the point), and the witness is
 re-evaluated in CasADi floats.
@@ -304,7 +304,7 @@ class QuadraticProblem:
                 der.append(t_)
         ok = np.all(np.isfinite(Clo) & np.isfinite(Chi), axis=0) & np.isfinite(s[0]) & \
             np.isfinite(s[1])
-        # ivec's generic enclosure of y on the whole cell, intersected (both are
+        # the float engine's generic enclosure of y on the whole cell, intersected (both are
         # sound, so is their intersection)
         evf = float_tape.evaluate_cells(self.F, self.F.kernel((0,)), lo, hi, np.zeros(k, dtype=int),
                              comp_s, centred)
@@ -360,7 +360,7 @@ class QuadraticProblem:
                 dec[:, col] = good & (sh < 0)
                 flat[:, col] = good & (dl == 0) & (dh == 0)
         # where the structured form is not finite, the generic one's split and
-        # monotonicity data (sound under ivec's argument) are used
+        # monotonicity data (sound under the float engine's argument) are used
         nb = ~ok[:, None]
         score = np.where(nb, evf.score, score)
         inc = np.where(nb, evf.inc, inc)
