@@ -86,6 +86,129 @@ def _k_sup(result, opset, beta):
     return np.array(out)
 
 
+class _BetaSearch:
+    """The objectives of the beta search on a fixed point set S.
+
+    Both are searched within three decades of the equal beta minimizing
+    sup ||E||_2 (``1e30`` outside, and where the LP is infeasible).
+    """
+
+    def __init__(self, result, opset, ab, S, scale):
+        self.result, self.opset, self.ab, self.S, self.scale = result, opset, ab, S, scale
+        b0 = np.log(result.beta_optimal.scalar)
+        self.lb_lo, self.lb_hi = b0 - np.log(1e3), b0 + np.log(1e3)
+
+    def outside(self, logb):
+        return np.any(logb < self.lb_lo) or np.any(logb > self.lb_hi)
+
+    def cost(self, logb):
+        """sum_i (k_i + rho_i), rho the LP's least rho with the margin."""
+        if self.outside(logb):
+            return 1e30
+        beta = np.exp(logb)
+        a, B = lp_terms(self.ab, self.S, beta)
+        lp = pointwise_lp(a, B, scale=self.scale)
+        if not lp.feasible:
+            return 1e30
+        return float(np.sum(_k_sup(self.result, self.opset, beta) + lp.rho))
+
+    def perron(self, logb):
+        """The largest spectral radius of |E(q)| over the points."""
+        if self.outside(logb):
+            return 1e30
+        _, B = lp_terms(self.ab, self.S, np.exp(logb))
+        return float(np.max(np.abs(np.linalg.eigvals(B))))
+
+
+def _search_beta(search, n, seed, progress):
+    """Nelder-Mead over log beta from the equal beta and four spread starts.
+
+    Returns
+    -------
+    best : scipy OptimizeResult
+    starts : list of (n,) arrays
+        The starts (after phase 1).
+    """
+    b0 = search.result.beta_optimal.scalar
+    starts = [np.full(n, np.log(b0))]
+    rng = np.random.default_rng(seed)
+    starts += [np.log(b0) + rng.normal(0.0, 1.0, n) for _ in range(4)]
+    # Phase 1: where the LP is infeasible the cost is flat, so first drive the
+    # largest spectral radius of |E(q)| over the points below 1/(1 + margin)
+    # (necessary for a finite rho) from each start.
+    for idx, s in enumerate(starts):
+        if search.cost(s) < 1e30:
+            continue
+        res = minimize(search.perron, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 800})
+        starts[idx] = res.x
+        if progress:
+            progress(f"beta search, phase 1: max spectral radius of |E| {res.fun:.6g}")
+    best = None
+    for s in starts:
+        res = minimize(search.cost, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 600})
+        if best is None or res.fun < best.fun:
+            best = res
+        if progress:
+            progress(f"beta search: start {len(starts)}, cost {res.fun:.6g}")
+    return best, starts
+
+
+def _infeasible(search, beta, tried, margin):
+    """The proposal when no beta tried gives a feasible LP, with the numbers
+    that show it: at each beta tried some operating point has spectral radius
+    of |E(q)| >= 1/(1+margin), which rules out every finite rho."""
+    S, ab = search.S, search.ab
+    worst = []
+    for s in tried:
+        _, B = lp_terms(ab, S, np.exp(s))
+        radii = np.max(np.abs(np.linalg.eigvals(B)), axis=1)
+        top = int(np.argmax(radii))
+        worst.append((radii[top], np.exp(s), S[top]))
+    r, b, x = min(worst, key=lambda w: w[0])
+    return Proposal(False, beta, None, None, _k_sup(search.result, search.opset, beta), None, margin, len(S),
+                    f"no beta tried gives a finite rho by the pointwise form: the LP is infeasible on "
+                    f"the sampled operating points for every one; the best beta tried, {np.round(b, 6).tolist()}, "
+                    f"still has spectral radius of |E(q)| = {r:.4g} (>= {search.scale:.4g} needed below) at "
+                    f"X = {np.round(x, 6).tolist()}")
+
+
+def _exchange(result, opset, ab, S, beta, scale, seed, max_exchange, progress):
+    """Add the worst point of the whole set until none is found.
+
+    Returns
+    -------
+    rho : (n,) array or None
+        None if the LP became infeasible (then ``it`` says in which round).
+    S : (k, 3n) array
+        The final point set.
+    it : int
+    """
+    n = opset.n
+    X = ca.SX.sym("X", 3 * n)
+    rho = None
+    for it in range(max_exchange):
+        a, B = lp_terms(ab, S, beta)
+        lp = pointwise_lp(a, B, scale=scale)
+        if not lp.feasible:
+            return None, S, it
+        rho = lp.rho
+        worst, worst_x = 0.0, None
+        a_x, B_x = ab(X, ca.DM(beta))
+        lhs = a_x + ca.reshape(B_x, n, n) @ ca.DM(rho)
+        for i in range(n):
+            # The kinks of |.| are left to IPOPT: sup_local keeps the best of its
+            # samples and local solves, evaluated exactly.
+            s = sup_local(X, lhs[i] / rho[i], opset.lo, opset.hi, n_samples=256, n_starts=4, seed=seed + it)
+            if s.value > worst:
+                worst, worst_x = s.value, s.argmax
+        if progress:
+            progress(f"exchange {it}: {len(S)} points, worst ratio {worst:.9f}")
+        if worst <= scale * (1.0 + 1e-6):
+            break
+        S = np.vstack([S, worst_x])
+    return rho, S, max_exchange
+
+
 def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
     """Propose beta and rho that satisfy the pointwise form of METHOD.md s.5.
 
@@ -108,90 +231,15 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
     ab = lp_terms_function(result)
     S = sample_box(opset.lo, opset.hi, 256, seed)
     scale = 1.0 / (1.0 + margin)
-
-    lb_lo, lb_hi = np.log(result.beta_optimal.scalar) - np.log(1e3), np.log(result.beta_optimal.scalar) + np.log(1e3)
-
-    def cost(logb):
-        # Search beta within three decades of the equal beta minimizing sup ||E||_2.
-        if np.any(logb < lb_lo) or np.any(logb > lb_hi):
-            return 1e30
-        beta = np.exp(logb)
-        a, B = lp_terms(ab, S, beta)
-        lp = pointwise_lp(a, B, scale=scale)
-        if not lp.feasible:
-            return 1e30
-        return float(np.sum(_k_sup(result, opset, beta) + lp.rho))
-
-    # Start from the equal beta that minimizes sup ||E||_2 and a few spread ones.
-    b0 = result.beta_optimal.scalar
-    starts = [np.full(n, np.log(b0))]
-    rng = np.random.default_rng(seed)
-    starts += [np.log(b0) + rng.normal(0.0, 1.0, n) for _ in range(4)]
-    def perron(logb):
-        if np.any(logb < lb_lo) or np.any(logb > lb_hi):
-            return 1e30
-        _, B = lp_terms(ab, S, np.exp(logb))
-        return float(np.max(np.abs(np.linalg.eigvals(B))))
-
-    # Phase 1: where the LP is infeasible the cost is flat, so first drive the
-    # largest spectral radius of |E(q)| over the points below 1/(1 + margin)
-    # (necessary for a finite rho) from each start.
-    phase1 = []
-    for idx, s in enumerate(starts):
-        if cost(s) < 1e30:
-            continue
-        res = minimize(perron, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 800})
-        phase1.append((res.fun, res.x))
-        starts[idx] = res.x
-        if progress:
-            progress(f"beta search, phase 1: max spectral radius of |E| {res.fun:.6g}")
-    best = None
-    for s in starts:
-        res = minimize(cost, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 600})
-        if best is None or res.fun < best.fun:
-            best = res
-        if progress:
-            progress(f"beta search: start {len(starts)}, cost {res.fun:.6g}")
+    search = _BetaSearch(result, opset, ab, S, scale)
+    best, starts = _search_beta(search, n, seed, progress)
     beta = np.exp(best.x)
     if best.fun >= 1e30:
-        # The numbers that show it: at each beta tried, some operating point
-        # has spectral radius of |E(q)| >= 1/(1+margin), which rules out every
-        # finite rho (the pointwise condition needs it below that everywhere).
-        worst = []
-        for s in starts + [best.x]:
-            _, B = lp_terms(ab, S, np.exp(s))
-            radii = np.max(np.abs(np.linalg.eigvals(B)), axis=1)
-            top = int(np.argmax(radii))
-            worst.append((radii[top], np.exp(s), S[top]))
-        r, b, x = min(worst, key=lambda w: w[0])
+        return _infeasible(search, beta, starts + [best.x], margin)
+    rho, S, it = _exchange(result, opset, ab, S, beta, scale, seed, max_exchange, progress)
+    if rho is None:
         return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
-                        f"no beta tried gives a finite rho by the pointwise form: the LP is infeasible on "
-                        f"the sampled operating points for every one; the best beta tried, {np.round(b, 6).tolist()}, "
-                        f"still has spectral radius of |E(q)| = {r:.4g} (>= {scale:.4g} needed below) at "
-                        f"X = {np.round(x, 6).tolist()}")
-    # Exchange: add the worst point of the whole set until none is found.
-    X = ca.SX.sym("X", 3 * n)
-    for it in range(max_exchange):
-        a, B = lp_terms(ab, S, beta)
-        lp = pointwise_lp(a, B, scale=scale)
-        if not lp.feasible:
-            return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
-                            f"the LP became infeasible after adding worst-case points (exchange round {it})")
-        rho = lp.rho
-        worst, worst_x = 0.0, None
-        a_x, B_x = ab(X, ca.DM(beta))
-        lhs = a_x + ca.reshape(B_x, n, n) @ ca.DM(rho)
-        for i in range(n):
-            # The kinks of |.| are left to IPOPT: sup_local keeps the best of its
-            # samples and local solves, evaluated exactly.
-            s = sup_local(X, lhs[i] / rho[i], opset.lo, opset.hi, n_samples=256, n_starts=4, seed=seed + it)
-            if s.value > worst:
-                worst, worst_x = s.value, s.argmax
-        if progress:
-            progress(f"exchange {it}: {len(S)} points, worst ratio {worst:.9f}")
-        if worst <= scale * (1.0 + 1e-6):
-            break
-        S = np.vstack([S, worst_x])
+                        f"the LP became infeasible after adding worst-case points (exchange round {it})")
     kk = _k_sup(result, opset, beta)
     a, B = lp_terms(ab, S, beta)
     least = pointwise_lp(a, B)
