@@ -175,126 +175,130 @@ def cell_bounds(fun, kern, lo, hi, method="taylor", units=None):
         only where the function is C^1 around the cell: no jump in the
         graph, and every fabs / fmin / fmax argument away from its kink).
     """
-    n = fun.n
-    X, Cb, R, c = _cell_setup(lo, hi)
-    P = fun.params
-    ms = len(kern.sel)
-    up, down = arb_upper_float, arb_lower_float
-    yc = kern.val(Cb + P)
-    L, U = [], []
-    score = [0.0] * n
-    mono = [None] * ms
-    if method == "taylor":
-        active = [i for i in range(n) if R[i] is not None]
-        units = _unit_rows(units, len(active))
-        Z = []
-        p = 0
-        for i in range(n):
-            if R[i] is None:
-                Z.append((X[i], None))
-            else:
-                Z.append((Cb[i], units[p]))
-                p += 1
-        Z += [(b, None) for b in P]
-        Rm = arb_mat(len(active), 1, [R[i] for i in active]) if active else None
-        kinks = [0]
-        out = kern.full.affine(Z, Rm, kinks)
-        smooth_here = kern.c1 or (kern.smooth and kinks[0] == 0)
-        for k in range(ms):
-            v, a = out[k]
-            rng = v if a is None else v + (a * Rm)[0, 0]
-            if not rng.is_finite():
-                L.append(-INF)
-                U.append(INF)
-                _inf_score(score, kern.jrows[k], R)
-                continue
-            lk, uk = down(rng), up(rng)
-            base = ms + k * n
-            rows, rngs = [], []
-            for i in active:
-                node = out[base + i]
-                rows.append(node)
-                rngs.append(node_range(node, Rm))
-            if all(g.is_finite() for g in rngs):
-                for p, i in enumerate(active):
-                    score[i] += float(rngs[p].abs_upper()) * (hi[i] - lo[i])
-                if kern.smooth and yc[k].is_finite():
-                    l2, u2 = _second_order(yc[k], rows, active, R)
-                    lk = max(lk, down(l2))
-                    uk = min(uk, up(u2))
-                if smooth_here and yc[k].is_finite():
-                    mono[k] = [
-                        (i, 1 if g > 0 else -1)
-                        for i, g in zip(active, rngs)
-                        if g > 0 or g < 0
-                    ]
-            else:
-                _inf_score(score, kern.jrows[k], R)
-            L.append(lk)
-            U.append(uk)
-        return L, U, yc, c, score, mono
-    if method == "affine":
-        active = [i for i in range(n) if R[i] is not None]
-        units = _unit_rows(units, len(active))
-        Z = []
-        p = 0
-        for i in range(n):
-            if R[i] is None:
-                Z.append((X[i], None))
-            else:
-                Z.append((Cb[i], units[p]))
-                p += 1
-        Z += [(b, None) for b in P]
-        Rm = arb_mat(len(active), 1, [R[i] for i in active]) if active else None
-        out = kern.val.affine(Z, Rm)
-        for k in range(ms):
-            v, a = out[k]
-            rng = v if a is None else v + (a * Rm)[0, 0]
-            if not rng.is_finite():
-                L.append(-INF)
-                U.append(INF)
-                _inf_score(score, kern.jrows[k], R)
-                continue
-            L.append(down(rng))
-            U.append(up(rng))
-            if a is not None:
-                for p, i in enumerate(active):
-                    score[i] += float(a[0, p].abs_upper()) * (hi[i] - lo[i])
-        return L, U, yc, c, score, mono
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}")
-    centred = method == "centred" and kern.smooth
-    out = kern.full(X + P) if centred else kern.val(X + P)
+    cell = _Cell(fun, kern, lo, hi, units)
+    if method == "taylor":
+        _taylor_bounds(cell)
+    elif method == "affine":
+        _affine_bounds(cell)
+    else:
+        _interval_bounds(cell, method == "centred" and kern.smooth)
+    return cell.L, cell.U, cell.yc, cell.c, cell.score, cell.mono
+
+
+class _Cell:
+    """One cell being bounded: its balls, the centre values, the results so far."""
+
+    def __init__(self, fun, kern, lo, hi, units):
+        self.fun, self.kern, self.lo, self.hi, self.units = fun, kern, lo, hi, units
+        self.n, self.ms = fun.n, len(kern.sel)
+        self.X, self.Cb, self.R, self.c = _cell_setup(lo, hi)
+        self.P = fun.params
+        self.yc = kern.val(self.Cb + self.P)
+        self.L, self.U = [], []
+        self.score = [0.0] * self.n
+        self.mono = [None] * self.ms
+
+    def unbounded(self, k):
+        """Output k has no finite enclosure on the cell."""
+        self.L.append(-INF)
+        self.U.append(INF)
+        _inf_score(self.score, self.kern.jrows[k], self.R)
+
+    def taylor_inputs(self):
+        """Input nodes (centre + unit row per active dimension) and the radius column."""
+        R = self.R
+        active = [i for i in range(self.n) if R[i] is not None]
+        units = _unit_rows(self.units, len(active))
+        Z, p = [], 0
+        for i in range(self.n):
+            if R[i] is None:
+                Z.append((self.X[i], None))
+            else:
+                Z.append((self.Cb[i], units[p]))
+                p += 1
+        Z += [(b, None) for b in self.P]
+        Rm = arb_mat(len(active), 1, [R[i] for i in active]) if active else None
+        return active, Z, Rm
+
+
+def _taylor_bounds(cell):
+    """First-order Taylor forms of [y, dy/dx], the second-order centred bound
+    and the certain gradient signs (the monotonicity data)."""
+    kern, n, ms, lo, hi, R, yc = cell.kern, cell.n, cell.ms, cell.lo, cell.hi, cell.R, cell.yc
+    active, Z, Rm = cell.taylor_inputs()
+    kinks = [0]
+    out = kern.full.affine(Z, Rm, kinks)
+    smooth_here = kern.c1 or (kern.smooth and kinks[0] == 0)
+    for k in range(ms):
+        v, a = out[k]
+        rng = v if a is None else v + (a * Rm)[0, 0]
+        if not rng.is_finite():
+            cell.unbounded(k)
+            continue
+        lk, uk = arb_lower_float(rng), arb_upper_float(rng)
+        rows = [out[ms + k * n + i] for i in active]
+        rngs = [node_range(node, Rm) for node in rows]
+        if all(g.is_finite() for g in rngs):
+            for p, i in enumerate(active):
+                cell.score[i] += float(rngs[p].abs_upper()) * (hi[i] - lo[i])
+            if kern.smooth and yc[k].is_finite():
+                l2, u2 = _second_order(yc[k], rows, active, R)
+                lk = max(lk, arb_lower_float(l2))
+                uk = min(uk, arb_upper_float(u2))
+            if smooth_here and yc[k].is_finite():
+                cell.mono[k] = [(i, 1 if g > 0 else -1) for i, g in zip(active, rngs) if g > 0 or g < 0]
+        else:
+            _inf_score(cell.score, kern.jrows[k], R)
+        cell.L.append(lk)
+        cell.U.append(uk)
+
+
+def _affine_bounds(cell):
+    """The range of the first-order Taylor form of y."""
+    active, Z, Rm = cell.taylor_inputs()
+    out = cell.kern.val.affine(Z, Rm)
+    for k in range(cell.ms):
+        v, a = out[k]
+        rng = v if a is None else v + (a * Rm)[0, 0]
+        if not rng.is_finite():
+            cell.unbounded(k)
+            continue
+        cell.L.append(arb_lower_float(rng))
+        cell.U.append(arb_upper_float(rng))
+        if a is not None:
+            for p, i in enumerate(active):
+                cell.score[i] += float(a[0, p].abs_upper()) * (cell.hi[i] - cell.lo[i])
+
+
+def _interval_bounds(cell, centred):
+    """Natural interval extension, intersected with the mean-value form if ``centred``."""
+    kern, n, ms, lo, hi, R, yc = cell.kern, cell.n, cell.ms, cell.lo, cell.hi, cell.R, cell.yc
+    out = kern.full(cell.X + cell.P) if centred else kern.val(cell.X + cell.P)
     for k in range(ms):
         nat = out[k]
         if not nat.is_finite():
-            L.append(-INF)
-            U.append(INF)
-            _inf_score(score, kern.jrows[k], R)
+            cell.unbounded(k)
             continue
-        lk, uk = down(nat), up(nat)
+        lk, uk = arb_lower_float(nat), arb_upper_float(nat)
         if centred:
             base = ms + k * n
             jr = kern.jrows[k]
             if yc[k].is_finite():
                 acc = yc[k]
                 for i in jr:
-                    ri = R[i]
-                    if ri is not None:
-                        acc = acc + out[base + i] * ri
+                    if R[i] is not None:
+                        acc = acc + out[base + i] * R[i]
                 if acc.is_finite():
-                    lk = max(lk, down(acc))
-                    uk = min(uk, up(acc))
+                    lk = max(lk, arb_lower_float(acc))
+                    uk = min(uk, arb_upper_float(acc))
             for i in jr:
                 if R[i] is not None:
                     j = out[base + i]
-                    if j.is_finite():
-                        score[i] += float(j.abs_upper()) * (hi[i] - lo[i])
-                    else:
-                        score[i] = INF
+                    cell.score[i] = cell.score[i] + float(j.abs_upper()) * (hi[i] - lo[i]) if j.is_finite() else INF
         else:
             for i in kern.jrows[k]:  # no derivative information: widest first
-                score[i] = max(score[i], hi[i] - lo[i])
-        L.append(lk)
-        U.append(uk)
-    return L, U, yc, c, score, mono
+                cell.score[i] = max(cell.score[i], hi[i] - lo[i])
+        cell.L.append(lk)
+        cell.U.append(uk)

@@ -17,6 +17,7 @@ from fractions import Fraction
 import casadi as ca
 import numpy as np
 
+from dracon.verify.certify.float_affine import run_affine
 from dracon.verify.certify.results import UnsupportedOperationError
 from dracon.verify.certify.sxgraph import labels, prepare_expr, prepare_function, select_outputs
 from dracon.verify.certify.tape import CONST, IN, OUT, compile_sx
@@ -506,8 +507,6 @@ def evaluate_cells(fun, kern, lo, hi, comp_k, comp_s, centred=True):
     if centred and aff == "full":
         # every node (values and Jacobian entries) in affine arithmetic
         # intersected with the interval rule (float_affine)
-        from dracon.verify.certify.float_affine import run_affine
-
         Flo, Fhi = run_affine(kern.full, zlo, zhi, n)
     elif centred:
         Flo, Fhi = kern.full.run(zlo, zhi)
@@ -528,42 +527,57 @@ def evaluate_cells(fun, kern, lo, hi, comp_k, comp_s, centred=True):
     pm = np.where(pm.any(axis=1, keepdims=True), pm, mask)
     score = np.where(pm, width, 0.0)
     if centred:
-        rows = ms + comp_k[:, None] * n + np.arange(n)[None, :]  # (k, n)
-        Jlo = Flo[rows, ar[:, None]]
-        Jhi = Fhi[rows, ar[:, None]]
-        with np.errstate(all="ignore"):
-            jok = np.all(np.isfinite(Jlo) & np.isfinite(Jhi), axis=1)
-            dlo = np.where(active, round_down(lo - c), 0.0)
-            dhi = np.where(active, round_up(hi - c), 0.0)
-            plo, phi = mul((Jlo, Jhi), (dlo, dhi))
-            plo = np.where(active, plo, 0.0)
-            phi = np.where(active, phi, 0.0)
-            slo, shi = fclo, fchi
-            for i in range(n):
-                if np.any(active[:, i]):
-                    slo, shi = add((slo, shi), (plo[:, i], phi[:, i]))
-        mv = jok & np.isfinite(slo) & np.isfinite(shi)
-        blo = np.where(mv, np.maximum(blo, slo), blo)
-        bhi = np.where(mv, np.minimum(bhi, shi), bhi)
-        if aff is True:
-            # affine-arithmetic enclosure (float_affine), intersected where finite
-            from dracon.verify.certify.float_affine import run_affine
-
-            Alo, Ahi = run_affine(kern.val, zlo, zhi, n)
-            alo, ahi = Alo[comp_k, ar], Ahi[comp_k, ar]
-            af = np.isfinite(alo) & np.isfinite(ahi)
-            blo = np.where(af, np.maximum(blo, alo), blo)
-            bhi = np.where(af, np.minimum(bhi, ahi), bhi)
-        s = comp_s[:, None]
-        sJlo = np.where(s > 0, Jlo, -Jhi)
-        sJhi = np.where(s > 0, Jhi, -Jlo)
-        good = (jok & np.isfinite(nlo) & np.isfinite(nhi))[:, None] & active
-        inc = good & (sJlo > 0)
-        dec = good & (sJhi < 0)
-        flat = good & (Jlo == 0) & (Jhi == 0)
-        mag = np.maximum(np.abs(Jlo), np.abs(Jhi))
-        score = np.where((jok & ok)[:, None], np.where(active, mag * width, 0.0), score)
+        blo, bhi, inc, dec, flat, score = _mean_value(
+            kern, (Flo, Fhi), (fclo, fchi), (nlo, nhi), lo, hi, c, comp_k, comp_s, score, aff is True, (zlo, zhi))
     blo = np.where(ok, blo, -INF)
     bhi = np.where(ok, bhi, INF)
     ub = np.where(comp_s > 0, bhi, -blo)
     return CellBounds(blo, bhi, ub, c, yclo.T, ychi.T, score, inc, dec, flat)
+
+
+def _mean_value(kern, F, fc, nat, lo, hi, c, comp_k, comp_s, score, affine_values, z):
+    """The mean-value form f(c) + J(X) (X - c) intersected with the natural
+    enclosure, the certain signs of s * J (monotonicity data) and the
+    derivative-weighted bisection score; optionally the affine enclosure of
+    the values intersected too (``affine_values``)."""
+    Flo, Fhi = F
+    nlo, nhi = nat
+    k, n = lo.shape
+    ms, ar = len(kern.sel), np.arange(k)
+    width = hi - lo
+    active = width > 0
+    ok = np.isfinite(nlo) & np.isfinite(nhi)
+    rows = ms + comp_k[:, None] * n + np.arange(n)[None, :]  # (k, n)
+    Jlo = Flo[rows, ar[:, None]]
+    Jhi = Fhi[rows, ar[:, None]]
+    with np.errstate(all="ignore"):
+        jok = np.all(np.isfinite(Jlo) & np.isfinite(Jhi), axis=1)
+        dlo = np.where(active, round_down(lo - c), 0.0)
+        dhi = np.where(active, round_up(hi - c), 0.0)
+        plo, phi = mul((Jlo, Jhi), (dlo, dhi))
+        plo = np.where(active, plo, 0.0)
+        phi = np.where(active, phi, 0.0)
+        slo, shi = fc
+        for i in range(n):
+            if np.any(active[:, i]):
+                slo, shi = add((slo, shi), (plo[:, i], phi[:, i]))
+    mv = jok & np.isfinite(slo) & np.isfinite(shi)
+    blo = np.where(mv, np.maximum(nlo, slo), nlo)
+    bhi = np.where(mv, np.minimum(nhi, shi), nhi)
+    if affine_values:
+        # affine-arithmetic enclosure (float_affine), intersected where finite
+        Alo, Ahi = run_affine(kern.val, z[0], z[1], n)
+        alo, ahi = Alo[comp_k, ar], Ahi[comp_k, ar]
+        af = np.isfinite(alo) & np.isfinite(ahi)
+        blo = np.where(af, np.maximum(blo, alo), blo)
+        bhi = np.where(af, np.minimum(bhi, ahi), bhi)
+    s = comp_s[:, None]
+    sJlo = np.where(s > 0, Jlo, -Jhi)
+    sJhi = np.where(s > 0, Jhi, -Jlo)
+    good = (jok & ok)[:, None] & active
+    inc = good & (sJlo > 0)
+    dec = good & (sJhi < 0)
+    flat = good & (Jlo == 0) & (Jhi == 0)
+    mag = np.maximum(np.abs(Jlo), np.abs(Jhi))
+    score = np.where((jok & ok)[:, None], np.where(active, mag * width, 0.0), score)
+    return blo, bhi, inc, dec, flat, score

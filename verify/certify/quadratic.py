@@ -264,109 +264,124 @@ class QuadraticProblem:
         return blo, bhi, score, (Jlo, Jhi)
 
     def batch_evaluate(self, kern, lo, hi, comp_k, comp_s, centred=True):
+        """Bounds of ``comp_s * y`` on a batch of cells (the float back end's
+        protocol, see :func:`dracon.verify.certify.float_tape.evaluate_cells`)."""
         float_ops.check_fpu()
         k, n = lo.shape
-        nv, qv = self.nv, self.quad
+        qv = self.quad
         c = np.minimum(np.maximum(0.5 * (lo + hi), lo), hi)
         yclo, ychi = self.F.eval_points(c, output=0)  # (k, 1) at the centres
         # coefficients over (U, v_c)
         L, U = lo.copy(), hi.copy()
         L[:, qv] = c[:, qv]
         U[:, qv] = c[:, qv]
-        mG = self.G.m
-        Clo, Chi, gscore, (GJlo, GJhi) = self._coefficients(L, U, centred)
+        Clo, Chi, gscore, GJ = self._coefficients(L, U, centred)
         with np.errstate(all="ignore"):
             dlo = float_ops.round_down(lo[:, qv] - c[:, qv])  # (k, nv)
             dhi = float_ops.round_up(hi[:, qv] - c[:, qv])
             act = hi[:, qv] > lo[:, qv]
             dlo = np.where(act, dlo, 0.0)
             dhi = np.where(act, dhi, 0.0)
-            dmag = np.maximum(-dlo, dhi)
-            a = (Clo[0], Chi[0])
-            l = [(Clo[1 + i], Chi[1 + i]) for i in range(nv)]
-            Hm = {}
-            for t, (i, j) in enumerate(self._pairs):
-                Hm[i, j] = Hm[j, i] = (Clo[1 + nv + t], Chi[1 + nv + t])
-            s = a
-            for i in range(nv):
-                di = (dlo[:, i], dhi[:, i])
-                s = float_ops.add(s, float_ops.mul(l[i], di))
-                s = float_ops.add(s, float_ops.mul(float_ops.mulc(Hm[i, i], 0.5), float_ops.sq(di)))
-                for j in range(i + 1, nv):
-                    dj = (dlo[:, j], dhi[:, j])
-                    s = float_ops.add(s, float_ops.mul(Hm[i, j], float_ops.mul(di, dj)))
-            # derivatives in v over the cell
-            der = []
-            for i in range(nv):
-                t_ = l[i]
-                for j in range(nv):
-                    t_ = float_ops.add(t_, float_ops.mul(Hm[i, j], (dlo[:, j], dhi[:, j])))
-                der.append(t_)
-        ok = np.all(np.isfinite(Clo) & np.isfinite(Chi), axis=0) & np.isfinite(s[0]) & \
-            np.isfinite(s[1])
+            s, der = self._expansion(Clo, Chi, dlo, dhi)
+        ok = np.all(np.isfinite(Clo) & np.isfinite(Chi), axis=0) & np.isfinite(s[0]) & np.isfinite(s[1])
         # the float engine's generic enclosure of y on the whole cell, intersected (both are
         # sound, so is their intersection)
         evf = float_tape.evaluate_cells(self.F, self.F.kernel((0,)), lo, hi, np.zeros(k, dtype=int),
-                             comp_s, centred)
+                                        comp_s, centred)
         blo = np.maximum(np.where(ok, s[0], -math.inf), evf.blo)
         bhi = np.minimum(np.where(ok, s[1], math.inf), evf.bhi)
         ub = np.where(comp_s > 0, bhi, -blo)
+        score = self._score(gscore, np.maximum(-dlo, dhi), k)
+        inc, dec, flat = (np.zeros((k, n), dtype=bool) for _ in range(3))
         width = hi - lo
-        # bisection score: u dims from the coefficients' centred-form scores,
-        # weighted by the monomial they multiply; v dims |dy/dv_i| w_i
-        w = np.ones((mG, k))
+        for i in range(self.nv):
+            col = qv[i]
+            good = ok & act[:, i]
+            mag = np.maximum(np.abs(der[i][0]), np.abs(der[i][1]))
+            score[:, col] = np.where(good, mag * width[:, col], width[:, col])
+            _signs(der[i], good, comp_s, col, inc, dec, flat)
+        with np.errstate(all="ignore"):
+            for col in self.lin:
+                t_ = self._u_derivative(GJ, col, dlo, dhi)
+                good = ok & (width[:, col] > 0) & np.isfinite(t_[0]) & np.isfinite(t_[1])
+                _signs(t_, good, comp_s, col, inc, dec, flat)
+        # where the structured form is not finite, the generic one's split and
+        # monotonicity data (sound under the float engine's argument) are used
+        nb = ~ok[:, None]
+        return float_tape.CellBounds(blo, bhi, ub, c, yclo, ychi, np.where(nb, evf.score, score),
+                                     np.where(nb, evf.inc, inc), np.where(nb, evf.dec, dec),
+                                     np.where(nb, evf.flat, flat))
+
+    def _hessian(self, Clo, Chi):
+        nv = self.nv
+        Hm = {}
+        for t, (i, j) in enumerate(self._pairs):
+            Hm[i, j] = Hm[j, i] = (Clo[1 + nv + t], Chi[1 + nv + t])
+        return Hm
+
+    def _expansion(self, Clo, Chi, dlo, dhi):
+        """y = a + l.d + d'Hd/2 over the cell, and dy/dv_i = l_i + (H d)_i, in intervals."""
+        nv = self.nv
+        a = (Clo[0], Chi[0])
+        l = [(Clo[1 + i], Chi[1 + i]) for i in range(nv)]
+        Hm = self._hessian(Clo, Chi)
+        s = a
+        for i in range(nv):
+            di = (dlo[:, i], dhi[:, i])
+            s = float_ops.add(s, float_ops.mul(l[i], di))
+            s = float_ops.add(s, float_ops.mul(float_ops.mulc(Hm[i, i], 0.5), float_ops.sq(di)))
+            for j in range(i + 1, nv):
+                dj = (dlo[:, j], dhi[:, j])
+                s = float_ops.add(s, float_ops.mul(Hm[i, j], float_ops.mul(di, dj)))
+        der = []
+        for i in range(nv):
+            t_ = l[i]
+            for j in range(nv):
+                t_ = float_ops.add(t_, float_ops.mul(Hm[i, j], (dlo[:, j], dhi[:, j])))
+            der.append(t_)
+        return s, der
+
+    def _score(self, gscore, dmag, k):
+        """Bisection score of the u dims: the coefficients' centred-form
+        scores weighted by the monomial they multiply (v dims are set by the caller)."""
+        nv = self.nv
+        w = np.ones((self.G.m, k))
         for i in range(nv):
             w[1 + i] = dmag[:, i]
         for t, (i, j) in enumerate(self._pairs):
             w[1 + nv + t] = dmag[:, i] * dmag[:, j] * (0.5 if i == j else 1.0)
         score = np.einsum("mk,mkn->kn", w, np.nan_to_num(gscore, nan=0.0, posinf=0.0))
-        score[:, qv] = 0.0
-        inc = np.zeros((k, n), dtype=bool)
-        dec = np.zeros((k, n), dtype=bool)
-        flat = np.zeros((k, n), dtype=bool)
+        score[:, self.quad] = 0.0
+        return score
+
+    def _u_derivative(self, GJ, col, dlo, dhi):
+        """dy/du_col = da/du + sum_i dl_i/du d_i + 1/2 sum_ii dH_ii/du d_i^2 + sum_i<j dH_ij/du d_i d_j
+        (the expansion is an identity on a neighbourhood: differentiate it)."""
+        GJlo, GJhi = GJ
+        nv = self.nv
+        t_ = (GJlo[0, col], GJhi[0, col])
         for i in range(nv):
-            dl, dh = der[i]
-            col = qv[i]
-            good = ok & act[:, i]
-            mag = np.maximum(np.abs(dl), np.abs(dh))
-            score[:, col] = np.where(good, mag * width[:, col], width[:, col])
-            sl = np.where(comp_s > 0, dl, -dh)
-            sh = np.where(comp_s > 0, dh, -dl)
-            inc[:, col] = good & (sl > 0)
-            dec[:, col] = good & (sh < 0)
-            flat[:, col] = good & (dl == 0) & (dh == 0)
-        # monotonicity in u: dy/du_j = da/du_j + sum_i dl_i/du_j d_i
-        # + 1/2 sum_ii dH_ii/du_j d_i^2 + sum_i<j' dH_ij'/du_j d_i d_j'
-        # (the expansion is an identity on a neighbourhood, differentiate it)
-        with np.errstate(all="ignore"):
-            for col in self.lin:
-                t_ = (GJlo[0, col], GJhi[0, col])
-                for i in range(nv):
-                    di = (dlo[:, i], dhi[:, i])
-                    t_ = float_ops.add(t_, float_ops.mul((GJlo[1 + i, col], GJhi[1 + i, col]), di))
-                for t, (i, j) in enumerate(self._pairs):
-                    Jij = (GJlo[1 + nv + t, col], GJhi[1 + nv + t, col])
-                    di = (dlo[:, i], dhi[:, i])
-                    if i == j:
-                        term = float_ops.mul(float_ops.mulc(Jij, 0.5), float_ops.sq(di))
-                    else:
-                        term = float_ops.mul(Jij, float_ops.mul(di, (dlo[:, j], dhi[:, j])))
-                    t_ = float_ops.add(t_, term)
-                dl, dh = t_
-                good = ok & (width[:, col] > 0) & np.isfinite(dl) & np.isfinite(dh)
-                sl = np.where(comp_s > 0, dl, -dh)
-                sh = np.where(comp_s > 0, dh, -dl)
-                inc[:, col] = good & (sl > 0)
-                dec[:, col] = good & (sh < 0)
-                flat[:, col] = good & (dl == 0) & (dh == 0)
-        # where the structured form is not finite, the generic one's split and
-        # monotonicity data (sound under the float engine's argument) are used
-        nb = ~ok[:, None]
-        score = np.where(nb, evf.score, score)
-        inc = np.where(nb, evf.inc, inc)
-        dec = np.where(nb, evf.dec, dec)
-        flat = np.where(nb, evf.flat, flat)
-        return float_tape.CellBounds(blo, bhi, ub, c, yclo, ychi, score, inc, dec, flat)
+            di = (dlo[:, i], dhi[:, i])
+            t_ = float_ops.add(t_, float_ops.mul((GJlo[1 + i, col], GJhi[1 + i, col]), di))
+        for t, (i, j) in enumerate(self._pairs):
+            Jij = (GJlo[1 + nv + t, col], GJhi[1 + nv + t, col])
+            di = (dlo[:, i], dhi[:, i])
+            if i == j:
+                term = float_ops.mul(float_ops.mulc(Jij, 0.5), float_ops.sq(di))
+            else:
+                term = float_ops.mul(Jij, float_ops.mul(di, (dlo[:, j], dhi[:, j])))
+            t_ = float_ops.add(t_, term)
+        return t_
+
+
+def _signs(der, good, comp_s, col, inc, dec, flat):
+    """Certain signs of ``comp_s * dy/dx_col`` where ``good``, into inc/dec/flat."""
+    dl, dh = der
+    sl = np.where(comp_s > 0, dl, -dh)
+    sh = np.where(comp_s > 0, dh, -dl)
+    inc[:, col] = good & (sl > 0)
+    dec[:, col] = good & (sh < 0)
+    flat[:, col] = good & (dl == 0) & (dh == 0)
 
 
 def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-2, tiny=1e-12,
