@@ -217,7 +217,7 @@ def test_known_maximum_sin_cos(method):
     assert r.status == "converged"
     assert r.lower <= 1.0 <= r.upper
     assert r.upper - r.lower <= 1e-2 * abs(r.lower)
-    assert np.all(r.x >= [0, -1]) and np.all(r.x <= [3, 1.5])
+    assert np.all(r.witness >= [0, -1]) and np.all(r.witness <= [3, 1.5])
     r6 = arb_engine.certified_max(F, [0, -1], [3, 1.5], gap=1e-9, method=method)
     assert r6.lower <= 1.0 <= r6.upper and r6.upper - r6.lower <= 1e-9
 
@@ -312,9 +312,9 @@ def test_planted_violation_fails_with_witness(case):
     threshold = 2.5
     r = arb_engine.certify_le(F, [0, 0], [1, 1], threshold)
     assert r.verdict == "fail", r
-    assert np.all(r.x >= 0) and np.all(r.x <= 1)
-    assert F.eval_float(r.x)[0] > threshold and r.value_float > threshold
-    assert F.eval_arb(r.x)[0] > arb(threshold)
+    assert np.all(r.witness >= 0) and np.all(r.witness <= 1)
+    assert F.eval_float(r.witness)[0] > threshold and r.value_float > threshold
+    assert F.eval_arb(r.witness)[0] > arb(threshold)
     # the maximum itself: the certified upper bound is above the witness value
     assert arb_engine.certified_max(F, [0, 0], [1, 1], gap=1e-3, work=2000).upper >= r.value_float
 
@@ -339,7 +339,7 @@ def test_division_by_interval_containing_zero(method):
         le = arb_engine.certify_le(F, [-1], [1], 100.0, work=2000, method=method)
         assert le.verdict in ("fail", "undecided")
         if le.verdict == "fail":
-            assert -1 <= le.x[0] <= 1 and F.eval_float(le.x)[0] > 100
+            assert -1 <= le.witness[0] <= 1 and F.eval_float(le.witness)[0] > 100
 
 
 def test_bounded_range_ops_do_not_hide_a_pole():
@@ -370,7 +370,7 @@ def test_threshold_exactly_at_corner_maximum(expr_fn, hi, thr):
     assert r.verdict in ("pass", "undecided"), r
     # just below the maximum it is a true failure, witnessed near the corner
     r2 = arb_engine.certify_le(F, [0.0, 0.0], hi, thr - 1e-6)
-    assert r2.verdict == "fail" and F.eval_float(r2.x)[0] > thr - 1e-6
+    assert r2.verdict == "fail" and F.eval_float(r2.witness)[0] > thr - 1e-6
 
 
 def test_input_validation():

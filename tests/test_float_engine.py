@@ -328,7 +328,7 @@ def test_known_maximum_bracketed_and_converged():
         r = float_engine.certified_max(F, [0.0, -1.0], [3.0, 0.5], gap=gap)
         assert r.status == "converged"
         assert r.lower <= 1.0 <= r.upper and r.upper - r.lower <= gap * 1.0
-        assert np.all(r.x >= [0.0, -1.0]) and np.all(r.x <= [3.0, 0.5])
+        assert np.all(r.witness >= [0.0, -1.0]) and np.all(r.witness <= [3.0, 0.5])
     # |.| of a function whose minimum (-1, at (3 pi/2, 0)) is the larger side
     F2 = float_engine.FloatFunction.from_expr(ca.sin(x[0]) * ca.cos(x[1]) * 0.5 + 0.25 * ca.cos(x[1]), x)
     r = float_engine.certified_max_abs(F2, [3.5, -1.0], [6.0, 0.5], gap=1e-6)
@@ -343,7 +343,7 @@ def test_monotone_and_independent_dimensions():
     r = float_engine.certified_max(F, [-1.0, -2.0, -5.0], [2.0, 1.0, 5.0], gap=1e-10)
     assert r.status == "converged"
     assert r.lower <= 6.0 <= r.upper and r.upper - 6.0 <= 1e-9
-    assert r.cells < 2000
+    assert r.work < 2000
 
 
 def _bump(x, c, scale):
@@ -372,8 +372,8 @@ def test_planted_violation_fails_with_witness(kind):
     lo, hi = np.zeros(3), np.ones(3)
     r = float_engine.certify_le(F, lo, hi, 1.2)
     assert r.verdict == "fail", r.reason
-    assert np.all(r.x >= lo) and np.all(r.x <= hi)
-    assert F.eval_float(r.x)[0] > 1.2 and r.value_float > 1.2
+    assert np.all(r.witness >= lo) and np.all(r.witness <= hi)
+    assert F.eval_float(r.witness)[0] > 1.2 and r.value_float > 1.2
     # the same base without the spike passes
     G = float_engine.FloatFunction.from_expr(base, x)
     assert float_engine.certify_le(G, lo, hi, 1.2).verdict == "pass"
@@ -416,7 +416,7 @@ def test_random_functions_bracket_grid_maxima():
         r = float_engine.certified_max(F, lo, hi, absolute=ab, gap=1e-4)
         assert r.status == "converged"
         assert r.upper >= gmax - 1e-12 * max(1.0, abs(gmax)) and r.lower <= r.upper
-        assert np.all(r.x >= lo) and np.all(r.x <= hi)
+        assert np.all(r.witness >= lo) and np.all(r.witness <= hi)
         thr = gmax - 1e-6 * max(1.0, abs(gmax))
         assert float_engine.certify_le(F, lo, hi, thr, absolute=ab).verdict != "pass"
 
@@ -440,7 +440,7 @@ def test_agrees_with_arb_engine(paper_q):
         for r in (rv, ra):
             assert r.upper >= smax and r.upper >= max(rv.lower, ra.lower)
         # the witness of the vectorized run is certain in arb too
-        w = Fa.eval_arb(rv.x)[0]
+        w = Fa.eval_arb(rv.witness)[0]
         assert abs(w).upper() >= rv.lower - 1e-12 * abs(rv.lower)
 
 
@@ -465,7 +465,7 @@ def test_paper_quantities_reach_one_percent(paper_q):
                                gap=1e-2)
         assert r.status == "converged" and r.rel_gap <= 1e-2
         assert abs(r.value_float - r.lower) <= 1e-9 * abs(r.lower)
-        total += r.elapsed
+        total += r.seconds
     assert total < 15.0
 
 

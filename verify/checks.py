@@ -337,7 +337,7 @@ class _Run:
                           smooth=None if smooth is None else ca.substitute(smooth, X[idx.tolist()], Xr),
                           extra_points=[np.asarray(h)[idx] for h in hints], n_samples=512, n_starts=6)
         limits = dict(gap=self.gap, work=self.limits.work, max_seconds=self.limits.seconds_left(),
-                      lower_hint=np.atleast_2d(local.argmax), absolute=absolute)
+                      lower_hint=np.atleast_2d(local.witness), absolute=absolute)
         quad = [] if vec_max or self.arithmetic == "arb" else quadratic.quadratic_variables(sub, Xr)
         if quad and len(quad) < Xr.numel():
             # Quadratic in some variables (D in dq): the structured path bounds
@@ -351,12 +351,12 @@ class _Run:
         if local.value > res.upper:
             raise DraconError(f"{name}: attained value {local.value!r} exceeds the certified upper bound "
                               f"{res.upper!r}: inconsistent certificate, please report")
-        better = res.x is not None and res.lower >= local.value
-        lower, wx = (res.lower, res.x) if better else (local.value, local.argmax)
+        better = res.witness is not None and res.lower >= local.value
+        lower, wx = (res.lower, res.witness) if better else (local.value, local.witness)
         w = mid.copy()
         w[idx] = wx
         return Bound(name, float(lower), float(res.upper), w, res.status, time.perf_counter() - t0,
-                     int(res.cells), self.arithmetic)
+                     int(res.work), self.arithmetic)
 
 
 def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="float", progress=None):
@@ -631,7 +631,7 @@ def _sylvester_bound(run, name, att, sign, witness):
     cert = L if res.verdict == "pass" else (-math.inf if sign > 0 else math.inf)
     lo_b, hi_b = (cert, att) if sign > 0 else (att, cert)
     return Bound(name, lo_b, hi_b, witness, "converged" if res.verdict == "pass" else "budget",
-                 time.perf_counter() - t0, int(res.cells), run.arithmetic)
+                 time.perf_counter() - t0, int(res.work), run.arithmetic)
 
 
 def _trajectory_margin(jd, samples=20001):

@@ -43,15 +43,15 @@ class LocalSup:
     Attributes
     ----------
     value : float
-        f(argmax), exact evaluation in floating point.
-    argmax : (m,) array
-        A point of the box.
+        f(witness), exact evaluation in floating point.
+    witness : (m,) array
+        The point of the box where ``value`` is attained.
     starts : int
         Local solves run.
     """
 
     value: float
-    argmax: np.ndarray
+    witness: np.ndarray
     starts: int
 
 

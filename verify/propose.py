@@ -200,7 +200,7 @@ def _exchange(result, opset, ab, S, beta, scale, seed, max_exchange, progress):
             # samples and local solves, evaluated exactly.
             s = sup_local(X, lhs[i] / rho[i], opset.lo, opset.hi, n_samples=256, n_starts=4, seed=seed + it)
             if s.value > worst:
-                worst, worst_x = s.value, s.argmax
+                worst, worst_x = s.value, s.witness
         if progress:
             progress(f"exchange {it}: {len(S)} points, worst ratio {worst:.9f}")
         if worst <= scale * (1.0 + 1e-6):

@@ -204,7 +204,7 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
         (k, n) or (n,) points (e.g. from an optimizer), projected into the
         box, whose values seed the attained lower bound.
     progress : callable, optional
-        Called about every 0.25 s with a dict (lower, upper, cells, elapsed, open).
+        Called about every 0.25 s with a dict (lower, upper, work, seconds, open).
     method : {"taylor", "affine", "centred", "natural"}
         Cell enclosure (see :meth:`ArbFunction.enclose`). With
         ``"taylor"`` a monotonicity test also discards cells on which the

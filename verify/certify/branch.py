@@ -70,7 +70,7 @@ class Goal:
     batch : int
         Cells bisected per round (each gives two children).
     progress : callable or None
-        Called about every 0.25 s with a dict (lower, upper, cells, elapsed, open).
+        Called about every 0.25 s with a dict (lower, upper, work, seconds, open).
     """
 
     mode: str
@@ -130,7 +130,7 @@ class BranchResult:
         Where ``lower`` is attained.
     upper : float
         Certified upper bound of the objective over the box (see the module docstring).
-    cells, open_cells, stuck : int
+    work, open_cells, stuck : int
         Cells evaluated; left unresolved (pool + stuck); not splittable.
     seconds : float
     status : str
@@ -150,7 +150,7 @@ class BranchResult:
     lower: float
     witness: np.ndarray | None
     upper: float
-    cells: int
+    work: int
     open_cells: int
     stuck: int
     seconds: float
@@ -216,7 +216,7 @@ class _Search:
         self.best_v, self.best_x = -_INF, None
         self.failure, self.unconfirmed = None, 0
         self.pruned, self.stuck_ub, self.stuck_n = -_INF, -_INF, 0
-        self.cells = 0
+        self.work = 0
 
     def offer(self, points, vals):
         """Attained values at points: update the best, look for violations."""
@@ -239,7 +239,7 @@ class _Search:
 
     def absorb(self, ev, comp, parent_ub):
         """Queue evaluated cells that may still hold the maximum / a violation."""
-        self.cells += ev.count
+        self.work += ev.count
         self.offer(ev.points, ev.point_lower)
         ub = np.minimum(ev.ub, parent_ub)
         if self.goal.mode == "le":
@@ -257,7 +257,7 @@ class _Search:
     def step(self):
         """Bisect the most promising cells once and evaluate their children."""
         goal, pool = self.goal, self.pool
-        b = min(goal.batch, len(pool), max(1, (goal.work - self.cells) // 2))
+        b = min(goal.batch, len(pool), max(1, (goal.work - self.work) // 2))
         plo, phi, pcomp, pub, pscore, pdirty = pool.take(b)
         d = self.be.choose_split(plo, phi, pscore)
         split = d >= 0
@@ -294,7 +294,7 @@ class _Search:
             self.pool.keep(self.pool.ub > self.best_v)
         if not len(self.pool):
             return "budget", ""
-        if self.cells >= goal.work:
+        if self.work >= goal.work:
             return "budget", "work budget"
         if goal.max_seconds is not None and time.perf_counter() - t0 > goal.max_seconds:
             return "budget", "time cap"
@@ -333,11 +333,11 @@ def branch_and_bound(backend, lo, hi, goal, hints=None):
         now = time.perf_counter()
         if goal.progress is not None and now - last > 0.25:
             last = now
-            goal.progress(dict(lower=s.best_v, upper=s.upper(), cells=s.cells, elapsed=now - t0,
+            goal.progress(dict(lower=s.best_v, upper=s.upper(), cells=s.work, elapsed=now - t0,
                                open=len(s.pool)))
         s.step()
     status, reason = stop
-    return BranchResult(s.best_v, s.best_x, s.upper(), s.cells, len(s.pool) + s.stuck_n, s.stuck_n,
+    return BranchResult(s.best_v, s.best_x, s.upper(), s.work, len(s.pool) + s.stuck_n, s.stuck_n,
                         time.perf_counter() - t0, status, reason, s.failure, not len(s.pool),
                         s.unconfirmed, s.pruned)
 
@@ -375,9 +375,9 @@ def max_result(r, backend, sel, absolute, method, tiny, notes):
     vf = recheck(backend, x, r.lower, r.upper)
     g = r.upper - r.lower if x is not None else _INF
     return MaxResult(
-        lower=r.lower, upper=r.upper, x=None if x is None else np.array(x), value_float=vf,
+        lower=r.lower, upper=r.upper, witness=None if x is None else np.array(x), value_float=vf,
         gap=g, rel_gap=g / max(abs(r.lower), tiny) if x is not None else _INF,
-        cells=r.cells, open_cells=r.open_cells, elapsed=r.seconds, status=r.status,
+        work=r.work, open_cells=r.open_cells, seconds=r.seconds, status=r.status,
         output=sel, absolute=absolute, method=method, notes=notes,
     )
 
@@ -393,11 +393,11 @@ def le_result(r, backend, thr, sel, absolute, method, confirm=None):
         reason = r.reason
         conf = None if confirm is None else confirm(xw)
         if conf is False:
-            return LeResult("undecided", thr[2], r.upper, lw, np.array(xw), vf, r.cells, r.seconds, sel,
+            return LeResult("undecided", thr[2], r.upper, lw, np.array(xw), vf, r.work, r.seconds, sel,
                             absolute, method, "witness not confirmed by the arb evaluator")
         if conf:
             reason += "; confirmed by the arb evaluator"
-        return LeResult("fail", thr[2], r.upper, lw, np.array(xw), vf, r.cells, r.seconds, sel, absolute,
+        return LeResult("fail", thr[2], r.upper, lw, np.array(xw), vf, r.work, r.seconds, sel, absolute,
                         method, reason)
     x = r.witness
     vf = recheck(backend, x, r.lower, r.upper) if x is not None else math.nan
@@ -408,5 +408,5 @@ def le_result(r, backend, thr, sel, absolute, method, confirm=None):
         reason = r.reason or ("cells that cannot be split still exceed the threshold" if r.stuck else "undecided")
         if r.unconfirmed:
             reason += "; values certainly above the threshold were not confirmed in floats"
-    return LeResult(verdict, thr[2], r.upper, r.lower, None if x is None else np.array(x), vf, r.cells,
+    return LeResult(verdict, thr[2], r.upper, r.lower, None if x is None else np.array(x), vf, r.work,
                     r.seconds, sel, absolute, method, reason)

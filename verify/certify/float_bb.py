@@ -158,8 +158,7 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
     batch : int
         Cells bisected per round (each gives two children, evaluated at once).
     progress : callable, optional
-        Called about every 0.25 s with a dict (lower, upper, cells, elapsed,
-        open).
+        Called about every 0.25 s with a dict (lower, upper, work, seconds, open).
     method : {"centred", "natural"}
         Mean-value form (with the monotonicity rule) or natural enclosure.
 

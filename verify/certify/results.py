@@ -34,20 +34,20 @@ class MaxResult:
     upper : float
         Certified: ``objective <= upper`` on the whole box (``inf`` if no
         finite bound was found).
-    x : numpy.ndarray
-        (n,) witness point in the box attaining ``lower``.
+    witness : numpy.ndarray
+        (n,) point of the box attaining ``lower``.
     value_float : float
         CasADi's float value of the objective at ``x`` (re-check).
     gap : float
         ``upper - lower``.
     rel_gap : float
         ``gap / max(|lower|, tiny)``.
-    cells : int
+    work : int
         Cells evaluated.
     open_cells : int
         Cells still unresolved at the end.
-    elapsed : float
-        Seconds.
+    seconds : float
+        Elapsed wall time (reported, never decides anything).
     status : str
         ``"converged"`` (gap reached) or ``"budget"`` (time ran out, or the
         cells reached the resolution of doubles).
@@ -62,13 +62,13 @@ class MaxResult:
 
     lower: float
     upper: float
-    x: np.ndarray
+    witness: np.ndarray
     value_float: float
     gap: float
     rel_gap: float
-    cells: int
+    work: int
     open_cells: int
-    elapsed: float
+    seconds: float
     status: str
     output: tuple
     absolute: bool
@@ -93,11 +93,12 @@ class LeResult:
         (for ``"pass"``: over the whole box, <= threshold).
     lower : float
         Best certainly attained value.
-    x : numpy.ndarray or None
-        (n,) witness for ``"fail"`` (else the best point found).
+    witness : numpy.ndarray or None
+        (n,) point of the box where the objective exceeds the threshold
+        (``"fail"``; else the best point found).
     value_float : float
         CasADi's float value at ``x``.
-    cells, elapsed, output, absolute, method
+    work, seconds, output, absolute, method
         As in :class:`MaxResult`.
     reason : str
         Why the verdict was reached.
@@ -107,10 +108,10 @@ class LeResult:
     threshold: float
     upper: float
     lower: float
-    x: np.ndarray
+    witness: np.ndarray
     value_float: float
-    cells: int
-    elapsed: float
+    work: int
+    seconds: float
     output: tuple
     absolute: bool
     method: str
