@@ -320,3 +320,14 @@ def test_work_cap_is_counted(paper, paper_verify):
     assert b.status == "budget" and ref.status == "converged"
     assert 50 <= b.work <= 52
     assert b.upper >= ref.lower and b.lower <= ref.upper
+
+
+def test_cli_help_states_the_default_work(capsys):
+    # --help promises the default number of cells; it must be the one used.
+    from dracon.verify.checks import DEFAULT_WORK
+
+    with pytest.raises(SystemExit):
+        main(["verify", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert f"default {DEFAULT_WORK}" in out
+    assert "alias of --max-seconds" in out and "vec is an alias of float" in out

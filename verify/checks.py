@@ -30,9 +30,8 @@ from .closed_form import linear_abs_sup, lyapunov_certificate
 from .operating import operating_set, quantities
 from dracon.design.split import sample_box
 
-from .certify import arb_engine
-from .certify import float_engine
-from .certify import quadratic
+from .certify import arb_engine, float_engine, quadratic
+from .certify.results import DEFAULT_WORK
 from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function, pointwise_lhs,
                   pointwise_lp, scalar_form)
 from .local_search import smooth_abs, sup_local
@@ -44,10 +43,10 @@ CHECK_NAMES = ("reference_model", "lyapunov", "matching", "rho")
 FORM_NAMES = ("scalar_form", "elementwise_form", "pointwise_form")
 _EXCHANGE_ROUNDS = 4
 ARITHMETICS = ("float", "arb")
-# Cells of the certified branch and bound per quantity. It converges every
-# built-in case to the default 1 % gap (bench/bench_verify.py prints the cells
-# each quantity used); a quantity that reaches it is reported "budget".
-DEFAULT_WORK = 100_000
+# DEFAULT_WORK (from certify): cells of the certified branch and bound per
+# quantity. It converges every built-in case to the default 1 % gap with a
+# wide margin (the most any quantity needs is about 3100 cells, see
+# bench/bench_verify.py); a quantity that reaches it is reported "budget".
 
 
 @dataclass(frozen=True)
@@ -383,6 +382,8 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
     -------
     VerifyResult
     """
+    if arithmetic not in ARITHMETICS:
+        raise ValueError(f"arithmetic: must be one of {ARITHMETICS}, got {arithmetic!r}")
     t_start = time.perf_counter()
     run = _Run(result, gap, _Limits(work, max_seconds), arithmetic, progress or _quiet)
     design, opset, bounds, Q = result.design, run.opset, run.bounds, run.Q
