@@ -446,8 +446,9 @@ def test_agrees_with_arb_engine(paper_q):
 
 def test_paper_quantities_reach_one_percent(paper_q):
     # sup |E_ij|, sup |D_i|, the max row sum and the pointwise ratio with
-    # rho = 1000 each to a 1 % relative gap (all together took ~1 s here;
-    # the 15 s bound leaves room for slower machines).
+    # rho = 1000 each to a 1 % relative gap, well inside the default work
+    # (together about 5650 cells; the bound of 20000 allows for changes of
+    # the bisection order, not of the machine: the count is deterministic).
     os_, Q = paper_q
     E, D, k = Q.E, Q.D, Q.k
     quantities = [(E[i, j], True) for i in range(2) for j in range(2)]
@@ -465,8 +466,8 @@ def test_paper_quantities_reach_one_percent(paper_q):
                                gap=1e-2)
         assert r.status == "converged" and r.rel_gap <= 1e-2
         assert abs(r.value_float - r.lower) <= 1e-9 * abs(r.lower)
-        total += r.seconds
-    assert total < 15.0
+        total += r.work
+    assert total < 20_000
 
 
 # ---------------------------------------------------------------------------

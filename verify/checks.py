@@ -315,7 +315,7 @@ class _Run:
     def bracket(self, name, expr, smooth=None, hints=(), absolute=False):
         """Attained and certified sup of a scalar (or max over a vector) expression."""
         self.say(f"certifying {name} ...")
-        b = self._bracket(name, expr, smooth, hints, absolute)
+        b = self.measure(name, expr, smooth, hints, absolute)
         self.bounds[name] = b
         self.report(b)
         return b
@@ -324,7 +324,8 @@ class _Run:
         self.say(f"  {b.name}: [{b.lower:.8g}, {b.upper:.8g}] gap {b.gap:.2%} "
                  f"({b.work} cells, {b.seconds:.2f} s, {b.status})")
 
-    def _bracket(self, name, expr, smooth, hints, absolute):
+    def measure(self, name, expr, smooth, hints, absolute):
+        """The Bound of one quantity (not recorded, not reported: see :meth:`bracket`)."""
         t0 = time.perf_counter()
         X, lo, hi = self.X, self.lo, self.hi
         expr = ca.SX(expr)
@@ -606,8 +607,8 @@ def _eigen_bounds(run):
         M = run.Q.M
         half = 0.5 * (M[0, 0] + M[1, 1])
         rad = ca.sqrt(0.25 * (M[0, 0] - M[1, 1]) ** 2 + M[0, 1] ** 2)
-        run.bounds["lambda_max_M"] = run._bracket("lambda_max_M", half + rad, None, [full(eig.argmax)], False)
-        b = run._bracket("neg", -(half - rad), None, [full(eig.argmin)], False)
+        run.bounds["lambda_max_M"] = run.measure("lambda_max_M", half + rad, None, [full(eig.argmax)], False)
+        b = run.measure("neg", -(half - rad), None, [full(eig.argmin)], False)
         # An inf: the attained value is the upper end, the certified one the lower.
         run.bounds["lambda_min_M"] = replace(b, name="lambda_min_M", lower=-b.upper, upper=-b.lower)
     else:
