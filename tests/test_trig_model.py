@@ -14,9 +14,19 @@ from dracon.verify.operating import operating_set
 CASES = [None, "yuan-book-1988-robust", "planar-3-link"]
 
 
+_DESIGNS = {}
+
+
+def _design(case):
+    """One design per case for the whole module (the compact model caches on it)."""
+    if case not in _DESIGNS:
+        _DESIGNS[case] = api.design(case=case)
+    return _DESIGNS[case]
+
+
 @pytest.fixture(scope="module", params=CASES, ids=["yuan-book-1988", "robust", "planar-3-link"])
 def result(request):
-    return api.design(case=request.param)
+    return _design(request.param)
 
 
 def _vecs(out, n, m):
@@ -110,7 +120,7 @@ def test_converter_values():
 
 @pytest.fixture(scope="module")
 def planar():
-    return api.design(case="planar-3-link")
+    return _design("planar-3-link")
 
 
 def test_compact_M_encloses_tighter_3link(planar):
