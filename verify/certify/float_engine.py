@@ -1,11 +1,15 @@
-"""Vectorized interval evaluation of CasADi SX graphs and certified maxima.
+"""The float arithmetic: outward-rounded float64 vectors, and certified maxima.
 
-A faster companion of :mod:`dracon.verify.certify.arb_engine` (arb balls, one cell at a
+The faster of the two independent arithmetics (the other,
+:mod:`dracon.verify.certify.arb_engine`, works in arb balls one cell at a
 time): here every SX node holds two numpy arrays ``lo``, ``hi`` of shape
 (k,), one entry per cell, so a whole batch of cells is bounded by one pass
-over the graph. :func:`certified_max`, :func:`certify_le` and
-:func:`certified_max_abs` return the result types of ``interval``
-(:class:`MaxResult`, :class:`LeResult`).
+over the graph. The graph is compiled by the shared compiler
+(:mod:`dracon.verify.certify.tape`) and searched by the shared branch and
+bound (:mod:`dracon.verify.certify.branch`, with the float back end of
+:mod:`dracon.verify.certify.float_bb`). :func:`certified_max`,
+:func:`certify_le` and :func:`certified_max_abs` return
+:class:`MaxResult` / :class:`LeResult` (:mod:`dracon.verify.certify.results`).
 
 Soundness argument (why every enclosure contains the exact value)
 -----------------------------------------------------------------
@@ -110,11 +114,9 @@ values at every point of the cell, so the natural enclosure, ``J(X)`` and
 everything built on them above stay valid; ``True`` only intersects the
 output values with the affine enclosure, ``False`` is plain intervals.
 
-*Branch and bound.* The cells of the pool together with the discarded ones
-cover the box: a bisection shares the split coordinate (a double strictly
-between the ends); a cell is discarded only when its certified upper bound is
-<= a value that is certainly attained (the lower endpoint of an interval
-evaluation at a point of the box, so the function there is >= it). The
+*Branch and bound.* Why the search is sound: :mod:`dracon.verify.certify.branch`
+(the attained values it uses are lower endpoints of interval evaluations at
+points of the box, so the function there is >= them). The float back end's
 monotonicity rule (under the conditions of the mean-value form) replaces a
 cell by a face: if ``s J_ki(X) > 0`` on the cell
 (``s`` = -1 for the ``-y_k`` part of ``|y_k|``) the objective part ``s y_k`` is
@@ -122,8 +124,8 @@ increasing in ``x_i`` on the cell, so its maximum over the cell is attained on
 the face ``x_i = hi_i``; ``J_ki(X) = [0, 0]`` means ``y_k`` does not vary with
 ``x_i`` there. Bounds of a cell stay valid for its faces and children. The
 reported ``upper`` is the maximum over the remaining cells (and the attained
-value), so ``max f <= upper``; ``lower`` is attained at the returned point
-``x``, which is re-evaluated in CasADi floats as an independent check.
+value), so ``max f <= upper``; ``lower`` is attained at the returned
+``witness``, which is re-evaluated in CasADi floats as an independent check.
 
 Unsupported: CasADi operations other than those in :data:`SUPPORTED` (e.g.
 ``tan``, ``asin``, ``atan2``, ``erf``, non-integer or non-constant powers)
