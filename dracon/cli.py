@@ -37,6 +37,7 @@ from pathlib import Path
 from dracon import __version__, api
 from dracon.errors import DesignError, DraconError
 from dracon.results import to_json
+from dracon.verify.certify.results import DEFAULT_WORK
 
 __all__ = ["main", "CtrlC", "UsageError", "flagged",
            "EXIT_OK", "EXIT_NOT_PASSED", "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
@@ -160,12 +161,21 @@ def _verify_parser(sub):
     _add_source(p)
     p.add_argument("--gap", type=float, default=0.01, help="target relative gap between attained and "
                                                            "certified values")
-    p.add_argument("--budget", type=float, default=5.0, help="seconds for all certification together")
+    p.add_argument("--budget", type=float, dest="max_seconds", metavar="SECONDS",
+                   help="alias of --max-seconds (its former name; default none)")
+    p.add_argument("--work", type=int, default=None, metavar="N",
+                   help="most cells the certified branch and bound evaluates per quantity (default "
+                   f"{DEFAULT_WORK}, which converges the built-in cases; the verdict depends only on the "
+                   "input and N)")
+    p.add_argument("--max-seconds", type=float, default=None, dest="max_seconds", metavar="S",
+                   help="optional wall-clock cap on all certification (default none; with a cap a slow "
+                   "machine can leave a quantity undecided)")
     p.add_argument("--check", action="append",
                    help="keep only this check, repeatable (default: all of reference_model, lyapunov, "
                         "matching, rho)")
-    p.add_argument("--engine", choices=("vec", "arb"), default="vec",
-                   help="certified evaluator: vectorized outward-rounded floats (vec) or arb balls (arb)")
+    p.add_argument("--engine", choices=("float", "arb", "vec"), default="float", dest="arithmetic",
+                   help="certified arithmetic: outward-rounded float64 vectors (float) or arb balls (arb); "
+                   "vec is an alias of float")
     return p
 
 
@@ -283,8 +293,9 @@ def _design(args):
 
 
 def _verify(args):
-    res = api.verify(**_source(args), gap=args.gap, budget=args.budget, checks=args.check,
-                     progress=None if args.json else _progress, engine=args.engine)
+    res = api.verify(**_source(args), gap=args.gap, work=args.work, max_seconds=args.max_seconds,
+                     checks=args.check, progress=None if args.json else _progress,
+                     arithmetic="float" if args.arithmetic == "vec" else args.arithmetic)
     print(to_json(res) if args.json else res.summary())
     return EXIT_OK if res.passed else EXIT_NOT_PASSED
 

@@ -349,11 +349,11 @@ def test_design_latex_matches_closed_form(capsys):
 
 
 def test_api_parameters_become_flags(capsys):
-    assert main(["verify", "--gap", "-1", "--budget", "0", "--check", "nope", "--case", "yuan-book-1988"]) == 2
+    assert main(["verify", "--gap", "-1", "--max-seconds", "0", "--check", "nope", "--case", "yuan-book-1988"]) == 2
     out, err = capsys.readouterr()
     assert out == ""
     listed = [line[4:] for line in err.splitlines() if line.startswith("  - ")]
-    assert [p.split(":")[0] for p in listed] == ["--gap", "--budget", "--check"], err
+    assert [p.split(":")[0] for p in listed] == ["--gap", "--max-seconds", "--check"], err
     assert main(["propose", "--margin", "2"]) == 2
     assert "  - --margin: must be in [0, 1], got 2.0" in capsys.readouterr().err
     assert main(["design", "--case", "no-such-case"]) == 2
@@ -444,7 +444,7 @@ def test_keyboard_interrupt_is_exit_130(monkeypatch, capsys):
 # --------------------------------------------------------------------------
 # --help: description, every default, exit statuses
 
-OPTION_DEFAULTS = {"--case": "yuan-book-1988", "--gap": "0.01", "--budget": "5.0", "--engine": "vec",
+OPTION_DEFAULTS = {"--case": "yuan-book-1988", "--gap": "0.01", "--budget": "none", "--work": "100000", "--max-seconds": "none", "--engine": "float",
                    "--margin": "0.05", "--period": "0.001"}
 
 

@@ -1,14 +1,14 @@
-"""Compiling CasADi SX graphs into arb tapes; :class:`IntervalFunction`.
+"""Compiling CasADi SX graphs into arb tapes; :class:`ArbFunction`.
 
-Part of :mod:`dracon.verify.interval`. ``_compile`` turns the algorithm of
+Part of :mod:`dracon.verify.certify.arb_engine`. ``_compile`` turns the algorithm of
 an SX ``casadi.Function`` into a ``_Tape``: a list of ``(op, out, a, b)``
 tuples plus two generated Python evaluators, one on arb balls (kernels of
-:mod:`dracon.verify.interval_ops`) and one on first-order Taylor forms
-(:mod:`dracon.verify.interval_affine`). :class:`IntervalFunction` wraps a
+:mod:`dracon.verify.certify.arb_ops`) and one on first-order Taylor forms
+(:mod:`dracon.verify.certify.arb_taylor`). :class:`ArbFunction` wraps a
 CasADi function (box variables, fixed parameters, output labels) and
 caches a compiled ``_Kernel`` (values, and values + Jacobian) per selection
-of outputs; its :meth:`~IntervalFunction.enclose` bounds outputs on a box
-with :mod:`dracon.verify.interval_cell`.
+of outputs; its :meth:`~ArbFunction.enclose` bounds outputs on a box
+with :mod:`dracon.verify.certify.arb_cell`.
 """
 
 from __future__ import annotations
@@ -20,22 +20,23 @@ import casadi as ca
 import numpy as np
 from flint import arb
 
-from dracon.verify.interval_affine import _AFF, _ANAMESPACE
-from dracon.verify.sxgraph import labels, prepare_expr, prepare_function
-from dracon.verify.interval_cell import _cell_bounds
-from dracon.verify.interval_ops import (
-    _NAMESPACE,
-    _OP_NAMES,
-    _OPS,
+from dracon.verify.certify.arb_taylor import AFFINE_TEMPLATES, AFFINE_NAMESPACE
+from dracon.verify.certify.sxgraph import check_box, labels, prepare_expr, prepare_function, select_outputs
+from dracon.verify.certify.results import UnsupportedOperationError
+from dracon.verify.certify.tape import CONST, IN, OUT, compile_sx
+from dracon.verify.certify.arb_cell import cell_bounds
+from dracon.verify.certify.arb_ops import (
+    NAMESPACE,
+    OP_NAMES,
+    OPS,
     ZERO,
-    UnsupportedOperationError,
-    _ipow,
-    _nearest_float,
-    _sq,
+    ipow,
+    nearest_float,
+    sq,
     to_arb,
 )
 
-__all__ = ["IntervalFunction"]
+__all__ = ["ArbFunction"]
 
 # ---------------------------------------------------------------------------
 # Tape: a CasADi SX algorithm as a list of (op, out, in1, in2) tuples
@@ -69,7 +70,7 @@ class _Tape:
     def __call__(self, z):
         return self.fn(z)
 
-    def affine(self, X, R):
+    def affine(self, X, R, K=None):
         """Evaluate on first-order Taylor forms.
 
         Parameters
@@ -78,13 +79,16 @@ class _Tape:
             (n_in,) input nodes ``(ball, arb_mat (1, d) or None)``.
         R : flint.arb_mat
             (d, 1) balls ``0 +/- r_i``.
+        K : list of int, optional
+            One-element counter; the kinks met (fabs / fmin / fmax whose
+            argument straddles its kink) are added to ``K[0]``.
 
         Returns
         -------
         list of tuple
             (n_out,) output nodes.
         """
-        return self.afn(X, R)
+        return self.afn(X, R, [0] if K is None else K)
 
     def interpret(self, z):
         """Evaluate by walking ``ops`` (slow reference for the generated code)."""
@@ -98,17 +102,21 @@ class _Tape:
             elif op == _CONST:
                 w[o] = self.consts[a]
             elif op == _SQ_MUL:
-                w[o] = _sq(w[a])
+                w[o] = sq(w[a])
             elif op == _IPOW:
-                w[o] = _ipow(w[a], b)
+                w[o] = ipow(w[a], b)
             else:
-                arity, _, f, _ = _OPS[op]
+                arity, _, f, _ = OPS[op]
                 w[o] = f(w[a]) if arity == 1 else f(w[a], w[b])
         return y
 
 
 def _compile(fun, out_pos, n_out):
     """Compile an SX ``casadi.Function`` with one dense column input.
+
+    The graph is read by the shared compiler
+    (:func:`dracon.verify.certify.tape.compile_sx`); each step is lowered
+    to an arb instruction and a line of each generated evaluator.
 
     Parameters
     ----------
@@ -124,92 +132,65 @@ def _compile(fun, out_pos, n_out):
     -------
     _Tape
     """
-    if not fun.is_a("SXFunction"):
-        raise TypeError("expected an SX casadi.Function (call .expand() on MX functions)")
-    if fun.n_in() != 1 or not fun.sparsity_in(0).is_dense() or fun.size2_in(0) != 1:
-        raise ValueError("the function must have exactly one dense column-vector input")
+    tape = compile_sx(fun, out_pos, n_out)
     ops, consts, lines, alines = [], [], [], []
-    const_of = {}  # work index -> constant value currently stored there
-    jumps = False
-    for k in range(fun.n_instructions()):
-        op = fun.instruction_id(k)
-        ins = list(fun.instruction_input(k))
-        outs = list(fun.instruction_output(k))
-        if op == ca.OP_INPUT:
-            if ins[0] != 0:
-                raise ValueError("only one input is supported")
-            ops.append((_IN, outs[0], ins[1], -1))
-            lines.append(f"w{outs[0]} = z[{ins[1]}]")
-            alines.append(f"w{outs[0]} = z[{ins[1]}]")
-            const_of.pop(outs[0], None)
-            continue
-        if op == ca.OP_OUTPUT:
-            pos = out_pos(outs[0], outs[1])
-            if not 0 <= pos < n_out:
-                raise AssertionError("output position out of range")
-            ops.append((_OUT, pos, ins[0], -1))
-            lines.append(f"y[{pos}] = w{ins[0]}")
-            alines.append(f"y[{pos}] = w{ins[0]}")
-            continue
-        o = outs[0]
-        if op == ca.OP_CONST:
-            v = float(fun.instruction_constant(k))
-            consts.append(arb(v))  # the stored double, exactly (inf/nan poison)
-            ops.append((_CONST, o, len(consts) - 1, -1))
-            lines.append(f"w{o} = C[{len(consts) - 1}]")
-            alines.append(f"w{o} = CA[{len(consts) - 1}]")
-            const_of[o] = v
-            continue
-        if op not in _OPS:
-            name = _OP_NAMES.get(op, str(op))
-            raise UnsupportedOperationError(
-                f"CasADi operation {name} (instruction {k} of {fun.name()!r}) has no "
-                "interval enclosure here; supported: "
-                + ", ".join(sorted(_OP_NAMES[c] for c in _OPS))
-            )
-        arity, tmpl, _, jump = _OPS[op]
-        jumps = jumps or jump
-        a = ins[0]
-        b = ins[1] if arity == 2 else -1
-        if op == ca.OP_MUL and a == b:
-            ops.append((_SQ_MUL, o, a, -1))
-            lines.append(f"w{o} = _sq(w{a})")
-            alines.append(f"w{o} = _asq(w{a}, R)")
-        elif (
-            op in (ca.OP_POW, ca.OP_CONSTPOW)
-            and b in const_of
-            and math.isfinite(const_of[b])
-            and float(const_of[b]).is_integer()
-            and abs(const_of[b]) <= 1024
-        ):
-            kexp = int(const_of[b])
-            ops.append((_IPOW, o, a, kexp))
-            lines.append(f"w{o} = _ipow(w{a}, {kexp})")
-            alines.append(f"w{o} = _aipow(w{a}, {kexp}, R)")
-        else:
-            ops.append((op, o, a, b))
-            args = [f"w{a}"] + ([f"w{b}"] if arity == 2 else [])
-            lines.append(f"w{o} = " + tmpl.format(*args))
-            alines.append(f"w{o} = " + _AFF[op].format(*args))
-        const_of.pop(o, None)
+    for k, ins in enumerate(tape.code):
+        op, line, aline = _lower(ins, k, tape.name, consts)
+        ops.append(op)
+        lines.append(line)
+        alines.append(aline)
     # The generated source contains only integer indices and fixed helper
     # names; no string from a model or a user reaches it.
     src = "def _tape(z):\n    y = [ZERO] * %d\n" % n_out
     src += "".join(f"    {ln}\n" for ln in lines)
     src += "    return y\n"
-    ns = dict(_NAMESPACE)
+    ns = dict(NAMESPACE)
     ns["C"] = tuple(consts)
-    exec(compile(src, f"<interval tape {fun.name()}>", "exec"), ns)  # noqa: S102
-    asrc = "def _atape(z, R):\n    y = [ZNODE] * %d\n" % n_out
+    exec(compile(src, "<interval tape>", "exec"), ns)  # noqa: S102
+    asrc = "def _atape(z, R, K):\n    y = [ZNODE] * %d\n" % n_out
     asrc += "".join(f"    {ln}\n" for ln in alines)
     asrc += "    return y\n"
-    ans = dict(_ANAMESPACE)
+    ans = dict(AFFINE_NAMESPACE)
     ans["CA"] = tuple((c, None) for c in consts)
-    exec(compile(asrc, f"<affine tape {fun.name()}>", "exec"), ans)  # noqa: S102
-    kinks = any(op[0] in (ca.OP_FABS, ca.OP_FMIN, ca.OP_FMAX) for op in ops)
-    return _Tape(
-        ops, consts, fun.nnz_in(0), n_out, jumps, src, ns["_tape"], asrc, ans["_atape"], kinks
-    )
+    exec(compile(asrc, "<affine tape>", "exec"), ans)  # noqa: S102
+    return _Tape(ops, consts, tape.n_in, n_out, tape.jumps, src, ns["_tape"], asrc, ans["_atape"], tape.kinks)
+
+
+def _lower(ins, k, name, consts):
+    """One shared-tape instruction as (arb instruction, value line, Taylor line).
+
+    Constants are appended to ``consts`` (the stored double, exactly: inf
+    and nan become poison balls). Only integer indices, integer exponents
+    and the fixed templates of :data:`OPS` / :data:`AFFINE_TEMPLATES` reach
+    the lines.
+    """
+    o, a, b = ins.out, ins.a, ins.b
+    if ins.kind == IN:
+        return (_IN, o, a, -1), f"w{o} = z[{a}]", f"w{o} = z[{a}]"
+    if ins.kind == OUT:
+        return (_OUT, o, a, -1), f"y[{o}] = w{a}", f"y[{o}] = w{a}"
+    if ins.kind == CONST:
+        consts.append(arb(ins.value))
+        j = len(consts) - 1
+        return (_CONST, o, j, -1), f"w{o} = C[{j}]", f"w{o} = CA[{j}]"
+    op = ins.op
+    if op not in OPS:
+        raise UnsupportedOperationError(
+            f"CasADi operation {OP_NAMES.get(op, str(op))} (instruction {k} of {name!r}) has no "
+            "interval enclosure here; supported: " + ", ".join(sorted(OP_NAMES[c] for c in OPS))
+        )
+    arity, tmpl = OPS[op][0], OPS[op][1]
+    b = b if arity == 2 else -1
+    e = ins.const_b
+    if op == ca.OP_MUL and a == b:
+        return (_SQ_MUL, o, a, -1), f"w{o} = sq(w{a})", f"w{o} = _asq(w{a}, R)"
+    if (op in (ca.OP_POW, ca.OP_CONSTPOW) and e is not None and math.isfinite(e) and e.is_integer()
+            and abs(e) <= 1024):
+        kexp = int(e)
+        return (_IPOW, o, a, kexp), f"w{o} = ipow(w{a}, {kexp})", f"w{o} = _aipow(w{a}, {kexp}, R)"
+    args = [f"w{a}"] + ([f"w{b}"] if arity == 2 else [])
+    return ((op, o, a, b), f"w{o} = " + tmpl.format(*args),
+            f"w{o} = " + AFFINE_TEMPLATES[op].format(*args))
 
 
 @dataclass
@@ -226,7 +207,7 @@ class _Kernel:
 
 
 # ---------------------------------------------------------------------------
-# IntervalFunction
+# ArbFunction
 # ---------------------------------------------------------------------------
 
 
@@ -240,7 +221,7 @@ def _flatten_values(vals, size):
     return [to_arb(v) for v in arr]
 
 
-class IntervalFunction:
+class ArbFunction:
     """A CasADi SX function prepared for interval (arb) evaluation.
 
     Parameters
@@ -297,7 +278,7 @@ class IntervalFunction:
         self.n_params = int(p.numel())
         self.m = int(y.numel())
         self.labels = labels
-        self._pfloat = [_nearest_float(v) for v in self.params]
+        self._pfloat = [nearest_float(v) for v in self.params]
         self._z = ca.vertcat(x, p)
         self._ffun = ca.Function("ffloat", [x, p], [y])
         self._kernels = {}
@@ -334,7 +315,7 @@ class IntervalFunction:
 
         Returns
         -------
-        IntervalFunction
+        ArbFunction
         """
         return cls(None, _internal=prepare_expr(expr, x, p, p_values, labels, _flatten_values))
 
@@ -355,11 +336,11 @@ class IntervalFunction:
 
         Returns
         -------
-        IntervalFunction
+        ArbFunction
 
         Examples
         --------
-        >>> F = IntervalFunction.from_function(dyn.D, ["q", "dq"], {"beta": [0.012, 0.012]})
+        >>> F = ArbFunction.from_function(dyn.D, ["q", "dq"], {"beta": [0.012, 0.012]})
         """
         return cls(None, _internal=prepare_function(f, vary, fixed, _flatten_values))
 
@@ -453,7 +434,7 @@ class IntervalFunction:
         -------
         list of flint.arb
         """
-        sel = _sel(self, output)
+        sel = select_outputs(self, output)
         x = np.asarray(x, dtype=float).reshape(self.n)
         return self.kernel(sel).val(self._zvec([arb(float(v)) for v in x]))
 
@@ -480,33 +461,11 @@ class IntervalFunction:
             (k,) doubles with ``lower <= y_k(x) <= upper`` for every x in the
             box (``-inf``/``inf`` where no finite enclosure exists).
         """
-        sel = _sel(self, output)
+        sel = select_outputs(self, output)
         kern = self.kernel(sel)
-        lo, hi = _box(self, lo, hi)
-        L, U = _cell_bounds(self, kern, lo, hi, method)[:2]
+        lo, hi = check_box(self, lo, hi)
+        L, U = cell_bounds(self, kern, lo.tolist(), hi.tolist(), method)[:2]
         return np.array(L), np.array(U)
 
 
 _labels = labels  # shared with the other engine (verify/sxgraph.py)
-
-
-def _sel(fun, output):
-    if output is None:
-        return tuple(range(fun.m))
-    if isinstance(output, (int, np.integer)):
-        return (int(output),)
-    if isinstance(output, str):
-        return (fun.index(output),)
-    return tuple(fun.index(o) if isinstance(o, str) else int(o) for o in output)
-
-
-def _box(fun, lo, hi):
-    lo = np.asarray(lo, dtype=float).reshape(-1)
-    hi = np.asarray(hi, dtype=float).reshape(-1)
-    if lo.shape != (fun.n,) or hi.shape != (fun.n,):
-        raise ValueError(f"lo and hi must have shape ({fun.n},)")
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        raise ValueError("box corners must be finite")
-    if np.any(lo > hi):
-        raise ValueError("need lo <= hi")
-    return [float(v) for v in lo], [float(v) for v in hi]

@@ -1,0 +1,247 @@
+"""The float back end of the branch and bound: certified maxima and ``<=`` checks.
+
+:class:`FloatBackend` bounds batches of cells with the outward-rounded
+float64 evaluator :func:`dracon.verify.certify.float_tape.evaluate_cells` (or
+a problem's own ``batch_evaluate``, see :mod:`dracon.verify.certify.quadratic`)
+for the shared driver :func:`dracon.verify.certify.branch.branch_and_bound`;
+:func:`certified_max`, :func:`certified_max_abs` and :func:`certify_le` wrap
+it. Soundness of the enclosures and of the monotonicity rule: the docstring
+of :mod:`dracon.verify.certify.float_engine`; of the search: that of
+:mod:`dracon.verify.certify.branch`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dracon.verify.certify.branch import Evaluated, Goal, branch_and_bound, le_result, max_result
+from dracon.verify.certify.float_tape import evaluate_cells, float_bounds
+from dracon.verify.certify.results import DEFAULT_WORK, UnsupportedOperationError
+from dracon.verify.certify.sxgraph import check_box, select_outputs
+
+__all__ = ["FloatBackend", "certified_max", "certified_max_abs", "certify_le"]
+
+_INF = math.inf
+
+
+class FloatBackend:
+    """Bounds of the objective (max of the selected outputs, of ``|y|`` if
+    ``absolute``) on batches of cells in outward-rounded float64.
+
+    Each output and sign of ``|y_k| = max(y_k, -y_k)`` is its own item of the
+    pool (``components``), so a cell is bisected for the part that needs it.
+    """
+
+    def __init__(self, fun, sel, absolute, centred, seed=0):
+        self.fun, self.sel, self.absolute, self.centred, self.seed = fun, sel, absolute, centred, seed
+        self.n = fun.n
+        self.kern = fun.kernel(sel)
+        ms = len(sel)
+        signs = (1.0, -1.0) if absolute else (1.0,)
+        self.comps_k = np.array([k for k in range(ms) for _ in signs])
+        self.comps_s = np.array([s for _ in range(ms) for s in signs])
+        self.use_mono = centred and self.kern.smooth
+        self._batch = getattr(fun, "batch_evaluate", None)
+
+    def components(self):
+        return np.arange(self.comps_k.size)
+
+    def seed_points(self, lo, hi, hints):
+        """Centre, corners (up to 10 free dimensions), 256 seeded random points, hints."""
+        n = self.n
+        rng = np.random.default_rng(self.seed)
+        act = np.nonzero(hi > lo)[0]
+        pts = [0.5 * (lo + hi)]
+        if act.size <= 10:
+            for bits in range(2 ** act.size):
+                p = lo.copy()
+                for t, i in enumerate(act):
+                    if bits >> t & 1:
+                        p[i] = hi[i]
+                pts.append(p)
+        pts.append(lo + (hi - lo) * rng.random((256, n)))
+        if hints is not None:
+            H = np.atleast_2d(np.asarray(hints, dtype=float))
+            if H.shape[1] != n:
+                raise ValueError(f"lower_hint points must have {n} coordinates")
+            H = H[np.all(np.isfinite(H), axis=1)]
+            pts.append(np.minimum(np.maximum(H, lo), hi))
+        return np.vstack([np.atleast_2d(p) for p in pts])
+
+    def _objective_lower(self, clo, chi):
+        """(k,) certain lower bound of the objective at points, from (k, ms)."""
+        with np.errstate(invalid="ignore"):
+            v = np.maximum(clo, -chi) if self.absolute else clo.copy()
+        v = np.where(np.isfinite(clo) & np.isfinite(chi), v, -_INF)
+        return np.max(v, axis=1)
+
+    def points_lower(self, P):
+        plo, phi = self.fun.eval_points(P, output=self.sel)
+        return self._objective_lower(plo, phi)
+
+    def evaluate(self, lo, hi, comp):
+        if self._batch is not None:
+            ev = self._batch(self.kern, lo, hi, self.comps_k[comp], self.comps_s[comp], self.centred)
+        else:
+            ev = evaluate_cells(self.fun, self.kern, lo, hi, self.comps_k[comp], self.comps_s[comp], self.centred)
+        clo, chi = lo.copy(), hi.copy()
+        dirty = np.zeros(comp.size, dtype=bool)
+        if self.use_mono:
+            # monotone on the cell: its maximum is on the face it increases towards
+            up_face = ev.inc
+            lo_face = ev.dec | ev.flat
+            dirty = np.any(up_face | lo_face, axis=1)
+            clo = np.where(up_face, chi, clo)
+            chi = np.where(lo_face, clo, chi)
+        score = np.where(chi > clo, ev.score, 0.0)
+        return Evaluated(clo, chi, ev.ub, np.ones(comp.size, dtype=bool), dirty, score, ev.c,
+                         self._objective_lower(ev.clo, ev.chi), int(comp.size))
+
+    def choose_split(self, lo, hi, score):
+        """The dimension of largest score, if positive and splittable, else -1."""
+        d = np.argmax(score, axis=1)
+        ar = np.arange(d.size)
+        a, b = lo[ar, d], hi[ar, d]
+        mid = 0.5 * (a + b)
+        return np.where((score[ar, d] > 0) & (a < mid) & (mid < b), d, -1)
+
+    def objective_float(self, x):
+        y = self.fun.eval_float(x)[list(self.sel)]
+        if self.absolute:
+            y = np.abs(y)
+        return float(np.max(y)) if np.all(np.isfinite(y)) else math.nan
+
+    def point_enclosure(self, x):
+        plo, phi = self.fun.eval_points(np.atleast_2d(x), output=self.sel)
+        plo, phi = plo[0], phi[0]
+        if self.absolute:
+            with np.errstate(invalid="ignore"):
+                lo_ = np.where((plo <= 0) & (phi >= 0), 0.0, np.minimum(np.abs(plo), np.abs(phi)))
+            plo, phi = lo_, np.maximum(np.abs(plo), np.abs(phi))
+        return float(np.max(plo)), float(np.max(phi))
+
+
+def _goal(mode, gap, tiny, thr, work, max_seconds, batch, progress):
+    return Goal(mode, gap, tiny, thr, int(work), max_seconds, int(batch), progress)
+
+
+def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e-12,
+                  work=DEFAULT_WORK, max_seconds=None, lower_hint=None, batch=4096, progress=None,
+                  method="centred"):
+    """Certified maximum of an output (or the max of several) over a box.
+
+    Parameters
+    ----------
+    fun : FloatFunction
+    lo, hi : array_like
+        (n,) box corners (doubles); a zero-width dimension is a fixed value.
+    output : int, str, sequence or None
+        Output(s); a sequence means the objective is their max; None needs a
+        scalar function.
+    absolute : bool
+        Maximize ``|y_k|``.
+    gap : float
+        Stop when ``upper - lower <= gap * max(|lower|, tiny)``.
+    tiny : float
+        Floor of the gap scale.
+    work : int
+        Most cells to evaluate (the deterministic budget: the same call gives
+        the same result on any machine).
+    max_seconds : float or None
+        Optional wall-clock cap on top of ``work`` (None: no cap; with a cap
+        the result may depend on the machine's speed).
+    lower_hint : array_like, optional
+        (k, n) or (n,) points (projected into the box) seeding the attained
+        value.
+    batch : int
+        Cells bisected per round (each gives two children, evaluated at once).
+    progress : callable, optional
+        Called about every 0.25 s with a dict (lower, upper, work, seconds, open).
+    method : {"centred", "natural"}
+        Mean-value form (with the monotonicity rule) or natural enclosure.
+
+    Returns
+    -------
+    MaxResult
+        ``method`` is ``"vec-centred"`` or ``"vec-natural"``.
+    """
+    sel = select_outputs(fun, output)
+    if output is None and fun.m != 1:
+        raise ValueError(f"the function has {fun.m} outputs: choose output=")
+    if method not in ("centred", "natural"):
+        raise ValueError("method must be 'centred' or 'natural'")
+    lo, hi = check_box(fun, lo, hi)
+    be = FloatBackend(fun, sel, absolute, method == "centred")
+    r = branch_and_bound(be, lo, hi, _goal("max", gap, tiny, None, work, max_seconds, batch, progress),
+                         lower_hint)
+    notes = []
+    if method == "centred" and not be.kern.smooth:
+        notes.append("graph has jumps: mean-value form off, natural enclosure only")
+    return max_result(r, be, sel, absolute, "vec-" + method, tiny, notes)
+
+
+def certified_max_abs(fun, lo, hi, **kw):
+    """:func:`certified_max` with ``absolute=True`` (maximum of ``|y|``)."""
+    return certified_max(fun, lo, hi, absolute=True, **kw)
+
+
+class _ArbOpinion:
+    """The arb evaluator's opinion on a violation found in floats (the
+    second, independent arithmetic): True/False if it confirms
+    objective(x) > threshold, None if it cannot be run (e.g. unsupported
+    operation)."""
+
+    def __init__(self, fun, sel, absolute, threshold):
+        self.fun, self.sel, self.absolute, self.threshold = fun, sel, absolute, threshold
+
+    def __call__(self, x):
+        from dracon.verify.certify.arb_engine import ArbFunction, to_arb
+
+        y, xs, p, pv = self.fun.graph()
+        try:
+            F = ArbFunction.from_expr(y, xs, p, pv)
+            vals = F.eval_arb(x, output=list(self.sel))
+            T = to_arb(self.threshold)
+        except (UnsupportedOperationError, ValueError, TypeError):
+            return None
+        for v in vals:
+            v = abs(v) if self.absolute else v
+            if v.is_finite() and v > T:
+                return True
+        return False
+
+
+def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFAULT_WORK,
+               max_seconds=None, lower_hint=None, batch=4096, progress=None, method="centred"):
+    """Decide whether the objective is <= ``threshold`` on the whole box.
+
+    Parameters
+    ----------
+    fun : FloatFunction
+    lo, hi : array_like
+        (n,) box corners.
+    threshold : float, int, str or Fraction
+        Entered exactly (a str as the decimal it spells, bracketed by doubles).
+    output, absolute, work, max_seconds, lower_hint, batch, progress, method
+        As in :func:`certified_max`.
+
+    Returns
+    -------
+    LeResult
+        ``"pass"`` only if every cell of a cover of the box has a certified
+        upper bound <= threshold; ``"fail"`` only with a point of the box
+        whose value is certainly > threshold (interval lower endpoint) and
+        > threshold in CasADi floats (and, where the arb arithmetic can
+        evaluate the graph, in arb); otherwise ``"undecided"``.
+    """
+    sel = select_outputs(fun, output)
+    if output is None and fun.m != 1:
+        raise ValueError(f"the function has {fun.m} outputs: choose output=")
+    tlo, thi = float_bounds(threshold)
+    thr = (tlo, thi, 0.5 * (tlo + thi))
+    lo, hi = check_box(fun, lo, hi)
+    be = FloatBackend(fun, sel, absolute, method == "centred")
+    r = branch_and_bound(be, lo, hi, _goal("le", 0.0, 0.0, thr, work, max_seconds, batch, progress), lower_hint)
+    return le_result(r, be, thr, sel, absolute, "vec-" + method, _ArbOpinion(fun, sel, absolute, threshold))
