@@ -32,6 +32,7 @@ def test_use_lines_run(line, tmp_path, capsys, monkeypatch):
     assert argv[0] == "dracon"
     argv = [str(tmp_path / "figures") if a == "figures/" else a for a in argv[1:]]
     status = main(argv)
-    # verify of the paper's case fails its checks by design (exit 1); all else 0.
-    expected = 1 if argv[:1] == ["verify"] and "yuan-book-1988-robust" not in argv else 0
+    # verify fails its checks on both shipped cases (the paper's bounds; the
+    # robust case's closure), exit 1; all else 0.
+    expected = 1 if argv[:1] == ["verify"] else 0
     assert status == expected, capsys.readouterr().err

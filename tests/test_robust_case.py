@@ -1,7 +1,11 @@
-"""The shipped passing design and the design helper that proposes it.
+"""The shipped robust design and the design helper that proposes it.
 
 The built-in case ``yuan-book-1988-robust`` is claimed (README, case file)
-to pass every check of ``dracon verify``; this test certifies it afresh.
+to pass every check of ``dracon verify`` on the bound of the uncertainty;
+this test certifies it afresh. Its closure check fails, honestly: with the
+paper's delta = 5 the invariant level set leaves the operating box, so the
+guarantee does not apply to the closed loop (issue: a pass must mean the
+guarantee applies).
 """
 
 import numpy as np
@@ -17,11 +21,14 @@ def robust():
     return api.verify(case="yuan-book-1988-robust", gap=0.01)
 
 
-def test_robust_case_passes_every_check(robust):
+def test_robust_case_passes_every_check_but_closure(robust):
     assert {c.name for c in robust.checks} == set(CHECK_NAMES)
     for c in robust.checks:
-        assert c.verdict == "pass", (c.name, c.message)
-    assert robust.passed
+        assert c.verdict == ("fail" if c.name == "closure" else "pass"), (c.name, c.message)
+    assert not robust.passed
+    # closure fails by thousands (the level set reaches hundreds of rad; the margin is 0.1)
+    closure = next(c for c in robust.checks if c.name == "closure")
+    assert closure.lower > 1000
     # The pass rests on certified uppers strictly below 1.
     rho = next(c for c in robust.checks if c.name == "rho")
     assert rho.upper <= 1.0 and rho.lower <= rho.upper
@@ -55,19 +62,19 @@ def _recording(result, calls):
     return call
 
 
-def test_cli_exit_zero_for_robust_case(robust, capsys, monkeypatch):
-    # The CLI prints the verification of the module's fixture and exits 0;
+def test_cli_exit_status_for_robust_case(robust, capsys, monkeypatch):
+    # The CLI prints the verification of the module's fixture and exits 1 (closure fails);
     # --budget (the former name of --max-seconds) and --engine vec (of
     # float) still reach the API as those parameters.
     calls = []
     monkeypatch.setattr(api, "verify", _recording(robust, calls))
-    assert main(["verify", "--case", "yuan-book-1988-robust", "--budget", "600", "--engine", "vec"]) == 0
-    assert "all checks pass" in capsys.readouterr().out
+    assert main(["verify", "--case", "yuan-book-1988-robust", "--budget", "600", "--engine", "vec"]) == 1
+    assert "NOT all checks pass" in capsys.readouterr().out
     (_, kwargs), = calls
     assert kwargs["max_seconds"] == 600.0 and kwargs["arithmetic"] == "float" and kwargs["work"] is None
     calls.clear()
     assert main(["verify", "--case", "yuan-book-1988-robust", "--work", "123", "--max-seconds", "7",
-                 "--engine", "arb"]) == 0
+                 "--engine", "arb"]) == 1
     (_, kwargs), = calls
     assert (kwargs["work"], kwargs["max_seconds"], kwargs["arithmetic"]) == (123, 7.0, "arb")
 

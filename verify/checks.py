@@ -28,6 +28,7 @@ from dracon.errors import DraconError
 from dracon.results import Result, jsonable, plain
 
 from .closed_form import linear_abs_sup, lyapunov_certificate
+from .closure import closure, closure_lines
 from .operating import operating_set, quantities
 from dracon.design.split import sample_box
 
@@ -40,7 +41,7 @@ from .local_search import smooth_abs, sup_local
 __all__ = ["Bound", "Check", "VerifyResult", "verify", "restrict", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
            "ARITHMETICS"]
 
-CHECK_NAMES = ("reference_model", "lyapunov", "matching", "rho")
+CHECK_NAMES = ("reference_model", "lyapunov", "matching", "rho", "closure")
 FORM_NAMES = ("scalar_form", "elementwise_form", "pointwise_form")
 _EXCHANGE_ROUNDS = 4
 ARITHMETICS = ("float", "arb")
@@ -182,7 +183,11 @@ class VerifyResult(Result):
         Whether a finite rho exists by each form of the bound
         (``FORM_NAMES``); reported, not part of the exit status.
     boundary_layer : list of dict
+    notes : list of str
     seconds : float
+    closure : ClosureResult or None
+        The closure check's details per joint (:mod:`dracon.verify.closure`):
+        whether each joint's invariant V-level set stays inside its boxes.
     """
 
     design: object
@@ -194,6 +199,7 @@ class VerifyResult(Result):
     boundary_layer: list
     notes: list = field(default_factory=list)
     seconds: float = 0.0
+    closure: object = None
 
     @property
     def passed(self):
@@ -220,6 +226,7 @@ class VerifyResult(Result):
             "beta_optimal": {"scalar": bo.scalar, "diagonal": bo.diagonal.tolist()},
             "boundary_layer": self.boundary_layer,
             "notes": self.notes,
+            "closure": self.closure,
             "passed": self.passed,
             "seconds": self.seconds,
         })
@@ -251,6 +258,9 @@ class VerifyResult(Result):
             lines.append(f"  {c.summary()}")
         for note in self.notes:
             lines.append(f"  note: {note}")
+        if self.closure is not None:
+            lines.append("")
+            lines += closure_lines(self.closure)
         lines.append("")
         lines.append("checks:")
         for c in self.checks:
@@ -421,6 +431,10 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
     # The design's rho against the pointwise condition (the least conservative
     # form): this is the `rho` check.
     checks.append(_rho_check(run.bracket("pointwise_ratio", pointwise_lhs(Q, rho_d)), rho_d, opset))
+    # The guarantee holds only while the state stays in the operating set:
+    # each joint's invariant V-level set must lie inside its boxes.
+    closed = closure(result)
+    checks.append(Check(*closed.check_args()))
     notes = []
     if design.n <= 3 and not result.dynamics.has_friction:
         notes.append("E, D and M were certified on their compact (trigsimp-ed) graph, checked equal to the "
@@ -429,9 +443,9 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
         notes.append("D includes joint friction (Coulomb by sign, enclosed by [-1, 1] across dq = 0); "
                      "E, D and M were certified on the derived graph")
     forms.append(_pointwise_form(run, rho_req, rho_d))
-    bl = _boundary_layers(result, notes)
+    bl = _boundary_layers(result)
     return VerifyResult(result, opset, bounds, rho_req, tuple(checks), tuple(forms), bl, notes,
-                        time.perf_counter() - t_start)
+                        time.perf_counter() - t_start, closed)
 
 
 def _quiet(_message):
@@ -594,8 +608,8 @@ def _pointwise_form(run, rho_req, rho_d):
                  f"after {_EXCHANGE_ROUNDS} rounds")
 
 
-def _boundary_layers(result, notes):
-    """Boundary-layer facts per joint; a note where the bound leaves the box."""
+def _boundary_layers(result):
+    """Boundary-layer facts per joint (whether the loop stays in the box is the closure check)."""
     bl = []
     for g, jd in zip(result.joints, result.design.joints):
         f = boundary_layer(g, jd.rho, jd.delta)
@@ -603,12 +617,6 @@ def _boundary_layers(result, notes):
         bl.append({"joint": jd.name, "ultimate_bound": f.ultimate_bound, "gain": f.gain.tolist(),
                    "e_reach": f.e_reach, "box_margin": margin,
                    "within_operating_set": bool(f.ultimate_bound <= margin)})
-        if f.ultimate_bound > margin:
-            notes.append(
-                f"joint {jd.name}: the ultimate bound ||e|| <= {f.ultimate_bound:.4g} exceeds the distance "
-                f"{margin:.4g} from the desired trajectory to the edge of the operating box, so the guarantee "
-                f"does not keep the state inside the set on which rho was verified (a smaller delta_i shrinks "
-                f"the bound as sqrt(delta_i))")
     return bl
 
 

@@ -76,7 +76,7 @@ from dracon.design.trajectory import Quintic, Trapezoid
 from dracon.errors import DesignError, DraconError
 from dracon.results import Result
 
-from .exact import down, up
+from .closed_form import down, up
 
 __all__ = ["PREC", "JointClosure", "ClosureResult", "closure", "initial_error", "exact_pieces",
            "state_margin", "Margin", "closure_lines", "INTEGRAL_LIMITATION"]
