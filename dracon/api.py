@@ -16,7 +16,7 @@ from dracon.design.config import load_design
 from dracon.design.synthesis import compute_design
 from dracon.errors import DesignError
 
-__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose"]
+__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose", "codegen"]
 
 # Above this many joints the sympy face is not built (its expressions grow
 # too large to be worth displaying).
@@ -195,3 +195,31 @@ def propose(file=None, case=None, margin=0.05, progress=None):
         raise DesignError([f"--margin: must be in [0, 1], got {margin!r}"])
     result = design(file, case)
     return _propose(result, operating_set(result.design), margin=margin, progress=progress)
+
+
+def codegen(file=None, case=None, out=None, precision="double", period=None, check=False, target="host"):
+    """Generate the design's C controller (CasADi) into ``out``, optionally proving it.
+
+    Parameters
+    ----------
+    file, case
+        As in :func:`design`.
+    out : str or Path
+        Output directory: new, empty, or written by a previous codegen.
+    precision : {"double", "float"}
+    period : float, optional
+        Sample period, s (default: the design's ``[simulate] period``, else 1 ms).
+    check : bool
+        Compile with gcc and clang (strict warnings, sanitizers) and compare
+        against CasADi and the Python sampled-data run.
+    target : {"host", "cortex-m4"}
+        ``cortex-m4`` adds the Cortex-M4F cross build and sizes and the armhf
+        run under qemu-arm.
+
+    Returns
+    -------
+    CodegenResult
+    """
+    from dracon.codegen.run import codegen as _codegen
+
+    return _codegen(design(file, case), out, precision=precision, period=period, run_check=check, target=target)

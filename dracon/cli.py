@@ -55,7 +55,19 @@ def _parser():
     p.add_argument("--payload", type=float, help="extra tip mass in the simulated plant, kg")
     p.add_argument("--mass-scale", type=float, dest="mass_scale", help="factor on the plant's masses")
     p.add_argument("--no-baselines", action="store_true", help="skip PD and computed torque")
+    _add_codegen(sub)
     return ap
+
+
+def _add_codegen(sub):
+    p = sub.add_parser("codegen", help="generate the per-joint C controller (CasADi); --check proves it")
+    _add_source(p)
+    p.add_argument("--out", required=True, help="output directory (new, empty, or from a previous codegen)")
+    p.add_argument("--precision", default="double", help="double (default) or float")
+    p.add_argument("--period", type=float, help="sample period, s (default: the design's, else 0.001)")
+    p.add_argument("--check", action="store_true",
+                   help="compile (gcc, clang, sanitizers) and compare with CasADi and the Python sampled run")
+    p.add_argument("--target", default="host", help="host (default) or cortex-m4 (cross build, sizes, qemu-arm)")
 
 
 
@@ -161,6 +173,14 @@ def main(argv=None):
             return 0 if prop.feasible else 1
         if args.command == "simulate":
             return _simulate(args)
+        if args.command == "codegen":
+            res = api.codegen(args.file, args.case, out=args.out, precision=args.precision, period=args.period,
+                              check=args.check, target=args.target)
+            if args.json:
+                _print_json(res.to_dict())
+            else:
+                print(res.summary())
+            return 0 if res.passed else 1
     except DraconError as exc:
         print(f"dracon {args.command}: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,56 @@
+"""The generated files in a scratch directory, compiled with given flags."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from dracon.codegen import harness as hz
+from dracon.codegen.emit import CodegenError
+from dracon.codegen.report import Check
+from dracon.codegen.toolchain import compile_c
+
+__all__ = ["Build", "compile_check"]
+
+
+class Build:
+    """The generated files in a scratch directory, and what was compiled there."""
+
+    def __init__(self, design_result, generated, root):
+        self.dr, self.gen, self.root = design_result, generated, Path(root)
+        for name, text in generated.files.items():
+            (self.root / name).write_text(text)
+        (self.root / "harness.c").write_text(hz.harness_source(generated.prefix, generated.n))
+        p = generated.prefix
+        self.controller = [f"{p}_j{k}.c" for k in range(1, generated.n + 1)] + [f"{p}_arm.c"]
+        self.plant = [f"{p}_plant.c"]
+
+    def objects(self, cc, flags, tag):
+        """Compile every controller and plant source; return {source: object path}."""
+        return {src: compile_c(cc, flags, [src], f"{tag}_{src[:-2]}.o", cwd=self.root)
+                for src in self.controller + self.plant}
+
+    def program(self, cc, flags, tag, main="harness.c", extra_link=()):
+        """Compile and link ``main`` with every source; return the executable's path."""
+        srcs = [main, *self.controller, *self.plant]
+        return compile_c(cc, [*flags, *extra_link], srcs, f"{tag}_{main[:-2]}", cwd=self.root, link=True)
+
+
+def compile_check(b, cc, flags, tag, name):
+    """A Check for compiling every file (controller, plant, harness, example) with ``flags``."""
+    try:
+        b.objects(cc, flags, tag)
+        exe = b.program(cc, flags, tag)
+        b.program(cc, flags, tag, main="main.c")
+    except CodegenError as exc:
+        return Check(name, False, str(exc)), None
+    return Check(name, True, f"{cc} {' '.join(flags)}: no diagnostics"), exe
+
+
+def assert_runs(fn, *args):
+    """Run ``fn(*args)`` and turn a CodegenError (a failed program) into a failing result."""
+    try:
+        return fn(*args), None
+    except CodegenError as exc:
+        return None, str(exc)
+
+
