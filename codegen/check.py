@@ -32,7 +32,7 @@ def tools_for(target):
     return tools
 
 
-def check(design_result, generated, target="host", *, count=10000, seed=0):
+def check(design_result, generated, target="host", *, count=10000, seed=0, loop=True):
     """Compile the generated files and run every check.
 
     Parameters
@@ -47,6 +47,9 @@ def check(design_result, generated, target="host", *, count=10000, seed=0):
         Random inputs per joint for the back-to-back comparison (>= 10000
         for the issue's proof).
     seed : int
+    loop : bool
+        Run the software-in-the-loop comparison (double precision; two
+        Python sampled-data runs, about a second each for the paper's arm).
 
     Returns
     -------
@@ -62,7 +65,7 @@ def check(design_result, generated, target="host", *, count=10000, seed=0):
     require(*tools_for(target))
     with tempfile.TemporaryDirectory(prefix="dracon-codegen-") as tmp:
         b = Build(design_result, generated, tmp)
-        checks = checks_host.run_all(b, np.random.default_rng(seed), count)
+        checks = checks_host.run_all(b, np.random.default_rng(seed), count, loop=loop)
         sizes = ()
         if target == "cortex-m4":
             more, sizes = checks_target.run_all(b, np.random.default_rng(seed + 1), min(count, 2000))

@@ -56,7 +56,7 @@ def double_instructions(obj):
     return sorted(set(_DOUBLE_INSN.findall(out.decode())))
 
 
-def run_all(b, rng, count):
+def run_all(b, rng, count, *, loop=True):
     """Every host check of a build; returns a list of Check."""
     prec = b.gen.precision
     checks = []
@@ -79,7 +79,7 @@ def run_all(b, rng, count):
     checks.append(_symbols(b, [objs[s] for s in b.controller]))
     if prec == "float":
         checks.append(_float_only(b, [objs[s] for s in b.controller]))
-    else:
+    elif loop:
         checks.append(_sil(b))
     return checks
 

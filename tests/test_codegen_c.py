@@ -1,0 +1,327 @@
+"""The generated C compiled on the host: strict warnings, sanitizers, clang, and the numbers.
+
+References are independent of the generated code: CasADi's evaluation of the
+law Function (design/law.py), the trajectory's numpy pieces
+(verify/closed_loop.desired), the Python sampled-data run (cvodes), and the
+compilers' and binutils' own output. Each module fixture compiles once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+import shutil
+import subprocess
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from dracon import api
+from dracon.codegen import generate
+from dracon.codegen import harness as hz
+from dracon.codegen.build import Build
+from dracon.codegen.check import check
+from dracon.codegen.reference_run import sampled_run
+from dracon.design.law import arm_step
+from dracon.verify.closed_loop import desired
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler (gcc) on PATH")
+
+# The warning set of the issue, written out here (not imported from the code under test).
+FLAGS = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wfloat-conversion", "-Wdouble-promotion", "-Werror", "-O2",
+         "-ffp-contract=off"]
+SAN = ["-fsanitize=address,undefined,float-divide-by-zero", "-fno-sanitize-recover=all"]
+P = "yuan_book_1988"
+
+
+def cc(compiler, flags, sources, out, cwd, link=True):
+    argv = [compiler, *flags, *([] if link else ["-c"]), *sources, "-o", out, *(["-lm"] if link else [])]
+    assert not any(a.startswith("-Wno-") for a in argv)
+    p = subprocess.run(argv, cwd=cwd, capture_output=True, text=True)
+    assert p.returncode == 0 and p.stderr == "", p.stderr  # no diagnostics at all
+    return cwd / out
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return api.design(case="yuan-book-1988")
+
+
+@pytest.fixture(scope="module", params=["double", "float"])
+def built(request, paper, tmp_path_factory):
+    """(generated, build dir, harness exe, controller objects) for one precision."""
+    gen = generate(paper, request.param)
+    root = tmp_path_factory.mktemp(f"c_{request.param}")
+    b = Build(paper, gen, root)
+    srcs = b.controller + b.plant
+    objs = [cc("gcc", [*FLAGS, "-fstack-usage"], [s], s[:-2] + ".o", root, link=False) for s in b.controller]
+    exe = cc("gcc", FLAGS, ["harness.c", *srcs], "harness", root)
+    cc("gcc", FLAGS, ["main.c", *srcs], "example", root)
+    return gen, root, exe, objs
+
+
+def tol(gen):
+    # tolerances of the issue: relative to the output's scale
+    return 1e-12 if gen.precision == "double" else 1e-5
+
+
+def as_real(gen, X):
+    return X.astype(np.float32).astype(np.float64) if gen.precision == "float" else X
+
+
+def law_cases(paper, gen, seed=0, count=10000):
+    rng = np.random.default_rng(seed)
+    return [(k, cls, as_real(gen, X)) for k in (1, 2)
+            for cls, X in hz.law_inputs(gen.functions.steps[k - 1], paper.joints[k - 1],
+                                        paper.design.joints[k - 1], rng, count).items()]
+
+
+# --------------------------------------------------------------------------
+# Compilers
+
+
+def test_clang_strict(built, tmp_path):
+    if shutil.which("clang") is None:
+        pytest.skip("clang not on PATH")
+    gen, root, _, _ = built
+    srcs = [f"{P}_j1.c", f"{P}_j2.c", f"{P}_arm.c", f"{P}_plant.c"]
+    cc("clang", FLAGS, ["harness.c", *srcs], "harness_clang", root)
+    cc("clang", FLAGS, ["main.c", *srcs], "example_clang", root)
+
+
+def test_sanitizers_clean_and_equal(paper, built):
+    gen, root, exe, _ = built
+    srcs = [f"{P}_j1.c", f"{P}_j2.c", f"{P}_arm.c", f"{P}_plant.c"]
+    san = cc("gcc", [*FLAGS, *SAN, "-g"], ["harness.c", *srcs], "harness_san", root)
+    rows = 0
+    for k, _, X in law_cases(paper, gen, seed=5, count=2000):
+        Xn = X.copy()
+        Xn[::7, k % 6] = np.nan  # NaN and inf must not be undefined behaviour either
+        Xn[1::7, (k + 2) % 6] = np.inf
+        for Z in (X, Xn):
+            # tolerance: exact (the same source, another instrumentation)
+            np.testing.assert_array_equal(hz.run_harness(san, "s", k, Z, 2, cwd=root),
+                                          hz.run_harness(exe, "s", k, Z, 2, cwd=root))
+            rows += len(Z)
+    assert rows > 4000
+    t = np.linspace(-1, 8, 500)[:, None]
+    np.testing.assert_array_equal(hz.run_harness(san, "d", 1, t, 2, cwd=root), hz.run_harness(exe, "d", 1, t, 2, cwd=root))
+
+
+# --------------------------------------------------------------------------
+# Numbers
+
+
+def rel_err(C, R):
+    """max over outputs of max |C - R| / max |R| (the output's scale in the class)."""
+    scale = np.max(np.abs(R), axis=0)
+    diff = np.max(np.abs(C - R), axis=0)
+    assert np.all((scale > 0) | (diff == 0))
+    return float(np.max(np.where(scale > 0, diff / np.where(scale > 0, scale, 1), 0)))
+
+
+def test_back_to_back_law(paper, built):
+    # tolerance: 1e-12 (double), 1e-5 (float), max |C - CasADi| / max |CasADi| per output and class
+    gen, root, exe, _ = built
+    n_rows = 0
+    for k, cls, X in law_cases(paper, gen):
+        C = hz.run_harness(exe, "s", k, X, 2, cwd=root)
+        R = np.hstack([np.asarray(o.full()).T for o in gen.functions.steps[k - 1].map(len(X))(*X.T)])
+        assert rel_err(C, R) <= tol(gen), (k, cls)
+        n_rows += len(X)
+        if cls == "s_zero":  # x_m = x exactly: s = 0 and psi = 0 exactly
+            assert np.all(C[:, 1] == 0) and np.all(C[:, 2] == 0)
+        if cls == "s_delta" and gen.precision == "double":  # |s| = delta exactly: |psi| = rho (to rounding)
+            assert len(X) > 100 and np.all(np.abs(C[:, 1]) == paper.design.joints[k - 1].delta)
+            assert np.allclose(np.abs(C[:, 2]), paper.design.joints[k - 1].rho, rtol=1e-12, atol=0)
+        if cls == "huge":  # far outside the layer psi = rho sign(s)
+            out = np.abs(C[:, 1]) > 10 * paper.design.joints[k - 1].delta
+            assert out.sum() > 1000
+            assert np.allclose(C[out, 2], paper.design.joints[k - 1].rho * np.sign(C[out, 1]), rtol=tol(gen), atol=0)
+    assert n_rows >= 2 * 10000 - 2
+
+
+# u reads every input; s and psi read the errors; w_next reads the errors and w.
+DEPENDS = {"u": "q dq qm dqm r w", "s": "q dq qm dqm", "psi": "q dq qm dqm", "w_next": "q dq qm dqm w"}
+
+
+def test_nan_gives_documented_result(paper, built):
+    # exact: a NaN input makes NaN exactly the outputs that read it (documented in the header)
+    gen, root, exe, _ = built
+    assert "a NaN input gives NaN in every output that depends on it" in gen.files[f"{P}.h"]
+    names = ("q", "dq", "qm", "dqm", "r", "w")
+    X0 = law_cases(paper, gen, seed=2, count=200)[0][2]
+    base = hz.run_harness(exe, "s", 1, X0, 2, cwd=root)
+    for j, name in enumerate(names):
+        X = X0.copy()
+        X[:, j] = np.nan
+        C = hz.run_harness(exe, "s", 1, X, 2, cwd=root)
+        for o, out in enumerate(("u", "s", "psi", "w_next")):
+            if name in DEPENDS[out].split():
+                assert np.all(np.isnan(C[:, o])), (name, out)
+            else:
+                np.testing.assert_array_equal(C[:, o], base[:, o])
+
+
+def test_trajectory_matches_numpy_pieces(paper, built):
+    # tolerance: 1e-12 (double) / 1e-5 (float) of each signal's scale; float times
+    # keep 1e-5 s away from the breakpoints (a float t may round onto the other piece)
+    gen, root, exe, _ = built
+    t = np.concatenate([np.linspace(-0.5, 7.0, 3001), [0.0, 1.25, 3.75, 5.0]])
+    if gen.precision == "float":
+        t = as_real(gen, t[np.min(np.abs(t[:, None] - np.array([0.0, 1.25, 3.75, 5.0])), axis=1) > 1e-5])
+    qd, dqd, ddqd = desired(paper.design, t)
+    for k in (1, 2):
+        ref = paper.joints[k - 1].reference
+        R = np.column_stack([qd[:, k - 1], dqd[:, k - 1],
+                             ref.reference_input(qd[:, k - 1], dqd[:, k - 1], ddqd[:, k - 1])])
+        C = hz.run_harness(exe, "d", k, t[:, None], 2, cwd=root)
+        assert rel_err(C, R) <= tol(gen) * 10, k  # Horner vs powers: a few ulps of the scale
+
+
+def test_plant_matches_fd(paper, built):
+    # tolerance: 1e-12 (double), 1e-4 (float: the 2x2 solve of M, cond(M) ~ 50)
+    gen, root, exe, _ = built
+    X = as_real(gen, hz.plant_inputs(paper.design, np.random.default_rng(4), 2000))
+    C = hz.run_harness(exe, "f", 0, X, 2, cwd=root)
+    R = np.asarray(paper.dynamics.fd.map(len(X))(X[:, :2].T, X[:, 2:4].T, X[:, 4:].T).full()).T
+    assert rel_err(C, R) <= (1e-12 if gen.precision == "double" else 1e-4)
+
+
+def test_arm_is_decentralized(paper, built):
+    """The C arm's observed dependencies equal the sparsity of the law's arm Function."""
+    gen, root, exe, _ = built
+    F = arm_step(paper, gen.period)
+    # tau and w_next against q, dq, w: the structural pattern of design/law.py's arm step
+    want = np.zeros((4, 6), bool)
+    for o, out in ((0, "u"), (1, "w_next")):
+        for c, inp in ((0, "q"), (1, "dq"), (2, "w")):
+            sp = np.array(ca.DM(F.sparsity_jac(F.index_in(inp), F.index_out(out)), 1).full()) != 0
+            want[2 * o:2 * o + 2, 2 * c:2 * c + 2] = sp
+    assert not want[0:2, 0:2][~np.eye(2, dtype=bool)].any()  # block diagonal
+    rng = np.random.default_rng(6)
+    X = as_real(gen, np.column_stack([rng.uniform(0, 1.5, (30, 2)), rng.uniform(-0.4, 0.4, (30, 2)),
+                                      rng.uniform(0, 6, 30), rng.normal(0, 5, (30, 2))]))
+    Y0 = hz.run_harness(exe, "a", 0, X, 2, cwd=root)
+    seen = np.zeros((4, 6), bool)
+    for c, col in enumerate((0, 1, 2, 3, 5, 6)):  # q1 q2 dq1 dq2 w1 w2 (column 4 is t)
+        Xp = X.copy()
+        Xp[:, col] += 0.01 * (1 + np.abs(Xp[:, col]))
+        seen[:, c] = np.any(hz.run_harness(exe, "a", 0, Xp, 2, cwd=root) != Y0, axis=0)
+    np.testing.assert_array_equal(seen, want)
+
+
+def test_software_in_the_loop(paper, built):
+    # tolerance: 1e-9 of each signal's scale (double); the reference runs cvodes at rtol 1e-14
+    gen, root, _, _ = built
+    if gen.precision == "float":
+        pytest.skip("the 1e-9 loop test is for the double build")
+    out = subprocess.run([root / "example", "--trace"], capture_output=True, text=True, check=True).stdout
+    T = np.array([[float(v) for v in line.split()] for line in out.splitlines()])
+    ref = sampled_run(paper, gen.period, gen.t_end)
+    assert T.shape == (len(ref.t), 9)
+    np.testing.assert_array_equal(T[:, 0], ref.t)
+    for j, sig in enumerate((ref.q, ref.dq, ref.w, ref.tau)):
+        C = T[:, 1 + 2 * j:3 + 2 * j]
+        assert np.max(np.abs(C - sig)) <= 1e-9 * np.max(np.abs(sig)), j
+    # and the summary the example prints is the same tracking error
+    summary = subprocess.run([root / "example"], capture_output=True, text=True, check=True).stdout
+    qd = desired(paper.design, ref.t)[0]
+    for k in (1, 2):
+        m = re.search(rf"joint {k}: max \|q_d - q\| = (\S+) rad", summary)
+        assert float(m.group(1)) == pytest.approx(np.max(np.abs(qd[:, k - 1] - ref.q[:, k - 1])), rel=1e-6)
+
+
+# --------------------------------------------------------------------------
+# Objects
+
+
+def nm(*args):
+    return subprocess.run(["nm", *map(str, args)], capture_output=True, text=True, check=True).stdout
+
+
+def test_objects_symbols(built):
+    gen, root, _, objs = built
+    libm = {"fmax", "fabs"} if gen.precision == "double" else {"fmaxf", "fabsf"}
+    for o in objs:
+        for line in nm("--defined-only", o).splitlines():
+            typ, name = line.split()[1:]
+            assert typ not in "DdBbCGgSs", (o.name, line)  # no writable data: no mutable globals
+            if typ.isupper():
+                assert name.startswith(P + "_"), name
+        undefined = set(nm("-u", o).split()) - {"U"}
+        assert {u for u in undefined if not u.startswith(P + "_")} <= libm, undefined
+        assert not undefined & {"malloc", "free", "calloc", "printf", "abort", "memcpy"}
+
+
+def test_stack_is_static_and_small(built):
+    gen, root, _, objs = built
+    for o in objs:
+        for line in (root / (o.stem + ".su")).read_text().splitlines():
+            _, size, kind = line.rsplit(None, 2) if "\t" not in line else line.split("\t")
+            assert kind.strip() == "static" and int(size) <= 256, line
+
+
+def test_float_objects_have_no_double(built):
+    gen, root, _, objs = built
+    if gen.precision == "double":
+        pytest.skip("float build only")
+    for o in objs:
+        assert not set(nm("-u", o).split()) & {"fabs", "fmax", "sin", "cos", "sqrt", "__extendsfdf2"}
+        dis = subprocess.run(["objdump", "-d", o], capture_output=True, text=True, check=True).stdout
+        assert not re.search(r"\b(cvtss2sd|cvtsd2ss|addsd|subsd|mulsd|divsd|maxsd|comisd|ucomisd)\b", dis)
+
+
+def test_two_designs_link_into_one_program(tmp_path):
+    a = generate(api.design(case="yuan-book-1988"))
+    b = generate(api.design(case="planar-3-link"), "float")
+    for g in (a, b):
+        for name, text in g.files.items():
+            if name.endswith((".c", ".h")) and name != "main.c":
+                (tmp_path / name).write_text(text)
+    (tmp_path / "both.c").write_text(
+        '#include "yuan_book_1988.h"\n#include "planar_3_link.h"\n#include <stdio.h>\n'
+        "int main(void) {\n  yuan_book_1988_arm a; planar_3_link_arm b;\n"
+        "  double q[2] = {0.1, 0.2}, dq[2] = {0, 0}, tau[2];\n  float qf[3] = {0, 0, 0}, dqf[3] = {0, 0, 0}, tf[3];\n"
+        "  yuan_book_1988_arm_init(&a); planar_3_link_arm_init(&b);\n"
+        "  yuan_book_1988_arm_step(&a, q, dq, 0.5, tau); planar_3_link_arm_step(&b, qf, dqf, 0.5f, tf);\n"
+        '  printf("%.17g %.9g\\n", tau[0], (double)tf[0]);\n  return 0;\n}\n')
+    srcs = ["both.c"] + [n for g in (a, b) for n in g.files if n.endswith(".c") and n != "main.c"
+                         and "plant" not in n]
+    exe = cc("gcc", FLAGS, srcs, "both", tmp_path)
+    t0, t1 = (float(v) for v in subprocess.run([exe], capture_output=True, text=True, check=True).stdout.split())
+    # tolerance: 1e-12 / 1e-6 relative, against CasADi's evaluation of the law
+    ya = a.functions.steps[0](0.1, 0.0, *(float(v) for v in a.functions.desired[0](0.5)[:2]),
+                              float(a.functions.desired[0](0.5)[2]), 0.0)
+    assert t0 == pytest.approx(float(ya[0]), rel=1e-12)
+    yb = b.functions.steps[0](0.0, 0.0, *(float(v) for v in b.functions.desired[0](0.5)[:2]),
+                              float(b.functions.desired[0](0.5)[2]), 0.0)
+    assert t1 == pytest.approx(float(yb[0]), rel=1e-5, abs=1e-5)
+
+
+# --------------------------------------------------------------------------
+# The --check command
+
+
+def test_cli_check_passes_on_the_paper(tmp_path, capsys):
+    from dracon.cli import main
+
+    status = main(["codegen", "--out", str(tmp_path / "c"), "--check", "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert status == 0 and data["passed"] is True
+    names = {c["name"] for c in data["check"]["checks"]}
+    assert {"gcc strict", "clang strict", "decentralized", "symbols (nm)"} <= names
+    assert all(c["passed"] for c in data["check"]["checks"])
+
+
+def test_check_catches_a_planted_fault(paper):
+    gen = generate(paper)
+    name = f"{P}_j1.c"
+    assert gen.files[name].count("a3=5.;") == 1  # delta = 5 in joint 1's kernel
+    bad = dataclasses.replace(gen, files={**gen.files, name: gen.files[name].replace("a3=5.;", "a3=5.000001;")})
+    rep = check(paper, bad, count=1000, loop=False)
+    by = {c.name: c for c in rep.checks}
+    assert not rep.passed and not by["back-to-back law (gcc vs CasADi)"].passed
+    assert by["back-to-back plant (gcc vs CasADi)"].passed
