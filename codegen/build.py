@@ -23,34 +23,29 @@ class Build:
         p = generated.prefix
         self.controller = [f"{p}_j{k}.c" for k in range(1, generated.n + 1)] + [f"{p}_arm.c"]
         self.plant = [f"{p}_plant.c"]
+        self._objects = {}
 
     def objects(self, cc, flags, tag):
-        """Compile every controller and plant source; return {source: object path}."""
-        return {src: compile_c(cc, flags, [src], f"{tag}_{src[:-2]}.o", cwd=self.root)
-                for src in self.controller + self.plant}
+        """Compile every controller and plant source (once per tag); return {source: object path}."""
+        key = (cc, tuple(flags), tag)
+        if key not in self._objects:
+            self._objects[key] = {src: compile_c(cc, flags, [src], f"{tag}_{src[:-2]}.o", cwd=self.root)
+                                  for src in self.controller + self.plant}
+        return self._objects[key]
 
-    def program(self, cc, flags, tag, main="harness.c", extra_link=()):
-        """Compile and link ``main`` with every source; return the executable's path."""
-        srcs = [main, *self.controller, *self.plant]
-        return compile_c(cc, [*flags, *extra_link], srcs, f"{tag}_{main[:-2]}", cwd=self.root, link=True)
+    def program(self, cc, flags, tag, main="harness.c"):
+        """Compile ``main`` and link it with the objects of ``tag``; return the executable's path."""
+        objs = self.objects(cc, flags, tag)
+        mo = compile_c(cc, flags, [main], f"{tag}_{main[:-2]}.o", cwd=self.root)
+        return compile_c(cc, flags, [mo.name, *(o.name for o in objs.values())], f"{tag}_{main[:-2]}",
+                         cwd=self.root, link=True)
 
 
 def compile_check(b, cc, flags, tag, name):
     """A Check for compiling every file (controller, plant, harness, example) with ``flags``."""
     try:
-        b.objects(cc, flags, tag)
         exe = b.program(cc, flags, tag)
         b.program(cc, flags, tag, main="main.c")
     except CodegenError as exc:
         return Check(name, False, str(exc)), None
     return Check(name, True, f"{cc} {' '.join(flags)}: no diagnostics"), exe
-
-
-def assert_runs(fn, *args):
-    """Run ``fn(*args)`` and turn a CodegenError (a failed program) into a failing result."""
-    try:
-        return fn(*args), None
-    except CodegenError as exc:
-        return None, str(exc)
-
-

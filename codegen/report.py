@@ -86,7 +86,11 @@ class CheckReport(Result):
         lines += ["  " + c.summary() for c in self.checks]
         for s in self.sizes:
             lines.append(f"  cortex-m4 {s['file']}: flash {s['flash']} B (+ {s['library']} B of library "
-                         f"functions), RAM {s['ram']} B, stack {s['stack']} B")
+                         f"functions), RAM {s['ram']} B, stack {s['stack']} B"
+                         + (f"; step + library {s['step']} B" if s["step"] else ""))
+        if self.sizes and self.precision == "double":
+            lines.append("  (double on the single-precision FPU of a Cortex-M4F calls soft-double helpers: "
+                         "use --precision float)")
         return "\n".join(lines)
 
     def to_dict(self):
