@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dracon.results import Result
+from dracon.results import Result, jsonable
 
 __all__ = ["Check", "CheckReport", "rel_error", "TOLERANCE", "SIL_TOLERANCE"]
 
@@ -47,8 +47,8 @@ class Check(Result):
         return f"[{'pass' if self.passed else 'FAIL'}] {self.name}:{v}{t}  {self.detail}"
 
     def to_dict(self):
-        return {"name": self.name, "passed": self.passed, "value": self.value, "tolerance": self.tolerance,
-                "detail": self.detail}
+        return jsonable({"name": self.name, "passed": self.passed, "value": self.value,
+                         "tolerance": self.tolerance, "detail": self.detail})
 
 
 @dataclass(frozen=True, repr=False)
@@ -94,8 +94,9 @@ class CheckReport(Result):
         return "\n".join(lines)
 
     def to_dict(self):
-        return {"prefix": self.prefix, "precision": self.precision, "target": self.target,
-                "passed": self.passed, "checks": [c.to_dict() for c in self.checks], "sizes": list(self.sizes)}
+        return jsonable({"prefix": self.prefix, "precision": self.precision, "target": self.target,
+                         "passed": self.passed, "checks": [c.to_dict() for c in self.checks],
+                         "sizes": list(self.sizes)})
 
 
 def rel_error(C, R):

@@ -9,7 +9,7 @@ from dracon.codegen.output import check_out_dir, write_files
 from dracon.codegen.sources import generate
 from dracon.codegen.toolchain import require
 from dracon.errors import DesignError
-from dracon.results import Result
+from dracon.results import Result, jsonable
 
 __all__ = ["CodegenResult", "codegen"]
 
@@ -62,9 +62,9 @@ class CodegenResult(Result):
         return "\n".join(lines)
 
     def to_dict(self):
-        return {"out": str(self.out), "prefix": self.prefix, "precision": self.precision, "target": self.target,
-                "period": self.period, "hash": self.hash, "written": self.written, "files": list(self.files),
-                "passed": self.passed, "check": None if self.report is None else self.report.to_dict()}
+        return jsonable({"out": str(self.out), "prefix": self.prefix, "precision": self.precision,
+                         "target": self.target, "period": self.period, "hash": self.hash, "written": self.written,
+                         "files": list(self.files), "passed": self.passed, "check": None if self.report is None else self.report.to_dict()})
 
 
 def codegen(design_result, out, *, precision="double", period=None, run_check=False, target="host"):

@@ -1,8 +1,8 @@
 """``dracon`` command line: parses, calls :mod:`dracon.api`, prints.
 
 Exit status: 0 success, 2 bad input (with every problem listed on stderr,
-no traceback), 1 when a check fails or is undecided (``verify``) or no
-passing design is found (``propose``).
+no traceback), 1 when a check fails or is undecided (``verify``,
+``codegen --check``) or no passing design is found (``propose``).
 """
 
 from __future__ import annotations

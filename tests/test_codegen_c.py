@@ -49,17 +49,29 @@ def paper():
     return api.design(case="yuan-book-1988")
 
 
+@pytest.fixture(scope="module")
+def builder(paper, tmp_path_factory):
+    """precision -> (generated, build dir, harness exe, controller objects), each built once."""
+    cache = {}
+
+    def get(precision):
+        if precision not in cache:
+            gen = generate(paper, precision)
+            root = tmp_path_factory.mktemp(f"c_{precision}")
+            b = Build(paper, gen, root)
+            srcs = b.controller + b.plant
+            objs = [cc("gcc", [*FLAGS, "-fstack-usage"], [s], s[:-2] + ".o", root, link=False) for s in b.controller]
+            exe = cc("gcc", FLAGS, ["harness.c", *srcs], "harness", root)
+            cc("gcc", FLAGS, ["main.c", *srcs], "example", root)
+            cache[precision] = gen, root, exe, objs
+        return cache[precision]
+
+    return get
+
+
 @pytest.fixture(scope="module", params=["double", "float"])
-def built(request, paper, tmp_path_factory):
-    """(generated, build dir, harness exe, controller objects) for one precision."""
-    gen = generate(paper, request.param)
-    root = tmp_path_factory.mktemp(f"c_{request.param}")
-    b = Build(paper, gen, root)
-    srcs = b.controller + b.plant
-    objs = [cc("gcc", [*FLAGS, "-fstack-usage"], [s], s[:-2] + ".o", root, link=False) for s in b.controller]
-    exe = cc("gcc", FLAGS, ["harness.c", *srcs], "harness", root)
-    cc("gcc", FLAGS, ["main.c", *srcs], "example", root)
-    return gen, root, exe, objs
+def built(request, builder):
+    return builder(request.param)
 
 
 def tol(gen):
@@ -213,11 +225,9 @@ def test_arm_is_decentralized(paper, built):
     np.testing.assert_array_equal(seen, want)
 
 
-def test_software_in_the_loop(paper, built):
-    # tolerance: 1e-9 of each signal's scale (double); the reference runs cvodes at rtol 1e-14
-    gen, root, _, _ = built
-    if gen.precision == "float":
-        pytest.skip("the 1e-9 loop test is for the double build")
+def test_software_in_the_loop(paper, builder):
+    # tolerance: 1e-9 of each signal's scale (double build); the reference runs cvodes at rtol 1e-14
+    gen, root, _, _ = builder("double")
     out = subprocess.run([root / "example", "--trace"], capture_output=True, text=True, check=True).stdout
     T = np.array([[float(v) for v in line.split()] for line in out.splitlines()])
     ref = sampled_run(paper, gen.period, gen.t_end)
@@ -264,10 +274,8 @@ def test_stack_is_static_and_small(built):
             assert kind.strip() == "static" and int(size) <= 256, line
 
 
-def test_float_objects_have_no_double(built):
-    gen, root, _, objs = built
-    if gen.precision == "double":
-        pytest.skip("float build only")
+def test_float_objects_have_no_double(builder):
+    gen, root, _, objs = builder("float")
     for o in objs:
         assert not set(nm("-u", o).split()) & {"fabs", "fmax", "sin", "cos", "sqrt", "__extendsfdf2"}
         dis = subprocess.run(["objdump", "-d", o], capture_output=True, text=True, check=True).stdout
@@ -325,3 +333,29 @@ def test_check_catches_a_planted_fault(paper):
     by = {c.name: c for c in rep.checks}
     assert not rep.passed and not by["back-to-back law (gcc vs CasADi)"].passed
     assert by["back-to-back plant (gcc vs CasADi)"].passed
+
+
+def _write(tmp_path):
+    gen = generate(api.design(case="yuan-book-1988"))
+    for name, text in gen.files.items():
+        (tmp_path / name).write_text(text)
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make not on PATH")
+def test_makefile_builds_the_example(tmp_path):
+    """The shipped Makefile works as it is (the user's compiler, its default flags)."""
+    _write(tmp_path)
+    subprocess.run(["make", "-s", "CC=gcc"], cwd=tmp_path, check=True, capture_output=True)
+    out = subprocess.run([tmp_path / "example"], capture_output=True, text=True, check=True).stdout
+    assert out.count("max |q_d - q|") == 2
+    assert (tmp_path / f"lib{P}.a").is_file()
+
+
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not on PATH")
+def test_cmake_builds_the_example(tmp_path):
+    _write(tmp_path)
+    build = tmp_path / "cmake-build"
+    subprocess.run(["cmake", "-S", tmp_path, "-B", build, "-DCMAKE_C_COMPILER=gcc"], check=True, capture_output=True)
+    subprocess.run(["cmake", "--build", build], check=True, capture_output=True)
+    out = subprocess.run([build / f"{P}_example"], capture_output=True, text=True, check=True).stdout
+    assert out.count("max |q_d - q|") == 2
