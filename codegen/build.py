@@ -21,7 +21,8 @@ class Build:
             (self.root / name).write_text(text)
         (self.root / "harness.c").write_text(hz.harness_source(generated.prefix, generated.n))
         p = generated.prefix
-        self.controller = [f"{p}_j{k}.c" for k in range(1, generated.n + 1)] + [f"{p}_arm.c"]
+        self.joints = [f"{p}_j{k}.c" for k in range(1, generated.n + 1)]
+        self.controller = [*self.joints, f"{p}_arm.c"]
         self.plant = [f"{p}_plant.c"]
         self._objects = {}
 

@@ -84,25 +84,21 @@ def run_all(b, rng, count, *, loop=True):
     return checks
 
 
-def _in32(X, precision):
-    return X.astype(np.float32).astype(np.float64) if precision == "float" else X
-
-
 def _inputs(b, rng, count):
     """{("s", k) or ("d", k) or ("f", 0): {class: X}} with X already rounded for the precision."""
     d, fns, prec = b.dr.design, b.gen.functions, b.gen.precision
     out = {}
     for k in range(1, b.gen.n + 1):
         classes = hz.law_inputs(fns.steps[k - 1], b.dr.joints[k - 1], d.joints[k - 1], rng, count)
-        out[("s", k)] = {c: _in32(X, prec) for c, X in classes.items()}
+        out[("s", k)] = {c: hz.as_precision(X, prec) for c, X in classes.items()}
         T = hz.desired_inputs(fns.breakpoints[k - 1], rng, 2000, b.gen.t_end)
         if prec == "float":
             # A float t within ~1 ulp of a breakpoint may fall on the other piece
             # than its double value; r jumps there (the trapezoid's acceleration).
             cuts = np.array(fns.breakpoints[k - 1])
-            T = _in32(T[np.min(np.abs(T - cuts[None, :]), axis=1) > 1e-5], prec)
+            T = hz.as_precision(T[np.min(np.abs(T - cuts[None, :]), axis=1) > 1e-5], prec)
         out[("d", k)] = {"times": T}
-    out[("f", 0)] = {"workspace": _in32(hz.plant_inputs(d, rng, 2000), prec)}
+    out[("f", 0)] = {"workspace": hz.as_precision(hz.plant_inputs(d, rng, 2000), prec)}
     return out
 
 
@@ -157,7 +153,7 @@ def _nan_check(b, exe, rng):
         base = hz.law_inputs(f, b.dr.joints[k - 1], b.dr.design.joints[k - 1], rng, 200)["typical"]
         for j in range(6):
             for v in (np.nan, np.inf, -np.inf):
-                X = _in32(base.copy(), b.gen.precision)
+                X = hz.as_precision(base.copy(), b.gen.precision)
                 X[:, j] = v
                 C, R = hz.run_harness(exe, "s", k, X, b.gen.n, cwd=b.root), hz.reference(f, X)
                 n_rows += len(X)
@@ -204,7 +200,7 @@ def _decentralized(b, exe, rng):
     m = 20
     X = np.column_stack([rng.uniform(*d.q_box, (m, n)), rng.uniform(*d.dq_box, (m, n)),
                          rng.uniform(0, b.gen.t_end, m), rng.normal(0, 10, (m, n))])
-    X = _in32(X, b.gen.precision)
+    X = hz.as_precision(X, b.gen.precision)
     Y0 = hz.run_harness(exe, "a", 0, X, n, cwd=b.root)
     seen = np.zeros_like(sp)
     for j in range(3 * n + 1):

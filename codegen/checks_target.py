@@ -48,7 +48,7 @@ def run_all(b, rng, count):
         checks.append(_float_m4(b, [objs[s] for s in b.controller]))
         # The flash target is the float build's: in double the single-precision
         # FPU needs soft-double helpers (sizes are reported, not judged).
-        worst = max(s["step"] for s in sizes if "_j" in s["file"])
+        worst = max(s["step"] for s in sizes if s["file"] in b.joints)
         checks.append(Check("cortex-m4 flash per joint step", bool(worst <= FLASH_PER_JOINT),
                             "largest joint: the step function (law kernel inlined) plus the library functions "
                             "it calls, from linked images; the whole object (step + trajectory) is in the sizes",
@@ -95,9 +95,8 @@ def _sizes(b, src, obj):
     su = (b.root / (obj.name[:-2] + ".su")).read_text().splitlines()
     stack = max((int(line.split("\t")[1]) for line in su if line.count("\t") == 2), default=0)
     row = {"file": src, "flash": text + data, "ram": data + bss, "stack": stack, "library": 0, "step": 0}
-    if "_j" in src:
-        k = src.rsplit("_j", 1)[1][:-2]
-        call = f"{b.gen.prefix}_j{k}_step"
+    if src in b.joints:
+        call = f"{b.gen.prefix}_j{b.joints.index(src) + 1}_step"
         linked = _library_bytes(b, obj, call)  # the step and what it calls
         row["library"] = max(linked - _function_sizes(obj).get(call, 0), 0)
         row["step"] = linked
@@ -122,20 +121,19 @@ def _qemu(b, rng, count):
         host = b.program("gcc", HOST_FLAGS, "gcc")
     except CodegenError as exc:
         return Check(name, False, str(exc))
-    n, fns = b.gen.n, b.gen.functions
+    n, fns, prec = b.gen.n, b.gen.functions, b.gen.precision
     worst_exact, worst_plant, rows = 0.0, 0.0, 0
-    cast = (lambda X: X.astype(np.float32).astype(np.float64)) if b.gen.precision == "float" else (lambda X: X)
     for k in range(1, n + 1):
         classes = hz.law_inputs(fns.steps[k - 1], b.dr.joints[k - 1], b.dr.design.joints[k - 1], rng, count)
-        cases = [("s", cast(X)) for X in classes.values()]
-        cases.append(("d", cast(hz.desired_inputs(fns.breakpoints[k - 1], rng, 500, b.gen.t_end))))
+        cases = [("s", hz.as_precision(X, prec)) for X in classes.values()]
+        cases.append(("d", hz.as_precision(hz.desired_inputs(fns.breakpoints[k - 1], rng, 500, b.gen.t_end), prec)))
         for mode, X in cases:
             A = hz.run_harness(arm, mode, k, X, n, emulator="qemu-arm", cwd=b.root)
             H = hz.run_harness(host, mode, k, X, n, cwd=b.root)
             same = (A == H) | (np.isnan(A) & np.isnan(H))
             worst_exact = max(worst_exact, float(np.sum(~same)))
             rows += len(X)
-    X = cast(hz.plant_inputs(b.dr.design, rng, 500))
+    X = hz.as_precision(hz.plant_inputs(b.dr.design, rng, 500), prec)
     worst_plant = rel_error(hz.run_harness(arm, "f", 0, X, n, emulator="qemu-arm", cwd=b.root),
                             hz.run_harness(host, "f", 0, X, n, cwd=b.root))
     tol = TOLERANCE[b.gen.precision]["plant"]

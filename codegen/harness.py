@@ -21,10 +21,15 @@ import numpy as np
 from dracon.codegen.toolchain import run
 
 __all__ = ["harness_source", "run_harness", "reference", "law_inputs", "desired_inputs", "plant_inputs",
-           "RECORD"]
+           "record_sizes", "as_precision"]
 
 
-def RECORD(mode, n):
+def as_precision(X, precision):
+    """X rounded to the generated precision (float: through float32), as float64."""
+    return X.astype(np.float32).astype(np.float64) if precision == "float" else X
+
+
+def record_sizes(mode, n):
     """(inputs, outputs) per record of a mode."""
     return {"s": (6, 4), "d": (1, 3), "f": (3 * n, n), "a": (3 * n + 1, 2 * n)}[mode]
 
@@ -104,7 +109,7 @@ def run_harness(exe, mode, k, X, n, *, emulator=None, cwd=None):
     -------
     (m, nout) array
     """
-    nin, nout = RECORD(mode, n)
+    nin, nout = record_sizes(mode, n)
     X = np.ascontiguousarray(X, dtype=np.float64)
     if X.shape[1] != nin:
         raise ValueError(f"mode {mode}: {nin} inputs per record, got {X.shape[1]}")

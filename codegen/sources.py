@@ -26,6 +26,7 @@ import casadi as ca
 from dracon import __version__
 from dracon.codegen.emit import kernel
 from dracon.codegen.functions import controller_functions
+from dracon.errors import DesignError
 
 __all__ = ["Generated", "generate", "FORMAT_VERSION", "MANIFEST", "PLANT_SUBSTEPS"]
 
@@ -107,8 +108,6 @@ def generate(design_result, precision="double", period=None):
     DesignError
         Bad precision, period or names.
     """
-    from dracon.errors import DesignError
-
     if precision not in ("double", "float"):
         raise DesignError([f"--precision: must be 'double' or 'float', got {precision!r}"])
     fns = controller_functions(design_result, period)
