@@ -2,8 +2,10 @@
 
 :func:`generate` turns a design result into C sources (in memory) from the
 design's one law Function; :func:`write_files` puts them into an output
-directory, all or nothing; :mod:`dracon.codegen.check` compiles them and
-proves them equal to CasADi's evaluation of the same Functions.
+directory, all or nothing; :func:`dracon.codegen.check.check` compiles them
+and proves them equal to CasADi's evaluation of the same Functions;
+:func:`dracon.codegen.run.codegen` is the whole ``dracon codegen`` command
+(those two import the simulation, so they are not imported here).
 """
 
 from dracon.codegen.emit import CodegenError, Kernel, kernel

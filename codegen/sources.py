@@ -86,7 +86,14 @@ def _design_numbers(dr, period):
                            "duration": float(t.duration),
                            **({"v_max": float(t.v_max)} if hasattr(t, "v_max") else {})},
         })
-    return {"design": d.name, "n": d.n, "period": float(period), "joints": joints}
+    chain = dr.dynamics.chain
+    plant = {"gravity": [float(v) for v in chain.gravity],
+             "bodies": [{"mass": float(j.body.mass), "com": [float(v) for v in j.body.com],
+                         "inertia": [[float(v) for v in row] for row in j.body.inertia],
+                         "axis": [float(v) for v in j.axis], "offset": float(j.offset),
+                         "origin": [[float(v) for v in row] for row in j.origin[:3]],
+                         "post": [[float(v) for v in row] for row in j.post[:3]]} for j in chain.joints]}
+    return {"design": d.name, "n": d.n, "period": float(period), "joints": joints, "plant": plant}
 
 
 def generate(design_result, precision="double", period=None):
@@ -171,6 +178,14 @@ def _numbers_comment(ctx):
             f" *   workspace: q in {j['position']!r} rad, dq in {j['velocity']!r} rad/s",
             f" *   trajectory: {t['kind']}, {traj}",
         ]
+    plant = ctx.numbers["plant"]
+    lines.append(f" * Plant model ({ctx.p}_plant.c; for the example and the loop test), gravity "
+                 f"{plant['gravity']!r} m/s^2 in the base frame:")
+    for k, body in enumerate(plant["bodies"], 1):
+        lines += [f" *   body {k}: mass {body['mass']!r} kg, com {body['com']!r} m, inertia {body['inertia']!r} kg m^2",
+                  f" *     joint: axis {body['axis']!r}, offset {body['offset']!r} rad,",
+                  f" *     origin [R | p] {body['origin']!r},",
+                  f" *     post [R | p] {body['post']!r}"]
     return "\n".join(lines)
 
 

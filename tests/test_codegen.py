@@ -76,6 +76,9 @@ def test_header_documents_every_design_number(paper, gen):
         for v in (g.beta, *g.K_x, g.K_b, *g.P.ravel(), *g.Q.ravel(), jd.rho, jd.delta, jd.alpha,
                   *jd.position, *jd.velocity, jd.trajectory.duration, jd.trajectory.v_max):
             assert repr(float(v)) in h, v
+    for j in paper.dynamics.chain.joints:  # the plant model's numbers too
+        for v in (j.body.mass, *j.body.com, *j.body.inertia.ravel(), *j.post[:3].ravel()):
+            assert repr(float(v)) in h, v
     for unit in ("rad", "rad/s", "N m", " s"):
         assert unit in h
 

@@ -324,6 +324,17 @@ def test_cli_check_passes_on_the_paper(tmp_path, capsys):
     assert all(c["passed"] for c in data["check"]["checks"])
 
 
+def test_loop_check_undecided_when_the_python_run_chatters():
+    """planar-3-link at h = 1 ms chatters: its Python run changes by O(1) with the cvodes tolerance,
+    so the loop check must not pass (it says why) while every arithmetic check passes."""
+    r = api.design(case="planar-3-link")
+    rep = check(r, generate(r), count=1000)
+    by = {c.name: c for c in rep.checks}
+    sil = by["software in the loop (example vs Python sampled run)"]
+    assert not sil.passed and sil.detail.startswith("UNDECIDED")
+    assert all(c.passed for c in rep.checks if c is not sil)
+
+
 def test_check_catches_a_planted_fault(paper):
     gen = generate(paper)
     name = f"{P}_j1.c"
