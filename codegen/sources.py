@@ -215,7 +215,7 @@ def _header(ctx):
  * Precision: {ctype} ({p}_real); the float build performs no double arithmetic.
  *
  * Embedded rules: no heap, no recursion, no global or static mutable state (every
- * instance is the caller's {p}_arm or w variable), needs only <math.h>
+ * instance is the caller's {p}_arm or w variable), needs only C99 and <math.h>
  * ({"fabsf, fmaxf" if ctype == "float" else "fabs, fmax"}); no pointer argument may be NULL.
  * NaN: a NaN input gives NaN in every output that depends on it (C99 fmax returns the
  * other operand for one NaN, so a NaN s gives psi = NaN, not +-rho); s = +-inf gives
