@@ -28,8 +28,10 @@ def check_out_dir(out):
     ----------
     out : str or Path
         Where the user asked for the files: a directory that does not exist
-        yet (its parent must), an empty directory, or a directory written by
-        a previous ``dracon codegen`` (it holds the manifest).
+        yet (missing parents are created, below the nearest existing
+        directory, which must be writable), an empty directory, or a
+        directory written by a previous ``dracon codegen`` (it holds the
+        manifest).
 
     Returns
     -------
@@ -51,10 +53,10 @@ def check_out_dir(out):
         problems.append(f"--out: {out} is a symbolic link; give the directory itself")
     elif path.exists() and not path.is_dir():
         problems.append(f"--out: {out} exists and is not a directory")
-    elif not path.parent.is_dir():
-        problems.append(f"--out: the parent directory {path.parent} does not exist")
-    elif not os.access(path.parent, os.W_OK | os.X_OK):
-        problems.append(f"--out: the parent directory {path.parent} is not writable")
+    elif not _ancestor(path).is_dir():
+        problems.append(f"--out: {_ancestor(path)} exists and is not a directory")
+    elif not os.access(_ancestor(path), os.W_OK | os.X_OK):
+        problems.append(f"--out: the directory {_ancestor(path)} is not writable")
     elif path.is_dir():
         if not os.access(path, os.W_OK | os.X_OK):
             problems.append(f"--out: {out} is not writable")
@@ -64,6 +66,14 @@ def check_out_dir(out):
     if problems:
         raise DesignError(problems)
     return path
+
+
+def _ancestor(path):
+    """The nearest existing parent of ``path`` (path itself excluded)."""
+    p = path.parent
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
 
 
 def existing_hash(path):
@@ -109,6 +119,7 @@ def write_files(files, out, digest):
     if path.is_dir() and existing_hash(path) == digest and sorted(p.name for p in path.iterdir()) == sorted(files):
         if all((path / name).read_text() == text for name, text in files.items()):
             return path, False
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
     try:
         for name, text in files.items():

@@ -209,8 +209,10 @@ def test_out_dir_problems(tmp_path, gen):
     f.write_text("x")
     with pytest.raises(DesignError, match="not a directory"):
         write_files(gen.files, f, gen.hash)
-    with pytest.raises(DesignError, match="parent directory"):
-        write_files(gen.files, tmp_path / "missing" / "c", gen.hash)
+    with pytest.raises(DesignError, match="not a directory"):
+        write_files(gen.files, f / "c", gen.hash)  # a parent that is a file
+    path, _ = write_files(gen.files, tmp_path / "new" / "parents" / "c", gen.hash)  # like mkdir -p
+    assert sorted(p.name for p in path.iterdir()) == sorted(gen.files)
     user = tmp_path / "user"
     user.mkdir()
     (user / "notes.txt").write_text("mine")
