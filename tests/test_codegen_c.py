@@ -370,3 +370,18 @@ def test_cmake_builds_the_example(tmp_path):
     subprocess.run(["cmake", "--build", build], check=True, capture_output=True)
     out = subprocess.run([build / f"{P}_example"], capture_output=True, text=True, check=True).stdout
     assert out.count("max |q_d - q|") == 2
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not on PATH")
+def test_valgrind_clean(paper, builder):
+    # memcheck: no invalid read/write or uninitialised value in the step, trajectory, plant or arm
+    gen, root, exe, _ = builder("double")
+    rng = np.random.default_rng(9)
+    X = hz.law_inputs(gen.functions.steps[0], paper.joints[0], paper.design.joints[0], rng, 300)["typical"]
+    X[::5, 2] = np.nan
+    arm = np.column_stack([rng.uniform(0, 1.5, (50, 4)), rng.uniform(0, 6, 50), rng.normal(0, 5, (50, 2))])
+    for mode, Z in (("s", X), ("d", np.linspace(-1, 7, 50)[:, None]), ("f", hz.plant_inputs(paper.design, rng, 50)),
+                    ("a", arm)):
+        p = subprocess.run(["valgrind", "-q", "--error-exitcode=9", exe, mode, "1"], input=Z.tobytes(),
+                           capture_output=True)
+        assert p.returncode == 0 and p.stderr == b"", p.stderr.decode()[-2000:]
