@@ -116,13 +116,29 @@ static {p}_desired D[M][N];
 static volatile double sink;
 static double now(void) {{ struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec * 1e9 + t.tv_nsec; }}
 static double rnd(void) {{ return 2.0 * rand() / RAND_MAX - 1.0; }}
-#define TIME(name, body) do {{ double best = 1e300; int r, m; for (r = 0; r < reps; ++r) {{ double acc = 0, t0 = now(); \\
-  for (m = 0; m < M; ++m) {{ body }} best = (now() - t0) < best ? (now() - t0) : best; sink = acc; }} \\
-  printf("%s %.4f\\n", name, best / M); }} while (0)
-int main(int argc, char **argv) {{
-  int reps = argc > 1 ? atoi(argv[1]) : 200, m, k;
+/* One timed pass of variant v over the M samples, ns. The passes of all
+   variants are interleaved (round robin), so a change of machine load hits
+   every variant alike; the best pass of each is kept. */
+#define PASS(body) do {{ double acc = 0, t0 = now(); for (m = 0; m < M; ++m) {{ body }} sink = acc; \
+  return now() - t0; }} while (0)
+static double pass(int v, {p}_arm *arm) {{
+  int m;
   {p}_step y;
   double tau[N];
+  switch (v) {{
+  case 0: PASS({p}_j1_step(Q[m][0], DQ[m][0], &D[m][0], W[m][0], &y); acc += y.u;);
+  case 1: PASS(hand_j1(Q[m][0], DQ[m][0], &D[m][0], W[m][0], &y); acc += y.u;);
+  case 2: PASS({gen_calls});
+  case 3: PASS({hand_calls});
+  case 4: PASS({p}_arm_step(arm, Q[m], DQ[m], 0.001 * m, tau); acc += tau[0];);
+  default: PASS(ct(CT[m], tau); acc += tau[0];);
+  }}
+}}
+static const char *NAMES[6] = {{"generated_j1", "hand_j1", "generated_arm", "hand_arm", "generated_arm_at_t",
+                                "computed_torque_generated"}};
+int main(int argc, char **argv) {{
+  int reps = argc > 1 ? atoi(argv[1]) : 200, m, k, r, v;
+  double best[6];
   {p}_arm arm;
   srand(1);
   for (m = 0; m < M; ++m) for (k = 0; k < N; ++k) {{
@@ -132,12 +148,13 @@ int main(int argc, char **argv) {{
     CT[m][4 * N + k] = rnd();
   }}
   {p}_arm_init(&arm);
-  TIME("generated_j1", {p}_j1_step(Q[m][0], DQ[m][0], &D[m][0], W[m][0], &y); acc += y.u;);
-  TIME("hand_j1", hand_j1(Q[m][0], DQ[m][0], &D[m][0], W[m][0], &y); acc += y.u;);
-  TIME("generated_arm", {gen_calls});
-  TIME("hand_arm", {hand_calls});
-  TIME("generated_arm_at_t", {p}_arm_step(&arm, Q[m], DQ[m], 0.001 * m, tau); acc += tau[0];);
-  TIME("computed_torque_generated", ct(CT[m], tau); acc += tau[0];);
+  for (v = 0; v < 6; ++v) best[v] = 1e300;
+  for (r = 0; r < reps; ++r)
+    for (v = 0; v < 6; ++v) {{
+      double t = pass(v, &arm);
+      if (t < best[v]) best[v] = t;
+    }}
+  for (v = 0; v < 6; ++v) printf("%s %.4f\\n", NAMES[v], best[v] / M);
   return 0;
 }}
 """
