@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -392,7 +393,7 @@ void {p}_plant_rk4({real} q[{P}_N_JOINTS], {real} dq[{P}_N_JOINTS], const {real}
 
 def _main(ctx):
     p, P, real = ctx.p, ctx.P, ctx.real
-    steps = int(round(ctx.t_end / ctx.period))
+    steps = int(math.floor(ctx.t_end / ctx.period + 1e-9))  # as the Python sampled run counts them
     return f"""/* main.c: example. Runs {p}_arm against the plant model for {steps} periods ({ctx.t_end!r} s) from
  * the desired initial state, w = 0, and prints the largest and the final tracking error
  * of every joint. `example --trace` prints every sample instead: t, q[], dq[], w[], tau[].
