@@ -190,6 +190,13 @@ def _numbers_comment(ctx):
     return "\n".join(lines)
 
 
+def _float_note(ctx):
+    if ctx.precision != "float":
+        return ""
+    return ("\n * In float, t has a resolution of 2^-24 t (60 us at t = 1000 s): a drive running for long\n"
+            " * should restart t at each move, or call _step with its own desired sample.")
+
+
 def _header(ctx):
     p, P, real = ctx.p, ctx.P, ctx.real
     ctype = ctx.precision
@@ -213,7 +220,7 @@ def _header(ctx):
  *
  * Units: q rad, dq rad/s, t s; u (= tau) and w in the joint's torque unit, N m;
  * r in rad/s^2 divided by beta_m; s in the units of beta times rad/s.
- * Precision: {ctype} ({p}_real); the float build performs no double arithmetic.
+ * Precision: {ctype} ({p}_real); the float build performs no double arithmetic.{_float_note(ctx)}
  *
  * Embedded rules: no heap, no recursion, no global or static mutable state (every
  * instance is the caller's {p}_arm or w variable), needs only C99 and <math.h>
