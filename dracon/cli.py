@@ -5,9 +5,9 @@ Exit status
 0
     Success (``verify``: every check passes; ``propose``: a passing design).
 1
-    No passing result: a check fails or is undecided (``verify``), no
-    passing design is found (``propose``), or a numerical solver (CasADi)
-    failed on this input.
+    No passing result: a check fails or is undecided (``verify``,
+    ``codegen --check``), no passing design is found (``propose``), or a
+    numerical solver (CasADi) failed on this input.
 2
     Bad input: every problem is listed, with the flag or the design file's
     key path it concerns (with ``--json``: ``{"errors": [...]}`` on stdout).
@@ -258,6 +258,34 @@ def _dynamics(args):
     return EXIT_OK
 
 
+def _codegen_parser(sub):
+    p = sub.add_parser(
+        "codegen", help="generate the per-joint C controller (CasADi); --check proves it",
+        description="Generate the design's controller as standalone C from the law Function: one step per "
+        "joint reading that joint's signals only, the trajectory generator, a whole-arm wrapper, the plant "
+        "model, a header, a Makefile, a CMakeLists.txt and an example main. --check compiles it strictly "
+        "(gcc, clang, sanitizers) and compares it with CasADi and the Python sampled-data run.",
+        epilog=_exit_epilog({0: "written (and, with --check, every check passes)",
+                             1: "a check fails or is undecided (--check)"}))
+    _add_source(p)
+    p.add_argument("--out", required=True, help="output directory (new, empty, or from a previous codegen)")
+    p.add_argument("--precision", default="double", help="double or float")
+    p.add_argument("--period", type=float, help="sample period, s (default: the design's [simulate] period, "
+                   "else 0.001)")
+    p.add_argument("--check", action="store_true",
+                   help="compile (gcc, clang, sanitizers) and compare with CasADi and the Python sampled run "
+                   "(default: generate only)")
+    p.add_argument("--target", default="host", help="host or cortex-m4 (cross build, sizes, qemu-arm)")
+    return p
+
+
+def _codegen(args):
+    res = api.codegen(**_source(args), out=args.out, precision=args.precision, period=args.period,
+                      check=args.check, target=args.target)
+    print(to_json(res) if args.json else res.summary())
+    return EXIT_OK if res.passed else EXIT_NOT_PASSED
+
+
 def _source(args):
     """The api's source keywords from FILE and --case."""
     if args.file is not None and args.case is not None:
@@ -331,9 +359,10 @@ def _simulate(args):
 
 
 _COMMANDS = {"cases": _cases_parser, "design": _design_parser, "verify": _verify_parser,
-             "propose": _propose_parser, "simulate": _simulate_parser, "dynamics": _dynamics_parser}
+             "propose": _propose_parser, "simulate": _simulate_parser, "dynamics": _dynamics_parser,
+             "codegen": _codegen_parser}
 _RUN = {"cases": _cases, "design": _design, "verify": _verify, "propose": _propose, "simulate": _simulate,
-        "dynamics": _dynamics}
+        "dynamics": _dynamics, "codegen": _codegen}
 
 
 # ---------------------------------------------------------------------------
