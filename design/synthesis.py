@@ -296,7 +296,11 @@ def _findings(design, eig, match, bo, beta, joints):
             if stated is not None and hasattr(tr, attr) and abs(getattr(tr, attr) - stated) > CLAIM_RTOL * stated:
                 out.append(Finding(f"{attr}-differs",
                                    f"joint {jd.name}: trajectory {label} {getattr(tr, attr):.4g}, stated {stated:g}{src}"))
-    # Per-joint findings that say the same for several joints become one.
+    return _merge_joint_findings(out)
+
+
+def _merge_joint_findings(out):
+    """Per-joint findings that say the same for several joints become one."""
     groups = {}
     for f in out:
         if f.message.startswith("joint "):
