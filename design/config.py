@@ -8,7 +8,15 @@ plain numbers, strings and tables. Names that may later reach C identifiers
 or file paths must match ``[A-Za-z][A-Za-z0-9_]*`` (at most 32 characters,
 no ``__``, no C keyword).
 
-Layout of a design file (every key is documented in ``examples/``)::
+Which tables and keys exist, their types, defaults and ranges, is the
+table :data:`dracon.design.schema.SCHEMA`; the validator takes the keys it
+allows and requires from it, and the documentation's schema reference is
+generated from it. Legal values that are almost surely mistakes (a planar
+link's ``com`` outside the link, a box in degrees, ...) are issued as
+:class:`~dracon.errors.DesignWarning` naming the field
+(:mod:`dracon.design.plausibility`).
+
+Layout of a design file (dracon docs, "Design files")::
 
     name = "my-design"
     robot = "yuan-book-1988-arm"   # a built-in model, or a [robot] table
@@ -38,14 +46,16 @@ import keyword
 import math
 import re
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from dracon.errors import DesignError
+from dracon.errors import DesignError, DesignWarning
 
-from . import models
+from . import models, plausibility
+from . import schema as sch
 from .gains import ReferenceModel
 from .robot import DHLink, Drive, PlanarLink, PointMass, dh_chain, planar_chain
 from .trajectory import Quintic, TrajectoryError, Trapezoid
@@ -171,6 +181,7 @@ class Design:
 class _V:
     def __init__(self):
         self.problems = []
+        self.warnings = []
 
     def err(self, path, msg):
         self.problems.append(f"{path}: {msg}")
@@ -288,12 +299,10 @@ def _depth(obj, d=0):
 # Robot
 
 
-_PLANAR_LINK = {"name", "length", "mass", "com", "inertia", "point_masses"}
-_DH_LINK = {"name", "a", "alpha", "d", "offset", "mass", "com", "inertia"}
-
-
-_ROBOT_KEYS = {"name", "kind", "gravity", "convention", "links", "source", "urdf", "base", "tip",
-               "armature", "rotor_inertia", "gear_ratio", "viscous", "coulomb"}
+# Allowed and required keys of each table: the schema's (design/schema.py).
+_PLANAR_LINK = sch.keys("planar_link")
+_DH_LINK = sch.keys("dh_link")
+_ROBOT_KEYS = sch.keys("robot")
 _DRIVE_KEYS = ("armature", "rotor_inertia", "gear_ratio", "viscous", "coulomb")
 
 
@@ -304,7 +313,7 @@ def _robot(v, raw, base_dir=None):
             return None
         return models.MODELS[raw]()
     before = len(v.problems)
-    t = v.table("robot", raw, _ROBOT_KEYS, ("name", "kind"))
+    t = v.table("robot", raw, _ROBOT_KEYS, sch.required_keys("robot"))
     if t is None:
         return None
     name = t.get("name")
@@ -385,6 +394,7 @@ def _link_robot(v, t, kind, name, grav, src):
         v.err("robot.links", f"duplicate link name {_show(nm)}")
     if any(lk is None for lk in parsed) or grav is None or len(v.problems) > before:
         return None
+    v.warnings += plausibility.neighbour_mass_warnings("robot.links", [lk.mass for lk in parsed])
     if kind == "planar":
         return planar_chain(name, parsed, grav, src)
     return dh_chain(name, parsed, conv, grav, src)
@@ -429,7 +439,7 @@ def _drives(v, t, chain):
 
 
 def _planar_link(v, p, raw):
-    t = v.table(p, raw, _PLANAR_LINK, ("name", "length", "mass", "com", "inertia"))
+    t = v.table(p, raw, _PLANAR_LINK, sch.required_keys("planar_link"))
     if t is None:
         return None
     name = v.name(f"{p}.name", t["name"]) if "name" in t else None
@@ -444,7 +454,7 @@ def _planar_link(v, p, raw):
         raw_pm = []
     for k, pm in enumerate(raw_pm):
         q = f"{p}.point_masses[{k}]"
-        tt = v.table(q, pm, {"position", "mass"}, ("position", "mass"))
+        tt = v.table(q, pm, sch.keys("point_mass"), sch.required_keys("point_mass"))
         if tt is None or "position" not in tt or "mass" not in tt:
             continue
         pos = v.num(f"{q}.position", tt["position"])
@@ -453,11 +463,13 @@ def _planar_link(v, p, raw):
             pms.append(PointMass(pos, m))
     if _any_none(name, length, mass, com, inertia):
         return None
+    v.warnings += plausibility.planar_link_warnings(p, length, mass, com, inertia,
+                                                    [(pm.position, pm.mass) for pm in pms])
     return PlanarLink(name, length, mass, com, inertia, tuple(pms))
 
 
 def _dh_link(v, p, raw):
-    t = v.table(p, raw, _DH_LINK, ("name", "a", "alpha", "d", "mass", "com", "inertia"))
+    t = v.table(p, raw, _DH_LINK, sch.required_keys("dh_link"))
     if t is None:
         return None
     name = v.name(f"{p}.name", t["name"]) if "name" in t else None
@@ -474,6 +486,7 @@ def _dh_link(v, p, raw):
             inertia = None
     if _any_none(name, offset, mass, com, inertia, *vals.values()):
         return None
+    v.warnings += plausibility.dh_link_warnings(p, mass, float(np.linalg.eigvalsh(inertia)[-1]))
     return DHLink(name, vals["a"], vals["alpha"], vals["d"], offset, mass, tuple(com),
                   tuple(map(tuple, inertia)))
 
@@ -482,7 +495,7 @@ def _dh_link(v, p, raw):
 # Joints
 
 
-_JOINT_KEYS = {"name", "reference", "Q", "rho", "delta", "alpha", "position", "velocity", "trajectory"}
+_JOINT_KEYS = sch.keys("joint")
 
 
 def _limit_defaults(rj):
@@ -521,7 +534,7 @@ def _joint(v, p, raw, defaults, robot_name, robot_joint=None):
     r = get("reference")
     if r is not None:
         rp = where("reference")
-        rt = v.table(rp, r, {"a1", "a2", "beta_m"}, ("a1", "a2", "beta_m"))
+        rt = v.table(rp, r, sch.keys("reference"), sch.required_keys("reference"))
         if rt is not None and all(k in rt for k in ("a1", "a2", "beta_m")):
             a1 = v.num(f"{rp}.a1", rt["a1"])
             a2 = v.num(f"{rp}.a2", rt["a2"])
@@ -552,7 +565,12 @@ def _joint(v, p, raw, defaults, robot_name, robot_joint=None):
         v.err(f"{where('trajectory')}", f"leaves the velocity box {vel.tolist()}: "
                                        f"dq ranges over [{dq.min():g}, {dq.max():g}]")
         return None
+    if not where("position").startswith("robot."):  # a robot's own limits are not the user's typo
+        v.warnings += plausibility.box_warnings(where("position"), pos)
     return JointDesign(name, ref, Q, rho, delta, alpha, pos, vel, traj)
+
+
+_TRAJECTORY_KINDS = ("trapezoid", "quintic")
 
 
 def _trajectory(v, p, raw):
@@ -560,14 +578,14 @@ def _trajectory(v, p, raw):
         v.err(p, f"must be a table, got {_show(raw)}")
         return None
     kind = raw.get("kind")
-    keys = {"trapezoid": ("q0", "qf", "duration", "v_max"), "quintic": ("q0", "qf", "duration")}
-    if not isinstance(kind, str) or kind not in keys:
+    if not isinstance(kind, str) or kind not in _TRAJECTORY_KINDS:
         v.err(f"{p}.kind", f"must be 'trapezoid' or 'quintic', got {_show(kind)}")
         return None
-    t = v.table(p, raw, {"kind", *keys[kind]}, keys[kind])
-    if t is None or any(k not in t for k in keys[kind]):
+    params = tuple(k for k in sch.required_keys("trajectory", kind) if k != "kind")
+    t = v.table(p, raw, sch.keys("trajectory", kind), params)
+    if t is None or any(k not in t for k in params):
         return None
-    vals = {k: v.num(f"{p}.{k}", t[k]) for k in keys[kind]}
+    vals = {k: v.num(f"{p}.{k}", t[k]) for k in params}
     if _any_none(*vals.values()):
         return None
     try:
@@ -584,8 +602,7 @@ def _trajectory(v, p, raw):
 
 
 def _claims(v, raw, n):
-    t = v.table("claims", raw, {"source", "inertia_eigenvalues", "K_x", "K_b", "P", "matching",
-                                "accel_time", "acceleration", "positions_converge", "integral_faster"})
+    t = v.table("claims", raw, sch.keys("claims"))
     if t is None:
         return Claims()
     kw = {}
@@ -619,12 +636,11 @@ def _claims(v, raw, n):
 
 # --------------------------------------------------------------------------
 
-_TOP = {"name", "description", "robot", "gravity", "beta", "defaults", "joints", "claims", "simulate"}
+_TOP = sch.keys("design")
 
 # Simulation settings are checked for meaning by dracon.simulate
 # (SimOptions); here only their keys and value types.
-SIMULATE_KEYS = {"t_end", "settle", "output_step", "period", "q_offset", "dq_offset",
-                 "payload", "mass_scale", "rtol", "atol", "baselines"}
+SIMULATE_KEYS = sch.keys("simulate")
 
 
 def _simulate(v, raw):
@@ -672,11 +688,17 @@ def parse_design(data, source="<memory>", base_dir=None):
     ------
     DesignError
         With every problem found.
+
+    Warns
+    -----
+    DesignWarning
+        For each legal value that is almost surely a mistake (only when the
+        design is valid), named by its key path.
     """
     v = _V()
     if _depth(data) > MAX_DEPTH:
         raise DesignError([f"<file>: nesting deeper than {MAX_DEPTH} levels"], source)
-    t = v.table("", data, _TOP, ("name", "robot", "joints"))
+    t = v.table("", data, _TOP, sch.required_keys("design"))
     if t is None:
         raise DesignError(v.problems, source)
     name = t.get("name")
@@ -725,6 +747,8 @@ def parse_design(data, source="<memory>", base_dir=None):
     simulate = _simulate(v, t["simulate"]) if "simulate" in t else {}
     if v.problems:
         raise DesignError(v.problems, source)
+    for w in dict.fromkeys(v.warnings):  # a [defaults] value inherited by every joint: once
+        warnings.warn(DesignWarning(w), stacklevel=2)
     if not gravity:
         robot = robot.without_gravity()
     return Design(name, desc, robot, gravity, beta, tuple(joints), claims, source, simulate)

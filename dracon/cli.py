@@ -32,10 +32,11 @@ import signal
 import sys
 import threading
 import textwrap
+import warnings
 from pathlib import Path
 
 from dracon import __version__, api
-from dracon.errors import DesignError, DraconError
+from dracon.errors import DesignError, DesignWarning, DraconError
 from dracon.results import to_json
 
 __all__ = ["main", "CtrlC", "UsageError", "flagged",
@@ -490,8 +491,27 @@ def main(argv=None):
     int
         Exit status (see the module docstring).
     """
-    with CtrlC() as ctrl_c:
+    with CtrlC() as ctrl_c, warnings.catch_warnings():
+        warnings.simplefilter("always", DesignWarning)  # every run says them, not only the first
+        warnings.showwarning = _WarningPrinter(warnings.showwarning)
         return _main(sys.argv[1:] if argv is None else list(argv), ctrl_c)
+
+
+class _WarningPrinter:
+    """``warnings.showwarning`` that prints a DesignWarning as one line on stderr.
+
+    ``dracon: warning: robot.links[0].com: ...``; other warnings go to the
+    ``showwarning`` it replaces.
+    """
+
+    def __init__(self, previous):
+        self.previous = previous
+
+    def __call__(self, message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, DesignWarning):
+            print(f"dracon: warning: {message}", file=sys.stderr)
+        else:
+            self.previous(message, category, filename, lineno, file, line)
 
 
 def _main(argv, ctrl_c):

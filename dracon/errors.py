@@ -7,7 +7,7 @@ caller (and the CLI) can tell a user mistake from a bug.
 
 from __future__ import annotations
 
-__all__ = ["DraconError", "DesignError", "NotComputedError"]
+__all__ = ["DraconError", "DesignError", "NotComputedError", "DesignWarning"]
 
 
 class DraconError(Exception):
@@ -42,3 +42,13 @@ class DesignError(DraconError):
 
 class NotComputedError(DraconError):
     """A result was read before the step that computes it was run."""
+
+
+class DesignWarning(UserWarning):
+    """A design value that is legal but almost surely wrong.
+
+    The message starts with the key path of the field, as a
+    :class:`DesignError`'s problems do (``"robot.links[0].com: 4 m from the
+    joint lies beyond the link's length 3 m ..."``). The design is still
+    used as given; the ``dracon`` command prints each warning on stderr.
+    """
