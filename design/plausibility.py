@@ -16,7 +16,7 @@ import math
 __all__ = ["planar_link_warnings", "dh_link_warnings", "neighbour_mass_warnings", "box_warnings",
            "MASS_RATIO", "MAX_GYRATION_RADIUS", "FULL_TURN"]
 
-MASS_RATIO = 1000.0
+MASS_RATIO = 100.0
 """Adjacent links whose masses differ by more than this factor are flagged."""
 
 MAX_GYRATION_RADIUS = 10.0
