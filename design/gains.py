@@ -1,4 +1,4 @@
-"""Reference models and constant gains (3-1) to (3-4), METHOD.md s.3.
+"""Reference models and constant gains (3-1) to (3-4), docs/method.md s.3.
 
 For joint i with nominal subsystem A = [[0, 1], [0, 0]], b_i = [0, beta_i]^T
 and reference model

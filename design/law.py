@@ -2,7 +2,7 @@
 
 This module is the only place the law is written. The continuous
 simulation, the sampled-data simulation and the C generator all evaluate
-the Functions built here (METHOD.md s.4):
+the Functions built here (docs/method.md s.4):
 
     e_i   = x_mi - x_i                          (model minus plant)
     s_i   = b_i^T P_i e_i = beta_i (P_i[1,0] e_q + P_i[1,1] e_dq)

@@ -1,6 +1,6 @@
 """Decentralized split (2-3) to (2-8) and the workspace quantities it needs.
 
-With beta = diag(beta_1..beta_n) > 0 the plant is, exactly (METHOD.md s.2),
+With beta = diag(beta_1..beta_n) > 0 the plant is, exactly (docs/method.md s.2),
 
     q'' = beta [tau + E(q) tau + D(q, q')],
     E = beta^-1 M^-1 - I,   D = -beta^-1 M^-1 (c + g),
@@ -296,7 +296,7 @@ def _short(a):
 def optimal_beta(dyn, q_lo, q_hi, eig=None, seed=0, max_rounds=8):
     """Scalar and per-joint beta minimizing sup over the box of ||E||_2.
 
-    The scalar optimum is closed form (METHOD.md s.2). The diagonal one
+    The scalar optimum is closed form (docs/method.md s.2). The diagonal one
     minimizes max over a finite set S of configurations by Nelder-Mead on
     log beta, then adds the configuration where the optimizer finds the true
     sup at that beta to S, until the sampled max and the sup agree to 1e-6.
