@@ -40,7 +40,6 @@ numpydoc_show_class_members = False
 numpydoc_xref_param_type = False
 numpydoc_validation_checks = set()
 autodoc_member_order = "bysource"
-autodoc_default_options = {"members": False}
 
 html_theme = "alabaster"
 html_theme_options = {"page_width": "1200px", "body_max_width": "none"}

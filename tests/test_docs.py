@@ -23,7 +23,7 @@ import pytest
 from dracon import api
 from dracon.cli import main
 from dracon.design.cases import case_names, load_case
-from dracon.design.config import parse_design
+from dracon.design.config import loads_design, parse_design
 from dracon.errors import DesignError, DesignWarning
 from dracon.simulate import SimOptions
 
@@ -428,3 +428,16 @@ def test_docs_build_without_warnings(tmp_path):
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert run.returncode == 0 and run.stderr == "", run.stderr
     assert (tmp_path / "html" / "reference" / "schema.html").exists()
+
+
+def test_guide_toml_examples_make_valid_designs():
+    # The skeleton alone; then with the guide's planar [robot] table and its motor/friction lines.
+    blocks = re.findall(r"```toml\n(.*?)```", (DOCS / "guide.md").read_text(encoding="utf-8"), flags=re.S)
+    skeleton, planar, urdf, drives = blocks
+    assert "kind = \"urdf\"" in urdf
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DesignWarning)  # a plausible example warns of nothing
+        assert loads_design(skeleton).n == 2
+        robot = planar.replace('kind = "planar"\n', 'kind = "planar"\n' + drives.replace("# or directly: armature", "# armature"))
+        own = loads_design(skeleton.replace('robot = "yuan-book-1988-arm"', "") + "\n" + robot)
+    assert own.robot.name == "two-link" and own.robot.armature.tolist() == pytest.approx([1.0, 0.32], rel=1e-12)
