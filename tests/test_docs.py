@@ -9,9 +9,7 @@ import copy
 import importlib.util
 import io
 import json
-import math
 import re
-import shlex
 import subprocess
 import sys
 import tomllib
@@ -310,60 +308,32 @@ def test_cli_prints_the_warning_on_stderr_and_keeps_json_clean(tmp_path, capsys)
 # ---------------------------------------------------------------------------
 # Every command shown in the docs runs and prints what is shown.
 
-NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
-
-
 def console_blocks():
     out = []
     for page in sorted(DOCS.glob("*.md")):
-        for block in re.findall(r"```console\n(.*?)```", page.read_text(encoding="utf-8"), flags=re.S):
-            first, *shown = block.rstrip("\n").split("\n")
-            assert first.startswith("$ dracon "), first
-            out.append(pytest.param(first[2:], shown, id=f"{page.name}: {first[2:60]}"))
+        for command, shown in dracon_docs.console_blocks(page.read_text(encoding="utf-8")):
+            out.append(pytest.param(command, shown, id=f"{page.name}: {command[:60]}"))
     return out
 
 
-def same_line(shown, real):
-    """Equal text; numbers equal to 1e-2 relative + 1e-6 absolute.
-
-    The certified bounds stop at a 1 % gap and the optimizers' witnesses and
-    point sets may differ in their last digits from run to run.
-    """
-    a, b = " ".join(shown.split()), " ".join(real.split())
-    if NUMBER.sub("#", a) != NUMBER.sub("#", b):
-        return False
-    return all(math.isclose(float(x), float(y), rel_tol=1e-2, abs_tol=1e-6)
-               for x, y in zip(NUMBER.findall(a), NUMBER.findall(b)))
-
-
-def find_chunk(chunk, real, start):
-    for i in range(start, len(real) - len(chunk) + 1):
-        if all(same_line(s, r) for s, r in zip(chunk, real[i:i + len(chunk)])):
-            return i + len(chunk)
-    return None
-
-
 @pytest.mark.parametrize("command,shown", console_blocks())
-def test_docs_command_prints_what_is_shown(command, shown, tmp_path, monkeypatch, capsys):
+def test_docs_command_prints_what_is_shown(command, shown, tmp_path, monkeypatch):
     monkeypatch.chdir(ROOT)
-    line, _, comment = command.partition("#")
-    status = re.search(r"exit status (\d+)", comment)
-    argv = [str(tmp_path / "figures") if a == "figures/" else a for a in shlex.split(line)[1:]]
-    assert main(argv) == (int(status.group(1)) if status else 0), capsys.readouterr().err
-    real = capsys.readouterr().out.rstrip("\n").split("\n")
-    chunks = [[]]
-    for s in shown:
-        if s == "...":
-            chunks.append([])
-        else:
-            chunks[-1].append(s)
-    pos = 0
-    for chunk in chunks:
-        if chunk:
-            nxt = find_chunk(chunk, real, pos)
-            assert nxt is not None, f"not in the output of {command!r}:\n" + "\n".join(chunk) + \
-                "\n--- real output:\n" + "\n".join(real)
-            pos = nxt
+    got, expected, real = dracon_docs.run_shown(command, tmp_path / "figures")
+    assert got == expected, command
+    # `python docs/_ext/dracon_docs.py --refresh docs/tutorial.md` rewrites outputs that changed.
+    assert dracon_docs.shown_in(shown, real), f"not in the output of {command!r}:\n" + "\n".join(shown) + \
+        "\n--- real output:\n" + "\n".join(real)
+
+
+def test_shown_output_matching():
+    # Numbers to 1 % (the certified gap), text exactly, "..." skips lines, order kept.
+    real = ["a 1.000 b", "x", "c 2e-12", "d"]
+    assert dracon_docs.shown_in(["a 1.005 b", "...", "c 0", "d"], real)
+    assert not dracon_docs.shown_in(["a 1.02 b"], real)
+    assert not dracon_docs.shown_in(["a 1.0 B"], real)
+    assert not dracon_docs.shown_in(["a 1 b", "c 0"], real)        # not contiguous without "..."
+    assert not dracon_docs.shown_in(["d", "...", "x"], real)        # out of order
 
 
 def test_console_blocks_exist():

@@ -10,15 +10,21 @@ At ``builder-inited`` it writes, into ``docs/reference/`` (not kept in git):
 
 The same functions are what ``tests/test_docs.py`` checks, so the pages
 cannot drift from the code they describe. Run alone
-(``python docs/_ext/dracon_docs.py``) it writes the pages without Sphinx.
+(``python docs/_ext/dracon_docs.py``) it writes the pages without Sphinx;
+``python docs/_ext/dracon_docs.py --refresh docs/tutorial.md`` (from the
+repository's root) rewrites the outputs shown in a page's ``console`` blocks
+that no longer match what the commands print.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import re
+import shlex
+import sys
 import tomllib
 from pathlib import Path
 
@@ -26,7 +32,8 @@ from dracon.cli import main
 from dracon.design import cases, models
 from dracon.design.schema import SCHEMA
 
-__all__ = ["schema_markdown", "cli_markdown", "cli_help", "cli_commands", "write_reference", "setup"]
+__all__ = ["schema_markdown", "cli_markdown", "cli_help", "cli_commands", "write_reference", "setup",
+           "console_blocks", "run_shown", "same_line", "shown_in", "refresh_page"]
 
 REFERENCE_DIR = Path(__file__).resolve().parents[1] / "reference"
 HELP_COLUMNS = "88"  # argparse wraps --help to $COLUMNS: fixed, so the page is the same everywhere
@@ -150,6 +157,115 @@ def write_reference(directory=REFERENCE_DIR):
     return paths
 
 
+# ---------------------------------------------------------------------------
+# Console blocks of the pages: "$ dracon ..." and what it printed.
+
+NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+_CONSOLE = re.compile(r"```console\n(.*?)```", flags=re.S)
+
+
+def console_blocks(text):
+    """list of (command, shown lines) of every ```console block of a page.
+
+    The block's first line is ``$ dracon ...`` (a trailing ``# exit status N``
+    gives the expected status); a line ``...`` stands for lines left out.
+    """
+    out = []
+    for block in _CONSOLE.findall(text):
+        first, *shown = block.rstrip("\n").split("\n")
+        if not first.startswith("$ dracon "):
+            raise ValueError(f"a console block must start with '$ dracon ', got {first!r}")
+        out.append((first[2:], shown))
+    return out
+
+
+def run_shown(command, figures=None):
+    """(exit status, expected status, stdout lines) of a shown command, run in-process.
+
+    ``figures``: directory replacing the argument ``figures/``.
+    """
+    line, _, comment = command.partition("#")
+    status = re.search(r"exit status (\d+)", comment)
+    argv = [str(figures) if a == "figures/" and figures is not None else a for a in shlex.split(line)[1:]]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        got = main(argv)
+    return got, int(status.group(1)) if status else 0, out.getvalue().rstrip("\n").split("\n")
+
+
+def same_line(shown, real):
+    """Equal text; numbers equal to 1e-2 relative + 1e-6 absolute.
+
+    The certified bounds stop at a 1 % gap, and the optimizers' witnesses and
+    point sets may differ in their last digits from run to run.
+    """
+    a, b = " ".join(shown.split()), " ".join(real.split())
+    if NUMBER.sub("#", a) != NUMBER.sub("#", b):
+        return False
+    return all(math.isclose(float(x), float(y), rel_tol=1e-2, abs_tol=1e-6)
+               for x, y in zip(NUMBER.findall(a), NUMBER.findall(b)))
+
+
+def shown_in(shown, real):
+    """True when every run of shown lines between ``...`` appears in ``real``, in order."""
+    chunks = [[]]
+    for s in shown:
+        if s == "...":
+            chunks.append([])
+        else:
+            chunks[-1].append(s)
+    pos = 0
+    for chunk in (c for c in chunks if c):
+        for i in range(pos, len(real) - len(chunk) + 1):
+            if all(same_line(s, r) for s, r in zip(chunk, real[i:i + len(chunk)])):
+                pos = i + len(chunk)
+                break
+        else:
+            return False
+    return True
+
+
+def _elided(shown, real):
+    """``real`` cut as ``shown`` was: only lines like a shown one, ``...`` for the rest."""
+    if "..." not in shown:
+        return real
+    skeletons = {NUMBER.sub("#", " ".join(s.split())) for s in shown if s != "..."}
+    out = []
+    for r in real:
+        if NUMBER.sub("#", " ".join(r.split())) in skeletons:
+            out.append(r)
+        elif not out or out[-1] != "...":
+            out.append("...")
+    return out
+
+
+def refresh_page(path, figures="figures"):
+    """Rewrite the outputs of a page's console blocks that no longer match.
+
+    A block that still matches is left alone; one that does not gets the real
+    output, cut where the old one was cut. Run it after a change of the
+    outputs, then read the page's text again. Returns the commands rewritten.
+    """
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    changed = []
+
+    def redo(m):
+        first, *shown = m.group(1).rstrip("\n").split("\n")
+        got, expected, real = run_shown(first[2:], Path(figures))
+        if got != expected:
+            raise RuntimeError(f"{first[2:]!r} exited {got}, the page says {expected}")
+        if shown_in(shown, real):
+            return m.group(0)
+        changed.append(first[2:])
+        return "```console\n" + "\n".join([first, *_elided(shown, real)]) + "\n```"
+
+    new = _CONSOLE.sub(redo, text)
+    if new != text:
+        path.write_text(new, encoding="utf-8")
+    return changed
+
+
 def _builder_inited(app):
     write_reference(Path(app.srcdir) / "reference")
 
@@ -161,5 +277,10 @@ def setup(app):
 
 
 if __name__ == "__main__":  # pragma: no cover
-    for path in write_reference():
-        print(f"wrote {path}")
+    if sys.argv[1:2] == ["--refresh"]:
+        for page in sys.argv[2:]:
+            for cmd in refresh_page(page):
+                print(f"{page}: rewrote the output of {cmd}")
+    else:
+        for p in write_reference():
+            print(f"wrote {p}")
