@@ -347,7 +347,11 @@ def test_tutorial_python_example_runs(monkeypatch):
     ns = {}
     with contextlib.redirect_stdout(io.StringIO()) as out:
         exec(compile(code, "tutorial.md", "exec"), ns)  # our own documentation, not input
-    assert ns["v"].passed is True and out.getvalue().strip() == "True"
+    # v2 passes every check on the bounds and fails closure (the tutorial says so)
+    v = ns["v"]
+    assert {c.name: c.verdict for c in v.checks} == {"reference_model": "pass", "lyapunov": "pass",
+                                                    "matching": "pass", "rho": "pass", "closure": "fail"}
+    assert v.passed is False and out.getvalue().strip() == "False"
 
 
 def test_tutorial_files_are_the_ones_described():
