@@ -216,7 +216,7 @@ def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_second
     source, file, case
         As in :func:`design`; a DesignResult is used as it is.
     gap : float
-        Target relative gap between attained and certified values (> 0).
+        Target relative gap between attained and certified values, in (0, 1].
     work : int, optional
         Most cells the certified branch and bound evaluates per quantity
         (default :data:`dracon.verify.checks.DEFAULT_WORK`, which converges
@@ -249,8 +249,10 @@ def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_second
         arithmetic = "float" if engine == "vec" else engine
     work = DEFAULT_WORK if work is None else work
     problems = []
-    if not (isinstance(gap, (int, float)) and 0 < gap < 10):
-        problems.append(f"gap: must be a number in (0, 10), got {gap!r}")
+    # A relative gap above 1 would let the certified end be more than twice
+    # the attained one and still count as converged: refused.
+    if isinstance(gap, bool) or not (isinstance(gap, (int, float)) and 0 < gap <= 1):
+        problems.append(f"gap: must be a number in (0, 1], got {gap!r}")
     if isinstance(work, bool) or not isinstance(work, int) or not 1 <= work <= 10**9:
         problems.append(f"work: must be a whole number of cells in [1, 10^9], got {work!r}")
     if max_seconds is not None and not (isinstance(max_seconds, (int, float)) and 0 < max_seconds <= 86400):

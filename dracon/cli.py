@@ -160,7 +160,7 @@ def _verify_parser(sub):
         epilog=_exit_epilog({0: "every check passes", 1: "a check fails or is undecided, or a solver failed"}))
     _add_source(p)
     p.add_argument("--gap", type=float, default=0.01, help="target relative gap between attained and "
-                                                           "certified values")
+                                                           "certified values, in (0, 1]")
     p.add_argument("--budget", type=float, dest="max_seconds", metavar="SECONDS",
                    help="alias of --max-seconds (its former name; default none)")
     p.add_argument("--work", type=int, default=None, metavar="N",

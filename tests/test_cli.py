@@ -376,7 +376,7 @@ def test_flagged_maps_only_parameters():
 def test_json_errors_on_stdout(tmp_path, capsys):
     assert main(["verify", "--gap", "-1", "--json"]) == 2
     out, err = capsys.readouterr()
-    assert err == "" and json.loads(out) == {"errors": ["--gap: must be a number in (0, 10), got -1.0"]}
+    assert err == "" and json.loads(out) == {"errors": ["--gap: must be a number in (0, 1], got -1.0"]}
     p = tmp_path / "bad.toml"
     p.write_text(EXAMPLE.read_text(encoding="utf-8").replace("delta = 5.0", "delta = -1.0"), encoding="utf-8")
     assert main(["design", str(p), "--json"]) == 2

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import time
+from fractions import Fraction
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
@@ -27,10 +28,13 @@ import numpy as np
 from dracon.errors import DraconError
 from dracon.results import Result, jsonable, plain
 
-from .closed_form import linear_abs_sup, lyapunov_certificate
+from flint import arb
+
+from .closed_form import down, linear_abs_sup, lyapunov_certificate, up, to_arb
 from .closure import closure, closure_lines
 from .operating import operating_set, quantities
-from dracon.design.split import sample_box
+from .trig_model import difference_expressions
+from dracon.design.split import inertia_eigen_range, sample_box
 
 from .certify import arb_engine, float_engine, quadratic
 from .certify.results import DEFAULT_WORK
@@ -39,16 +43,63 @@ from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function,
 from .local_search import smooth_abs, sup_local
 
 __all__ = ["Bound", "Check", "VerifyResult", "verify", "restrict", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
-           "ARITHMETICS"]
+           "ARITHMETICS", "DIFFERENCE_WORK", "widen", "witness_coordinates", "witness_text"]
 
 CHECK_NAMES = ("reference_model", "lyapunov", "matching", "rho", "closure")
 FORM_NAMES = ("scalar_form", "elementwise_form", "pointwise_form")
 _EXCHANGE_ROUNDS = 4
+# Cells of the certified sup of each compact-minus-derived difference (E, M,
+# each D_i): a fixed count, so the widening depends only on the input.
+DIFFERENCE_WORK = 20_000
 ARITHMETICS = ("float", "arb")
 # DEFAULT_WORK (from certify): cells of the certified branch and bound per
 # quantity. It converges every built-in case to the default 1 % gap with a
 # wide margin (the most any quantity needs is about 3100 cells, see
 # bench/bench_verify.py); a quantity that reaches it is reported "budget".
+
+
+def witness_coordinates(x):
+    """A point X = [q, dq, r] of the operating set split by part, or None.
+
+    Parameters
+    ----------
+    x : (3n,) array_like or None
+
+    Returns
+    -------
+    dict or None
+        ``{"q": [...], "qd": [...], "r": [...]}`` (each (n,)); None when
+        ``x`` is not a flat point of 3n numbers.
+    """
+    if x is None or isinstance(x, dict):
+        return None
+    a = np.asarray(x, float).ravel()
+    if a.size == 0 or a.size % 3:
+        return None
+    n = a.size // 3
+    return {"q": a[:n].tolist(), "qd": a[n:2 * n].tolist(), "r": a[2 * n:].tolist()}
+
+
+def witness_text(x, names=None):
+    """``"q1 = -0.1, q2 = -0.064, q1' = -0.5, ..., r1 = 2.05"`` for a point X = [q, dq, r].
+
+    Parameters
+    ----------
+    x : (3n,) array_like
+    names : sequence of str, optional
+        Joint names; appended as ``(joint 1 = shoulder, ...)``.
+    """
+    c = witness_coordinates(x)
+    if c is None:
+        return ""
+    n = len(c["q"])
+    parts = ([f"q{i + 1} = {v:.6g}" for i, v in enumerate(c["q"])]
+             + [f"q{i + 1}' = {v:.6g}" for i, v in enumerate(c["qd"])]
+             + [f"r{i + 1} = {v:.6g}" for i, v in enumerate(c["r"])])
+    text = ", ".join(parts)
+    if names:
+        text += " (" + ", ".join(f"joint {i + 1} = {nm}" for i, nm in enumerate(names[:n])) + ")"
+    return text
 
 
 @dataclass(frozen=True, repr=False)
@@ -89,12 +140,18 @@ class Bound(Result):
         """(upper - lower) / max(|lower|, 1e-300)."""
         return (self.upper - self.lower) / max(abs(self.lower), 1e-300)
 
+    def gap_text(self):
+        """The gap as a percentage, or "-" for a difference that is 0 up to rounding (compact vs derived)."""
+        if self.name.startswith("compact_vs_derived") or self.upper == 0:
+            return "-"
+        return f"{self.gap:.2%}"
+
     def __post_init__(self):
         for k in ("lower", "upper", "seconds"):
             object.__setattr__(self, k, plain(getattr(self, k)))
 
     def headline(self):
-        return f"{self.name}: [{self.lower:.8g}, {self.upper:.8g}] gap {self.gap:.2%}, {self.status}"
+        return f"{self.name}: [{self.lower:.8g}, {self.upper:.8g}] gap {self.gap_text()}, {self.status}"
 
     def summary(self):
         return f"{self.headline()} ({self.seconds:.2f} s)"
@@ -106,6 +163,7 @@ class Bound(Result):
             "upper": self.upper,
             "gap": self.gap,
             "witness": self.witness,
+            "witness_coordinates": witness_coordinates(self.witness),
             "status": self.status,
             "seconds": self.seconds,
             "work": self.work,
@@ -150,7 +208,10 @@ class Check(Result):
         return f"{self.name}: {self.verdict}"
 
     def summary(self):
-        return f"[{self.verdict.upper():>9}] {self.name}: {self.message}"
+        line = f"[{self.verdict.upper():>9}] {self.name}: {self.message}"
+        if witness_coordinates(self.witness) is not None:
+            line += f"\n              witness: {witness_text(self.witness)}"
+        return line
 
     def to_dict(self):
         return jsonable({
@@ -160,6 +221,7 @@ class Check(Result):
             "upper": self.upper,
             "gap": self.gap,
             "witness": self.witness,
+            "witness_coordinates": witness_coordinates(self.witness),
             "message": self.message,
         })
 
@@ -205,6 +267,34 @@ class VerifyResult(Result):
     def passed(self):
         return all(c.verdict == "pass" for c in self.checks)
 
+    def _rho_lines(self):
+        """The rho table: each form's least sufficient rho, its necessary one, and the design's rho."""
+        rr = self.rho_required
+        fmt = lambda v: "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
+        lines = ["rho required by each form: sufficient (from certified upper bounds) / necessary "
+                 "(from attained values):"]
+        for form in ("scalar", "jointwise", "pointwise"):
+            hi, lo = rr[form], rr[form + "_lower"]
+            if hi is not None:
+                left = fmt(hi)
+            elif lo is None:
+                left = "no finite rho"
+            else:
+                # A finite necessary rho but none certified: undecided, not "none exists".
+                left = "least rho not certified" if form == "pointwise" else "not certified"
+            right = "no finite rho" if lo is None else fmt(lo)
+            lines.append(f"  {form:<10} {left}  /  {right}")
+        rho_d = [j.rho for j in self.design.design.joints]
+        rho_check = next((c for c in self.checks if c.name == "rho"), None)
+        if rho_check is None:
+            lines.append(f"  design rho {rho_d}")
+        elif rho_check.verdict == "pass":
+            lines.append(f"  design rho {rho_d}: certified sufficient by the pointwise form (the rho check, "
+                         f"max ratio <= {rho_check.upper:.6g})")
+        else:
+            lines.append(f"  design rho {rho_d}: {rho_check.verdict} by the pointwise form (the rho check)")
+        return lines
+
     def headline(self):
         counts = [sum(c.verdict == v for c in self.checks) for v in ("pass", "fail", "undecided")]
         return (f"{self.design.design.name}: {'passed' if self.passed else 'NOT passed'} "
@@ -234,17 +324,14 @@ class VerifyResult(Result):
     def summary(self):
         lines = [f"verify {self.design.design.name}: beta = {self.design.beta.tolist()}", ""]
         lines.append("every sup: lower = attained at a point of the set, upper = certified enclosure")
-        lines.append("(lambda_min_M is an inf: there the lower end is certified and the upper attained)")
-        lines.append(f"{'quantity':<22} {'lower':>18} {'upper':>18} {'gap':>9}")
+        lines.append("(lambda_min_M and mu_min_BMB are infs: there the lower end is certified and the upper attained;")
+        lines.append(" work = cells of the certified branch and bound; arithmetic = how the certified end was computed)")
+        lines.append(f"{'quantity':<29} {'lower':>16} {'upper':>16} {'gap':>8} {'work':>7}  arithmetic")
         for b in self.bounds.values():
-            lines.append(f"{b.name:<22} {b.lower:>18.8g} {b.upper:>18.8g} {b.gap:>9.2%}")
+            lines.append(f"{b.name:<29} {b.lower:>16.8g} {b.upper:>16.8g} {b.gap_text():>8} {b.work:>7}  "
+                         f"{b.arithmetic}")
         lines.append("")
-        lines.append("rho required (certified, sufficient) / from attained values (necessary):")
-        for form in ("scalar", "jointwise", "pointwise"):
-            hi, lo = self.rho_required[form], self.rho_required[form + "_lower"]
-            fmt = lambda v: "no finite rho" if v is None else "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
-            lines.append(f"  {form:<10} {fmt(hi)}  /  {fmt(lo)}")
-        lines.append(f"  design rho {[j.rho for j in self.design.design.joints]}")
+        lines += self._rho_lines()
         lines.append("")
         for bl, jd in zip(self.boundary_layer, self.design.design.joints):
             lines.append(
@@ -255,7 +342,7 @@ class VerifyResult(Result):
         lines.append("")
         lines.append("forms of the bound (reported; not part of the verdict):")
         for c in self.forms:
-            lines.append(f"  {c.summary()}")
+            lines += [f"  {x}" for x in c.summary().splitlines()]
         for note in self.notes:
             lines.append(f"  note: {note}")
         if self.closure is not None:
@@ -263,14 +350,49 @@ class VerifyResult(Result):
             lines += closure_lines(self.closure)
         lines.append("")
         lines.append("checks:")
+        names = [j.name for j in self.design.design.joints]
         for c in self.checks:
             lines.append(f"  {c.summary()}")
+            if witness_coordinates(c.witness) is not None:
+                lines[-1] = f"  {c.summary().splitlines()[0]}"
+                lines.append(f"              witness: {witness_text(c.witness, names)}")
         lines.append("")
         lines.append("all checks pass" if self.passed else "NOT all checks pass")
         return "\n".join(lines)
 
 
 # ---------------------------------------------------------------------------
+
+
+class _Ticker:
+    """Progress of one certified quantity as a line on the run's ``say``.
+
+    Called by the branch and bound (about every 0.25 s) with its state;
+    prints at most one line every 2 s: quantity, cells done of the budget,
+    current bracket, seconds on it and on the whole run (and seconds left
+    under a ``max_seconds`` cap).
+    """
+
+    def __init__(self, name, run, work):
+        self.name, self.run, self.work, self.last = name, run, work, time.perf_counter()
+
+    def __call__(self, info):
+        now = time.perf_counter()
+        if now - self.last < 2.0:
+            return
+        self.last = now
+        left = self.run.limits.seconds_left()
+        cap = "" if left is None else f", {left:.0f} s left of the cap"
+        self.run.say(f"  ... {self.name}: {info['cells']} of {self.work} cells, "
+                     f"[{info['lower']:.8g}, {info['upper']:.8g}], {info['elapsed']:.1f} s "
+                     f"(run {now - self.run.t0:.1f} s{cap})")
+
+
+def widen(b, slack):
+    """``b`` with its certified upper end raised by ``slack`` (outward rounded)."""
+    if not slack:
+        return b
+    return replace(b, upper=up(arb(float(b.upper)) + arb(float(slack))) if math.isfinite(b.upper) else b.upper)
 
 
 class _Limits:
@@ -325,13 +447,49 @@ class _Run:
     say : callable(str)
     """
 
-    def __init__(self, result, gap, limits, arithmetic, say):
+    def __init__(self, result, gap, limits, arithmetic, say, compact=True, verbose=False):
         self.result, self.gap, self.limits, self.arithmetic, self.say = result, gap, limits, arithmetic, say
+        self.verbose = verbose
+        self.t0 = time.perf_counter()
         self.engine = arb_engine if arithmetic == "arb" else float_engine
         self.opset = operating_set(result.design)
-        self.Q = quantities(result)
+        self.Q = quantities(result, compact=compact)
         self.X, self.lo, self.hi = self.Q.X, self.opset.lo, self.opset.hi
         self.bounds = {}
+
+    def ticker(self, name, work=None):
+        """The branch and bound's progress callback for ``name`` (None when nobody listens)."""
+        return _Ticker(name, self, self.limits.work if work is None else work) if self.verbose else None
+
+    def difference(self, name, expr):
+        """Certified sup of |expr| (max over its outputs), an expression that is 0 up to rounding.
+
+        Converges when the enclosure is below 1e-9 of the expression's
+        scale; else stops after :data:`DIFFERENCE_WORK` cells per output
+        group. Always in the float arithmetic (the arb one is two orders
+        slower and no tighter on these graphs).
+        """
+        t0 = time.perf_counter()
+        expr = ca.SX(expr)
+        Xr, sub, idx, mid = restrict(expr, self.X, self.lo, self.hi)
+        lo, hi = self.lo[idx], self.hi[idx]
+        # upper - lower <= 1e-12 ends the search; on these graphs the work does first.
+        kw = dict(absolute=True, gap=1.0, tiny=1e-12, work=DIFFERENCE_WORK, max_seconds=self.limits.seconds_left(),
+                  progress=self.ticker(name, DIFFERENCE_WORK))
+        quad = quadratic.quadratic_variables(sub, Xr) if sub.numel() == 1 else []
+        if quad and len(quad) < Xr.numel():
+            res = quadratic.certified_max_quadratic_in(sub, Xr, quad, lo, hi, **kw)
+        else:
+            res = float_engine.certified_max(float_engine.FloatFunction.from_expr(sub, Xr), lo, hi,
+                                             output=list(range(sub.numel())), **kw)
+        w = mid.copy()
+        if res.witness is not None:
+            w[idx] = res.witness
+        b = Bound(name, max(float(res.lower), 0.0), float(res.upper), w, res.status, time.perf_counter() - t0,
+                  int(res.work), "float")
+        self.bounds[name] = b
+        self.report(b)
+        return b
 
     def compile(self, sub, Xr):
         """The certified evaluator of ``sub(Xr)`` in this run's arithmetic."""
@@ -339,17 +497,21 @@ class _Run:
             return self.engine.ArbFunction.from_expr(sub, Xr)
         return self.engine.FloatFunction.from_expr(sub, Xr)
 
-    def bracket(self, name, expr, smooth=None, hints=(), absolute=False):
-        """Attained and certified sup of a scalar (or max over a vector) expression."""
+    def bracket(self, name, expr, smooth=None, hints=(), absolute=False, slack=0.0):
+        """Attained and certified sup of a scalar (or max over a vector) expression.
+
+        ``slack`` (>= 0, certified) widens the certified upper end: what the
+        difference between the compact and the derived graph can add.
+        """
         self.say(f"certifying {name} ...")
-        b = self.measure(name, expr, smooth, hints, absolute)
+        b = widen(self.measure(name, expr, smooth, hints, absolute), slack)
         self.bounds[name] = b
         self.report(b)
         return b
 
     def report(self, b):
-        self.say(f"  {b.name}: [{b.lower:.8g}, {b.upper:.8g}] gap {b.gap:.2%} "
-                 f"({b.work} cells, {b.seconds:.2f} s, {b.status})")
+        self.say(f"  {b.name}: [{b.lower:.8g}, {b.upper:.8g}] gap {b.gap_text()} "
+                 f"({b.work} cells, {b.arithmetic}, {b.seconds:.2f} s, {b.status})")
 
     def measure(self, name, expr, smooth, hints, absolute):
         """The Bound of one quantity (not recorded, not reported: see :meth:`bracket`)."""
@@ -364,7 +526,7 @@ class _Run:
                           smooth=None if smooth is None else ca.substitute(smooth, X[idx.tolist()], Xr),
                           extra_points=[np.asarray(h)[idx] for h in hints], n_samples=512, n_starts=6)
         limits = dict(gap=self.gap, work=self.limits.work, max_seconds=self.limits.seconds_left(),
-                      lower_hint=np.atleast_2d(local.witness), absolute=absolute)
+                      lower_hint=np.atleast_2d(local.witness), absolute=absolute, progress=self.ticker(name))
         quad = [] if vec_max or self.arithmetic == "arb" else quadratic.quadratic_variables(sub, Xr)
         if quad and len(quad) < Xr.numel():
             # Quadratic in some variables (D in dq): the structured path bounds
@@ -386,7 +548,7 @@ class _Run:
                      int(res.work), self.arithmetic)
 
 
-def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="float", progress=None):
+def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="float", progress=None, compact=True):
     """Verify a design's bounds over its operating set.
 
     Parameters
@@ -405,6 +567,11 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
         Certified evaluator: outward-rounded float64 vectors (default) or arb
         balls (the slower, independent second opinion).
     progress : callable(str), optional
+        Receives a line per quantity and, while one runs long, a line every
+        2 s (quantity, cells done, current bracket, seconds).
+    compact : bool or CompactModel
+        As in :func:`dracon.verify.operating.quantities` (a CompactModel is
+        used as given: tests plant differences this way).
 
     Returns
     -------
@@ -413,11 +580,13 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
     if arithmetic not in ARITHMETICS:
         raise ValueError(f"arithmetic: must be one of {ARITHMETICS}, got {arithmetic!r}")
     t_start = time.perf_counter()
-    run = _Run(result, gap, _Limits(work, max_seconds), arithmetic, progress or _quiet)
+    run = _Run(result, gap, _Limits(work, max_seconds), arithmetic, progress or _quiet, compact, progress is not None)
     design, opset, bounds, Q = result.design, run.opset, run.bounds, run.Q
     rho_d = np.array([j.rho for j in design.joints])
-    _eigen_bounds(run)
-    _model_bounds(run, rho_d)
+    slack = _compact_slack(run)
+    _eigen_bounds(run, slack)
+    _weighted_eigen_bounds(run, slack)
+    _model_bounds(run, rho_d, slack)
     k_sup, kx_sup, kb_sup = _linear_bounds(run)
     rho_req, rad = _elementwise_forms(run, k_sup, kx_sup, kb_sup)
     Einf = bounds["norm_inf_E"]
@@ -430,51 +599,120 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
     ]
     # The design's rho against the pointwise condition (the least conservative
     # form): this is the `rho` check.
-    checks.append(_rho_check(run.bracket("pointwise_ratio", pointwise_lhs(Q, rho_d)), rho_d, opset))
+    ratio = run.bracket("pointwise_ratio", pointwise_lhs(Q, rho_d), slack=slack.ratio(rho_d, k_sup))
+    checks.append(_rho_check(ratio, rho_d, opset))
     # The guarantee holds only while the state stays in the operating set:
     # each joint's invariant V-level set must lie inside its boxes.
     closed = closure(result)
     checks.append(Check(*closed.check_args()))
-    notes = []
-    if design.n <= 3 and not result.dynamics.has_friction:
-        notes.append("E, D and M were certified on their compact (trigsimp-ed) graph, checked equal to the "
-                     "derived model to 1e-9 at 256 sample points of the operating set (dracon.verify.trig_model)")
-    elif result.dynamics.has_friction:
+    notes = [slack.note()] if Q.compact is not None else []
+    if result.dynamics.has_friction:
         notes.append("D includes joint friction (Coulomb by sign, enclosed by [-1, 1] across dq = 0); "
                      "E, D and M were certified on the derived graph")
-    forms.append(_pointwise_form(run, rho_req, rho_d))
+    elif Q.compact is None:
+        notes.append("E, D and M were certified on the derived graph")
+    forms.append(_pointwise_form(run, rho_req, rho_d, slack, k_sup))
+    rho_req["design"] = rho_d.tolist()
+    rho_req["design_certified"] = checks[3].verdict == "pass"
     bl = _boundary_layers(result)
     return VerifyResult(result, opset, bounds, rho_req, tuple(checks), tuple(forms), bl, notes,
                         time.perf_counter() - t_start, closed)
+
+
+@dataclass(frozen=True)
+class _Slack:
+    """Certified sups of |compact - derived| and what they add to each bound.
+
+    Attributes
+    ----------
+    E, M : float
+        sup over the set of max_ij |E_c - E_d|, max_ij |M_c - M_d|.
+    D : tuple of float
+        (n,) sup |D_c,i - D_d,i|.
+    n : int
+    """
+
+    E: float
+    M: float
+    D: tuple
+    n: int
+
+    def entry(self):
+        return self.E
+
+    def row(self, weights=None):
+        """Added to a row sum of |E_ij| w_j / w_i (max over i); plain row sum without weights."""
+        if not self.E:
+            return 0.0
+        w = np.ones(self.n) if weights is None else np.asarray(weights, float)
+        e = arb(float(self.E))
+        return max(up(e * sum((arb(float(w[j])) / arb(float(w[i])) for j in range(self.n)), arb(0)))
+                   for i in range(self.n))
+
+    def norm2(self):
+        """Added to ||E||_2 (and ||E||_F): ||Delta||_2 <= ||Delta||_F <= n max |Delta_ij|."""
+        return up(arb(float(self.E)) * self.n) if self.E else 0.0
+
+    def eig(self, scale=1.0):
+        """Added to an eigenvalue of S M S (S = diag, max S^2 = ``scale``), by Weyl."""
+        return up(arb(float(self.M)) * self.n * arb(float(scale))) if self.M else 0.0
+
+    def ratio(self, rho, k):
+        """Added to max_i ratio_i of the pointwise form at ``rho`` (k: sup |k_j|)."""
+        if not (self.E or any(self.D)):
+            return 0.0
+        e, n = arb(float(self.E)), self.n
+        return max(up((arb(float(self.D[i])) + e * sum((arb(float(k[j])) + arb(float(rho[j])) for j in range(n)),
+                                                         arb(0))) / arb(float(rho[i]))) for i in range(n))
+
+    def note(self):
+        return ("E, D and M were enclosed on their compact (trigsimp-ed) graph and every bound widened by the "
+                f"certified sup of |compact - derived| over the whole set (E {self.E:.3g}, M {self.M:.3g}, D "
+                f"{', '.join(f'{x:.3g}' for x in self.D)}), so the certified ends hold for the derived model "
+                "(dracon.verify.trig_model); attained values are the compact graph's")
+
+
+def _compact_slack(run):
+    """Certified differences between the compact graph the bounds use and the derived model."""
+    n, cm = run.result.design.n, run.Q.compact
+    if cm is None:
+        return _Slack(0.0, 0.0, (0.0,) * n, n)
+    ex = difference_expressions(run.result, cm, run.X)
+    sE = run.difference("compact_vs_derived_E", ex["E"]).upper
+    sM = run.difference("compact_vs_derived_M", ex["M"]).upper
+    sD = tuple(run.difference(f"compact_vs_derived_D[{i}]", ex["D"][i]).upper for i in range(n))
+    return _Slack(sE, sM, sD, n)
 
 
 def _quiet(_message):
     """The progress callback when none is given."""
 
 
-def _model_bounds(run, rho_d):
+def _model_bounds(run, rho_d, slack):
     """Ebar, d and the norms of E (the brackets the rho forms rest on)."""
     Q, n = run.Q, run.result.design.n
     eps = 1e-9
     for i in range(n):
         for j in range(n):
-            run.bracket(f"Ebar[{i},{j}]", Q.E[i, j], absolute=True, smooth=smooth_abs(Q.E[i, j], eps))
+            run.bracket(f"Ebar[{i},{j}]", Q.E[i, j], absolute=True, smooth=smooth_abs(Q.E[i, j], eps),
+                        slack=slack.entry())
     for i in range(n):
-        run.bracket(f"d[{i}]", Q.D[i], absolute=True, smooth=smooth_abs(Q.D[i], eps))
+        run.bracket(f"d[{i}]", Q.D[i], absolute=True, smooth=smooth_abs(Q.D[i], eps), slack=slack.D[i])
     rows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) for j in range(n)) for i in range(n)])
-    run.bracket("norm_inf_E", rows)
+    run.bracket("norm_inf_E", rows, slack=slack.row())
     # The rho-weighted infinity norm ||W^-1 |E| W||_inf, W = diag(design rho):
     # the induced norm the pointwise form needs below 1.
     wrows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) * (rho_d[j] / rho_d[i]) for j in range(n)) for i in range(n)])
-    run.bracket("norm_inf_E_weighted", wrows)
+    run.bracket("norm_inf_E_weighted", wrows, slack=slack.row(rho_d))
     # The 2-norm: exact for n = 2 (largest singular value in closed form),
     # the Frobenius norm (an upper bound) beyond.
     fro2 = ca.sumsqr(Q.E)
     if n == 2:
         det = Q.E[0, 0] * Q.E[1, 1] - Q.E[0, 1] * Q.E[1, 0]
-        run.bracket("norm_2_E", ca.sqrt(0.5 * (fro2 + ca.sqrt(ca.fmax(fro2 * fro2 - 4 * det * det, 0)))))
+        run.bracket("norm_2_E", ca.sqrt(0.5 * (fro2 + ca.sqrt(ca.fmax(fro2 * fro2 - 4 * det * det, 0)))),
+                    slack=slack.norm2())
     else:
-        run.bracket("norm_F_E", ca.sqrt(fro2))
+        run.bracket("norm_F_E", ca.sqrt(fro2), slack=slack.norm2())
 
 
 def _linear_bounds(run):
@@ -508,15 +746,14 @@ def _elementwise_forms(run, k_sup, kx_sup, kb_sup):
     Einf = bounds["norm_inf_E"]
     rho_req = {}
     rho_req["scalar"] = scalar_form(Einf.upper, d_hi.max(), max(kx_sup), max(kb_sup), n)
-    rho_req["scalar_lower"] = scalar_form(Einf.lower, d_lo.max(), max(kx_sup), max(kb_sup), n)
-    rho_req["jointwise"], rad_hi = (elementwise_form(Ebar_hi, d_hi, k_sup) if np.all(np.isfinite(Ebar_hi))
-                                    else (None, math.inf))
-    rho_req["jointwise_lower"], rad_lo = elementwise_form(Ebar_lo, d_lo, k_sup)
+    rho_req["scalar_lower"] = scalar_form(Einf.lower, d_lo.max(), max(kx_sup), max(kb_sup), n, upward=False)
+    rho_req["jointwise"], rad_hi = elementwise_form(Ebar_hi, d_hi, k_sup)
+    rho_req["jointwise_lower"], rad_lo = elementwise_form(Ebar_lo, d_lo, k_sup, upward=False)
     # Perron-Frobenius: the spectral radius of a nonnegative matrix grows with
-    # its entries, so the radii at the bracket ends bracket that of Ebar (the
-    # eigenvalue itself is computed in floats, not outward-rounded).
+    # its entries, so bounds at the bracket ends bracket that of Ebar; each
+    # is certified in arb (Collatz-Wielandt, rho.spectral_radius_bounds).
     bounds["spectral_radius_Ebar"] = Bound("spectral_radius_Ebar", rad_lo, rad_hi, 0.5 * (run.lo + run.hi),
-                                           "derived from the Ebar brackets", 0.0, 0, "derived")
+                                           "derived from the Ebar brackets", 0.0, 0, "arb (derived)")
     rho_req["pointwise"] = None
     return rho_req, (rad_lo, rad_hi)
 
@@ -539,21 +776,28 @@ def _lyapunov_check(result):
                  f"{res_up:.2e}" if ok else f"certificate failed: {certs}")
 
 
+_WEIGHTED_WHY = ("the beta^1/2-weighted 2-norm ||B^1/2 E B^-1/2||_2 is the norm induced by the vector norm "
+                 "||B^1/2 x||_2, so sup < 1 in it is (2-7a) in an induced norm, which is what the method's argument "
+                 "(|E u| <= ||E|| |u| in a consistent vector norm) uses; it equals max |1/mu - 1| over the "
+                 "eigenvalues mu of B^1/2 M B^1/2, certified for any n")
+
+
 def _matching_check(run):
     """Matching (2-7a): ||E|| < 1 in an induced norm; passes when one is certified < 1."""
     bounds = run.bounds
-    norms = [("2", bounds.get("norm_2_E")), ("inf", bounds["norm_inf_E"]),
-             ("rho-weighted inf", bounds["norm_inf_E_weighted"])]
+    norms = [("beta^1/2-weighted 2", bounds["norm_2_E_beta_weighted"]), ("2", bounds.get("norm_2_E")),
+             ("inf", bounds["norm_inf_E"]), ("rho-weighted inf", bounds["norm_inf_E_weighted"])]
     if "norm_F_E" in bounds:
-        norms[0] = ("Frobenius (>= 2)", bounds["norm_F_E"])
+        norms[1] = ("Frobenius (>= 2)", bounds["norm_F_E"])
     text = "; ".join(f"sup ||E||_{nm} in [{b.lower:.6g}, {b.upper:.6g}]" for nm, b in norms)
     m2 = run.result.matching
-    good = [nm for nm, b in norms if b.upper < 1.0 and not nm.startswith("Frobenius")] + \
-           [nm for nm, b in norms if nm.startswith("Frobenius") and b.upper < 1.0]
+    good = [nm for nm, b in norms if b.upper < 1.0]
+    why = f" ({_WEIGHTED_WHY})" if "beta^1/2-weighted 2" in good else ""
     if good:
         return Check("matching", "pass", min(b.lower for _, b in norms), min(b.upper for _, b in norms), None,
-                     f"certified < 1 in the {', '.join(good)} norm; {text}")
-    if all(b.lower >= 1.0 for nm, b in norms if not nm.startswith("Frobenius")) and m2.value >= 1.0:
+                     f"certified < 1 in the {', '.join(good)} norm{why}; {text}")
+    induced = [b for nm, b in norms if not nm.startswith("Frobenius")]
+    if all(b.lower >= 1.0 for b in induced) and m2.value >= 1.0:
         return Check("matching", "fail", m2.value, None, _full_point(m2.argmax, run.opset),
                      f"sup ||E|| >= 1 (attained) in every norm checked: {text}; the witness is "
                      f"where the 2-norm reaches {m2.value:.6g}")
@@ -575,7 +819,7 @@ def _rho_check(bratio, rho_d, opset):
                  f"ratio in [{bratio.lower:.6g}, {bratio.upper:.6g}] straddles 1")
 
 
-def _pointwise_form(run, rho_req, rho_d):
+def _pointwise_form(run, rho_req, rho_d, slack, k_sup):
     """The least rho of the pointwise form: LP on points, certified, with the
     certified search's worst points added until the certificate holds."""
     result, lo, hi = run.result, run.lo, run.hi
@@ -596,7 +840,8 @@ def _pointwise_form(run, rho_req, rho_d):
         # little above the least one, and says by how much.
         factor = (1.001, 1.01, 1.03, 1.1)[rnd]
         cand = lp.rho * factor
-        bc = run.bracket(f"pointwise_ratio_least_rho[{rnd}]", pointwise_lhs(run.Q, cand))
+        bc = run.bracket(f"pointwise_ratio_least_rho[{rnd}]", pointwise_lhs(run.Q, cand),
+                         slack=slack.ratio(cand, k_sup))
         if bc.upper <= 1.0:
             rho_req["pointwise"] = cand.tolist()
             return Check("pointwise_form", "pass", bc.lower, bc.upper, None,
@@ -620,7 +865,7 @@ def _boundary_layers(result):
     return bl
 
 
-def _eigen_bounds(run):
+def _eigen_bounds(run, slack):
     """Certified range of the eigenvalues of M over the position box.
 
     n = 2: the eigenvalues in closed form, tr/2 -+ sqrt(((M11 - M22)/2)^2 +
@@ -628,6 +873,7 @@ def _eigen_bounds(run):
     values of the design step, a bound L (U) is certified by showing every
     leading principal minor of M - L I (U I - M) positive over the box
     (Sylvester), with L = lambda_min / (1 + gap) and U = lambda_max (1 + gap).
+    Both widened by the compact graph's certified difference (Weyl).
     """
     n, eig, lo, hi = run.result.design.n, run.result.eigen, run.lo, run.hi
     full = lambda qpt: np.r_[qpt, 0.5 * (lo[n:] + hi[n:])]
@@ -643,21 +889,106 @@ def _eigen_bounds(run):
         for name, att, sign, qpt in (("lambda_min_M", eig.min, 1.0, eig.argmin),
                                      ("lambda_max_M", eig.max, -1.0, eig.argmax)):
             run.bounds[name] = _sylvester_bound(run, name, att, sign, full(qpt))
+    run.bounds["lambda_max_M"] = widen(run.bounds["lambda_max_M"], slack.eig())
+    run.bounds["lambda_min_M"] = _widen_down(run.bounds["lambda_min_M"], slack.eig())
     for name in ("lambda_min_M", "lambda_max_M"):
         run.report(run.bounds[name])
 
 
-def _sylvester_bound(run, name, att, sign, witness):
-    """An eigenvalue bound of M certified by the leading minors (n > 2)."""
+def _widen_down(b, slack):
+    """An inf's Bound with its certified lower end lowered by ``slack``."""
+    if not slack or not math.isfinite(b.lower):
+        return b
+    return replace(b, lower=down(arb(float(b.lower)) - arb(float(slack))))
+
+
+@dataclass(frozen=True)
+class _WeightedInertia:
+    """B^1/2 M B^1/2 in the shape :func:`inertia_eigen_range` reads (n, q, M, M_expr)."""
+
+    n: int
+    q: object
+    M: object
+    M_expr: object
+
+
+def _weighted_eigen_bounds(run, slack):
+    """Eigenvalue range of B^1/2 M B^1/2 (B = diag(beta)) and the beta^1/2-weighted 2-norm of E.
+
+    E = B^-1 M^-1 - I = B^-1/2 (B^-1/2 M^-1 B^-1/2 - I) B^1/2, so
+    ||B^1/2 E B^-1/2||_2 = max over the eigenvalues mu of B^1/2 M B^1/2 of
+    |1/mu - 1|: an induced norm (of the vector norm ||B^1/2 x||_2) for
+    any n. A bound L <= mu is certified by the leading minors of
+    M - L C > 0 with C = diag(c), c_i >= 1/beta_i (congruent to
+    B^1/2 M B^1/2 - L I, and C >= B^-1 makes it stronger); U likewise
+    with c_i <= 1/beta_i.
+    """
+    res, n = run.result, run.result.design.n
+    dyn, beta = res.dynamics, np.asarray(res.beta, float)
+    Bh = ca.DM(np.diag(np.sqrt(beta)))
+    scaled = _WeightedInertia(n, dyn.q, ca.Function("BMB", [dyn.q], [Bh @ dyn.M(dyn.q) @ Bh]),
+                              Bh @ dyn.M_expr @ Bh)
+    qlo, qhi = run.opset.part("q")
+    att = inertia_eigen_range(scaled, qlo, qhi)
+    full = lambda qpt: np.r_[qpt, 0.5 * (run.lo[n:] + run.hi[n:])]
+    lo_b = _sylvester_bound(run, "mu_min_BMB", att.min, 1.0, full(att.argmin), _inverse_beta(beta, 1.0))
+    if math.isfinite(lo_b.lower) and not 1.0 / lo_b.lower - 1.0 < 1.0 and 2 * att.min > 1.0:
+        # The bracket at the gap does not decide matching; aim between the
+        # attained value and 1/2 (where the norm reaches 1).
+        t = min(0.99 * run.gap, 0.5 * (2 * att.min - 1.0))
+        lo_b = _sylvester_bound(run, "mu_min_BMB", att.min, 1.0, full(att.argmin), _inverse_beta(beta, 1.0), t)
+    hi_b = _sylvester_bound(run, "mu_max_BMB", att.max, -1.0, full(att.argmax), _inverse_beta(beta, -1.0))
+    lo_b = _widen_down(lo_b, slack.eig(beta.max()))
+    hi_b = widen(hi_b, slack.eig(beta.max()))
+    run.bounds["mu_min_BMB"], run.bounds["mu_max_BMB"] = lo_b, hi_b
+    # max(1/L - 1, 1 - 1/U) bounds the norm; the attained one is at the
+    # attained eigenvalues (each at its own witness).
+    if lo_b.lower > 0 and math.isfinite(hi_b.upper):
+        L, U = arb(float(lo_b.lower)), arb(float(hi_b.upper))
+        upper = max(up(1 / L - 1), up(1 - 1 / U))
+    else:
+        upper = math.inf
+    a_lo, a_hi = 1.0 / att.min - 1.0, 1.0 - 1.0 / att.max
+    lower, wit = (a_lo, lo_b.witness) if a_lo >= a_hi else (a_hi, hi_b.witness)
+    st = "converged" if math.isfinite(upper) else "budget"
+    run.bounds["norm_2_E_beta_weighted"] = Bound("norm_2_E_beta_weighted", lower, max(upper, lower), wit, st,
+                                                 lo_b.seconds + hi_b.seconds, lo_b.work + hi_b.work,
+                                                 f"{run.arithmetic} + arb (derived)")
+    for name in ("mu_min_BMB", "mu_max_BMB", "norm_2_E_beta_weighted"):
+        run.report(run.bounds[name])
+
+
+def _inverse_beta(beta, sign):
+    """(n,) doubles c_i >= 1/beta_i (sign > 0) or <= 1/beta_i (sign < 0), exactly."""
+    out = []
+    for b in beta:
+        c = 1.0 / float(b)
+        exact = Fraction(1) / Fraction(float(b))
+        if sign > 0 and Fraction(c) < exact:
+            c = math.nextafter(c, math.inf)
+        elif sign < 0 and Fraction(c) > exact:
+            c = math.nextafter(c, -math.inf)
+        out.append(c)
+    return np.array(out)
+
+
+def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
+    """An eigenvalue bound of M (or of M against diag(scale)) certified by the leading minors.
+
+    Certifies sign (M - L diag(scale)) > 0 with L = att / (1 + t) (sign > 0)
+    or att (1 + t), t = ``target`` (default 0.99 gap).
+    """
     t0 = time.perf_counter()
     n = run.result.design.n
-    g99 = 0.99 * run.gap  # a hair inside the target, so rounding cannot cross it
-    L = att / (1 + g99) if sign > 0 else att * (1 + g99)
-    S = sign * (run.Q.M - L * ca.SX.eye(n))
-    minors = ca.vertcat(*[-ca.det(S[:k, :k]) / abs(L) ** k for k in range(1, n + 1)])
+    c = np.ones(n) if scale is None else np.asarray(scale, float)
+    t = 0.99 * run.gap if target is None else target  # a hair inside the target, so rounding cannot cross it
+    L = att / (1 + t) if sign > 0 else att * (1 + t)
+    S = sign * (run.Q.M - L * ca.DM(np.diag(c)))
+    minors = ca.vertcat(*[-ca.det(S[:k, :k]) / float(np.prod(abs(L) * c[:k])) for k in range(1, n + 1)])
     Xr, sub, idx, _ = restrict(minors, run.X, run.lo, run.hi)
     res = run.engine.certify_le(run.compile(sub, Xr), run.lo[idx], run.hi[idx], -1e-12, output=list(range(n)),
-                                work=run.limits.work, max_seconds=run.limits.seconds_left())
+                                work=run.limits.work, max_seconds=run.limits.seconds_left(),
+                                progress=run.ticker(name))
     cert = L if res.verdict == "pass" else (-math.inf if sign > 0 else math.inf)
     lo_b, hi_b = (cert, att) if sign > 0 else (att, cert)
     return Bound(name, lo_b, hi_b, witness, "converged" if res.verdict == "pass" else "budget",

@@ -19,7 +19,7 @@ import numpy as np
 from dracon.design.trajectory import reference_input_range
 from dracon.errors import DesignError
 
-from .trig_model import compact_model
+from .trig_model import CompactModel, compact_model
 
 __all__ = ["OperatingSet", "reference_range", "operating_set", "Quantities", "quantities"]
 
@@ -106,6 +106,10 @@ class Quantities:
         (n, 1) K_xj x_j + K_bj r_j (signed).
     M : casadi.SX
         (n, n) M(q).
+    compact : CompactModel or None
+        The compact graph E, D and M were taken from (None: the derived
+        graph). Bounds on a compact graph are widened by its certified
+        difference to the derived one (:mod:`dracon.verify.trig_model`).
     """
 
     X: ca.SX
@@ -113,6 +117,7 @@ class Quantities:
     D: ca.SX
     k: ca.SX
     M: ca.SX
+    compact: object = None
 
 
 def quantities(result, compact=True):
@@ -121,10 +126,11 @@ def quantities(result, compact=True):
     Parameters
     ----------
     result : DesignResult
-    compact : bool
+    compact : bool or CompactModel
         Use the compact (trigsimp-ed, run-time checked) expressions of
         :func:`dracon.verify.trig_model.compact_model` for E, D and M when the
         chain is small enough; else (or for larger chains) the derived ones.
+        A CompactModel (built for the design's beta) is used as given.
 
     Returns
     -------
@@ -135,7 +141,10 @@ def quantities(result, compact=True):
     X = ca.SX.sym("X", 3 * n)
     q, dq, r = X[:n], X[n : 2 * n], X[2 * n :]
     # The compact model has no friction term: chains with friction use the derived D.
-    cm = compact_model(result) if compact and not dyn.has_friction else None
+    if isinstance(compact, CompactModel):
+        cm = compact
+    else:
+        cm = compact_model(result) if compact and not dyn.has_friction else None
     if cm is not None:
         # Same function, trig identities cancelled: far tighter enclosures.
         E, D, M = ca.substitute([cm.E, cm.D, cm.M], [cm.q, cm.dq], [q, dq])
@@ -146,4 +155,4 @@ def quantities(result, compact=True):
         M = dyn.M(q)
     kx = ca.vertcat(*[ca.dot(ca.DM(g.K_x), ca.vertcat(q[j], dq[j])) for j, g in enumerate(result.joints)])
     kb = ca.vertcat(*[g.K_b * r[j] for j, g in enumerate(result.joints)])
-    return Quantities(X, E, D, kx + kb, M)
+    return Quantities(X, E, D, kx + kb, M, cm)

@@ -1,6 +1,7 @@
 """The bound rho in its three forms (METHOD.md s.5), and boundary-layer facts (s.6).
 
-Every form needs sups over the operating set. They are passed in as
+The forms are evaluated in arb (outward rounding, doubles entered exactly)
+and rounded to doubles on the safe side. Every form needs sups over the operating set. They are passed in as
 numbers, so each form can be evaluated twice: with the attained values an
 optimizer found (lower bounds of the sups: a rho computed from them is
 *necessary* for that form, never sufficient) and with certified upper bounds
@@ -18,17 +19,21 @@ optimizer found (lower bounds of the sups: a rho computed from them is
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from flint import arb, arb_mat
 from scipy.optimize import linprog
 
+from .closed_form import down, to_arb, up
 from .trig_model import compact_model
 
 __all__ = [
     "scalar_form",
     "elementwise_form",
+    "spectral_radius_bounds",
     "pointwise_lhs",
     "lp_terms_function",
     "lp_terms",
@@ -39,8 +44,13 @@ __all__ = [
 ]
 
 
-def scalar_form(E_inf, D_inf, Kx_inf, Kb_inf, n):
+def scalar_form(E_inf, D_inf, Kx_inf, Kb_inf, n, upward=True):
     """rho of (3-10) with infinity norms, the same for every joint.
+
+    Computed in arb (outward rounded, every double entered exactly) and
+    rounded to the double on the safe side: up for a sufficient rho (from
+    certified upper bounds), down for a necessary one (from attained
+    values).
 
     Parameters
     ----------
@@ -51,6 +61,8 @@ def scalar_form(E_inf, D_inf, Kx_inf, Kb_inf, n):
     Kx_inf, Kb_inf : float
         sup ||K_x x||_inf and sup ||K_b r||_inf.
     n : int
+    upward : bool
+        Round the result up (True) or down (False).
 
     Returns
     -------
@@ -59,12 +71,50 @@ def scalar_form(E_inf, D_inf, Kx_inf, Kb_inf, n):
     """
     if not E_inf < 1.0:
         return None
-    rho = (D_inf + E_inf * (Kx_inf + Kb_inf)) / (1.0 - E_inf)
-    return [float(rho)] * n
+    if not all(math.isfinite(v) for v in (E_inf, D_inf, Kx_inf, Kb_inf)):
+        return None
+    e = arb(float(E_inf))
+    rho = (arb(float(D_inf)) + e * (arb(float(Kx_inf)) + arb(float(Kb_inf)))) / (1 - e)  # (3-10)
+    return [up(rho) if upward else down(rho)] * n
 
 
-def elementwise_form(Ebar, d, k):
+def spectral_radius_bounds(A):
+    """Certified bounds on the spectral radius of a nonnegative matrix.
+
+    Collatz-Wielandt: for A >= 0 and any x > 0, min_i (A x)_i / x_i <= r(A)
+    <= max_i (A x)_i / x_i (the upper one is ||X^-1 A X||_inf, X = diag(x),
+    an induced norm). With x the float Perron vector both ends are within
+    rounding of r(A); they are evaluated in arb and rounded outward.
+
+    Parameters
+    ----------
+    A : (n, n) array
+        Nonnegative, finite.
+
+    Returns
+    -------
+    (float, float)
+        lower <= r(A) <= upper.
+    """
+    A = np.asarray(A, float)
+    w, V = np.linalg.eig(A)
+    v = np.abs(np.real(V[:, int(np.argmax(np.abs(w)))]))
+    # Any positive x gives valid bounds; the floor keeps x > 0 where the
+    # float eigenvector has a zero (a reducible A), at the cost of tightness.
+    x = np.maximum(v, 1e-12 * max(float(v.max()), 1e-300))
+    Aa, xa = to_arb(A), [arb(float(t)) for t in x]
+    ratios = [sum((Aa[i, j] * xa[j] for j in range(A.shape[0])), arb(0)) / xa[i] for i in range(A.shape[0])]
+    return max(down(r) for r in ratios), max(up(r) for r in ratios)
+
+
+def elementwise_form(Ebar, d, k, upward=True):
     """Least rho with rho >= d + Ebar (k + rho), elementwise.
+
+    In arb: the condition r(Ebar) < 1 by :func:`spectral_radius_bounds`,
+    then the interval solve of (I - Ebar) rho = d + Ebar k. With
+    ``upward`` the returned rho is rounded up and checked, in arb, to
+    satisfy rho >= d + Ebar (k + rho) (it is sufficient); otherwise rounded
+    down (a necessary rho from attained values).
 
     Parameters
     ----------
@@ -74,20 +124,41 @@ def elementwise_form(Ebar, d, k):
         sup |D_i|.
     k : (n,) array
         sup |K_xj x_j + K_bj r_j|.
+    upward : bool
 
     Returns
     -------
     rho : list of float or None
-        None when the spectral radius of Ebar is >= 1.
+        None when the spectral radius of Ebar is not certainly < 1.
     radius : float
-        Spectral radius of Ebar.
+        Spectral radius of Ebar: an upper bound (``upward``) or a lower
+        bound.
     """
     Ebar, d, k = (np.asarray(a, float) for a in (Ebar, d, k))
-    radius = float(np.max(np.abs(np.linalg.eigvals(Ebar))))
+    if not (np.all(np.isfinite(Ebar)) and np.all(np.isfinite(d)) and np.all(np.isfinite(k))):
+        return None, math.inf if upward else math.nan
+    lo_r, hi_r = spectral_radius_bounds(Ebar)
+    radius = hi_r if upward else lo_r
     if not radius < 1.0:
         return None, radius
-    rho = np.linalg.solve(np.eye(len(d)) - Ebar, d + Ebar @ k)
-    return rho.tolist(), radius
+    n = d.size
+    Ea = to_arb(Ebar)
+    rhs = [arb(float(d[i])) + sum((Ea[i, j] * arb(float(k[j])) for j in range(n)), arb(0)) for i in range(n)]
+    IE = arb_mat([[(1 if i == j else 0) - Ea[i, j] for j in range(n)] for i in range(n)])
+    try:
+        sol = IE.solve(arb_mat([[r] for r in rhs]))
+    except ZeroDivisionError:
+        return None, radius
+    if not upward:
+        return [down(sol[i, 0]) for i in range(n)], radius
+    # Rounding the solution up can leave (I - Ebar) rho a hair below the
+    # right side; a relative lift c >= 1 restores it when d + Ebar k > 0.
+    for c in ("1", "1.000000000001", "1.000000001"):
+        rho = [up(arb(c) * sol[i, 0]) for i in range(n)]
+        ra = [arb(x) for x in rho]
+        if all(ra[i] >= rhs[i] + sum((Ea[i, j] * ra[j] for j in range(n)), arb(0)) for i in range(n)):
+            return rho, radius
+    return None, radius
 
 
 def pointwise_lhs(q, rho):

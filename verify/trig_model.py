@@ -22,10 +22,24 @@ constants rounded differently (the coefficients trigsimp combines are the
 model's doubles summed in 53-bit arithmetic). Every call of
 :func:`compact_model` therefore compares them with the CasADi face at seeded
 random points of the operating box and raises :class:`DraconError` when any
-relative difference exceeds 1e-9. A certificate built on them is a
-certificate for the compact graph with its double constants, which agrees
-with the derived model to that tolerance (and, like the derived graph,
-with the exact physical model up to the rounding of its constants).
+relative difference exceeds 1e-9: a guard against a wrong simplification,
+not a certificate.
+
+What is certified (``dracon verify``)
+-------------------------------------
+The bounds are certified for the *derived* model (the CasADi face of
+:func:`dracon.design.dynamics.derive`), not for the compact graph: the
+verification encloses, with the same certified branch and bound as every
+other quantity, the largest difference between the two graphs over the
+whole operating set (:func:`difference_expressions`: max_ij |E_c - E_d|,
+max_ij |M_c - M_d| over the position box, |D_c,i - D_d,i| over positions and
+velocities) and widens every bound built on the compact graph by what that
+difference can change in it (an entry by the entry difference, a row sum by
+n times it, an eigenvalue by the 2-norm of the difference, at most n times
+the largest entry, by Weyl's inequality). The compact graph is then only a
+tighter way to enclose the derived model's values. The widths are reported
+as the quantities ``compact_vs_derived_E``, ``compact_vs_derived_M`` and
+``compact_vs_derived_D[i]``.
 """
 
 from __future__ import annotations
@@ -37,7 +51,7 @@ import numpy as np
 
 from dracon.errors import DraconError
 
-__all__ = ["CompactModel", "compact_model", "to_casadi", "check_equivalence"]
+__all__ = ["CompactModel", "compact_model", "to_casadi", "check_equivalence", "difference_expressions"]
 
 _RTOL = 1e-9
 _N_CHECK = 256
@@ -339,3 +353,28 @@ def check_equivalence(result, cm, points=_N_CHECK, seed=0, rtol=_RTOL):
             raise DraconError(f"compact model: {name} differs from the derived model by {err.max():.3g} "
                               f"(relative, > {rtol:g}) at q={Q[k].tolist()}, dq={DQ[k].tolist()}")
     return worst
+
+
+def difference_expressions(result, cm, X):
+    """The compact graph minus the derived one, as expressions of X = [q, dq, r].
+
+    Parameters
+    ----------
+    result : DesignResult
+    cm : CompactModel
+        Built for the design's beta (``symbolic_beta=False``).
+    X : casadi.SX
+        (3n, 1) symbol of the operating set.
+
+    Returns
+    -------
+    dict of str -> casadi.SX
+        ``"E"``: (n^2, 1) E_c - E_d, ``"M"``: (n^2, 1) M_c - M_d, ``"D"``:
+        (n, 1) D_c - D_d (column-major vec for the matrices).
+    """
+    dyn = result.dynamics
+    n = dyn.n
+    q, dq = X[:n], X[n:2 * n]
+    Ec, Dc, Mc = ca.substitute([cm.E, cm.D, cm.M], [cm.q, cm.dq], [q, dq])
+    beta = ca.DM(np.asarray(result.beta, float))
+    return {"E": ca.vec(Ec - dyn.E(q, beta)), "M": ca.vec(Mc - dyn.M(q)), "D": Dc - dyn.D(q, dq, beta)}
