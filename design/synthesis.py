@@ -81,7 +81,7 @@ class DesignResult(Result):
         d, m = self.design, self.matching
         verdict = "satisfied" if m.satisfied else "violated"
         return (f"{d.name}: {d.n} joints, beta = {_fmt(self.beta)}, matching {verdict} "
-                f"(sup ||E||_2 = {m.value:.4g}), {len(self.findings)} finding(s)")
+                f"(sup ||E||_2 = {m.value:.4g} attained), {len(self.findings)} finding(s)")
 
     def to_dict(self):
         """dict: the JSON form printed by ``dracon design --json`` (plain values)."""
@@ -128,12 +128,18 @@ class DesignResult(Result):
                 "argmax": self.matching.argmax.tolist(),
                 "satisfied": bool(self.matching.satisfied),
                 "bound_kind": "attained (lower bound on the sup); certified by dracon verify",
+                "norm_name": _NORM_NAME,
+                "attained": True,
+                "certified": False,
+                "certified_by": _CERTIFIED_BY,
             },
             "beta_optimal": {
                 "scalar": self.beta_optimal.scalar,
                 "scalar_norm_E_sup": self.beta_optimal.scalar_norm,
                 "diagonal": self.beta_optimal.diagonal.tolist(),
                 "diagonal_norm_E_sup": self.beta_optimal.diagonal_norm,
+                "norm_name": _NORM_NAME,
+                "bound_kind": "attained (lower bound on the sup)",
             },
             "findings": [
                 {"code": f.code, "severity": f.severity, "message": f.message} for f in self.findings
@@ -156,8 +162,10 @@ class DesignResult(Result):
             f"beta = {_fmt(self.beta)}",
             f"matching (2-7a): sup ||E||_2 = {m.value:.6g} at q = {_fmt(m.argmax)}"
             f"  -> {'satisfied (< 1)' if m.satisfied else 'VIOLATED (>= 1)'}",
+            f"  (attained, not certified: a lower bound on the sup of the {_NORM_NAME}, found by "
+            f"optimization; {_CERTIFIED_BY})",
             f"optimal beta: scalar {bo.scalar:.6g} (sup ||E||_2 = {bo.scalar_norm:.6g}), "
-            f"diagonal {_fmt(bo.diagonal)} (sup ||E||_2 = {bo.diagonal_norm:.6g})",
+            f"diagonal {_fmt(bo.diagonal)} (sup ||E||_2 = {bo.diagonal_norm:.6g}), attained values",
             "",
         ]
         for jd, g in zip(d.joints, self.joints):
@@ -177,6 +185,12 @@ class DesignResult(Result):
         else:
             lines.append("findings: none")
         return "\n".join(x for x in lines if x is not None)
+
+
+# What design's matching figures are: attained values of the plain 2-norm.
+_NORM_NAME = "unweighted 2-norm ||E||_2 (largest singular value)"
+_CERTIFIED_BY = ("dracon verify certifies matching, for any n, in the beta^1/2-weighted 2-norm "
+                 "||B^1/2 E B^-1/2||_2 (and for n = 2 in this one)")
 
 
 def _fmt(a):

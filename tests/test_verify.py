@@ -214,7 +214,11 @@ def test_two_engines_agree(paper, paper_verify):
     # The arb-ball engine and the vectorized one are independent evaluators:
     # their brackets of every quantity must overlap and the verdicts agree.
     other = verify(paper, gap=0.01, arithmetic="arb")
-    assert {b.arithmetic for b in other.bounds.values() if b.work} == {"arb"}
+    # The compact-vs-derived differences always run in floats (the arb
+    # arithmetic is two orders slower and no tighter on them); the rest in arb.
+    diff = [b for b in other.bounds.values() if b.name.startswith("compact_vs_derived")]
+    assert len(diff) == 4 and {b.arithmetic for b in diff} == {"float"}
+    assert {b.arithmetic for b in other.bounds.values() if b.work and b not in diff} == {"arb"}
     for name, b in paper_verify.bounds.items():
         o = other.bounds[name]
         assert max(b.lower, o.lower) <= min(b.upper, o.upper), name

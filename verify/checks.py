@@ -449,12 +449,14 @@ class _Run:
 
     def __init__(self, result, gap, limits, arithmetic, say, compact=True, verbose=False):
         self.result, self.gap, self.limits, self.arithmetic, self.say = result, gap, limits, arithmetic, say
-        self.verbose = verbose
+        self.verbose, self.compact = verbose, compact
         self.t0 = time.perf_counter()
         self.engine = arb_engine if arithmetic == "arb" else float_engine
         self.opset = operating_set(result.design)
         self.Q = quantities(result, compact=compact)
         self.X, self.lo, self.hi = self.Q.X, self.opset.lo, self.opset.hi
+        # Sylvester certificates use the derived M itself: they need no widening.
+        self.M_derived = result.dynamics.M(self.X[:result.design.n])
         self.bounds = {}
 
     def ticker(self, name, work=None):
@@ -585,7 +587,7 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
     rho_d = np.array([j.rho for j in design.joints])
     slack = _compact_slack(run)
     _eigen_bounds(run, slack)
-    _weighted_eigen_bounds(run, slack)
+    _weighted_eigen_bounds(run)
     _model_bounds(run, rho_d, slack)
     k_sup, kx_sup, kb_sup = _linear_bounds(run)
     rho_req, rad = _elementwise_forms(run, k_sup, kx_sup, kb_sup)
@@ -672,16 +674,39 @@ class _Slack:
                 "(dracon.verify.trig_model); attained values are the compact graph's")
 
 
+_SLACK_CACHE = {}
+
+
 def _compact_slack(run):
-    """Certified differences between the compact graph the bounds use and the derived model."""
+    """Certified differences between the compact graph the bounds use and the derived model.
+
+    They depend only on the model, beta and :data:`DIFFERENCE_WORK`, so an
+    uncapped run reuses them for the same design result (tests verify one
+    design many times).
+    """
     n, cm = run.result.design.n, run.Q.compact
     if cm is None:
         return _Slack(0.0, 0.0, (0.0,) * n, n)
+    key = (id(run.result.dynamics), tuple(np.asarray(run.result.beta, float).tolist()))
+    # Only the compact graph dracon builds itself is cached (not one passed in).
+    cacheable = run.compact is True
+    hit = _SLACK_CACHE.get(key) if cacheable else None
+    if hit is not None and hit[0] is run.result.dynamics:
+        for b in hit[3]:
+            run.bounds[b.name] = b
+            run.report(b)
+        return hit[2]
     ex = difference_expressions(run.result, cm, run.X)
-    sE = run.difference("compact_vs_derived_E", ex["E"]).upper
-    sM = run.difference("compact_vs_derived_M", ex["M"]).upper
-    sD = tuple(run.difference(f"compact_vs_derived_D[{i}]", ex["D"][i]).upper for i in range(n))
-    return _Slack(sE, sM, sD, n)
+    names = ["compact_vs_derived_E", "compact_vs_derived_M"] + [f"compact_vs_derived_D[{i}]" for i in range(n)]
+    sE = run.difference(names[0], ex["E"]).upper
+    sM = run.difference(names[1], ex["M"]).upper
+    sD = tuple(run.difference(names[2 + i], ex["D"][i]).upper for i in range(n))
+    slack = _Slack(sE, sM, sD, n)
+    if cacheable and run.limits.end is None:
+        if len(_SLACK_CACHE) >= 8:
+            _SLACK_CACHE.pop(next(iter(_SLACK_CACHE)))
+        _SLACK_CACHE[key] = (run.result.dynamics, cm, slack, tuple(run.bounds[k] for k in names))
+    return slack
 
 
 def _quiet(_message):
@@ -873,7 +898,8 @@ def _eigen_bounds(run, slack):
     values of the design step, a bound L (U) is certified by showing every
     leading principal minor of M - L I (U I - M) positive over the box
     (Sylvester), with L = lambda_min / (1 + gap) and U = lambda_max (1 + gap).
-    Both widened by the compact graph's certified difference (Weyl).
+    The closed form runs on the compact graph and is widened by its
+    certified difference (Weyl); the minors use the derived M.
     """
     n, eig, lo, hi = run.result.design.n, run.result.eigen, run.lo, run.hi
     full = lambda qpt: np.r_[qpt, 0.5 * (lo[n:] + hi[n:])]
@@ -889,8 +915,9 @@ def _eigen_bounds(run, slack):
         for name, att, sign, qpt in (("lambda_min_M", eig.min, 1.0, eig.argmin),
                                      ("lambda_max_M", eig.max, -1.0, eig.argmax)):
             run.bounds[name] = _sylvester_bound(run, name, att, sign, full(qpt))
-    run.bounds["lambda_max_M"] = widen(run.bounds["lambda_max_M"], slack.eig())
-    run.bounds["lambda_min_M"] = _widen_down(run.bounds["lambda_min_M"], slack.eig())
+    if n == 2:
+        run.bounds["lambda_max_M"] = widen(run.bounds["lambda_max_M"], slack.eig())
+        run.bounds["lambda_min_M"] = _widen_down(run.bounds["lambda_min_M"], slack.eig())
     for name in ("lambda_min_M", "lambda_max_M"):
         run.report(run.bounds[name])
 
@@ -912,7 +939,7 @@ class _WeightedInertia:
     M_expr: object
 
 
-def _weighted_eigen_bounds(run, slack):
+def _weighted_eigen_bounds(run):
     """Eigenvalue range of B^1/2 M B^1/2 (B = diag(beta)) and the beta^1/2-weighted 2-norm of E.
 
     E = B^-1 M^-1 - I = B^-1/2 (B^-1/2 M^-1 B^-1/2 - I) B^1/2, so
@@ -938,8 +965,6 @@ def _weighted_eigen_bounds(run, slack):
         t = min(0.99 * run.gap, 0.5 * (2 * att.min - 1.0))
         lo_b = _sylvester_bound(run, "mu_min_BMB", att.min, 1.0, full(att.argmin), _inverse_beta(beta, 1.0), t)
     hi_b = _sylvester_bound(run, "mu_max_BMB", att.max, -1.0, full(att.argmax), _inverse_beta(beta, -1.0))
-    lo_b = _widen_down(lo_b, slack.eig(beta.max()))
-    hi_b = widen(hi_b, slack.eig(beta.max()))
     run.bounds["mu_min_BMB"], run.bounds["mu_max_BMB"] = lo_b, hi_b
     # max(1/L - 1, 1 - 1/U) bounds the norm; the attained one is at the
     # attained eigenvalues (each at its own witness).
@@ -953,7 +978,7 @@ def _weighted_eigen_bounds(run, slack):
     st = "converged" if math.isfinite(upper) else "budget"
     run.bounds["norm_2_E_beta_weighted"] = Bound("norm_2_E_beta_weighted", lower, max(upper, lower), wit, st,
                                                  lo_b.seconds + hi_b.seconds, lo_b.work + hi_b.work,
-                                                 f"{run.arithmetic} + arb (derived)")
+                                                 run.arithmetic)
     for name in ("mu_min_BMB", "mu_max_BMB", "norm_2_E_beta_weighted"):
         run.report(run.bounds[name])
 
@@ -983,7 +1008,7 @@ def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
     c = np.ones(n) if scale is None else np.asarray(scale, float)
     t = 0.99 * run.gap if target is None else target  # a hair inside the target, so rounding cannot cross it
     L = att / (1 + t) if sign > 0 else att * (1 + t)
-    S = sign * (run.Q.M - L * ca.DM(np.diag(c)))
+    S = sign * (run.M_derived - L * ca.DM(np.diag(c)))
     minors = ca.vertcat(*[-ca.det(S[:k, :k]) / float(np.prod(abs(L) * c[:k])) for k in range(1, n + 1)])
     Xr, sub, idx, _ = restrict(minors, run.X, run.lo, run.hi)
     res = run.engine.certify_le(run.compile(sub, Xr), run.lo[idx], run.hi[idx], -1e-12, output=list(range(n)),

@@ -21,7 +21,15 @@ from dracon.errors import DesignError
 
 from .trig_model import CompactModel, compact_model
 
-__all__ = ["OperatingSet", "reference_range", "operating_set", "Quantities", "quantities"]
+__all__ = ["OperatingSet", "reference_range", "operating_set", "Quantities", "quantities", "COMPACT_MAX_JOINTS"]
+
+# Chains up to this many joints are certified on the compact graph (widened
+# by its certified difference to the derived one). Measured on planar-3-link:
+# the derived graph gives every Ebar within 0.7 % in about 1 s each, while
+# the certified difference of the compact E (0.05 after 20000 cells) and D
+# (5, against |D| about 2) would swamp the compact graph's tighter brackets;
+# on the paper's arm the differences are 2e-7 (E) and 2e-3 relative (D).
+COMPACT_MAX_JOINTS = 2
 
 
 def reference_range(traj, ref):
@@ -129,7 +137,7 @@ def quantities(result, compact=True):
     compact : bool or CompactModel
         Use the compact (trigsimp-ed, run-time checked) expressions of
         :func:`dracon.verify.trig_model.compact_model` for E, D and M when the
-        chain is small enough; else (or for larger chains) the derived ones.
+        chain has at most :data:`COMPACT_MAX_JOINTS` joints; else the derived ones.
         A CompactModel (built for the design's beta) is used as given.
 
     Returns
@@ -144,7 +152,7 @@ def quantities(result, compact=True):
     if isinstance(compact, CompactModel):
         cm = compact
     else:
-        cm = compact_model(result) if compact and not dyn.has_friction else None
+        cm = compact_model(result, max_joints=COMPACT_MAX_JOINTS) if compact and not dyn.has_friction else None
     if cm is not None:
         # Same function, trig identities cancelled: far tighter enclosures.
         E, D, M = ca.substitute([cm.E, cm.D, cm.M], [cm.q, cm.dq], [q, dq])

@@ -153,7 +153,7 @@ def elementwise_form(Ebar, d, k, upward=True):
         return [down(sol[i, 0]) for i in range(n)], radius
     # Rounding the solution up can leave (I - Ebar) rho a hair below the
     # right side; a relative lift c >= 1 restores it when d + Ebar k > 0.
-    for c in ("1", "1.000000000001", "1.000000001"):
+    for c in ("1", "1.000000000000001", "1.00000000000001", "1.0000000000001", "1.000000000001", "1.000000001"):
         rho = [up(arb(c) * sol[i, 0]) for i in range(n)]
         ra = [arb(x) for x in rho]
         if all(ra[i] >= rhs[i] + sum((Ea[i, j] * ra[j] for j in range(n)), arb(0)) for i in range(n)):
