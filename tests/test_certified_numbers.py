@@ -181,13 +181,18 @@ def test_planted_compact_error_is_covered(robust):
     assert 0.02 * Emax.max() <= sE <= 0.04 * Emax.max()
 
 
-def test_true_compact_difference_is_tiny(robust):
-    # The real compact graph: certified sup |compact - derived| is far below
-    # the 1 % gap (E 1e-7 absolute against entries of order 1; D 1e-2
-    # relative to d; from the branch and bound at DIFFERENCE_WORK cells).
+@pytest.fixture(scope="module")
+def robust_verify(robust):
     from dracon.verify.checks import verify
 
-    res = verify(robust)
+    return verify(robust)
+
+
+def test_true_compact_difference_is_tiny(robust_verify):
+    # The real compact graph: certified sup |compact - derived| is far below
+    # the 1 % gap (E 1e-6 absolute against entries of order 1; D 1e-2
+    # relative to d; from the branch and bound at DIFFERENCE_WORK cells).
+    res = robust_verify
     b = res.bounds
     assert b["compact_vs_derived_E"].upper < 1e-6
     assert b["compact_vs_derived_M"].upper < 1e-6 * b["lambda_max_M"].upper
@@ -195,3 +200,33 @@ def test_true_compact_difference_is_tiny(robust):
         assert b[f"compact_vs_derived_D[{i}]"].upper < 1e-2 * b[f"d[{i}]"].lower
         assert b[f"compact_vs_derived_D[{i}]"].arithmetic == "float"
     assert any("widened by the certified sup" in note for note in res.notes)
+
+
+def test_rho_lines_never_contradict(robust_verify):
+    # The robust case: the least rho of the pointwise form is not certified
+    # (its LP candidate sits at the edge), while the design's rho is: the
+    # table says so instead of "no finite rho" next to a passing rho check.
+    res = robust_verify
+    rho = next(c for c in res.checks if c.name == "rho")
+    assert rho.verdict == "pass"
+    text = res.summary()
+    table = text[text.index("rho required by each form"):text.index("boundary layer")]
+    point = next(x for x in table.splitlines() if x.strip().startswith("pointwise"))
+    assert "no finite rho" not in point.split("/")[0] and "least rho not certified" in point
+    assert "design rho [77460.0, 35120.0]: certified sufficient by the pointwise form" in table
+    assert res.rho_required["design_certified"] is True
+    assert res.rho_required["design"] == [77460.0, 35120.0]
+    # The paper's verdicts and the robust one's are unchanged: all pass but closure.
+    assert [c.verdict for c in res.checks] == ["pass", "pass", "pass", "pass", "fail"]
+
+
+def test_spectral_radius_of_ebar_is_certified_from_the_brackets(robust_verify):
+    # Its ends are Collatz-Wielandt bounds at the Ebar bracket ends (arb):
+    # numpy's radius of each end matrix lies inside (tolerance 1e-14 relative).
+    b, n = robust_verify.bounds, 2
+    lo = np.array([[b[f"Ebar[{i},{j}]"].lower for j in range(n)] for i in range(n)])
+    hi = np.array([[b[f"Ebar[{i},{j}]"].upper for j in range(n)] for i in range(n)])
+    r = b["spectral_radius_Ebar"]
+    assert r.lower <= max(abs(np.linalg.eigvals(lo))) * (1 + 1e-14)
+    assert r.upper >= max(abs(np.linalg.eigvals(hi))) * (1 - 1e-14)
+    assert r.arithmetic.startswith("arb")

@@ -335,3 +335,112 @@ def test_cli_help_states_the_default_work(capsys):
     out = " ".join(capsys.readouterr().out.split())
     assert f"default {DEFAULT_WORK}" in out
     assert "alias of --max-seconds" in out and "vec is an alias of float" in out
+
+
+# ---------------------------------------------------------------------------
+# design and verify never contradict: matching for any n.
+
+
+@pytest.fixture(scope="module")
+def planar3():
+    return api.design(case="planar-3-link")
+
+
+@pytest.fixture(scope="module")
+def planar3_verify(planar3):
+    # A small deterministic budget: the eigenvalue certificates need a few
+    # hundred cells; the rest of the table is not what these tests check.
+    return verify(planar3, gap=0.01, work=3000)
+
+
+def test_planar_3_link_matching_certified_where_design_says_satisfied(planar3, planar3_verify):
+    assert planar3.matching.satisfied and planar3.design.n == 3
+    m = next(c for c in planar3_verify.checks if c.name == "matching")
+    assert m.verdict == "pass" and "beta^1/2-weighted 2" in m.message and "induced" in m.message
+    b = planar3_verify.bounds["norm_2_E_beta_weighted"]
+    assert b.lower <= b.upper < 1.0
+    # The attained value is the norm at the witness, recomputed here from
+    # numpy eigenvalues of B^1/2 M B^1/2 (tolerance 1e-12 relative).
+    n = planar3.design.n
+    bh = np.sqrt(np.asarray(planar3.beta, float))
+    mu = np.linalg.eigvalsh(bh[:, None] * np.array(planar3.dynamics.M(b.witness[:n])) * bh[None, :])
+    assert b.lower == pytest.approx(float(np.max(np.abs(1 / mu - 1))), rel=1e-12)
+    # Independent: the norm of B^1/2 E B^-1/2 from E itself (numpy 2-norm)
+    # on a dense seeded sample never exceeds the certified end.
+    from dracon.design.split import sample_box
+
+    qlo, qhi = (np.asarray(x, float) for x in planar3.design.q_box)
+    worst = 0.0
+    for q in sample_box(qlo, qhi, 3000, 3):
+        E = np.array(planar3.dynamics.E(q, planar3.beta))
+        worst = max(worst, np.linalg.norm(bh[:, None] * E / bh[None, :], 2))
+    assert worst <= b.upper and worst >= 0.98 * b.lower
+
+
+def test_weighted_norm_is_the_induced_norm(planar3):
+    # ||B^1/2 E B^-1/2||_2 = max |1/mu - 1|: two computations at seeded
+    # points agree to 1e-10 (relative), and it bounds |E u| in the weighted
+    # vector norm (the property the method's argument uses).
+    from dracon.verify.checks import weighted_norm_at
+
+    rng = np.random.default_rng(5)
+    bh = np.sqrt(np.asarray(planar3.beta, float))
+    qlo, qhi = (np.asarray(x, float) for x in planar3.design.q_box)
+    for _ in range(20):
+        q = rng.uniform(qlo, qhi)
+        E = np.array(planar3.dynamics.E(q, planar3.beta))
+        nrm = np.linalg.norm(bh[:, None] * E / bh[None, :], 2)
+        assert weighted_norm_at(planar3, q) == pytest.approx(nrm, rel=1e-10)
+        u = rng.normal(size=3)
+        assert np.linalg.norm(bh * (E @ u)) <= nrm * np.linalg.norm(bh * u) * (1 + 1e-12)
+
+
+# ---------------------------------------------------------------------------
+# What a user sees.
+
+
+def test_failing_check_prints_named_witness(paper_verify):
+    from dracon.results import to_json
+
+    rho = next(c for c in paper_verify.checks if c.name == "rho")
+    assert rho.verdict == "fail" and len(rho.witness) == 6
+    w = rho.witness
+    text = paper_verify.summary()
+    line = next(x for x in text.splitlines() if x.strip().startswith("witness:") and f"q1 = {w[0]:.6g}" in x)
+    for part in (f"q2 = {w[1]:.6g}", f"q1' = {w[2]:.6g}", f"q2' = {w[3]:.6g}", f"r1 = {w[4]:.6g}",
+                 f"r2 = {w[5]:.6g}", "joint 1 = shoulder", "joint 2 = elbow"):
+        assert part in line
+    d = json.loads(to_json(paper_verify))
+    jr = next(c for c in d["checks"] if c["name"] == "rho")
+    assert jr["witness"] == w  # the flat list stays
+    assert jr["witness_coordinates"] == {"q": w[:2], "qd": w[2:4], "r": w[4:]}
+    # Bounds carry the same split of their witness.
+    jb = next(b for b in d["quantities"] if b["name"] == "d[0]")
+    assert jb["witness_coordinates"]["qd"] == jb["witness"][2:4]
+
+
+def test_table_says_work_and_arithmetic(paper_verify):
+    lines = paper_verify.summary().splitlines()
+    head = next(x for x in lines if x.startswith("quantity"))
+    assert "work" in head and "arithmetic" in head
+    for b in paper_verify.bounds.values():
+        row = next(x for x in lines if x.startswith(b.name + " "))
+        assert row.split()[-2:] == [str(b.work), b.arithmetic] or row.endswith(f"{b.work}  {b.arithmetic}")
+    assert paper_verify.bounds["d[0]"].arithmetic == "float" and paper_verify.bounds["d[0]"].work > 0
+
+
+def test_gap_above_one_is_an_error(capsys):
+    from dracon.errors import DesignError
+
+    with pytest.raises(DesignError, match=r"gap: must be a number in \(0, 1\], got 1.5"):
+        api.verify(gap=1.5)
+    assert main(["verify", "--gap", "2", "--json"]) == 2
+    out, err = capsys.readouterr()
+    assert json.loads(out) == {"errors": ["--gap: must be a number in (0, 1], got 2.0"]}
+
+
+def test_progress_lines_name_quantity_work_and_arithmetic(paper):
+    lines = []
+    verify(paper, gap=0.01, progress=lines.append)
+    rep = [x for x in lines if x.startswith("  d[0]:")]
+    assert rep and "cells" in rep[0] and "float" in rep[0] and " s, " in rep[0]

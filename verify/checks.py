@@ -43,7 +43,7 @@ from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function,
 from .local_search import smooth_abs, sup_local
 
 __all__ = ["Bound", "Check", "VerifyResult", "verify", "restrict", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
-           "ARITHMETICS", "DIFFERENCE_WORK", "widen", "witness_coordinates", "witness_text"]
+           "ARITHMETICS", "DIFFERENCE_WORK", "widen", "witness_coordinates", "witness_text", "weighted_norm_at"]
 
 CHECK_NAMES = ("reference_model", "lyapunov", "matching", "rho", "closure")
 FORM_NAMES = ("scalar_form", "elementwise_form", "pointwise_form")
@@ -973,14 +973,33 @@ def _weighted_eigen_bounds(run):
         upper = max(up(1 / L - 1), up(1 - 1 / U))
     else:
         upper = math.inf
-    a_lo, a_hi = 1.0 / att.min - 1.0, 1.0 - 1.0 / att.max
-    lower, wit = (a_lo, lo_b.witness) if a_lo >= a_hi else (a_hi, hi_b.witness)
+    # Attained: the norm itself at each eigenvalue's witness (numpy
+    # eigenvalues of B^1/2 M B^1/2 of the derived model there).
+    lower, wit = max(((weighted_norm_at(res, w[:n]), w) for w in (lo_b.witness, hi_b.witness)),
+                     key=lambda t: t[0])
     st = "converged" if math.isfinite(upper) else "budget"
     run.bounds["norm_2_E_beta_weighted"] = Bound("norm_2_E_beta_weighted", lower, max(upper, lower), wit, st,
                                                  lo_b.seconds + hi_b.seconds, lo_b.work + hi_b.work,
                                                  run.arithmetic)
     for name in ("mu_min_BMB", "mu_max_BMB", "norm_2_E_beta_weighted"):
         run.report(run.bounds[name])
+
+
+def weighted_norm_at(result, q):
+    """||B^1/2 E(q) B^-1/2||_2 = max |1/mu - 1| over the eigenvalues mu of B^1/2 M(q) B^1/2 (floats).
+
+    Parameters
+    ----------
+    result : DesignResult
+    q : (n,) array_like
+
+    Returns
+    -------
+    float
+    """
+    bh = np.sqrt(np.asarray(result.beta, float))
+    mu = np.linalg.eigvalsh(bh[:, None] * np.array(result.dynamics.M(np.asarray(q, float))) * bh[None, :])
+    return float(np.max(np.abs(1.0 / mu - 1.0)))
 
 
 def _inverse_beta(beta, sign):
