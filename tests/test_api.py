@@ -157,7 +157,7 @@ def test_design_result_presentation(result):
 
 def test_verify_result_presentation(verified):
     text = _one_line(verified)
-    assert "NOT passed" in text and "2 fail" in text
+    assert "NOT passed" in text and "3 fail" in text
     assert str(verified) == verified.summary()
     d = json.loads(to_json(verified))
     assert {"case", "beta", "operating_set", "checks", "forms", "quantities", "rho_required", "rho_design",
@@ -175,7 +175,7 @@ def test_verify_result_presentation(verified):
 def test_non_finite_bounds_encode_as_strings():
     b = Bound("q", np.float64(1.0), np.inf, np.array([0.5, np.nan]), "budget", 0.25)
     assert type(b.lower) is float
-    assert b.to_dict() == {"name": "q", "lower": 1.0, "upper": "inf", "gap": "inf", "witness": [0.5, "nan"],
+    assert b.to_dict() == {"name": "q", "lower": 1.0, "upper": "inf", "gap": "inf", "witness": [0.5, "nan"], "witness_coordinates": None,
                            "status": "budget", "seconds": 0.25, "work": 0, "arithmetic": ""}
     c = Check("rho", "undecided", np.float64(2.0), None, None, "budget ran out")
     assert c.to_dict()["gap"] is None and type(c.lower) is float

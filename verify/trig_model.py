@@ -39,7 +39,17 @@ n times it, an eigenvalue by the 2-norm of the difference, at most n times
 the largest entry, by Weyl's inequality). The compact graph is then only a
 tighter way to enclose the derived model's values. The widths are reported
 as the quantities ``compact_vs_derived_E``, ``compact_vs_derived_M`` and
-``compact_vs_derived_D[i]``.
+``compact_vs_derived_D[i]`` (paper's arm: 1.9e-7, 2.9e-8, 1.07 and 2.28,
+against entries of E up to 19 and |D_i| up to 6000).
+
+This is done for chains of at most
+:data:`dracon.verify.operating.COMPACT_MAX_JOINTS` (2) joints. From 3
+joints on, the certificates are computed on the derived graph itself: on
+planar-3-link the certified differences stay large (E 0.05, D 5 against
+|D| of about 2 after 20000 cells), while the derived graph encloses E as
+tightly as the compact one. The compact graph of 3 joints is still used by
+the pointwise form's LP (:func:`dracon.verify.rho.lp_terms_function`),
+which only proposes a candidate rho that is then certified.
 """
 
 from __future__ import annotations
