@@ -444,3 +444,14 @@ def test_progress_lines_name_quantity_work_and_arithmetic(paper):
     verify(paper, gap=0.01, progress=lines.append)
     rep = [x for x in lines if x.startswith("  d[0]:")]
     assert rep and "cells" in rep[0] and "float" in rep[0] and " s, " in rep[0]
+
+
+def test_design_labels_its_matching_figures_as_attained(planar3):
+    # design reports attained values of the plain 2-norm and says so (text
+    # and JSON; the old keys stay).
+    d = planar3.to_dict()["matching"]
+    assert {"norm", "norm_E_sup", "satisfied", "bound_kind"} <= d.keys()
+    assert d["attained"] is True and d["certified"] is False and "unweighted 2-norm" in d["norm_name"]
+    assert "beta^1/2-weighted" in d["certified_by"]
+    text = planar3.summary()
+    assert "attained, not certified" in text and "attained" in repr(planar3)
