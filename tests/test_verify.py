@@ -381,7 +381,7 @@ def test_weighted_norm_is_the_induced_norm(planar3):
     # ||B^1/2 E B^-1/2||_2 = max |1/mu - 1|: two computations at seeded
     # points agree to 1e-10 (relative), and it bounds |E u| in the weighted
     # vector norm (the property the method's argument uses).
-    from dracon.verify.checks import weighted_norm_at
+    from dracon.verify.weighted import weighted_norm_at
 
     rng = np.random.default_rng(5)
     bh = np.sqrt(np.asarray(planar3.beta, float))

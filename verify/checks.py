@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import time
-from fractions import Fraction
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
@@ -30,10 +29,13 @@ from dracon.results import Result, jsonable, plain
 
 from flint import arb
 
-from .closed_form import down, linear_abs_sup, lyapunov_certificate, up, to_arb
+from .closed_form import linear_abs_sup, lyapunov_certificate, up
 from .closure import closure, closure_lines
 from .operating import operating_set, quantities
 from .trig_model import difference_expressions
+from .weighted import WEIGHTED_WHY, WeightedInertia, inverse_beta, weighted_norm_at
+from .widening import CompactSlack, widen, widen_down
+from .witness import witness_coordinates, witness_text
 from dracon.design.split import inertia_eigen_range, sample_box
 
 from .certify import arb_engine, float_engine, quadratic
@@ -43,7 +45,7 @@ from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function,
 from .local_search import smooth_abs, sup_local
 
 __all__ = ["Bound", "Check", "VerifyResult", "verify", "restrict", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
-           "ARITHMETICS", "DIFFERENCE_WORK", "widen", "witness_coordinates", "witness_text", "weighted_norm_at"]
+           "ARITHMETICS", "DIFFERENCE_WORK"]
 
 CHECK_NAMES = ("reference_model", "lyapunov", "matching", "rho", "closure")
 FORM_NAMES = ("scalar_form", "elementwise_form", "pointwise_form")
@@ -56,50 +58,6 @@ ARITHMETICS = ("float", "arb")
 # quantity. It converges every built-in case to the default 1 % gap with a
 # wide margin (the most any quantity needs is about 3100 cells, see
 # bench/bench_verify.py); a quantity that reaches it is reported "budget".
-
-
-def witness_coordinates(x):
-    """A point X = [q, dq, r] of the operating set split by part, or None.
-
-    Parameters
-    ----------
-    x : (3n,) array_like or None
-
-    Returns
-    -------
-    dict or None
-        ``{"q": [...], "qd": [...], "r": [...]}`` (each (n,)); None when
-        ``x`` is not a flat point of 3n numbers.
-    """
-    if x is None or isinstance(x, dict):
-        return None
-    a = np.asarray(x, float).ravel()
-    if a.size == 0 or a.size % 3:
-        return None
-    n = a.size // 3
-    return {"q": a[:n].tolist(), "qd": a[n:2 * n].tolist(), "r": a[2 * n:].tolist()}
-
-
-def witness_text(x, names=None):
-    """``"q1 = -0.1, q2 = -0.064, q1' = -0.5, ..., r1 = 2.05"`` for a point X = [q, dq, r].
-
-    Parameters
-    ----------
-    x : (3n,) array_like
-    names : sequence of str, optional
-        Joint names; appended as ``(joint 1 = shoulder, ...)``.
-    """
-    c = witness_coordinates(x)
-    if c is None:
-        return ""
-    n = len(c["q"])
-    parts = ([f"q{i + 1} = {v:.6g}" for i, v in enumerate(c["q"])]
-             + [f"q{i + 1}' = {v:.6g}" for i, v in enumerate(c["qd"])]
-             + [f"r{i + 1} = {v:.6g}" for i, v in enumerate(c["r"])])
-    text = ", ".join(parts)
-    if names:
-        text += " (" + ", ".join(f"joint {i + 1} = {nm}" for i, nm in enumerate(names[:n])) + ")"
-    return text
 
 
 @dataclass(frozen=True, repr=False)
@@ -388,13 +346,6 @@ class _Ticker:
                      f"(run {now - self.run.t0:.1f} s{cap})")
 
 
-def widen(b, slack):
-    """``b`` with its certified upper end raised by ``slack`` (outward rounded)."""
-    if not slack:
-        return b
-    return replace(b, upper=up(arb(float(b.upper)) + arb(float(slack))) if math.isfinite(b.upper) else b.upper)
-
-
 class _Limits:
     """The work each certified quantity may use, and the optional clock cap.
 
@@ -621,59 +572,6 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
                         time.perf_counter() - t_start, closed)
 
 
-@dataclass(frozen=True)
-class _Slack:
-    """Certified sups of |compact - derived| and what they add to each bound.
-
-    Attributes
-    ----------
-    E, M : float
-        sup over the set of max_ij |E_c - E_d|, max_ij |M_c - M_d|.
-    D : tuple of float
-        (n,) sup |D_c,i - D_d,i|.
-    n : int
-    """
-
-    E: float
-    M: float
-    D: tuple
-    n: int
-
-    def entry(self):
-        return self.E
-
-    def row(self, weights=None):
-        """Added to a row sum of |E_ij| w_j / w_i (max over i); plain row sum without weights."""
-        if not self.E:
-            return 0.0
-        w = np.ones(self.n) if weights is None else np.asarray(weights, float)
-        e = arb(float(self.E))
-        return max(up(e * sum((arb(float(w[j])) / arb(float(w[i])) for j in range(self.n)), arb(0)))
-                   for i in range(self.n))
-
-    def norm2(self):
-        """Added to ||E||_2 (and ||E||_F): ||Delta||_2 <= ||Delta||_F <= n max |Delta_ij|."""
-        return up(arb(float(self.E)) * self.n) if self.E else 0.0
-
-    def eig(self, scale=1.0):
-        """Added to an eigenvalue of S M S (S = diag, max S^2 = ``scale``), by Weyl."""
-        return up(arb(float(self.M)) * self.n * arb(float(scale))) if self.M else 0.0
-
-    def ratio(self, rho, k):
-        """Added to max_i ratio_i of the pointwise form at ``rho`` (k: sup |k_j|)."""
-        if not (self.E or any(self.D)):
-            return 0.0
-        e, n = arb(float(self.E)), self.n
-        return max(up((arb(float(self.D[i])) + e * sum((arb(float(k[j])) + arb(float(rho[j])) for j in range(n)),
-                                                         arb(0))) / arb(float(rho[i]))) for i in range(n))
-
-    def note(self):
-        return ("E, D and M were enclosed on their compact (trigsimp-ed) graph and every bound widened by the "
-                f"certified sup of |compact - derived| over the whole set (E {self.E:.3g}, M {self.M:.3g}, D "
-                f"{', '.join(f'{x:.3g}' for x in self.D)}), so the certified ends hold for the derived model "
-                "(dracon.verify.trig_model); attained values are the compact graph's")
-
-
 _SLACK_CACHE = {}
 
 
@@ -686,7 +584,7 @@ def _compact_slack(run):
     """
     n, cm = run.result.design.n, run.Q.compact
     if cm is None:
-        return _Slack(0.0, 0.0, (0.0,) * n, n)
+        return CompactSlack(0.0, 0.0, (0.0,) * n, n)
     key = (id(run.result.dynamics), tuple(np.asarray(run.result.beta, float).tolist()))
     # Only the compact graph dracon builds itself is cached (not one passed in).
     cacheable = run.compact is True
@@ -701,7 +599,7 @@ def _compact_slack(run):
     sE = run.difference(names[0], ex["E"]).upper
     sM = run.difference(names[1], ex["M"]).upper
     sD = tuple(run.difference(names[2 + i], ex["D"][i]).upper for i in range(n))
-    slack = _Slack(sE, sM, sD, n)
+    slack = CompactSlack(sE, sM, sD, n)
     if cacheable and run.limits.end is None:
         if len(_SLACK_CACHE) >= 8:
             _SLACK_CACHE.pop(next(iter(_SLACK_CACHE)))
@@ -801,12 +699,6 @@ def _lyapunov_check(result):
                  f"{res_up:.2e}" if ok else f"certificate failed: {certs}")
 
 
-_WEIGHTED_WHY = ("the beta^1/2-weighted 2-norm ||B^1/2 E B^-1/2||_2 is the norm induced by the vector norm "
-                 "||B^1/2 x||_2, so sup < 1 in it is (2-7a) in an induced norm, which is what the method's argument "
-                 "(|E u| <= ||E|| |u| in a consistent vector norm) uses; it equals max |1/mu - 1| over the "
-                 "eigenvalues mu of B^1/2 M B^1/2, certified for any n")
-
-
 def _matching_check(run):
     """Matching (2-7a): ||E|| < 1 in an induced norm; passes when one is certified < 1."""
     bounds = run.bounds
@@ -817,7 +709,7 @@ def _matching_check(run):
     text = "; ".join(f"sup ||E||_{nm} in [{b.lower:.6g}, {b.upper:.6g}]" for nm, b in norms)
     m2 = run.result.matching
     good = [nm for nm, b in norms if b.upper < 1.0]
-    why = f" ({_WEIGHTED_WHY})" if "beta^1/2-weighted 2" in good else ""
+    why = f" ({WEIGHTED_WHY})" if "beta^1/2-weighted 2" in good else ""
     if good:
         return Check("matching", "pass", min(b.lower for _, b in norms), min(b.upper for _, b in norms), None,
                      f"certified < 1 in the {', '.join(good)} norm{why}; {text}")
@@ -917,26 +809,9 @@ def _eigen_bounds(run, slack):
             run.bounds[name] = _sylvester_bound(run, name, att, sign, full(qpt))
     if n == 2:
         run.bounds["lambda_max_M"] = widen(run.bounds["lambda_max_M"], slack.eig())
-        run.bounds["lambda_min_M"] = _widen_down(run.bounds["lambda_min_M"], slack.eig())
+        run.bounds["lambda_min_M"] = widen_down(run.bounds["lambda_min_M"], slack.eig())
     for name in ("lambda_min_M", "lambda_max_M"):
         run.report(run.bounds[name])
-
-
-def _widen_down(b, slack):
-    """An inf's Bound with its certified lower end lowered by ``slack``."""
-    if not slack or not math.isfinite(b.lower):
-        return b
-    return replace(b, lower=down(arb(float(b.lower)) - arb(float(slack))))
-
-
-@dataclass(frozen=True)
-class _WeightedInertia:
-    """B^1/2 M B^1/2 in the shape :func:`inertia_eigen_range` reads (n, q, M, M_expr)."""
-
-    n: int
-    q: object
-    M: object
-    M_expr: object
 
 
 def _weighted_eigen_bounds(run):
@@ -953,18 +828,18 @@ def _weighted_eigen_bounds(run):
     res, n = run.result, run.result.design.n
     dyn, beta = res.dynamics, np.asarray(res.beta, float)
     Bh = ca.DM(np.diag(np.sqrt(beta)))
-    scaled = _WeightedInertia(n, dyn.q, ca.Function("BMB", [dyn.q], [Bh @ dyn.M(dyn.q) @ Bh]),
+    scaled = WeightedInertia(n, dyn.q, ca.Function("BMB", [dyn.q], [Bh @ dyn.M(dyn.q) @ Bh]),
                               Bh @ dyn.M_expr @ Bh)
     qlo, qhi = run.opset.part("q")
     att = inertia_eigen_range(scaled, qlo, qhi)
     full = lambda qpt: np.r_[qpt, 0.5 * (run.lo[n:] + run.hi[n:])]
-    lo_b = _sylvester_bound(run, "mu_min_BMB", att.min, 1.0, full(att.argmin), _inverse_beta(beta, 1.0))
+    lo_b = _sylvester_bound(run, "mu_min_BMB", att.min, 1.0, full(att.argmin), inverse_beta(beta, 1.0))
     if math.isfinite(lo_b.lower) and not 1.0 / lo_b.lower - 1.0 < 1.0 and 2 * att.min > 1.0:
         # The bracket at the gap does not decide matching; aim between the
         # attained value and 1/2 (where the norm reaches 1).
         t = min(0.99 * run.gap, 0.5 * (2 * att.min - 1.0))
-        lo_b = _sylvester_bound(run, "mu_min_BMB", att.min, 1.0, full(att.argmin), _inverse_beta(beta, 1.0), t)
-    hi_b = _sylvester_bound(run, "mu_max_BMB", att.max, -1.0, full(att.argmax), _inverse_beta(beta, -1.0))
+        lo_b = _sylvester_bound(run, "mu_min_BMB", att.min, 1.0, full(att.argmin), inverse_beta(beta, 1.0), t)
+    hi_b = _sylvester_bound(run, "mu_max_BMB", att.max, -1.0, full(att.argmax), inverse_beta(beta, -1.0))
     run.bounds["mu_min_BMB"], run.bounds["mu_max_BMB"] = lo_b, hi_b
     # max(1/L - 1, 1 - 1/U) bounds the norm; the attained one is at the
     # attained eigenvalues (each at its own witness).
@@ -983,37 +858,6 @@ def _weighted_eigen_bounds(run):
                                                  run.arithmetic)
     for name in ("mu_min_BMB", "mu_max_BMB", "norm_2_E_beta_weighted"):
         run.report(run.bounds[name])
-
-
-def weighted_norm_at(result, q):
-    """||B^1/2 E(q) B^-1/2||_2 = max |1/mu - 1| over the eigenvalues mu of B^1/2 M(q) B^1/2 (floats).
-
-    Parameters
-    ----------
-    result : DesignResult
-    q : (n,) array_like
-
-    Returns
-    -------
-    float
-    """
-    bh = np.sqrt(np.asarray(result.beta, float))
-    mu = np.linalg.eigvalsh(bh[:, None] * np.array(result.dynamics.M(np.asarray(q, float))) * bh[None, :])
-    return float(np.max(np.abs(1.0 / mu - 1.0)))
-
-
-def _inverse_beta(beta, sign):
-    """(n,) doubles c_i >= 1/beta_i (sign > 0) or <= 1/beta_i (sign < 0), exactly."""
-    out = []
-    for b in beta:
-        c = 1.0 / float(b)
-        exact = Fraction(1) / Fraction(float(b))
-        if sign > 0 and Fraction(c) < exact:
-            c = math.nextafter(c, math.inf)
-        elif sign < 0 and Fraction(c) > exact:
-            c = math.nextafter(c, -math.inf)
-        out.append(c)
-    return np.array(out)
 
 
 def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
