@@ -37,7 +37,7 @@ from .exact import linear_abs_sup
 from .rho import lp_terms, lp_terms_function, pointwise_lp
 from .sup import sup_local
 
-__all__ = ["Proposal", "propose"]
+__all__ = ["Proposal", "propose", "rho_on_points", "infeasible_hint"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -112,7 +112,77 @@ def _k_sup(result, opset, beta):
     return np.array(out)
 
 
-def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
+def rho_on_points(result, opset, beta, margin=0.05, m=256, seed=0):
+    """The least rho of the pointwise form on sampled points at a fixed beta (no exchange).
+
+    A cheap estimate for a search over reference models (the tuner's): one
+    LP on ``m`` quasi-random points of the operating set, every ratio
+    <= 1 / (1 + margin). It is a value the points need, not a certified
+    bound; :func:`propose` with ``beta`` given adds the exchange.
+
+    Parameters
+    ----------
+    result : DesignResult
+        Its reference models shape k = K_x x + K_b r.
+    opset : OperatingSet
+    beta : (n,) array_like
+    margin : float
+    m, seed : int
+
+    Returns
+    -------
+    (n,) array or None
+        None when the LP is infeasible at this beta (no finite rho).
+    """
+    ab = lp_terms_function(result)
+    S = sample_box(opset.lo, opset.hi, m, seed)
+    a, B = lp_terms(ab, S, np.asarray(beta, float))
+    lp = pointwise_lp(a, B, scale=1.0 / (1.0 + margin))
+    return lp.rho if lp.feasible else None
+
+
+def infeasible_hint(result, radius, beta, beta_bounds, x):
+    """What to change when no beta gives a finite rho (the text of a Proposal's message).
+
+    Parameters
+    ----------
+    result : DesignResult
+    radius : float
+        Least spectral radius of |E(q)| reached (the worst point's).
+    beta : (n,) array
+    beta_bounds : (float, float)
+        The search's bounds on each beta.
+    x : (3n,) array
+        The worst point X = [q, dq, r].
+
+    Returns
+    -------
+    str
+    """
+    d = result.design
+    n = d.n
+    q = np.round(np.asarray(x)[:n], 4).tolist()
+    at_bound = [jd.name for jd, b in zip(d.joints, beta) if b >= 0.999 * beta_bounds[1] or b <= 1.001 * beta_bounds[0]]
+    parts = [f"hint: the coupling of the inertia matrix is too strong for the decentralized split on this "
+             f"position box: at q = {q} no beta tried brings the spectral radius of |E(q)| = "
+             f"|beta^-1 M^-1(q) - I| below 1 (least reached {radius:.6g} at the best beta tried)"]
+    if at_bound:
+        parts.append(f"beta of joint(s) {', '.join(at_bound)} ran to the search's bound "
+                     f"[{beta_bounds[0]:.3g}, {beta_bounds[1]:.3g}] (as beta grows |E| tends to I, radius 1, "
+                     f"never below)")
+    change = ("to change: shrink the position box of the joints that couple most (the box sets where M(q) "
+              "is taken; a box around the trajectory is enough for a given move), or lighten the distal "
+              "links (or the payload) in the model")
+    if radius < 1.0:
+        change += (f", or lower --margin (a radius {radius:.6g} below 1 admits a finite rho at margin "
+                   f"< {1.0 / radius - 1.0:.3g})")
+    else:
+        change += "; a smaller --margin cannot help: even margin 0 needs a radius below 1"
+    parts.append(change)
+    return "; ".join(parts)
+
+
+def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, beta=None):
     """Propose beta and rho that satisfy the pointwise form of METHOD.md s.5.
 
     Parameters
@@ -125,12 +195,18 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
     seed : int
     max_exchange : int
     progress : callable(str), optional
+    beta : (n,) array_like, optional
+        Keep this beta (no beta search): only rho is found, by point
+        exchange (the tuner's use, where beta is chosen once).
 
     Returns
     -------
     Proposal
     """
     n = opset.n
+    if beta is not None:
+        return _exchange(result, opset, np.asarray(beta, float), margin, seed, max_exchange, progress,
+                         sample_box(opset.lo, opset.hi, 256, seed))
     ab = lp_terms_function(result)
     S = sample_box(opset.lo, opset.hi, 256, seed)
     scale = 1.0 / (1.0 + margin)
@@ -190,13 +266,28 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
             top = int(np.argmax(radii))
             worst.append((radii[top], np.exp(s), S[top]))
         r, b, x = min(worst, key=lambda w: w[0])
-        return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
+        # The Proposal's beta is the best one tried (least radius), the one the message names.
+        return Proposal(False, b, None, None, _k_sup(result, opset, b), None, margin, len(S),
                         f"no beta tried gives a finite rho by the pointwise form: the LP is infeasible on "
-                        f"the sampled operating points for every one; the best beta tried, {np.round(b, 6).tolist()}, "
-                        f"still has spectral radius of |E(q)| = {r:.4g} (>= {scale:.4g} needed below) at "
-                        f"X = {np.round(x, 6).tolist()}")
+                        f"the sampled operating points for every one; the best beta tried (the beta above), "
+                        f"{np.round(b, 6).tolist()}, still has spectral radius of |E(q)| = {r:.6g} "
+                        f"(>= {scale:.4g} needed below) at X = {np.round(x, 6).tolist()}; "
+                        + infeasible_hint(result, r, b, (np.exp(lb_lo), np.exp(lb_hi)), x))
+    return _exchange(result, opset, beta, margin, seed, max_exchange, progress, S)
+
+
+def _exchange(result, opset, beta, margin, seed, max_exchange, progress, S):
+    """Phase 2 of :func:`propose`: the LP's rho at ``beta``, adding worst points of the whole set."""
+    n = opset.n
+    ab = lp_terms_function(result)
+    scale = 1.0 / (1.0 + margin)
     # Exchange: add the worst point of the whole set until none is found.
     X = ca.SX.sym("X", 3 * n)
+    a, B = lp_terms(ab, S, beta)
+    if not pointwise_lp(a, B, scale=scale).feasible:
+        return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
+                        f"the pointwise form has no finite rho at beta = {np.round(beta, 6).tolist()}: the "
+                        f"LP is infeasible on {len(S)} sampled operating points")
     for it in range(max_exchange):
         a, B = lp_terms(ab, S, beta)
         lp = pointwise_lp(a, B, scale=scale)

@@ -1,0 +1,13 @@
+"""tune/: from a specification to a design (``dracon.tune``).
+
+A design-helper stage downstream of design, verify and simulate: it turns
+each joint's reference model, boundary layer and integral gain (with beta
+and rho from :mod:`dracon.verify.propose`), simulates every candidate in
+sampled data over the payload range, keeps the certificate's closure check
+beside it, and writes the chosen design as a commented TOML file.
+"""
+
+from .candidate import Knobs, candidate_result
+from .writer import design_toml, write_design
+
+__all__ = ["Knobs", "candidate_result", "design_toml", "write_design"]

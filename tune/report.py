@@ -1,0 +1,55 @@
+"""The readable text of a TuneResult (``dracon tune`` without ``--json``)."""
+
+from __future__ import annotations
+
+__all__ = ["summary_lines"]
+
+
+def _r(xs, fmt=".4g"):
+    return "[" + ", ".join(format(float(x), fmt) for x in xs) + "]"
+
+
+def summary_lines(res):
+    """list of str: the chosen design, the trade-off it sits on, the certificate and the verdict.
+
+    Parameters
+    ----------
+    res : TuneResult
+    """
+    s, c = res.spec, res.chosen
+    lim = _r(s.torque_limit) if s.torque_limit else "none"
+    out = [f"tune {res.case}: tolerance {s.tolerance:g} rad, period {s.period:g} s, payload "
+           f"{s.payload[0]:g}..{s.payload[1]:g} kg, mass x {s.mass_scale[0]:g}..{s.mass_scale[1]:g}, "
+           f"torque limit {lim} N m",
+           f"verdict: {res.message}", ""]
+    if c is None:
+        return out
+    k = c.knobs
+    out += [f"chosen design (beta = {_r(res.beta)} from the design helper):",
+            f"  reference poles: w = {_r(k.w)} rad/s, zeta = {_r(k.zeta)}  (Q = diag(w^2, 1))",
+            f"  rho = {_r(c.rho)}, delta = {_r(c.delta)}, alpha = {_r(c.alpha)}",
+            f"  boundary-layer gain {_r(k.layer)}, integral gain {_r(k.integral)} (relative, see dracon.tune)",
+            "  per corner (payload kg, mass x): max error rad | peak torque N m, with w / without w (3-5):"]
+    for on, off in zip(c.runs, res.integral_off or [None] * len(c.runs)):
+        line = f"    {on.payload:g}, {on.mass_scale:g}: {_r(on.max_error)} | {_r(on.peak_torque, '.1f')}"
+        if off is not None:
+            line += f"   without w: {_r(off.max_error)} | {_r(off.peak_torque, '.1f')}"
+        out.append(line)
+    out.append(f"  computed-torque baseline peak (nominal): {_r(res.baseline_peak, '.1f')} N m; chosen peak "
+               f"{_r(c.peak_torque, '.1f')} = {_r([p / b for p, b in zip(c.peak_torque, res.baseline_peak)], '.2f')}x")
+    out.append("")
+    out.append("trade-off (complete candidates on the front, error vs peak torque):")
+    for i in res.front:
+        e = res.evaluations[i]
+        out.append(f"  w = {_r(e.knobs.w, '.4g')}: worst error {e.worst_error:.4g} rad, peak torque "
+                   f"{_r(e.peak_torque, '.1f')} N m, certified ultimate bound {max(e.ultimate_bound):.4g}")
+    out.append("")
+    cert = res.certificate
+    cl = cert.get("closure", {})
+    out.append(f"certificate: closure {cl.get('verdict')}; verify: "
+               + (", ".join(f"{x['name']} {x['verdict']}" for x in cert.get("verify", {}).get("checks", []))
+                  or cert.get("verify", {}).get("note", "")))
+    for f in res.findings:
+        out.append(f"  [{f.code}] {f.message}")
+    out.append(f"{len(res.evaluations)} candidates in {res.wall_time_s:.1f} s")
+    return out

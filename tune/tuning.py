@@ -1,0 +1,174 @@
+"""``dracon tune``: the whole stage, from a design and a specification to a TuneResult."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from dracon.verify.closure import closure
+from dracon.verify.operating import operating_set
+from dracon.verify.propose import propose
+
+from .evaluate import Evaluator, TuneSpec, with_beta
+from .result import Finding, TuneResult, pareto
+from .search import search
+
+__all__ = ["tune", "certify", "CERTIFY_SECONDS"]
+
+# Seconds given to verify's certification of the chosen design.
+CERTIFY_SECONDS = 10.0
+
+
+def certify(design_result, seconds=CERTIFY_SECONDS):
+    """The one place the tuner calls ``verify``: the chosen design's checks.
+
+    Parameters
+    ----------
+    design_result : DesignResult
+    seconds : float
+        Certification budget.
+
+    Returns
+    -------
+    dict
+        ``passed`` and each check's ``name``, ``verdict``, ``lower``, ``upper``.
+    """
+    from dracon.verify.checks import verify
+
+    res = verify(design_result, gap=0.01, budget=seconds)
+    return {"passed": bool(res.passed),
+            "checks": [{"name": c.name, "verdict": c.verdict, "lower": c.lower, "upper": c.upper}
+                       for c in res.checks]}
+
+
+def _final(ev, chosen, margin, progress):
+    """The chosen candidate with rho by point exchange at the search's beta, re-simulated."""
+    probe = ev.result(chosen.knobs)
+    prop = propose(probe, operating_set(probe.design), margin=margin, beta=ev.base.beta, progress=progress)
+    if not prop.feasible:
+        return chosen, probe, prop.message
+    dr = ev.result(chosen.knobs, prop.rho)
+    fin = ev.complete(ev.evaluate(chosen.knobs, "final", dr))
+    return fin, dr, prop.message
+
+
+def _closing_run(ev, dr):
+    """Sampled run at the nominal corner with each delta at its closure's largest closing delta."""
+    cl = closure(dr)
+    if any(j.delta_max is None for j in cl.joints):
+        return None
+    joints = tuple(replace(jd, delta=j.delta_max) for jd, j in zip(dr.design.joints, cl.joints))
+    closed = replace(dr, design=replace(dr.design, joints=joints))
+    return ev.run(closed, ev.corners[0])
+
+
+def _binding(e, spec):
+    """Text: which constraint binds for evaluation ``e``."""
+    err, tq = e.ratios(spec)
+    if e.diverged:
+        return "the sampled-data loop diverges"
+    out = []
+    if err > 1:
+        j = int(np.argmax(e.max_error))
+        out.append(f"tracking: worst error {e.worst_error:.4g} rad (joint {j + 1}) > tolerance {spec.tolerance:g} rad")
+    if tq > 1:
+        j = int(np.argmax([p / lim for p, lim in zip(e.peak_torque, spec.torque_limit)]))
+        out.append(f"torque: joint {j + 1} peaks at {e.peak_torque[j]:.4g} N m > limit {spec.torque_limit[j]:g} N m")
+    if e.chattering:
+        out.append("chattering: psi reverses at full magnitude")
+    return "; ".join(out) or "none"
+
+
+def _message(met, chosen, evals, spec):
+    if chosen is None:
+        return ("the specification cannot be met: no candidate has a finite rho by the pointwise form at "
+                "the helper's beta")
+    if met:
+        err, tq = chosen.ratios(spec)
+        tail = f", peak torque {tq:.0%} of the limit" if spec.torque_limit else ""
+        return (f"met at every corner: worst error {chosen.worst_error:.4g} rad "
+                f"({err:.0%} of the tolerance){tail}, no chattering")
+    ok_torque = [e for e in evals if e.complete and not e.diverged and not e.chattering
+                 and e.ratios(spec)[1] <= 1]
+    best_err = min((e.worst_error for e in ok_torque), default=math.inf)
+    return (f"the specification cannot be met by any candidate tried; binding for the closest: "
+            f"{_binding(chosen, spec)}; the closest design reaches {chosen.worst_error:.4g} rad with peak "
+            f"torque {[round(p, 1) for p in chosen.peak_torque]} N m; the least worst-case error of a "
+            f"candidate within every other limit: {best_err:.4g} rad")
+
+
+def _findings(evals, fin, closing):
+    """The certificate's finding about the method (with numbers)."""
+    out = []
+    closes = [e for e in evals if e.closure == "pass"]
+    ub = [max(e.ultimate_bound) for e in evals]
+    k = int(np.argmin(ub))
+    e = evals[k]
+    if closes:
+        out.append(Finding("closure-passes", f"{len(closes)} of {len(evals)} candidates close the loop"))
+    else:
+        out.append(Finding(
+            "closure-never-passes",
+            f"no candidate of the search closes the loop (closure check: the certified invariant set "
+            f"leaves the operating box); the smallest certified ultimate bound reached is "
+            f"{ub[k]:.4g} (max over joints of ||e_i||) at w = {[round(x, 4) for x in e.knobs.w]}, whose "
+            f"largest closing deltas are {[None if d is None else float(f'{d:.3g}') for d in e.delta_max]} "
+            f"against its delta {[float(f'{d:.3g}') for d in e.delta]}"))
+    if closing is not None and fin is not None:
+        d = [float(f"{x:.3g}") for x in fin.delta_max]
+        what = (f"diverges ({closing.message})" if closing.diverged else
+                f"max error {max(closing.max_error):.4g} rad, peak torque "
+                f"{[round(x, 1) for x in closing.peak_torque]} N m, chattering {any(closing.chattering)}")
+        out.append(Finding(
+            "closing-delta-sampled",
+            f"with the chosen design's delta set to its largest closing delta {d} (rho "
+            f"{[float(f'{r:.4g}') for r in fin.rho]}), the sampled-data loop at the nominal corner {what}: "
+            f"a finding about the method: the certificate's rho bounds eta over the whole box, so it "
+            f"grows as w^2 / beta, and its boundary layer must then shrink below what a sampled drive "
+            f"can resolve"))
+    return tuple(out)
+
+
+def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SECONDS):
+    """Search a design meeting ``spec`` (module :mod:`dracon.tune.search`).
+
+    Parameters
+    ----------
+    result : DesignResult
+        The arm, trajectory, boxes and the starting reference models.
+    spec : TuneSpec
+    margin : float
+        Of the pointwise form's rho, as ``dracon propose --margin``.
+    progress : callable(str), optional
+    certify_seconds : float or None
+        Budget of ``verify`` on the chosen design (None: not run).
+
+    Returns
+    -------
+    TuneResult
+    """
+    t0 = time.perf_counter()
+    prop = propose(result, operating_set(result.design), margin=margin, progress=progress)
+    beta = prop.beta
+    ev = Evaluator(with_beta(result, beta), spec, margin)
+    base_peak = ev.baseline_peak()
+    evals, chosen = search(ev, spec, progress)
+    fin, dr, note, off, closing, cert = None, None, prop.message, (), None, {}
+    if chosen is not None:
+        fin, dr, note = _final(ev, chosen, margin, progress)
+        off = tuple(ev.run(dr, c, integral=False) for c in ev.corners)
+        closing = _closing_run(ev, dr)
+        cert = {"closure": closure(dr).to_dict(), "rho": note}
+        cert["verify"] = (certify(dr, certify_seconds) if certify_seconds else
+                          {"passed": None, "checks": [], "note": "not run (certify_seconds None)"})
+    met = fin is not None and fin.meets(spec)
+    evals = tuple(evals)
+    comp = [i for i, e in enumerate(evals) if e.complete and math.isfinite(e.worst_error)]
+    front = tuple(comp[i] for i in pareto([(evals[j].worst_error, max(evals[j].peak_torque)) for j in comp]))
+    front_b = tuple(comp[i] for i in pareto([(evals[j].worst_error, max(evals[j].ultimate_bound)) for j in comp]))
+    return TuneResult(result.design.name, spec, met, fin, dr, np.asarray(beta), base_peak, off, closing, cert,
+                      evals, front, front_b, _findings(evals, fin, closing) if evals else (),
+                      _message(met, fin, evals, spec), time.perf_counter() - t0)

@@ -1,0 +1,198 @@
+"""Write a design as a commented TOML design file (``--write`` of tune and propose).
+
+The file is the design's own source text (the built-in case or the file it
+was read from) with the tuned numbers put in, edited with tomlkit, which
+keeps every comment and the layout of what it does not change. What is
+written is parsed and validated by :func:`dracon.design.config.loads_design`
+before anything touches the disk, and it is written atomically (a temporary
+file in the same folder, then a rename), so an error leaves no half-written
+file. The numbers are written as Python's shortest round-trip decimal, so
+``api.design(path)`` reproduces them bit for bit.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import tomlkit
+
+from dracon.design.cases import case_names, case_text
+from dracon.design.config import loads_design
+from dracon.errors import DesignError
+
+__all__ = ["source_text", "design_toml", "write_design", "JOINT_KEYS", "GAIN_CLAIMS"]
+
+# What the tuner and the helper set per joint (moved out of [defaults]).
+JOINT_KEYS = ("reference", "Q", "rho", "delta", "alpha")
+# Claims that state the source's gains: they no longer describe the written design.
+GAIN_CLAIMS = ("K_x", "K_b", "P")
+
+
+def source_text(design):
+    """(text, base_dir) of the TOML a design was read from.
+
+    Parameters
+    ----------
+    design : Design
+
+    Returns
+    -------
+    (str, Path or None)
+        ``base_dir`` is the file's folder (None for a built-in case).
+
+    Raises
+    ------
+    DesignError
+        When the design was not read from a file or a built-in case.
+    """
+    src = design.source or ""
+    if src.startswith("case ") and src[5:] in case_names():
+        return case_text(src[5:]), None
+    p = Path(src)
+    if src and p.is_file():
+        return p.read_text(encoding="utf-8"), p.resolve().parent
+    raise DesignError([f"write: design {design.name!r} was not read from a file or a built-in case "
+                       f"(source {src!r}), so there is no text to rewrite"])
+
+
+def _num(x):
+    return float(np.asarray(x, float))
+
+
+def _inline(mapping):
+    t = tomlkit.inline_table()
+    t.update(mapping)
+    return t
+
+
+def _robot_path(doc, base_dir, out_dir):
+    """Re-point a relative ``robot.urdf`` from the source's folder to the output's."""
+    robot = doc.get("robot")
+    if base_dir is None or not hasattr(robot, "get") or not isinstance(robot.get("urdf"), str):
+        return
+    p = Path(str(robot["urdf"]))
+    if not p.is_absolute():
+        robot["urdf"] = os.path.relpath((base_dir / p).resolve(), out_dir)
+
+
+def design_toml(result, *, text=None, base_dir=None, out_dir=None, name=None, description=None,
+                header=None, joint_notes=None, beta_note="written by dracon"):
+    """The TOML text of ``result``'s design, edited into its source text.
+
+    Parameters
+    ----------
+    result : DesignResult
+        Its beta and every joint's reference model, Q, rho, delta and alpha
+        are written (per joint).
+    text : str, optional
+        Source TOML (default: :func:`source_text` of the design).
+    base_dir, out_dir : Path, optional
+        Folder of the source and of the output (for a relative URDF path).
+    name, description : str, optional
+        New ``name`` / ``description``.
+    header : str, optional
+        Comment lines put at the top (each line gets ``# ``).
+    joint_notes : sequence of str, optional
+        One comment per joint, written in its ``[[joints]]`` table.
+    beta_note : str
+        The comment after ``beta`` (replacing the source's).
+
+    Returns
+    -------
+    str
+    """
+    d = result.design
+    if text is None:
+        text, base_dir = source_text(d)
+    doc = tomlkit.parse(text)
+    if header and not text.startswith(f"# {header.splitlines()[0]}"):  # prepended as text: the body keeps its own comments and layout
+        text = "".join(f"# {ln}\n" if ln else "#\n" for ln in header.splitlines()) + "\n" + text
+        doc = tomlkit.parse(text)
+    if name is not None:
+        doc["name"] = name
+    if description is not None:
+        doc["description"] = description
+    doc["beta"] = [_num(b) for b in result.beta]
+    doc["beta"].comment(beta_note)
+    defaults = doc.get("defaults")
+    if defaults is not None:
+        for k in JOINT_KEYS:
+            if k in defaults:
+                del defaults[k]
+    joints = doc["joints"]
+    for i, (jd, g) in enumerate(zip(d.joints, result.joints)):
+        t = joints[i]
+        if joint_notes is not None and joint_notes[i]:
+            t.add(tomlkit.comment(joint_notes[i]))
+        ref = jd.reference
+        t["reference"] = _inline({"a1": _num(ref.a1), "a2": _num(ref.a2), "beta_m": _num(ref.beta_m)})
+        t["Q"] = [[_num(x) for x in row] for row in np.asarray(jd.Q, float)]
+        for k in ("rho", "delta", "alpha"):
+            t[k] = _num(getattr(jd, k))
+    claims = doc.get("claims")
+    if claims is not None:
+        dropped = [k for k in GAIN_CLAIMS if k in claims]
+        for k in dropped:
+            del claims[k]
+        if dropped:
+            claims.add(tomlkit.comment(f"({', '.join(dropped)} of the source dropped: they state its gains, "
+                                       f"not these)"))
+    _robot_path(doc, base_dir, Path(out_dir) if out_dir is not None else Path.cwd())
+    return tomlkit.dumps(doc)
+
+
+def _same_design(path, design):
+    """True when ``path`` is a valid design file of the same robot and joint count."""
+    try:
+        old = loads_design(path.read_text(encoding="utf-8"), str(path), path.resolve().parent)
+    except (DesignError, OSError, UnicodeDecodeError):
+        return False
+    return old.robot.name == design.robot.name and old.n == design.n
+
+
+def write_design(result, path, **kw):
+    """Write ``result``'s design to ``path`` (validated first, atomically).
+
+    Parameters
+    ----------
+    result : DesignResult
+    path : str or Path
+        The ``.toml`` file to write (its folder must exist). An existing
+        design file there of the same robot is rewritten in place, keeping
+        its comments (it is then the text edited); any other file is
+        replaced.
+    **kw
+        Of :func:`design_toml` (``name``, ``description``, ``header``,
+        ``joint_notes``).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    DesignError
+        ``write: ...`` for a folder that does not exist, or text that does
+        not validate (nothing is written then).
+    """
+    out = Path(path)
+    folder = out.resolve().parent
+    if not folder.is_dir():
+        raise DesignError([f"write: folder {str(folder)!r} does not exist"])
+    if out.is_file() and "text" not in kw and _same_design(out, result.design):
+        kw["text"], kw["base_dir"] = out.read_text(encoding="utf-8"), folder
+    text = design_toml(result, out_dir=folder, **kw)
+    loads_design(text, str(out), folder)  # raises DesignError: nothing written
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{out.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return out
