@@ -30,6 +30,12 @@ Layout of a design file (every key is documented in ``examples/``)::
 
     [claims]                       # optional: published numbers to check
     ...
+
+    [drive]                        # optional: the drive of the sampled-data run
+    encoder_counts = 131072        # per joint revolution (a list: per joint)
+    velocity = "difference"        # "exact", "difference" or "filter"
+    delay = 1                      # whole samples
+    torque_limit = [5000.0, 2000.0]  # N m, or "effort" (the robot's limits)
 """
 
 from __future__ import annotations
@@ -46,6 +52,7 @@ import numpy as np
 from dracon.errors import DesignError
 
 from . import models
+from .drive_model import DRIVE_KEYS, DriveModel
 from .gains import ReferenceModel
 from .robot import DHLink, Drive, PlanarLink, PointMass, dh_chain, planar_chain
 from .trajectory import Quintic, TrajectoryError, Trapezoid
@@ -131,6 +138,9 @@ class Design:
     simulate : dict
         The ``[simulate]`` table (keys of ``SIMULATE_KEYS``), checked for
         meaning by ``dracon.simulate.SimOptions``.
+    drive : DriveModel
+        The ``[drive]`` table: encoder, velocity estimate, delay, torque
+        limits of the sampled-data run (default: the ideal drive).
     """
 
     name: str
@@ -142,6 +152,7 @@ class Design:
     claims: Claims = field(default_factory=Claims)
     source: str = ""
     simulate: dict = field(default_factory=dict)
+    drive: DriveModel = field(default_factory=DriveModel)
 
     @property
     def n(self):
@@ -619,7 +630,8 @@ def _claims(v, raw, n):
 
 # --------------------------------------------------------------------------
 
-_TOP = {"name", "description", "robot", "gravity", "beta", "defaults", "joints", "claims", "simulate"}
+_TOP = {"name", "description", "robot", "gravity", "beta", "defaults", "joints", "claims", "simulate",
+        "drive"}
 
 # Simulation settings are checked for meaning by dracon.simulate
 # (SimOptions); here only their keys and value types.
@@ -650,6 +662,23 @@ def _simulate(v, raw):
             if x is not None:
                 out[k] = x
     return out
+
+
+def _drive(v, raw, robot):
+    """The ``[drive]`` table as a DriveModel checked against ``robot`` (None: problems recorded)."""
+    t = v.table("drive", raw, set(DRIVE_KEYS))
+    if t is None:
+        return None
+    # Unknown keys are reported by v.table; the known ones are still checked.
+    kw = {k: (tuple(x) if isinstance(x, list) else x) for k, x in t.items() if k in DRIVE_KEYS}
+    try:
+        model = DriveModel(**kw)
+        return model if robot is None else model.checked(robot)
+    except DesignError as exc:
+        for p in exc.problems:  # already named drive.<key>[j]
+            path, _, msg = p.partition(": ")
+            v.err(path, msg)
+        return None
 
 
 def parse_design(data, source="<memory>", base_dir=None):
@@ -723,11 +752,12 @@ def parse_design(data, source="<memory>", base_dir=None):
         beta = np.full(n, b) if b is not None else None
     claims = _claims(v, t["claims"], n) if "claims" in t else Claims()
     simulate = _simulate(v, t["simulate"]) if "simulate" in t else {}
+    drive = _drive(v, t["drive"], robot) if "drive" in t else DriveModel()
     if v.problems:
         raise DesignError(v.problems, source)
     if not gravity:
         robot = robot.without_gravity()
-    return Design(name, desc, robot, gravity, beta, tuple(joints), claims, source, simulate)
+    return Design(name, desc, robot, gravity, beta, tuple(joints), claims, source, simulate, drive)
 
 
 # beta scales the whole design: the gains K_x = [a1, a2] / beta (3-2) and

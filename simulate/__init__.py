@@ -16,7 +16,7 @@ from .options import SimOptions, SimulationError
 from .plant import initial_state, perturbed_chain, simulated_plant
 from .result import SimulationResult
 from .run import Law, Run
-from .sampled import run_sampled
+from .sampled import drive_readings, run_sampled
 from .simulation import (TIGHT_ATOL, TIGHT_RTOL, RunDifference, SimulationChecks, ToleranceCheck,
                          simulate)
 
@@ -30,6 +30,7 @@ __all__ = [
     "ClosedLoop",
     "run_law",
     "run_sampled",
+    "drive_readings",
     "perturbed_chain",
     "simulated_plant",
     "initial_state",

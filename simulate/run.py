@@ -68,6 +68,17 @@ class Run:
         t_k), s_i = b_i^T P_i e_i and psi_i.
     info : dict
         Integrator, tolerances, right-hand side evaluations (scipy), wall time.
+    tau_demand : (N, n) array or None
+        The law's torque before the drive (delay, rate limit, saturation);
+        None: equal to ``tau``.
+    saturated : (N, n) bool array or None
+        Where the torque reaching the plant is clipped at its limit; None:
+        no torque limit.
+    torque_limit : (n,) array or None
+        N m.
+    q_meas, dq_meas : (N, n) arrays or None
+        What the controller read (sampled run with a drive model); None:
+        the true q, dq.
     """
 
     name: str
@@ -85,6 +96,16 @@ class Run:
     s: np.ndarray
     psi: np.ndarray
     info: dict = field(default_factory=dict)
+    tau_demand: np.ndarray | None = None
+    saturated: np.ndarray | None = None
+    torque_limit: np.ndarray | None = None
+    q_meas: np.ndarray | None = None
+    dq_meas: np.ndarray | None = None
+
+    @property
+    def demand(self):
+        """(N, n) array: the law's torque before the drive (``tau`` when not recorded)."""
+        return self.tau if self.tau_demand is None else self.tau_demand
 
     @property
     def state(self):

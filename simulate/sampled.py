@@ -25,7 +25,7 @@ from .options import SimOptions, SimulationError
 from .plant import initial_state, simulated_plant
 from .run import Law, Run
 
-__all__ = ["run_sampled", "sample_inputs"]
+__all__ = ["run_sampled", "sample_inputs", "drive_readings"]
 
 
 def sample_inputs(design_result, tk):
@@ -47,24 +47,147 @@ def sample_inputs(design_result, tk):
     return qd, dqd, r
 
 
-def _step_function(step, plant, n, h, rtol, atol):
-    """One period as an MX Function: [q, dq, w], [q_d, dq_d, r] -> next [q, dq, w]."""
+class _Drive:
+    """The drive of one sampled-data run as CasADi expressions (see :mod:`dracon.design.drive_model`).
+
+    Its state is Z = [q_meas,k-1, v_k-1, c_k-d .. c_k-1, tau_k-1] ((n (3 + d),)):
+    the last encoder reading, the last velocity estimate, the commands in
+    flight and the last applied torque.
+    """
+
+    def __init__(self, drive, chain, n, h):
+        self.model, self.n, self.h, self.d = drive, n, float(h), int(drive.delay)
+        self.quantum = drive.quantum(n)
+        self.limit = None if chain is None else drive.limits(chain)
+        self.rate = drive.rate_limits(n)
+        tc = drive.velocity_time_constant
+        self.a = math.exp(-self.h / tc) if drive.velocity == "filter" else None  # held-input ZOH of 1/(T s + 1)
+        self.size = n * (3 + self.d)
+
+    def encoder(self, q):
+        """q as read: rounded to the nearest count (|error| <= half a count)."""
+        if self.quantum is None:
+            return q
+        dq = ca.DM(self.quantum) if not isinstance(q, np.ndarray) else self.quantum
+        fl = ca.floor if not isinstance(q, np.ndarray) else np.floor
+        return dq * fl(q / dq + 0.5)
+
+    def measure(self, Z, q, dq):
+        """(q_meas, v) the controller reads, from the true (q, dq) and the drive state."""
+        n, qm = self.n, self.encoder(q)
+        kind = self.model.velocity
+        if kind == "exact":
+            return qm, dq
+        fd = (qm - Z[:n]) / self.h
+        return qm, (fd if kind == "difference" else self.a * Z[n:2 * n] + (1.0 - self.a) * fd)
+
+    def apply(self, Z, u):
+        """(tau, saturated, Z_next): u delayed, rate-limited, saturated; and the next state."""
+        n, d = self.n, self.d
+        inflight = Z[2 * n:2 * n + d * n]
+        prev = Z[(2 + d) * n:]
+        cmd = inflight[:n] if d else u
+        if self.rate is not None:
+            step = ca.DM(self.rate * self.h)
+            cmd = prev + ca.fmin(ca.fmax(cmd - prev, -step), step)
+        if self.limit is None:
+            tau, sat = cmd, ca.DM.zeros(n)
+        else:
+            L = ca.DM(self.limit)
+            tau, sat = ca.fmin(ca.fmax(cmd, -L), L), ca.fabs(cmd) > L
+        queue = ca.vertcat(inflight[n:], u) if d else ca.SX(0, 1)
+        return tau, sat, queue, prev
+
+    def initial(self, q0, dq0, u_of):
+        """Z(0): the drive as if it had run at x(0) before t = 0.
+
+        The previous reading is that of q(0) - h q'(0), the filter holds
+        q'(0), and the commands in flight and the last torque are the law's
+        torque at the first reading (``u_of(q_meas, v) -> (n,) array``),
+        saturated.
+        """
+        n = self.n
+        prev = self.encoder(q0 - self.h * dq0)
+        Z = np.concatenate([prev, dq0, np.zeros(n * (1 + self.d))])
+        qm, v = self.measure(Z, q0, dq0)
+        u0 = np.asarray(u_of(qm, np.asarray(v, float)), float).ravel()
+        if self.limit is not None:
+            u0 = np.clip(u0, -self.limit, self.limit)
+        return np.concatenate([prev, dq0, np.tile(u0, self.d + 1)])
+
+
+def drive_readings(drive, period, q, dq):
+    """What a controller reads through ``drive`` along a sampled motion.
+
+    The same expressions the sampled-data run evaluates (encoder, velocity
+    estimate; the drive state starts as in :func:`run_sampled`).
+
+    Parameters
+    ----------
+    drive : DriveModel
+    period : float
+        h, s.
+    q, dq : (N, n) arrays
+        True joint positions and velocities at t_k = k h.
+
+    Returns
+    -------
+    q_meas, v : (N, n) arrays
+    """
+    q, dq = np.atleast_2d(np.asarray(q, float)), np.atleast_2d(np.asarray(dq, float))
+    N, n = q.shape
+    drv = _Drive(drive, None, n, period)
+    Z = ca.SX.sym("Z", 2 * n)
+    x = ca.SX.sym("x", 2 * n)
+    qm, v = drv.measure(Z, x[:n], x[n:])
+    vf = v if drive.velocity == "filter" else Z[n:]
+    F = ca.Function("read", [Z, x], [ca.vertcat(qm, vf), ca.vertcat(qm, v)])
+    Z0 = np.concatenate([drv.encoder(q[0] - drv.h * dq[0]), dq[0]])
+    _, out = F.mapaccum("reads", N)(Z0, np.hstack([q, dq]).T)
+    out = out.full()
+    return out[:n].T, out[n:].T
+
+
+def _control_function(step, drive, n):
+    """SX Function (S, D) -> (tau, S_drive_next, rec): one sample of the controller and the drive.
+
+    S = [q, dq, w, Z] (plant, integral signal, drive state), D = [q_d, dq_d,
+    r] at t_k; rec = [u, s, psi, tau, saturated, q_meas, v, w_next] ((8n,)).
+    """
+    S = ca.SX.sym("S", 3 * n + drive.size)
+    D = ca.SX.sym("D", 3 * n)
+    q, dq, w, Z = S[:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:]
+    qm, v = drive.measure(Z, q, dq)
+    u, s, psi_v, w_next = step(qm, v, D[:n], D[n:2 * n], D[2 * n:], w)
+    tau, sat, queue, _ = drive.apply(Z, u)
+    vf = v if drive.model.velocity == "filter" else Z[n:2 * n]
+    Znext = ca.vertcat(qm, vf, queue, tau)
+    rec = ca.vertcat(u, s, psi_v, tau, sat, qm, v, w_next)
+    return ca.Function("control", [S, D], [tau, ca.vertcat(w_next, Znext), rec], ["S", "D"],
+                       ["tau", "S_next", "rec"])
+
+
+def _step_function(control, plant, n, h, rtol, atol):
+    """One period as an MX Function: [q, dq, w, Z], [q_d, dq_d, r] -> next state, this sample's record."""
     xp = ca.SX.sym("x", 2 * n)
     tp = ca.SX.sym("tau", n)
     F = ca.integrator("plant", "cvodes",
                       {"x": xp, "p": tp, "ode": ca.vertcat(xp[n:], plant.fd(xp[:n], xp[n:], tp))},
                       0.0, [h], {"abstol": atol, "reltol": rtol, "max_num_steps": 100000})
-    X = ca.MX.sym("X", 3 * n)  # [q, dq, w]
+    S = ca.MX.sym("S", control.size_in(0))
     D = ca.MX.sym("D", 3 * n)  # [q_d, dq_d, r] at t_k
-    u, _, _, w_next = step(X[:n], X[n:2 * n], D[:n], D[n:2 * n], D[2 * n:], X[2 * n:])
-    xnext = F(x0=X[:2 * n], p=u)["xf"]  # tau = u held over the period
-    return ca.Function("period", [X, D], [ca.vertcat(xnext, w_next)], ["X", "D"], ["X_next"])
+    tau, rest, rec = control(S, D)
+    xnext = F(x0=S[:2 * n], p=tau)["xf"]  # tau held over the period
+    return ca.Function("period", [S, D], [ca.vertcat(xnext, rest), rec], ["S", "D"], ["S_next", "rec"])
 
 
-def run_sampled(design_result, period, options=None, *, plant=None, psi=True, integral=True):
-    """Sampled-data (3-13): control every ``period`` s, zero-order hold.
+def run_sampled(design_result, period, options=None, *, plant=None, psi=True, integral=True, drive=None):
+    """Sampled-data (3-13): control every ``period`` s, zero-order hold, through the drive.
 
-    Samples run up to the last t_k <= t_end.
+    Samples run up to the last t_k <= t_end. At t_k the controller reads the
+    drive's measured q and q' (:class:`~dracon.design.drive_model.DriveModel`),
+    and the torque it computes reaches the plant delayed, rate-limited and
+    saturated, held until t_k+1.
 
     Parameters
     ----------
@@ -75,14 +198,20 @@ def run_sampled(design_result, period, options=None, *, plant=None, psi=True, in
     plant : Dynamics, optional
     psi, integral : bool
         Use psi and w (without w, w is held at w(0) = 0).
+    drive : DriveModel, optional
+        Default: the design's ``[drive]`` (the ideal drive when absent).
 
     Returns
     -------
     Run
-        ``tau`` is the torque held from each t_k.
+        ``tau`` is the torque applied from each t_k; with a non-ideal drive
+        ``tau_demand`` (the law's u_k), ``q_meas`` and ``dq_meas`` (what the
+        law read) and, with a torque limit, ``saturated``.
 
     Raises
     ------
+    DesignError
+        A drive that does not fit the robot.
     SimulationError
         The integrator failed or the loop diverged.
     """
@@ -90,31 +219,56 @@ def run_sampled(design_result, period, options=None, *, plant=None, psi=True, in
     d = dr.design
     opts = replace(options or SimOptions(), period=period).resolved(d)
     h = opts.period
+    drive_model = (d.drive if drive is None else drive).checked(d.robot)
     plant = simulated_plant(dr, opts) if plant is None else plant
     n = d.n
     N = int(math.floor(opts.t_end / h + 1e-9))
     tk = h * np.arange(N + 1)
     qd, dqd, r = sample_inputs(dr, tk)
     step = arm_step(dr, h, psi=psi, integral=integral)
-    period_fn = _step_function(step, plant, n, h, opts.rtol, opts.atol)
-    X0 = np.concatenate([initial_state(d, opts)[:2 * n], np.zeros(n)])
+    drv = _Drive(drive_model, d.robot, n, h)
+    control = _control_function(step, drv, n)
+    period_fn = _step_function(control, plant, n, h, opts.rtol, opts.atol)
+    x0 = initial_state(d, opts)[:2 * n]
+    Z0 = drv.initial(x0[:n], x0[n:], _FirstTorque(step, qd[0], dqd[0], r[0]))
+    S0 = np.concatenate([x0, np.zeros(n), Z0])
     Dall = np.hstack([qd, dqd, r]).T  # (3n, N+1)
     t0 = time.perf_counter()
     try:
-        Xs = period_fn.mapaccum("steps", N)(X0, Dall[:, :N]).full() if N else np.zeros((3 * n, 0))
+        if N:
+            Ss, recs = (v.full() for v in period_fn.mapaccum("steps", N)(S0, Dall[:, :N]))
+        else:
+            Ss, recs = np.zeros((len(S0), 0)), np.zeros((8 * n, 0))
     except RuntimeError as exc:
         raise SimulationError(f"sampled-data run (h = {h:g} s) failed: {exc}") from None
     wall = time.perf_counter() - t0
-    if not np.all(np.isfinite(Xs)):
+    if not np.all(np.isfinite(Ss)):
         raise SimulationError(f"the sampled-data loop (h = {h:g} s) diverged")
-    Xs = np.hstack([X0[:, None], Xs])  # (3n, N+1)
-    q, dq, w = Xs[:n].T, Xs[n:2 * n].T, Xs[2 * n:].T
-    # The law's outputs at every sample, from the same step Function.
-    tau, s, psi_v, _ = (np.asarray(v.full()).reshape(n, N + 1).T
-                        for v in step.map(N + 1)(q.T, dq.T, qd.T, dqd.T, r.T, w.T))
+    Ss = np.hstack([S0[:, None], Ss])  # (3n + |Z|, N+1)
+    # The last sample's record (its torque would act after t_end).
+    recs = np.hstack([recs, control(Ss[:, -1], Dall[:, -1])[2].full()])
+    q, dq, w = Ss[:n].T, Ss[n:2 * n].T, Ss[2 * n:3 * n].T
+    u, s, psi_v, tau, sat, qm, v, _ = (recs[k * n:(k + 1) * n].T for k in range(8))
     info = {"integrator": "cvodes between samples", "rtol": float(opts.rtol), "atol": float(opts.atol),
             "period": float(h), "samples": N + 1, "wall_time_s": float(wall)}
+    if not drive_model.ideal:
+        info["drive"] = {**drive_model.to_dict(), "description": drive_model.describe()}
     law = Law("decentralized", psi, integral)
     name = "adaptive_integral_sampled" if integral else "adaptive_sampled"
     label = f"(3-13) sampled, h = {h:g} s, zero-order hold" if integral else f"(3-5) sampled, h = {h:g} s"
-    return Run(name, label, law, tk, q, dq, qd, dqd, qd, dqd, w, tau, s, psi_v, info)
+    if drive_model.ideal:
+        return Run(name, label, law, tk, q, dq, qd, dqd, qd, dqd, w, tau, s, psi_v, info)
+    return Run(name, label, law, tk, q, dq, qd, dqd, qd, dqd, w, tau, s, psi_v, info,
+               tau_demand=u, saturated=None if drv.limit is None else sat > 0.5, torque_limit=drv.limit,
+               q_meas=qm, dq_meas=v)
+
+
+class _FirstTorque:
+    """u(q_meas, v) of the law at t_0 (w = 0): the drive's torque before the first sample."""
+
+    def __init__(self, step, qd0, dqd0, r0):
+        self.step, self.args = step, (qd0, dqd0, r0)
+
+    def __call__(self, qm, v):
+        n = len(qm)
+        return self.step(qm, v, *self.args, np.zeros(n))[0].full()

@@ -1,0 +1,223 @@
+"""Tests of the drive model of the sampled-data run (design/drive_model.py, simulate/sampled.py).
+
+References are independent of the code under test: numpy rounding for the
+encoder, closed forms of finite differences and of the first-order filter,
+a scipy replay of the plant under the applied torque, and the limits
+themselves. Each test states its tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from dracon import api
+from dracon.design.cases import case_text
+from dracon.design.config import loads_design
+from dracon.design.drive_model import MAX_DELAY, DriveModel
+from dracon.design.law import arm_step
+from dracon.errors import DesignError
+from dracon.simulate import SimOptions, drive_readings, run_sampled
+
+H = 1e-3
+OPTS = SimOptions(t_end=1.5, baselines=False, check=False)
+DRIVE_17 = DriveModel(encoder_counts=2**17, velocity="difference", delay=1)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return api.design(case="yuan-book-1988")
+
+
+def _max(a):
+    return float(np.max(np.abs(a)))
+
+
+# --------------------------------------------------------------------------
+# Measurement
+
+
+def test_encoder_error_within_half_a_count_and_on_the_grid():
+    # Tolerance: |q_meas - q| <= D/2 (1 + 1e-12), q_meas / D an integer to 1e-9.
+    rng = np.random.default_rng(11)
+    q = rng.uniform(-7.0, 7.0, (5000, 2))
+    drive = DriveModel(encoder_counts=[2**12, 1000])
+    qm, v = drive_readings(drive, H, q, np.zeros_like(q))
+    step = 2 * math.pi / np.array([2**12, 1000])
+    assert np.all(np.abs(qm - q) <= 0.5 * step * (1 + 1e-12))
+    k = qm / step
+    assert _max(k - np.round(k)) < 1e-9
+    # The nearest count: equal to numpy's rounding (ties are measure-zero here).
+    assert _max(qm - step * np.round(q / step)) < 1e-12
+    assert np.array_equal(v, np.zeros_like(q))  # velocity = "exact" passes dq through
+
+
+def test_finite_difference_of_a_known_trajectory():
+    # q = sin(t): (sin t_k - sin(t_k - h)) / h = cos(t_k - h/2) sin(h/2) / (h/2)
+    # exactly; the first sample differences against q(0) - h q'(0).
+    # Tolerance 1e-9 (round-off of a difference over h = 1 ms).
+    t = H * np.arange(2001)
+    q, dq = np.sin(t)[:, None], np.cos(t)[:, None]
+    _, v = drive_readings(DriveModel(velocity="difference"), H, q, dq)
+    want = np.cos(t[1:] - H / 2) * math.sin(H / 2) / (H / 2)
+    assert _max(v[1:, 0] - want) < 1e-9
+    assert abs(v[0, 0] - dq[0, 0]) < 1e-9
+    # With an encoder: the difference of the quantized positions. Tolerance 1e-9.
+    drive = DriveModel(encoder_counts=2**17, velocity="difference")
+    qm, vq = drive_readings(drive, H, q, dq)
+    assert _max(vq[1:, 0] - np.diff(qm[:, 0]) / H) < 1e-9
+
+
+def test_first_order_filter_closed_form():
+    # q = c t from rest in the filter's memory (q'(0) given as 0): the
+    # difference is c from the second sample on, and the filter's output is
+    # v_k = c (1 - a^k), a = exp(-h / T). Tolerance 1e-9 relative.
+    c, T = 0.7, 0.02
+    t = H * np.arange(400)
+    q = (c * t)[:, None]
+    _, v = drive_readings(DriveModel(velocity="filter", velocity_time_constant=T), H, q, np.zeros_like(q))
+    a = math.exp(-H / T)
+    k = np.arange(len(t))
+    # k = 0 differences q(0) - (q(0) - h * 0) = 0, so the filter starts at v_0 = 0.
+    want = c * (1 - a**k)
+    assert _max(v[:, 0] - want) < 1e-9 * c
+
+
+# --------------------------------------------------------------------------
+# Delay, saturation, rate limit in the closed loop
+
+
+def _replay(dr, run, h):
+    """The plant under the run's applied torque, ZOH, by scipy DOP853 (sample by sample)."""
+    dyn = dr.dynamics
+    n = dr.design.n
+    x = np.concatenate([run.q[0], run.dq[0]])
+    out = [x]
+    for k in range(len(run.t) - 1):
+        tau = run.tau[k]
+        sol = solve_ivp(lambda t, z: np.concatenate([z[n:], np.array(dyn.fd(z[:n], z[n:], tau)).ravel()]),
+                        (0.0, h), x, method="DOP853", rtol=1e-11, atol=1e-12)
+        x = sol.y[:, -1]
+        out.append(x)
+    return np.array(out)
+
+
+def test_delay_shifts_the_law_torque_exactly(paper):
+    # d = 2: the torque applied at t_k is the law's u at t_k-2, bit for bit;
+    # before that the drive holds the law's torque at the first reading. The
+    # law's u is the law Function at what the drive read (tolerance 1e-9 N m
+    # relative to |u|), and the plant is the plant under the applied torque
+    # (scipy replay, tolerance 1e-6 rad).
+    opts = SimOptions(t_end=0.3, baselines=False, check=False, rtol=1e-10, atol=1e-12)
+    run = run_sampled(paper, H, opts, drive=DriveModel(encoder_counts=2**16, velocity="difference", delay=2))
+    assert np.array_equal(run.tau[2:], run.tau_demand[:-2])
+    assert np.array_equal(run.tau[0], run.tau[1])
+    step = arm_step(paper, H)
+    N = len(run.t)
+    u = np.array(step.map(N)(run.q_meas.T, run.dq_meas.T, run.qd.T, run.dqd.T,
+                             _r(paper, run).T, run.w.T)[0]).T
+    assert _max(u - run.tau_demand) < 1e-9 * _max(u)
+    assert _max(run.tau[0] - u[0]) < 1e-9 * _max(u)
+    x = _replay(paper, run, H)
+    assert _max(x[:, :2] - run.q) < 1e-6
+
+
+def _r(dr, run):
+    from dracon.simulate.sampled import sample_inputs
+
+    return sample_inputs(dr, run.t)[2]
+
+
+def test_saturation_never_exceeded_and_flagged(paper):
+    # |tau| <= limit exactly (clipping); saturated exactly where the law
+    # asks for more (no delay, no rate limit); some samples do saturate.
+    lim = np.array([2500.0, 800.0])
+    run = run_sampled(paper, H, OPTS, drive=DriveModel(torque_limit=lim.tolist()))
+    assert np.all(np.abs(run.tau) <= lim)
+    assert np.array_equal(run.saturated, np.abs(run.tau_demand) > lim)
+    assert run.saturated.any() and not run.saturated.all()
+    assert np.array_equal(run.tau[~run.saturated], run.tau_demand[~run.saturated])
+
+
+def test_rate_limit_bounds_every_step(paper):
+    # |tau_k+1 - tau_k| <= R h (tolerance 1e-9 N m of round-off in the
+    # difference), and the limit binds somewhere (the move's start).
+    R = np.array([2e4, 1e4])
+    run = run_sampled(paper, H, OPTS, drive=DriveModel(torque_rate_limit=R.tolist(), torque_limit=[4000, 3000]))
+    d = np.abs(np.diff(run.tau, axis=0))
+    assert np.all(d <= R * H + 1e-9)
+    assert np.any(d >= R * H - 1e-9)
+    assert np.all(np.abs(run.tau) <= [4000, 3000])
+
+
+def test_ideal_table_equals_no_table(paper):
+    # An explicit ideal [drive] gives today's run, bit for bit.
+    text = case_text("yuan-book-1988") + '\n[drive]\nvelocity = "exact"\ndelay = 0\n'
+    dr = api.design(loads_design(text, "ideal-drive"))
+    a = run_sampled(dr, H, OPTS)
+    b = run_sampled(paper, H, OPTS)
+    assert np.array_equal(a.q, b.q) and np.array_equal(a.tau, b.tau)
+    assert a.tau_demand is None and "drive" not in a.info
+
+
+def test_seventeen_bit_drive_tracks_close_to_ideal(paper):
+    # On the paper's design (slow reference poles) a 17-bit encoder, FD
+    # velocity and one sample of delay change the maximum tracking error by
+    # less than 1 % (tolerance stated; the drive's effect is second order here).
+    ideal = run_sampled(paper, H, OPTS)
+    real = run_sampled(paper, H, OPTS, drive=DRIVE_17)
+    e0, e1 = _max(ideal.qd - ideal.q), _max(real.qd - real.q)
+    assert abs(e1 - e0) < 0.01 * e0
+    assert real.info["drive"]["delay"] == 1
+
+
+# --------------------------------------------------------------------------
+# Validation
+
+
+def test_design_file_drive_every_problem_with_its_key_path():
+    text = case_text("yuan-book-1988") + (
+        '\n[drive]\nencoder_counts = [131072, 1.5]\nvelocity = "kalman"\ndelay = 1.0\n'
+        'torque_limit = [nan, -3.0]\ntorque_rate_limit = inf\nvelocity_time_constant = 0.01\nspeed = 2\n')
+    with pytest.raises(DesignError) as exc:
+        loads_design(text, "bad-drive")
+    probs = exc.value.problems
+    for head in ("drive.speed: unknown key", "drive.encoder_counts[1]: must be a whole number",
+                 "drive.velocity: must be one of", "drive.delay: must be a whole number",
+                 "drive.torque_limit[0]: must be a finite number", "drive.torque_limit[1]: must be > 0",
+                 "drive.torque_rate_limit: must be a finite number",
+                 "drive.velocity_time_constant: only for"):
+        assert any(p.startswith(head) for p in probs), (head, probs)
+
+
+@pytest.mark.parametrize("kw, head", [
+    ({"delay": -1}, "drive.delay: must be in"),
+    ({"delay": MAX_DELAY + 1}, "drive.delay: must be in"),
+    ({"delay": True}, "drive.delay: must be a whole number"),
+    ({"encoder_counts": 1}, "drive.encoder_counts: must be in"),
+    ({"encoder_counts": 0}, "drive.encoder_counts: must be in"),
+    ({"velocity": "filter"}, "drive.velocity_time_constant: missing"),
+    ({"velocity": "filter", "velocity_time_constant": 0.0}, "drive.velocity_time_constant: must be > 0"),
+    ({"torque_limit": 0.0}, "drive.torque_limit: must be > 0"),
+    ({"torque_limit": "max"}, "drive.torque_limit: must be a number"),
+    ({"torque_rate_limit": []}, "drive.torque_rate_limit: must be a number or a list"),
+])
+def test_drive_model_rejects(kw, head):
+    with pytest.raises(DesignError) as exc:
+        DriveModel(**kw)
+    assert any(p.startswith(head) for p in exc.value.problems), exc.value.problems
+
+
+def test_drive_checked_against_the_robot():
+    # Joint count of per-joint lists, and "effort" without effort limits.
+    text = case_text("yuan-book-1988") + '\n[drive]\ntorque_limit = [1.0, 2.0, 3.0]\nencoder_counts = [4096]\n'
+    with pytest.raises(DesignError) as exc:
+        loads_design(text, "x")
+    assert any(p.startswith("drive.torque_limit: must be a number or 2 numbers") for p in exc.value.problems)
+    assert any(p.startswith("drive.encoder_counts: must be a number or 2 numbers") for p in exc.value.problems)
+    text = case_text("yuan-book-1988") + '\n[drive]\ntorque_limit = "effort"\n'
+    with pytest.raises(DesignError, match="effort limits"):
+        loads_design(text, "x")
