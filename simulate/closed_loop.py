@@ -34,7 +34,7 @@ from .run import Run
 
 __all__ = ["ClosedLoop", "run_law", "local_grid", "call_into"]
 
-_OUTPUTS = ("tau", "s", "psi", "qd", "dqd")
+_OUTPUTS = ("tau", "s", "psi", "qd", "dqd", "demand")
 
 
 def _poly(c, tau):
@@ -108,14 +108,18 @@ class ClosedLoop:
         A :class:`Law` kind.
     psi : bool
         Decentralized only: build the law with the robust term.
+    torque_limit : (n,) array, optional
+        The plant saturates joint i's torque at +-torque_limit[i] (N m),
+        whatever the law asks for (its ``demand``); None: no limit.
     """
 
     CHUNK = 512  # samples per evaluation of the output map
 
-    def __init__(self, design_result, plant, kind, psi=True):
+    def __init__(self, design_result, plant, kind, psi=True, torque_limit=None):
         dr = design_result
         n = dr.design.n
         self.n, self.kind, self.psi = n, kind, bool(psi)
+        self.torque_limit = None if torque_limit is None else np.asarray(torque_limit, float)
         tl = ca.SX.sym("t", 1)
         x = ca.SX.sym("x", 5 * n)
         p = ca.SX.sym("p", 2 + (DEGREE + 2) * n)
@@ -134,17 +138,24 @@ class ClosedLoop:
                 tau = _computed_torque(dr, q, dq, qd, dqd, ddqd)
             else:
                 tau = ca.SX.zeros(n)
+        demand = tau
+        if self.torque_limit is not None:
+            L = ca.DM(self.torque_limit)
+            tau = ca.fmin(ca.fmax(demand, -L), L)
         ode = ca.vertcat(dq, plant.fd(q, dq, tau), dqm, dqm_dot, w_dot)
         names = ["t", "x", "p"]
         self.rhs = ca.Function("rhs", [tl, x, p], [ode], names, ["xdot"])
-        self.out = ca.Function("out", [tl, x, p], [tau, s, psi_v, qd, dqd], names, list(_OUTPUTS))
+        self.out = ca.Function("out", [tl, x, p], [tau, s, psi_v, qd, dqd, demand], names, list(_OUTPUTS))
         self.dae = {"t": tl, "x": x, "p": p, "ode": ode}
         self._integrators = {}
         self._map = None
 
-    def matches(self, law):
-        """bool: this loop integrates ``law``."""
-        return self.kind == law.kind and (law.kind != "decentralized" or self.psi == law.psi)
+    def matches(self, law, torque_limit=None):
+        """bool: this loop integrates ``law`` (with this torque limit)."""
+        same_limit = (self.torque_limit is None and torque_limit is None) or (
+            self.torque_limit is not None and torque_limit is not None
+            and np.array_equal(self.torque_limit, torque_limit))
+        return same_limit and self.kind == law.kind and (law.kind != "decentralized" or self.psi == law.psi)
 
     def parameters(self, law, segment):
         """(2 + 7n,) array p of ``law`` on a :class:`~dracon.design.trajectory.Segment`."""
@@ -255,7 +266,7 @@ def _integrate(loop, law, segs, grids, x0, method, rtol, atol):
 
 
 def run_law(design_result, law, options=None, *, plant=None, method="cvodes",
-            rtol=None, atol=None, name=None, label=None, loop=None):
+            rtol=None, atol=None, name=None, label=None, loop=None, torque_limit="design"):
     """Simulate one continuous closed loop.
 
     Parameters
@@ -275,6 +286,9 @@ def run_law(design_result, law, options=None, *, plant=None, method="cvodes",
     loop : ClosedLoop, optional
         A loop built for this law and plant, reused with its cached
         integrators (built here when not given).
+    torque_limit : (n,) array, optional
+        Saturation of the plant's torque, N m. Default: the design's
+        ``[drive]`` torque limit (None: unlimited).
 
     Returns
     -------
@@ -291,11 +305,14 @@ def run_law(design_result, law, options=None, *, plant=None, method="cvodes",
     opts = (options or SimOptions()).resolved(d)
     rtol = float(opts.rtol if rtol is None else rtol)
     atol = float(opts.atol if atol is None else atol)
+    if isinstance(torque_limit, str) and torque_limit == "design":
+        torque_limit = d.drive.limits(d.robot)
     if loop is None:
         plant = simulated_plant(design_result, opts) if plant is None else plant
-        loop = ClosedLoop(design_result, plant, law.kind, law.psi)
-    elif not loop.matches(law):
-        raise ValueError(f"run_law: the loop was built for {loop.kind} (psi {loop.psi}), not for {law}")
+        loop = ClosedLoop(design_result, plant, law.kind, law.psi, torque_limit)
+    elif not loop.matches(law, torque_limit):
+        raise ValueError(f"run_law: the loop was built for {loop.kind} (psi {loop.psi}, torque limit "
+                         f"{loop.torque_limit}), not for {law} (torque limit {torque_limit})")
     segs = segments([j.trajectory for j in d.joints], opts.t_end)
     grids = [local_grid(s.end - s.start, opts.output_step) for s in segs]
     t0 = time.perf_counter()
@@ -308,8 +325,11 @@ def run_law(design_result, law, options=None, *, plant=None, method="cvodes",
     info = {"integrator": method, "rtol": rtol, "atol": atol,
             "rhs_evaluations": None if method == "cvodes" else int(fevals),
             "wall_time_s": float(wall), "segments": [[float(s.start), float(s.end)] for s in segs]}
+    lim = loop.torque_limit
+    extra = {} if lim is None else {"tau_demand": outs["demand"], "torque_limit": lim,
+                                     "saturated": np.abs(outs["demand"]) > lim}
     return Run(name or law.kind, label or law.kind, law, t, q, dq, qm, dqm, outs["qd"], outs["dqd"],
-               w, outs["tau"], outs["s"], outs["psi"], info)
+               w, outs["tau"], outs["s"], outs["psi"], info, **extra)
 
 
 def call_into(F, args, results):

@@ -92,7 +92,15 @@ class UltimateBoundCheck:
 
 @dataclass(frozen=True)
 class JointMetrics:
-    """One joint's metrics of one run (errors: model or desired minus plant)."""
+    """One joint's metrics of one run (errors: model or desired minus plant).
+
+    Torque: ``peak_abs_torque`` is what reached the plant, ``peak_abs_demand``
+    what the law asked for (equal without a limit or drive); ``torque_limit``
+    the simulated plant's saturation (N m, None: none), ``effort_limit`` the
+    robot's (URDF), ``time_saturated`` the time the plant's torque was
+    clipped (s); ``demand_exceeds_limit`` the demand against the
+    saturation, else against the effort limit (False when neither is known).
+    """
 
     joint: str
     operating_box: BoxExcursion
@@ -110,6 +118,11 @@ class JointMetrics:
     velocity_sign_changes: int
     velocity_error_sign_changes: int
     ultimate_bound: UltimateBoundCheck
+    peak_abs_demand: float
+    torque_limit: float | None
+    effort_limit: float | None
+    time_saturated: float
+    demand_exceeds_limit: bool
 
     def to_dict(self):
         """dict: the JSON keys of ``dracon simulate --json`` (in that order)."""
@@ -168,7 +181,27 @@ def _bound_check(norm_e, bound, t):
     return UltimateBoundCheck(bound, float(np.max(norm_e)), holds_from)
 
 
-def _joint(run, i, g, jd, span):
+def _saturated_time(run, i, span):
+    """Seconds joint i's torque is clipped: held samples x h (sampled), trapezoidal (continuous)."""
+    if run.saturated is None:
+        return 0.0
+    flag = run.saturated[:, i]
+    h = run.info.get("period")
+    if h is not None:
+        return float(np.count_nonzero(flag[:-1]) * h)  # the last sample's torque acts after t_end
+    return _time_fraction(flag, run.t, span) * span if span > 0 else 0.0
+
+
+def _torque(run, i, effort, span):
+    demand = float(np.max(np.abs(run.demand[:, i])))
+    lim = None if run.torque_limit is None else float(run.torque_limit[i])
+    ref = lim if lim is not None else effort
+    return {"peak_abs_demand": demand, "torque_limit": lim, "effort_limit": effort,
+            "time_saturated": _saturated_time(run, i, span),
+            "demand_exceeds_limit": bool(ref is not None and demand > ref)}
+
+
+def _joint(run, i, g, jd, span, effort=None):
     t = run.t
     em_q, em_dq = run.qm[:, i] - run.q[:, i], run.dqm[:, i] - run.dq[:, i]
     ed_q, ed_dq = run.qd[:, i] - run.q[:, i], run.dqd[:, i] - run.dq[:, i]
@@ -194,6 +227,7 @@ def _joint(run, i, g, jd, span):
         velocity_sign_changes=_sign_changes(run.dq[:, i], 1e-6),
         velocity_error_sign_changes=_sign_changes(em_dq, 1e-6),
         ultimate_bound=_bound_check(np.hypot(em_q, em_dq), bound, t),
+        **_torque(run, i, effort, span),
     )
 
 
@@ -211,5 +245,6 @@ def joint_metrics(run, design_result):
         One per joint, in joint order.
     """
     span = float(run.t[-1] - run.t[0])
-    return tuple(_joint(run, i, g, jd, span)
-                 for i, (g, jd) in enumerate(zip(design_result.joints, design_result.design.joints)))
+    d = design_result.design
+    return tuple(_joint(run, i, g, jd, span, d.robot.joints[i].effort_limit)
+                 for i, (g, jd) in enumerate(zip(design_result.joints, d.joints)))

@@ -73,6 +73,7 @@ class SimulationResult(Result):
         for cl in self.checks.claims:
             verdict = "holds" if cl.holds else "DOES NOT HOLD"
             lines.append(f"claim {cl.claim}: {verdict}: {cl.message}")
+        lines += self._torque_flags()
         for name, per_joint in self.metrics.items():
             for m in per_joint:
                 if m.chattering:
@@ -90,6 +91,24 @@ class SimulationResult(Result):
                              f"{edq.max_abs:>10.4g} {eq.final:>10.4g} {m.peak_abs_torque:>10.4g} "
                              f"{m.fraction_in_boundary_layer:>8.1%}")
         lines.append("(errors are desired trajectory minus plant, rad and rad/s; torque N m)")
+        return lines
+
+    def _torque_flags(self):
+        """Lines flagging every run and joint whose torque demand exceeds its limit."""
+        lines = []
+        for name, rows in self.metrics.items():
+            for m in rows:
+                if not m.demand_exceeds_limit:
+                    continue
+                if m.torque_limit is not None:
+                    lines.append(f"TORQUE LIMIT: run {name}, joint {m.joint}: the law asks for up to "
+                                 f"{m.peak_abs_demand:.4g} N m, the plant saturates at {m.torque_limit:.4g} "
+                                 f"N m ({m.time_saturated:.3g} s saturated)")
+                else:
+                    lines.append(f"TORQUE LIMIT: run {name}, joint {m.joint}: the law asks for up to "
+                                 f"{m.peak_abs_demand:.4g} N m, above the robot's effort limit "
+                                 f"{m.effort_limit:.4g} N m (not saturated in this simulation; "
+                                 f"[drive] torque_limit = \"effort\" saturates there)")
         return lines
 
     def _bounds(self):

@@ -183,7 +183,7 @@ def simulate(design_result, options=None):
     opts = (options or SimOptions()).resolved(d)
     plant = simulated_plant(dr, opts)
     # One loop (and its cached integrators) serves (3-5) and (3-13) and their check.
-    loop = ClosedLoop(dr, plant, "decentralized", psi=True)
+    loop = ClosedLoop(dr, plant, "decentralized", psi=True, torque_limit=d.drive.limits(d.robot))
     runs = _runs(dr, opts, plant, loop)
     # x_m is integrated from x_d(0): it must equal x_d up to the integrator's error.
     ref_diff = max(max(_max_abs(r.qm - r.qd), _max_abs(r.dqm - r.dqd)) for r in runs.values())

@@ -221,3 +221,75 @@ def test_drive_checked_against_the_robot():
     text = case_text("yuan-book-1988") + '\n[drive]\ntorque_limit = "effort"\n'
     with pytest.raises(DesignError, match="effort limits"):
         loads_design(text, "x")
+
+
+# --------------------------------------------------------------------------
+# Torque limits in the continuous runs and the metrics
+
+
+def test_continuous_saturation_matches_an_independent_clipped_loop(paper):
+    # Computed torque (nominal model) clipped at the limit, written here in
+    # numpy and integrated by scipy DOP853, against the simulated loop.
+    # Tolerance 1e-6 rad (both at rtol <= 1e-10).
+    from dracon.design.trajectory import desired
+    from dracon.simulate import Law, run_law
+
+    lim = np.array([2500.0, 1200.0])
+    dyn = paper.dynamics
+    kp = np.array([-g.reference.a1 for g in paper.joints])
+    kd = np.array([-g.reference.a2 for g in paper.joints])
+    trajs = [j.trajectory for j in paper.design.joints]
+
+    def f(t, z):
+        q, dq = z[:2], z[2:]
+        qd, dqd, ddqd = (a[0] for a in desired(trajs, np.array([t])))
+        M = np.array(dyn.M(q))
+        u = M @ (ddqd + kd * (dqd - dq) + kp * (qd - q)) + np.array(dyn.c(q, dq)).ravel() + np.array(dyn.g(q)).ravel()
+        tau = np.clip(u, -lim, lim)
+        return np.concatenate([dq, np.linalg.solve(M, tau - np.array(dyn.c(q, dq)).ravel() - np.array(dyn.g(q)).ravel())])
+
+    opts = SimOptions(t_end=2.0, output_step=0.01, rtol=1e-10, atol=1e-12)
+    run = run_law(paper, Law("computed_torque"), opts, torque_limit=lim)
+    x0 = np.concatenate([run.q[0], run.dq[0]])
+    # Cut at the trapezoid's breakpoint (acceleration jump) as the simulation does.
+    ys = []
+    for a, b, grid in ((0.0, 1.25, run.t[run.t <= 1.25]), (1.25, 2.0, run.t[run.t >= 1.25])):
+        sol = solve_ivp(f, (a, b), x0, method="DOP853", t_eval=grid, rtol=1e-11, atol=1e-12, max_step=0.01)
+        x0 = sol.y[:, -1]
+        ys.append(sol.y.T if a == 0.0 else sol.y.T[1:])
+    y = np.vstack(ys)
+    assert _max(y[:, :2] - run.q) < 1e-6
+    assert np.all(np.abs(run.tau) <= lim) and run.saturated.any()
+    assert np.array_equal(run.saturated, np.abs(run.tau_demand) > lim)
+
+
+def test_limit_above_the_demand_changes_nothing_and_below_is_flagged(paper):
+    # A limit the demand never reaches: the same numbers as without one
+    # (tolerance 0: the clip is inactive), nothing saturated or flagged.
+    base = api.simulate(paper, t_end=2.0, check=False, baselines=False)
+    hi = case_text("yuan-book-1988") + "\n[drive]\ntorque_limit = 1e5\n"
+    res = api.simulate(loads_design(hi, "hi"), t_end=2.0, check=False, baselines=False)
+    for name, run in base.runs.items():
+        assert np.array_equal(run.q, res.runs[name].q)
+        for m in res.metrics[name]:
+            assert m.time_saturated == 0.0 and not m.demand_exceeds_limit
+            assert m.peak_abs_demand == m.peak_abs_torque
+    assert "TORQUE LIMIT" not in res.summary()
+    lo = case_text("yuan-book-1988") + "\n[drive]\ntorque_limit = [2500.0, 1e5]\n"
+    res = api.simulate(loads_design(lo, "lo"), t_end=2.0, check=False, baselines=False)
+    sh = res.metrics["adaptive_integral_sampled"][0]
+    assert sh.peak_abs_torque == 2500.0 and sh.peak_abs_demand > 2500.0
+    # Sampled: held samples x h. Tolerance: exact count.
+    run = res.runs["adaptive_integral_sampled"]
+    assert sh.time_saturated == pytest.approx(np.count_nonzero(run.saturated[:-1, 0]) * H, rel=1e-12)
+    assert sh.time_saturated > 0.1 and sh.demand_exceeds_limit
+    assert "TORQUE LIMIT: run adaptive_integral_sampled, joint shoulder" in res.summary()
+    # JSON: every earlier key still there, in order, the new ones after.
+    keys = list(res.to_dict()["runs"]["adaptive"]["joints"][0])
+    assert keys[:16] == ["joint", "operating_box", "position_error_vs_model", "velocity_error_vs_model",
+                         "position_error_vs_desired", "velocity_error_vs_desired", "peak_abs_torque",
+                         "max_abs_s", "delta", "fraction_in_boundary_layer", "final_w",
+                         "psi_full_reversals_per_s", "chattering", "velocity_sign_changes",
+                         "velocity_error_sign_changes", "ultimate_bound"]
+    assert keys[-5:] == ["peak_abs_demand", "torque_limit", "effort_limit", "time_saturated",
+                         "demand_exceeds_limit"]

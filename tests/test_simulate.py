@@ -307,7 +307,9 @@ def test_result_json_and_metrics(paper, paper_sim):
 JOINT_KEYS = ["joint", "operating_box", "position_error_vs_model", "velocity_error_vs_model",
               "position_error_vs_desired", "velocity_error_vs_desired", "peak_abs_torque", "max_abs_s",
               "delta", "fraction_in_boundary_layer", "final_w", "psi_full_reversals_per_s", "chattering",
-              "velocity_sign_changes", "velocity_error_sign_changes", "ultimate_bound"]
+              "velocity_sign_changes", "velocity_error_sign_changes", "ultimate_bound",
+              # added with the torque limits (issue 11), after every earlier key
+              "peak_abs_demand", "torque_limit", "effort_limit", "time_saturated", "demand_exceeds_limit"]
 
 
 def _numpy_scalars(o, path="result"):
