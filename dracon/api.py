@@ -37,7 +37,8 @@ from dracon.design.config import Design, load_design
 from dracon.design.synthesis import DesignResult, compute_design
 from dracon.errors import DesignError
 
-__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose", "dynamics"]
+__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose", "dynamics",
+           "tune"]
 
 # Above this many joints the sympy face is not built (its expressions grow
 # too large to be worth displaying).
@@ -252,7 +253,7 @@ def verify(source=None, *, file=None, case=None, gap=0.01, budget=5.0, checks=No
     return res
 
 
-def propose(source=None, *, file=None, case=None, margin=0.05, progress=None):
+def propose(source=None, *, file=None, case=None, margin=0.05, progress=None, write=None):
     """Propose a per-joint beta and rho satisfying the pointwise form.
 
     Parameters
@@ -262,10 +263,14 @@ def propose(source=None, *, file=None, case=None, margin=0.05, progress=None):
         and rho are replaced.
     margin : float
         rho = least rho found times (1 + margin), margin in [0, 1].
+    write : str or Path, optional
+        When feasible, write the design with the proposed beta and rho
+        there (commented TOML, see :mod:`dracon.tune.writer`).
 
     Returns
     -------
     Proposal
+        ``written``: the path written, or None.
     """
     from dracon.verify.operating import operating_set
     from dracon.verify.propose import propose as _propose
@@ -273,7 +278,14 @@ def propose(source=None, *, file=None, case=None, margin=0.05, progress=None):
     if not (isinstance(margin, (int, float)) and 0 <= margin <= 1):
         raise DesignError([f"margin: must be in [0, 1], got {margin!r}"])
     result = design(source, file=file, case=case)
-    return _propose(result, operating_set(result.design), margin=margin, progress=progress)
+    prop = _propose(result, operating_set(result.design), margin=margin, progress=progress)
+    if write is not None and prop.feasible:
+        from dataclasses import replace
+
+        from dracon.tune import write_proposal
+
+        prop = replace(prop, written=str(write_proposal(result, prop, write)))
+    return prop
 
 
 def dynamics(source=None, *, file=None, case=None, q=None, qd=None):
@@ -318,3 +330,77 @@ def dynamics(source=None, *, file=None, case=None, q=None, qd=None):
         raise DesignError(problems)
     dyn = given.dynamics if isinstance(given, DesignResult) else derive(d.robot)
     return evaluate(dyn, q, qd)
+
+
+def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torque_limit=None,
+         torque_ratio=None, payload=None, mass_scale=(1.0, 1.0), drive=None, margin=0.05, write=None,
+         certify_seconds=10.0, progress=None):
+    """Search a design that tracks within ``tolerance`` in sampled data (``dracon tune``).
+
+    Parameters
+    ----------
+    source, file, case
+        As in :func:`design`: the arm, trajectory, boxes and starting point.
+    tolerance : float
+        Largest |q_d - q| allowed on every joint, rad (> 0).
+    period : float, optional
+        Sampling period, s (default: the design's ``[simulate]`` period, else 0.001).
+    torque_limit : sequence of float, optional
+        Per joint (or one for all), N m (> 0).
+    torque_ratio : float, optional
+        Limit every joint's peak demand to this many times the computed-torque
+        baseline's peak at each corner (> 0).
+    payload, mass_scale : (float, float), optional
+        Ranges of the tip payload (kg, default the design's ``[simulate]``
+        payload) and of the factor on every link mass.
+    drive : DriveModel or dict, optional
+        Replaces the design's ``[drive]`` (fields of
+        :class:`dracon.design.drive_model.DriveModel`).
+    margin : float
+        Of rho, as :func:`propose`.
+    write : str or Path, optional
+        Write the chosen design there as a commented TOML design file.
+    certify_seconds : float or None
+        Budget of ``verify`` on the chosen design (None: not run).
+    progress : callable(str), optional
+
+    Returns
+    -------
+    TuneResult
+        ``written`` is the path written (or None).
+
+    Raises
+    ------
+    DesignError
+        Naming each bad parameter.
+    """
+    from dataclasses import replace
+
+    from dracon.design.drive_model import DriveModel
+    from dracon.tune import TuneSpec, tune as _tune, tune_problems, write_tuned
+
+    given = _resolve(source, file, case)
+    d = given.design if isinstance(given, DesignResult) else given
+    if isinstance(drive, dict):
+        drive = DriveModel(**drive)
+    period = d.simulate.get("period", 1e-3) if period is None else period
+    if payload is None:
+        payload = (d.simulate.get("payload", 0.0),) * 2
+    problems = tune_problems(d, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin)
+    if drive is not None and not isinstance(drive, DriveModel):
+        problems.append(f"drive: must be a DriveModel or a dict of its fields, got {type(drive).__name__}")
+    if problems:
+        raise DesignError(problems)
+    if drive is not None:
+        d = replace(d, drive=drive.checked(d.robot))
+        given = d
+    result = design(given) if isinstance(given, DesignResult) and drive is None else compute_design(d)
+    lim = None if torque_limit is None else tuple(
+        float(x) for x in (torque_limit if len(torque_limit) == d.n else list(torque_limit) * d.n))
+    spec = TuneSpec(float(tolerance), float(period), lim, tuple(float(x) for x in payload),
+                    tuple(float(x) for x in mass_scale), None if torque_ratio is None else float(torque_ratio))
+    res = _tune(result, spec, margin=margin, progress=progress, certify_seconds=certify_seconds)
+    if write is not None and res.design is not None:
+        res = replace(res, written=str(write_tuned(res, write)))
+    return res
+

@@ -179,6 +179,8 @@ def _propose_parser(sub):
     _add_source(p)
     p.add_argument("--margin", type=float, default=0.05,
                    help="relative margin: every ratio of the pointwise form stays below 1 / (1 + margin)")
+    p.add_argument("--write", metavar="OUT.toml",
+                   help="when a passing design is found, write it there as a commented design file")
     return p
 
 
@@ -290,7 +292,8 @@ def _verify(args):
 
 
 def _propose(args):
-    prop = api.propose(**_source(args), margin=args.margin, progress=None if args.json else _progress)
+    prop = api.propose(**_source(args), margin=args.margin, progress=None if args.json else _progress,
+                       write=args.write)
     print(to_json(prop) if args.json else prop.summary())
     return EXIT_OK if prop.feasible else EXIT_NOT_PASSED
 
@@ -319,10 +322,92 @@ def _simulate(args):
     return EXIT_OK
 
 
+def _tune_parser(sub):
+    p = sub.add_parser(
+        "tune", help="search a design that tracks within a tolerance in sampled data",
+        description="Search each joint's reference model (bandwidth, damping), boundary layer and "
+        "integral gain, with beta and rho from the design helper, scoring every candidate in the "
+        "sampled-data run at the period (through the design's [drive]) over the payload and mass-scale "
+        "range, its peak torque and chattering, beside the certificate's closure check.",
+        epilog=_exit_epilog({0: "the specification is met", 1: "it cannot be met (the closest design is "
+                                                                 "printed), or a solver failed"}))
+    _add_source(p)
+    p.add_argument("--tolerance", type=float, required=True, metavar="RAD",
+                   help="largest tracking error |q_d - q| allowed on every joint, rad")
+    p.add_argument("--period", type=float, metavar="S",
+                   help="sampling period, s (default: the design's [simulate] period, else 0.001)")
+    p.add_argument("--torque-limit", dest="torque_limit", metavar="N_M,...|Rx",
+                   help="per-joint peak torque limits in N m (one value: every joint), or Rx: R times the "
+                        "computed-torque baseline's peak at each payload (default: no limit)")
+    p.add_argument("--payload", type=_numbers("--payload"), metavar="LO,HI",
+                   help="tip payload range, kg (default: the design's [simulate] payload, else 0)")
+    p.add_argument("--mass-scale", type=_numbers("--mass-scale"), dest="mass_scale", metavar="LO,HI",
+                   default=[1.0, 1.0], help="range of the factor on every link mass (default 1,1)")
+    p.add_argument("--drive", metavar="KEY=VALUE,...",
+                   help="replace the design's [drive]: e.g. encoder_counts=131072,velocity=difference,delay=1")
+    p.add_argument("--write", metavar="OUT.toml", help="write the chosen design there as a commented design file")
+    p.add_argument("--figure", metavar="OUT.png", help="draw the trade-off (error vs peak torque and vs the "
+                                                        "certified ultimate bound) there")
+    return p
+
+
+def _drive_fields(text):
+    """--drive KEY=VALUE,... -> dict (ints, floats, else strings); a bad item names --drive."""
+    out = {}
+    for item in filter(None, (x.strip() for x in text.split(","))):
+        key, eq, val = item.partition("=")
+        if not eq:
+            raise DesignError([f"--drive: items must be KEY=VALUE, got {item!r}"])
+        for conv in (int, float, str):
+            try:
+                out[key.strip()] = conv(val.strip())
+                break
+            except ValueError:
+                continue
+    return out
+
+
+def _torque_limit(text):
+    """--torque-limit text -> (limits or None, ratio or None)."""
+    if text is None:
+        return None, None
+    t = text.strip()
+    try:
+        if t.lower().endswith("x"):
+            return None, float(t[:-1])
+        return [float(x) for x in t.split(",")], None
+    except ValueError:
+        raise DesignError([f"--torque-limit: must be comma-separated N m or Rx, got {text!r}"]) from None
+
+
+def _tune(args):
+    from dracon.design.drive_model import DriveModel
+
+    limit, ratio = _torque_limit(args.torque_limit)
+    drive = DriveModel(**_drive_fields(args.drive)) if args.drive else None
+    res = api.tune(**_source(args), tolerance=args.tolerance, period=args.period, torque_limit=limit,
+                   torque_ratio=ratio, payload=args.payload, mass_scale=args.mass_scale, drive=drive,
+                   write=args.write, progress=None if args.json else _progress)
+    fig = None
+    if args.figure:
+        from dracon.reports.tune_figures import front_figure
+
+        fig = str(front_figure(res, args.figure))
+    if args.json:
+        print(to_json({**res.to_dict(), "figure": fig}))
+    else:
+        print(res.summary())
+        for p in (res.written, fig):
+            if p:
+                print(f"wrote {p}")
+    return EXIT_OK if res.met else EXIT_NOT_PASSED
+
+
 _COMMANDS = {"cases": _cases_parser, "design": _design_parser, "verify": _verify_parser,
-             "propose": _propose_parser, "simulate": _simulate_parser, "dynamics": _dynamics_parser}
+             "propose": _propose_parser, "simulate": _simulate_parser, "dynamics": _dynamics_parser,
+             "tune": _tune_parser}
 _RUN = {"cases": _cases, "design": _design, "verify": _verify, "propose": _propose, "simulate": _simulate,
-        "dynamics": _dynamics}
+        "dynamics": _dynamics, "tune": _tune}
 
 
 # ---------------------------------------------------------------------------

@@ -8,6 +8,11 @@ beside it, and writes the chosen design as a commented TOML file.
 """
 
 from .candidate import Knobs, candidate_result
-from .writer import design_toml, write_design
+from .evaluate import CornerRun, Evaluation, Evaluator, TuneSpec
+from .result import TuneResult
+from .tuning import certify, tune, tune_problems, write_tuned
+from .writer import design_toml, write_design, write_proposal
 
-__all__ = ["Knobs", "candidate_result", "design_toml", "write_design"]
+__all__ = ["tune", "TuneSpec", "TuneResult", "Evaluation", "CornerRun", "Evaluator", "Knobs",
+           "candidate_result", "certify", "tune_problems", "write_tuned", "design_toml", "write_design",
+           "write_proposal"]

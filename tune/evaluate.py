@@ -48,7 +48,11 @@ class TuneSpec:
     period : float
         Sampling period of the drive, s.
     torque_limit : tuple of float or None
-        Per joint, N m (None: no limit, peaks are only reported).
+        Per joint, N m (None: no absolute limit).
+    torque_ratio : float or None
+        A limit relative to the computed-torque baseline: at each corner
+        every joint's peak demand must stay within ``torque_ratio`` times the
+        baseline's peak on the same move and plant (None: no such limit).
     payload : (float, float)
         Tip payload range, kg.
     mass_scale : (float, float)
@@ -60,11 +64,12 @@ class TuneSpec:
     torque_limit: tuple | None
     payload: tuple
     mass_scale: tuple
+    torque_ratio: float | None = None
 
     def to_dict(self):
         return jsonable({"tolerance": self.tolerance, "period": self.period,
-                         "torque_limit": self.torque_limit, "payload": self.payload,
-                         "mass_scale": self.mass_scale})
+                         "torque_limit": self.torque_limit, "torque_ratio": self.torque_ratio,
+                         "payload": self.payload, "mass_scale": self.mass_scale})
 
 
 def corners(spec):
@@ -95,10 +100,12 @@ class CornerRun(Result):
     max_error : tuple of float
         Per joint, max |q_d - q|, rad (inf when diverged).
     peak_torque : tuple of float
-        Per joint, max |tau|, N m (inf when diverged).
+        Per joint, max |u| the law demands, N m (inf when diverged).
     chattering : tuple of bool
         Per joint (the simulate metric: full-magnitude psi reversals).
     diverged : bool
+    torque_limit : tuple of float or None
+        The limit the run is held against at its corner, per joint.
     message : str
     """
 
@@ -109,7 +116,15 @@ class CornerRun(Result):
     peak_torque: tuple
     chattering: tuple
     diverged: bool
+    torque_limit: tuple | None = None
     message: str = ""
+
+    @property
+    def torque_ratio(self):
+        """max_j peak_j / limit_j (0 without a limit)."""
+        if self.torque_limit is None:
+            return 0.0
+        return max(p / lim for p, lim in zip(self.peak_torque, self.torque_limit))
 
     def headline(self):
         return (f"payload {self.payload:g} kg, mass x {self.mass_scale:g}: max error "
@@ -176,11 +191,8 @@ class Evaluation(Result):
         return any(r.diverged for r in self.runs)
 
     def ratios(self, spec):
-        """(error ratio, torque ratio): worst error / tolerance, max_j peak_j / limit_j (0 without limits)."""
-        err = self.worst_error / spec.tolerance
-        if spec.torque_limit is None:
-            return err, 0.0
-        return err, max(p / lim for p, lim in zip(self.peak_torque, spec.torque_limit))
+        """(error ratio, torque ratio): worst error / tolerance, max over runs and joints of peak / limit."""
+        return self.worst_error / spec.tolerance, max(r.torque_ratio for r in self.runs)
 
     def score(self, spec):
         """The search's objective (smaller is better): the larger ratio; diverged or chattering rank last."""
@@ -240,6 +252,7 @@ class Evaluator:
         self._sim = dict(base.design.simulate)
         for k in ("payload", "mass_scale", "period", "baselines"):
             self._sim.pop(k, None)
+        self.baseline = {c: self.baseline_peak(c) for c in self.corners}
 
     def plant(self, corner):
         """Dynamics of the plant at ``corner`` (derived once)."""
@@ -270,9 +283,25 @@ class Evaluator:
             return None
         return candidate_result(self.base, self.base.beta, knobs, rho)
 
+    def limit(self, corner):
+        """Per joint torque limit at ``corner`` (the tighter of the absolute and relative ones), or None."""
+        lims = []
+        if self.spec.torque_limit is not None:
+            lims.append(np.asarray(self.spec.torque_limit, float))
+        if self.spec.torque_ratio is not None:
+            lims.append(self.spec.torque_ratio * np.asarray(self.baseline[corner]))
+        return tuple(float(x) for x in np.min(lims, axis=0)) if lims else None
+
+    def drive(self, corner):
+        """DriveModel of the runs at ``corner``: the design's, saturating at the limit there."""
+        d = self.base.design.drive
+        lim = self.limit(corner)
+        return d if lim is None else replace(d, torque_limit=lim)
+
     def run(self, dr, corner, integral=True):
         """CornerRun of DesignResult ``dr`` at ``corner``."""
-        return sampled_run(dr, self.options(corner), self.plant(corner), corner, integral)
+        r = sampled_run(dr, self.options(corner), self.plant(corner), corner, integral, self.drive(corner))
+        return replace(r, torque_limit=self.limit(corner))
 
     def evaluate(self, knobs, stage, dr=None):
         """Evaluation of ``knobs`` at the nominal corner (None without a finite rho)."""
@@ -298,14 +327,14 @@ class Evaluator:
                 break
         return replace(ev, runs=tuple(runs), complete=True)
 
-    def baseline_peak(self):
-        """Per joint, the computed-torque baseline's peak |tau| at the nominal corner, N m (continuous run)."""
-        c = self.corners[0]
+    def baseline_peak(self, corner):
+        """Per joint, the computed-torque baseline's peak |tau| at ``corner``, N m (continuous run, no limit)."""
+        c = corner
         run = run_law(self.base, Law("computed_torque"), self.options(c), plant=self.plant(c))
         return tuple(float(x) for x in np.max(np.abs(run.tau), axis=0))
 
 
-def sampled_run(dr, opts, plant, corner, integral=True):
+def sampled_run(dr, opts, plant, corner, integral=True, drive=None):
     """The one place the tuner runs the sampled-data loop: a CornerRun.
 
     Parameters
@@ -316,18 +345,21 @@ def sampled_run(dr, opts, plant, corner, integral=True):
     corner : (float, float)
         (payload, mass_scale) of ``plant``.
     integral : bool
+    drive : DriveModel, optional
+        Default: the design's ``[drive]``.
 
     Returns
     -------
     CornerRun
+        ``peak_torque`` is the law's demand (what a limit is held against).
     """
     n = dr.design.n
     try:
-        run = run_sampled(dr, opts.period, opts, plant=plant, integral=integral)
+        run = run_sampled(dr, opts.period, opts, plant=plant, integral=integral, drive=drive)
     except (SimulationError, DraconError) as exc:
         inf = (math.inf,) * n
         return CornerRun(corner[0], corner[1], integral, inf, inf, (False,) * n, True, str(exc))
     m = joint_metrics(run, dr)
     return CornerRun(corner[0], corner[1], integral,
                      tuple(x.position_error_vs_desired.max_abs for x in m),
-                     tuple(x.peak_abs_torque for x in m), tuple(x.chattering for x in m), False)
+                     tuple(x.peak_abs_demand for x in m), tuple(x.chattering for x in m), False)

@@ -17,10 +17,12 @@ def summary_lines(res):
     res : TuneResult
     """
     s, c = res.spec, res.chosen
-    lim = _r(s.torque_limit) if s.torque_limit else "none"
+    lim = _r(s.torque_limit) + " N m" if s.torque_limit else "none"
+    if s.torque_ratio is not None:
+        lim += f", {s.torque_ratio:g}x the computed-torque baseline's peak at each corner"
     out = [f"tune {res.case}: tolerance {s.tolerance:g} rad, period {s.period:g} s, payload "
            f"{s.payload[0]:g}..{s.payload[1]:g} kg, mass x {s.mass_scale[0]:g}..{s.mass_scale[1]:g}, "
-           f"torque limit {lim} N m",
+           f"torque limit {lim}",
            f"verdict: {res.message}", ""]
     if c is None:
         return out
@@ -35,8 +37,9 @@ def summary_lines(res):
         if off is not None:
             line += f"   without w: {_r(off.max_error)} | {_r(off.peak_torque, '.1f')}"
         out.append(line)
-    out.append(f"  computed-torque baseline peak (nominal): {_r(res.baseline_peak, '.1f')} N m; chosen peak "
-               f"{_r(c.peak_torque, '.1f')} = {_r([p / b for p, b in zip(c.peak_torque, res.baseline_peak)], '.2f')}x")
+    for r, b in zip(c.runs, res.baseline_peak):
+        out.append(f"  computed-torque baseline peak at {r.payload:g} kg, mass x {r.mass_scale:g}: {_r(b, '.1f')} N m; "
+                   f"the chosen design's demand is {_r([p / x for p, x in zip(r.peak_torque, b)], '.2f')}x")
     out.append("")
     out.append("trade-off (complete candidates on the front, error vs peak torque):")
     for i in res.front:

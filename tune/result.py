@@ -56,8 +56,9 @@ class TuneResult(Result):
     design : DesignResult or None
         The chosen design.
     beta : (n,) array
-    baseline_peak : tuple of float
-        Computed-torque baseline's peak |tau| per joint at the nominal corner, N m.
+    baseline_peak : tuple of tuple of float
+        Computed-torque baseline's peak |tau| per joint at each corner (the
+        order of ``chosen.runs``), N m.
     integral_off : tuple of CornerRun
         The chosen design at every corner without the integral signal (3-5).
     closing : CornerRun or None
@@ -75,6 +76,8 @@ class TuneResult(Result):
     message : str
         Plain verdict: met, or which constraint binds and what the closest achieves.
     wall_time_s : float
+    written : str or None
+        Where ``--write`` wrote the chosen design.
     """
 
     case: str
@@ -93,6 +96,7 @@ class TuneResult(Result):
     findings: tuple
     message: str
     wall_time_s: float
+    written: str | None = None
 
     def headline(self):
         return f"{self.case}: {'met' if self.met else 'NOT met'}, {len(self.evaluations)} candidates"
@@ -109,7 +113,7 @@ class TuneResult(Result):
             "findings": [f.to_dict() for f in self.findings],
             "front": list(self.front), "front_bound": list(self.front_bound),
             "candidates": [e.to_dict() for e in self.evaluations],
-            "wall_time_s": self.wall_time_s,
+            "wall_time_s": self.wall_time_s, "written": self.written,
         })
 
     def summary(self):

@@ -26,10 +26,12 @@ import numpy as np
 
 from .candidate import Knobs
 
-__all__ = ["search", "W_GRID", "SURVIVORS", "SHAPE_STEPS"]
+__all__ = ["search", "W_GRID", "SURVIVORS", "SHAPE_STEPS", "ZETA_GRID"]
 
 # Coarse grid of w h (bandwidth times period).
-W_GRID = tuple(np.geomspace(0.01, 0.5, 9))
+W_GRID = tuple(np.geomspace(0.01, 0.3, 8))
+# Coarse damping values.
+ZETA_GRID = (1.0, 2.0)
 # Candidates simulated at every corner.
 SURVIVORS = 5
 
@@ -65,7 +67,7 @@ class _Log:
 
 
 # The shape stage's steps, each a factor on one knob of every joint.
-SHAPE_STEPS = ({"zeta": 0.7}, {"zeta": 1.4}, {"layer": 0.2}, {"layer": 3.0}, {"integral": 0.3},
+SHAPE_STEPS = ({"zeta": 0.7}, {"zeta": 1.4}, {"zeta": 1.4}, {"layer": 0.2}, {"layer": 3.0}, {"integral": 0.3},
                {"integral": 3.0})
 
 
@@ -109,9 +111,15 @@ def search(evaluator, spec, progress=None):
     """
     n = evaluator.base.design.n
     log = _Log(evaluator, spec, progress)
-    one = (1.0,) * n
-    for wh in W_GRID:
-        log.add(Knobs((wh / spec.period,) * n, one, (0.3,) * n, (0.1,) * n), "coarse")
+    for z in ZETA_GRID:
+        least = math.inf
+        for wh in W_GRID:
+            e = log.add(Knobs((wh / spec.period,) * n, (z,) * n, (0.3,) * n, (0.1,) * n), "coarse")
+            if e is None:
+                continue
+            if e.diverged or e.worst_error > 10 * least:
+                break  # the sampled loop has lost stability: faster ones lose it too
+            least = min(least, e.worst_error)
     if not log.all:
         return [], None
     tops = log.best(2)

@@ -15,8 +15,9 @@ from dracon.verify.propose import propose
 from .evaluate import Evaluator, TuneSpec, with_beta
 from .result import Finding, TuneResult, pareto
 from .search import search
+from .writer import write_design
 
-__all__ = ["tune", "certify", "CERTIFY_SECONDS"]
+__all__ = ["tune", "certify", "CERTIFY_SECONDS", "tune_problems", "write_tuned"]
 
 # Seconds given to verify's certification of the chosen design.
 CERTIFY_SECONDS = 10.0
@@ -75,8 +76,10 @@ def _binding(e, spec):
         j = int(np.argmax(e.max_error))
         out.append(f"tracking: worst error {e.worst_error:.4g} rad (joint {j + 1}) > tolerance {spec.tolerance:g} rad")
     if tq > 1:
-        j = int(np.argmax([p / lim for p, lim in zip(e.peak_torque, spec.torque_limit)]))
-        out.append(f"torque: joint {j + 1} peaks at {e.peak_torque[j]:.4g} N m > limit {spec.torque_limit[j]:g} N m")
+        r = max(e.runs, key=lambda x: x.torque_ratio)
+        j = int(np.argmax([p / lim for p, lim in zip(r.peak_torque, r.torque_limit)]))
+        out.append(f"torque: joint {j + 1} demands {r.peak_torque[j]:.4g} N m > limit {r.torque_limit[j]:.4g} N m "
+                   f"(payload {r.payload:g} kg, mass x {r.mass_scale:g})")
     if e.chattering:
         out.append("chattering: psi reverses at full magnitude")
     return "; ".join(out) or "none"
@@ -88,7 +91,7 @@ def _message(met, chosen, evals, spec):
                 "the helper's beta")
     if met:
         err, tq = chosen.ratios(spec)
-        tail = f", peak torque {tq:.0%} of the limit" if spec.torque_limit else ""
+        tail = f", peak torque {tq:.0%} of the limit" if tq > 0 else ""
         return (f"met at every corner: worst error {chosen.worst_error:.4g} rad "
                 f"({err:.0%} of the tolerance){tail}, no chattering")
     ok_torque = [e for e in evals if e.complete and not e.diverged and not e.chattering
@@ -154,7 +157,7 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     prop = propose(result, operating_set(result.design), margin=margin, progress=progress)
     beta = prop.beta
     ev = Evaluator(with_beta(result, beta), spec, margin)
-    base_peak = ev.baseline_peak()
+    base_peak = tuple(ev.baseline.values())
     evals, chosen = search(ev, spec, progress)
     fin, dr, note, off, closing, cert = None, None, prop.message, (), None, {}
     if chosen is not None:
@@ -172,3 +175,77 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     return TuneResult(result.design.name, spec, met, fin, dr, np.asarray(beta), base_peak, off, closing, cert,
                       evals, front, front_b, _findings(evals, fin, closing) if evals else (),
                       _message(met, fin, evals, spec), time.perf_counter() - t0)
+
+
+def _pair(name, v, lo_ok):
+    """Problems of a (lo, hi) range."""
+    if not (isinstance(v, (tuple, list)) and len(v) == 2
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)):
+        return [f"{name}: must be two finite numbers LO,HI, got {v!r}"]
+    out = []
+    if not lo_ok(v[0]):
+        out.append(f"{name}: out of range, got {v[0]:g}")
+    if v[0] > v[1]:
+        out.append(f"{name}: inverted range, LO = {v[0]:g} > HI = {v[1]:g}")
+    return out
+
+
+def _positive(x):
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+
+
+def tune_problems(design, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin):
+    """Every invalid parameter of :func:`dracon.api.tune` (list of str, each naming it)."""
+    out = []
+    if not _positive(tolerance):
+        out.append(f"tolerance: must be a number of radians > 0, got {tolerance!r}")
+    move = max(j.trajectory.duration for j in design.joints)
+    if not _positive(period):
+        out.append(f"period: must be a number of seconds > 0, got {period!r}")
+    elif period >= move:
+        out.append(f"period: must be shorter than the move ({move:g} s), got {period:g}")
+    if torque_limit is not None:
+        vals = list(torque_limit) if isinstance(torque_limit, (list, tuple)) else [torque_limit]
+        if len(vals) not in (1, design.n):
+            out.append(f"torque_limit: must be 1 or {design.n} numbers (one per joint), got {len(vals)}")
+        out += [f"torque_limit[{j}]: must be a torque > 0 (N m), got {v!r}"
+                for j, v in enumerate(vals) if not _positive(v)]
+    if torque_ratio is not None and not _positive(torque_ratio):
+        out.append(f"torque_ratio: must be a number > 0, got {torque_ratio!r}")
+    out += _pair("payload", payload, lambda x: 0 <= x <= 1e6)
+    out += _pair("mass_scale", mass_scale, lambda x: 0 < x <= 1e6)
+    if not (isinstance(margin, (int, float)) and 0 <= margin <= 1):
+        out.append(f"margin: must be in [0, 1], got {margin!r}")
+    return out
+
+
+def write_tuned(res, path):
+    """Write a TuneResult's chosen design as a commented design file.
+
+    Parameters
+    ----------
+    res : TuneResult
+    path : str or Path
+
+    Returns
+    -------
+    Path
+    """
+    d, c, s = res.design.design, res.chosen, res.spec
+    name = d.name if d.name.endswith("-tuned") else f"{d.name}-tuned"[:64]
+    lim = (f"torque limit {list(s.torque_limit)} N m" if s.torque_limit else "") + (
+        f"{', ' if s.torque_limit else ''}peak demand <= {s.torque_ratio:g}x the computed-torque baseline's"
+        if s.torque_ratio else "")
+    head = (f"Found by `dracon tune` on {d.name}: tolerance {s.tolerance:g} rad in the sampled-data run at "
+            f"h = {s.period:g} s,\npayload {s.payload[0]:g}..{s.payload[1]:g} kg, mass x "
+            f"{s.mass_scale[0]:g}..{s.mass_scale[1]:g}{', ' + lim if lim else ''}.\n"
+            f"Outcome: {res.message}.\n"
+            f"beta from the design helper; rho by its point exchange at that beta; reference poles,\n"
+            f"Q = diag(w^2, 1), delta and alpha from the tuner's knobs (dracon.tune.candidate).\n"
+            f"Certificate: closure {res.certificate.get('closure', {}).get('verdict')} (see `dracon verify`).")
+    notes = [f"tuned: w = {w:.6g} rad/s, zeta = {z:.3g}, boundary-layer gain {lg:.3g}, integral gain {ig:.3g}"
+             for w, z, lg, ig in zip(c.knobs.w, c.knobs.zeta, c.knobs.layer, c.knobs.integral)]
+    desc = (f"{d.description.split(',')[0]}, tuned by dracon tune to {s.tolerance:g} rad at "
+            f"{1.0 / s.period:g} Hz")[:4000]
+    return write_design(res.design, path, name=name, description=desc, header=head, joint_notes=notes,
+                        beta_note="from the design helper (dracon propose), kept by dracon tune")

@@ -21,9 +21,10 @@ import tomlkit
 
 from dracon.design.cases import case_names, case_text
 from dracon.design.config import loads_design
+from dracon.design.drive_model import DRIVE_KEYS, DriveModel
 from dracon.errors import DesignError
 
-__all__ = ["source_text", "design_toml", "write_design", "JOINT_KEYS", "GAIN_CLAIMS"]
+__all__ = ["source_text", "design_toml", "write_design", "write_proposal", "JOINT_KEYS", "GAIN_CLAIMS"]
 
 # What the tuner and the helper set per joint (moved out of [defaults]).
 JOINT_KEYS = ("reference", "Q", "rho", "delta", "alpha")
@@ -140,8 +141,27 @@ def design_toml(result, *, text=None, base_dir=None, out_dir=None, name=None, de
         if dropped:
             claims.add(tomlkit.comment(f"({', '.join(dropped)} of the source dropped: they state its gains, "
                                        f"not these)"))
+    _drive_table(doc, d.drive, text, base_dir)
     _robot_path(doc, base_dir, Path(out_dir) if out_dir is not None else Path.cwd())
     return tomlkit.dumps(doc)
+
+
+def _drive_table(doc, drive, text, base_dir):
+    """Write ``drive`` as the ``[drive]`` table when the text's differs (else keep the text's)."""
+    try:
+        old = loads_design(text, "<source>", base_dir).drive
+    except DesignError:
+        old = None
+    if old == drive:
+        return
+    ideal = DriveModel()
+    t = tomlkit.table()
+    t.add(tomlkit.comment("the drive the design was tuned on (dracon.design.drive_model)"))
+    for k in DRIVE_KEYS:
+        v = getattr(drive, k)
+        if v != getattr(ideal, k):
+            t[k] = list(v) if isinstance(v, tuple) else v
+    doc["drive"] = t
 
 
 def _same_design(path, design):
@@ -196,3 +216,38 @@ def write_design(result, path, **kw):
             os.unlink(tmp)
         raise
     return out
+
+
+def write_proposal(result, proposal, path):
+    """Write ``result``'s design with a feasible Proposal's beta and rho (``dracon propose --write``).
+
+    Parameters
+    ----------
+    result : DesignResult
+        The design the proposal was made for.
+    proposal : Proposal
+    path : str or Path
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    DesignError
+        For an infeasible proposal (nothing written).
+    """
+    from dataclasses import replace
+
+    from dracon.design.gains import joint_gains
+
+    if not proposal.feasible:
+        raise DesignError(["write: the proposal is infeasible (no rho): nothing to write"])
+    d = result.design
+    beta = np.asarray(proposal.beta, float)
+    joints = tuple(replace(jd, rho=float(r)) for jd, r in zip(d.joints, proposal.rho))
+    gains = tuple(joint_gains(float(b), jd.reference, jd.Q) for b, jd in zip(beta, joints))
+    new = replace(result, design=replace(d, joints=joints, beta=beta), beta=beta, joints=gains)
+    note = (f"beta and rho from `dracon propose` (pointwise form of METHOD.md s.5, margin "
+            f"{proposal.margin:g}, {proposal.points} points); certify with `dracon verify`")
+    return write_design(new, path, beta_note="proposed by dracon propose", header=note)

@@ -61,6 +61,8 @@ class Proposal(Result):
     points : int
         Size of the final point set.
     message : str
+    written : str or None
+        Where ``dracon propose --write`` wrote the design (None: not written).
     """
 
     feasible: bool
@@ -72,6 +74,7 @@ class Proposal(Result):
     margin: float
     points: int
     message: str
+    written: str | None = None
 
     def headline(self):
         beta = "[" + ", ".join(f"{b:.4g}" for b in self.beta) + "]"
@@ -92,6 +95,7 @@ class Proposal(Result):
             "margin": self.margin,
             "points": self.points,
             "message": self.message,
+            **({"written": self.written} if self.written is not None else {}),
         })
 
     def summary(self):
