@@ -4,9 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["ClaimCheck", "response_claims", "CONVERGED_FRACTION"]
+__all__ = ["ClaimCheck", "response_claims", "CONVERGED_FRACTION", "FASTER_FRACTION"]
 
 CONVERGED_FRACTION = 0.01  # |final position error| <= 1 % of the joint's move
+# "Faster with the integral signal" needs a material change: every joint's RMS
+# position error at least 5 % below that of (3-5); a smaller change (the paper's
+# design gives 0.2 %) is within what a retuned gain or a different move shifts.
+FASTER_FRACTION = 0.05
 
 
 @dataclass(frozen=True)
@@ -56,10 +60,11 @@ def _integral_faster(design, metrics, src):
     ok = True
     for a, b in zip(metrics["adaptive"], metrics["adaptive_integral"]):
         ra, rb = a.position_error_vs_desired.rms, b.position_error_vs_desired.rms
-        ok &= rb < ra
-        rows.append(f"{a.joint} {ra:.4g} -> {rb:.4g} rad ({(ra - rb) / ra:+.2%})")
+        ok &= rb <= (1.0 - FASTER_FRACTION) * ra
+        rows.append(f"{a.joint} {ra:.4g} -> {rb:.4g} rad ({(rb - ra) / ra:+.2%})")
     return ClaimCheck("integral_faster", bool(c.integral_faster), bool(ok), bool(ok) == c.integral_faster,
-                      f"stated {c.integral_faster}{src}; RMS position error (3-5) -> (3-13): {', '.join(rows)}")
+                      f"stated {c.integral_faster}{src}; RMS position error (3-5) -> (3-13): {', '.join(rows)}; "
+                      f"criterion: every joint at least {FASTER_FRACTION:.0%} lower")
 
 
 def response_claims(design, metrics):
@@ -67,7 +72,8 @@ def response_claims(design, metrics):
 
     ``positions_converge``: every joint's final position error (desired
     minus plant) under (3-5) is at most 1 % of its move. ``integral_faster``:
-    with (3-13) every joint's RMS position error is below that of (3-5).
+    with (3-13) every joint's RMS position error is at least
+    ``FASTER_FRACTION`` (5 %) below that of (3-5).
 
     Parameters
     ----------

@@ -12,6 +12,7 @@ from dracon.verify.closure import closure
 from dracon.verify.operating import operating_set
 from dracon.verify.propose import propose
 
+from .candidate import Knobs
 from .evaluate import Evaluator, TuneSpec, with_beta
 from .result import Finding, TuneResult, pareto
 from .search import search
@@ -45,15 +46,33 @@ def certify(design_result, seconds=CERTIFY_SECONDS):
                        for c in res.checks]}
 
 
+def _sig(x, digits):
+    return float(f"{x:.{digits}g}")
+
+
+def _rounded(knobs):
+    """Knobs a person would write: w to 3 significant digits, the rest to 2."""
+    return Knobs(tuple(_sig(x, 3) for x in knobs.w), tuple(_sig(x, 2) for x in knobs.zeta),
+                 tuple(_sig(x, 2) for x in knobs.layer), tuple(_sig(x, 2) for x in knobs.integral))
+
+
 def _final(ev, chosen, margin, progress):
-    """The chosen candidate with rho by point exchange at the search's beta, re-simulated."""
+    """The chosen candidate, rounded, with rho by point exchange at the search's beta, re-simulated."""
+    chosen = replace(chosen, knobs=_rounded(chosen.knobs))
     probe = ev.result(chosen.knobs)
     prop = propose(probe, operating_set(probe.design), margin=margin, beta=ev.base.beta, progress=progress)
     if not prop.feasible:
         return chosen, probe, prop.message
-    dr = ev.result(chosen.knobs, prop.rho)
+    rho = np.array([_sig_up(r, 4) for r in prop.rho])
+    dr = ev.result(chosen.knobs, rho)
     fin = ev.complete(ev.evaluate(chosen.knobs, "final", dr))
     return fin, dr, prop.message
+
+
+def _sig_up(x, digits):
+    """x rounded up to ``digits`` significant digits (rho: up keeps it a bound)."""
+    e = math.floor(math.log10(abs(x))) - digits + 1
+    return float(f"{math.ceil(x / 10**e) * 10**e:.{digits}g}")
 
 
 def _closing_run(ev, dr):
@@ -155,7 +174,8 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     """
     t0 = time.perf_counter()
     prop = propose(result, operating_set(result.design), margin=margin, progress=progress)
-    beta = prop.beta
+    # 4 significant digits, as a person writes it (rho follows it in the LP and the exchange).
+    beta = np.array([_sig(b, 4) for b in prop.beta])
     ev = Evaluator(with_beta(result, beta), spec, margin)
     base_peak = tuple(ev.baseline.values())
     evals, chosen = search(ev, spec, progress)

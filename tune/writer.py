@@ -28,6 +28,8 @@ __all__ = ["source_text", "design_toml", "write_design", "write_proposal", "JOIN
 
 # What the tuner and the helper set per joint (moved out of [defaults]).
 JOINT_KEYS = ("reference", "Q", "rho", "delta", "alpha")
+# Every joint note the writer adds starts so (and is replaced on a rewrite).
+NOTE = "# tuned:"
 # Claims that state the source's gains: they no longer describe the written design.
 GAIN_CLAIMS = ("K_x", "K_b", "P")
 
@@ -124,8 +126,12 @@ def design_toml(result, *, text=None, base_dir=None, out_dir=None, name=None, de
             if k in defaults:
                 del defaults[k]
     joints = doc["joints"]
-    for i, (jd, g) in enumerate(zip(d.joints, result.joints)):
+    for i, jd in enumerate(d.joints):
         t = joints[i]
+        for k in JOINT_KEYS:  # re-added below, after the note, in one order
+            if k in t:
+                del t[k]
+        t = joints[i] = _without_notes(t)
         if joint_notes is not None and joint_notes[i]:
             t.add(tomlkit.comment(joint_notes[i]))
         ref = jd.reference
@@ -133,6 +139,7 @@ def design_toml(result, *, text=None, base_dir=None, out_dir=None, name=None, de
         t["Q"] = [[_num(x) for x in row] for row in np.asarray(jd.Q, float)]
         for k in ("rho", "delta", "alpha"):
             t[k] = _num(getattr(jd, k))
+        t.add(tomlkit.nl())
     claims = doc.get("claims")
     if claims is not None:
         dropped = [k for k in GAIN_CLAIMS if k in claims]
@@ -144,6 +151,19 @@ def design_toml(result, *, text=None, base_dir=None, out_dir=None, name=None, de
     _drive_table(doc, d.drive, text, base_dir)
     _robot_path(doc, base_dir, Path(out_dir) if out_dir is not None else Path.cwd())
     return tomlkit.dumps(doc)
+
+
+def _without_notes(table):
+    """A copy of a joint table without a previous writer's notes (blank lines dropped)."""
+    new = tomlkit.table()
+    for k, v in table.value.body:
+        if k is not None:
+            new.add(k, v)
+        elif isinstance(v, tomlkit.items.Comment):
+            text = v.as_string().strip()
+            if not text.startswith(NOTE):
+                new.add(tomlkit.comment(text[1:].strip()))
+    return new
 
 
 def _drive_table(doc, drive, text, base_dir):
