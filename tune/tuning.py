@@ -231,7 +231,7 @@ def tune_problems(design, tolerance, period, torque_limit, torque_ratio, payload
         out += [f"torque_limit[{j}]: must be a torque > 0 (N m), got {v!r}"
                 for j, v in enumerate(vals) if not _positive(v)]
     if torque_ratio is not None and not _positive(torque_ratio):
-        out.append(f"torque_ratio: must be a number > 0, got {torque_ratio!r}")
+        out.append(f"torque_limit: a ratio to the computed-torque baseline must be > 0, got {torque_ratio!r}x")
     out += _pair("payload", payload, lambda x: 0 <= x <= 1e6)
     out += _pair("mass_scale", mass_scale, lambda x: 0 < x <= 1e6)
     if not (isinstance(margin, (int, float)) and 0 <= margin <= 1):

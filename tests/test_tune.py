@@ -1,0 +1,285 @@
+"""dracon tune: candidates, the TOML writer, the search end to end, the tuned case, bad input."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from dracon import api
+from dracon.design.cases import case_text
+from dracon.design.dynamics import derive
+from dracon.design.synthesis import compute_design
+from dracon.errors import DesignError
+from dracon.results import to_json
+from dracon.simulate import Law, SimOptions, joint_metrics, run_law, run_sampled
+from dracon.simulate.claims import FASTER_FRACTION
+from dracon.simulate.plant import perturbed_chain
+from dracon.tune import Knobs, TuneSpec, candidate_result, design_toml, write_design, write_proposal
+from dracon.tune.candidate import integral_alpha, layer_delta, q_of, reference_of
+from dracon.tune.evaluate import corners
+from dracon.tune.result import pareto
+from dracon.verify.rho import boundary_layer
+
+PAPER = "yuan-book-1988"
+BETA = np.array([0.003938, 0.01958])  # the design helper's beta for the paper's arm (yuan-book-1988-robust)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return api.design(PAPER)
+
+
+# ---------------------------------------------------------------------------
+# Candidates: each knob against its closed form.
+
+
+@pytest.mark.parametrize("w, zeta", [(1.0, 1.0), (34.4, 1.4), (120.0, 0.7)])
+def test_reference_poles_and_surface_slope(w, zeta):
+    ref = reference_of(w, zeta)
+    # Poles of s^2 + 2 zeta w s + w^2, closed form (tolerance 1e-9 relative).
+    disc = np.sqrt(complex(zeta * zeta - 1.0))
+    want = np.sort_complex(np.array([-zeta * w + w * disc, -zeta * w - w * disc]))
+    assert np.allclose(np.sort_complex(ref.poles), want, rtol=1e-9)
+    from dracon.design.gains import joint_gains
+
+    g = joint_gains(0.01, ref, q_of(w))
+    # Lyapunov residual of (3-4) (1e-10 of ||Q||), and with Q = diag(w^2, 1) the slope of
+    # s along e is zeta w: p12 / p22 = zeta w (tolerance 1e-9 relative).
+    A = ref.A
+    assert np.linalg.norm(A.T @ g.P + g.P @ A + g.Q) <= 1e-10 * np.linalg.norm(g.Q)
+    assert g.P[0, 1] / g.P[1, 1] == pytest.approx(zeta * w, rel=1e-9)
+
+
+def test_layer_and_integral_gains():
+    from dracon.design.gains import joint_gains
+
+    w, zeta, beta, rho = 50.0, 1.2, 0.004, 3.0e7
+    g = joint_gains(beta, reference_of(w, zeta), q_of(w))
+    delta = layer_delta(g, rho, 0.3, w, zeta)
+    # Inside the layer psi = gain @ e (verify.rho.boundary_layer, a second path):
+    # its velocity gain is 0.3 x the reference model's 2 zeta w / beta (1e-12 relative).
+    assert boundary_layer(g, rho, delta).gain[1] == pytest.approx(0.3 * 2 * zeta * w / beta, rel=1e-12)
+    alpha = integral_alpha(g, 0.1, w)
+    # w_i = alpha * integral of s = alpha beta (p12 int e + p22 e): integral gain alpha beta p12.
+    assert alpha * beta * g.P[0, 1] == pytest.approx(0.1 * w**3 / beta, rel=1e-12)
+
+
+def test_candidate_reuses_the_model_and_equals_a_fresh_design(paper):
+    k = Knobs((40.0, 60.0), (1.4, 1.0), (0.3, 0.5), (0.03, 0.1))
+    c = candidate_result(paper, BETA, k, np.array([2e7, 1e7]))
+    assert c.dynamics is paper.dynamics  # one derivation serves every candidate
+    fresh = compute_design(c.design)  # the design step from scratch on the same Design
+    for a, b in zip(c.joints, fresh.joints):
+        # Same gains by both paths (exactly: the same arithmetic).
+        assert np.array_equal(a.K_x, b.K_x) and a.K_b == b.K_b and np.array_equal(a.P, b.P)
+
+
+def test_pareto_and_corners():
+    pts = [(1.0, 5.0), (2.0, 4.0), (1.5, 6.0), (3.0, 1.0), (2.5, 4.0)]
+    # Non-dominated by hand: (1,5), (2,4), (3,1).
+    assert pareto(pts) == [0, 1, 3]
+    spec = TuneSpec(0.01, 1e-3, None, (0.0, 10.0), (0.9, 1.1))
+    # Nominal first (lightest payload, mass x 1), then the range's four corners.
+    assert corners(spec) == ((0.0, 1.0), (0.0, 0.9), (0.0, 1.1), (10.0, 0.9), (10.0, 1.1))
+    assert corners(TuneSpec(0.01, 1e-3, None, (0.0, 0.0), (1.0, 1.0))) == ((0.0, 1.0),)
+
+
+# ---------------------------------------------------------------------------
+# The writer: every command accepts what it writes, with the numbers and the comments.
+
+
+def test_written_design_reproduces_the_numbers_and_keeps_comments(paper, tmp_path):
+    k = Knobs((34.4, 48.1), (1.4, 1.4), (0.3, 0.3), (0.03, 0.03))
+    c = candidate_result(paper, BETA, k, np.array([2.749e7, 1.25e7]))
+    c = replace(c, design=replace(c.design, drive=replace(c.design.drive, encoder_counts=2**17, delay=1,
+                                                          velocity="difference")))
+    out = write_design(c, tmp_path / "x.toml", name="x-tuned", joint_notes=["tuned: a", "tuned: b"])
+    back = api.design(out)
+    # Bit for bit: the shortest round-trip decimal of every double.
+    assert np.array_equal(back.beta, c.beta)
+    for a, b in zip(back.design.joints, c.design.joints):
+        assert (a.rho, a.delta, a.alpha, a.reference) == (b.rho, b.delta, b.alpha, b.reference)
+        assert np.array_equal(a.Q, b.Q)
+    assert back.design.drive == c.design.drive
+    text = out.read_text()
+    # The paper's own comment lines survive; its gain claims are dropped (they are not these gains).
+    assert "entered exactly as the paper states it" in text and "K_x =" not in text
+    # Rewriting the file in place keeps a comment a user added, and replaces the writer's notes.
+    out.write_text(text.replace('name = "x-tuned"', 'name = "x-tuned"  # my own note'))
+    write_design(c, out, joint_notes=["tuned: c", "tuned: d"])
+    text2 = out.read_text()
+    assert "# my own note" in text2 and "# tuned: c" in text2 and "# tuned: a" not in text2
+
+
+def test_writer_refuses_without_writing(paper, tmp_path):
+    c = candidate_result(paper, BETA, Knobs((40.0, 40.0), (1.0, 1.0), (0.3, 0.3), (0.1, 0.1)),
+                         np.array([2e7, 1e7]))
+    with pytest.raises(DesignError, match="write: folder"):
+        write_design(c, tmp_path / "missing" / "x.toml")
+    bad = replace(c, design=replace(c.design, joints=tuple(replace(j, rho=-1.0) for j in c.design.joints)))
+    with pytest.raises(DesignError, match="rho"):
+        write_design(bad, tmp_path / "y.toml")
+    assert list(tmp_path.iterdir()) == []  # nothing half-written, no temporary left
+
+
+def test_write_proposal_round_trip(paper, tmp_path):
+    from dracon.verify.propose import Proposal
+
+    robust = api.load("yuan-book-1988-robust")
+    rho = np.array([j.rho for j in robust.joints])
+    prop = Proposal(True, robust.beta, rho, rho, np.zeros(2), rho, 0.05, 300, "from the robust case")
+    out = write_proposal(paper, prop, tmp_path / "p.toml")
+    back = api.load(out)
+    # The shipped robust case's beta and rho, read back exactly; everything else the paper's.
+    assert np.array_equal(back.beta, robust.beta)
+    assert [j.rho for j in back.joints] == [j.rho for j in robust.joints]
+    assert [j.alpha for j in back.joints] == [2000.0, 1000.0]
+    assert "proposed by dracon propose" in out.read_text()
+
+
+# ---------------------------------------------------------------------------
+# The search end to end, on a pendulum (one joint: seconds, not a minute).
+
+PENDULUM = """
+name = "pendulum-move"
+robot = "pendulum"
+gravity = true
+beta = 1.0
+
+[defaults]
+reference = { a1 = -1.0, a2 = -2.0, beta_m = 1.0 }
+Q = [[2.0, 0.0], [0.0, 2.0]]
+rho = 10.0
+delta = 1.0
+alpha = 1.0
+position = [-0.2, 1.2]
+velocity = [-1.0, 1.0]
+trajectory = { kind = "trapezoid", q0 = 0.0, qf = 1.0, duration = 2.0, v_max = 0.8 }
+
+[[joints]]
+"""
+
+
+@pytest.fixture(scope="module")
+def pendulum_tuned(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pend")
+    src = d / "pendulum.toml"
+    src.write_text(PENDULUM)
+    res = api.tune(src, tolerance=0.005, period=2e-3, payload=(0.0, 0.5), write=d / "tuned.toml",
+                   certify_seconds=None)
+    return res, d / "tuned.toml"
+
+
+def test_tune_pendulum_meets_and_the_file_reproduces_it(pendulum_tuned):
+    res, path = pendulum_tuned
+    assert res.met, res.message
+    c = res.chosen
+    assert c.complete and len(c.runs) == 2 and c.worst_error <= 0.005
+    # Re-simulate the written file independently, at the heaviest corner: the same worst error
+    # as the tuner reports for that corner (same run, 1e-12 relative).
+    back = api.design(path)
+    plant = derive(perturbed_chain(back.dynamics.chain, 0.5, 1.0))
+    run = run_sampled(back, 2e-3, SimOptions(payload=0.5, baselines=False, check=False), plant=plant)
+    err = joint_metrics(run, back)[0].position_error_vs_desired.max_abs
+    assert err == pytest.approx(c.runs[1].max_error[0], rel=1e-12)
+    d = res.to_dict()
+    assert set(d) >= {"candidates", "front", "chosen", "findings", "certificate", "met"}
+    json.loads(to_json(res))  # the one encoder takes it whole
+    # Every front member is a complete candidate not dominated by another complete one.
+    comp = [e for e in res.evaluations if e.complete]
+    for i in res.front:
+        e = res.evaluations[i]
+        assert not any(o.worst_error < e.worst_error and max(o.peak_torque) < max(e.peak_torque) for o in comp)
+
+
+def test_tune_says_which_constraint_binds(pendulum_tuned, tmp_path):
+    res, _ = pendulum_tuned
+    src = tmp_path / "p.toml"
+    src.write_text(PENDULUM)
+    # A torque limit below the pendulum's own gravity torque (m g l / 2 ~ 4.9 N m) cannot be met.
+    r = api.tune(src, tolerance=0.005, period=2e-3, torque_limit=[1.0], certify_seconds=None)
+    assert not r.met
+    assert "cannot be met" in r.message and "torque: joint 1" in r.message
+
+
+# ---------------------------------------------------------------------------
+# The shipped tuned case, checked without the tuner.
+
+
+def test_tuned_case_meets_its_targets_at_10_kg():
+    dr = api.design("yuan-book-1988-tuned")
+    drive = dr.design.drive
+    assert (drive.encoder_counts, drive.velocity, drive.delay) == (2**17, "difference", 1)
+    plant = derive(perturbed_chain(dr.dynamics.chain, 10.0, 1.0))
+    opts = SimOptions(payload=10.0, baselines=False, check=False)
+    m = joint_metrics(run_sampled(dr, 1e-3, opts, plant=plant), dr)
+    ct = run_law(dr, Law("computed_torque"), opts, plant=plant)
+    ct_peak = np.max(np.abs(ct.tau), axis=0)
+    for j, x in enumerate(m):
+        assert x.position_error_vs_desired.max_abs <= 0.01  # the issue's target, rad
+        assert x.peak_abs_demand <= 2.0 * ct_peak[j]  # 2x the baseline on the same move and plant
+        assert not x.chattering
+
+
+def test_integral_claim_states_its_tolerance():
+    from dracon.simulate.claims import response_claims
+    from dracon.simulate.metrics import ErrorStats
+
+    class M:  # the two fields the claim reads
+        def __init__(self, rms):
+            self.joint = "j1"
+            self.position_error_vs_desired = ErrorStats(1.0, rms, 0.0)
+
+    d = api.load(PAPER)
+    small = {"adaptive": (M(1.0),), "adaptive_integral": (M(1.0 - FASTER_FRACTION / 2),)}
+    big = {"adaptive": (M(1.0),), "adaptive_integral": (M(1.0 - 2 * FASTER_FRACTION),)}
+    c_small = [c for c in response_claims(d, small) if c.claim == "integral_faster"][0]
+    c_big = [c for c in response_claims(d, big) if c.claim == "integral_faster"][0]
+    # A drop of half the criterion is not "faster"; twice the criterion is.
+    assert not c_small.measured and c_big.measured
+    assert "at least 5% lower" in c_small.message
+
+
+# ---------------------------------------------------------------------------
+# Bad input and the CLI.
+
+
+@pytest.mark.parametrize("kw, needle", [
+    ({"tolerance": 0.0}, "tolerance: must be"),
+    ({"tolerance": 0.01, "payload": (10.0, 0.0)}, "payload: inverted range"),
+    ({"tolerance": 0.01, "period": 6.0}, "period: must be shorter than the move"),
+    ({"tolerance": 0.01, "torque_limit": [100.0, -1.0]}, "torque_limit[1]: must be a torque > 0"),
+    ({"tolerance": 0.01, "mass_scale": (0.0, 1.0)}, "mass_scale: out of range"),
+])
+def test_bad_input_names_the_parameter(kw, needle):
+    with pytest.raises(DesignError) as exc:
+        api.tune(PAPER, **kw)
+    assert any(needle in p for p in exc.value.problems)
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "dracon", *args], capture_output=True, text=True, timeout=600)
+
+
+def test_cli_tune_bad_input_exit_2():
+    p = _cli("tune", "--case", PAPER, "--tolerance", "-1", "--payload", "10,0", "--torque-limit", "-5x")
+    assert p.returncode == 2
+    for flag in ("--tolerance", "--payload", "--torque-limit"):
+        assert flag in p.stderr
+
+
+def test_cli_propose_planar_3_link_is_consistent_and_hints():
+    p = _cli("propose", "--case", "planar-3-link", "--json")
+    assert p.returncode == 1
+    d = json.loads(p.stdout)
+    named = re.search(r"the best beta tried \(the beta above\), \[([^\]]*)\]", d["message"])
+    # The beta printed is the beta the message names (6 decimals, as it prints).
+    assert named and np.allclose([float(x) for x in named.group(1).split(",")], np.round(d["beta"], 6),
+                                 rtol=0, atol=1e-12)
+    assert "hint:" in d["message"] and "shrink the position box" in d["message"]
