@@ -173,7 +173,8 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     TuneResult
     """
     t0 = time.perf_counter()
-    prop = propose(result, operating_set(result.design), margin=margin, progress=progress)
+    # One start of the helper's beta search (its other four agree on the paper's arm and cost 4x).
+    prop = propose(result, operating_set(result.design), margin=margin, progress=progress, starts=1)
     # 4 significant digits, as a person writes it (rho follows it in the LP and the exchange).
     beta = np.array([_sig(b, 4) for b in prop.beta])
     ev = Evaluator(with_beta(result, beta), spec, margin)
@@ -194,7 +195,8 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     front_b = tuple(comp[i] for i in pareto([(evals[j].worst_error, max(evals[j].ultimate_bound)) for j in comp]))
     return TuneResult(result.design.name, spec, met, fin, dr, np.asarray(beta), base_peak, off, closing, cert,
                       evals, front, front_b, _findings(evals, fin, closing) if evals else (),
-                      _message(met, fin, evals, spec), time.perf_counter() - t0)
+                      _message(met, fin, evals, spec) + ("" if fin is not None else f"; design helper: {prop.message}"),
+                      time.perf_counter() - t0)
 
 
 def _pair(name, v, lo_ok):

@@ -186,7 +186,7 @@ def infeasible_hint(result, radius, beta, beta_bounds, x):
     return "; ".join(parts)
 
 
-def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, beta=None):
+def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, beta=None, starts=5):
     """Propose beta and rho that satisfy the pointwise form of METHOD.md s.5.
 
     Parameters
@@ -202,6 +202,9 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, 
     beta : (n,) array_like, optional
         Keep this beta (no beta search): only rho is found, by point
         exchange (the tuner's use, where beta is chosen once).
+    starts : int
+        Starts of the beta search: the equal beta minimizing sup ||E||_2 and
+        ``starts - 1`` spread around it (>= 1).
 
     Returns
     -------
@@ -214,7 +217,32 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, 
     ab = lp_terms_function(result)
     S = sample_box(opset.lo, opset.hi, 256, seed)
     scale = 1.0 / (1.0 + margin)
+    best, starts, (lb_lo, lb_hi) = _search_beta(result, opset, ab, S, scale, seed, progress, starts)
+    beta = np.exp(best.x)
+    if best.fun >= 1e30:
+        # The numbers that show it: at each beta tried, some operating point
+        # has spectral radius of |E(q)| >= 1/(1+margin), which rules out every
+        # finite rho (the pointwise condition needs it below that everywhere).
+        worst = []
+        for s in starts + [best.x]:
+            _, B = lp_terms(ab, S, np.exp(s))
+            radii = np.max(np.abs(np.linalg.eigvals(B)), axis=1)
+            top = int(np.argmax(radii))
+            worst.append((radii[top], np.exp(s), S[top]))
+        r, b, x = min(worst, key=lambda w: w[0])
+        # The Proposal's beta is the best one tried (least radius), the one the message names.
+        return Proposal(False, b, None, None, _k_sup(result, opset, b), None, margin, len(S),
+                        f"no beta tried gives a finite rho by the pointwise form: the LP is infeasible on "
+                        f"the sampled operating points for every one; the best beta tried (the beta above), "
+                        f"{np.round(b, 6).tolist()}, still has spectral radius of |E(q)| = {r:.6g} "
+                        f"(>= {scale:.4g} needed below) at X = {np.round(x, 6).tolist()}; "
+                        + infeasible_hint(result, r, b, (np.exp(lb_lo), np.exp(lb_hi)), x))
+    return _exchange(result, opset, beta, margin, seed, max_exchange, progress, S)
 
+
+def _search_beta(result, opset, ab, S, scale, seed, progress, n_starts=5):
+    """Phases 1 and 2 of :func:`propose`: (best Nelder-Mead result, starts, log-beta bounds)."""
+    n = opset.n
     lb_lo, lb_hi = np.log(result.beta_optimal.scalar) - np.log(1e3), np.log(result.beta_optimal.scalar) + np.log(1e3)
 
     def cost(logb):
@@ -232,7 +260,7 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, 
     b0 = result.beta_optimal.scalar
     starts = [np.full(n, np.log(b0))]
     rng = np.random.default_rng(seed)
-    starts += [np.log(b0) + rng.normal(0.0, 1.0, n) for _ in range(4)]
+    starts += [np.log(b0) + rng.normal(0.0, 1.0, n) for _ in range(4)][:max(n_starts, 1) - 1]
     def perron(logb):
         if np.any(logb < lb_lo) or np.any(logb > lb_hi):
             return 1e30
@@ -258,26 +286,7 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, 
             best = res
         if progress:
             progress(f"beta search: start {len(starts)}, cost {res.fun:.6g}")
-    beta = np.exp(best.x)
-    if best.fun >= 1e30:
-        # The numbers that show it: at each beta tried, some operating point
-        # has spectral radius of |E(q)| >= 1/(1+margin), which rules out every
-        # finite rho (the pointwise condition needs it below that everywhere).
-        worst = []
-        for s in starts + [best.x]:
-            _, B = lp_terms(ab, S, np.exp(s))
-            radii = np.max(np.abs(np.linalg.eigvals(B)), axis=1)
-            top = int(np.argmax(radii))
-            worst.append((radii[top], np.exp(s), S[top]))
-        r, b, x = min(worst, key=lambda w: w[0])
-        # The Proposal's beta is the best one tried (least radius), the one the message names.
-        return Proposal(False, b, None, None, _k_sup(result, opset, b), None, margin, len(S),
-                        f"no beta tried gives a finite rho by the pointwise form: the LP is infeasible on "
-                        f"the sampled operating points for every one; the best beta tried (the beta above), "
-                        f"{np.round(b, 6).tolist()}, still has spectral radius of |E(q)| = {r:.6g} "
-                        f"(>= {scale:.4g} needed below) at X = {np.round(x, 6).tolist()}; "
-                        + infeasible_hint(result, r, b, (np.exp(lb_lo), np.exp(lb_hi)), x))
-    return _exchange(result, opset, beta, margin, seed, max_exchange, progress, S)
+    return best, starts, (lb_lo, lb_hi)
 
 
 def _exchange(result, opset, beta, margin, seed, max_exchange, progress, S):

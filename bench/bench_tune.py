@@ -1,0 +1,45 @@
+"""Benchmark: ``dracon tune`` on the paper's case, the issue's specification.
+
+Target: <= 60 s wall for the whole tune (the design helper's beta search,
+the computed-torque baselines, every candidate's sampled-data runs, the
+point exchange for the chosen rho) at 0.01 rad, 1 kHz, payload 0..10 kg,
+peak demand <= 2x the computed-torque baseline, on a 17-bit encoder with
+finite-difference velocity and one sample of delay; verify on the chosen
+design is left out (its budget is its own, ``--certify`` adds it). Prints
+wall and CPU time: on a shared machine the wall time includes waiting for
+a core, the CPU time does not.
+
+    python bench/bench_tune.py [--certify SECONDS]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from dracon import api
+
+DRIVE = {"encoder_counts": 2**17, "velocity": "difference", "delay": 1}
+TARGET_S = 60.0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--certify", type=float, default=None, help="also run verify on the chosen design")
+    args = ap.parse_args(argv)
+    w0, c0 = time.perf_counter(), time.process_time()
+    res = api.tune(case="yuan-book-1988", tolerance=0.01, period=1e-3, torque_ratio=2.0, payload=(0.0, 10.0),
+                   drive=DRIVE, certify_seconds=args.certify)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"dracon tune yuan-book-1988: {len(res.evaluations)} candidates, met = {res.met}")
+    print(f"  {res.message}")
+    print(f"wall {wall:.1f} s, CPU {cpu:.1f} s (load average {load:.2f} on {os.cpu_count()} cores) -> "
+          f"target {TARGET_S:g} s {'met' if wall <= TARGET_S else 'MISSED'}")
+    return 0 if wall <= TARGET_S else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
