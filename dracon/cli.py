@@ -180,7 +180,8 @@ def _propose_parser(sub):
     p.add_argument("--margin", type=float, default=0.05,
                    help="relative margin: every ratio of the pointwise form stays below 1 / (1 + margin)")
     p.add_argument("--write", metavar="OUT.toml",
-                   help="when a passing design is found, write it there as a commented design file")
+                   help="when a passing design is found, write it there as a commented design file "
+                        "(default: nothing written)")
     return p
 
 
@@ -333,7 +334,7 @@ def _tune_parser(sub):
                                                                  "printed), or a solver failed"}))
     _add_source(p)
     p.add_argument("--tolerance", type=float, required=True, metavar="RAD",
-                   help="largest tracking error |q_d - q| allowed on every joint, rad")
+                   help="largest tracking error |q_d - q| allowed on every joint, rad (required, no default)")
     p.add_argument("--period", type=float, metavar="S",
                    help="sampling period, s (default: the design's [simulate] period, else 0.001)")
     p.add_argument("--torque-limit", dest="torque_limit", metavar="N_M,...|Rx",
@@ -344,10 +345,12 @@ def _tune_parser(sub):
     p.add_argument("--mass-scale", type=_numbers("--mass-scale"), dest="mass_scale", metavar="LO,HI",
                    default=[1.0, 1.0], help="range of the factor on every link mass (default 1,1)")
     p.add_argument("--drive", metavar="KEY=VALUE,...",
-                   help="replace the design's [drive]: e.g. encoder_counts=131072,velocity=difference,delay=1")
-    p.add_argument("--write", metavar="OUT.toml", help="write the chosen design there as a commented design file")
+                   help="replace the design's [drive]: e.g. encoder_counts=131072,velocity=difference,delay=1 "
+                        "(default: the design's [drive], else the ideal drive)")
+    p.add_argument("--write", metavar="OUT.toml", help="write the chosen design there as a commented design file "
+                                                       "(default: nothing written)")
     p.add_argument("--figure", metavar="OUT.png", help="draw the trade-off (error vs peak torque and vs the "
-                                                        "certified ultimate bound) there")
+                                                        "certified ultimate bound) there (default: no figure)")
     return p
 
 

@@ -448,7 +448,7 @@ OPTION_DEFAULTS = {"--case": "yuan-book-1988", "--gap": "0.01", "--budget": "5.0
                    "--margin": "0.05", "--period": "0.001"}
 
 
-@pytest.mark.parametrize("command", ["cases", "design", "verify", "propose", "simulate"])
+@pytest.mark.parametrize("command", ["cases", "design", "verify", "propose", "simulate", "tune"])
 def test_help_has_description_defaults_and_exit_statuses(command, capsys):
     with pytest.raises(SystemExit) as info:
         main([command, "--help"])

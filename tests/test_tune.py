@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from dracon import api
-from dracon.design.cases import case_text
 from dracon.design.dynamics import derive
 from dracon.design.synthesis import compute_design
 from dracon.errors import DesignError
@@ -20,7 +19,7 @@ from dracon.results import to_json
 from dracon.simulate import Law, SimOptions, joint_metrics, run_law, run_sampled
 from dracon.simulate.claims import FASTER_FRACTION
 from dracon.simulate.plant import perturbed_chain
-from dracon.tune import Knobs, TuneSpec, candidate_result, design_toml, write_design, write_proposal
+from dracon.tune import Knobs, TuneSpec, candidate_result, write_design, write_proposal
 from dracon.tune.candidate import integral_alpha, layer_delta, q_of, reference_of
 from dracon.tune.evaluate import corners
 from dracon.tune.result import pareto

@@ -13,7 +13,7 @@ from dracon.verify.operating import operating_set
 from dracon.verify.propose import propose
 
 from .candidate import Knobs
-from .evaluate import Evaluator, TuneSpec, with_beta
+from .evaluate import Evaluator, with_beta
 from .result import Finding, TuneResult, pareto
 from .search import search
 from .writer import write_design
@@ -115,11 +115,13 @@ def _message(met, chosen, evals, spec):
                 f"({err:.0%} of the tolerance){tail}, no chattering")
     ok_torque = [e for e in evals if e.complete and not e.diverged and not e.chattering
                  and e.ratios(spec)[1] <= 1]
-    best_err = min((e.worst_error for e in ok_torque), default=math.inf)
+    best = min(ok_torque, key=lambda e: e.worst_error, default=None)
+    within = (f"the least worst-case error of a candidate within the torque limit and without chattering: "
+              f"{best.worst_error:.4g} rad (w = {[round(x, 4) for x in best.knobs.w]})" if best is not None else
+              "no candidate simulated at every corner stays within the torque limit without chattering")
     return (f"the specification cannot be met by any candidate tried; binding for the closest: "
             f"{_binding(chosen, spec)}; the closest design reaches {chosen.worst_error:.4g} rad with peak "
-            f"torque {[round(p, 1) for p in chosen.peak_torque]} N m; the least worst-case error of a "
-            f"candidate within every other limit: {best_err:.4g} rad")
+            f"torque demand {[round(p, 1) for p in chosen.peak_torque]} N m; {within}")
 
 
 def _findings(evals, fin, closing):
