@@ -281,4 +281,28 @@ def test_cli_propose_planar_3_link_is_consistent_and_hints():
     # The beta printed is the beta the message names (6 decimals, as it prints).
     assert named and np.allclose([float(x) for x in named.group(1).split(",")], np.round(d["beta"], 6),
                                  rtol=0, atol=1e-12)
-    assert "hint:" in d["message"] and "shrink the position box" in d["message"]
+    assert "hint:" in d["message"] and "cannot be certified by the pointwise form" in d["message"]
+
+
+def test_jacobi_radius_decides_whether_any_beta_works():
+    from dracon.verify.propose import jacobi_radius
+
+    rng = np.random.default_rng(3)
+    seen = set()
+    for _ in range(40):
+        L = rng.normal(size=(3, 3))
+        M = L @ L.T + rng.uniform(0.05, 3.0) * np.eye(3)
+        A = np.linalg.inv(M)
+        j = jacobi_radius(M)
+        radius = [max(abs(np.linalg.eigvals(np.abs(np.diag(1.0 / b) @ A - np.eye(3)))))
+                  for b in np.exp(rng.normal(size=(300, 3))) * np.diag(A)]
+        if j >= 1.0:
+            # No beta goes below 1 (rounding 1e-12).
+            assert min(radius) >= 1.0 - 1e-12
+            seen.add("coupled")
+        else:
+            # beta_i = a_ii attains the Jacobi radius (1e-12 relative).
+            E = np.abs(np.diag(1.0 / np.diag(A)) @ A - np.eye(3))
+            assert max(abs(np.linalg.eigvals(E))) == pytest.approx(j, rel=1e-12)
+            seen.add("decoupled")
+    assert seen == {"coupled", "decoupled"}  # both cases exercised

@@ -37,7 +37,7 @@ from .exact import linear_abs_sup
 from .rho import lp_terms, lp_terms_function, pointwise_lp
 from .sup import sup_local
 
-__all__ = ["Proposal", "propose", "rho_on_points", "infeasible_hint"]
+__all__ = ["Proposal", "propose", "rho_on_points", "infeasible_hint", "jacobi_radius"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -145,6 +145,32 @@ def rho_on_points(result, opset, beta, margin=0.05, m=256, seed=0):
     return lp.rho if lp.feasible else None
 
 
+def jacobi_radius(M):
+    """Spectral radius of |diag(A)^-1 offdiag(A)| for A = M^-1 (the Jacobi radius of M^-1).
+
+    It decides whether any beta can work at this q: for E = beta^-1 M^-1 - I
+    with a positive diagonal beta, a spectral radius of |E| below 1 makes
+    I - |E| an M-matrix; its diagonal 1 - |beta_i^-1 a_ii - 1| is at most
+    beta_i^-1 a_ii, so beta^-1 (diag(A) - |offdiag(A)|) and hence
+    diag(A) - |offdiag(A)| are M-matrices too, i.e. the Jacobi radius is
+    below 1. So a Jacobi radius >= 1 means the radius of |E(q)| is >= 1 for
+    every beta; below 1, beta_i = a_ii attains it at this q.
+
+    Parameters
+    ----------
+    M : (n, n) array
+        Inertia matrix at one configuration.
+
+    Returns
+    -------
+    float
+    """
+    A = np.linalg.inv(np.asarray(M, float))
+    d = np.diag(A)
+    J = np.abs(A - np.diag(d)) / d[:, None]
+    return float(np.max(np.abs(np.linalg.eigvals(J))))
+
+
 def infeasible_hint(result, radius, beta, beta_bounds, x):
     """What to change when no beta gives a finite rho (the text of a Proposal's message).
 
@@ -165,24 +191,29 @@ def infeasible_hint(result, radius, beta, beta_bounds, x):
     """
     d = result.design
     n = d.n
-    q = np.round(np.asarray(x)[:n], 4).tolist()
-    at_bound = [jd.name for jd, b in zip(d.joints, beta) if b >= 0.999 * beta_bounds[1] or b <= 1.001 * beta_bounds[0]]
-    parts = [f"hint: the coupling of the inertia matrix is too strong for the decentralized split on this "
-             f"position box: at q = {q} no beta tried brings the spectral radius of |E(q)| = "
-             f"|beta^-1 M^-1(q) - I| below 1 (least reached {radius:.6g} at the best beta tried)"]
+    q = np.asarray(x, float)[:n]
+    q0 = np.array([jd.trajectory.evaluate([0.0])[0][0] for jd in d.joints])
+    j_x, j_0 = (jacobi_radius(np.array(result.dynamics.M(v)).reshape(n, n)) for v in (q, q0))
+    parts = [f"hint: the Jacobi radius of M^-1(q) (spectral radius of |diag(M^-1)^-1 offdiag(M^-1)|) is "
+             f"{j_x:.4g} at q = {np.round(q, 4).tolist()} and {j_0:.4g} at the trajectory's start q_d(0) = "
+             f"{np.round(q0, 4).tolist()}; where it is >= 1 no diagonal beta brings the spectral radius of "
+             f"|E(q)| = |beta^-1 M^-1(q) - I| below 1 (dracon.verify.propose.jacobi_radius), and the "
+             f"pointwise form needs it below 1/(1 + margin)"]
+    at_bound = [jd.name for jd, b in zip(d.joints, beta)
+                if b >= 0.999 * beta_bounds[1] or b <= 1.001 * beta_bounds[0]]
     if at_bound:
         parts.append(f"beta of joint(s) {', '.join(at_bound)} ran to the search's bound "
-                     f"[{beta_bounds[0]:.3g}, {beta_bounds[1]:.3g}] (as beta grows |E| tends to I, radius 1, "
-                     f"never below)")
-    change = ("to change: shrink the position box of the joints that couple most (the box sets where M(q) "
-              "is taken; a box around the trajectory is enough for a given move), or lighten the distal "
-              "links (or the payload) in the model")
-    if radius < 1.0:
-        change += (f", or lower --margin (a radius {radius:.6g} below 1 admits a finite rho at margin "
-                   f"< {1.0 / radius - 1.0:.3g})")
+                     f"[{beta_bounds[0]:.3g}, {beta_bounds[1]:.3g}] (as beta grows |E| tends to I, radius 1 "
+                     f"from above)")
+    if j_0 >= 1.0:
+        parts.append("the move itself starts where the inertia coupling is too strong, so no box containing "
+                     "it can pass: the decentralized split of this arm cannot be certified by the pointwise "
+                     "form; to change: the arm's mass distribution (lighter distal links or payload) or "
+                     "fewer coupled joints in one design")
     else:
-        change += "; a smaller --margin cannot help: even margin 0 needs a radius below 1"
-    parts.append(change)
+        parts.append("to change: shrink the position box to exclude the configurations where the Jacobi "
+                     "radius of M^-1 is >= 1 (a box around the trajectory is enough for a given move), or "
+                     "lighten the distal links, or lower --margin")
     return "; ".join(parts)
 
 
