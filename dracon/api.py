@@ -37,7 +37,8 @@ from dracon.design.config import Design, load_design
 from dracon.design.synthesis import DesignResult, compute_design
 from dracon.errors import DesignError
 
-__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose", "dynamics"]
+__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose", "dynamics",
+           "robustness"]
 
 # Above this many joints the sympy face is not built (its expressions grow
 # too large to be worth displaying).
@@ -318,3 +319,56 @@ def dynamics(source=None, *, file=None, case=None, q=None, qd=None):
         raise DesignError(problems)
     dyn = given.dynamics if isinstance(given, DesignResult) else derive(d.robot)
     return evaluate(dyn, q, qd)
+
+
+def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0), mass_scale=(1.0, 1.0),
+               offset=0.0, seed=0, workers=1, scheduler=None, period=None):
+    """Monte-Carlo robustness: the sampled-data run over random payloads, link masses and offsets.
+
+    Parameters
+    ----------
+    source, file, case
+        As in :func:`design`; a DesignResult is used as it is.
+    runs : int
+        Number of runs (1 to ``dracon.simulate.robustness.MAX_RUNS``).
+    payload, mass_scale : (float, float)
+        Ranges (LO, HI) of the tip payload (kg) and of each link's mass factor.
+    offset : float
+        Initial position offsets are drawn in [-offset, offset] rad.
+    seed : int
+        Run i's parameters come from ``SeedSequence(seed, spawn_key=(i,))``.
+    workers : int
+        Local worker processes (1: this process).
+    scheduler : str, optional
+        A Dask scheduler's address instead of local workers.
+    period : float, optional
+        h, s (default: the design's ``[simulate]`` period, else 0.001).
+
+    Returns
+    -------
+    RobustnessResult
+
+    Raises
+    ------
+    DesignError
+        Naming the parameter (runs, payload, mass_scale, offset, seed,
+        workers, scheduler, period).
+    """
+    from dracon.simulate import SimOptions
+    from dracon.simulate.robustness import StudySpec, execution_problems, run_study
+
+    problems = execution_problems(workers, scheduler)
+    if period is not None and not (isinstance(period, (int, float)) and not isinstance(period, bool)
+                                   and 0 < period <= 1.0):
+        problems.append(f"period: must be a number of seconds in (0, 1], got {period!r}")
+    try:
+        spec = StudySpec(runs, tuple(payload), tuple(mass_scale), offset, seed)
+    except DesignError as exc:
+        problems = exc.problems + problems
+    if problems:
+        raise DesignError(problems)
+    result = design(source, file=file, case=case)
+    sim = {k: v for k, v in result.design.simulate.items() if k in ("t_end", "settle", "rtol", "atol")}
+    h = period if period is not None else result.design.simulate.get("period", 1e-3)
+    opts = SimOptions(**sim, period=float(h), baselines=False, check=False)
+    return run_study(result, spec, period=float(h), options=opts, workers=workers, scheduler=scheduler)

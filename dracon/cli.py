@@ -319,10 +319,57 @@ def _simulate(args):
     return EXIT_OK
 
 
+def _robustness_parser(sub):
+    p = sub.add_parser(
+        "robustness", help="Monte-Carlo over payload, link masses and initial offsets",
+        description="Run the sampled-data closed loop (3-13) through the design's [drive] on plants with a "
+        "random tip payload, random per-link mass scales and random initial position offsets, and report "
+        "the distribution of maximum and final tracking error, peak torque and time saturated, and the "
+        "worst run with its parameters. Run i's parameters come from the seed and i alone, so results do "
+        "not depend on the number of workers.",
+        epilog=_exit_epilog({1: "some run diverged, or a solver failed"}))
+    _add_source(p)
+    p.add_argument("--runs", type=int, required=True, help="number of runs (1 to 100000)")
+    p.add_argument("--payload", type=_numbers("--payload"), default=[0.0, 0.0],
+                   help="tip payload range LO,HI, kg")
+    p.add_argument("--mass-scale", type=_numbers("--mass-scale"), dest="mass_scale", default=[1.0, 1.0],
+                   help="range LO,HI of each link's mass factor")
+    p.add_argument("--offset", type=float, default=0.0, help="initial position offsets in [-RAD, RAD]")
+    p.add_argument("--seed", type=int, default=0, help="seed of the draws")
+    p.add_argument("--period", type=float,
+                   help="sampling period, s (default: [simulate] period, else 0.001)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=1, help="local worker processes")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="address of a running Dask scheduler (tcp://host:8786) instead of local workers")
+    p.flags.update(workers="--workers", scheduler="--scheduler")  # a group's arguments bypass p.add_argument
+    p.add_argument("--out", help="write the figures (SVG and PNG) into this directory (default: no figures)")
+    return p
+
+
+def _robustness(args):
+    res = api.robustness(**_source(args), runs=args.runs, payload=args.payload, mass_scale=args.mass_scale,
+                         offset=args.offset, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                         period=args.period)
+    paths = []
+    if args.out:
+        from dracon.reports.robustness_figures import write_robustness_figures
+
+        paths = write_robustness_figures(res, args.out)
+    if args.json:
+        print(to_json({**res.to_dict(), "figures": [str(p) for p in paths]}))
+    else:
+        print(res.summary())
+        for p in paths:
+            print(f"wrote {p}")
+    return EXIT_NOT_PASSED if res.diverged else EXIT_OK
+
+
 _COMMANDS = {"cases": _cases_parser, "design": _design_parser, "verify": _verify_parser,
-             "propose": _propose_parser, "simulate": _simulate_parser, "dynamics": _dynamics_parser}
+             "propose": _propose_parser, "simulate": _simulate_parser, "dynamics": _dynamics_parser,
+             "robustness": _robustness_parser}
 _RUN = {"cases": _cases, "design": _design, "verify": _verify, "propose": _propose, "simulate": _simulate,
-        "dynamics": _dynamics}
+        "dynamics": _dynamics, "robustness": _robustness}
 
 
 # ---------------------------------------------------------------------------

@@ -22,10 +22,15 @@ from dracon.design.law import arm_step
 from dracon.design.trajectory import desired
 
 from .options import SimOptions, SimulationError
-from .plant import initial_state, simulated_plant
+from .plant import ParametricPlant, initial_state, simulated_plant
 from .run import Law, Run
 
-__all__ = ["run_sampled", "sample_inputs", "drive_readings"]
+__all__ = ["run_sampled", "sample_inputs", "drive_readings", "FixedStepSampled", "RK4_MAX_SUBSTEP"]
+
+# Substep of the fixed-step plant integration (s): the open-loop arm under a
+# held torque is slow (its eigenvalues are those of gravity and coupling,
+# a few rad/s), so RK4 at 0.25 ms is accurate to ~1e-12 per period.
+RK4_MAX_SUBSTEP = 2.5e-4
 
 
 def sample_inputs(design_result, tk):
@@ -272,3 +277,150 @@ class _FirstTorque:
     def __call__(self, qm, v):
         n = len(qm)
         return self.step(qm, v, *self.args, np.zeros(n))[0].full()
+
+
+def _whole_run(period_fn, N, jit):
+    """(S0, D (3n, N), theta) -> (states, records) over N periods; compiled when ``jit`` (and possible)."""
+    S0 = ca.MX.sym("S0", period_fn.size_in(0))
+    D = ca.MX.sym("D", period_fn.size_in(1)[0], N)
+    theta = ca.MX.sym("theta", period_fn.size_in(2))
+    out = period_fn.mapaccum("steps", N)(S0, D, ca.repmat(theta, 1, N))
+    fn = ca.Function("run", [S0, D, theta], list(out))
+    if jit:
+        try:
+            return _compiled(fn), True
+        except (RuntimeError, OSError):
+            pass  # no working C compiler: CasADi's virtual machine
+    return fn, False
+
+
+def _compiled(fn):
+    """``fn`` generated as C, compiled by the system's compiler and loaded.
+
+    CasADi's own JIT writes into the working directory under names that
+    forked worker processes can share; here each compilation has its own
+    temporary directory, removed once the library is loaded (the loaded
+    code stays mapped).
+    """
+    import os
+    import shutil
+    import tempfile
+
+    path = tempfile.mkdtemp(prefix="dracon-jit-")
+    try:
+        cg = ca.CodeGenerator("run.c")
+        cg.add(fn)
+        src = cg.generate(path + os.sep)
+        imp = ca.Importer(src, "shell", {"flags": ["-O1"], "directory": path, "cleanup": False})
+        return ca.external(fn.name(), imp)
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+
+def _rk4(fd, x, tau, theta, n, h, m):
+    """m RK4 steps of x' = [dq, fd(q, dq, tau, theta)] over h (tau held)."""
+    dt = h / m
+
+    def f(z):
+        return ca.vertcat(z[n:], fd(z[:n], z[n:], tau, theta))
+
+    for _ in range(m):
+        k1 = f(x)
+        k2 = f(x + 0.5 * dt * k1)
+        k3 = f(x + 0.5 * dt * k2)
+        k4 = f(x + dt * k3)
+        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+class FixedStepSampled:
+    """The sampled-data run with the plant's payload and mass scales as parameters.
+
+    Built once (one derivation, one CasADi graph) and run for any
+    perturbed plant: the Monte-Carlo studies' evaluator. The controller, the
+    drive and the samples are those of :func:`run_sampled`; the plant is
+    :class:`~dracon.simulate.plant.ParametricPlant` integrated by classical
+    RK4 with ``substeps`` steps per period (default: steps of at most
+    ``RK4_MAX_SUBSTEP``) instead of cvodes.
+
+    Parameters
+    ----------
+    design_result : DesignResult
+    period : float
+        h, s.
+    options : SimOptions, optional
+        Its ``t_end``; payload, mass scale and offsets are given per run.
+    drive : DriveModel, optional
+        Default: the design's.
+    substeps : int, optional
+    jit : bool
+        Compile the whole run to C (CasADi's JIT through the system's C
+        compiler, about 1 s once, then ~10x faster runs); when the compiler
+        is missing or fails, the run is evaluated by CasADi's virtual machine
+        (``self.compiled`` says which).
+    """
+
+    def __init__(self, design_result, period, options=None, *, drive=None, substeps=None, jit=False):
+        dr = self.design_result = design_result
+        d = dr.design
+        self.opts = replace(options or SimOptions(), period=period).resolved(d)
+        h = self.h = self.opts.period
+        self.drive_model = (d.drive if drive is None else drive).checked(d.robot)
+        n = self.n = d.n
+        self.m = int(substeps) if substeps is not None else max(1, math.ceil(h / RK4_MAX_SUBSTEP - 1e-9))
+        N = self.N = int(math.floor(self.opts.t_end / h + 1e-9))
+        self.t = h * np.arange(N + 1)
+        self.qd, self.dqd, self.r = sample_inputs(dr, self.t)
+        self.step = arm_step(dr, h)
+        self.drive = _Drive(self.drive_model, d.robot, n, h)
+        self.control = _control_function(self.step, self.drive, n)
+        fd = ParametricPlant(d.robot).fd
+        S = ca.SX.sym("S", self.control.size_in(0))
+        D = ca.SX.sym("D", 3 * n)
+        theta = ca.SX.sym("theta", n + 1)
+        tau, rest, rec = self.control(S, D)
+        xnext = _rk4(fd, S[:2 * n], tau, theta, n, h, self.m)
+        period_fn = ca.Function("period", [S, D, theta], [ca.vertcat(xnext, rest), rec])
+        self.steps, self.compiled = (_whole_run(period_fn, N, jit) if N else (None, False))
+        self.D = np.hstack([self.qd, self.dqd, self.r]).T
+        self.first = _FirstTorque(self.step, self.qd[0], self.dqd[0], self.r[0])
+
+    def run(self, payload=0.0, mass_scale=1.0, q_offset=0.0, dq_offset=0.0):
+        """One run on the plant with this payload (kg) and these mass scales, from x_d(0) + offsets.
+
+        Returns
+        -------
+        Run
+            As :func:`run_sampled`'s (``tau_demand``, ``saturated`` with a
+            torque limit, ``q_meas``, ``dq_meas`` always recorded).
+
+        Raises
+        ------
+        SimulationError
+            The loop diverged.
+        """
+        n, h = self.n, self.h
+        opts = replace(self.opts, q_offset=q_offset, dq_offset=dq_offset)
+        x0 = initial_state(self.design_result.design, opts)[:2 * n]
+        S0 = np.concatenate([x0, np.zeros(n), self.drive.initial(x0[:n], x0[n:], self.first)])
+        theta = ParametricPlant.theta(payload, mass_scale, n)
+        if self.N:
+            Ss, recs = (v.full() for v in self.steps(S0, self.D[:, :-1], theta))
+        else:
+            Ss, recs = np.zeros((len(S0), 0)), np.zeros((8 * n, 0))
+        if not np.all(np.isfinite(Ss)):
+            raise SimulationError(f"the sampled-data loop (h = {h:g} s) diverged")
+        Ss = np.hstack([S0[:, None], Ss])
+        recs = np.hstack([recs, self.control(Ss[:, -1], self.D[:, -1])[2].full()])
+        q, dq, w = Ss[:n].T, Ss[n:2 * n].T, Ss[2 * n:3 * n].T
+        u, s, psi_v, tau, sat, qm, v, _ = (recs[k * n:(k + 1) * n].T for k in range(8))
+        info = {"integrator": f"RK4, {self.m} steps per period" + (" (compiled)" if self.compiled else ""),
+                "period": float(h), "samples": self.N + 1,
+                "drive": {**self.drive_model.to_dict(), "description": self.drive_model.describe()},
+                "payload_kg": float(payload), "mass_scale": theta[1:].tolist()}
+        lim = self.drive.limit
+        return Run("adaptive_integral_sampled", f"(3-13) sampled, h = {h:g} s, RK4 plant",
+                   Law("decentralized", True, True), self.t, q, dq, self.qd, self.dqd, self.qd, self.dqd,
+                   w, tau, s, psi_v, info, tau_demand=u, saturated=None if lim is None else sat > 0.5,
+                   torque_limit=lim, q_meas=qm, dq_meas=v)

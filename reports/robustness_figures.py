@@ -1,0 +1,113 @@
+"""Figures of a Monte-Carlo robustness study (``dracon robustness --out DIR``).
+
+``write_robustness_figures(result, out_dir)`` writes, as SVG and PNG:
+
+=======================  ================================================
+file stem                content
+=======================  ================================================
+``robustness_errors``    per joint, the histogram of the runs' maximum
+                         tracking error max |q_d - q| (rad)
+``robustness_worst``     per joint, the worst run's tracking error
+                         q_d - q over time, with its parameters
+=======================  ================================================
+
+In the style of :mod:`dracon.reports.figures`: the Agg and SVG canvases
+without pyplot, fixed metadata, every path inside ``out_dir``.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.backends.backend_svg import FigureCanvasSVG
+from matplotlib.figure import Figure
+
+from .figures import FigureError
+
+__all__ = ["write_robustness_figures"]
+
+
+def _save(fig, out, stem, written):
+    for ext, canvas in (("svg", FigureCanvasSVG), ("png", FigureCanvasAgg)):
+        p = (out / f"{stem}.{ext}").resolve()
+        if not p.is_relative_to(out):
+            raise FigureError(f"refusing to write {p}: outside the output directory {out}")
+        canvas(fig)
+        meta = {"Date": None} if ext == "svg" else {"Software": None}  # reproducible files
+        try:
+            with matplotlib.rc_context({"svg.hashsalt": "dracon"}):
+                fig.savefig(p, format=ext, dpi=120, metadata=meta)
+        except OSError as exc:
+            raise FigureError(f"cannot write {p}: {exc.strerror or exc}") from None
+        written.append(p)
+
+
+def _fig(nrows, title, sharex):
+    fig = Figure(figsize=(7.5, 2.6 * nrows + 0.8), layout="constrained")
+    axes = fig.subplots(nrows, 1, squeeze=False, sharex=sharex)[:, 0]
+    fig.suptitle(textwrap.fill(title, 80), fontsize=11)
+    return fig, axes
+
+
+def _histograms(res, out, written):
+    n = len(res.joints)
+    fig, axes = _fig(n, f"{res.design_name}: maximum tracking error of {len(res.outcomes)} runs "
+                        f"({res.drive}, h = {res.period:g} s)", sharex=False)
+    for i, (ax, j) in enumerate(zip(axes, res.joints)):
+        e = np.array([o.max_abs_error[i] for o in res.outcomes])
+        e = e[np.isfinite(e)]
+        ax.hist(e, bins=min(50, max(5, len(e) // 10)), color="C0", alpha=0.8)
+        ax.axvline(res.worst.max_abs_error[i], color="C3", linestyle="--", linewidth=1.0, label="worst run")
+        ax.set_xlabel(f"{j}: max |q_d - q| [rad]")
+        ax.set_ylabel("runs")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    _save(fig, out, "robustness_errors", written)
+
+
+def _worst(res, out, written):
+    run = res.worst_run
+    if run is None:
+        return
+    p = res.worst.perturbation
+    n = len(res.joints)
+    fig, axes = _fig(n, f"{res.design_name}: worst run #{p.index} (payload {p.payload:.3g} kg, mass scale "
+                        f"{', '.join(f'{x:.3g}' for x in p.mass_scale)})", sharex=True)
+    for i, (ax, j) in enumerate(zip(axes, res.joints)):
+        ax.plot(run.t, run.qd[:, i] - run.q[:, i], color="C3", linewidth=1.2)
+        ax.set_ylabel(f"{j}: q_d - q [rad]")
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    _save(fig, out, "robustness_worst", written)
+
+
+def write_robustness_figures(result, out_dir):
+    """Write the figures of a robustness study as SVG and PNG.
+
+    Parameters
+    ----------
+    result : RobustnessResult
+    out_dir : str or Path
+        Created if missing; nothing is written outside it.
+
+    Returns
+    -------
+    list of Path
+
+    Raises
+    ------
+    FigureError
+    """
+    out = Path(out_dir).resolve()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FigureError(f"cannot create the output directory {out}: {exc.strerror or exc}") from None
+    written = []
+    _histograms(result, out, written)
+    _worst(result, out, written)
+    return written
