@@ -636,7 +636,7 @@ _TOP = {"name", "description", "robot", "gravity", "beta", "defaults", "joints",
 # Simulation settings are checked for meaning by dracon.simulate
 # (SimOptions); here only their keys and value types.
 SIMULATE_KEYS = {"t_end", "settle", "output_step", "period", "q_offset", "dq_offset",
-                 "payload", "mass_scale", "rtol", "atol", "baselines"}
+                 "payload", "mass_scale", "rtol", "atol", "baselines", "coulomb_eps"}
 
 
 def _simulate(v, raw):

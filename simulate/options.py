@@ -83,6 +83,12 @@ class SimOptions:
         masses) and its inertia, in the simulated plant only.
     rtol, atol : float
         cvodes tolerances.
+    coulomb_eps : float
+        Velocity band (rad/s, > 0) of the simulated plant's Coulomb
+        friction, F_c q' / max(|q'|, eps) instead of F_c sign(q'), which
+        cvodes cannot integrate through a sticking joint (the design and
+        the verifier keep sign; see :mod:`dracon.simulate.plant`). Only
+        used when the robot has Coulomb friction.
     baselines : bool
         Also run the PD and computed-torque baselines.
     check : bool
@@ -105,6 +111,7 @@ class SimOptions:
     mass_scale: object = 1.0
     rtol: float = 1e-8
     atol: float = 1e-10
+    coulomb_eps: float = 1e-3
     baselines: bool = True
     check: bool = True
 
@@ -126,6 +133,7 @@ class SimOptions:
         num("payload", self.payload, 0.0, False, 1e6)
         num("rtol", self.rtol, 1e-14, False, 1e-2)
         num("atol", self.atol, 0.0, True, 1.0)
+        num("coulomb_eps", self.coulomb_eps, 0.0, True, 1e3)
         for k, lo, strict in (("q_offset", None, False), ("dq_offset", None, False),
                               ("mass_scale", 0.0, True)):
             v = getattr(self, k)

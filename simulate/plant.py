@@ -15,7 +15,65 @@ import numpy as np
 from dracon.design.dynamics import derive, spd_solve
 from dracon.design.robot import Body
 
-__all__ = ["perturbed_chain", "simulated_plant", "initial_state", "ParametricPlant"]
+__all__ = ["perturbed_chain", "simulated_plant", "initial_state", "ParametricPlant", "RegularizedPlant",
+           "COULOMB_LAW", "without_coulomb", "coulomb_torque"]
+
+# The simulated plant's Coulomb friction (the design and the verifier keep F_c sign(q')).
+COULOMB_LAW = "F_c q' / max(|q'|, eps): F_c sign(q') for |q'| >= eps, linear through 0 inside"
+
+
+def without_coulomb(chain):
+    """The chain with every joint's Coulomb friction set to 0 (armature, viscous kept)."""
+    return chain.with_drives([replace(j.drive, coulomb=0.0) for j in chain.joints])
+
+
+def coulomb_torque(chain, dq, eps):
+    """(n, 1) SX: the regularized Coulomb friction F_c,i dq_i / max(|dq_i|, eps) (:data:`COULOMB_LAW`).
+
+    sign(q') makes the plant's right-hand side jump at q' = 0, where a
+    sticking joint chatters across it: cvodes' step size collapses
+    ("too much work"). Outside |q'| < eps this is F_c sign(q') exactly;
+    inside it is a viscous law of slope F_c / eps, so a joint that the
+    Coulomb law would hold at rest creeps at |q'| < eps instead.
+    """
+    out = []
+    for k, j in enumerate(chain.joints):
+        fc = j.drive.coulomb
+        out.append(fc * dq[k] / ca.fmax(ca.fabs(dq[k]), eps) if fc != 0 else ca.SX(0))
+    return ca.vertcat(*out)
+
+
+class RegularizedPlant:
+    """The simulated plant with Coulomb friction regularized (:data:`COULOMB_LAW`).
+
+    ``fd(q, dq, tau) = fd_0(q, dq, tau - f_c(dq))`` with fd_0 the forward
+    dynamics of the chain without Coulomb friction: M q'' + c + g + B q' +
+    f_c(q') = tau.
+
+    Parameters
+    ----------
+    chain : SerialChain
+    eps : float
+        rad/s (> 0).
+
+    Attributes
+    ----------
+    fd : casadi.Function
+    chain : SerialChain
+        The chain with its Coulomb friction (as given).
+    eps : float
+    """
+
+    def __init__(self, chain, eps):
+        self.chain, self.eps = chain, float(eps)
+        base = derive(without_coulomb(chain))
+        q, dq, tau = (ca.SX.sym(k, chain.n) for k in ("q", "dq", "tau"))
+        ddq = base.fd(q, dq, tau - coulomb_torque(chain, dq, self.eps))
+        self.fd = ca.Function("fd", [q, dq, tau], [ddq], ["q", "dq", "tau"], ["ddq"])
+
+    @property
+    def n(self):
+        return self.chain.n
 
 
 def perturbed_chain(chain, payload=0.0, mass_scale=1.0):
@@ -59,14 +117,19 @@ def simulated_plant(design_result, opts):
 
     Returns
     -------
-    Dynamics
-        ``design_result.dynamics`` itself when the options are neutral.
+    Dynamics or RegularizedPlant
+        ``design_result.dynamics`` itself when the options are neutral and
+        the chain has no Coulomb friction; with Coulomb friction, a
+        :class:`RegularizedPlant` (``opts.coulomb_eps``).
     """
     n = design_result.design.n
-    if opts.payload == 0.0 and np.all(opts.vector("mass_scale", n) == 1.0):
-        return design_result.dynamics
-    return derive(perturbed_chain(design_result.dynamics.chain, opts.payload,
-                                  opts.vector("mass_scale", n)))
+    chain = design_result.dynamics.chain
+    neutral = opts.payload == 0.0 and np.all(opts.vector("mass_scale", n) == 1.0)
+    if not neutral:
+        chain = perturbed_chain(chain, opts.payload, opts.vector("mass_scale", n))
+    if any(j.drive.coulomb != 0 for j in chain.joints):
+        return RegularizedPlant(chain, opts.coulomb_eps)
+    return design_result.dynamics if neutral else derive(chain)
 
 
 def initial_state(design, opts):
@@ -106,6 +169,9 @@ class ParametricPlant:
     Parameters
     ----------
     chain : SerialChain
+    coulomb_eps : float, optional
+        Regularize Coulomb friction (:data:`COULOMB_LAW`); None keeps
+        F_c sign(q').
 
     Attributes
     ----------
@@ -114,10 +180,13 @@ class ParametricPlant:
     n : int
     """
 
-    def __init__(self, chain):
+    def __init__(self, chain, coulomb_eps=None):
         n = self.n = chain.n
         q, dq, tau = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("tau", n)
         theta = ca.SX.sym("theta", n + 1)
+        full = chain
+        if coulomb_eps is not None:
+            chain = without_coulomb(chain)  # added back regularized below
 
         M0, h0 = _inertia_and_load(derive(chain), q, dq)
         Mp, hp = _inertia_and_load(derive(perturbed_chain(chain, payload=1.0)), q, dq)
@@ -127,6 +196,8 @@ class ParametricPlant:
             s[k] = 2.0
             Mk, hk = _inertia_and_load(derive(perturbed_chain(chain, mass_scale=s)), q, dq)
             M, h = M + (theta[k + 1] - 1.0) * (Mk - M0), h + (theta[k + 1] - 1.0) * (hk - h0)
+        if coulomb_eps is not None:
+            h = h + coulomb_torque(full, dq, coulomb_eps)
         M = 0.5 * (M + M.T)
         ddq = spd_solve(M, ca.SX.eye(n)) @ (tau - h)
         self.fd = ca.Function("fd_theta", [q, dq, tau, theta], [ddq], ["q", "dq", "tau", "theta"], ["ddq"])

@@ -62,6 +62,10 @@ class SimulationResult(Result):
         """str: readable summary."""
         lines = [f"simulation of {self.design_name}: 0 .. {self.options.t_end:g} s"
                  f"{'' if self.plant['nominal'] else ' on a perturbed plant: ' + self.plant['description']}"]
+        reg = self.plant.get("coulomb_regularization")
+        if reg:
+            lines.append(f"Coulomb friction in the simulated plant: {reg['law']}, eps = {reg['eps']:g} rad/s "
+                         f"(the design and verification keep F_c sign(q'))")
         lines += self._table()
         tol = self.checks.tolerance
         if tol is not None:

@@ -375,7 +375,8 @@ class FixedStepSampled:
         self.step = arm_step(dr, h)
         self.drive = _Drive(self.drive_model, d.robot, n, h)
         self.control = _control_function(self.step, self.drive, n)
-        fd = ParametricPlant(d.robot).fd
+        coulomb = any(j.drive.coulomb != 0 for j in d.robot.joints)
+        fd = ParametricPlant(d.robot, self.opts.coulomb_eps if coulomb else None).fd
         S = ca.SX.sym("S", self.control.size_in(0))
         D = ca.SX.sym("D", 3 * n)
         theta = ca.SX.sym("theta", n + 1)

@@ -37,7 +37,7 @@ from .claims import response_claims
 from .closed_loop import ClosedLoop, run_law
 from .metrics import joint_metrics
 from .options import SimOptions
-from .plant import simulated_plant
+from .plant import COULOMB_LAW, simulated_plant
 from .result import SimulationResult
 from .run import Law
 from .sampled import run_sampled
@@ -146,8 +146,10 @@ def _tolerance_check(dr, opts, runs, loop):
                           max(max(v.q, v.dq) for v in diffs.values()), diffs)
 
 
-def _plant_info(opts, n, nominal):
+def _plant_info(opts, n, chain):
     scale = opts.vector("mass_scale", n).tolist()
+    nominal = opts.payload == 0.0 and all(s == 1.0 for s in scale)
+    coulomb = any(j.drive.coulomb != 0 for j in chain.joints)
     return {
         "nominal": nominal,
         "payload_kg": opts.payload,
@@ -155,6 +157,7 @@ def _plant_info(opts, n, nominal):
         "description": ("the design's model" if nominal else
                         f"link masses x {scale}, {opts.payload:g} kg payload at the tip"),
         "controller": "nominal design (gains, and the model of the computed-torque baseline)",
+        "coulomb_regularization": ({"law": COULOMB_LAW, "eps": float(opts.coulomb_eps)} if coulomb else None),
     }
 
 
@@ -191,4 +194,4 @@ def simulate(design_result, options=None):
     metrics = {name: joint_metrics(r, dr) for name, r in runs.items()}
     checks = SimulationChecks(ref_diff, tolerance, response_claims(d, metrics))
     return SimulationResult(d.name, dr, opts, runs, metrics, checks,
-                            _plant_info(opts, d.n, plant is dr.dynamics))
+                            _plant_info(opts, d.n, dr.dynamics.chain))

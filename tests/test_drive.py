@@ -293,3 +293,84 @@ def test_limit_above_the_demand_changes_nothing_and_below_is_flagged(paper):
                          "velocity_error_sign_changes", "ultimate_bound"]
     assert keys[-5:] == ["peak_abs_demand", "torque_limit", "effort_limit", "time_saturated",
                          "demand_exceeds_limit"]
+
+
+# --------------------------------------------------------------------------
+# Coulomb friction in the simulated plant (regularized; the design keeps sign)
+
+ONE_LINK = """
+name = "coulomb-link"
+gravity = false
+beta = 1.0
+[robot]
+name = "coulomb-link"
+kind = "planar"
+viscous = [0.0]
+coulomb = [{fc!r}]
+links = [{{ name = "a", length = 1.0, mass = 2.0, com = 0.5, inertia = 0.1 }}]
+[[joints]]
+reference = {{ a1 = -4.0, a2 = -4.0, beta_m = 4.0 }}
+Q = [[1.0, 0.0], [0.0, 1.0]]
+rho = 2.0
+delta = 0.05
+alpha = 1.0
+position = [-1.0, 2.0]
+velocity = [-2.0, 2.0]
+trajectory = {{ kind = "quintic", q0 = 0.0, qf = 0.5, duration = 2.0 }}
+"""
+
+
+def test_coulomb_friction_brakes_a_free_link_as_the_closed_form():
+    # One link, no gravity, tau = 0, q'(0) = v0: J q'' = -F_c sign(q') gives
+    # q = v0 t - F_c t^2 / (2 J) until t* = J v0 / F_c, then rest. J = m c^2
+    # + I_c = 0.6. The regularized law differs only while |q'| < eps: by at
+    # most 2 J eps^2 / F_c in q (the creep distance), tolerance that + 1e-7.
+    from dracon.simulate import Law, run_law
+
+    fc, eps, v0, J = 0.5, 1e-3, 1.0, 0.6
+    dr = api.design(loads_design(ONE_LINK.format(fc=fc), "coulomb-link"))
+    ts = J * v0 / fc
+    run = run_law(dr, Law("zero"), SimOptions(t_end=2 * ts, dq_offset=v0, coulomb_eps=eps, output_step=0.01,
+                                              rtol=1e-10, atol=1e-12))
+    t = run.t
+    tc = np.minimum(t, ts)
+    want = v0 * tc - fc * tc**2 / (2 * J)
+    assert _max(run.q[:, 0] - want) < 2 * J * eps**2 / fc + 1e-7
+    assert abs(run.dq[-1, 0]) < eps  # at rest (inside the band)
+
+
+def test_regularized_friction_is_exact_outside_the_band(paper):
+    # |q'| >= eps: the simulated plant's fd equals the design's (sign) fd;
+    # inside, |f| <= F_c. Tolerance 1e-12 relative.
+    from dracon.design.dynamics import derive
+    from dracon.simulate.plant import ParametricPlant, RegularizedPlant
+
+    dr = api.design(loads_design(ONE_LINK.format(fc=0.5), "coulomb-link"))
+    exact, reg = dr.dynamics, RegularizedPlant(dr.dynamics.chain, 1e-3)
+    for dq in (-0.7, -1e-3, 2e-3, 1.5):
+        a = float(reg.fd([0.2], [dq], [0.3]))
+        b = float(exact.fd([0.2], [dq], [0.3]))
+        assert abs(a - b) <= 1e-12 * abs(b)
+    inside = float(reg.fd([0.2], [4e-4], [0.0]))  # -f / J with f = F_c * 0.4
+    assert inside == pytest.approx(-0.5 * 0.4 / 0.6, rel=1e-12)
+    # The Monte-Carlo plant regularizes the same way. Tolerance 1e-12 relative.
+    par = ParametricPlant(dr.dynamics.chain, 1e-3)
+    from dracon.simulate import perturbed_chain
+
+    ref = RegularizedPlant(perturbed_chain(dr.dynamics.chain, 1.5, 1.2), 1e-3)
+    for dq in (-0.3, 5e-4, 0.9):
+        a = float(par.fd([0.4], [dq], [0.2], par.theta(1.5, 1.2, 1)))
+        b = float(ref.fd([0.4], [dq], [0.2]))
+        assert abs(a - b) <= 1e-12 * abs(b)
+    assert derive(dr.dynamics.chain).has_friction  # the design's model keeps its friction
+
+
+def test_simulate_with_coulomb_friction_runs_and_says_how():
+    # cvodes on sign(q') gives up ("too much work") where a joint reverses;
+    # the regularized plant runs, and the result states the regularization.
+    dr = api.design(loads_design(ONE_LINK.format(fc=0.5), "coulomb-link"))
+    res = api.simulate(dr, check=False, baselines=False, q_offset=0.05)
+    reg = res.plant["coulomb_regularization"]
+    assert reg["eps"] == 1e-3 and "max(|q'|, eps)" in reg["law"]
+    assert "Coulomb friction in the simulated plant" in res.summary()
+    assert res.to_dict()["plant"]["coulomb_regularization"]["eps"] == 1e-3
