@@ -196,16 +196,24 @@ class _Evaluators:
     """Per-process cache: one compiled evaluator per job (built on a worker's first chunk)."""
 
     def __init__(self):
+        import threading
+
         self.cache = {}
+        self.lock = threading.Lock()  # Dask workers may be threads of one process
+
+    def peek(self, job):
+        """The cached evaluator of ``job``, or None."""
+        return self.cache.get(job.key)
 
     def get(self, job):
         key = job.key
-        if key not in self.cache:
-            from dracon.design.synthesis import compute_design
+        with self.lock:
+            if key not in self.cache:
+                from dracon.design.synthesis import compute_design
 
-            self.cache.clear()  # one study at a time per process
-            self.cache[key] = FixedStepSampled(compute_design(job.design), job.period, job.options, jit=True)
-        return self.cache[key]
+                self.cache.clear()  # one study at a time per process
+                self.cache[key] = FixedStepSampled(compute_design(job.design), job.period, job.options, jit=True)
+            return self.cache[key]
 
 
 EVALUATORS = _Evaluators()
@@ -246,9 +254,13 @@ def _local(job, workers):
     chunks = _chunks(job.spec.runs, workers)
     if workers == 1:
         return [o for c in chunks for o in evaluate_chunk(job, c)]
+    import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    # Compiled here once: forked workers inherit the loaded evaluator (and skip compiling it).
+    EVALUATORS.get(job)
+    ctx = multiprocessing.get_context("fork") if "fork" in multiprocessing.get_all_start_methods() else None
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         parts = list(pool.map(evaluate_chunk, [job] * len(chunks), chunks))  # results in chunk order
     return [o for p in parts for o in p]
 
@@ -416,7 +428,9 @@ def run_study(design_result, spec, *, period=1e-3, options=None, workers=1, sche
         where = f"dask scheduler {scheduler}"
     wall = time.perf_counter() - t0
     worst = max(outcomes, key=lambda o: (o.worst_error, -o.perturbation.index))
-    ev = EVALUATORS.get(job)
+    # The worst run again, with its signals: on this process's evaluator, else one
+    # built uncompiled (the same expressions; cheaper than compiling for one run).
+    ev = EVALUATORS.peek(job) or FixedStepSampled(design_result, job.period, job.options)
     p = worst.perturbation
     try:
         worst_run = ev.run(p.payload, p.mass_scale, p.q_offset)

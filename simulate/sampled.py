@@ -21,6 +21,7 @@ import numpy as np
 from dracon.design.law import arm_step
 from dracon.design.trajectory import desired
 
+from .closed_loop import call_into
 from .options import SimOptions, SimulationError
 from .plant import ParametricPlant, initial_state, simulated_plant
 from .run import Law, Run
@@ -29,8 +30,9 @@ __all__ = ["run_sampled", "sample_inputs", "drive_readings", "FixedStepSampled",
 
 # Substep of the fixed-step plant integration (s): the open-loop arm under a
 # held torque is slow (its eigenvalues are those of gravity and coupling,
-# a few rad/s), so RK4 at 0.25 ms is accurate to ~1e-12 per period.
-RK4_MAX_SUBSTEP = 2.5e-4
+# a few rad/s), so RK4 at 0.5 ms is accurate to ~1e-12 per period
+# (tests/test_robustness.py compares with cvodes).
+RK4_MAX_SUBSTEP = 5e-4
 
 
 def sample_inputs(design_result, tk):
@@ -285,7 +287,7 @@ def _whole_run(period_fn, N, jit):
     D = ca.MX.sym("D", period_fn.size_in(1)[0], N)
     theta = ca.MX.sym("theta", period_fn.size_in(2))
     out = period_fn.mapaccum("steps", N)(S0, D, ca.repmat(theta, 1, N))
-    fn = ca.Function("run", [S0, D, theta], list(out))
+    fn = ca.Function("run", [S0, D, theta], list(out), ["S0", "D", "theta"], ["S", "rec"])
     if jit:
         try:
             return _compiled(fn), True
@@ -385,6 +387,7 @@ class FixedStepSampled:
         period_fn = ca.Function("period", [S, D, theta], [ca.vertcat(xnext, rest), rec])
         self.steps, self.compiled = (_whole_run(period_fn, N, jit) if N else (None, False))
         self.D = np.hstack([self.qd, self.dqd, self.r]).T
+        self.D_rows = np.ascontiguousarray(self.D[:, :-1].T)  # (N, 3n): the (3n, N) input's memory
         self.first = _FirstTorque(self.step, self.qd[0], self.dqd[0], self.r[0])
 
     def run(self, payload=0.0, mass_scale=1.0, q_offset=0.0, dq_offset=0.0):
@@ -406,10 +409,11 @@ class FixedStepSampled:
         x0 = initial_state(self.design_result.design, opts)[:2 * n]
         S0 = np.concatenate([x0, np.zeros(n), self.drive.initial(x0[:n], x0[n:], self.first)])
         theta = ParametricPlant.theta(payload, mass_scale, n)
+        # Through the buffer API: DM -> numpy conversion would cost as much as the run.
+        Ss, recs = np.empty((self.N, len(S0))), np.empty((self.N, 8 * n))
         if self.N:
-            Ss, recs = (v.full() for v in self.steps(S0, self.D[:, :-1], theta))
-        else:
-            Ss, recs = np.zeros((len(S0), 0)), np.zeros((8 * n, 0))
+            call_into(self.steps, {"S0": S0, "D": self.D_rows, "theta": theta}, {"S": Ss, "rec": recs})
+        Ss, recs = Ss.T, recs.T
         if not np.all(np.isfinite(Ss)):
             raise SimulationError(f"the sampled-data loop (h = {h:g} s) diverged")
         Ss = np.hstack([S0[:, None], Ss])
