@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import sys
 import time
 
@@ -37,16 +38,20 @@ def main(argv=None):
           f"offset +-0.01 rad, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
     rows, results = [], {}
     for w in workers:
+        cpu0 = time.process_time() + resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime
         t0 = time.perf_counter()
         res = api.robustness(dr, runs=args.runs, payload=(0.0, 10.0), mass_scale=(0.8, 1.2), offset=0.01,
                              seed=1, workers=w)
         wall = time.perf_counter() - t0
+        # CPU seconds of this process and its finished workers: what the study cost, whatever the load.
+        cpu = time.process_time() + resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime - cpu0
         results[w] = res
-        rows.append((w, wall, res.execution["wall_time_s"], os.getloadavg()[0]))
+        rows.append((w, wall, res.execution["wall_time_s"], cpu, os.getloadavg()[0]))
     base = rows[0][1]
-    print(f"{'workers':>7} {'wall s':>8} {'study s':>8} {'ms/run':>8} {'speed-up':>9} {'load':>6}")
-    for w, wall, study, load in rows:
-        print(f"{w:>7} {wall:>8.2f} {study:>8.2f} {1e3 * study / args.runs:>8.2f} {base / wall:>9.2f} {load:>6.2f}")
+    print(f"{'workers':>7} {'wall s':>8} {'study s':>8} {'ms/run':>8} {'CPU s':>8} {'speed-up':>9} {'load':>6}")
+    for w, wall, study, cpu, load in rows:
+        print(f"{w:>7} {wall:>8.2f} {study:>8.2f} {1e3 * study / args.runs:>8.2f} {cpu:>8.2f} "
+              f"{base / wall:>9.2f} {load:>6.2f}")
     outs = [r.to_dict()["runs"] for r in results.values()]
     same = all(o == outs[0] for o in outs)
     print(f"outcomes identical across worker counts: {same}")
