@@ -66,6 +66,9 @@ class SimulationResult(Result):
         if reg:
             lines.append(f"Coulomb friction in the simulated plant: {reg['law']}, eps = {reg['eps']:g} rad/s "
                          f"(the design and verification keep F_c sign(q'))")
+        for name, r in self.runs.items():
+            if "drive" in r.info:
+                lines.append(f"run {name} reads and drives through: {r.info['drive']['description']}")
         lines += self._table()
         tol = self.checks.tolerance
         if tol is not None:

@@ -26,13 +26,15 @@ from .options import SimOptions, SimulationError
 from .plant import ParametricPlant, initial_state, simulated_plant
 from .run import Law, Run
 
-__all__ = ["run_sampled", "sample_inputs", "drive_readings", "FixedStepSampled", "RK4_MAX_SUBSTEP"]
+__all__ = ["run_sampled", "sample_inputs", "drive_readings", "FixedStepSampled", "RK4_MAX_SUBSTEP",
+           "INLINE_LIMIT"]
 
 # Substep of the fixed-step plant integration (s): the open-loop arm under a
 # held torque is slow (its eigenvalues are those of gravity and coupling,
 # a few rad/s), so RK4 at 0.5 ms is accurate to ~1e-12 per period
 # (tests/test_robustness.py compares with cvodes).
 RK4_MAX_SUBSTEP = 5e-4
+INLINE_LIMIT = 3000  # instructions of the plant's fd up to which the run is one flat SX graph
 
 
 def sample_inputs(design_result, tk):
@@ -379,9 +381,14 @@ class FixedStepSampled:
         self.control = _control_function(self.step, self.drive, n)
         coulomb = any(j.drive.coulomb != 0 for j in d.robot.joints)
         fd = ParametricPlant(d.robot, self.opts.coulomb_eps if coulomb else None).fd
-        S = ca.SX.sym("S", self.control.size_in(0))
-        D = ca.SX.sym("D", 3 * n)
-        theta = ca.SX.sym("theta", n + 1)
+        # Small plants are inlined (one flat SX graph, the fastest to evaluate);
+        # a large one stays one function called 4 m times per period, so that the
+        # generated C holds it once (compiling 4 m inlined copies of a 6-joint
+        # arm's dynamics takes minutes).
+        sym = ca.SX if fd.n_instructions() <= INLINE_LIMIT else ca.MX
+        S = sym.sym("S", self.control.size_in(0))
+        D = sym.sym("D", 3 * n)
+        theta = sym.sym("theta", n + 1)
         tau, rest, rec = self.control(S, D)
         xnext = _rk4(fd, S[:2 * n], tau, theta, n, h, self.m)
         period_fn = ca.Function("period", [S, D, theta], [ca.vertcat(xnext, rest), rec])

@@ -284,6 +284,7 @@ def test_limit_above_the_demand_changes_nothing_and_below_is_flagged(paper):
     assert sh.time_saturated == pytest.approx(np.count_nonzero(run.saturated[:-1, 0]) * H, rel=1e-12)
     assert sh.time_saturated > 0.1 and sh.demand_exceeds_limit
     assert "TORQUE LIMIT: run adaptive_integral_sampled, joint shoulder" in res.summary()
+    assert "run adaptive_integral_sampled reads and drives through: exact velocity" in res.summary()
     # JSON: every earlier key still there, in order, the new ones after.
     keys = list(res.to_dict()["runs"]["adaptive"]["joints"][0])
     assert keys[:16] == ["joint", "operating_box", "position_error_vs_model", "velocity_error_vs_model",
