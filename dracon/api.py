@@ -322,7 +322,7 @@ def dynamics(source=None, *, file=None, case=None, q=None, qd=None):
 
 
 def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0), mass_scale=(1.0, 1.0),
-               offset=0.0, seed=0, workers=1, scheduler=None, period=None):
+               offset=0.0, seed=0, workers=1, scheduler=None, period=None, drive=None):
     """Monte-Carlo robustness: the sampled-data run over random payloads, link masses and offsets.
 
     Parameters
@@ -343,6 +343,8 @@ def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0
         A Dask scheduler's address instead of local workers.
     period : float, optional
         h, s (default: the design's ``[simulate]`` period, else 0.001).
+    drive : DriveModel, optional
+        The drive of every run (default: the design's ``[drive]``).
 
     Returns
     -------
@@ -371,4 +373,5 @@ def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0
     sim = {k: v for k, v in result.design.simulate.items() if k in ("t_end", "settle", "rtol", "atol")}
     h = period if period is not None else result.design.simulate.get("period", 1e-3)
     opts = SimOptions(**sim, period=float(h), baselines=False, check=False)
-    return run_study(result, spec, period=float(h), options=opts, workers=workers, scheduler=scheduler)
+    return run_study(result, spec, period=float(h), options=opts, workers=workers, scheduler=scheduler,
+                     drive=drive)

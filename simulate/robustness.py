@@ -185,6 +185,7 @@ class StudyJob:
     period: float
     options: SimOptions
     spec: StudySpec
+    drive: object = None  # DriveModel; None: the design's [drive]
 
     @property
     def key(self):
@@ -212,7 +213,8 @@ class _Evaluators:
                 from dracon.design.synthesis import compute_design
 
                 self.cache.clear()  # one study at a time per process
-                self.cache[key] = FixedStepSampled(compute_design(job.design), job.period, job.options, jit=True)
+                self.cache[key] = FixedStepSampled(compute_design(job.design), job.period, job.options,
+                                                   drive=job.drive, jit=True)
             return self.cache[key]
 
 
@@ -388,7 +390,7 @@ def execution_problems(workers=1, scheduler=None):
     return problems
 
 
-def run_study(design_result, spec, *, period=1e-3, options=None, workers=1, scheduler=None):
+def run_study(design_result, spec, *, period=1e-3, options=None, workers=1, scheduler=None, drive=None):
     """Run a Monte-Carlo study of a design.
 
     Parameters
@@ -403,6 +405,8 @@ def run_study(design_result, spec, *, period=1e-3, options=None, workers=1, sche
         Local worker processes (1: in this process), 1 <= workers <= ``MAX_WORKERS``.
     scheduler : str, optional
         Address of a Dask scheduler (``tcp://host:8786``) instead of local workers.
+    drive : DriveModel, optional
+        Default: the design's ``[drive]``.
 
     Returns
     -------
@@ -419,7 +423,7 @@ def run_study(design_result, spec, *, period=1e-3, options=None, workers=1, sche
         raise DesignError(problems)
     d = design_result.design
     opts = (options or SimOptions()).resolved(d)
-    job = StudyJob(d, float(period), opts, spec)
+    job = StudyJob(d, float(period), opts, spec, None if drive is None else drive.checked(d.robot))
     t0 = time.perf_counter()
     if scheduler is None:
         outcomes, where, nw = _local(job, workers), "local processes" if workers > 1 else "this process", workers
@@ -430,7 +434,7 @@ def run_study(design_result, spec, *, period=1e-3, options=None, workers=1, sche
     worst = max(outcomes, key=lambda o: (o.worst_error, -o.perturbation.index))
     # The worst run again, with its signals: on this process's evaluator, else one
     # built uncompiled (the same expressions; cheaper than compiling for one run).
-    ev = EVALUATORS.peek(job) or FixedStepSampled(design_result, job.period, job.options)
+    ev = EVALUATORS.peek(job) or FixedStepSampled(design_result, job.period, job.options, drive=drive)
     p = worst.perturbation
     try:
         worst_run = ev.run(p.payload, p.mass_scale, p.q_offset)

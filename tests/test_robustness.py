@@ -166,3 +166,14 @@ def test_cli_study_json_and_figures(tmp_path, capsys):
                      "robustness_worst.svg"]
     worst = max(out["runs"], key=lambda r: max(r["max_abs_error"]))
     assert out["worst"]["index"] == worst["index"]
+
+
+def test_drive_override_reaches_every_run(paper):
+    # A torque limit given to the study saturates every run: peak |tau| is
+    # the limit exactly and time saturated > 0 (the paper's move asks for
+    # more than 2500 N m at the shoulder).
+    res = api.robustness(paper, runs=2, payload=(5.0, 10.0), drive=DriveModel(torque_limit=[2500.0, 1e5]))
+    for o in res.outcomes:
+        assert o.peak_abs_torque[0] == 2500.0 and o.peak_abs_demand[0] > 2500.0
+        assert o.time_saturated[0] > 0.0 and o.time_saturated[1] == 0.0
+    assert "torque limit" in res.drive
