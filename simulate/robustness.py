@@ -331,7 +331,8 @@ class RobustnessResult(Result):
     execution: dict
 
     def headline(self):
-        return f"robustness of {self.design_name}: {len(self.outcomes)} runs, worst max|e_q| = {self.worst.worst_error:.3g} rad"
+        return (f"robustness of {self.design_name}: {len(self.outcomes)} runs, "
+                f"worst max|e_q| = {self.worst.worst_error:.3g} rad")
 
     def distribution(self):
         """dict: per quantity, per joint, min / median / p95 / max / mean over the runs (finite ones)."""

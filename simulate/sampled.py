@@ -1,12 +1,17 @@
-"""The sampled-data run of (3-13): control every h seconds, zero-order hold.
+"""The sampled-data run of (3-13): control every h seconds, zero-order hold, through the drive.
 
-At t_k = k h the controller reads x(t_k), uses the exact reference model
+At t_k = k h the controller reads x(t_k) through the drive model
+(:class:`~dracon.design.drive_model.DriveModel`: encoder quantization, a
+velocity estimate; the ideal drive reads the true state), uses the exact reference model
 state x_m(t_k) = x_d(t_k) (equal by construction, x_m(0) = x_d(0)) and
 r(t_k), computes tau_k = u_k and holds it on [t_k, t_{k+1}); the integral
 signal advances by w_{k+1} = w_k + h alpha_i s_i,k. Both come from the
 design's sampled-data step Function (:func:`dracon.design.law.arm_step`):
-the law is written once, in ``design/law.py``. The plant is integrated by
-cvodes between samples.
+the law is written once, in ``design/law.py``. The torque reaches the
+plant delayed by the drive's whole samples, rate-limited and saturated. The
+plant is integrated by cvodes between samples (:func:`run_sampled`), or by
+a fixed-step RK4 on a plant whose payload and mass scales are parameters
+(:class:`FixedStepSampled`, the Monte-Carlo studies' evaluator).
 """
 
 from __future__ import annotations
@@ -91,7 +96,7 @@ class _Drive:
         return qm, (fd if kind == "difference" else self.a * Z[n:2 * n] + (1.0 - self.a) * fd)
 
     def apply(self, Z, u):
-        """(tau, saturated, Z_next): u delayed, rate-limited, saturated; and the next state."""
+        """(tau, saturated, queue): u delayed, rate-limited, saturated; the commands in flight next."""
         n, d = self.n, self.d
         inflight = Z[2 * n:2 * n + d * n]
         prev = Z[(2 + d) * n:]
@@ -105,7 +110,7 @@ class _Drive:
             L = ca.DM(self.limit)
             tau, sat = ca.fmin(ca.fmax(cmd, -L), L), ca.fabs(cmd) > L
         queue = ca.vertcat(inflight[n:], u) if d else ca.SX(0, 1)
-        return tau, sat, queue, prev
+        return tau, sat, queue
 
     def initial(self, q0, dq0, u_of):
         """Z(0): the drive as if it had run at x(0) before t = 0.
@@ -168,7 +173,7 @@ def _control_function(step, drive, n):
     q, dq, w, Z = S[:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:]
     qm, v = drive.measure(Z, q, dq)
     u, s, psi_v, w_next = step(qm, v, D[:n], D[n:2 * n], D[2 * n:], w)
-    tau, sat, queue, _ = drive.apply(Z, u)
+    tau, sat, queue = drive.apply(Z, u)
     vf = v if drive.model.velocity == "filter" else Z[n:2 * n]
     Znext = ca.vertcat(qm, vf, queue, tau)
     rec = ca.vertcat(u, s, psi_v, tau, sat, qm, v, w_next)

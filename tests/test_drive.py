@@ -244,9 +244,10 @@ def test_continuous_saturation_matches_an_independent_clipped_loop(paper):
         q, dq = z[:2], z[2:]
         qd, dqd, ddqd = (a[0] for a in desired(trajs, np.array([t])))
         M = np.array(dyn.M(q))
-        u = M @ (ddqd + kd * (dqd - dq) + kp * (qd - q)) + np.array(dyn.c(q, dq)).ravel() + np.array(dyn.g(q)).ravel()
+        h = np.array(dyn.c(q, dq)).ravel() + np.array(dyn.g(q)).ravel()
+        u = M @ (ddqd + kd * (dqd - dq) + kp * (qd - q)) + h
         tau = np.clip(u, -lim, lim)
-        return np.concatenate([dq, np.linalg.solve(M, tau - np.array(dyn.c(q, dq)).ravel() - np.array(dyn.g(q)).ravel())])
+        return np.concatenate([dq, np.linalg.solve(M, tau - h)])
 
     opts = SimOptions(t_end=2.0, output_step=0.01, rtol=1e-10, atol=1e-12)
     run = run_law(paper, Law("computed_torque"), opts, torque_limit=lim)
