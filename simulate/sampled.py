@@ -109,7 +109,8 @@ class _Drive:
         else:
             L = ca.DM(self.limit)
             tau, sat = ca.fmin(ca.fmax(cmd, -L), L), ca.fabs(cmd) > L
-        queue = ca.vertcat(inflight[n:], u) if d else ca.SX(0, 1)
+        # inflight[n:] of a 1-by-1 SX is not empty in CasADi: drop the oldest explicitly.
+        queue = ca.vertcat(inflight[n:d * n] if d > 1 else ca.SX(0, 1), u) if d else ca.SX(0, 1)
         return tau, sat, queue
 
     def initial(self, q0, dq0, u_of):

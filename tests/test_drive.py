@@ -376,3 +376,72 @@ def test_simulate_with_coulomb_friction_runs_and_says_how():
     assert reg["eps"] == 1e-3 and "max(|q'|, eps)" in reg["law"]
     assert "Coulomb friction in the simulated plant" in res.summary()
     assert res.to_dict()["plant"]["coulomb_regularization"]["eps"] == 1e-3
+
+
+# --------------------------------------------------------------------------
+# Delay and finite-difference velocity against the linear recursion they make
+
+UNIT_MASS = """
+name = "unit-mass"
+robot = "pendulum"
+gravity = false
+beta = 1.0                      # M = m l^2 = 1: the plant is q'' = tau exactly
+[[joints]]
+reference = {{ a1 = {a1!r}, a2 = {a2!r}, beta_m = {bm!r} }}
+Q = [[1.0, 0.0], [0.0, 1.0]]
+rho = 2.0
+delta = 1e9                     # |s| stays in the layer: psi = rho s / delta, linear
+alpha = 3.0
+position = [-1.0, 1.0]
+velocity = [-3.0, 3.0]
+trajectory = {{ kind = "trapezoid", q0 = 0.0, qf = 0.0, duration = 1.0, v_max = 0.2 }}
+"""
+
+
+def _linear_recursion(g, jd, h, q0, N):
+    """q_k of q'' = tau under the law with FD velocity and one sample of delay (numpy, exact ZOH).
+
+    z = [q, dq, q_prev, w, u_prev]; regulation to 0 (x_d = 0, r = 0), so
+    e = -x_meas and s = -beta (P10 q + P11 v).
+    """
+    P10, P11 = float(g.P[1, 0]), float(g.P[1, 1])
+    k1, k2, kp = float(g.K_x[0]), float(g.K_x[1]), jd.rho / jd.delta
+    A = np.zeros((5, 5))
+    # v = (q - q_prev) / h; s = -beta (P10 q + P11 v); u = k1 q + k2 v + kp s + w
+    cq = np.array([1.0, 0, 0, 0, 0])
+    cv = np.array([1.0, 0, -1.0, 0, 0]) / h
+    cs = -g.beta * (P10 * cq + P11 * cv)
+    cu = k1 * cq + k2 * cv + kp * cs + np.array([0, 0, 0, 1.0, 0])
+    tau = np.array([0, 0, 0, 0, 1.0])  # the delayed command
+    A[0] = cq + h * np.array([0, 1.0, 0, 0, 0]) + h * h / 2 * tau
+    A[1] = np.array([0, 1.0, 0, 0, 0]) + h * tau
+    A[2] = cq
+    A[3] = np.array([0, 0, 0, 1.0, 0]) + h * jd.alpha * cs
+    A[4] = cu
+    # The drive starts as if it had run at x(0): q_prev = q(0) (q'(0) = 0), u_prev = u at the first reading.
+    z = np.array([q0, 0.0, q0, 0.0, 0.0])
+    z[4] = cu @ z
+    qs = [z[0]]
+    for _ in range(N):
+        z = A @ z
+        qs.append(z[0])
+    return np.array(qs), float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+@pytest.mark.parametrize("w", [60.0, 700.0])
+def test_delay_and_difference_match_the_linear_recursion(w):
+    # The sampled run (cvodes, rtol 1e-11) against the numpy recursion of the
+    # same loop; tolerance 1e-8 relative to max |q|. The recursion's spectral
+    # radius says which design the delay destabilizes (w = 700 rad/s at 1 kHz)
+    # and the run grows or decays accordingly.
+    h, q0 = 1e-3, 0.1
+    dr = api.design(loads_design(UNIT_MASS.format(a1=-w * w, a2=-2 * w, bm=w * w), "unit-mass"))
+    opts = SimOptions(t_end=0.15, q_offset=q0, rtol=1e-11, atol=1e-13, baselines=False, check=False)
+    run = run_sampled(dr, h, opts, drive=DriveModel(velocity="difference", delay=1))
+    want, radius = _linear_recursion(dr.joints[0], dr.design.joints[0], h, q0, len(run.t) - 1)
+    scale = float(np.max(np.abs(want)))
+    assert _max(run.q[:, 0] - want) < 1e-8 * scale
+    if w < 100:
+        assert radius < 1 and abs(run.q[-1, 0]) < 0.1 * q0
+    else:
+        assert radius > 1 and abs(run.q[-1, 0]) > 10 * q0
