@@ -1,12 +1,17 @@
-"""The sampled-data run of (3-13): control every h seconds, zero-order hold.
+"""The sampled-data run of (3-13): control every h seconds, zero-order hold, through the drive.
 
-At t_k = k h the controller reads x(t_k), uses the exact reference model
+At t_k = k h the controller reads x(t_k) through the drive model
+(:class:`~dracon.design.drive_model.DriveModel`: encoder quantization, a
+velocity estimate; the ideal drive reads the true state), uses the exact reference model
 state x_m(t_k) = x_d(t_k) (equal by construction, x_m(0) = x_d(0)) and
 r(t_k), computes tau_k = u_k and holds it on [t_k, t_{k+1}); the integral
 signal advances by w_{k+1} = w_k + h alpha_i s_i,k. Both come from the
 design's sampled-data step Function (:func:`dracon.design.law.arm_step`):
-the law is written once, in ``design/law.py``. The plant is integrated by
-cvodes between samples.
+the law is written once, in ``design/law.py``. The torque reaches the
+plant delayed by the drive's whole samples, rate-limited and saturated. The
+plant is integrated by cvodes between samples (:func:`run_sampled`), or by
+a fixed-step RK4 on a plant whose payload and mass scales are parameters
+(:class:`FixedStepSampled`, the Monte-Carlo studies' evaluator).
 """
 
 from __future__ import annotations
@@ -21,11 +26,20 @@ import numpy as np
 from dracon.design.law import arm_step
 from dracon.design.trajectory import desired
 
+from .closed_loop import call_into
 from .options import SimOptions, SimulationError
-from .plant import initial_state, simulated_plant
+from .plant import ParametricPlant, initial_state, simulated_plant
 from .run import Law, Run
 
-__all__ = ["run_sampled", "sample_inputs", "drive_readings"]
+__all__ = ["run_sampled", "sample_inputs", "drive_readings", "FixedStepSampled", "RK4_MAX_SUBSTEP",
+           "INLINE_LIMIT"]
+
+# Substep of the fixed-step plant integration (s): the open-loop arm under a
+# held torque is slow (its eigenvalues are those of gravity and coupling,
+# a few rad/s), so RK4 at 0.5 ms is accurate to ~1e-12 per period
+# (tests/test_robustness.py compares with cvodes).
+RK4_MAX_SUBSTEP = 5e-4
+INLINE_LIMIT = 3000  # instructions of the plant's fd up to which the run is one flat SX graph
 
 
 def sample_inputs(design_result, tk):
@@ -82,7 +96,7 @@ class _Drive:
         return qm, (fd if kind == "difference" else self.a * Z[n:2 * n] + (1.0 - self.a) * fd)
 
     def apply(self, Z, u):
-        """(tau, saturated, Z_next): u delayed, rate-limited, saturated; and the next state."""
+        """(tau, saturated, queue): u delayed, rate-limited, saturated; the commands in flight next."""
         n, d = self.n, self.d
         inflight = Z[2 * n:2 * n + d * n]
         prev = Z[(2 + d) * n:]
@@ -95,8 +109,9 @@ class _Drive:
         else:
             L = ca.DM(self.limit)
             tau, sat = ca.fmin(ca.fmax(cmd, -L), L), ca.fabs(cmd) > L
-        queue = ca.vertcat(inflight[n:], u) if d else ca.SX(0, 1)
-        return tau, sat, queue, prev
+        # inflight[n:] of a 1-by-1 SX is not empty in CasADi: drop the oldest explicitly.
+        queue = ca.vertcat(inflight[n:d * n] if d > 1 else ca.SX(0, 1), u) if d else ca.SX(0, 1)
+        return tau, sat, queue
 
     def initial(self, q0, dq0, u_of):
         """Z(0): the drive as if it had run at x(0) before t = 0.
@@ -159,7 +174,7 @@ def _control_function(step, drive, n):
     q, dq, w, Z = S[:n], S[n:2 * n], S[2 * n:3 * n], S[3 * n:]
     qm, v = drive.measure(Z, q, dq)
     u, s, psi_v, w_next = step(qm, v, D[:n], D[n:2 * n], D[2 * n:], w)
-    tau, sat, queue, _ = drive.apply(Z, u)
+    tau, sat, queue = drive.apply(Z, u)
     vf = v if drive.model.velocity == "filter" else Z[n:2 * n]
     Znext = ca.vertcat(qm, vf, queue, tau)
     rec = ca.vertcat(u, s, psi_v, tau, sat, qm, v, w_next)
@@ -272,3 +287,158 @@ class _FirstTorque:
     def __call__(self, qm, v):
         n = len(qm)
         return self.step(qm, v, *self.args, np.zeros(n))[0].full()
+
+
+def _whole_run(period_fn, N, jit):
+    """(S0, D (3n, N), theta) -> (states, records) over N periods; compiled when ``jit`` (and possible)."""
+    S0 = ca.MX.sym("S0", period_fn.size_in(0))
+    D = ca.MX.sym("D", period_fn.size_in(1)[0], N)
+    theta = ca.MX.sym("theta", period_fn.size_in(2))
+    out = period_fn.mapaccum("steps", N)(S0, D, ca.repmat(theta, 1, N))
+    fn = ca.Function("run", [S0, D, theta], list(out), ["S0", "D", "theta"], ["S", "rec"])
+    if jit:
+        try:
+            return _compiled(fn), True
+        except (RuntimeError, OSError):
+            pass  # no working C compiler: CasADi's virtual machine
+    return fn, False
+
+
+def _compiled(fn):
+    """``fn`` generated as C, compiled by the system's compiler and loaded.
+
+    CasADi's own JIT writes into the working directory under names that
+    forked worker processes can share; here each compilation has its own
+    temporary directory, removed once the library is loaded (the loaded
+    code stays mapped).
+    """
+    import os
+    import shutil
+    import tempfile
+
+    path = tempfile.mkdtemp(prefix="dracon-jit-")
+    try:
+        cg = ca.CodeGenerator("run.c")
+        cg.add(fn)
+        src = cg.generate(path + os.sep)
+        imp = ca.Importer(src, "shell", {"flags": ["-O1"], "directory": path, "cleanup": False})
+        return ca.external(fn.name(), imp)
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+
+def _rk4(fd, x, tau, theta, n, h, m):
+    """m RK4 steps of x' = [dq, fd(q, dq, tau, theta)] over h (tau held)."""
+    dt = h / m
+
+    def f(z):
+        return ca.vertcat(z[n:], fd(z[:n], z[n:], tau, theta))
+
+    for _ in range(m):
+        k1 = f(x)
+        k2 = f(x + 0.5 * dt * k1)
+        k3 = f(x + 0.5 * dt * k2)
+        k4 = f(x + dt * k3)
+        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+class FixedStepSampled:
+    """The sampled-data run with the plant's payload and mass scales as parameters.
+
+    Built once (one derivation, one CasADi graph) and run for any
+    perturbed plant: the Monte-Carlo studies' evaluator. The controller, the
+    drive and the samples are those of :func:`run_sampled`; the plant is
+    :class:`~dracon.simulate.plant.ParametricPlant` integrated by classical
+    RK4 with ``substeps`` steps per period (default: steps of at most
+    ``RK4_MAX_SUBSTEP``) instead of cvodes.
+
+    Parameters
+    ----------
+    design_result : DesignResult
+    period : float
+        h, s.
+    options : SimOptions, optional
+        Its ``t_end``; payload, mass scale and offsets are given per run.
+    drive : DriveModel, optional
+        Default: the design's.
+    substeps : int, optional
+    jit : bool
+        Compile the whole run to C (CasADi's JIT through the system's C
+        compiler, about 1 s once, then ~10x faster runs); when the compiler
+        is missing or fails, the run is evaluated by CasADi's virtual machine
+        (``self.compiled`` says which).
+    """
+
+    def __init__(self, design_result, period, options=None, *, drive=None, substeps=None, jit=False):
+        dr = self.design_result = design_result
+        d = dr.design
+        self.opts = replace(options or SimOptions(), period=period).resolved(d)
+        h = self.h = self.opts.period
+        self.drive_model = (d.drive if drive is None else drive).checked(d.robot)
+        n = self.n = d.n
+        self.m = int(substeps) if substeps is not None else max(1, math.ceil(h / RK4_MAX_SUBSTEP - 1e-9))
+        N = self.N = int(math.floor(self.opts.t_end / h + 1e-9))
+        self.t = h * np.arange(N + 1)
+        self.qd, self.dqd, self.r = sample_inputs(dr, self.t)
+        self.step = arm_step(dr, h)
+        self.drive = _Drive(self.drive_model, d.robot, n, h)
+        self.control = _control_function(self.step, self.drive, n)
+        coulomb = any(j.drive.coulomb != 0 for j in d.robot.joints)
+        fd = ParametricPlant(d.robot, self.opts.coulomb_eps if coulomb else None).fd
+        # Small plants are inlined (one flat SX graph, the fastest to evaluate);
+        # a large one stays one function called 4 m times per period, so that the
+        # generated C holds it once (compiling 4 m inlined copies of a 6-joint
+        # arm's dynamics takes minutes).
+        sym = ca.SX if fd.n_instructions() <= INLINE_LIMIT else ca.MX
+        S = sym.sym("S", self.control.size_in(0))
+        D = sym.sym("D", 3 * n)
+        theta = sym.sym("theta", n + 1)
+        tau, rest, rec = self.control(S, D)
+        xnext = _rk4(fd, S[:2 * n], tau, theta, n, h, self.m)
+        period_fn = ca.Function("period", [S, D, theta], [ca.vertcat(xnext, rest), rec])
+        self.steps, self.compiled = (_whole_run(period_fn, N, jit) if N else (None, False))
+        self.D = np.hstack([self.qd, self.dqd, self.r]).T
+        self.D_rows = np.ascontiguousarray(self.D[:, :-1].T)  # (N, 3n): the (3n, N) input's memory
+        self.first = _FirstTorque(self.step, self.qd[0], self.dqd[0], self.r[0])
+
+    def run(self, payload=0.0, mass_scale=1.0, q_offset=0.0, dq_offset=0.0):
+        """One run on the plant with this payload (kg) and these mass scales, from x_d(0) + offsets.
+
+        Returns
+        -------
+        Run
+            As :func:`run_sampled`'s (``tau_demand``, ``saturated`` with a
+            torque limit, ``q_meas``, ``dq_meas`` always recorded).
+
+        Raises
+        ------
+        SimulationError
+            The loop diverged.
+        """
+        n, h = self.n, self.h
+        opts = replace(self.opts, q_offset=q_offset, dq_offset=dq_offset)
+        x0 = initial_state(self.design_result.design, opts)[:2 * n]
+        S0 = np.concatenate([x0, np.zeros(n), self.drive.initial(x0[:n], x0[n:], self.first)])
+        theta = ParametricPlant.theta(payload, mass_scale, n)
+        # Through the buffer API: DM -> numpy conversion would cost as much as the run.
+        Ss, recs = np.empty((self.N, len(S0))), np.empty((self.N, 8 * n))
+        if self.N:
+            call_into(self.steps, {"S0": S0, "D": self.D_rows, "theta": theta}, {"S": Ss, "rec": recs})
+        Ss, recs = Ss.T, recs.T
+        if not np.all(np.isfinite(Ss)):
+            raise SimulationError(f"the sampled-data loop (h = {h:g} s) diverged")
+        Ss = np.hstack([S0[:, None], Ss])
+        recs = np.hstack([recs, self.control(Ss[:, -1], self.D[:, -1])[2].full()])
+        q, dq, w = Ss[:n].T, Ss[n:2 * n].T, Ss[2 * n:3 * n].T
+        u, s, psi_v, tau, sat, qm, v, _ = (recs[k * n:(k + 1) * n].T for k in range(8))
+        info = {"integrator": f"RK4, {self.m} steps per period" + (" (compiled)" if self.compiled else ""),
+                "period": float(h), "samples": self.N + 1,
+                "drive": {**self.drive_model.to_dict(), "description": self.drive_model.describe()},
+                "payload_kg": float(payload), "mass_scale": theta[1:].tolist()}
+        lim = self.drive.limit
+        return Run("adaptive_integral_sampled", f"(3-13) sampled, h = {h:g} s, RK4 plant",
+                   Law("decentralized", True, True), self.t, q, dq, self.qd, self.dqd, self.qd, self.dqd,
+                   w, tau, s, psi_v, info, tau_demand=u, saturated=None if lim is None else sat > 0.5,
+                   torque_limit=lim, q_meas=qm, dq_meas=v)

@@ -244,9 +244,10 @@ def test_continuous_saturation_matches_an_independent_clipped_loop(paper):
         q, dq = z[:2], z[2:]
         qd, dqd, ddqd = (a[0] for a in desired(trajs, np.array([t])))
         M = np.array(dyn.M(q))
-        u = M @ (ddqd + kd * (dqd - dq) + kp * (qd - q)) + np.array(dyn.c(q, dq)).ravel() + np.array(dyn.g(q)).ravel()
+        h = np.array(dyn.c(q, dq)).ravel() + np.array(dyn.g(q)).ravel()
+        u = M @ (ddqd + kd * (dqd - dq) + kp * (qd - q)) + h
         tau = np.clip(u, -lim, lim)
-        return np.concatenate([dq, np.linalg.solve(M, tau - np.array(dyn.c(q, dq)).ravel() - np.array(dyn.g(q)).ravel())])
+        return np.concatenate([dq, np.linalg.solve(M, tau - h)])
 
     opts = SimOptions(t_end=2.0, output_step=0.01, rtol=1e-10, atol=1e-12)
     run = run_law(paper, Law("computed_torque"), opts, torque_limit=lim)
@@ -284,6 +285,7 @@ def test_limit_above_the_demand_changes_nothing_and_below_is_flagged(paper):
     assert sh.time_saturated == pytest.approx(np.count_nonzero(run.saturated[:-1, 0]) * H, rel=1e-12)
     assert sh.time_saturated > 0.1 and sh.demand_exceeds_limit
     assert "TORQUE LIMIT: run adaptive_integral_sampled, joint shoulder" in res.summary()
+    assert "run adaptive_integral_sampled reads and drives through: exact velocity" in res.summary()
     # JSON: every earlier key still there, in order, the new ones after.
     keys = list(res.to_dict()["runs"]["adaptive"]["joints"][0])
     assert keys[:16] == ["joint", "operating_box", "position_error_vs_model", "velocity_error_vs_model",
@@ -293,3 +295,153 @@ def test_limit_above_the_demand_changes_nothing_and_below_is_flagged(paper):
                          "velocity_error_sign_changes", "ultimate_bound"]
     assert keys[-5:] == ["peak_abs_demand", "torque_limit", "effort_limit", "time_saturated",
                          "demand_exceeds_limit"]
+
+
+# --------------------------------------------------------------------------
+# Coulomb friction in the simulated plant (regularized; the design keeps sign)
+
+ONE_LINK = """
+name = "coulomb-link"
+gravity = false
+beta = 1.0
+[robot]
+name = "coulomb-link"
+kind = "planar"
+viscous = [0.0]
+coulomb = [{fc!r}]
+links = [{{ name = "a", length = 1.0, mass = 2.0, com = 0.5, inertia = 0.1 }}]
+[[joints]]
+reference = {{ a1 = -4.0, a2 = -4.0, beta_m = 4.0 }}
+Q = [[1.0, 0.0], [0.0, 1.0]]
+rho = 2.0
+delta = 0.05
+alpha = 1.0
+position = [-1.0, 2.0]
+velocity = [-2.0, 2.0]
+trajectory = {{ kind = "quintic", q0 = 0.0, qf = 0.5, duration = 2.0 }}
+"""
+
+
+def test_coulomb_friction_brakes_a_free_link_as_the_closed_form():
+    # One link, no gravity, tau = 0, q'(0) = v0: J q'' = -F_c sign(q') gives
+    # q = v0 t - F_c t^2 / (2 J) until t* = J v0 / F_c, then rest. J = m c^2
+    # + I_c = 0.6. The regularized law differs only while |q'| < eps: by at
+    # most 2 J eps^2 / F_c in q (the creep distance), tolerance that + 1e-7.
+    from dracon.simulate import Law, run_law
+
+    fc, eps, v0, J = 0.5, 1e-3, 1.0, 0.6
+    dr = api.design(loads_design(ONE_LINK.format(fc=fc), "coulomb-link"))
+    ts = J * v0 / fc
+    run = run_law(dr, Law("zero"), SimOptions(t_end=2 * ts, dq_offset=v0, coulomb_eps=eps, output_step=0.01,
+                                              rtol=1e-10, atol=1e-12))
+    t = run.t
+    tc = np.minimum(t, ts)
+    want = v0 * tc - fc * tc**2 / (2 * J)
+    assert _max(run.q[:, 0] - want) < 2 * J * eps**2 / fc + 1e-7
+    assert abs(run.dq[-1, 0]) < eps  # at rest (inside the band)
+
+
+def test_regularized_friction_is_exact_outside_the_band(paper):
+    # |q'| >= eps: the simulated plant's fd equals the design's (sign) fd;
+    # inside, |f| <= F_c. Tolerance 1e-12 relative.
+    from dracon.design.dynamics import derive
+    from dracon.simulate.plant import ParametricPlant, RegularizedPlant
+
+    dr = api.design(loads_design(ONE_LINK.format(fc=0.5), "coulomb-link"))
+    exact, reg = dr.dynamics, RegularizedPlant(dr.dynamics.chain, 1e-3)
+    for dq in (-0.7, -1e-3, 2e-3, 1.5):
+        a = float(reg.fd([0.2], [dq], [0.3]))
+        b = float(exact.fd([0.2], [dq], [0.3]))
+        assert abs(a - b) <= 1e-12 * abs(b)
+    inside = float(reg.fd([0.2], [4e-4], [0.0]))  # -f / J with f = F_c * 0.4
+    assert inside == pytest.approx(-0.5 * 0.4 / 0.6, rel=1e-12)
+    # The Monte-Carlo plant regularizes the same way. Tolerance 1e-12 relative.
+    par = ParametricPlant(dr.dynamics.chain, 1e-3)
+    from dracon.simulate import perturbed_chain
+
+    ref = RegularizedPlant(perturbed_chain(dr.dynamics.chain, 1.5, 1.2), 1e-3)
+    for dq in (-0.3, 5e-4, 0.9):
+        a = float(par.fd([0.4], [dq], [0.2], par.theta(1.5, 1.2, 1)))
+        b = float(ref.fd([0.4], [dq], [0.2]))
+        assert abs(a - b) <= 1e-12 * abs(b)
+    assert derive(dr.dynamics.chain).has_friction  # the design's model keeps its friction
+
+
+def test_simulate_with_coulomb_friction_runs_and_says_how():
+    # cvodes on sign(q') gives up ("too much work") where a joint reverses;
+    # the regularized plant runs, and the result states the regularization.
+    dr = api.design(loads_design(ONE_LINK.format(fc=0.5), "coulomb-link"))
+    res = api.simulate(dr, check=False, baselines=False, q_offset=0.05)
+    reg = res.plant["coulomb_regularization"]
+    assert reg["eps"] == 1e-3 and "max(|q'|, eps)" in reg["law"]
+    assert "Coulomb friction in the simulated plant" in res.summary()
+    assert res.to_dict()["plant"]["coulomb_regularization"]["eps"] == 1e-3
+
+
+# --------------------------------------------------------------------------
+# Delay and finite-difference velocity against the linear recursion they make
+
+UNIT_MASS = """
+name = "unit-mass"
+robot = "pendulum"
+gravity = false
+beta = 1.0                      # M = m l^2 = 1: the plant is q'' = tau exactly
+[[joints]]
+reference = {{ a1 = {a1!r}, a2 = {a2!r}, beta_m = {bm!r} }}
+Q = [[1.0, 0.0], [0.0, 1.0]]
+rho = 2.0
+delta = 1e9                     # |s| stays in the layer: psi = rho s / delta, linear
+alpha = 3.0
+position = [-1.0, 1.0]
+velocity = [-3.0, 3.0]
+trajectory = {{ kind = "trapezoid", q0 = 0.0, qf = 0.0, duration = 1.0, v_max = 0.2 }}
+"""
+
+
+def _linear_recursion(g, jd, h, q0, N):
+    """q_k of q'' = tau under the law with FD velocity and one sample of delay (numpy, exact ZOH).
+
+    z = [q, dq, q_prev, w, u_prev]; regulation to 0 (x_d = 0, r = 0), so
+    e = -x_meas and s = -beta (P10 q + P11 v).
+    """
+    P10, P11 = float(g.P[1, 0]), float(g.P[1, 1])
+    k1, k2, kp = float(g.K_x[0]), float(g.K_x[1]), jd.rho / jd.delta
+    A = np.zeros((5, 5))
+    # v = (q - q_prev) / h; s = -beta (P10 q + P11 v); u = k1 q + k2 v + kp s + w
+    cq = np.array([1.0, 0, 0, 0, 0])
+    cv = np.array([1.0, 0, -1.0, 0, 0]) / h
+    cs = -g.beta * (P10 * cq + P11 * cv)
+    cu = k1 * cq + k2 * cv + kp * cs + np.array([0, 0, 0, 1.0, 0])
+    tau = np.array([0, 0, 0, 0, 1.0])  # the delayed command
+    A[0] = cq + h * np.array([0, 1.0, 0, 0, 0]) + h * h / 2 * tau
+    A[1] = np.array([0, 1.0, 0, 0, 0]) + h * tau
+    A[2] = cq
+    A[3] = np.array([0, 0, 0, 1.0, 0]) + h * jd.alpha * cs
+    A[4] = cu
+    # The drive starts as if it had run at x(0): q_prev = q(0) (q'(0) = 0), u_prev = u at the first reading.
+    z = np.array([q0, 0.0, q0, 0.0, 0.0])
+    z[4] = cu @ z
+    qs = [z[0]]
+    for _ in range(N):
+        z = A @ z
+        qs.append(z[0])
+    return np.array(qs), float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+@pytest.mark.parametrize("w", [60.0, 700.0])
+def test_delay_and_difference_match_the_linear_recursion(w):
+    # The sampled run (cvodes, rtol 1e-11) against the numpy recursion of the
+    # same loop; tolerance 1e-8 relative to max |q|. The recursion's spectral
+    # radius says which design the delay destabilizes (w = 700 rad/s at 1 kHz)
+    # and the run grows or decays accordingly.
+    h, q0 = 1e-3, 0.1
+    dr = api.design(loads_design(UNIT_MASS.format(a1=-w * w, a2=-2 * w, bm=w * w), "unit-mass"))
+    opts = SimOptions(t_end=0.15, q_offset=q0, rtol=1e-11, atol=1e-13, baselines=False, check=False)
+    run = run_sampled(dr, h, opts, drive=DriveModel(velocity="difference", delay=1))
+    want, radius = _linear_recursion(dr.joints[0], dr.design.joints[0], h, q0, len(run.t) - 1)
+    scale = float(np.max(np.abs(want)))
+    assert _max(run.q[:, 0] - want) < 1e-8 * scale
+    if w < 100:
+        assert radius < 1 and abs(run.q[-1, 0]) < 0.1 * q0
+    else:
+        assert radius > 1 and abs(run.q[-1, 0]) > 10 * q0
