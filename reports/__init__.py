@@ -2,5 +2,6 @@
 
 from .figures import FigureError, write_figures
 from .robustness_figures import write_robustness_figures
+from .tune_figures import front_figure
 
-__all__ = ["write_figures", "FigureError", "write_robustness_figures"]
+__all__ = ["write_figures", "FigureError", "write_robustness_figures", "front_figure"]

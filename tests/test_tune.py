@@ -306,3 +306,13 @@ def test_jacobi_radius_decides_whether_any_beta_works():
             assert max(abs(np.linalg.eigvals(E))) == pytest.approx(j, rel=1e-12)
             seen.add("decoupled")
     assert seen == {"coupled", "decoupled"}  # both cases exercised
+
+
+def test_front_figure(pendulum_tuned, tmp_path):
+    from dracon.reports import front_figure
+
+    res, _ = pendulum_tuned
+    out = front_figure(res, tmp_path / "front.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # a PNG was written
+    with pytest.raises(DesignError, match="figure: must end in"):
+        front_figure(res, tmp_path / "front.pdf")
