@@ -266,7 +266,9 @@ def write_tuned(res, path):
             f"Outcome: {res.message}.\n"
             f"beta from the design helper; rho by its point exchange at that beta; reference poles,\n"
             f"Q = diag(w^2, 1), delta and alpha from the tuner's knobs (dracon.tune.candidate).\n"
-            f"Certificate: closure {res.certificate.get('closure', {}).get('verdict')} (see `dracon verify`).")
+            f"Certificate: closure {res.certificate.get('closure', {}).get('verdict')}"
+            + "".join(f", {c['name']} {c['verdict']}" for c in res.certificate.get("verify", {}).get("checks", []))
+            + " (see `dracon verify`, `dracon tune` for the finding about the method).")
     notes = [f"tuned: w = {w:.6g} rad/s, zeta = {z:.3g}, boundary-layer gain {lg:.3g}, integral gain {ig:.3g}"
              for w, z, lg, ig in zip(c.knobs.w, c.knobs.zeta, c.knobs.layer, c.knobs.integral)]
     desc = (f"{d.description.split(',')[0]}, tuned by dracon tune to {s.tolerance:g} rad at "

@@ -111,7 +111,10 @@ def design_toml(result, *, text=None, base_dir=None, out_dir=None, name=None, de
     if text is None:
         text, base_dir = source_text(d)
     doc = tomlkit.parse(text)
-    if header and not text.startswith(f"# {header.splitlines()[0]}"):  # prepended as text: the body keeps its own comments and layout
+    if header:  # prepended as text: the body keeps its own comments and layout
+        first = "# " + header.splitlines()[0].split(":")[0].split("(")[0]
+        if text.startswith(first):  # a previous header of the writer: replaced, up to its blank line
+            text = text.split("\n\n", 1)[1] if "\n\n" in text else ""
         text = "".join(f"# {ln}\n" if ln else "#\n" for ln in header.splitlines()) + "\n" + text
         doc = tomlkit.parse(text)
     if name is not None:
