@@ -17,9 +17,9 @@ def summary_lines(res):
     res : TuneResult
     """
     s, c = res.spec, res.chosen
-    lim = _r(s.torque_limit) + " N m" if s.torque_limit else "none"
-    if s.torque_ratio is not None:
-        lim += f", {s.torque_ratio:g}x the computed-torque baseline's peak at each corner"
+    parts = ([_r(s.torque_limit) + " N m"] if s.torque_limit else []) + (
+        [f"{s.torque_ratio:g}x the computed-torque baseline's peak at each corner"] if s.torque_ratio else [])
+    lim = ", ".join(parts) or "none"
     out = [f"tune {res.case}: tolerance {s.tolerance:g} rad, period {s.period:g} s, payload "
            f"{s.payload[0]:g}..{s.payload[1]:g} kg, mass x {s.mass_scale[0]:g}..{s.mass_scale[1]:g}, "
            f"torque limit {lim}",
