@@ -116,6 +116,8 @@ _DESIGN = SchemaTable(
         _f("claims", "table", "Numbers a source states about this design, each checked by "
            "`dracon design` (see `[claims]`).", default="{}"),
         _f("simulate", "table", "Settings of `dracon simulate` (see `[simulate]`).", default="{}"),
+        _f("drive", "table", "The joint drive the sampled-data controller runs on (see `[drive]`).",
+           default="the ideal drive"),
     ),
 )
 
@@ -327,11 +329,40 @@ _SIMULATE = SchemaTable(
            constraint="in (0, 1]"),
         _f("baselines", "boolean", "Also run the PD and computed-torque baselines.",
            default="true"),
+        _f("coulomb_eps", "number", "Half-width of the band |q'| < eps in which the simulated "
+           "plant's Coulomb friction F_c q'/max(|q'|, eps) is linear (the design and the "
+           "verification keep sign(q')); only chains with Coulomb friction use it.",
+           default="1e-3", constraint="> 0", unit="rad/s"),
+    ),
+)
+
+_DRIVE = SchemaTable(
+    "drive", "drive", "[drive]",
+    "The joint drive as the sampled-data controller sees it (`dracon.design.drive_model`): "
+    "encoder quantization, the velocity estimate, a computation delay, torque saturation and "
+    "rate limit. Per-joint settings take one value for every joint or a list of n values. "
+    "An absent table is the ideal drive.",
+    (
+        _f("encoder_counts", "integer or list of n integers", "Encoder resolution in counts per "
+           "joint revolution: the controller reads q rounded to the nearest count.",
+           default="none (exact q)", constraint=">= 1, <= 2^40"),
+        _f("velocity", "string", "Velocity the controller reads: \"exact\", \"difference\" "
+           "(finite difference of the measured q) or \"filter\" (that difference through a "
+           "first-order low-pass).", default="\"exact\""),
+        _f("velocity_time_constant", "number", "Time constant of the \"filter\" velocity.",
+           default="none", constraint="> 0", unit="s"),
+        _f("delay", "integer", "Whole samples between reading the encoder and applying the "
+           "torque computed from it.", default="0", constraint=">= 0, <= 1000"),
+        _f("torque_limit", "number, list of n numbers or \"effort\"", "Torque saturation per "
+           "joint (\"effort\": the robot's effort limits); the plant saturates there.",
+           default="none", constraint="> 0", unit="N m"),
+        _f("torque_rate_limit", "number or list of n numbers", "Most the applied torque moves "
+           "per second.", default="none", constraint="> 0", unit="N m/s"),
     ),
 )
 
 SCHEMA = tuple((_DESIGN, _ROBOT, _PLANAR_LINK, _POINT_MASS, _DH_LINK, _JOINT, _REFERENCE,
-                _TRAJECTORY, _CLAIMS, _SIMULATE))
+                _TRAJECTORY, _CLAIMS, _SIMULATE, _DRIVE))
 """tuple of SchemaTable: every table of a design file, in reading order."""
 
 _BY_ID = {t.id: t for t in SCHEMA}

@@ -38,7 +38,7 @@ from dracon.design.synthesis import DesignResult, compute_design
 from dracon.errors import DesignError
 
 __all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose", "dynamics",
-           "codegen"]
+           "codegen", "robustness", "tune"]
 
 # Above this many joints the sympy face is not built (its expressions grow
 # too large to be worth displaying).
@@ -272,7 +272,7 @@ def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_second
     return res
 
 
-def propose(source=None, *, file=None, case=None, margin=0.05, progress=None):
+def propose(source=None, *, file=None, case=None, margin=0.05, progress=None, write=None):
     """Propose a per-joint beta and rho satisfying the pointwise form.
 
     Parameters
@@ -282,10 +282,14 @@ def propose(source=None, *, file=None, case=None, margin=0.05, progress=None):
         and rho are replaced.
     margin : float
         rho = least rho found times (1 + margin), margin in [0, 1].
+    write : str or Path, optional
+        When feasible, write the design with the proposed beta and rho
+        there (commented TOML, see :mod:`dracon.tune.writer`).
 
     Returns
     -------
     Proposal
+        ``written``: the path written, or None.
     """
     from dracon.verify.operating import operating_set
     from dracon.verify.propose import propose as _propose
@@ -293,7 +297,14 @@ def propose(source=None, *, file=None, case=None, margin=0.05, progress=None):
     if not (isinstance(margin, (int, float)) and 0 <= margin <= 1):
         raise DesignError([f"margin: must be in [0, 1], got {margin!r}"])
     result = design(source, file=file, case=case)
-    return _propose(result, operating_set(result.design), margin=margin, progress=progress)
+    prop = _propose(result, operating_set(result.design), margin=margin, progress=progress)
+    if write is not None and prop.feasible:
+        from dataclasses import replace
+
+        from dracon.tune import write_proposal
+
+        prop = replace(prop, written=str(write_proposal(result, prop, write)))
+    return prop
 
 
 def dynamics(source=None, *, file=None, case=None, q=None, qd=None):
@@ -366,3 +377,133 @@ def codegen(source=None, *, file=None, case=None, out=None, precision="double", 
     from dracon.codegen.run import codegen as _codegen
 
     return _codegen(design(source, file=file, case=case), out, precision=precision, period=period, run_check=check, target=target)
+
+
+def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0), mass_scale=(1.0, 1.0),
+               offset=0.0, seed=0, workers=1, scheduler=None, period=None, drive=None):
+    """Monte-Carlo robustness: the sampled-data run over random payloads, link masses and offsets.
+
+    Parameters
+    ----------
+    source, file, case
+        As in :func:`design`; a DesignResult is used as it is.
+    runs : int
+        Number of runs (1 to ``dracon.simulate.robustness.MAX_RUNS``).
+    payload, mass_scale : (float, float)
+        Ranges (LO, HI) of the tip payload (kg) and of each link's mass factor.
+    offset : float
+        Initial position offsets are drawn in [-offset, offset] rad.
+    seed : int
+        Run i's parameters come from ``SeedSequence(seed, spawn_key=(i,))``.
+    workers : int
+        Local worker processes (1: this process).
+    scheduler : str, optional
+        A Dask scheduler's address instead of local workers.
+    period : float, optional
+        h, s (default: the design's ``[simulate]`` period, else 0.001).
+    drive : DriveModel, optional
+        The drive of every run (default: the design's ``[drive]``).
+
+    Returns
+    -------
+    RobustnessResult
+
+    Raises
+    ------
+    DesignError
+        Naming the parameter (runs, payload, mass_scale, offset, seed,
+        workers, scheduler, period).
+    """
+    from dracon.simulate import SimOptions
+    from dracon.simulate.robustness import StudySpec, execution_problems, run_study
+
+    problems = execution_problems(workers, scheduler)
+    if period is not None and not (isinstance(period, (int, float)) and not isinstance(period, bool)
+                                   and 0 < period <= 1.0):
+        problems.append(f"period: must be a number of seconds in (0, 1], got {period!r}")
+    try:
+        spec = StudySpec(runs, tuple(payload), tuple(mass_scale), offset, seed)
+    except DesignError as exc:
+        problems = exc.problems + problems
+    if problems:
+        raise DesignError(problems)
+    result = design(source, file=file, case=case)
+    sim = {k: v for k, v in result.design.simulate.items() if k in ("t_end", "settle", "rtol", "atol")}
+    h = period if period is not None else result.design.simulate.get("period", 1e-3)
+    opts = SimOptions(**sim, period=float(h), baselines=False, check=False)
+    return run_study(result, spec, period=float(h), options=opts, workers=workers, scheduler=scheduler,
+                     drive=drive)
+
+
+def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torque_limit=None,
+         torque_ratio=None, payload=None, mass_scale=(1.0, 1.0), drive=None, margin=0.05, write=None,
+         certify_seconds=10.0, progress=None):
+    """Search a design that tracks within ``tolerance`` in sampled data (``dracon tune``).
+
+    Parameters
+    ----------
+    source, file, case
+        As in :func:`design`: the arm, trajectory, boxes and starting point.
+    tolerance : float
+        Largest ``|q_d - q|`` allowed on every joint, rad (> 0).
+    period : float, optional
+        Sampling period, s (default: the design's ``[simulate]`` period, else 0.001).
+    torque_limit : sequence of float, optional
+        Per joint (or one for all), N m (> 0).
+    torque_ratio : float, optional
+        Limit every joint's peak demand to this many times the computed-torque
+        baseline's peak at each corner (> 0).
+    payload, mass_scale : (float, float), optional
+        Ranges of the tip payload (kg, default the design's ``[simulate]``
+        payload) and of the factor on every link mass.
+    drive : DriveModel or dict, optional
+        Replaces the design's ``[drive]`` (fields of
+        :class:`dracon.design.drive_model.DriveModel`).
+    margin : float
+        Of rho, as :func:`propose`.
+    write : str or Path, optional
+        Write the chosen design there as a commented TOML design file.
+    certify_seconds : float or None
+        Budget of ``verify`` on the chosen design (None: not run).
+    progress : callable(str), optional
+
+    Returns
+    -------
+    TuneResult
+        ``written`` is the path written (or None).
+
+    Raises
+    ------
+    DesignError
+        Naming each bad parameter.
+    """
+    from dataclasses import replace
+
+    from dracon.design.drive_model import DriveModel
+    from dracon.tune import TuneSpec, tune as _tune, tune_problems, write_tuned
+
+    given = _resolve(source, file, case)
+    d = given.design if isinstance(given, DesignResult) else given
+    if isinstance(drive, dict):
+        drive = DriveModel(**drive)
+    period = d.simulate.get("period", 1e-3) if period is None else period
+    if payload is None:
+        payload = (d.simulate.get("payload", 0.0),) * 2
+    problems = tune_problems(d, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin)
+    if drive is not None and not isinstance(drive, DriveModel):
+        problems.append(f"drive: must be a DriveModel or a dict of its fields, got {type(drive).__name__}")
+    if problems:
+        raise DesignError(problems)
+    if drive is not None:
+        d = replace(d, drive=drive.checked(d.robot))
+        given = d
+    result = design(given) if isinstance(given, DesignResult) and drive is None else compute_design(d)
+    lim = None if torque_limit is None else tuple(
+        float(x) for x in (torque_limit if len(torque_limit) == d.n else list(torque_limit) * d.n))
+    spec = TuneSpec(float(tolerance), float(period), lim, tuple(float(x) for x in payload),
+                    tuple(float(x) for x in mass_scale), None if torque_ratio is None else float(torque_ratio))
+    res = _tune(result, spec, margin=margin, progress=progress, certify_seconds=certify_seconds)
+    if write is not None and res.design is not None:
+        res = replace(res, written=str(write_tuned(res, write)))
+    return res
+

@@ -190,6 +190,9 @@ def _propose_parser(sub):
     _add_source(p)
     p.add_argument("--margin", type=float, default=0.05,
                    help="relative margin: every ratio of the pointwise form stays below 1 / (1 + margin)")
+    p.add_argument("--write", metavar="OUT.toml",
+                   help="when a passing design is found, write it there as a commented design file "
+                        "(default: nothing written)")
     return p
 
 
@@ -330,7 +333,8 @@ def _verify(args):
 
 
 def _propose(args):
-    prop = api.propose(**_source(args), margin=args.margin, progress=None if args.json else _progress)
+    prop = api.propose(**_source(args), margin=args.margin, progress=None if args.json else _progress,
+                       write=args.write)
     print(to_json(prop) if args.json else prop.summary())
     return EXIT_OK if prop.feasible else EXIT_NOT_PASSED
 
@@ -359,11 +363,140 @@ def _simulate(args):
     return EXIT_OK
 
 
+def _robustness_parser(sub):
+    p = sub.add_parser(
+        "robustness", help="Monte-Carlo over payload, link masses and initial offsets",
+        description="Run the sampled-data closed loop (3-13) through the design's [drive] on plants with a "
+        "random tip payload, random per-link mass scales and random initial position offsets, and report "
+        "the distribution of maximum and final tracking error, peak torque and time saturated, and the "
+        "worst run with its parameters. Run i's parameters come from the seed and i alone, so results do "
+        "not depend on the number of workers.",
+        epilog=_exit_epilog({1: "some run diverged, or a solver failed"}))
+    _add_source(p)
+    p.add_argument("--runs", type=int, required=True, help="number of runs (1 to 100000)")
+    p.add_argument("--payload", type=_numbers("--payload"), default=[0.0, 0.0],
+                   help="tip payload range LO,HI, kg")
+    p.add_argument("--mass-scale", type=_numbers("--mass-scale"), dest="mass_scale", default=[1.0, 1.0],
+                   help="range LO,HI of each link's mass factor")
+    p.add_argument("--offset", type=float, default=0.0, help="initial position offsets in [-RAD, RAD]")
+    p.add_argument("--seed", type=int, default=0, help="seed of the draws")
+    p.add_argument("--period", type=float,
+                   help="sampling period, s (default: [simulate] period, else 0.001)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=1, help="local worker processes")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="address of a running Dask scheduler (tcp://host:8786) instead of local workers")
+    p.flags.update(workers="--workers", scheduler="--scheduler")  # a group's arguments bypass p.add_argument
+    p.add_argument("--out", help="write the figures (SVG and PNG) into this directory (default: no figures)")
+    return p
+
+
+def _robustness(args):
+    res = api.robustness(**_source(args), runs=args.runs, payload=args.payload, mass_scale=args.mass_scale,
+                         offset=args.offset, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                         period=args.period)
+    paths = []
+    if args.out:
+        from dracon.reports.robustness_figures import write_robustness_figures
+
+        paths = write_robustness_figures(res, args.out)
+    if args.json:
+        print(to_json({**res.to_dict(), "figures": [str(p) for p in paths]}))
+    else:
+        print(res.summary())
+        for p in paths:
+            print(f"wrote {p}")
+    return EXIT_NOT_PASSED if res.diverged else EXIT_OK
+
+
+def _tune_parser(sub):
+    p = sub.add_parser(
+        "tune", help="search a design that tracks within a tolerance in sampled data",
+        description="Search each joint's reference model (bandwidth, damping), boundary layer and "
+        "integral gain, with beta and rho from the design helper, scoring every candidate in the "
+        "sampled-data run at the period (through the design's [drive]) over the payload and mass-scale "
+        "range, its peak torque and chattering, beside the certificate's closure check.",
+        epilog=_exit_epilog({0: "the specification is met", 1: "it cannot be met (the closest design is "
+                                                                 "printed), or a solver failed"}))
+    _add_source(p)
+    p.add_argument("--tolerance", type=float, required=True, metavar="RAD",
+                   help="largest tracking error |q_d - q| allowed on every joint, rad (required, no default)")
+    p.add_argument("--period", type=float, metavar="S",
+                   help="sampling period, s (default: the design's [simulate] period, else 0.001)")
+    p.add_argument("--torque-limit", dest="torque_limit", metavar="N_M,...|Rx",
+                   help="per-joint peak torque limits in N m (one value: every joint), or Rx: R times the "
+                        "computed-torque baseline's peak at each payload (default: no limit)")
+    p.add_argument("--payload", type=_numbers("--payload"), metavar="LO,HI",
+                   help="tip payload range, kg (default: the design's [simulate] payload, else 0)")
+    p.add_argument("--mass-scale", type=_numbers("--mass-scale"), dest="mass_scale", metavar="LO,HI",
+                   default=[1.0, 1.0], help="range of the factor on every link mass (default 1,1)")
+    p.add_argument("--drive", metavar="KEY=VALUE,...",
+                   help="replace the design's [drive]: e.g. encoder_counts=131072,velocity=difference,delay=1 "
+                        "(default: the design's [drive], else the ideal drive)")
+    p.add_argument("--write", metavar="OUT.toml", help="write the chosen design there as a commented design file "
+                                                       "(default: nothing written)")
+    p.add_argument("--figure", metavar="OUT.png", help="draw the trade-off (error vs peak torque and vs the "
+                                                        "certified ultimate bound) there (default: no figure)")
+    return p
+
+
+def _drive_fields(text):
+    """--drive KEY=VALUE,... -> dict (ints, floats, else strings); a bad item names --drive."""
+    out = {}
+    for item in filter(None, (x.strip() for x in text.split(","))):
+        key, eq, val = item.partition("=")
+        if not eq:
+            raise DesignError([f"--drive: items must be KEY=VALUE, got {item!r}"])
+        for conv in (int, float, str):
+            try:
+                out[key.strip()] = conv(val.strip())
+                break
+            except ValueError:
+                continue
+    return out
+
+
+def _torque_limit(text):
+    """--torque-limit text -> (limits or None, ratio or None)."""
+    if text is None:
+        return None, None
+    t = text.strip()
+    try:
+        if t.lower().endswith("x"):
+            return None, float(t[:-1])
+        return [float(x) for x in t.split(",")], None
+    except ValueError:
+        raise DesignError([f"--torque-limit: must be comma-separated N m or Rx, got {text!r}"]) from None
+
+
+def _tune(args):
+    from dracon.design.drive_model import DriveModel
+
+    limit, ratio = _torque_limit(args.torque_limit)
+    drive = DriveModel(**_drive_fields(args.drive)) if args.drive else None
+    res = api.tune(**_source(args), tolerance=args.tolerance, period=args.period, torque_limit=limit,
+                   torque_ratio=ratio, payload=args.payload, mass_scale=args.mass_scale, drive=drive,
+                   write=args.write, progress=None if args.json else _progress)
+    fig = None
+    if args.figure:
+        from dracon.reports.tune_figures import front_figure
+
+        fig = str(front_figure(res, args.figure))
+    if args.json:
+        print(to_json({**res.to_dict(), "figure": fig}))
+    else:
+        print(res.summary())
+        for p in (res.written, fig):
+            if p:
+                print(f"wrote {p}")
+    return EXIT_OK if res.met else EXIT_NOT_PASSED
+
+
 _COMMANDS = {"cases": _cases_parser, "design": _design_parser, "verify": _verify_parser,
              "propose": _propose_parser, "simulate": _simulate_parser, "dynamics": _dynamics_parser,
-             "codegen": _codegen_parser}
+             "codegen": _codegen_parser, "robustness": _robustness_parser, "tune": _tune_parser}
 _RUN = {"cases": _cases, "design": _design, "verify": _verify, "propose": _propose, "simulate": _simulate,
-        "dynamics": _dynamics, "codegen": _codegen}
+        "dynamics": _dynamics, "codegen": _codegen, "robustness": _robustness, "tune": _tune}
 
 
 # ---------------------------------------------------------------------------

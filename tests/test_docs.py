@@ -122,6 +122,7 @@ def probe(tid, kind=None):
         "reference": (d["joints"][0]["reference"], "joints[0].reference"),
         "trajectory": (d["joints"][0]["trajectory"], "joints[0].trajectory"),
         "claims": (d["claims"], "claims"), "simulate": (d["simulate"], "simulate"),
+        "drive": (d.setdefault("drive", {}), "drive"),
     }[tid]
     table, path = where
     if tid == "trajectory" and kind == "quintic":
@@ -154,7 +155,7 @@ def allowed_by_validator(tid, kind=None):
 @pytest.mark.parametrize("tid,kind", [
     ("design", None), ("robot", None), ("planar_link", None), ("point_mass", None), ("dh_link", None),
     ("joint", None), ("reference", None), ("trajectory", "trapezoid"), ("trajectory", "quintic"),
-    ("claims", None), ("simulate", None)])
+    ("claims", None), ("simulate", None), ("drive", None)])
 def test_reference_lists_exactly_the_keys_the_validator_allows(tid, kind):
     assert ref_keys(tid, kind) == allowed_by_validator(tid, kind)
 
@@ -166,7 +167,7 @@ def test_defaults_take_every_joint_key_but_name():
 
 def test_every_table_of_the_reference_is_probed():
     assert set(REF) == {"design", "robot", "planar_link", "point_mass", "dh_link", "joint", "reference",
-                        "trajectory", "claims", "simulate"}
+                        "trajectory", "claims", "simulate", "drive"}
 
 
 @pytest.mark.parametrize("tid,kind", [

@@ -37,7 +37,7 @@ from .closed_form import linear_abs_sup
 from .rho import lp_terms, lp_terms_function, pointwise_lp
 from .local_search import sup_local
 
-__all__ = ["Proposal", "propose"]
+__all__ = ["Proposal", "propose", "rho_on_points", "infeasible_hint", "jacobi_radius"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -61,6 +61,8 @@ class Proposal(Result):
     points : int
         Size of the final point set.
     message : str
+    written : str or None
+        Where ``dracon propose --write`` wrote the design (None: not written).
     """
 
     feasible: bool
@@ -72,6 +74,7 @@ class Proposal(Result):
     margin: float
     points: int
     message: str
+    written: str | None = None
 
     def headline(self):
         beta = "[" + ", ".join(f"{b:.4g}" for b in self.beta) + "]"
@@ -92,6 +95,7 @@ class Proposal(Result):
             "margin": self.margin,
             "points": self.points,
             "message": self.message,
+            **({"written": self.written} if self.written is not None else {}),
         })
 
     def summary(self):
@@ -112,111 +116,228 @@ def _k_sup(result, opset, beta):
     return np.array(out)
 
 
-class _BetaSearch:
-    """The objectives of the beta search on a fixed point set S.
+def rho_on_points(result, opset, beta, margin=0.05, m=256, seed=0):
+    """The least rho of the pointwise form on sampled points at a fixed beta (no exchange).
 
-    Both are searched within three decades of the equal beta minimizing
-    sup ||E||_2 (``1e30`` outside, and where the LP is infeasible).
-    """
+    A cheap estimate for a search over reference models (the tuner's): one
+    LP on ``m`` quasi-random points of the operating set, every ratio
+    <= 1 / (1 + margin). It is a value the points need, not a certified
+    bound; :func:`propose` with ``beta`` given adds the exchange.
 
-    def __init__(self, result, opset, ab, S, scale):
-        self.result, self.opset, self.ab, self.S, self.scale = result, opset, ab, S, scale
-        b0 = np.log(result.beta_optimal.scalar)
-        self.lb_lo, self.lb_hi = b0 - np.log(1e3), b0 + np.log(1e3)
-
-    def outside(self, logb):
-        return np.any(logb < self.lb_lo) or np.any(logb > self.lb_hi)
-
-    def cost(self, logb):
-        """sum_i (k_i + rho_i), rho the LP's least rho with the margin."""
-        if self.outside(logb):
-            return 1e30
-        beta = np.exp(logb)
-        a, B = lp_terms(self.ab, self.S, beta)
-        lp = pointwise_lp(a, B, scale=self.scale)
-        if not lp.feasible:
-            return 1e30
-        return float(np.sum(_k_sup(self.result, self.opset, beta) + lp.rho))
-
-    def perron(self, logb):
-        """The largest spectral radius of |E(q)| over the points."""
-        if self.outside(logb):
-            return 1e30
-        _, B = lp_terms(self.ab, self.S, np.exp(logb))
-        return float(np.max(np.abs(np.linalg.eigvals(B))))
-
-
-def _search_beta(search, n, seed, progress):
-    """Nelder-Mead over log beta from the equal beta and four spread starts.
+    Parameters
+    ----------
+    result : DesignResult
+        Its reference models shape k = K_x x + K_b r.
+    opset : OperatingSet
+    beta : (n,) array_like
+    margin : float
+    m, seed : int
 
     Returns
     -------
-    best : scipy OptimizeResult
-    starts : list of (n,) arrays
-        The starts (after phase 1).
+    (n,) array or None
+        None when the LP is infeasible at this beta (no finite rho).
     """
-    b0 = search.result.beta_optimal.scalar
+    ab = lp_terms_function(result)
+    S = sample_box(opset.lo, opset.hi, m, seed)
+    a, B = lp_terms(ab, S, np.asarray(beta, float))
+    lp = pointwise_lp(a, B, scale=1.0 / (1.0 + margin))
+    return lp.rho if lp.feasible else None
+
+
+def jacobi_radius(M):
+    """Spectral radius of |diag(A)^-1 offdiag(A)| for A = M^-1 (the Jacobi radius of M^-1).
+
+    It decides whether any beta can work at this q: for E = beta^-1 M^-1 - I
+    with a positive diagonal beta, a spectral radius of |E| below 1 makes
+    I - |E| an M-matrix; its diagonal 1 - |beta_i^-1 a_ii - 1| is at most
+    beta_i^-1 a_ii, so beta^-1 (diag(A) - |offdiag(A)|) and hence
+    diag(A) - |offdiag(A)| are M-matrices too, i.e. the Jacobi radius is
+    below 1. So a Jacobi radius >= 1 means the radius of |E(q)| is >= 1 for
+    every beta; below 1, beta_i = a_ii attains it at this q.
+
+    Parameters
+    ----------
+    M : (n, n) array
+        Inertia matrix at one configuration.
+
+    Returns
+    -------
+    float
+    """
+    A = np.linalg.inv(np.asarray(M, float))
+    d = np.diag(A)
+    J = np.abs(A - np.diag(d)) / d[:, None]
+    return float(np.max(np.abs(np.linalg.eigvals(J))))
+
+
+def infeasible_hint(result, radius, beta, beta_bounds, x):
+    """What to change when no beta gives a finite rho (the text of a Proposal's message).
+
+    Parameters
+    ----------
+    result : DesignResult
+    radius : float
+        Least spectral radius of |E(q)| reached (the worst point's).
+    beta : (n,) array
+    beta_bounds : (float, float)
+        The search's bounds on each beta.
+    x : (3n,) array
+        The worst point X = [q, dq, r].
+
+    Returns
+    -------
+    str
+    """
+    d = result.design
+    n = d.n
+    q = np.asarray(x, float)[:n]
+    q0 = np.array([jd.trajectory.evaluate([0.0])[0][0] for jd in d.joints])
+    j_x, j_0 = (jacobi_radius(np.array(result.dynamics.M(v)).reshape(n, n)) for v in (q, q0))
+    parts = [f"hint: the Jacobi radius of M^-1(q) (spectral radius of |diag(M^-1)^-1 offdiag(M^-1)|) is "
+             f"{j_x:.4g} at q = {np.round(q, 4).tolist()} and {j_0:.4g} at the trajectory's start q_d(0) = "
+             f"{np.round(q0, 4).tolist()}; where it is >= 1 no diagonal beta brings the spectral radius of "
+             f"|E(q)| = |beta^-1 M^-1(q) - I| below 1 (dracon.verify.propose.jacobi_radius), and the "
+             f"pointwise form needs it below 1/(1 + margin)"]
+    at_bound = [jd.name for jd, b in zip(d.joints, beta)
+                if b >= 0.999 * beta_bounds[1] or b <= 1.001 * beta_bounds[0]]
+    if at_bound:
+        parts.append(f"beta of joint(s) {', '.join(at_bound)} ran to the search's bound "
+                     f"[{beta_bounds[0]:.3g}, {beta_bounds[1]:.3g}] (as beta grows |E| tends to I, radius 1 "
+                     f"from above)")
+    if j_0 >= 1.0:
+        parts.append("the move itself starts where the inertia coupling is too strong, so no box containing "
+                     "it can pass: the decentralized split of this arm cannot be certified by the pointwise "
+                     "form; to change: the arm's mass distribution (lighter distal links or payload) or "
+                     "fewer coupled joints in one design")
+    else:
+        parts.append("to change: shrink the position box to exclude the configurations where the Jacobi "
+                     "radius of M^-1 is >= 1 (a box around the trajectory is enough for a given move), or "
+                     "lighten the distal links, or lower --margin")
+    return "; ".join(parts)
+
+
+def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, beta=None, starts=5):
+    """Propose beta and rho that satisfy the pointwise form of METHOD.md s.5.
+
+    Parameters
+    ----------
+    result : DesignResult
+        Supplies the model, reference models and boxes (its beta is ignored).
+    opset : OperatingSet
+    margin : float
+        Every ratio of the pointwise form must be <= 1 / (1 + margin).
+    seed : int
+    max_exchange : int
+    progress : callable(str), optional
+    beta : (n,) array_like, optional
+        Keep this beta (no beta search): only rho is found, by point
+        exchange (the tuner's use, where beta is chosen once).
+    starts : int
+        Starts of the beta search: the equal beta minimizing sup ||E||_2 and
+        ``starts - 1`` spread around it (>= 1).
+
+    Returns
+    -------
+    Proposal
+    """
+    n = opset.n
+    if beta is not None:
+        return _exchange(result, opset, np.asarray(beta, float), margin, seed, max_exchange, progress,
+                         sample_box(opset.lo, opset.hi, 256, seed))
+    ab = lp_terms_function(result)
+    S = sample_box(opset.lo, opset.hi, 256, seed)
+    scale = 1.0 / (1.0 + margin)
+    best, starts, (lb_lo, lb_hi) = _search_beta(result, opset, ab, S, scale, seed, progress, starts)
+    beta = np.exp(best.x)
+    if best.fun >= 1e30:
+        # The numbers that show it: at each beta tried, some operating point
+        # has spectral radius of |E(q)| >= 1/(1+margin), which rules out every
+        # finite rho (the pointwise condition needs it below that everywhere).
+        worst = []
+        for s in starts + [best.x]:
+            _, B = lp_terms(ab, S, np.exp(s))
+            radii = np.max(np.abs(np.linalg.eigvals(B)), axis=1)
+            top = int(np.argmax(radii))
+            worst.append((radii[top], np.exp(s), S[top]))
+        r, b, x = min(worst, key=lambda w: w[0])
+        # The Proposal's beta is the best one tried (least radius), the one the message names.
+        return Proposal(False, b, None, None, _k_sup(result, opset, b), None, margin, len(S),
+                        f"no beta tried gives a finite rho by the pointwise form: the LP is infeasible on "
+                        f"the sampled operating points for every one; the best beta tried (the beta above), "
+                        f"{np.round(b, 6).tolist()}, still has spectral radius of |E(q)| = {r:.6g} "
+                        f"(>= {scale:.4g} needed below) at X = {np.round(x, 6).tolist()}; "
+                        + infeasible_hint(result, r, b, (np.exp(lb_lo), np.exp(lb_hi)), x))
+    return _exchange(result, opset, beta, margin, seed, max_exchange, progress, S)
+
+
+def _search_beta(result, opset, ab, S, scale, seed, progress, n_starts=5):
+    """Phases 1 and 2 of :func:`propose`: (best Nelder-Mead result, starts, log-beta bounds)."""
+    n = opset.n
+    lb_lo, lb_hi = np.log(result.beta_optimal.scalar) - np.log(1e3), np.log(result.beta_optimal.scalar) + np.log(1e3)
+
+    def cost(logb):
+        # Search beta within three decades of the equal beta minimizing sup ||E||_2.
+        if np.any(logb < lb_lo) or np.any(logb > lb_hi):
+            return 1e30
+        beta = np.exp(logb)
+        a, B = lp_terms(ab, S, beta)
+        lp = pointwise_lp(a, B, scale=scale)
+        if not lp.feasible:
+            return 1e30
+        return float(np.sum(_k_sup(result, opset, beta) + lp.rho))
+
+    # Start from the equal beta that minimizes sup ||E||_2 and a few spread ones.
+    b0 = result.beta_optimal.scalar
     starts = [np.full(n, np.log(b0))]
     rng = np.random.default_rng(seed)
-    starts += [np.log(b0) + rng.normal(0.0, 1.0, n) for _ in range(4)]
+    starts += [np.log(b0) + rng.normal(0.0, 1.0, n) for _ in range(4)][:max(n_starts, 1) - 1]
+    def perron(logb):
+        if np.any(logb < lb_lo) or np.any(logb > lb_hi):
+            return 1e30
+        _, B = lp_terms(ab, S, np.exp(logb))
+        return float(np.max(np.abs(np.linalg.eigvals(B))))
+
     # Phase 1: where the LP is infeasible the cost is flat, so first drive the
     # largest spectral radius of |E(q)| over the points below 1/(1 + margin)
     # (necessary for a finite rho) from each start.
+    phase1 = []
     for idx, s in enumerate(starts):
-        if search.cost(s) < 1e30:
+        if cost(s) < 1e30:
             continue
-        res = minimize(search.perron, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 800})
+        res = minimize(perron, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 800})
+        phase1.append((res.fun, res.x))
         starts[idx] = res.x
         if progress:
             progress(f"beta search, phase 1: max spectral radius of |E| {res.fun:.6g}")
     best = None
     for s in starts:
-        res = minimize(search.cost, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 600})
+        res = minimize(cost, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 600})
         if best is None or res.fun < best.fun:
             best = res
         if progress:
             progress(f"beta search: start {len(starts)}, cost {res.fun:.6g}")
-    return best, starts
+    return best, starts, (lb_lo, lb_hi)
 
 
-def _infeasible(search, beta, tried, margin):
-    """The proposal when no beta tried gives a feasible LP, with the numbers
-    that show it: at each beta tried some operating point has spectral radius
-    of |E(q)| >= 1/(1+margin), which rules out every finite rho."""
-    S, ab = search.S, search.ab
-    worst = []
-    for s in tried:
-        _, B = lp_terms(ab, S, np.exp(s))
-        radii = np.max(np.abs(np.linalg.eigvals(B)), axis=1)
-        top = int(np.argmax(radii))
-        worst.append((radii[top], np.exp(s), S[top]))
-    r, b, x = min(worst, key=lambda w: w[0])
-    return Proposal(False, beta, None, None, _k_sup(search.result, search.opset, beta), None, margin, len(S),
-                    f"no beta tried gives a finite rho by the pointwise form: the LP is infeasible on "
-                    f"the sampled operating points for every one; the best beta tried, {np.round(b, 6).tolist()}, "
-                    f"still has spectral radius of |E(q)| = {r:.4g} (>= {search.scale:.4g} needed below) at "
-                    f"X = {np.round(x, 6).tolist()}")
-
-
-def _exchange(result, opset, ab, S, beta, scale, seed, max_exchange, progress):
-    """Add the worst point of the whole set until none is found.
-
-    Returns
-    -------
-    rho : (n,) array or None
-        None if the LP became infeasible (then ``it`` says in which round).
-    S : (k, 3n) array
-        The final point set.
-    it : int
-    """
+def _exchange(result, opset, beta, margin, seed, max_exchange, progress, S):
+    """Phase 2 of :func:`propose`: the LP's rho at ``beta``, adding worst points of the whole set."""
     n = opset.n
+    ab = lp_terms_function(result)
+    scale = 1.0 / (1.0 + margin)
+    # Exchange: add the worst point of the whole set until none is found.
     X = ca.SX.sym("X", 3 * n)
-    rho = None
+    a, B = lp_terms(ab, S, beta)
+    if not pointwise_lp(a, B, scale=scale).feasible:
+        return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
+                        f"the pointwise form has no finite rho at beta = {np.round(beta, 6).tolist()}: the "
+                        f"LP is infeasible on {len(S)} sampled operating points")
     for it in range(max_exchange):
         a, B = lp_terms(ab, S, beta)
         lp = pointwise_lp(a, B, scale=scale)
         if not lp.feasible:
-            return None, S, it
+            return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
+                            f"the LP became infeasible after adding worst-case points (exchange round {it})")
         rho = lp.rho
         worst, worst_x = 0.0, None
         a_x, B_x = ab(X, ca.DM(beta))
@@ -232,40 +353,6 @@ def _exchange(result, opset, ab, S, beta, scale, seed, max_exchange, progress):
         if worst <= scale * (1.0 + 1e-6):
             break
         S = np.vstack([S, worst_x])
-    return rho, S, max_exchange
-
-
-def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None):
-    """Propose beta and rho that satisfy the pointwise form of METHOD.md s.5.
-
-    Parameters
-    ----------
-    result : DesignResult
-        Supplies the model, reference models and boxes (its beta is ignored).
-    opset : OperatingSet
-    margin : float
-        Every ratio of the pointwise form must be <= 1 / (1 + margin).
-    seed : int
-    max_exchange : int
-    progress : callable(str), optional
-
-    Returns
-    -------
-    Proposal
-    """
-    n = opset.n
-    ab = lp_terms_function(result)
-    S = sample_box(opset.lo, opset.hi, 256, seed)
-    scale = 1.0 / (1.0 + margin)
-    search = _BetaSearch(result, opset, ab, S, scale)
-    best, starts = _search_beta(search, n, seed, progress)
-    beta = np.exp(best.x)
-    if best.fun >= 1e30:
-        return _infeasible(search, beta, starts + [best.x], margin)
-    rho, S, it = _exchange(result, opset, ab, S, beta, scale, seed, max_exchange, progress)
-    if rho is None:
-        return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
-                        f"the LP became infeasible after adding worst-case points (exchange round {it})")
     kk = _k_sup(result, opset, beta)
     a, B = lp_terms(ab, S, beta)
     least = pointwise_lp(a, B)

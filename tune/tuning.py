@@ -1,0 +1,277 @@
+"""``dracon tune``: the whole stage, from a design and a specification to a TuneResult."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from dracon.verify.closure import closure
+from dracon.verify.operating import operating_set
+from dracon.verify.propose import propose
+
+from .candidate import Knobs
+from .evaluate import Evaluator, with_beta
+from .result import Finding, TuneResult, pareto
+from .search import search
+from .writer import write_design
+
+__all__ = ["tune", "certify", "CERTIFY_SECONDS", "tune_problems", "write_tuned"]
+
+# Seconds given to verify's certification of the chosen design.
+CERTIFY_SECONDS = 10.0
+
+
+def certify(design_result, seconds=CERTIFY_SECONDS):
+    """The one place the tuner calls ``verify``: the chosen design's checks.
+
+    Parameters
+    ----------
+    design_result : DesignResult
+    seconds : float
+        Certification budget.
+
+    Returns
+    -------
+    dict
+        ``passed`` and each check's ``name``, ``verdict``, ``lower``, ``upper``.
+    """
+    from dracon.verify.checks import verify
+
+    res = verify(design_result, gap=0.01, budget=seconds)
+    return {"passed": bool(res.passed),
+            "checks": [{"name": c.name, "verdict": c.verdict, "lower": c.lower, "upper": c.upper}
+                       for c in res.checks]}
+
+
+def _sig(x, digits):
+    return float(f"{x:.{digits}g}")
+
+
+def _rounded(knobs):
+    """Knobs a person would write: w to 3 significant digits, the rest to 2."""
+    return Knobs(tuple(_sig(x, 3) for x in knobs.w), tuple(_sig(x, 2) for x in knobs.zeta),
+                 tuple(_sig(x, 2) for x in knobs.layer), tuple(_sig(x, 2) for x in knobs.integral))
+
+
+def _final(ev, chosen, margin, progress):
+    """The chosen candidate, rounded, with rho by point exchange at the search's beta, re-simulated."""
+    chosen = replace(chosen, knobs=_rounded(chosen.knobs))
+    probe = ev.result(chosen.knobs)
+    prop = propose(probe, operating_set(probe.design), margin=margin, beta=ev.base.beta, progress=progress)
+    if not prop.feasible:
+        return chosen, probe, prop.message
+    rho = np.array([_sig_up(r, 4) for r in prop.rho])
+    dr = ev.result(chosen.knobs, rho)
+    fin = ev.complete(ev.evaluate(chosen.knobs, "final", dr))
+    return fin, dr, prop.message
+
+
+def _sig_up(x, digits):
+    """x rounded up to ``digits`` significant digits (rho: up keeps it a bound)."""
+    e = math.floor(math.log10(abs(x))) - digits + 1
+    return float(f"{math.ceil(x / 10**e) * 10**e:.{digits}g}")
+
+
+def _closing_run(ev, dr):
+    """Sampled run at the nominal corner with each delta at its closure's largest closing delta."""
+    cl = closure(dr)
+    if any(j.delta_max is None for j in cl.joints):
+        return None
+    joints = tuple(replace(jd, delta=j.delta_max) for jd, j in zip(dr.design.joints, cl.joints))
+    closed = replace(dr, design=replace(dr.design, joints=joints))
+    return ev.run(closed, ev.corners[0])
+
+
+def _binding(e, spec):
+    """Text: which constraint binds for evaluation ``e``."""
+    err, tq = e.ratios(spec)
+    if e.diverged:
+        return "the sampled-data loop diverges"
+    out = []
+    if err > 1:
+        j = int(np.argmax(e.max_error))
+        out.append(f"tracking: worst error {e.worst_error:.4g} rad (joint {j + 1}) > tolerance {spec.tolerance:g} rad")
+    if tq > 1:
+        r = max(e.runs, key=lambda x: x.torque_ratio)
+        j = int(np.argmax([p / lim for p, lim in zip(r.peak_torque, r.torque_limit)]))
+        out.append(f"torque: joint {j + 1} demands {r.peak_torque[j]:.4g} N m > limit {r.torque_limit[j]:.4g} N m "
+                   f"(payload {r.payload:g} kg, mass x {r.mass_scale:g})")
+    if e.chattering:
+        out.append("chattering: psi reverses at full magnitude")
+    return "; ".join(out) or "none"
+
+
+def _message(met, chosen, evals, spec):
+    if chosen is None:
+        return ("the specification cannot be met: no candidate has a finite rho by the pointwise form at "
+                "the helper's beta")
+    if met:
+        err, tq = chosen.ratios(spec)
+        tail = f", peak torque {tq:.0%} of the limit" if tq > 0 else ""
+        return (f"met at every corner: worst error {chosen.worst_error:.4g} rad "
+                f"({err:.0%} of the tolerance){tail}, no chattering")
+    ok_torque = [e for e in evals if e.complete and not e.diverged and not e.chattering
+                 and e.ratios(spec)[1] <= 1]
+    best = min(ok_torque, key=lambda e: e.worst_error, default=None)
+    within = (f"the least worst-case error of a candidate within the torque limit and without chattering: "
+              f"{best.worst_error:.4g} rad (w = {[round(x, 4) for x in best.knobs.w]})" if best is not None else
+              "no candidate simulated at every corner stays within the torque limit without chattering")
+    return (f"the specification cannot be met by any candidate tried; binding for the closest: "
+            f"{_binding(chosen, spec)}; the closest design reaches {chosen.worst_error:.4g} rad with peak "
+            f"torque demand {[round(p, 1) for p in chosen.peak_torque]} N m; {within}")
+
+
+def _findings(evals, fin, closing):
+    """The certificate's finding about the method (with numbers)."""
+    out = []
+    closes = [e for e in evals if e.closure == "pass"]
+    ub = [max(e.ultimate_bound) for e in evals]
+    k = int(np.argmin(ub))
+    e = evals[k]
+    if closes:
+        out.append(Finding("closure-passes", f"{len(closes)} of {len(evals)} candidates close the loop"))
+    else:
+        out.append(Finding(
+            "closure-never-passes",
+            f"no candidate of the search closes the loop (closure check: the certified invariant set "
+            f"leaves the operating box); the smallest certified ultimate bound reached is "
+            f"{ub[k]:.4g} (max over joints of ||e_i||) at w = {[round(x, 4) for x in e.knobs.w]}, whose "
+            f"largest closing deltas are {[None if d is None else float(f'{d:.3g}') for d in e.delta_max]} "
+            f"against its delta {[float(f'{d:.3g}') for d in e.delta]}"))
+    if closing is not None and fin is not None:
+        d = [float(f"{x:.3g}") for x in fin.delta_max]
+        what = (f"diverges ({closing.message})" if closing.diverged else
+                f"max error {max(closing.max_error):.4g} rad, peak torque "
+                f"{[round(x, 1) for x in closing.peak_torque]} N m, chattering {any(closing.chattering)}")
+        out.append(Finding(
+            "closing-delta-sampled",
+            f"with the chosen design's delta set to its largest closing delta {d} (rho "
+            f"{[float(f'{r:.4g}') for r in fin.rho]}), the sampled-data loop at the nominal corner {what}: "
+            f"a finding about the method: the certificate's rho bounds eta over the whole box, so it "
+            f"grows as w^2 / beta, and its boundary layer must then shrink below what a sampled drive "
+            f"can resolve"))
+    return tuple(out)
+
+
+def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SECONDS):
+    """Search a design meeting ``spec`` (module :mod:`dracon.tune.search`).
+
+    Parameters
+    ----------
+    result : DesignResult
+        The arm, trajectory, boxes and the starting reference models.
+    spec : TuneSpec
+    margin : float
+        Of the pointwise form's rho, as ``dracon propose --margin``.
+    progress : callable(str), optional
+    certify_seconds : float or None
+        Budget of ``verify`` on the chosen design (None: not run).
+
+    Returns
+    -------
+    TuneResult
+    """
+    t0 = time.perf_counter()
+    # One start of the helper's beta search (its other four agree on the paper's arm and cost 4x).
+    prop = propose(result, operating_set(result.design), margin=margin, progress=progress, starts=1)
+    # 4 significant digits, as a person writes it (rho follows it in the LP and the exchange).
+    beta = np.array([_sig(b, 4) for b in prop.beta])
+    ev = Evaluator(with_beta(result, beta), spec, margin)
+    base_peak = tuple(ev.baseline.values())
+    evals, chosen = search(ev, spec, progress)
+    fin, dr, note, off, closing, cert = None, None, prop.message, (), None, {}
+    if chosen is not None:
+        fin, dr, note = _final(ev, chosen, margin, progress)
+        off = tuple(ev.run(dr, c, integral=False) for c in ev.corners)
+        closing = _closing_run(ev, dr)
+        cert = {"closure": closure(dr).to_dict(), "rho": note}
+        cert["verify"] = (certify(dr, certify_seconds) if certify_seconds else
+                          {"passed": None, "checks": [], "note": "not run (certify_seconds None)"})
+    met = fin is not None and fin.meets(spec)
+    evals = tuple(evals)
+    comp = [i for i, e in enumerate(evals) if e.complete and math.isfinite(e.worst_error)]
+    front = tuple(comp[i] for i in pareto([(evals[j].worst_error, max(evals[j].peak_torque)) for j in comp]))
+    front_b = tuple(comp[i] for i in pareto([(evals[j].worst_error, max(evals[j].ultimate_bound)) for j in comp]))
+    return TuneResult(result.design.name, spec, met, fin, dr, np.asarray(beta), base_peak, off, closing, cert,
+                      evals, front, front_b, _findings(evals, fin, closing) if evals else (),
+                      _message(met, fin, evals, spec) + ("" if fin is not None else f"; design helper: {prop.message}"),
+                      time.perf_counter() - t0)
+
+
+def _pair(name, v, lo_ok):
+    """Problems of a (lo, hi) range."""
+    if not (isinstance(v, (tuple, list)) and len(v) == 2
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)):
+        return [f"{name}: must be two finite numbers LO,HI, got {v!r}"]
+    out = []
+    if not lo_ok(v[0]):
+        out.append(f"{name}: out of range, got {v[0]:g}")
+    if v[0] > v[1]:
+        out.append(f"{name}: inverted range, LO = {v[0]:g} > HI = {v[1]:g}")
+    return out
+
+
+def _positive(x):
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+
+
+def tune_problems(design, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin):
+    """Every invalid parameter of :func:`dracon.api.tune` (list of str, each naming it)."""
+    out = []
+    if not _positive(tolerance):
+        out.append(f"tolerance: must be a number of radians > 0, got {tolerance!r}")
+    move = max(j.trajectory.duration for j in design.joints)
+    if not _positive(period):
+        out.append(f"period: must be a number of seconds > 0, got {period!r}")
+    elif period >= move:
+        out.append(f"period: must be shorter than the move ({move:g} s), got {period:g}")
+    if torque_limit is not None:
+        vals = list(torque_limit) if isinstance(torque_limit, (list, tuple)) else [torque_limit]
+        if len(vals) not in (1, design.n):
+            out.append(f"torque_limit: must be 1 or {design.n} numbers (one per joint), got {len(vals)}")
+        out += [f"torque_limit[{j}]: must be a torque > 0 (N m), got {v!r}"
+                for j, v in enumerate(vals) if not _positive(v)]
+    if torque_ratio is not None and not _positive(torque_ratio):
+        out.append(f"torque_limit: a ratio to the computed-torque baseline must be > 0, got {torque_ratio!r}x")
+    out += _pair("payload", payload, lambda x: 0 <= x <= 1e6)
+    out += _pair("mass_scale", mass_scale, lambda x: 0 < x <= 1e6)
+    if not (isinstance(margin, (int, float)) and 0 <= margin <= 1):
+        out.append(f"margin: must be in [0, 1], got {margin!r}")
+    return out
+
+
+def write_tuned(res, path):
+    """Write a TuneResult's chosen design as a commented design file.
+
+    Parameters
+    ----------
+    res : TuneResult
+    path : str or Path
+
+    Returns
+    -------
+    Path
+    """
+    d, c, s = res.design.design, res.chosen, res.spec
+    name = d.name if d.name.endswith("-tuned") else f"{d.name}-tuned"[:64]
+    lim = (f"torque limit {list(s.torque_limit)} N m" if s.torque_limit else "") + (
+        f"{', ' if s.torque_limit else ''}peak demand <= {s.torque_ratio:g}x the computed-torque baseline's"
+        if s.torque_ratio else "")
+    head = (f"Found by `dracon tune` on {d.name}: tolerance {s.tolerance:g} rad in the sampled-data run at "
+            f"h = {s.period:g} s,\npayload {s.payload[0]:g}..{s.payload[1]:g} kg, mass x "
+            f"{s.mass_scale[0]:g}..{s.mass_scale[1]:g}{', ' + lim if lim else ''}.\n"
+            f"Outcome: {res.message}.\n"
+            f"beta from the design helper; rho by its point exchange at that beta; reference poles,\n"
+            f"Q = diag(w^2, 1), delta and alpha from the tuner's knobs (dracon.tune.candidate).\n"
+            f"Certificate: closure {res.certificate.get('closure', {}).get('verdict')}"
+            + "".join(f", {c['name']} {c['verdict']}" for c in res.certificate.get("verify", {}).get("checks", []))
+            + " (see `dracon verify`, `dracon tune` for the finding about the method).")
+    notes = [f"tuned: w = {w:.6g} rad/s, zeta = {z:.3g}, boundary-layer gain {lg:.3g}, integral gain {ig:.3g}"
+             for w, z, lg, ig in zip(c.knobs.w, c.knobs.zeta, c.knobs.layer, c.knobs.integral)]
+    desc = (f"{d.description.split(',')[0]}, tuned by dracon tune to {s.tolerance:g} rad at "
+            f"{1.0 / s.period:g} Hz")[:4000]
+    return write_design(res.design, path, name=name, description=desc, header=head, joint_notes=notes,
+                        beta_note="from the design helper (dracon propose), kept by dracon tune")
