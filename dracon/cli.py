@@ -334,8 +334,8 @@ def _robustness_parser(sub):
                    help="tip payload range LO,HI, kg")
     p.add_argument("--mass-scale", type=_numbers("--mass-scale"), dest="mass_scale", default=[1.0, 1.0],
                    help="range LO,HI of each link's mass factor")
-    p.add_argument("--offset", type=float, default=0.0, help="initial position offsets in [-RAD, RAD]")
-    p.add_argument("--seed", type=int, default=0, help="seed of the draws")
+    p.add_argument("--offset", type=float, default=0.0, help="initial position offsets drawn in [-RAD, RAD] (default: 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the draws (default: 0)")
     p.add_argument("--period", type=float,
                    help="sampling period, s (default: [simulate] period, else 0.001)")
     where = p.add_mutually_exclusive_group()

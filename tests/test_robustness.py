@@ -119,6 +119,7 @@ def test_dask_local_cluster_gives_the_same_results(paper, study):
 
 def test_unreachable_scheduler_is_a_clear_error(paper):
     # Nothing listens on port 9 (discard) of localhost: refused or timed out.
+    pytest.importorskip("distributed")
     with pytest.raises(DesignError) as exc:
         run_study(paper, StudySpec(runs=1), options=OPTS, scheduler="tcp://127.0.0.1:9")
     assert exc.value.problems[0].startswith("scheduler: no Dask scheduler answered at 'tcp://127.0.0.1:9'")
