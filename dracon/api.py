@@ -37,7 +37,7 @@ from dracon.design.config import Design, load_design
 from dracon.design.synthesis import DesignResult, compute_design
 from dracon.errors import DesignError
 
-__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose", "dynamics"]
+__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose", "dynamics", "codegen"]
 
 # Above this many joints the sympy face is not built (its expressions grow
 # too large to be worth displaying).
@@ -318,3 +318,33 @@ def dynamics(source=None, *, file=None, case=None, q=None, qd=None):
         raise DesignError(problems)
     dyn = given.dynamics if isinstance(given, DesignResult) else derive(d.robot)
     return evaluate(dyn, q, qd)
+
+
+def codegen(source=None, *, file=None, case=None, out=None, precision="double", period=None, check=False,
+            target="host"):
+    """Generate the design's C controller (CasADi) into ``out``, optionally proving it.
+
+    Parameters
+    ----------
+    source, file, case
+        As in :func:`design`; a DesignResult is used as it is.
+    out : str or Path
+        Output directory: new, empty, or written by a previous codegen.
+    precision : {"double", "float"}
+    period : float, optional
+        Sample period, s (default: the design's ``[simulate] period``, else 1 ms).
+    check : bool
+        Compile with gcc and clang (strict warnings, sanitizers) and compare
+        against CasADi and the Python sampled-data run.
+    target : {"host", "cortex-m4"}
+        ``cortex-m4`` adds the Cortex-M4F cross build and sizes and the armhf
+        run under qemu-arm.
+
+    Returns
+    -------
+    CodegenResult
+    """
+    from dracon.codegen.run import codegen as _codegen
+
+    return _codegen(design(source, file=file, case=case), out, precision=precision, period=period,
+                    run_check=check, target=target)

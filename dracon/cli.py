@@ -319,10 +319,35 @@ def _simulate(args):
     return EXIT_OK
 
 
+def _codegen_parser(sub):
+    p = sub.add_parser(
+        "codegen", help="generate the per-joint C controller (CasADi); --check proves it",
+        description="Generate the design's per-joint controller as standalone C from the law Function "
+        "(CasADi), with its trajectory generator, an arm wrapper, the plant model and a build; --check "
+        "compiles it strictly and compares it with CasADi and the Python sampled-data run.",
+        epilog=_exit_epilog({1: "a check fails or is undecided (--check), or a solver failed"}))
+    _add_source(p)
+    p.add_argument("--out", required=True, help="output directory (new, empty, or from a previous codegen)")
+    p.add_argument("--precision", default="double", help="double or float")
+    p.add_argument("--period", type=float, help="sample period, s (default: the design's, else 0.001)")
+    p.add_argument("--check", action="store_true",
+                   help="compile (gcc, clang, sanitizers) and compare with CasADi and the Python sampled run")
+    p.add_argument("--target", default="host", help="host or cortex-m4 (cross build, sizes, qemu-arm)")
+    return p
+
+
+def _codegen(args):
+    res = api.codegen(**_source(args), out=args.out, precision=args.precision, period=args.period,
+                      check=args.check, target=args.target)
+    print(to_json(res) if args.json else res.summary())
+    return EXIT_OK if res.passed else EXIT_NOT_PASSED
+
+
 _COMMANDS = {"cases": _cases_parser, "design": _design_parser, "verify": _verify_parser,
-             "propose": _propose_parser, "simulate": _simulate_parser, "dynamics": _dynamics_parser}
+             "propose": _propose_parser, "simulate": _simulate_parser, "dynamics": _dynamics_parser,
+             "codegen": _codegen_parser}
 _RUN = {"cases": _cases, "design": _design, "verify": _verify, "propose": _propose, "simulate": _simulate,
-        "dynamics": _dynamics}
+        "dynamics": _dynamics, "codegen": _codegen}
 
 
 # ---------------------------------------------------------------------------
