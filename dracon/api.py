@@ -37,7 +37,7 @@ from dracon.design.config import Design, load_design
 from dracon.design.synthesis import DesignResult, compute_design
 from dracon.errors import DesignError
 
-__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose", "dynamics", "codegen"]
+__all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "verify", "propose", "dynamics", "codegen", "report"]
 
 # Above this many joints the sympy face is not built (its expressions grow
 # too large to be worth displaying).
@@ -348,3 +348,40 @@ def codegen(source=None, *, file=None, case=None, out=None, precision="double", 
 
     return _codegen(design(source, file=file, case=case), out, precision=precision, period=period,
                     run_check=check, target=target)
+
+
+def report(source=None, *, file=None, case=None, out=None, force=False, pdf=False, progress=None, target="host"):
+    """Write the design report: design, verify, closure, simulate and codegen in one directory.
+
+    Parameters
+    ----------
+    source, file, case
+        As in :func:`design`.
+    out : str or Path, optional
+        Output directory (default ``report-<design name>`` in the current directory).
+    force : bool
+        Replace an ``out`` that holds other files.
+    pdf : bool
+        Also print ``report.pdf`` with headless Chromium.
+    progress : object, optional
+        With ``start(stage)`` and ``done(stage, ok)``
+        (:class:`dracon.reports.progress.StageProgress` draws them).
+    target : {"host", "cortex-m4"}
+        What codegen's check covers.
+
+    Returns
+    -------
+    ReportResult
+        ``failed`` lists the stages that failed (the report says why).
+
+    Raises
+    ------
+    DesignError
+        Bad input, ``out`` holding other files without ``force``, ``pdf``
+        without Chromium: before anything is written.
+    """
+    from dracon.reports.build import build_report
+
+    given = [k for k, v in (("source", source), ("file", file), ("case", case)) if v is not None]
+    src = _resolve(source, file, case) if given else None
+    return build_report(src, out, force=force, pdf=pdf, progress=progress, target=target)

@@ -343,11 +343,37 @@ def _codegen(args):
     return EXIT_OK if res.passed else EXIT_NOT_PASSED
 
 
+def _report_parser(sub):
+    p = sub.add_parser(
+        "report", help="the design report: design, verify, simulate, codegen in one directory",
+        description="Run design, verify, the closure check, simulate and codegen, and write report.html "
+        "(self-contained: inline SVG figures, MathML), report.md, results.json (every number, schema "
+        "reports/results.schema.json) and the generated C into one directory; with --pdf also report.pdf "
+        "(headless Chromium). A failing stage still gives a report that says why (exit 1).",
+        epilog=_exit_epilog({1: "a stage failed (the report says which and why)",
+                             2: "bad input, an output directory holding other files without --force, "
+                                "or --pdf without Chromium"}))
+    _add_source(p)
+    p.add_argument("--out", help="output directory (default: report-NAME in the current directory)")
+    p.add_argument("--force", action="store_true", help="replace an output directory that holds other files")
+    p.add_argument("--pdf", action="store_true", help="also print report.pdf with headless Chromium")
+    return p
+
+
+def _report(args):
+    from dracon.reports.progress import StageProgress
+
+    res = api.report(**_source(args), out=args.out, force=args.force, pdf=args.pdf,
+                     progress=None if args.json else StageProgress(sys.stderr))
+    print(to_json(res) if args.json else res.summary())
+    return EXIT_OK if res.complete else EXIT_NOT_PASSED
+
+
 _COMMANDS = {"cases": _cases_parser, "design": _design_parser, "verify": _verify_parser,
              "propose": _propose_parser, "simulate": _simulate_parser, "dynamics": _dynamics_parser,
-             "codegen": _codegen_parser}
+             "codegen": _codegen_parser, "report": _report_parser}
 _RUN = {"cases": _cases, "design": _design, "verify": _verify, "propose": _propose, "simulate": _simulate,
-        "dynamics": _dynamics, "codegen": _codegen}
+        "dynamics": _dynamics, "codegen": _codegen, "report": _report}
 
 
 # ---------------------------------------------------------------------------

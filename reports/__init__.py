@@ -1,5 +1,6 @@
-"""reports/: what a person reads (``dracon.reports``): the figures of a simulation."""
+"""reports/: what a person reads (``dracon.reports``): the figures of a simulation and the design report."""
 
-from .figures import FigureError, write_figures
+from .build import ReportResult, build_report, default_out
+from .figures import FigureError, simulation_figures, write_figures
 
-__all__ = ["write_figures", "FigureError"]
+__all__ = ["build_report", "ReportResult", "default_out", "write_figures", "simulation_figures", "FigureError"]

@@ -36,7 +36,7 @@ from matplotlib.figure import Figure
 
 from dracon.errors import DraconError
 
-__all__ = ["write_figures", "FigureError"]
+__all__ = ["write_figures", "simulation_figures", "FigureError"]
 
 _STYLE = {
     "adaptive": ("C0", "-"),
@@ -100,15 +100,15 @@ def _line(ax, run, y, name=None):
     ax.plot(run.t, y, color=color, linestyle=ls, linewidth=1.3, label=name or _SHORT.get(run.name, run.name))
 
 
-def _finish(fig, axes, out, stem, written, legend_first=True):
-    """Legend on the first axes, time label on the last, then save."""
+def _finish(fig, axes, stem, legend_first=True):
+    """Legend on the first axes, time label on the last; returns (stem, fig)."""
     if legend_first:
         axes[0].legend(fontsize=8, loc="best")
     axes[-1].set_xlabel("time [s]")
-    _save(fig, out, stem, written)
+    return stem, fig
 
 
-def _states(sim_result, out, written):
+def _states(sim_result):
     """Figs. 2 and 3: positions and velocities without the integral signal."""
     base = sim_result.runs["adaptive"]
     joints = sim_result.design_result.design.joints
@@ -124,14 +124,14 @@ def _states(sim_result, out, written):
             ax.set_ylabel(f"{jd.name} [{unit}]")
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=8, loc="best")
-        _finish(fig, axes, out, stem, written, legend_first=False)
+        yield _finish(fig, axes, stem, legend_first=False)
 
 
 def _pair(runs):
     return [runs[k] for k in ("adaptive", "adaptive_integral") if k in runs]
 
 
-def _errors(sim_result, out, written):
+def _errors(sim_result):
     """Figs. 4-7: errors of each joint with and without the integral signal."""
     pair = _pair(sim_result.runs)
     joints = sim_result.design_result.design.joints
@@ -147,10 +147,10 @@ def _errors(sim_result, out, written):
             ax.axhline(0.0, color="0.6", linewidth=0.6)
             ax.set_ylabel(f"e [{unit}] (model - plant)")
             ax.grid(True, alpha=0.3)
-            _finish(fig, axes, out, f"{kind}_error_{i + 1}_{_safe(jd.name)}", written)
+            yield _finish(fig, axes, f"{kind}_error_{i + 1}_{_safe(jd.name)}")
 
 
-def _torques(sim_result, out, written):
+def _torques(sim_result):
     """Torques of every run."""
     joints = sim_result.design_result.design.joints
     fig, axes = _fig(len(joints), f"{sim_result.design_name}: joint torques")
@@ -159,10 +159,10 @@ def _torques(sim_result, out, written):
             _line(ax, r, r.tau[:, i])
         ax.set_ylabel(f"{jd.name} torque [N m]")
         ax.grid(True, alpha=0.3)
-    _finish(fig, axes, out, "torques", written)
+    yield _finish(fig, axes, "torques")
 
 
-def _sliding(sim_result, out, written):
+def _sliding(sim_result):
     """Sliding variable and boundary layer."""
     pair = _pair(sim_result.runs)
     joints = sim_result.design_result.design.joints
@@ -181,10 +181,10 @@ def _sliding(sim_result, out, written):
         # s = beta_i (P_i e_i)_2 carries beta's unit 1/(kg m^2) times P e's.
         ax.set_ylabel(f"s, {jd.name} [1/(kg m^2) x P e]")
         ax.grid(True, alpha=0.3)
-    _finish(fig, axes, out, "sliding_variable", written)
+    yield _finish(fig, axes, "sliding_variable")
 
 
-def _baselines(sim_result, out, written):
+def _baselines(sim_result):
     """Position error with respect to the desired trajectory, every run."""
     joints = sim_result.design_result.design.joints
     fig, axes = _fig(len(joints), f"{sim_result.design_name}: position error q_d - q of every run, "
@@ -195,7 +195,7 @@ def _baselines(sim_result, out, written):
         ax.axhline(0.0, color="0.6", linewidth=0.6)
         ax.set_ylabel(f"{jd.name} error [rad]")
         ax.grid(True, alpha=0.3)
-    _finish(fig, axes, out, "baselines", written)
+    yield _finish(fig, axes, "baselines")
 
 
 def write_figures(sim_result, out_dir):
@@ -223,6 +223,21 @@ def write_figures(sim_result, out_dir):
     except OSError as exc:
         raise FigureError(f"cannot create the output directory {out}: {exc.strerror or exc}") from None
     written = []
-    for figure in (_states, _errors, _torques, _sliding, _baselines):
-        figure(sim_result, out, written)
+    for stem, fig in simulation_figures(sim_result):
+        _save(fig, out, stem, written)
     return written
+
+
+def simulation_figures(sim_result):
+    """The figures of a simulation, in the order of the table above, not written.
+
+    Parameters
+    ----------
+    sim_result : SimulationResult
+
+    Returns
+    -------
+    list of (str, matplotlib.figure.Figure)
+        (file stem, figure) pairs.
+    """
+    return [pair for build in (_states, _errors, _torques, _sliding, _baselines) for pair in build(sim_result)]

@@ -1,0 +1,176 @@
+"""``dracon report``: run the stages, write the report directory all at once.
+
+The directory is built in a temporary sibling and moved into place at the
+end, so an interrupted or failing build leaves nothing half-written. It
+holds ``report.html`` (self-contained), ``report.md``, ``results.json``,
+``figures/*.svg`` (the Markdown's images), ``c/`` (the generated C) and,
+when asked, ``report.pdf``.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+from dracon import api
+from dracon.errors import DesignError
+from dracon.results import Result, to_json
+
+from .chromium import find_chromium, print_pdf
+from .html import render_html
+from .markdown import render_markdown
+from .pipeline import run_pipeline
+from .plots import matching_heatmap, simulation_svgs
+from .progress import QuietProgress
+from .provenance import timestamp
+from .report import assemble
+
+__all__ = ["build_report", "ReportResult", "default_out", "FILES"]
+
+FILES = ("report.html", "report.md", "results.json")
+
+
+@dataclass(frozen=True, repr=False)
+class ReportResult(Result):
+    """What ``dracon report`` wrote.
+
+    Attributes
+    ----------
+    out : Path
+    files : tuple of str
+        Paths relative to ``out``, sorted.
+    failed : tuple of (str, str)
+        (stage, why) of each stage that failed.
+    pdf : bool
+    """
+
+    out: Path
+    files: tuple
+    failed: tuple
+    pdf: bool
+
+    @property
+    def complete(self):
+        """bool: every stage gave its result."""
+        return not self.failed
+
+    def headline(self):
+        state = "complete" if self.complete else f"{len(self.failed)} stage(s) failed"
+        return f"report in {self.out}: {len(self.files)} files, {state}"
+
+    def summary(self):
+        lines = [self.headline()] + [f"  stage {s} failed: {why}" for s, why in self.failed]
+        return "\n".join(lines + [f"  {self.out / 'report.html'}"])
+
+    def to_dict(self):
+        return {"out": str(self.out), "files": list(self.files), "failed": [list(f) for f in self.failed],
+                "pdf": self.pdf, "complete": self.complete}
+
+
+def default_out(name):
+    """The default directory of a design's report: ``report-<name>`` (a safe file name)."""
+    return Path(f"report-{re.sub(r'[^A-Za-z0-9._-]', '_', name)[:80]}")
+
+
+def _check_out(out, force):
+    if out.exists() and not out.is_dir():
+        raise DesignError([f"out: {out} exists and is not a directory"])
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise DesignError([f"out: {out} exists and holds other files; give --force to replace it"])
+    if not out.parent.is_dir():
+        raise DesignError([f"out: the parent directory {out.parent} does not exist"])
+
+
+def _figures(pipeline, progress):
+    progress.start("figures")
+    figs = {}
+    dr, sim = pipeline.result("design"), pipeline.result("simulate")
+    # Text from design files is shown as text, never parsed as mathtext.
+    with matplotlib.rc_context({"text.parse_math": False}):
+        if dr is not None and dr.design.n == 2:
+            figs["heatmap"] = matching_heatmap(dr)
+        if sim is not None:
+            figs["simulation"] = simulation_svgs(sim)
+    progress.done("figures")
+    return figs
+
+
+def _write(tmp, doc, results, figs):
+    (tmp / "figures").mkdir()
+    for stem, _, svg in ([figs["heatmap"]] if "heatmap" in figs else []) + list(figs.get("simulation", [])):
+        (tmp / "figures" / f"{stem}.svg").write_text(svg, encoding="utf-8")
+    (tmp / "report.html").write_text(render_html(doc), encoding="utf-8")
+    (tmp / "report.md").write_text(render_markdown(doc), encoding="utf-8")
+    (tmp / "results.json").write_text(to_json(results) + "\n", encoding="utf-8")
+
+
+def _move_into_place(tmp, out):
+    old = None
+    if out.exists():
+        old = Path(tempfile.mkdtemp(prefix=".report-old-", dir=out.parent))
+        out.rename(old / "previous")
+    tmp.rename(out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def build_report(source=None, out=None, *, force=False, pdf=False, progress=None, target="host"):
+    """Run design, verify, closure, simulate, codegen and write the report.
+
+    Parameters
+    ----------
+    source : DesignResult, Design, str or Path, optional
+        As :func:`dracon.api.design` (default: the paper's case).
+    out : str or Path, optional
+        Default :func:`default_out` of the design's name, in the current
+        directory.
+    force : bool
+        Replace an ``out`` that holds other files.
+    pdf : bool
+        Also print ``report.pdf`` with headless Chromium.
+    progress : object, optional
+        ``start(name)`` / ``done(name, ok)`` (see :mod:`.progress`).
+    target : {"host", "cortex-m4"}
+        Codegen check target.
+
+    Returns
+    -------
+    ReportResult
+
+    Raises
+    ------
+    DesignError
+        Bad input: the design, ``out`` (exists with files, no --force), or
+        ``pdf`` without Chromium; raised before anything is written.
+    """
+    progress = progress or QuietProgress()
+    design = api.load(source)
+    out = Path(out if out is not None else default_out(design.name)).absolute()
+    _check_out(out, force)
+    chromium = find_chromium() if pdf else None
+    if pdf and chromium is None:
+        raise DesignError(["pdf: headless Chromium is needed for --pdf and was not found "
+                           "(install Debian's chromium package, or set DRACON_CHROMIUM)"])
+    tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
+    tmp.chmod(0o755)  # mkdtemp's 0700 would become the report directory's mode
+    try:
+        pipeline = run_pipeline(source if source is not None else design, tmp, progress, target=target)
+        figs = _figures(pipeline, progress)
+        progress.start("write")
+        doc, results = assemble(pipeline, figs, timestamp(), design.name)
+        _write(tmp, doc, results, figs)
+        if pdf:
+            print_pdf(chromium, tmp / "report.html", tmp / "report.pdf")
+        progress.done("write")
+        files = tuple(sorted(str(p.relative_to(tmp)) for p in tmp.rglob("*") if p.is_file()))
+        _move_into_place(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    failed = tuple((o.name, o.error) for o in pipeline.failed)
+    return ReportResult(out, files, failed, pdf)

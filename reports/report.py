@@ -1,0 +1,156 @@
+"""The report's content from a pipeline's results: the document and results.json.
+
+results.json holds every number the report prints: the stages' own
+``to_dict()`` forms (so each number is the value the stage computed, not a
+rounded copy), the paper table, the figures' captions and the provenance.
+Two kinds of key are dropped so that the same input gives the same file:
+wall times (:data:`TIMING_KEYS`) and codegen's absolute output path (``out``
+becomes ``"c"``, the directory beside the report). Its schema is
+``results.schema.json`` beside this module (:data:`SCHEMA_PATH`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .content import bounds_section, closure_section, gains_section, robot_section, split_section
+from .content_sim import codegen_section, findings_items, simulation_section, stages_section
+from .document import Document, Items, Para, Section, Table
+from .fmt import num
+from .paper import paper_rows, paper_section
+from .pipeline import CODEGEN_SUBDIR, EXTRA_STAGES, STAGE_NAMES
+from .provenance import provenance
+
+__all__ = ["assemble", "clean", "stage_dicts", "TIMING_KEYS", "SCHEMA_PATH", "SCHEMA_ID"]
+
+TIMING_KEYS = frozenset({"seconds", "wall_time_s"})
+SCHEMA_PATH = Path(__file__).with_name("results.schema.json")
+SCHEMA_ID = "dracon-report-results/1"
+
+
+def clean(obj):
+    """A JSON-able value without the keys in TIMING_KEYS, at any depth."""
+    if isinstance(obj, dict):
+        return {k: clean(v) for k, v in obj.items() if k not in TIMING_KEYS}
+    if isinstance(obj, list):
+        return [clean(v) for v in obj]
+    return obj
+
+
+def stage_dicts(pipeline):
+    """dict name -> the stage's cleaned ``to_dict()`` (None when it did not give a result)."""
+    out = {}
+    for name in (*STAGE_NAMES, *(n for n, _, _ in EXTRA_STAGES)):
+        r = pipeline.result(name)
+        out[name] = None if r is None else clean(r.to_dict())
+    if out["codegen"] is not None:
+        out["codegen"]["out"] = CODEGEN_SUBDIR
+    return out
+
+
+def _glance(dicts, rows):
+    items = []
+    dd, vd, cd, cg = dicts["design"], dicts["verify"], dicts["closure"], dicts["codegen"]
+    if dd is not None:
+        m = dd["matching"]
+        items.append(f"matching condition (2-7a): {'satisfied' if m['satisfied'] else 'violated'} "
+                     f"(sup ||E||_2 = {num(m['norm_E_sup'])})")
+    if vd is not None:
+        items.append("verify: " + ", ".join(f"{c['name']} {c['verdict']}" for c in vd["checks"]))
+    if cd is not None:
+        items.append(f"closure check: {cd['verdict']}")
+    if cg is not None and cg.get("check"):
+        items.append(f"generated C: check {'passed' if cg['check']['passed'] else 'failed'}")
+    if rows:
+        counts = {}
+        for r in rows:
+            counts[r[3]] = counts.get(r[3], 0) + 1
+        items.append("the paper's statements: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())))
+    blocks = [Items(tuple(items))]
+    if dd is not None and dd["findings"]:
+        blocks += [Para("Findings of the design step:"), findings_items(dd)]
+    return Section("glance", "At a glance", tuple(blocks))
+
+
+def _extra_sections(dicts):
+    out = []
+    for name, title, _ in EXTRA_STAGES:
+        d = dicts.get(name)
+        if d is not None:
+            rows = tuple((k, str(v)) for k, v in d.items() if not isinstance(v, (dict, list)))
+            out.append(Section(name, title, (Table(("key", "value"), rows),)))
+    return out
+
+
+def _provenance_section(prov):
+    rows = [("dracon", prov["dracon"]), ("design hash (sha256 of the design step's JSON)", prov["design_hash"] or "n/a"),
+            ("C sources' content hash", prov["codegen_hash"] or "n/a")]
+    rows += [(p, v) for p, v in prov["packages"].items()]
+    m = prov["machine"]
+    rows += [("python", prov["python"]), ("machine", f"{m['system']} {m['release']} {m['arch']}, {m['cpu']}, "
+                                                     f"{m['cpus']} CPUs")]
+    return Section("provenance", "Provenance", (
+        Table(("what", "value"), tuple(rows)),
+        Para("The same input gives the same report, apart from the one timestamp line under the title. "
+             "Wall times are not reported for that reason."),
+    ))
+
+
+def _sections(pipeline, dicts, figures, rows, prov):
+    dr = pipeline.result("design")
+    dd, vd, cd, sd, cg = (dicts[k] for k in STAGE_NAMES)
+    secs = [_glance(dicts, rows), stages_section(pipeline.to_dict())]
+    if dd is not None:
+        secs.append(paper_section(rows, dr.design.claims.source or "the design's source"))
+        secs += [robot_section(dr, dd), split_section(dd, figures.get("heatmap")), gains_section(dd)]
+    if vd is not None:
+        secs.append(bounds_section(vd, len(dd["joints"])))
+    if cd is not None:
+        secs.append(closure_section(cd))
+    if sd is not None:
+        secs.append(simulation_section(sd, figures.get("simulation", [])))
+    if cg is not None:
+        secs.append(codegen_section(cg))
+    secs += _extra_sections(dicts)
+    secs.append(_provenance_section(prov))
+    return tuple(s for s in secs if s is not None)
+
+
+def assemble(pipeline, figures, stamp, name):
+    """The report's document and results.json content.
+
+    Parameters
+    ----------
+    pipeline : Pipeline
+    figures : dict
+        ``"heatmap"``: (stem, caption, svg) or absent; ``"simulation"``:
+        list of them.
+    stamp : str
+        The one timestamp.
+    name : str
+        The design's name.
+
+    Returns
+    -------
+    Document, dict
+    """
+    dicts = stage_dicts(pipeline)
+    dr = pipeline.result("design")
+    rows = [] if dr is None else paper_rows(dr, dicts["design"], dicts["verify"], dicts["closure"], dicts["simulate"])
+    cg = dicts["codegen"]
+    prov = provenance(dicts["design"], None if cg is None else cg["hash"])
+    doc = Document(f"Design report: {name}",
+                   "Decentralized robust adaptive control (Yuan & Book, ACC 1988), by dracon " + prov["dracon"],
+                   f"Generated {stamp}", _sections(pipeline, dicts, figures, rows, prov))
+    figs = ([figures["heatmap"]] if figures.get("heatmap") else []) + list(figures.get("simulation", []))
+    results = {
+        "schema": SCHEMA_ID,
+        "generated": stamp,
+        "name": name,
+        **pipeline.to_dict(),
+        **dicts,
+        "paper": [dict(zip(("item", "paper_says", "dracon_finds", "verdict", "assumption"), r)) for r in rows],
+        "figures": [{"stem": s, "caption": c, "file": f"figures/{s}.svg"} for s, c, _ in figs],
+        "provenance": prov,
+    }
+    return doc, results
