@@ -380,8 +380,12 @@ def report(source=None, *, file=None, case=None, out=None, force=False, pdf=Fals
         Bad input, ``out`` holding other files without ``force``, ``pdf``
         without Chromium: before anything is written.
     """
+    import sys
+
     from dracon.reports.build import build_report
 
     given = [k for k, v in (("source", source), ("file", file), ("case", case)) if v is not None]
     src = _resolve(source, file, case) if given else None
-    return build_report(src, out, force=force, pdf=pdf, progress=progress, target=target)
+    # The report runs its stages through this module, handed in (reports/ does not import it).
+    return build_report(src, out, api=sys.modules[__name__], force=force, pdf=pdf, progress=progress,
+                        target=target)

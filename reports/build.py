@@ -17,7 +17,6 @@ from pathlib import Path
 
 import matplotlib
 
-from dracon import api
 from dracon.errors import DesignError
 from dracon.results import Result, to_json
 
@@ -47,12 +46,15 @@ class ReportResult(Result):
     failed : tuple of (str, str)
         (stage, why) of each stage that failed.
     pdf : bool
+    pipeline : Pipeline
+        The stage results the report was made from (not in ``to_dict()``).
     """
 
     out: Path
     files: tuple
     failed: tuple
     pdf: bool
+    pipeline: object = None
 
     @property
     def complete(self):
@@ -119,16 +121,18 @@ def _move_into_place(tmp, out):
         shutil.rmtree(old, ignore_errors=True)
 
 
-def build_report(source=None, out=None, *, force=False, pdf=False, progress=None, target="host"):
+def build_report(source, out, *, api, force=False, pdf=False, progress=None, target="host"):
     """Run design, verify, closure, simulate, codegen and write the report.
 
     Parameters
     ----------
-    source : DesignResult, Design, str or Path, optional
-        As :func:`dracon.api.design` (default: the paper's case).
-    out : str or Path, optional
-        Default :func:`default_out` of the design's name, in the current
+    source : DesignResult, Design, str, Path or None
+        As :func:`dracon.api.design` (None: the paper's case).
+    out : str, Path or None
+        None: :func:`default_out` of the design's name, in the current
         directory.
+    api : module
+        :mod:`dracon.api`, which runs the stages (see :mod:`.pipeline`).
     force : bool
         Replace an ``out`` that holds other files.
     pdf : bool
@@ -159,7 +163,7 @@ def build_report(source=None, out=None, *, force=False, pdf=False, progress=None
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
     tmp.chmod(0o755)  # mkdtemp's 0700 would become the report directory's mode
     try:
-        pipeline = run_pipeline(source if source is not None else design, tmp, progress, target=target)
+        pipeline = run_pipeline(source if source is not None else design, tmp, progress, api, target=target)
         figs = _figures(pipeline, progress)
         progress.start("write")
         doc, results = assemble(pipeline, figs, timestamp(), design.name)
@@ -173,4 +177,4 @@ def build_report(source=None, out=None, *, force=False, pdf=False, progress=None
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     failed = tuple((o.name, o.error) for o in pipeline.failed)
-    return ReportResult(out, files, failed, pdf)
+    return ReportResult(out, files, failed, pdf, pipeline)

@@ -14,10 +14,12 @@ from .document import Figure, Items, Math, Para, Section, Table
 from .fmt import mat, num, vec, witness
 
 __all__ = ["robot_section", "split_section", "gains_section", "bounds_section", "closure_section",
-           "equations", "EQUATION_MAX_CHARS"]
+           "equations", "EQUATION_MAX_CHARS", "EQUATION_MAX_JOINTS"]
 
 # A matrix whose MathML is longer than this is shown as numbers instead.
 EQUATION_MAX_CHARS = 12000
+# Above this many joints no symbolic face is built (as dracon.api.LATEX_MAX_JOINTS).
+EQUATION_MAX_JOINTS = 3
 
 
 def equations(design):
@@ -26,7 +28,7 @@ def equations(design):
     Parameters
     ----------
     design : Design
-        Built only for ``design.n <= dracon.api.LATEX_MAX_JOINTS``.
+        Built only for ``design.n <= EQUATION_MAX_JOINTS``.
 
     Returns
     -------
@@ -34,10 +36,9 @@ def equations(design):
     """
     import sympy as sp
 
-    from dracon import api
     from dracon.design.dynamics import derive_sympy
 
-    if design.n > api.LATEX_MAX_JOINTS:
+    if design.n > EQUATION_MAX_JOINTS:
         return None
     face = derive_sympy(design.robot)
     out = []
@@ -54,7 +55,8 @@ def _joint_rows(design):
     rows = []
     for jd, j in zip(design.joints, design.robot.joints):
         b, dr = j.body, j.drive
-        rows.append((jd.name, num(b.mass), vec(b.com), mat(b.inertia), vec(j.axis, 3), vec(j.origin),
+        origin = np.asarray(j.origin)[:3, 3]  # the translation of the fixed transform
+        rows.append((jd.name, num(b.mass), vec(b.com), mat(b.inertia), vec(j.axis, 3), vec(origin),
                      f"armature {num(dr.armature)}, viscous {num(dr.viscous)}, coulomb {num(dr.coulomb)}"))
     return tuple(rows)
 
@@ -75,7 +77,7 @@ def robot_section(design_result, design_dict):
     if r.get("assumptions"):
         blocks.append(Para(f"Model assumptions: {r['assumptions']}", "note"))
     blocks.append(Table(("joint", "mass [kg]", "centre of mass [m] (body frame)", "inertia about the centre "
-                         "[kg m^2]", "axis", "origin [m]", "drive"), _joint_rows(d),
+                         "[kg m^2]", "axis", "joint origin [m] (previous frame)", "drive"), _joint_rows(d),
                         "Bodies and drives (the derived model's input)"))
     eqs = equations(d)
     if eqs:
@@ -168,6 +170,11 @@ def bounds_section(verify_dict, n):
         Table(("joint", "ultimate bound on ||e||", "gain", "e reach", "box margin", "within the operating set"),
               bl_rows, "Boundary layer: uniform ultimate boundedness (METHOD.md s.6)"),
     ]
+    capped = [q["name"] for q in verify_dict["quantities"] if q["status"] == "budget"]
+    if capped:
+        blocks.append(Para(f"Stopped by the time budget before the gap was reached: {', '.join(capped)}. Their "
+                           "certified values are valid but depend on the machine's speed and load, so two runs "
+                           "of this report may differ in them; `dracon verify --budget` runs longer.", "note"))
     if verify_dict.get("notes"):
         blocks.append(Items(tuple(verify_dict["notes"])))
     verdict = "every check passes" if verify_dict["passed"] else "not every check passes"

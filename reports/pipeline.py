@@ -1,5 +1,9 @@
 """The stages a report runs, each called through :mod:`dracon.api` in exactly one place.
 
+The API is handed in (``api``: the :mod:`dracon.api` module, which calls
+this package from :func:`dracon.api.report`), so that this package does not
+import it back: no import cycle.
+
 A stage that fails does not stop the report: its :class:`StageOutcome`
 carries the error, the stages that need its result are marked not run, and
 the report says which stage failed and why. Only bad input (the design
@@ -15,17 +19,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import partial
 
-from dracon import api
 from dracon.errors import DesignError
 from dracon.results import Result
 
 __all__ = ["StageOutcome", "Pipeline", "run_pipeline", "STAGE_NAMES", "EXTRA_STAGES", "VERIFY_BUDGET",
            "CODEGEN_SUBDIR"]
 
-# Seconds of certification for the report's verify: enough for the paper's
-# arm to converge to the gap (about 2 s alone), modest enough that the
-# report stays near 20 s; `dracon verify` is the place for a longer run.
-VERIFY_BUDGET = 4.0
+# Seconds of certification for the report's verify, a cap: the paper's arm
+# converges to the gap well before it (about 2 s alone, 3.5 s on a loaded
+# machine), so its report is reproducible; a design that hits the cap gets
+# bounds (status "budget") that depend on the machine's speed, and the
+# report says so. `dracon verify` is the place for a longer run.
+VERIFY_BUDGET = 10.0
 VERIFY_GAP = 0.01
 CODEGEN_SUBDIR = "c"
 
@@ -88,11 +93,11 @@ class Pipeline(Result):
 
 # The one call of each stage.
 
-def _design(source):
+def _design(api, source):
     return api.design(source)
 
 
-def _verify(design_result):
+def _verify(api, design_result):
     return api.verify(design_result, gap=VERIFY_GAP, budget=VERIFY_BUDGET)
 
 
@@ -102,11 +107,11 @@ def _closure(design_result):
     return closure(design_result)
 
 
-def _simulate(design_result):
+def _simulate(api, design_result):
     return api.simulate(design_result)
 
 
-def _codegen(design_result, work_dir, target):
+def _codegen(api, design_result, work_dir, target):
     return api.codegen(design_result, out=work_dir / CODEGEN_SUBDIR, check=True, target=target)
 
 
@@ -129,7 +134,7 @@ def _run(name, fn, arg, progress):
     return StageOutcome(name, "ok", result)
 
 
-def run_pipeline(source, work_dir, progress, target="host"):
+def run_pipeline(source, work_dir, progress, api, target="host"):
     """Run design, verify, closure, simulate, codegen (and EXTRA_STAGES).
 
     Parameters
@@ -141,6 +146,9 @@ def run_pipeline(source, work_dir, progress, target="host"):
         ``work_dir / CODEGEN_SUBDIR``.
     progress : object
         With ``start(name)`` and ``done(name, ok)``.
+    api : module
+        :mod:`dracon.api` (or an object with its ``load``, ``design``,
+        ``verify``, ``simulate`` and ``codegen``).
     target : {"host", "cortex-m4"}
         What codegen's check covers.
 
@@ -154,10 +162,10 @@ def run_pipeline(source, work_dir, progress, target="host"):
         When the design cannot be loaded (bad file, unknown case).
     """
     api.load(source)  # bad input is raised, not reported
-    out = {"design": _run("design", _design, source, progress)}
+    out = {"design": _run("design", partial(_design, api), source, progress)}
     dr = out["design"].result
-    stages = [("verify", _verify), ("closure", _closure), ("simulate", _simulate),
-              ("codegen", partial(_codegen, work_dir=work_dir, target=target))]
+    stages = [("verify", partial(_verify, api)), ("closure", _closure), ("simulate", partial(_simulate, api)),
+              ("codegen", partial(_codegen, api, work_dir=work_dir, target=target))]
     stages += [(name, fn) for name, _, fn in EXTRA_STAGES]
     for name, fn in stages:
         if dr is None:

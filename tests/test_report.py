@@ -1,0 +1,294 @@
+"""Tests of ``dracon report`` (reports/): files, results.json, HTML, rendering, bad input.
+
+Four reports are built (about 20 s each on a loaded machine): the paper's
+case by the CLI with no arguments, the same again (reproducibility), the
+3-joint planar chain, and a design whose name is a C keyword (its codegen
+stage fails) and whose description carries HTML and Markdown.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dracon import api
+from dracon.cli import main
+from dracon.reports.chromium import find_chromium, print_pdf, screenshot
+from dracon.reports.markdown import escape
+from dracon.reports.plots import matching_grid
+from dracon.reports.progress import StageProgress
+from dracon.reports.report import SCHEMA_PATH, clean
+from dracon.results import to_json
+
+PAPER_TOML = Path(__file__).resolve().parents[1] / "design" / "cases" / "yuan-book-1988.toml"
+INJECT = "<script>alert(1)</script> **bold** _it_ [link](javascript:alert(2)) | # `tick` <img src=x>"
+
+
+def _load(out):
+    return json.loads((out / "results.json").read_text())
+
+
+def _cli(args, cwd):
+    """`dracon report ARGS` in a fresh process (numbers then do not depend on what ran before)."""
+    p = subprocess.run([sys.executable, "-m", "dracon", "report", *args], cwd=cwd, capture_output=True, text=True,
+                       timeout=600, check=False)
+    return p.returncode, p.stderr
+
+
+@pytest.fixture(scope="module")
+def paper(tmp_path_factory):
+    """The paper's report, built by `dracon report` with no arguments in an empty directory."""
+    cwd = tmp_path_factory.mktemp("paper")
+    status, err = _cli([], cwd)
+    assert "dracon report: verify done" in err  # plain progress lines when stderr is not a terminal
+    return status, cwd / "report-yuan-book-1988"
+
+
+@pytest.fixture(scope="module")
+def planar3(tmp_path_factory):
+    """The 3-joint planar chain's report, built in this process (its stage results at hand)."""
+    out = tmp_path_factory.mktemp("p3") / "p3"
+    return api.report("planar-3-link", out=out), out
+
+
+@pytest.fixture(scope="module")
+def broken(tmp_path_factory):
+    """A design named `int` (no C prefix: codegen fails) with markup in its description, into a
+    directory that holds a stray file (replaced: --force)."""
+    root = tmp_path_factory.mktemp("broken")
+    text = PAPER_TOML.read_text()
+    text = re.sub(r'^name = .*$', 'name = "int"', text, count=1, flags=re.M)
+    text = re.sub(r'^description = .*$', f"description = {json.dumps(INJECT)}", text, count=1, flags=re.M)
+    src = root / "int.toml"
+    src.write_text(text)
+    out = root / "out"
+    out.mkdir()
+    (out / "stray.txt").write_text("old")
+    status = main(["report", str(src), "--out", str(out), "--force"])
+    return status, out
+
+
+def test_paper_report_has_every_file(paper):
+    status, out = paper
+    assert status == 0
+    for f in ("report.html", "report.md", "results.json", "c/yuan_book_1988_j1.c", "c/yuan_book_1988.h",
+              "figures/positions.svg", "figures/matching_heatmap.svg"):
+        assert (out / f).is_file(), f
+    # Nothing of the temporary build is left beside it.
+    assert [p.name for p in out.parent.iterdir()] == [out.name]
+
+
+def test_results_json_follows_its_schema(paper):
+    jsonschema = pytest.importorskip("jsonschema")
+    schema = json.loads(SCHEMA_PATH.read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    jsonschema.validate(_load(paper[1]), schema, cls=jsonschema.Draft202012Validator)
+
+
+def _same(x):
+    return json.loads(to_json(clean(x.to_dict())))
+
+
+def test_results_json_equals_what_the_stages_computed(planar3):
+    res, out = planar3
+    r = _load(out)
+    # Exact equality (tolerance 0): the report copies the stages' values, never rounds them.
+    for name in ("design", "verify", "closure", "simulate"):
+        assert r[name] == _same(res.pipeline.result(name)), name
+    cg = _same(res.pipeline.result("codegen"))
+    assert r["codegen"] == {**cg, "out": "c"}
+
+
+def test_paper_results_equal_a_second_computation(paper):
+    r = _load(paper[1])
+    dr = api.design()
+    # Design, simulation and closure are deterministic: equal to the last bit in another process.
+    assert r["design"] == _same(dr)
+    assert r["simulate"] == _same(api.simulate(dr))
+    from dracon.verify.closure import closure
+
+    assert r["closure"] == _same(closure(dr))
+    assert r["codegen"]["hash"] == api.codegen(dr, out=paper[1].parent / "cg-again").hash
+
+
+def test_results_numbers_agree_with_an_independent_grid(paper):
+    res = _load(paper[1])
+    dr = api.design()
+    # Dense grid (81 x 81) values are attained, so they lie below the sups; the optimizer's sup
+    # is within 2 % of the grid's best for this smooth function (measured 0.8 %).
+    _, _, norm = matching_grid(dr)
+    sup = res["design"]["matching"]["norm_E_sup"]
+    assert norm.max() <= sup * (1 + 1e-9) and norm.max() >= 0.98 * sup
+    lo, hi = dr.design.q_box
+    eig = [np.linalg.eigvalsh(np.asarray(dr.dynamics.M([a, b]))) for a in np.linspace(lo[0], hi[0], 9)
+           for b in np.linspace(lo[1], hi[1], 41)]
+    e = res["design"]["inertia_eigenvalues"]
+    assert min(x[0] for x in eig) >= e["min"] * (1 - 1e-9)  # relative 1e-9: rounding only
+    assert max(x[-1] for x in eig) <= e["max"] * (1 + 1e-9)
+
+
+class _Collect(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.tags, self.attrs, self.ids = [], [], []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append(tag)
+        self.attrs += attrs
+        self.ids += [v for k, v in attrs if k == "id"]
+
+
+def _parse(path):
+    text = path.read_text()
+    html5lib = pytest.importorskip("html5lib")
+    html5lib.HTMLParser(strict=True).parse(text)  # raises on any parse error
+    c = _Collect()
+    c.feed(text)
+    return text, c
+
+
+def test_html_parses_and_refers_to_nothing_outside(paper):
+    text, c = _parse(paper[1] / "report.html")
+    assert not re.search(r"(?i)\b(https?|ftp|file|javascript):|@import|url\((?!#)", text)
+    assert not {"script", "link", "img", "iframe", "object", "embed"} & set(c.tags)
+    for k, v in c.attrs:
+        if k in ("href", "src"):
+            # In-page anchors, and the heat map's raster embedded in its SVG.
+            assert v.startswith(("#", "data:image/png;base64,")), (k, v[:40])
+    assert len(c.ids) == len(set(c.ids))  # the inline SVGs do not share ids
+    assert c.tags.count("math") == 3 and c.tags.count("svg") == len(_load(paper[1])["figures"])
+    assert "@media print" in text
+
+
+def test_figures_exist_and_are_not_empty(paper):
+    res = _load(paper[1])
+    stems = {f["stem"] for f in res["figures"]}
+    assert {"positions", "velocities", "torques", "sliding_variable", "baselines", "matching_heatmap"} <= stems
+    assert sum(s.startswith("position_error_") for s in stems) == 2  # Figs. 4, 5
+    for f in res["figures"]:
+        root = ET.parse(paper[1] / f["file"]).getroot()
+        drawn = [e for e in root.iter() if e.tag.endswith(("path", "image", "use"))]
+        assert len(drawn) > 20, f["file"]
+
+
+def test_paper_table_takes_numbers_from_the_stages(paper):
+    res = _load(paper[1])
+    rows = {r["item"]: r for r in res["paper"]}
+    eig = rows["eigenvalues of M (2-3)"]
+    assert eig["verdict"] == "differs"
+    assert "37.6" in eig["paper_says"] and f"{res['design']['inertia_eigenvalues']['min']:.4g}" in eig["dracon_finds"]
+    assert rows["beta satisfies (2-3)"]["verdict"] == "fails"
+    assert rows["rho"]["verdict"] == "fails" and rows["delta"]["verdict"] == "fails"
+    assert rows["K_x (3-2)"]["verdict"] == "agrees"
+    html = (paper[1] / "report.html").read_text()
+    assert "the paper says" in html and f"{res['design']['matching']['norm_E_sup']:.6g}" in html
+
+
+def test_the_same_input_gives_the_same_report(paper, tmp_path):
+    again = tmp_path / "again"
+    assert _cli(["--case", "yuan-book-1988", "--out", str(again)], tmp_path)[0] == 0
+    first = paper[1]
+    files = sorted(str(p.relative_to(first)) for p in first.rglob("*") if p.is_file())
+    assert files == sorted(str(p.relative_to(again)) for p in again.rglob("*") if p.is_file())
+    for f in files:
+        a, b = (first / f).read_bytes(), (again / f).read_bytes()
+        if f in ("report.html", "report.md", "results.json"):
+            diff = [(x, y) for x, y in zip(a.splitlines(), b.splitlines()) if x != y]
+            assert len(a.splitlines()) == len(b.splitlines()) and len(diff) <= 1, (f, diff[:3])
+            assert all(b"Generated" in x or b'"generated"' in x for x, _ in diff)
+        else:
+            assert a == b, f
+
+
+@pytest.mark.skipif(find_chromium() is None, reason="chromium not installed (CI installs Debian's chromium)")
+def test_html_renders_in_chromium_and_prints(paper, tmp_path):
+    png = tmp_path / "shot.png"
+    console = screenshot(find_chromium(), paper[1] / "report.html", png, size=(1000, 1400))
+    assert console == []
+    from matplotlib.image import imread
+
+    img = imread(png)[:, :, :3]
+    ink = np.mean(np.any(img < 0.9, axis=2))
+    assert ink > 0.02  # more than 2 % of the pixels are not white: text, tables, figures
+    pdf = tmp_path / "r.pdf"
+    print_pdf(find_chromium(), paper[1] / "report.html", pdf)
+    head = pdf.read_bytes()
+    assert head.startswith(b"%PDF") and len(head) > 20000
+
+
+def test_three_joint_report(planar3):
+    res, out = planar3
+    assert res.complete
+    r = _load(out)
+    assert len(r["design"]["joints"]) == 3
+    html = (out / "report.html").read_text()
+    # Every codegen check is in the page, passed or not (the loop check is undecided here: the
+    # Python sampled run of this design chatters at 1 ms).
+    for c in r["codegen"]["check"]["checks"]:
+        assert f"<td>{c['name']}</td>" in html.replace("&#x27;", "'")
+    assert "matching_heatmap" not in {f["stem"] for f in r["figures"]}  # the heat map is for 2 joints
+    assert r["paper"] == []  # this design states no claims
+    _parse(out / "report.html")
+    assert (out / "c" / "planar_3_link_j3.c").is_file()
+
+
+def test_failing_stage_still_reports_and_text_cannot_inject(broken):
+    status, out = broken
+    assert status == 1
+    assert not (out / "stray.txt").exists()  # --force replaced the directory
+    r = _load(out)
+    st = {s["name"]: s for s in r["stages"]}
+    assert st["codegen"]["status"] == "failed" and "C identifier" in st["codegen"]["error"]
+    assert st["simulate"]["status"] == "ok" and r["codegen"] is None
+    text, c = _parse(out / "report.html")
+    assert "stage codegen failed" in text
+    assert "script" not in c.tags and "img" not in c.tags
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in text
+    md = (out / "report.md").read_text()
+    assert "<script>" not in md and "&lt;script&gt;" in md
+    assert r"\*\*bold\*\*" in md and r"\[link\]\(javascript\:alert\(2\)\)" in md
+
+
+def test_existing_directory_is_kept_without_force(tmp_path, capsys):
+    out = tmp_path / "busy"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep")
+    assert main(["report", "--out", str(out)]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert [p.name for p in out.iterdir()] == ["mine.txt"]
+    assert [p.name for p in tmp_path.iterdir()] == ["busy"]
+
+
+def test_pdf_without_chromium_is_a_clear_error(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("DRACON_CHROMIUM", "no-such-chromium-here")
+    assert main(["report", "--pdf", "--out", str(tmp_path / "r")]) == 2
+    assert "Chromium" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_markdown_escape_is_literal():
+    # Hand-written expectation: every CommonMark punctuation escaped, < > & as entities.
+    assert escape("a*b_[c](d) <e> & |#`") == r"a\*b\_\[c\]\(d\) &lt;e&gt; &amp; \|\#\`"
+
+
+def test_progress_bars_on_a_terminal_and_lines_elsewhere():
+    import io
+
+    tty, plain = io.StringIO(), io.StringIO()
+    for stream, flag in ((tty, True), (plain, False)):
+        p = StageProgress(stream, tty=flag)
+        p.start("design")
+        p.done("design", ok=True)
+        p.start("codegen")
+        p.done("codegen", ok=False)
+    assert "\r" in tty.getvalue() and "[" + "#" * 28 + "]" in tty.getvalue() and "FAILED" in tty.getvalue()
+    assert plain.getvalue().splitlines()[0] == "dracon report: design ..."
+    assert "\r" not in plain.getvalue() and "codegen FAILED" in plain.getvalue()
