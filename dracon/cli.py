@@ -357,13 +357,16 @@ def _report_parser(sub):
     p.add_argument("--out", help="output directory (default: report-NAME in the current directory)")
     p.add_argument("--force", action="store_true", help="replace an output directory that holds other files")
     p.add_argument("--pdf", action="store_true", help="also print report.pdf with headless Chromium")
+    p.add_argument("--target", default="host", choices=("host", "cortex-m4"),
+                   help="what codegen's check covers: cortex-m4 adds the cross build and the flash per joint "
+                        "(about 5 s more)")
     return p
 
 
 def _report(args):
     from dracon.reports.progress import StageProgress
 
-    res = api.report(**_source(args), out=args.out, force=args.force, pdf=args.pdf,
+    res = api.report(**_source(args), out=args.out, force=args.force, pdf=args.pdf, target=args.target,
                      progress=None if args.json else StageProgress(sys.stderr))
     print(to_json(res) if args.json else res.summary())
     return EXIT_OK if res.complete else EXIT_NOT_PASSED

@@ -83,8 +83,9 @@ def codegen_section(cg_dict):
                                 tuple((s["file"], str(s["flash"]), str(s["library"]), str(s["ram"]), str(s["stack"]),
                                        str(s["step"])) for s in chk["sizes"]), "Cortex-M4F sizes per joint"))
         else:
-            blocks.append(Para("Flash per joint: not measured (the Cortex-M4 cross compiler arm-none-eabi-gcc is "
-                               "not installed, or the report ran with the host target only).", "note"))
+            blocks.append(Para("Flash per joint: not measured here (the check ran for the host); "
+                               "`dracon report --target cortex-m4` adds the Cortex-M4F build and its sizes "
+                               "(needs arm-none-eabi-gcc, arm-linux-gnueabihf-gcc and qemu-arm).", "note"))
     blocks.append(Para(NS_PER_STEP_NOTE, "note"))
     return Section("codegen", "Code generation", tuple(blocks))
 

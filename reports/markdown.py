@@ -1,8 +1,11 @@
 """The report as CommonMark (GitHub-flavoured tables, ``$$`` math).
 
-All text passes through :func:`escape`: every ASCII punctuation character
-CommonMark may give meaning to is backslash-escaped, and ``<``, ``>``,
-``&`` become entities, so names from a design file stay literal text.
+All text passes through :func:`escape`: the characters that open markup
+anywhere in a line (emphasis, code, links, images, tables, strikethrough,
+math, raw HTML) are backslash-escaped or become entities (``<``, ``>``,
+``&``), a line's first character is escaped when it could start a block
+(heading, list, quote, rule), and GitHub's bare autolinks (``://``,
+``www.``, e-mail ``@``) are broken, so text from a design file stays literal.
 Figures are the SVG files written beside the report (``figures/``).
 """
 
@@ -14,8 +17,10 @@ from .document import Code, Figure, Items, Math, Para, Table
 
 __all__ = ["render_markdown", "escape"]
 
-# CommonMark: any ASCII punctuation may be backslash-escaped.
-_PUNCT = re.compile(r"([\\`*_{}\[\]()#+\-.!|~\"'$:=^])")
+# Characters that open inline markup wherever they stand (CommonMark + GFM + $ math).
+_INLINE = re.compile(r"([\\`*_{}\[\]|~$^@])")
+# A first character that could open a block: heading, list, quote, rule, setext line.
+_BLOCK_START = re.compile(r"^([#+\-=]|\d+(?=[.)]))")
 
 
 def escape(text):
@@ -31,7 +36,9 @@ def escape(text):
     """
     text = " ".join(str(text).split())
     text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
-    return _PUNCT.sub(r"\\\1", text)
+    text = _INLINE.sub(r"\\\1", text)
+    text = _BLOCK_START.sub(lambda m: m.group(1) + "\\" if m.group(1)[0].isdigit() else "\\" + m.group(1), text)
+    return text.replace("://", "\\://").replace("www.", "www\\.")
 
 
 def _table(t):

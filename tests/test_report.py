@@ -254,7 +254,11 @@ def test_failing_stage_still_reports_and_text_cannot_inject(broken):
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in text
     md = (out / "report.md").read_text()
     assert "<script>" not in md and "&lt;script&gt;" in md
-    assert r"\*\*bold\*\*" in md and r"\[link\]\(javascript\:alert\(2\)\)" in md
+    # Rendered by a CommonMark parser that passes raw HTML through: the description stays text.
+    markdown_it = pytest.importorskip("markdown_it")
+    page = markdown_it.MarkdownIt("commonmark", {"html": True}).enable(["table", "strikethrough"]).render(md)
+    assert "<script" not in page and "<img src=\"x\"" not in page and 'href="javascript' not in page
+    assert "**bold** _it_ [link](javascript:alert(2)) | # `tick`" in page.replace("&lt;", "<").replace("&gt;", ">")
 
 
 def test_existing_directory_is_kept_without_force(tmp_path, capsys):
@@ -275,8 +279,11 @@ def test_pdf_without_chromium_is_a_clear_error(tmp_path, monkeypatch, capsys):
 
 
 def test_markdown_escape_is_literal():
-    # Hand-written expectation: every CommonMark punctuation escaped, < > & as entities.
-    assert escape("a*b_[c](d) <e> & |#`") == r"a\*b\_\[c\]\(d\) &lt;e&gt; &amp; \|\#\`"
+    # Hand-written expectations: inline openers escaped, < > & as entities, block starts and
+    # bare autolinks broken.
+    assert escape("a*b_[c](d) <e> & |#`") == r"a\*b\_\[c\](d) &lt;e&gt; &amp; \|#\`"
+    assert [escape(t) for t in ("# h", "12. x", "- i", "= e")] == [r"\# h", r"12\. x", r"\- i", r"\= e"]
+    assert escape("https://a.b www.c.d e@f.g") == r"https\://a.b www\.c.d e\@f.g"
 
 
 def test_progress_bars_on_a_terminal_and_lines_elsewhere():
