@@ -23,7 +23,7 @@ from dracon.results import Result, to_json
 from .chromium import find_chromium, print_pdf
 from .html import render_html
 from .markdown import render_markdown
-from .pipeline import run_pipeline
+from .pipeline import Pipeline, StageOutcome, run_pipeline
 from .plots import matching_heatmap, simulation_svgs
 from .progress import QuietProgress
 from .provenance import timestamp
@@ -88,8 +88,7 @@ def _check_out(out, force):
         raise DesignError([f"out: the parent directory {out.parent} does not exist"])
 
 
-def _figures(pipeline, progress):
-    progress.start("figures")
+def _draw(pipeline):
     figs = {}
     dr, sim = pipeline.result("design"), pipeline.result("simulate")
     # Text from design files is shown as text, never parsed as mathtext.
@@ -98,8 +97,22 @@ def _figures(pipeline, progress):
             figs["heatmap"] = matching_heatmap(dr)
         if sim is not None:
             figs["simulation"] = simulation_svgs(sim)
-    progress.done("figures")
     return figs
+
+
+def _figures(pipeline, progress):
+    """The figures, and the pipeline with a "figures" outcome (a failure is reported, not raised)."""
+    progress.start("figures")
+    try:
+        figs = _draw(pipeline)
+    except (KeyboardInterrupt, MemoryError):
+        raise
+    except Exception as exc:  # noqa: BLE001 - the report says the figures failed, and why
+        progress.done("figures", ok=False)
+        why = f"{type(exc).__name__}: {' '.join(str(exc).split())[:400]}"
+        return {}, Pipeline({**pipeline.outcomes, "figures": StageOutcome("figures", "failed", None, why)})
+    progress.done("figures")
+    return figs, pipeline
 
 
 def _write(tmp, doc, results, figs):
@@ -164,7 +177,7 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
     tmp.chmod(0o755)  # mkdtemp's 0700 would become the report directory's mode
     try:
         pipeline = run_pipeline(source if source is not None else design, tmp, progress, api, target=target)
-        figs = _figures(pipeline, progress)
+        figs, pipeline = _figures(pipeline, progress)
         progress.start("write")
         doc, results = assemble(pipeline, figs, timestamp(), design.name)
         _write(tmp, doc, results, figs)
