@@ -18,6 +18,8 @@ __all__ = ["robot_section", "split_section", "gains_section", "bounds_section", 
 
 # A matrix whose MathML is longer than this is shown as numbers instead.
 EQUATION_MAX_CHARS = 12000
+# Significant digits of the constants in the displayed equations.
+DISPLAY_DIGITS = 6
 # Above this many joints no symbolic face is built (as dracon.api.LATEX_MAX_JOINTS).
 EQUATION_MAX_JOINTS = 3
 
@@ -44,6 +46,8 @@ def equations(design):
     out = []
     for key, label in (("M", "M(q)"), ("C", "C(q, q')"), ("g", "g(q)")):
         m = getattr(face, key).applyfunc(sp.trigsimp)
+        # Display only: constants to DISPLAY_DIGITS significant digits (results.json has the numbers).
+        m = m.applyfunc(lambda e: e.xreplace({f: sp.Float(f, DISPLAY_DIGITS) for f in e.atoms(sp.Float)}))
         mathml = sp.mathml(m, printer="presentation").replace("&InvisibleTimes;", "&#x2062;")
         if len(mathml) > EQUATION_MAX_CHARS:
             return None

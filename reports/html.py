@@ -37,6 +37,7 @@ nav ol { columns: 2; font-size: 0.9em; }
   body { max-width: none; margin: 0; font-size: 10pt; }
   nav { display: none; }
   h2 { break-after: avoid; } figure, table, .eq { break-inside: avoid; }
+  .eq { overflow: visible; font-size: 85%; }
   td.v-good, td.v-bad, td.v-open, p.fail, p.pass, th { -webkit-print-color-adjust: exact;
        print-color-adjust: exact; }
   pre { white-space: pre-wrap; }
