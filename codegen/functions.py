@@ -79,7 +79,7 @@ def _horner(c, x):
 def desired_function(trajectory, reference, name="desired"):
     """The trajectory generator of one joint: t -> (q_d, q_d', r).
 
-    Piece selection as :func:`dracon.verify.closed_loop.desired`: the piece
+    Piece selection as :func:`dracon.design.trajectory.desired`: the piece
     [a, b) holding t (right-continuous; the first piece also before 0, the
     last, the held final position, to +inf).
 

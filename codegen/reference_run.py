@@ -5,8 +5,7 @@ The only module of ``dracon.codegen`` that imports the simulation.
 
 from __future__ import annotations
 
-from dracon.simulate.options import SimOptions
-from dracon.simulate.sampled import run_sampled
+from dracon.simulate import SimOptions, run_sampled
 
 __all__ = ["sampled_run", "REFERENCE_RTOL", "REFERENCE_ATOL"]
 

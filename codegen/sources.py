@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -189,6 +190,13 @@ def _numbers_comment(ctx):
     return "\n".join(lines)
 
 
+def _float_note(ctx):
+    if ctx.precision != "float":
+        return ""
+    return ("\n * In float, t has a resolution of 2^-24 t (60 us at t = 1000 s): a drive running for long\n"
+            " * should restart t at each move, or call _step with its own desired sample.")
+
+
 def _header(ctx):
     p, P, real = ctx.p, ctx.P, ctx.real
     ctype = ctx.precision
@@ -212,7 +220,7 @@ def _header(ctx):
  *
  * Units: q rad, dq rad/s, t s; u (= tau) and w in the joint's torque unit, N m;
  * r in rad/s^2 divided by beta_m; s in the units of beta times rad/s.
- * Precision: {ctype} ({p}_real); the float build performs no double arithmetic.
+ * Precision: {ctype} ({p}_real); the float build performs no double arithmetic.{_float_note(ctx)}
  *
  * Embedded rules: no heap, no recursion, no global or static mutable state (every
  * instance is the caller's {p}_arm or w variable), needs only C99 and <math.h>
@@ -392,7 +400,7 @@ void {p}_plant_rk4({real} q[{P}_N_JOINTS], {real} dq[{P}_N_JOINTS], const {real}
 
 def _main(ctx):
     p, P, real = ctx.p, ctx.P, ctx.real
-    steps = int(round(ctx.t_end / ctx.period))
+    steps = int(math.floor(ctx.t_end / ctx.period + 1e-9))  # as the Python sampled run counts them
     return f"""/* main.c: example. Runs {p}_arm against the plant model for {steps} periods ({ctx.t_end!r} s) from
  * the desired initial state, w = 0, and prints the largest and the final tracking error
  * of every joint. `example --trace` prints every sample instead: t, q[], dq[], w[], tau[].

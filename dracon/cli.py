@@ -5,9 +5,9 @@ Exit status
 0
     Success (``verify``: every check passes; ``propose``: a passing design).
 1
-    No passing result: a check fails or is undecided (``verify``), no
-    passing design is found (``propose``), or a numerical solver (CasADi)
-    failed on this input.
+    No passing result: a check fails or is undecided (``verify``,
+    ``codegen --check``), no passing design is found (``propose``), or a
+    numerical solver (CasADi) failed on this input.
 2
     Bad input: every problem is listed, with the flag or the design file's
     key path it concerns (with ``--json``: ``{"errors": [...]}`` on stdout).
@@ -32,11 +32,13 @@ import signal
 import sys
 import threading
 import textwrap
+import warnings
 from pathlib import Path
 
 from dracon import __version__, api
-from dracon.errors import DesignError, DraconError
+from dracon.errors import DesignError, DesignWarning, DraconError
 from dracon.results import to_json
+from dracon.verify.certify.results import DEFAULT_WORK
 
 __all__ = ["main", "CtrlC", "UsageError", "flagged",
            "EXIT_OK", "EXIT_NOT_PASSED", "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
@@ -160,12 +162,21 @@ def _verify_parser(sub):
     _add_source(p)
     p.add_argument("--gap", type=float, default=0.01, help="target relative gap between attained and "
                                                            "certified values")
-    p.add_argument("--budget", type=float, default=5.0, help="seconds for all certification together")
+    p.add_argument("--budget", type=float, dest="max_seconds", metavar="SECONDS",
+                   help="alias of --max-seconds (its former name; default none)")
+    p.add_argument("--work", type=int, default=None, metavar="N",
+                   help="most cells the certified branch and bound evaluates per quantity (default "
+                   f"{DEFAULT_WORK}, which converges the built-in cases; the verdict depends only on the "
+                   "input and N)")
+    p.add_argument("--max-seconds", type=float, default=None, dest="max_seconds", metavar="S",
+                   help="optional wall-clock cap on all certification (default none; with a cap a slow "
+                   "machine can leave a quantity undecided)")
     p.add_argument("--check", action="append",
                    help="keep only this check, repeatable (default: all of reference_model, lyapunov, "
                         "matching, rho)")
-    p.add_argument("--engine", choices=("vec", "arb"), default="vec",
-                   help="certified evaluator: vectorized outward-rounded floats (vec) or arb balls (arb)")
+    p.add_argument("--engine", choices=("float", "arb", "vec"), default="float", dest="arithmetic",
+                   help="certified arithmetic: outward-rounded float64 vectors (float) or arb balls (arb); "
+                   "vec is an alias of float")
     return p
 
 
@@ -248,6 +259,34 @@ def _dynamics(args):
     return EXIT_OK
 
 
+def _codegen_parser(sub):
+    p = sub.add_parser(
+        "codegen", help="generate the per-joint C controller (CasADi); --check proves it",
+        description="Generate the design's controller as standalone C from the law Function: one step per "
+        "joint reading that joint's signals only, the trajectory generator, a whole-arm wrapper, the plant "
+        "model, a header, a Makefile, a CMakeLists.txt and an example main. --check compiles it strictly "
+        "(gcc, clang, sanitizers) and compares it with CasADi and the Python sampled-data run.",
+        epilog=_exit_epilog({0: "written (and, with --check, every check passes)",
+                             1: "a check fails or is undecided (--check)"}))
+    _add_source(p)
+    p.add_argument("--out", required=True, help="output directory (new, empty, or from a previous codegen)")
+    p.add_argument("--precision", default="double", help="double or float")
+    p.add_argument("--period", type=float, help="sample period, s (default: the design's [simulate] period, "
+                   "else 0.001)")
+    p.add_argument("--check", action="store_true",
+                   help="compile (gcc, clang, sanitizers) and compare with CasADi and the Python sampled run "
+                   "(default: generate only)")
+    p.add_argument("--target", default="host", help="host or cortex-m4 (cross build, sizes, qemu-arm)")
+    return p
+
+
+def _codegen(args):
+    res = api.codegen(**_source(args), out=args.out, precision=args.precision, period=args.period,
+                      check=args.check, target=args.target)
+    print(to_json(res) if args.json else res.summary())
+    return EXIT_OK if res.passed else EXIT_NOT_PASSED
+
+
 def _source(args):
     """The api's source keywords from FILE and --case."""
     if args.file is not None and args.case is not None:
@@ -283,8 +322,9 @@ def _design(args):
 
 
 def _verify(args):
-    res = api.verify(**_source(args), gap=args.gap, budget=args.budget, checks=args.check,
-                     progress=None if args.json else _progress, engine=args.engine)
+    res = api.verify(**_source(args), gap=args.gap, work=args.work, max_seconds=args.max_seconds,
+                     checks=args.check, progress=None if args.json else _progress,
+                     arithmetic="float" if args.arithmetic == "vec" else args.arithmetic)
     print(to_json(res) if args.json else res.summary())
     return EXIT_OK if res.passed else EXIT_NOT_PASSED
 
@@ -317,30 +357,6 @@ def _simulate(args):
         for p in paths:
             print(f"wrote {p}")
     return EXIT_OK
-
-
-def _codegen_parser(sub):
-    p = sub.add_parser(
-        "codegen", help="generate the per-joint C controller (CasADi); --check proves it",
-        description="Generate the design's per-joint controller as standalone C from the law Function "
-        "(CasADi), with its trajectory generator, an arm wrapper, the plant model and a build; --check "
-        "compiles it strictly and compares it with CasADi and the Python sampled-data run.",
-        epilog=_exit_epilog({1: "a check fails or is undecided (--check), or a solver failed"}))
-    _add_source(p)
-    p.add_argument("--out", required=True, help="output directory (new, empty, or from a previous codegen)")
-    p.add_argument("--precision", default="double", help="double or float")
-    p.add_argument("--period", type=float, help="sample period, s (default: the design's, else 0.001)")
-    p.add_argument("--check", action="store_true",
-                   help="compile (gcc, clang, sanitizers) and compare with CasADi and the Python sampled run")
-    p.add_argument("--target", default="host", help="host or cortex-m4 (cross build, sizes, qemu-arm)")
-    return p
-
-
-def _codegen(args):
-    res = api.codegen(**_source(args), out=args.out, precision=args.precision, period=args.period,
-                      check=args.check, target=args.target)
-    print(to_json(res) if args.json else res.summary())
-    return EXIT_OK if res.passed else EXIT_NOT_PASSED
 
 
 def _report_parser(sub):
@@ -544,8 +560,27 @@ def main(argv=None):
     int
         Exit status (see the module docstring).
     """
-    with CtrlC() as ctrl_c:
+    with CtrlC() as ctrl_c, warnings.catch_warnings():
+        warnings.simplefilter("always", DesignWarning)  # every run says them, not only the first
+        warnings.showwarning = _WarningPrinter(warnings.showwarning)
         return _main(sys.argv[1:] if argv is None else list(argv), ctrl_c)
+
+
+class _WarningPrinter:
+    """``warnings.showwarning`` that prints a DesignWarning as one line on stderr.
+
+    ``dracon: warning: robot.links[0].com: ...``; other warnings go to the
+    ``showwarning`` it replaces.
+    """
+
+    def __init__(self, previous):
+        self.previous = previous
+
+    def __call__(self, message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, DesignWarning):
+            print(f"dracon: warning: {message}", file=sys.stderr)
+        else:
+            self.previous(message, category, filename, lineno, file, line)
 
 
 def _main(argv, ctrl_c):

@@ -176,9 +176,9 @@ def bounds_section(verify_dict, n):
     ]
     capped = [q["name"] for q in verify_dict["quantities"] if q["status"] == "budget"]
     if capped:
-        blocks.append(Para(f"Stopped by the time budget before the gap was reached: {', '.join(capped)}. Their "
-                           "certified values are valid but depend on the machine's speed and load, so two runs "
-                           "of this report may differ in them; `dracon verify --budget` runs longer.", "note"))
+        blocks.append(Para(f"Stopped by the work budget before the gap was reached: {', '.join(capped)}. Their "
+                           "certified values are valid, only less tight; `dracon verify --work` runs longer.",
+                           "note"))
     if verify_dict.get("notes"):
         blocks.append(Items(tuple(verify_dict["notes"])))
     verdict = "every check passes" if verify_dict["passed"] else "not every check passes"

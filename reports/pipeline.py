@@ -22,15 +22,16 @@ from functools import partial
 from dracon.errors import DesignError
 from dracon.results import Result
 
-__all__ = ["StageOutcome", "Pipeline", "run_pipeline", "STAGE_NAMES", "EXTRA_STAGES", "VERIFY_BUDGET",
+__all__ = ["StageOutcome", "Pipeline", "run_pipeline", "STAGE_NAMES", "EXTRA_STAGES", "VERIFY_WORK",
            "CODEGEN_SUBDIR"]
 
-# Seconds of certification for the report's verify, a cap: the paper's arm
-# converges to the gap well before it (about 2 s alone, 3.5 s on a loaded
-# machine), so its report is reproducible; a design that hits the cap gets
-# bounds (status "budget") that depend on the machine's speed, and the
-# report says so. `dracon verify` is the place for a longer run.
-VERIFY_BUDGET = 10.0
+# Cells of certified branch and bound per quantity for the report's verify: a
+# count, not a time, so the report is the same on any machine. Modest (a
+# fifth of verify's default) yet enough for the built-in cases: the paper's
+# arm converges with 3674 cells in all, planar-3-link with 9394; a design
+# that needs more gets an undecided bound, and `dracon verify --work` is the
+# place for a longer run.
+VERIFY_WORK = 20000
 VERIFY_GAP = 0.01
 CODEGEN_SUBDIR = "c"
 
@@ -98,7 +99,7 @@ def _design(api, source):
 
 
 def _verify(api, design_result):
-    return api.verify(design_result, gap=VERIFY_GAP, budget=VERIFY_BUDGET)
+    return api.verify(design_result, gap=VERIFY_GAP, work=VERIFY_WORK)
 
 
 def _closure(design_result):

@@ -20,7 +20,7 @@ from dracon.errors import DesignError
 from dracon.results import Result, to_json
 from dracon.verify.checks import Bound, Check, VerifyResult
 from dracon.verify.propose import Proposal
-from dracon.verify.sup import sup_local
+from dracon.verify.local_search import sup_local
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "yuan-book-1988.toml"
@@ -125,8 +125,8 @@ def test_bad_sources_name_their_parameter():
 
 def test_api_errors_name_parameters_not_flags():
     with pytest.raises(DesignError) as info:
-        api.verify(gap=-1.0, budget=0.0, checks=["nope"], engine="x")
-    assert [p.split(":")[0] for p in info.value.problems] == ["gap", "budget", "checks", "engine"]
+        api.verify(gap=-1.0, work=0, max_seconds=0.0, checks=["nope"], arithmetic="x")
+    assert [p.split(":")[0] for p in info.value.problems] == ["gap", "work", "max_seconds", "checks", "arithmetic"]
     with pytest.raises(DesignError, match="margin: must be in"):
         api.propose(margin=2.0)
     four = dataclasses.replace(api.load(), joints=api.load().joints * 2)  # only n matters here
@@ -157,7 +157,7 @@ def test_design_result_presentation(result):
 
 def test_verify_result_presentation(verified):
     text = _one_line(verified)
-    assert "NOT passed" in text and "2 fail" in text
+    assert "NOT passed" in text and "3 fail" in text  # matching, rho, closure
     assert str(verified) == verified.summary()
     d = json.loads(to_json(verified))
     assert {"case", "beta", "operating_set", "checks", "forms", "quantities", "rho_required", "rho_design",
@@ -176,7 +176,7 @@ def test_non_finite_bounds_encode_as_strings():
     b = Bound("q", np.float64(1.0), np.inf, np.array([0.5, np.nan]), "budget", 0.25)
     assert type(b.lower) is float
     assert b.to_dict() == {"name": "q", "lower": 1.0, "upper": "inf", "gap": "inf", "witness": [0.5, "nan"],
-                           "status": "budget", "seconds": 0.25}
+                           "status": "budget", "seconds": 0.25, "work": 0, "arithmetic": ""}
     c = Check("rho", "undecided", np.float64(2.0), None, None, "budget ran out")
     assert c.to_dict()["gap"] is None and type(c.lower) is float
     assert str(c) == "[UNDECIDED] rho: budget ran out"

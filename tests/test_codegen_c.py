@@ -2,7 +2,7 @@
 
 References are independent of the generated code: CasADi's evaluation of the
 law Function (design/law.py), the trajectory's numpy pieces
-(verify/closed_loop.desired), the Python sampled-data run (cvodes), and the
+(design/trajectory.desired), the Python sampled-data run (cvodes), and the
 compilers' and binutils' own output. Each module fixture compiles once.
 """
 
@@ -184,7 +184,7 @@ def test_trajectory_matches_numpy_pieces(paper, built):
     t = np.concatenate([np.linspace(-0.5, 7.0, 3001), [0.0, 1.25, 3.75, 5.0]])
     if gen.precision == "float":
         t = as_real(gen, t[np.min(np.abs(t[:, None] - np.array([0.0, 1.25, 3.75, 5.0])), axis=1) > 1e-5])
-    qd, dqd, ddqd = desired([jd.trajectory for jd in paper.design.joints], t)
+    qd, dqd, ddqd = desired([j.trajectory for j in paper.design.joints], t)
     for k in (1, 2):
         ref = paper.joints[k - 1].reference
         R = np.column_stack([qd[:, k - 1], dqd[:, k - 1],
@@ -238,7 +238,7 @@ def test_software_in_the_loop(paper, builder):
         assert np.max(np.abs(C - sig)) <= 1e-9 * np.max(np.abs(sig)), j
     # and the summary the example prints is the same tracking error
     summary = subprocess.run([root / "example"], capture_output=True, text=True, check=True).stdout
-    qd = desired([jd.trajectory for jd in paper.design.joints], ref.t)[0]
+    qd = desired([j.trajectory for j in paper.design.joints], ref.t)[0]
     for k in (1, 2):
         m = re.search(rf"joint {k}: max \|q_d - q\| = (\S+) rad", summary)
         assert float(m.group(1)) == pytest.approx(np.max(np.abs(qd[:, k - 1] - ref.q[:, k - 1])), rel=1e-6)

@@ -1,7 +1,11 @@
-"""The shipped passing design and the design helper that proposes it.
+"""The shipped robust design and the design helper that proposes it.
 
 The built-in case ``yuan-book-1988-robust`` is claimed (README, case file)
-to pass every check of ``dracon verify``; this test certifies it afresh.
+to pass every check of ``dracon verify`` on the bound of the uncertainty;
+this test certifies it afresh. Its closure check fails, honestly: with the
+paper's delta = 5 the invariant level set leaves the operating box, so the
+guarantee does not apply to the closed loop (issue: a pass must mean the
+guarantee applies).
 """
 
 import numpy as np
@@ -14,14 +18,17 @@ from dracon.verify.checks import CHECK_NAMES
 
 @pytest.fixture(scope="module")
 def robust():
-    return api.verify(case="yuan-book-1988-robust", gap=0.01, budget=10.0)
+    return api.verify(case="yuan-book-1988-robust", gap=0.01)
 
 
-def test_robust_case_passes_every_check(robust):
+def test_robust_case_passes_every_check_but_closure(robust):
     assert {c.name for c in robust.checks} == set(CHECK_NAMES)
     for c in robust.checks:
-        assert c.verdict == "pass", (c.name, c.message)
-    assert robust.passed
+        assert c.verdict == ("fail" if c.name == "closure" else "pass"), (c.name, c.message)
+    assert not robust.passed
+    # closure fails by thousands (the level set reaches hundreds of rad; the margin is 0.1)
+    closure = next(c for c in robust.checks if c.name == "closure")
+    assert closure.lower > 1000
     # The pass rests on certified uppers strictly below 1.
     rho = next(c for c in robust.checks if c.name == "rho")
     assert rho.upper <= 1.0 and rho.lower <= rho.upper
@@ -40,9 +47,36 @@ def test_robust_case_same_arm_and_references_as_paper(robust):
         np.testing.assert_array_equal(a.velocity, b.velocity)
 
 
-def test_cli_exit_zero_for_robust_case(capsys):
-    assert main(["verify", "--case", "yuan-book-1988-robust", "--budget", "10"]) == 0
-    assert "all checks pass" in capsys.readouterr().out
+@pytest.fixture(scope="module")
+def planar_proposal():
+    return api.propose(case="planar-3-link")
+
+
+def _recording(result, calls):
+    """A stand-in for an api function: records its arguments, returns ``result``."""
+
+    def call(*args, **kwargs):
+        calls.append((args, kwargs))
+        return result
+
+    return call
+
+
+def test_cli_exit_status_for_robust_case(robust, capsys, monkeypatch):
+    # The CLI prints the verification of the module's fixture and exits 1 (closure fails);
+    # --budget (the former name of --max-seconds) and --engine vec (of
+    # float) still reach the API as those parameters.
+    calls = []
+    monkeypatch.setattr(api, "verify", _recording(robust, calls))
+    assert main(["verify", "--case", "yuan-book-1988-robust", "--budget", "600", "--engine", "vec"]) == 1
+    assert "NOT all checks pass" in capsys.readouterr().out
+    (_, kwargs), = calls
+    assert kwargs["max_seconds"] == 600.0 and kwargs["arithmetic"] == "float" and kwargs["work"] is None
+    calls.clear()
+    assert main(["verify", "--case", "yuan-book-1988-robust", "--work", "123", "--max-seconds", "7",
+                 "--engine", "arb"]) == 1
+    (_, kwargs), = calls
+    assert (kwargs["work"], kwargs["max_seconds"], kwargs["arithmetic"]) == (123, 7.0, "arb")
 
 
 def test_propose_on_paper_case_is_feasible_and_has_margin():
@@ -69,19 +103,21 @@ def test_rho_just_below_necessary_never_passes(robust):
     for old, new in zip(("rho = 77460.0", "rho = 35120.0"), 0.98 * need):
         assert old in text
         text = text.replace(old, f"rho = {float(new)!r}")
-    res = verify(compute_design(loads_design(text)), gap=0.01, budget=6.0)
+    res = verify(compute_design(loads_design(text)), gap=0.01)
     rho = next(c for c in res.checks if c.name == "rho")
     assert rho.verdict == "fail", rho.message
     w = np.array(rho.witness)
     assert np.all(w >= res.opset.lo) and np.all(w <= res.opset.hi)
 
 
-def test_propose_says_why_when_infeasible():
+def test_propose_says_why_when_infeasible(planar_proposal, monkeypatch, capsys):
     # planar-3-link (its operating box as shipped): the helper finds no beta;
     # it must say so with the numbers (a spectral radius >= the bound, a beta,
-    # and a point of the set), and the CLI exits 1.
-    prop = api.propose(case="planar-3-link")
+    # and a point of the set), and the CLI exits 1 on that proposal.
+    prop = planar_proposal
     assert not prop.feasible
     assert "spectral radius" in prop.message and "X = [" in prop.message
     assert prop.rho is None
+    monkeypatch.setattr(api, "propose", _recording(prop, []))
     assert main(["propose", "--case", "planar-3-link", "--json"]) == 1
+    assert '"feasible": false' in capsys.readouterr().out

@@ -1,11 +1,15 @@
-"""Vectorized interval evaluation of CasADi SX graphs and certified maxima.
+"""The float arithmetic: outward-rounded float64 vectors, and certified maxima.
 
-A faster companion of :mod:`dracon.verify.interval` (arb balls, one cell at a
+The faster of the two independent arithmetics (the other,
+:mod:`dracon.verify.certify.arb_engine`, works in arb balls one cell at a
 time): here every SX node holds two numpy arrays ``lo``, ``hi`` of shape
 (k,), one entry per cell, so a whole batch of cells is bounded by one pass
-over the graph. :func:`certified_max`, :func:`certify_le` and
-:func:`certified_max_abs` return the result types of ``interval``
-(:class:`MaxResult`, :class:`LeResult`).
+over the graph. The graph is compiled by the shared compiler
+(:mod:`dracon.verify.certify.tape`) and searched by the shared branch and
+bound (:mod:`dracon.verify.certify.branch`, with the float back end of
+:mod:`dracon.verify.certify.float_bb`). :func:`certified_max`,
+:func:`certify_le` and :func:`certified_max_abs` return
+:class:`MaxResult` / :class:`LeResult` (:mod:`dracon.verify.certify.results`).
 
 Soundness argument (why every enclosure contains the exact value)
 -----------------------------------------------------------------
@@ -52,7 +56,7 @@ error of 4 ulp. Each value ``f`` is widened by ``d = |f| 2^-48 + 1e-300`` (at
 least 16 ulp; the rounding of ``f - d`` costs at most one more; the absolute
 guard covers subnormal results), then clamped to the function's range
 (``[-1, 1]`` for sin/cos). The accuracy of the library on the machine is
-checked against arb in ``tests/test_ivec.py`` (measured here: 0.51 ulp).
+checked against arb in ``tests/test_float_engine.py`` (measured here: 0.51 ulp).
 Arguments of sin/cos beyond ``2^20`` in magnitude give
 ``[-1, 1]``. For ``[a, b]`` with ``b - a < 2 pi`` the range of sin is the
 hull of ``sin a``, ``sin b`` plus +1 if the interval contains a point ``pi/2
@@ -76,7 +80,7 @@ result (division, reciprocal, sin, cos, exp, atan, tanh, sign, fmin, fmax,
 comparisons, ``pow(x, 0)``) return NaN explicitly, and so do a denominator
 interval containing 0, ``sqrt`` of an interval reaching below 0 and ``log`` of
 one reaching 0. So an output is finite on a cell only if every intermediate
-of its graph is finite there (the semantics of ``interval.py``), and a
+of its graph is finite there (the semantics of the arb engine), and a
 non-finite output makes the cell's bound infinite: an undefined point or an
 overflow can leave a cell unresolved but never produce a finite wrong bound.
 Since overflow is poison, the widening formulas above only need to hold for
@@ -97,12 +101,12 @@ set of positive length its derivative vanishes almost everywhere there), so
 the increment lies in ``J(X) . (x - c)``. The result is intersected with the natural enclosure.
 If the value graph itself contains a jump (comparisons, ``if_else``,
 ``sign``) the mean-value form and the monotonicity rule are switched off
-(:attr:`VecFunction.smooth`); a non-finite ``J(X)`` falls back to the natural
+(:attr:`FloatFunction.smooth`); a non-finite ``J(X)`` falls back to the natural
 enclosure on that cell.
 
-*Affine arithmetic.* With :attr:`VecFunction.affine` = ``"full"`` (the
+*Affine arithmetic.* With :attr:`FloatFunction.affine` = ``"full"`` (the
 default) the value+Jacobian tape of the centred form is evaluated by
-:func:`dracon.verify.ivec_affine.run_affine` instead of plain intervals:
+:func:`dracon.verify.certify.float_affine.run_affine` instead of plain intervals:
 every node carries an affine form in the normalised box variables plus an
 error term, intersected node by node with the interval rule above (see that
 module's docstring for its soundness argument). It encloses the same node
@@ -110,11 +114,9 @@ values at every point of the cell, so the natural enclosure, ``J(X)`` and
 everything built on them above stay valid; ``True`` only intersects the
 output values with the affine enclosure, ``False`` is plain intervals.
 
-*Branch and bound.* The cells of the pool together with the discarded ones
-cover the box: a bisection shares the split coordinate (a double strictly
-between the ends); a cell is discarded only when its certified upper bound is
-<= a value that is certainly attained (the lower endpoint of an interval
-evaluation at a point of the box, so the function there is >= it). The
+*Branch and bound.* Why the search is sound: :mod:`dracon.verify.certify.branch`
+(the attained values it uses are lower endpoints of interval evaluations at
+points of the box, so the function there is >= them). The float back end's
 monotonicity rule (under the conditions of the mean-value form) replaces a
 cell by a face: if ``s J_ki(X) > 0`` on the cell
 (``s`` = -1 for the ``-y_k`` part of ``|y_k|``) the objective part ``s y_k`` is
@@ -122,8 +124,8 @@ increasing in ``x_i`` on the cell, so its maximum over the cell is attained on
 the face ``x_i = hi_i``; ``J_ki(X) = [0, 0]`` means ``y_k`` does not vary with
 ``x_i`` there. Bounds of a cell stay valid for its faces and children. The
 reported ``upper`` is the maximum over the remaining cells (and the attained
-value), so ``max f <= upper``; ``lower`` is attained at the returned point
-``x``, which is re-evaluated in CasADi floats as an independent check.
+value), so ``max f <= upper``; ``lower`` is attained at the returned
+``witness``, which is re-evaluated in CasADi floats as an independent check.
 
 Unsupported: CasADi operations other than those in :data:`SUPPORTED` (e.g.
 ``tan``, ``asin``, ``atan2``, ``erf``, non-integer or non-constant powers)
@@ -132,62 +134,18 @@ raise :class:`UnsupportedOperationError` when the function is compiled.
 
 from __future__ import annotations
 
-# result types and the error class are shared with the arb engine
-from dracon.verify.interval import LeResult, MaxResult, UnsupportedOperationError
-
-# the implementation, by layer (no module imports a later one):
-#   ivec_kernels  rounding helpers, interval rule per operation, check_fpu
-#   ivec_tape     SX graph -> tape compilation, VecFunction, batch evaluation
-#   ivec_bb       branch and bound: certified_max, certified_max_abs, certify_le
-# the private names below are re-exported for ivec_quad, the tests and bench/
-from dracon.verify.ivec_bb import (  # noqa: F401
-    _box,
-    _Pool,
-    _recheck,
-    _run,
-    certified_max,
-    certified_max_abs,
-    certify_le,
-)
-from dracon.verify.ivec_kernels import (  # noqa: F401
-    SUPPORTED,
-    _add,
-    _atan,
-    _cos,
-    _div,
-    _divc,
-    _dn,
-    _exp,
-    _fabs,
-    _inv,
-    _ipow,
-    _log,
-    _mul,
-    _mulc,
-    _neg,
-    _sin,
-    _sq,
-    _sqrt,
-    _sub,
-    _tanh,
-    _twice,
-    _up,
-    check_fpu,
-)
-from dracon.verify.ivec_tape import (  # noqa: F401
-    VecFunction,
-    _Eval,
-    _evaluate,
-    _Kernel,
-    _sel,
-    _Tape,
-)
+from dracon.verify.certify.results import LeResult, MaxResult, UnsupportedOperationError
+from dracon.verify.certify.results import DEFAULT_WORK
+from dracon.verify.certify.float_bb import certified_max, certified_max_abs, certify_le
+from dracon.verify.certify.float_ops import SUPPORTED, check_fpu
+from dracon.verify.certify.float_tape import FloatFunction
 
 __all__ = [
-    "VecFunction",
+    "FloatFunction",
     "certified_max",
     "certified_max_abs",
     "certify_le",
+    "DEFAULT_WORK",
     "check_fpu",
     "SUPPORTED",
     "MaxResult",
