@@ -3,7 +3,7 @@
 Each ``*_section`` takes the stage results (their ``to_dict()`` forms, the
 same dicts results.json holds, so that the page and the file cannot
 differ) and returns a :class:`~.document.Section`. Equation numbers are
-the paper's; section numbers of the method refer to METHOD.md.
+the paper's; section numbers of the method refer to docs/method.md.
 """
 
 from __future__ import annotations
@@ -122,7 +122,7 @@ def split_section(design_dict, heatmap=None):
     blocks = [Para("q'' = beta [tau + E(q) tau + D(q, q')], exactly, with E = beta^-1 M^-1 - I and "
                    "D = -beta^-1 M^-1 (c + g) (2-4) to (2-8). Each joint is then a double integrator with "
                    "input gain beta_i and a lumped uncertainty; the matching condition (2-7a) asks "
-                   "sup ||E(q)|| < 1 over the workspace (METHOD.md s.2)."),
+                   "sup ||E(q)|| < 1 over the workspace (docs/method.md s.2)."),
               Table(("quantity", "value", "where / note"), rows, "Split and matching condition"),
               Para(f"Method for lambda(M): {e['method']}.", "note")]
     if heatmap is not None:
@@ -163,7 +163,7 @@ def bounds_section(verify_dict, n):
     blocks = [
         Para(f"Operating set X = [q, q', r]: from {witness(lo, n)} to {witness(hi, n)}. Lower values are "
              "attained by multi-start local optimization (a value reached, so a lower bound on the sup); "
-             "upper values are certified by outward-rounded interval branch and bound (METHOD.md s.5)."),
+             "upper values are certified by outward-rounded interval branch and bound (docs/method.md s.5)."),
         Table(head, _check_rows(verify_dict["checks"], n), "Checks", verdict_column=1),
         Table(head, _check_rows(verify_dict["forms"], n), "The three forms of the bound rho (3-9), (3-10)",
               verdict_column=1),
@@ -172,7 +172,7 @@ def bounds_section(verify_dict, n):
         Table(("quantity", "lower (attained)", "upper (certified)", "gap", "status", "witness"), q_rows,
               "Workspace sups"),
         Table(("joint", "ultimate bound on ||e||", "gain", "e reach", "box margin", "within the operating set"),
-              bl_rows, "Boundary layer: uniform ultimate boundedness (METHOD.md s.6)"),
+              bl_rows, "Boundary layer: uniform ultimate boundedness (docs/method.md s.6)"),
     ]
     capped = [q["name"] for q in verify_dict["quantities"] if q["status"] == "budget"]
     if capped:

@@ -42,7 +42,7 @@ def simulation_section(sim_dict, figures):
         Para(f"0 to {num(o['t_end'])} s, output every {num(o['output_step'])} s, cvodes rtol {num(o['rtol'])}, "
              f"atol {num(o['atol'])}; plant: {sim_dict['plant']['description']} (payload "
              f"{num(sim_dict['plant']['payload_kg'])} kg, mass scale {vec(sim_dict['plant']['mass_scale'])}). "
-             f"Errors are model minus plant, e = x_m - x (METHOD.md s.4)."),
+             f"Errors are model minus plant, e = x_m - x (docs/method.md s.4)."),
         Table(("run", "law", "integrator"), runs, "Runs"),
         Table(("run", "joint", "max |q_d - q| [rad]", "RMS [rad]", "final [rad]", "max |q_d' - q'| [rad/s]",
                "peak |tau| [N m]", "max |s|", "time in |s| <= delta", "chattering", "time outside the box"),

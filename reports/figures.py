@@ -17,7 +17,7 @@ file stem                  content (paper counterpart for two joints)
                            computed-torque baselines
 =========================  ==============================================
 
-Errors are model minus plant, e_i = x_mi - x_i (METHOD.md s.4). Matplotlib
+Errors are model minus plant, e_i = x_mi - x_i (docs/method.md s.4). Matplotlib
 runs on the Agg canvas without pyplot (no global state); every path is
 resolved and must lie inside ``out_dir``.
 """

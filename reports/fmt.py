@@ -48,9 +48,15 @@ def coordinate_names(n):
 
 
 def witness(x, n, digits=4):
-    """A witness point with its coordinate names (``q1 = 0.4, ..., r2 = 1.2``); None -> "none"."""
+    """A witness point with its coordinate names (``q1 = 0.4, ..., r2 = 1.2``); None -> "none".
+
+    A dict (a witness with named fields) is shown as ``key = value`` pairs.
+    """
     if x is None:
         return "none"
+    if isinstance(x, dict):  # a structured witness (the closure check's): its named entries
+        return ", ".join(f"{k} = {vec(v, digits) if isinstance(v, (list, tuple)) else num(v, digits)}"
+                         for k, v in x.items())
     x = list(np.ravel(np.asarray(x, dtype=float)))
     names = coordinate_names(n) if len(x) == 3 * n else [f"q{i + 1}" for i in range(len(x))]
     return ", ".join(f"{k} = {num(v, digits)}" for k, v in zip(names, x))

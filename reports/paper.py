@@ -45,7 +45,7 @@ def _stated_rows(claims, dd, src, trajectory):
         msg = _finding(dd, "P-differs")
         rows.append(("P (4-1) from (3-4) with Q = " + vec([j0["Q"][0][0], j0["Q"][1][1]]) + " on the diagonal",
                      f"P = {vec(claims.P)} ({src})", msg or f"P = {vec(j0['P'], 6)}",
-                     "differs" if msg else "agrees", "(3-4) read as A_m^T P + P A_m = -Q (METHOD.md s.3)"))
+                     "differs" if msg else "agrees", "(3-4) read as A_m^T P + P A_m = -Q (docs/method.md s.3)"))
     for key, label in (("accel_time", "acceleration time of the trapezoid [s]"),
                        ("acceleration", "acceleration of the trapezoid [rad/s^2]")):
         stated = getattr(claims, key)
@@ -111,7 +111,7 @@ def _quoted_rows(dd, vd, cd, sd):
             inside = vec([j["fraction_in_boundary_layer"] for j in sd["runs"]["adaptive"]["joints"]], 3)
             found += f"; fraction of time inside |s| <= delta under (3-5): {inside}"
         rows.append(("delta", f"delta_i = {delta} in (3-6)", found, "holds" if cd["verdict"] == "pass" else "fails",
-                     "closure covers (3-5) without w (METHOD.md s.6)"))
+                     "closure covers (3-5) without w (docs/method.md s.6)"))
     if sd is not None:
         js = sd["runs"]["adaptive"]["joints"]
         found = "; ".join(f"{j['joint']}: max |q_d' - q'| {num(j['velocity_error_vs_desired']['max_abs'])} rad/s, "
@@ -161,6 +161,7 @@ def paper_section(rows, source):
     return Section("paper", f"The source says / dracon finds ({source})", (
         Para("Every number and claim the source's case study states, against what the stages compute. "
              "The source's numbers come from the design's [claims] table and design file; the statements "
-             "are quoted with their equation or figure number."),
+             "are quoted with their equation or figure number (the case study as dracon reads it: "
+             "docs/method.md s.7)."),
         Table(("item", "the paper says", "dracon finds", "verdict", "assumption"), tuple(rows), verdict_column=3),
     ))
