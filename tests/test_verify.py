@@ -455,3 +455,15 @@ def test_design_labels_its_matching_figures_as_attained(planar3):
     assert "beta^1/2-weighted" in d["certified_by"]
     text = planar3.summary()
     assert "attained, not certified" in text and "attained" in repr(planar3)
+
+
+def test_lyapunov_certificate_when_the_residual_ball_straddles_zero():
+    # The tuned case's joint 1 (A_m, P, Q as printed by dracon design): in arb
+    # the sum of squared residual entries is a ball around 0 ([+/- 2e-25]),
+    # whose sqrt is NaN; the certificate must pass with a tiny bound, not inf.
+    from dracon.verify.closed_form import lyapunov_certificate
+
+    A = np.array([[0.0, 1.0], [-1183.36, -96.32]])
+    P = np.array([[60.445714285714295, 0.5000000000000001], [0.5000000000000001, 0.010382059800664454]])
+    cert = lyapunov_certificate(A, P, np.diag([1183.36, 1.0]))
+    assert cert.passed and 0.0 <= cert.residual_upper <= 1e-12

@@ -87,7 +87,10 @@ def lyapunov_certificate(A, P, Q):
     Aa, Pa, Qa = to_arb(A), to_arb(P), to_arb(Q)
     R = Aa.transpose() * Pa + Pa * Aa + Qa
     k = R.nrows()
-    rn = sum((R[i, j] * R[i, j] for i in range(k) for j in range(k)), arb(0)).sqrt()
+    # A sum of squared balls around 0 can reach below 0 (its exact value
+    # cannot), and arb's sqrt of such a ball is NaN: bound the norm by the
+    # square root of the sum's upper end instead.
+    rn = arb(sum((R[i, j] * R[i, j] for i in range(k) for j in range(k)), arb(0)).upper()).sqrt()
     qn = sum((Qa[i, j] * Qa[i, j] for i in range(k) for j in range(k)), arb(0)).sqrt()
     S = -(Aa.transpose() * Pa + Pa * Aa)
     return LyapunovCertificate(leading_minors_positive(Pa), leading_minors_positive(S), up(rn / qn))
