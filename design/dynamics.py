@@ -1,4 +1,4 @@
-"""Lagrangian dynamics of a serial chain, derived symbolically (METHOD.md s.1).
+"""Lagrangian dynamics of a serial chain, derived symbolically (docs/method.md s.1).
 
 One derivation, two faces:
 
@@ -21,7 +21,7 @@ Motors and friction (:class:`~dracon.design.robot.Drive`): each joint's
 armature J_m G^2 adds J_m G^2 q'_i^2 / 2 to T (so it lands on M's diagonal
 and in the energy), and the friction torque f(q') = B q' + F_c sign(q')
 joins the plant, M q'' + c + g + f = tau, and the uncertainty,
-D = -beta^-1 M^-1 (c + g + f) (METHOD.md s.2). Without friction the graphs
+D = -beta^-1 M^-1 (c + g + f) (docs/method.md s.2). Without friction the graphs
 are exactly those of the frictionless derivation.
 """
 

@@ -3,7 +3,7 @@
 Two panels over the candidates simulated at every corner: worst-case
 tracking error against peak torque demand (the front marked, the chosen
 design circled), and worst-case tracking error against the certified
-ultimate bound of METHOD.md s.6 (log scale), which shows how far the
+ultimate bound of docs/method.md s.6 (log scale), which shows how far the
 certificate is from what the sampled loop does. Agg canvas, no pyplot.
 """
 

@@ -1,4 +1,4 @@
-"""The continuous closed loops: plant, control law, trajectory segments (METHOD.md s.3, s.4).
+"""The continuous closed loops: plant, control law, trajectory segments (docs/method.md s.3, s.4).
 
 The state of every continuous loop is x = [q, dq, q_m, dq_m, w] ((5n,)):
 plant, reference model (3-1) and integral signal (3-15). The right-hand

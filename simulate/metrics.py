@@ -1,4 +1,4 @@
-"""What is measured on a run, per joint (METHOD.md s.6).
+"""What is measured on a run, per joint (docs/method.md s.6).
 
 Each joint's metrics are one :class:`JointMetrics` (small frozen
 dataclasses, plain floats); ``to_dict`` gives the JSON keys of
@@ -18,11 +18,11 @@ __all__ = ["ErrorStats", "BoxExcursion", "UltimateBoundCheck", "JointMetrics", "
            "ultimate_bound", "CHATTER_PER_S", "ULTIMATE_BOUND_NOTE"]
 
 CHATTER_PER_S = 20.0  # full-magnitude reversals of psi per second flagged as chattering
-ULTIMATE_BOUND_NOTE = "METHOD.md s.6 bound for (3-5); presumes |eta_i| <= rho_i, not checked here"
+ULTIMATE_BOUND_NOTE = "docs/method.md s.6 bound for (3-5); presumes |eta_i| <= rho_i, not checked here"
 
 
 def ultimate_bound(joint_gains, rho, delta):
-    """Ultimate bound on ||e_i|| of (3-5) without w (METHOD.md s.6).
+    """Ultimate bound on ||e_i|| of (3-5) without w (docs/method.md s.6).
 
     Inside the boundary layer s_i (psi_i + eta_i) >= -rho_i delta_i / 4, so
     V_i' <= -e_i^T Q_i e_i + rho_i delta_i / 2 and eventually
@@ -73,7 +73,7 @@ class BoxExcursion:
 
 @dataclass(frozen=True)
 class UltimateBoundCheck:
-    """The METHOD.md s.6 bound on ||e|| against the run; ``holds_from`` None: not by t_end."""
+    """The docs/method.md s.6 bound on ||e|| against the run; ``holds_from`` None: not by t_end."""
 
     bound_norm_e: float
     max_norm_e: float

@@ -124,7 +124,7 @@ class SimulationResult(Result):
             ub, box = m.ultimate_bound, m.operating_box
             held = "holds" if ub.holds else "does not hold at t_end"
             lines.append(f"ultimate bound (3-5), joint {m.joint}: ||e|| <= {ub.bound_norm_e:.4g} "
-                         f"(METHOD.md s.6), max ||e|| = {ub.max_norm_e:.4g}: {held}")
+                         f"(docs/method.md s.6), max ||e|| = {ub.max_norm_e:.4g}: {held}")
             if box.fraction_outside > 0:
                 lines.append(f"  joint {m.joint} leaves the operating box the design is made for: "
                              f"by up to {box.max_position_excursion:.3g} rad, "

@@ -1,4 +1,4 @@
-"""Closed-loop simulation of a design (METHOD.md s.3, s.4, s.6): the whole stage.
+"""Closed-loop simulation of a design (docs/method.md s.3, s.4, s.6): the whole stage.
 
 The derived plant M(q) q'' + c + g = tau is closed with
 

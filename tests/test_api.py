@@ -91,7 +91,7 @@ def test_a_given_result_is_never_redone(result, no_design, monkeypatch):
 def test_verify_takes_a_result(verified, result, no_design):
     assert isinstance(verified, VerifyResult)
     assert verified.design is result
-    # the paper's beta = 0.001 violates matching: sup ||E||_2 = 22.4 (METHOD.md s.7)
+    # the paper's beta = 0.001 violates matching: sup ||E||_2 = 22.4 (docs/method.md s.7)
     assert not verified.passed
     assert [c.verdict for c in verified.checks if c.name == "matching"] == ["fail"]
 

@@ -4,7 +4,7 @@ dracon``, Ctrl-C).
 
 Exit status: 0 success, 1 no passing result, 2 bad input with every problem
 on stderr (or as JSON with --json) and no traceback, 3 internal error, 130
-interrupted. The paper's numbers (METHOD.md s.7) are checked against
+interrupted. The paper's numbers (docs/method.md s.7) are checked against
 independent computations, never against the code's own output.
 """
 
@@ -111,7 +111,7 @@ def test_design_json_structure(design_json):
 
 
 def test_paper_gains(design_json):
-    # METHOD.md s.7: a_m1 = -1, a_m2 = -2, beta_m = 1, beta = 0.001 -> K_x = [-1000, -2000], K_b = 1000.
+    # docs/method.md s.7: a_m1 = -1, a_m2 = -2, beta_m = 1, beta = 0.001 -> K_x = [-1000, -2000], K_b = 1000.
     for j in design_json["joints"]:
         assert j["beta"] == pytest.approx(0.001, rel=1e-15)
         np.testing.assert_allclose(j["K_x"], [-1000.0, -2000.0], rtol=1e-12)
@@ -179,7 +179,7 @@ def test_inertia_eigenvalues_against_closed_form(design_json):
 
 
 def test_matching_condition_against_closed_form(design_json):
-    # E = beta^-1 M^-1 - I (METHOD.md s.2); for equal beta its 2-norm is max |1/(beta lambda) - 1|.
+    # E = beta^-1 M^-1 - I (docs/method.md s.2); for equal beta its 2-norm is max |1/(beta lambda) - 1|.
     q2 = np.linspace(-0.1, 1.6, 4001)
     ev = np.array([np.linalg.eigvalsh(_yuan_M(x)) for x in q2])
     lo, hi = ev[:, 0].min(), ev[:, 1].max()
@@ -189,7 +189,7 @@ def test_matching_condition_against_closed_form(design_json):
     assert m["norm_E_sup"] == pytest.approx(sup_E, rel=1e-6)
     assert sup_E > 1 and m["satisfied"] is False
     assert "matching-violated" in [f["code"] for f in design_json["findings"]]
-    # Optimal equal beta = (1/lambda_min + 1/lambda_max) / 2 (METHOD.md s.2).
+    # Optimal equal beta = (1/lambda_min + 1/lambda_max) / 2 (docs/method.md s.2).
     b_opt = (1 / lo + 1 / hi) / 2
     bo = design_json["beta_optimal"]
     assert bo["scalar"] == pytest.approx(b_opt, rel=1e-6)

@@ -74,7 +74,7 @@ def float_reference(g, jd, e0, t_grid):
     mq = np.minimum(q - jd.position[0], jd.position[1] - q).min()
     mv = np.minimum(dq - jd.velocity[0], jd.velocity[1] - dq).min()
     wP, wQ = np.linalg.eigvalsh(g.P), np.linalg.eigvalsh(g.Q)
-    ub = math.sqrt(jd.rho * jd.delta * wP[-1] / (2 * wQ[0] * wP[0]))  # METHOD.md s.6
+    ub = math.sqrt(jd.rho * jd.delta * wP[-1] / (2 * wQ[0] * wP[0]))  # docs/method.md s.6
     cmax = min(mq**2 / Pinv[0, 0], mv**2 / Pinv[1, 1])
     return dict(lam=lam, c=c, ext=ext, margin=np.array([mq, mv]), ub=ub, delta_max=2 * cmax / (jd.rho * lam))
 

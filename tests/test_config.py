@@ -738,7 +738,7 @@ def test_trapezoid_limits_are_feasible():
 
 
 def test_paper_trapezoid_ramp():
-    # 0 -> 1.5 rad in 5 s, cruise 0.4 rad/s: t_a = 5 - 1.5/0.4 = 1.25 s, a = 0.4/1.25 = 0.32 (METHOD.md s.7).
+    # 0 -> 1.5 rad in 5 s, cruise 0.4 rad/s: t_a = 5 - 1.5/0.4 = 1.25 s, a = 0.4/1.25 = 0.32 (docs/method.md s.7).
     tr = loads_design(dumps(planar_design())).joints[0].trajectory
     assert tr.accel_time == pytest.approx(1.25, rel=1e-12)
     assert tr.acceleration == pytest.approx(0.32, rel=1e-12)

@@ -87,7 +87,7 @@ def test_lyapunov_rejects_bad_Q():
 
 
 def test_paper_gains():
-    # METHOD.md s.7: beta = 0.001, a_m = (-1, -2), beta_m = 1 -> K_x = [-1000, -2000],
+    # docs/method.md s.7: beta = 0.001, a_m = (-1, -2), beta_m = 1 -> K_x = [-1000, -2000],
     # K_b = 1000 (stated in the paper). Then A + b K_x = A_m (3-2), b K_b = b_m (3-3).
     ref = ReferenceModel(-1.0, -2.0, 1.0)
     g = joint_gains(0.001, ref, 2 * np.eye(2))
@@ -155,7 +155,7 @@ def test_eigen_range_three_link_vs_dense_sampling(chain3):
 
 def test_sup_norm_E_equal_beta_closed_form(arm):
     # For equal beta, E = M^-1/beta - I is symmetric, so
-    # ||E||_2 = max(|1/(beta lmin) - 1|, |1/(beta lmax) - 1|) (METHOD.md s.2).
+    # ||E||_2 = max(|1/(beta lmin) - 1|, |1/(beta lmax) - 1|) (docs/method.md s.2).
     lo, hi = [-0.1, -0.1], [1.6, 1.6]
     grid = np.union1d(np.linspace(-0.1, 1.6, 4001), [0.0])  # the extremes sit at q2 = 0
     w = np.array([np.linalg.eigvalsh(yb_mass_matrix(x)) for x in grid])

@@ -1,4 +1,4 @@
-"""Tests of dracon.design.dynamics (METHOD.md s.1; RELIABILITY.md items 15-17).
+"""Tests of dracon.design.dynamics (docs/method.md s.1; RELIABILITY.md items 15-17).
 
 Every numeric check compares with a reference built here independently of the
 code under test (closed forms, numpy forward kinematics, finite differences

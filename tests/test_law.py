@@ -15,7 +15,7 @@ def gains():
 
 
 def _reference(g, rho, delta, alpha, q, dq, qm, dqm, r, w):
-    """(3-5)/(3-6)/(3-15) written from METHOD.md s.4 with numpy."""
+    """(3-5)/(3-6)/(3-15) written from docs/method.md s.4 with numpy."""
     e = np.array([qm - q, dqm - dq])
     s = np.array([0.0, g.beta]) @ g.P @ e
     psi = rho * s / max(abs(s), delta)

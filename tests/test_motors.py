@@ -94,7 +94,7 @@ def test_fd_and_D_include_friction():
         # M q'' + c + g + f = tau, numpy solve: 1e-10 relative
         ddq = np.linalg.solve(M, tau - load)
         np.testing.assert_allclose(np.array(d.fd(q, dq, tau)).ravel(), ddq, rtol=1e-10, atol=1e-12)
-        # D = -beta^-1 M^-1 (c + g + f) (METHOD.md s.2): 1e-10 relative
+        # D = -beta^-1 M^-1 (c + g + f) (docs/method.md s.2): 1e-10 relative
         D = -np.linalg.solve(M, load) / beta
         np.testing.assert_allclose(np.array(d.D(q, dq, beta)).ravel(), D, rtol=1e-10, atol=1e-12)
 

@@ -297,7 +297,7 @@ def test_result_json_and_metrics(paper, paper_sim):
     assert d["checks"]["tolerance"]["max_abs_diff"] < 1e-6
     # x_m is integrated alongside and equals x_d. Tolerance 1e-6.
     assert d["checks"]["reference_model_max_abs_diff"] < 1e-6
-    # The bound of METHOD.md s.6, by hand for P = [[3, 1], [1, 1]], Q = 2 I:
+    # The bound of docs/method.md s.6, by hand for P = [[3, 1], [1, 1]], Q = 2 I:
     # rho delta lambda_max(P) / (2 lambda_min(Q) lambda_min(P)). Tolerance 1e-12.
     lmax, lmin = 2 + math.sqrt(2), 2 - math.sqrt(2)
     want = math.sqrt(1000 * 5 * lmax / (2 * 2 * lmin))

@@ -271,6 +271,6 @@ def write_proposal(result, proposal, path):
     joints = tuple(replace(jd, rho=float(r)) for jd, r in zip(d.joints, proposal.rho))
     gains = tuple(joint_gains(float(b), jd.reference, jd.Q) for b, jd in zip(beta, joints))
     new = replace(result, design=replace(d, joints=joints, beta=beta), beta=beta, joints=gains)
-    note = (f"beta and rho from `dracon propose` (pointwise form of METHOD.md s.5, margin "
+    note = (f"beta and rho from `dracon propose` (pointwise form of docs/method.md s.5, margin "
             f"{proposal.margin:g}, {proposal.points} points); certify with `dracon verify`")
     return write_design(new, path, beta_note="proposed by dracon propose", header=note)

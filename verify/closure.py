@@ -1,4 +1,4 @@
-"""Does the closed loop stay where its certificate holds? (METHOD.md s.4, s.6)
+"""Does the closed loop stay where its certificate holds? (docs/method.md s.4, s.6)
 
 The bound rho_i is verified only on the operating set (position box,
 velocity box, reference range): |eta_i| <= rho_i is known there and nowhere

@@ -1,6 +1,6 @@
 """The operating set over which bounds are verified, and its quantities.
 
-The operating set (METHOD.md s.5) is the design's joint-position box, its
+The operating set (docs/method.md s.5) is the design's joint-position box, its
 joint-velocity box, and the reference input r over its trajectory. Every
 workspace quantity is a scalar CasADi function of one stacked vector
 
@@ -100,7 +100,7 @@ def operating_set(design):
 
 @dataclass(frozen=True)
 class Quantities:
-    """CasADi functions of X for every workspace quantity of METHOD.md s.5.
+    """CasADi functions of X for every workspace quantity of docs/method.md s.5.
 
     Attributes
     ----------

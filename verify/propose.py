@@ -1,6 +1,6 @@
 """Design helper: a per-joint beta and a rho that satisfy the pointwise form.
 
-For a given beta the least rho of the pointwise form (METHOD.md s.5) on a
+For a given beta the least rho of the pointwise form (docs/method.md s.5) on a
 finite set S of operating points is a linear program (:func:`pointwise_lp`).
 The helper
 
@@ -218,7 +218,7 @@ def infeasible_hint(result, radius, beta, beta_bounds, x):
 
 
 def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, beta=None, starts=5):
-    """Propose beta and rho that satisfy the pointwise form of METHOD.md s.5.
+    """Propose beta and rho that satisfy the pointwise form of docs/method.md s.5.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""The bound rho in its three forms (METHOD.md s.5), and boundary-layer facts (s.6).
+"""The bound rho in its three forms (docs/method.md s.5), and boundary-layer facts (s.6).
 
 The forms are evaluated in arb (outward rounding, doubles entered exactly)
 and rounded to doubles on the safe side. Every form needs sups over the operating set. They are passed in as
@@ -289,7 +289,7 @@ def pointwise_lp(a, B, weights=None, scale=1.0):
 
 @dataclass(frozen=True)
 class BoundaryLayer:
-    """Facts of the boundary layer |s_i| <= delta_i for one joint (METHOD.md s.6).
+    """Facts of the boundary layer |s_i| <= delta_i for one joint (docs/method.md s.6).
 
     Attributes
     ----------

@@ -4,7 +4,7 @@ For diagonal beta = B, E = B^-1 M^-1 - I = B^-1/2 (B^-1/2 M^-1 B^-1/2 - I)
 B^1/2, so ||B^1/2 E B^-1/2||_2 = max |1/mu - 1| over the eigenvalues mu of
 the symmetric B^1/2 M B^1/2. It is the norm induced by the vector norm
 ||B^1/2 x||_2, hence a norm the method's argument (|E u| <= ||E|| |u| in a
-consistent vector norm, METHOD.md s.2) can use. :mod:`dracon.verify.checks`
+consistent vector norm, docs/method.md s.2) can use. :mod:`dracon.verify.checks`
 certifies the range of mu by Sylvester's criterion on M - L C and U C' - M
 with diagonal C >= B^-1 >= C' (:func:`inverse_beta`).
 """
