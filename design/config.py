@@ -743,6 +743,23 @@ def parse_design(data, source="<memory>", base_dir=None):
     defaults = t.get("defaults", {})
     if v.table("defaults", defaults, _JOINT_KEYS - {"name"}) is None:
         defaults = {}
+    joints = _joints(v, t, defaults, robot)
+    n = robot.n if robot is not None else len(joints)
+    beta = _beta(v, t.get("beta", "optimal"), n)
+    claims = _claims(v, t["claims"], n) if "claims" in t else Claims()
+    simulate = _simulate(v, t["simulate"]) if "simulate" in t else {}
+    drive = _drive(v, t["drive"], robot) if "drive" in t else DriveModel()
+    if v.problems:
+        raise DesignError(v.problems, source)
+    for w in dict.fromkeys(v.warnings):  # a [defaults] value inherited by every joint: once
+        warnings.warn(DesignWarning(w), stacklevel=2)
+    if not gravity:
+        robot = robot.without_gravity()
+    return Design(name, desc, robot, gravity, beta, tuple(joints), claims, source, simulate, drive)
+
+
+def _joints(v, t, defaults, robot):
+    """The [[joints]] tables, checked against the robot's joint count."""
     joints_raw = t.get("joints")
     joints = []
     if "joints" in t:
@@ -755,32 +772,24 @@ def parse_design(data, source="<memory>", base_dir=None):
                 rname = robot.joint_names[i] if robot is not None else f"j{i + 1}"
                 rj = robot.joints[i] if robot is not None else None
                 joints.append(_joint(v, f"joints[{i}]", jr, defaults, rname, rj))
+    return joints
 
-    beta = t.get("beta", "optimal")
-    n = robot.n if robot is not None else len(joints)
+
+def _beta(v, beta, n):
+    """beta: "optimal", one number or n numbers (an (n,) array), None when invalid."""
     if isinstance(beta, str):
         if beta != "optimal":
             v.err("beta", f"must be a number, a list of {n} numbers, or \"optimal\", got {_show(beta)}")
-    elif isinstance(beta, list):
+        return beta
+    if isinstance(beta, list):
         if len(beta) == n:
             b = [_beta_value(v, f"beta[{i}]", x) for i, x in enumerate(beta)]
             b = None if any(x is None for x in b) else b
         else:
             b = v.vec("beta", beta, n, lo=0, lo_strict=True)
-        beta = np.array(b) if b is not None else None
-    else:
-        b = _beta_value(v, "beta", beta)
-        beta = np.full(n, b) if b is not None else None
-    claims = _claims(v, t["claims"], n) if "claims" in t else Claims()
-    simulate = _simulate(v, t["simulate"]) if "simulate" in t else {}
-    drive = _drive(v, t["drive"], robot) if "drive" in t else DriveModel()
-    if v.problems:
-        raise DesignError(v.problems, source)
-    for w in dict.fromkeys(v.warnings):  # a [defaults] value inherited by every joint: once
-        warnings.warn(DesignWarning(w), stacklevel=2)
-    if not gravity:
-        robot = robot.without_gravity()
-    return Design(name, desc, robot, gravity, beta, tuple(joints), claims, source, simulate, drive)
+        return np.array(b) if b is not None else None
+    b = _beta_value(v, "beta", beta)
+    return np.full(n, b) if b is not None else None
 
 
 # beta scales the whole design: the gains K_x = [a1, a2] / beta (3-2) and
