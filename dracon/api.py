@@ -204,7 +204,7 @@ def simulate(source=None, *, file=None, case=None, **options):
 
 
 def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_seconds=None, checks=None,
-           progress=None, arithmetic="float", budget=None, engine=None):
+           progress=None, arithmetic="float", budget=None, engine=None, workers=None, scheduler=None):
     """Verify the design's bounds by workspace optimization and certificates.
 
     The verdicts and numbers depend only on the input and ``work``, not on
@@ -234,12 +234,20 @@ def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_second
         Former name of ``max_seconds`` (seconds), kept so old calls work.
     engine : {"vec", "float", "arb"}, optional
         Former name of ``arithmetic`` ("vec" means "float").
+    workers : int, optional
+        Local worker processes that bound the branch and bound's cells
+        (default: the number of cores; 1: none). Same numbers for any count.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``"tcp://host:8786"``) whose
+        workers bound the cells instead of local processes.
 
     Returns
     -------
     VerifyResult
     """
     from dataclasses import replace
+
+    from dracon.verify.certify import parallel
 
     from dracon.verify.checks import ARITHMETICS, CHECK_NAMES, DEFAULT_WORK, verify as _verify
 
@@ -260,10 +268,19 @@ def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_second
             problems.append(f"checks: unknown check {c!r} (known: {', '.join(CHECK_NAMES)})")
     if arithmetic not in ARITHMETICS:
         problems.append(f"arithmetic: must be one of {', '.join(map(repr, ARITHMETICS))}, got {arithmetic!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 4096):
+        problems.append(f"workers: must be a whole number of processes in [1, 4096], got {workers!r}")
+    if scheduler is not None and not (isinstance(scheduler, str) and scheduler.strip()):
+        problems.append(f"scheduler: must be a Dask scheduler address such as 'tcp://host:8786', got {scheduler!r}")
     if problems:
         raise DesignError(problems)
-    res = _verify(design(source, file=file, case=case), gap=gap, work=work, max_seconds=max_seconds, arithmetic=arithmetic,
-                  progress=progress)
+    try:  # first, so an address that does not answer fails within seconds
+        pool = parallel.make_workers(workers, scheduler)
+    except ConnectionError as exc:
+        raise DesignError([str(exc)]) from exc
+    with parallel.use(pool):
+        res = design(source, file=file, case=case)
+        res = _verify(res, gap=gap, work=work, max_seconds=max_seconds, arithmetic=arithmetic, progress=progress)
     if checks:
         res = replace(res, checks=tuple(c for c in res.checks if c.name in checks))
     return res

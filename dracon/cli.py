@@ -176,6 +176,12 @@ def _verify_parser(sub):
     p.add_argument("--engine", choices=("float", "arb", "vec"), default="float", dest="arithmetic",
                    help="certified arithmetic: outward-rounded float64 vectors (float) or arb balls (arb); "
                    "vec is an alias of float")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local worker processes bounding the cells (default: the number of cores; the "
+                   "numbers do not depend on N)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="address of an existing Dask scheduler (tcp://host:8786) whose workers bound the "
+                   "cells instead of local processes")
     return p
 
 
@@ -295,7 +301,8 @@ def _design(args):
 def _verify(args):
     res = api.verify(**_source(args), gap=args.gap, work=args.work, max_seconds=args.max_seconds,
                      checks=args.check, progress=None if args.json else _progress,
-                     arithmetic="float" if args.arithmetic == "vec" else args.arithmetic)
+                     arithmetic="float" if args.arithmetic == "vec" else args.arithmetic,
+                     workers=args.workers, scheduler=args.scheduler)
     print(to_json(res) if args.json else res.summary())
     return EXIT_OK if res.passed else EXIT_NOT_PASSED
 

@@ -45,6 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dracon.verify.certify import parallel
 from dracon.verify.certify.results import LeResult, MaxResult
 
 __all__ = ["Goal", "Evaluated", "BranchResult", "branch_and_bound", "recheck", "max_result", "le_result"]
@@ -278,7 +279,8 @@ class _Search:
             return
         CL, CH = np.vstack([L1, L2, plo[g_idx]]), np.vstack([H1, H2, phi[g_idx]])
         parent = np.concatenate([pub[s_idx], pub[s_idx], pub[g_idx]])
-        self.absorb(self.be.evaluate(CL, CH, comp), comp, parent)
+        # farmed out in fixed pieces when workers are in use (same numbers: see parallel)
+        self.absorb(parallel.evaluate(self.be, CL, CH, comp), comp, parent)
 
     def stop_reason(self, t0):
         """None to go on, else (status, reason)."""
