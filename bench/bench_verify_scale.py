@@ -1,0 +1,184 @@
+"""Benchmark of certification at 6 and 7 joints, and of its workers.
+
+Targets (issue 9, parts 3 and 4):
+
+- ``puma560``: every quantity within 5 % in at most 120 s on this machine;
+- the 7-joint arm (``--arm7``, default the built-in ``franka-panda``) within
+  10 % in at most 600 s;
+- speed-up from 1 to 2 local workers of at least 1.7x (wall time; the CPU
+  time of the driver is printed beside it, the machine may be shared), and
+  the cost of the Dask path (a ``LocalCluster`` of 2 processes) against
+  local processes.
+
+What it runs, per arm:
+
+1. the entries of ``E = beta^-1 M^-1 - I``, their row sums (``||E||_inf``)
+   and the Frobenius norm in ONE shared search on the structured inverse
+   (``dracon.verify.certify.shared.shared_max`` over
+   ``dracon.verify.certify.inverse.InverseProblem``);
+2. ``d[i] = |D_i|`` by the float engine's quadratic path (today's
+   ``dracon verify`` path), each with ``--d-work`` cells;
+3. beside every bracket, the maximum over ``--samples`` (default 10^5)
+   seeded random states of the operating set, measured in the same run
+   (CasADi float evaluation of the derived graph; a value reached, no
+   certificate): it must never exceed the certified upper bound.
+
+Run: ``python bench/bench_verify_scale.py`` (long on a loaded machine; see
+``--help`` for smaller settings). Exit status 1 if a target is missed or a
+sampled value exceeds a certified bound.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import casadi as ca
+import numpy as np
+
+from dracon import api
+from dracon.verify.certify import parallel, quadratic
+from dracon.verify.certify.inverse import InverseProblem
+from dracon.verify.certify.shared import shared_max
+from dracon.verify.checks import restrict
+from dracon.verify.operating import operating_set, quantities
+
+
+def e_problem(result):
+    """(names, InverseProblem, idx, box) of the E-quantities of a design."""
+    Q = quantities(result, compact=False)
+    op = operating_set(result.design)
+    n = result.design.n
+    Xr, _, idx, _ = restrict(Q.M, Q.X, op.lo, op.hi)
+    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    names, W, objs = [], [], []
+    for i in range(n):
+        for j in range(n):
+            w = np.zeros((n, n))
+            w[i, j] = 1.0
+            names.append(f"Ebar[{i},{j}]")
+            W.append(w)
+            objs.append(ca.fabs(Q.E[i, j]))
+    for i in range(n):
+        w = np.zeros((n, n))
+        w[i, :] = 1.0
+        names.append(f"row_sum_E[{i}]")
+        W.append(w)
+        objs.append(sum(ca.fabs(Q.E[i, j]) for j in range(n)))
+    names.append("norm_F_E")
+    objs.append(ca.sqrt(ca.sumsqr(Q.E)))
+    P = InverseProblem(sb(Q.M), Xr, np.asarray(result.beta, float), sb(ca.vertcat(*objs)), weights=np.array(W),
+                       frobenius=True)
+    return names, P, idx, op, Q
+
+
+def sampled_max(expr, X, op, n_samples, seed=0):
+    """Max of a scalar expression over seeded random states (float, no certificate)."""
+    rng = np.random.default_rng(seed)
+    S = op.lo + (op.hi - op.lo) * rng.random((n_samples, op.lo.size))
+    f = ca.Function("f", [X], [expr]).map(n_samples)
+    return float(np.max(np.asarray(f(S.T)).ravel()))
+
+
+def run_arm(case, gap, target_s, args):
+    """Brackets of an arm's E- and d-quantities, with sampled maxima."""
+    t_design = time.perf_counter()
+    result = api.design(case=case)
+    t_design = time.perf_counter() - t_design
+    names, P, idx, op, Q = e_problem(result)
+    t0, c0 = time.perf_counter(), time.process_time()
+    with parallel.use(parallel.make_workers(args.workers)):
+        res = shared_max(P, op.lo[idx], op.hi[idx], gap=gap, work=args.e_work)
+    rows = [(nm, r.lower, r.upper, r.status, r.work) for nm, r in zip(names, res)]
+    e_s = time.perf_counter() - t0
+    n = result.design.n
+    for i in range(n):
+        sub_t = time.perf_counter()
+        Xr, sub, di, _ = restrict(Q.D[i], Q.X, op.lo, op.hi)
+        quad = quadratic.quadratic_variables(sub, Xr)
+        with parallel.use(parallel.make_workers(args.workers)):
+            r = quadratic.certified_max_quadratic_in(sub, Xr, quad, op.lo[di], op.hi[di], absolute=True, gap=gap,
+                                                     work=args.d_work, max_seconds=args.d_seconds)
+        rows.append((f"d[{i}]", r.lower, r.upper, r.status, r.work))
+        print(f"  d[{i}] {time.perf_counter() - sub_t:.1f} s", file=sys.stderr)
+    total = time.perf_counter() - t0
+    exprs = _sample_exprs(Q, names, n)
+    ok = True
+    print(f"\n{case}: design {t_design:.1f} s; E-quantities (one shared search) {e_s:.1f} s, "
+          f"{res[0].work} cells; all {total:.1f} s (CPU of the driver {time.process_time() - c0:.1f} s)")
+    print(f"  {'quantity':<16} {'lower':>12} {'upper':>12} {'gap':>8} {'sampled max':>12} {'status':>9}")
+    worst = 0.0
+    for nm, lo_, up_, st, _ in rows:
+        smax = sampled_max(exprs[nm], Q.X, op, args.samples)
+        gp = (up_ - lo_) / max(abs(lo_), 1e-300)
+        worst = max(worst, gp)
+        bad = smax > up_ * (1 + 1e-9) + 1e-15
+        ok &= not bad
+        print(f"  {nm:<16} {lo_:>12.6g} {up_:>12.6g} {gp:>8.2%} {smax:>12.6g} {st:>9}" + ("  SAMPLE > UPPER" if bad else ""))
+    hit = worst <= gap and total <= target_s
+    print(f"  target: every gap <= {gap:.0%} within {target_s:.0f} s: {'met' if hit else 'NOT met'} "
+          f"(worst gap {worst:.2%}, {total:.0f} s)")
+    return ok and hit
+
+
+def _sample_exprs(Q, names, n):
+    out = {}
+    for i in range(n):
+        for j in range(n):
+            out[f"Ebar[{i},{j}]"] = ca.fabs(Q.E[i, j])
+        out[f"row_sum_E[{i}]"] = sum(ca.fabs(Q.E[i, j]) for j in range(n))
+        out[f"d[{i}]"] = ca.fabs(Q.D[i])
+    out["norm_F_E"] = ca.sqrt(ca.sumsqr(Q.E))
+    return out
+
+
+def workers_speedup(case, work):
+    """Wall and CPU time of one fixed E search on 1 and 2 local workers and on Dask."""
+    from distributed import LocalCluster
+
+    result = api.design(case=case)
+    names, P, idx, op, _ = e_problem(result)
+    out = {}
+    for label, make in (("1 worker", lambda: parallel.Serial()), ("2 workers", lambda: parallel.LocalWorkers(2))):
+        t0, c0 = time.perf_counter(), time.process_time()
+        with parallel.use(make()):
+            r = shared_max(P, op.lo[idx], op.hi[idx], gap=1e-9, work=work)
+        out[label] = (time.perf_counter() - t0, time.process_time() - c0, [x.upper for x in r])
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        t0, c0 = time.perf_counter(), time.process_time()
+        with parallel.use(parallel.DaskWorkers(cl.scheduler_address)):
+            r = shared_max(P, op.lo[idx], op.hi[idx], gap=1e-9, work=work)
+        out["Dask (LocalCluster, 2)"] = (time.perf_counter() - t0, time.process_time() - c0, [x.upper for x in r])
+    same = all(v[2] == out["1 worker"][2] for v in out.values())
+    print(f"\nworkers, {case}, the E search with {work} cells (gap 0: the budget ends it):")
+    for k, (w, c, _) in out.items():
+        print(f"  {k:<24} wall {w:7.1f} s   driver CPU {c:7.1f} s")
+    sp = out["1 worker"][0] / out["2 workers"][0]
+    print(f"  speed-up 1 -> 2 workers: {sp:.2f}x (target 1.7x); Dask / local: "
+          f"{out['Dask (LocalCluster, 2)'][0] / out['2 workers'][0]:.2f}x; identical bounds: {same}")
+    return same and sp >= 1.7
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--arm7", default="franka-panda", help="the 7-joint arm (built-in case)")
+    ap.add_argument("--skip-arm7", action="store_true")
+    ap.add_argument("--workers", type=int, default=None, help="local workers (default: the cores)")
+    ap.add_argument("--e-work", type=int, default=2_000_000, help="cells of the shared E search")
+    ap.add_argument("--d-work", type=int, default=100_000, help="cells per d[i]")
+    ap.add_argument("--d-seconds", type=float, default=None, help="optional clock cap per d[i]")
+    ap.add_argument("--samples", type=int, default=100_000)
+    ap.add_argument("--speedup-work", type=int, default=40_000)
+    ap.add_argument("--skip-speedup", action="store_true")
+    args = ap.parse_args(argv)
+    ok = run_arm("puma560", 0.05, 120.0, args)
+    if not args.skip_arm7:
+        ok &= run_arm(args.arm7, 0.10, 600.0, args)
+    if not args.skip_speedup:
+        ok &= workers_speedup("puma560", args.speedup_work)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

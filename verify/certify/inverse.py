@@ -1,0 +1,400 @@
+"""Certified maxima of norms of E = beta^-1 M(x)^-1 - I without a symbolic inverse.
+
+Structured path of the float arithmetic for the matching matrix of (2-4) on
+arms with many joints. The symbolic inverse of the derived graph (an LDL^T
+in SX) grows with n^3 and its interval enclosures with it; here only the
+entries of M (a small trigonometric polynomial per entry) go through the
+float tape, and the inverse is enclosed numerically per cell:
+
+1. ``[M]`` on the cell: the float engine's affine enclosure of the entries
+   of M, intersected with their mean-value form ``M(c) + sum_t [dM/dx_t]
+   (x_t - c_t)``; ``[dM/dx_t]`` from the same value+Jacobian tape.
+2. ``[M^-1]`` on the cell (Krawczyk-type): with any float matrix ``C``
+   (here the float inverse of the midpoint) and ``[R] = I - C [M]`` in
+   outward-rounded interval arithmetic, ``r = || |[R]| ||_inf < 1``
+   proves every ``M`` in ``[M]`` nonsingular, and for each of them ``M^-1 =
+   C + R M^-1`` with ``||M^-1||_inf <= ||C||_inf / (1 - r)``, so every entry
+   of ``M^-1 - C`` is at most ``r ||C||_inf / (1 - r)`` in magnitude; that
+   box ``X0`` is then narrowed by ``X <- X ∩ (C + [R] X)`` (twice), which
+   keeps ``M^-1`` in ``X`` because ``M^-1 = C + R M^-1`` with ``R in [R]``,
+   ``M^-1 in X``.
+3. ``E`` on the cell: the direct enclosure ``beta^-1 [M^-1] - I``
+   intersected with the mean-value form ``E(c) + sum_t [G_t] (x_t - c_t)``,
+   ``G_t = dE/dx_t = -beta^-1 M^-1 (dM/dx_t) M^-1`` enclosed by
+   ``-beta^-1 [M^-1] [dM/dx_t] [M^-1]``, and ``E(c)`` by step 2 at the
+   centre (a point, so a tight enclosure).
+4. The objective: ``y_r = sum_ij W_rij |E_ij|`` (``W >= 0``: one entry,
+   a row sum, a weighted row sum) or ``sqrt(sum_ij E_ij^2)`` (Frobenius),
+   from the interval entries by the interval rules.
+
+Soundness argument
+------------------
+Every arithmetic step uses :mod:`dracon.verify.certify.float_ops` (each
+result rounded outward by a bound on the error of the float operation), so
+each interval computed contains the exact value of the real operation on
+any points of its operands. Step 1 is the float engine's enclosure (its own
+argument, :mod:`dracon.verify.certify.float_engine`); the mean-value form
+of M needs M to be C^1 on the cell: the graph of M is checked to have no
+jumps or kinks (``smooth`` of its kernel) and a finite enclosure of every
+node shows every operation in its domain. Step 2: for a fixed ``M`` in
+``[M]``, ``R = I - C M`` lies in ``[R]``, so ``||R||_inf <= r < 1``, hence
+``C M = I - R`` is invertible (Neumann series), so is ``M``, and ``M^-1 =
+(I - R)^-1 C``, whose norm is at most ``||C|| / (1 - r)``; ``M^-1 - C = R
+M^-1`` bounds each entry by ``||R||_inf ||M^-1||_inf``. Where ``r >= 1`` or
+anything is not finite, the enclosure is the whole line (inf), never a
+guess. Step 3: on the convex cell every ``M(x)`` is invertible (step 2 on
+the cell), so ``E`` is C^1 there with the derivative given, and the mean
+value theorem per entry gives ``E_ij(x) = E_ij(c) + sum_t G_t,ij(xi)
+(x_t - c_t)`` for some ``xi`` of the cell, where ``M(xi)^-1`` lies in
+``[M^-1]`` and ``dM/dx_t(xi)`` in ``[dM/dx_t]``. The intersection of two
+sound enclosures is sound. Step 4 is interval arithmetic on the entries.
+
+*Products.* Interval matrix products use the midpoint-radius form: for
+``A in a +- ra``, ``B in b +- rb`` (entrywise), ``A B - a b = (A - a) B + a
+(B - b)``, so ``|A B - a b| <= ra (|b| + rb) + |a| rb``. The products are
+float matrix products (BLAS, any order of summation): a dot product of
+``p`` terms is off by at most ``gamma_p |x|.|y|`` with ``gamma_p = p u /
+(1 - p u)``, ``u = 2^-53``, plus at most ``2^-1075`` per term in underflow
+(Higham, Accuracy and Stability of Numerical Algorithms, 3.1). Hence the
+computed ``m = fl(a b)`` has ``|a b - m| <= gamma_p fl(|a| |b|) (1 +
+gamma_p) + p 2^-1075``, and the computed nonnegative ``t2 =
+fl(|a| rb + ra (|b| + rb))`` is at least ``(1 - gamma_{p+2})`` times its
+exact value. With ``g = 2 (p + 4) u`` (larger than every gamma used and
+their products' excess for p < 10^6), ``rad = (t2 + g t3) (1 + 2 g) + p
+2^-1000``, rounded up, covers both, and ``m -+ rad`` rounded outward
+encloses every product ``A B``. The midpoints are doubles and the radii are
+rounded up from ``max(hi - a, a - lo)``, so ``[lo, hi]`` lies in ``a +- ra``.
+
+*Monotonicity.* Where every ``E_ij`` with ``W_rij > 0`` has a certain sign
+``s_ij`` on the cell, ``dy_r/dx_t = sum W_rij s_ij G_t,ij``; a certain sign of
+that enclosure moves the cell to the face holding its maximum (the float
+engine's rule, sound because ``y_r`` is then C^1 on the cell).
+
+*Attained values* are lower ends of point enclosures (step 2 at a point)
+and the branch and bound's witness is re-evaluated in CasADi floats on the
+derived graph (the symbolic LDL^T inverse), which must lie in the point
+enclosure: an independent check of steps 1-4 at every witness.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from dracon.verify.certify import float_ops
+from dracon.verify.certify.float_affine import run_affine
+from dracon.verify.certify.float_tape import CellBounds, FloatFunction
+
+__all__ = ["InverseProblem"]
+
+_INF = math.inf
+_REFINE = 2
+_U = 2.0 ** -53  # unit roundoff of float64
+_ETA = 2.0 ** -1000  # covers underflow in a product (each at most 2^-1075 off)
+
+
+class _Kern:
+    smooth = True
+
+    def __init__(self, sel):
+        self.sel = tuple(sel)
+
+
+def _imatmul(A, B):
+    """Interval (k, p, p) product of interval matrices ``A @ B`` (outward).
+
+    Midpoint-radius form (three float matrix products, see the module
+    docstring, *Products*): with ``A = a +- ra``, ``B = b +- rb``, every
+    product of members lies in ``a b +- (|a| rb + ra (|b| + rb))``.
+    """
+    (alo, ahi), (blo, bhi) = A, B
+    p = alo.shape[-1]
+    gam = 2.0 * (p + 4) * _U
+    with np.errstate(all="ignore"):
+        a, b = 0.5 * (alo + ahi), 0.5 * (blo + bhi)
+        # the midpoints are doubles; the radii cover the ends (rounded up)
+        ra = float_ops.round_up(np.maximum(ahi - a, a - alo))
+        rb = float_ops.round_up(np.maximum(bhi - b, b - blo))
+        m = a @ b
+        t2 = np.abs(a) @ rb + ra @ (np.abs(b) + rb)
+        t3 = np.abs(a) @ np.abs(b)
+        rad = float_ops.round_up((t2 + gam * t3) * (1.0 + 2.0 * gam) + _ETA * p)
+        lo, hi = float_ops.round_down(m - rad), float_ops.round_up(m + rad)
+    bad = ~(np.isfinite(lo) & np.isfinite(hi))
+    return np.where(bad, -_INF, lo), np.where(bad, _INF, hi)
+
+
+def _upsum(x, axis):
+    """An upper bound of the exact sum of nonnegative doubles along ``axis``."""
+    x = np.moveaxis(x, axis, 0)
+    s = np.zeros(x.shape[1:])
+    for t in x:
+        s = float_ops.round_up(s + t)
+    return s
+
+
+def _mag(lo, hi):
+    return np.maximum(np.abs(lo), np.abs(hi))
+
+
+def _mig(lo, hi):
+    return np.where(lo >= 0, lo, np.where(hi <= 0, -hi, 0.0))
+
+
+def _inverse(A):
+    """Enclosure of the inverses of every matrix of the interval (k, n, n) ``A``
+    (step 2 of the module docstring); rows where it fails are (-inf, inf)."""
+    alo, ahi = A
+    k, n, _ = alo.shape
+    eye = np.eye(n)
+    with np.errstate(all="ignore"):
+        mid = 0.5 * (alo + ahi)
+        ok = np.all(np.isfinite(alo) & np.isfinite(ahi), axis=(1, 2))
+        mid = np.where(ok[:, None, None], mid, eye)
+        try:
+            C = np.linalg.inv(mid)
+        except np.linalg.LinAlgError:  # some midpoint singular: one at a time
+            C = np.empty_like(mid)
+            for j in range(k):
+                try:
+                    C[j] = np.linalg.inv(mid[j])
+                except np.linalg.LinAlgError:
+                    C[j], ok[j] = eye, False
+        ok &= np.all(np.isfinite(C), axis=(1, 2))
+        C = np.where(ok[:, None, None], C, eye)
+        clo, chi = _imatmul((C, C), A)
+        R = (float_ops.round_down(eye - chi), float_ops.round_up(eye - clo))
+        r = np.max(_upsum(_mag(*R), axis=2), axis=1)
+        cn = np.max(_upsum(np.abs(C), axis=2), axis=1)
+        ok &= r < 1.0
+        den = float_ops.round_down(1.0 - np.minimum(r, 0.5 + 0.5 * r))
+        eps = float_ops.round_up(float_ops.round_up(r * cn) / den)[:, None, None]
+        X = (float_ops.round_down(C - eps), float_ops.round_up(C + eps))
+        for _ in range(_REFINE):
+            ylo, yhi = float_ops.add((C, C), _imatmul(R, X))
+            X = (np.maximum(X[0], ylo), np.minimum(X[1], yhi))
+        good = ok[:, None, None] & np.isfinite(X[0]) & np.isfinite(X[1])
+    return np.where(good, X[0], -_INF), np.where(good, X[1], _INF)
+
+
+class InverseProblem:
+    """Norms of ``E(x) = beta^-1 M(x)^-1 - I`` prepared for ``dracon.verify.certify.branch``.
+
+    Behaves like a :class:`float_tape.FloatFunction` (``n``, ``m``,
+    ``labels``, ``kernel``, ``eval_points``, ``eval_float``) with the
+    structured batch evaluator of the module docstring.
+
+    Parameters
+    ----------
+    M : casadi.SX
+        (p, p) symmetric M(x).
+    x : casadi.SX
+        (n, 1) symbols (the box variables).
+    beta : (p,) array_like
+        Positive doubles.
+    objective : casadi.SX
+        (m, 1) the same objectives as expressions of ``x`` (the derived
+        graph): CasADi's float values at witnesses come from it.
+    weights : (m, p, p) array_like, optional
+        ``y_r = sum_ij W_rij |E_ij|`` (W >= 0).
+    frobenius : bool
+        ``y = ||E||_F`` (m = 1) instead of ``weights``.
+
+    Raises
+    ------
+    ValueError
+        If M has jumps or kinks, beta is not positive, or the weights do not fit.
+    """
+
+    def __init__(self, M, x, beta, objective, weights=None, frobenius=False):
+        M, x = ca.SX(M), ca.SX(x)
+        p = M.shape[0]
+        beta = np.asarray(beta, float).reshape(-1)
+        if M.shape != (p, p) or beta.size != p or not np.all(beta > 0):
+            raise ValueError("need a square M and a positive beta of its size")
+        self.p, self.n = p, int(x.numel())
+        self.tri = [(i, j) for i in range(p) for j in range(i + 1)]
+        self.Mf = FloatFunction.from_expr(ca.vertcat(*[M[i, j] for i, j in self.tri]), x)
+        self.kM = self.Mf.kernel(tuple(range(len(self.tri))))
+        if not self.kM.smooth or self.Mf.n_params:
+            raise ValueError("M has jumps or parameters: the structured inverse needs a smooth M(x)")
+        self.frobenius = bool(frobenius)
+        self.W = np.zeros((0, p, p)) if weights is None else np.asarray(weights, float)
+        if self.W.ndim != 3 or self.W.shape[1:] != (p, p) or np.any(self.W < 0) or not np.all(np.isfinite(self.W)):
+            raise ValueError("weights must be a finite nonnegative (m, p, p) array")
+        self.m = self.W.shape[0] + int(self.frobenius)
+        if self.m == 0:
+            raise ValueError("no objective: give weights or frobenius=True")
+        self.labels = [f"y[{r}]" for r in range(self.m)]
+        obj = ca.SX(objective)
+        if obj.numel() != self.m:
+            raise ValueError(f"objective must have {self.m} entries")
+        self._ffun = ca.Function("obj", [x], [ca.vec(obj)])
+        self.binv = (float_ops.round_down(1.0 / beta), float_ops.round_up(1.0 / beta))
+        #: entries of M and their Jacobian in affine arithmetic (True) or plain intervals
+        self.affine = True
+
+    # -- FloatFunction face ----------------------------------------------------
+
+    def kernel(self, sel):
+        sel = tuple(int(s) for s in sel)
+        if any(not 0 <= s < self.m for s in sel):
+            raise IndexError("output index out of range")
+        return _Kern(sel)
+
+    def index(self, label):
+        return self.labels.index(label)
+
+    def eval_points(self, X, output=None):
+        """(k, len(sel)) enclosures of the objectives at the points ``X``."""
+        X = np.atleast_2d(np.asarray(X, float))
+        sel = list(range(self.m)) if output is None else list(np.atleast_1d(output))
+        E = self._point_E(X)
+        lo, hi = self.rows(E)
+        return lo[:, sel], hi[:, sel]
+
+    def eval_float(self, x):
+        return np.asarray(self._ffun(np.asarray(x, float)), float).reshape(self.m)
+
+    # -- enclosures ------------------------------------------------------------
+
+    def _matrix(self, vlo, vhi):
+        """(k, p, p) interval M from the (nt, k) lower-triangle rows."""
+        k = vlo.shape[1]
+        lo, hi = np.zeros((k, self.p, self.p)), np.zeros((k, self.p, self.p))
+        for e, (i, j) in enumerate(self.tri):
+            lo[:, i, j] = lo[:, j, i] = vlo[e]
+            hi[:, i, j] = hi[:, j, i] = vhi[e]
+        return lo, hi
+
+    def _E_of(self, Minv):
+        """beta^-1 M^-1 - I in intervals."""
+        b = (self.binv[0][None, :, None], self.binv[1][None, :, None])
+        elo, ehi = float_ops.mul(b, Minv)
+        eye = np.eye(self.p)
+        return float_ops.round_down(elo - eye), float_ops.round_up(ehi - eye)
+
+    def _point_E(self, P):
+        vlo, vhi = self.kM.val.run(P.T.copy(), P.T.copy())
+        return self._E_of(_inverse(self._matrix(vlo, vhi)))
+
+    def enclose_E(self, lo, hi):
+        """E on each cell (step 3), E at the centres, and the [G_t].
+
+        Returns
+        -------
+        E, Ec : (lo, hi) of (k, p, p)
+        G : list of n (lo, hi) of (k, p, p) (None for a fixed dimension)
+        c : (k, n) centres
+        """
+        k, n = lo.shape
+        nt = len(self.tri)
+        c = np.minimum(np.maximum(0.5 * (lo + hi), lo), hi)
+        Ec = self._point_E(c)
+        if self.affine:
+            Flo, Fhi = run_affine(self.kM.full, lo.T.copy(), hi.T.copy(), n)
+        else:
+            Flo, Fhi = self.kM.full.run(lo.T.copy(), hi.T.copy())
+        act = hi > lo
+        with np.errstate(all="ignore"):
+            d = (np.where(act, float_ops.round_down(lo - c), 0.0), np.where(act, float_ops.round_up(hi - c), 0.0))
+            mclo, mchi = self.kM.val.run(c.T.copy(), c.T.copy())
+            s = (mclo, mchi)
+            dM = []
+            for t in range(n):
+                rows = [nt + e * n + t for e in range(nt)]
+                jt = (Flo[rows], Fhi[rows])
+                dM.append(self._matrix(*jt) if act[:, t].any() else None)
+                if act[:, t].any():
+                    s = float_ops.add(s, float_ops.mul(jt, (d[0][:, t], d[1][:, t])))
+            vlo, vhi = np.maximum(Flo[:nt], s[0]), np.minimum(Fhi[:nt], s[1])
+            vlo = np.where(np.isfinite(s[0]), vlo, Flo[:nt])
+            vhi = np.where(np.isfinite(s[1]), vhi, Fhi[:nt])
+            Minv = _inverse(self._matrix(vlo, vhi))
+            Ed = self._E_of(Minv)
+            b = (-self.binv[1][None, :, None], -self.binv[0][None, :, None])
+            G, mv = [], Ec
+            for t in range(n):
+                if dM[t] is None:
+                    G.append(None)
+                    continue
+                g = float_ops.mul(b, _imatmul(_imatmul(Minv, dM[t]), Minv))
+                G.append(g)
+                mv = float_ops.add(mv, float_ops.mul(g, (d[0][:, t, None, None], d[1][:, t, None, None])))
+            fin = np.isfinite(mv[0]) & np.isfinite(mv[1])
+            E = (np.where(fin, np.maximum(Ed[0], mv[0]), Ed[0]), np.where(fin, np.minimum(Ed[1], mv[1]), Ed[1]))
+        return E, Ec, G, c
+
+    def rows(self, E):
+        """(k, m) lower and upper bounds of the objectives from interval entries
+        ``E`` (k, p, p): the weighted rows, then the Frobenius norm if asked."""
+        lo_, hi_ = E
+        k, p = lo_.shape[0], self.p
+        with np.errstate(all="ignore"):
+            mig, mag = _mig(lo_, hi_).reshape(k, -1), _mag(lo_, hi_).reshape(k, -1)
+            # sums of p^2 nonnegative products: relative error at most
+            # gamma_{p^2+1} (Higham 3.1) plus underflow, covered by g and _ETA
+            g = 2.0 * (p * p + 2) * _U
+            W = self.W.reshape(self.W.shape[0], -1).T  # (p^2, r)
+            ylo = float_ops.round_down((mig @ W) * (1.0 - g))
+            yhi = float_ops.round_up((mag @ W) * (1.0 + g) + _ETA * p * p)
+            if self.frobenius:
+                flo = float_ops.round_down(np.sum(mig * mig, axis=1) * (1.0 - g))
+                fhi = float_ops.round_up(np.sum(mag * mag, axis=1) * (1.0 + g) + _ETA * p * p)
+                flo, fhi = float_ops.sqrt((np.maximum(flo, 0.0), fhi))
+                ylo, yhi = np.column_stack([ylo, flo]), np.column_stack([yhi, fhi])
+            bad = ~(np.isfinite(ylo) & np.isfinite(yhi))
+        return np.where(bad, -_INF, ylo), np.where(bad, _INF, yhi)
+
+    def split_score(self, E, G, rows, width, finite):
+        """(k, n) bisection scores of the objective rows ``rows`` on the cells
+        and the certain signs of their derivatives (inc, dec), from the
+        entries ``E`` and the [G_t] (the Frobenius row: scores only)."""
+        k, n = width.shape
+        nw = self.W.shape[0]
+        fro = rows >= nw
+        Wc = np.where(fro[:, None, None], 1.0, self.W[np.minimum(rows, nw - 1)] if nw else 0.0)
+        score = width.copy()
+        inc, dec = np.zeros((k, n), dtype=bool), np.zeros((k, n), dtype=bool)
+        with np.errstate(all="ignore"):
+            sgn = np.where(E[0] > 0, 1.0, np.where(E[1] < 0, -1.0, 0.0))
+            certain = np.all((Wc == 0) | (sgn != 0), axis=(1, 2)) & ~fro
+            ws = Wc * sgn  # exact: W times +-1
+            for t in range(n):
+                if G[t] is None:
+                    score[:, t] = 0.0
+                    continue
+                s = np.sum((Wc * _mag(*G[t])).reshape(k, -1), axis=1)  # a heuristic: no rounding needed
+                good = np.isfinite(s) & finite
+                score[:, t] = np.where(good, s * width[:, t], width[:, t])
+                dlo_, dhi_ = float_ops.mul((ws, ws), G[t])
+                tlo, thi = np.zeros(k), np.zeros(k)
+                for i in range(self.p):
+                    for j in range(self.p):
+                        nz = ws[:, i, j] != 0
+                        tlo, thi = float_ops.add((tlo, thi), (np.where(nz, dlo_[:, i, j], 0.0),
+                                                              np.where(nz, dhi_[:, i, j], 0.0)))
+                ok_t = certain & good & (width[:, t] > 0)
+                inc[:, t] = ok_t & (tlo > 0)
+                dec[:, t] = ok_t & (thi < 0)
+        return score, inc, dec
+
+    def batch_evaluate(self, kern, lo, hi, comp_k, comp_s, centred=True):
+        """Bounds of the objective rows ``kern.sel[comp_k]`` on a batch of cells
+        (the float back end's protocol; ``comp_s`` is +1: the rows are >= 0)."""
+        float_ops.check_fpu()
+        if np.any(comp_s < 0):
+            raise ValueError("the objectives are nonnegative: use absolute=False")
+        k, n = lo.shape
+        rows = np.array(kern.sel)[comp_k]
+        E, Ec, G, c = self.enclose_E(lo, hi)
+        ylo, yhi = self.rows(E)
+        clo, chi = self.rows(Ec)
+        ar = np.arange(k)
+        blo, bhi = ylo[ar, rows], yhi[ar, rows]
+        score, inc, dec = self.split_score(E, G, rows, hi - lo, np.isfinite(bhi))
+        sel = list(kern.sel)
+        return CellBounds(blo, bhi, bhi, c, clo[:, sel], chi[:, sel], score, inc, dec,
+                          np.zeros((k, n), dtype=bool))

@@ -1,0 +1,248 @@
+"""One branch and bound for many quantities that share their sub-expressions.
+
+The entries of ``E = beta^-1 M^-1 - I``, their row sums and weighted row
+sums and the Frobenius norm are all functions of the same enclosure of
+``M^-1`` on a cell (:class:`dracon.verify.certify.inverse.InverseProblem`).
+Certifying them one at a time repeats the same cells and the same
+enclosures for each; :func:`shared_max` bounds every row on every cell it
+evaluates and keeps a cell only while some row may still exceed its target.
+
+Why the result is sound (given sound enclosures): the cells of the pool,
+the discarded cells and the cells doubles cannot split cover the box
+(bisection at a double strictly inside). A cell is discarded only when, for
+every row ``r``, its certified bound ``ub_r`` is at most ``best_r +
+gap_r``, where ``best_r`` is certainly attained (the lower end of a point
+enclosure at a point of the box); the largest discarded ``ub_r`` is kept in
+``pruned_r``. A child's bound is the minimum of its own and its parent's.
+So ``y_r <= upper_r = max(best_r, pruned_r, stuck_r, max over the pool of
+ub_r)`` on the whole box, and ``best_r`` is attained at ``witness_r``, which
+is re-evaluated in CasADi floats (:func:`dracon.verify.certify.branch.recheck`).
+
+Deterministic: the budget is a count of cells; the cells bisected per round
+are chosen by (excess, insertion order); evaluation goes through
+:func:`dracon.verify.certify.parallel.evaluate` (same numbers for any number
+of workers). No monotonicity rule is used (each row would need its own face).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from dracon.verify.certify import parallel
+from dracon.verify.certify.branch import recheck
+from dracon.verify.certify.results import DEFAULT_WORK, MaxResult
+
+__all__ = ["RowsEvaluated", "RowsBackend", "shared_max"]
+
+_INF = math.inf
+
+
+@dataclass(frozen=True)
+class RowsEvaluated:
+    """Bounds of every row on a batch of k cells (see :class:`RowsBackend`).
+
+    Attributes
+    ----------
+    ub : (k, m) array
+        Certified upper bounds of each row on each cell.
+    c : (k, n) array
+        Centres of the cells ...
+    clo : (k, m) array
+        ... and a value of each row certainly attained there.
+    score : (k, n) array
+        Bisection scores for the row each cell was evaluated for.
+    count : int
+    """
+
+    ub: np.ndarray
+    c: np.ndarray
+    clo: np.ndarray
+    score: np.ndarray
+    count: int
+
+
+class RowsBackend:
+    """All rows of an :class:`~dracon.verify.certify.inverse.InverseProblem` on batches of cells."""
+
+    def __init__(self, problem):
+        self.problem = problem
+        self.n, self.m = problem.n, problem.m
+
+    def evaluate(self, lo, hi, comp):
+        """Bounds of every row; scores for row ``comp`` of each cell."""
+        P = self.problem
+        E, Ec, G, c = P.enclose_E(lo, hi)
+        _, yhi = P.rows(E)
+        clo, _ = P.rows(Ec)
+        ar = np.arange(comp.size)
+        score, _, _ = P.split_score(E, G, comp, hi - lo, np.isfinite(yhi[ar, comp]))
+        return RowsEvaluated(yhi, c, clo, score, int(comp.size))
+
+
+class _RowView:
+    """One row of the problem, as :func:`branch.recheck` sees a back end."""
+
+    def __init__(self, problem, r):
+        self.problem, self.r = problem, r
+
+    def objective_float(self, x):
+        v = float(self.problem.eval_float(x)[self.r])
+        return v if math.isfinite(v) else math.nan
+
+    def point_enclosure(self, x):
+        lo, hi = self.problem.eval_points(np.atleast_2d(x), output=[self.r])
+        return float(lo[0, 0]), float(hi[0, 0])
+
+
+class _Shared:
+    """State of one shared search."""
+
+    def __init__(self, be, gap, tiny):
+        self.be, self.gap, self.tiny = be, gap, tiny
+        n, m = be.n, be.m
+        self.lo, self.hi = np.zeros((0, n)), np.zeros((0, n))
+        self.ub, self.score = np.zeros((0, m)), np.zeros((0, n))
+        self.seq = np.zeros(0, dtype=int)
+        self.count = 0
+        self.best, self.bestx = np.full(m, -_INF), np.full((m, n), np.nan)
+        self.pruned, self.stuck = np.full(m, -_INF), np.full(m, -_INF)
+        self.work = 0
+
+    def target(self):
+        return self.best + self.gap * np.maximum(np.abs(self.best), self.tiny)
+
+    def offer(self, P, vals):
+        with np.errstate(invalid="ignore"):
+            j = np.argmax(np.where(np.isfinite(vals), vals, -_INF), axis=0)
+        v = vals[j, np.arange(vals.shape[1])]
+        better = np.isfinite(v) & (v > self.best)
+        self.best = np.where(better, v, self.best)
+        self.bestx[better] = P[j[better]]
+
+    def add(self, lo, hi, ev, parent_ub):
+        self.work += ev.count
+        self.offer(ev.c, ev.clo)
+        seq = np.arange(self.count, self.count + lo.shape[0])
+        self.count += lo.shape[0]
+        self.lo, self.hi = np.vstack([self.lo, lo]), np.vstack([self.hi, hi])
+        self.ub = np.vstack([self.ub, np.minimum(ev.ub, parent_ub)])
+        self.score, self.seq = np.vstack([self.score, ev.score]), np.concatenate([self.seq, seq])
+        self.prune()
+
+    def prune(self):
+        """Drop the cells every row of which is at most its target."""
+        with np.errstate(invalid="ignore"):
+            done = np.all(self.ub <= self.target()[None, :], axis=1)
+        if np.any(done):
+            self.pruned = np.maximum(self.pruned, np.max(self.ub[done], axis=0))
+            self._keep(~done)
+
+    def _keep(self, mask):
+        self.lo, self.hi, self.ub = self.lo[mask], self.hi[mask], self.ub[mask]
+        self.score, self.seq = self.score[mask], self.seq[mask]
+
+    def excess(self):
+        """(k, m) how far each row of each cell is above its best, relative."""
+        with np.errstate(invalid="ignore"):
+            e = (self.ub - self.best[None, :]) / np.maximum(np.abs(self.best), self.tiny)[None, :]
+        return np.where(np.isnan(e), _INF, e)
+
+    def step(self, batch):
+        ex = self.excess()
+        worst = np.max(ex, axis=1)
+        order = np.lexsort((self.seq, -worst))[:batch]
+        row = np.argmax(ex[order], axis=1)
+        lo, hi, ub, score = self.lo[order], self.hi[order], self.ub[order], self.score[order]
+        mask = np.ones(self.seq.size, dtype=bool)
+        mask[order] = False
+        self._keep(mask)
+        d = np.argmax(score, axis=1)
+        ar = np.arange(d.size)
+        mid = 0.5 * (lo[ar, d] + hi[ar, d])
+        ok = (score[ar, d] > 0) & (lo[ar, d] < mid) & (mid < hi[ar, d])
+        if np.any(~ok):
+            self.stuck = np.maximum(self.stuck, np.max(ub[~ok], axis=0))
+        lo, hi, ub, d, mid, row = lo[ok], hi[ok], ub[ok], d[ok], mid[ok], row[ok]
+        if d.size == 0:
+            return
+        ar = np.arange(d.size)
+        H1, L2 = hi.copy(), lo.copy()
+        H1[ar, d] = mid
+        L2[ar, d] = mid
+        CL, CH = np.vstack([lo, L2]), np.vstack([H1, hi])
+        comp = np.concatenate([row, row])
+        self.add(CL, CH, parallel.evaluate(self.be, CL, CH, comp), np.vstack([ub, ub]))
+
+    def upper(self):
+        top = np.max(self.ub, axis=0) if self.seq.size else np.full(self.be.m, -_INF)
+        return np.maximum.reduce([top, self.best, self.pruned, self.stuck])
+
+
+def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_seconds=None, lower_hint=None,
+               batch=4096, progress=None, seed=0):
+    """Certified maxima of every row of ``problem`` over the box, in one search.
+
+    Parameters
+    ----------
+    problem : InverseProblem
+    lo, hi : (n,) arrays
+    gap, tiny, work, max_seconds, lower_hint, batch, progress
+        As in :func:`dracon.verify.certify.float_bb.certified_max`; ``gap``
+        applies to every row, ``work`` counts the cells of the whole search.
+    seed : int
+        Seed of the 256 random points that start the attained values.
+
+    Returns
+    -------
+    tuple of MaxResult
+        One per row (``work`` and ``seconds`` are those of the whole search).
+    """
+    t0 = time.perf_counter()
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    be = RowsBackend(problem)
+    s = _Shared(be, float(gap), float(tiny))
+    rng = np.random.default_rng(seed)
+    P = np.vstack([0.5 * (lo + hi), lo + (hi - lo) * rng.random((256, lo.size))]
+                  + ([] if lower_hint is None else [np.clip(np.atleast_2d(lower_hint), lo, hi)]))
+    s.offer(P, problem.eval_points(P)[0])
+    comp = np.zeros(1, dtype=int)
+    s.add(lo[None].copy(), hi[None].copy(), be.evaluate(lo[None], hi[None], comp), np.full((1, be.m), _INF))
+    reason, last = "", t0
+    while s.seq.size:
+        if s.work >= work:
+            reason = "work budget"
+            break
+        if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
+            reason = "time cap"
+            break
+        now = time.perf_counter()
+        if progress is not None and now - last > 0.25:
+            last = now
+            progress(dict(lower=float(np.min(s.best)), upper=float(np.max(s.upper())), cells=s.work,
+                          elapsed=now - t0, open=int(s.seq.size)))
+        s.step(min(batch, s.seq.size, max(1, (work - s.work) // 2)))
+        s.prune()
+    return _results(problem, s, reason, time.perf_counter() - t0)
+
+
+def _results(problem, s, reason, seconds):
+    up = s.upper()
+    out = []
+    for r in range(problem.m):
+        x = None if not np.all(np.isfinite(s.bestx[r])) else s.bestx[r].copy()
+        low, u = float(s.best[r]), float(up[r])
+        vf = recheck(_RowView(problem, r), x, low, u) if x is not None else math.nan
+        g = u - low if x is not None else _INF
+        rel = g / max(abs(low), s.tiny) if x is not None else _INF
+        done = x is not None and g <= s.gap * max(abs(low), s.tiny)
+        notes = [] if done else [reason or "cells that cannot be split still exceed the target"]
+        if not math.isfinite(u):
+            notes.append("no finite enclosure of M^-1 on some cell (Krawczyk test r < 1 failed)")
+        out.append(MaxResult(lower=low, upper=u, witness=x, value_float=vf, gap=g, rel_gap=rel, work=s.work,
+                             open_cells=int(s.seq.size), seconds=seconds, status="converged" if done else "budget",
+                             output=(r,), absolute=False, method="shared-inverse", notes=notes))
+    return tuple(out)
