@@ -268,10 +268,7 @@ def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_second
             problems.append(f"checks: unknown check {c!r} (known: {', '.join(CHECK_NAMES)})")
     if arithmetic not in ARITHMETICS:
         problems.append(f"arithmetic: must be one of {', '.join(map(repr, ARITHMETICS))}, got {arithmetic!r}")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 4096):
-        problems.append(f"workers: must be a whole number of processes in [1, 4096], got {workers!r}")
-    if scheduler is not None and not (isinstance(scheduler, str) and scheduler.strip()):
-        problems.append(f"scheduler: must be a Dask scheduler address such as 'tcp://host:8786', got {scheduler!r}")
+    problems += _worker_problems(workers, scheduler)
     if problems:
         raise DesignError(problems)
     try:  # first, so an address that does not answer fails within seconds
@@ -284,6 +281,16 @@ def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_second
     if checks:
         res = replace(res, checks=tuple(c for c in res.checks if c.name in checks))
     return res
+
+
+def _worker_problems(workers, scheduler):
+    """Problems with verify's ``workers`` / ``scheduler`` (list of str)."""
+    out = []
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 4096):
+        out.append(f"workers: must be a whole number of processes in [1, 4096], got {workers!r}")
+    if scheduler is not None and not (isinstance(scheduler, str) and scheduler.strip()):
+        out.append(f"scheduler: must be a Dask scheduler address such as 'tcp://host:8786', got {scheduler!r}")
+    return out
 
 
 def propose(source=None, *, file=None, case=None, margin=0.05, progress=None):

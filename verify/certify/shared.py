@@ -225,6 +225,11 @@ def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_
             progress(dict(lower=float(np.min(s.best)), upper=float(np.max(s.upper())), cells=s.work,
                           elapsed=now - t0, open=int(s.seq.size)))
         s.step(min(batch, s.seq.size, max(1, (work - s.work) // 2)))
+        # each row's best point is a candidate for every other row (the row
+        # sums peak where their entries do): points of the box, so sound
+        B = s.bestx[np.all(np.isfinite(s.bestx), axis=1)]
+        if B.size:
+            s.offer(B, problem.eval_points(B)[0])
         s.prune()
     return _results(problem, s, reason, time.perf_counter() - t0)
 
