@@ -181,7 +181,7 @@ def _verify_parser(sub):
                    "numbers do not depend on N)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="address of an existing Dask scheduler (tcp://host:8786) whose workers bound the "
-                   "cells instead of local processes")
+                   "cells instead of local processes (default none: local processes)")
     return p
 
 

@@ -157,7 +157,7 @@ def test_design_result_presentation(result):
 
 def test_verify_result_presentation(verified):
     text = _one_line(verified)
-    assert "NOT passed" in text and "2 fail" in text
+    assert "NOT passed" in text and "3 fail" in text  # matching, rho and (since the closure check) closure
     assert str(verified) == verified.summary()
     d = json.loads(to_json(verified))
     assert {"case", "beta", "operating_set", "checks", "forms", "quantities", "rho_required", "rho_design",
