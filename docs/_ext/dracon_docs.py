@@ -182,11 +182,16 @@ def console_blocks(text):
 def run_shown(command, figures=None):
     """(exit status, expected status, stdout lines) of a shown command, run in-process.
 
-    ``figures``: directory replacing the argument ``figures/``.
+    ``figures``: directory replacing the argument ``figures/`` (and its
+    siblings ``c-code`` and ``report`` the arguments ``c-code/``, ``report/``).
     """
     line, _, comment = command.partition("#")
     status = re.search(r"exit status (\d+)", comment)
-    argv = [str(figures) if a == "figures/" and figures is not None else a for a in shlex.split(line)[1:]]
+    # Output directories shown as figures/, c-code/, report/ go to a scratch
+    # directory beside ``figures`` when one is given.
+    scratch = {"figures/": figures} if figures is None else {
+        d: figures.parent / d.rstrip("/") for d in ("figures/", "c-code/", "report/")}
+    argv = [str(scratch[a]) if scratch.get(a) is not None else a for a in shlex.split(line)[1:]]
     out = io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
         got = main(argv)
