@@ -37,6 +37,13 @@ from dracon.verify.operating import operating_set, quantities
 from dracon.verify.rho import pointwise_lhs
 
 
+def _worst_gap(v):
+    """Largest gap among the sups; the compact_vs_derived_* rows are widening
+    terms (certified sups of |compact - derived|, whose attained side is 0 by
+    construction), printed but not bracketed against the target."""
+    return max(b.gap for name, b in v.bounds.items() if not name.startswith("compact_vs_derived"))
+
+
 def run_case(case, gap):
     result = api.design(case=case)
     t0 = time.perf_counter()
@@ -108,7 +115,7 @@ def main():
     print("\n== yuan-book-1988 (2 joints): target every gap <= 1 % within 5 s ==")
     result, v, secs = run_case("yuan-book-1988", 0.01)
     print(table(v))
-    worst = max(b.gap for b in v.bounds.values())
+    worst = _worst_gap(v)
     hit = worst <= 0.01 and secs <= 5.0
     ok &= hit
     cells = sum(b.work for b in v.bounds.values())
@@ -119,7 +126,7 @@ def main():
     print("\n== planar-3-link (3 joints): target every gap <= 5 % within 60 s ==")
     _, v3, secs3 = run_case("planar-3-link", 0.05)
     print(table(v3))
-    worst3 = max(b.gap for b in v3.bounds.values())
+    worst3 = _worst_gap(v3)
     hit3 = worst3 <= 0.05 and secs3 <= 60.0
     ok &= hit3
     cells3 = sum(b.work for b in v3.bounds.values())
