@@ -7,7 +7,7 @@ handed to every later stage, none of which redoes it.
 
 Each later stage runs in a forked child process (which inherits the
 in-memory DesignResult, so nothing is recomputed) with a wall-clock cap
-(``--stage-cap``, default 120 s): a stage that overruns it is stopped and
+(``--stage-cap``, default 180 s, the whole target): a stage that overruns it is stopped and
 recorded as ``timeout``, a stage that raises is recorded as ``error`` with
 its message, and the next stage still runs. verify is given
 ``max_seconds`` (``--verify-seconds``) so it leaves what it cannot finish
@@ -36,13 +36,14 @@ STAGES = ("design", "verify", "simulate", "codegen", "report")
 
 
 def _verify_summary(res):
-    """(status, detail) of a VerifyResult: each check's verdict, the undecided ones with their reason."""
+    """(status, detail) of a VerifyResult: each check's verdict, the undecided and failed ones with their message."""
     verdicts = [(c.name, c.verdict, c.message) for c in res.checks]
     undecided = [(n, m) for n, v, m in verdicts if v == "undecided"]
     failed = [n for n, v, _ in verdicts if v == "fail"]
     status = "fail" if failed else ("undecided" if undecided else "pass")
     lines = [", ".join(f"{n}={v}" for n, v, _ in verdicts)]
     lines += [f"undecided {n}: {m}" for n, m in undecided]
+    lines += [f"failed {n}: {m}" for n, v, m in verdicts if v == "fail"]
     return status, lines
 
 
@@ -140,8 +141,8 @@ def main(argv=None):
                     help="verify's wall-clock cap, max_seconds (default 40)")
     ap.add_argument("--verify-work", type=int, default=None,
                     help="verify's cells per quantity (default: dracon's DEFAULT_WORK)")
-    ap.add_argument("--stage-cap", type=float, default=120.0,
-                    help="wall-clock cap on each stage after design, s (default 120)")
+    ap.add_argument("--stage-cap", type=float, default=180.0,
+                    help="wall-clock cap on each stage after design, s (default 180, the whole target)")
     ap.add_argument("--out", default=None, help="output directory (default: a temporary one, removed)")
     args = ap.parse_args(argv)
     tmp = None if args.out else tempfile.TemporaryDirectory(prefix="bench-pipeline-")
