@@ -137,6 +137,8 @@ def reference(function, X, split=None):
     (m, total outputs) array
     """
     sizes = split or [function.nnz_in(i) for i in range(function.n_in())]
+    if X.shape[0] == 0:  # an empty input class (e.g. no exact |s| = delta found): CasADi cannot map 0
+        return np.zeros((0, sum(function.nnz_out(i) for i in range(function.n_out()))))
     F = function.map(X.shape[0], "serial")
     args, a = [], 0
     for s in sizes:

@@ -313,3 +313,17 @@ def test_law_kernel_is_the_law_function(paper, gen):
         for x in rng.normal(0, 3, (20, 6)):
             # tolerance: exact (the same Function evaluated twice)
             assert [float(v) for v in f(*x)] == [float(v) for v in ref(*x)]
+
+
+def test_reference_of_no_rows_is_empty():
+    # An input class can be empty (no exact |s| = delta hit for some joint on a
+    # large arm); CasADi cannot map a Function over 0 rows, the harness returns
+    # a (0, outputs) array instead (shape exact).
+    import casadi as ca
+
+    from dracon.codegen.harness import reference
+
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("f", [x], [x[0] * x[1], ca.vertcat(x[0], x[1])])
+    assert reference(f, np.zeros((0, 2))).shape == (0, 3)
+    assert reference(f, np.array([[2.0, 3.0]])).tolist() == [[6.0, 2.0, 3.0]]
