@@ -36,7 +36,7 @@ from matplotlib.figure import Figure
 
 from dracon.errors import DraconError
 
-__all__ = ["write_figures", "simulation_figures", "FigureError"]
+__all__ = ["write_figures", "simulation_figures", "FigureError", "save_figure", "new_figure", "output_dir"]
 
 _STYLE = {
     "adaptive": ("C0", "-"),
@@ -69,7 +69,14 @@ def _target(out, stem, ext):
     return p
 
 
-def _save(fig, out, stem, written):
+def save_figure(fig, out, stem, written):
+    """Write ``fig`` as ``out/stem.svg`` and ``.png`` (reproducible metadata), appending the paths to ``written``.
+
+    Raises
+    ------
+    FigureError
+        A path outside ``out`` (a resolved directory), or a write that fails.
+    """
     for ext, canvas in (("svg", FigureCanvasSVG), ("png", FigureCanvasAgg)):
         p = _target(out, stem, ext)
         canvas(fig)
@@ -83,9 +90,20 @@ def _save(fig, out, stem, written):
         written.append(p)
 
 
-def _fig(nrows, title):
+def output_dir(out_dir):
+    """The resolved output directory, created if missing (FigureError if it cannot be)."""
+    out = Path(out_dir).resolve()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FigureError(f"cannot create the output directory {out}: {exc.strerror or exc}") from None
+    return out
+
+
+def new_figure(nrows, title, sharex=True):
+    """A figure of ``nrows`` stacked axes under a wrapped title: (Figure, (nrows,) array of Axes)."""
     fig = Figure(figsize=(7.5, 2.6 * nrows + 0.8), layout="constrained")
-    axes = fig.subplots(nrows, 1, squeeze=False, sharex=True)[:, 0]
+    axes = fig.subplots(nrows, 1, squeeze=False, sharex=sharex)[:, 0]
     # Long titles wrap instead of running off the figure.
     fig.suptitle(textwrap.fill(title, 80), fontsize=11)
     return fig, axes
@@ -117,7 +135,7 @@ def _states(sim_result):
         ("positions", "q", "qd", "rad", 2, "joint positions"),
         ("velocities", "dq", "dqd", "rad/s", 3, "joint velocities"),
     ):
-        fig, axes = _fig(n, f"{name}: {what}, (3-5) without the integral signal{_cf(n, number)}")
+        fig, axes = new_figure(n, f"{name}: {what}, (3-5) without the integral signal{_cf(n, number)}")
         for i, (ax, jd) in enumerate(zip(axes, joints)):
             ax.plot(base.t, getattr(base, dattr)[:, i], "k--", linewidth=1.0, label="desired")
             _line(ax, base, getattr(base, attr)[:, i], "plant")
@@ -139,7 +157,7 @@ def _errors(sim_result):
     for kind, attr, mattr, unit, first in (("position", "q", "qm", "rad", 4),
                                            ("velocity", "dq", "dqm", "rad/s", 6)):
         for i, jd in enumerate(joints):
-            fig, axes = _fig(1, f"{name}: {kind} error of joint {jd.name}, with and without "
+            fig, axes = new_figure(1, f"{name}: {kind} error of joint {jd.name}, with and without "
                                 f"the integral signal{_cf(n, first + i)}")
             ax = axes[0]
             for r in pair:
@@ -153,7 +171,7 @@ def _errors(sim_result):
 def _torques(sim_result):
     """Torques of every run."""
     joints = sim_result.design_result.design.joints
-    fig, axes = _fig(len(joints), f"{sim_result.design_name}: joint torques")
+    fig, axes = new_figure(len(joints), f"{sim_result.design_name}: joint torques")
     for i, (ax, jd) in enumerate(zip(axes, joints)):
         for r in sim_result.runs.values():
             _line(ax, r, r.tau[:, i])
@@ -166,7 +184,7 @@ def _sliding(sim_result):
     """Sliding variable and boundary layer."""
     pair = _pair(sim_result.runs)
     joints = sim_result.design_result.design.joints
-    fig, axes = _fig(len(joints), f"{sim_result.design_name}: s = b^T P e and the boundary layer |s| <= delta")
+    fig, axes = new_figure(len(joints), f"{sim_result.design_name}: s = b^T P e and the boundary layer |s| <= delta")
     for i, (ax, jd) in enumerate(zip(axes, joints)):
         for r in pair:
             _line(ax, r, r.s[:, i])
@@ -187,7 +205,7 @@ def _sliding(sim_result):
 def _baselines(sim_result):
     """Position error with respect to the desired trajectory, every run."""
     joints = sim_result.design_result.design.joints
-    fig, axes = _fig(len(joints), f"{sim_result.design_name}: position error q_d - q of every run, "
+    fig, axes = new_figure(len(joints), f"{sim_result.design_name}: position error q_d - q of every run, "
                                   f"with the baselines")
     for i, (ax, jd) in enumerate(zip(axes, joints)):
         for r in sim_result.runs.values():
@@ -217,14 +235,10 @@ def write_figures(sim_result, out_dir):
     FigureError
         If a target path resolves outside ``out_dir``, or cannot be written.
     """
-    out = Path(out_dir).resolve()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise FigureError(f"cannot create the output directory {out}: {exc.strerror or exc}") from None
+    out = output_dir(out_dir)
     written = []
     for stem, fig in simulation_figures(sim_result):
-        _save(fig, out, stem, written)
+        save_figure(fig, out, stem, written)
     return written
 
 

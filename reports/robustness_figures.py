@@ -17,45 +17,17 @@ without pyplot, fixed metadata, every path inside ``out_dir``.
 
 from __future__ import annotations
 
-import textwrap
-from pathlib import Path
 
-import matplotlib
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.backends.backend_svg import FigureCanvasSVG
-from matplotlib.figure import Figure
 
-from .figures import FigureError
+from .figures import FigureError, new_figure, output_dir, save_figure
 
 __all__ = ["write_robustness_figures"]
 
 
-def _save(fig, out, stem, written):
-    for ext, canvas in (("svg", FigureCanvasSVG), ("png", FigureCanvasAgg)):
-        p = (out / f"{stem}.{ext}").resolve()
-        if not p.is_relative_to(out):
-            raise FigureError(f"refusing to write {p}: outside the output directory {out}")
-        canvas(fig)
-        meta = {"Date": None} if ext == "svg" else {"Software": None}  # reproducible files
-        try:
-            with matplotlib.rc_context({"svg.hashsalt": "dracon"}):
-                fig.savefig(p, format=ext, dpi=120, metadata=meta)
-        except OSError as exc:
-            raise FigureError(f"cannot write {p}: {exc.strerror or exc}") from None
-        written.append(p)
-
-
-def _fig(nrows, title, sharex):
-    fig = Figure(figsize=(7.5, 2.6 * nrows + 0.8), layout="constrained")
-    axes = fig.subplots(nrows, 1, squeeze=False, sharex=sharex)[:, 0]
-    fig.suptitle(textwrap.fill(title, 80), fontsize=11)
-    return fig, axes
-
-
 def _histograms(res, out, written):
     n = len(res.joints)
-    fig, axes = _fig(n, f"{res.design_name}: maximum tracking error of {len(res.outcomes)} runs "
+    fig, axes = new_figure(n, f"{res.design_name}: maximum tracking error of {len(res.outcomes)} runs "
                         f"({res.drive}, h = {res.period:g} s)", sharex=False)
     for i, (ax, j) in enumerate(zip(axes, res.joints)):
         e = np.array([o.max_abs_error[i] for o in res.outcomes])
@@ -66,7 +38,7 @@ def _histograms(res, out, written):
         ax.set_ylabel("runs")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="best")
-    _save(fig, out, "robustness_errors", written)
+    save_figure(fig, out, "robustness_errors", written)
 
 
 def _worst(res, out, written):
@@ -75,14 +47,14 @@ def _worst(res, out, written):
         return
     p = res.worst.perturbation
     n = len(res.joints)
-    fig, axes = _fig(n, f"{res.design_name}: worst run #{p.index} (payload {p.payload:.3g} kg, mass scale "
+    fig, axes = new_figure(n, f"{res.design_name}: worst run #{p.index} (payload {p.payload:.3g} kg, mass scale "
                         f"{', '.join(f'{x:.3g}' for x in p.mass_scale)})", sharex=True)
     for i, (ax, j) in enumerate(zip(axes, res.joints)):
         ax.plot(run.t, run.qd[:, i] - run.q[:, i], color="C3", linewidth=1.2)
         ax.set_ylabel(f"{j}: q_d - q [rad]")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    _save(fig, out, "robustness_worst", written)
+    save_figure(fig, out, "robustness_worst", written)
 
 
 def write_robustness_figures(result, out_dir):
@@ -102,11 +74,7 @@ def write_robustness_figures(result, out_dir):
     ------
     FigureError
     """
-    out = Path(out_dir).resolve()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise FigureError(f"cannot create the output directory {out}: {exc.strerror or exc}") from None
+    out = output_dir(out_dir)
     written = []
     _histograms(result, out, written)
     _worst(result, out, written)
