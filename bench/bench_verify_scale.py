@@ -88,8 +88,8 @@ def run_arm(case, gap, target_s, args):
     t_design = time.perf_counter() - t_design
     names, P, idx, op, Q = e_problem(result)
     t0, c0 = time.perf_counter(), time.process_time()
-    with parallel.use(parallel.make_workers(args.workers)):
-        res = shared_max(P, op.lo[idx], op.hi[idx], gap=gap, work=args.e_work)
+    with parallel.make_workers(args.workers) as ev:
+        res = shared_max(P, op.lo[idx], op.hi[idx], gap=gap, work=args.e_work, evaluator=ev)
     rows = [(nm, r.lower, r.upper, r.status, r.work) for nm, r in zip(names, res)]
     e_s = time.perf_counter() - t0
     n = result.design.n
@@ -97,9 +97,9 @@ def run_arm(case, gap, target_s, args):
         sub_t = time.perf_counter()
         Xr, sub, di, _ = restrict(Q.D[i], Q.X, op.lo, op.hi)
         quad = quadratic.quadratic_variables(sub, Xr)
-        with parallel.use(parallel.make_workers(args.workers)):
+        with parallel.make_workers(args.workers) as ev:
             r = quadratic.certified_max_quadratic_in(sub, Xr, quad, op.lo[di], op.hi[di], absolute=True, gap=gap,
-                                                     work=args.d_work, max_seconds=args.d_seconds)
+                                                     work=args.d_work, max_seconds=args.d_seconds, evaluator=ev)
         rows.append((f"d[{i}]", r.lower, r.upper, r.status, r.work))
         print(f"  d[{i}] {time.perf_counter() - sub_t:.1f} s", file=sys.stderr)
     total = time.perf_counter() - t0
@@ -142,13 +142,13 @@ def workers_speedup(case, work):
     out = {}
     for label, make in (("1 worker", lambda: parallel.Serial()), ("2 workers", lambda: parallel.LocalWorkers(2))):
         t0, c0 = time.perf_counter(), time.process_time()
-        with parallel.use(make()):
-            r = shared_max(P, op.lo[idx], op.hi[idx], gap=1e-9, work=work)
+        with make() as ev:
+            r = shared_max(P, op.lo[idx], op.hi[idx], gap=1e-9, work=work, evaluator=ev)
         out[label] = (time.perf_counter() - t0, time.process_time() - c0, [x.upper for x in r])
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
         t0, c0 = time.perf_counter(), time.process_time()
-        with parallel.use(parallel.DaskWorkers(cl.scheduler_address)):
-            r = shared_max(P, op.lo[idx], op.hi[idx], gap=1e-9, work=work)
+        with parallel.DaskWorkers(cl.scheduler_address) as ev:
+            r = shared_max(P, op.lo[idx], op.hi[idx], gap=1e-9, work=work, evaluator=ev)
         out["Dask (LocalCluster, 2)"] = (time.perf_counter() - t0, time.process_time() - c0, [x.upper for x in r])
     same = all(v[2] == out["1 worker"][2] for v in out.values())
     print(f"\nworkers, {case}, the E search with {work} cells (gap 0: the budget ends it):")

@@ -278,9 +278,10 @@ def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_second
         pool = parallel.make_workers(workers, scheduler)
     except ConnectionError as exc:
         raise DesignError([str(exc)]) from exc
-    with parallel.use(pool):
+    with pool:  # the run's evaluator, passed down and closed at the end
         res = design(source, file=file, case=case)
-        res = _verify(res, gap=gap, work=work, max_seconds=max_seconds, arithmetic=arithmetic, progress=progress)
+        res = _verify(res, gap=gap, work=work, max_seconds=max_seconds, arithmetic=arithmetic, progress=progress,
+                      evaluator=pool)
     if checks:
         res = replace(res, checks=tuple(c for c in res.checks if c.name in checks))
     return res
@@ -404,7 +405,7 @@ def codegen(source=None, *, file=None, case=None, out=None, precision="double", 
 
 
 def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0), mass_scale=(1.0, 1.0),
-               offset=0.0, seed=0, workers=1, scheduler=None, period=None, drive=None):
+               offset=0.0, seed=0, workers=None, scheduler=None, period=None, drive=None, progress=None):
     """Monte-Carlo robustness: the sampled-data run over random payloads, link masses and offsets.
 
     Parameters
@@ -419,14 +420,17 @@ def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0
         Initial position offsets are drawn in [-offset, offset] rad.
     seed : int
         Run i's parameters come from ``SeedSequence(seed, spawn_key=(i,))``.
-    workers : int
-        Local worker processes (1: this process).
+    workers : int, optional
+        Local worker processes (default: the number of cores; 1: this
+        process). The results do not depend on it.
     scheduler : str, optional
         A Dask scheduler's address instead of local workers.
     period : float, optional
         h, s (default: the design's ``[simulate]`` period, else 0.001).
     drive : DriveModel, optional
         The drive of every run (default: the design's ``[drive]``).
+    progress : callable(str), optional
+        Receives a progress line at most every second (runs done, worst so far, time left).
 
     Returns
     -------
@@ -440,7 +444,10 @@ def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0
     """
     from dracon.simulate import SimOptions
     from dracon.simulate.robustness import StudySpec, execution_problems, run_study
+    from dracon.verify.certify.parallel import default_workers
 
+    if workers is None:
+        workers = 1 if scheduler is not None else min(default_workers(), 64)
     problems = execution_problems(workers, scheduler)
     if period is not None and not (isinstance(period, (int, float)) and not isinstance(period, bool)
                                    and 0 < period <= 1.0):
@@ -456,7 +463,7 @@ def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0
     h = period if period is not None else result.design.simulate.get("period", 1e-3)
     opts = SimOptions(**sim, period=float(h), baselines=False, check=False)
     return run_study(result, spec, period=float(h), options=opts, workers=workers, scheduler=scheduler,
-                     drive=drive)
+                     drive=drive, progress=progress)
 
 
 def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torque_limit=None,

@@ -162,9 +162,9 @@ def _farmed_problem():
     return float_engine.FloatFunction.from_expr(y, x), -2.0 * np.ones(4), 2.0 * np.ones(4)
 
 
-def _run(f, lo, hi):
-    # a gap that cannot be reached: the work budget ends it, rounds are full (farmed out)
-    return float_engine.certified_max(f, lo, hi, gap=1e-12, work=30000)
+def _run(f, lo, hi, evaluator=None):
+    # a gap that cannot be reached: the work budget ends it, rounds are full (split among workers)
+    return float_engine.certified_max(f, lo, hi, gap=1e-12, work=30000, evaluator=evaluator)
 
 
 def _same(a, b):
@@ -176,9 +176,10 @@ def test_local_workers_same_numbers():
     # 2 local processes give bit-identical results to the serial evaluation
     f, lo, hi = _farmed_problem()
     ref = _run(f, lo, hi)
-    with parallel.use(parallel.LocalWorkers(2)) as pool:
-        got = _run(f, lo, hi)
-        assert pool._pool is not None  # the batches were farmed out
+    with parallel.LocalWorkers(2) as pool:
+        got = _run(f, lo, hi, pool)
+        st = pool.stats()
+    assert st.split > 0 and st.cells_away > 0  # batches were split: the worker bounded some cells
     assert _same(ref, got)
 
 
@@ -189,8 +190,9 @@ def test_dask_cluster_same_numbers():
     ref = _run(f, lo, hi)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-        with parallel.use(parallel.DaskWorkers(cluster.scheduler_address)):
-            got = _run(f, lo, hi)
+        with parallel.DaskWorkers(cluster.scheduler_address) as dask:
+            got = _run(f, lo, hi, dask)
+            assert dask.stats().cells_away > 0
     assert _same(ref, got)
 
 

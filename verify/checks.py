@@ -398,8 +398,10 @@ class _Run:
     say : callable(str)
     """
 
-    def __init__(self, result, gap, limits, arithmetic, say, compact=True, verbose=False):
+    def __init__(self, result, gap, limits, arithmetic, say, compact=True, verbose=False, evaluator=None):
         self.result, self.gap, self.limits, self.arithmetic, self.say = result, gap, limits, arithmetic, say
+        self.evaluator = evaluator  # bounds the cells (parallel.*; None: here), owned by the caller
+        self.ahead, self.ahead_index = None, {}  # quantities computed whole on workers (see start_ahead)
         self.verbose, self.compact = verbose, compact
         self.t0 = time.perf_counter()
         self.engine = arb_engine if arithmetic == "arb" else float_engine
@@ -414,7 +416,40 @@ class _Run:
         """The branch and bound's progress callback for ``name`` (None when nobody listens)."""
         return _Ticker(name, self, self.limits.work if work is None else work) if self.verbose else None
 
+    def start_ahead(self, tasks):
+        """Have the evaluator's workers compute these quantities whole, now, while this process goes on.
+
+        ``tasks`` are ``("difference", name, (expr,))`` or ``("measure", name,
+        (expr, smooth, hints, absolute))``: exactly the calls the run makes
+        later, which then take the worker's Bound (the same numbers: each is
+        computed by the same code from the same inputs, as a fork of this
+        process). Nothing happens without an evaluator that has workers.
+        """
+        start = getattr(self.evaluator, "ahead", None)
+        self.ahead = None if start is None or not tasks else start(_AheadTask(self, tasks), len(tasks))
+        if self.ahead is not None:
+            self.ahead_index = {(kind, name): i for i, (kind, name, _) in enumerate(tasks)}
+
+    def stop_ahead(self):
+        """Stop the workers of :meth:`start_ahead` (quantities not asked for are dropped)."""
+        if self.ahead is not None:
+            self.ahead.close()
+        self.ahead, self.ahead_index = None, {}
+
+    def taken(self, kind, name):
+        """The worker's Bound of a quantity given to :meth:`start_ahead`, else None."""
+        i = self.ahead_index.pop((kind, name), None)
+        return None if i is None else self.ahead.get(i)
+
     def difference(self, name, expr):
+        """Certified sup of |expr|, recorded and reported (see :meth:`difference_bound`)."""
+        b = self.taken("difference", name)
+        b = self.difference_bound(name, expr) if b is None else b
+        self.bounds[name] = b
+        self.report(b)
+        return b
+
+    def difference_bound(self, name, expr):
         """Certified sup of |expr| (max over its outputs), an expression that is 0 up to rounding.
 
         Converges when the enclosure is below 1e-9 of the expression's
@@ -428,7 +463,7 @@ class _Run:
         lo, hi = self.lo[idx], self.hi[idx]
         # upper - lower <= 1e-12 ends the search; on these graphs the work does first.
         kw = dict(absolute=True, gap=1.0, tiny=1e-12, work=DIFFERENCE_WORK, max_seconds=self.limits.seconds_left(),
-                  progress=self.ticker(name, DIFFERENCE_WORK))
+                  progress=self.ticker(name, DIFFERENCE_WORK), evaluator=self.evaluator)
         quad = quadratic.quadratic_variables(sub, Xr) if sub.numel() == 1 else []
         if quad and len(quad) < Xr.numel():
             res = quadratic.certified_max_quadratic_in(sub, Xr, quad, lo, hi, **kw)
@@ -438,11 +473,8 @@ class _Run:
         w = mid.copy()
         if res.witness is not None:
             w[idx] = res.witness
-        b = Bound(name, max(float(res.lower), 0.0), float(res.upper), w, res.status, time.perf_counter() - t0,
-                  int(res.work), "float")
-        self.bounds[name] = b
-        self.report(b)
-        return b
+        return Bound(name, max(float(res.lower), 0.0), float(res.upper), w, res.status, time.perf_counter() - t0,
+                     int(res.work), "float")
 
     def compile(self, sub, Xr):
         """The certified evaluator of ``sub(Xr)`` in this run's arithmetic."""
@@ -468,6 +500,11 @@ class _Run:
 
     def measure(self, name, expr, smooth, hints, absolute):
         """The Bound of one quantity (not recorded, not reported: see :meth:`bracket`)."""
+        b = self.taken("measure", name)
+        return self.measure_here(name, expr, smooth, hints, absolute) if b is None else b
+
+    def measure_here(self, name, expr, smooth, hints, absolute):
+        """:meth:`measure` in this process."""
         t0 = time.perf_counter()
         X, lo, hi = self.X, self.lo, self.hi
         expr = ca.SX(expr)
@@ -479,7 +516,8 @@ class _Run:
                           smooth=None if smooth is None else ca.substitute(smooth, X[idx.tolist()], Xr),
                           extra_points=[np.asarray(h)[idx] for h in hints], n_samples=512, n_starts=6)
         limits = dict(gap=self.gap, work=self.limits.work, max_seconds=self.limits.seconds_left(),
-                      lower_hint=np.atleast_2d(local.witness), absolute=absolute, progress=self.ticker(name))
+                      lower_hint=np.atleast_2d(local.witness), absolute=absolute, progress=self.ticker(name),
+                      evaluator=self.evaluator)
         quad = [] if vec_max or self.arithmetic == "arb" else quadratic.quadratic_variables(sub, Xr)
         if quad and len(quad) < Xr.numel():
             # Quadratic in some variables (D in dq): the structured path bounds
@@ -501,7 +539,8 @@ class _Run:
                      int(res.work), self.arithmetic)
 
 
-def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="float", progress=None, compact=True):
+def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="float", progress=None, compact=True,
+           evaluator=None):
     """Verify a design's bounds over its operating set.
 
     Parameters
@@ -525,6 +564,9 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
     compact : bool or CompactModel
         As in :func:`dracon.verify.operating.quantities` (a CompactModel is
         used as given: tests plant differences this way).
+    evaluator : object, optional
+        Bounds the branch and bound's cells (:func:`dracon.verify.certify.parallel.make_workers`;
+        None: in this process). The numbers do not depend on it; the caller closes it.
 
     Returns
     -------
@@ -533,13 +575,29 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
     if arithmetic not in ARITHMETICS:
         raise ValueError(f"arithmetic: must be one of {ARITHMETICS}, got {arithmetic!r}")
     t_start = time.perf_counter()
-    run = _Run(result, gap, _Limits(work, max_seconds), arithmetic, progress or _quiet, compact, progress is not None)
+    run = _Run(result, gap, _Limits(work, max_seconds), arithmetic, progress or _quiet, compact, progress is not None,
+               evaluator)
+    plan = _Plan(run)
+    run.start_ahead(plan.tasks())
+    try:
+        return _verify_run(run, plan, t_start)
+    finally:
+        run.stop_ahead()
+
+
+def _verify_run(run, plan, t_start):
+    """The body of :func:`verify` (workers may be computing ``plan``'s quantities meanwhile)."""
+    result = run.result
     design, opset, bounds, Q = result.design, run.opset, run.bounds, run.Q
-    rho_d = np.array([j.rho for j in design.joints])
-    slack = _compact_slack(run)
-    _eigen_bounds(run, slack)
+    rho_d = plan.rho_d
+    # First what needs no certified quantity, while workers compute them: the
+    # closure check (arb) and the LP terms of the pointwise form (a symbolic step).
+    closed = closure(result)
+    lp_terms_fn = lp_terms_function(result)
+    slack = _compact_slack(run, plan)
+    _eigen_bounds(run, slack, plan.eigen)
     _weighted_eigen_bounds(run)
-    _model_bounds(run, rho_d, slack)
+    _model_bounds(run, plan.model, slack)
     k_sup, kx_sup, kb_sup = _linear_bounds(run)
     rho_req, rad = _elementwise_forms(run, k_sup, kx_sup, kb_sup)
     Einf = bounds["norm_inf_E"]
@@ -552,11 +610,10 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
     ]
     # The design's rho against the pointwise condition (the least conservative
     # form): this is the `rho` check.
-    ratio = run.bracket("pointwise_ratio", pointwise_lhs(Q, rho_d), slack=slack.ratio(rho_d, k_sup))
+    ratio = run.bracket("pointwise_ratio", plan.ratio, slack=slack.ratio(rho_d, k_sup))
     checks.append(_rho_check(ratio, rho_d, opset))
     # The guarantee holds only while the state stays in the operating set:
     # each joint's invariant V-level set must lie inside its boxes.
-    closed = closure(result)
     checks.append(Check(*closed.check_args()))
     notes = [slack.note()] if Q.compact is not None else []
     if result.dynamics.has_friction:
@@ -564,7 +621,7 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
                      "E, D and M were certified on the derived graph")
     elif Q.compact is None:
         notes.append("E, D and M were certified on the derived graph")
-    forms.append(_pointwise_form(run, rho_req, rho_d, slack, k_sup))
+    forms.append(_pointwise_form(run, rho_req, rho_d, slack, k_sup, lp_terms_fn))
     rho_req["design"] = rho_d.tolist()
     rho_req["design_certified"] = checks[3].verdict == "pass"
     bl = _boundary_layers(result)
@@ -575,7 +632,66 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
 _SLACK_CACHE = {}
 
 
-def _compact_slack(run):
+class _Plan:
+    """The quantities of a run that need nothing from each other, built once.
+
+    The serial code takes their expressions from here, and so do the workers
+    that compute them ahead (:meth:`_Run.start_ahead`), so both compute the
+    same thing. ``diffs``: (name, expr) of the compact-vs-derived differences
+    still to certify (none when cached); ``eigen``: (name, expr, smooth,
+    hints, absolute) of the closed-form eigenvalues (n = 2); ``model``:
+    (name, expr, smooth, absolute, widening) of Ebar, d and the norms of E;
+    ``ratio``: the pointwise ratio at the design's rho.
+    """
+
+    def __init__(self, run):
+        self.rho_d = np.array([j.rho for j in run.result.design.joints])
+        self.slack_key, self.slack_hit, self.diffs = _slack_plan(run)
+        self.eigen = _eigen_specs(run)
+        self.model = _model_specs(run, self.rho_d)
+        self.ratio = pointwise_lhs(run.Q, self.rho_d)
+
+    def tasks(self):
+        """The calls :meth:`_Run.start_ahead` takes, the long ones first (workers take them in order)."""
+        out = [("difference", name, (expr,)) for name, expr in self.diffs]
+        out += [("measure", name, (expr, smooth, hints, absolute)) for name, expr, smooth, hints, absolute in self.eigen]
+        out += [("measure", name, (expr, smooth, (), absolute)) for name, expr, smooth, absolute, _ in self.model]
+        out.append(("measure", "pointwise_ratio", (self.ratio, None, (), False)))
+        long = ("compact_vs_derived_D", "d[", "pointwise_ratio")
+        return sorted(out, key=lambda t: not t[1].startswith(long))
+
+
+class _AheadTask:
+    """Task ``i`` of a plan, as a worker forked from the run computes it (in that worker, serially)."""
+
+    def __init__(self, run, tasks):
+        self.run, self.tasks = run, tasks
+
+    def __call__(self, i):
+        kind, name, args = self.tasks[i]
+        run = self.run
+        run.evaluator, run.verbose = None, False  # this worker's copy of the run: no pool of its own, quiet
+        if kind == "difference":
+            return run.difference_bound(name, *args)
+        return run.measure_here(name, *args)
+
+
+def _slack_plan(run):
+    """(cache key or None, cached entry or None, [(name, expr)] of the differences to certify)."""
+    n, cm = run.result.design.n, run.Q.compact
+    if cm is None:
+        return None, None, []
+    key = (id(run.result.dynamics), tuple(np.asarray(run.result.beta, float).tolist()))
+    # Only the compact graph dracon builds itself is cached (not one passed in).
+    hit = _SLACK_CACHE.get(key) if run.compact is True else None
+    if hit is not None and hit[0] is run.result.dynamics:
+        return key, hit, []
+    ex = difference_expressions(run.result, cm, run.X)
+    names = ["compact_vs_derived_E", "compact_vs_derived_M"] + [f"compact_vs_derived_D[{i}]" for i in range(n)]
+    return key, None, list(zip(names, [ex["E"], ex["M"]] + [ex["D"][i] for i in range(n)]))
+
+
+def _compact_slack(run, plan):
     """Certified differences between the compact graph the bounds use and the derived model.
 
     They depend only on the model, beta and :data:`DIFFERENCE_WORK`, so an
@@ -585,21 +701,16 @@ def _compact_slack(run):
     n, cm = run.result.design.n, run.Q.compact
     if cm is None:
         return CompactSlack(0.0, 0.0, (0.0,) * n, n)
-    key = (id(run.result.dynamics), tuple(np.asarray(run.result.beta, float).tolist()))
-    # Only the compact graph dracon builds itself is cached (not one passed in).
-    cacheable = run.compact is True
-    hit = _SLACK_CACHE.get(key) if cacheable else None
-    if hit is not None and hit[0] is run.result.dynamics:
+    hit = plan.slack_hit
+    if hit is not None:
         for b in hit[3]:
             run.bounds[b.name] = b
             run.report(b)
         return hit[2]
-    ex = difference_expressions(run.result, cm, run.X)
-    names = ["compact_vs_derived_E", "compact_vs_derived_M"] + [f"compact_vs_derived_D[{i}]" for i in range(n)]
-    sE = run.difference(names[0], ex["E"]).upper
-    sM = run.difference(names[1], ex["M"]).upper
-    sD = tuple(run.difference(names[2 + i], ex["D"][i]).upper for i in range(n))
-    slack = CompactSlack(sE, sM, sD, n)
+    names = [name for name, _ in plan.diffs]
+    ups = [run.difference(name, expr).upper for name, expr in plan.diffs]
+    slack = CompactSlack(ups[0], ups[1], tuple(ups[2:]), n)
+    key, cacheable = plan.slack_key, run.compact is True
     if cacheable and run.limits.end is None:
         if len(_SLACK_CACHE) >= 8:
             _SLACK_CACHE.pop(next(iter(_SLACK_CACHE)))
@@ -611,31 +722,40 @@ def _quiet(_message):
     """The progress callback when none is given."""
 
 
-def _model_bounds(run, rho_d, slack):
-    """Ebar, d and the norms of E (the brackets the rho forms rest on)."""
+def _model_specs(run, rho_d):
+    """(name, expr, smooth, absolute, widening) of Ebar, d and the norms of E (see :func:`_widening`)."""
     Q, n = run.Q, run.result.design.n
     eps = 1e-9
-    for i in range(n):
-        for j in range(n):
-            run.bracket(f"Ebar[{i},{j}]", Q.E[i, j], absolute=True, smooth=smooth_abs(Q.E[i, j], eps),
-                        slack=slack.entry())
-    for i in range(n):
-        run.bracket(f"d[{i}]", Q.D[i], absolute=True, smooth=smooth_abs(Q.D[i], eps), slack=slack.D[i])
+    out = [(f"Ebar[{i},{j}]", Q.E[i, j], smooth_abs(Q.E[i, j], eps), True, ("entry",))
+           for i in range(n) for j in range(n)]
+    out += [(f"d[{i}]", Q.D[i], smooth_abs(Q.D[i], eps), True, ("D", i)) for i in range(n)]
     rows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) for j in range(n)) for i in range(n)])
-    run.bracket("norm_inf_E", rows, slack=slack.row())
+    out.append(("norm_inf_E", rows, None, False, ("row",)))
     # The rho-weighted infinity norm ||W^-1 |E| W||_inf, W = diag(design rho):
     # the induced norm the pointwise form needs below 1.
     wrows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) * (rho_d[j] / rho_d[i]) for j in range(n)) for i in range(n)])
-    run.bracket("norm_inf_E_weighted", wrows, slack=slack.row(rho_d))
+    out.append(("norm_inf_E_weighted", wrows, None, False, ("row", rho_d)))
     # The 2-norm: exact for n = 2 (largest singular value in closed form),
     # the Frobenius norm (an upper bound) beyond.
     fro2 = ca.sumsqr(Q.E)
     if n == 2:
         det = Q.E[0, 0] * Q.E[1, 1] - Q.E[0, 1] * Q.E[1, 0]
-        run.bracket("norm_2_E", ca.sqrt(0.5 * (fro2 + ca.sqrt(ca.fmax(fro2 * fro2 - 4 * det * det, 0)))),
-                    slack=slack.norm2())
+        out.append(("norm_2_E", ca.sqrt(0.5 * (fro2 + ca.sqrt(ca.fmax(fro2 * fro2 - 4 * det * det, 0)))), None,
+                    False, ("norm2",)))
     else:
-        run.bracket("norm_F_E", ca.sqrt(fro2), slack=slack.norm2())
+        out.append(("norm_F_E", ca.sqrt(fro2), None, False, ("norm2",)))
+    return out
+
+
+def _widening(slack, how):
+    """The certified widening ``how`` names: ("D", i) is slack.D[i], else slack.<how[0]>(*how[1:])."""
+    return slack.D[how[1]] if how[0] == "D" else getattr(slack, how[0])(*how[1:])
+
+
+def _model_bounds(run, specs, slack):
+    """Ebar, d and the norms of E (the brackets the rho forms rest on), from :func:`_model_specs`."""
+    for name, expr, smooth, absolute, how in specs:
+        run.bracket(name, expr, smooth=smooth, absolute=absolute, slack=_widening(slack, how))
 
 
 def _linear_bounds(run):
@@ -736,11 +856,10 @@ def _rho_check(bratio, rho_d, opset):
                  f"ratio in [{bratio.lower:.6g}, {bratio.upper:.6g}] straddles 1")
 
 
-def _pointwise_form(run, rho_req, rho_d, slack, k_sup):
-    """The least rho of the pointwise form: LP on points, certified, with the
-    certified search's worst points added until the certificate holds."""
+def _pointwise_form(run, rho_req, rho_d, slack, k_sup, ab):
+    """The least rho of the pointwise form: LP on points (``ab``: :func:`lp_terms_function`), certified,
+    with the certified search's worst points added until the certificate holds."""
     result, lo, hi = run.result, run.lo, run.hi
-    ab = lp_terms_function(result)
     S = sample_box(lo, hi, 256, 0)
     S = np.vstack([S] + [b.witness for b in run.bounds.values()])
     beta = np.asarray(result.beta, float)
@@ -782,7 +901,23 @@ def _boundary_layers(result):
     return bl
 
 
-def _eigen_bounds(run, slack):
+def _eigen_specs(run):
+    """(name, expr, smooth, hints, absolute) of the closed-form eigenvalues of M (n = 2; none beyond).
+
+    ``"neg"`` is minus the least eigenvalue (its sup is the inf sought).
+    """
+    n, eig, lo, hi = run.result.design.n, run.result.eigen, run.lo, run.hi
+    if n != 2:
+        return []
+    full = lambda qpt: np.r_[qpt, 0.5 * (lo[n:] + hi[n:])]
+    M = run.Q.M
+    half = 0.5 * (M[0, 0] + M[1, 1])
+    rad = ca.sqrt(0.25 * (M[0, 0] - M[1, 1]) ** 2 + M[0, 1] ** 2)
+    return [("lambda_max_M", half + rad, None, [full(eig.argmax)], False),
+            ("neg", -(half - rad), None, [full(eig.argmin)], False)]
+
+
+def _eigen_bounds(run, slack, specs):
     """Certified range of the eigenvalues of M over the position box.
 
     n = 2: the eigenvalues in closed form, tr/2 -+ sqrt(((M11 - M22)/2)^2 +
@@ -791,16 +926,14 @@ def _eigen_bounds(run, slack):
     leading principal minor of M - L I (U I - M) positive over the box
     (Sylvester), with L = lambda_min / (1 + gap) and U = lambda_max (1 + gap).
     The closed form runs on the compact graph and is widened by its
-    certified difference (Weyl); the minors use the derived M.
+    certified difference (Weyl); the minors use the derived M. ``specs``:
+    :func:`_eigen_specs`.
     """
     n, eig, lo, hi = run.result.design.n, run.result.eigen, run.lo, run.hi
     full = lambda qpt: np.r_[qpt, 0.5 * (lo[n:] + hi[n:])]
     if n == 2:
-        M = run.Q.M
-        half = 0.5 * (M[0, 0] + M[1, 1])
-        rad = ca.sqrt(0.25 * (M[0, 0] - M[1, 1]) ** 2 + M[0, 1] ** 2)
-        run.bounds["lambda_max_M"] = run.measure("lambda_max_M", half + rad, None, [full(eig.argmax)], False)
-        b = run.measure("neg", -(half - rad), None, [full(eig.argmin)], False)
+        run.bounds["lambda_max_M"] = run.measure(*specs[0])
+        b = run.measure(*specs[1])
         # An inf: the attained value is the upper end, the certified one the lower.
         run.bounds["lambda_min_M"] = replace(b, name="lambda_min_M", lower=-b.upper, upper=-b.lower)
     else:
@@ -876,7 +1009,7 @@ def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
     Xr, sub, idx, _ = restrict(minors, run.X, run.lo, run.hi)
     res = run.engine.certify_le(run.compile(sub, Xr), run.lo[idx], run.hi[idx], -1e-12, output=list(range(n)),
                                 work=run.limits.work, max_seconds=run.limits.seconds_left(),
-                                progress=run.ticker(name))
+                                progress=run.ticker(name), evaluator=run.evaluator)
     cert = L if res.verdict == "pass" else (-math.inf if sign > 0 else math.inf)
     lo_b, hi_b = (cert, att) if sign > 0 else (att, cert)
     return Bound(name, lo_b, hi_b, witness, "converged" if res.verdict == "pass" else "budget",

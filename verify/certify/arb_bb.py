@@ -179,7 +179,7 @@ class ArbBackend:
 
 
 def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK,
-                  max_seconds=None, lower_hint=None, progress=None, method="taylor", prec=53):
+                  max_seconds=None, lower_hint=None, progress=None, method="taylor", prec=53, evaluator=None):
     """Certified maximum of an output (or the max of several) over a box.
 
     Parameters
@@ -213,6 +213,9 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
         arb working precision in bits during the run (python-flint's global
         ``ctx.prec`` is restored afterwards); it affects tightness and speed,
         never soundness.
+    evaluator : object, optional
+        Bounds the batches of cells (:mod:`dracon.verify.certify.parallel`; None:
+        here). arb rounds bisect one cell, so they stay in this process.
 
     Returns
     -------
@@ -224,7 +227,7 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
     lo, hi = check_box(fun, lo, hi)
     with ctx.workprec(int(prec)):
         be = ArbBackend(fun, sel, absolute, method, lo, hi)
-        goal = Goal("max", gap, tiny, None, int(work), max_seconds, 1, progress)
+        goal = Goal("max", gap, tiny, None, int(work), max_seconds, 1, progress, evaluator)
         r = branch_and_bound(be, lo, hi, goal, lower_hint)
         notes = []
         if method in ("taylor", "centred") and not be.kern.smooth:
@@ -245,7 +248,7 @@ def certified_max_abs(fun, lo, hi, **kw):
 
 
 def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFAULT_WORK, max_seconds=None,
-               lower_hint=None, progress=None, method="taylor", prec=53):
+               lower_hint=None, progress=None, method="taylor", prec=53, evaluator=None):
     """Decide whether the objective is <= ``threshold`` on the whole box.
 
     Parameters
@@ -255,7 +258,7 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFA
         (n,) box corners.
     threshold : float, int, str or Fraction
         Entered exactly (:func:`to_arb`).
-    output, absolute, work, max_seconds, lower_hint, progress, method, prec
+    output, absolute, work, max_seconds, lower_hint, progress, method, prec, evaluator
         As in :func:`certified_max`.
 
     Returns
@@ -274,6 +277,6 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFA
         T = to_arb(threshold)
         thr = (arb_lower_float(T), arb_upper_float(T), nearest_float(T))
         be = ArbBackend(fun, sel, absolute, method, lo, hi)
-        r = branch_and_bound(be, lo, hi, Goal("le", 0.0, 0.0, thr, int(work), max_seconds, 1, progress),
+        r = branch_and_bound(be, lo, hi, Goal("le", 0.0, 0.0, thr, int(work), max_seconds, 1, progress, evaluator),
                              lower_hint)
         return le_result(r, be, thr, sel, absolute, method)

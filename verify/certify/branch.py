@@ -45,7 +45,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dracon.verify.certify import parallel
 from dracon.verify.certify.results import LeResult, MaxResult
 
 __all__ = ["Goal", "Evaluated", "BranchResult", "branch_and_bound", "recheck", "max_result", "le_result"]
@@ -72,6 +71,9 @@ class Goal:
         Cells bisected per round (each gives two children).
     progress : callable or None
         Called about every 0.25 s with a dict (lower, upper, work, seconds, open).
+    evaluator : object or None
+        Bounds the batches (:mod:`dracon.verify.certify.parallel`: ``evaluate(backend,
+        lo, hi, comp)``); None: ``backend.evaluate`` in this process.
     """
 
     mode: str
@@ -82,6 +84,7 @@ class Goal:
     max_seconds: float | None
     batch: int
     progress: object = None
+    evaluator: object = None
 
 
 @dataclass(frozen=True)
@@ -279,8 +282,10 @@ class _Search:
             return
         CL, CH = np.vstack([L1, L2, plo[g_idx]]), np.vstack([H1, H2, phi[g_idx]])
         parent = np.concatenate([pub[s_idx], pub[s_idx], pub[g_idx]])
-        # farmed out in fixed pieces when workers are in use (same numbers: see parallel)
-        self.absorb(parallel.evaluate(self.be, CL, CH, comp), comp, parent)
+        # split among workers when the goal has an evaluator (same numbers: see parallel)
+        ev = goal.evaluator
+        self.absorb(self.be.evaluate(CL, CH, comp) if ev is None else ev.evaluate(self.be, CL, CH, comp),
+                    comp, parent)
 
     def stop_reason(self, t0):
         """None to go on, else (status, reason)."""

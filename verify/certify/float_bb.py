@@ -123,13 +123,13 @@ class FloatBackend:
         return float(np.max(plo)), float(np.max(phi))
 
 
-def _goal(mode, gap, tiny, thr, work, max_seconds, batch, progress):
-    return Goal(mode, gap, tiny, thr, int(work), max_seconds, int(batch), progress)
+def _goal(mode, gap, tiny, thr, work, max_seconds, batch, progress, evaluator):
+    return Goal(mode, gap, tiny, thr, int(work), max_seconds, int(batch), progress, evaluator)
 
 
 def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e-12,
                   work=DEFAULT_WORK, max_seconds=None, lower_hint=None, batch=4096, progress=None,
-                  method="centred"):
+                  method="centred", evaluator=None):
     """Certified maximum of an output (or the max of several) over a box.
 
     Parameters
@@ -161,6 +161,9 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
         Called about every 0.25 s with a dict (lower, upper, work, seconds, open).
     method : {"centred", "natural"}
         Mean-value form (with the monotonicity rule) or natural enclosure.
+    evaluator : object, optional
+        Bounds the batches of cells (:mod:`dracon.verify.certify.parallel`;
+        None: in this process). The result does not depend on it.
 
     Returns
     -------
@@ -174,7 +177,7 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
         raise ValueError("method must be 'centred' or 'natural'")
     lo, hi = check_box(fun, lo, hi)
     be = FloatBackend(fun, sel, absolute, method == "centred")
-    r = branch_and_bound(be, lo, hi, _goal("max", gap, tiny, None, work, max_seconds, batch, progress),
+    r = branch_and_bound(be, lo, hi, _goal("max", gap, tiny, None, work, max_seconds, batch, progress, evaluator),
                          lower_hint)
     notes = []
     if method == "centred" and not be.kern.smooth:
@@ -214,7 +217,7 @@ class _ArbOpinion:
 
 
 def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFAULT_WORK,
-               max_seconds=None, lower_hint=None, batch=4096, progress=None, method="centred"):
+               max_seconds=None, lower_hint=None, batch=4096, progress=None, method="centred", evaluator=None):
     """Decide whether the objective is <= ``threshold`` on the whole box.
 
     Parameters
@@ -224,7 +227,7 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFA
         (n,) box corners.
     threshold : float, int, str or Fraction
         Entered exactly (a str as the decimal it spells, bracketed by doubles).
-    output, absolute, work, max_seconds, lower_hint, batch, progress, method
+    output, absolute, work, max_seconds, lower_hint, batch, progress, method, evaluator
         As in :func:`certified_max`.
 
     Returns
@@ -243,5 +246,5 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFA
     thr = (tlo, thi, 0.5 * (tlo + thi))
     lo, hi = check_box(fun, lo, hi)
     be = FloatBackend(fun, sel, absolute, method == "centred")
-    r = branch_and_bound(be, lo, hi, _goal("le", 0.0, 0.0, thr, work, max_seconds, batch, progress), lower_hint)
+    r = branch_and_bound(be, lo, hi, _goal("le", 0.0, 0.0, thr, work, max_seconds, batch, progress, evaluator), lower_hint)
     return le_result(r, be, thr, sel, absolute, "vec-" + method, _ArbOpinion(fun, sel, absolute, threshold))

@@ -386,7 +386,7 @@ def _signs(der, good, comp_s, col, inc, dec, flat):
 
 def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-2, tiny=1e-12,
                                work=DEFAULT_WORK, max_seconds=None, lower_hint=None, batch=4096,
-                               progress=None):
+                               progress=None, evaluator=None):
     """Certified maximum of a scalar ``expr(x)`` quadratic in ``x[quad]``.
 
     Same contract as :func:`dracon.verify.certify.float_bb.certified_max` (``method`` of the result is
@@ -403,7 +403,7 @@ def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-
         Variables ``expr`` is quadratic in (see :func:`quadratic_variables`).
     lo, hi : array_like
         (n,) box.
-    absolute, gap, tiny, work, max_seconds, lower_hint, batch, progress
+    absolute, gap, tiny, work, max_seconds, lower_hint, batch, progress, evaluator
         As in :func:`dracon.verify.certify.float_bb.certified_max`.
 
     Returns
@@ -419,5 +419,5 @@ def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-
     sel = (0,)
     lo, hi = check_box(P, lo, hi)
     be = FloatBackend(P, sel, absolute, True)
-    goal = Goal("max", gap, tiny, None, int(work), max_seconds, int(batch), progress)
+    goal = Goal("max", gap, tiny, None, int(work), max_seconds, int(batch), progress, evaluator)
     return max_result(branch_and_bound(be, lo, hi, goal, lower_hint), be, sel, absolute, "vec-quadratic", tiny, [])

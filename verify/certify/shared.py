@@ -20,8 +20,8 @@ is re-evaluated in CasADi floats (:func:`dracon.verify.certify.branch.recheck`).
 
 Deterministic: the budget is a count of cells; the cells bisected per round
 are chosen by (excess, insertion order); evaluation goes through
-:func:`dracon.verify.certify.parallel.evaluate` (same numbers for any number
-of workers). No monotonicity rule is used (each row would need its own face).
+:func:`shared_max`'s ``evaluator`` (:mod:`dracon.verify.certify.parallel`: same
+numbers for any number of workers). No monotonicity rule is used (each row would need its own face).
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dracon.verify.certify import parallel
 from dracon.verify.certify.branch import recheck
 from dracon.verify.certify.results import DEFAULT_WORK, MaxResult
 
@@ -101,8 +100,8 @@ class _RowView:
 class _Shared:
     """State of one shared search."""
 
-    def __init__(self, be, gap, tiny):
-        self.be, self.gap, self.tiny = be, gap, tiny
+    def __init__(self, be, gap, tiny, evaluator=None):
+        self.be, self.gap, self.tiny, self.evaluator = be, gap, tiny, evaluator
         n, m = be.n, be.m
         self.lo, self.hi = np.zeros((0, n)), np.zeros((0, n))
         self.ub, self.score = np.zeros((0, m)), np.zeros((0, n))
@@ -175,7 +174,9 @@ class _Shared:
         L2[ar, d] = mid
         CL, CH = np.vstack([lo, L2]), np.vstack([H1, hi])
         comp = np.concatenate([row, row])
-        self.add(CL, CH, parallel.evaluate(self.be, CL, CH, comp), np.vstack([ub, ub]))
+        ev = self.evaluator
+        self.add(CL, CH, self.be.evaluate(CL, CH, comp) if ev is None else ev.evaluate(self.be, CL, CH, comp),
+                 np.vstack([ub, ub]))
 
     def upper(self):
         top = np.max(self.ub, axis=0) if self.seq.size else np.full(self.be.m, -_INF)
@@ -183,7 +184,7 @@ class _Shared:
 
 
 def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_seconds=None, lower_hint=None,
-               batch=4096, progress=None, seed=0):
+               batch=4096, progress=None, seed=0, evaluator=None):
     """Certified maxima of every row of ``problem`` over the box, in one search.
 
     Parameters
@@ -195,6 +196,8 @@ def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_
         applies to every row, ``work`` counts the cells of the whole search.
     seed : int
         Seed of the 256 random points that start the attained values.
+    evaluator : object, optional
+        Bounds the batches of cells (:mod:`dracon.verify.certify.parallel`; None: here).
 
     Returns
     -------
@@ -204,7 +207,7 @@ def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_
     t0 = time.perf_counter()
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     be = RowsBackend(problem)
-    s = _Shared(be, float(gap), float(tiny))
+    s = _Shared(be, float(gap), float(tiny), evaluator)
     rng = np.random.default_rng(seed)
     P = np.vstack([0.5 * (lo + hi), lo + (hi - lo) * rng.random((256, lo.size))]
                   + ([] if lower_hint is None else [np.clip(np.atleast_2d(lower_hint), lo, hi)]))
