@@ -183,6 +183,8 @@ def _verify_parser(sub):
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="address of an existing Dask scheduler (tcp://host:8786) whose workers bound the "
                    "cells instead of local processes (default none: local processes)")
+    p.add_argument("--progress", action="store_true",
+                   help="progress lines on stderr even with --json (default: shown without --json only)")
     return p
 
 
@@ -332,7 +334,7 @@ def _design(args):
 
 def _verify(args):
     res = api.verify(**_source(args), gap=args.gap, work=args.work, max_seconds=args.max_seconds,
-                     checks=args.check, progress=None if args.json else _progress,
+                     checks=args.check, progress=_progress if args.progress or not args.json else None,
                      arithmetic="float" if args.arithmetic == "vec" else args.arithmetic,
                      workers=args.workers, scheduler=args.scheduler)
     print(to_json(res) if args.json else res.summary())
@@ -390,18 +392,21 @@ def _robustness_parser(sub):
     p.add_argument("--period", type=float,
                    help="sampling period, s (default: [simulate] period, else 0.001)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=1, help="local worker processes")
+    where.add_argument("--workers", type=int, default=None,
+                       help="local worker processes (default: the number of cores; the results do not depend on it)")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="address of a running Dask scheduler (tcp://host:8786) instead of local workers")
     p.flags.update(workers="--workers", scheduler="--scheduler")  # a group's arguments bypass p.add_argument
     p.add_argument("--out", help="write the figures (SVG and PNG) into this directory (default: no figures)")
+    p.add_argument("--progress", action="store_true",
+                   help="progress lines on stderr even with --json (default: shown without --json only)")
     return p
 
 
 def _robustness(args):
     res = api.robustness(**_source(args), runs=args.runs, payload=args.payload, mass_scale=args.mass_scale,
                          offset=args.offset, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                         period=args.period)
+                         period=args.period, progress=_progress if args.progress or not args.json else None)
     paths = []
     if args.out:
         from dracon.reports.robustness_figures import write_robustness_figures

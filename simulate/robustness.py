@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import pickle
 import time
 from dataclasses import dataclass
@@ -34,7 +35,7 @@ from .options import SimOptions, SimulationError
 from .sampled import FixedStepSampled
 
 __all__ = ["StudySpec", "Perturbation", "RunOutcome", "StudyJob", "RobustnessResult", "run_study",
-           "evaluate_chunk", "execution_problems", "MAX_RUNS", "MAX_WORKERS", "CONNECT_TIMEOUT"]
+           "evaluate_chunk", "timed_chunk", "execution_problems", "MAX_RUNS", "MAX_WORKERS", "CONNECT_TIMEOUT"]
 
 MAX_RUNS = 100_000  # runs of one study (at ~10-50 ms each, hours on one machine)
 MAX_WORKERS = 64
@@ -179,22 +180,31 @@ def _diverged(pert, n):
 
 @dataclass(frozen=True)
 class StudyJob:
-    """Everything a worker needs (picklable): the design, the sampling, the drive, the draws."""
+    """Everything a worker needs (picklable): the design, the sampling, the drive, the draws.
+
+    ``key`` identifies the compiled evaluator in a worker's cache: a digest
+    of what the evaluator depends on (design, period, options, drive; not the
+    draws), computed once by :meth:`make` in the driver and carried as a
+    string, so it is the same in every process (a digest of the job as a
+    worker unpickled it could differ, and would make the worker compile again).
+    """
 
     design: object
     period: float
     options: SimOptions
     spec: StudySpec
     drive: object = None  # DriveModel; None: the design's [drive]
+    key: str = ""
 
-    @property
-    def key(self):
-        """str: identifies the job in a worker's cache of evaluators."""
-        return hashlib.sha256(pickle.dumps(self)).hexdigest()
+    @classmethod
+    def make(cls, design, period, options, spec, drive=None):
+        """The job with its ``key``."""
+        key = hashlib.sha256(pickle.dumps((design, float(period), options, drive))).hexdigest()
+        return cls(design, float(period), options, spec, drive, key)
 
 
 class _Evaluators:
-    """Per-process cache: one compiled evaluator per job (built on a worker's first chunk)."""
+    """Per-process cache: one compiled evaluator per job key (the last one)."""
 
     def __init__(self):
         import threading
@@ -206,16 +216,18 @@ class _Evaluators:
         """The cached evaluator of ``job``, or None."""
         return self.cache.get(job.key)
 
-    def get(self, job):
-        key = job.key
+    def get(self, job, design_result=None):
+        """The evaluator of ``job``: cached, else built from ``design_result`` (else derived again) and compiled."""
         with self.lock:
-            if key not in self.cache:
-                from dracon.design.synthesis import compute_design
+            if job.key not in self.cache:
+                if design_result is None:  # a worker that did not inherit the driver's
+                    from dracon.design.synthesis import compute_design
 
+                    design_result = compute_design(job.design)
                 self.cache.clear()  # one study at a time per process
-                self.cache[key] = FixedStepSampled(compute_design(job.design), job.period, job.options,
-                                                   drive=job.drive, jit=True)
-            return self.cache[key]
+                self.cache[job.key] = FixedStepSampled(design_result, job.period, job.options, drive=job.drive,
+                                                       jit=True)
+            return self.cache[job.key]
 
 
 EVALUATORS = _Evaluators()
@@ -247,42 +259,86 @@ def evaluate_chunk(job, indices):
     return out
 
 
+def timed_chunk(job, indices):
+    """(outcomes, CPU seconds, process id) of :func:`evaluate_chunk` (what the workers run).
+
+    The CPU seconds are the calling thread's: a Dask worker's own threads
+    (communication, heartbeats) are not counted.
+    """
+    c0 = time.thread_time()
+    out = evaluate_chunk(job, indices)
+    return out, time.thread_time() - c0, os.getpid()
+
+
+class _Tally:
+    """CPU seconds of the runs per process, and the progress lines."""
+
+    def __init__(self, progress):
+        self.progress, self.cpu = progress, {}
+
+    def add(self, part):
+        outcomes, cpu, pid = part
+        self.cpu[pid] = self.cpu.get(pid, 0.0) + cpu
+        self.progress.add(outcomes)
+        return outcomes
+
+
 def _chunks(runs, workers):
-    size = max(1, math.ceil(runs / (4 * workers)))
+    """Runs cut into about 16 chunks per worker (at least 8 runs each): the last ones balance the load."""
+    size = max(8, math.ceil(runs / (16 * workers))) if workers > 1 else max(1, math.ceil(runs / 16))
     return [list(range(a, min(a + size, runs))) for a in range(0, runs, size)]
 
 
-def _local(job, workers):
+class _Progress:
+    """Progress lines of a study (runs done, worst so far, time, time left), at most one a second."""
+
+    def __init__(self, say, runs):
+        self.say, self.runs, self.t0, self.last = say, runs, time.perf_counter(), -math.inf
+        self.done, self.worst = 0, 0.0
+
+    def add(self, outcomes):
+        if self.say is None:
+            return
+        self.done += len(outcomes)
+        self.worst = max([self.worst] + [o.worst_error for o in outcomes])
+        now = time.perf_counter()
+        if now - self.last < 1.0 and self.done < self.runs:
+            return
+        self.last = now
+        el = now - self.t0
+        left = el * (self.runs - self.done) / max(self.done, 1)
+        self.say(f"  ... robustness: {self.done} of {self.runs} runs, worst max|e_q| so far {self.worst:.4g} rad, "
+                 f"{el:.1f} s, about {left:.0f} s left")
+
+
+def _local(job, workers, tally):
+    """Outcomes in run order, on this process (1 worker) or ``workers`` forked processes."""
     chunks = _chunks(job.spec.runs, workers)
     if workers == 1:
-        return [o for c in chunks for o in evaluate_chunk(job, c)]
+        return [o for c in chunks for o in tally.add(timed_chunk(job, c))]
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    # Compiled here once: forked workers inherit the loaded evaluator (and skip compiling it).
-    EVALUATORS.get(job)
     ctx = multiprocessing.get_context("fork") if "fork" in multiprocessing.get_all_start_methods() else None
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        parts = list(pool.map(evaluate_chunk, [job] * len(chunks), chunks))  # results in chunk order
-    return [o for p in parts for o in p]
+        futs = [pool.submit(timed_chunk, job, c) for c in chunks]
+        parts = {f: tally.add(f.result()) for f in as_completed(futs)}
+    return [o for f in futs for o in parts[f]]  # in chunk order
 
 
-def _dask(job, address):
+def _dask(job, address, tally):
+    from dracon.verify.certify.parallel import connect
+
     try:
-        from distributed import Client
-    except ImportError:
-        raise DesignError(["scheduler: dask.distributed is not installed (pip install 'dask[distributed]')"]) from None
-    try:
-        client = Client(address, timeout=CONNECT_TIMEOUT)
-    except Exception as exc:  # noqa: BLE001 - any failure to connect is the address's problem
-        raise DesignError([f"scheduler: no Dask scheduler answered at {address!r} within "
-                           f"{CONNECT_TIMEOUT:g} s ({type(exc).__name__}: {exc})"]) from None
+        client = connect(address, CONNECT_TIMEOUT)
+    except ConnectionError as exc:
+        raise DesignError([str(exc)]) from None
     try:
         nworkers = max(1, len(client.scheduler_info().get("workers", {})))
         chunks = _chunks(job.spec.runs, nworkers)
         remote = client.scatter(job, broadcast=True)
-        futures = client.map(evaluate_chunk, [remote] * len(chunks), chunks, pure=False)
-        parts = client.gather(futures)  # in chunk order
+        futures = client.map(timed_chunk, [remote] * len(chunks), chunks, pure=False)
+        parts = [tally.add(f.result()) for f in futures]  # in chunk order (progress too)
     finally:
         client.close()
     return [o for p in parts for o in p], nworkers
@@ -317,7 +373,9 @@ class RobustnessResult(Result):
         The worst run again, with its signals (for the figure).
     execution : dict
         Where it ran (``local`` processes or a ``dask`` scheduler, workers),
-        wall time, the plant integrator.
+        wall time, seconds building the evaluator here (``setup_s``; ~0 when
+        this process already compiled it), CPU seconds of the runs in all and
+        per process, the plant integrator.
     """
 
     design_name: str
@@ -391,7 +449,8 @@ def execution_problems(workers=1, scheduler=None):
     return problems
 
 
-def run_study(design_result, spec, *, period=1e-3, options=None, workers=1, scheduler=None, drive=None):
+def run_study(design_result, spec, *, period=1e-3, options=None, workers=1, scheduler=None, drive=None,
+              progress=None):
     """Run a Monte-Carlo study of a design.
 
     Parameters
@@ -408,6 +467,9 @@ def run_study(design_result, spec, *, period=1e-3, options=None, workers=1, sche
         Address of a Dask scheduler (``tcp://host:8786``) instead of local workers.
     drive : DriveModel, optional
         Default: the design's ``[drive]``.
+    progress : callable(str), optional
+        Receives a line at most every second: runs done, worst max|e_q| so
+        far, seconds, seconds left (estimated).
 
     Returns
     -------
@@ -424,12 +486,19 @@ def run_study(design_result, spec, *, period=1e-3, options=None, workers=1, sche
         raise DesignError(problems)
     d = design_result.design
     opts = (options or SimOptions()).resolved(d)
-    job = StudyJob(d, float(period), opts, spec, None if drive is None else drive.checked(d.robot))
+    job = StudyJob.make(d, float(period), opts, spec, None if drive is None else drive.checked(d.robot))
     t0 = time.perf_counter()
+    tally = _Tally(_Progress(progress, spec.runs))
     if scheduler is None:
-        outcomes, where, nw = _local(job, workers), "local processes" if workers > 1 else "this process", workers
+        # Compiled here once, from the design result at hand (cached for the
+        # next study of the same design); forked workers inherit it.
+        EVALUATORS.get(job, design_result)
+        setup = time.perf_counter() - t0
+        outcomes = _local(job, workers, tally)
+        where, nw = "local processes" if workers > 1 else "this process", workers
     else:
-        outcomes, nw = _dask(job, scheduler)
+        setup = 0.0
+        outcomes, nw = _dask(job, scheduler, tally)
         where = f"dask scheduler {scheduler}"
     wall = time.perf_counter() - t0
     worst = max(outcomes, key=lambda o: (o.worst_error, -o.perturbation.index))
@@ -441,7 +510,8 @@ def run_study(design_result, spec, *, period=1e-3, options=None, workers=1, sche
         worst_run = ev.run(p.payload, p.mass_scale, p.q_offset)
     except SimulationError:
         worst_run = None
-    execution = {"where": where, "workers": nw, "wall_time_s": wall,
+    execution = {"where": where, "workers": nw, "wall_time_s": wall, "setup_s": setup,
+                 "runs_cpu_s": sum(tally.cpu.values()), "cpu_s_per_process": sorted(tally.cpu.values(), reverse=True),
                  "integrator": f"{ev.m} RK4 steps per period{', compiled' if ev.compiled else ''}"}
     return RobustnessResult(d.name, spec, float(period), ev.drive_model.describe(), tuple(j.name for j in d.joints),
                             tuple(outcomes), worst, worst_run, execution)
