@@ -314,6 +314,7 @@ class _Progress:
 def _local(job, workers, tally):
     """Outcomes in run order, on this process (1 worker) or ``workers`` forked processes."""
     chunks = _chunks(job.spec.runs, workers)
+    workers = min(workers, len(chunks))  # a small study: fewer processes (one chunk runs here)
     if workers == 1:
         return [o for c in chunks for o in tally.add(timed_chunk(job, c))]
     import multiprocessing

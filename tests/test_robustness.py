@@ -155,9 +155,11 @@ def test_cli_reports_every_bad_flag(capsys):
 
 def test_cli_study_json_and_figures(tmp_path, capsys):
     code = main(["robustness", "--runs", "3", "--payload", "0,10", "--offset", "0.01", "--seed", "4",
-                 "--out", str(tmp_path), "--json"])
+                 "--out", str(tmp_path), "--json", "--progress"])
     assert code == 0
-    out = json.loads(capsys.readouterr().out)
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert "3 of 3 runs" in cap.err  # --progress: progress on stderr beside the JSON
     assert [r["index"] for r in out["runs"]] == [0, 1, 2]
     assert out["spec"]["seed"] == 4 and out["diverged"] == 0
     assert set(out["distribution"]) == {"max_abs_error", "final_error", "peak_abs_torque", "peak_abs_demand",

@@ -188,7 +188,8 @@ def test_dask_cluster_same_numbers():
     distributed = pytest.importorskip("distributed")
     f, lo, hi = _farmed_problem()
     ref = _run(f, lo, hi)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+    # worker threads (cheaper to start than processes): the parts still travel as pickled bytes
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                                   dashboard_address=None) as cluster:
         with parallel.DaskWorkers(cluster.scheduler_address) as dask:
             got = _run(f, lo, hi, dask)
@@ -214,3 +215,36 @@ def test_scheduler_that_does_not_answer():
 def test_bad_workers_value():
     with pytest.raises(DesignError, match="workers"):
         api.verify(case="yuan-book-1988", workers=0)
+
+
+def test_time_cap_stops_a_search_with_a_valid_bracket():
+    # a cap far below what the budget needs: the search stops early ("budget" with most of
+    # the work unused) and its bracket still holds: the max of 20000 seeded samples is
+    # <= the certified upper end (no tolerance: certified bound vs float values at points
+    # of the box, whose rounding the enclosure covers) and the lower end is attained
+    f, lo, hi = _farmed_problem()
+    res = float_engine.certified_max(f, lo, hi, gap=1e-12, work=10**8, max_seconds=0.05)
+    assert res.status == "budget" and res.work < 10**8
+    S = lo + (hi - lo) * np.random.default_rng(3).random((20000, lo.size))
+    vals = f.eval_float_many(S)[:, 0]
+    assert np.max(vals) <= res.upper and res.lower <= res.upper
+
+
+def test_verify_time_cap_through_the_cli(capsys):
+    # a cap shorter than verify's set-up: every certified quantity is marked "time cap" with a
+    # bracket that still holds (inf where nothing was bounded), the run says it was capped, no
+    # check passes on a capped quantity, and --progress prints progress beside the JSON
+    import json
+
+    from dracon.cli import main
+
+    code = main(["verify", "--case", "yuan-book-1988", "--json", "--progress", "--max-seconds", "0.01",
+                 "--workers", "1"])
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert code == 1 and out["time_capped"] is True
+    assert any("time cap" in n for n in out["notes"])
+    capped = [q for q in out["quantities"] if q["status"] == "time cap"]
+    assert capped and all(q["upper"] == "inf" or float(q["lower"]) <= float(q["upper"]) for q in capped)
+    assert {c["name"]: c["verdict"] for c in out["checks"]}["matching"] != "pass"
+    assert "certifying" in cap.err

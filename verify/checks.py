@@ -74,7 +74,10 @@ class Bound(Result):
     witness : (3n,) array
         Point of the operating set attaining ``lower``.
     status : str
-        "converged" or "budget".
+        "converged", "budget" (the work ran out first) or "time cap"
+        (stopped, or not started, because ``max_seconds`` had passed; the
+        bracket is the one reached, certified all the same: inf if nothing
+        was bounded).
     seconds : float
         Elapsed wall time (reported, never decides anything).
     work : int
@@ -208,6 +211,9 @@ class VerifyResult(Result):
     closure : ClosureResult or None
         The closure check's details per joint (:mod:`dracon.verify.closure`):
         whether each joint's invariant V-level set stays inside its boxes.
+    time_capped : bool
+        Some quantity stopped short, or was not started, because the
+        ``max_seconds`` cap had passed (its status is "time cap").
     """
 
     design: object
@@ -220,6 +226,7 @@ class VerifyResult(Result):
     notes: list = field(default_factory=list)
     seconds: float = 0.0
     closure: object = None
+    time_capped: bool = False
 
     @property
     def passed(self):
@@ -277,6 +284,7 @@ class VerifyResult(Result):
             "closure": self.closure,
             "passed": self.passed,
             "seconds": self.seconds,
+            "time_capped": self.time_capped,
         })
 
     def summary(self):
@@ -356,7 +364,7 @@ class _Limits:
     """
 
     def __init__(self, work, max_seconds):
-        self.work = int(work)
+        self.work, self.max_seconds = int(work), max_seconds
         self.end = None if max_seconds is None else time.perf_counter() + float(max_seconds)
 
     def seconds_left(self):
@@ -364,6 +372,14 @@ class _Limits:
         if self.end is None:
             return None
         return max(self.end - time.perf_counter(), 0.0)
+
+    def expired(self):
+        """bool: the cap has passed."""
+        return self.end is not None and time.perf_counter() >= self.end
+
+    def status(self, status):
+        """A quantity's status: "time cap" when it stopped short ("budget") after the cap had passed."""
+        return "time cap" if status == "budget" and self.expired() else status
 
 
 def restrict(expr, X, lo, hi):
@@ -457,6 +473,9 @@ class _Run:
         group. Always in the float arithmetic (the arb one is two orders
         slower and no tighter on these graphs).
         """
+        if self.limits.expired():
+            b = self.past_cap(name, expr, True)
+            return replace(b, lower=max(b.lower, 0.0), arithmetic="float")
         t0 = time.perf_counter()
         expr = ca.SX(expr)
         Xr, sub, idx, mid = restrict(expr, self.X, self.lo, self.hi)
@@ -473,8 +492,8 @@ class _Run:
         w = mid.copy()
         if res.witness is not None:
             w[idx] = res.witness
-        return Bound(name, max(float(res.lower), 0.0), float(res.upper), w, res.status, time.perf_counter() - t0,
-                     int(res.work), "float")
+        return Bound(name, max(float(res.lower), 0.0), float(res.upper), w, self.limits.status(res.status),
+                     time.perf_counter() - t0, int(res.work), "float")
 
     def compile(self, sub, Xr):
         """The certified evaluator of ``sub(Xr)`` in this run's arithmetic."""
@@ -503,8 +522,26 @@ class _Run:
         b = self.taken("measure", name)
         return self.measure_here(name, expr, smooth, hints, absolute) if b is None else b
 
+    def past_cap(self, name, expr, absolute, hints=()):
+        """The Bound of a quantity not started because the time cap has passed.
+
+        Attained: the largest float value at the box's centre and the hints;
+        certified: inf (nothing was bounded). Status "time cap".
+        """
+        pts = [0.5 * (self.lo + self.hi)] + [np.asarray(h, float) for h in hints]
+        f = ca.Function("v", [self.X], [ca.SX(expr)])
+        vals = []
+        for p in pts:
+            y = np.asarray(f(p), float).ravel()
+            y = np.abs(y) if absolute else y
+            vals.append(float(np.max(y)) if np.all(np.isfinite(y)) else -math.inf)
+        k = int(np.argmax(vals))
+        return Bound(name, vals[k], math.inf, pts[k], "time cap", 0.0, 0, self.arithmetic)
+
     def measure_here(self, name, expr, smooth, hints, absolute):
         """:meth:`measure` in this process."""
+        if self.limits.expired():
+            return self.past_cap(name, expr, absolute, hints)
         t0 = time.perf_counter()
         X, lo, hi = self.X, self.lo, self.hi
         expr = ca.SX(expr)
@@ -535,8 +572,8 @@ class _Run:
         lower, wx = (res.lower, res.witness) if better else (local.value, local.witness)
         w = mid.copy()
         w[idx] = wx
-        return Bound(name, float(lower), float(res.upper), w, res.status, time.perf_counter() - t0,
-                     int(res.work), self.arithmetic)
+        return Bound(name, float(lower), float(res.upper), w, self.limits.status(res.status),
+                     time.perf_counter() - t0, int(res.work), self.arithmetic)
 
 
 def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="float", progress=None, compact=True,
@@ -591,9 +628,10 @@ def _verify_run(run, plan, t_start):
     design, opset, bounds, Q = result.design, run.opset, run.bounds, run.Q
     rho_d = plan.rho_d
     # First what needs no certified quantity, while workers compute them: the
-    # closure check (arb) and the LP terms of the pointwise form (a symbolic step).
+    # closure check (arb) and, when workers run and no clock cap is set, the
+    # LP terms of the pointwise form (a symbolic step of seconds from 3 joints).
     closed = closure(result)
-    lp_terms_fn = lp_terms_function(result)
+    lp_terms_fn = lp_terms_function(result) if run.ahead is not None and run.limits.end is None else None
     slack = _compact_slack(run, plan)
     _eigen_bounds(run, slack, plan.eigen)
     _weighted_eigen_bounds(run)
@@ -625,8 +663,13 @@ def _verify_run(run, plan, t_start):
     rho_req["design"] = rho_d.tolist()
     rho_req["design_certified"] = checks[3].verdict == "pass"
     bl = _boundary_layers(result)
+    capped = [b.name for b in bounds.values() if b.status == "time cap"]
+    if capped:
+        notes.append(f"stopped by the time cap (max_seconds = {run.limits.max_seconds:g}): {len(capped)} of "
+                     f"{len(bounds)} quantities stopped short or were not started (status \"time cap\"; their "
+                     f"brackets are those reached, certified all the same, inf where nothing was bounded)")
     return VerifyResult(result, opset, bounds, rho_req, tuple(checks), tuple(forms), bl, notes,
-                        time.perf_counter() - t_start, closed)
+                        time.perf_counter() - t_start, closed, bool(capped))
 
 
 _SLACK_CACHE = {}
@@ -857,9 +900,13 @@ def _rho_check(bratio, rho_d, opset):
 
 
 def _pointwise_form(run, rho_req, rho_d, slack, k_sup, ab):
-    """The least rho of the pointwise form: LP on points (``ab``: :func:`lp_terms_function`), certified,
-    with the certified search's worst points added until the certificate holds."""
+    """The least rho of the pointwise form: LP on points (``ab``: :func:`lp_terms_function`, None: made
+    here), certified, with the certified search's worst points added until the certificate holds."""
     result, lo, hi = run.result, run.lo, run.hi
+    if ab is None and run.limits.expired():
+        rho_req["pointwise_lower"] = None
+        return Check("pointwise_form", "undecided", None, None, None, "not started: the time cap had passed")
+    ab = lp_terms_function(result) if ab is None else ab
     S = sample_box(lo, hi, 256, 0)
     S = np.vstack([S] + [b.witness for b in run.bounds.values()])
     beta = np.asarray(result.beta, float)
@@ -999,8 +1046,11 @@ def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
     Certifies sign (M - L diag(scale)) > 0 with L = att / (1 + t) (sign > 0)
     or att (1 + t), t = ``target`` (default 0.99 gap).
     """
-    t0 = time.perf_counter()
     n = run.result.design.n
+    if run.limits.expired():  # not started: the time cap has passed
+        lo_b, hi_b = (-math.inf, att) if sign > 0 else (att, math.inf)
+        return Bound(name, lo_b, hi_b, witness, "time cap", 0.0, 0, run.arithmetic)
+    t0 = time.perf_counter()
     c = np.ones(n) if scale is None else np.asarray(scale, float)
     t = 0.99 * run.gap if target is None else target  # a hair inside the target, so rounding cannot cross it
     L = att / (1 + t) if sign > 0 else att * (1 + t)
@@ -1012,7 +1062,7 @@ def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
                                 progress=run.ticker(name), evaluator=run.evaluator)
     cert = L if res.verdict == "pass" else (-math.inf if sign > 0 else math.inf)
     lo_b, hi_b = (cert, att) if sign > 0 else (att, cert)
-    return Bound(name, lo_b, hi_b, witness, "converged" if res.verdict == "pass" else "budget",
+    return Bound(name, lo_b, hi_b, witness, "converged" if res.verdict == "pass" else run.limits.status("budget"),
                  time.perf_counter() - t0, int(res.work), run.arithmetic)
 
 

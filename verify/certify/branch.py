@@ -34,7 +34,12 @@ attained at ``witness``.
 
 The budget is ``work``, a count of cells evaluated: the same call gives the
 same result on any machine. ``max_seconds`` is an optional wall-clock cap on
-top (the only path by which the machine's speed can change a result).
+top (the only path by which the machine's speed can change a result). It is
+checked between rounds, and under it a round is cut to the number of cells
+the previous round's pace fits before the cap (at least one cell bisected),
+so a search ends within about one such round after the cap (the first
+evaluation of the whole box always runs). The result is then the bracket
+reached, certified as always, with ``reason`` "time cap".
 """
 
 from __future__ import annotations
@@ -221,6 +226,8 @@ class _Search:
         self.failure, self.unconfirmed = None, 0
         self.pruned, self.stuck_ub, self.stuck_n = -_INF, -_INF, 0
         self.work = 0
+        self.deadline = None if goal.max_seconds is None else time.perf_counter() + goal.max_seconds
+        self.cell_seconds = None  # wall seconds per cell of the last round (sizes rounds near the deadline)
 
     def offer(self, points, vals):
         """Attained values at points: update the best, look for violations."""
@@ -262,6 +269,12 @@ class _Search:
         """Bisect the most promising cells once and evaluate their children."""
         goal, pool = self.goal, self.pool
         b = min(goal.batch, len(pool), max(1, (goal.work - self.work) // 2))
+        if self.deadline is not None and self.cell_seconds:
+            # Under a time cap, a round is cut to what the last one's pace fits
+            # before the cap (at least one cell bisected): the cap's overshoot is
+            # then about one such round.
+            left = self.deadline - time.perf_counter()
+            b = max(1, min(b, int(left / (2 * self.cell_seconds))))
         plo, phi, pcomp, pub, pscore, pdirty = pool.take(b)
         d = self.be.choose_split(plo, phi, pscore)
         split = d >= 0
@@ -283,9 +296,10 @@ class _Search:
         CL, CH = np.vstack([L1, L2, plo[g_idx]]), np.vstack([H1, H2, phi[g_idx]])
         parent = np.concatenate([pub[s_idx], pub[s_idx], pub[g_idx]])
         # split among workers when the goal has an evaluator (same numbers: see parallel)
-        ev = goal.evaluator
-        self.absorb(self.be.evaluate(CL, CH, comp) if ev is None else ev.evaluate(self.be, CL, CH, comp),
-                    comp, parent)
+        ev, t0 = goal.evaluator, time.perf_counter()
+        out = self.be.evaluate(CL, CH, comp) if ev is None else ev.evaluate(self.be, CL, CH, comp)
+        self.cell_seconds = (time.perf_counter() - t0) / max(comp.size, 1)
+        self.absorb(out, comp, parent)
 
     def stop_reason(self, t0):
         """None to go on, else (status, reason)."""
@@ -331,7 +345,10 @@ def branch_and_bound(backend, lo, hi, goal, hints=None):
     s.offer(P, backend.points_lower(P))
     comp = backend.components()
     nc = comp.size
-    s.absorb(backend.evaluate(np.tile(lo, (nc, 1)), np.tile(hi, (nc, 1)), comp), comp, np.full(nc, _INF))
+    t1 = time.perf_counter()
+    root = backend.evaluate(np.tile(lo, (nc, 1)), np.tile(hi, (nc, 1)), comp)
+    s.cell_seconds = (time.perf_counter() - t1) / max(nc, 1)
+    s.absorb(root, comp, np.full(nc, _INF))
     last = t0
     while True:
         stop = s.stop_reason(t0)
