@@ -279,9 +279,8 @@ def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_second
     except ConnectionError as exc:
         raise DesignError([str(exc)]) from exc
     with pool:  # the run's evaluator, passed down and closed at the end
-        res = design(source, file=file, case=case)
-        res = _verify(res, gap=gap, work=work, max_seconds=max_seconds, arithmetic=arithmetic, progress=progress,
-                      evaluator=pool)
+        res = _verify(design(source, file=file, case=case), gap=gap, work=work, max_seconds=max_seconds,
+                      arithmetic=arithmetic, progress=progress, evaluator=pool)
     if checks:
         res = replace(res, checks=tuple(c for c in res.checks if c.name in checks))
     return res
