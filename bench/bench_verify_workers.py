@@ -17,10 +17,11 @@ of its children, the evaluator's statistics (cells bounded here and on the
 workers with their CPU seconds, seconds waited, transfer, start-up). Because
 the machine may be shared, the speed-up is also *estimated* from CPU times,
 which load inflates far less than wall times: with T1 the 1-worker run's CPU
-time and S its CPU time on batches big enough to split, Amdahl's bound is
-1 / (f + (1 - f) / 2) with serial fraction f = 1 - S / T1, and the estimate
-adds what the 2-worker run measured as overhead (start-up and transfer):
-T1 / (T1 - S / 2 + start + transfer).
+time, D the main process's CPU time in the 2-worker run, B the busiest task
+worker's and A all workers' CPU time, the 2-worker wall time on an idle
+machine lies between max(D, B, (D + A) / 2) (the main process's own work
+always overlaps the workers') and D + B (it never does): the speed-up
+estimate is T1 over each. Start-up and transfer are printed beside them.
 
 Run: ``python bench/bench_verify_workers.py [--case NAME] [--work N] [--skip-dask]``
 (planar-3-link: a few minutes). Exit status 1 if the numbers differ between
@@ -86,17 +87,19 @@ def main(argv=None):
         print(f"{label:<22} {wall:>8.2f} {cpu:>8.2f}  {st.summary()}")
     same = all(r[3] == runs["1 worker"][3] for r in runs.values())
     w1, t1, s1, _ = runs["1 worker"]
-    w2, _, s2, _ = runs["2 workers"]
-    big = s1.cpu_big
-    f = 1.0 - big / t1
-    amdahl = 1.0 / (f + (1.0 - f) / 2.0)
-    overhead = s2.start + s2.transfer
-    estimate = t1 / (t1 - big / 2.0 + overhead)
-    print(f"1 worker: {t1:.2f} s CPU, {big:.2f} s of it on batches >= {parallel.MIN_SPLIT} cells: serial "
-          f"fraction {f:.1%}, Amdahl bound for 2 workers {amdahl:.2f}x")
-    print(f"2 workers: start-up {s2.start:.3f} s, transfer {s2.transfer:.3f} s ({s2.bytes_sent / 1e6:.1f} MB, "
-          f"{s2.backends_sent} back ends), waited {s2.wait:.2f} s; estimated speed-up on an idle machine "
-          f"{estimate:.2f}x")
+    w2, c2, s2, _ = runs["2 workers"]
+    busiest = max(s2.cpu_tasks, default=0.0)
+    away = sum(s2.cpu_tasks) + sum(s2.cpu_away)
+    driver = c2 - away  # CPU of the main process (and of finished children other than workers)
+    low = t1 / (driver + busiest)  # no overlap of the main process with the task workers
+    high = t1 / max(driver, busiest, (driver + away) / 2)  # full overlap on 2 cores
+    print(f"1 worker: {t1:.2f} s CPU; 2 workers: {c2:.2f} s CPU in all, main process {driver:.2f} s, task workers "
+          f"{', '.join(f'{c:.2f}' for c in s2.cpu_tasks) or '-'} s, batch worker "
+          f"{', '.join(f'{c:.2f}' for c in s2.cpu_away) or '-'} s ({s2.tasks} quantities run whole on workers)")
+    print(f"overhead: start-up {s2.start:.3f} s, transfer {s2.transfer:.3f} s ({s2.bytes_sent / 1e6:.1f} MB, "
+          f"{s2.backends_sent} back ends), CPU of the 2-worker run over the 1-worker one {c2 - t1:+.2f} s")
+    print(f"estimated speed-up on an idle machine, from these CPU times: between {low:.2f}x (the main process "
+          f"never overlaps the workers) and {high:.2f}x (it always does)")
     sp = w1 / w2
     print(f"measured speed-up 1 -> 2 workers: {sp:.2f}x (target 1.7x; load average now "
           f"{os.getloadavg()[0]:.2f})")

@@ -198,12 +198,33 @@ def test_dask_cluster_same_numbers():
 
 
 def test_verify_workers_same_verdict():
-    # the paper's arm through the API on 1 and 2 workers: same bounds and verdicts
+    # the paper's arm on 1 and 2 workers: same bounds and verdicts, with quantities
+    # certified whole on the workers
+    from dracon.verify.checks import verify
+
     r = api.design(case="yuan-book-1988")
-    a, b = api.verify(r, workers=1), api.verify(r, workers=2)
+    a = verify(r)
+    with parallel.LocalWorkers(2) as ev:
+        b = verify(r, evaluator=ev)
+        assert ev.stats().tasks > 0
     assert {k: (v.lower, v.upper, v.work) for k, v in a.bounds.items()} == \
         {k: (v.lower, v.upper, v.work) for k, v in b.bounds.items()}
     assert [c.verdict for c in a.checks] == [c.verdict for c in b.checks]
+
+
+def _square_or_fail(i):
+    if i == 1:
+        raise ValueError("task 1 fails")
+    return i * i
+
+
+def test_forked_tasks_give_each_outcome_and_raise_where_asked():
+    # outcomes by index whatever worker ran them; a task's exception is raised by get(i)
+    with parallel.ForkedTasks(_square_or_fail, 5, 2) as tasks:
+        assert [tasks.get(i) for i in (4, 0, 3)] == [16, 0, 9]
+        with pytest.raises(ValueError, match="task 1 fails"):
+            tasks.get(1)
+        assert tasks.get(2) == 4
 
 
 def test_scheduler_that_does_not_answer():

@@ -713,7 +713,9 @@ class _AheadTask:
     def __call__(self, i):
         kind, name, args = self.tasks[i]
         run = self.run
-        run.evaluator, run.verbose = None, False  # this worker's copy of the run: no pool of its own, quiet
+        # this worker's copy of the run: no pool of its own; its progress lines
+        # (a long quantity's "... cells, bracket") go to the same stderr
+        run.evaluator = None
         if kind == "difference":
             return run.difference_bound(name, *args)
         return run.measure_here(name, *args)

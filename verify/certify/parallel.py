@@ -585,7 +585,10 @@ class ForkedTasks:
         conns = {c: k for k, (p, c) in enumerate(self._open) if p is not None}
         for c in wait(list(conns)):
             k = conns[c]
-            msg = c.recv()
+            try:
+                msg = c.recv()
+            except EOFError:  # the worker died (its tasks not sent are reported by get)
+                msg = None
             if msg is None:  # that worker found no task left and ended
                 self._open[k][0].join()
                 c.close()
