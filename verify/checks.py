@@ -552,17 +552,19 @@ class _Run:
         local = sup_local(Xr, _max_over_outputs(sub, absolute), lo[idx], hi[idx],
                           smooth=None if smooth is None else ca.substitute(smooth, X[idx.tolist()], Xr),
                           extra_points=[np.asarray(h)[idx] for h in hints], n_samples=512, n_starts=6)
+        quad = [] if vec_max or self.arithmetic == "arb" else quadratic.quadratic_variables(sub, Xr)
+        quad = quad if quad and len(quad) < Xr.numel() else []
+        fun = None if quad else self.compile(sub, Xr)  # compiled before the cap's clock is read
         limits = dict(gap=self.gap, work=self.limits.work, max_seconds=self.limits.seconds_left(),
                       lower_hint=np.atleast_2d(local.witness), absolute=absolute, progress=self.ticker(name),
                       evaluator=self.evaluator)
-        quad = [] if vec_max or self.arithmetic == "arb" else quadratic.quadratic_variables(sub, Xr)
-        if quad and len(quad) < Xr.numel():
+        if quad:
             # Quadratic in some variables (D in dq): the structured path bounds
             # the quadratic part exactly per cell of the others (ivec_quad).
             res = quadratic.certified_max_quadratic_in(sub, Xr, quad, lo[idx], hi[idx], **limits)
         else:
             out = list(range(sub.numel())) if vec_max else None
-            res = self.engine.certified_max(self.compile(sub, Xr), lo[idx], hi[idx], output=out, **limits)
+            res = self.engine.certified_max(fun, lo[idx], hi[idx], output=out, **limits)
         # Independent re-check: the optimizer's attained value must lie inside the
         # certified enclosure; if not, one of the two is wrong and nothing is reported.
         if local.value > res.upper:

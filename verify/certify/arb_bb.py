@@ -19,7 +19,7 @@ from flint import arb, ctx
 
 from dracon.verify.certify.arb_cell import METHODS, cell_bounds
 from dracon.verify.certify.arb_ops import arb_lower_float, arb_upper_float, nearest_float, to_arb
-from dracon.verify.certify.branch import Evaluated, Goal, branch_and_bound, le_result, max_result
+from dracon.verify.certify.branch import Evaluated, Goal, branch_and_bound, deadline_of, le_result, max_result
 from dracon.verify.certify.results import DEFAULT_WORK
 from dracon.verify.certify.sxgraph import check_box, select_outputs
 
@@ -221,13 +221,14 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
     -------
     MaxResult
     """
+    deadline = deadline_of(max_seconds)  # the cap counts the set-up too
     sel = select_outputs(fun, output)
     if output is None and fun.m != 1:
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
     lo, hi = check_box(fun, lo, hi)
     with ctx.workprec(int(prec)):
         be = ArbBackend(fun, sel, absolute, method, lo, hi)
-        goal = Goal("max", gap, tiny, None, int(work), max_seconds, 1, progress, evaluator)
+        goal = Goal("max", gap, tiny, None, int(work), max_seconds, 1, progress, evaluator, deadline)
         r = branch_and_bound(be, lo, hi, goal, lower_hint)
         notes = []
         if method in ("taylor", "centred") and not be.kern.smooth:
@@ -269,6 +270,7 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFA
         whose value is certainly > threshold in arb and > threshold in
         CasADi floats; otherwise ``"undecided"``.
     """
+    deadline = deadline_of(max_seconds)  # the cap counts the set-up too
     sel = select_outputs(fun, output)
     if output is None and fun.m != 1:
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
@@ -277,6 +279,7 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFA
         T = to_arb(threshold)
         thr = (arb_lower_float(T), arb_upper_float(T), nearest_float(T))
         be = ArbBackend(fun, sel, absolute, method, lo, hi)
-        r = branch_and_bound(be, lo, hi, Goal("le", 0.0, 0.0, thr, int(work), max_seconds, 1, progress, evaluator),
+        goal = Goal("le", 0.0, 0.0, thr, int(work), max_seconds, 1, progress, evaluator, deadline)
+        r = branch_and_bound(be, lo, hi, goal,
                              lower_hint)
         return le_result(r, be, thr, sel, absolute, method)

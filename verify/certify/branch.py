@@ -52,7 +52,8 @@ import numpy as np
 
 from dracon.verify.certify.results import LeResult, MaxResult
 
-__all__ = ["Goal", "Evaluated", "BranchResult", "branch_and_bound", "recheck", "max_result", "le_result"]
+__all__ = ["Goal", "Evaluated", "BranchResult", "branch_and_bound", "recheck", "max_result", "le_result",
+           "deadline_of"]
 
 _INF = math.inf
 
@@ -79,6 +80,10 @@ class Goal:
     evaluator : object or None
         Bounds the batches (:mod:`dracon.verify.certify.parallel`: ``evaluate(backend,
         lo, hi, comp)``); None: ``backend.evaluate`` in this process.
+    deadline : float or None
+        ``time.perf_counter()`` value the ``max_seconds`` cap ends at, when the
+        caller started its clock before compiling (:func:`deadline_of`); None:
+        ``max_seconds`` from the start of the search.
     """
 
     mode: str
@@ -90,6 +95,12 @@ class Goal:
     batch: int
     progress: object = None
     evaluator: object = None
+    deadline: float | None = None
+
+
+def deadline_of(max_seconds):
+    """The ``perf_counter`` time ``max_seconds`` from now (None for None): a :class:`Goal`'s ``deadline``."""
+    return None if max_seconds is None else time.perf_counter() + float(max_seconds)
 
 
 @dataclass(frozen=True)
@@ -226,8 +237,10 @@ class _Search:
         self.failure, self.unconfirmed = None, 0
         self.pruned, self.stuck_ub, self.stuck_n = -_INF, -_INF, 0
         self.work = 0
-        self.deadline = None if goal.max_seconds is None else time.perf_counter() + goal.max_seconds
-        self.cell_seconds = None  # wall seconds per cell of the last round (sizes rounds near the deadline)
+        self.deadline = goal.deadline if goal.deadline is not None else deadline_of(goal.max_seconds)
+        # Pace of the evaluations, to size rounds near the deadline: wall seconds
+        # per cell of the last round, and the shortest call (its fixed cost).
+        self.cell_seconds, self.call_floor, self.out_of_time = None, math.inf, False
 
     def offer(self, points, vals):
         """Attained values at points: update the best, look for violations."""
@@ -270,11 +283,15 @@ class _Search:
         goal, pool = self.goal, self.pool
         b = min(goal.batch, len(pool), max(1, (goal.work - self.work) // 2))
         if self.deadline is not None and self.cell_seconds:
-            # Under a time cap, a round is cut to what the last one's pace fits
-            # before the cap (at least one cell bisected): the cap's overshoot is
-            # then about one such round.
+            # Under a time cap, a round is cut to what the pace so far fits before
+            # the cap (at least one cell bisected), and none is started when even
+            # the shortest call so far would not fit: the overshoot is at most
+            # about one round.
             left = self.deadline - time.perf_counter()
-            b = max(1, min(b, int(left / (2 * self.cell_seconds))))
+            if left < self.call_floor:
+                self.out_of_time = True
+                return
+            b = max(1, min(b, int((left - self.call_floor) / (2 * self.cell_seconds))))
         plo, phi, pcomp, pub, pscore, pdirty = pool.take(b)
         d = self.be.choose_split(plo, phi, pscore)
         split = d >= 0
@@ -298,8 +315,16 @@ class _Search:
         # split among workers when the goal has an evaluator (same numbers: see parallel)
         ev, t0 = goal.evaluator, time.perf_counter()
         out = self.be.evaluate(CL, CH, comp) if ev is None else ev.evaluate(self.be, CL, CH, comp)
-        self.cell_seconds = (time.perf_counter() - t0) / max(comp.size, 1)
+        self.pace(time.perf_counter() - t0, comp.size)
         self.absorb(out, comp, parent)
+
+    def pace(self, seconds, cells):
+        """Record how long an evaluation of ``cells`` cells took."""
+        self.cell_seconds = seconds / max(cells, 1)
+        self.call_floor = min(self.call_floor, seconds)
+
+    def past_deadline(self):
+        return self.out_of_time or (self.deadline is not None and time.perf_counter() > self.deadline)
 
     def stop_reason(self, t0):
         """None to go on, else (status, reason)."""
@@ -317,7 +342,7 @@ class _Search:
             return "budget", ""
         if self.work >= goal.work:
             return "budget", "work budget"
-        if goal.max_seconds is not None and time.perf_counter() - t0 > goal.max_seconds:
+        if self.past_deadline():
             return "budget", "time cap"
         return None
 
@@ -341,13 +366,15 @@ def branch_and_bound(backend, lo, hi, goal, hints=None):
     """
     t0 = time.perf_counter()
     s = _Search(backend, goal)
+    if s.past_deadline():  # the cap passed before the search began (while compiling): nothing bounded
+        return BranchResult(-_INF, None, _INF, 0, 1, 0, 0.0, "budget", "time cap", None, False, 0, -_INF)
     P = backend.seed_points(lo, hi, hints)
     s.offer(P, backend.points_lower(P))
     comp = backend.components()
     nc = comp.size
     t1 = time.perf_counter()
     root = backend.evaluate(np.tile(lo, (nc, 1)), np.tile(hi, (nc, 1)), comp)
-    s.cell_seconds = (time.perf_counter() - t1) / max(nc, 1)
+    s.pace(time.perf_counter() - t1, nc)
     s.absorb(root, comp, np.full(nc, _INF))
     last = t0
     while True:

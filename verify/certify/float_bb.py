@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from dracon.verify.certify.branch import Evaluated, Goal, branch_and_bound, le_result, max_result
+from dracon.verify.certify.branch import Evaluated, Goal, branch_and_bound, deadline_of, le_result, max_result
 from dracon.verify.certify.float_tape import evaluate_cells, float_bounds
 from dracon.verify.certify.results import DEFAULT_WORK, UnsupportedOperationError
 from dracon.verify.certify.sxgraph import check_box, select_outputs
@@ -123,8 +123,8 @@ class FloatBackend:
         return float(np.max(plo)), float(np.max(phi))
 
 
-def _goal(mode, gap, tiny, thr, work, max_seconds, batch, progress, evaluator):
-    return Goal(mode, gap, tiny, thr, int(work), max_seconds, int(batch), progress, evaluator)
+def _goal(mode, gap, tiny, thr, work, max_seconds, batch, progress, evaluator, deadline):
+    return Goal(mode, gap, tiny, thr, int(work), max_seconds, int(batch), progress, evaluator, deadline)
 
 
 def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e-12,
@@ -170,6 +170,7 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
     MaxResult
         ``method`` is ``"vec-centred"`` or ``"vec-natural"``.
     """
+    deadline = deadline_of(max_seconds)  # the cap counts the kernel's compilation too
     sel = select_outputs(fun, output)
     if output is None and fun.m != 1:
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
@@ -177,7 +178,7 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
         raise ValueError("method must be 'centred' or 'natural'")
     lo, hi = check_box(fun, lo, hi)
     be = FloatBackend(fun, sel, absolute, method == "centred")
-    r = branch_and_bound(be, lo, hi, _goal("max", gap, tiny, None, work, max_seconds, batch, progress, evaluator),
+    r = branch_and_bound(be, lo, hi, _goal("max", gap, tiny, None, work, max_seconds, batch, progress, evaluator, deadline),
                          lower_hint)
     notes = []
     if method == "centred" and not be.kern.smooth:
@@ -239,6 +240,7 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFA
         > threshold in CasADi floats (and, where the arb arithmetic can
         evaluate the graph, in arb); otherwise ``"undecided"``.
     """
+    deadline = deadline_of(max_seconds)  # the cap counts the kernel's compilation too
     sel = select_outputs(fun, output)
     if output is None and fun.m != 1:
         raise ValueError(f"the function has {fun.m} outputs: choose output=")
@@ -246,5 +248,5 @@ def certify_le(fun, lo, hi, threshold, *, output=None, absolute=False, work=DEFA
     thr = (tlo, thi, 0.5 * (tlo + thi))
     lo, hi = check_box(fun, lo, hi)
     be = FloatBackend(fun, sel, absolute, method == "centred")
-    r = branch_and_bound(be, lo, hi, _goal("le", 0.0, 0.0, thr, work, max_seconds, batch, progress, evaluator), lower_hint)
+    r = branch_and_bound(be, lo, hi, _goal("le", 0.0, 0.0, thr, work, max_seconds, batch, progress, evaluator, deadline), lower_hint)
     return le_result(r, be, thr, sel, absolute, "vec-" + method, _ArbOpinion(fun, sel, absolute, threshold))

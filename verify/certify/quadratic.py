@@ -69,7 +69,7 @@ import casadi as ca
 import numpy as np
 
 from dracon.verify.certify import float_ops, float_tape
-from dracon.verify.certify.branch import Goal, branch_and_bound, max_result
+from dracon.verify.certify.branch import Goal, branch_and_bound, deadline_of, max_result
 from dracon.verify.certify.float_bb import FloatBackend
 from dracon.verify.certify.results import DEFAULT_WORK
 from dracon.verify.certify.sxgraph import check_box
@@ -415,9 +415,10 @@ def certified_max_quadratic_in(expr, x, quad, lo, hi, *, absolute=False, gap=1e-
     ValueError
         If ``expr`` is not certifiably quadratic in ``x[quad]``.
     """
+    deadline = deadline_of(max_seconds)  # the cap counts the structure's compilation too
     P = expr if isinstance(expr, QuadraticProblem) else QuadraticProblem(expr, x, quad)
     sel = (0,)
     lo, hi = check_box(P, lo, hi)
     be = FloatBackend(P, sel, absolute, True)
-    goal = Goal("max", gap, tiny, None, int(work), max_seconds, int(batch), progress, evaluator)
+    goal = Goal("max", gap, tiny, None, int(work), max_seconds, int(batch), progress, evaluator, deadline)
     return max_result(branch_and_bound(be, lo, hi, goal, lower_hint), be, sel, absolute, "vec-quadratic", tiny, [])
