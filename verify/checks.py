@@ -377,9 +377,11 @@ class _Limits:
         """bool: the cap has passed."""
         return self.end is not None and time.perf_counter() >= self.end
 
-    def status(self, status):
-        """A quantity's status: "time cap" when it stopped short ("budget") after the cap had passed."""
-        return "time cap" if status == "budget" and self.expired() else status
+    def status(self, res):
+        """A certified result's status: "time cap" when the cap stopped it short (or it had passed), else its own."""
+        status = getattr(res, "status", None) or ("converged" if res.verdict == "pass" else "budget")
+        said = " ".join([getattr(res, "reason", "") or ""] + list(getattr(res, "notes", None) or []))
+        return "time cap" if status == "budget" and ("time cap" in said or self.expired()) else status
 
 
 def restrict(expr, X, lo, hi):
@@ -492,7 +494,7 @@ class _Run:
         w = mid.copy()
         if res.witness is not None:
             w[idx] = res.witness
-        return Bound(name, max(float(res.lower), 0.0), float(res.upper), w, self.limits.status(res.status),
+        return Bound(name, max(float(res.lower), 0.0), float(res.upper), w, self.limits.status(res),
                      time.perf_counter() - t0, int(res.work), "float")
 
     def compile(self, sub, Xr):
@@ -574,7 +576,7 @@ class _Run:
         lower, wx = (res.lower, res.witness) if better else (local.value, local.witness)
         w = mid.copy()
         w[idx] = wx
-        return Bound(name, float(lower), float(res.upper), w, self.limits.status(res.status),
+        return Bound(name, float(lower), float(res.upper), w, self.limits.status(res),
                      time.perf_counter() - t0, int(res.work), self.arithmetic)
 
 
@@ -1066,7 +1068,7 @@ def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
                                 progress=run.ticker(name), evaluator=run.evaluator)
     cert = L if res.verdict == "pass" else (-math.inf if sign > 0 else math.inf)
     lo_b, hi_b = (cert, att) if sign > 0 else (att, cert)
-    return Bound(name, lo_b, hi_b, witness, "converged" if res.verdict == "pass" else run.limits.status("budget"),
+    return Bound(name, lo_b, hi_b, witness, run.limits.status(res),
                  time.perf_counter() - t0, int(res.work), run.arithmetic)
 
 

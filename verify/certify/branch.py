@@ -419,6 +419,8 @@ def recheck(backend, x, lower, upper):
 def max_result(r, backend, sel, absolute, method, tiny, notes):
     """The :class:`MaxResult` of a ``"max"`` run (re-checked at its witness)."""
     x = r.witness
+    if r.reason == "time cap":
+        notes.append("stopped by the time cap")
     if r.stuck:
         notes.append(f"{r.stuck} cell(s) could not be split further")
     if not math.isfinite(r.upper):
