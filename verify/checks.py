@@ -455,9 +455,18 @@ class _Run:
         self.ahead, self.ahead_index = None, {}
 
     def taken(self, kind, name):
-        """The worker's Bound of a quantity given to :meth:`start_ahead`, else None."""
+        """The worker's Bound of a quantity given to :meth:`start_ahead`, else None.
+
+        Under a time cap it is waited for until the cap only (then None: the
+        caller finds the cap passed and does not start it either).
+        """
         i = self.ahead_index.pop((kind, name), None)
-        return None if i is None else self.ahead.get(i)
+        if i is None:
+            return None
+        try:
+            return self.ahead.get(i, self.limits.seconds_left())
+        except TimeoutError:
+            return None
 
     def difference(self, name, expr):
         """Certified sup of |expr|, recorded and reported (see :meth:`difference_bound`)."""

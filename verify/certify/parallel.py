@@ -578,12 +578,12 @@ class ForkedTasks:
         self.close()
         return False
 
-    def _pump(self):
-        """Receive what the workers have sent (waits for at least one message)."""
+    def _pump(self, timeout=None):
+        """Receive what the workers have sent (waits for at least one message, or ``timeout`` s)."""
         from multiprocessing.connection import wait
 
         conns = {c: k for k, (p, c) in enumerate(self._open) if p is not None}
-        for c in wait(list(conns)):
+        for c in wait(list(conns), timeout):
             k = conns[c]
             try:
                 msg = c.recv()
@@ -600,12 +600,19 @@ class ForkedTasks:
             if self._tally is not None:
                 self._tally.tasks += 1
 
-    def get(self, i):
-        """The outcome of ``fn(i)`` (waits for it; raises what it raised)."""
+    def get(self, i, timeout=None):
+        """The outcome of ``fn(i)`` (waits for it; raises what it raised).
+
+        With ``timeout`` (s), TimeoutError when it is not done by then.
+        """
+        end = None if timeout is None else time.perf_counter() + timeout
         while i not in self._done:
             if all(p is None for p, _ in self._open):
                 raise RuntimeError(f"task {i} was not run (its worker ended)")
-            self._pump()
+            left = None if end is None else max(end - time.perf_counter(), 0.0)
+            self._pump(left)  # what has arrived is read even when no time is left
+            if left == 0.0 and i not in self._done:
+                raise TimeoutError(f"task {i} is not done")
         ok, val = self._done.pop(i)
         if not ok:
             raise val
