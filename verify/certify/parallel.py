@@ -34,6 +34,12 @@ CasADi's pickle context) and is sent to each worker once; the parts carry
 only the cells. A back end that cannot be pickled is evaluated in the
 calling process (same numbers).
 
+Whole tasks: :meth:`LocalWorkers.ahead` forks ``n`` workers that run
+``fn(i)`` for a list of tasks, each worker taking the next index when it is
+free (:class:`ForkedTasks`); ``verify`` gives them the quantities that need
+nothing from each other, computed by the same code from the same inputs as
+the serial run would, so the numbers do not change either.
+
 :meth:`stats` of an evaluator says where the time went: cells bounded here
 and on the workers, CPU seconds of each, seconds waiting for the workers,
 start-up and transfer (:class:`WorkerStats`).
