@@ -11,8 +11,8 @@ pointwise ratio), the part workers share. The paper's arm is too small to
 pay for a second process (its quantities converge in a few rounds of a
 few cells each; ``--case yuan-book-1988`` shows it).
 
-Each configuration runs on a fresh design result (no cache shared between
-them). Printed per configuration: wall time, CPU time of this process and
+Each configuration runs in a fresh Python process (no cache shared between
+them; imports and the design step are not timed). Printed per configuration: wall time, CPU time of this process and
 of its children, the evaluator's statistics (cells bounded here and on the
 workers with their CPU seconds, seconds waited, transfer, start-up). Because
 the machine may be shared, the speed-up is also *estimated* from CPU times,
@@ -31,8 +31,10 @@ configurations or the measured speed-up is below 1.7x.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
+import subprocess
 import sys
 import time
 
@@ -45,16 +47,28 @@ def _cpu():
     return time.process_time() + resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime
 
 
-def measure(case, gap, work, make):
-    """(wall s, CPU s, WorkerStats, numbers) of one verification run with the evaluator ``make()``."""
-    result = api.design(case=case)  # fresh: nothing cached from another configuration
+def measure(case, gap, work, config, address=None):
+    """(wall s, CPU s, WorkerStats as a dict, numbers) of one verification run in this process."""
+    make = {"1 worker": parallel.Serial, "2 workers": lambda: parallel.LocalWorkers(2),
+            "Dask LocalCluster(2)": lambda: parallel.DaskWorkers(address)}[config]
+    result = api.design(case=case)
     t0, c0 = time.perf_counter(), _cpu()
     with make() as ev:
         v = verify(result, gap=gap, work=work, evaluator=ev)
         stats = ev.stats()
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
-    numbers = ({k: (b.lower, b.upper, b.work) for k, b in v.bounds.items()}, [c.verdict for c in v.checks])
-    return wall, cpu, stats, numbers
+    numbers = [[k, b.lower, b.upper, b.work] for k, b in v.bounds.items()] + [[c.verdict for c in v.checks]]
+    return wall, cpu, stats.to_dict(), numbers
+
+
+def _in_subprocess(args, config, address=None):
+    """:func:`measure` in a fresh Python process (no cache shared between configurations)."""
+    cmd = [sys.executable, __file__, "--case", args.case, "--gap", repr(args.gap), "--work", str(args.work),
+           "--config", config] + (["--address", address] if address else [])
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    wall, cpu, st, numbers = json.loads(out.strip().splitlines()[-1])
+    return wall, cpu, parallel.WorkerStats(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in st.items()}), \
+        numbers
 
 
 def _dask_cluster():
@@ -69,19 +83,22 @@ def main(argv=None):
     ap.add_argument("--gap", type=float, default=None, help="default: 0.05 (planar-3-link), else 0.01")
     ap.add_argument("--work", type=int, default=None, help="cells per quantity (default: verify's default)")
     ap.add_argument("--skip-dask", action="store_true")
+    ap.add_argument("--config", help=argparse.SUPPRESS)  # one configuration, in a subprocess
+    ap.add_argument("--address", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     from dracon.verify.certify.results import DEFAULT_WORK
 
-    gap = args.gap if args.gap is not None else (0.05 if args.case == "planar-3-link" else 0.01)
-    work = args.work or DEFAULT_WORK
-    print(f"verify {args.case}, gap {gap:g}, work {work} cells per quantity; {os.cpu_count()} CPUs, "
-          f"load average {os.getloadavg()[0]:.2f} at start")
-    runs = {"1 worker": measure(args.case, gap, work, parallel.Serial),
-            "2 workers": measure(args.case, gap, work, lambda: parallel.LocalWorkers(2))}
+    args.gap = args.gap if args.gap is not None else (0.05 if args.case == "planar-3-link" else 0.01)
+    args.work = args.work or DEFAULT_WORK
+    if args.config:
+        print(json.dumps(measure(args.case, args.gap, args.work, args.config, args.address)))
+        return 0
+    print(f"verify {args.case}, gap {args.gap:g}, work {args.work} cells per quantity; {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()[0]:.2f} at start; each configuration in a fresh process")
+    runs = {c: _in_subprocess(args, c) for c in ("1 worker", "2 workers")}
     if not args.skip_dask:
         with _dask_cluster() as cl:
-            runs["Dask LocalCluster(2)"] = measure(args.case, gap, work,
-                                                   lambda: parallel.DaskWorkers(cl.scheduler_address))
+            runs["Dask LocalCluster(2)"] = _in_subprocess(args, "Dask LocalCluster(2)", cl.scheduler_address)
     print(f"{'':<22} {'wall s':>8} {'CPU s':>8}  evaluator")
     for label, (wall, cpu, st, _) in runs.items():
         print(f"{label:<22} {wall:>8.2f} {cpu:>8.2f}  {st.summary()}")

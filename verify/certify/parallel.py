@@ -135,7 +135,7 @@ class WorkerStats(Result):
         return f"{self.kind}, {self.workers} worker(s)"
 
     def to_dict(self):
-        return jsonable(self)
+        return jsonable({f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
 
     def summary(self):
         away = ", ".join(f"{c:.2f}" for c in self.cpu_away)
