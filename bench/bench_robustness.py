@@ -86,7 +86,7 @@ def main(argv=None):
     same = all(o == outs[0] for o in outs)
     w1, w2 = rows["1 worker"][0], rows["2 workers"][0]
     r1 = rows["1 worker"][2].execution["runs_cpu_s"]
-    chunk = r1 / len(range(0, args.runs, max(8, -(-args.runs // 32))))
+    chunk = r1 / len(range(0, args.runs, max(1, -(-args.runs // 32))))  # one of the 2-worker run's chunks
     est_warm = r1 / (r1 / 2 + chunk)
     est_cold = (setup + r1) / (setup + r1 / 2 + chunk)
     # the same from the 2-worker run's own CPU seconds (its busiest process): on a

@@ -284,8 +284,8 @@ class _Tally:
 
 
 def _chunks(runs, workers):
-    """Runs cut into about 16 chunks per worker (at least 8 runs each): the last ones balance the load."""
-    size = max(8, math.ceil(runs / (16 * workers))) if workers > 1 else max(1, math.ceil(runs / 16))
+    """Runs cut into about 16 chunks per worker: the last ones balance the load."""
+    size = max(1, math.ceil(runs / (16 * workers)))
     return [list(range(a, min(a + size, runs))) for a in range(0, runs, size)]
 
 

@@ -106,6 +106,7 @@ def test_results_do_not_depend_on_the_number_of_workers(paper, study):
     two = run_study(paper, SPEC, period=1e-3, options=OPTS, workers=2)
     assert two.to_dict()["runs"] == study.to_dict()["runs"]
     assert two.execution["workers"] == 2
+    assert len(two.execution["cpu_s_per_process"]) == 2  # both processes ran some
 
 
 def test_dask_local_cluster_gives_the_same_results(paper, study):
