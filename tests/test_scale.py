@@ -199,13 +199,14 @@ def test_dask_cluster_same_numbers():
 
 def test_verify_workers_same_verdict():
     # the paper's arm on 1 and 2 workers: same bounds and verdicts, with quantities
-    # certified whole on the workers
+    # certified whole on the workers (on the derived graph: the compact one's
+    # differences would double the cost and add no path)
     from dracon.verify.checks import verify
 
     r = api.design(case="yuan-book-1988")
-    a = verify(r)
+    a = verify(r, compact=False)
     with parallel.LocalWorkers(2) as ev:
-        b = verify(r, evaluator=ev)
+        b = verify(r, compact=False, evaluator=ev)
         assert ev.stats().tasks > 0
     assert {k: (v.lower, v.upper, v.work) for k, v in a.bounds.items()} == \
         {k: (v.lower, v.upper, v.work) for k, v in b.bounds.items()}
