@@ -532,13 +532,25 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     return res
 
 
-def report(source=None, *, file=None, case=None, out=None, force=False, pdf=False, progress=None, target="host"):
+def report(source=None, *, file=None, case=None, out=None, force=False, pdf=False, progress=None, target="host",
+           verify_result=None, closure_result=None, simulate_result=None, codegen_result=None):
     """Write the design report: design, verify, closure, simulate and codegen in one directory.
+
+    Stages already computed are handed in and not run again: the report is
+    then the same, apart from its timestamp line, as when it computes them
+    itself (with its own settings: verify with ``gap`` 0.01 and ``work``
+    ``dracon.reports.pipeline.VERIFY_WORK``, simulate with the design's
+    ``[simulate]`` table, codegen with ``check=True``)::
+
+        >>> result = api.design("franka-panda")
+        >>> checked = api.verify(result, work=2000)
+        >>> api.report(result, verify_result=checked)   # no second design or verify
 
     Parameters
     ----------
     source, file, case
-        As in :func:`design`.
+        As in :func:`design` (a DesignResult is used as it is). With none of
+        them, the design a given result was computed from, else the paper's.
     out : str or Path, optional
         Output directory (default ``report-<design name>`` in the current directory).
     force : bool
@@ -550,6 +562,15 @@ def report(source=None, *, file=None, case=None, out=None, force=False, pdf=Fals
         (:class:`dracon.reports.progress.StageProgress` draws them).
     target : {"host", "cortex-m4"}
         What codegen's check covers.
+    verify_result : VerifyResult, optional
+        From :func:`verify` on this design; it also gives the closure check.
+    closure_result : ClosureResult, optional
+        From ``dracon.verify.closure.closure`` on this design.
+    simulate_result : SimulationResult, optional
+        From :func:`simulate` on this design.
+    codegen_result : CodegenResult, optional
+        From :func:`codegen` on this design; its files are copied beside the
+        report.
 
     Returns
     -------
@@ -560,7 +581,8 @@ def report(source=None, *, file=None, case=None, out=None, force=False, pdf=Fals
     ------
     DesignError
         Bad input, ``out`` holding other files without ``force``, ``pdf``
-        without Chromium: before anything is written.
+        without Chromium, a given result of another design: before anything
+        is written.
     """
     import sys
 
@@ -569,5 +591,7 @@ def report(source=None, *, file=None, case=None, out=None, force=False, pdf=Fals
     given = [k for k, v in (("source", source), ("file", file), ("case", case)) if v is not None]
     src = _resolve(source, file, case) if given else None
     # The report runs its stages through this module, handed in (reports/ does not import it).
+    given = {"verify": verify_result, "closure": closure_result, "simulate": simulate_result,
+             "codegen": codegen_result}
     return build_report(src, out, api=sys.modules[__name__], force=force, pdf=pdf, progress=progress,
-                        target=target)
+                        target=target, given=given)

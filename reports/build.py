@@ -23,7 +23,7 @@ from dracon.results import Result, to_json
 from .chromium import find_chromium, print_pdf
 from .html import render_html
 from .markdown import render_markdown
-from .pipeline import Pipeline, StageOutcome, run_pipeline
+from .pipeline import Pipeline, StageOutcome, given_stages, run_pipeline
 from .plots import matching_heatmap, simulation_svgs
 from .progress import QuietProgress
 from .provenance import timestamp
@@ -134,8 +134,12 @@ def _move_into_place(tmp, out):
         shutil.rmtree(old, ignore_errors=True)
 
 
-def build_report(source, out, *, api, force=False, pdf=False, progress=None, target="host"):
+def build_report(source, out, *, api, force=False, pdf=False, progress=None, target="host", given=None):
     """Run design, verify, closure, simulate, codegen and write the report.
+
+    Stage results already computed (``given``) are used as they are; the
+    report is then the same as when it computes them (apart from its
+    timestamp line).
 
     Parameters
     ----------
@@ -154,6 +158,10 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
         ``start(name)`` / ``done(name, ok)`` (see :mod:`.progress`).
     target : {"host", "cortex-m4"}
         Codegen check target.
+    given : dict, optional
+        Stage name ("verify", "closure", "simulate", "codegen") -> its
+        result, already computed for this design: not computed again (see
+        :func:`.pipeline.given_stages`).
 
     Returns
     -------
@@ -162,10 +170,14 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
     Raises
     ------
     DesignError
-        Bad input: the design, ``out`` (exists with files, no --force), or
-        ``pdf`` without Chromium; raised before anything is written.
+        Bad input: the design, ``out`` (exists with files, no --force),
+        ``pdf`` without Chromium, or a given result of another design;
+        raised before anything is written.
     """
     progress = progress or QuietProgress()
+    given, carried = given_stages(given)
+    if carried is not None and (source is None or source is carried.design):
+        source = carried
     design = api.load(source)
     out = Path(out if out is not None else default_out(design.name)).absolute()
     _check_out(out, force)
@@ -176,7 +188,8 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
     tmp.chmod(0o755)  # mkdtemp's 0700 would become the report directory's mode
     try:
-        pipeline = run_pipeline(source if source is not None else design, tmp, progress, api, target=target)
+        pipeline = run_pipeline(source if source is not None else design, tmp, progress, api, target=target,
+                                given=given)
         figs, pipeline = _figures(pipeline, progress)
         progress.start("write")
         doc, results = assemble(pipeline, figs, timestamp(), design.name)

@@ -4,6 +4,13 @@ The API is handed in (``api``: the :mod:`dracon.api` module, which calls
 this package from :func:`dracon.api.report`), so that this package does not
 import it back: no import cycle.
 
+Stage results already computed are handed in (``given``: stage name ->
+result, see :func:`given_stages`) and used as they are: that stage's
+function is not called, and the report is the same, byte for byte apart
+from its timestamp, as when the report computed them. The closure check
+is part of a verify result (``VerifyResult.closure``), so a verify result,
+given or computed, also gives the closure stage.
+
 A stage that fails does not stop the report: its :class:`StageOutcome`
 carries the error, the stages that need its result are marked not run, and
 the report says which stage failed and why. Only bad input (the design
@@ -22,8 +29,8 @@ from functools import partial
 from dracon.errors import DesignError
 from dracon.results import Result
 
-__all__ = ["StageOutcome", "Pipeline", "run_pipeline", "STAGE_NAMES", "EXTRA_STAGES", "VERIFY_WORK",
-           "CODEGEN_SUBDIR"]
+__all__ = ["StageOutcome", "Pipeline", "run_pipeline", "given_stages", "STAGE_NAMES", "EXTRA_STAGES",
+           "VERIFY_WORK", "CODEGEN_SUBDIR", "GIVEN_STAGES"]
 
 # Cells of certified branch and bound per quantity for the report's verify: a
 # count, not a time, so the report is the same on any machine. Modest (a
@@ -36,6 +43,8 @@ VERIFY_GAP = 0.01
 CODEGEN_SUBDIR = "c"
 
 STAGE_NAMES = ("design", "verify", "closure", "simulate", "codegen")
+# The stages whose result can be handed in (the design comes as the source).
+GIVEN_STAGES = ("verify", "closure", "simulate", "codegen")
 
 # Hook for the drive / tune stages: (name, title, callable(DesignResult) -> Result).
 EXTRA_STAGES = ()
@@ -135,16 +144,110 @@ def _run(name, fn, arg, progress):
     return StageOutcome(name, "ok", result)
 
 
-def run_pipeline(source, work_dir, progress, api, target="host"):
-    """Run design, verify, closure, simulate, codegen (and EXTRA_STAGES).
+def _design_of(result):
+    """The DesignResult a stage result was computed from (None when it does not carry one)."""
+    for attr in ("design", "design_result"):
+        d = getattr(result, attr, None)
+        if hasattr(d, "dynamics") and hasattr(d, "design"):
+            return d
+    return None
+
+
+def given_stages(given, names=None):
+    """Check stage results handed to the report; the DesignResult they carry (or None).
+
+    Parameters
+    ----------
+    given : dict
+        Stage name (one of :data:`GIVEN_STAGES` or an :data:`EXTRA_STAGES`
+        name) -> its result; None values are dropped.
+    names : sequence of str, optional
+        The stages that may be given (default: GIVEN_STAGES and EXTRA_STAGES).
+
+    Returns
+    -------
+    dict, DesignResult or None
+        The given results without the None values, and the design result
+        one of them was computed from.
+
+    Raises
+    ------
+    DesignError
+        Naming each ``<stage>_result`` that is not a result, or that was
+        computed from another design than the others.
+    """
+    names = tuple(names) if names is not None else (*GIVEN_STAGES, *(n for n, _, _ in EXTRA_STAGES))
+    given = {k: v for k, v in (given or {}).items() if v is not None}
+    problems = [f"{k}_result: no such stage (known: {', '.join(names)})" for k in given if k not in names]
+    problems += [f"{k}_result: must be a result of the {k} stage, got {type(v).__name__}"
+                 for k, v in given.items() if k in names and not isinstance(v, Result)]
+    if problems:
+        raise DesignError(problems)
+    carried = [d for d in map(_design_of, given.values()) if d is not None]
+    return given, (carried[0] if carried else None)
+
+
+def _same_design(a, b):
+    if a is b:
+        return True
+    from .provenance import design_hash
+
+    return design_hash(a.to_dict()) == design_hash(b.to_dict())
+
+
+def _check_given(given, dr):
+    """Every given result belongs to ``dr`` (DesignError naming the ones that do not)."""
+    from dracon.codegen.functions import c_prefix
+
+    name = dr.design.name
+    problems = []
+    for k, v in given.items():
+        d = _design_of(v)
+        if d is not None and not _same_design(d, dr):
+            problems.append(f"{k}_result: computed from another design ({d.design.name!r}, or the same name "
+                            f"with other numbers) than the report's {name!r}")
+        elif k == "closure" and getattr(v, "case", name) != name:
+            problems.append(f"closure_result: the closure check of {v.case!r}, not of {name!r}")
+        elif k == "codegen" and getattr(v, "prefix", None) != c_prefix(name):
+            problems.append(f"codegen_result: C prefix {getattr(v, 'prefix', None)!r} is not {name!r}'s "
+                            f"{c_prefix(name)!r}")
+    if problems:
+        raise DesignError(problems)
+
+
+def _adopt_codegen(result, work_dir):
+    """Copy a given codegen result's files into ``work_dir / CODEGEN_SUBDIR`` (its report place)."""
+    import shutil
+    from pathlib import Path
+
+    src, dst = Path(result.out), Path(work_dir) / CODEGEN_SUBDIR
+    missing = [f for f in result.files if not (src / f).is_file()]
+    if missing:
+        raise DesignError([f"codegen_result: {', '.join(missing)} missing from its directory {src}"])
+    dst.mkdir()
+    for f in result.files:
+        shutil.copy2(src / f, dst / f)
+    return result
+
+
+def _use(name, result, progress):
+    """A stage's outcome from a result at hand (its function is not called)."""
+    progress.start(name)
+    progress.done(name, ok=True)
+    return StageOutcome(name, "ok", result)
+
+
+def run_pipeline(source, work_dir, progress, api, target="host", given=None):
+    """Run design, verify, closure, simulate, codegen (and EXTRA_STAGES), reusing ``given`` results.
 
     Parameters
     ----------
     source : DesignResult, Design, str or Path
-        As :func:`dracon.api.design`.
+        As :func:`dracon.api.design` (a DesignResult is used as it is).
     work_dir : Path
         The report's (temporary) directory; codegen writes into
-        ``work_dir / CODEGEN_SUBDIR``.
+        ``work_dir / CODEGEN_SUBDIR`` (a given codegen result's files are
+        copied there).
     progress : object
         With ``start(name)`` and ``done(name, ok)``.
     api : module
@@ -152,6 +255,9 @@ def run_pipeline(source, work_dir, progress, api, target="host"):
         ``verify``, ``simulate`` and ``codegen``).
     target : {"host", "cortex-m4"}
         What codegen's check covers.
+    given : dict, optional
+        Stage name -> result already computed (see :func:`given_stages`);
+        those stages are not run again.
 
     Returns
     -------
@@ -160,17 +266,30 @@ def run_pipeline(source, work_dir, progress, api, target="host"):
     Raises
     ------
     DesignError
-        When the design cannot be loaded (bad file, unknown case).
+        When the design cannot be loaded (bad file, unknown case), or a
+        given result does not belong to the design.
     """
+    given, carried = given_stages(given)
+    if carried is not None and (source is None or source is carried.design):
+        source = carried  # the design the given results were computed from, not a second design step
     api.load(source)  # bad input is raised, not reported
     out = {"design": _run("design", partial(_design, api), source, progress)}
     dr = out["design"].result
+    if dr is not None:
+        _check_given(given, dr)
+        if "codegen" in given:
+            _adopt_codegen(given["codegen"], work_dir)
     stages = [("verify", partial(_verify, api)), ("closure", _closure), ("simulate", partial(_simulate, api)),
               ("codegen", partial(_codegen, api, work_dir=work_dir, target=target))]
     stages += [(name, fn) for name, _, fn in EXTRA_STAGES]
     for name, fn in stages:
         if dr is None:
             out[name] = StageOutcome(name, "not run", None, "the design stage failed")
-            continue
-        out[name] = _run(name, fn, dr, progress)
+        elif name in given:
+            out[name] = _use(name, given[name], progress)
+        elif name == "closure" and getattr(out["verify"].result, "closure", None) is not None:
+            # verify made this very call (closure(design_result)): its result, not a second run.
+            out[name] = _use(name, out["verify"].result.closure, progress)
+        else:
+            out[name] = _run(name, fn, dr, progress)
     return Pipeline(out)

@@ -44,7 +44,9 @@ def stage_dicts(pipeline):
         r = pipeline.result(name)
         out[name] = None if r is None else clean(r.to_dict())
     if out["codegen"] is not None:
-        out["codegen"]["out"] = CODEGEN_SUBDIR
+        # The report's copy of the C sources is the directory beside it, always written afresh
+        # (a given codegen result may come from a directory it found unchanged).
+        out["codegen"].update(out=CODEGEN_SUBDIR, written=True)
     return out
 
 
