@@ -2,29 +2,34 @@
 
 Target: <= 180 s wall on this machine for all five stages on
 ``franka-panda`` (issue 10, "End to end"), through the public API
-(:mod:`dracon.api`) only. The design step runs once; its DesignResult is
-handed to every later stage, none of which redoes it.
+(:mod:`dracon.api`) only, in one process. Each stage runs once: the design
+step's DesignResult is handed to every later stage, and the report is
+handed the verify, simulate and codegen results (``api.report(...,
+verify_result=, simulate_result=, codegen_result=)``), so it computes none
+of them again; it only draws the figures and writes the files.
 
-Each later stage runs in a forked child process (which inherits the
-in-memory DesignResult, so nothing is recomputed) with a wall-clock cap
-(``--stage-cap``, default 180 s, the whole target): a stage that overruns it is stopped and
-recorded as ``timeout``, a stage that raises is recorded as ``error`` with
-its message, and the next stage still runs. verify is given
-``max_seconds`` (``--verify-seconds``) so it leaves what it cannot finish
-``undecided``; the table names those checks and the reason verify gives.
+verify gets a budget of cells per quantity (``--verify-work``, a count,
+so its verdicts are the same on any machine) that fits the target; what it
+does not decide within it is ``undecided``, and the table names those
+checks with the reason verify gives (an ``undecided`` check is reported,
+not counted as a failure). ``--verify-seconds`` adds a wall-clock cap.
 
-Exit status 1 when a stage fails, times out or the total misses the target
-(an ``undecided`` verify check is reported, not counted as a failure: the
-certified verifier does not reach 6-7 joints within such a budget yet).
+Every stage's wall time, CPU time (this process and its reaped children,
+e.g. verify's workers) and share of the total are printed, with the load
+average before and after (the machine is shared).
 
-    python bench/bench_pipeline.py [--case franka-panda] [--verify-seconds 40] [--out DIR]
+Exit status 1 when a stage raises, codegen's check or the report fails, or the total
+misses the target (verify's ``fail`` and ``undecided`` verdicts are findings about the
+design, printed with their reasons).
+
+    python bench/bench_pipeline.py [--case franka-panda] [--verify-work N] [--verify-seconds S] [--out DIR]
 """
 
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import os
+import resource
 import sys
 import tempfile
 import time
@@ -32,11 +37,20 @@ import traceback
 from pathlib import Path
 
 TARGET_S = 180.0
+# Cells of certified branch and bound per quantity for the 7-joint arm: measured to keep verify
+# within about a third of the target on this machine (see bench/README.md).
+VERIFY_WORK = 300
 STAGES = ("design", "verify", "simulate", "codegen", "report")
 
 
+def _cpu():
+    """CPU seconds (user + system) of this process and its reaped children."""
+    s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
+
+
 def _verify_summary(res):
-    """(status, detail) of a VerifyResult: each check's verdict, the undecided and failed ones with their message."""
+    """(status, detail lines) of a VerifyResult: each check's verdict, the undecided and failed ones with why."""
     verdicts = [(c.name, c.verdict, c.message) for c in res.checks]
     undecided = [(n, m) for n, v, m in verdicts if v == "undecided"]
     failed = [n for n, v, _ in verdicts if v == "fail"]
@@ -45,10 +59,6 @@ def _verify_summary(res):
     lines += [f"undecided {n}: {m}" for n, m in undecided]
     lines += [f"failed {n}: {m}" for n, v, m in verdicts if v == "fail"]
     return status, lines
-
-
-def _simulate_summary(res):
-    return "ok", [res.headline()]
 
 
 def _codegen_summary(res):
@@ -64,72 +74,63 @@ def _report_summary(res):
         [f"stage {s} failed: {why}" for s, why in res.failed]
 
 
-def _run_stage(name, result, args, out):
-    """Run one stage on the DesignResult; (status, detail lines)."""
-    from dracon import api
+class Stages:
+    """The five stages, each run once, each later one on the results of the earlier ones."""
 
-    if name == "verify":
-        return _verify_summary(api.verify(result, max_seconds=args.verify_seconds, work=args.verify_work))
-    if name == "simulate":
-        return _simulate_summary(api.simulate(result))
-    if name == "codegen":
-        return _codegen_summary(api.codegen(result, out=out / "codegen", check=True))
-    return _report_summary(api.report(result, out=out / "report", force=True))
+    def __init__(self, args, out):
+        self.args, self.out, self.got = args, out, {}
 
+    def design(self):
+        from dracon import api
 
-def _child(name, result, args, out, conn):
-    """Body of the forked child: the stage's summary, or its error, sent back as plain strings."""
-    try:
-        conn.send(_run_stage(name, result, args, out))
-    except BaseException as exc:  # noqa: BLE001 -- every failure is recorded, not raised
-        tail = traceback.format_exc().strip().splitlines()[-1]
-        conn.send(("error", [f"{type(exc).__name__}: {exc}"[:400], tail[:200]]))
-    finally:
-        conn.close()
+        res = api.design(case=self.args.case)
+        return res, ("ok", [res.headline()])
 
+    def verify(self):
+        from dracon import api
 
-def _forked(name, result, args, out, cap):
-    """Run a stage in a forked child, stopped after ``cap`` seconds; (status, lines, seconds)."""
-    ctx = mp.get_context("fork")
-    recv, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child, args=(name, result, args, out, send))
-    t0 = time.perf_counter()
-    proc.start()
-    send.close()
-    got = recv.poll(max(cap, 0.0))
-    if got:
+        res = api.verify(self.got["design"], work=self.args.verify_work, max_seconds=self.args.verify_seconds)
+        return res, _verify_summary(res)
+
+    def simulate(self):
+        from dracon import api
+
+        res = api.simulate(self.got["design"])
+        return res, ("ok", [res.headline()])
+
+    def codegen(self):
+        from dracon import api
+
+        res = api.codegen(self.got["design"], out=self.out / "codegen", check=True)
+        return res, _codegen_summary(res)
+
+    def report(self):
+        from dracon import api
+
+        res = api.report(self.got["design"], out=self.out / "report", force=True,
+                         verify_result=self.got.get("verify"), simulate_result=self.got.get("simulate"),
+                         codegen_result=self.got.get("codegen"))
+        return res, _report_summary(res)
+
+    def run(self, name):
+        """(status, detail lines, wall s, CPU s) of one stage; its result is kept for the next ones."""
+        w0, c0 = time.perf_counter(), _cpu()
         try:
-            status, lines = recv.recv()
-        except EOFError:
-            status, lines = "error", ["the stage's process ended without a result"]
-    proc.join(timeout=5 if got else 0)
-    if proc.is_alive():
-        proc.kill()  # this benchmark's own child, by its handle
-        proc.join()
-    if not got:
-        status, lines = "timeout", [f"stopped by the benchmark after its {cap:g} s per-stage cap (--stage-cap)"]
-    return status, lines, time.perf_counter() - t0
+            res, (status, lines) = getattr(self, name)()
+            self.got[name] = res
+        except Exception as exc:  # noqa: BLE001 -- recorded in the table, the next stages still run
+            tail = traceback.format_exc().strip().splitlines()[-1]
+            status, lines = "error", [f"{type(exc).__name__}: {exc}"[:400], tail[:200]]
+        return status, lines, time.perf_counter() - w0, _cpu() - c0
 
 
-def _design(case):
-    from dracon import api
-
-    t0 = time.perf_counter()
-    try:
-        result = api.design(case=case)
-        status, lines = "ok", [result.headline()]
-    except Exception as exc:  # noqa: BLE001 -- recorded in the table
-        result, status, lines = None, "error", [f"{type(exc).__name__}: {exc}"[:400]]
-    return result, (status, lines, time.perf_counter() - t0)
-
-
-def _table(rows, total):
-    print(f"\n{'stage':<9} {'status':<10} {'wall s':>8} {'share':>6}")
-    for name, (status, _, secs) in rows.items():
-        print(f"{name:<9} {status:<10} {secs:8.1f} {100 * secs / total:5.1f}%")
-    print(f"{'total':<9} {'':<10} {total:8.1f}")
+def _table(rows, total, total_cpu):
+    print(f"\n{'stage':<9} {'status':<10} {'wall s':>8} {'share':>6} {'CPU s':>8}")
+    for name, (status, _, secs, cpu) in rows.items():
+        print(f"{name:<9} {status:<10} {secs:8.1f} {100 * secs / total:5.1f}% {cpu:8.1f}")
+    print(f"{'total':<9} {'':<10} {total:8.1f} {'':>6} {total_cpu:8.1f}")
     print("\ndetails:")
-    for name, (_, lines, _) in rows.items():
+    for name, (_, lines, _, _) in rows.items():
         for ln in lines:
             print(f"  {name}: {ln}")
 
@@ -137,35 +138,34 @@ def _table(rows, total):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", default="franka-panda", help="built-in design (default franka-panda)")
-    ap.add_argument("--verify-seconds", type=float, default=40.0,
-                    help="verify's wall-clock cap, max_seconds (default 40)")
-    ap.add_argument("--verify-work", type=int, default=None,
-                    help="verify's cells per quantity (default: dracon's DEFAULT_WORK)")
-    ap.add_argument("--stage-cap", type=float, default=180.0,
-                    help="wall-clock cap on each stage after design, s (default 180, the whole target)")
+    ap.add_argument("--verify-work", type=int, default=VERIFY_WORK,
+                    help=f"verify's cells per quantity (default {VERIFY_WORK})")
+    ap.add_argument("--verify-seconds", type=float, default=None,
+                    help="verify's wall-clock cap, max_seconds (default: none; the work budget bounds it)")
     ap.add_argument("--out", default=None, help="output directory (default: a temporary one, removed)")
     args = ap.parse_args(argv)
     tmp = None if args.out else tempfile.TemporaryDirectory(prefix="bench-pipeline-")
     out = Path(args.out if args.out else tmp.name)
     out.mkdir(parents=True, exist_ok=True)
-    print(f"case {args.case}, verify max_seconds {args.verify_seconds:g}, out {out}; "
+    print(f"case {args.case}, verify work {args.verify_work}, max_seconds {args.verify_seconds}, out {out}; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs", flush=True)
-    t_start = time.perf_counter()
-    result, row = _design(args.case)
-    rows = {"design": row}
-    print(f"design: {row[0]} ({row[2]:.1f} s)", flush=True)
-    for name in STAGES[1:]:
-        if result is None:
-            rows[name] = ("skipped", ["no design result"], 0.0)
+    stages, rows = Stages(args, out), {}
+    t0, c0 = time.perf_counter(), _cpu()
+    for name in STAGES:
+        if "design" not in stages.got and name != "design":
+            rows[name] = ("skipped", ["no design result"], 0.0, 0.0)
             continue
-        rows[name] = _forked(name, result, args, out, args.stage_cap)
-        print(f"{name}: {rows[name][0]} ({rows[name][2]:.1f} s)", flush=True)
-    total = time.perf_counter() - t_start
-    _table(rows, total)
-    bad = [n for n, (s, _, _) in rows.items() if s in ("error", "timeout", "fail", "skipped")]
+        rows[name] = stages.run(name)
+        print(f"{name}: {rows[name][0]} ({rows[name][2]:.1f} s wall, {rows[name][3]:.1f} s CPU)", flush=True)
+    total, total_cpu = time.perf_counter() - t0, _cpu() - c0
+    _table(rows, total, total_cpu)
+    # verify's fail / undecided verdicts are findings about the design, reported above; a stage that
+    # raised, did not run, or whose C or report did not come out right is a failure of the pipeline.
+    bad = [n for n, r in rows.items() if r[0] in ("error", "skipped") or (r[0] == "fail" and n != "verify")]
     met = total <= TARGET_S and not bad
-    print(f"\npipeline on {args.case}: {total:.1f} s, target <= {TARGET_S:g} s: "
-          f"{'met' if total <= TARGET_S else 'MISSED'}; stages failed or stopped: {', '.join(bad) or 'none'}")
+    print(f"\npipeline on {args.case}: {total:.1f} s wall, {total_cpu:.1f} s CPU, target <= {TARGET_S:g} s: "
+          f"{'met' if total <= TARGET_S else 'MISSED'}; stages failed: {', '.join(bad) or 'none'}; "
+          f"load average {os.getloadavg()[0]:.1f}")
     if tmp is not None:
         tmp.cleanup()
     return 0 if met else 1

@@ -218,6 +218,69 @@ def _norm2_E(dyn, pts, beta):
     return Es, np.linalg.norm(Es, 2, axis=(1, 2))
 
 
+class _NormsAtPoints:
+    """max ||E(q)||_2 over a fixed set of configurations, for many beta.
+
+    E = beta^-1 M^-1 - I (2-4) is linear in 1/beta, so M^-1 is evaluated
+    once per configuration and each beta costs a division and the singular
+    values. M^-1 comes from the same LDL^T graph that ``dyn.E`` holds
+    (:func:`~dracon.design.dynamics.spd_solve`), and E is formed with the
+    floating-point operations CasADi's simplification leaves in ``dyn.E``:
+    ``fl(m_ij / beta_i)``, but ``fl(fl(1/beta_i) / d)`` where
+    ``m_ij = 1/d`` (``(1/beta) * (1/d)`` becomes ``(1/beta) / d``), minus 1
+    on the diagonal. :meth:`exact` confirms it bit for bit against
+    ``dyn.E``; where it does not, ``dyn.E`` itself is evaluated (the
+    numbers never change, only the time).
+    """
+
+    def __init__(self, dyn, pts):
+        from .dynamics import spd_solve
+
+        n = dyn.n
+        minv = spd_solve(dyn.M_expr, ca.SX.eye(n))
+        entries, self.inv, self.sign = [], np.zeros((n, n), bool), np.ones((n, n))
+        for i in range(n):
+            for j in range(n):
+                e = minv[i, j]
+                if e.is_op(ca.OP_NEG) and e.dep(0).is_op(ca.OP_INV):
+                    e, self.sign[i, j] = e.dep(0), -1.0
+                if e.is_op(ca.OP_INV):
+                    e, self.inv[i, j] = e.dep(0), True
+                entries.append(e)
+        # Column-major like every matrix output here, so reshape(order="F") reads it back.
+        parts = ca.reshape(ca.vertcat(*[entries[i * n + j] for j in range(n) for i in range(n)]), n, n)
+        self.dyn, self.pts = dyn, np.array(pts, float)
+        self._fn = ca.Function("Minv_parts", [dyn.q], [parts])
+        self.parts = self._eval(self.pts)
+
+    def _eval(self, pts):
+        n = self.dyn.n
+        return np.array(_batch(self._fn, pts)).reshape(n, n, -1, order="F").transpose(2, 0, 1)
+
+    def add(self, q):
+        """Append one configuration (n,)."""
+        q = np.asarray(q, float)[None, :]
+        self.pts = np.vstack([self.pts, q])
+        self.parts = np.concatenate([self.parts, self._eval(q)])
+
+    def _E(self, beta):
+        b = np.asarray(beta, float)[None, :, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            Es = np.where(self.inv, (1.0 / b) / self.parts, self.parts / b) * self.sign
+        idx = np.arange(self.dyn.n)
+        Es[:, idx, idx] -= 1.0
+        return Es
+
+    def exact(self, betas):
+        """bool: E formed here equals ``dyn.E``'s bit for bit at every point, for each beta given."""
+        return all(np.array_equal(self._E(b), _norm2_E(self.dyn, self.pts, b)[0]) for b in betas)
+
+    def worst(self, beta):
+        """float: max over the points of ||E(q)||_2 (the same value as ``_norm2_E``'s max)."""
+        # np.linalg.norm(., 2, axis=(1, 2)) is exactly this: the largest singular value.
+        return float(np.max(np.linalg.svd(self._E(beta), compute_uv=False), axis=-1).max())
+
+
 def sup_norm_E(dyn, beta, q_lo, q_hi, n_samples=256, n_starts=8, seed=0):
     """sup over the box of ||E(q)||_2 with E = beta^-1 M^-1 - I.
 
@@ -324,7 +387,13 @@ def optimal_beta(dyn, q_lo, q_hi, eig=None, seed=0, max_rounds=8):
     sup = sup_norm_E(dyn, np.exp(logb), q_lo, q_hi, seed=seed)
     best = (sup.value, logb)  # the scalar optimum is the starting incumbent
 
+    fast = _NormsAtPoints(dyn, S)
+    if not fast.exact([np.exp(logb), np.exp(logb) * np.linspace(0.5, 2.0, n)]):
+        fast = None  # a model whose E is formed otherwise: evaluate dyn.E itself
+
     def worst(lb):
+        if fast is not None:
+            return fast.worst(np.exp(lb))
         return float(np.max(_norm2_E(dyn, S, np.exp(lb))[1]))
 
     for _ in range(max_rounds):
@@ -337,4 +406,6 @@ def optimal_beta(dyn, q_lo, q_hi, eig=None, seed=0, max_rounds=8):
         if sup.value - worst(logb) <= 1e-6 * max(1.0, sup.value):
             break
         S = np.vstack([S, sup.argmax])
+        if fast is not None:
+            fast.add(sup.argmax)
     return BetaOptimal(b_s, (k - 1) / (k + 1), np.exp(best[1]), best[0])
