@@ -1,9 +1,15 @@
 """Tests of ``dracon report`` (reports/): files, results.json, HTML, rendering, bad input.
 
-Four reports are built (about 20 s each on a loaded machine): the paper's
-case by the CLI with no arguments, the same again (reproducibility), the
-3-joint planar chain, and a design whose name is a C keyword (its codegen
-stage fails) and whose description carries HTML and Markdown.
+Cost is kept down by building each report once per module and computing
+each stage once: the paper's report by the CLI with no arguments in a
+fresh process (the one subprocess); the paper's stages once in this
+process, and from them a second report with every stage's compute
+function made to raise (given results are used, never recomputed; it must
+equal the first byte for byte apart from the timestamp: the same input
+gives the same report, in another process, given or computed); the
+3-joint planar chain with a small verify budget handed in; a design whose
+name is a C keyword (its codegen stage fails) and whose description
+carries HTML and Markdown, with a tiny verify budget.
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ import pytest
 
 from dracon import api
 from dracon.cli import main
+from dracon.errors import DesignError
+from dracon.reports import pipeline
 from dracon.reports.chromium import find_chromium, print_pdf, screenshot
 from dracon.reports.markdown import escape
 from dracon.reports.plots import matching_grid
@@ -30,6 +38,9 @@ from dracon.results import to_json
 
 PAPER_TOML = Path(__file__).resolve().parents[1] / "design" / "cases" / "yuan-book-1988.toml"
 INJECT = "<script>alert(1)</script> **bold** _it_ [link](javascript:alert(2)) | # `tick` <img src=x>"
+# The compute function behind each stage (each imported by its caller at call time, so patchable).
+COMPUTE = (("dracon.api", "compute_design"), ("dracon.verify.checks", "verify"),
+           ("dracon.verify.closure", "closure"), ("dracon.simulate", "simulate"), ("dracon.codegen.run", "codegen"))
 
 
 def _load(out):
@@ -43,6 +54,23 @@ def _cli(args, cwd):
     return p.returncode, p.stderr
 
 
+class Forbidden:
+    """A stage's compute function that must not be called (the report was handed its result)."""
+
+    def __init__(self, name):
+        self.name = name
+
+    def __call__(self, *args, **kwargs):
+        raise AssertionError(f"{self.name} ran although its result was handed in")
+
+
+def _forbid_compute(mp):
+    import importlib
+
+    for module, attr in COMPUTE:
+        mp.setattr(importlib.import_module(module), attr, Forbidden(f"{module}.{attr}"))
+
+
 @pytest.fixture(scope="module")
 def paper(tmp_path_factory):
     """The paper's report, built by `dracon report` with no arguments in an empty directory."""
@@ -53,16 +81,40 @@ def paper(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def stages(tmp_path_factory):
+    """The paper's stages, each computed once in this process with the report's own settings."""
+    dr = api.design()
+    vr = api.verify(dr, gap=pipeline.VERIFY_GAP, work=pipeline.VERIFY_WORK)
+    sr = api.simulate(dr)
+    cg = api.codegen(dr, out=tmp_path_factory.mktemp("cg") / "c", check=True)
+    return {"design": dr, "verify": vr, "simulate": sr, "codegen": cg}
+
+
+@pytest.fixture(scope="module")
+def given(stages, tmp_path_factory):
+    """The paper's report from those results, every stage's compute function raising meanwhile."""
+    out = tmp_path_factory.mktemp("given") / "r"
+    with pytest.MonkeyPatch.context() as mp:
+        _forbid_compute(mp)
+        res = api.report(stages["design"], out=out, verify_result=stages["verify"],
+                         simulate_result=stages["simulate"], codegen_result=stages["codegen"])
+    return res, out
+
+
+@pytest.fixture(scope="module")
 def planar3(tmp_path_factory):
-    """The 3-joint planar chain's report, built in this process (its stage results at hand)."""
+    """The 3-joint planar chain's report, built in this process (its stage results at hand), handed a
+    verify result of a small budget (the report's own 20000 cells cost ~30 s here)."""
     out = tmp_path_factory.mktemp("p3") / "p3"
-    return api.report("planar-3-link", out=out), out
+    dr = api.design("planar-3-link")
+    vr = api.verify(dr, work=300)
+    return api.report(dr, out=out, verify_result=vr), out
 
 
 @pytest.fixture(scope="module")
 def broken(tmp_path_factory):
     """A design named `int` (no C prefix: codegen fails) with markup in its description, into a
-    directory that holds a stray file (replaced: --force)."""
+    directory that holds a stray file (replaced: --force); verify with a tiny budget (not under test)."""
     root = tmp_path_factory.mktemp("broken")
     text = PAPER_TOML.read_text()
     text = re.sub(r'^name = .*$', 'name = "int"', text, count=1, flags=re.M)
@@ -72,7 +124,9 @@ def broken(tmp_path_factory):
     out = root / "out"
     out.mkdir()
     (out / "stray.txt").write_text("old")
-    status = main(["report", str(src), "--out", str(out), "--force"])
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(pipeline, "VERIFY_WORK", 20)
+        status = main(["report", str(src), "--out", str(out), "--force"])
     return status, out
 
 
@@ -107,21 +161,60 @@ def test_results_json_equals_what_the_stages_computed(planar3):
     assert r["codegen"] == {**cg, "out": "c"}
 
 
-def test_paper_results_equal_a_second_computation(paper):
+def test_paper_results_equal_a_second_computation(paper, stages):
     r = _load(paper[1])
-    dr = api.design()
-    # Design, simulation and closure are deterministic: equal to the last bit in another process.
-    assert r["design"] == _same(dr)
-    assert r["simulate"] == _same(api.simulate(dr))
-    from dracon.verify.closure import closure
-
-    assert r["closure"] == _same(closure(dr))
-    assert r["codegen"]["hash"] == api.codegen(dr, out=paper[1].parent / "cg-again").hash
+    # Every stage is deterministic: equal to the last bit in another process.
+    assert r["design"] == _same(stages["design"])
+    assert r["verify"] == _same(stages["verify"])
+    assert r["closure"] == _same(stages["verify"].closure)
+    assert r["simulate"] == _same(stages["simulate"])
+    assert r["codegen"] == {**_same(stages["codegen"]), "out": "c"}
 
 
-def test_results_numbers_agree_with_an_independent_grid(paper):
+def test_given_results_are_used_as_they_are(given, stages):
+    res, out = given
+    assert res.complete
+    p = res.pipeline
+    assert p.result("design") is stages["design"] and p.result("verify") is stages["verify"]
+    assert p.result("closure") is stages["verify"].closure  # verify's own closure check
+    assert p.result("simulate") is stages["simulate"] and p.result("codegen") is stages["codegen"]
+    src = Path(stages["codegen"].out)
+    for f in stages["codegen"].files:  # the given C sources, copied beside the report
+        assert (out / "c" / f).read_bytes() == (src / f).read_bytes(), f
+
+
+def test_the_same_input_gives_the_same_report(paper, given):
+    # The paper's report computed in a fresh process, and built here from stages handed in: the
+    # same files, byte for byte, apart from the one timestamp line of each document.
+    first, again = paper[1], given[1]
+    files = sorted(str(p.relative_to(first)) for p in first.rglob("*") if p.is_file())
+    assert files == sorted(str(p.relative_to(again)) for p in again.rglob("*") if p.is_file())
+    for f in files:
+        a, b = (first / f).read_bytes(), (again / f).read_bytes()
+        if f in ("report.html", "report.md", "results.json"):
+            diff = [(x, y) for x, y in zip(a.splitlines(), b.splitlines()) if x != y]
+            assert len(a.splitlines()) == len(b.splitlines()) and len(diff) <= 1, (f, diff[:3])
+            assert all(b"Generated" in x or b'"generated"' in x for x, _ in diff)
+        else:
+            assert a == b, f
+
+
+def test_a_result_of_another_design_is_refused(stages, planar3, tmp_path):
+    other = planar3[0].pipeline.result("design")
+    with pytest.raises(DesignError) as info:
+        api.report(other, out=tmp_path / "r", verify_result=stages["verify"],
+                   simulate_result=stages["simulate"], codegen_result=stages["codegen"])
+    text = " ".join(info.value.problems)
+    for k in ("verify_result", "simulate_result", "codegen_result"):
+        assert k in text, k
+    with pytest.raises(DesignError, match="verify_result: must be a result of the verify stage"):
+        api.report(other, out=tmp_path / "r", verify_result="not a result")
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_results_numbers_agree_with_an_independent_grid(paper, stages):
     res = _load(paper[1])
-    dr = api.design()
+    dr = stages["design"]
     # Dense grid (81 x 81) values are attained, so they lie below the sups; the optimizer's sup
     # is within 2 % of the grid's best for this smooth function (measured 0.8 %).
     _, _, norm = matching_grid(dr)
@@ -190,22 +283,6 @@ def test_paper_table_takes_numbers_from_the_stages(paper):
     assert rows["K_x (3-2)"]["verdict"] == "agrees"
     html = (paper[1] / "report.html").read_text()
     assert "the paper says" in html and f"{res['design']['matching']['norm_E_sup']:.6g}" in html
-
-
-def test_the_same_input_gives_the_same_report(paper, tmp_path):
-    again = tmp_path / "again"
-    assert _cli(["--case", "yuan-book-1988", "--out", str(again)], tmp_path)[0] == 0
-    first = paper[1]
-    files = sorted(str(p.relative_to(first)) for p in first.rglob("*") if p.is_file())
-    assert files == sorted(str(p.relative_to(again)) for p in again.rglob("*") if p.is_file())
-    for f in files:
-        a, b = (first / f).read_bytes(), (again / f).read_bytes()
-        if f in ("report.html", "report.md", "results.json"):
-            diff = [(x, y) for x, y in zip(a.splitlines(), b.splitlines()) if x != y]
-            assert len(a.splitlines()) == len(b.splitlines()) and len(diff) <= 1, (f, diff[:3])
-            assert all(b"Generated" in x or b'"generated"' in x for x, _ in diff)
-        else:
-            assert a == b, f
 
 
 @pytest.mark.skipif(find_chromium() is None, reason="chromium not installed (CI installs Debian's chromium)")
