@@ -6,8 +6,11 @@ them unchanged; Sphinx checks every cross-reference and, run with ``-W``,
 fails on any warning; and a small local extension (``_ext/dracon_docs.py``)
 generates the design-file and CLI references from the code at build time.
 MyST keeps the pages readable as plain Markdown in the repository. The
-equations are LaTeX, rendered by MathJax when the HTML is read online (Sphinx
-loads it from its CDN); offline they show as LaTeX source.
+equations are LaTeX, rendered by MathJax; the ``sphinx-mathjax-offline``
+extension (PyPI) copies MathJax 3 (its tex-chtml component and fonts) into
+``_static/mathjax`` and points Sphinx's ``mathjax_path`` there, so the built
+pages render their equations without a network (Sphinx alone would load
+MathJax from a CDN, and offline the equations would show as LaTeX source).
 
 Build: ``python -m sphinx -W --keep-going -b html docs docs/_build/html``.
 """
@@ -25,6 +28,7 @@ extensions = [
     "myst_parser",
     "sphinx.ext.autodoc",
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",  # MathJax from _static/, not a CDN (see above)
     "numpydoc",
     "dracon_docs",
 ]
