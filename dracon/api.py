@@ -533,8 +533,15 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
 
 
 def report(source=None, *, file=None, case=None, out=None, force=False, pdf=False, progress=None, target="host",
-           verify_result=None, closure_result=None, simulate_result=None, codegen_result=None):
+           verify_result=None, closure_result=None, simulate_result=None, codegen_result=None,
+           tune_tolerance=None, robustness_runs=None, payload=None, mass_scale=None, offset=0.0, seed=0,
+           tune_result=None, robustness_result=None):
     """Write the design report: design, verify, closure, simulate and codegen in one directory.
+
+    On request it also runs and reports :func:`tune` (``tune_tolerance``)
+    and :func:`robustness` (``robustness_runs``), the plant's uncertainty
+    given by ``payload`` and ``mass_scale`` for both (and ``offset``,
+    ``seed`` for robustness).
 
     Stages already computed are handed in and not run again: the report is
     then the same, apart from its timestamp line, as when it computes them
@@ -571,6 +578,21 @@ def report(source=None, *, file=None, case=None, out=None, force=False, pdf=Fals
     codegen_result : CodegenResult, optional
         From :func:`codegen` on this design; its files are copied beside the
         report.
+    tune_tolerance : float, optional
+        Also run :func:`tune` with this ``tolerance`` (rad), without its
+        wall-clock verify of the chosen design (``certify_seconds=None``).
+    robustness_runs : int, optional
+        Also run :func:`robustness` with this many ``runs``.
+    payload, mass_scale : (float, float), optional
+        Ranges LO, HI of the tip payload (kg) and of every link's mass
+        factor, for tune and robustness (default: each one's own).
+    offset : float
+        Robustness: initial position offsets in [-offset, offset] rad.
+    seed : int
+        Robustness: the seed of the draws.
+    tune_result, robustness_result : optional
+        From :func:`tune` / :func:`robustness` on this design: reported as
+        they are (not run again).
 
     Returns
     -------
@@ -592,6 +614,50 @@ def report(source=None, *, file=None, case=None, out=None, force=False, pdf=Fals
     src = _resolve(source, file, case) if given else None
     # The report runs its stages through this module, handed in (reports/ does not import it).
     given = {"verify": verify_result, "closure": closure_result, "simulate": simulate_result,
-             "codegen": codegen_result}
+             "codegen": codegen_result, "tune": tune_result, "robustness": robustness_result}
+    requests = _report_requests(load(src) if src is not None else None, tune_tolerance, robustness_runs,
+                                payload, mass_scale, offset, seed)
     return build_report(src, out, api=sys.modules[__name__], force=force, pdf=pdf, progress=progress,
-                        target=target, given=given)
+                        target=target, given=given, requests=requests)
+
+
+def _renamed(problems, old, new):
+    """Problems whose parameter is ``old`` named ``new`` instead (list of str)."""
+    return [new + p[len(old):] if p.startswith(old + ":") else p for p in problems]
+
+
+def _report_requests(d, tolerance, runs, payload, mass_scale, offset, seed):
+    """The report's tune / robustness requests as those functions' keyword arguments (checked first).
+
+    Returns
+    -------
+    dict
+        ``"tune"`` and / or ``"robustness"`` -> keyword arguments.
+
+    Raises
+    ------
+    DesignError
+        Naming ``tune_tolerance``, ``robustness_runs``, ``payload``, ... .
+    """
+    from dracon.simulate.robustness import StudySpec
+    from dracon.tune import tune_problems
+
+    shared = {k: v for k, v in (("payload", payload), ("mass_scale", mass_scale)) if v is not None}
+    out, problems = {}, []
+    if tolerance is not None:
+        d = d if d is not None else load()
+        out["tune"] = {"tolerance": tolerance, **shared}
+        rng = (shared.get("payload", (d.simulate.get("payload", 0.0),) * 2), shared.get("mass_scale", (1.0, 1.0)))
+        problems += _renamed(tune_problems(d, tolerance, d.simulate.get("period", 1e-3), None, None, *rng, 0.05),
+                             "tolerance", "tune_tolerance")
+    if runs is not None:
+        out["robustness"] = {"runs": runs, "payload": (0.0, 0.0), "mass_scale": (1.0, 1.0), **shared,
+                             "offset": offset, "seed": seed}
+        r = out["robustness"]
+        try:
+            StudySpec(runs, tuple(r["payload"]), tuple(r["mass_scale"]), offset, seed)
+        except (DesignError, TypeError) as exc:
+            problems += _renamed(getattr(exc, "problems", [str(exc)]), "runs", "robustness_runs")
+    if problems:
+        raise DesignError(list(dict.fromkeys(problems)))
+    return out

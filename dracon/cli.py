@@ -502,7 +502,8 @@ def _tune(args):
 def _report_parser(sub):
     p = sub.add_parser(
         "report", help="the design report: design, verify, simulate, codegen in one directory",
-        description="Run design, verify, the closure check, simulate and codegen, and write report.html "
+        description="Run design, verify, the closure check, simulate and codegen (and, with --tune and "
+        "--robustness, the tuner and a Monte-Carlo study), and write report.html "
         "(self-contained: inline SVG figures, MathML), report.md, results.json (every number, schema "
         "reports/results.schema.json) and the generated C into one directory; with --pdf also report.pdf "
         "(headless Chromium). A failing stage still gives a report that says why (exit 1).",
@@ -516,6 +517,24 @@ def _report_parser(sub):
     p.add_argument("--target", default="host", choices=("host", "cortex-m4"),
                    help="what codegen's check covers: cortex-m4 adds the cross build and the flash per joint "
                         "(about 5 s more)")
+    g = p.add_argument_group("on request", "stages the report runs only when asked; --payload and --mass-scale "
+                                           "give the plant's uncertainty to both")
+    g.add_argument("--tune", type=float, dest="tune_tolerance", metavar="RAD",
+                   help="also run `dracon tune --tolerance RAD` (sampled at the design's period, no torque "
+                        "limit) and report the chosen design, its corners and the trade-off (default: not run)")
+    g.add_argument("--robustness", type=int, dest="robustness_runs", metavar="RUNS",
+                   help="also run `dracon robustness --runs RUNS` (in this process) and report the "
+                        "distribution and the worst run (default: not run)")
+    g.add_argument("--payload", type=_numbers("--payload"), metavar="LO,HI",
+                   help="tip payload range, kg (default: tune's the design's [simulate] payload, robustness 0,0)")
+    g.add_argument("--mass-scale", type=_numbers("--mass-scale"), dest="mass_scale", metavar="LO,HI",
+                   help="range of the factor on every link mass (default 1,1)")
+    g.add_argument("--offset", type=float, default=0.0, metavar="RAD",
+                   help="robustness: initial position offsets drawn in [-RAD, RAD] (default 0)")
+    g.add_argument("--seed", type=int, default=0, help="robustness: seed of the draws (default 0)")
+    for dest, flag in (("tune_tolerance", "--tune"), ("robustness_runs", "--robustness"), ("payload", "--payload"),
+                       ("mass_scale", "--mass-scale"), ("offset", "--offset"), ("seed", "--seed")):
+        p.flags[dest] = flag  # a group's arguments bypass p.add_argument
     return p
 
 
@@ -523,6 +542,8 @@ def _report(args):
     from dracon.reports.progress import StageProgress
 
     res = api.report(**_source(args), out=args.out, force=args.force, pdf=args.pdf, target=args.target,
+                     tune_tolerance=args.tune_tolerance, robustness_runs=args.robustness_runs,
+                     payload=args.payload, mass_scale=args.mass_scale, offset=args.offset, seed=args.seed,
                      progress=None if args.json else StageProgress(sys.stderr))
     print(to_json(res) if args.json else res.summary())
     return EXIT_OK if res.complete else EXIT_NOT_PASSED

@@ -24,10 +24,10 @@ from .chromium import find_chromium, print_pdf
 from .html import render_html
 from .markdown import render_markdown
 from .pipeline import Pipeline, StageOutcome, given_stages, run_pipeline
-from .plots import matching_heatmap, simulation_svgs
+from .plots import matching_heatmap, robustness_svgs, simulation_svgs, tune_svgs
 from .progress import QuietProgress
 from .provenance import timestamp
-from .report import assemble
+from .report import assemble, figure_list
 
 __all__ = ["build_report", "ReportResult", "default_out", "FILES"]
 
@@ -97,6 +97,9 @@ def _draw(pipeline):
             figs["heatmap"] = matching_heatmap(dr)
         if sim is not None:
             figs["simulation"] = simulation_svgs(sim)
+        for name, draw in (("tune", tune_svgs), ("robustness", robustness_svgs)):
+            if pipeline.result(name) is not None:
+                figs[name] = draw(pipeline.result(name))
     return figs
 
 
@@ -117,7 +120,7 @@ def _figures(pipeline, progress):
 
 def _write(tmp, doc, results, figs):
     (tmp / "figures").mkdir()
-    for stem, _, svg in ([figs["heatmap"]] if "heatmap" in figs else []) + list(figs.get("simulation", [])):
+    for stem, _, svg in figure_list(figs):
         (tmp / "figures" / f"{stem}.svg").write_text(svg, encoding="utf-8")
     (tmp / "report.html").write_text(render_html(doc), encoding="utf-8")
     (tmp / "report.md").write_text(render_markdown(doc), encoding="utf-8")
@@ -134,7 +137,8 @@ def _move_into_place(tmp, out):
         shutil.rmtree(old, ignore_errors=True)
 
 
-def build_report(source, out, *, api, force=False, pdf=False, progress=None, target="host", given=None):
+def build_report(source, out, *, api, force=False, pdf=False, progress=None, target="host", given=None,
+                 requests=None):
     """Run design, verify, closure, simulate, codegen and write the report.
 
     Stage results already computed (``given``) are used as they are; the
@@ -162,6 +166,10 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
         Stage name ("verify", "closure", "simulate", "codegen") -> its
         result, already computed for this design: not computed again (see
         :func:`.pipeline.given_stages`).
+    requests : dict, optional
+        ``"tune"`` / ``"robustness"`` -> keyword arguments of
+        :func:`dracon.api.tune` / :func:`dracon.api.robustness`: also run
+        (and report) those stages.
 
     Returns
     -------
@@ -189,7 +197,7 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
     tmp.chmod(0o755)  # mkdtemp's 0700 would become the report directory's mode
     try:
         pipeline = run_pipeline(source if source is not None else design, tmp, progress, api, target=target,
-                                given=given)
+                                given=given, requests=requests)
         figs, pipeline = _figures(pipeline, progress)
         progress.start("write")
         doc, results = assemble(pipeline, figs, timestamp(), design.name)

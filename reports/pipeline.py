@@ -16,9 +16,11 @@ carries the error, the stages that need its result are marked not run, and
 the report says which stage failed and why. Only bad input (the design
 itself cannot be loaded) is raised.
 
-Later stages (drive models, tuning) plug in through :data:`EXTRA_STAGES`:
-``(name, title, function(design_result) -> Result)``; their ``to_dict()``
-goes to results.json and a table of it into the report.
+The stages of :data:`OPTIONAL_STAGES` (``tune``, ``robustness``) run only on
+request (``requests``: stage name -> the keyword arguments of
+:func:`dracon.api.tune` / :func:`dracon.api.robustness`) or when their
+result is given; a report without them has neither their stage nor their
+key in results.json.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from functools import partial
 from dracon.errors import DesignError
 from dracon.results import Result
 
-__all__ = ["StageOutcome", "Pipeline", "run_pipeline", "given_stages", "STAGE_NAMES", "EXTRA_STAGES",
+__all__ = ["StageOutcome", "Pipeline", "run_pipeline", "given_stages", "STAGE_NAMES", "OPTIONAL_STAGES",
            "VERIFY_WORK", "CODEGEN_SUBDIR", "GIVEN_STAGES"]
 
 # Cells of certified branch and bound per quantity for the report's verify: a
@@ -43,11 +45,10 @@ VERIFY_GAP = 0.01
 CODEGEN_SUBDIR = "c"
 
 STAGE_NAMES = ("design", "verify", "closure", "simulate", "codegen")
+# Run on request only, after the others.
+OPTIONAL_STAGES = ("tune", "robustness")
 # The stages whose result can be handed in (the design comes as the source).
-GIVEN_STAGES = ("verify", "closure", "simulate", "codegen")
-
-# Hook for the drive / tune stages: (name, title, callable(DesignResult) -> Result).
-EXTRA_STAGES = ()
+GIVEN_STAGES = ("verify", "closure", "simulate", "codegen", *OPTIONAL_STAGES)
 
 
 @dataclass(frozen=True, repr=False)
@@ -125,6 +126,16 @@ def _codegen(api, design_result, work_dir, target):
     return api.codegen(design_result, out=work_dir / CODEGEN_SUBDIR, check=True, target=target)
 
 
+def _tune(api, design_result, options):
+    # certify_seconds=None: the tuner's verify of the chosen design has a wall-clock budget, which
+    # would make the report depend on the machine; its closure check is in the result and shown.
+    return api.tune(design_result, certify_seconds=None, **options)
+
+
+def _robustness(api, design_result, options):
+    return api.robustness(design_result, **options)
+
+
 def _message(exc):
     if isinstance(exc, DesignError):
         return "; ".join(exc.problems)
@@ -145,9 +156,10 @@ def _run(name, fn, arg, progress):
 
 
 def _design_of(result):
-    """The DesignResult a stage result was computed from (None when it does not carry one)."""
-    for attr in ("design", "design_result"):
-        d = getattr(result, attr, None)
+    """The DesignResult a verify or simulate result was computed from (None for the other stages)."""
+    # A TuneResult's ``design`` is the design it chose, not the one it started from: not looked at.
+    for cls, attr in (("VerifyResult", "design"), ("SimulationResult", "design_result")):
+        d = getattr(result, attr, None) if type(result).__name__ == cls else None
         if hasattr(d, "dynamics") and hasattr(d, "design"):
             return d
     return None
@@ -159,10 +171,10 @@ def given_stages(given, names=None):
     Parameters
     ----------
     given : dict
-        Stage name (one of :data:`GIVEN_STAGES` or an :data:`EXTRA_STAGES`
-        name) -> its result; None values are dropped.
+        Stage name (one of :data:`GIVEN_STAGES`) -> its result; None
+        values are dropped.
     names : sequence of str, optional
-        The stages that may be given (default: GIVEN_STAGES and EXTRA_STAGES).
+        The stages that may be given (default: GIVEN_STAGES).
 
     Returns
     -------
@@ -176,7 +188,7 @@ def given_stages(given, names=None):
         Naming each ``<stage>_result`` that is not a result, or that was
         computed from another design than the others.
     """
-    names = tuple(names) if names is not None else (*GIVEN_STAGES, *(n for n, _, _ in EXTRA_STAGES))
+    names = tuple(names) if names is not None else GIVEN_STAGES
     given = {k: v for k, v in (given or {}).items() if v is not None}
     problems = [f"{k}_result: no such stage (known: {', '.join(names)})" for k in given if k not in names]
     problems += [f"{k}_result: must be a result of the {k} stage, got {type(v).__name__}"
@@ -208,6 +220,8 @@ def _check_given(given, dr):
                             f"with other numbers) than the report's {name!r}")
         elif k == "closure" and getattr(v, "case", name) != name:
             problems.append(f"closure_result: the closure check of {v.case!r}, not of {name!r}")
+        elif k in ("tune", "robustness") and getattr(v, "case", getattr(v, "design_name", name)) != name:
+            problems.append(f"{k}_result: a {k} study of another design, not of {name!r}")
         elif k == "codegen" and getattr(v, "prefix", None) != c_prefix(name):
             problems.append(f"codegen_result: C prefix {getattr(v, 'prefix', None)!r} is not {name!r}'s "
                             f"{c_prefix(name)!r}")
@@ -237,8 +251,8 @@ def _use(name, result, progress):
     return StageOutcome(name, "ok", result)
 
 
-def run_pipeline(source, work_dir, progress, api, target="host", given=None):
-    """Run design, verify, closure, simulate, codegen (and EXTRA_STAGES), reusing ``given`` results.
+def run_pipeline(source, work_dir, progress, api, target="host", given=None, requests=None):
+    """Run design, verify, closure, simulate, codegen (tune, robustness on request), reusing ``given`` results.
 
     Parameters
     ----------
@@ -258,6 +272,10 @@ def run_pipeline(source, work_dir, progress, api, target="host", given=None):
     given : dict, optional
         Stage name -> result already computed (see :func:`given_stages`);
         those stages are not run again.
+    requests : dict, optional
+        ``"tune"`` / ``"robustness"`` -> keyword arguments of
+        :func:`dracon.api.tune` / :func:`dracon.api.robustness`: run those
+        stages too.
 
     Returns
     -------
@@ -281,7 +299,10 @@ def run_pipeline(source, work_dir, progress, api, target="host", given=None):
             _adopt_codegen(given["codegen"], work_dir)
     stages = [("verify", partial(_verify, api)), ("closure", _closure), ("simulate", partial(_simulate, api)),
               ("codegen", partial(_codegen, api, work_dir=work_dir, target=target))]
-    stages += [(name, fn) for name, _, fn in EXTRA_STAGES]
+    requests = dict(requests or {})
+    makers = {"tune": _tune, "robustness": _robustness}
+    stages += [(name, partial(makers[name], api, options=requests.get(name, {}))) for name in OPTIONAL_STAGES
+               if name in requests or name in given]
     for name, fn in stages:
         if dr is None:
             out[name] = StageOutcome(name, "not run", None, "the design stage failed")

@@ -15,8 +15,10 @@ from matplotlib.backends.backend_svg import FigureCanvasSVG
 from matplotlib.figure import Figure
 
 from .figures import simulation_figures
+from .robustness_figures import robustness_histograms, robustness_worst
+from .tune_figures import front_plot
 
-__all__ = ["svg_text", "simulation_svgs", "matching_heatmap", "HEATMAP_POINTS"]
+__all__ = ["svg_text", "simulation_svgs", "matching_heatmap", "tune_svgs", "robustness_svgs", "HEATMAP_POINTS"]
 
 # Grid points per joint axis of the ||E(q)||_2 heat map.
 HEATMAP_POINTS = 81
@@ -141,3 +143,23 @@ def matching_heatmap(design_result):
                f"{HEATMAP_POINTS} grid); the cross marks where the optimizer attains the sup; a white "
                f"contour, when present, is the level 1 of the matching condition (2-7a)")
     return "matching_heatmap", caption, svg_text(fig)
+
+
+def tune_svgs(tune_result):
+    """The tuner's trade-off figure: [(stem, caption, svg)] (none when no candidate completed)."""
+    if not tune_result.evaluations:
+        return []
+    return [("tune_front", "dracon tune: worst tracking error of every candidate against its peak torque "
+             "demand and against its certified ultimate bound; the front, the chosen design and the tolerance",
+             svg_text(front_plot(tune_result)))]
+
+
+def robustness_svgs(rob_result):
+    """The Monte-Carlo figures: [(stem, caption, svg)]."""
+    out = [("robustness_errors", "dracon robustness: histogram of each joint's maximum tracking error over "
+            "the runs, the worst run marked", svg_text(robustness_histograms(rob_result)))]
+    worst = robustness_worst(rob_result)
+    if worst is not None:
+        out.append(("robustness_worst", "dracon robustness: the worst run's tracking error q_d - q over time",
+                    svg_text(worst)))
+    return out

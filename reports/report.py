@@ -14,14 +14,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from .content import bounds_section, closure_section, gains_section, robot_section, split_section
+from .content_extra import robustness_section, tune_section
 from .content_sim import codegen_section, findings_items, simulation_section, stages_section
 from .document import Document, Items, Para, Section, Table
 from .fmt import num
 from .paper import paper_rows, paper_section
-from .pipeline import CODEGEN_SUBDIR, EXTRA_STAGES, STAGE_NAMES
+from .pipeline import CODEGEN_SUBDIR, OPTIONAL_STAGES, STAGE_NAMES
 from .provenance import provenance
 
-__all__ = ["assemble", "clean", "stage_dicts", "TIMING_KEYS", "SCHEMA_PATH", "SCHEMA_ID"]
+__all__ = ["assemble", "clean", "stage_dicts", "figure_list", "TIMING_KEYS", "SCHEMA_PATH", "SCHEMA_ID"]
 
 TIMING_KEYS = frozenset({"seconds", "wall_time_s"})
 SCHEMA_PATH = Path(__file__).with_name("results.schema.json")
@@ -38,9 +39,12 @@ def clean(obj):
 
 
 def stage_dicts(pipeline):
-    """dict name -> the stage's cleaned ``to_dict()`` (None when it did not give a result)."""
+    """dict name -> the stage's cleaned ``to_dict()`` (None when it did not give a result).
+
+    The stages of OPTIONAL_STAGES are keys only when they were requested.
+    """
     out = {}
-    for name in (*STAGE_NAMES, *(n for n, _, _ in EXTRA_STAGES)):
+    for name in (*STAGE_NAMES, *(n for n in OPTIONAL_STAGES if n in pipeline.outcomes)):
         r = pipeline.result(name)
         out[name] = None if r is None else clean(r.to_dict())
     if out["codegen"] is not None:
@@ -74,14 +78,17 @@ def _glance(dicts, rows):
     return Section("glance", "At a glance", tuple(blocks))
 
 
-def _extra_sections(dicts):
-    out = []
-    for name, title, _ in EXTRA_STAGES:
-        d = dicts.get(name)
-        if d is not None:
-            rows = tuple((k, str(v)) for k, v in d.items() if not isinstance(v, (dict, list)))
-            out.append(Section(name, title, (Table(("key", "value"), rows),)))
+def figure_list(figures):
+    """Every figure in the report's order: list of (stem, caption, svg)."""
+    out = [figures["heatmap"]] if figures.get("heatmap") else []
+    for key in ("simulation", *OPTIONAL_STAGES):
+        out += list(figures.get(key, []))
     return out
+
+
+def _optional_sections(dicts, figures):
+    makers = {"tune": tune_section, "robustness": robustness_section}
+    return [makers[n](dicts[n], figures.get(n, [])) for n in OPTIONAL_STAGES if dicts.get(n) is not None]
 
 
 def _provenance_section(prov):
@@ -113,7 +120,7 @@ def _sections(pipeline, dicts, figures, rows, prov):
         secs.append(simulation_section(sd, figures.get("simulation", [])))
     if cg is not None:
         secs.append(codegen_section(cg))
-    secs += _extra_sections(dicts)
+    secs += _optional_sections(dicts, figures)
     secs.append(_provenance_section(prov))
     return tuple(s for s in secs if s is not None)
 
@@ -125,8 +132,8 @@ def assemble(pipeline, figures, stamp, name):
     ----------
     pipeline : Pipeline
     figures : dict
-        ``"heatmap"``: (stem, caption, svg) or absent; ``"simulation"``:
-        list of them.
+        ``"heatmap"``: (stem, caption, svg) or absent; ``"simulation"``,
+        ``"tune"``, ``"robustness"``: lists of them.
     stamp : str
         The one timestamp.
     name : str
@@ -144,7 +151,7 @@ def assemble(pipeline, figures, stamp, name):
     doc = Document(f"Design report: {name}",
                    "Decentralized robust adaptive control (Yuan & Book, ACC 1988), by dracon " + prov["dracon"],
                    f"Generated {stamp}", _sections(pipeline, dicts, figures, rows, prov))
-    figs = ([figures["heatmap"]] if figures.get("heatmap") else []) + list(figures.get("simulation", []))
+    figs = figure_list(figures)
     results = {
         "schema": SCHEMA_ID,
         "generated": stamp,

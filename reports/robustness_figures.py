@@ -22,10 +22,11 @@ import numpy as np
 
 from .figures import FigureError, new_figure, output_dir, save_figure
 
-__all__ = ["write_robustness_figures"]
+__all__ = ["write_robustness_figures", "robustness_histograms", "robustness_worst"]
 
 
-def _histograms(res, out, written):
+def robustness_histograms(res):
+    """Per joint, the histogram of the runs' max |q_d - q| (Figure, stem ``robustness_errors``)."""
     n = len(res.joints)
     fig, axes = new_figure(n, f"{res.design_name}: maximum tracking error of {len(res.outcomes)} runs "
                         f"({res.drive}, h = {res.period:g} s)", sharex=False)
@@ -38,13 +39,14 @@ def _histograms(res, out, written):
         ax.set_ylabel("runs")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="best")
-    save_figure(fig, out, "robustness_errors", written)
+    return fig
 
 
-def _worst(res, out, written):
+def robustness_worst(res):
+    """Per joint, the worst run's q_d - q over time (Figure, stem ``robustness_worst``), or None."""
     run = res.worst_run
     if run is None:
-        return
+        return None
     p = res.worst.perturbation
     n = len(res.joints)
     fig, axes = new_figure(n, f"{res.design_name}: worst run #{p.index} (payload {p.payload:.3g} kg, mass scale "
@@ -54,7 +56,7 @@ def _worst(res, out, written):
         ax.set_ylabel(f"{j}: q_d - q [rad]")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    save_figure(fig, out, "robustness_worst", written)
+    return fig
 
 
 def write_robustness_figures(result, out_dir):
@@ -76,6 +78,8 @@ def write_robustness_figures(result, out_dir):
     """
     out = output_dir(out_dir)
     written = []
-    _histograms(result, out, written)
-    _worst(result, out, written)
+    save_figure(robustness_histograms(result), out, "robustness_errors", written)
+    worst = robustness_worst(result)
+    if worst is not None:
+        save_figure(worst, out, "robustness_worst", written)
     return written

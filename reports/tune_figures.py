@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 
 from dracon.errors import DesignError
 
-__all__ = ["front_figure"]
+__all__ = ["front_figure", "front_plot"]
 
 
 def _points(res, key):
@@ -46,6 +46,21 @@ def front_figure(res, path):
         raise DesignError([f"figure: must end in .png or .svg, got {str(out)!r}"])
     if not out.resolve().parent.is_dir():
         raise DesignError([f"figure: folder {str(out.resolve().parent)!r} does not exist"])
+    front_plot(res).savefig(out)
+    return out
+
+
+def front_plot(res):
+    """The trade-off of a TuneResult as a matplotlib Figure (Agg canvas; two panels, see the module).
+
+    Parameters
+    ----------
+    res : TuneResult
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     fig = Figure(figsize=(10, 4.2))
     FigureCanvasAgg(fig)
     panels = ((fig.add_subplot(1, 2, 1), lambda e: max(e.peak_torque), "peak torque demand (max over joints), N m",
@@ -70,5 +85,4 @@ def front_figure(res, path):
     fig.suptitle(f"dracon tune {res.case}: h = {res.spec.period:g} s, payload "
                  f"{res.spec.payload[0]:g}..{res.spec.payload[1]:g} kg", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out)
-    return out
+    return fig

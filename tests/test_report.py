@@ -145,6 +145,9 @@ def test_results_json_follows_its_schema(paper):
     schema = json.loads(SCHEMA_PATH.read_text())
     jsonschema.Draft202012Validator.check_schema(schema)
     jsonschema.validate(_load(paper[1]), schema, cls=jsonschema.Draft202012Validator)
+    # Not asked for: no tune or robustness stage, and no key for them.
+    r = _load(paper[1])
+    assert not {"tune", "robustness"} & (set(r) | {s["name"] for s in r["stages"]})
 
 
 def _same(x):

@@ -1,0 +1,106 @@
+"""The report's stages on request: ``dracon report --tune RAD --robustness RUNS``.
+
+One small report (a 1-joint pendulum, a 3-run study, ~10 s of CPU): the
+tuner is run by the report, the robustness study is computed here and
+handed in (its compute function raising during the build).
+"""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from dracon import api
+from dracon.cli import main
+from dracon.reports.report import SCHEMA_PATH, clean
+from dracon.results import to_json
+
+PENDULUM = """
+name = "pendulum-move"
+robot = "pendulum"
+gravity = true
+beta = 1.0
+
+[defaults]
+reference = { a1 = -1.0, a2 = -2.0, beta_m = 1.0 }
+Q = [[2.0, 0.0], [0.0, 2.0]]
+rho = 10.0
+delta = 1.0
+alpha = 1.0
+position = [-0.2, 1.2]
+velocity = [-1.0, 1.0]
+trajectory = { kind = "trapezoid", q0 = 0.0, qf = 1.0, duration = 2.0, v_max = 0.8 }
+
+[[joints]]
+"""
+STUDY = {"runs": 3, "payload": (0.0, 0.5), "mass_scale": (0.9, 1.1), "offset": 0.01, "seed": 7}
+
+
+class Forbidden:
+    def __call__(self, *args, **kwargs):
+        raise AssertionError("the robustness study ran although its result was handed in")
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    root = tmp_path_factory.mktemp("extras")
+    src = root / "pendulum.toml"
+    src.write_text(PENDULUM)
+    dr = api.design(src)
+    study = api.robustness(dr, **STUDY)
+    with pytest.MonkeyPatch.context() as mp:
+        import dracon.simulate.robustness as rob
+
+        mp.setattr(rob, "run_study", Forbidden())
+        res = api.report(dr, out=root / "r", tune_tolerance=0.005, payload=(0.0, 0.5),
+                         robustness_result=study)
+    return res, root / "r", study, src
+
+
+def _load(out):
+    return json.loads((out / "results.json").read_text())
+
+
+def _same(x):
+    return json.loads(to_json(clean(x.to_dict())))
+
+
+def test_tune_and_robustness_numbers_are_the_stages(built):
+    res, out, study, _ = built
+    assert res.complete
+    r = _load(out)
+    # Exact (tolerance 0): results.json copies the stages' values.
+    assert r["tune"] == _same(res.pipeline.result("tune"))
+    assert res.pipeline.result("robustness") is study and r["robustness"] == _same(study)
+    assert r["tune"]["spec"]["tolerance"] == 0.005 and r["tune"]["spec"]["payload"] == [0.0, 0.5]
+    assert [s["name"] for s in r["stages"]][-2:] == ["tune", "robustness"]
+    # The study again, from scratch: the same numbers (each run depends on the seed and its index only).
+    assert r["robustness"] == _same(api.robustness(res.pipeline.result("design"), **STUDY))
+
+
+def test_sections_figures_and_schema(built):
+    _, out, _, _ = built
+    r = _load(out)
+    html = (out / "report.html").read_text()
+    assert "Tuning (dracon tune)" in html and "Robustness (dracon robustness)" in html
+    ch = r["tune"]["chosen"]
+    assert f"{ch['worst_error']:.4g}" in html  # the chosen design's worst error, as the table prints it
+    stems = {f["stem"] for f in r["figures"]}
+    assert {"tune_front", "robustness_errors", "robustness_worst"} <= stems
+    for f in r["figures"]:
+        if f["stem"].startswith(("tune", "robustness")):
+            drawn = [e for e in ET.parse(out / f["file"]).getroot().iter() if e.tag.endswith(("path", "use"))]
+            assert len(drawn) > 20, f["file"]
+    jsonschema = pytest.importorskip("jsonschema")
+    jsonschema.validate(r, json.loads(SCHEMA_PATH.read_text()), cls=jsonschema.Draft202012Validator)
+
+
+def test_bad_requests_are_refused_before_anything_runs(built, tmp_path, capsys):
+    # Refused before any stage runs, naming the flags; nothing is written.
+    _, _, _, src = built
+    assert main(["report", str(src), "--tune", "-1", "--robustness", "0", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "--tune: must be" in err and "--robustness: must be" in err
+    assert not (tmp_path / "x").exists()
