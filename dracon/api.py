@@ -547,11 +547,8 @@ def report(source=None, *, file=None, case=None, out=None, force=False, pdf=Fals
     then the same, apart from its timestamp line, as when it computes them
     itself (with its own settings: verify with ``gap`` 0.01 and ``work``
     ``dracon.reports.pipeline.VERIFY_WORK``, simulate with the design's
-    ``[simulate]`` table, codegen with ``check=True``)::
-
-        >>> result = api.design("franka-panda")
-        >>> checked = api.verify(result, work=2000)
-        >>> api.report(result, verify_result=checked)   # no second design or verify
+    ``[simulate]`` table, codegen with ``check=True``), e.g.
+    ``api.report(result, verify_result=api.verify(result, work=2000))``.
 
     Parameters
     ----------
@@ -569,15 +566,10 @@ def report(source=None, *, file=None, case=None, out=None, force=False, pdf=Fals
         (:class:`dracon.reports.progress.StageProgress` draws them).
     target : {"host", "cortex-m4"}
         What codegen's check covers.
-    verify_result : VerifyResult, optional
-        From :func:`verify` on this design; it also gives the closure check.
-    closure_result : ClosureResult, optional
-        From ``dracon.verify.closure.closure`` on this design.
-    simulate_result : SimulationResult, optional
-        From :func:`simulate` on this design.
-    codegen_result : CodegenResult, optional
-        From :func:`codegen` on this design; its files are copied beside the
-        report.
+    verify_result, closure_result, simulate_result, codegen_result : optional
+        From :func:`verify` (which also gives the closure check),
+        ``dracon.verify.closure.closure``, :func:`simulate`, :func:`codegen`
+        on this design (codegen's files are copied beside the report).
     tune_tolerance : float, optional
         Also run :func:`tune` with this ``tolerance`` (rad), without its
         wall-clock verify of the chosen design (``certify_seconds=None``).
