@@ -9,6 +9,7 @@ when asked, ``report.pdf``.
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import tempfile
@@ -18,16 +19,18 @@ from pathlib import Path
 import matplotlib
 
 from dracon.errors import DesignError
-from dracon.results import Result, to_json
+from dracon.codegen.emit import CodegenError
+from dracon.results import Result, jsonable, to_json
 
 from .chromium import find_chromium, print_pdf
 from .html import render_html
 from .markdown import render_markdown
-from .pipeline import Pipeline, StageOutcome, given_stages, run_pipeline
+from .pipeline import CODEGEN_SUBDIR, Pipeline, StageOutcome, given_stages, run_pipeline
 from .plots import matching_heatmap, robustness_svgs, simulation_svgs, tune_svgs
 from .progress import QuietProgress
 from .provenance import timestamp
-from .report import assemble, figure_list
+from .measure import joint_sizes, step_timing
+from .report import MEASURED_KEY, assemble, figure_list
 
 __all__ = ["build_report", "ReportResult", "default_out", "FILES"]
 
@@ -124,7 +127,27 @@ def _write(tmp, doc, results, figs):
         (tmp / "figures" / f"{stem}.svg").write_text(svg, encoding="utf-8")
     (tmp / "report.html").write_text(render_html(doc), encoding="utf-8")
     (tmp / "report.md").write_text(render_markdown(doc), encoding="utf-8")
-    (tmp / "results.json").write_text(to_json(results) + "\n", encoding="utf-8")
+    # The machine-dependent entry on one line (the reproducibility of everything else is line by line).
+    mark = "@@" + MEASURED_KEY + "@@"
+    text = to_json({**results, MEASURED_KEY: mark}).replace(json.dumps(mark), json.dumps(jsonable(results[MEASURED_KEY])))
+    (tmp / "results.json").write_text(text + "\n", encoding="utf-8")
+
+
+def _measure(pipeline, c_dir, progress):
+    """ns per step (always, with gcc) and Cortex-M4F flash per joint (when the check has none)."""
+    cg = pipeline.result("codegen")
+    if cg is None:
+        return {}
+    progress.start("measure")
+    n, got = len(pipeline.result("design").design.joints), {}
+    try:
+        got["timing"] = step_timing(c_dir, cg.prefix, n)
+        if not (cg.report is not None and cg.report.to_dict().get("sizes")):
+            got["sizes"] = joint_sizes(c_dir, cg.prefix, n)
+    except CodegenError:
+        pass  # a measurement that cannot be made is left out (the section says how to get it), not a failure
+    progress.done("measure")
+    return got
 
 
 def _move_into_place(tmp, out):
@@ -200,7 +223,8 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
                                 given=given, requests=requests)
         figs, pipeline = _figures(pipeline, progress)
         progress.start("write")
-        doc, results = assemble(pipeline, figs, timestamp(), design.name)
+        measured = _measure(pipeline, tmp / CODEGEN_SUBDIR, progress)
+        doc, results = assemble(pipeline, figs, timestamp(), design.name, measured)
         _write(tmp, doc, results, figs)
         if pdf:
             print_pdf(chromium, tmp / "report.html", tmp / "report.pdf")

@@ -10,8 +10,9 @@ from .fmt import num, vec
 
 __all__ = ["simulation_section", "codegen_section", "stages_section", "NS_PER_STEP_NOTE"]
 
-NS_PER_STEP_NOTE = ("Nanoseconds per step are a wall-time measurement, so they are not in the report (the same "
-                    "input gives the same report); python bench/bench_codegen.py measures them on this machine.")
+NS_PER_STEP_NOTE = ("Nanoseconds per step are measured on this machine as the report is written and shown on the "
+                    "one line under the title (they differ from run to run, so nowhere else); "
+                    "python bench/bench_codegen.py compares them with hand-written C and Pinocchio.")
 
 
 def _metric_rows(sim_dict):
@@ -62,8 +63,31 @@ def simulation_section(sim_dict, figures):
     return Section("simulation", "Simulation", tuple(blocks))
 
 
-def codegen_section(cg_dict):
-    """The C code: files, the checks (back-to-back, loop), flash per joint."""
+def _size_blocks(chk, sizes):
+    """Flash per joint: the cortex-m4 check's sizes, else the report's own Cortex-M4F build, else why not."""
+    if chk.get("sizes"):
+        return [Table(("object", "flash [B]", "library [B]", "RAM [B]", "stack [B]", "step + library [B]"),
+                      tuple((s["file"], str(s["flash"]), str(s["library"]), str(s["ram"]), str(s["stack"]),
+                             str(s["step"])) for s in chk["sizes"]), "Cortex-M4F sizes per joint")]
+    if sizes:
+        return [Table(("object", "flash [B]", "RAM [B]"),
+                      tuple((s["file"], str(s["flash"]), str(s["ram"])) for s in sizes["joints"]),
+                      f"Cortex-M4F flash (text + data) and RAM (data + bss) per joint: {sizes['compiler']}, "
+                      f"{' '.join(sizes['flags'])}")]
+    return [Para("Flash per joint: not measured (arm-none-eabi-gcc is not installed here; Debian's "
+                 "gcc-arm-none-eabi package provides it).", "note")]
+
+
+def codegen_section(cg_dict, sizes=None):
+    """The C code: files, the checks (back-to-back, loop), flash per joint.
+
+    Parameters
+    ----------
+    cg_dict : dict
+        ``CodegenResult.to_dict()``.
+    sizes : dict or None
+        :func:`.measure.joint_sizes` (used when the check has no sizes).
+    """
     chk = cg_dict.get("check") or {}
     blocks = [
         Para(f"Generated C ({cg_dict['precision']}, prefix {cg_dict['prefix']}, period {num(cg_dict['period'])} s) "
@@ -78,14 +102,7 @@ def codegen_section(cg_dict):
                                    num(c["tolerance"], 3), c["detail"]) for c in chk["checks"]),
                             "Compile-and-compare checks (back-to-back with CasADi, software in the loop)",
                             verdict_column=1))
-        if chk.get("sizes"):
-            blocks.append(Table(("object", "flash [B]", "library [B]", "RAM [B]", "stack [B]", "step + library [B]"),
-                                tuple((s["file"], str(s["flash"]), str(s["library"]), str(s["ram"]), str(s["stack"]),
-                                       str(s["step"])) for s in chk["sizes"]), "Cortex-M4F sizes per joint"))
-        else:
-            blocks.append(Para("Flash per joint: not measured here (the check ran for the host); "
-                               "`dracon report --target cortex-m4` adds the Cortex-M4F build and its sizes "
-                               "(needs arm-none-eabi-gcc, arm-linux-gnueabihf-gcc and qemu-arm).", "note"))
+    blocks += _size_blocks(chk, sizes)
     blocks.append(Para(NS_PER_STEP_NOTE, "note"))
     return Section("codegen", "Code generation", tuple(blocks))
 

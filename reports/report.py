@@ -22,11 +22,14 @@ from .paper import paper_rows, paper_section
 from .pipeline import CODEGEN_SUBDIR, OPTIONAL_STAGES, STAGE_NAMES
 from .provenance import provenance
 
-__all__ = ["assemble", "clean", "stage_dicts", "figure_list", "TIMING_KEYS", "SCHEMA_PATH", "SCHEMA_ID"]
+__all__ = ["assemble", "clean", "stage_dicts", "figure_list", "stamp_line", "TIMING_KEYS", "SCHEMA_PATH",
+           "SCHEMA_ID", "MEASURED_KEY"]
 
 TIMING_KEYS = frozenset({"seconds", "wall_time_s"})
 SCHEMA_PATH = Path(__file__).with_name("results.schema.json")
 SCHEMA_ID = "dracon-report-results/1"
+# results.json's one machine-dependent entry (written on one line, beside "generated").
+MEASURED_KEY = "measured_here"
 
 
 def clean(obj):
@@ -100,12 +103,23 @@ def _provenance_section(prov):
                                                      f"{m['cpus']} CPUs")]
     return Section("provenance", "Provenance", (
         Table(("what", "value"), tuple(rows)),
-        Para("The same input gives the same report, apart from the one timestamp line under the title. "
-             "Wall times are not reported for that reason."),
+        Para("The same input gives the same report, apart from the one line under the title: the timestamp "
+             "and the nanoseconds per step measured on this machine (in results.json the lines of the keys "
+             "generated and measured_here). No other wall time is reported, for that reason."),
     ))
 
 
-def _sections(pipeline, dicts, figures, rows, prov):
+def stamp_line(stamp, timing):
+    """The report's one machine-dependent line: the timestamp and, when measured, ns per step."""
+    if timing is None:
+        return f"Generated {stamp}"
+    joints = ", ".join(f"{x:.4g}" for x in timing["joint_step_ns"])
+    return (f"Generated {stamp}; measured on this machine now (differs from run to run): whole-arm step "
+            f"{timing['arm_step_ns']:.4g} ns, each joint's step [{joints}] ns (generated C, "
+            f"{' '.join(timing['flags'])}, best of {timing['passes']} passes over {timing['samples']} samples)")
+
+
+def _sections(pipeline, dicts, figures, rows, prov, sizes):
     dr = pipeline.result("design")
     dd, vd, cd, sd, cg = (dicts[k] for k in STAGE_NAMES)
     secs = [_glance(dicts, rows), stages_section(pipeline.to_dict())]
@@ -119,13 +133,13 @@ def _sections(pipeline, dicts, figures, rows, prov):
     if sd is not None:
         secs.append(simulation_section(sd, figures.get("simulation", [])))
     if cg is not None:
-        secs.append(codegen_section(cg))
+        secs.append(codegen_section(cg, sizes))
     secs += _optional_sections(dicts, figures)
     secs.append(_provenance_section(prov))
     return tuple(s for s in secs if s is not None)
 
 
-def assemble(pipeline, figures, stamp, name):
+def assemble(pipeline, figures, stamp, name, measured=None):
     """The report's document and results.json content.
 
     Parameters
@@ -138,11 +152,16 @@ def assemble(pipeline, figures, stamp, name):
         The one timestamp.
     name : str
         The design's name.
+    measured : dict, optional
+        ``"timing"``: :func:`.measure.step_timing` (on the stamp line and
+        under MEASURED_KEY), ``"sizes"``: :func:`.measure.joint_sizes`
+        (under ``"flash"``); either may be None.
 
     Returns
     -------
     Document, dict
     """
+    measured = measured or {}
     dicts = stage_dicts(pipeline)
     dr = pipeline.result("design")
     rows = [] if dr is None else paper_rows(dr, dicts["design"], dicts["verify"], dicts["closure"], dicts["simulate"])
@@ -150,16 +169,19 @@ def assemble(pipeline, figures, stamp, name):
     prov = provenance(dicts["design"], None if cg is None else cg["hash"])
     doc = Document(f"Design report: {name}",
                    "Decentralized robust adaptive control (Yuan & Book, ACC 1988), by dracon " + prov["dracon"],
-                   f"Generated {stamp}", _sections(pipeline, dicts, figures, rows, prov))
+                   stamp_line(stamp, measured.get("timing")),
+                   _sections(pipeline, dicts, figures, rows, prov, measured.get("sizes")))
     figs = figure_list(figures)
     results = {
         "schema": SCHEMA_ID,
         "generated": stamp,
+        MEASURED_KEY: measured.get("timing"),
         "name": name,
         **pipeline.to_dict(),
         **dicts,
         "paper": [dict(zip(("item", "paper_says", "dracon_finds", "verdict", "assumption"), r)) for r in rows],
         "figures": [{"stem": s, "caption": c, "file": f"figures/{s}.svg"} for s, c, _ in figs],
+        "flash": measured.get("sizes"),
         "provenance": prov,
     }
     return doc, results

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -195,9 +196,13 @@ def test_the_same_input_gives_the_same_report(paper, given):
     for f in files:
         a, b = (first / f).read_bytes(), (again / f).read_bytes()
         if f in ("report.html", "report.md", "results.json"):
+            # The documents: only the line under the title (timestamp, ns per step); results.json:
+            # only the lines of "generated" and "measured_here".
             diff = [(x, y) for x, y in zip(a.splitlines(), b.splitlines()) if x != y]
-            assert len(a.splitlines()) == len(b.splitlines()) and len(diff) <= 1, (f, diff[:3])
-            assert all(b"Generated" in x or b'"generated"' in x for x, _ in diff)
+            assert len(a.splitlines()) == len(b.splitlines()) and len(diff) <= 1 + (f == "results.json"), \
+                (f, diff[:3])
+            assert all(x.lstrip().startswith((b'"generated"', b'"measured_here"')) if f == "results.json"
+                       else b"Generated" in x for x, _ in diff)
         else:
             assert a == b, f
 
@@ -286,6 +291,23 @@ def test_paper_table_takes_numbers_from_the_stages(paper):
     assert rows["K_x (3-2)"]["verdict"] == "agrees"
     html = (paper[1] / "report.html").read_text()
     assert "the paper says" in html and f"{res['design']['matching']['norm_E_sup']:.6g}" in html
+
+
+def test_ns_per_step_on_the_stamp_line_and_flash_per_joint(paper):
+    out = paper[1]
+    r = _load(out)
+    t = r["measured_here"]
+    assert len(t["joint_step_ns"]) == 2 and all(0 < x < 1e6 for x in (*t["joint_step_ns"], t["arm_step_ns"]))
+    stamp = [ln for ln in (out / "report.md").read_text().splitlines() if ln.startswith("Generated 2")]
+    assert len(stamp) == 1 and f"{t['arm_step_ns']:.4g} ns" in stamp[0]
+    # Alone on its line in results.json (so that line is the only one that changes from run to run).
+    assert sum('"measured_here"' in ln for ln in (out / "results.json").read_text().splitlines()) == 1
+    if shutil.which("arm-none-eabi-gcc"):
+        sizes = r["flash"]["joints"]
+        assert [s["file"] for s in sizes] == ["yuan_book_1988_j1.c", "yuan_book_1988_j2.c"]
+        # A joint's step is more than a handful of instructions and far below 64 kB (measured ~1.3 kB).
+        assert all(200 < s["flash"] < 65536 for s in sizes)
+        assert f"<td>{sizes[0]['flash']}</td>" in (out / "report.html").read_text()
 
 
 @pytest.mark.skipif(find_chromium() is None, reason="chromium not installed (CI installs Debian's chromium)")
