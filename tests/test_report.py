@@ -105,11 +105,13 @@ def given(stages, tmp_path_factory):
 @pytest.fixture(scope="module")
 def planar3(tmp_path_factory):
     """The 3-joint planar chain's report, built in this process (its stage results at hand), handed a
-    verify result of a small budget (the report's own 20000 cells cost ~30 s here)."""
-    out = tmp_path_factory.mktemp("p3") / "p3"
+    verify result of a small budget (the report's own 20000 cells cost ~30 s here) and the C sources
+    without their compile-and-compare check."""
+    root = tmp_path_factory.mktemp("p3")
     dr = api.design("planar-3-link")
     vr = api.verify(dr, work=300)
-    return api.report(dr, out=out, verify_result=vr), out
+    cg = api.codegen(dr, out=root / "c")  # no check: the paper's report has them all
+    return api.report(dr, out=root / "p3", verify_result=vr, codegen_result=cg), root / "p3"
 
 
 @pytest.fixture(scope="module")
@@ -291,6 +293,10 @@ def test_paper_table_takes_numbers_from_the_stages(paper):
     assert rows["K_x (3-2)"]["verdict"] == "agrees"
     html = (paper[1] / "report.html").read_text()
     assert "the paper says" in html and f"{res['design']['matching']['norm_E_sup']:.6g}" in html
+    # Every codegen check is in the page, passed or not.
+    assert len(res["codegen"]["check"]["checks"]) >= 2
+    for c in res["codegen"]["check"]["checks"]:
+        assert f"<td>{c['name']}</td>" in html.replace("&#x27;", "'")
 
 
 def test_ns_per_step_on_the_stamp_line_and_flash_per_joint(paper):
@@ -331,11 +337,7 @@ def test_three_joint_report(planar3):
     assert res.complete
     r = _load(out)
     assert len(r["design"]["joints"]) == 3
-    html = (out / "report.html").read_text()
-    # Every codegen check is in the page, passed or not (the loop check is undecided here: the
-    # Python sampled run of this design chatters at 1 ms).
-    for c in r["codegen"]["check"]["checks"]:
-        assert f"<td>{c['name']}</td>" in html.replace("&#x27;", "'")
+    assert r["codegen"]["check"] is None  # handed in without it
     assert "matching_heatmap" not in {f["stem"] for f in r["figures"]}  # the heat map is for 2 joints
     assert r["paper"] == []  # this design states no claims
     _parse(out / "report.html")

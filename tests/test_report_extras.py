@@ -2,7 +2,8 @@
 
 One small report (a 1-joint pendulum, a 3-run study, ~10 s of CPU): the
 tuner is run by the report, the robustness study is computed here and
-handed in (its compute function raising during the build).
+handed in (its compute function raising during the build), and so is the
+C code, without its compile-and-compare check (test_report.py has it).
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ def built(tmp_path_factory):
 
         mp.setattr(rob, "run_study", Forbidden())
         res = api.report(dr, out=root / "r", tune_tolerance=0.005, payload=(0.0, 0.5),
-                         robustness_result=study)
+                         robustness_result=study, codegen_result=api.codegen(dr, out=root / "c"))
     return res, root / "r", study, src
 
 
