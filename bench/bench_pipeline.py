@@ -8,11 +8,14 @@ handed the verify, simulate and codegen results (``api.report(...,
 verify_result=, simulate_result=, codegen_result=)``), so it computes none
 of them again; it only draws the figures and writes the files.
 
-verify gets a budget of cells per quantity (``--verify-work``, a count,
-so its verdicts are the same on any machine) that fits the target; what it
-does not decide within it is ``undecided``, and the table names those
-checks with the reason verify gives (an ``undecided`` check is reported,
-not counted as a failure). ``--verify-seconds`` adds a wall-clock cap.
+verify gets a budget of cells per quantity (``--verify-work``, a count)
+and a wall-clock cap (``--verify-seconds``): on 7 joints even 10 cells per
+quantity cost about 190 s of CPU (measured on this machine: the ~70
+quantities each pay a fixed cost before their first cell), so the count
+alone cannot fit the target and the cap (a hard one once verify's time cap
+is an absolute deadline) bounds the stage. What verify does not decide is
+``undecided``, and the table names those checks with the reason verify
+gives (an ``undecided`` check is reported, not counted as a failure).
 
 Every stage's wall time, CPU time (this process and its reaped children,
 e.g. verify's workers) and share of the total are printed, with the load
@@ -37,9 +40,10 @@ import traceback
 from pathlib import Path
 
 TARGET_S = 180.0
-# Cells of certified branch and bound per quantity for the 7-joint arm: measured to keep verify
-# within about a third of the target on this machine (see bench/README.md).
-VERIFY_WORK = 300
+# Cells of certified branch and bound per quantity for the 7-joint arm, and verify's wall-clock cap:
+# a third of the target for the stage (bench/README.md has the measurements).
+VERIFY_WORK = 10
+VERIFY_SECONDS = 40.0
 STAGES = ("design", "verify", "simulate", "codegen", "report")
 
 
@@ -65,8 +69,13 @@ def _codegen_summary(res):
     rep = res.report
     if rep is None:
         return "ok", [f"{len(res.files)} files in {res.out} (no check)"]
-    bad = [f"{c.name}: {c.detail}" for c in rep.checks if not c.passed]
-    return ("pass" if not bad else "fail"), [rep.headline()] + [f"failed {b}" for b in bad]
+    # A check that says UNDECIDED (the Python sampled run chatters, so nothing can match it) is a
+    # finding about the design, as verify's undecided; a check that fails is a failure of the C.
+    undecided = [c for c in rep.checks if not c.passed and c.detail.startswith("UNDECIDED")]
+    bad = [c for c in rep.checks if not c.passed and c not in undecided]
+    status = "fail" if bad else ("undecided" if undecided else "pass")
+    return status, [rep.headline()] + [f"failed {c.name}: {c.detail}" for c in bad] + \
+        [f"undecided {c.name}: {c.detail}" for c in undecided]
 
 
 def _report_summary(res):
@@ -89,7 +98,7 @@ class Stages:
     def verify(self):
         from dracon import api
 
-        res = api.verify(self.got["design"], work=self.args.verify_work, max_seconds=self.args.verify_seconds)
+        res = api.verify(self.got["design"], work=self.args.verify_work, max_seconds=self.args.verify_seconds or None)
         return res, _verify_summary(res)
 
     def simulate(self):
@@ -140,8 +149,8 @@ def main(argv=None):
     ap.add_argument("--case", default="franka-panda", help="built-in design (default franka-panda)")
     ap.add_argument("--verify-work", type=int, default=VERIFY_WORK,
                     help=f"verify's cells per quantity (default {VERIFY_WORK})")
-    ap.add_argument("--verify-seconds", type=float, default=None,
-                    help="verify's wall-clock cap, max_seconds (default: none; the work budget bounds it)")
+    ap.add_argument("--verify-seconds", type=float, default=VERIFY_SECONDS,
+                    help=f"verify's wall-clock cap, max_seconds (default {VERIFY_SECONDS:g}; 0: none)")
     ap.add_argument("--out", default=None, help="output directory (default: a temporary one, removed)")
     args = ap.parse_args(argv)
     tmp = None if args.out else tempfile.TemporaryDirectory(prefix="bench-pipeline-")
