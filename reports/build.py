@@ -13,7 +13,7 @@ import json
 import re
 import shutil
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import matplotlib
@@ -150,6 +150,15 @@ def _measure(pipeline, c_dir, progress):
     return got
 
 
+def _relocated(pipeline, tmp, out):
+    """The pipeline with the codegen result it computed pointing at the C files' final place."""
+    cg = pipeline.result("codegen")
+    if cg is None or Path(cg.out) != tmp / CODEGEN_SUBDIR:
+        return pipeline  # not computed here (given, or failed): left as it is
+    moved = StageOutcome("codegen", "ok", replace(cg, out=out / CODEGEN_SUBDIR))
+    return Pipeline({**pipeline.outcomes, "codegen": moved})
+
+
 def _move_into_place(tmp, out):
     old = None
     if out.exists():
@@ -234,5 +243,6 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    pipeline = _relocated(pipeline, tmp, out)
     failed = tuple((o.name, o.error) for o in pipeline.failed)
     return ReportResult(out, files, failed, pdf, pipeline)

@@ -7,7 +7,7 @@ process, and from them a second report with every stage's compute
 function made to raise (given results are used, never recomputed; it must
 equal the first byte for byte apart from the timestamp: the same input
 gives the same report, in another process, given or computed); the
-3-joint planar chain with a small verify budget handed in; a design whose
+3-joint planar chain with a one-cell verify budget and unchecked C handed in; a design whose
 name is a C keyword (its codegen stage fails) and whose description
 carries HTML and Markdown, with a tiny verify budget.
 """
@@ -105,11 +105,11 @@ def given(stages, tmp_path_factory):
 @pytest.fixture(scope="module")
 def planar3(tmp_path_factory):
     """The 3-joint planar chain's report, built in this process (its stage results at hand), handed a
-    verify result of a small budget (the report's own 20000 cells cost ~30 s here) and the C sources
+    verify result of one cell per quantity (the report's own 20000 cost ~30 s here) and the C sources
     without their compile-and-compare check."""
     root = tmp_path_factory.mktemp("p3")
     dr = api.design("planar-3-link")
-    vr = api.verify(dr, work=300)
+    vr = api.verify(dr, work=1)
     cg = api.codegen(dr, out=root / "c")  # no check: the paper's report has them all
     return api.report(dr, out=root / "p3", verify_result=vr, codegen_result=cg), root / "p3"
 
@@ -128,7 +128,7 @@ def broken(tmp_path_factory):
     out.mkdir()
     (out / "stray.txt").write_text("old")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(pipeline, "VERIFY_WORK", 20)
+        mp.setattr(pipeline, "VERIFY_WORK", 1)
         status = main(["report", str(src), "--out", str(out), "--force"])
     return status, out
 
