@@ -9,25 +9,28 @@ when asked, ``report.pdf``.
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import matplotlib
 
 from dracon.errors import DesignError
-from dracon.results import Result, to_json
+from dracon.codegen.emit import CodegenError
+from dracon.results import Result, jsonable, to_json
 
 from .chromium import find_chromium, print_pdf
 from .html import render_html
 from .markdown import render_markdown
-from .pipeline import Pipeline, StageOutcome, run_pipeline
-from .plots import matching_heatmap, simulation_svgs
+from .pipeline import CODEGEN_SUBDIR, Pipeline, StageOutcome, given_stages, run_pipeline
+from .plots import matching_heatmap, robustness_svgs, simulation_svgs, tune_svgs
 from .progress import QuietProgress
 from .provenance import timestamp
-from .report import assemble
+from .measure import joint_sizes, step_timing
+from .report import MEASURED_KEY, assemble, figure_list
 
 __all__ = ["build_report", "ReportResult", "default_out", "FILES"]
 
@@ -97,6 +100,9 @@ def _draw(pipeline):
             figs["heatmap"] = matching_heatmap(dr)
         if sim is not None:
             figs["simulation"] = simulation_svgs(sim)
+        for name, draw in (("tune", tune_svgs), ("robustness", robustness_svgs)):
+            if pipeline.result(name) is not None:
+                figs[name] = draw(pipeline.result(name))
     return figs
 
 
@@ -117,11 +123,40 @@ def _figures(pipeline, progress):
 
 def _write(tmp, doc, results, figs):
     (tmp / "figures").mkdir()
-    for stem, _, svg in ([figs["heatmap"]] if "heatmap" in figs else []) + list(figs.get("simulation", [])):
+    for stem, _, svg in figure_list(figs):
         (tmp / "figures" / f"{stem}.svg").write_text(svg, encoding="utf-8")
     (tmp / "report.html").write_text(render_html(doc), encoding="utf-8")
     (tmp / "report.md").write_text(render_markdown(doc), encoding="utf-8")
-    (tmp / "results.json").write_text(to_json(results) + "\n", encoding="utf-8")
+    # The machine-dependent entry on one line (the reproducibility of everything else is line by line).
+    mark = "@@" + MEASURED_KEY + "@@"
+    text = to_json({**results, MEASURED_KEY: mark}).replace(json.dumps(mark), json.dumps(jsonable(results[MEASURED_KEY])))
+    (tmp / "results.json").write_text(text + "\n", encoding="utf-8")
+
+
+def _measure(pipeline, c_dir, progress):
+    """ns per step (always, with gcc) and Cortex-M4F flash per joint (when the check has none)."""
+    cg = pipeline.result("codegen")
+    if cg is None:
+        return {}
+    progress.start("measure")
+    n, got = len(pipeline.result("design").design.joints), {}
+    try:
+        got["timing"] = step_timing(c_dir, cg.prefix, n)
+        if not (cg.report is not None and cg.report.to_dict().get("sizes")):
+            got["sizes"] = joint_sizes(c_dir, cg.prefix, n)
+    except CodegenError:
+        pass  # a measurement that cannot be made is left out (the section says how to get it), not a failure
+    progress.done("measure")
+    return got
+
+
+def _relocated(pipeline, tmp, out):
+    """The pipeline with the codegen result it computed pointing at the C files' final place."""
+    cg = pipeline.result("codegen")
+    if cg is None or Path(cg.out) != tmp / CODEGEN_SUBDIR:
+        return pipeline  # not computed here (given, or failed): left as it is
+    moved = StageOutcome("codegen", "ok", replace(cg, out=out / CODEGEN_SUBDIR))
+    return Pipeline({**pipeline.outcomes, "codegen": moved})
 
 
 def _move_into_place(tmp, out):
@@ -134,8 +169,13 @@ def _move_into_place(tmp, out):
         shutil.rmtree(old, ignore_errors=True)
 
 
-def build_report(source, out, *, api, force=False, pdf=False, progress=None, target="host"):
+def build_report(source, out, *, api, force=False, pdf=False, progress=None, target="host", given=None,
+                 requests=None):
     """Run design, verify, closure, simulate, codegen and write the report.
+
+    Stage results already computed (``given``) are used as they are; the
+    report is then the same as when it computes them (apart from its
+    timestamp line).
 
     Parameters
     ----------
@@ -154,6 +194,14 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
         ``start(name)`` / ``done(name, ok)`` (see :mod:`.progress`).
     target : {"host", "cortex-m4"}
         Codegen check target.
+    given : dict, optional
+        Stage name ("verify", "closure", "simulate", "codegen") -> its
+        result, already computed for this design: not computed again (see
+        :func:`.pipeline.given_stages`).
+    requests : dict, optional
+        ``"tune"`` / ``"robustness"`` -> keyword arguments of
+        :func:`dracon.api.tune` / :func:`dracon.api.robustness`: also run
+        (and report) those stages.
 
     Returns
     -------
@@ -162,10 +210,14 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
     Raises
     ------
     DesignError
-        Bad input: the design, ``out`` (exists with files, no --force), or
-        ``pdf`` without Chromium; raised before anything is written.
+        Bad input: the design, ``out`` (exists with files, no --force),
+        ``pdf`` without Chromium, or a given result of another design;
+        raised before anything is written.
     """
     progress = progress or QuietProgress()
+    given, carried = given_stages(given)
+    if carried is not None and (source is None or source is carried.design):
+        source = carried
     design = api.load(source)
     out = Path(out if out is not None else default_out(design.name)).absolute()
     _check_out(out, force)
@@ -176,10 +228,12 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
     tmp.chmod(0o755)  # mkdtemp's 0700 would become the report directory's mode
     try:
-        pipeline = run_pipeline(source if source is not None else design, tmp, progress, api, target=target)
+        pipeline = run_pipeline(source if source is not None else design, tmp, progress, api, target=target,
+                                given=given, requests=requests)
         figs, pipeline = _figures(pipeline, progress)
         progress.start("write")
-        doc, results = assemble(pipeline, figs, timestamp(), design.name)
+        measured = _measure(pipeline, tmp / CODEGEN_SUBDIR, progress)
+        doc, results = assemble(pipeline, figs, timestamp(), design.name, measured)
         _write(tmp, doc, results, figs)
         if pdf:
             print_pdf(chromium, tmp / "report.html", tmp / "report.pdf")
@@ -189,5 +243,6 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    pipeline = _relocated(pipeline, tmp, out)
     failed = tuple((o.name, o.error) for o in pipeline.failed)
     return ReportResult(out, files, failed, pdf, pipeline)
