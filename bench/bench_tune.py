@@ -3,13 +3,16 @@
 Target: <= 60 s wall for the whole tune (the design helper's beta search,
 the computed-torque baselines, every candidate's sampled-data runs, the
 point exchange for the chosen rho) at 0.01 rad, 1 kHz, payload 0..10 kg,
-peak demand <= 2x the computed-torque baseline, on a 17-bit encoder with
-finite-difference velocity and one sample of delay; verify on the chosen
-design is left out (its budget is its own, ``--certify`` adds it). Prints
-wall and CPU time: on a shared machine the wall time includes waiting for
-a core, the CPU time does not.
+peak demand <= 2x the computed-torque baseline's peak on the nominal plant
+(the strict reading: 3.8 kN m -> 7.6 kN m at the shoulder at every payload;
+``--per-payload`` holds each payload against its own baseline instead), on
+a 17-bit encoder with finite-difference velocity and one sample of delay;
+verify on the chosen design is left out (its budget is its own,
+``--certify`` adds it). Prints wall and CPU time and the load average: on a
+shared machine the wall time includes waiting for a core, the CPU time does
+not.
 
-    python bench/bench_tune.py [--certify SECONDS]
+    python bench/bench_tune.py [--certify SECONDS] [--per-payload] [--explore N]
 """
 
 from __future__ import annotations
@@ -28,14 +31,21 @@ TARGET_S = 60.0
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--certify", type=float, default=None, help="also run verify on the chosen design")
+    ap.add_argument("--per-payload", action="store_true", help="2x each payload's own baseline (the loose reading)")
+    ap.add_argument("--explore", type=int, default=30, help="candidates of the explore stage (dracon tune's default)")
     args = ap.parse_args(argv)
     w0, c0 = time.perf_counter(), time.process_time()
     res = api.tune(case="yuan-book-1988", tolerance=0.01, period=1e-3, torque_ratio=2.0, payload=(0.0, 10.0),
-                   drive=DRIVE, certify_seconds=args.certify)
+                   torque_baseline="corner" if args.per_payload else "nominal", drive=DRIVE,
+                   certify_seconds=args.certify, explore=args.explore)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"dracon tune yuan-book-1988: {len(res.evaluations)} candidates, met = {res.met}")
     print(f"  {res.message}")
+    if res.chosen is not None:
+        for r in res.chosen.runs:
+            print(f"  {r.payload:g} kg: max error {[round(x * 1e3, 2) for x in r.max_error]} mrad, peak demand "
+                  f"{[round(x) for x in r.peak_torque]} N m, limit {[round(x) for x in r.torque_limit or ()]} N m")
     print(f"wall {wall:.1f} s, CPU {cpu:.1f} s (load average {load:.2f} on {os.cpu_count()} cores) -> "
           f"target {TARGET_S:g} s {'met' if wall <= TARGET_S else 'MISSED'}")
     return 0 if wall <= TARGET_S else 1

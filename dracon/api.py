@@ -461,7 +461,8 @@ def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0
 
 def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torque_limit=None,
          torque_ratio=None, payload=None, mass_scale=(1.0, 1.0), drive=None, margin=0.05, write=None,
-         certify_seconds=10.0, progress=None):
+         certify_seconds=10.0, progress=None, torque_baseline="corner", explore=30,
+         polish=40):
     """Search a design that tracks within ``tolerance`` in sampled data (``dracon tune``).
 
     Parameters
@@ -477,6 +478,12 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     torque_ratio : float, optional
         Limit every joint's peak demand to this many times the computed-torque
         baseline's peak at each corner (> 0).
+    torque_baseline : {"corner", "nominal"}
+        The baseline ``torque_ratio`` multiplies: the one on each corner's
+        plant, or the nominal plant's at every corner (one limit per joint).
+    explore, polish : int
+        Candidates of the search's explore stage and trials of its polish
+        stage (0 to 5000 each; more search wider and closer).
     payload, mass_scale : (float, float), optional
         Ranges of the tip payload (kg, default the design's ``[simulate]``
         payload) and of the factor on every link mass.
@@ -513,7 +520,8 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     period = d.simulate.get("period", 1e-3) if period is None else period
     if payload is None:
         payload = (d.simulate.get("payload", 0.0),) * 2
-    problems = tune_problems(d, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin)
+    problems = tune_problems(d, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin, explore,
+                             polish, torque_baseline)
     if drive is not None and not isinstance(drive, DriveModel):
         problems.append(f"drive: must be a DriveModel or a dict of its fields, got {type(drive).__name__}")
     if problems:
@@ -525,8 +533,10 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     lim = None if torque_limit is None else tuple(
         float(x) for x in (torque_limit if len(torque_limit) == d.n else list(torque_limit) * d.n))
     spec = TuneSpec(float(tolerance), float(period), lim, tuple(float(x) for x in payload),
-                    tuple(float(x) for x in mass_scale), None if torque_ratio is None else float(torque_ratio))
-    res = _tune(result, spec, margin=margin, progress=progress, certify_seconds=certify_seconds)
+                    tuple(float(x) for x in mass_scale), None if torque_ratio is None else float(torque_ratio),
+                    torque_baseline)
+    res = _tune(result, spec, margin=margin, progress=progress, certify_seconds=certify_seconds, explore=explore,
+                polish=polish)
     if write is not None and res.design is not None:
         res = replace(res, written=str(write_tuned(res, write)))
     return res

@@ -433,10 +433,19 @@ def _tune_parser(sub):
     p.add_argument("--torque-limit", dest="torque_limit", metavar="N_M,...|Rx",
                    help="per-joint peak torque limits in N m (one value: every joint), or Rx: R times the "
                         "computed-torque baseline's peak at each payload (default: no limit)")
+    p.add_argument("--torque-baseline", dest="torque_baseline", choices=("corner", "nominal"), default="corner",
+                   help="the baseline Rx multiplies: the one at each payload and mass scale (corner), or the "
+                        "nominal plant's at every payload (nominal: one limit per joint) (default: corner)")
     p.add_argument("--payload", type=_numbers("--payload"), metavar="LO,HI",
                    help="tip payload range, kg (default: the design's [simulate] payload, else 0)")
     p.add_argument("--mass-scale", type=_numbers("--mass-scale"), dest="mass_scale", metavar="LO,HI",
                    default=[1.0, 1.0], help="range of the factor on every link mass (default 1,1)")
+    p.add_argument("--explore", type=int, default=30, metavar="N",
+                   help="candidates drawn about the best in the search's explore stage, 0 to 5000 (seeded; more "
+                        "search wider at a few tenths of a second each) (default 30)")
+    p.add_argument("--polish", type=int, default=40, metavar="N",
+                   help="trials of the search's last stage, an evolution strategy from the best design with every "
+                        "trial at every payload, 0 to 5000 (seeded) (default 40)")
     p.add_argument("--drive", metavar="KEY=VALUE,...",
                    help="replace the design's [drive]: e.g. encoder_counts=131072,velocity=difference,delay=1 "
                         "(default: the design's [drive], else the ideal drive)")
@@ -482,8 +491,9 @@ def _tune(args):
     limit, ratio = _torque_limit(args.torque_limit)
     drive = DriveModel(**_drive_fields(args.drive)) if args.drive else None
     res = api.tune(**_source(args), tolerance=args.tolerance, period=args.period, torque_limit=limit,
-                   torque_ratio=ratio, payload=args.payload, mass_scale=args.mass_scale, drive=drive,
-                   write=args.write, progress=None if args.json else _progress)
+                   torque_ratio=ratio, torque_baseline=args.torque_baseline, payload=args.payload,
+                   mass_scale=args.mass_scale, drive=drive, write=args.write, explore=args.explore,
+                   polish=args.polish, progress=None if args.json else _progress)
     fig = None
     if args.figure:
         from dracon.reports.tune_figures import front_figure

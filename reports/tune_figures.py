@@ -1,10 +1,15 @@
 """The figure of ``dracon tune``: the trade-off the chosen design sits on.
 
 Two panels over the candidates simulated at every corner: worst-case
-tracking error against peak torque demand (the front marked, the chosen
-design circled), and worst-case tracking error against the certified
-ultimate bound of docs/method.md s.6 (log scale), which shows how far the
-certificate is from what the sampled loop does. Agg canvas, no pyplot.
+tracking error against peak torque demand over its limit (max over joints
+and corners; N m without a limit; the front marked, the chosen design
+circled), and worst-case tracking error against the certified ultimate
+bound of docs/method.md s.6 (log scale), which shows how far the
+certificate is from what the sampled loop does. When no candidate closes
+the loop the second panel says so with the numbers of the tuner's finding:
+the smallest certified ultimate bound, the delta it needs, and what the
+chosen design does in sampled data with its delta at the closing one.
+Agg canvas, no pyplot.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from dracon.errors import DesignError
+from dracon.tune.tuning import torque_key
 
 __all__ = ["front_figure"]
 
@@ -26,6 +32,36 @@ def _points(res, key):
         if e.complete and math.isfinite(e.worst_error) and e.worst_error < 1.0:
             pts.append((i, e.worst_error, key(e)))
     return pts
+
+
+class _TorqueKey:
+    """The first panel's x coordinate of an evaluation (:func:`dracon.tune.tuning.torque_key`)."""
+
+    def __init__(self, spec):
+        self.spec = spec
+
+    def __call__(self, e):
+        return torque_key(e, self.spec)
+
+
+def _closure_note(res):
+    """The second panel's text when no candidate closes the loop (empty string otherwise)."""
+    codes = {f.code for f in res.findings}
+    if "closure-never-passes" not in codes:
+        return ""
+    best = min(res.evaluations, key=lambda e: max(e.ultimate_bound))
+    lines = ["no candidate closes the loop (a finding about the method):",
+             f"smallest certified ultimate bound {max(best.ultimate_bound):.3g} at w = "
+             f"{[round(x, 1) for x in best.knobs.w]},",
+             "needing delta <= " + ", ".join("none" if d is None else f"{d:.2g}" for d in best.delta_max)
+             + " (its delta " + ", ".join(f"{d:.2g}" for d in best.delta) + ")"]
+    c = res.closing
+    if c is not None:
+        what = ("diverges" if c.diverged else
+                f"max error {max(c.max_error):.3g} rad, peak demand {max(c.peak_torque):.3g} N m"
+                + (", chattering" if any(c.chattering) else ""))
+        lines.append(f"chosen design at its closing delta, sampled: {what}")
+    return "\n".join(lines)
 
 
 def front_figure(res, path):
@@ -48,8 +84,10 @@ def front_figure(res, path):
         raise DesignError([f"figure: folder {str(out.resolve().parent)!r} does not exist"])
     fig = Figure(figsize=(10, 4.2))
     FigureCanvasAgg(fig)
-    panels = ((fig.add_subplot(1, 2, 1), lambda e: max(e.peak_torque), "peak torque demand (max over joints), N m",
-               set(res.front)),
+    limited = res.spec.torque_limit is not None or res.spec.torque_ratio is not None
+    panels = ((fig.add_subplot(1, 2, 1), _TorqueKey(res.spec),
+               "peak torque demand / limit (max over joints, corners)" if limited else
+               "peak torque demand (max over joints), N m", set(res.front)),
               (fig.add_subplot(1, 2, 2), lambda e: max(e.ultimate_bound), "certified ultimate bound on ||e||",
                set(res.front_bound)))
     for ax, key, label, front in panels:
@@ -66,7 +104,13 @@ def front_figure(res, path):
         ax.set_ylabel("worst max |q_d - q|, rad")
         ax.grid(True, which="both", alpha=0.3)
     panels[1][0].set_xscale("log")
+    if limited:
+        panels[0][0].axvline(1.0, ls="--", c="tab:orange", lw=1, label="torque limit")
     panels[0][0].legend(fontsize=7)
+    note = _closure_note(res)
+    if note:
+        panels[1][0].text(0.02, 0.02, note, transform=panels[1][0].transAxes, fontsize=6.5, va="bottom",
+                          bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "0.7"})
     fig.suptitle(f"dracon tune {res.case}: h = {res.spec.period:g} s, payload "
                  f"{res.spec.payload[0]:g}..{res.spec.payload[1]:g} kg", fontsize=9)
     fig.tight_layout()

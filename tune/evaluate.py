@@ -2,8 +2,9 @@
 
 For every candidate the tuner runs the sampled-data loop (3-13) at the
 specification's period (:func:`dracon.simulate.run_sampled`) on the plant
-at one corner of the payload x mass-scale range, nominal first, the other
-corners only for candidates that survive; it measures the largest tracking
+at one corner of the payload x mass-scale range, the heaviest first (it
+binds when any corner does), the other corners only for candidates that
+survive; it measures the largest tracking
 error |q_d - q| of each joint, the peak torque and chattering (the
 simulate metrics). Beside it the certificate's closure check
 (:func:`dracon.verify.closure.closure`) is exact and cheap, so every
@@ -52,11 +53,16 @@ class TuneSpec:
     torque_ratio : float or None
         A limit relative to the computed-torque baseline: at each corner
         every joint's peak demand must stay within ``torque_ratio`` times the
-        baseline's peak on the same move and plant (None: no such limit).
+        baseline's peak on the same move (None: no such limit).
     payload : (float, float)
         Tip payload range, kg.
     mass_scale : (float, float)
         Range of the factor on every link mass.
+    torque_baseline : {"corner", "nominal"}
+        Which baseline ``torque_ratio`` multiplies: the baseline on the same
+        plant as each corner ("corner"), or the nominal plant's at every
+        corner ("nominal": one absolute limit per joint, the strict reading
+        of "2x the computed-torque baseline's peak on the paper's move").
     """
 
     tolerance: float
@@ -65,10 +71,12 @@ class TuneSpec:
     payload: tuple
     mass_scale: tuple
     torque_ratio: float | None = None
+    torque_baseline: str = "corner"
 
     def to_dict(self):
         return jsonable({"tolerance": self.tolerance, "period": self.period,
                          "torque_limit": self.torque_limit, "torque_ratio": self.torque_ratio,
+                         "torque_baseline": self.torque_baseline,
                          "payload": self.payload, "mass_scale": self.mass_scale})
 
 
@@ -146,7 +154,8 @@ class Evaluation(Result):
     rho, delta, alpha : tuple of float
         Per joint, as the candidate's design has them.
     runs : tuple of CornerRun
-        The corners simulated so far (nominal first).
+        The corners simulated so far: the screening corner alone, then
+        (complete) every corner in :func:`corners` order, nominal first.
     complete : bool
         Every corner of the specification simulated.
     closure : str
@@ -289,40 +298,58 @@ class Evaluator:
         if self.spec.torque_limit is not None:
             lims.append(np.asarray(self.spec.torque_limit, float))
         if self.spec.torque_ratio is not None:
-            lims.append(self.spec.torque_ratio * np.asarray(self.baseline[corner]))
+            at = self.corners[0] if self.spec.torque_baseline == "nominal" else corner
+            lims.append(self.spec.torque_ratio * np.asarray(self.baseline[at]))
         return tuple(float(x) for x in np.min(lims, axis=0)) if lims else None
 
-    def drive(self, corner):
-        """DriveModel of the runs at ``corner``: the design's, saturating at the limit there."""
+    def drive(self, corner, exact_velocity=False):
+        """DriveModel of the runs at ``corner``: the design's, saturating at the limit there.
+
+        ``exact_velocity`` replaces its velocity estimate by the true
+        velocity (same encoder, delay and limits): the noise-free counterpart.
+        """
         d = self.base.design.drive
+        if exact_velocity:
+            d = replace(d, velocity="exact", velocity_time_constant=None)
         lim = self.limit(corner)
         return d if lim is None else replace(d, torque_limit=lim)
 
-    def run(self, dr, corner, integral=True):
-        """CornerRun of DesignResult ``dr`` at ``corner``."""
-        r = sampled_run(dr, self.options(corner), self.plant(corner), corner, integral, self.drive(corner))
+    def run(self, dr, corner, integral=True, exact_velocity=False):
+        """CornerRun of DesignResult ``dr`` at ``corner`` (``exact_velocity``: see :meth:`drive`)."""
+        r = sampled_run(dr, self.options(corner), self.plant(corner), corner, integral,
+                        self.drive(corner, exact_velocity))
         return replace(r, torque_limit=self.limit(corner))
 
+    @property
+    def screen(self):
+        """Index of the corner a candidate is first simulated at: the heaviest (largest payload, then mass).
+
+        Its gravity sag and torque are the largest, so it is the corner
+        that binds when any does; the nominal one has margin to spare.
+        """
+        return max(range(len(self.corners)), key=lambda i: (self.corners[i][0], self.corners[i][1], -i))
+
     def evaluate(self, knobs, stage, dr=None):
-        """Evaluation of ``knobs`` at the nominal corner (None without a finite rho)."""
+        """Evaluation of ``knobs`` at the screening corner (None without a finite rho)."""
         dr = self.result(knobs) if dr is None else dr
         if dr is None:
             return None
         cl = closure(dr)
         jd = dr.design.joints
         return Evaluation(knobs, stage, tuple(j.rho for j in jd), tuple(j.delta for j in jd),
-                          tuple(j.alpha for j in jd), (self.run(dr, self.corners[0]),),
+                          tuple(j.alpha for j in jd), (self.run(dr, self.corners[self.screen]),),
                           len(self.corners) == 1, cl.verdict,
                           tuple(j.ultimate_bound for j in cl.joints), tuple(j.delta_max for j in cl.joints))
 
     def complete(self, ev):
-        """``ev`` with every corner simulated (stops at the first diverged one)."""
+        """``ev`` with every corner simulated, runs in corner order (stops at the first diverged one)."""
         if ev.complete:
             return ev
         dr = self.result(ev.knobs, np.asarray(ev.rho))
-        runs = list(ev.runs)
-        for c in self.corners[len(runs):]:
-            runs.append(self.run(dr, c))
+        done = {(r.payload, r.mass_scale): r for r in ev.runs}
+        runs = []
+        for c in self.corners:
+            runs.append(done[c] if c in done else self.run(dr, c))
             if runs[-1].diverged:
                 break
         return replace(ev, runs=tuple(runs), complete=True)

@@ -18,7 +18,9 @@ def summary_lines(res):
     """
     s, c = res.spec, res.chosen
     parts = ([_r(s.torque_limit) + " N m"] if s.torque_limit else []) + (
-        [f"{s.torque_ratio:g}x the computed-torque baseline's peak at each corner"] if s.torque_ratio else [])
+        [f"{s.torque_ratio:g}x the computed-torque baseline's peak "
+         + ("on the nominal plant" if s.torque_baseline == "nominal" else "at each corner")]
+        if s.torque_ratio else [])
     lim = ", ".join(parts) or "none"
     out = [f"tune {res.case}: tolerance {s.tolerance:g} rad, period {s.period:g} s, payload "
            f"{s.payload[0]:g}..{s.payload[1]:g} kg, mass x {s.mass_scale[0]:g}..{s.mass_scale[1]:g}, "
@@ -41,11 +43,13 @@ def summary_lines(res):
         out.append(f"  computed-torque baseline peak at {r.payload:g} kg, mass x {r.mass_scale:g}: {_r(b, '.1f')} N m; "
                    f"the chosen design's demand is {_r([p / x for p, x in zip(r.peak_torque, b)], '.2f')}x")
     out.append("")
-    out.append("trade-off (complete candidates on the front, error vs peak torque):")
+    out.append("trade-off (complete candidates on the front, error vs peak torque over its limit):")
     for i in res.front:
         e = res.evaluations[i]
+        tq = e.ratios(s)[1]
         out.append(f"  w = {_r(e.knobs.w, '.4g')}: worst error {e.worst_error:.4g} rad, peak torque "
-                   f"{_r(e.peak_torque, '.1f')} N m, certified ultimate bound {max(e.ultimate_bound):.4g}")
+                   f"{_r(e.peak_torque, '.1f')} N m" + (f" ({tq:.3f} of the limit)" if tq > 0 else "")
+                   + f", certified ultimate bound {max(e.ultimate_bound):.4g}")
     out.append("")
     cert = res.certificate
     cl = cert.get("closure", {})

@@ -69,7 +69,8 @@ class TuneResult(Result):
         ``closure`` (verdict and per-joint numbers) of the chosen design.
     evaluations : tuple of Evaluation
     front : tuple of int
-        Indices into ``evaluations``: error vs peak torque (complete ones).
+        Indices into ``evaluations``: error vs peak torque over its limit
+        (:func:`dracon.tune.tuning.torque_key`; complete ones).
     front_bound : tuple of int
         Indices: error vs certified ultimate bound (complete ones).
     findings : tuple of Finding

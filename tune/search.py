@@ -5,12 +5,24 @@
    moves with the reference model (the paper's arm: [0.003938, 0.01958] at
    w = 1 and [0.003937, 0.01961] at w = 120), so one search serves all.
 2. coarse: one bandwidth for every joint on a geometric grid scaled to the
-   sampling rate (w h from 0.01 to 0.5), damping 1, at the nominal plant;
+   sampling rate (w h from 0.01 to 0.3, extended down to ``W_FLOOR`` at
+   short periods: :func:`w_grid`), damping 1 and 2;
 3. shape: from the two best, damping, boundary-layer gain and integral gain
    one at a time;
 4. joints: each joint's bandwidth alone, then the common bandwidth finer;
-5. corners: the best few so far are simulated at every payload x mass-scale
-   corner; the best complete one is refined once more on its bandwidth.
+5. explore: ``EXPLORE`` candidates with every knob of every joint drawn
+   log-uniformly about the best (w and zeta within 3x, the layer and
+   integral gains 5x; seeded): the joints need not share a shape (on the
+   paper's arm under the strict torque limit the best elbow is stiff and
+   lightly damped, the best shoulder soft and heavily damped), and the
+   knobs interact through the coupling, which one-at-a-time steps miss;
+6. corners: the best few so far are simulated at every payload x mass-scale
+   corner;
+7. polish: a (1+1) evolution strategy from the best complete one, every
+   trial at every corner (``POLISH_EVALS`` trials by default).
+
+Until stage 6 a candidate is simulated at the heaviest corner only
+(:attr:`Evaluator.screen`): it binds when any corner does.
 
 A candidate's score is the larger of worst error / tolerance and peak
 torque / limit (diverged or chattering last); the chosen design is the
@@ -26,10 +38,24 @@ import numpy as np
 
 from .candidate import Knobs
 
-__all__ = ["search", "W_GRID", "SURVIVORS", "SHAPE_STEPS", "ZETA_GRID"]
+__all__ = ["search", "w_grid", "W_GRID", "W_FLOOR", "SURVIVORS", "SHAPE_STEPS", "ZETA_GRID", "EXPLORE",
+           "POLISH_EVALS", "SEED"]
 
 # Coarse grid of w h (bandwidth times period).
 W_GRID = tuple(np.geomspace(0.01, 0.3, 8))
+# Lowest bandwidth of the coarse grid at any rate, rad/s: what the arm's gravity
+# sag needs does not rise with the sampling rate, while finite-difference
+# velocity noise does (x4 at 4 kHz), so at short periods the best bandwidth
+# lies below 0.01 / h.
+W_FLOOR = 10.0
+# Candidates of the explore stage (about the best so far, screening corner only).
+EXPLORE = 30
+# The polish stage's trials, its first and smallest spread (fractions of the explore stage's).
+POLISH_EVALS = 40
+POLISH_SCALE = 0.25
+POLISH_MIN = 0.03
+# Seed of the explore and polish stages' draws (a tune is reproducible).
+SEED = 0
 # Coarse damping values.
 ZETA_GRID = (1.0, 2.0)
 # Candidates simulated at every corner.
@@ -94,7 +120,61 @@ def _descend(log, start, steps, stage):
     return best
 
 
-def search(evaluator, spec, progress=None):
+def w_grid(period):
+    """The coarse grid of common bandwidths, rad/s: ``W_GRID / period``, extended down to ``W_FLOOR``."""
+    top = W_GRID[-1] / period
+    lo = min(W_GRID[0] / period, W_FLOOR)
+    count = len(W_GRID) + max(0, int(math.ceil(math.log(W_GRID[0] / period / lo) / math.log(top / (W_GRID[0] / period))
+                                               * (len(W_GRID) - 1) - 1e-9)))
+    return tuple(float(x) for x in np.geomspace(lo, top, count))
+
+
+class _Spread:
+    """Log-uniform spreads of the explore stage: per knob, the largest factor either way."""
+
+    FACTORS = {"w": 3.0, "zeta": 3.0, "layer": 5.0, "integral": 5.0}
+
+    def __init__(self, rng, n):
+        self.rng, self.n = rng, n
+
+    def __call__(self, k, scale=1.0):
+        """``k`` with every knob of every joint multiplied by exp(U(-1, 1) * scale * log factor)."""
+        return k.scaled(**{name: tuple(np.exp(self.rng.uniform(-1.0, 1.0, self.n) * scale * math.log(f)))
+                           for name, f in self.FACTORS.items()})
+
+
+def _explore(log, start, spread, count):
+    """``count`` candidates spread about ``start`` (screening corner only): the best of them and ``start``."""
+    best = start
+    for _ in range(count):
+        e = log.add(spread(start.knobs), "explore")
+        if e is not None and e.score(log.spec) < best.score(log.spec):
+            best = e
+    return best
+
+
+def _polish(log, start, spread, count):
+    """(1+1) evolution strategy from ``start``, every trial at every corner (``count`` trials).
+
+    A trial multiplies every knob by a log-uniform factor of width ``scale``
+    (of the explore stage's spreads); a success widens it 1.5x, a failure
+    narrows it 0.85x (down to POLISH_MIN), so it settles on the front's ridge
+    the knobs' redundancy makes (w, zeta and the layer gain act through two
+    gains, stiffness and damping).
+    """
+    best, scale, spec = log.complete(start), POLISH_SCALE, log.spec
+    for _ in range(count):
+        e = log.add(spread(best.knobs, scale), "polish")
+        if e is not None and not e.diverged and e.score(spec) < best.score(spec):
+            e = log.complete(e)
+        if e is not None and e.complete and e.score(spec) < best.score(spec):
+            best, scale = e, scale * 1.5
+        else:
+            scale = max(scale * 0.85, POLISH_MIN)
+    return best
+
+
+def search(evaluator, spec, progress=None, explore=EXPLORE, polish=POLISH_EVALS):
     """Run the search.
 
     Parameters
@@ -102,6 +182,13 @@ def search(evaluator, spec, progress=None):
     evaluator : Evaluator
     spec : TuneSpec
     progress : callable(str), optional
+    explore : int
+        Candidates of the explore stage (``dracon tune --explore``; more
+        search a wider neighbourhood at about 0.2 s of CPU each on the
+        paper's arm at 1 kHz).
+    polish : int
+        Trials of the polish stage (``dracon tune --polish``; each at every
+        corner).
 
     Returns
     -------
@@ -113,8 +200,8 @@ def search(evaluator, spec, progress=None):
     log = _Log(evaluator, spec, progress)
     for z in ZETA_GRID:
         least = math.inf
-        for wh in W_GRID:
-            e = log.add(Knobs((wh / spec.period,) * n, (z,) * n, (0.3,) * n, (0.1,) * n), "coarse")
+        for w in w_grid(spec.period):
+            e = log.add(Knobs((w,) * n, (z,) * n, (0.3,) * n, (0.1,) * n), "coarse")
             if e is None:
                 continue
             if e.diverged or e.worst_error > 10 * least:
@@ -132,12 +219,13 @@ def search(evaluator, spec, progress=None):
             fac[i] = f
             steps.append(_scale({"w": tuple(fac)}))
     steps += [_scale({"w": 0.85}), _scale({"w": 1.18})]
-    _descend(log, best, steps, "joints")
+    best = _descend(log, best, steps, "joints")
+    spread = _Spread(np.random.default_rng(SEED), n)
+    if math.isfinite(best.score(spec)):
+        _explore(log, best, spread, int(explore))
     done = [log.complete(e) for e in log.best(SURVIVORS)]
     best = min(done, key=lambda e: e.score(spec))
-    for f in (0.8, 1.25):
-        e = log.add(best.knobs.scaled(w=f), "refine")
-        if e is not None and math.isfinite(e.score(spec)):
-            log.complete(e)
+    if math.isfinite(best.score(spec)):
+        _polish(log, best, spread, int(polish))
     chosen = log.best(1, complete=True)
     return list(log.all.values()), (chosen[0] if chosen else None)

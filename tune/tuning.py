@@ -15,11 +15,13 @@ from dracon.verify.propose import propose
 from .candidate import Knobs
 from .evaluate import Evaluator, with_beta
 from .result import Finding, TuneResult, pareto
-from .search import search
+from .search import EXPLORE, POLISH_EVALS, search
 from .writer import write_design
 
-__all__ = ["tune", "certify", "CERTIFY_SECONDS", "tune_problems", "write_tuned"]
+__all__ = ["tune", "certify", "CERTIFY_SECONDS", "MAX_EXPLORE", "tune_problems", "write_tuned", "torque_key"]
 
+# The largest explore or polish stage accepted (20 to 40 minutes of CPU on the paper's arm at 1 kHz).
+MAX_EXPLORE = 5000
 # Seconds given to verify's certification of the chosen design.
 CERTIFY_SECONDS = 10.0
 
@@ -40,7 +42,7 @@ def certify(design_result, seconds=CERTIFY_SECONDS):
     """
     from dracon.verify.checks import verify
 
-    res = verify(design_result, gap=0.01, budget=seconds)
+    res = verify(design_result, gap=0.01, max_seconds=seconds)
     return {"passed": bool(res.passed),
             "checks": [{"name": c.name, "verdict": c.verdict, "lower": c.lower, "upper": c.upper}
                        for c in res.checks]}
@@ -51,9 +53,9 @@ def _sig(x, digits):
 
 
 def _rounded(knobs):
-    """Knobs a person would write: w to 3 significant digits, the rest to 2."""
-    return Knobs(tuple(_sig(x, 3) for x in knobs.w), tuple(_sig(x, 2) for x in knobs.zeta),
-                 tuple(_sig(x, 2) for x in knobs.layer), tuple(_sig(x, 2) for x in knobs.integral))
+    """Knobs a person would write: 3 significant digits (2 moved the paper's arm's score by ~1 %)."""
+    return Knobs(tuple(_sig(x, 3) for x in knobs.w), tuple(_sig(x, 3) for x in knobs.zeta),
+                 tuple(_sig(x, 3) for x in knobs.layer), tuple(_sig(x, 3) for x in knobs.integral))
 
 
 def _final(ev, chosen, margin, progress):
@@ -124,6 +126,36 @@ def _message(met, chosen, evals, spec):
             f"torque demand {[round(p, 1) for p in chosen.peak_torque]} N m; {within}")
 
 
+def _velocity_noise(ev, dr, fin):
+    """Finding: the chosen design at its binding corner with the drive's velocity estimate and with the true one.
+
+    A finite difference of an encoder reading errs by up to one count per
+    sample (q / h rad/s), which the law's velocity gain turns into torque
+    demand; the run with the exact velocity (same encoder, delay, limits)
+    separates that noise from the demand the move itself needs. None for a
+    drive that reads the exact velocity.
+    """
+    drive = ev.base.design.drive
+    if drive.velocity == "exact" or fin is None or not fin.runs:
+        return None
+    run = max(fin.runs, key=lambda r: (r.torque_ratio, max(r.max_error)))
+    corner = (run.payload, run.mass_scale)
+    clean = ev.run(dr, corner, exact_velocity=True)
+    if clean.diverged or run.diverged:
+        return None
+    gain = [(1.0 + k) * 2.0 * z * w / b for k, z, w, b in zip(fin.knobs.layer, fin.knobs.zeta, fin.knobs.w, ev.base.beta)]
+    q = drive.quantum(len(gain))
+    count = "" if q is None else (f"; one encoder count per sample is {float(q[0]) / ev.spec.period:.3g} rad/s, "
+                                  f"the law's velocity gains (1 + layer) 2 zeta w / beta are "
+                                  f"{[float(f'{g:.3g}') for g in gain]} N m s/rad")
+    return Finding(
+        "velocity-noise",
+        f"at the binding corner (payload {run.payload:g} kg, mass x {run.mass_scale:g}) the chosen design demands "
+        f"{[round(x, 1) for x in run.peak_torque]} N m with the drive's {drive.velocity} velocity and "
+        f"{[round(x, 1) for x in clean.peak_torque]} N m with the exact velocity (same encoder, delay and limits), "
+        f"max error {max(run.max_error):.4g} vs {max(clean.max_error):.4g} rad{count}")
+
+
 def _findings(evals, fin, closing):
     """The certificate's finding about the method (with numbers)."""
     out = []
@@ -156,7 +188,8 @@ def _findings(evals, fin, closing):
     return tuple(out)
 
 
-def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SECONDS):
+def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SECONDS, explore=EXPLORE,
+         polish=POLISH_EVALS):
     """Search a design meeting ``spec`` (module :mod:`dracon.tune.search`).
 
     Parameters
@@ -169,6 +202,9 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     progress : callable(str), optional
     certify_seconds : float or None
         Budget of ``verify`` on the chosen design (None: not run).
+    explore, polish : int
+        Candidates of the search's explore stage and trials of its polish
+        stage (:func:`dracon.tune.search.search`).
 
     Returns
     -------
@@ -181,7 +217,7 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     beta = np.array([_sig(b, 4) for b in prop.beta])
     ev = Evaluator(with_beta(result, beta), spec, margin)
     base_peak = tuple(ev.baseline.values())
-    evals, chosen = search(ev, spec, progress)
+    evals, chosen = search(ev, spec, progress, explore, polish)
     fin, dr, note, off, closing, cert = None, None, prop.message, (), None, {}
     if chosen is not None:
         fin, dr, note = _final(ev, chosen, margin, progress)
@@ -193,12 +229,26 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     met = fin is not None and fin.meets(spec)
     evals = tuple(evals)
     comp = [i for i, e in enumerate(evals) if e.complete and math.isfinite(e.worst_error)]
-    front = tuple(comp[i] for i in pareto([(evals[j].worst_error, max(evals[j].peak_torque)) for j in comp]))
+    front = tuple(comp[i] for i in pareto([(evals[j].worst_error, torque_key(evals[j], spec)) for j in comp]))
     front_b = tuple(comp[i] for i in pareto([(evals[j].worst_error, max(evals[j].ultimate_bound)) for j in comp]))
+    found = _findings(evals, fin, closing) if evals else ()
+    noise = _velocity_noise(ev, dr, fin) if dr is not None else None
     return TuneResult(result.design.name, spec, met, fin, dr, np.asarray(beta), base_peak, off, closing, cert,
-                      evals, front, front_b, _findings(evals, fin, closing) if evals else (),
+                      evals, front, front_b, found + ((noise,) if noise is not None else ()),
                       _message(met, fin, evals, spec) + ("" if fin is not None else f"; design helper: {prop.message}"),
                       time.perf_counter() - t0)
+
+
+def torque_key(e, spec):
+    """The torque coordinate of the trade-off: peak demand over the limit (max over joints and corners).
+
+    Joints have limits of different sizes (the paper's arm: 7.6 and 2.8 kN m
+    under 2x the nominal baseline), so N m would hide the elbow; without
+    any limit, the peak demand in N m (max over joints).
+    """
+    if spec.torque_limit is None and spec.torque_ratio is None:
+        return max(e.peak_torque)
+    return e.ratios(spec)[1]
 
 
 def _pair(name, v, lo_ok):
@@ -218,9 +268,15 @@ def _positive(x):
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
 
 
-def tune_problems(design, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin):
+def tune_problems(design, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin,
+                  explore=EXPLORE, polish=POLISH_EVALS, torque_baseline="corner"):
     """Every invalid parameter of :func:`dracon.api.tune` (list of str, each naming it)."""
     out = []
+    if torque_baseline not in ("corner", "nominal"):
+        out.append(f"torque_baseline: must be 'corner' or 'nominal', got {torque_baseline!r}")
+    for name, v in (("explore", explore), ("polish", polish)):
+        if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_EXPLORE):
+            out.append(f"{name}: must be a whole number of candidates from 0 to {MAX_EXPLORE}, got {v!r}")
     if not _positive(tolerance):
         out.append(f"tolerance: must be a number of radians > 0, got {tolerance!r}")
     move = max(j.trajectory.duration for j in design.joints)
@@ -259,6 +315,7 @@ def write_tuned(res, path):
     name = d.name if d.name.endswith("-tuned") else f"{d.name}-tuned"[:64]
     lim = (f"torque limit {list(s.torque_limit)} N m" if s.torque_limit else "") + (
         f"{', ' if s.torque_limit else ''}peak demand <= {s.torque_ratio:g}x the computed-torque baseline's"
+        + (" on the nominal plant" if s.torque_baseline == "nominal" else " at each payload")
         if s.torque_ratio else "")
     head = (f"Found by `dracon tune` on {d.name}: tolerance {s.tolerance:g} rad in the sampled-data run at "
             f"h = {s.period:g} s,\npayload {s.payload[0]:g}..{s.payload[1]:g} kg, mass x "
