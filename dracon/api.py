@@ -461,8 +461,7 @@ def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0
 
 def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torque_limit=None,
          torque_ratio=None, payload=None, mass_scale=(1.0, 1.0), drive=None, margin=0.05, write=None,
-         certify_seconds=10.0, progress=None, torque_baseline="corner", explore=30,
-         polish=40):
+         certify_seconds=10.0, progress=None, torque_baseline="corner", explore=30, polish=40):
     """Search a design that tracks within ``tolerance`` in sampled data (``dracon tune``).
 
     Parameters
@@ -512,7 +511,6 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
 
     from dracon.design.drive_model import DriveModel
     from dracon.tune import TuneSpec, tune as _tune, tune_problems, write_tuned
-
     given = _resolve(source, file, case)
     d = given.design if isinstance(given, DesignResult) else given
     if isinstance(drive, dict):
@@ -520,8 +518,8 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     period = d.simulate.get("period", 1e-3) if period is None else period
     if payload is None:
         payload = (d.simulate.get("payload", 0.0),) * 2
-    problems = tune_problems(d, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin, explore,
-                             polish, torque_baseline)
+    problems = tune_problems(d, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin,
+                             explore, polish, torque_baseline)
     if drive is not None and not isinstance(drive, DriveModel):
         problems.append(f"drive: must be a DriveModel or a dict of its fields, got {type(drive).__name__}")
     if problems:
@@ -535,8 +533,8 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     spec = TuneSpec(float(tolerance), float(period), lim, tuple(float(x) for x in payload),
                     tuple(float(x) for x in mass_scale), None if torque_ratio is None else float(torque_ratio),
                     torque_baseline)
-    res = _tune(result, spec, margin=margin, progress=progress, certify_seconds=certify_seconds, explore=explore,
-                polish=polish)
+    res = _tune(result, spec, margin=margin, progress=progress, certify_seconds=certify_seconds,
+                explore=explore, polish=polish)
     if write is not None and res.design is not None:
         res = replace(res, written=str(write_tuned(res, write)))
     return res

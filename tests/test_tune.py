@@ -79,6 +79,37 @@ def test_candidate_reuses_the_model_and_equals_a_fresh_design(paper):
         assert np.array_equal(a.K_x, b.K_x) and a.K_b == b.K_b and np.array_equal(a.P, b.P)
 
 
+def test_coarse_grid_reaches_down_at_short_periods():
+    from dracon.tune.search import W_FLOOR, W_GRID, w_grid
+
+    # At 1 kHz the grid is w h = W_GRID exactly (1e-12 relative): 10 to 300 rad/s.
+    assert np.allclose(np.array(w_grid(1e-3)) * 1e-3, W_GRID, rtol=1e-12)
+    g = np.array(w_grid(2.5e-4))
+    # At 4 kHz: from W_FLOOR (not 0.01 / h = 40 rad/s) up to 0.3 / h = 1200 rad/s, geometric (1e-9).
+    assert g[0] == pytest.approx(W_FLOOR, rel=1e-12) and g[-1] == pytest.approx(1200.0, rel=1e-12)
+    ratios = g[1:] / g[:-1]
+    assert np.allclose(ratios, ratios[0], rtol=1e-9) and ratios[0] <= (W_GRID[1] / W_GRID[0]) * (1 + 1e-9)
+
+
+def test_nominal_torque_baseline_is_one_limit_at_every_payload(paper):
+    from dracon.tune.evaluate import Evaluator
+
+    spec = TuneSpec(0.01, 1e-3, None, (0.0, 10.0), (1.0, 1.0), 2.0, "nominal")
+    ev = Evaluator(paper, spec)
+    # The computed-torque run on the nominal plant, by run_law directly (a second path).
+    ct = run_law(paper, Law("computed_torque"), SimOptions(baselines=False, check=False))
+    want = 2.0 * np.max(np.abs(ct.tau), axis=0)
+    # The paper's shoulder baseline peaks at 3.8 kN m (the figure, 1 %).
+    assert want[0] / 2.0 == pytest.approx(3811.0, rel=0.01)
+    for c in ev.corners:  # the same limit at 0 and 10 kg (1e-9 relative)
+        assert np.allclose(ev.limit(c), want, rtol=1e-9)
+    per = Evaluator(paper, replace(spec, torque_baseline="corner"))
+    heavy = per.corners[-1]
+    assert heavy == (10.0, 1.0) and ev.screen == len(ev.corners) - 1  # the heaviest corner screens
+    # Per corner, 10 kg's own baseline is larger than the nominal one (payload adds gravity).
+    assert all(a > b for a, b in zip(per.limit(heavy), want))
+
+
 def test_pareto_and_corners():
     pts = [(1.0, 5.0), (2.0, 4.0), (1.5, 6.0), (3.0, 1.0), (2.5, 4.0)]
     # Non-dominated by hand: (1,5), (2,4), (3,1).
@@ -171,7 +202,7 @@ def pendulum_tuned(tmp_path_factory):
     src = d / "pendulum.toml"
     src.write_text(PENDULUM)
     res = api.tune(src, tolerance=0.005, period=2e-3, payload=(0.0, 0.5), write=d / "tuned.toml",
-                   certify_seconds=None)
+                   certify_seconds=None, explore=8, polish=8)
     return res, d / "tuned.toml"
 
 
@@ -202,7 +233,7 @@ def test_tune_says_which_constraint_binds(pendulum_tuned, tmp_path):
     src = tmp_path / "p.toml"
     src.write_text(PENDULUM)
     # A torque limit below the pendulum's own gravity torque (m g l / 2 ~ 4.9 N m) cannot be met.
-    r = api.tune(src, tolerance=0.005, period=2e-3, torque_limit=[1.0], certify_seconds=None)
+    r = api.tune(src, tolerance=0.005, period=2e-3, torque_limit=[1.0], certify_seconds=None, explore=0, polish=0)
     assert not r.met
     assert "cannot be met" in r.message and "torque: joint 1" in r.message
 
@@ -218,11 +249,15 @@ def test_tuned_case_meets_its_targets_at_10_kg():
     plant = derive(perturbed_chain(dr.dynamics.chain, 10.0, 1.0))
     opts = SimOptions(payload=10.0, baselines=False, check=False)
     m = joint_metrics(run_sampled(dr, 1e-3, opts, plant=plant), dr)
-    ct = run_law(dr, Law("computed_torque"), opts, plant=plant)
+    # The computed-torque baseline on the nominal plant (0 kg, where its model is exact): 3.8 kN m
+    # at the shoulder on the paper's trapezoid (the figure, 1 %).
+    ct = run_law(dr, Law("computed_torque"), SimOptions(baselines=False, check=False))
     ct_peak = np.max(np.abs(ct.tau), axis=0)
+    assert ct_peak[0] == pytest.approx(3811.0, rel=0.01)
     for j, x in enumerate(m):
         assert x.position_error_vs_desired.max_abs <= 0.01  # the target, rad
-        assert x.peak_abs_demand <= 2.0 * ct_peak[j]  # 2x the baseline on the same move and plant
+        # The case was tuned to 2.1x the nominal baseline at every payload (its file says why not 2x).
+        assert x.peak_abs_demand <= 2.1 * ct_peak[j]
         assert not x.chattering
 
 
@@ -255,6 +290,9 @@ def test_integral_claim_states_its_tolerance():
     ({"tolerance": 0.01, "period": 6.0}, "period: must be shorter than the move"),
     ({"tolerance": 0.01, "torque_limit": [100.0, -1.0]}, "torque_limit[1]: must be a torque > 0"),
     ({"tolerance": 0.01, "mass_scale": (0.0, 1.0)}, "mass_scale: out of range"),
+    ({"tolerance": 0.01, "explore": -1}, "explore: must be a whole number"),
+    ({"tolerance": 0.01, "polish": 2.5}, "polish: must be a whole number"),
+    ({"tolerance": 0.01, "torque_ratio": 2.0, "torque_baseline": "max"}, "torque_baseline: must be"),
 ])
 def test_bad_input_names_the_parameter(kw, needle):
     with pytest.raises(DesignError) as exc:

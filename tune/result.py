@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from dracon.results import Result, jsonable
 
@@ -79,6 +79,9 @@ class TuneResult(Result):
     wall_time_s : float
     written : str or None
         Where ``--write`` wrote the chosen design.
+    search : dict
+        The search's sizes (``explore``, ``polish``): with the spec, what
+        reproduces the result.
     """
 
     case: str
@@ -98,6 +101,7 @@ class TuneResult(Result):
     message: str
     wall_time_s: float
     written: str | None = None
+    search: dict = field(default_factory=dict)
 
     def headline(self):
         return f"{self.case}: {'met' if self.met else 'NOT met'}, {len(self.evaluations)} candidates"
@@ -114,7 +118,7 @@ class TuneResult(Result):
             "findings": [f.to_dict() for f in self.findings],
             "front": list(self.front), "front_bound": list(self.front_bound),
             "candidates": [e.to_dict() for e in self.evaluations],
-            "wall_time_s": self.wall_time_s, "written": self.written,
+            "wall_time_s": self.wall_time_s, "written": self.written, "search": self.search,
         })
 
     def summary(self):

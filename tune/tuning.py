@@ -58,8 +58,32 @@ def _rounded(knobs):
                  tuple(_sig(x, 3) for x in knobs.layer), tuple(_sig(x, 3) for x in knobs.integral))
 
 
+# Complete candidates re-simulated with their knobs rounded; the best of them is chosen.
+FINALISTS = 3
+
+
+def _rounded_best(ev, evals, chosen, spec):
+    """The best of the top FINALISTS complete candidates once their knobs are rounded, re-simulated.
+
+    With finite-difference velocity the peak demand moves by a few percent
+    between neighbouring knobs (the quantization pattern shifts), so the
+    rounded search winner need not stay the best, or within the limit.
+    """
+    top = sorted((e for e in evals if e.complete), key=lambda e: e.score(spec))[:FINALISTS] or [chosen]
+    best = None
+    for e in top:
+        k = _rounded(e.knobs)
+        r = ev.evaluate(k, "final")
+        if r is None:
+            continue
+        r = ev.complete(r)
+        if best is None or r.score(spec) < best.score(spec):
+            best = r
+    return best if best is not None else chosen
+
+
 def _final(ev, chosen, margin, progress):
-    """The chosen candidate, rounded, with rho by point exchange at the search's beta, re-simulated."""
+    """The chosen candidate (knobs already rounded), with rho by point exchange at the search's beta, re-simulated."""
     chosen = replace(chosen, knobs=_rounded(chosen.knobs))
     probe = ev.result(chosen.knobs)
     prop = propose(probe, operating_set(probe.design), margin=margin, beta=ev.base.beta, progress=progress)
@@ -220,7 +244,7 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     evals, chosen = search(ev, spec, progress, explore, polish)
     fin, dr, note, off, closing, cert = None, None, prop.message, (), None, {}
     if chosen is not None:
-        fin, dr, note = _final(ev, chosen, margin, progress)
+        fin, dr, note = _final(ev, _rounded_best(ev, evals, chosen, spec), margin, progress)
         off = tuple(ev.run(dr, c, integral=False) for c in ev.corners)
         closing = _closing_run(ev, dr)
         cert = {"closure": closure(dr).to_dict(), "rho": note}
@@ -236,7 +260,7 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     return TuneResult(result.design.name, spec, met, fin, dr, np.asarray(beta), base_peak, off, closing, cert,
                       evals, front, front_b, found + ((noise,) if noise is not None else ()),
                       _message(met, fin, evals, spec) + ("" if fin is not None else f"; design helper: {prop.message}"),
-                      time.perf_counter() - t0)
+                      time.perf_counter() - t0, search={"explore": int(explore), "polish": int(polish)})
 
 
 def torque_key(e, spec):
@@ -319,7 +343,9 @@ def write_tuned(res, path):
         if s.torque_ratio else "")
     head = (f"Found by `dracon tune` on {d.name}: tolerance {s.tolerance:g} rad in the sampled-data run at "
             f"h = {s.period:g} s,\npayload {s.payload[0]:g}..{s.payload[1]:g} kg, mass x "
-            f"{s.mass_scale[0]:g}..{s.mass_scale[1]:g}{', ' + lim if lim else ''}.\n"
+            f"{s.mass_scale[0]:g}..{s.mass_scale[1]:g}{', ' + lim if lim else ''};\n"
+            f"drive: {d.drive.describe()}; search: explore {res.search.get('explore')}, "
+            f"polish {res.search.get('polish')} (seeded).\n"
             f"Outcome: {res.message}.\n"
             f"beta from the design helper; rho by its point exchange at that beta; reference poles,\n"
             f"Q = diag(w^2, 1), delta and alpha from the tuner's knobs (dracon.tune.candidate).\n"
