@@ -461,7 +461,7 @@ def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0
 
 def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torque_limit=None,
          torque_ratio=None, payload=None, mass_scale=(1.0, 1.0), drive=None, margin=0.05, write=None,
-         certify_seconds=10.0, progress=None, torque_baseline="corner", explore=30, polish=40):
+         certify_seconds=120.0, progress=None, torque_baseline="corner", explore=30, polish=40):
     """Search a design that tracks within ``tolerance`` in sampled data (``dracon tune``).
 
     Parameters
@@ -494,7 +494,8 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     write : str or Path, optional
         Write the chosen design there as a commented TOML design file.
     certify_seconds : float or None
-        Budget of ``verify`` on the chosen design (None: not run).
+        Wall-clock cap on ``verify`` of the chosen design (None: not run;
+        its verdicts follow from its default work count below the cap).
     progress : callable(str), optional
 
     Returns

@@ -50,17 +50,17 @@ def _closure_note(res):
     if "closure-never-passes" not in codes:
         return ""
     best = min(res.evaluations, key=lambda e: max(e.ultimate_bound))
-    lines = ["no candidate closes the loop (a finding about the method):",
-             f"smallest certified ultimate bound {max(best.ultimate_bound):.3g} at w = "
-             f"{[round(x, 1) for x in best.knobs.w]},",
-             "needing delta <= " + ", ".join("none" if d is None else f"{d:.2g}" for d in best.delta_max)
-             + " (its delta " + ", ".join(f"{d:.2g}" for d in best.delta) + ")"]
+    lines = ["No candidate closes the loop (a finding about the method, not about this arm's tuning): "
+             f"the smallest certified ultimate bound, {max(best.ultimate_bound):.3g} at w = "
+             f"{[round(x, 1) for x in best.knobs.w]} rad/s,",
+             "needs delta <= " + ", ".join("none" if d is None else f"{d:.2g}" for d in best.delta_max)
+             + " (its delta " + ", ".join(f"{d:.2g}" for d in best.delta) + ")."]
     c = res.closing
     if c is not None:
         what = ("diverges" if c.diverged else
                 f"max error {max(c.max_error):.3g} rad, peak demand {max(c.peak_torque):.3g} N m"
                 + (", chattering" if any(c.chattering) else ""))
-        lines.append(f"chosen design at its closing delta, sampled: {what}")
+        lines.append(f"The chosen design with its delta at the closing one, in sampled data: {what}.")
     return "\n".join(lines)
 
 
@@ -108,11 +108,13 @@ def front_figure(res, path):
         panels[0][0].axvline(1.0, ls="--", c="tab:orange", lw=1, label="torque limit")
     panels[0][0].legend(fontsize=7)
     note = _closure_note(res)
-    if note:
-        panels[1][0].text(0.02, 0.02, note, transform=panels[1][0].transAxes, fontsize=6.5, va="bottom",
-                          bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "0.7"})
     fig.suptitle(f"dracon tune {res.case}: h = {res.spec.period:g} s, payload "
                  f"{res.spec.payload[0]:g}..{res.spec.payload[1]:g} kg", fontsize=9)
-    fig.tight_layout()
+    if note:  # below both panels: the certificate's finding, stated as one about the method
+        fig.set_size_inches(10, 5.2)
+        fig.text(0.5, 0.01, note, ha="center", va="bottom", fontsize=7.5)
+        fig.tight_layout(rect=(0, 0.17, 1, 1))
+    else:
+        fig.tight_layout()
     fig.savefig(out)
     return out

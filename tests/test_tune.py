@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
@@ -300,21 +298,22 @@ def test_bad_input_names_the_parameter(kw, needle):
     assert any(needle in p for p in exc.value.problems)
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "dracon", *args], capture_output=True, text=True, timeout=600)
+def test_cli_tune_bad_input_exit_2(capsys):
+    from dracon.cli import main
+
+    code = main(["tune", "--case", PAPER, "--tolerance", "-1", "--payload", "10,0", "--torque-limit", "-5x",
+                 "--explore", "-3"])
+    err = capsys.readouterr().err
+    assert code == 2
+    for flag in ("--tolerance", "--payload", "--torque-limit", "explore"):
+        assert flag in err
 
 
-def test_cli_tune_bad_input_exit_2():
-    p = _cli("tune", "--case", PAPER, "--tolerance", "-1", "--payload", "10,0", "--torque-limit", "-5x")
-    assert p.returncode == 2
-    for flag in ("--tolerance", "--payload", "--torque-limit"):
-        assert flag in p.stderr
+def test_cli_propose_planar_3_link_is_consistent_and_hints(capsys):
+    from dracon.cli import main
 
-
-def test_cli_propose_planar_3_link_is_consistent_and_hints():
-    p = _cli("propose", "--case", "planar-3-link", "--json")
-    assert p.returncode == 1
-    d = json.loads(p.stdout)
+    assert main(["propose", "--case", "planar-3-link", "--json"]) == 1
+    d = json.loads(capsys.readouterr().out)
     named = re.search(r"the best beta tried \(the beta above\), \[([^\]]*)\]", d["message"])
     # The beta printed is the beta the message names (6 decimals, as it prints).
     assert named and np.allclose([float(x) for x in named.group(1).split(",")], np.round(d["beta"], 6),

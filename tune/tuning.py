@@ -22,8 +22,10 @@ __all__ = ["tune", "certify", "CERTIFY_SECONDS", "MAX_EXPLORE", "tune_problems",
 
 # The largest explore or polish stage accepted (20 to 40 minutes of CPU on the paper's arm at 1 kHz).
 MAX_EXPLORE = 5000
-# Seconds given to verify's certification of the chosen design.
-CERTIFY_SECONDS = 10.0
+# Wall-clock cap on verify's certification of the chosen design, s: a cap, not
+# the budget (verify's work count is, so the verdicts do not depend on the
+# machine's load); the paper's arm needs about 8 s of CPU.
+CERTIFY_SECONDS = 120.0
 
 
 def certify(design_result, seconds=CERTIFY_SECONDS):
@@ -63,28 +65,30 @@ FINALISTS = 3
 
 
 def _rounded_best(ev, evals, chosen, spec):
-    """The best of the top FINALISTS complete candidates once their knobs are rounded, re-simulated.
+    """The candidate to finish: the best of the top FINALISTS complete ones once their knobs are rounded.
 
     With finite-difference velocity the peak demand moves by a few percent
     between neighbouring knobs (the quantization pattern shifts), so the
-    rounded search winner need not stay the best, or within the limit.
+    rounded search winner need not stay the best, or within the limit: when
+    no rounded finalist meets the specification but an unrounded one does,
+    that one is kept as it is (its file then carries the knobs' full digits).
     """
     top = sorted((e for e in evals if e.complete), key=lambda e: e.score(spec))[:FINALISTS] or [chosen]
     best = None
     for e in top:
-        k = _rounded(e.knobs)
-        r = ev.evaluate(k, "final")
+        r = ev.evaluate(_rounded(e.knobs), "final")
         if r is None:
             continue
         r = ev.complete(r)
         if best is None or r.score(spec) < best.score(spec):
             best = r
-    return best if best is not None else chosen
+    if best is None or (not best.meets(spec) and top[0].meets(spec)):
+        return top[0]
+    return best
 
 
 def _final(ev, chosen, margin, progress):
-    """The chosen candidate (knobs already rounded), with rho by point exchange at the search's beta, re-simulated."""
-    chosen = replace(chosen, knobs=_rounded(chosen.knobs))
+    """The candidate ``chosen`` with rho by point exchange at the search's beta, re-simulated."""
     probe = ev.result(chosen.knobs)
     prop = propose(probe, operating_set(probe.design), margin=margin, beta=ev.base.beta, progress=progress)
     if not prop.feasible:
@@ -349,8 +353,8 @@ def write_tuned(res, path):
             f"Outcome: {res.message}.\n"
             f"beta from the design helper; rho by its point exchange at that beta; reference poles,\n"
             f"Q = diag(w^2, 1), delta and alpha from the tuner's knobs (dracon.tune.candidate).\n"
-            f"Certificate: closure {res.certificate.get('closure', {}).get('verdict')}"
-            + "".join(f", {c['name']} {c['verdict']}" for c in res.certificate.get("verify", {}).get("checks", []))
+            "Certificate: " + (", ".join(f"{c['name']} {c['verdict']}" for c in res.certificate.get("verify", {}).get(
+                "checks", [])) or f"closure {res.certificate.get('closure', {}).get('verdict')}")
             + " (see `dracon verify`, `dracon tune` for the finding about the method).")
     notes = [f"tuned: w = {w:.6g} rad/s, zeta = {z:.3g}, boundary-layer gain {lg:.3g}, integral gain {ig:.3g}"
              for w, z, lg, ig in zip(c.knobs.w, c.knobs.zeta, c.knobs.layer, c.knobs.integral)]
