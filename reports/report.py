@@ -25,7 +25,8 @@ from .provenance import provenance
 __all__ = ["assemble", "clean", "stage_dicts", "figure_list", "stamp_line", "TIMING_KEYS", "SCHEMA_PATH",
            "SCHEMA_ID", "MEASURED_KEY"]
 
-TIMING_KEYS = frozenset({"seconds", "wall_time_s"})
+# robustness execution times too (set-up, CPU per process): machine- and load-dependent.
+TIMING_KEYS = frozenset({"seconds", "wall_time_s", "setup_s", "runs_cpu_s", "cpu_s_per_process"})
 SCHEMA_PATH = Path(__file__).with_name("results.schema.json")
 SCHEMA_ID = "dracon-report-results/1"
 # results.json's one machine-dependent entry (written on one line, beside "generated").
