@@ -30,15 +30,16 @@ REPR_MAX = 200
 
 
 @pytest.fixture(scope="module")
-def result():
-    """The paper's design, computed once for the module."""
-    return api.design("yuan-book-1988")
+def result(paper_design):
+    """The paper's design, ``api.design("yuan-book-1988")``, computed once (tests/conftest.py)."""
+    return paper_design
 
 
 @pytest.fixture(scope="module")
-def verified(result):
-    """verify of the shared design (the paper's case fails its checks by design)."""
-    return api.verify(result)
+def verified(result, paper_verify):
+    """``api.verify(result)`` of the shared design, computed once (tests/conftest.py);
+    the paper's case fails its checks by design."""
+    return paper_verify
 
 
 @pytest.fixture

@@ -318,7 +318,9 @@ def console_blocks():
 
 
 @pytest.mark.parametrize("command,shown", console_blocks())
-def test_docs_command_prints_what_is_shown(command, shown, tmp_path, monkeypatch):
+def test_docs_command_prints_what_is_shown(command, shown, tmp_path, monkeypatch, shared_stages):
+    # The stages answer from the session's memo (tests/conftest.py): the
+    # tutorial's v2 is verified once for its command and its Python example.
     monkeypatch.chdir(ROOT)
     got, expected, real = dracon_docs.run_shown(command, tmp_path / "figures")
     assert got == expected, command
@@ -341,7 +343,7 @@ def test_console_blocks_exist():
     assert len(console_blocks()) >= 7
 
 
-def test_tutorial_python_example_runs(monkeypatch):
+def test_tutorial_python_example_runs(monkeypatch, shared_stages):
     monkeypatch.chdir(ROOT)
     text = (DOCS / "tutorial.md").read_text(encoding="utf-8")
     (code,) = re.findall(r"```python\n(.*?)```", text, flags=re.S)

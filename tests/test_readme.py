@@ -15,7 +15,8 @@ def blocks(lang):
     return re.findall(rf"```{lang}\n(.*?)```", README, flags=re.S)
 
 
-def test_python_example_runs():
+def test_python_example_runs(shared_stages):
+    # api.design / api.verify answer from the session's memo (tests/conftest.py).
     (code,) = blocks("python")
     ns = {}
     exec(compile(code, "README.md", "exec"), ns)  # our own documentation, not input
@@ -26,7 +27,10 @@ USE = [line.split("#")[0].strip() for line in blocks("sh")[2].splitlines() if li
 
 
 @pytest.mark.parametrize("line", USE)
-def test_use_lines_run(line, tmp_path, capsys, monkeypatch):
+def test_use_lines_run(line, tmp_path, capsys, monkeypatch, shared_stages):
+    # The stages answer from the session's memo (tests/conftest.py): the
+    # paper's verify and propose are computed once for this file and the
+    # others that use them; the CLI's parsing, printing and status still run.
     monkeypatch.chdir(Path(__file__).resolve().parents[1])
     argv = shlex.split(line)
     assert argv[0] == "dracon"

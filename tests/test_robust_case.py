@@ -17,8 +17,9 @@ from dracon.verify.checks import CHECK_NAMES
 
 
 @pytest.fixture(scope="module")
-def robust():
-    return api.verify(case="yuan-book-1988-robust", gap=0.01)
+def robust(robust_verify):
+    # api.verify(case="yuan-book-1988-robust", gap=0.01), shared (tests/conftest.py)
+    return robust_verify
 
 
 def test_robust_case_passes_every_check_but_closure(robust):
@@ -48,8 +49,8 @@ def test_robust_case_same_arm_and_references_as_paper(robust):
 
 
 @pytest.fixture(scope="module")
-def planar_proposal():
-    return api.propose(case="planar-3-link")
+def planar_proposal(stages):
+    return stages.propose(case="planar-3-link")
 
 
 def _recording(result, calls):
@@ -79,10 +80,12 @@ def test_cli_exit_status_for_robust_case(robust, capsys, monkeypatch):
     assert (kwargs["work"], kwargs["max_seconds"], kwargs["arithmetic"]) == (123, 7.0, "arb")
 
 
-def test_propose_on_paper_case_is_feasible_and_has_margin():
+def test_propose_on_paper_case_is_feasible_and_has_margin(paper_propose):
     # The helper's rho must keep every pointwise ratio <= 1/(1 + margin) on its
     # points, and its k must be the exact corner bound of |K_x x + K_b r|.
-    prop = api.propose(case="yuan-book-1988", margin=0.05)
+    # api.propose(case="yuan-book-1988", margin=0.05), the README's line's
+    # call, shared (tests/conftest.py).
+    prop = paper_propose
     assert prop.feasible, prop.message
     assert np.all(prop.beta > 0) and np.all(prop.rho > 0)
     assert np.all(prop.rho >= prop.rho_least)

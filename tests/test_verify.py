@@ -25,13 +25,10 @@ def yb_M(q2):
 
 
 @pytest.fixture(scope="module")
-def paper():
-    return api.design()
-
-
-@pytest.fixture(scope="module")
-def paper_verify(paper):
-    return verify(paper, gap=0.01)
+def paper(paper_design):
+    # api.design() and (the fixture paper_verify) api.verify of it at gap
+    # 0.01, computed once per test process (tests/conftest.py).
+    return paper_design
 
 
 def test_reference_range_paper(paper):
@@ -151,7 +148,7 @@ def test_pointwise_lp_matches_fixed_point_and_detects_infeasible():
     assert not pointwise_lp(a, np.array([[[1.1, 0.0], [0.0, 0.5]]])).feasible
 
 
-def test_cli_verify_paper_exit_1_and_json(capsys):
+def test_cli_verify_paper_exit_1_and_json(capsys, shared_stages):
     assert main(["verify", "--json"]) == 1
     out = json.loads(capsys.readouterr().out)
     names = {c["name"] for c in out["checks"]}
@@ -342,15 +339,18 @@ def test_cli_help_states_the_default_work(capsys):
 
 
 @pytest.fixture(scope="module")
-def planar3():
-    return api.design(case="planar-3-link")
+def planar3(planar3_design):
+    return planar3_design
 
 
 @pytest.fixture(scope="module")
 def planar3_verify(planar3):
-    # A small deterministic budget: the eigenvalue certificates need a few
-    # hundred cells; the rest of the table is not what these tests check.
-    return verify(planar3, gap=0.01, work=3000)
+    # A small deterministic budget: the weighted-eigenvalue certificates
+    # these tests read converge within 500 cells (mu_min_BMB 387,
+    # mu_max_BMB 91, norm_2_E_beta_weighted 478), so their numbers are the
+    # ones any larger budget gives; the rest of the table (stopped by the
+    # budget) is not what these tests check.
+    return verify(planar3, gap=0.01, work=600)
 
 
 def test_planar_3_link_matching_certified_where_design_says_satisfied(planar3, planar3_verify):

@@ -1,0 +1,189 @@
+"""Expensive results shared by the tests of one process.
+
+A stage of the pipeline (design, verify, propose, simulate) gives the same
+result for the same input and options: that is tested once, by the tests of
+determinism (``tests/test_verify.py::test_same_input_same_numbers`` and the
+like), which compute afresh and never use these fixtures. Everywhere else a
+test needs a stage's result, not its recomputation, so the results are
+computed once per test process:
+
+- ``stages``: the memo itself. ``stages.verify(...)`` takes the arguments of
+  :func:`dracon.api.verify` and returns the result of the first identical
+  call (same case name or same file contents, same options).
+- ``shared_stages``: puts the memo in place of ``dracon.api``'s stage
+  functions for one test, so the CLI run in-process (``dracon.cli.main``)
+  reuses results too; what the CLI itself does (parsing, printing, exit
+  status) still runs.
+- Named results: ``paper_design`` and the rest below.
+
+With ``--dist loadgroup`` the files that share results run on one worker
+(``GROUPS``); every other file is its own group, as with ``--dist loadfile``.
+"""
+
+import inspect
+from pathlib import Path, PurePath
+
+import numpy as np
+import pytest
+
+from dracon import api
+from dracon.design.cases import case_names
+from dracon.verify.checks import DEFAULT_WORK
+
+# The real stage functions, taken before any test replaces them.
+_REAL = {name: getattr(api, name) for name in ("design", "verify", "propose", "simulate")}
+
+# Files whose tests share the paper's (and the robust case's) stage results:
+# one xdist group, so they are computed once. Kept small enough that the
+# group is not the longest job of a 2-worker run.
+GROUPS = {
+    "paper": ("test_readme.py", "test_robust_case.py", "test_api.py", "test_verify.py"),
+}
+
+
+def pytest_configure(config):
+    # xdist registers the mark; without xdist (-p no:xdist) it is still known.
+    config.addinivalue_line("markers", "xdist_group(name): run these tests on one xdist worker")
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    # Before xdist reads the marks (it appends the group to the node id).
+    group_of = {f: g for g, files in GROUPS.items() for f in files}
+    for item in items:
+        name = Path(str(item.fspath)).name
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(group_of.get(name, name)))
+
+
+class _Uncacheable(Exception):
+    """An argument that has no stable key (a callable, an object)."""
+
+
+def _freeze(value):
+    """A hashable key for an option value."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, PurePath):
+        return str(value)
+    if isinstance(value, (list, tuple)):
+        return tuple(_freeze(v) for v in value)
+    if isinstance(value, np.ndarray):
+        return (value.dtype.str, value.shape, value.tobytes())
+    if isinstance(value, dict):
+        return tuple(sorted((k, _freeze(v)) for k, v in value.items()))
+    raise _Uncacheable(type(value).__name__)
+
+
+class Stages:
+    """Memo of dracon.api's stages for one test process (see the module)."""
+
+    def __init__(self):
+        self._designs = {}  # source key -> DesignResult
+        self._results = {}  # (stage, id(DesignResult), options) -> result
+        self._keep = []     # the DesignResults keyed by id, kept alive
+
+    @staticmethod
+    def _source_key(source, file, case):
+        """('case', name) or ('file', path, contents); None when not cacheable."""
+        given = [v for v in (source, file, case) if v is not None]
+        if len(given) > 1:
+            return None
+        if not given:
+            return ("case", api.DEFAULT_CASE)
+        s = given[0]
+        if case is not None or (isinstance(s, str) and file is None and s in case_names()):
+            return ("case", s) if isinstance(s, str) else None
+        if isinstance(s, (str, PurePath)):
+            p = Path(s)
+            return ("file", str(p.resolve()), p.read_bytes()) if p.is_file() else None
+        return None
+
+    def design(self, source=None, *, file=None, case=None):
+        """As :func:`dracon.api.design`, computed once per source."""
+        key = self._source_key(source, file, case)
+        if key is None:
+            return _REAL["design"](source, file=file, case=case)
+        if key not in self._designs:
+            self._designs[key] = _REAL["design"](source, file=file, case=case)
+        return self._designs[key]
+
+    def _stage(self, stage, source, file, case, options, skip=("progress",)):
+        result = self.design(source, file=file, case=case)
+        # Every option with its default filled in, so that the CLI's call
+        # (all options given) and a test's (some given) share one key.
+        bound = inspect.signature(_REAL[stage]).bind(result, **options)
+        bound.apply_defaults()
+        full = {k: v for k, v in bound.arguments.items() if k not in ("source", "file", "case", "options")}
+        full.update(bound.arguments.get("options", {}))
+        if stage == "verify" and full["work"] is None:
+            full["work"] = DEFAULT_WORK  # what api.verify takes for None
+        try:
+            key = (stage, id(result), _freeze({k: v for k, v in full.items() if k not in skip}))
+        except _Uncacheable:
+            return _REAL[stage](result, **options)
+        if key not in self._results:
+            self._results[key] = _REAL[stage](result, **options)
+            self._keep.append(result)
+        return self._results[key]
+
+    def verify(self, source=None, *, file=None, case=None, **options):
+        """As :func:`dracon.api.verify` (``progress`` is not part of the key: it only reports)."""
+        return self._stage("verify", source, file, case, options)
+
+    def propose(self, source=None, *, file=None, case=None, **options):
+        """As :func:`dracon.api.propose`; a call that writes a file is not memoized."""
+        if options.get("write") is not None:
+            return _REAL["propose"](self.design(source, file=file, case=case), **options)
+        return self._stage("propose", source, file, case, options)
+
+    def simulate(self, source=None, *, file=None, case=None, **options):
+        """As :func:`dracon.api.simulate`."""
+        return self._stage("simulate", source, file, case, options, skip=())
+
+
+_STAGES = Stages()
+
+
+@pytest.fixture(scope="session")
+def stages():
+    """The process's memo of stage results (see the module)."""
+    return _STAGES
+
+
+@pytest.fixture
+def shared_stages(stages, monkeypatch):
+    """dracon.api's design, verify, propose, simulate answered from the memo for one test."""
+    for name in _REAL:
+        monkeypatch.setattr(api, name, getattr(stages, name))
+    return stages
+
+
+@pytest.fixture(scope="session")
+def paper_design(stages):
+    """``api.design(case="yuan-book-1988")``."""
+    return stages.design(case="yuan-book-1988")
+
+
+@pytest.fixture(scope="session")
+def paper_verify(stages):
+    """``api.verify(case="yuan-book-1988")`` (gap 0.01, the default work)."""
+    return stages.verify(case="yuan-book-1988")
+
+
+@pytest.fixture(scope="session")
+def robust_verify(stages):
+    """``api.verify(case="yuan-book-1988-robust", gap=0.01)``, as the README's line runs it."""
+    return stages.verify(case="yuan-book-1988-robust", gap=0.01, work=100000)
+
+
+@pytest.fixture(scope="session")
+def paper_propose(stages):
+    """``api.propose(case="yuan-book-1988")`` (margin 0.05, as ``dracon propose``)."""
+    return stages.propose(case="yuan-book-1988", margin=0.05)
+
+
+@pytest.fixture(scope="session")
+def planar3_design(stages):
+    """``api.design(case="planar-3-link")``."""
+    return stages.design(case="planar-3-link")
