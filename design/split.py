@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 from scipy.optimize import minimize
-from scipy.stats import qmc
 
 __all__ = [
     "subsystem",
@@ -76,6 +75,8 @@ def sample_box(lo, hi, m=256, seed=0):
     """
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     n = lo.size
+    from scipy.stats import qmc  # here, not at the top: the CLI's start-up needs no scipy.stats (0.3 s)
+
     pts = qmc.Sobol(n, scramble=True, seed=seed).random_base2(int(np.ceil(np.log2(m))))
     out = [lo + pts * (hi - lo), ((lo + hi) / 2)[None, :]]
     if n <= 6:

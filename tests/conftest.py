@@ -33,11 +33,14 @@ from dracon.verify.checks import DEFAULT_WORK
 # The real stage functions, taken before any test replaces them.
 _REAL = {name: getattr(api, name) for name in ("design", "verify", "propose", "simulate")}
 
-# Files whose tests share the paper's (and the robust case's) stage results:
-# one xdist group, so they are computed once. Kept small enough that the
-# group is not the longest job of a 2-worker run.
+# Files whose tests share stage results (the paper's, the robust case's and
+# planar-3-link's; PUMA's design): one xdist group each, so each result is
+# computed once. Kept small enough that a group is not the longest job of a
+# 2-worker run.
 GROUPS = {
-    "paper": ("test_readme.py", "test_robust_case.py", "test_api.py", "test_verify.py"),
+    "paper": ("test_readme.py", "test_robust_case.py", "test_api.py", "test_verify.py",
+              "test_certified_numbers.py", "test_tune.py"),
+    "puma": ("test_motors.py", "test_scale.py"),
 }
 
 
@@ -173,7 +176,8 @@ def paper_verify(stages):
 
 @pytest.fixture(scope="session")
 def robust_verify(stages):
-    """``api.verify(case="yuan-book-1988-robust", gap=0.01)``, as the README's line runs it."""
+    """``api.verify(case="yuan-book-1988-robust", gap=0.01)`` (the default work, 100000,
+    as the README's line gives it)."""
     return stages.verify(case="yuan-book-1988-robust", gap=0.01, work=100000)
 
 
@@ -187,3 +191,9 @@ def paper_propose(stages):
 def planar3_design(stages):
     """``api.design(case="planar-3-link")``."""
     return stages.design(case="planar-3-link")
+
+
+@pytest.fixture(scope="session")
+def puma_design(stages):
+    """``api.design(case="puma560")`` (7 s: the diagonal beta's Nelder-Mead over 6 joints)."""
+    return stages.design(case="puma560")

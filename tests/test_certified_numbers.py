@@ -128,10 +128,9 @@ def test_spectral_radius_bounds_bracket_known_radii():
 
 
 @pytest.fixture(scope="module")
-def robust():
-    from dracon import api
-
-    return api.design(case="yuan-book-1988-robust")
+def robust(stages):
+    # api.design(case="yuan-book-1988-robust"), shared (tests/conftest.py)
+    return stages.design(case="yuan-book-1988-robust")
 
 
 def _derived_sample_max(result, m=4000, seed=7):
@@ -181,11 +180,8 @@ def test_planted_compact_error_is_covered(robust):
     assert 0.02 * Emax.max() <= sE <= 0.04 * Emax.max()
 
 
-@pytest.fixture(scope="module")
-def robust_verify(robust):
-    from dracon.verify.checks import verify
-
-    return verify(robust)
+# robust_verify (tests/conftest.py): api.verify of the robust case at the
+# default gap and work, shared with the other files that read it.
 
 
 def test_true_compact_difference_is_tiny(robust_verify):

@@ -270,12 +270,11 @@ def test_certified_bound_on_D_covers_friction(tmp_path):
         assert b.upper >= sampled[i]
 
 
-def test_puma_case_design_lambda_min_respects_the_motors():
+def test_puma_case_design_lambda_min_respects_the_motors(puma_design):
     # The design step's attained lambda_min(M) over the box is >= the true
     # infimum >= min_i J_m G^2 (Weyl, M_rigid > 0): 0.1811 kg m^2 here,
     # against 3.9e-5 for the arm without motors (README).
-    from dracon import api
-
-    r = api.design(case="puma560")
+    # api.design(case="puma560"), shared (tests/conftest.py).
+    r = puma_design
     assert r.eigen.min >= models.puma560().armature.min()
     assert r.matching.satisfied
