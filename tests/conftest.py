@@ -21,6 +21,7 @@ With ``--dist loadgroup`` the files that share results run on one worker
 """
 
 import inspect
+import os
 from pathlib import Path, PurePath
 
 import numpy as np
@@ -28,6 +29,7 @@ import pytest
 
 from dracon import api
 from dracon.design.cases import case_names
+from dracon.verify.certify import parallel
 from dracon.verify.checks import DEFAULT_WORK
 
 # The real stage functions, taken before any test replaces them.
@@ -39,7 +41,7 @@ _REAL = {name: getattr(api, name) for name in ("design", "verify", "propose", "s
 # 2-worker run.
 GROUPS = {
     "paper": ("test_readme.py", "test_robust_case.py", "test_api.py", "test_verify.py",
-              "test_certified_numbers.py", "test_tune.py"),
+              "test_certified_numbers.py", "test_trig_model.py", "test_tune.py"),
     "puma": ("test_motors.py", "test_scale.py"),
 }
 
@@ -145,13 +147,13 @@ class Stages:
         return self._stage("simulate", source, file, case, options, skip=())
 
 
-_STAGES = Stages()
+STAGES = Stages()
 
 
 @pytest.fixture(scope="session")
 def stages():
     """The process's memo of stage results (see the module)."""
-    return _STAGES
+    return STAGES
 
 
 @pytest.fixture
@@ -197,3 +199,15 @@ def planar3_design(stages):
 def puma_design(stages):
     """``api.design(case="puma560")`` (7 s: the diagonal beta's Nelder-Mead over 6 joints)."""
     return stages.design(case="puma560")
+
+
+@pytest.fixture(autouse=True)
+def _one_verify_process_under_xdist(monkeypatch):
+    """Under pytest-xdist every core already runs a test worker: a verify that
+    gives no ``workers`` bounds its cells in its own process instead of
+    forking one helper per core (about 1 s of fork and pickling per call,
+    no speed-up on busy cores). The numbers are the same for any worker
+    count (tests/test_scale.py runs explicit pools and compares); outside
+    xdist the default (one process per core) is left as it is."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        monkeypatch.setattr(parallel, "default_workers", lambda: 1)

@@ -14,19 +14,12 @@ from dracon.verify.operating import operating_set
 CASES = [None, "yuan-book-1988-robust", "planar-3-link"]
 
 
-_DESIGNS = {}
-
-
-def _design(case):
-    """One design per case for the whole module (the compact model caches on it)."""
-    if case not in _DESIGNS:
-        _DESIGNS[case] = api.design(case=case)
-    return _DESIGNS[case]
-
-
 @pytest.fixture(scope="module", params=CASES, ids=["yuan-book-1988", "robust", "planar-3-link"])
-def result(request):
-    return _design(request.param)
+def result(request, stages):
+    # api.design of the case, one per test process (tests/conftest.py): the
+    # compact model caches on it, so the files that verify or propose the
+    # same case reuse this module's trigsimp.
+    return stages.design(case=request.param)
 
 
 def _vecs(out, n, m):
@@ -119,8 +112,8 @@ def test_converter_values():
 
 
 @pytest.fixture(scope="module")
-def planar():
-    return _design("planar-3-link")
+def planar(stages):
+    return stages.design(case="planar-3-link")
 
 
 def test_compact_M_encloses_tighter_3link(planar):
