@@ -17,7 +17,8 @@ computed once per test process:
 - Named results: ``paper_design`` and the rest below.
 
 With ``--dist loadgroup`` the files that share results run on one worker
-(``GROUPS``); every other file is its own group, as with ``--dist loadfile``.
+(``GROUPS``); every other file is its own group, as with ``--dist loadfile``;
+the longest groups are handed out first (``FIRST``).
 """
 
 import inspect
@@ -46,9 +47,20 @@ GROUPS = {
 }
 
 
+# The longest groups first (CPU seconds of a 2-core run, 2026-12-15: report
+# 82, paper 66, puma 35, docs 26, codegen_c 19), the rest in collection
+# order: each worker then takes the next group when it runs dry, and no long
+# group is left to start last.
+FIRST = ("test_report.py", "paper", "puma", "test_docs.py", "test_codegen_c.py")
+
+
 def pytest_configure(config):
     # xdist registers the mark; without xdist (-p no:xdist) it is still known.
     config.addinivalue_line("markers", "xdist_group(name): run these tests on one xdist worker")
+    # xdist would order the groups by their number of tests (test_config's
+    # 700 quick ones first); the order of FIRST is by cost instead.
+    if getattr(config.option, "loadscopereorder", False):
+        config.option.loadscopereorder = False
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -59,6 +71,13 @@ def pytest_collection_modifyitems(config, items):
         name = Path(str(item.fspath)).name
         if item.get_closest_marker("xdist_group") is None:
             item.add_marker(pytest.mark.xdist_group(group_of.get(name, name)))
+    rank = {g: i for i, g in enumerate(FIRST)}
+
+    def order(pair):
+        index, item = pair
+        return rank.get(item.get_closest_marker("xdist_group").args[0], len(FIRST)), index
+
+    items[:] = [item for _, item in sorted(enumerate(items), key=order)]
 
 
 class _Uncacheable(Exception):
