@@ -38,13 +38,13 @@ from .widening import CompactSlack, widen, widen_down
 from .witness import witness_coordinates, witness_text
 from dracon.design.split import inertia_eigen_range, sample_box
 
-from .certify import arb_engine, float_engine, quadratic
+from .certify import arb_engine, diagnose, float_engine, quadratic
 from .certify.results import DEFAULT_WORK
 from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function, pointwise_lhs,
                   pointwise_lp, scalar_form)
 from .local_search import smooth_abs, sup_local
 
-__all__ = ["Bound", "Check", "VerifyResult", "verify", "restrict", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
+__all__ = ["Bound", "Check", "VerifyResult", "verify", "restrict", "coordinate_names", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
            "ARITHMETICS", "DIFFERENCE_WORK"]
 
 CHECK_NAMES = ("reference_model", "lyapunov", "matching", "rho", "closure")
@@ -82,6 +82,10 @@ class Bound(Result):
     arithmetic : str
         "float" (outward-rounded float64), "arb" (arb balls), or how the
         bound was obtained when no branch and bound ran ("exact", "derived").
+    why : str
+        When the bound is infinite or its gap above the target: what blew
+        up or ran out, the work spent and what would help
+        (:func:`dracon.verify.certify.diagnose.explain`); "" otherwise.
     """
 
     name: str
@@ -92,6 +96,7 @@ class Bound(Result):
     seconds: float
     work: int = 0
     arithmetic: str = ""
+    why: str = ""
 
     @property
     def gap(self):
@@ -126,6 +131,7 @@ class Bound(Result):
             "seconds": self.seconds,
             "work": self.work,
             "arithmetic": self.arithmetic,
+            "why": self.why,
         })
 
 
@@ -143,6 +149,8 @@ class Check(Result):
     witness : list or None
         Point of the operating set where the condition breaks (``fail``).
     message : str
+    why : str
+        For an undecided verdict: what kept it undecided and what would help.
     """
 
     name: str
@@ -151,6 +159,7 @@ class Check(Result):
     upper: float | None
     witness: list | None
     message: str
+    why: str = ""
 
     @property
     def gap(self):
@@ -169,6 +178,8 @@ class Check(Result):
         line = f"[{self.verdict.upper():>9}] {self.name}: {self.message}"
         if witness_coordinates(self.witness) is not None:
             line += f"\n              witness: {witness_text(self.witness)}"
+        if self.why:
+            line += f"\n              why: {self.why}"
         return line
 
     def to_dict(self):
@@ -181,6 +192,7 @@ class Check(Result):
             "witness": self.witness,
             "witness_coordinates": witness_coordinates(self.witness),
             "message": self.message,
+            "why": self.why,
         })
 
 
@@ -288,6 +300,11 @@ class VerifyResult(Result):
         for b in self.bounds.values():
             lines.append(f"{b.name:<29} {b.lower:>16.8g} {b.upper:>16.8g} {b.gap_text():>8} {b.work:>7}  "
                          f"{b.arithmetic}")
+        whys = [b.why for b in self.bounds.values() if b.why]
+        if whys:
+            lines.append("")
+            lines.append("why some bounds are infinite or wider than the gap:")
+            lines += [f"  {w}" for w in whys]
         lines.append("")
         lines += self._rho_lines()
         lines.append("")
@@ -314,6 +331,8 @@ class VerifyResult(Result):
             if witness_coordinates(c.witness) is not None:
                 lines[-1] = f"  {c.summary().splitlines()[0]}"
                 lines.append(f"              witness: {witness_text(c.witness, names)}")
+                if c.why:
+                    lines.append(f"              why: {c.why}")
         lines.append("")
         lines.append("all checks pass" if self.passed else "NOT all checks pass")
         return "\n".join(lines)
@@ -364,6 +383,12 @@ class _Limits:
         if self.end is None:
             return None
         return max(self.end - time.perf_counter(), 0.0)
+
+
+def coordinate_names(n, idx=None):
+    """Names of the components ``idx`` of X = [q, dq, r]: ``q1, ..., q1', ..., r1, ...``."""
+    names = [f"q{i + 1}" for i in range(n)] + [f"q{i + 1}'" for i in range(n)] + [f"r{i + 1}" for i in range(n)]
+    return names if idx is None else [names[int(i)] for i in idx]
 
 
 def restrict(expr, X, lo, hi):
@@ -498,7 +523,30 @@ class _Run:
         w = mid.copy()
         w[idx] = wx
         return Bound(name, float(lower), float(res.upper), w, res.status, time.perf_counter() - t0,
-                     int(res.work), self.arithmetic)
+                     int(res.work), self.arithmetic, self.why(name, float(lower), res, sub, Xr, idx))
+
+    def why(self, name, lower, res, sub, Xr, idx):
+        """What kept ``res`` (a MaxResult of ``sub(Xr)``) from the gap, and what would help ("" if nothing).
+
+        For an infinite bound, the float tape of ``sub`` is diagnosed on a
+        grid of test cells (:func:`dracon.verify.certify.diagnose.diagnose_function`;
+        in the arb arithmetic too, as the place where intervals blow up).
+        """
+        if math.isfinite(res.upper) and res.upper - lower <= self.gap * max(abs(lower), 1e-300):
+            return ""
+        names = coordinate_names(self.result.design.n, idx)
+        if res.work >= self.limits.work:
+            reason = "the work budget"
+        elif self.limits.end is not None and self.limits.seconds_left() == 0:
+            reason = "the time cap (--max-seconds)"
+        else:
+            reason = "; ".join(res.notes)
+        diag = None
+        if not math.isfinite(res.upper):
+            fun = float_engine.FloatFunction.from_expr(sub, Xr)
+            diag = diagnose.diagnose_function(fun, self.lo[idx], self.hi[idx], names=names)
+        return diagnose.explain(name, lower, float(res.upper), self.gap, int(res.work), reason, diag,
+                                box=", ".join(names))
 
 
 def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="float", progress=None, compact=True):
@@ -718,11 +766,28 @@ def _matching_check(run):
         return Check("matching", "fail", m2.value, None, _full_point(m2.argmax, run.opset),
                      f"sup ||E|| >= 1 (attained) in every norm checked: {text}; the witness is "
                      f"where the 2-norm reaches {m2.value:.6g}")
+    best_nm, best = min(norms, key=lambda t: t[1].upper)
+    bo = np.asarray(run.result.beta_optimal.diagonal, float)
+    why = (f"the smallest certified bound is sup ||E||_{best_nm} <= {best.upper:.6g} (>= 1) while the attained "
+           f"values stay below 1 ({best.work} cells); would help: more --work (the bounds' why lines say what "
+           f"limits each), a smaller q box, or a beta closer to beta_optimal = "
+           f"{np.round(bo, 6).tolist()} (E shrinks as beta^-1 approaches M over the box)")
     return Check("matching", "undecided", m2.value, None, None,
-                 f"no norm certified < 1 within the budget: {text}")
+                 f"no norm certified < 1 within the budget: {text}", why)
 
 
 def _rho_check(bratio, rho_d, opset):
+    check = _rho_verdict(bratio, rho_d, opset)
+    if check.verdict != "undecided":
+        return check
+    why = (f"the pointwise ratio's bracket [{bratio.lower:.6g}, {bratio.upper:.6g}] contains 1 after "
+           f"{bratio.work} cells; " + (bratio.why or "the gap is within the target but 1 lies inside it")
+           + "; would help: more --work (closes the bracket), or a larger rho (ratio_i falls as rho_i grows; "
+           "the pointwise form's certified rho is in the forms above)")
+    return replace(check, why=why)
+
+
+def _rho_verdict(bratio, rho_d, opset):
     """The design's rho against the pointwise ratio bracket."""
     if bratio.upper <= 1.0:
         return Check("rho", "pass", bratio.lower, bratio.upper, None,
@@ -879,8 +944,19 @@ def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
                                 progress=run.ticker(name))
     cert = L if res.verdict == "pass" else (-math.inf if sign > 0 else math.inf)
     lo_b, hi_b = (cert, att) if sign > 0 else (att, cert)
+    why = ""
+    if res.verdict != "pass":
+        names = coordinate_names(n, idx)
+        diag = ""
+        if not math.isfinite(res.upper):
+            fun = float_engine.FloatFunction.from_expr(sub, Xr)
+            diag = "; " + diagnose.diagnose_function(fun, run.lo[idx], run.hi[idx], names=names).text()
+        why = (f"{name}: the leading principal minors of {'M - L' if sign > 0 else 'U - M'} (L/U = {L:.6g}, "
+               f"the attained value {att:.6g} moved by {t:.3g}) were not all certified > 0 after {res.work} "
+               f"cells ({res.reason}){diag}; would help: more --work, a smaller q box ({', '.join(names)}), or a "
+               f"larger --gap (the bound aimed at is L = attained / (1 + 0.99 gap))")
     return Bound(name, lo_b, hi_b, witness, "converged" if res.verdict == "pass" else "budget",
-                 time.perf_counter() - t0, int(res.work), run.arithmetic)
+                 time.perf_counter() - t0, int(res.work), run.arithmetic, why)
 
 
 def _trajectory_margin(jd):

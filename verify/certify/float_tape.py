@@ -107,6 +107,9 @@ class Tape:
         self.out_pdep = list(tape.out_pdep)
         self.jumps = tape.jumps
         self.ops = [_lower(ins, k, tape.name) for k, ins in enumerate(tape.code)]
+        #: CasADi op code of each instruction (-1 for inputs, outputs, constants):
+        #: what :mod:`dracon.verify.certify.diagnose` names when a node blows up
+        self.codes = [ins.op for ins in tape.code]
 
 
     def run(self, zlo, zhi):
@@ -328,9 +331,7 @@ class FloatFunction:
                 raise IndexError(f"output index {s} out of range (m = {self.m})")
         ys = ca.vertcat(*[self._y[s] for s in sel])
         ms, n = len(sel), self.n
-        # CasADi does not merge repeated subexpressions (e.g. the same
-        # sin(q_1) built twice); cse() does, without changing any value
-        val_f = ca.Function("val", [self._z], [ca.cse(ys)])
+        val_f = self.value_function(sel)
         rows_v = val_f.sparsity_out(0).row()
         val = Tape(val_f, lambda i, nz: rows_v[nz], ms)
         J = ca.jacobian(ys, self._x)
@@ -364,7 +365,20 @@ class FloatFunction:
         self._kernels[sel] = kern
         return kern
 
+    def value_function(self, sel):
+        """The SX function of outputs ``sel`` whose algorithm the value tape
+        of :meth:`kernel` runs (instruction k of the tape is instruction k of
+        this function: ``instructions_sx()`` names its nodes)."""
+        ys = ca.vertcat(*[self._y[int(s)] for s in sel])
+        # CasADi does not merge repeated subexpressions (e.g. the same
+        # sin(q_1) built twice); cse() does, without changing any value
+        return ca.Function("val", [self._z], [ca.cse(ys)])
+
     # -- evaluation --------------------------------------------------------
+
+    def input_arrays(self, xlo, xhi):
+        """(n + n_params, k) tape input arrays (lo, hi) from (n, k) box arrays."""
+        return self._z_arrays(xlo, xhi)
 
     def _z_arrays(self, xlo, xhi):
         """(n + n_params, k) input arrays from (n, k) box arrays."""

@@ -87,7 +87,7 @@ from dracon.verify.certify import float_ops
 from dracon.verify.certify.float_affine import run_affine
 from dracon.verify.certify.float_tape import CellBounds, FloatFunction
 
-__all__ = ["InverseProblem"]
+__all__ = ["InverseProblem", "MatrixEnclosure", "imatmul", "inverse_enclosure"]
 
 _INF = math.inf
 _REFINE = 2
@@ -102,7 +102,7 @@ class _Kern:
         self.sel = tuple(sel)
 
 
-def _imatmul(A, B):
+def imatmul(A, B):
     """Interval (k, p, p) product of interval matrices ``A @ B`` (outward).
 
     Midpoint-radius form (three float matrix products, see the module
@@ -144,8 +144,19 @@ def _mig(lo, hi):
 
 
 def _inverse(A):
+    return inverse_enclosure(A)[0]
+
+
+def inverse_enclosure(A):
     """Enclosure of the inverses of every matrix of the interval (k, n, n) ``A``
-    (step 2 of the module docstring); rows where it fails are (-inf, inf)."""
+    (step 2 of the module docstring); rows where it fails are (-inf, inf).
+
+    Returns
+    -------
+    X : (lo, hi) of (k, n, n)
+    ok : (k,) bool
+        Where the Krawczyk test ``r < 1`` held (and everything was finite).
+    """
     alo, ahi = A
     k, n, _ = alo.shape
     eye = np.eye(n)
@@ -164,7 +175,7 @@ def _inverse(A):
                     C[j], ok[j] = eye, False
         ok &= np.all(np.isfinite(C), axis=(1, 2))
         C = np.where(ok[:, None, None], C, eye)
-        clo, chi = _imatmul((C, C), A)
+        clo, chi = imatmul((C, C), A)
         R = (float_ops.round_down(eye - chi), float_ops.round_up(eye - clo))
         r = np.max(_upsum(_mag(*R), axis=2), axis=1)
         cn = np.max(_upsum(np.abs(C), axis=2), axis=1)
@@ -173,10 +184,95 @@ def _inverse(A):
         eps = float_ops.round_up(float_ops.round_up(r * cn) / den)[:, None, None]
         X = (float_ops.round_down(C - eps), float_ops.round_up(C + eps))
         for _ in range(_REFINE):
-            ylo, yhi = float_ops.add((C, C), _imatmul(R, X))
+            ylo, yhi = float_ops.add((C, C), imatmul(R, X))
             X = (np.maximum(X[0], ylo), np.minimum(X[1], yhi))
         good = ok[:, None, None] & np.isfinite(X[0]) & np.isfinite(X[1])
-    return np.where(good, X[0], -_INF), np.where(good, X[1], _INF)
+    return (np.where(good, X[0], -_INF), np.where(good, X[1], _INF)), np.all(good, axis=(1, 2))
+
+
+class MatrixEnclosure:
+    """Enclosures of a smooth symmetric matrix function ``M(x)`` on cells and at points (step 1).
+
+    Parameters
+    ----------
+    M : casadi.SX
+        (p, p) symmetric.
+    x : casadi.SX
+        (n, 1) symbols.
+    affine : bool
+        Run the value+Jacobian tape in affine arithmetic (else plain intervals).
+
+    Raises
+    ------
+    ValueError
+        If M is not square or has jumps or parameters.
+    """
+
+    def __init__(self, M, x, affine=True):
+        M, x = ca.SX(M), ca.SX(x)
+        p = M.shape[0]
+        if M.shape != (p, p):
+            raise ValueError("need a square M")
+        self.p, self.n = p, int(x.numel())
+        self.tri = [(i, j) for i in range(p) for j in range(i + 1)]
+        self.fun = FloatFunction.from_expr(ca.vertcat(*[M[i, j] for i, j in self.tri]), x)
+        self.kern = self.fun.kernel(tuple(range(len(self.tri))))
+        if not self.kern.smooth or self.fun.n_params:
+            raise ValueError("M has jumps or parameters: the structured inverse needs a smooth M(x)")
+        self.affine = affine
+
+    def matrix(self, vlo, vhi):
+        """(k, p, p) interval M from the (nt, k) lower-triangle rows."""
+        k = vlo.shape[1]
+        lo, hi = np.zeros((k, self.p, self.p)), np.zeros((k, self.p, self.p))
+        for e, (i, j) in enumerate(self.tri):
+            lo[:, i, j] = lo[:, j, i] = vlo[e]
+            hi[:, i, j] = hi[:, j, i] = vhi[e]
+        return lo, hi
+
+    def at_points(self, P):
+        """(lo, hi) of (k, p, p): M at the (k, n) points."""
+        return self.matrix(*self.kern.val.run(P.T.copy(), P.T.copy()))
+
+    def on_cells(self, lo, hi):
+        """M on each (k, n) cell: the affine enclosure intersected with the mean-value form.
+
+        Returns
+        -------
+        M : (lo, hi) of (k, p, p)
+        dM : list of n (lo, hi) of (k, p, p), or None for a dimension of width 0 in every cell
+        c : (k, n) centres
+        d : (lo, hi) of (k, n): outward enclosures of ``x - c``
+        """
+        k, n = lo.shape
+        nt = len(self.tri)
+        c = np.minimum(np.maximum(0.5 * (lo + hi), lo), hi)
+        if self.affine:
+            Flo, Fhi = run_affine(self.kern.full, lo.T.copy(), hi.T.copy(), n)
+        else:
+            Flo, Fhi = self.kern.full.run(lo.T.copy(), hi.T.copy())
+        act = hi > lo
+        with np.errstate(all="ignore"):
+            d = (np.where(act, float_ops.round_down(lo - c), 0.0), np.where(act, float_ops.round_up(hi - c), 0.0))
+            s = self.kern.val.run(c.T.copy(), c.T.copy())
+            dM = []
+            for t in range(n):
+                rows = [nt + e * n + t for e in range(nt)]
+                jt = (Flo[rows], Fhi[rows])
+                dM.append(self.matrix(*jt) if act[:, t].any() else None)
+                if act[:, t].any():
+                    s = float_ops.add(s, float_ops.mul(jt, (d[0][:, t], d[1][:, t])))
+            vlo, vhi = np.maximum(Flo[:nt], s[0]), np.minimum(Fhi[:nt], s[1])
+            vlo = np.where(np.isfinite(s[0]), vlo, Flo[:nt])
+            vhi = np.where(np.isfinite(s[1]), vhi, Fhi[:nt])
+        return self.matrix(vlo, vhi), dM, c, d
+
+    def krawczyk_test(self, lo, hi):
+        """(k,) bool: the Krawczyk test held on the cell; (k, p, p) float M at the centres."""
+        Mcell, _, c, _ = self.on_cells(lo, hi)
+        _, ok = inverse_enclosure(Mcell)
+        Mc = self.at_points(c)
+        return ok, 0.5 * (Mc[0] + Mc[1])
 
 
 class InverseProblem:
@@ -215,11 +311,7 @@ class InverseProblem:
         if M.shape != (p, p) or beta.size != p or not np.all(beta > 0):
             raise ValueError("need a square M and a positive beta of its size")
         self.p, self.n = p, int(x.numel())
-        self.tri = [(i, j) for i in range(p) for j in range(i + 1)]
-        self.Mf = FloatFunction.from_expr(ca.vertcat(*[M[i, j] for i, j in self.tri]), x)
-        self.kM = self.Mf.kernel(tuple(range(len(self.tri))))
-        if not self.kM.smooth or self.Mf.n_params:
-            raise ValueError("M has jumps or parameters: the structured inverse needs a smooth M(x)")
+        self.Menc = MatrixEnclosure(M, x)
         self.frobenius = bool(frobenius)
         self.W = np.zeros((0, p, p)) if weights is None else np.asarray(weights, float)
         if self.W.ndim != 3 or self.W.shape[1:] != (p, p) or np.any(self.W < 0) or not np.all(np.isfinite(self.W)):
@@ -233,8 +325,19 @@ class InverseProblem:
             raise ValueError(f"objective must have {self.m} entries")
         self._ffun = ca.Function("obj", [x], [ca.vec(obj)])
         self.binv = (float_ops.round_down(1.0 / beta), float_ops.round_up(1.0 / beta))
-        #: entries of M and their Jacobian in affine arithmetic (True) or plain intervals
-        self.affine = True
+
+    @property
+    def affine(self):
+        """Entries of M and their Jacobian in affine arithmetic (True) or plain intervals."""
+        return self.Menc.affine
+
+    @affine.setter
+    def affine(self, value):
+        self.Menc.affine = value
+
+    def krawczyk_test(self, lo, hi):
+        """See :meth:`MatrixEnclosure.krawczyk_test` (what :func:`diagnose.diagnose_inverse` reads)."""
+        return self.Menc.krawczyk_test(lo, hi)
 
     # -- FloatFunction face ----------------------------------------------------
 
@@ -260,15 +363,6 @@ class InverseProblem:
 
     # -- enclosures ------------------------------------------------------------
 
-    def _matrix(self, vlo, vhi):
-        """(k, p, p) interval M from the (nt, k) lower-triangle rows."""
-        k = vlo.shape[1]
-        lo, hi = np.zeros((k, self.p, self.p)), np.zeros((k, self.p, self.p))
-        for e, (i, j) in enumerate(self.tri):
-            lo[:, i, j] = lo[:, j, i] = vlo[e]
-            hi[:, i, j] = hi[:, j, i] = vhi[e]
-        return lo, hi
-
     def _E_of(self, Minv):
         """beta^-1 M^-1 - I in intervals."""
         b = (self.binv[0][None, :, None], self.binv[1][None, :, None])
@@ -277,8 +371,7 @@ class InverseProblem:
         return float_ops.round_down(elo - eye), float_ops.round_up(ehi - eye)
 
     def _point_E(self, P):
-        vlo, vhi = self.kM.val.run(P.T.copy(), P.T.copy())
-        return self._E_of(_inverse(self._matrix(vlo, vhi)))
+        return self._E_of(_inverse(self.Menc.at_points(P)))
 
     def enclose_E(self, lo, hi):
         """E on each cell (step 3), E at the centres, and the [G_t].
@@ -290,29 +383,10 @@ class InverseProblem:
         c : (k, n) centres
         """
         k, n = lo.shape
-        nt = len(self.tri)
-        c = np.minimum(np.maximum(0.5 * (lo + hi), lo), hi)
+        Mcell, dM, c, d = self.Menc.on_cells(lo, hi)
         Ec = self._point_E(c)
-        if self.affine:
-            Flo, Fhi = run_affine(self.kM.full, lo.T.copy(), hi.T.copy(), n)
-        else:
-            Flo, Fhi = self.kM.full.run(lo.T.copy(), hi.T.copy())
-        act = hi > lo
         with np.errstate(all="ignore"):
-            d = (np.where(act, float_ops.round_down(lo - c), 0.0), np.where(act, float_ops.round_up(hi - c), 0.0))
-            mclo, mchi = self.kM.val.run(c.T.copy(), c.T.copy())
-            s = (mclo, mchi)
-            dM = []
-            for t in range(n):
-                rows = [nt + e * n + t for e in range(nt)]
-                jt = (Flo[rows], Fhi[rows])
-                dM.append(self._matrix(*jt) if act[:, t].any() else None)
-                if act[:, t].any():
-                    s = float_ops.add(s, float_ops.mul(jt, (d[0][:, t], d[1][:, t])))
-            vlo, vhi = np.maximum(Flo[:nt], s[0]), np.minimum(Fhi[:nt], s[1])
-            vlo = np.where(np.isfinite(s[0]), vlo, Flo[:nt])
-            vhi = np.where(np.isfinite(s[1]), vhi, Fhi[:nt])
-            Minv = _inverse(self._matrix(vlo, vhi))
+            Minv = _inverse(Mcell)
             Ed = self._E_of(Minv)
             b = (-self.binv[1][None, :, None], -self.binv[0][None, :, None])
             G, mv = [], Ec
@@ -320,7 +394,7 @@ class InverseProblem:
                 if dM[t] is None:
                     G.append(None)
                     continue
-                g = float_ops.mul(b, _imatmul(_imatmul(Minv, dM[t]), Minv))
+                g = float_ops.mul(b, imatmul(imatmul(Minv, dM[t]), Minv))
                 G.append(g)
                 mv = float_ops.add(mv, float_ops.mul(g, (d[0][:, t, None, None], d[1][:, t, None, None])))
             fin = np.isfinite(mv[0]) & np.isfinite(mv[1])
