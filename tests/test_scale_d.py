@@ -73,3 +73,76 @@ def test_verify_says_why_when_the_work_runs_out(paper):
     assert any(q["name"] == "d[0]" and q["why"] == b.why for q in doc["quantities"])
     conv = [q for q in doc["quantities"] if q["status"] == "converged" and q["gap"] <= 0.01]
     assert conv and all(q["why"] == "" for q in conv)
+
+
+# ---------------------------------------------------------------------------
+# The structured d bounds (verify/certify/loads.py)
+
+
+@pytest.fixture(scope="module")
+def paper_load(paper):
+    """The paper's arm on its derived graph: LoadProblem, box, derived |D|."""
+    from dracon.verify.certify.loads import LoadProblem
+    from dracon.verify.checks import restrict
+    from dracon.verify.operating import operating_set, quantities
+
+    Q, op, n, dyn = quantities(paper, compact=False), operating_set(paper.design), 2, paper.dynamics
+    q, dq = Q.X[:n], Q.X[n:2 * n]
+    load = dyn.c(q, dq) + dyn.g(q)
+    Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, op.lo, op.hi)
+    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731
+    vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
+    D = sb(ca.fabs(Q.D))
+    P = LoadProblem(sb(Q.M), sb(load), Xr, vidx, np.asarray(paper.beta, float), D)
+    return P, op.lo[idx], op.hi[idx], Xr, D, vidx
+
+
+def _samples(Xr, D, lo, hi, vidx, k, seed):
+    # uniform in the box, half of them with the velocities at their ends
+    # (where |D|, quadratic in them, tends to peak)
+    rng = np.random.default_rng(seed)
+    S = lo + (hi - lo) * rng.random((k, lo.size))
+    S[::2][:, vidx] = np.where(rng.random((S[::2].shape[0], len(vidx))) < 0.5, lo[vidx], hi[vidx])
+    return np.max(np.asarray(ca.Function("f", [Xr], [D]).map(k)(S.T)), axis=1)
+
+
+def test_structured_d_is_never_below_dense_sampling(paper_load):
+    # Certified means: no sampled value above the upper bound (10^4 samples,
+    # tolerance 1e-12 relative for the float evaluation), and the bracket
+    # closes to the 1 % asked for.
+    from dracon.verify.certify.shared import shared_max
+
+    P, lo, hi, Xr, D, vidx = paper_load
+    res = shared_max(P, lo, hi, gap=0.01, work=20_000)
+    smax = _samples(Xr, D, lo, hi, vidx, 10_000, 0)
+    for r, s in zip(res, smax):
+        assert s <= r.upper * (1 + 1e-12)
+        assert r.status == "converged" and r.rel_gap <= 0.01
+        assert r.lower <= r.upper
+
+
+def test_structured_d_agrees_with_arb_on_a_small_box(paper_load):
+    # The arb engine on the derived graph (independent arithmetic, no
+    # structure) and the structured float bound on a box of 2 % of the set:
+    # each one's attained value lies below the other's certified bound
+    # (relative tolerance 1e-9), and both gaps close to 1 %.
+    from dracon.verify.certify import arb_engine
+    from dracon.verify.certify.shared import shared_max
+
+    P, lo, hi, Xr, D, vidx = paper_load
+    c = lo + 0.37 * (hi - lo)
+    slo, shi = c - 0.01 * (hi - lo), c + 0.01 * (hi - lo)
+    res = shared_max(P, slo, shi, gap=0.01, work=2000)
+    for i, r in enumerate(res):
+        a = arb_engine.certified_max(arb_engine.ArbFunction.from_expr(D[i], Xr), slo, shi, gap=0.01, work=2000)
+        assert r.lower <= a.upper * (1 + 1e-9) and a.lower <= r.upper * (1 + 1e-9)
+        assert r.rel_gap <= 0.01 and a.rel_gap <= 0.01
+
+
+def test_structured_load_rejects_coulomb_friction():
+    # sign(dq) is not a polynomial in dq: the structure check must refuse it.
+    from dracon.verify.certify.loads import load_coefficients
+
+    x = ca.SX.sym("x", 2)
+    with pytest.raises(ValueError, match="Coulomb"):
+        load_coefficients(ca.vertcat(ca.sin(x[0]) * x[1] ** 2 + 0.1 * ca.sign(x[1]), x[1]), x, [1])

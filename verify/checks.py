@@ -38,7 +38,7 @@ from .widening import CompactSlack, widen, widen_down
 from .witness import witness_coordinates, witness_text
 from dracon.design.split import inertia_eigen_range, sample_box
 
-from .certify import arb_engine, diagnose, float_engine, quadratic
+from .certify import arb_engine, diagnose, float_engine, loads, quadratic, shared
 from .certify.results import DEFAULT_WORK
 from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function, pointwise_lhs,
                   pointwise_lp, scalar_form)
@@ -525,12 +525,14 @@ class _Run:
         return Bound(name, float(lower), float(res.upper), w, res.status, time.perf_counter() - t0,
                      int(res.work), self.arithmetic, self.why(name, float(lower), res, sub, Xr, idx))
 
-    def why(self, name, lower, res, sub, Xr, idx):
+    def why(self, name, lower, res, sub, Xr, idx, diag=None):
         """What kept ``res`` (a MaxResult of ``sub(Xr)``) from the gap, and what would help ("" if nothing).
 
-        For an infinite bound, the float tape of ``sub`` is diagnosed on a
-        grid of test cells (:func:`dracon.verify.certify.diagnose.diagnose_function`;
-        in the arb arithmetic too, as the place where intervals blow up).
+        For an infinite bound, the float tape of ``sub`` (an expression or
+        a FloatFunction) is diagnosed on a grid of test cells
+        (:func:`dracon.verify.certify.diagnose.diagnose_function`; in the
+        arb arithmetic too, as the place where intervals blow up), and
+        ``diag()`` adds its own diagnosis if given.
         """
         if math.isfinite(res.upper) and res.upper - lower <= self.gap * max(abs(lower), 1e-300):
             return ""
@@ -541,11 +543,15 @@ class _Run:
             reason = "the time cap (--max-seconds)"
         else:
             reason = "; ".join(res.notes)
-        diag = None
+        found = None
         if not math.isfinite(res.upper):
-            fun = float_engine.FloatFunction.from_expr(sub, Xr)
-            diag = diagnose.diagnose_function(fun, self.lo[idx], self.hi[idx], names=names)
-        return diagnose.explain(name, lower, float(res.upper), self.gap, int(res.work), reason, diag,
+            fun = sub if isinstance(sub, float_engine.FloatFunction) else float_engine.FloatFunction.from_expr(sub, Xr)
+            found = diagnose.diagnose_function(fun, self.lo[idx], self.hi[idx], names=names)
+            if diag is not None:
+                extra = diag()
+                if extra.infinite > 0:
+                    found = replace(found, detail=(found.detail + "; " if found.detail else "") + extra.text())
+        return diagnose.explain(name, lower, float(res.upper), self.gap, int(res.work), reason, found,
                                 box=", ".join(names))
 
 
@@ -667,8 +673,9 @@ def _model_bounds(run, rho_d, slack):
         for j in range(n):
             run.bracket(f"Ebar[{i},{j}]", Q.E[i, j], absolute=True, smooth=smooth_abs(Q.E[i, j], eps),
                         slack=slack.entry())
-    for i in range(n):
-        run.bracket(f"d[{i}]", Q.D[i], absolute=True, smooth=smooth_abs(Q.D[i], eps), slack=slack.D[i])
+    if not _structured_d(run):
+        for i in range(n):
+            run.bracket(f"d[{i}]", Q.D[i], absolute=True, smooth=smooth_abs(Q.D[i], eps), slack=slack.D[i])
     rows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) for j in range(n)) for i in range(n)])
     run.bracket("norm_inf_E", rows, slack=slack.row())
     # The rho-weighted infinity norm ||W^-1 |E| W||_inf, W = diag(design rho):
@@ -684,6 +691,71 @@ def _model_bounds(run, rho_d, slack):
                     slack=slack.norm2())
     else:
         run.bracket("norm_F_E", ca.sqrt(fro2), slack=slack.norm2())
+
+
+def _load_problem(run):
+    """(LoadProblem, idx) of D = -beta^-1 M^-1 (c + g + f) on the derived graph, or None where it does not apply.
+
+    It applies in the float arithmetic on the derived graph (n > COMPACT_MAX_JOINTS
+    or friction) when the load is a polynomial in dq (no Coulomb friction).
+    """
+    if run.arithmetic != "float" or run.Q.compact is not None:
+        return None
+    dyn, n, Q = run.result.dynamics, run.result.design.n, run.Q
+    q, dq = Q.X[:n], Q.X[n:2 * n]
+    load = dyn.c(q, dq) + dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
+    Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, run.lo, run.hi)
+    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
+    try:
+        P = loads.LoadProblem(sb(Q.M), sb(load), Xr, vidx, np.asarray(run.result.beta, float), sb(ca.fabs(Q.D)))
+    except ValueError:  # e.g. Coulomb friction: the generic path
+        return None
+    return P, idx, Xr
+
+
+def _structured_d(run):
+    """d[i] = sup |D_i| for every i in one shared search on the structured load (:mod:`.certify.loads`).
+
+    Attained values: the search's and a local optimizer's per row (which
+    must lie below the certified bound: an independent re-check). The
+    search gets n times the per-quantity work. False when it does not apply.
+    """
+    built = _load_problem(run)
+    if built is None:
+        return False
+    P, idx, Xr = built
+    t0, n, Q = time.perf_counter(), run.result.design.n, run.Q
+    run.say("certifying d[0..] (one shared search, structured load) ...")
+    lo, hi = run.lo[idx], run.hi[idx]
+    locs = []
+    for i in range(n):
+        Xi, sub, ii, _ = restrict(Q.D[i], Q.X, run.lo, run.hi)
+        loc = sup_local(Xi, ca.fabs(sub), run.lo[ii], run.hi[ii], smooth=smooth_abs(sub, 1e-9), n_samples=512,
+                        n_starts=6)
+        full = 0.5 * (run.lo + run.hi)
+        full[ii] = loc.witness
+        locs.append((loc.value, full))
+    hints = np.array([w[idx] for _, w in locs])
+    work = n * run.limits.work
+    res = shared.shared_max(P, lo, hi, gap=run.gap, work=work, max_seconds=run.limits.seconds_left(),
+                            lower_hint=hints, progress=run.ticker("d[0..]", work))
+    for i, r in enumerate(res):
+        val, wloc = locs[i]
+        if val > r.upper:
+            raise DraconError(f"d[{i}]: attained value {val!r} exceeds the certified upper bound {r.upper!r}: "
+                              "inconsistent certificate, please report")
+        better = r.witness is not None and r.lower >= val
+        w = 0.5 * (run.lo + run.hi)
+        if better:
+            w[idx] = r.witness
+        lower = float(r.lower) if better else float(val)
+        b = Bound(f"d[{i}]", lower, float(r.upper), w if better else wloc, r.status, time.perf_counter() - t0,
+                  int(r.work), "float", "")
+        why = run.why(b.name, lower, r, P.Kf, Xr, idx, diag=lambda: diagnose.diagnose_inverse(P, lo, hi))
+        run.bounds[b.name] = replace(b, why=why)
+        run.report(run.bounds[b.name])
+    return True
 
 
 def _linear_bounds(run):

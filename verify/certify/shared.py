@@ -66,7 +66,8 @@ class RowsEvaluated:
 
 
 class RowsBackend:
-    """All rows of an :class:`~dracon.verify.certify.inverse.InverseProblem` on batches of cells."""
+    """All rows of an :class:`~dracon.verify.certify.inverse.InverseProblem` (or of a problem with
+    ``rows_on_cells``, e.g. :class:`~dracon.verify.certify.loads.LoadProblem`) on batches of cells."""
 
     def __init__(self, problem):
         self.problem = problem
@@ -75,6 +76,9 @@ class RowsBackend:
     def evaluate(self, lo, hi, comp):
         """Bounds of every row; scores for row ``comp`` of each cell."""
         P = self.problem
+        if hasattr(P, "rows_on_cells"):
+            ub, pts, vals, score = P.rows_on_cells(lo, hi, comp)
+            return RowsEvaluated(ub, pts, vals, score, int(comp.size))
         E, Ec, G, c = P.enclose_E(lo, hi)
         _, yhi = P.rows(E)
         clo, _ = P.rows(Ec)
