@@ -16,8 +16,11 @@ What it runs, per arm:
    and the Frobenius norm in ONE shared search on the structured inverse
    (``dracon.verify.certify.shared.shared_max`` over
    ``dracon.verify.certify.inverse.InverseProblem``);
-2. ``d[i] = |D_i|`` by the float engine's quadratic path (today's
-   ``dracon verify`` path), each with ``--d-work`` cells;
+2. ``d[i] = |D_i|`` for every i in ONE shared search on the structured load
+   (``dracon.verify.certify.loads.LoadProblem``: ``K = -beta^-1 M^-1 F(q)``
+   in affine arithmetic, the quadratic in dq bounded at the vertices of the
+   velocity cell; today's ``dracon verify`` path for n >= 3), ``--d-work``
+   cells in all;
 3. beside every bracket, the maximum over ``--samples`` (default 10^5)
    seeded random states of the operating set, measured in the same run
    (CasADi float evaluation of the derived graph; a value reached, no
@@ -31,6 +34,7 @@ sampled value exceeds a certified bound.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -38,8 +42,9 @@ import casadi as ca
 import numpy as np
 
 from dracon import api
-from dracon.verify.certify import parallel, quadratic
+from dracon.verify.certify import parallel
 from dracon.verify.certify.inverse import InverseProblem
+from dracon.verify.certify.loads import LoadProblem
 from dracon.verify.certify.shared import shared_max
 from dracon.verify.checks import restrict
 from dracon.verify.operating import operating_set, quantities
@@ -73,10 +78,27 @@ def e_problem(result):
     return names, P, idx, op, Q
 
 
+def d_problem(result, Q, op):
+    """(LoadProblem, idx) of the d-quantities of a design (derived graph)."""
+    n, dyn = result.design.n, result.dynamics
+    q, dq = Q.X[:n], Q.X[n:2 * n]
+    load = dyn.c(q, dq) + dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
+    Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, op.lo, op.hi)
+    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
+    return LoadProblem(sb(Q.M), sb(load), Xr, vidx, np.asarray(result.beta, float), sb(ca.fabs(Q.D))), idx
+
+
 def sampled_max(expr, X, op, n_samples, seed=0):
     """Max of a scalar expression over seeded random states (float, no certificate)."""
     rng = np.random.default_rng(seed)
     S = op.lo + (op.hi - op.lo) * rng.random((n_samples, op.lo.size))
+    # half of the points with the velocities at the ends of their ranges (|D|
+    # is quadratic in them and peaks there)
+    n = op.n
+    half = S[::2]
+    half[:, n:2 * n] = np.where(rng.random((half.shape[0], n)) < 0.5, op.lo[n:2 * n], op.hi[n:2 * n])
+    S[::2] = half
     f = ca.Function("f", [X], [expr]).map(n_samples)
     return float(np.max(np.asarray(f(S.T)).ravel()))
 
@@ -92,21 +114,21 @@ def run_arm(case, gap, target_s, args):
         res = shared_max(P, op.lo[idx], op.hi[idx], gap=gap, work=args.e_work)
     rows = [(nm, r.lower, r.upper, r.status, r.work) for nm, r in zip(names, res)]
     e_s = time.perf_counter() - t0
+    e_cpu = time.process_time() - c0
     n = result.design.n
-    for i in range(n):
-        sub_t = time.perf_counter()
-        Xr, sub, di, _ = restrict(Q.D[i], Q.X, op.lo, op.hi)
-        quad = quadratic.quadratic_variables(sub, Xr)
-        with parallel.use(parallel.make_workers(args.workers)):
-            r = quadratic.certified_max_quadratic_in(sub, Xr, quad, op.lo[di], op.hi[di], absolute=True, gap=gap,
-                                                     work=args.d_work, max_seconds=args.d_seconds)
-        rows.append((f"d[{i}]", r.lower, r.upper, r.status, r.work))
-        print(f"  d[{i}] {time.perf_counter() - sub_t:.1f} s", file=sys.stderr)
+    d_t, d_c = time.perf_counter(), time.process_time()
+    P, didx = d_problem(result, Q, op)
+    with parallel.use(parallel.make_workers(args.workers)):
+        dres = shared_max(P, op.lo[didx], op.hi[didx], gap=gap, work=args.d_work, max_seconds=args.d_seconds)
+    rows += [(f"d[{i}]", r.lower, r.upper, r.status, r.work) for i, r in enumerate(dres)]
+    d_s, d_cpu = time.perf_counter() - d_t, time.process_time() - d_c
     total = time.perf_counter() - t0
     exprs = _sample_exprs(Q, names, n)
     ok = True
-    print(f"\n{case}: design {t_design:.1f} s; E-quantities (one shared search) {e_s:.1f} s, "
-          f"{res[0].work} cells; all {total:.1f} s (CPU of the driver {time.process_time() - c0:.1f} s)")
+    print(f"\n{case}: design {t_design:.1f} s; E-quantities (one shared search) {e_s:.1f} s wall / {e_cpu:.1f} s "
+          f"CPU, {res[0].work} cells; d-quantities (one shared search) {d_s:.1f} s wall / {d_cpu:.1f} s CPU, "
+          f"{dres[0].work} cells; all {total:.1f} s (CPU of the driver {time.process_time() - c0:.1f} s; "
+          f"load average {os.getloadavg()[0]:.1f})")
     print(f"  {'quantity':<16} {'lower':>12} {'upper':>12} {'gap':>8} {'sampled max':>12} {'status':>9}")
     worst = 0.0
     for nm, lo_, up_, st, _ in rows:
@@ -116,6 +138,10 @@ def run_arm(case, gap, target_s, args):
         bad = smax > up_ * (1 + 1e-9) + 1e-15
         ok &= not bad
         print(f"  {nm:<16} {lo_:>12.6g} {up_:>12.6g} {gp:>8.2%} {smax:>12.6g} {st:>9}" + ("  SAMPLE > UPPER" if bad else ""))
+    for cls, pre in (("E", ("Ebar", "row_sum", "norm_F")), ("d", ("d[",))):
+        gaps = [(up_ - lo_) / max(abs(lo_), 1e-300) for nm, lo_, up_, _, _ in rows if nm.startswith(pre)]
+        print(f"  class {cls}: {sum(g <= gap for g in gaps)} of {len(gaps)} within {gap:.0%}, worst gap "
+              f"{max(gaps):.2%}")
     hit = worst <= gap and total <= target_s
     print(f"  target: every gap <= {gap:.0%} within {target_s:.0f} s: {'met' if hit else 'NOT met'} "
           f"(worst gap {worst:.2%}, {total:.0f} s)")
@@ -166,8 +192,8 @@ def main(argv=None):
     ap.add_argument("--skip-arm7", action="store_true")
     ap.add_argument("--workers", type=int, default=None, help="local workers (default: the cores)")
     ap.add_argument("--e-work", type=int, default=2_000_000, help="cells of the shared E search")
-    ap.add_argument("--d-work", type=int, default=100_000, help="cells per d[i]")
-    ap.add_argument("--d-seconds", type=float, default=None, help="optional clock cap per d[i]")
+    ap.add_argument("--d-work", type=int, default=600_000, help="cells of the shared d search")
+    ap.add_argument("--d-seconds", type=float, default=None, help="optional clock cap of the d search")
     ap.add_argument("--samples", type=int, default=100_000)
     ap.add_argument("--speedup-work", type=int, default=40_000)
     ap.add_argument("--skip-speedup", action="store_true")
