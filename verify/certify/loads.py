@@ -1,4 +1,4 @@
-"""Certified maxima of ``|D_i|``, D = -beta^-1 M(u)^-1 b(u, v), b quadratic in v, without a symbolic inverse.
+"""Certified maxima of ``|D_i|``, D = -beta^-1 M(u)^-1 b(u, v), b quadratic in v: one search, structured.
 
 Structured path of the float arithmetic for the dynamics term of (2-4),
 ``D = -beta^-1 M^-1 (c + g + f)``, on arms with many joints. ``u`` are the
@@ -12,50 +12,50 @@ friction is linear, gravity does not depend on ``v``):
 
 with ``F_0 = b(u, 0)``, ``F_j = db/dv_j (u, 0)``, ``F_jj = d^2 b / dv_j^2 / 2``
 and ``F_jk = d^2 b / dv_j dv_k`` (j < k). Then ``D(u, v) = K(u) phi(v)`` with
-``K = -beta^-1 M^-1 F`` (p x m). Per cell ``U x V``:
+``K = -beta^-1 M^-1 F`` (p x m), a function of the positions alone, built
+once as an SX graph by the LDL^T solve of the derived model
+(:func:`dracon.design.dynamics.spd_solve`: divisions by the pivots only).
+Per cell ``U x V``:
 
-1. ``[M]``, ``[dM/du_t]`` on ``U``
-   (:class:`dracon.verify.certify.inverse.MatrixEnclosure`), ``[M^-1]`` by
-   the Krawczyk-type enclosure (:func:`~dracon.verify.certify.inverse.inverse_enclosure`),
-   ``[F]``, ``[dF/du_t]`` by the float engine's affine value+Jacobian tape;
-2. ``K`` at the centre ``c`` of ``U`` (a point: ``M(c)^-1`` enclosed
-   tightly), the naive ``[K] = -beta^-1 [M^-1] [F]``, and ``[dK/du_t] =
-   [M^-1] ([dF/du_t] (-beta^-1) - [dM/du_t] [K])`` (from ``M K = -beta^-1
-   F``; row scaling commutes as written below);
+1. ``[K]`` and ``[dK/du_t]`` on ``U`` by the float engine's value+Jacobian
+   tape of K in affine arithmetic (:mod:`dracon.verify.certify.float_affine`:
+   first-order correlations through the whole solve are kept, which plain
+   interval products of ``[M^-1]`` and ``[F]`` lose), and ``K(c)`` at the
+   centre ``c`` of ``U`` (a point: a tight enclosure);
+2. ``[K]`` is intersected with its mean-value form ``K(c) + sum_t
+   [dK/du_t] (U_t - c_t)``;
 3. at every vertex ``v`` of ``V`` the mean-value form in ``u``:
    ``D(U, v) in K(c) phi(v) + sum_t [dK/du_t] phi(v) (U_t - c_t)``,
    intersected with ``[K] phi(v)``;
 4. over ``V``: ``max_V s D_i <= max over the vertices of s D_i(U, v) + sum_j
-   max(0, -s H_i,jj) w_j^2 / 4``, ``H_i,jj = 2 K_i,jj`` the curvature of
-   ``D_i`` in ``v_j`` and ``w_j`` the width of ``V_j``;
+   max(0, -s K_i,jj) w_j^2 / 4``, ``K_i,jj`` the coefficient of ``v_j^2`` in
+   ``D_i`` and ``w_j`` the width of ``V_j``;
 5. the row ``y_i = |D_i|``: the larger of the bounds for ``s = +1, -1``.
 
 Attained values: the lower ends of point enclosures of ``|D_i|`` at ``(c,
 v)`` for every vertex ``v`` of ``V`` and its centre (points of the box).
+The Krawczyk-type enclosure of ``M^-1``
+(:class:`dracon.verify.certify.inverse.MatrixEnclosure`) is kept for the
+diagnosis of cells where K has no finite enclosure (``krawczyk_test``).
 
 Soundness argument
 ------------------
-*Structure (checked when the problem is built).* ``b`` and ``M`` have no
-jumps or kinks (no sign, fabs, comparison: Coulomb friction is rejected);
-the Hessian of ``b`` in ``v`` does not depend on ``v`` and ``M`` does not
-depend on ``v`` (``casadi.depends_on``, structural). Then for every ``u``,
-``b(u, .)`` equals its second-order Taylor polynomial at ``v = 0``, which is
-``sum_m F_m(u) phi_m(v)`` exactly, so ``D(u, v) = K(u) phi(v)`` for every
-``u`` where ``M(u)`` is invertible.
+*Structure (checked when the problem is built).* ``b`` has no jumps or
+kinks (no sign, fabs, comparison: Coulomb friction is rejected); the
+Hessian of ``b`` in ``v`` does not depend on ``v``, and neither do ``M`` nor
+the coefficients ``F`` (``casadi.depends_on``, structural). Then for every
+``u``, ``b(u, .)`` equals its second-order Taylor polynomial at ``v = 0``,
+which is ``sum_m F_m(u) phi_m(v)`` exactly, so ``D(u, v) = K(u) phi(v)``
+wherever the LDL^T solve is defined (then M is invertible and the solve
+gives ``M^-1 F``).
 
-*Step 1* is :mod:`dracon.verify.certify.inverse`'s argument (M) and the
-float engine's (F; a finite enclosure of every node shows each operation in
-its domain on the cell, so F is C^1 there). Where the Krawczyk test fails or
-anything is not finite, the cell's bound is ``inf``.
-
-*Step 2.* ``M(c)^-1`` lies in the point enclosure, so ``K(c)`` lies in the
-interval product. On the cell every ``M(u)`` is invertible (step 1), so
-``K`` is C^1 on the convex cell with ``dK/du_t = -M^-1 (dM/du_t) K + M^-1
-(-beta^-1 ... )``: precisely, ``M K = -B^-1 F`` does not hold (B^-1 is on
-the left of M^-1), so write ``K = -B^-1 N`` with ``N = M^-1 F``; ``dN/du_t =
-M^-1 (dF/du_t - dM/du_t N)`` and ``dK/du_t = -B^-1 dN/du_t``, enclosed by
-``[M^-1]``, ``[dF/du_t]``, ``[dM/du_t]`` and ``[N] = [M^-1][F]`` at any
-point of the cell.
+*Steps 1-2* are the float engine's argument: a finite enclosure of every
+node of K's tape on the cell shows every operation in its domain (every
+pivot nonzero) for all ``u`` of the cell, so K is C^1 on the convex cell and
+its AD Jacobian is its derivative; each enclosure contains the exact values
+(affine arithmetic's invariant, :mod:`~dracon.verify.certify.float_affine`),
+and the mean value theorem per entry gives the centred form. Where anything
+is not finite the cell's bound is ``inf``.
 
 *Step 3.* For a fixed vertex ``v``, ``u -> D(u, v) = K(u) phi(v)`` is C^1
 on the cell with derivative ``dK/du_t phi(v)``; the mean value theorem per
@@ -72,9 +72,7 @@ with ``L`` the chord, and ``(t - l)(t - h) in [-(h - l)^2 / 4, 0]``, so
 Applying this one coordinate after the other (each leading coefficient
 does not depend on the other coordinates) bounds ``s D_i`` on ``{u} x V``
 by its maximum over the vertices plus the sum of the corrections;
-``K_i,jj(u)`` lies in ``[K]`` for every ``u`` of the cell. With ``H_i,jj =
-2 K_i,jj`` this is the formula of step 4 (``max(0, -s H_i,jj) w_j^2 / 8``
-= ``max(0, -s K_i,jj) w_j^2 / 4``).
+``K_i,jj(u)`` lies in ``[K]`` for every ``u`` of the cell.
 
 *Products.* Interval matrix products are
 :func:`~dracon.verify.certify.inverse.imatmul` (midpoint-radius form with a
