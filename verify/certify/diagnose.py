@@ -212,8 +212,12 @@ def _names(text, names):
 
 
 def _short(sx, names):
+    """The sub-expression as text when short, else its size and the variables it depends on."""
     t = _names(str(sx), names)
-    return t if len(t) <= _TEXT else t[: _TEXT - 3] + "..."
+    if len(t) <= _TEXT:
+        return t
+    syms = sorted({_names(str(v), names) for v in ca.symvar(sx)})
+    return f"an expression of {sx.n_nodes()} nodes in {', '.join(syms)}"
 
 
 def diagnose_function(fun, lo, hi, output=None, names=None, cells=DIAGNOSIS_CELLS):
