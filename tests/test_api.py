@@ -176,7 +176,7 @@ def test_non_finite_bounds_encode_as_strings():
     b = Bound("q", np.float64(1.0), np.inf, np.array([0.5, np.nan]), "budget", 0.25)
     assert type(b.lower) is float
     assert b.to_dict() == {"name": "q", "lower": 1.0, "upper": "inf", "gap": "inf", "witness": [0.5, "nan"], "witness_coordinates": None,
-                           "status": "budget", "seconds": 0.25, "work": 0, "arithmetic": ""}
+                           "status": "budget", "seconds": 0.25, "work": 0, "arithmetic": "", "why": ""}
     c = Check("rho", "undecided", np.float64(2.0), None, None, "budget ran out")
     assert c.to_dict()["gap"] is None and type(c.lower) is float
     assert str(c) == "[UNDECIDED] rho: budget ran out"

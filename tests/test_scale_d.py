@@ -65,7 +65,7 @@ def test_verify_says_why_when_the_work_runs_out(paper):
     res = verify(paper, gap=0.01, work=50, compact=False)  # the derived graph: no compact-difference searches
     b = res.bounds["d[0]"]
     assert b.status == "budget" and b.gap > 0.01
-    assert "after 50 cells" in b.why or "after 5" in b.why  # a round can overshoot by a cell or two
+    assert 50 <= b.work <= 52 and f"after {b.work} cells" in b.why  # a round can overshoot by a cell or two
     assert "more --work" in b.why
     text = res.summary()
     assert "why some bounds are infinite or wider than the gap:" in text and b.why in text

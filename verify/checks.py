@@ -696,10 +696,12 @@ def _model_bounds(run, rho_d, slack):
 def _load_problem(run):
     """(LoadProblem, idx) of D = -beta^-1 M^-1 (c + g + f) on the derived graph, or None where it does not apply.
 
-    It applies in the float arithmetic on the derived graph (n > COMPACT_MAX_JOINTS
-    or friction) when the load is a polynomial in dq (no Coulomb friction).
+    It applies in the float arithmetic on the derived graph from 3 joints on
+    (on 2 the per-quantity quadratic path already converges in a few hundred
+    cells, and keeps the numbers the docs cite) when the load is a
+    polynomial in dq (no Coulomb friction).
     """
-    if run.arithmetic != "float" or run.Q.compact is not None:
+    if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 3:
         return None
     dyn, n, Q = run.result.dynamics, run.result.design.n, run.Q
     q, dq = Q.X[:n], Q.X[n:2 * n]

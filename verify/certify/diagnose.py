@@ -325,10 +325,10 @@ def explain(name, lower, upper, gap, work, reason, diagnosis=None, box=""):
         if diagnosis is not None:
             what += f"; {diagnosis.text()}"
         help_ = ("would help: a smaller box" + (f" (narrower ranges of {box})" if box else "")
-                 + f", more --work (now {work} cells; the search splits the cells where it blows up), "
+                 + f", more --work ({work} cells were spent; the search splits the cells where it blows up), "
                  "or a model whose expression avoids the blow-up (e.g. the structured inverse for n > 3)")
     else:
         what = f"{name}: gap {rel:.2%} > {gap:.2%} after {work} cells ({stop})"
-        help_ = (f"would help: more --work (now {work} cells), a larger --gap, or a smaller box"
+        help_ = (f"would help: more --work ({work} cells were spent), a larger --gap, or a smaller box"
                  + (f" ({box})" if box else ""))
     return f"{what}; {help_}"
