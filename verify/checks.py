@@ -38,13 +38,13 @@ from .widening import CompactSlack, widen, widen_down
 from .witness import witness_coordinates, witness_text
 from dracon.design.split import inertia_eigen_range, sample_box
 
-from .certify import arb_engine, float_engine, quadratic
+from .certify import arb_engine, diagnose, float_engine, loads, quadratic, shared
 from .certify.results import DEFAULT_WORK
 from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function, pointwise_lhs,
                   pointwise_lp, scalar_form)
 from .local_search import smooth_abs, sup_local
 
-__all__ = ["Bound", "Check", "VerifyResult", "verify", "restrict", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
+__all__ = ["Bound", "Check", "VerifyResult", "verify", "restrict", "coordinate_names", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
            "ARITHMETICS", "DIFFERENCE_WORK"]
 
 CHECK_NAMES = ("reference_model", "lyapunov", "matching", "rho", "closure")
@@ -85,6 +85,10 @@ class Bound(Result):
     arithmetic : str
         "float" (outward-rounded float64), "arb" (arb balls), or how the
         bound was obtained when no branch and bound ran ("exact", "derived").
+    why : str
+        When the bound is infinite or its gap above the target: what blew
+        up or ran out, the work spent and what would help
+        (:func:`dracon.verify.certify.diagnose.explain`); "" otherwise.
     """
 
     name: str
@@ -95,6 +99,7 @@ class Bound(Result):
     seconds: float
     work: int = 0
     arithmetic: str = ""
+    why: str = ""
 
     @property
     def gap(self):
@@ -129,6 +134,7 @@ class Bound(Result):
             "seconds": self.seconds,
             "work": self.work,
             "arithmetic": self.arithmetic,
+            "why": self.why,
         })
 
 
@@ -146,6 +152,8 @@ class Check(Result):
     witness : list or None
         Point of the operating set where the condition breaks (``fail``).
     message : str
+    why : str
+        For an undecided verdict: what kept it undecided and what would help.
     """
 
     name: str
@@ -154,6 +162,7 @@ class Check(Result):
     upper: float | None
     witness: list | None
     message: str
+    why: str = ""
 
     @property
     def gap(self):
@@ -172,6 +181,8 @@ class Check(Result):
         line = f"[{self.verdict.upper():>9}] {self.name}: {self.message}"
         if witness_coordinates(self.witness) is not None:
             line += f"\n              witness: {witness_text(self.witness)}"
+        if self.why:
+            line += f"\n              why: {self.why}"
         return line
 
     def to_dict(self):
@@ -184,6 +195,7 @@ class Check(Result):
             "witness": self.witness,
             "witness_coordinates": witness_coordinates(self.witness),
             "message": self.message,
+            "why": self.why,
         })
 
 
@@ -296,6 +308,11 @@ class VerifyResult(Result):
         for b in self.bounds.values():
             lines.append(f"{b.name:<29} {b.lower:>16.8g} {b.upper:>16.8g} {b.gap_text():>8} {b.work:>7}  "
                          f"{b.arithmetic}")
+        whys = [b.why for b in self.bounds.values() if b.why]
+        if whys:
+            lines.append("")
+            lines.append("why some bounds are infinite or wider than the gap:")
+            lines += [f"  {w}" for w in whys]
         lines.append("")
         lines += self._rho_lines()
         lines.append("")
@@ -322,6 +339,8 @@ class VerifyResult(Result):
             if witness_coordinates(c.witness) is not None:
                 lines[-1] = f"  {c.summary().splitlines()[0]}"
                 lines.append(f"              witness: {witness_text(c.witness, names)}")
+                if c.why:
+                    lines.append(f"              why: {c.why}")
         lines.append("")
         lines.append("all checks pass" if self.passed else "NOT all checks pass")
         return "\n".join(lines)
@@ -382,6 +401,12 @@ class _Limits:
         status = getattr(res, "status", None) or ("converged" if res.verdict == "pass" else "budget")
         said = " ".join([getattr(res, "reason", "") or ""] + list(getattr(res, "notes", None) or []))
         return "time cap" if status == "budget" and ("time cap" in said or self.expired()) else status
+
+
+def coordinate_names(n, idx=None):
+    """Names of the components ``idx`` of X = [q, dq, r]: ``q1, ..., q1', ..., r1, ...``."""
+    names = [f"q{i + 1}" for i in range(n)] + [f"q{i + 1}'" for i in range(n)] + [f"r{i + 1}" for i in range(n)]
+    return names if idx is None else [names[int(i)] for i in idx]
 
 
 def restrict(expr, X, lo, hi):
@@ -586,7 +611,37 @@ class _Run:
         w = mid.copy()
         w[idx] = wx
         return Bound(name, float(lower), float(res.upper), w, self.limits.status(res),
-                     time.perf_counter() - t0, int(res.work), self.arithmetic)
+                     time.perf_counter() - t0, int(res.work), self.arithmetic,
+                     self.why(name, float(lower), res, sub, Xr, idx))
+
+    def why(self, name, lower, res, sub, Xr, idx, diag=None):
+        """What kept ``res`` (a MaxResult of ``sub(Xr)``) from the gap, and what would help ("" if nothing).
+
+        For an infinite bound, the float tape of ``sub`` (an expression or
+        a FloatFunction) is diagnosed on a grid of test cells
+        (:func:`dracon.verify.certify.diagnose.diagnose_function`; in the
+        arb arithmetic too, as the place where intervals blow up), and
+        ``diag()`` adds its own diagnosis if given.
+        """
+        if math.isfinite(res.upper) and res.upper - lower <= self.gap * max(abs(lower), 1e-300):
+            return ""
+        names = coordinate_names(self.result.design.n, idx)
+        if res.work >= self.limits.work:
+            reason = "the work budget"
+        elif self.limits.end is not None and self.limits.seconds_left() == 0:
+            reason = "the time cap (--max-seconds)"
+        else:
+            reason = "; ".join(res.notes)
+        found = None
+        if not math.isfinite(res.upper):
+            fun = sub if isinstance(sub, float_engine.FloatFunction) else float_engine.FloatFunction.from_expr(sub, Xr)
+            found = diagnose.diagnose_function(fun, self.lo[idx], self.hi[idx], names=names)
+            if diag is not None:
+                extra = diag()
+                if extra.infinite > 0:
+                    found = replace(found, detail=(found.detail + "; " if found.detail else "") + extra.text())
+        return diagnose.explain(name, lower, float(res.upper), self.gap, int(res.work), reason, found,
+                                box=", ".join(names))
 
 
 def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="float", progress=None, compact=True,
@@ -649,6 +704,8 @@ def _verify_run(run, plan, t_start):
     _eigen_bounds(run, slack, plan.eigen)
     _weighted_eigen_bounds(run)
     _model_bounds(run, plan.model, slack)
+    if plan.load is not None:
+        _structured_d(run, plan.load)
     k_sup, kx_sup, kb_sup = _linear_bounds(run)
     rho_req, rad = _elementwise_forms(run, k_sup, kx_sup, kb_sup)
     Einf = bounds["norm_inf_E"]
@@ -704,7 +761,8 @@ class _Plan:
         self.rho_d = np.array([j.rho for j in run.result.design.joints])
         self.slack_key, self.slack_hit, self.diffs = _slack_plan(run)
         self.eigen = _eigen_specs(run)
-        self.model = _model_specs(run, self.rho_d)
+        self.load = _load_problem(run)
+        self.model = _model_specs(run, self.rho_d, with_d=self.load is None)
         self.ratio = pointwise_lhs(run.Q, self.rho_d)
 
     def tasks(self):
@@ -780,13 +838,17 @@ def _quiet(_message):
     """The progress callback when none is given."""
 
 
-def _model_specs(run, rho_d):
-    """(name, expr, smooth, absolute, widening) of Ebar, d and the norms of E (see :func:`_widening`)."""
+def _model_specs(run, rho_d, with_d=True):
+    """(name, expr, smooth, absolute, widening) of Ebar, d and the norms of E (see :func:`_widening`).
+
+    ``with_d`` False: d is left to the structured-load search (:func:`_structured_d`).
+    """
     Q, n = run.Q, run.result.design.n
     eps = 1e-9
     out = [(f"Ebar[{i},{j}]", Q.E[i, j], smooth_abs(Q.E[i, j], eps), True, ("entry",))
            for i in range(n) for j in range(n)]
-    out += [(f"d[{i}]", Q.D[i], smooth_abs(Q.D[i], eps), True, ("D", i)) for i in range(n)]
+    if with_d:
+        out += [(f"d[{i}]", Q.D[i], smooth_abs(Q.D[i], eps), True, ("D", i)) for i in range(n)]
     rows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) for j in range(n)) for i in range(n)])
     out.append(("norm_inf_E", rows, None, False, ("row",)))
     # The rho-weighted infinity norm ||W^-1 |E| W||_inf, W = diag(design rho):
@@ -814,6 +876,71 @@ def _model_bounds(run, specs, slack):
     """Ebar, d and the norms of E (the brackets the rho forms rest on), from :func:`_model_specs`."""
     for name, expr, smooth, absolute, how in specs:
         run.bracket(name, expr, smooth=smooth, absolute=absolute, slack=_widening(slack, how))
+
+
+def _load_problem(run):
+    """(LoadProblem, idx) of D = -beta^-1 M^-1 (c + g + f) on the derived graph, or None where it does not apply.
+
+    It applies in the float arithmetic on the derived graph from 3 joints on
+    (on 2 the per-quantity quadratic path already converges in a few hundred
+    cells, and keeps the numbers the docs cite) when the load is a
+    polynomial in dq (no Coulomb friction).
+    """
+    if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 3:
+        return None
+    dyn, n, Q = run.result.dynamics, run.result.design.n, run.Q
+    q, dq = Q.X[:n], Q.X[n:2 * n]
+    load = dyn.c(q, dq) + dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
+    Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, run.lo, run.hi)
+    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
+    try:
+        P = loads.LoadProblem(sb(Q.M), sb(load), Xr, vidx, np.asarray(run.result.beta, float), sb(ca.fabs(Q.D)))
+    except ValueError:  # e.g. Coulomb friction: the generic path
+        return None
+    return P, idx, Xr
+
+
+def _structured_d(run, built):
+    """d[i] = sup |D_i| for every i in one shared search on the structured load (:mod:`.certify.loads`).
+
+    ``built``: what :func:`_load_problem` returned (not None). Attained
+    values: the search's and a local optimizer's per row (which must lie
+    below the certified bound: an independent re-check). The search gets n
+    times the per-quantity work.
+    """
+    P, idx, Xr = built
+    t0, n, Q = time.perf_counter(), run.result.design.n, run.Q
+    run.say("certifying d[0..] (one shared search, structured load) ...")
+    lo, hi = run.lo[idx], run.hi[idx]
+    locs = []
+    for i in range(n):
+        Xi, sub, ii, _ = restrict(Q.D[i], Q.X, run.lo, run.hi)
+        loc = sup_local(Xi, ca.fabs(sub), run.lo[ii], run.hi[ii], smooth=smooth_abs(sub, 1e-9), n_samples=512,
+                        n_starts=6)
+        full = 0.5 * (run.lo + run.hi)
+        full[ii] = loc.witness
+        locs.append((loc.value, full))
+    hints = np.array([w[idx] for _, w in locs])
+    work = n * run.limits.work
+    res = shared.shared_max(P, lo, hi, gap=run.gap, work=work, max_seconds=run.limits.seconds_left(),
+                            lower_hint=hints, progress=run.ticker("d[0..]", work), evaluator=run.evaluator)
+    for i, r in enumerate(res):
+        val, wloc = locs[i]
+        if val > r.upper:
+            raise DraconError(f"d[{i}]: attained value {val!r} exceeds the certified upper bound {r.upper!r}: "
+                              "inconsistent certificate, please report")
+        better = r.witness is not None and r.lower >= val
+        w = 0.5 * (run.lo + run.hi)
+        if better:
+            w[idx] = r.witness
+        lower = float(r.lower) if better else float(val)
+        b = Bound(f"d[{i}]", lower, float(r.upper), w if better else wloc, run.limits.status(r), time.perf_counter() - t0,
+                  int(r.work), "float", "")
+        why = run.why(b.name, lower, r, P.Kf, Xr, idx, diag=lambda: diagnose.diagnose_inverse(P, lo, hi))
+        run.bounds[b.name] = replace(b, why=why)
+        run.report(run.bounds[b.name])
+    return True
 
 
 def _linear_bounds(run):
@@ -896,11 +1023,28 @@ def _matching_check(run):
         return Check("matching", "fail", m2.value, None, _full_point(m2.argmax, run.opset),
                      f"sup ||E|| >= 1 (attained) in every norm checked: {text}; the witness is "
                      f"where the 2-norm reaches {m2.value:.6g}")
+    best_nm, best = min(norms, key=lambda t: t[1].upper)
+    bo = np.asarray(run.result.beta_optimal.diagonal, float)
+    why = (f"the smallest certified bound is sup ||E||_{best_nm} <= {best.upper:.6g} (>= 1) while the attained "
+           f"values stay below 1 ({best.work} cells); would help: more --work (the bounds' why lines say what "
+           f"limits each), a smaller q box, or a beta closer to beta_optimal = "
+           f"{np.round(bo, 6).tolist()} (E shrinks as beta^-1 approaches M over the box)")
     return Check("matching", "undecided", m2.value, None, None,
-                 f"no norm certified < 1 within the budget: {text}")
+                 f"no norm certified < 1 within the budget: {text}", why)
 
 
 def _rho_check(bratio, rho_d, opset):
+    check = _rho_verdict(bratio, rho_d, opset)
+    if check.verdict != "undecided":
+        return check
+    why = (f"the pointwise ratio's bracket [{bratio.lower:.6g}, {bratio.upper:.6g}] contains 1 after "
+           f"{bratio.work} cells; " + (bratio.why or "the gap is within the target but 1 lies inside it")
+           + "; would help: more --work (closes the bracket), or a larger rho (ratio_i falls as rho_i grows; "
+           "the pointwise form's certified rho is in the forms above)")
+    return replace(check, why=why)
+
+
+def _rho_verdict(bratio, rho_d, opset):
     """The design's rho against the pointwise ratio bracket."""
     if bratio.upper <= 1.0:
         return Check("rho", "pass", bratio.lower, bratio.upper, None,
@@ -1077,8 +1221,19 @@ def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
                                 progress=run.ticker(name), evaluator=run.evaluator)
     cert = L if res.verdict == "pass" else (-math.inf if sign > 0 else math.inf)
     lo_b, hi_b = (cert, att) if sign > 0 else (att, cert)
+    why = ""
+    if res.verdict != "pass":
+        names = coordinate_names(n, idx)
+        diag = ""
+        if not math.isfinite(res.upper):
+            fun = float_engine.FloatFunction.from_expr(sub, Xr)
+            diag = "; " + diagnose.diagnose_function(fun, run.lo[idx], run.hi[idx], names=names).text()
+        why = (f"{name}: the leading principal minors of {'M - L' if sign > 0 else 'U - M'} (L/U = {L:.6g}, "
+               f"the attained value {att:.6g} moved by {t:.3g}) were not all certified > 0 after {res.work} "
+               f"cells ({res.reason}){diag}; would help: more --work, a smaller q box ({', '.join(names)}), or a "
+               f"larger --gap (the bound aimed at is L = attained / (1 + 0.99 gap))")
     return Bound(name, lo_b, hi_b, witness, run.limits.status(res),
-                 time.perf_counter() - t0, int(res.work), run.arithmetic)
+                 time.perf_counter() - t0, int(res.work), run.arithmetic, why)
 
 
 def _trajectory_margin(jd):

@@ -1,0 +1,148 @@
+"""Issue 9.3 at scale: saying why a bound is not certified, and the structured d bounds.
+
+Independent references: planted blow-ups whose place is known by
+construction (a pole at a known coordinate, a matrix singular at a known
+point), dense sampling (a certified bound is never below a sampled value),
+and the arb arithmetic against the float one on a small box.
+"""
+
+import json
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from dracon import api
+from dracon.verify.certify import diagnose
+from dracon.verify.certify.float_engine import FloatFunction, certified_max
+from dracon.verify.certify.inverse import InverseProblem
+from dracon.verify.checks import verify
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return api.design()
+
+
+def test_diagnosis_names_a_planted_division_by_zero():
+    # y = sin(a) + 1 / (b - 0.3) on [0, 1]^2: every cell touching b = 0.3 has
+    # no finite enclosure, so the certified max stays inf; the diagnosis must
+    # name the division and its denominator (which contains 0 there).
+    x = ca.SX.sym("x", 2)
+    fun = FloatFunction.from_expr(ca.sin(x[0]) + 1 / (x[1] - 0.3), x)
+    lo, hi = np.zeros(2), np.ones(2)
+    res = certified_max(fun, lo, hi, work=200)
+    assert res.upper == np.inf
+    d = diagnose.diagnose_function(fun, lo, hi, names=["a", "b"])
+    assert "division by an interval containing 0" in d.cause
+    assert "b" in d.operand and "x_1" not in d.operand
+    lo_, hi_ = d.operand_range
+    assert lo_ < 0 < hi_
+    # 1024 test cells, 32 pieces of b: the cells touching b = 0.3 are 1/32 or 2/32 of them
+    assert 1 / 32 <= d.infinite <= 2 / 32 + 1e-12
+    why = diagnose.explain("y", res.lower, res.upper, 0.01, res.work, "the work budget", d, "a, b")
+    assert f"no finite upper bound after {res.work} cells" in why and "division" in why and "more --work" in why
+
+
+def test_diagnosis_of_the_inverse_names_small_eigenvalues():
+    # M(x) = [[1, x], [x, 1]] has eigenvalues 1 -+ x: singular at x = 1 in the
+    # box [0, 1.5]. The Krawczyk test must fail on the test cells next to it,
+    # and the diagnosis must report lambda_min near 0 there.
+    x = ca.SX.sym("x", 1)
+    M = ca.vertcat(ca.horzcat(1, x[0]), ca.horzcat(x[0], 1))
+    P = InverseProblem(M, x, [1.0, 1.0], ca.fabs(M[0, 0]), weights=np.array([[[1.0, 0], [0, 0]]]))
+    d = diagnose.diagnose_inverse(P, np.array([0.0]), np.array([1.5]), cells=64)
+    assert 0 < d.infinite < 1 and "Krawczyk" in d.cause
+    # test cells of width 1.5/64: their centres are within 0.75/64 + ... of x = 1 -> lambda_min ~ 0.
+    lam_bad = float(d.detail.split("is ")[1].split(" to ")[0])
+    assert abs(lam_bad) < 0.1
+
+
+def test_verify_says_why_when_the_work_runs_out(paper):
+    # 50 cells per quantity leave d[0] (about 2000 needed) wider than the gap:
+    # its bound must say so with the work spent and what would help, in the
+    # text and in the JSON.
+    res = verify(paper, gap=0.01, work=50, compact=False)  # the derived graph: no compact-difference searches
+    b = res.bounds["d[0]"]
+    assert b.status == "budget" and b.gap > 0.01
+    assert 50 <= b.work <= 52 and f"after {b.work} cells" in b.why  # a round can overshoot by a cell or two
+    assert "more --work" in b.why
+    text = res.summary()
+    assert "why some bounds are infinite or wider than the gap:" in text and b.why in text
+    doc = json.loads(json.dumps(res.to_dict()))
+    assert any(q["name"] == "d[0]" and q["why"] == b.why for q in doc["quantities"])
+    conv = [q for q in doc["quantities"] if q["status"] == "converged" and q["gap"] <= 0.01]
+    assert conv and all(q["why"] == "" for q in conv)
+
+
+# ---------------------------------------------------------------------------
+# The structured d bounds (verify/certify/loads.py)
+
+
+@pytest.fixture(scope="module")
+def paper_load(paper):
+    """The paper's arm on its derived graph: LoadProblem, box, derived |D|."""
+    from dracon.verify.certify.loads import LoadProblem
+    from dracon.verify.checks import restrict
+    from dracon.verify.operating import operating_set, quantities
+
+    Q, op, n, dyn = quantities(paper, compact=False), operating_set(paper.design), 2, paper.dynamics
+    q, dq = Q.X[:n], Q.X[n:2 * n]
+    load = dyn.c(q, dq) + dyn.g(q)
+    Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, op.lo, op.hi)
+    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731
+    vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
+    D = sb(ca.fabs(Q.D))
+    P = LoadProblem(sb(Q.M), sb(load), Xr, vidx, np.asarray(paper.beta, float), D)
+    return P, op.lo[idx], op.hi[idx], Xr, D, vidx
+
+
+def _samples(Xr, D, lo, hi, vidx, k, seed):
+    # uniform in the box, half of them with the velocities at their ends
+    # (where |D|, quadratic in them, tends to peak)
+    rng = np.random.default_rng(seed)
+    S = lo + (hi - lo) * rng.random((k, lo.size))
+    S[::2][:, vidx] = np.where(rng.random((S[::2].shape[0], len(vidx))) < 0.5, lo[vidx], hi[vidx])
+    return np.max(np.asarray(ca.Function("f", [Xr], [D]).map(k)(S.T)), axis=1)
+
+
+def test_structured_d_is_never_below_dense_sampling(paper_load):
+    # Certified means: no sampled value above the upper bound (10^4 samples,
+    # tolerance 1e-12 relative for the float evaluation), and the bracket
+    # closes to the 1 % asked for.
+    from dracon.verify.certify.shared import shared_max
+
+    P, lo, hi, Xr, D, vidx = paper_load
+    res = shared_max(P, lo, hi, gap=0.01, work=20_000)
+    smax = _samples(Xr, D, lo, hi, vidx, 10_000, 0)
+    for r, s in zip(res, smax):
+        assert s <= r.upper * (1 + 1e-12)
+        assert r.status == "converged" and r.rel_gap <= 0.01
+        assert r.lower <= r.upper
+
+
+def test_structured_d_agrees_with_arb_on_a_small_box(paper_load):
+    # The arb engine on the derived graph (independent arithmetic, no
+    # structure) and the structured float bound on a box of 2 % of the set:
+    # each one's attained value lies below the other's certified bound
+    # (relative tolerance 1e-9), and both gaps close to 1 %.
+    from dracon.verify.certify import arb_engine
+    from dracon.verify.certify.shared import shared_max
+
+    P, lo, hi, Xr, D, vidx = paper_load
+    c = lo + 0.37 * (hi - lo)
+    slo, shi = c - 0.01 * (hi - lo), c + 0.01 * (hi - lo)
+    res = shared_max(P, slo, shi, gap=0.01, work=2000)
+    for i, r in enumerate(res):
+        a = arb_engine.certified_max(arb_engine.ArbFunction.from_expr(D[i], Xr), slo, shi, gap=0.01, work=2000)
+        assert r.lower <= a.upper * (1 + 1e-9) and a.lower <= r.upper * (1 + 1e-9)
+        assert r.rel_gap <= 0.01 and a.rel_gap <= 0.01
+
+
+def test_structured_load_rejects_coulomb_friction():
+    # sign(dq) is not a polynomial in dq: the structure check must refuse it.
+    from dracon.verify.certify.loads import load_coefficients
+
+    x = ca.SX.sym("x", 2)
+    with pytest.raises(ValueError, match="Coulomb"):
+        load_coefficients(ca.vertcat(ca.sin(x[0]) * x[1] ** 2 + 0.1 * ca.sign(x[1]), x[1]), x, [1])
