@@ -216,8 +216,9 @@ def _short(sx, names):
     t = _names(str(sx), names)
     if len(t) <= _TEXT:
         return t
-    syms = sorted({_names(str(v), names) for v in ca.symvar(sx)})
-    return f"an expression of {sx.n_nodes()} nodes in {', '.join(syms)}"
+    syms = ca.symvar(sx)
+    size = ca.Function("size", syms, [sx]).n_nodes()  # SX itself has no node count
+    return f"an expression of {size} nodes in {', '.join(sorted({_names(str(v), names) for v in syms}))}"
 
 
 def diagnose_function(fun, lo, hi, output=None, names=None, cells=DIAGNOSIS_CELLS):
