@@ -78,7 +78,10 @@ def test_tune_and_robustness_numbers_are_the_stages(built):
     assert r["tune"]["spec"]["tolerance"] == 0.005 and r["tune"]["spec"]["payload"] == [0.0, 0.5]
     assert [s["name"] for s in r["stages"]][-2:] == ["tune", "robustness"]
     # The study again, from scratch: the same numbers (each run depends on the seed and its index only).
-    assert r["robustness"] == _same(api.robustness(res.pipeline.result("design"), **STUDY))
+    # "execution" says where it ran (processes, workers), which may differ between the two calls.
+    again = _same(api.robustness(res.pipeline.result("design"), **STUDY))
+    assert {k: v for k, v in r["robustness"].items() if k != "execution"} == \
+        {k: v for k, v in again.items() if k != "execution"}
 
 
 def test_sections_figures_and_schema(built):
