@@ -24,7 +24,7 @@ class Build:
         self.joints = [f"{p}_j{k}.c" for k in range(1, generated.n + 1)]
         self.controller = [*self.joints, f"{p}_arm.c"]
         self.plant = [f"{p}_plant.c"]
-        self._objects = {}
+        self._objects, self._programs = {}, {}
 
     def objects(self, cc, flags, tag):
         """Compile every controller and plant source (once per tag); return {source: object path}."""
@@ -35,11 +35,14 @@ class Build:
         return self._objects[key]
 
     def program(self, cc, flags, tag, main="harness.c"):
-        """Compile ``main`` and link it with the objects of ``tag``; return the executable's path."""
-        objs = self.objects(cc, flags, tag)
-        mo = compile_c(cc, flags, [main], f"{tag}_{main[:-2]}.o", cwd=self.root)
-        return compile_c(cc, flags, [mo.name, *(o.name for o in objs.values())], f"{tag}_{main[:-2]}",
-                         cwd=self.root, link=True)
+        """Compile ``main`` and link it with the objects of ``tag`` (once); return the executable's path."""
+        key = (cc, tuple(flags), tag, main)
+        if key not in self._programs:  # the armhf check links the gcc harness the host checks built
+            objs = self.objects(cc, flags, tag)
+            mo = compile_c(cc, flags, [main], f"{tag}_{main[:-2]}.o", cwd=self.root)
+            self._programs[key] = compile_c(cc, flags, [mo.name, *(o.name for o in objs.values())],
+                                            f"{tag}_{main[:-2]}", cwd=self.root, link=True)
+        return self._programs[key]
 
 
 def compile_check(b, cc, flags, tag, name):

@@ -13,13 +13,13 @@ import numpy as np
 from dracon.codegen import harness as hz
 from dracon.codegen.build import compile_check
 from dracon.codegen.emit import MATH_FUNCTIONS, CodegenError
-from dracon.codegen.reference_run import REFERENCE_ATOL, REFERENCE_RTOL, sampled_run
+from dracon.codegen.reference_run import REFERENCE_ATOL, REFERENCE_RTOL, BackgroundRun
 from dracon.codegen.report import SIL_TOLERANCE, TOLERANCE, Check, rel_error
 from dracon.codegen.sources import PLANT_SUBSTEPS
 from dracon.codegen.toolchain import SANITIZE, STRICT, run
 
 __all__ = ["run_all", "HOST_FLAGS", "DOUBLE_SYMBOLS", "allowed_undefined", "undefined_symbols",
-           "defined_symbols", "double_instructions", "sil_errors"]
+           "defined_symbols", "double_instructions", "sil_errors", "reference_runs"]
 
 # -ffp-contract=off: the reference (CasADi's virtual machine) never fuses a
 # multiply and an add; x86-64 without -mfma would not either.
@@ -56,8 +56,25 @@ def double_instructions(obj):
     return sorted(set(_DOUBLE_INSN.findall(out.decode())))
 
 
+def reference_runs(b):
+    """The loop check's two cvodes runs (reference, 10x looser), started in the background."""
+    ref = BackgroundRun(b.dr, b.gen.period, b.gen.t_end)
+    loose = BackgroundRun(b.dr, b.gen.period, b.gen.t_end, 10 * REFERENCE_RTOL, 10 * REFERENCE_ATOL)
+    return ref, loose
+
+
 def run_all(b, rng, count, *, loop=True):
     """Every host check of a build; returns a list of Check."""
+    # The loop's reference runs are the costliest part: they run while the rest is built and compared.
+    runs = reference_runs(b) if loop and b.gen.precision == "double" else ()
+    try:
+        return _run_all(b, rng, count, runs)
+    finally:
+        for r in runs:
+            r.close()
+
+
+def _run_all(b, rng, count, runs):
     prec = b.gen.precision
     checks = []
     gcc, exe = compile_check(b, "gcc", HOST_FLAGS, "gcc", "gcc strict")
@@ -69,18 +86,19 @@ def run_all(b, rng, count, *, loop=True):
     if exe is None:
         return checks
     inputs = _inputs(b, rng, count)
-    checks += _back_to_back(b, exe, inputs, "gcc")
+    gcc_out = {}  # the gcc build's outputs on every input, shared by the comparisons below
+    checks += _back_to_back(b, exe, inputs, "gcc", gcc_out)
     for other, tag in ((clang_exe, "clang"), (san_exe, "sanitizers")):
         if other is not None:
-            checks += _same_as(b, exe, other, inputs, tag)
+            checks += _same_as(b, gcc_out, other, inputs, tag)
     checks.append(_nan_check(b, exe, rng))
     checks.append(_decentralized(b, exe, rng))
     objs = b.objects("gcc", HOST_FLAGS, "gcc")
     checks.append(_symbols(b, [objs[s] for s in b.controller]))
     if prec == "float":
         checks.append(_float_only(b, [objs[s] for s in b.controller]))
-    elif loop:
-        checks.append(_sil(b))
+    elif runs:
+        checks.append(_sil(b, runs))
     return checks
 
 
@@ -107,7 +125,8 @@ def _function(b, mode, k):
     return {"s": lambda: fns.steps[k - 1], "d": lambda: fns.desired[k - 1], "f": lambda: fns.fd}[mode]()
 
 
-def _back_to_back(b, exe, inputs, tag):
+def _back_to_back(b, exe, inputs, tag, outputs):
+    """Back-to-back against CasADi; fills ``outputs[(mode, k, class)]`` with the C outputs."""
     tol = TOLERANCE[b.gen.precision]
     worst = {"law": (0.0, ""), "desired": (0.0, ""), "plant": (0.0, "")}
     total = {"law": 0, "desired": 0, "plant": 0}
@@ -115,7 +134,7 @@ def _back_to_back(b, exe, inputs, tag):
         kind = {"s": "law", "d": "desired", "f": "plant"}[mode]
         f = _function(b, mode, k)
         for cls, X in classes.items():
-            C = hz.run_harness(exe, mode, k, X, b.gen.n, cwd=b.root)
+            C = outputs[(mode, k, cls)] = hz.run_harness(exe, mode, k, X, b.gen.n, cwd=b.root)
             e = rel_error(C, hz.reference(f, X))
             total[kind] += len(X)
             if e >= worst[kind][0]:
@@ -128,13 +147,13 @@ def _back_to_back(b, exe, inputs, tag):
     return out
 
 
-def _same_as(b, exe, other, inputs, tag):
-    """The other build gives the same outputs as the gcc build (sanitizers: and runs clean)."""
+def _same_as(b, gcc_out, other, inputs, tag):
+    """The other build gives the same outputs as the gcc build's ``gcc_out`` (sanitizers: and runs clean)."""
     worst = 0.0
     try:
         for (mode, k), classes in inputs.items():
-            for X in classes.values():
-                A = hz.run_harness(exe, mode, k, X, b.gen.n, cwd=b.root)
+            for cls, X in classes.items():
+                A = gcc_out[(mode, k, cls)]
                 B = hz.run_harness(other, mode, k, X, b.gen.n, cwd=b.root)
                 worst = max(worst, rel_error(B, A))
     except CodegenError as exc:
@@ -262,7 +281,7 @@ def _trace_errors(n, T, run_):
     return out
 
 
-def sil_errors(b, trace_text):
+def sil_errors(b, trace_text, runs=None):
     """The example's trace against the Python sampled-data run, and the run's own error.
 
     Returns
@@ -274,23 +293,32 @@ def sil_errors(b, trace_text):
         and a second one at 10 times its cvodes tolerances: when this
         exceeds the tolerance the loop itself is not reproducible (it
         chatters) and no implementation can match it.
+
+    ``runs`` : (reference, loose) :class:`BackgroundRun` already started
+    (default: started here).
     """
     n = b.gen.n
     T = np.array([[float(v) for v in line.split()] for line in trace_text.splitlines() if line.strip()])
-    ref = sampled_run(b.dr, b.gen.period, b.gen.t_end)
-    if T.shape != (len(ref.t), 1 + 4 * n):
-        raise CodegenError(f"example --trace: {T.shape} values, expected {(len(ref.t), 1 + 4 * n)}")
-    loose = sampled_run(b.dr, b.gen.period, b.gen.t_end, rtol=10 * REFERENCE_RTOL, atol=10 * REFERENCE_ATOL)
+    started = runs or reference_runs(b)
+    try:
+        ref = started[0].result()
+        if T.shape != (len(ref.t), 1 + 4 * n):
+            raise CodegenError(f"example --trace: {T.shape} values, expected {(len(ref.t), 1 + 4 * n)}")
+        loose = started[1].result()
+    finally:
+        if not runs:
+            for r in started:
+                r.close()
     own = np.column_stack([ref.t, loose.q, loose.dq, loose.w, loose.tau])
     return _trace_errors(n, T, ref), max(_trace_errors(n, own, ref).values())
 
 
-def _sil(b):
+def _sil(b, runs):
     name = "software in the loop (example vs Python sampled run)"
     exe = b.root / "gcc_main"
     try:
         out, _ = run([exe, "--trace"], cwd=b.root, what="example --trace")
-        errs, own = sil_errors(b, out.decode())
+        errs, own = sil_errors(b, out.decode(), runs)
     except CodegenError as exc:
         return Check(name, False, str(exc))
     worst = max(errs.values())
