@@ -23,7 +23,7 @@ from dracon.codegen import generate
 from dracon.codegen import harness as hz
 from dracon.codegen.build import Build
 from dracon.codegen.check import check
-from dracon.codegen.reference_run import sampled_run
+from dracon.codegen.reference_run import BackgroundRun, sampled_run
 from dracon.design.law import arm_step
 from dracon.design.trajectory import desired
 
@@ -242,6 +242,28 @@ def test_software_in_the_loop(paper, builder):
     for k in (1, 2):
         m = re.search(rf"joint {k}: max \|q_d - q\| = (\S+) rad", summary)
         assert float(m.group(1)) == pytest.approx(np.max(np.abs(qd[:, k - 1] - ref.q[:, k - 1])), rel=1e-6)
+
+
+def test_background_reference_run_is_the_in_process_run(paper):
+    # tolerance: exact; the forked process runs the same code on the same inputs
+    gen = generate(paper, "double")
+    t_end = min(gen.t_end, 0.5)  # a prefix of the run is enough to compare, and cheap
+    bg = BackgroundRun(paper, gen.period, t_end)
+    ref = sampled_run(paper, gen.period, t_end)
+    got = bg.result()
+    for sig in ("t", "q", "dq", "w", "tau"):
+        np.testing.assert_array_equal(getattr(got, sig), getattr(ref, sig), sig)
+    assert bg.result() is got  # taken once
+
+
+def test_background_reference_run_raises_the_run_s_error(paper):
+    gen = generate(paper, "double")
+    bg = BackgroundRun(paper, -1.0, 0.5)  # a negative period: sampled_run itself fails
+    with pytest.raises(Exception) as in_process:
+        sampled_run(paper, -1.0, 0.5)
+    with pytest.raises(type(in_process.value)):
+        bg.result()
+    BackgroundRun(paper, gen.period, 0.5).close()  # stopping an untaken run returns
 
 
 # --------------------------------------------------------------------------
