@@ -170,18 +170,25 @@ def _nan_check(b, exe, rng):
     for k in range(1, b.gen.n + 1):
         f = b.gen.functions.steps[k - 1]
         base = hz.law_inputs(f, b.dr.joints[k - 1], b.dr.design.joints[k - 1], rng, 200)["typical"]
-        for j in range(6):
-            for v in (np.nan, np.inf, -np.inf):
-                X = hz.as_precision(base.copy(), b.gen.precision)
-                X[:, j] = v
-                C, R = hz.run_harness(exe, "s", k, X, b.gen.n, cwd=b.root), hz.reference(f, X)
-                n_rows += len(X)
-                if not np.array_equal(np.isnan(C), np.isnan(R)):
-                    bad.append(f"j{k} input {f.name_in(j)} = {v}: NaN pattern differs")
-                    continue
-                fin = ~np.isnan(R) & ~np.isinf(R)
-                if not np.array_equal(C[~fin & ~np.isnan(R)], R[~fin & ~np.isnan(R)]) or np.any(np.abs(C[fin] - R[fin]) > TOLERANCE[b.gen.precision]["law"] * np.maximum(1, np.abs(R[fin]))):
-                    bad.append(f"j{k} input {f.name_in(j)} = {v}: non-NaN outputs differ")
+        variants = [(j, v) for j in range(6) for v in (np.nan, np.inf, -np.inf)]
+        blocks = []
+        for j, v in variants:
+            X = hz.as_precision(base.copy(), b.gen.precision)
+            X[:, j] = v
+            blocks.append(X)
+        # One harness run and one CasADi map for all variants of the joint (rows are independent).
+        X_all = np.vstack(blocks)
+        C_all, R_all = hz.run_harness(exe, "s", k, X_all, b.gen.n, cwd=b.root), hz.reference(f, X_all)
+        for i, (j, v) in enumerate(variants):
+            rows = slice(i * len(base), (i + 1) * len(base))
+            C, R = C_all[rows], R_all[rows]
+            n_rows += len(base)
+            if not np.array_equal(np.isnan(C), np.isnan(R)):
+                bad.append(f"j{k} input {f.name_in(j)} = {v}: NaN pattern differs")
+                continue
+            fin = ~np.isnan(R) & ~np.isinf(R)
+            if not np.array_equal(C[~fin & ~np.isnan(R)], R[~fin & ~np.isnan(R)]) or np.any(np.abs(C[fin] - R[fin]) > TOLERANCE[b.gen.precision]["law"] * np.maximum(1, np.abs(R[fin]))):
+                bad.append(f"j{k} input {f.name_in(j)} = {v}: non-NaN outputs differ")
     return Check("NaN/inf inputs give CasADi's defined result", not bad,
                  "; ".join(bad[:5]) or f"{n_rows} rows with NaN/+-inf in each input: NaN in exactly the "
                  "outputs CasADi gives NaN (a NaN reaching s gives NaN u, s, psi, w_next), others equal")
@@ -220,13 +227,16 @@ def _decentralized(b, exe, rng):
     X = np.column_stack([rng.uniform(*d.q_box, (m, n)), rng.uniform(*d.dq_box, (m, n)),
                          rng.uniform(0, b.gen.t_end, m), rng.normal(0, 10, (m, n))])
     X = hz.as_precision(X, b.gen.precision)
-    Y0 = hz.run_harness(exe, "a", 0, X, n, cwd=b.root)
-    seen = np.zeros_like(sp)
+    blocks = [X]
     for j in range(3 * n + 1):
         Xp = X.copy()
         Xp[:, j] += 1e-2 * (1 + np.abs(Xp[:, j]))
-        Yp = hz.run_harness(exe, "a", 0, Xp, n, cwd=b.root)
-        seen[:, j] = np.any(Yp != Y0, axis=0)
+        blocks.append(Xp)
+    # One harness run for the base and every perturbation (the records are independent).
+    Y = hz.run_harness(exe, "a", 0, np.vstack(blocks), n, cwd=b.root).reshape(len(blocks), m, 2 * n)
+    seen = np.zeros_like(sp)
+    for j in range(3 * n + 1):
+        seen[:, j] = np.any(Y[1 + j] != Y[0], axis=0)
     if not np.array_equal(seen, sp):
         problems.append("the C arm's dependency pattern differs from the CasADi Jacobian sparsity")
     offdiag = sp[:n, :n] & ~np.eye(n, dtype=bool)
