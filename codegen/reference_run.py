@@ -6,6 +6,7 @@ The only module of ``dracon.codegen`` that imports the simulation.
 from __future__ import annotations
 
 import multiprocessing
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +57,14 @@ def _samples(run_):
     return Samples(run_.t, run_.q, run_.dq, run_.w, run_.tau)
 
 
+def _cores():
+    """int: CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
 def _child(conn, design_result, period, t_end, rtol, atol):
     """Body of the forked process: one sampled run, its signals (or the exception) sent back."""
     try:
@@ -73,14 +82,14 @@ class BackgroundRun:
     (a minute of CPU each on the 7-joint arm); started first, they overlap
     the builds and the back-to-back runs and each other. The numbers are
     those of :func:`sampled_run` in this process (same inputs, same code).
-    Without ``fork`` (not Linux) the run is computed in-process on
-    :meth:`result`.
+    Without ``fork`` (not Linux) or on a single core the run is computed
+    in-process on :meth:`result`.
     """
 
     def __init__(self, design_result, period, t_end, rtol=REFERENCE_RTOL, atol=REFERENCE_ATOL):
         self._args = (design_result, period, t_end, rtol, atol)
         self._value, self._proc, self._conn = None, None, None
-        if "fork" in multiprocessing.get_all_start_methods():
+        if "fork" in multiprocessing.get_all_start_methods() and _cores() > 1:
             ctx = multiprocessing.get_context("fork")
             self._conn, send = ctx.Pipe(duplex=False)
             # fork: the design is inherited, not pickled; only the signals come back.
