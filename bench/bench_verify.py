@@ -62,7 +62,7 @@ def run_case(case, gap):
 def table(v):
     rows = [f"  {'quantity':<28} {'lower':>14} {'upper':>14} {'gap':>8} {'cells':>7} {'s':>6}"]
     for b in v.bounds.values():
-        rows.append(f"  {b.name:<28} {b.lower:>14.7g} {b.upper:>14.7g} {b.gap:>8.2%} {b.work:>7d}"
+        rows.append(f"  {b.name:<28} {b.lower:>14.7g} {b.upper:>14.7g} {b.gap_text():>8} {b.work:>7d}"
                     f" {b.seconds:>6.2f}")
     return "\n".join(rows)
 
