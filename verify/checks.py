@@ -1172,11 +1172,14 @@ def _weighted_eigen_bounds(run):
     qlo, qhi = run.opset.part("q")
     att = inertia_eigen_range(scaled, qlo, qhi)
     full = lambda qpt: np.r_[qpt, 0.5 * (run.lo[n:] + run.hi[n:])]
-    lo_b = _sylvester_bound(run, "mu_min_BMB", att.min, 1.0, full(att.argmin), inverse_beta(beta, 1.0))
+    # The norm's side 1/L - 1 magnifies L's relative gap t by 1/(1 - mu): aim L at
+    # 0.99 gap (1 - mu) so the derived norm meets the gap too (mu < 1; else as is).
+    t_min = 0.99 * run.gap * (1.0 - att.min) if 0.0 < att.min < 1.0 else None
+    lo_b = _sylvester_bound(run, "mu_min_BMB", att.min, 1.0, full(att.argmin), inverse_beta(beta, 1.0), t_min)
     if math.isfinite(lo_b.lower) and not 1.0 / lo_b.lower - 1.0 < 1.0 and 2 * att.min > 1.0:
         # The bracket at the gap does not decide matching; aim between the
         # attained value and 1/2 (where the norm reaches 1).
-        t = min(0.99 * run.gap, 0.5 * (2 * att.min - 1.0))
+        t = min(t_min if t_min is not None else 0.99 * run.gap, 0.5 * (2 * att.min - 1.0))
         lo_b = _sylvester_bound(run, "mu_min_BMB", att.min, 1.0, full(att.argmin), inverse_beta(beta, 1.0), t)
     hi_b = _sylvester_bound(run, "mu_max_BMB", att.max, -1.0, full(att.argmax), inverse_beta(beta, -1.0))
     run.bounds["mu_min_BMB"], run.bounds["mu_max_BMB"] = lo_b, hi_b
