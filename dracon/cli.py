@@ -363,13 +363,18 @@ def _simulate(args):
         from dracon.reports.figures import write_figures
 
         paths = write_figures(res, args.out)
+    _print_with_figures(args, res, paths)
+    return EXIT_OK
+
+
+def _print_with_figures(args, res, paths):
+    """A result and the figure files written for it: JSON with a "figures" list, or its summary."""
     if args.json:
         print(to_json({**res.to_dict(), "figures": [str(p) for p in paths]}))
     else:
         print(res.summary())
         for p in paths:
             print(f"wrote {p}")
-    return EXIT_OK
 
 
 def _robustness_parser(sub):
@@ -412,12 +417,7 @@ def _robustness(args):
         from dracon.reports.robustness_figures import write_robustness_figures
 
         paths = write_robustness_figures(res, args.out)
-    if args.json:
-        print(to_json({**res.to_dict(), "figures": [str(p) for p in paths]}))
-    else:
-        print(res.summary())
-        for p in paths:
-            print(f"wrote {p}")
+    _print_with_figures(args, res, paths)
     return EXIT_NOT_PASSED if res.diverged else EXIT_OK
 
 

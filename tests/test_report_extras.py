@@ -11,6 +11,8 @@ from __future__ import annotations
 import json
 import xml.etree.ElementTree as ET
 
+from pathlib import Path
+
 import pytest
 
 from dracon import api
@@ -18,24 +20,7 @@ from dracon.cli import main
 from dracon.reports.report import SCHEMA_PATH, clean
 from dracon.results import to_json
 
-PENDULUM = """
-name = "pendulum-move"
-robot = "pendulum"
-gravity = true
-beta = 1.0
-
-[defaults]
-reference = { a1 = -1.0, a2 = -2.0, beta_m = 1.0 }
-Q = [[2.0, 0.0], [0.0, 2.0]]
-rho = 10.0
-delta = 1.0
-alpha = 1.0
-position = [-0.2, 1.2]
-velocity = [-1.0, 1.0]
-trajectory = { kind = "trapezoid", q0 = 0.0, qf = 1.0, duration = 2.0, v_max = 0.8 }
-
-[[joints]]
-"""
+PENDULUM = (Path(__file__).parent / "data" / "pendulum-move.toml").read_text()
 STUDY = {"runs": 3, "payload": (0.0, 0.5), "mass_scale": (0.9, 1.1), "offset": 0.01, "seed": 7}
 
 

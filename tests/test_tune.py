@@ -5,8 +5,10 @@ from __future__ import annotations
 import json
 import re
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
+
 import pytest
 
 from dracon import api
@@ -174,24 +176,7 @@ def test_write_proposal_round_trip(paper, tmp_path):
 # ---------------------------------------------------------------------------
 # The search end to end, on a pendulum (one joint: seconds, not a minute).
 
-PENDULUM = """
-name = "pendulum-move"
-robot = "pendulum"
-gravity = true
-beta = 1.0
-
-[defaults]
-reference = { a1 = -1.0, a2 = -2.0, beta_m = 1.0 }
-Q = [[2.0, 0.0], [0.0, 2.0]]
-rho = 10.0
-delta = 1.0
-alpha = 1.0
-position = [-0.2, 1.2]
-velocity = [-1.0, 1.0]
-trajectory = { kind = "trapezoid", q0 = 0.0, qf = 1.0, duration = 2.0, v_max = 0.8 }
-
-[[joints]]
-"""
+PENDULUM = (Path(__file__).parent / "data" / "pendulum-move.toml").read_text()
 
 
 @pytest.fixture(scope="module")
