@@ -20,6 +20,20 @@ The helper
 When the LP is infeasible on S for every beta tried, the helper says so: an
 infeasible LP on a finite subset proves that the pointwise form has no
 finite rho at that beta.
+
+Solvers: the beta search (thousands of LPs) solves each by policy iteration
+(:func:`dracon.verify.rho.least_rho`, exact up to rounding, HiGHS where it
+cannot decide) on a and B evaluated from their beta-free parts
+(:class:`dracon.verify.rho.LPTerms`, the same doubles as the casadi
+function); the exchange and the reported rho and rho_least use HiGHS
+(:func:`pointwise_lp`), as :mod:`dracon.verify.checks` does. HiGHS solves the
+scaled LP to its feasibility tolerance 1e-7, so its rho can sit up to about
+1e-9 (relative) off the exact least rho, and some of its answers violate a
+constraint by more than the 1e-9 (times max a) that :func:`pointwise_lp`
+accepts, which then calls the LP infeasible: on the paper's arm 207 of the
+search's 1579 LPs until this change, all feasible. The search's path, and
+so beta, can therefore differ from a search on HiGHS in the last digits
+(the paper's arm: beta by 1.4e-11 relative).
 """
 
 from __future__ import annotations
@@ -34,10 +48,10 @@ from dracon.design.split import sample_box
 from dracon.results import Result, jsonable
 
 from .closed_form import linear_abs_sup
-from .rho import lp_terms, lp_terms_function, pointwise_lp
+from .rho import LPTerms, least_rho, lp_terms_function, pointwise_lp
 from .local_search import sup_local
 
-__all__ = ["Proposal", "propose", "rho_on_points", "infeasible_hint", "jacobi_radius"]
+__all__ = ["Proposal", "propose", "rho_on_points", "solve_pointwise", "infeasible_hint", "jacobi_radius"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -140,9 +154,28 @@ def rho_on_points(result, opset, beta, margin=0.05, m=256, seed=0):
     """
     ab = lp_terms_function(result)
     S = sample_box(opset.lo, opset.hi, m, seed)
-    a, B = lp_terms(ab, S, np.asarray(beta, float))
+    a, B = LPTerms(ab, S)(np.asarray(beta, float))
     lp = pointwise_lp(a, B, scale=1.0 / (1.0 + margin))
     return lp.rho if lp.feasible else None
+
+
+def solve_pointwise(a, B, scale=1.0):
+    """The pointwise form's least rho on points: :func:`least_rho`, else the LP solver.
+
+    Parameters
+    ----------
+    a : (k, n) array
+    B : (k, n, n) array
+    scale : float
+
+    Returns
+    -------
+    PointwiseLP
+        From policy iteration where it decides (exact up to rounding),
+        otherwise from :func:`pointwise_lp` (HiGHS).
+    """
+    lp = least_rho(a, B, scale=scale)
+    return pointwise_lp(a, B, scale=scale) if lp is None else lp
 
 
 def jacobi_radius(M):
@@ -241,14 +274,13 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, 
     -------
     Proposal
     """
-    n = opset.n
-    if beta is not None:
-        return _exchange(result, opset, np.asarray(beta, float), margin, seed, max_exchange, progress,
-                         sample_box(opset.lo, opset.hi, 256, seed))
-    ab = lp_terms_function(result)
+    ab, parts = lp_terms_function(result, split=True)
     S = sample_box(opset.lo, opset.hi, 256, seed)
+    if beta is not None:
+        return _exchange(result, opset, ab, np.asarray(beta, float), margin, seed, max_exchange, progress, S)
     scale = 1.0 / (1.0 + margin)
-    best, starts, (lb_lo, lb_hi) = _search_beta(result, opset, ab, S, scale, seed, progress, starts)
+    search = _BetaSearch(result, opset, LPTerms(ab, S, parts), scale)
+    best, starts = _search_beta(search, seed, progress, starts)
     beta = np.exp(best.x)
     if best.fun >= 1e30:
         # The numbers that show it: at each beta tried, some operating point
@@ -256,7 +288,7 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, 
         # finite rho (the pointwise condition needs it below that everywhere).
         worst = []
         for s in starts + [best.x]:
-            _, B = lp_terms(ab, S, np.exp(s))
+            _, B = search.terms(np.exp(s))
             radii = np.max(np.abs(np.linalg.eigvals(B)), axis=1)
             top = int(np.argmax(radii))
             worst.append((radii[top], np.exp(s), S[top]))
@@ -267,73 +299,95 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, 
                         f"the sampled operating points for every one; the best beta tried (the beta above), "
                         f"{np.round(b, 6).tolist()}, still has spectral radius of |E(q)| = {r:.6g} "
                         f"(>= {scale:.4g} needed below) at X = {np.round(x, 6).tolist()}; "
-                        + infeasible_hint(result, r, b, (np.exp(lb_lo), np.exp(lb_hi)), x))
-    return _exchange(result, opset, beta, margin, seed, max_exchange, progress, S)
+                        + infeasible_hint(result, r, b, (np.exp(search.lb_lo), np.exp(search.lb_hi)), x))
+    return _exchange(result, opset, ab, beta, margin, seed, max_exchange, progress, S)
 
 
-def _search_beta(result, opset, ab, S, scale, seed, progress, n_starts=5):
-    """Phases 1 and 2 of :func:`propose`: (best Nelder-Mead result, starts, log-beta bounds)."""
-    n = opset.n
-    lb_lo, lb_hi = np.log(result.beta_optimal.scalar) - np.log(1e3), np.log(result.beta_optimal.scalar) + np.log(1e3)
+class _BetaSearch:
+    """The two objectives of the beta search over log beta, on a fixed point set.
 
-    def cost(logb):
-        # Search beta within three decades of the equal beta minimizing sup ||E||_2.
-        if np.any(logb < lb_lo) or np.any(logb > lb_hi):
+    Log beta is kept within three decades of the equal beta minimizing
+    sup ||E||_2 (outside: 1e30).
+
+    Parameters
+    ----------
+    result : DesignResult
+    opset : OperatingSet
+    terms : LPTerms
+        The pointwise form's a and B at the sampled points.
+    scale : float
+        1 / (1 + margin).
+    """
+
+    def __init__(self, result, opset, terms, scale):
+        self.result, self.opset, self.terms, self.scale = result, opset, terms, scale
+        b0 = np.log(result.beta_optimal.scalar)
+        self.lb_lo, self.lb_hi = b0 - np.log(1e3), b0 + np.log(1e3)
+
+    def outside(self, logb):
+        return bool(np.any(logb < self.lb_lo) or np.any(logb > self.lb_hi))
+
+    def cost(self, logb):
+        """sum_i (k_i + rho_i) at beta = exp(logb); 1e30 where no finite rho exists on the points."""
+        if self.outside(logb):
             return 1e30
         beta = np.exp(logb)
-        a, B = lp_terms(ab, S, beta)
-        lp = pointwise_lp(a, B, scale=scale)
+        a, B = self.terms(beta)
+        lp = solve_pointwise(a, B, scale=self.scale)
         if not lp.feasible:
             return 1e30
-        return float(np.sum(_k_sup(result, opset, beta) + lp.rho))
+        return float(np.sum(_k_sup(self.result, self.opset, beta) + lp.rho))
 
+    def perron(self, logb):
+        """The largest spectral radius of |E(q)| over the points at beta = exp(logb)."""
+        if self.outside(logb):
+            return 1e30
+        _, B = self.terms(np.exp(logb))
+        return float(np.max(np.abs(np.linalg.eigvals(B))))
+
+
+def _search_beta(search, seed, progress, n_starts=5):
+    """Phases 1 and 2 of :func:`propose`: (best Nelder-Mead result, starts)."""
+    n = search.opset.n
     # Start from the equal beta that minimizes sup ||E||_2 and a few spread ones.
-    b0 = result.beta_optimal.scalar
+    b0 = search.result.beta_optimal.scalar
     starts = [np.full(n, np.log(b0))]
     rng = np.random.default_rng(seed)
     starts += [np.log(b0) + rng.normal(0.0, 1.0, n) for _ in range(4)][:max(n_starts, 1) - 1]
-    def perron(logb):
-        if np.any(logb < lb_lo) or np.any(logb > lb_hi):
-            return 1e30
-        _, B = lp_terms(ab, S, np.exp(logb))
-        return float(np.max(np.abs(np.linalg.eigvals(B))))
-
     # Phase 1: where the LP is infeasible the cost is flat, so first drive the
     # largest spectral radius of |E(q)| over the points below 1/(1 + margin)
     # (necessary for a finite rho) from each start.
-    phase1 = []
     for idx, s in enumerate(starts):
-        if cost(s) < 1e30:
+        if search.cost(s) < 1e30:
             continue
-        res = minimize(perron, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 800})
-        phase1.append((res.fun, res.x))
+        res = minimize(search.perron, s, method="Nelder-Mead",
+                       options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 800})
         starts[idx] = res.x
         if progress:
             progress(f"beta search, phase 1: max spectral radius of |E| {res.fun:.6g}")
     best = None
     for s in starts:
-        res = minimize(cost, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 600})
+        res = minimize(search.cost, s, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 600})
         if best is None or res.fun < best.fun:
             best = res
         if progress:
             progress(f"beta search: start {len(starts)}, cost {res.fun:.6g}")
-    return best, starts, (lb_lo, lb_hi)
+    return best, starts
 
 
-def _exchange(result, opset, beta, margin, seed, max_exchange, progress, S):
+def _exchange(result, opset, ab, beta, margin, seed, max_exchange, progress, S):
     """Phase 2 of :func:`propose`: the LP's rho at ``beta``, adding worst points of the whole set."""
     n = opset.n
-    ab = lp_terms_function(result)
     scale = 1.0 / (1.0 + margin)
     # Exchange: add the worst point of the whole set until none is found.
     X = ca.SX.sym("X", 3 * n)
-    a, B = lp_terms(ab, S, beta)
+    a, B = LPTerms(ab, S)(beta)
     if not pointwise_lp(a, B, scale=scale).feasible:
         return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
                         f"the pointwise form has no finite rho at beta = {np.round(beta, 6).tolist()}: the "
                         f"LP is infeasible on {len(S)} sampled operating points")
     for it in range(max_exchange):
-        a, B = lp_terms(ab, S, beta)
+        a, B = LPTerms(ab, S)(beta)
         lp = pointwise_lp(a, B, scale=scale)
         if not lp.feasible:
             return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
@@ -354,7 +408,7 @@ def _exchange(result, opset, beta, margin, seed, max_exchange, progress, S):
             break
         S = np.vstack([S, worst_x])
     kk = _k_sup(result, opset, beta)
-    a, B = lp_terms(ab, S, beta)
+    a, B = LPTerms(ab, S)(beta)
     least = pointwise_lp(a, B)
     return Proposal(True, beta, rho, least.rho if least.feasible else None, kk, kk + rho, margin, len(S),
                     f"pointwise form feasible on {len(S)} points with every ratio <= 1/(1 + {margin:g})")

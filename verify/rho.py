@@ -14,7 +14,10 @@ optimizer found (lower bounds of the sups: a rho computed from them is
 - Pointwise joint-wise form: rho works iff for all X in the set and all i,
   |D_i(X)| + sum_j |E_ij(q)| (|k_j(X)| + rho_j) <= rho_i. The least rho on a
   finite set of points is a linear program; an infeasible LP on any finite
-  subset proves that no finite rho exists by this form.
+  subset proves that no finite rho exists by this form. Its feasible set has
+  a least element (below), found exactly by policy iteration
+  (:func:`least_rho`, n x n solves) or by a general LP solver
+  (:func:`pointwise_lp`, HiGHS).
 """
 
 from __future__ import annotations
@@ -37,7 +40,9 @@ __all__ = [
     "pointwise_lhs",
     "lp_terms_function",
     "lp_terms",
+    "LPTerms",
     "pointwise_lp",
+    "least_rho",
     "PointwiseLP",
     "boundary_layer",
     "BoundaryLayer",
@@ -204,7 +209,7 @@ class PointwiseLP:
     witness: np.ndarray | None = None
 
 
-def lp_terms_function(result):
+def lp_terms_function(result, split=False):
     """casadi.Function ``ab(X, beta) -> (a, vec(B))`` of the pointwise form.
 
     At a point X the pointwise left sides are a_i(X) + sum_j B_ij(X) rho_j
@@ -215,10 +220,17 @@ def lp_terms_function(result):
     Parameters
     ----------
     result : DesignResult
+    split : bool
+        Also return the beta-free parts (see Returns).
 
     Returns
     -------
     casadi.Function
+        ``ab``; with ``split`` the pair (ab, parts), where ``parts`` is a
+        casadi.Function ``X -> (vec(m), h, num)`` with E_ij = m_ij / beta_i
+        - [i = j], D_i = -(h_i / beta_i) and k_j = num_j / beta_j exactly as
+        ``ab`` evaluates them (read off its expression graph), or None when
+        the graph has another shape (then :class:`LPTerms` uses ``ab``).
     """
     dyn = result.dynamics
     n = dyn.n
@@ -236,16 +248,136 @@ def lp_terms_function(result):
                      for j, jd in enumerate(result.design.joints)])
     a = ca.vertcat(*[ca.fabs(D[i]) + sum(ca.fabs(E[i, j]) * ca.fabs(k[j]) for j in range(n)) for i in range(n)])
     B = ca.vertcat(*[ca.fabs(E[i, j]) for j in range(n) for i in range(n)])  # column-major vec
-    return ca.Function("ab", [X, b], [a, B], ["X", "beta"], ["a", "B"])
+    ab = ca.Function("ab", [X, b], [a, B], ["X", "beta"], ["a", "B"])
+    if not split:
+        return ab
+    parts = _beta_free_parts(E, D, k, b)
+    if parts is None:
+        return ab, None
+    m, h, num = parts
+    return ab, ca.Function("parts", [X], [ca.vertcat(*m), ca.vertcat(*h), ca.vertcat(*num)], ["X"],
+                           ["m", "h", "num"])
+
+
+def _divided_by(e, b_i):
+    """x when the SX scalar e is the node x / b_i (x free of b_i); 0 when e is 0; else None."""
+    if e.is_zero():
+        return ca.SX(0)
+    if e.is_symbolic() or e.is_constant() or e.op() != ca.OP_DIV or not ca.is_equal(e.dep(1), b_i):
+        return None
+    x = e.dep(0)
+    return None if ca.depends_on(x, b_i) else x
+
+
+def _beta_free_parts(E, D, k, b):
+    """Lists (m row-major, h, num) of SX with E, D, k as in :func:`lp_terms_function`, or None."""
+    n = b.numel()
+    m, h, num = [], [], []
+    for i in range(n):
+        for j in range(n):
+            e = E[i, j]
+            if i == j:
+                # E_ii = (m_ii / beta_i) - 1; a constant -1 when m_ii is 0.
+                if e.is_constant() and float(e) == -1.0:
+                    e = ca.SX(0)
+                elif (not e.is_symbolic() and not e.is_constant() and e.op() == ca.OP_SUB
+                      and e.dep(1).is_constant() and float(e.dep(1)) == 1.0):
+                    e = e.dep(0)
+                else:
+                    return None
+            m.append(_divided_by(e, b[i]))
+        d = D[i]
+        if d.is_zero():
+            h.append(ca.SX(0))
+        elif not d.is_symbolic() and not d.is_constant() and d.op() == ca.OP_NEG:
+            h.append(_divided_by(d.dep(0), b[i]))
+        else:
+            return None
+        num.append(_divided_by(k[i], b[i]))
+    parts = (m, h, num)
+    if any(x is None for lst in parts for x in lst) or any(ca.depends_on(x, b) for lst in parts for x in lst):
+        return None
+    return parts
+
+
+class LPTerms:
+    """a and B of the pointwise form at fixed points, for any beta.
+
+    Maps ``ab`` over the points once (building the mapped casadi.Function
+    costs about as much as one evaluation). With ``parts`` (from
+    :func:`lp_terms_function` with ``split``) the beta-free values are
+    evaluated once and each beta costs a few array operations: the same
+    IEEE operations in the same order as ``ab`` (a division by beta_i, a
+    subtraction of 1, a negation, absolute values, the products and the sum
+    over j in order), hence the same doubles. The first call compares the
+    two bit for bit and keeps to ``ab`` if they differ anywhere.
+
+    Parameters
+    ----------
+    ab : casadi.Function
+        From :func:`lp_terms_function`.
+    points : (k, 3n) array
+    parts : casadi.Function or None
+    """
+
+    def __init__(self, ab, points, parts=None):
+        self.points = np.asarray(points, float)
+        self._ab, self._mapped = ab, None
+        self._parts = None
+        if parts is not None:
+            mk, hk, nk = parts.map(self.points.shape[0])(self.points.T)
+            m = self.points.shape[0]
+            n = np.array(hk).shape[0]
+            self._parts = (np.array(mk).T.reshape(m, n, n), np.array(hk).T, np.array(nk).T)
+        self.checked = parts is None
+
+    @property
+    def uses_parts(self):
+        """bool: whether calls are answered from the beta-free parts."""
+        return self._parts is not None
+
+    def exact(self, beta):
+        """a (k, n) and B (k, n, n) at ``beta`` (n,) from ``ab`` itself."""
+        if self._mapped is None:
+            self._mapped = self._ab.map(self.points.shape[0])
+        m = self.points.shape[0]
+        beta = np.asarray(beta, float)
+        n = beta.size
+        a, B = self._mapped(self.points.T, np.tile(beta[:, None], (1, m)))
+        return np.array(a).T, np.array(B).T.reshape(m, n, n, order="F")
+
+    def fast(self, beta):
+        """a and B at ``beta`` from the beta-free parts (requires ``parts``)."""
+        mm, h, num = self._parts
+        beta = np.asarray(beta, float)
+        n = beta.size
+        E = mm / beta[None, :, None]
+        idx = np.arange(n)
+        E[:, idx, idx] -= 1.0
+        absE = np.abs(E)
+        t = absE * np.abs(num / beta[None, :])[:, None, :]
+        s = t[:, :, 0]
+        for j in range(1, n):
+            s = s + t[:, :, j]
+        return np.abs(-(h / beta[None, :])) + s, absE
+
+    def __call__(self, beta):
+        """a (k, n) and B (k, n, n) at ``beta`` (n,)."""
+        if self._parts is None:
+            return self.exact(beta)
+        if not self.checked:
+            a, B = self.exact(beta)
+            fa, fB = self.fast(beta)
+            self.checked = True
+            if not (np.array_equal(a, fa) and np.array_equal(B, fB)):
+                self._parts = None
+            return a, B
+        return self.fast(beta)
 
 
 def lp_terms(ab, points, beta):
     """a (k, n) and B (k, n, n) of the pointwise form at (k, 3n) points."""
-    m = points.shape[0]
-    beta = np.asarray(beta, float)
-    n = beta.size
-    a, B = ab.map(m)(points.T, np.tile(beta[:, None], (1, m)))
-    return np.array(a).T, np.array(B).T.reshape(m, n, n, order="F")
+    return LPTerms(ab, points)(beta)
 
 
 def pointwise_lp(a, B, weights=None, scale=1.0):
@@ -285,6 +417,78 @@ def pointwise_lp(a, B, weights=None, scale=1.0):
     if np.any(rho <= 0) or viol > 1e-9 * amax:
         return PointwiseLP(False, None)
     return PointwiseLP(True, rho)
+
+
+def least_rho(a, B, scale=1.0, max_iter=50):
+    """Least rho with a_k + B_k rho <= scale * rho at every point k, by policy iteration.
+
+    The LP of :func:`pointwise_lp` without an LP solver. With a >= 0 and
+    B >= 0 the map T(rho)_i = max_k (a_k + B_k rho)_i / scale is monotone,
+    so the feasible set {rho >= T(rho)} is closed under the entrywise min
+    and has a least element rho*: the LP's unique optimum for any positive
+    weights. A policy picks one point k_i per row i; its rho_pi solves the
+    n x n system (scale I - B_pi) rho = a_pi. With a_pi > 0, a solution
+    rho_pi > 0 shows r(B_pi) < scale (B_pi rho < scale rho), so
+    (scale I - B_pi)^-1 >= 0 and every feasible rho, which satisfies
+    (scale I - B_pi) rho >= a_pi, is >= rho_pi; a solution with an entry
+    <= 0 shows that no feasible rho exists (a feasible one would make the
+    inverse nonnegative with a positive diagonal, hence rho_pi > 0). Each
+    improvement step (row i moves to the point with the largest left side
+    at rho_pi) raises rho_pi; when no row improves, rho_pi is feasible and
+    hence rho*. Two or three solves are typical.
+
+    Parameters
+    ----------
+    a : (k, n) array
+        Nonnegative.
+    B : (k, n, n) array
+        Nonnegative.
+    scale : float
+        As in :func:`pointwise_lp`.
+    max_iter : int
+
+    Returns
+    -------
+    PointwiseLP or None
+        Feasible with rho*, or infeasible (proved as above); None when the
+        iteration cannot decide (a row whose a_pi is 0, an ill-conditioned
+        or non-finite solve, a residual above what :func:`pointwise_lp`
+        accepts, or no convergence): ask :func:`pointwise_lp`.
+    """
+    k, n = a.shape
+    amax = float(np.max(a))
+    if not np.isfinite(amax) or amax <= 0:
+        return PointwiseLP(False, None)
+    if not np.all(np.isfinite(B)):
+        return None
+    rows = np.arange(n)
+    policy = np.argmax(a, axis=0)
+    sI = scale * np.eye(n)
+    for _ in range(max_iter):
+        a_pi = a[policy, rows]
+        if not np.all(a_pi > 0):
+            return None
+        G = sI - B[policy, rows, :]
+        # Near-singular systems (r(B_pi) close to scale) are left to the LP
+        # solver: there the sign of the solve's result is not to be trusted.
+        if not np.linalg.cond(G) < 1e10:
+            return None
+        rho = np.linalg.solve(G, a_pi)
+        if not np.all(np.isfinite(rho)):
+            return None
+        if np.any(rho <= 0):
+            return PointwiseLP(False, None)
+        lhs = a + B @ rho  # (k, n): left sides at rho_pi
+        best = np.argmax(lhs, axis=0)
+        # A relative threshold far above rounding keeps ties from cycling.
+        better = lhs[best, rows] > lhs[policy, rows] * (1.0 + 1e-12)
+        if not np.any(better):
+            # The same acceptance as pointwise_lp, in the original units.
+            if np.max(lhs - scale * rho[None, :]) > 1e-9 * amax:
+                return None
+            return PointwiseLP(True, rho)
+        policy = np.where(better, best, policy)
+    return None
 
 
 @dataclass(frozen=True)
