@@ -1,8 +1,8 @@
-"""The design helper's fast path: policy iteration for the pointwise LP, beta-free LP terms.
+"""The design helper's fast path: policy iteration for the pointwise LP, split LP terms.
 
 References: scipy's linprog (HiGHS) with tight tolerances, an independent
 LP solver, for least_rho; the casadi function itself, bit for bit, for
-LPTerms' beta-free evaluation.
+LPTerms' evaluation from the point-only parts.
 """
 
 import casadi as ca
@@ -106,19 +106,21 @@ def test_least_rho_undecided_and_degenerate_inputs():
 @pytest.fixture(scope="module")
 def paper_terms(paper_design):
     opset = operating_set(paper_design.design)
-    ab, parts = lp_terms_function(paper_design, split=True)
+    ab = lp_terms_function(paper_design)
     S = sample_box(opset.lo, opset.hi, 256, 0)
-    return paper_design, ab, parts, S
+    return paper_design, ab, S
 
 
-def test_lp_terms_from_beta_free_parts_are_the_casadi_doubles(paper_terms):
-    result, ab, parts, S = paper_terms
-    assert parts is not None  # the paper's arm has the compact model's shape
-    terms = LPTerms(ab, S, parts)
+def _betas(b0, n, rng, count):
+    return [np.full(n, b0)] + [b0 * np.exp(rng.normal(0, 2, n)) for _ in range(count)]
+
+
+def test_lp_terms_from_point_only_parts_are_the_casadi_doubles(paper_terms):
+    result, ab, S = paper_terms
+    terms = LPTerms(ab, S)
+    assert terms.uses_parts  # the paper's arm's rest of the graph is plain arithmetic
     rng = np.random.default_rng(11)
-    b0 = result.beta_optimal.scalar
-    for beta in [np.full(2, b0), np.array([0.003938, 0.01958])] + [b0 * np.exp(rng.normal(0, 2, 2))
-                                                                  for _ in range(6)]:
+    for beta in [np.array([0.003938, 0.01958])] + _betas(result.beta_optimal.scalar, 2, rng, 6):
         a, B = terms(beta)
         ea, eB = terms.exact(beta)
         # Same IEEE operations in the same order: equal bit for bit (tolerance 0).
@@ -126,32 +128,56 @@ def test_lp_terms_from_beta_free_parts_are_the_casadi_doubles(paper_terms):
     assert terms.uses_parts  # the first call's comparison kept the fast path
 
 
-def test_lp_terms_fall_back_when_parts_disagree():
-    # Hand-made n = 1 functions: parts that are off by a factor must be
-    # caught by the first call's bitwise comparison, and the exact terms used.
-    X, b = ca.SX.sym("X", 3), ca.SX.sym("beta", 1)
-    m = 2.0 + ca.cos(X[0])
-    E = m / b - 1.0
-    k = (3.0 * X[0] + X[1] + X[2]) / b
-    ab = ca.Function("ab", [X, b], [ca.fabs(-(X[1] / b)) + ca.fabs(E) * ca.fabs(k), ca.fabs(E)])
-    wrong = ca.Function("parts", [X], [1.0001 * m, X[1], 3.0 * X[0] + X[1] + X[2]])
-    right = ca.Function("parts", [X], [m, X[1], 3.0 * X[0] + X[1] + X[2]])
-    pts = np.random.default_rng(5).uniform(-1, 1, (9, 3))
-    for parts, kept in ((wrong, False), (right, True)):
-        terms = LPTerms(ab, pts, parts)
-        for beta in ([0.7], [1.9]):
-            a, B = terms(np.array(beta))
-            ea, eB = terms.exact(np.array(beta))
-            assert np.array_equal(a, ea) and np.array_equal(B, eB)  # tolerance 0
-        assert terms.uses_parts == kept
+def _hand_made_ab(op):
+    """An n = 2 ab-like function with a sign (friction-like) in its point-only part."""
+    X, b = ca.SX.sym("X", 6), ca.SX.sym("beta", 2)
+    m = ca.vertcat(2.0 + ca.cos(X[0]), 0.3 * ca.sin(X[1]) * ca.sign(X[3]))
+    E = ca.vertcat(m[0] / b[0] - 1.0, op(m[1], b[1]))
+    k = ca.vertcat((3.0 * X[0] + X[2] + X[4]) / b[0], (X[1] - X[5]) / b[1])
+    a = ca.vertcat(ca.fabs(-(X[3] / b[0])) + ca.fabs(E[0]) * ca.fabs(k[0]), ca.fabs(E[1]) * ca.fabs(k[1]))
+    return ca.Function("ab", [X, b], [a, ca.vertcat(ca.fabs(E[0]), ca.fabs(E[1]), 0.5 * ca.fabs(E[0]),
+                                                    ca.fabs(E[1]) + 1.0)])
+
+
+def test_lp_terms_split_on_other_graphs_and_fallbacks():
+    pts = np.random.default_rng(5).uniform(-1, 1, (9, 6))
+    rng = np.random.default_rng(6)
+    # Plain arithmetic past the point-only part: split, and bit for bit equal.
+    terms = LPTerms(_hand_made_ab(lambda x, y: x / y), pts)
+    assert terms.uses_parts
+    for beta in _betas(1.0, 2, rng, 5):
+        fa, fB = terms.fast(beta)
+        ea, eB = terms.exact(beta)
+        assert np.array_equal(fa, ea) and np.array_equal(fB, eB)  # tolerance 0
+    # An exp of beta (not reproduced exactly by numpy): no split, ab itself.
+    terms = LPTerms(_hand_made_ab(lambda x, y: x * ca.exp(y)), pts)
+    assert not terms.uses_parts
+    a, B = terms(np.array([0.7, 1.9]))
+    assert np.array_equal(a, terms.exact(np.array([0.7, 1.9]))[0])
+
+
+class _Off(LPTerms):
+    def fast(self, beta):
+        a, B = super().fast(beta)
+        return a * (1 + 1e-15), B
+
+
+def test_lp_terms_keep_to_the_function_when_the_first_comparison_fails(paper_terms):
+    _, ab, S = paper_terms
+    terms = _Off(ab, S)
+    for beta in ([0.004, 0.02], [0.01, 0.01]):
+        a, B = terms(np.array(beta))
+        ea, eB = terms.exact(np.array(beta))
+        assert np.array_equal(a, ea) and np.array_equal(B, eB)  # tolerance 0: ab's own values
+    assert not terms.uses_parts
 
 
 def test_least_rho_agrees_with_highs_on_the_paper_arms_lps(paper_terms):
     # The search's LPs on the paper's arm at betas around its optimum: the
     # same verdict as the tight LP, rho within 1e-9 (relative) of it, and
     # within 1e-6 of pointwise_lp's (HiGHS's default tolerance 1e-7).
-    result, ab, parts, S = paper_terms
-    terms = LPTerms(ab, S, parts)
+    result, ab, S = paper_terms
+    terms = LPTerms(ab, S)
     rng = np.random.default_rng(2)
     verdicts = set()
     for beta in [np.array([0.003938, 0.01958])] + [np.array([0.003938, 0.01958]) * np.exp(rng.normal(0, 1.5, 2))

@@ -154,7 +154,7 @@ def rho_on_points(result, opset, beta, margin=0.05, m=256, seed=0):
     """
     ab = lp_terms_function(result)
     S = sample_box(opset.lo, opset.hi, m, seed)
-    a, B = LPTerms(ab, S)(np.asarray(beta, float))
+    a, B = LPTerms(ab, S, split=False)(np.asarray(beta, float))
     lp = pointwise_lp(a, B, scale=1.0 / (1.0 + margin))
     return lp.rho if lp.feasible else None
 
@@ -274,12 +274,12 @@ def propose(result, opset, margin=0.05, seed=0, max_exchange=30, progress=None, 
     -------
     Proposal
     """
-    ab, parts = lp_terms_function(result, split=True)
+    ab = lp_terms_function(result)
     S = sample_box(opset.lo, opset.hi, 256, seed)
     if beta is not None:
         return _exchange(result, opset, ab, np.asarray(beta, float), margin, seed, max_exchange, progress, S)
     scale = 1.0 / (1.0 + margin)
-    search = _BetaSearch(result, opset, LPTerms(ab, S, parts), scale)
+    search = _BetaSearch(result, opset, LPTerms(ab, S), scale)
     best, starts = _search_beta(search, seed, progress, starts)
     beta = np.exp(best.x)
     if best.fun >= 1e30:
@@ -381,13 +381,13 @@ def _exchange(result, opset, ab, beta, margin, seed, max_exchange, progress, S):
     scale = 1.0 / (1.0 + margin)
     # Exchange: add the worst point of the whole set until none is found.
     X = ca.SX.sym("X", 3 * n)
-    a, B = LPTerms(ab, S)(beta)
+    a, B = LPTerms(ab, S, split=False)(beta)
     if not pointwise_lp(a, B, scale=scale).feasible:
         return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
                         f"the pointwise form has no finite rho at beta = {np.round(beta, 6).tolist()}: the "
                         f"LP is infeasible on {len(S)} sampled operating points")
     for it in range(max_exchange):
-        a, B = LPTerms(ab, S)(beta)
+        a, B = LPTerms(ab, S, split=False)(beta)
         lp = pointwise_lp(a, B, scale=scale)
         if not lp.feasible:
             return Proposal(False, beta, None, None, _k_sup(result, opset, beta), None, margin, len(S),
@@ -408,7 +408,7 @@ def _exchange(result, opset, ab, beta, margin, seed, max_exchange, progress, S):
             break
         S = np.vstack([S, worst_x])
     kk = _k_sup(result, opset, beta)
-    a, B = LPTerms(ab, S)(beta)
+    a, B = LPTerms(ab, S, split=False)(beta)
     least = pointwise_lp(a, B)
     return Proposal(True, beta, rho, least.rho if least.feasible else None, kk, kk + rho, margin, len(S),
                     f"pointwise form feasible on {len(S)} points with every ratio <= 1/(1 + {margin:g})")

@@ -209,7 +209,7 @@ class PointwiseLP:
     witness: np.ndarray | None = None
 
 
-def lp_terms_function(result, split=False):
+def lp_terms_function(result):
     """casadi.Function ``ab(X, beta) -> (a, vec(B))`` of the pointwise form.
 
     At a point X the pointwise left sides are a_i(X) + sum_j B_ij(X) rho_j
@@ -220,17 +220,10 @@ def lp_terms_function(result, split=False):
     Parameters
     ----------
     result : DesignResult
-    split : bool
-        Also return the beta-free parts (see Returns).
 
     Returns
     -------
     casadi.Function
-        ``ab``; with ``split`` the pair (ab, parts), where ``parts`` is a
-        casadi.Function ``X -> (vec(m), h, num)`` with E_ij = m_ij / beta_i
-        - [i = j], D_i = -(h_i / beta_i) and k_j = num_j / beta_j exactly as
-        ``ab`` evaluates them (read off its expression graph), or None when
-        the graph has another shape (then :class:`LPTerms` uses ``ab``).
     """
     dyn = result.dynamics
     n = dyn.n
@@ -248,93 +241,49 @@ def lp_terms_function(result, split=False):
                      for j, jd in enumerate(result.design.joints)])
     a = ca.vertcat(*[ca.fabs(D[i]) + sum(ca.fabs(E[i, j]) * ca.fabs(k[j]) for j in range(n)) for i in range(n)])
     B = ca.vertcat(*[ca.fabs(E[i, j]) for j in range(n) for i in range(n)])  # column-major vec
-    ab = ca.Function("ab", [X, b], [a, B], ["X", "beta"], ["a", "B"])
-    if not split:
-        return ab
-    parts = _beta_free_parts(E, D, k, b)
-    if parts is None:
-        return ab, None
-    m, h, num = parts
-    return ab, ca.Function("parts", [X], [ca.vertcat(*m), ca.vertcat(*h), ca.vertcat(*num)], ["X"],
-                           ["m", "h", "num"])
+    return ca.Function("ab", [X, b], [a, B], ["X", "beta"], ["a", "B"])
 
 
-def _divided_by(e, b_i):
-    """x when the SX scalar e is the node x / b_i (x free of b_i); 0 when e is 0; else None."""
-    if e.is_zero():
-        return ca.SX(0)
-    if e.is_symbolic() or e.is_constant() or e.op() != ca.OP_DIV or not ca.is_equal(e.dep(1), b_i):
-        return None
-    x = e.dep(0)
-    return None if ca.depends_on(x, b_i) else x
-
-
-def _beta_free_parts(E, D, k, b):
-    """Lists (m row-major, h, num) of SX with E, D, k as in :func:`lp_terms_function`, or None."""
-    n = b.numel()
-    m, h, num = [], [], []
-    for i in range(n):
-        for j in range(n):
-            e = E[i, j]
-            if i == j:
-                # E_ii = (m_ii / beta_i) - 1; a constant -1 when m_ii is 0.
-                if e.is_constant() and float(e) == -1.0:
-                    e = ca.SX(0)
-                elif (not e.is_symbolic() and not e.is_constant() and e.op() == ca.OP_SUB
-                      and e.dep(1).is_constant() and float(e.dep(1)) == 1.0):
-                    e = e.dep(0)
-                else:
-                    return None
-            m.append(_divided_by(e, b[i]))
-        d = D[i]
-        if d.is_zero():
-            h.append(ca.SX(0))
-        elif not d.is_symbolic() and not d.is_constant() and d.op() == ca.OP_NEG:
-            h.append(_divided_by(d.dep(0), b[i]))
-        else:
-            return None
-        num.append(_divided_by(k[i], b[i]))
-    parts = (m, h, num)
-    if any(x is None for lst in parts for x in lst) or any(ca.depends_on(x, b) for lst in parts for x in lst):
-        return None
-    return parts
+# casadi operations whose IEEE double result numpy reproduces exactly
+# (one correctly rounded operation each, or none).
+_EXACT_OPS = {
+    ca.OP_ADD: np.add, ca.OP_SUB: np.subtract, ca.OP_MUL: np.multiply, ca.OP_DIV: np.divide,
+    ca.OP_NEG: np.negative, ca.OP_FABS: np.abs, ca.OP_SQ: np.square, ca.OP_TWICE: lambda x: x + x,
+    ca.OP_INV: lambda x: 1.0 / x, ca.OP_FMIN: np.fmin, ca.OP_FMAX: np.fmax, ca.OP_ASSIGN: lambda x: x,
+}
 
 
 class LPTerms:
     """a and B of the pointwise form at fixed points, for any beta.
 
-    Maps ``ab`` over the points once (building the mapped casadi.Function
-    costs about as much as one evaluation). With ``parts`` (from
-    :func:`lp_terms_function` with ``split``) the beta-free values are
-    evaluated once and each beta costs a few array operations: the same
-    IEEE operations in the same order as ``ab`` (a division by beta_i, a
-    subtraction of 1, a negation, absolute values, the products and the sum
-    over j in order), hence the same doubles. The first call compares the
-    two bit for bit and keeps to ``ab`` if they differ anywhere.
+    ``ab``'s graph is split (``casadi.extract_parametric``) into the parts
+    that depend on the point only, evaluated once by casadi at all the
+    points, and the rest, a few dozen operations on them and beta. When
+    the rest consists of arithmetic numpy reproduces exactly (+, -, *, /,
+    negation, absolute value, ...), each beta costs that many array
+    operations, the same IEEE operations in the same order as ``ab``,
+    hence the same doubles; the first call compares the two bit for bit
+    and keeps to ``ab`` (mapped once over the points) if they differ.
 
     Parameters
     ----------
     ab : casadi.Function
         From :func:`lp_terms_function`.
     points : (k, 3n) array
-    parts : casadi.Function or None
+    split : bool
+        Try the split (False: always ``ab``).
     """
 
-    def __init__(self, ab, points, parts=None):
+    def __init__(self, ab, points, split=True):
         self.points = np.asarray(points, float)
         self._ab, self._mapped = ab, None
-        self._parts = None
-        if parts is not None:
-            mk, hk, nk = parts.map(self.points.shape[0])(self.points.T)
-            m = self.points.shape[0]
-            n = np.array(hk).shape[0]
-            self._parts = (np.array(mk).T.reshape(m, n, n), np.array(hk).T, np.array(nk).T)
-        self.checked = parts is None
+        self._program = _split_program(ab, self.points) if split else None
+        self.checked = self._program is None
 
     @property
     def uses_parts(self):
-        """bool: whether calls are answered from the beta-free parts."""
-        return self._parts is not None
+        """bool: whether calls are answered from the point-only parts."""
+        return self._program is not None
 
     def exact(self, beta):
         """a (k, n) and B (k, n, n) at ``beta`` (n,) from ``ab`` itself."""
@@ -347,37 +296,75 @@ class LPTerms:
         return np.array(a).T, np.array(B).T.reshape(m, n, n, order="F")
 
     def fast(self, beta):
-        """a and B at ``beta`` from the beta-free parts (requires ``parts``)."""
-        mm, h, num = self._parts
+        """a and B at ``beta`` from the point-only parts (requires :attr:`uses_parts`)."""
         beta = np.asarray(beta, float)
-        n = beta.size
-        E = mm / beta[None, :, None]
-        idx = np.arange(n)
-        E[:, idx, idx] -= 1.0
-        absE = np.abs(E)
-        t = absE * np.abs(num / beta[None, :])[:, None, :]
-        s = t[:, :, 0]
-        for j in range(1, n):
-            s = s + t[:, :, j]
-        return np.abs(-(h / beta[None, :])) + s, absE
+        m, n = self.points.shape[0], beta.size
+        a, B = _run_program(self._program, beta, m)
+        return a, B.reshape(m, n, n, order="F")
 
     def __call__(self, beta):
         """a (k, n) and B (k, n, n) at ``beta`` (n,)."""
-        if self._parts is None:
+        if self._program is None:
             return self.exact(beta)
         if not self.checked:
             a, B = self.exact(beta)
             fa, fB = self.fast(beta)
             self.checked = True
             if not (np.array_equal(a, fa) and np.array_equal(B, fB)):
-                self._parts = None
+                self._program = None
             return a, B
         return self.fast(beta)
 
 
+def _split_program(ab, points):
+    """(instructions, (point-only values, points), output rows, sizes) of ``ab`` past its
+    point-only parts, or None."""
+    n = ab.size1_in(1)
+    X, b = ca.SX.sym("X", ab.size1_in(0)), ca.SX.sym("beta", n)
+    ret, syms, par = ca.extract_parametric(ab(X, b), X)
+    if not par:
+        return None
+    P = ca.vertcat(*[ca.vec(p) for p in par])
+    # X stays an input: its elements can occur bare in the rest (x / beta).
+    outer = ca.Function("rest", [ca.vertcat(*[ca.vec(s) for s in syms]), X, b], ret)
+    code = []
+    for k in range(outer.n_instructions()):
+        op, ins, outs = outer.instruction_id(k), outer.instruction_input(k), outer.instruction_output(k)
+        if op == ca.OP_CONST:
+            code.append((op, outs, outer.instruction_constant(k)))
+        elif op in (ca.OP_INPUT, ca.OP_OUTPUT):
+            code.append((op, outs, ins))
+        elif op in _EXACT_OPS:
+            code.append((op, outs, ins))
+        else:
+            return None
+    values = np.array(ca.Function("parts", [X], [P]).map(points.shape[0])(points.T))  # (n_par, k)
+    values = (values, points.T)
+    rows = [outer.sparsity_out(i).row() for i in range(outer.n_out())]
+    sizes = [outer.size1_out(i) for i in range(outer.n_out())]
+    return code, values, rows, sizes
+
+
+def _run_program(program, beta, m):
+    """Evaluate a program of :func:`_split_program` at ``beta``: (a (m, n), vec(B) (m, n*n))."""
+    code, values, rows, sizes = program
+    work = {}
+    out = [np.zeros((m, size)) for size in sizes]
+    for op, outs, arg in code:
+        if op == ca.OP_INPUT:
+            work[outs[0]] = beta[arg[1]] if arg[0] == 2 else values[arg[0]][arg[1]]
+        elif op == ca.OP_OUTPUT:
+            out[outs[0]][:, rows[outs[0]][outs[1]]] = work[arg[0]]
+        elif op == ca.OP_CONST:
+            work[outs[0]] = arg
+        else:
+            work[outs[0]] = _EXACT_OPS[op](*[work[w] for w in arg])
+    return out[0], out[1]
+
+
 def lp_terms(ab, points, beta):
     """a (k, n) and B (k, n, n) of the pointwise form at (k, 3n) points."""
-    return LPTerms(ab, points)(beta)
+    return LPTerms(ab, points, split=False)(beta)
 
 
 def pointwise_lp(a, B, weights=None, scale=1.0):
