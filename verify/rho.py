@@ -417,9 +417,11 @@ def least_rho(a, B, scale=1.0, max_iter=50):
     n x n system (scale I - B_pi) rho = a_pi. With a_pi > 0, a solution
     rho_pi > 0 shows r(B_pi) < scale (B_pi rho < scale rho), so
     (scale I - B_pi)^-1 >= 0 and every feasible rho, which satisfies
-    (scale I - B_pi) rho >= a_pi, is >= rho_pi; a solution with an entry
-    <= 0 shows that no feasible rho exists (a feasible one would make the
-    inverse nonnegative with a positive diagonal, hence rho_pi > 0). Each
+    (scale I - B_pi) rho >= a_pi, is >= rho_pi (in floats: rho_pi > 0 and
+    (scale I - B_pi) rho_pi > 0 recomputed); a solution with an entry <= 0
+    shows that no feasible rho exists (a feasible one would make the
+    inverse nonnegative with a positive diagonal, hence rho_pi > 0), trusted
+    where the condition number of the system is below 1e10. Each
     improvement step (row i moves to the point with the largest left side
     at rho_pi) raises rho_pi; when no row improves, rho_pi is feasible and
     hence rho*. Two or three solves are typical.
@@ -456,14 +458,19 @@ def least_rho(a, B, scale=1.0, max_iter=50):
         if not np.all(a_pi > 0):
             return None
         G = sI - B[policy, rows, :]
-        # Near-singular systems (r(B_pi) close to scale) are left to the LP
-        # solver: there the sign of the solve's result is not to be trusted.
-        if not np.linalg.cond(G) < 1e10:
+        try:
+            rho = np.linalg.solve(G, a_pi)
+        except np.linalg.LinAlgError:
             return None
-        rho = np.linalg.solve(G, a_pi)
         if not np.all(np.isfinite(rho)):
             return None
-        if np.any(rho <= 0):
+        # rho > 0 with G rho > 0, evaluated afresh, shows r(B_pi) < scale
+        # whatever the solve's rounding (Collatz-Wielandt).
+        if not (np.all(rho > 0) and np.all(G @ rho > 0)):
+            # A sign of rho is trusted only away from singular G (r(B_pi)
+            # near scale); otherwise the LP solver decides.
+            if np.all(rho > 0) or not np.linalg.cond(G) < 1e10:
+                return None
             return PointwiseLP(False, None)
         lhs = a + B @ rho  # (k, n): left sides at rho_pi
         best = np.argmax(lhs, axis=0)
