@@ -54,6 +54,7 @@ which only proposes a candidate rho that is then certified.
 
 from __future__ import annotations
 
+import pickle
 from dataclasses import dataclass
 
 import casadi as ca
@@ -212,9 +213,15 @@ def _collect_dq(e, dqs):
 
 def _base(result):
     chain = result.design.robot
-    key = id(result.dynamics)
+    # The base depends on the chain alone: keyed by its pickled bytes, a
+    # fresh design of the same chain (another CLI call or test in the same
+    # process) reuses the trigsimp (seconds from 3 joints).
+    try:
+        key = pickle.dumps(chain)
+    except (pickle.PicklingError, TypeError, AttributeError):
+        key = id(result.dynamics)
     hit = _CACHE.get(key)
-    if hit is not None and hit[0] is result.dynamics:
+    if hit is not None and (isinstance(key, bytes) or hit[0] is result.dynamics):
         return hit[1]
     b = _build_base(chain)
     if len(_CACHE) >= 8:
