@@ -23,7 +23,7 @@ finite rho at that beta.
 
 Solvers: the beta search (thousands of LPs) solves each by policy iteration
 (:func:`dracon.verify.rho.least_rho`, exact up to rounding, HiGHS where it
-cannot decide) on a and B evaluated from their beta-free parts
+cannot decide) on a and B evaluated from their point-only parts
 (:class:`dracon.verify.rho.LPTerms`, the same doubles as the casadi
 function); the exchange and the reported rho and rho_least use HiGHS
 (:func:`pointwise_lp`), as :mod:`dracon.verify.checks` does. HiGHS solves the
