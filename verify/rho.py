@@ -321,12 +321,15 @@ def _split_program(ab, points):
     point-only parts, or None."""
     n = ab.size1_in(1)
     X, b = ca.SX.sym("X", ab.size1_in(0)), ca.SX.sym("beta", n)
-    ret, syms, par = ca.extract_parametric(ab(X, b), X)
-    if not par:
+    try:
+        ret, syms, par = ca.extract_parametric(ab(X, b), X)
+        if not par:
+            return None
+        P = ca.vertcat(*[ca.vec(p) for p in par])
+        # X stays an input: its elements can occur bare in the rest (x / beta).
+        outer = ca.Function("rest", [ca.vertcat(*[ca.vec(s) for s in syms]), X, b], ret)
+    except (RuntimeError, NotImplementedError, TypeError):  # a graph casadi cannot split
         return None
-    P = ca.vertcat(*[ca.vec(p) for p in par])
-    # X stays an input: its elements can occur bare in the rest (x / beta).
-    outer = ca.Function("rest", [ca.vertcat(*[ca.vec(s) for s in syms]), X, b], ret)
     code = []
     for k in range(outer.n_instructions()):
         op, ins, outs = outer.instruction_id(k), outer.instruction_input(k), outer.instruction_output(k)
