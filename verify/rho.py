@@ -335,12 +335,10 @@ def _split_program(ab, points):
         op, ins, outs = outer.instruction_id(k), outer.instruction_input(k), outer.instruction_output(k)
         if op == ca.OP_CONST:
             code.append((op, outs, outer.instruction_constant(k)))
-        elif op in (ca.OP_INPUT, ca.OP_OUTPUT):
-            code.append((op, outs, ins))
-        elif op in _EXACT_OPS:
+        elif op in (ca.OP_INPUT, ca.OP_OUTPUT) or op in _EXACT_OPS:
             code.append((op, outs, ins))
         else:
-            return None
+            return None  # e.g. exp or sin of beta: libm's rounding, not numpy's, is ab's
     values = np.array(ca.Function("parts", [X], [P]).map(points.shape[0])(points.T))  # (n_par, k)
     values = (values, points.T)
     rows = [outer.sparsity_out(i).row() for i in range(outer.n_out())]
