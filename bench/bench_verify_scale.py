@@ -78,6 +78,23 @@ def e_problem(result):
     return names, P, idx, op, Q
 
 
+def run_e(P, op, idx, gap, hints, args):
+    """(results, wall s, CPU s) of the shared E search (CPU: this process and its local workers)."""
+    t0, c0 = time.perf_counter(), _cpu()
+    with parallel.make_workers(args.workers) as ev:
+        res = shared_max(P, op.lo[idx], op.hi[idx], gap=gap, work=args.e_work, lower_hint=hints,
+                         max_seconds=args.e_seconds, evaluator=ev)
+    return res, time.perf_counter() - t0, _cpu() - c0
+
+
+def _cpu():
+    """CPU seconds of this process and its waited-for children (the local workers, once closed)."""
+    import resource
+
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
 def d_problem(result, Q, op):
     """(LoadProblem, idx) of the d-quantities of a design (derived graph)."""
     n, dyn = result.design.n, result.dynamics
@@ -123,9 +140,10 @@ def run_arm(case, gap, target_s, args):
     # the sampled maximizers seed the searches' attained values (the sampling
     # is timed apart: it is the baseline printed beside the brackets)
     t_s = time.perf_counter()
-    e_hints = sampled_hints(exprs, names, Q.X, op, args.samples, idx)
+    e_hints = sampled_hints(exprs, names, Q.X, op, args.samples, idx) if args.e_hints else None
     t_s = time.perf_counter() - t_s
-    t0, c0 = time.perf_counter(), time.process_time()
+    res, e_s, e_cpu = run_e(P, op, idx, gap, e_hints, args)
+    rows = [(nm, r.lower, r.upper, r.status, r.work) for nm, r in zip(names, res)]
     d_t, d_c = time.perf_counter(), time.process_time()
     P, didx = d_problem(result, Q, op)
     with parallel.make_workers(args.workers) as ev:
@@ -133,6 +151,7 @@ def run_arm(case, gap, target_s, args):
                           evaluator=ev)
     rows += [(f"d[{i}]", r.lower, r.upper, r.status, r.work) for i, r in enumerate(dres)]
     d_s, d_cpu = time.perf_counter() - d_t, time.process_time() - d_c
+    total = e_s + d_s
     ok = True
     print(f"\n{case}: design {t_design:.1f} s; E-quantities (one shared search) {e_s:.1f} s wall / {e_cpu:.1f} s "
           f"CPU, {res[0].work} cells; d-quantities (one shared search) {d_s:.1f} s wall / {d_cpu:.1f} s CPU, "
@@ -202,6 +221,9 @@ def main(argv=None):
     ap.add_argument("--skip-arm7", action="store_true")
     ap.add_argument("--workers", type=int, default=None, help="local workers (default: the cores)")
     ap.add_argument("--e-work", type=int, default=2_000_000, help="cells of the shared E search")
+    ap.add_argument("--e-seconds", type=float, default=None, help="optional clock cap of the E search")
+    ap.add_argument("--e-hints", action="store_true",
+                    help="seed the E search with the sampled maximizers (default: its own local search)")
     ap.add_argument("--d-work", type=int, default=600_000, help="cells of the shared d search")
     ap.add_argument("--d-seconds", type=float, default=None, help="optional clock cap of the d search")
     ap.add_argument("--samples", type=int, default=100_000)

@@ -90,7 +90,7 @@ from dracon.verify.certify.float_tape import CellBounds, FloatFunction
 __all__ = ["InverseProblem", "MatrixEnclosure", "imatmul", "inverse_enclosure"]
 
 _INF = math.inf
-_REFINE = 2
+_REFINE = 6  # contractions X <- X ∩ (C + [R] X): the small entries of M^-1 need several
 _U = 2.0 ** -53  # unit roundoff of float64
 _ETA = 2.0 ** -1000  # covers underflow in a product (each at most 2^-1075 off)
 
@@ -325,6 +325,10 @@ class InverseProblem:
             raise ValueError(f"objective must have {self.m} entries")
         self._ffun = ca.Function("obj", [x], [ca.vec(obj)])
         self.binv = (float_ops.round_down(1.0 / beta), float_ops.round_up(1.0 / beta))
+        self.beta = beta
+        # float M and its Jacobian at points: the local search's (no certificate)
+        tri = ca.vertcat(*[M[i, j] for i, j in self.Menc.tri])
+        self._mjac = ca.Function("Mj", [x], [tri, ca.jacobian(tri, x)])
 
     @property
     def affine(self):
@@ -454,6 +458,100 @@ class InverseProblem:
                 inc[:, t] = ok_t & (tlo > 0)
                 dec[:, t] = ok_t & (thi < 0)
         return score, inc, dec
+
+    def row_signs(self, E, G):
+        """(k, m, n) int8: +1 (-1) where row r certainly increases (decreases) in x_t on the cell, else 0.
+
+        From the entries ``E`` and the derivative enclosures ``[G_t]`` of
+        :meth:`enclose_E`. A weighted row ``sum W_rij |E_ij|`` is C^1 on the
+        cell where every ``E_ij`` with ``W_rij > 0`` has a certain sign
+        ``s_ij``, with derivative ``sum W_rij s_ij G_t,ij`` (enclosed here with
+        the rounding of :meth:`rows`); the Frobenius norm where some entry is
+        certainly nonzero, with the sign of ``sum E_ij G_t,ij``.
+        """
+        k, p, n = E[0].shape[0], self.p, len(G)
+        nw = self.W.shape[0]
+        out = np.zeros((k, self.m, n), dtype=np.int8)
+        g = 2.0 * (p * p + 2) * _U
+        with np.errstate(all="ignore"):
+            sgn = np.where(E[0] > 0, 1.0, np.where(E[1] < 0, -1.0, 0.0)).reshape(k, -1)
+            Wt = self.W.reshape(nw, -1).T  # (p^2, nw)
+            certain = ((sgn == 0).astype(float) @ (Wt > 0)) == 0  # (k, nw)
+            fro_ok = np.any(sgn != 0, axis=1)
+            for t in range(n):
+                if G[t] is None:
+                    continue
+                glo, ghi = G[t][0].reshape(k, -1), G[t][1].reshape(k, -1)
+                dlo = np.where(sgn > 0, glo, np.where(sgn < 0, -ghi, 0.0))
+                dhi = np.where(sgn > 0, ghi, np.where(sgn < 0, -glo, 0.0))
+                # a float sum of p^2 products is off by at most g times the sum of magnitudes
+                lo_ = float_ops.round_down(dlo @ Wt - g * (np.abs(dlo) @ Wt) - _ETA * p * p)
+                hi_ = float_ops.round_up(dhi @ Wt + g * (np.abs(dhi) @ Wt) + _ETA * p * p)
+                ok = certain & np.isfinite(lo_) & np.isfinite(hi_)
+                out[:, :nw, t] = np.where(ok & (lo_ > 0), 1, np.where(ok & (hi_ < 0), -1, 0))
+                if self.frobenius:
+                    plo, phi = float_ops.mul((E[0].reshape(k, -1), E[1].reshape(k, -1)), (glo, ghi))
+                    flo = float_ops.round_down(np.sum(plo, axis=1) - g * np.sum(np.abs(plo), axis=1) - _ETA * p * p)
+                    fhi = float_ops.round_up(np.sum(phi, axis=1) + g * np.sum(np.abs(phi), axis=1) + _ETA * p * p)
+                    ok = fro_ok & np.isfinite(flo) & np.isfinite(fhi)
+                    out[:, nw, t] = np.where(ok & (flo > 0), 1, np.where(ok & (fhi < 0), -1, 0))
+        return out
+
+    def _float_rows(self, X):
+        """Float values (k, m) of every row at the (k, n) points, and their (k, m, n) gradients (no certificate)."""
+        k, p, n = X.shape[0], self.p, self.n
+        v, J = self._mjac.map(k)(X.T)
+        v, J = np.asarray(v).T, np.asarray(J).T.reshape(k, n, -1)  # (k, nt), (k, n, nt)
+        M = np.zeros((k, p, p))
+        dM = np.zeros((k, n, p, p))
+        for e, (i, j) in enumerate(self.Menc.tri):
+            M[:, i, j] = M[:, j, i] = v[:, e]
+            dM[:, :, i, j] = dM[:, :, j, i] = J[:, :, e]
+        with np.errstate(all="ignore"):
+            Minv = np.linalg.inv(M)
+            bi = (1.0 / self.beta)[None, :, None]
+            E = bi * Minv - np.eye(p)
+            G = -bi[:, None] * (Minv[:, None] @ dM @ Minv[:, None])  # (k, n, p, p)
+            s = np.sign(E).reshape(k, 1, -1)
+            Wt = self.W.reshape(self.W.shape[0], -1).T
+            y = np.abs(E).reshape(k, -1) @ Wt
+            dy = (s * G.reshape(k, n, -1)) @ Wt  # (k, n, nw)
+            if self.frobenius:
+                f = np.sqrt(np.sum(E * E, axis=(1, 2)))
+                df = np.sum(E[:, None] * G, axis=(2, 3)) / np.where(f > 0, f, 1.0)[:, None]
+                y, dy = np.column_stack([y, f]), np.concatenate([dy, df[:, :, None]], axis=2)
+        return y, np.transpose(dy, (0, 2, 1))
+
+    def local_max(self, X0, rows, lo, hi, iters=30):
+        """Points of the box ``[lo, hi]`` where the rows ``rows`` are locally large (projected gradient ascent).
+
+        A heuristic for the attained values: the caller certifies the values
+        at the returned points (:meth:`eval_points`), so nothing here needs
+        to be exact.
+
+        Parameters
+        ----------
+        X0 : (k, n) starts
+        rows : (k,) the row each start climbs
+        lo, hi : (n,)
+        """
+        X = np.clip(np.asarray(X0, float), lo, hi)
+        rows = np.asarray(rows, int)
+        ar = np.arange(X.shape[0])
+        w = np.asarray(hi, float) - np.asarray(lo, float)
+        step = np.full(X.shape[0], 0.25)
+        y, dy = self._float_rows(X)
+        f, g = y[ar, rows], dy[ar, rows]
+        for _ in range(iters):
+            d = g * w
+            d = d / np.maximum(np.max(np.abs(d), axis=1, keepdims=True), 1e-300)
+            Xn = np.clip(X + step[:, None] * w * d, lo, hi)
+            yn, dyn = self._float_rows(Xn)
+            fn = yn[ar, rows]
+            up = np.isfinite(fn) & (fn > f)
+            X[up], f[up], g[up] = Xn[up], fn[up], dyn[ar, rows][up]
+            step = np.where(up, np.minimum(step * 1.5, 1.0), step * 0.5)
+        return X
 
     def batch_evaluate(self, kern, lo, hi, comp_k, comp_s, centred=True):
         """Bounds of the objective rows ``kern.sel[comp_k]`` on a batch of cells

@@ -21,7 +21,19 @@ is re-evaluated in CasADi floats (:func:`dracon.verify.certify.branch.recheck`).
 Deterministic: the budget is a count of cells; the cells bisected per round
 are chosen by (excess, insertion order); evaluation goes through
 :func:`shared_max`'s ``evaluator`` (:mod:`dracon.verify.certify.parallel`: same
-numbers for any number of workers). No monotonicity rule is used (each row would need its own face).
+numbers for any number of workers).
+
+*Faces.* Where every row still above its target certainly increases
+(decreases) in ``x_t`` on a cell (``RowsEvaluated.mono``), those rows peak
+on the face ``x_t = hi_t`` (``lo_t``): for a point of the cell, moving
+``x_t`` to the face stays in the cell and does not decrease them. The other
+rows are at most their targets on the whole cell: their ``ub`` goes to
+``pruned_r``; the cell is replaced by that face (one dimension fewer),
+which is bounded again.
+
+*Attained values* also come from a projected gradient ascent
+(``problem.local_max``, a heuristic, in floats) from each open row's best
+cell; only the point enclosures at the points it reaches are used.
 """
 
 from __future__ import annotations
@@ -55,6 +67,9 @@ class RowsEvaluated:
     score : (k, n) array
         Bisection scores for the row each cell was evaluated for.
     count : int
+    mono : (k, m, n) int8 array
+        +1 (-1) where row r certainly increases (decreases) in x_t on the
+        cell (and is C^1 there), 0 where not known.
     """
 
     ub: np.ndarray
@@ -62,6 +77,7 @@ class RowsEvaluated:
     clo: np.ndarray
     score: np.ndarray
     count: int
+    mono: np.ndarray
 
 
 class RowsBackend:
@@ -77,13 +93,14 @@ class RowsBackend:
         P = self.problem
         if hasattr(P, "rows_on_cells"):
             ub, pts, vals, score = P.rows_on_cells(lo, hi, comp)
-            return RowsEvaluated(ub, pts, vals, score, int(comp.size))
+            return RowsEvaluated(ub, pts, vals, score, int(comp.size),
+                                 np.zeros((lo.shape[0], self.m, self.n), dtype=np.int8))
         E, Ec, G, c = P.enclose_E(lo, hi)
         _, yhi = P.rows(E)
         clo, _ = P.rows(Ec)
         ar = np.arange(comp.size)
         score, _, _ = P.split_score(E, G, comp, hi - lo, np.isfinite(yhi[ar, comp]))
-        return RowsEvaluated(yhi, c, clo, score, int(comp.size))
+        return RowsEvaluated(yhi, c, clo, score, int(comp.size), P.row_signs(E, G))
 
 
 class _RowView:
@@ -102,10 +119,11 @@ class _RowView:
 
 
 class _Shared:
-    """State of one shared search."""
+    """State of one shared search (``clock``: the time source; ``deadline``: on that clock, or None)."""
 
-    def __init__(self, be, gap, tiny, evaluator=None):
+    def __init__(self, be, gap, tiny, evaluator=None, clock=time.perf_counter, deadline=None):
         self.be, self.gap, self.tiny, self.evaluator = be, gap, tiny, evaluator
+        self.clock, self.deadline = clock, deadline
         n, m = be.n, be.m
         self.lo, self.hi = np.zeros((0, n)), np.zeros((0, n))
         self.ub, self.score = np.zeros((0, m)), np.zeros((0, n))
@@ -113,10 +131,13 @@ class _Shared:
         self.count = 0
         self.best, self.bestx = np.full(m, -_INF), np.full((m, n), np.nan)
         self.pruned, self.stuck = np.full(m, -_INF), np.full(m, -_INF)
-        self.work = 0
+        self.work, self.faces = 0, 0
 
     def target(self):
         return self.best + self.gap * np.maximum(np.abs(self.best), self.tiny)
+
+    def past_deadline(self):
+        return self.deadline is not None and self.clock() > self.deadline
 
     def offer(self, P, vals):
         with np.errstate(invalid="ignore"):
@@ -126,15 +147,48 @@ class _Shared:
         self.best = np.where(better, v, self.best)
         self.bestx[better] = P[j[better]]
 
-    def add(self, lo, hi, ev, parent_ub):
+    def evaluate(self, lo, hi, comp):
+        ev = self.evaluator
+        return self.be.evaluate(lo, hi, comp) if ev is None else ev.evaluate(self.be, lo, hi, comp)
+
+    def add(self, lo, hi, ev, parent_ub, comp):
+        """Put evaluated cells in the pool; cells with a monotone face go to that face (re-evaluated)."""
         self.work += ev.count
         self.offer(ev.c, ev.clo)
+        ub = np.minimum(ev.ub, parent_ub)
+        red, flo, fhi, active = self.to_faces(lo, hi, ub, ev.mono)
+        if np.any(red):
+            # the rows still above their targets peak on the face; the others
+            # are below theirs on the whole cell, bounded by their ub there
+            self.pruned = np.maximum(self.pruned, np.max(np.where(active[red], -_INF, ub[red]), axis=0))
+            self.faces += int(np.count_nonzero(red))
+            keep = ~red
+            self._append(lo[keep], hi[keep], ub[keep], ev.score[keep])
+            flo, fhi, fc = flo[red], fhi[red], comp[red]
+            self.add(flo, fhi, self.evaluate(flo, fhi, fc), ub[red], fc)
+        else:
+            self._append(lo, hi, ub, ev.score)
+        self.prune()
+
+    def to_faces(self, lo, hi, ub, mono):
+        """(red, lo', hi', active): the cells (k,) that have a face where every row above its
+        target (``active``, (k, m)) peaks, by certain monotonicity in some coordinate."""
+        with np.errstate(invalid="ignore"):
+            active = ~(ub <= self.target()[None, :])
+        some = np.any(active, axis=1)[:, None]
+        act = active[:, :, None]
+        inc = some & np.all((mono > 0) | ~act, axis=1) & (hi > lo)
+        dec = some & np.all((mono < 0) | ~act, axis=1) & (hi > lo) & ~inc
+        flo, fhi = np.where(inc, hi, lo), np.where(dec, lo, hi)
+        return np.any(inc | dec, axis=1), flo, fhi, active
+
+    def _append(self, lo, hi, ub, score):
         seq = np.arange(self.count, self.count + lo.shape[0])
         self.count += lo.shape[0]
         self.lo, self.hi = np.vstack([self.lo, lo]), np.vstack([self.hi, hi])
-        self.ub = np.vstack([self.ub, np.minimum(ev.ub, parent_ub)])
-        self.score, self.seq = np.vstack([self.score, ev.score]), np.concatenate([self.seq, seq])
-        self.prune()
+        self.ub = np.vstack([self.ub, ub])
+        self.score = np.vstack([self.score, np.where(hi > lo, score, 0.0)])
+        self.seq = np.concatenate([self.seq, seq])
 
     def prune(self):
         """Drop the cells every row of which is at most its target."""
@@ -154,12 +208,17 @@ class _Shared:
             e = (self.ub - self.best[None, :]) / np.maximum(np.abs(self.best), self.tiny)[None, :]
         return np.where(np.isnan(e), _INF, e)
 
-    def step(self, batch):
+    def step(self, batch, chunk=None):
+        """Bisect the ``batch`` cells of largest excess; with a deadline, in chunks of ``chunk``
+        cells, the cells not reached when it passes going back to the pool whole.
+
+        Returns True if the deadline passed within the round.
+        """
         ex = self.excess()
         worst = np.max(ex, axis=1)
         order = np.lexsort((self.seq, -worst))[:batch]
         row = np.argmax(ex[order], axis=1)
-        lo, hi, ub, score = self.lo[order], self.hi[order], self.ub[order], self.score[order]
+        lo, hi, ub, score, seq = self.lo[order], self.hi[order], self.ub[order], self.score[order], self.seq[order]
         mask = np.ones(self.seq.size, dtype=bool)
         mask[order] = False
         self._keep(mask)
@@ -170,25 +229,50 @@ class _Shared:
         if np.any(~ok):
             self.stuck = np.maximum(self.stuck, np.max(ub[~ok], axis=0))
         lo, hi, ub, d, mid, row = lo[ok], hi[ok], ub[ok], d[ok], mid[ok], row[ok]
-        if d.size == 0:
-            return
+        score, seq = score[ok], seq[ok]
         ar = np.arange(d.size)
         H1, L2 = hi.copy(), lo.copy()
         H1[ar, d] = mid
         L2[ar, d] = mid
-        CL, CH = np.vstack([lo, L2]), np.vstack([H1, hi])
-        comp = np.concatenate([row, row])
-        ev = self.evaluator
-        self.add(CL, CH, self.be.evaluate(CL, CH, comp) if ev is None else ev.evaluate(self.be, CL, CH, comp),
-                 np.vstack([ub, ub]))
+        chunk = max(1, d.size if chunk is None else chunk)
+        for s0 in range(0, d.size, chunk):
+            if s0 > 0 and self.past_deadline():
+                self.lo, self.hi = np.vstack([self.lo, lo[s0:]]), np.vstack([self.hi, hi[s0:]])
+                self.ub, self.score = np.vstack([self.ub, ub[s0:]]), np.vstack([self.score, score[s0:]])
+                self.seq = np.concatenate([self.seq, seq[s0:]])
+                return True
+            sl = slice(s0, s0 + chunk)
+            CL, CH = np.vstack([lo[sl], L2[sl]]), np.vstack([H1[sl], hi[sl]])
+            comp = np.concatenate([row[sl], row[sl]])
+            self.add(CL, CH, self.evaluate(CL, CH, comp), np.vstack([ub[sl], ub[sl]]), comp)
+        return False
+
+    def climb(self, problem, lo, hi, starts, rows):
+        """Offer the points a local search of ``problem`` reaches from ``starts`` (if it has one)."""
+        if not hasattr(problem, "local_max") or len(rows) == 0:
+            return
+        X = problem.local_max(starts, rows, lo, hi)
+        self.offer(X, problem.eval_points(X)[0])
+
+    def climb_from_pool(self, problem, lo, hi):
+        """A local search for each row still above its target, from the centre of its highest cell."""
+        if not self.seq.size:
+            return
+        with np.errstate(invalid="ignore"):
+            open_rows = np.flatnonzero(np.max(self.ub, axis=0) > self.target())
+        top = np.argmax(np.where(np.isnan(self.ub), _INF, self.ub)[:, open_rows], axis=0)
+        self.climb(problem, lo, hi, 0.5 * (self.lo[top] + self.hi[top]), open_rows)
 
     def upper(self):
         top = np.max(self.ub, axis=0) if self.seq.size else np.full(self.be.m, -_INF)
         return np.maximum.reduce([top, self.best, self.pruned, self.stuck])
 
 
+_CHUNK = 512  # cells bisected between two looks at the clock when a deadline is set
+
+
 def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_seconds=None, lower_hint=None,
-               batch=4096, progress=None, seed=0, evaluator=None):
+               batch=4096, progress=None, seed=0, evaluator=None, clock=time.perf_counter):
     """Certified maxima of every row of ``problem`` over the box, in one search.
 
     Parameters
@@ -198,47 +282,56 @@ def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_
     gap, tiny, work, max_seconds, lower_hint, batch, progress
         As in :func:`dracon.verify.certify.float_bb.certified_max`; ``gap``
         applies to every row, ``work`` counts the cells of the whole search.
+        ``max_seconds`` is honoured within a round too (the clock is read
+        every 512 bisections).
     seed : int
         Seed of the 256 random points that start the attained values.
     evaluator : object, optional
         Bounds the batches of cells (:mod:`dracon.verify.certify.parallel`; None: here).
+    clock : callable
+        Seconds (the time cap's clock; tests pass a fake one).
 
     Returns
     -------
     tuple of MaxResult
         One per row (``work`` and ``seconds`` are those of the whole search).
     """
-    t0 = time.perf_counter()
+    t0 = clock()
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     be = RowsBackend(problem)
-    s = _Shared(be, float(gap), float(tiny), evaluator)
+    s = _Shared(be, float(gap), float(tiny), evaluator, clock, None if max_seconds is None else t0 + max_seconds)
     rng = np.random.default_rng(seed)
     P = np.vstack([0.5 * (lo + hi), lo + (hi - lo) * rng.random((256, lo.size))]
                   + ([] if lower_hint is None else [np.clip(np.atleast_2d(lower_hint), lo, hi)]))
     s.offer(P, problem.eval_points(P)[0])
+    s.climb(problem, lo, hi, s.bestx, np.arange(be.m))
     comp = np.zeros(1, dtype=int)
-    s.add(lo[None].copy(), hi[None].copy(), be.evaluate(lo[None], hi[None], comp), np.full((1, be.m), _INF))
+    s.add(lo[None].copy(), hi[None].copy(), s.evaluate(lo[None], hi[None], comp), np.full((1, be.m), _INF), comp)
     reason, last = "", t0
+    chunk = None if max_seconds is None else _CHUNK
     while s.seq.size:
         if s.work >= work:
             reason = "work budget"
             break
-        if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
+        if s.past_deadline():
             reason = "time cap"
             break
-        now = time.perf_counter()
+        now = clock()
         if progress is not None and now - last > 0.25:
             last = now
             progress(dict(lower=float(np.min(s.best)), upper=float(np.max(s.upper())), cells=s.work,
                           elapsed=now - t0, open=int(s.seq.size)))
-        s.step(min(batch, s.seq.size, max(1, (work - s.work) // 2)))
+        if s.step(min(batch, s.seq.size, max(1, (work - s.work) // 2)), chunk):
+            reason = "time cap"
+            break
         # each row's best point is a candidate for every other row (the row
         # sums peak where their entries do): points of the box, so sound
         B = s.bestx[np.all(np.isfinite(s.bestx), axis=1)]
         if B.size:
             s.offer(B, problem.eval_points(B)[0])
+        s.climb_from_pool(problem, lo, hi)
         s.prune()
-    return _results(problem, s, reason, time.perf_counter() - t0)
+    return _results(problem, s, reason, clock() - t0)
 
 
 def _results(problem, s, reason, seconds):
