@@ -38,7 +38,7 @@ from .widening import CompactSlack, widen, widen_down
 from .witness import witness_coordinates, witness_text
 from dracon.design.split import inertia_eigen_range, sample_box
 
-from .certify import arb_engine, diagnose, float_engine, loads, quadratic, shared
+from .certify import arb_engine, diagnose, float_engine, inverse, loads, quadratic, shared
 from .certify.results import DEFAULT_WORK
 from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function, pointwise_lhs,
                   pointwise_lp, scalar_form)
@@ -703,6 +703,8 @@ def _verify_run(run, plan, t_start):
     slack = _compact_slack(run, plan)
     _eigen_bounds(run, slack, plan.eigen)
     _weighted_eigen_bounds(run)
+    if plan.inverse is not None:
+        _structured_E(run, plan.inverse)
     _model_bounds(run, plan.model, slack)
     if plan.load is not None:
         _structured_d(run, plan.load)
@@ -762,7 +764,8 @@ class _Plan:
         self.slack_key, self.slack_hit, self.diffs = _slack_plan(run)
         self.eigen = _eigen_specs(run)
         self.load = _load_problem(run)
-        self.model = _model_specs(run, self.rho_d, with_d=self.load is None)
+        self.inverse = _inverse_problem(run, self.rho_d)
+        self.model = _model_specs(run, self.rho_d, with_d=self.load is None, with_e=self.inverse is None)
         self.ratio = pointwise_lhs(run.Q, self.rho_d)
 
     def tasks(self):
@@ -838,17 +841,20 @@ def _quiet(_message):
     """The progress callback when none is given."""
 
 
-def _model_specs(run, rho_d, with_d=True):
+def _model_specs(run, rho_d, with_d=True, with_e=True):
     """(name, expr, smooth, absolute, widening) of Ebar, d and the norms of E (see :func:`_widening`).
 
-    ``with_d`` False: d is left to the structured-load search (:func:`_structured_d`).
+    ``with_d`` False: d is left to the structured-load search (:func:`_structured_d`);
+    ``with_e`` False: Ebar and the norms of E to the structured-inverse search (:func:`_structured_E`).
     """
     Q, n = run.Q, run.result.design.n
     eps = 1e-9
     out = [(f"Ebar[{i},{j}]", Q.E[i, j], smooth_abs(Q.E[i, j], eps), True, ("entry",))
-           for i in range(n) for j in range(n)]
+           for i in range(n) for j in range(n)] if with_e else []
     if with_d:
         out += [(f"d[{i}]", Q.D[i], smooth_abs(Q.D[i], eps), True, ("D", i)) for i in range(n)]
+    if not with_e:
+        return out
     rows = ca.vertcat(*[sum(ca.fabs(Q.E[i, j]) for j in range(n)) for i in range(n)])
     out.append(("norm_inf_E", rows, None, False, ("row",)))
     # The rho-weighted infinity norm ||W^-1 |E| W||_inf, W = diag(design rho):
@@ -899,6 +905,87 @@ def _load_problem(run):
     except ValueError:  # e.g. Coulomb friction: the generic path
         return None
     return P, idx, Xr
+
+
+def _inverse_problem(run, rho_d):
+    """(InverseProblem, idx, Xr) of every E quantity on the derived graph, or None where it does not apply.
+
+    It applies where :func:`_load_problem` does (float arithmetic, derived
+    graph, from 3 joints on). Rows: the n^2 entries |E_ij| (row-major), the n
+    row sums (``norm_inf_E`` is their max), the n rho-weighted row sums
+    ``sum_j |E_ij| rho_j / rho_i`` (``norm_inf_E_weighted``) and ``||E||_F``
+    (``norm_F_E``), the quantities and names of :func:`_model_specs`.
+    """
+    if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 3:
+        return None
+    Q, n = run.Q, run.result.design.n
+    Xr, _, idx, _ = restrict(Q.M, Q.X, run.lo, run.hi)
+    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    W, objs = [], []
+    for i in range(n):
+        for j in range(n):
+            w = np.zeros((n, n))
+            w[i, j] = 1.0
+            W.append(w)
+            objs.append(ca.fabs(Q.E[i, j]))
+    for scale in (np.ones(n), np.asarray(rho_d, float)):
+        for i in range(n):
+            w = np.zeros((n, n))
+            w[i, :] = scale / scale[i]
+            W.append(w)
+            objs.append(sum(ca.fabs(Q.E[i, j]) * float(w[i, j]) for j in range(n)))
+    objs.append(ca.sqrt(ca.sumsqr(Q.E)))
+    try:
+        P = inverse.InverseProblem(sb(Q.M), Xr, np.asarray(run.result.beta, float), sb(ca.vertcat(*objs)),
+                                   weights=np.array(W), frobenius=True)
+    except ValueError:  # M with jumps: the generic path
+        return None
+    return P, idx, Xr
+
+
+def _structured_E(run, built):
+    """Ebar[i,j], norm_inf_E, norm_inf_E_weighted and norm_F_E in one shared search on the structured inverse.
+
+    ``built``: what :func:`_inverse_problem` returned (not None). The search
+    (:func:`dracon.verify.certify.shared.shared_max`) gets n times the
+    per-quantity work. A norm that is a max over rows takes the largest
+    attained and the largest certified value of its rows. Independent
+    re-check: the derived graph's float values at 256 seeded points of the
+    box must not exceed any certified bound.
+    """
+    P, idx, Xr = built
+    t0, n = time.perf_counter(), run.result.design.n
+    run.say("certifying Ebar and the norms of E (one shared search, structured inverse) ...")
+    lo, hi = run.lo[idx], run.hi[idx]
+    work = n * run.limits.work
+    res = shared.shared_max(P, lo, hi, gap=run.gap, work=work, max_seconds=run.limits.seconds_left(),
+                            progress=run.ticker("E", work), evaluator=run.evaluator)
+    S = lo + (hi - lo) * np.random.default_rng(0).random((256, lo.size))
+    seen = np.max([P.eval_float(x) for x in S], axis=0)
+    ups = np.array([r.upper for r in res])
+    if np.any(seen > ups + 1e-12 * np.abs(ups)):  # 1e-12: the float samples' own rounding
+        k = int(np.argmax(seen - ups))
+        raise DraconError(f"E row {k}: sampled value {seen[k]!r} exceeds the certified upper bound {ups[k]!r}: "
+                          "inconsistent certificate, please report")
+    names = [f"Ebar[{i},{j}]" for i in range(n) for j in range(n)]
+    groups = [(nm, [k]) for k, nm in enumerate(names)]
+    m = n * n
+    groups += [("norm_inf_E", list(range(m, m + n))), ("norm_inf_E_weighted", list(range(m + n, m + 2 * n))),
+               ("norm_F_E", [m + 2 * n])]
+    for name, rows in groups:
+        lows = [res[k].lower if res[k].witness is not None else -math.inf for k in rows]
+        k_lo, k_up = rows[int(np.argmax(lows))], rows[int(np.argmax([res[k].upper for k in rows]))]
+        r = res[k_lo]
+        w = 0.5 * (run.lo + run.hi)
+        if r.witness is not None:
+            w[idx] = r.witness
+        b = Bound(name, float(r.lower), float(res[k_up].upper), w, run.limits.status(res[k_up]),
+                  time.perf_counter() - t0, int(r.work), "float", "")
+        why = run.why(name, b.lower, res[k_up], P.Menc.fun, Xr, idx,
+                      diag=lambda: diagnose.diagnose_inverse(P, lo, hi))
+        run.bounds[name] = replace(b, why=why)
+        run.report(run.bounds[name])
+    return True
 
 
 def _structured_d(run, built):
