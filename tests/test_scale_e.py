@@ -192,3 +192,21 @@ def test_time_cap_is_honoured_within_a_round(planar3):
     vals = np.array([P.eval_float(x) for x in S])
     for r, m in enumerate(res):
         assert m.lower <= m.upper and np.max(vals[:, r]) <= m.upper * (1 + 1e-12)
+
+
+def test_scaled_krawczyk_test_encloses_an_ill_scaled_inverse():
+    # M in [Mc - D, Mc + D], Mc = diag(1, 1e-3): the rows of |I - Mc^-1 M|
+    # differ by 1e3 and the second sums to about 2 (the unscaled test r < 1
+    # fails), while its spectral radius is about 0.03. The enclosure must be
+    # finite and hold the numpy inverses of 500 seeded members (1e-12
+    # relative: their rounding, condition number below 1e4).
+    Mc = np.diag([1.0, 1e-3])
+    D = np.array([[1e-4, 5e-4], [2e-3, 1e-7]])
+    assert np.max(np.sum(np.abs(np.linalg.inv(Mc)) @ D, axis=1)) > 1.0
+    (Xlo, Xhi), ok = inverse_enclosure(((Mc - D)[None], (Mc + D)[None]))
+    assert ok[0] and np.all(np.isfinite(Xlo)) and np.all(np.isfinite(Xhi))
+    rng = np.random.default_rng(11)
+    for M in Mc + D * (2 * rng.random((500, 2, 2)) - 1):
+        Y = np.linalg.inv(M)
+        tol = 1e-12 * np.max(np.abs(Y))
+        assert np.all(Xlo[0] - tol <= Y) and np.all(Y <= Xhi[0] + tol)

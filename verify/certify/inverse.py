@@ -15,9 +15,11 @@ float tape, and the inverse is enclosed numerically per cell:
    proves every ``M`` in ``[M]`` nonsingular, and for each of them ``M^-1 =
    C + R M^-1`` with ``||M^-1||_inf <= ||C||_inf / (1 - r)``, so every entry
    of ``M^-1 - C`` is at most ``r ||C||_inf / (1 - r)`` in magnitude; that
-   box ``X0`` is then narrowed by ``X <- X ∩ (C + [R] X)`` (twice), which
-   keeps ``M^-1`` in ``X`` because ``M^-1 = C + R M^-1`` with ``R in [R]``,
-   ``M^-1 in X``.
+   box ``X0`` is then narrowed by ``X <- X ∩ (C + [R] X)`` (six times on
+   cells: each contraction gains a factor about ``r`` on the uniform start,
+   which the small entries of ``M^-1`` need; twice at points, where ``r``
+   is of the order of the rounding), which keeps ``M^-1`` in ``X`` because
+   ``M^-1 = C + R M^-1`` with ``R in [R]``, ``M^-1 in X``.
 3. ``E`` on the cell: the direct enclosure ``beta^-1 [M^-1] - I``
    intersected with the mean-value form ``E(c) + sum_t [G_t] (x_t - c_t)``,
    ``G_t = dE/dx_t = -beta^-1 M^-1 (dM/dx_t) M^-1`` enclosed by
@@ -91,6 +93,7 @@ __all__ = ["InverseProblem", "MatrixEnclosure", "imatmul", "inverse_enclosure"]
 
 _INF = math.inf
 _REFINE = 6  # contractions X <- X ∩ (C + [R] X): the small entries of M^-1 need several
+_POINT_REFINE = 2
 _U = 2.0 ** -53  # unit roundoff of float64
 _ETA = 2.0 ** -1000  # covers underflow in a product (each at most 2^-1075 off)
 
@@ -143,13 +146,44 @@ def _mig(lo, hi):
     return np.where(lo >= 0, lo, np.where(hi <= 0, -hi, 0.0))
 
 
-def _inverse(A):
-    return inverse_enclosure(A)[0]
+def _inverse(A, refine=_REFINE):
+    return inverse_enclosure(A, refine)[0]
 
 
-def inverse_enclosure(A):
+def _scaled_radius(Rm, C):
+    """(k, n, n) bounds of ``|M^-1 - C|`` from a scaled Krawczyk test (inf where it fails).
+
+    ``Rm`` (k, n, n) bounds ``|R|``, ``R = I - C M``. For any positive
+    vector ``v`` with ``|R| v <= r_v v`` and ``r_v < 1`` (here ``v`` from a
+    few power steps on ``|R|``: a heuristic, any positive ``v`` is sound):
+    ``M`` is nonsingular (``M y = 0`` gives ``y = R y``, so ``t = max_i
+    |y_i| / v_i`` has ``t <= r_v t``), and column ``j`` of ``Y = M^-1``,
+    ``y = c_j + R y``, has ``|y_i| <= |C_ij| + t_j r_v v_i``, so ``t_j <=
+    max_i (|C_ij| / v_i) / (1 - r_v)`` and ``|Y_ij - C_ij| = |(R y)_i| <=
+    r_v v_i t_j``. With ``v = 1`` this is the unscaled test; the scaling
+    helps where the rows of ``|R|`` differ in size (ill-conditioned M).
+    """
+    k, n, _ = Rm.shape
+    with np.errstate(all="ignore"):
+        fin = np.all(np.isfinite(Rm), axis=(1, 2))
+        Rf = np.where(fin[:, None, None], Rm, 0.0)
+        v = np.ones((k, n))
+        for _ in range(8):
+            v = np.einsum("kij,kj->ki", Rf, v)
+            v = v / np.maximum(np.max(v, axis=1, keepdims=True), 1e-300) + 1e-3
+        Rv = _upsum(float_ops.round_up(Rm * v[:, None, :]), axis=2)  # >= (|R| v)_i
+        rv = np.max(float_ops.round_up(Rv / v), axis=1)
+        good = fin & (rv < 1.0)
+        den = float_ops.round_down(1.0 - np.where(good, rv, 0.0))
+        t = float_ops.round_up(np.max(float_ops.round_up(np.abs(C) / v[:, :, None]), axis=1) / den[:, None])
+        rad = float_ops.round_up(float_ops.round_up(rv[:, None] * v)[:, :, None] * t[:, None, :])
+    return np.where(good[:, None, None] & np.isfinite(rad), rad, _INF)
+
+
+def inverse_enclosure(A, refine=_REFINE):
     """Enclosure of the inverses of every matrix of the interval (k, n, n) ``A``
     (step 2 of the module docstring); rows where it fails are (-inf, inf).
+    ``refine``: how many contractions ``X <- X ∩ (C + [R] X)``.
 
     Returns
     -------
@@ -177,13 +211,16 @@ def inverse_enclosure(A):
         C = np.where(ok[:, None, None], C, eye)
         clo, chi = imatmul((C, C), A)
         R = (float_ops.round_down(eye - chi), float_ops.round_up(eye - clo))
-        r = np.max(_upsum(_mag(*R), axis=2), axis=1)
+        Rm = _mag(*R)
+        r = np.max(_upsum(Rm, axis=2), axis=1)
         cn = np.max(_upsum(np.abs(C), axis=2), axis=1)
-        ok &= r < 1.0
         den = float_ops.round_down(1.0 - np.minimum(r, 0.5 + 0.5 * r))
-        eps = float_ops.round_up(float_ops.round_up(r * cn) / den)[:, None, None]
+        eps = np.where((r < 1.0)[:, None, None], float_ops.round_up(float_ops.round_up(r * cn) / den)[:, None, None],
+                       _INF)
+        eps = np.minimum(eps, _scaled_radius(Rm, C))
+        ok &= np.all(eps < _INF, axis=(1, 2))
         X = (float_ops.round_down(C - eps), float_ops.round_up(C + eps))
-        for _ in range(_REFINE):
+        for _ in range(refine):
             ylo, yhi = float_ops.add((C, C), imatmul(R, X))
             X = (np.maximum(X[0], ylo), np.minimum(X[1], yhi))
         good = ok[:, None, None] & np.isfinite(X[0]) & np.isfinite(X[1])
@@ -375,7 +412,8 @@ class InverseProblem:
         return float_ops.round_down(elo - eye), float_ops.round_up(ehi - eye)
 
     def _point_E(self, P):
-        return self._E_of(_inverse(self.Menc.at_points(P)))
+        # at a point [R] is of the order of the rounding: two contractions suffice
+        return self._E_of(_inverse(self.Menc.at_points(P), _POINT_REFINE))
 
     def enclose_E(self, lo, hi):
         """E on each cell (step 3), E at the centres, and the [G_t].
