@@ -78,12 +78,14 @@ def e_problem(result):
     return names, P, idx, op, Q
 
 
-def run_e(P, op, idx, gap, hints, args):
-    """(results, wall s, CPU s) of the shared E search (CPU: this process and its local workers)."""
+def run_e(P, op, idx, gap, hints, args, target_s):
+    """(results, wall s, CPU s) of the shared E search (CPU: this process and its local workers),
+    capped at ``--e-seconds`` (default: the arm's target time)."""
     t0, c0 = time.perf_counter(), _cpu()
+    cap = target_s if args.e_seconds is None else args.e_seconds
     with parallel.make_workers(args.workers) as ev:
         res = shared_max(P, op.lo[idx], op.hi[idx], gap=gap, work=args.e_work, lower_hint=hints,
-                         max_seconds=args.e_seconds, evaluator=ev)
+                         max_seconds=cap, evaluator=ev)
     return res, time.perf_counter() - t0, _cpu() - c0
 
 
@@ -142,7 +144,7 @@ def run_arm(case, gap, target_s, args):
     t_s = time.perf_counter()
     e_hints = sampled_hints(exprs, names, Q.X, op, args.samples, idx) if args.e_hints else None
     t_s = time.perf_counter() - t_s
-    res, e_s, e_cpu = run_e(P, op, idx, gap, e_hints, args)
+    res, e_s, e_cpu = run_e(P, op, idx, gap, e_hints, args, target_s)
     rows = [(nm, r.lower, r.upper, r.status, r.work) for nm, r in zip(names, res)]
     d_t, d_c = time.perf_counter(), time.process_time()
     P, didx = d_problem(result, Q, op)
@@ -221,7 +223,8 @@ def main(argv=None):
     ap.add_argument("--skip-arm7", action="store_true")
     ap.add_argument("--workers", type=int, default=None, help="local workers (default: the cores)")
     ap.add_argument("--e-work", type=int, default=2_000_000, help="cells of the shared E search")
-    ap.add_argument("--e-seconds", type=float, default=None, help="optional clock cap of the E search")
+    ap.add_argument("--e-seconds", type=float, default=None,
+                    help="clock cap of the E search (default: the arm's target, 120 or 600 s)")
     ap.add_argument("--e-hints", action="store_true",
                     help="seed the E search with the sampled maximizers (default: its own local search)")
     ap.add_argument("--d-work", type=int, default=600_000, help="cells of the shared d search")
