@@ -210,3 +210,29 @@ def test_scaled_krawczyk_test_encloses_an_ill_scaled_inverse():
         Y = np.linalg.inv(M)
         tol = 1e-12 * np.max(np.abs(Y))
         assert np.all(Xlo[0] - tol <= Y) and np.all(Y <= Xhi[0] + tol)
+
+
+def test_entries_zero_by_block_structure_are_exact():
+    # M(x) = blockdiag(A(x0), b(x1)) (a permuted block diagonal: rows 0, 2
+    # and row 1): E_01, E_10, E_12, E_21 are 0 for every x, so their bounds
+    # are exactly 0 on every cell; the other entries still hold numpy's
+    # inverse at 100 seeded points (1e-12 relative: its rounding).
+    x = ca.SX.sym("x", 2)
+    M = ca.SX.zeros(3, 3)
+    M[0, 0], M[2, 2], M[0, 2] = 2 + ca.cos(x[0]), 1.5 + 0.5 * ca.sin(x[0]), 0.3 * ca.cos(x[0])
+    M[2, 0] = M[0, 2]
+    M[1, 1] = 1 + 0.5 * ca.cos(x[1]) ** 2
+    E = ca.solve(M, ca.SX.eye(3)) - ca.SX.eye(3)
+    W = np.zeros((1, 3, 3))
+    W[0, 0, :] = 1.0
+    P = InverseProblem(M, x, [1.0, 1.0, 1.0], ca.sum2(ca.fabs(E[0, :])), weights=W)
+    lo, hi = np.array([[-1.0, -1.0], [0.0, 0.5]]), np.array([[1.0, 1.0], [0.2, 0.6]])
+    (Elo, Ehi), _, _, _ = P.enclose_E(lo, hi)
+    for i, j in ((0, 1), (1, 0), (1, 2), (2, 1)):
+        assert np.all(Elo[:, i, j] == 0.0) and np.all(Ehi[:, i, j] == 0.0)
+    Mf = ca.Function("M", [x], [M])
+    rng = np.random.default_rng(12)
+    for c in range(2):
+        for s in lo[c] + (hi[c] - lo[c]) * rng.random((100, 2)):
+            Y = np.linalg.inv(np.asarray(Mf(s))) - np.eye(3)
+            assert np.all(Elo[c] - 1e-12 <= Y) and np.all(Y <= Ehi[c] + 1e-12)

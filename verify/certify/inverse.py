@@ -227,6 +227,33 @@ def inverse_enclosure(A, refine=_REFINE):
     return (np.where(good, X[0], -_INF), np.where(good, X[1], _INF)), np.all(good, axis=(1, 2))
 
 
+def _inverse_zeros(M):
+    """(p, p) bool: the entries of ``M(x)^-1`` that are 0 for every x by the block structure of M.
+
+    Where the graph with an edge ``i - j`` for every entry ``M_ij`` that is
+    not structurally zero falls into connected components, a permutation
+    makes M block diagonal with one block per component, so (where M is
+    invertible) ``M^-1`` is block diagonal with the same blocks: its entries
+    between two components are exactly 0, and so are those of E and of its
+    derivatives.
+    """
+    p = M.shape[0]
+    comp = list(range(p))
+    for i in range(p):
+        for j in range(i):
+            if not ca.SX(M[i, j]).is_zero() or not ca.SX(M[j, i]).is_zero():
+                comp[_root(comp, i)] = _root(comp, j)
+    r = np.array([_root(comp, i) for i in range(p)])
+    return r[:, None] != r[None, :]
+
+
+def _root(comp, i):
+    """The representative of ``i`` in the union-find array ``comp``."""
+    while comp[i] != i:
+        i = comp[i]
+    return i
+
+
 class MatrixEnclosure:
     """Enclosures of a smooth symmetric matrix function ``M(x)`` on cells and at points (step 1).
 
@@ -349,6 +376,7 @@ class InverseProblem:
             raise ValueError("need a square M and a positive beta of its size")
         self.p, self.n = p, int(x.numel())
         self.Menc = MatrixEnclosure(M, x)
+        self.zero = _inverse_zeros(M)
         self.frobenius = bool(frobenius)
         self.W = np.zeros((0, p, p)) if weights is None else np.asarray(weights, float)
         if self.W.ndim != 3 or self.W.shape[1:] != (p, p) or np.any(self.W < 0) or not np.all(np.isfinite(self.W)):
@@ -409,7 +437,13 @@ class InverseProblem:
         b = (self.binv[0][None, :, None], self.binv[1][None, :, None])
         elo, ehi = float_ops.mul(b, Minv)
         eye = np.eye(self.p)
-        return float_ops.round_down(elo - eye), float_ops.round_up(ehi - eye)
+        return self._exact_zeros((float_ops.round_down(elo - eye), float_ops.round_up(ehi - eye)))
+
+    def _exact_zeros(self, A):
+        """``A`` with the entries of ``M^-1`` that are zero by the block structure of M set to exactly 0."""
+        if not self.zero.any():
+            return A
+        return np.where(self.zero, 0.0, A[0]), np.where(self.zero, 0.0, A[1])
 
     def _point_E(self, P):
         # at a point [R] is of the order of the rounding: two contractions suffice
@@ -436,7 +470,7 @@ class InverseProblem:
                 if dM[t] is None:
                     G.append(None)
                     continue
-                g = float_ops.mul(b, imatmul(imatmul(Minv, dM[t]), Minv))
+                g = self._exact_zeros(float_ops.mul(b, imatmul(imatmul(Minv, dM[t]), Minv)))
                 G.append(g)
                 mv = float_ops.add(mv, float_ops.mul(g, (d[0][:, t, None, None], d[1][:, t, None, None])))
             fin = np.isfinite(mv[0]) & np.isfinite(mv[1])
@@ -514,7 +548,8 @@ class InverseProblem:
         with np.errstate(all="ignore"):
             sgn = np.where(E[0] > 0, 1.0, np.where(E[1] < 0, -1.0, 0.0)).reshape(k, -1)
             Wt = self.W.reshape(nw, -1).T  # (p^2, nw)
-            certain = ((sgn == 0).astype(float) @ (Wt > 0)) == 0  # (k, nw)
+            # entries zero by the block structure are constant: certain, derivative 0
+            certain = (((sgn == 0) & ~self.zero.reshape(1, -1)).astype(float) @ (Wt > 0)) == 0  # (k, nw)
             fro_ok = np.any(sgn != 0, axis=1)
             for t in range(n):
                 if G[t] is None:
