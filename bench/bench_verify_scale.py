@@ -15,7 +15,10 @@ What it runs, per arm:
 1. the entries of ``E = beta^-1 M^-1 - I``, their row sums (``||E||_inf``)
    and the Frobenius norm in ONE shared search on the structured inverse
    (``dracon.verify.certify.shared.shared_max`` over
-   ``dracon.verify.certify.inverse.InverseProblem``);
+   ``dracon.verify.certify.inverse.InverseProblem``, what ``dracon verify``
+   runs for n >= 3), its attained values from its own local search
+   (``--e-hints``: seeded with the sampled maximizers too), capped at the
+   arm's target time (``--e-seconds``);
 2. ``d[i] = |D_i|`` for every i in ONE shared search on the structured load
    (``dracon.verify.certify.loads.LoadProblem``: ``K = -beta^-1 M^-1 F(q)``
    in affine arithmetic, the quadratic in dq bounded at the vertices of the
