@@ -15,9 +15,11 @@ float tape, and the inverse is enclosed numerically per cell:
    proves every ``M`` in ``[M]`` nonsingular, and for each of them ``M^-1 =
    C + R M^-1`` with ``||M^-1||_inf <= ||C||_inf / (1 - r)``, so every entry
    of ``M^-1 - C`` is at most ``r ||C||_inf / (1 - r)`` in magnitude; that
-   box ``X0`` is then narrowed by ``X <- X ∩ (C + [R] X)`` (twice), which
-   keeps ``M^-1`` in ``X`` because ``M^-1 = C + R M^-1`` with ``R in [R]``,
-   ``M^-1 in X``.
+   box ``X0`` is then narrowed by ``X <- X ∩ (C + [R] X)`` (six times on
+   cells: each contraction gains a factor about ``r`` on the uniform start,
+   which the small entries of ``M^-1`` need; twice at points, where ``r``
+   is of the order of the rounding), which keeps ``M^-1`` in ``X`` because
+   ``M^-1 = C + R M^-1`` with ``R in [R]``, ``M^-1 in X``.
 3. ``E`` on the cell: the direct enclosure ``beta^-1 [M^-1] - I``
    intersected with the mean-value form ``E(c) + sum_t [G_t] (x_t - c_t)``,
    ``G_t = dE/dx_t = -beta^-1 M^-1 (dM/dx_t) M^-1`` enclosed by
@@ -90,7 +92,8 @@ from dracon.verify.certify.float_tape import CellBounds, FloatFunction
 __all__ = ["InverseProblem", "MatrixEnclosure", "imatmul", "inverse_enclosure"]
 
 _INF = math.inf
-_REFINE = 2
+_REFINE = 6  # contractions X <- X ∩ (C + [R] X): the small entries of M^-1 need several
+_POINT_REFINE = 2
 _U = 2.0 ** -53  # unit roundoff of float64
 _ETA = 2.0 ** -1000  # covers underflow in a product (each at most 2^-1075 off)
 
@@ -143,13 +146,44 @@ def _mig(lo, hi):
     return np.where(lo >= 0, lo, np.where(hi <= 0, -hi, 0.0))
 
 
-def _inverse(A):
-    return inverse_enclosure(A)[0]
+def _inverse(A, refine=_REFINE):
+    return inverse_enclosure(A, refine)[0]
 
 
-def inverse_enclosure(A):
+def _scaled_radius(Rm, C):
+    """(k, n, n) bounds of ``|M^-1 - C|`` from a scaled Krawczyk test (inf where it fails).
+
+    ``Rm`` (k, n, n) bounds ``|R|``, ``R = I - C M``. For any positive
+    vector ``v`` with ``|R| v <= r_v v`` and ``r_v < 1`` (here ``v`` from a
+    few power steps on ``|R|``: a heuristic, any positive ``v`` is sound):
+    ``M`` is nonsingular (``M y = 0`` gives ``y = R y``, so ``t = max_i
+    |y_i| / v_i`` has ``t <= r_v t``), and column ``j`` of ``Y = M^-1``,
+    ``y = c_j + R y``, has ``|y_i| <= |C_ij| + t_j r_v v_i``, so ``t_j <=
+    max_i (|C_ij| / v_i) / (1 - r_v)`` and ``|Y_ij - C_ij| = |(R y)_i| <=
+    r_v v_i t_j``. With ``v = 1`` this is the unscaled test; the scaling
+    helps where the rows of ``|R|`` differ in size (ill-conditioned M).
+    """
+    k, n, _ = Rm.shape
+    with np.errstate(all="ignore"):
+        fin = np.all(np.isfinite(Rm), axis=(1, 2))
+        Rf = np.where(fin[:, None, None], Rm, 0.0)
+        v = np.ones((k, n))
+        for _ in range(8):
+            v = np.einsum("kij,kj->ki", Rf, v)
+            v = v / np.maximum(np.max(v, axis=1, keepdims=True), 1e-300) + 1e-3
+        Rv = _upsum(float_ops.round_up(Rm * v[:, None, :]), axis=2)  # >= (|R| v)_i
+        rv = np.max(float_ops.round_up(Rv / v), axis=1)
+        good = fin & (rv < 1.0)
+        den = float_ops.round_down(1.0 - np.where(good, rv, 0.0))
+        t = float_ops.round_up(np.max(float_ops.round_up(np.abs(C) / v[:, :, None]), axis=1) / den[:, None])
+        rad = float_ops.round_up(float_ops.round_up(rv[:, None] * v)[:, :, None] * t[:, None, :])
+    return np.where(good[:, None, None] & np.isfinite(rad), rad, _INF)
+
+
+def inverse_enclosure(A, refine=_REFINE):
     """Enclosure of the inverses of every matrix of the interval (k, n, n) ``A``
     (step 2 of the module docstring); rows where it fails are (-inf, inf).
+    ``refine``: how many contractions ``X <- X ∩ (C + [R] X)``.
 
     Returns
     -------
@@ -177,17 +211,47 @@ def inverse_enclosure(A):
         C = np.where(ok[:, None, None], C, eye)
         clo, chi = imatmul((C, C), A)
         R = (float_ops.round_down(eye - chi), float_ops.round_up(eye - clo))
-        r = np.max(_upsum(_mag(*R), axis=2), axis=1)
+        Rm = _mag(*R)
+        r = np.max(_upsum(Rm, axis=2), axis=1)
         cn = np.max(_upsum(np.abs(C), axis=2), axis=1)
-        ok &= r < 1.0
         den = float_ops.round_down(1.0 - np.minimum(r, 0.5 + 0.5 * r))
-        eps = float_ops.round_up(float_ops.round_up(r * cn) / den)[:, None, None]
+        eps = np.where((r < 1.0)[:, None, None], float_ops.round_up(float_ops.round_up(r * cn) / den)[:, None, None],
+                       _INF)
+        eps = np.minimum(eps, _scaled_radius(Rm, C))
+        ok &= np.all(eps < _INF, axis=(1, 2))
         X = (float_ops.round_down(C - eps), float_ops.round_up(C + eps))
-        for _ in range(_REFINE):
+        for _ in range(refine):
             ylo, yhi = float_ops.add((C, C), imatmul(R, X))
             X = (np.maximum(X[0], ylo), np.minimum(X[1], yhi))
         good = ok[:, None, None] & np.isfinite(X[0]) & np.isfinite(X[1])
     return (np.where(good, X[0], -_INF), np.where(good, X[1], _INF)), np.all(good, axis=(1, 2))
+
+
+def _inverse_zeros(M):
+    """(p, p) bool: the entries of ``M(x)^-1`` that are 0 for every x by the block structure of M.
+
+    Where the graph with an edge ``i - j`` for every entry ``M_ij`` that is
+    not structurally zero falls into connected components, a permutation
+    makes M block diagonal with one block per component, so (where M is
+    invertible) ``M^-1`` is block diagonal with the same blocks: its entries
+    between two components are exactly 0, and so are those of E and of its
+    derivatives.
+    """
+    p = M.shape[0]
+    comp = list(range(p))
+    for i in range(p):
+        for j in range(i):
+            if not ca.SX(M[i, j]).is_zero() or not ca.SX(M[j, i]).is_zero():
+                comp[_root(comp, i)] = _root(comp, j)
+    r = np.array([_root(comp, i) for i in range(p)])
+    return r[:, None] != r[None, :]
+
+
+def _root(comp, i):
+    """The representative of ``i`` in the union-find array ``comp``."""
+    while comp[i] != i:
+        i = comp[i]
+    return i
 
 
 class MatrixEnclosure:
@@ -312,6 +376,7 @@ class InverseProblem:
             raise ValueError("need a square M and a positive beta of its size")
         self.p, self.n = p, int(x.numel())
         self.Menc = MatrixEnclosure(M, x)
+        self.zero = _inverse_zeros(M)
         self.frobenius = bool(frobenius)
         self.W = np.zeros((0, p, p)) if weights is None else np.asarray(weights, float)
         if self.W.ndim != 3 or self.W.shape[1:] != (p, p) or np.any(self.W < 0) or not np.all(np.isfinite(self.W)):
@@ -325,6 +390,10 @@ class InverseProblem:
             raise ValueError(f"objective must have {self.m} entries")
         self._ffun = ca.Function("obj", [x], [ca.vec(obj)])
         self.binv = (float_ops.round_down(1.0 / beta), float_ops.round_up(1.0 / beta))
+        self.beta = beta
+        # float M and its Jacobian at points: the local search's (no certificate)
+        tri = ca.vertcat(*[M[i, j] for i, j in self.Menc.tri])
+        self._mjac = ca.Function("Mj", [x], [tri, ca.jacobian(tri, x)])
 
     @property
     def affine(self):
@@ -368,10 +437,17 @@ class InverseProblem:
         b = (self.binv[0][None, :, None], self.binv[1][None, :, None])
         elo, ehi = float_ops.mul(b, Minv)
         eye = np.eye(self.p)
-        return float_ops.round_down(elo - eye), float_ops.round_up(ehi - eye)
+        return self._exact_zeros((float_ops.round_down(elo - eye), float_ops.round_up(ehi - eye)))
+
+    def _exact_zeros(self, A):
+        """``A`` with the entries of ``M^-1`` that are zero by the block structure of M set to exactly 0."""
+        if not self.zero.any():
+            return A
+        return np.where(self.zero, 0.0, A[0]), np.where(self.zero, 0.0, A[1])
 
     def _point_E(self, P):
-        return self._E_of(_inverse(self.Menc.at_points(P)))
+        # at a point [R] is of the order of the rounding: two contractions suffice
+        return self._E_of(_inverse(self.Menc.at_points(P), _POINT_REFINE))
 
     def enclose_E(self, lo, hi):
         """E on each cell (step 3), E at the centres, and the [G_t].
@@ -394,7 +470,7 @@ class InverseProblem:
                 if dM[t] is None:
                     G.append(None)
                     continue
-                g = float_ops.mul(b, imatmul(imatmul(Minv, dM[t]), Minv))
+                g = self._exact_zeros(float_ops.mul(b, imatmul(imatmul(Minv, dM[t]), Minv)))
                 G.append(g)
                 mv = float_ops.add(mv, float_ops.mul(g, (d[0][:, t, None, None], d[1][:, t, None, None])))
             fin = np.isfinite(mv[0]) & np.isfinite(mv[1])
@@ -454,6 +530,101 @@ class InverseProblem:
                 inc[:, t] = ok_t & (tlo > 0)
                 dec[:, t] = ok_t & (thi < 0)
         return score, inc, dec
+
+    def row_signs(self, E, G):
+        """(k, m, n) int8: +1 (-1) where row r certainly increases (decreases) in x_t on the cell, else 0.
+
+        From the entries ``E`` and the derivative enclosures ``[G_t]`` of
+        :meth:`enclose_E`. A weighted row ``sum W_rij |E_ij|`` is C^1 on the
+        cell where every ``E_ij`` with ``W_rij > 0`` has a certain sign
+        ``s_ij``, with derivative ``sum W_rij s_ij G_t,ij`` (enclosed here with
+        the rounding of :meth:`rows`); the Frobenius norm where some entry is
+        certainly nonzero, with the sign of ``sum E_ij G_t,ij``.
+        """
+        k, p, n = E[0].shape[0], self.p, len(G)
+        nw = self.W.shape[0]
+        out = np.zeros((k, self.m, n), dtype=np.int8)
+        g = 2.0 * (p * p + 2) * _U
+        with np.errstate(all="ignore"):
+            sgn = np.where(E[0] > 0, 1.0, np.where(E[1] < 0, -1.0, 0.0)).reshape(k, -1)
+            Wt = self.W.reshape(nw, -1).T  # (p^2, nw)
+            # entries zero by the block structure are constant: certain, derivative 0
+            certain = (((sgn == 0) & ~self.zero.reshape(1, -1)).astype(float) @ (Wt > 0)) == 0  # (k, nw)
+            fro_ok = np.any(sgn != 0, axis=1)
+            for t in range(n):
+                if G[t] is None:
+                    continue
+                glo, ghi = G[t][0].reshape(k, -1), G[t][1].reshape(k, -1)
+                dlo = np.where(sgn > 0, glo, np.where(sgn < 0, -ghi, 0.0))
+                dhi = np.where(sgn > 0, ghi, np.where(sgn < 0, -glo, 0.0))
+                # a float sum of p^2 products is off by at most g times the sum of magnitudes
+                lo_ = float_ops.round_down(dlo @ Wt - g * (np.abs(dlo) @ Wt) - _ETA * p * p)
+                hi_ = float_ops.round_up(dhi @ Wt + g * (np.abs(dhi) @ Wt) + _ETA * p * p)
+                ok = certain & np.isfinite(lo_) & np.isfinite(hi_)
+                out[:, :nw, t] = np.where(ok & (lo_ > 0), 1, np.where(ok & (hi_ < 0), -1, 0))
+                if self.frobenius:
+                    plo, phi = float_ops.mul((E[0].reshape(k, -1), E[1].reshape(k, -1)), (glo, ghi))
+                    flo = float_ops.round_down(np.sum(plo, axis=1) - g * np.sum(np.abs(plo), axis=1) - _ETA * p * p)
+                    fhi = float_ops.round_up(np.sum(phi, axis=1) + g * np.sum(np.abs(phi), axis=1) + _ETA * p * p)
+                    ok = fro_ok & np.isfinite(flo) & np.isfinite(fhi)
+                    out[:, nw, t] = np.where(ok & (flo > 0), 1, np.where(ok & (fhi < 0), -1, 0))
+        return out
+
+    def _float_rows(self, X):
+        """Float values (k, m) of every row at the (k, n) points, and their (k, m, n) gradients (no certificate)."""
+        k, p, n = X.shape[0], self.p, self.n
+        v, J = self._mjac.map(k)(X.T)
+        v, J = np.asarray(v).T, np.asarray(J).T.reshape(k, n, -1)  # (k, nt), (k, n, nt)
+        M = np.zeros((k, p, p))
+        dM = np.zeros((k, n, p, p))
+        for e, (i, j) in enumerate(self.Menc.tri):
+            M[:, i, j] = M[:, j, i] = v[:, e]
+            dM[:, :, i, j] = dM[:, :, j, i] = J[:, :, e]
+        with np.errstate(all="ignore"):
+            Minv = np.linalg.inv(M)
+            bi = (1.0 / self.beta)[None, :, None]
+            E = bi * Minv - np.eye(p)
+            G = -bi[:, None] * (Minv[:, None] @ dM @ Minv[:, None])  # (k, n, p, p)
+            s = np.sign(E).reshape(k, 1, -1)
+            Wt = self.W.reshape(self.W.shape[0], -1).T
+            y = np.abs(E).reshape(k, -1) @ Wt
+            dy = (s * G.reshape(k, n, -1)) @ Wt  # (k, n, nw)
+            if self.frobenius:
+                f = np.sqrt(np.sum(E * E, axis=(1, 2)))
+                df = np.sum(E[:, None] * G, axis=(2, 3)) / np.where(f > 0, f, 1.0)[:, None]
+                y, dy = np.column_stack([y, f]), np.concatenate([dy, df[:, :, None]], axis=2)
+        return y, np.transpose(dy, (0, 2, 1))
+
+    def local_max(self, X0, rows, lo, hi, iters=30):
+        """Points of the box ``[lo, hi]`` where the rows ``rows`` are locally large (projected gradient ascent).
+
+        A heuristic for the attained values: the caller certifies the values
+        at the returned points (:meth:`eval_points`), so nothing here needs
+        to be exact.
+
+        Parameters
+        ----------
+        X0 : (k, n) starts
+        rows : (k,) the row each start climbs
+        lo, hi : (n,)
+        """
+        X = np.clip(np.asarray(X0, float), lo, hi)
+        rows = np.asarray(rows, int)
+        ar = np.arange(X.shape[0])
+        w = np.asarray(hi, float) - np.asarray(lo, float)
+        step = np.full(X.shape[0], 0.25)
+        y, dy = self._float_rows(X)
+        f, g = y[ar, rows], dy[ar, rows]
+        for _ in range(iters):
+            d = g * w
+            d = d / np.maximum(np.max(np.abs(d), axis=1, keepdims=True), 1e-300)
+            Xn = np.clip(X + step[:, None] * w * d, lo, hi)
+            yn, dyn = self._float_rows(Xn)
+            fn = yn[ar, rows]
+            up = np.isfinite(fn) & (fn > f)
+            X[up], f[up], g[up] = Xn[up], fn[up], dyn[ar, rows][up]
+            step = np.where(up, np.minimum(step * 1.5, 1.0), step * 0.5)
+        return X
 
     def batch_evaluate(self, kern, lo, hi, comp_k, comp_s, centred=True):
         """Bounds of the objective rows ``kern.sel[comp_k]`` on a batch of cells
