@@ -467,7 +467,7 @@ def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0
 
 def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torque_limit=None,
          torque_ratio=None, payload=None, mass_scale=(1.0, 1.0), drive=None, margin=0.05, write=None,
-         certify_seconds=120.0, progress=None, torque_baseline="corner", explore=30, polish=40):
+         certify_seconds=120.0, progress=None, torque_baseline="corner", explore=30, polish=40, ridge=0):
     """Search a design that tracks within ``tolerance`` in sampled data (``dracon tune``).
 
     Parameters
@@ -489,6 +489,9 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     explore, polish : int
         Candidates of the search's explore stage and trials of its polish
         stage (0 to 5000 each; more search wider and closer).
+    ridge : int
+        Trials of the search's ridge stage, steps in each joint's PID gains
+        after the polish (0 to 5000, default 0: none).
     payload, mass_scale : (float, float), optional
         Ranges of the tip payload (kg, default the design's ``[simulate]``
         payload) and of the factor on every link mass.
@@ -526,7 +529,7 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     if payload is None:
         payload = (d.simulate.get("payload", 0.0),) * 2
     problems = tune_problems(d, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin,
-                             explore, polish, torque_baseline)
+                             explore, polish, torque_baseline, ridge)
     if drive is not None and not isinstance(drive, DriveModel):
         problems.append(f"drive: must be a DriveModel or a dict of its fields, got {type(drive).__name__}")
     if problems:
@@ -541,7 +544,7 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
                     tuple(float(x) for x in mass_scale), None if torque_ratio is None else float(torque_ratio),
                     torque_baseline)
     res = _tune(result, spec, margin=margin, progress=progress, certify_seconds=certify_seconds,
-                explore=explore, polish=polish)
+                explore=explore, polish=polish, ridge=ridge)
     if write is not None and res.design is not None:
         res = replace(res, written=str(write_tuned(res, write)))
     return res

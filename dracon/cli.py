@@ -449,8 +449,11 @@ def _tune_parser(sub):
                    help="candidates drawn about the best in the search's explore stage, 0 to 5000 (seeded; more "
                         "search wider at a few tenths of a second each) (default 30)")
     p.add_argument("--polish", type=int, default=40, metavar="N",
-                   help="trials of the search's last stage, an evolution strategy from the best design with every "
+                   help="trials of the search's polish stage, an evolution strategy from the best design with every "
                         "trial at every payload, 0 to 5000 (seeded) (default 40)")
+    p.add_argument("--ridge", type=int, default=0, metavar="N",
+                   help="trials of a last stage stepping in each joint's PID gains (c, k, k_i) from the polished "
+                        "design, 0 to 5000 (seeded) (default 0: none)")
     p.add_argument("--drive", metavar="KEY=VALUE,...",
                    help="replace the design's [drive]: e.g. encoder_counts=131072,velocity=difference,delay=1 "
                         "(default: the design's [drive], else the ideal drive)")
@@ -498,7 +501,7 @@ def _tune(args):
     res = api.tune(**_source(args), tolerance=args.tolerance, period=args.period, torque_limit=limit,
                    torque_ratio=ratio, torque_baseline=args.torque_baseline, payload=args.payload,
                    mass_scale=args.mass_scale, drive=drive, write=args.write, explore=args.explore,
-                   polish=args.polish, progress=None if args.json else _progress)
+                   polish=args.polish, ridge=args.ridge, progress=None if args.json else _progress)
     fig = None
     if args.figure:
         from dracon.reports.tune_figures import front_figure

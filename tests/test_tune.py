@@ -19,8 +19,8 @@ from dracon.results import to_json
 from dracon.simulate import Law, SimOptions, joint_metrics, run_law, run_sampled
 from dracon.simulate.claims import FASTER_FRACTION
 from dracon.simulate.plant import perturbed_chain
-from dracon.tune import Knobs, TuneSpec, candidate_result, write_design, write_proposal
-from dracon.tune.candidate import integral_alpha, layer_delta, q_of, reference_of
+from dracon.tune import Evaluator, Knobs, TuneSpec, candidate_result, write_design, write_proposal, write_tuned
+from dracon.tune.candidate import integral_alpha, knobs_of_gains, layer_delta, loop_gains, q_of, reference_of
 from dracon.tune.evaluate import corners
 from dracon.tune.result import pareto
 from dracon.verify.rho import boundary_layer
@@ -67,6 +67,32 @@ def test_layer_and_integral_gains():
     alpha = integral_alpha(g, 0.1, w)
     # w_i = alpha * integral of s = alpha beta (p12 int e + p22 e): integral gain alpha beta p12.
     assert alpha * beta * g.P[0, 1] == pytest.approx(0.1 * w**3 / beta, rel=1e-12)
+
+
+def test_loop_gains_are_the_laws_own_slopes(paper):
+    from dracon.design.law import joint_laws
+
+    k = Knobs((39.9, 86.4), (1.97, 0.281), (0.0204, 2.33), (0.0182, 0.035))
+    c = candidate_result(paper, BETA, k, np.array([7.5e7, 3.4e7]))
+    got = loop_gains(k, BETA)
+    for law, (cv, kv, ki) in zip(joint_laws(c), got):
+        # The law Function itself (a second path): inside the boundary layer u and w_dot are
+        # linear in (q, dq), so central differences of 1e-9 rad are exact up to rounding
+        # (tolerance 1e-6 relative). u = ... - c dq - (k - alpha beta p22) q, w_dot = -alpha s.
+        h, args = 1e-9, dict(q=0.0, dq=0.0, qm=0.0, dqm=0.0, r=0.0, w=0.0)
+        d = {}
+        for x in ("q", "dq"):
+            up, dn = law(**{**args, x: h}), law(**{**args, x: -h})
+            d[x] = tuple(float(up[o] - dn[o]) / (2 * h) for o in ("u", "w_dot"))
+        assert cv == pytest.approx(-d["dq"][0], rel=1e-6)
+        assert kv == pytest.approx(-d["q"][0] - d["dq"][1], rel=1e-6)
+        assert ki == pytest.approx(-d["q"][1], rel=1e-6)
+    # knobs_of_gains inverts it at the same layer gains (1e-9 relative); a position gain below
+    # what psi alone gives at that split has no reference model.
+    back = knobs_of_gains(got, k.layer, BETA)
+    for a, b in zip(back.to_dict().values(), k.to_dict().values()):
+        assert a == pytest.approx(b, rel=1e-9)
+    assert knobs_of_gains([(4e4, 1.0, 1.0), got[1]], (5.0, 1.0), BETA) is None
 
 
 def test_candidate_reuses_the_model_and_equals_a_fresh_design(paper):
@@ -211,6 +237,28 @@ def test_tune_pendulum_meets_and_the_file_reproduces_it(pendulum_tuned):
         assert not any(o.worst_error < e.worst_error and max(o.peak_torque) < max(e.peak_torque) for o in comp)
 
 
+def test_ridge_stage_adds_to_the_same_search(pendulum_tuned, tmp_path):
+    from dracon.tune.evaluate import with_beta
+    from dracon.tune.search import search
+
+    res, _ = pendulum_tuned
+    spec = replace(res.spec, torque_limit=None, torque_ratio=None)
+    ev = Evaluator(with_beta(res.design, res.beta), spec)
+    plain, chosen = search(ev, spec, explore=0, polish=0)
+    more, best = search(ev, spec, explore=0, polish=0, ridge=4)
+    # ridge = 0 searches as before: the earlier stages evaluate the same candidates with the same
+    # numbers when the ridge stage follows (it draws from its own seed) ...
+    assert [e.knobs.key() for e in plain] == [e.knobs.key() for e in more[:len(plain)]]
+    assert [e.max_error for e in plain] == [e.max_error for e in more[:len(plain)]]
+    # ... and it adds at most 4 candidates, from which the best complete one can only improve.
+    assert 0 < len(more) - len(plain) <= 4 and all(e.stage == "ridge" for e in more[len(plain):])
+    assert best.complete and best.score(spec) <= chosen.score(spec)
+    # The written file's header names the stage only when it ran.
+    assert "ridge" not in write_tuned(res, tmp_path / "a.toml").read_text()
+    assert "polish 8, ridge 4 (seeded)" in write_tuned(replace(res, search={**res.search, "ridge": 4}),
+                                                       tmp_path / "b.toml").read_text()
+
+
 def test_tune_says_which_constraint_binds(pendulum_tuned, tmp_path):
     res, _ = pendulum_tuned
     src = tmp_path / "p.toml"
@@ -275,6 +323,7 @@ def test_integral_claim_states_its_tolerance():
     ({"tolerance": 0.01, "mass_scale": (0.0, 1.0)}, "mass_scale: out of range"),
     ({"tolerance": 0.01, "explore": -1}, "explore: must be a whole number"),
     ({"tolerance": 0.01, "polish": 2.5}, "polish: must be a whole number"),
+    ({"tolerance": 0.01, "ridge": -2}, "ridge: must be a whole number"),
     ({"tolerance": 0.01, "torque_ratio": 2.0, "torque_baseline": "max"}, "torque_baseline: must be"),
 ])
 def test_bad_input_names_the_parameter(kw, needle):

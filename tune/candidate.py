@@ -20,17 +20,29 @@ The knobs are what a control engineer turns, each per joint:
 
 beta and rho come from the design helper (:mod:`dracon.verify.propose`):
 beta once for the whole search, rho per reference model.
+
+Inside the boundary layer the law (3-13) is a PID on e_i plus the
+feedforward ddq_d / beta (``K_x x + K_b r = (ddq_d + w^2 e_q + 2 zeta w
+e_dq) / beta``): :func:`loop_gains` gives its velocity, position and
+integral gains (c, k, k_i), and :func:`knobs_of_gains` the knobs that make
+given ones. The four knobs per joint reach every (c, k, k_i) in more than
+one way (the shape of Q too: Q = diag(kappa w^2, 1) with kappa = 0.3, 1 or
+3 and the same (c, k, k_i) gave the same errors and, with exact velocity,
+the same peaks on the paper's arm at 10 kg), so the search's last stage
+steps in (c, k, k_i), along the front's ridge, instead of in the knobs.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from dracon.design.gains import ReferenceModel, joint_gains
 
-__all__ = ["Knobs", "reference_of", "q_of", "layer_delta", "integral_alpha", "candidate_result"]
+__all__ = ["Knobs", "reference_of", "q_of", "layer_delta", "integral_alpha", "candidate_result", "loop_gains",
+           "knobs_of_gains"]
 
 
 @dataclass(frozen=True)
@@ -157,3 +169,63 @@ def candidate_result(base, beta, knobs, rho):
         gains.append(g)
     design = replace(d, joints=tuple(joints), beta=beta.copy())
     return replace(base, design=design, beta=beta.copy(), joints=tuple(gains))
+
+
+def loop_gains(knobs, beta):
+    """Per joint, the in-layer PID gains (c, k, k_i) of the law the knobs make.
+
+    With Q = diag(w^2, 1), P has p12 = 1/2 and p22 = 1 / (2 zeta w), so
+    s = beta p22 (e_dq + lambda e_q) with lambda = zeta w; on e_i the law is
+    ``c e_dq + k e_q + k_i int e_q`` (w contributes alpha beta p22 e_q and
+    alpha beta p12 int e_q):
+
+    - c = (1 + layer) 2 zeta w / beta (every term multiplying the velocity
+      estimate, so c times its noise is the noise in u);
+    - k = w^2 / beta + layer (2 zeta w / beta) lambda + k_i / lambda;
+    - k_i = integral w^3 / beta.
+
+    Parameters
+    ----------
+    knobs : Knobs
+    beta : (n,) array
+
+    Returns
+    -------
+    tuple of (float, float, float)
+    """
+    out = []
+    for w, z, lay, integ, b in zip(knobs.w, knobs.zeta, knobs.layer, knobs.integral, np.asarray(beta, float)):
+        c_ref, lam, ki = 2.0 * z * w / b, z * w, integ * w**3 / b
+        out.append((float(c_ref * (1.0 + lay)), float(w * w / b + lay * c_ref * lam + ki / lam), float(ki)))
+    return tuple(out)
+
+
+def knobs_of_gains(gains, layer, beta):
+    """Knobs making the PID gains ``gains`` with the given boundary-layer gains (inverse of :func:`loop_gains`).
+
+    Parameters
+    ----------
+    gains : sequence of (c, k, k_i)
+        Per joint, all > 0.
+    layer : sequence of float
+        Per joint, the boundary-layer gain (> 0): how c splits between the
+        reference model's damping and psi.
+    beta : (n,) array
+
+    Returns
+    -------
+    Knobs or None
+        None when no reference model makes them at that layer gain (w^2 <= 0:
+        k below what psi and w already give).
+    """
+    w_, z_, integ = [], [], []
+    for (c, k, ki), lay, b in zip(gains, layer, np.asarray(beta, float)):
+        lam = c * b / (2.0 * (1.0 + lay))  # zeta w
+        w2 = b * (k - lay * c / (1.0 + lay) * lam - ki / lam)
+        if not (w2 > 0.0 and math.isfinite(w2)):
+            return None
+        w = math.sqrt(w2)
+        w_.append(w)
+        z_.append(lam / w)
+        integ.append(ki * b / w**3)
+    return Knobs(tuple(w_), tuple(z_), tuple(layer), tuple(integ))

@@ -80,7 +80,7 @@ class TuneResult(Result):
     written : str or None
         Where ``--write`` wrote the chosen design.
     search : dict
-        The search's sizes (``explore``, ``polish``): with the spec, what
+        The search's sizes (``explore``, ``polish``, ``ridge``): with the spec, what
         reproduces the result.
     """
 

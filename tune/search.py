@@ -19,7 +19,14 @@
 6. corners: the best few so far are simulated at every payload x mass-scale
    corner;
 7. polish: a (1+1) evolution strategy from the best complete one, every
-   trial at every corner (``POLISH_EVALS`` trials by default).
+   trial at every corner (``POLISH_EVALS`` trials by default);
+8. ridge (``dracon tune --ridge N``, none by default): the same strategy
+   stepping in each joint's in-layer PID gains (c, k, k_i)
+   (:func:`dracon.tune.candidate.loop_gains`) instead of the knobs. Every
+   knob moves all three gains at once, so the front's ridge is narrow in
+   the knobs and wide in the gains: on the paper's arm under the strict 2x
+   limit on the finite-difference drive, 200 ridge trials after the polish
+   bring the closest design from 2.09x to 2.02x of the baseline at 0.01 rad.
 
 Until stage 6 a candidate is simulated at the heaviest corner only
 (:attr:`Evaluator.screen`): it binds when any corner does.
@@ -36,10 +43,10 @@ import math
 
 import numpy as np
 
-from .candidate import Knobs
+from .candidate import Knobs, knobs_of_gains, loop_gains
 
 __all__ = ["search", "w_grid", "W_GRID", "W_FLOOR", "SURVIVORS", "SHAPE_STEPS", "ZETA_GRID", "EXPLORE",
-           "POLISH_EVALS", "SEED"]
+           "POLISH_EVALS", "SEED", "RIDGE_EVALS", "RIDGE_STEP"]
 
 # Coarse grid of w h (bandwidth times period).
 W_GRID = tuple(np.geomspace(0.01, 0.3, 8))
@@ -54,6 +61,10 @@ EXPLORE = 30
 POLISH_EVALS = 40
 POLISH_SCALE = 0.25
 POLISH_MIN = 0.03
+# The ridge stage's trials by default (none), and its first, smallest and largest step
+# (standard deviation of the log of each gain; the ES widens it 1.3x on a success, narrows it 0.9x on a failure).
+RIDGE_EVALS = 0
+RIDGE_STEP = (0.1, 0.01, 0.5)
 # Seed of the explore and polish stages' draws (a tune is reproducible).
 SEED = 0
 # Coarse damping values.
@@ -174,7 +185,31 @@ def _polish(log, start, spread, count):
     return best
 
 
-def search(evaluator, spec, progress=None, explore=EXPLORE, polish=POLISH_EVALS):
+def _ridge(log, start, rng, count, beta):
+    """(1+1) evolution strategy in the PID gains (c, k, k_i) of every joint from ``start`` (``count`` trials).
+
+    Each trial multiplies every gain by exp(N(0, step^2)) and keeps each
+    joint's boundary-layer gain (how c splits between the reference
+    model and psi); a trial no reference model makes is a failure. As in
+    :func:`_polish`, a trial is simulated at every corner only when it beats
+    the best at the screening corner.
+    """
+    best, spec = log.complete(start), log.spec
+    step, lo, hi = RIDGE_STEP
+    for _ in range(count):
+        g = np.asarray(loop_gains(best.knobs, beta), float)
+        k = knobs_of_gains(g * np.exp(rng.normal(0.0, step, g.shape)), best.knobs.layer, beta)
+        e = None if k is None else log.add(k, "ridge")
+        if e is not None and not e.diverged and e.score(spec) < best.score(spec):
+            e = log.complete(e)
+        if e is not None and e.complete and e.score(spec) < best.score(spec):
+            best, step = e, min(step * 1.3, hi)
+        else:
+            step = max(step * 0.9, lo)
+    return best
+
+
+def search(evaluator, spec, progress=None, explore=EXPLORE, polish=POLISH_EVALS, ridge=RIDGE_EVALS):
     """Run the search.
 
     Parameters
@@ -189,6 +224,9 @@ def search(evaluator, spec, progress=None, explore=EXPLORE, polish=POLISH_EVALS)
     polish : int
         Trials of the polish stage (``dracon tune --polish``; each at every
         corner).
+    ridge : int
+        Trials of the ridge stage (``dracon tune --ridge``; seeded apart
+        from the other stages, so ``ridge = 0`` searches as before).
 
     Returns
     -------
@@ -226,6 +264,8 @@ def search(evaluator, spec, progress=None, explore=EXPLORE, polish=POLISH_EVALS)
     done = [log.complete(e) for e in log.best(SURVIVORS)]
     best = min(done, key=lambda e: e.score(spec))
     if math.isfinite(best.score(spec)):
-        _polish(log, best, spread, int(polish))
+        best = _polish(log, best, spread, int(polish))
+        if ridge:
+            _ridge(log, best, np.random.default_rng(SEED + 1), int(ridge), evaluator.base.beta)
     chosen = log.best(1, complete=True)
     return list(log.all.values()), (chosen[0] if chosen else None)

@@ -15,12 +15,12 @@ from dracon.verify.propose import propose
 from .candidate import Knobs
 from .evaluate import Evaluator, with_beta
 from .result import Finding, TuneResult, pareto
-from .search import EXPLORE, POLISH_EVALS, search
+from .search import EXPLORE, POLISH_EVALS, RIDGE_EVALS, search
 from .writer import write_design
 
 __all__ = ["tune", "certify", "CERTIFY_SECONDS", "MAX_EXPLORE", "tune_problems", "write_tuned", "torque_key"]
 
-# The largest explore or polish stage accepted (20 to 40 minutes of CPU on the paper's arm at 1 kHz).
+# The largest explore, polish or ridge stage accepted (20 to 40 minutes of CPU on the paper's arm at 1 kHz).
 MAX_EXPLORE = 5000
 # Wall-clock cap on verify's certification of the chosen design, s: a cap, not
 # the budget (verify's work count is, so the verdicts do not depend on the
@@ -217,7 +217,7 @@ def _findings(evals, fin, closing):
 
 
 def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SECONDS, explore=EXPLORE,
-         polish=POLISH_EVALS):
+         polish=POLISH_EVALS, ridge=RIDGE_EVALS):
     """Search a design meeting ``spec`` (module :mod:`dracon.tune.search`).
 
     Parameters
@@ -230,9 +230,9 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     progress : callable(str), optional
     certify_seconds : float or None
         Budget of ``verify`` on the chosen design (None: not run).
-    explore, polish : int
+    explore, polish, ridge : int
         Candidates of the search's explore stage and trials of its polish
-        stage (:func:`dracon.tune.search.search`).
+        and ridge stages (:func:`dracon.tune.search.search`).
 
     Returns
     -------
@@ -245,7 +245,7 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     beta = np.array([_sig(b, 4) for b in prop.beta])
     ev = Evaluator(with_beta(result, beta), spec, margin)
     base_peak = tuple(ev.baseline.values())
-    evals, chosen = search(ev, spec, progress, explore, polish)
+    evals, chosen = search(ev, spec, progress, explore, polish, ridge)
     fin, dr, note, off, closing, cert = None, None, prop.message, (), None, {}
     if chosen is not None:
         fin, dr, note = _final(ev, _rounded_best(ev, evals, chosen, spec), margin, progress)
@@ -264,7 +264,8 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     return TuneResult(result.design.name, spec, met, fin, dr, np.asarray(beta), base_peak, off, closing, cert,
                       evals, front, front_b, found + ((noise,) if noise is not None else ()),
                       _message(met, fin, evals, spec) + ("" if fin is not None else f"; design helper: {prop.message}"),
-                      time.perf_counter() - t0, search={"explore": int(explore), "polish": int(polish)})
+                      time.perf_counter() - t0, search={"explore": int(explore), "polish": int(polish),
+                                                              "ridge": int(ridge)})
 
 
 def torque_key(e, spec):
@@ -297,12 +298,12 @@ def _positive(x):
 
 
 def tune_problems(design, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin,
-                  explore=EXPLORE, polish=POLISH_EVALS, torque_baseline="corner"):
+                  explore=EXPLORE, polish=POLISH_EVALS, torque_baseline="corner", ridge=RIDGE_EVALS):
     """Every invalid parameter of :func:`dracon.api.tune` (list of str, each naming it)."""
     out = []
     if torque_baseline not in ("corner", "nominal"):
         out.append(f"torque_baseline: must be 'corner' or 'nominal', got {torque_baseline!r}")
-    for name, v in (("explore", explore), ("polish", polish)):
+    for name, v in (("explore", explore), ("polish", polish), ("ridge", ridge)):
         if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_EXPLORE):
             out.append(f"{name}: must be a whole number of candidates from 0 to {MAX_EXPLORE}, got {v!r}")
     if not _positive(tolerance):
@@ -327,6 +328,12 @@ def tune_problems(design, tolerance, period, torque_limit, torque_ratio, payload
     return out
 
 
+def _ridge_note(res):
+    """", ridge N" for the header when the ridge stage ran (files made without it keep their text)."""
+    r = res.search.get("ridge") or 0
+    return f", ridge {r}" if r else ""
+
+
 def write_tuned(res, path):
     """Write a TuneResult's chosen design as a commented design file.
 
@@ -349,7 +356,7 @@ def write_tuned(res, path):
             f"h = {s.period:g} s,\npayload {s.payload[0]:g}..{s.payload[1]:g} kg, mass x "
             f"{s.mass_scale[0]:g}..{s.mass_scale[1]:g}{', ' + lim if lim else ''};\n"
             f"drive: {d.drive.describe()}; search: explore {res.search.get('explore')}, "
-            f"polish {res.search.get('polish')} (seeded).\n"
+            f"polish {res.search.get('polish')}{_ridge_note(res)} (seeded).\n"
             f"Outcome: {res.message}.\n"
             f"beta from the design helper; rho by its point exchange at that beta; reference poles,\n"
             f"Q = diag(w^2, 1), delta and alpha from the tuner's knobs (dracon.tune.candidate).\n"
