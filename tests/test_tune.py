@@ -259,6 +259,22 @@ def test_ridge_stage_adds_to_the_same_search(pendulum_tuned, tmp_path):
                                                        tmp_path / "b.toml").read_text()
 
 
+def test_velocity_noise_finding_shows_the_spread_of_the_peak(tmp_path):
+    src = tmp_path / "p.toml"
+    src.write_text(PENDULUM)
+    drive = {"encoder_counts": 4096, "velocity": "difference", "delay": 1}
+    r = api.tune(src, tolerance=0.005, period=2e-3, payload=(0.0, 0.5), drive=drive, certify_seconds=None,
+                 explore=0, polish=0)
+    f = [x for x in r.findings if x.code == "velocity-noise"][0].message
+    lo, hi = (float(x) for x in re.search(r"ranges over \[([-\d.e+]+)\] \.\. \[([-\d.e+]+)\]", f).groups())
+    payload = float(re.search(r"binding corner \(payload ([\d.]+) kg", f).group(1))
+    run = [x for x in r.chosen.runs if x.payload == payload][0]
+    # The chosen design's own peak is one of the draws (rounded to 0.1 N m in the text) ...
+    assert lo - 0.05 <= run.peak_torque[0] <= hi + 0.05
+    # ... and with a 12-bit encoder differenced at 500 Hz, 1e-4 moves of the knobs move the peak.
+    assert hi > lo
+
+
 def test_tune_says_which_constraint_binds(pendulum_tuned, tmp_path):
     res, _ = pendulum_tuned
     src = tmp_path / "p.toml"

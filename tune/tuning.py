@@ -71,7 +71,9 @@ def _rounded_best(ev, evals, chosen, spec):
     between neighbouring knobs (the quantization pattern shifts), so the
     rounded search winner need not stay the best, or within the limit: when
     no rounded finalist meets the specification but an unrounded one does,
-    that one is kept as it is (its file then carries the knobs' full digits).
+    that one is kept as it is (its file then carries the knobs' full digits);
+    so is one that scores better when no rounded finalist meets it (the
+    closest design is then the closest found).
     """
     top = sorted((e for e in evals if e.complete), key=lambda e: e.score(spec))[:FINALISTS] or [chosen]
     best = None
@@ -82,7 +84,7 @@ def _rounded_best(ev, evals, chosen, spec):
         r = ev.complete(r)
         if best is None or r.score(spec) < best.score(spec):
             best = r
-    if best is None or (not best.meets(spec) and top[0].meets(spec)):
+    if best is None or (not best.meets(spec) and (top[0].meets(spec) or top[0].score(spec) < best.score(spec))):
         return top[0]
     return best
 
@@ -176,12 +178,36 @@ def _velocity_noise(ev, dr, fin):
     count = "" if q is None else (f"; one encoder count per sample is {float(q[0]) / ev.spec.period:.3g} rad/s, "
                                   f"the law's velocity gains (1 + layer) 2 zeta w / beta are "
                                   f"{[float(f'{g:.3g}') for g in gain]} N m s/rad")
+    lo, hi = _jitter(ev, fin, corner)
     return Finding(
         "velocity-noise",
         f"at the binding corner (payload {run.payload:g} kg, mass x {run.mass_scale:g}) the chosen design demands "
         f"{[round(x, 1) for x in run.peak_torque]} N m with the drive's {drive.velocity} velocity and "
         f"{[round(x, 1) for x in clean.peak_torque]} N m with the exact velocity (same encoder, delay and limits), "
-        f"max error {max(run.max_error):.4g} vs {max(clean.max_error):.4g} rad{count}")
+        f"max error {max(run.max_error):.4g} vs {max(clean.max_error):.4g} rad{count}; with its knobs moved by "
+        f"{JITTER:g} (relative, {JITTER_RUNS} seeded draws) the peak demand ranges over "
+        f"{[round(x, 1) for x in lo]} .. {[round(x, 1) for x in hi]} N m (the encoder counts fall differently: "
+        f"a peak at one set of gains is one draw of that spread)")
+
+
+# Relative size and count of the knob changes by which the velocity-noise finding shows the spread of the
+# peak demand (1e-4 moves the error by about 1e-4 and, with finite-difference velocity on the paper's arm,
+# the peak by up to 5 %).
+JITTER = 1e-4
+JITTER_RUNS = 4
+
+
+def _jitter(ev, fin, corner):
+    """Per joint, the least and largest peak demand at ``corner`` over the chosen knobs and JITTER_RUNS moves of them."""
+    rng = np.random.default_rng(0)
+    k, peaks = fin.knobs, [fin.runs[[(r.payload, r.mass_scale) for r in fin.runs].index(corner)].peak_torque]
+    for _ in range(JITTER_RUNS):
+        moved = k.scaled(**{f: tuple(1.0 + JITTER * rng.uniform(-1.0, 1.0, k.n)) for f in ("w", "zeta", "layer",
+                                                                                          "integral")})
+        r = ev.run(ev.result(moved, np.asarray(fin.rho)), corner)
+        if not r.diverged:
+            peaks.append(r.peak_torque)
+    return tuple(np.min(peaks, axis=0).tolist()), tuple(np.max(peaks, axis=0).tolist())
 
 
 def _findings(evals, fin, closing):
