@@ -486,12 +486,9 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     torque_baseline : {"corner", "nominal"}
         The baseline ``torque_ratio`` multiplies: the one on each corner's
         plant, or the nominal plant's at every corner (one limit per joint).
-    explore, polish : int
-        Candidates of the search's explore stage and trials of its polish
-        stage (0 to 5000 each; more search wider and closer).
-    ridge : int
-        Trials of the search's ridge stage, steps in each joint's PID gains
-        after the polish (0 to 5000, default 0: none).
+    explore, polish, ridge : int
+        Candidates of the search's explore stage, trials of its polish and
+        ridge (PID gains, default none) stages (0 to 5000 each).
     payload, mass_scale : (float, float), optional
         Ranges of the tip payload (kg, default the design's ``[simulate]``
         payload) and of the factor on every link mass.

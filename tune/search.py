@@ -25,8 +25,14 @@
    (:func:`dracon.tune.candidate.loop_gains`) instead of the knobs. Every
    knob moves all three gains at once, so the front's ridge is narrow in
    the knobs and wide in the gains: on the paper's arm under the strict 2x
-   limit on the finite-difference drive, 200 ridge trials after the polish
-   bring the closest design from 2.09x to 2.02x of the baseline at 0.01 rad.
+   limit on the finite-difference drive (``--explore 300 --polish 200``),
+   200 ridge trials take the best complete candidate from 2.050x of the
+   baseline at 10.2 mrad to 2.036x at 8.5 mrad (tolerance 0.01 rad), and
+   from 2.021x to 2.007x at 10.95 mrad (tolerance 0.011 rad). On such a
+   drive the peak demand jumps by up to 5 % under 1e-4 changes of the gains
+   (which encoder counts fall where the demand peaks), so both stages end
+   on a favourable draw; ``dracon tune``'s velocity-noise finding gives the
+   spread.
 
 Until stage 6 a candidate is simulated at the heaviest corner only
 (:attr:`Evaluator.screen`): it binds when any corner does.
