@@ -15,12 +15,12 @@ from dracon.verify.propose import propose
 from .candidate import Knobs
 from .evaluate import Evaluator, with_beta
 from .result import Finding, TuneResult, pareto
-from .search import EXPLORE, POLISH_EVALS, search
+from .search import EXPLORE, POLISH_EVALS, RIDGE_EVALS, search
 from .writer import write_design
 
 __all__ = ["tune", "certify", "CERTIFY_SECONDS", "MAX_EXPLORE", "tune_problems", "write_tuned", "torque_key"]
 
-# The largest explore or polish stage accepted (20 to 40 minutes of CPU on the paper's arm at 1 kHz).
+# The largest explore, polish or ridge stage accepted (20 to 40 minutes of CPU on the paper's arm at 1 kHz).
 MAX_EXPLORE = 5000
 # Wall-clock cap on verify's certification of the chosen design, s: a cap, not
 # the budget (verify's work count is, so the verdicts do not depend on the
@@ -71,7 +71,9 @@ def _rounded_best(ev, evals, chosen, spec):
     between neighbouring knobs (the quantization pattern shifts), so the
     rounded search winner need not stay the best, or within the limit: when
     no rounded finalist meets the specification but an unrounded one does,
-    that one is kept as it is (its file then carries the knobs' full digits).
+    that one is kept as it is (its file then carries the knobs' full digits);
+    so is one that scores better when no rounded finalist meets it (the
+    closest design is then the closest found).
     """
     top = sorted((e for e in evals if e.complete), key=lambda e: e.score(spec))[:FINALISTS] or [chosen]
     best = None
@@ -82,7 +84,7 @@ def _rounded_best(ev, evals, chosen, spec):
         r = ev.complete(r)
         if best is None or r.score(spec) < best.score(spec):
             best = r
-    if best is None or (not best.meets(spec) and top[0].meets(spec)):
+    if best is None or (not best.meets(spec) and (top[0].meets(spec) or top[0].score(spec) < best.score(spec))):
         return top[0]
     return best
 
@@ -176,12 +178,36 @@ def _velocity_noise(ev, dr, fin):
     count = "" if q is None else (f"; one encoder count per sample is {float(q[0]) / ev.spec.period:.3g} rad/s, "
                                   f"the law's velocity gains (1 + layer) 2 zeta w / beta are "
                                   f"{[float(f'{g:.3g}') for g in gain]} N m s/rad")
+    lo, hi = _jitter(ev, fin, corner)
     return Finding(
         "velocity-noise",
         f"at the binding corner (payload {run.payload:g} kg, mass x {run.mass_scale:g}) the chosen design demands "
         f"{[round(x, 1) for x in run.peak_torque]} N m with the drive's {drive.velocity} velocity and "
         f"{[round(x, 1) for x in clean.peak_torque]} N m with the exact velocity (same encoder, delay and limits), "
-        f"max error {max(run.max_error):.4g} vs {max(clean.max_error):.4g} rad{count}")
+        f"max error {max(run.max_error):.4g} vs {max(clean.max_error):.4g} rad{count}; with its knobs moved by "
+        f"{JITTER:g} (relative, {JITTER_RUNS} seeded draws) the peak demand ranges over "
+        f"{[round(x, 1) for x in lo]} .. {[round(x, 1) for x in hi]} N m (the encoder counts fall differently: "
+        f"a peak at one set of gains is one draw of that spread)")
+
+
+# Relative size and count of the knob changes by which the velocity-noise finding shows the spread of the
+# peak demand (1e-4 moves the error by about 1e-4 and, with finite-difference velocity on the paper's arm,
+# the peak by up to 5 %).
+JITTER = 1e-4
+JITTER_RUNS = 4
+
+
+def _jitter(ev, fin, corner):
+    """Per joint, the least and largest peak demand at ``corner`` over the chosen knobs and JITTER_RUNS moves of them."""
+    rng = np.random.default_rng(0)
+    k, peaks = fin.knobs, [fin.runs[[(r.payload, r.mass_scale) for r in fin.runs].index(corner)].peak_torque]
+    for _ in range(JITTER_RUNS):
+        moved = k.scaled(**{f: tuple(1.0 + JITTER * rng.uniform(-1.0, 1.0, k.n)) for f in ("w", "zeta", "layer",
+                                                                                          "integral")})
+        r = ev.run(ev.result(moved, np.asarray(fin.rho)), corner)
+        if not r.diverged:
+            peaks.append(r.peak_torque)
+    return tuple(np.min(peaks, axis=0).tolist()), tuple(np.max(peaks, axis=0).tolist())
 
 
 def _findings(evals, fin, closing):
@@ -217,7 +243,7 @@ def _findings(evals, fin, closing):
 
 
 def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SECONDS, explore=EXPLORE,
-         polish=POLISH_EVALS):
+         polish=POLISH_EVALS, ridge=RIDGE_EVALS):
     """Search a design meeting ``spec`` (module :mod:`dracon.tune.search`).
 
     Parameters
@@ -230,9 +256,9 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     progress : callable(str), optional
     certify_seconds : float or None
         Budget of ``verify`` on the chosen design (None: not run).
-    explore, polish : int
+    explore, polish, ridge : int
         Candidates of the search's explore stage and trials of its polish
-        stage (:func:`dracon.tune.search.search`).
+        and ridge stages (:func:`dracon.tune.search.search`).
 
     Returns
     -------
@@ -245,7 +271,7 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     beta = np.array([_sig(b, 4) for b in prop.beta])
     ev = Evaluator(with_beta(result, beta), spec, margin)
     base_peak = tuple(ev.baseline.values())
-    evals, chosen = search(ev, spec, progress, explore, polish)
+    evals, chosen = search(ev, spec, progress, explore, polish, ridge)
     fin, dr, note, off, closing, cert = None, None, prop.message, (), None, {}
     if chosen is not None:
         fin, dr, note = _final(ev, _rounded_best(ev, evals, chosen, spec), margin, progress)
@@ -264,7 +290,8 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     return TuneResult(result.design.name, spec, met, fin, dr, np.asarray(beta), base_peak, off, closing, cert,
                       evals, front, front_b, found + ((noise,) if noise is not None else ()),
                       _message(met, fin, evals, spec) + ("" if fin is not None else f"; design helper: {prop.message}"),
-                      time.perf_counter() - t0, search={"explore": int(explore), "polish": int(polish)})
+                      time.perf_counter() - t0, search={"explore": int(explore), "polish": int(polish),
+                                                              "ridge": int(ridge)})
 
 
 def torque_key(e, spec):
@@ -297,12 +324,12 @@ def _positive(x):
 
 
 def tune_problems(design, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin,
-                  explore=EXPLORE, polish=POLISH_EVALS, torque_baseline="corner"):
+                  explore=EXPLORE, polish=POLISH_EVALS, torque_baseline="corner", ridge=RIDGE_EVALS):
     """Every invalid parameter of :func:`dracon.api.tune` (list of str, each naming it)."""
     out = []
     if torque_baseline not in ("corner", "nominal"):
         out.append(f"torque_baseline: must be 'corner' or 'nominal', got {torque_baseline!r}")
-    for name, v in (("explore", explore), ("polish", polish)):
+    for name, v in (("explore", explore), ("polish", polish), ("ridge", ridge)):
         if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_EXPLORE):
             out.append(f"{name}: must be a whole number of candidates from 0 to {MAX_EXPLORE}, got {v!r}")
     if not _positive(tolerance):
@@ -327,6 +354,12 @@ def tune_problems(design, tolerance, period, torque_limit, torque_ratio, payload
     return out
 
 
+def _ridge_note(res):
+    """", ridge N" for the header when the ridge stage ran (files made without it keep their text)."""
+    r = res.search.get("ridge") or 0
+    return f", ridge {r}" if r else ""
+
+
 def write_tuned(res, path):
     """Write a TuneResult's chosen design as a commented design file.
 
@@ -349,7 +382,7 @@ def write_tuned(res, path):
             f"h = {s.period:g} s,\npayload {s.payload[0]:g}..{s.payload[1]:g} kg, mass x "
             f"{s.mass_scale[0]:g}..{s.mass_scale[1]:g}{', ' + lim if lim else ''};\n"
             f"drive: {d.drive.describe()}; search: explore {res.search.get('explore')}, "
-            f"polish {res.search.get('polish')} (seeded).\n"
+            f"polish {res.search.get('polish')}{_ridge_note(res)} (seeded).\n"
             f"Outcome: {res.message}.\n"
             f"beta from the design helper; rho by its point exchange at that beta; reference poles,\n"
             f"Q = diag(w^2, 1), delta and alpha from the tuner's knobs (dracon.tune.candidate).\n"
