@@ -79,14 +79,19 @@ def e_problem(result):
 
 
 def d_problem(result, Q, op):
-    """(LoadProblem, idx) of the d-quantities of a design (derived graph)."""
+    """(LoadProblem, idx) of the d-quantities of a design (derived graph; the Coriolis term as the
+    Christoffel form of M, which is how ``derive`` builds it)."""
     n, dyn = result.design.n, result.dynamics
     q, dq = Q.X[:n], Q.X[n:2 * n]
-    load = dyn.c(q, dq) + dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
+    rest = dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
+    load = dyn.c(q, dq) + rest
     Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, op.lo, op.hi)
     sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
     vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
-    return LoadProblem(sb(Q.M), sb(load), Xr, vidx, np.asarray(result.beta, float), sb(ca.fabs(Q.D))), idx
+    where = {int(i): k for k, i in enumerate(idx)}
+    qpos = [where.get(int(idx[k]) - n, -1) for k in vidx]
+    beta = np.asarray(result.beta, float)
+    return LoadProblem(sb(Q.M), sb(rest), Xr, vidx, beta, sb(ca.fabs(Q.D)), coriolis_of=qpos), idx
 
 
 def sampled_max(expr, X, op, n_samples, seed=0, point=False):
@@ -126,13 +131,14 @@ def run_arm(case, gap, target_s, args):
     e_hints = sampled_hints(exprs, names, Q.X, op, args.samples, idx)
     t_s = time.perf_counter() - t_s
     t0, c0 = time.perf_counter(), time.process_time()
-    d_t, d_c = time.perf_counter(), time.process_time()
-    P, didx = d_problem(result, Q, op)
     with parallel.make_workers(args.workers) as ev:
-        dres = shared_max(P, op.lo[didx], op.hi[didx], gap=gap, work=args.d_work, max_seconds=args.d_seconds,
-                          evaluator=ev)
+        res = shared_max(P, op.lo[idx], op.hi[idx], gap=gap, work=args.e_work, lower_hint=e_hints, evaluator=ev)
+    rows = [(nm, r.lower, r.upper, r.status, r.work) for nm, r in zip(names, res)]
+    e_s = time.perf_counter() - t0
+    e_cpu = time.process_time() - c0
+    dres, d_s, d_cpu = d_search(result, Q, op, exprs, gap, args)
     rows += [(f"d[{i}]", r.lower, r.upper, r.status, r.work) for i, r in enumerate(dres)]
-    d_s, d_cpu = time.perf_counter() - d_t, time.process_time() - d_c
+    total = e_s + d_s
     ok = True
     print(f"\n{case}: design {t_design:.1f} s; E-quantities (one shared search) {e_s:.1f} s wall / {e_cpu:.1f} s "
           f"CPU, {res[0].work} cells; d-quantities (one shared search) {d_s:.1f} s wall / {d_cpu:.1f} s CPU, "
@@ -156,6 +162,36 @@ def run_arm(case, gap, target_s, args):
     print(f"  target: every gap <= {gap:.0%} within {target_s:.0f} s: {'met' if hit else 'NOT met'} "
           f"(worst gap {worst:.2%}, {total:.0f} s)")
     return ok and hit
+
+
+def d_search(result, Q, op, exprs, gap, args):
+    """The shared d search (problem build and local searches counted, the sampled hints not):
+    (results, wall s, CPU s)."""
+    n = result.design.n
+    d_t, d_c = time.perf_counter(), time.process_time()
+    P, didx = d_problem(result, Q, op)  # building the structured problem counts
+    h_t, h_c = time.perf_counter(), time.process_time()
+    d_hints = sampled_hints(exprs, [f"d[{i}]" for i in range(n)], Q.X, op, args.samples, didx)
+    # the hints' sampling does not count (it is the baseline printed beside the brackets)
+    d_t, d_c = d_t + time.perf_counter() - h_t, d_c + time.process_time() - h_c
+    d_hints = np.vstack([d_hints, local_maxima(P, op.lo[didx], op.hi[didx], d_hints)])
+    with parallel.make_workers(args.workers) as ev:
+        dres = shared_max(P, op.lo[didx], op.hi[didx], gap=gap, work=args.d_work, max_seconds=args.d_seconds,
+                          lower_hint=d_hints, evaluator=ev)
+    return dres, time.perf_counter() - d_t, time.process_time() - d_c
+
+
+def local_maxima(P, lo, hi, starts):
+    """(k, n) local maximizers of each row ``|D_i|`` of ``P`` from ``starts`` (row i from start i; SciPy's
+    L-BFGS-B on CasADi floats, finite-difference gradients): points of the box, certified by the search."""
+    from scipy.optimize import minimize
+
+    out = []
+    for i, x0 in enumerate(starts):
+        r = minimize(lambda x, i=i: -P.eval_float(x)[i], x0, method="L-BFGS-B", bounds=list(zip(lo, hi)),
+                     options=dict(maxiter=60))
+        out.append(np.clip(r.x, lo, hi))
+    return np.array(out)
 
 
 def _sample_exprs(Q, names, n):

@@ -890,14 +890,20 @@ def _load_problem(run):
         return None
     dyn, n, Q = run.result.dynamics, run.result.design.n, run.Q
     q, dq = Q.X[:n], Q.X[n:2 * n]
-    load = dyn.c(q, dq) + dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
+    rest = dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
+    load = dyn.c(q, dq) + rest
     Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, run.lo, run.hi)
     sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
     vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
-    try:
-        P = loads.LoadProblem(sb(Q.M), sb(load), Xr, vidx, np.asarray(run.result.beta, float), sb(ca.fabs(Q.D)))
-    except ValueError:  # e.g. Coulomb friction: the generic path
-        return None
+    where = {int(i): k for k, i in enumerate(idx)}
+    args = (sb(Q.M), Xr, vidx, np.asarray(run.result.beta, float), sb(ca.fabs(Q.D)))
+    try:  # c as the Christoffel form of M, which is how derive() builds it
+        P = loads.LoadProblem(args[0], sb(rest), *args[1:], coriolis_of=[where.get(int(idx[k]) - n, -1) for k in vidx])
+    except ValueError:  # a velocity fixed by the box, say: the load as given
+        try:
+            P = loads.LoadProblem(args[0], sb(load), *args[1:])
+        except ValueError:  # e.g. Coulomb friction: the generic path
+            return None
     return P, idx, Xr
 
 
@@ -937,7 +943,7 @@ def _structured_d(run, built):
         lower = float(r.lower) if better else float(val)
         b = Bound(f"d[{i}]", lower, float(r.upper), w if better else wloc, run.limits.status(r), time.perf_counter() - t0,
                   int(r.work), "float", "")
-        why = run.why(b.name, lower, r, P.Kf, Xr, idx, diag=lambda: diagnose.diagnose_inverse(P, lo, hi))
+        why = run.why(b.name, lower, r, P.ingredients, Xr, idx, diag=lambda: diagnose.diagnose_inverse(P, lo, hi))
         run.bounds[b.name] = replace(b, why=why)
         run.report(run.bounds[b.name])
     return True

@@ -12,31 +12,48 @@ friction is linear, gravity does not depend on ``v``):
 
 with ``F_0 = b(u, 0)``, ``F_j = db/dv_j (u, 0)``, ``F_jj = d^2 b / dv_j^2 / 2``
 and ``F_jk = d^2 b / dv_j dv_k`` (j < k). Then ``D(u, v) = K(u) phi(v)`` with
-``K = -beta^-1 M^-1 F`` (p x m), a function of the positions alone, built
-once as an SX graph by the LDL^T solve of the derived model
-(:func:`dracon.design.dynamics.spd_solve`: divisions by the pivots only).
-Per cell ``U x V``:
+``K = -beta^-1 M^-1 F`` (p x m), a function of the positions alone.
 
-1. ``[K]`` and ``[dK/du_t]`` on ``U`` by the float engine's value+Jacobian
-   tape of K in affine arithmetic (:mod:`dracon.verify.certify.float_affine`:
-   first-order correlations through the whole solve are kept, which plain
-   interval products of ``[M^-1]`` and ``[F]`` lose), and ``K(c)`` at the
-   centre ``c`` of ``U`` (a point: a tight enclosure);
-2. ``[K]`` is intersected with its mean-value form ``K(c) + sum_t
-   [dK/du_t] (U_t - c_t)``;
-3. at every vertex ``v`` of ``V`` the mean-value form in ``u``:
-   ``D(U, v) in K(c) phi(v) + sum_t [dK/du_t] phi(v) (U_t - c_t)``,
-   intersected with ``[K] phi(v)``;
-4. over ``V``: ``max_V s D_i <= max over the vertices of s D_i(U, v) + sum_j
+0. *Coefficients.* With ``coriolis_of`` the Coriolis and centrifugal part
+   of F is the Christoffel form of M, ``c_i = sum_jk (d_j M_ik - d_i M_jk /
+   2) v_j v_k``, which is how :func:`dracon.design.dynamics.derive` builds
+   ``c`` (``J dq - J^T dq / 2`` with ``J = d(M dq)/dq``, exact AD), and its
+   coefficients are sums of the enclosures of ``dM/du_t`` (the derived
+   graph of ``c`` has cancellations that interval arithmetic cannot see:
+   on puma560 a coefficient that is 0 encloses to width 2e-3 there, against
+   4e-6 for the ``dM/du_t`` it is made of); ``b`` is then the rest of the
+   load (gravity, friction). Without it F comes from ``b`` itself. The
+   ingredients (M's lower triangle, its derivatives, F) go through one float
+   value+Jacobian tape in the positions, in affine arithmetic on cells.
+
+Per cell ``U x V`` with centre ``c`` (positions) and offsets ``d_t = u_t - c_t``:
+
+1. at ``c`` (point enclosures), float ``Kc ~ K(c)`` and ``Kt ~ dK/du_t(c)``
+   by float solves with ``M(c)`` (``Z = -M^-1 F``, ``Z_t = -M^-1 (F_t + M_t
+   Z)``); any finite doubles would do, these make the rest small;
+2. the linear model ``K~(u) = Kc + sum_t Kt d_t`` and the residual ``R(u) =
+   F(u) + M(u) beta K~(u)``: ``R(c)`` from point enclosures, and the
+   mean-value form ``R(U) in R(c) + sum_t [dR/du_t] d_t`` with ``dR/du_t =
+   F_t + M_t beta K~ + M beta Kt`` enclosed on the cell (affine ``[M]``,
+   ``[M_t]``, ``[F_t]``): R is second order in the offsets;
+3. ``[M^-1]`` on the cell by the Krawczyk-type enclosure preconditioned by
+   the midpoint inverse (:func:`dracon.verify.certify.inverse.inverse_enclosure`);
+4. ``K(u) = K~(u) - beta^-1 M(u)^-1 R(u)`` (exact: ``M beta K = -F``), so
+   ``K in K~(U) + [Err]``, ``[Err] = -beta^-1 [M^-1] [R]``: the inverse is
+   applied to the small residual, never to F;
+5. at every vertex ``v`` of ``V``: ``D(U, v) in Kc phi(v) +- sum_t |Kt
+   phi(v)| |d_t| + [Err] phi(v)`` (the linear model's range is exact);
+6. over ``V``: ``max_V s D_i <= max over the vertices of s D_i(U, v) + sum_j
    max(0, -s K_i,jj) w_j^2 / 4``, ``K_i,jj`` the coefficient of ``v_j^2`` in
-   ``D_i`` and ``w_j`` the width of ``V_j``;
-5. the row ``y_i = |D_i|``: the larger of the bounds for ``s = +1, -1``.
+   ``D_i`` (from ``[K]``) and ``w_j`` the width of ``V_j``;
+7. the row ``y_i = |D_i|``: the larger of the bounds for ``s = +1, -1``.
 
 Attained values: the lower ends of point enclosures of ``|D_i|`` at ``(c,
-v)`` for every vertex ``v`` of ``V`` and its centre (points of the box).
-The Krawczyk-type enclosure of ``M^-1``
-(:class:`dracon.verify.certify.inverse.MatrixEnclosure`) is kept for the
-diagnosis of cells where K has no finite enclosure (``krawczyk_test``).
+v)`` for every vertex ``v`` of ``V`` and its centre (points of the box),
+with ``K(c)`` enclosed by steps 1-4 at the point. Bisection: a position
+scores its share of ``[Err]`` plus the linear model's variation along it,
+a velocity its curvature term; where no bound is finite, the positions
+along which M moves most.
 
 Soundness argument
 ------------------
@@ -46,25 +63,31 @@ Hessian of ``b`` in ``v`` does not depend on ``v``, and neither do ``M`` nor
 the coefficients ``F`` (``casadi.depends_on``, structural). Then for every
 ``u``, ``b(u, .)`` equals its second-order Taylor polynomial at ``v = 0``,
 which is ``sum_m F_m(u) phi_m(v)`` exactly, so ``D(u, v) = K(u) phi(v)``
-wherever the LDL^T solve is defined (then M is invertible and the solve
-gives ``M^-1 F``).
+wherever M is invertible. With ``coriolis_of``, the Christoffel identity
+above is exact for the ``c`` of :func:`~dracon.design.dynamics.derive`
+(derivatives by positions that are not box variables are 0: M does not
+depend on them), and the witness of every row is re-evaluated on the
+derived graph of D (below), an independent check of it.
 
-*Steps 1-2* are the float engine's argument: a finite enclosure of every
-node of K's tape on the cell shows every operation in its domain (every
-pivot nonzero) for all ``u`` of the cell, so K is C^1 on the convex cell and
-its AD Jacobian is its derivative; each enclosure contains the exact values
-(affine arithmetic's invariant, :mod:`~dracon.verify.certify.float_affine`),
-and the mean value theorem per entry gives the centred form. Where anything
-is not finite the cell's bound is ``inf``.
+*Steps 1-2.* ``Kc``, ``Kt`` are fixed doubles, so ``R`` is a smooth
+function (sums and products of the tape's smooth outputs) with the
+derivative given; a finite enclosure of every node of the tape on the cell
+shows every operation in its domain there, each enclosure contains the
+exact values (affine arithmetic's invariant,
+:mod:`~dracon.verify.certify.float_affine`), and the mean value theorem per
+entry on the convex cell gives ``R(u) = R(c) + sum_t dR/du_t(xi) d_t`` with
+``dR/du_t(xi)`` in ``[dR/du_t]``.
 
-*Step 3.* For a fixed vertex ``v``, ``u -> D(u, v) = K(u) phi(v)`` is C^1
-on the cell with derivative ``dK/du_t phi(v)``; the mean value theorem per
-entry gives a point of the cell where the derivative takes the value needed,
-and that value lies in ``[dK/du_t] phi(v)``. ``phi(v)`` is enclosed from the
-vertex's doubles (products rounded outward). The intersection of two sound
-enclosures is sound.
+*Steps 3-4.* Step 3 proves every ``M(u)``, ``u`` in the cell, invertible
+(its argument, :mod:`~dracon.verify.certify.inverse`) and ``M(u)^-1`` in
+``[M^-1]``; then ``K(u) - K~(u) = -beta^-1 M(u)^-1 (F + M beta K~)`` holds
+exactly. Where anything is not finite, the bound is ``inf``.
 
-*Step 4.* For fixed ``u``, ``psi(t) = D_i(u, ..., v_j = t, ...)`` is a
+*Step 5.* For fixed ``v``, ``K~(u) phi(v)`` is affine in ``u``, so its
+range over the box U is ``Kc phi(v) +- sum_t |Kt phi(v)| max|d_t|``; the
+products are enclosed with the doubles of ``phi(v)`` rounded outward.
+
+*Step 6.* For fixed ``u``, ``psi(t) = D_i(u, ..., v_j = t, ...)`` is a
 quadratic in ``t`` with leading coefficient ``K_i,jj(u)`` (the other
 coordinates fixed). On ``[l, h]``, ``psi(t) - L(t) = K_i,jj (t - l)(t - h)``
 with ``L`` the chord, and ``(t - l)(t - h) in [-(h - l)^2 / 4, 0]``, so
@@ -96,8 +119,7 @@ import numpy as np
 from dracon.verify.certify import float_ops
 from dracon.verify.certify.float_affine import run_affine
 from dracon.verify.certify.float_tape import FloatFunction
-from dracon.design.dynamics import spd_solve
-from dracon.verify.certify.inverse import MatrixEnclosure, imatmul
+from dracon.verify.certify.inverse import MatrixEnclosure, imatmul, inverse_enclosure
 from dracon.verify.certify.tape import compile_sx
 
 __all__ = ["LoadProblem", "load_coefficients"]
@@ -186,7 +208,7 @@ class LoadProblem:
         On a structure the argument of the module docstring does not cover.
     """
 
-    def __init__(self, M, b, x, vidx, beta, objective):
+    def __init__(self, M, b, x, vidx, beta, objective, coriolis_of=None):
         M, b, x = ca.SX(M), ca.SX(b), ca.SX(x)
         p = M.shape[0]
         beta = np.asarray(beta, float).reshape(-1)
@@ -198,23 +220,44 @@ class LoadProblem:
             raise ValueError("M must not depend on the velocities, and there must be some")
         self.p, self.n, self.m = p, int(x.numel()), p
         self.uidx = np.array([i for i in range(self.n) if i not in set(self.vidx.tolist())], dtype=int)
+        if self.uidx.size == 0:
+            raise ValueError("the structured load needs some position variable")
         self.Menc = MatrixEnclosure(M, x)  # the Krawczyk test of the diagnosis
         F, self.mons = load_coefficients(b, x, self.vidx)
         self.nm = len(self.mons)
-        # K = -beta^-1 M^-1 F by the symbolic LDL^T (divisions by the pivots
-        # only), a function of the positions alone; column-major flat: entry
-        # (i, m) at m * p + i
-        K = -ca.diag(ca.DM(1.0 / beta)) @ spd_solve(M, F)
-        # a function of the positions only (fewer noise symbols in the affine run)
-        self.Kf = FloatFunction.from_expr(K, ca.vertcat(*[x[i] for i in self.uidx]))
-        self.kK = self.Kf.kernel(tuple(range(p * self.nm)))
-        if not self.kK.smooth:
-            raise ValueError("the load's coefficients have jumps")
+        self.tri = [(i, j) for i in range(p) for j in range(i + 1)]
+        xu = ca.vertcat(*[x[i] for i in self.uidx])
+        self.christoffel = None
+        if coriolis_of is not None:
+            self.christoffel = _christoffel_rows(coriolis_of, self.uidx, self.vidx.size, p)
+            dM = [ca.jacobian(M[i, j], xu) for i, j in self.tri]
+            blocks = [ca.vertcat(*[dM[e][t] for e in range(len(self.tri))]) for t in range(self.uidx.size)]
+        else:
+            blocks = []
+        # the ingredients, functions of the positions alone: the lower
+        # triangle of M, (with coriolis_of) its derivatives by each position,
+        # then F column-major (entry (i, m) at the offset + m * p + i)
+        ing = ca.vertcat(*[M[i, j] for i, j in self.tri], *blocks, ca.vec(F))
+        self._ing, self._x = ing, x
+        self.fun = FloatFunction.from_expr(ing, xu)
+        self.kern = self.fun.kernel(tuple(range(int(ing.numel()))))
+        if not self.kern.smooth or self.fun.n_params:
+            raise ValueError("M or the load's coefficients have jumps")
+        self.beta = beta
+        self.binv = (float_ops.round_down(1.0 / beta), float_ops.round_up(1.0 / beta))
         self.labels = [f"|D[{i}]|" for i in range(p)]
         obj = ca.SX(objective)
         if obj.numel() != p:
             raise ValueError(f"objective must have {p} entries")
         self._ffun = ca.Function("obj", [x], [ca.vec(obj)])
+        self._diag = None
+
+    @property
+    def ingredients(self):
+        """FloatFunction of the entries of M and F on the whole box (what the diagnosis reads)."""
+        if self._diag is None:
+            self._diag = FloatFunction.from_expr(self._ing, self._x)
+        return self._diag
 
     # -- the face shared_max and recheck use -------------------------------------
 
@@ -225,7 +268,7 @@ class LoadProblem:
         """(k, len(sel)) enclosures of ``|D_i|`` at the points ``X``."""
         X = np.atleast_2d(np.asarray(X, float))
         sel = list(range(self.m)) if output is None else list(np.atleast_1d(output))
-        K = self._point_K(X)
+        K = self._at_points(X)[0]
         phi = self._phi(X[:, self.vidx][:, :, None], X[:, self.vidx][:, :, None])  # (k, nm, 1)
         y = imatmul(K, phi)
         lo, hi = _abs(y[0][:, :, 0], y[1][:, :, 0])
@@ -242,15 +285,10 @@ class LoadProblem:
         score : (k, n)
         """
         float_ops.check_fpu()
-        # the tape once for the whole batch (its cost is per instruction), the
-        # vertices in chunks (their arrays grow with cells x rows x vertices)
-        Kc, K, dK, c, d = self._K_on_cells(lo, hi)
         parts = []
         for s in range(0, lo.shape[0], _CHUNK):
             sl = slice(s, s + _CHUNK)
-            cut = lambda A: None if A is None else (A[0][sl], A[1][sl])  # noqa: E731 - local one-liner
-            parts.append(self._chunk(lo[sl], hi[sl], comp[sl], (cut(Kc), cut(K), [cut(g) for g in dK], c[sl],
-                                                                  cut(d))))
+            parts.append(self._chunk(lo[sl], hi[sl], comp[sl]))
         return tuple(np.concatenate([pt[i] for pt in parts]) for i in range(4))
 
     def krawczyk_test(self, lo, hi):
@@ -259,16 +297,130 @@ class LoadProblem:
 
     # -- enclosures -----------------------------------------------------------
 
-    def _K_matrix(self, flat_lo, flat_hi):
-        """(k, p, nm) from the (p * nm, k) column-major rows."""
-        k = flat_lo.shape[1]
-        shape = (self.nm, self.p, k)
-        return (np.transpose(flat_lo.reshape(shape), (2, 1, 0)), np.transpose(flat_hi.reshape(shape), (2, 1, 0)))
+    def _split(self, lo, hi):
+        """[M] (k, p, p), [F] (k, p, nm) and, if the rows hold them, their derivatives (lists over u)."""
+        k, p, nm, nt, nu = lo.shape[1], self.p, self.nm, len(self.tri), self.uidx.size
+        nd = nt * nu if self.christoffel is not None else 0
+        N = nt + nd + p * nm
+        M, dM, F = self._mats(lo, hi, np.arange(N), nd)
+        if lo.shape[0] == N:
+            return M, F, None, None
+        # d/du_s of the ingredients: rows N + e * nu + s
+        parts = [self._mats(lo, hi, N + np.arange(N) * nu + s, nd) for s in range(nu)]
+        dMs, dFs = [pt[0] for pt in parts], [pt[2] for pt in parts]
+        if self.christoffel is not None:
+            for s in range(nu):
+                # d/du_s of the Christoffel coefficients: the same sums of d^2 M / du_t du_s
+                dFs[s] = float_ops.add(dFs[s], self._coriolis(parts[s][1]))
+        if dM is not None:
+            F = float_ops.add(F, self._coriolis(dM))
+        return M, F, dMs, dFs
 
-    def _point_K(self, P):
-        """K = -beta^-1 M^-1 F at the (k, n) points: (lo, hi) of (k, p, nm)."""
-        Pu = P[:, self.uidx].T.copy()
-        return self._K_matrix(*self.kK.val.run(Pu, Pu))
+    def _mats(self, lo, hi, rows, nd):
+        """[M], the list of [dM/du_t] (None without coriolis_of), [F] from the ingredient rows ``rows``."""
+        k, p, nm, nt = lo.shape[1], self.p, self.nm, len(self.tri)
+        a, b = lo[rows], hi[rows]
+
+        ti = np.array([i for i, _ in self.tri])
+        tj = np.array([j for _, j in self.tri])
+
+        def sym(off):
+            out = []
+            for z in (a, b):
+                S = np.zeros((k, p, p))
+                S[:, ti, tj] = z[off:off + nt].T
+                S[:, tj, ti] = z[off:off + nt].T
+                out.append(S)
+            return tuple(out)
+
+        dM = [sym(nt * (1 + t)) for t in range(nd // nt)] if nd else None
+        Flo = np.transpose(a[nt + nd:].reshape(nm, p, k), (2, 1, 0))
+        Fhi = np.transpose(b[nt + nd:].reshape(nm, p, k), (2, 1, 0))
+        return sym(0), dM, (Flo, Fhi)
+
+    def _coriolis(self, dM):
+        """(k, p, nm) Christoffel coefficients of the velocity monomials from the [dM/du_t] (step 0)."""
+        k, p = dM[0][0].shape[:2]
+        lo, hi = np.zeros((k, p, self.nm)), np.zeros((k, p, self.nm))
+        for col, terms in self.christoffel.items():
+            acc = (np.zeros((k, p)), np.zeros((k, p)))
+            for coef, t, jj, rowwise in terms:
+                # rowwise: entry (i, jj) of dM/du_t for every row i; else entry
+                # (jj[0], jj[1]) for the row i whose position is u_t (a (k,) column)
+                if rowwise:
+                    e = (dM[t][0][:, :, jj], dM[t][1][:, :, jj])
+                else:
+                    i, a_, b_ = jj
+                    z = np.zeros((k, p))
+                    e = (z.copy(), z.copy())
+                    e[0][:, i], e[1][:, i] = dM[t][0][:, a_, b_], dM[t][1][:, a_, b_]
+                acc = float_ops.add(acc, float_ops.mulc(e, coef))
+            lo[:, :, col], hi[:, :, col] = acc
+        return lo, hi
+
+    def _approx(self, M, F, dM, dF):
+        """Float ``K(c)`` and ``dK/du_t(c)`` from the point enclosures (any finite doubles do: step 2)."""
+        mid = lambda A: 0.5 * (A[0] + A[1])  # noqa: E731 - local one-liner
+        Mm, Fm = mid(M), mid(F)
+        k, p = Mm.shape[0], self.p
+        with np.errstate(all="ignore"):
+            good = np.all(np.isfinite(Mm), axis=(1, 2))
+            Mm = np.where(good[:, None, None], Mm, np.eye(p))
+            try:
+                L = np.linalg.inv(Mm)
+            except np.linalg.LinAlgError:
+                L = np.linalg.pinv(Mm)
+            Zc = -(L @ Fm)
+            Zt = [-(L @ (mid(dF[t]) + mid(dM[t]) @ Zc)) for t in range(len(dM))]
+            Kc = _finite_or_zero(Zc / self.beta[None, :, None])
+            Kt = [_finite_or_zero(z / self.beta[None, :, None]) for z in Zt]
+        return Kc, Kt
+
+    def _residual_at(self, M, F, Kc):
+        """``R(c) = F(c) + M(c) beta Kc`` (step 3) from the point enclosures."""
+        b = (self.beta[None, :, None], self.beta[None, :, None])
+        return float_ops.add(F, imatmul(M, float_ops.mul(b, (Kc, Kc))))
+
+    def _correct(self, Kl, Minv, R):
+        """``Kl - beta^-1 [M^-1] [R]`` (step 4)."""
+        nb = (-self.binv[1][None, :, None], -self.binv[0][None, :, None])
+        return float_ops.add(Kl, float_ops.mul(nb, imatmul(Minv, R)))
+
+    def _at_points(self, X):
+        """K at the (k, n) points: (lo, hi) of (k, p, nm); and the float Kc, Kt and the point data."""
+        Xu = X[:, self.uidx].T.copy()
+        M, F, dM, dF = self._split(*self.kern.full.run(Xu, Xu))
+        Kc, Kt = self._approx(M, F, dM, dF)
+        Rc = self._residual_at(M, F, Kc)
+        Minv, _ = inverse_enclosure(M)
+        return self._correct((Kc, Kc), Minv, Rc), Kc, Kt, Rc
+
+    def _on_cells(self, lo, hi):
+        """Steps 1-4 on the cells: [K], the float Kc, Kt, the error term [Err], centres, offsets, [dR/du_t]."""
+        k, n = lo.shape
+        c = np.minimum(np.maximum(0.5 * (lo + hi), lo), hi)
+        act = hi > lo
+        d = (np.where(act, float_ops.round_down(lo - c), 0.0), np.where(act, float_ops.round_up(hi - c), 0.0))
+        Kpt, Kc, Kt, Rc = self._at_points(c)
+        u = self.uidx
+        M, F, dM, dF = self._split(*run_affine(self.kern.full, lo[:, u].T.copy(), hi[:, u].T.copy(), u.size))
+        b = (self.beta[None, :, None], self.beta[None, :, None])
+        with np.errstate(all="ignore"):
+            du = [(d[0][:, t, None, None], d[1][:, t, None, None]) for t in u]
+            Kl = (Kc, Kc)  # the linear model K~(u) = Kc + sum_t Kt (u_t - c_t) on the cell
+            for j in range(u.size):
+                Kl = float_ops.add(Kl, float_ops.mul((Kt[j], Kt[j]), du[j]))
+            Zl, R, dR = float_ops.mul(b, Kl), Rc, []
+            for j in range(u.size):
+                # dR/du_t = dF/du_t + dM/du_t beta K~(u) + M beta Kt (step 3)
+                g = float_ops.add(float_ops.add(dF[j], imatmul(dM[j], Zl)), imatmul(M, float_ops.mul(b, (Kt[j], Kt[j]))))
+                dR.append(g)
+                R = float_ops.add(R, float_ops.mul(g, du[j]))
+            Minv, _ = inverse_enclosure(M)
+            zero = np.zeros_like(Kc)
+            Err = self._correct((zero, zero), Minv, R)
+            K = float_ops.add(Kl, Err)
+        return dict(K=K, Kpt=Kpt, Kc=Kc, Kt=Kt, Err=Err, c=c, d=d, dR=dR, Minv=Minv, dM=dM)
 
     def _phi(self, vlo, vhi):
         """(k, nm, V) intervals of the monomials at V points whose coordinates are (k, nv, V) [vlo, vhi]."""
@@ -297,69 +449,57 @@ class LoadProblem:
         cv = np.minimum(np.maximum(0.5 * (vl + vh), vl), vh)[:, :, None]
         return V, cv
 
-    def _K_on_cells(self, lo, hi):
-        """K at the centres, [K] and [dK/du_t] on the cells, and the centred offsets."""
+    def _chunk(self, lo, hi, comp):
         k, n = lo.shape
-        nK = self.p * self.nm
-        c = np.minimum(np.maximum(0.5 * (lo + hi), lo), hi)
-        act = hi > lo
-        d = (np.where(act, float_ops.round_down(lo - c), 0.0), np.where(act, float_ops.round_up(hi - c), 0.0))
-        Kc = self._point_K(c)
-        nu = self.uidx.size
-        Flo, Fhi = run_affine(self.kK.full, lo[:, self.uidx].T.copy(), hi[:, self.uidx].T.copy(), nu)
-        K = self._K_matrix(Flo[:nK], Fhi[:nK])
-        tu = {int(t): j for j, t in enumerate(self.uidx)}
-        dK = []
-        with np.errstate(all="ignore"):
-            mv = Kc
-            for t in range(n):
-                if t not in tu or not act[:, t].any():
-                    dK.append(None)
-                    continue
-                rows = [nK + e * nu + tu[t] for e in range(nK)]
-                dK.append(self._K_matrix(Flo[rows], Fhi[rows]))
-                mv = float_ops.add(mv, float_ops.mul(dK[t], (d[0][:, t, None, None], d[1][:, t, None, None])))
-            fin = np.isfinite(mv[0]) & np.isfinite(mv[1])
-            K = (np.where(fin, np.maximum(K[0], mv[0]), K[0]), np.where(fin, np.minimum(K[1], mv[1]), K[1]))
-        return Kc, K, dK, c, d
-
-    def _chunk(self, lo, hi, comp, Ks):
-        k, n = lo.shape
-        Kc, K, dK, c, d = Ks
+        S = self._on_cells(lo, hi)
         V, cv = self._vertices(lo, hi)
         phiV = self._phi(V, V)  # (k, nm, nV)
+        d, u = S["d"], self.uidx
         with np.errstate(all="ignore"):
-            Y = imatmul(Kc, phiV)  # (k, p, nV) at the centre of U
+            Y = imatmul((S["Kc"], S["Kc"]), phiV)  # (k, p, nV): the linear model at the centre of U
             radius = np.zeros(Y[0].shape)
-            uscore = np.zeros((k, n))
-            for t in range(n):
-                if dK[t] is None:
-                    continue
-                g = _mag(*imatmul(dK[t], phiV))  # (k, p, nV)
+            for j, t in enumerate(u):
+                # the linear model's exact range over U_t at each vertex (step 5)
+                g = _mag(*imatmul((S["Kt"][j], S["Kt"][j]), phiV))
                 h = float_ops.round_up(np.maximum(-d[0][:, t], d[1][:, t]))[:, None, None]
                 radius = float_ops.round_up(radius + float_ops.round_up(g * h))
-                uscore[:, t] = np.max(g[np.arange(k), comp], axis=1) * (hi[:, t] - lo[:, t])
-            mvlo, mvhi = float_ops.round_down(Y[0] - radius), float_ops.round_up(Y[1] + radius)
-            nat = imatmul(K, phiV)
-            ylo, yhi = np.maximum(mvlo, nat[0]), np.minimum(mvhi, nat[1])
-            ylo, yhi = np.where(np.isfinite(mvlo) & np.isfinite(mvhi), ylo, nat[0]), \
-                np.where(np.isfinite(mvlo) & np.isfinite(mvhi), yhi, nat[1])
-            up_pos, up_neg, vscore = self._curvature(K, lo, hi, comp)
+            ep = imatmul(S["Err"], phiV)
+            ylo = float_ops.round_down(float_ops.round_down(Y[0] - radius) + ep[0])
+            yhi = float_ops.round_up(float_ops.round_up(Y[1] + radius) + ep[1])
+            up_pos, up_neg, vscore = self._curvature(S["K"], lo, hi, comp)
             ub = np.maximum(float_ops.round_up(np.max(yhi, axis=2) + up_pos),
                             float_ops.round_up(np.max(-ylo, axis=2) + up_neg))
             ub = np.where(np.isfinite(ub), ub, _INF)
-        points, values = self._attained(Kc, c, V, cv, Y)
-        score = np.nan_to_num(uscore + vscore, nan=0.0, posinf=0.0)
-        # no finite bound (a pivot interval containing 0, say): split the
-        # positions, widest first (the velocities enter polynomially)
-        blind = ~np.isfinite(ub[np.arange(k), comp]) | ~np.any(score > 0, axis=1)
-        width_u = np.zeros((k, n))
-        width_u[:, self.uidx] = (hi - lo)[:, self.uidx]
-        score = np.where(blind[:, None], width_u, score)
+        points, values = self._attained(S["Kpt"], S["c"], V, cv, phiV)
+        score = self._scores(S, lo, hi, comp, phiV, vscore, ~np.isfinite(ub[np.arange(k), comp]))
         return ub, points, values, score
 
+    def _scores(self, S, lo, hi, comp, phiV, vscore, blind):
+        """(k, n) bisection scores: each position's share of the error term, the velocities' curvature terms."""
+        k, n = lo.shape
+        ar = np.arange(k)
+        score = vscore.copy()
+        with np.errstate(all="ignore"):
+            A = _mag(*S["Minv"])[ar, comp] * self.binv[1][comp][:, None]  # (k, p): row comp of |beta^-1 M^-1|
+            pm = np.max(_mag(*phiV), axis=2)  # (k, nm)
+            for j, t in enumerate(self.uidx):
+                h = np.maximum(-S["d"][0][:, t], S["d"][1][:, t])
+                # the error term's share of u_t plus the linear model's
+                # variation along it (both heuristics: no rounding needed)
+                err = np.einsum("kp,kpm,km->k", A, _mag(*S["dR"][j]), pm)
+                score[:, t] = (err + np.einsum("kpm,km->kp", np.abs(S["Kt"][j]), pm)[ar, comp]) * h
+            score = np.nan_to_num(score, nan=0.0, posinf=0.0)
+            # no finite bound (M^-1 not enclosed, say): shrink the spread of M
+            # over the cell, the positions where M moves most first
+            wM = np.zeros((k, n))
+            for j, t in enumerate(self.uidx):
+                wM[:, t] = np.nan_to_num(np.sum(_mag(*S["dM"][j]), axis=(1, 2)), posinf=1.0) * (hi - lo)[:, t]
+            wM = np.where(np.any(wM > 0, axis=1)[:, None], wM, np.where(np.isin(np.arange(n), self.uidx), hi - lo, 0))
+        blind = blind | ~np.any(score > 0, axis=1)
+        return np.where(blind[:, None], wM, score)
+
     def _curvature(self, K, lo, hi, comp):
-        """Step 4's corrections for s = +1 and -1, (k, p) each, and the velocity scores (k, n)."""
+        """Step 6's corrections for s = +1 and -1, (k, p) each, and the velocity scores (k, n)."""
         k = lo.shape[0]
         up_pos, up_neg = np.zeros((k, self.p)), np.zeros((k, self.p))
         vscore = np.zeros((k, self.n))
@@ -374,10 +514,11 @@ class LoadProblem:
             vscore[:, col] = np.maximum(cp[ar, comp], cn[ar, comp])
         return up_pos, up_neg, vscore
 
-    def _attained(self, Kc, c, V, cv, Y):
+    def _attained(self, Kpt, c, V, cv, phiV):
         """Per cell and row, the best vertex (or the velocity centre) at the centre of U."""
         k = c.shape[0]
-        yc = imatmul(Kc, self._phi(cv, cv))  # (k, p, 1)
+        Y = imatmul(Kpt, phiV)
+        yc = imatmul(Kpt, self._phi(cv, cv))  # (k, p, 1)
         alo = np.concatenate([_abs(*Y)[0], _abs(yc[0], yc[1])[0]], axis=2)  # (k, p, nV + 1)
         alo = np.where(np.isfinite(alo), alo, -_INF)
         best = np.argmax(alo, axis=2)  # (k, p): per row its best point
@@ -388,6 +529,48 @@ class LoadProblem:
         vals = np.take_along_axis(alo, np.broadcast_to(best[:, None, :], (k, self.p, self.p)), axis=2)
         # vals[c, i, r]: row i at the point chosen for row r -> (k * p points, m rows)
         return pts.reshape(k * self.p, self.n), np.transpose(vals, (0, 2, 1)).reshape(k * self.p, self.p)
+
+
+def _christoffel_rows(qpos, uidx, nv, p):
+    """For each velocity monomial column, the terms ``(coef, t, jj, rowwise)`` of its Christoffel coefficient.
+
+    ``c_i = sum_jk (d_j M_ik - d_i M_jk / 2) v_j v_k`` (``d_j`` the derivative
+    by the position of velocity ``j``, 0 where that position is not a box
+    variable: M does not depend on it): the coefficient of ``v_j^2`` is
+    ``d_j M_ij - d_i M_jj / 2``, of ``v_j v_k`` (j < k) ``d_k M_ij + d_j M_ik -
+    d_i M_jk``. ``rowwise`` terms take column ``jj`` of ``dM/du_t`` for every
+    row; the others the entry ``(a, b)`` for the one row ``i`` whose position is ``u_t``.
+    """
+    qpos = [int(q) for q in qpos]
+    if len(qpos) != nv or nv != p:
+        raise ValueError("coriolis_of needs one position index (or -1) per velocity, as many as joints")
+    tpos = {int(x): t for t, x in enumerate(uidx)}
+    if any(q >= 0 and q not in tpos for q in qpos):
+        raise ValueError("coriolis_of names a position that is not a box variable")
+    tq = [tpos.get(q) for q in qpos]  # u index of joint j's position, or None
+    mons = [()] + [(j,) for j in range(nv)] + [(j, k) for j in range(nv) for k in range(j, nv)]
+    out = {}
+    for col, mon in enumerate(mons):
+        if len(mon) != 2:
+            continue
+        j, k = mon
+        terms = []
+        if j == k:
+            if tq[j] is not None:
+                terms.append((1.0, tq[j], j, True))
+            terms += [(-0.5, tq[i], (i, j, j), False) for i in range(p) if tq[i] is not None]
+        else:
+            if tq[k] is not None:
+                terms.append((1.0, tq[k], j, True))
+            if tq[j] is not None:
+                terms.append((1.0, tq[j], k, True))
+            terms += [(-1.0, tq[i], (i, j, k), False) for i in range(p) if tq[i] is not None]
+        out[col] = terms
+    return out
+
+
+def _finite_or_zero(A):
+    return np.where(np.isfinite(A), A, 0.0)
 
 
 def _mag(lo, hi):
