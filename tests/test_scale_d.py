@@ -146,3 +146,82 @@ def test_structured_load_rejects_coulomb_friction():
     x = ca.SX.sym("x", 2)
     with pytest.raises(ValueError, match="Coulomb"):
         load_coefficients(ca.vertcat(ca.sin(x[0]) * x[1] ** 2 + 0.1 * ca.sign(x[1]), x[1]), x, [1])
+
+
+# ---------------------------------------------------------------------------
+# The residual form with the Christoffel coefficients, at 3 and 6 joints
+
+
+def _chain_load(chain, qr, vr):
+    """LoadProblem with coriolis_of for a chain on the box q in [-qr, qr], dq in [-vr, vr] (q_1 dropped
+    where M does not depend on it); beta = the diagonal of M(0) (any positive beta will do here)."""
+    from dracon.design.dynamics import derive
+    from dracon.verify.certify.loads import LoadProblem
+    from dracon.verify.checks import restrict
+
+    dyn = derive(chain)
+    n = chain.n
+    q, dq = dyn.q, dyn.dq
+    beta = np.diag(np.asarray(dyn.M(np.zeros(n)), float)).copy()
+    D = dyn.D(q, dq, ca.DM(beta))
+    rest, load = dyn.g(q), dyn.c(q, dq) + dyn.g(q)
+    X = ca.vertcat(q, dq)
+    lo, hi = np.r_[-qr * np.ones(n), -vr * np.ones(n)], np.r_[qr * np.ones(n), vr * np.ones(n)]
+    Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(dyn.M(q)), load, D), X, lo, hi)
+    sb = lambda e: ca.substitute(e, X[idx.tolist()], Xr)  # noqa: E731
+    vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
+    where = {int(i): k for k, i in enumerate(idx)}
+    P = LoadProblem(sb(dyn.M(q)), sb(rest), Xr, vidx, beta, sb(ca.fabs(D)),
+                    coriolis_of=[where.get(int(idx[k]) - n, -1) for k in vidx])
+    return P, Xr, sb(load), sb(ca.fabs(D)), vidx, lo[idx], hi[idx]
+
+
+@pytest.fixture(scope="module", params=["3-link", "puma560"])
+def chain_load(request):
+    from dracon.design.models import planar_n_link, puma560
+
+    chain = planar_n_link(3) if request.param == "3-link" else puma560()
+    return _chain_load(chain, 0.5, 1.0)
+
+
+def test_christoffel_coefficients_are_the_derived_loads(chain_load):
+    # The coefficients built from dM/du (Christoffel) against those of the
+    # derived graph of c + g (load_coefficients, CasADi floats) at 20 seeded
+    # points: each float value lies in the enclosure, widened by 1e-9 of the
+    # largest coefficient (the two graphs round differently).
+    from dracon.verify.certify.loads import load_coefficients
+
+    P, Xr, load, _, vidx, lo, hi = chain_load
+    F, _ = load_coefficients(load, Xr, vidx)
+    f = ca.Function("F", [Xr], [F])
+    X = lo + (hi - lo) * np.random.default_rng(5).random((20, lo.size))
+    flo, fhi = P.coefficients(X)
+    for k, x in enumerate(X):
+        ref = np.asarray(f(x), float)
+        tol = 1e-9 * np.max(np.abs(ref))
+        assert np.all(flo[k] - tol <= ref) and np.all(ref <= fhi[k] + tol)
+
+
+def test_residual_form_contains_dense_samples(chain_load):
+    # Two cells of 3 %, 10 % and 30 % of the box each, at seeded places: every |D_i| of
+    # the derived graph (CasADi floats) at 400 points of a cell (half at
+    # velocity vertices) is at most the cell's bound (relative 1e-12 for the
+    # float evaluation), and every value the cell reports as attained is at
+    # most the derived value at its point.
+    P, Xr, _, D, vidx, lo0, hi0 = chain_load
+    rng = np.random.default_rng(7)
+    fD = ca.Function("D", [Xr], [D])
+    finite = 0
+    for frac in (0.03, 0.1, 0.3):
+        w = frac * (hi0 - lo0)
+        a = lo0 + (hi0 - lo0 - w) * rng.random((2, lo0.size))
+        ub, pts, vals, _ = P.rows_on_cells(a, a + w, np.zeros(2, dtype=int))
+        for c in range(2):
+            S = a[c] + w * rng.random((400, lo0.size))
+            S[::2][:, vidx] = np.where(rng.random((200, len(vidx))) < 0.5, a[c][vidx], (a[c] + w)[vidx])
+            y = np.max(np.asarray(fD.map(400)(S.T), float), axis=1)
+            assert np.all(y <= ub[c] * (1 + 1e-12) + 1e-300)
+            finite += int(frac == 0.03 and np.all(np.isfinite(ub[c])))
+        ref = np.asarray(fD.map(pts.shape[0])(pts.T), float).T
+        assert np.all(vals <= ref * (1 + 1e-12) + 1e-300)
+    assert finite == 2  # the 3 % cells have finite bounds (else the test would check nothing)

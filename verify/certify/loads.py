@@ -291,6 +291,12 @@ class LoadProblem:
             parts.append(self._chunk(lo[sl], hi[sl], comp[sl]))
         return tuple(np.concatenate([pt[i] for pt in parts]) for i in range(4))
 
+    def coefficients(self, X):
+        """(lo, hi) of (k, p, nm): enclosures of the load's coefficients F at the (k, n) points ``X``
+        (with ``coriolis_of``, the Christoffel part from ``dM/du``; step 0)."""
+        Xu = np.atleast_2d(np.asarray(X, float))[:, self.uidx].T.copy()
+        return self._split(*self.kern.full.run(Xu, Xu))[1]
+
     def krawczyk_test(self, lo, hi):
         """See :meth:`dracon.verify.certify.inverse.MatrixEnclosure.krawczyk_test`."""
         return self.Menc.krawczyk_test(lo, hi)
