@@ -17,10 +17,13 @@ What it runs, per arm:
    (``dracon.verify.certify.shared.shared_max`` over
    ``dracon.verify.certify.inverse.InverseProblem``);
 2. ``d[i] = |D_i|`` for every i in ONE shared search on the structured load
-   (``dracon.verify.certify.loads.LoadProblem``: ``K = -beta^-1 M^-1 F(q)``
-   in affine arithmetic, the quadratic in dq bounded at the vertices of the
-   velocity cell; today's ``dracon verify`` path for n >= 3), ``--d-work``
-   cells in all;
+   (``dracon.verify.certify.loads.LoadProblem``: the Coriolis coefficients
+   as the Christoffel form of ``dM/dq``, ``K = -beta^-1 M^-1 F(q)`` as a
+   linear model from float solves at the cell's centre plus
+   ``-beta^-1 [M^-1] R`` for the second-order residual ``R = F + M beta K~``,
+   the quadratic in dq bounded at the vertices of the velocity cell; today's
+   ``dracon verify`` path for n >= 3), ``--d-work`` cells in all, seeded
+   with the sampled maximizers polished by L-BFGS-B (counted);
 3. beside every bracket, the maximum over ``--samples`` (default 10^5)
    seeded random states of the operating set, measured in the same run
    (CasADi float evaluation of the derived graph; a value reached, no
