@@ -152,7 +152,7 @@ def test_structured_load_rejects_coulomb_friction():
 # The residual form with the Christoffel coefficients, at 3 and 6 joints
 
 
-def _chain_load(chain, qr, vr):
+def _chain_load(chain, qr, vr, ldl=False):
     """LoadProblem with coriolis_of for a chain on the box q in [-qr, qr], dq in [-vr, vr] (q_1 dropped
     where M does not depend on it); beta = the diagonal of M(0) (any positive beta will do here)."""
     from dracon.design.dynamics import derive
@@ -172,7 +172,7 @@ def _chain_load(chain, qr, vr):
     vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
     where = {int(i): k for k, i in enumerate(idx)}
     P = LoadProblem(sb(dyn.M(q)), sb(rest), Xr, vidx, beta, sb(ca.fabs(D)),
-                    coriolis_of=[where.get(int(idx[k]) - n, -1) for k in vidx])
+                    coriolis_of=[where.get(int(idx[k]) - n, -1) for k in vidx], ldl=ldl)
     return P, Xr, sb(load), sb(ca.fabs(D)), vidx, lo[idx], hi[idx]
 
 
@@ -225,3 +225,25 @@ def test_residual_form_contains_dense_samples(chain_load):
         ref = np.asarray(fD.map(pts.shape[0])(pts.T), float).T
         assert np.all(vals <= ref * (1 + 1e-12) + 1e-300)
     assert finite == 2  # the 3 % cells have finite bounds (else the test would check nothing)
+
+
+def test_ldl_enclosure_only_tightens_and_stays_sound():
+    # ldl=True intersects the symbolic LDL^T tape's enclosure with the
+    # residual form: on 3-link cells of 3 % of the box its bounds are at most
+    # those without it, below on some (an intersection with the same residual form),
+    # and at least every |D_i| of the derived graph at 300 points of the cell
+    # (relative 1e-12 for the float evaluation).
+    from dracon.design.models import planar_n_link
+
+    P, Xr, _, D, vidx, lo0, hi0 = _chain_load(planar_n_link(3), 0.5, 1.0)
+    Q = _chain_load(planar_n_link(3), 0.5, 1.0, ldl=True)[0]
+    rng = np.random.default_rng(11)
+    w = 0.03 * (hi0 - lo0)
+    a = lo0 + (hi0 - lo0 - w) * rng.random((3, lo0.size))
+    comp = np.zeros(3, dtype=int)
+    ub0, ub1 = P.rows_on_cells(a, a + w, comp)[0], Q.rows_on_cells(a, a + w, comp)[0]
+    assert np.all(ub1 <= ub0) and np.any(ub1 < ub0)
+    fD = ca.Function("D", [Xr], [D]).map(300)
+    for c in range(3):
+        y = np.max(np.asarray(fD((a[c] + w * rng.random((300, lo0.size))).T), float), axis=1)
+        assert np.all(y <= ub1[c] * (1 + 1e-12))
