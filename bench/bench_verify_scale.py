@@ -20,10 +20,13 @@ What it runs, per arm:
    (``--e-hints``: seeded with the sampled maximizers too), capped at the
    arm's target time (``--e-seconds``);
 2. ``d[i] = |D_i|`` for every i in ONE shared search on the structured load
-   (``dracon.verify.certify.loads.LoadProblem``: ``K = -beta^-1 M^-1 F(q)``
-   in affine arithmetic, the quadratic in dq bounded at the vertices of the
-   velocity cell; today's ``dracon verify`` path for n >= 3), ``--d-work``
-   cells in all;
+   (``dracon.verify.certify.loads.LoadProblem``: the Coriolis coefficients
+   as the Christoffel form of ``dM/dq``, ``K = -beta^-1 M^-1 F(q)`` as a
+   linear model from float solves at the cell's centre plus
+   ``-beta^-1 [M^-1] R`` for the second-order residual ``R = F + M beta K~``,
+   the quadratic in dq bounded at the vertices of the velocity cell; today's
+   ``dracon verify`` path for n >= 3), ``--d-work`` cells in all, seeded
+   with the sampled maximizers polished by L-BFGS-B (counted);
 3. beside every bracket, the maximum over ``--samples`` (default 10^5)
    seeded random states of the operating set, measured in the same run
    (CasADi float evaluation of the derived graph; a value reached, no
@@ -101,14 +104,19 @@ def _cpu():
 
 
 def d_problem(result, Q, op):
-    """(LoadProblem, idx) of the d-quantities of a design (derived graph)."""
+    """(LoadProblem, idx) of the d-quantities of a design (derived graph; the Coriolis term as the
+    Christoffel form of M, which is how ``derive`` builds it)."""
     n, dyn = result.design.n, result.dynamics
     q, dq = Q.X[:n], Q.X[n:2 * n]
-    load = dyn.c(q, dq) + dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
+    rest = dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
+    load = dyn.c(q, dq) + rest
     Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, op.lo, op.hi)
     sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
     vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
-    return LoadProblem(sb(Q.M), sb(load), Xr, vidx, np.asarray(result.beta, float), sb(ca.fabs(Q.D))), idx
+    where = {int(i): k for k, i in enumerate(idx)}
+    qpos = [where.get(int(idx[k]) - n, -1) for k in vidx]
+    beta = np.asarray(result.beta, float)
+    return LoadProblem(sb(Q.M), sb(rest), Xr, vidx, beta, sb(ca.fabs(Q.D)), coriolis_of=qpos), idx
 
 
 def sampled_max(expr, X, op, n_samples, seed=0, point=False):
@@ -149,13 +157,10 @@ def run_arm(case, gap, target_s, args):
     t_s = time.perf_counter() - t_s
     res, e_s, e_cpu = run_e(P, op, idx, gap, e_hints, args, target_s)
     rows = [(nm, r.lower, r.upper, r.status, r.work) for nm, r in zip(names, res)]
-    d_t, d_c = time.perf_counter(), time.process_time()
-    P, didx = d_problem(result, Q, op)
-    with parallel.make_workers(args.workers) as ev:
-        dres = shared_max(P, op.lo[didx], op.hi[didx], gap=gap, work=args.d_work, max_seconds=args.d_seconds,
-                          evaluator=ev)
+    # the d search gets what is left of the arm's target time (or --d-seconds)
+    d_cap = args.d_seconds if args.d_seconds is not None else max(target_s - e_s, 1.0)
+    dres, d_s, d_cpu = d_search(result, Q, op, exprs, gap, args, d_cap)
     rows += [(f"d[{i}]", r.lower, r.upper, r.status, r.work) for i, r in enumerate(dres)]
-    d_s, d_cpu = time.perf_counter() - d_t, time.process_time() - d_c
     total = e_s + d_s
     ok = True
     print(f"\n{case}: design {t_design:.1f} s; E-quantities (one shared search) {e_s:.1f} s wall / {e_cpu:.1f} s "
@@ -180,6 +185,36 @@ def run_arm(case, gap, target_s, args):
     print(f"  target: every gap <= {gap:.0%} within {target_s:.0f} s: {'met' if hit else 'NOT met'} "
           f"(worst gap {worst:.2%}, {total:.0f} s)")
     return ok and hit
+
+
+def d_search(result, Q, op, exprs, gap, args, cap):
+    """The shared d search (problem build and local searches counted, the sampled hints not):
+    (results, wall s, CPU s)."""
+    n = result.design.n
+    d_t, d_c = time.perf_counter(), time.process_time()
+    P, didx = d_problem(result, Q, op)  # building the structured problem counts
+    h_t, h_c = time.perf_counter(), time.process_time()
+    d_hints = sampled_hints(exprs, [f"d[{i}]" for i in range(n)], Q.X, op, args.samples, didx)
+    # the hints' sampling does not count (it is the baseline printed beside the brackets)
+    d_t, d_c = d_t + time.perf_counter() - h_t, d_c + time.process_time() - h_c
+    d_hints = np.vstack([d_hints, local_maxima(P, op.lo[didx], op.hi[didx], d_hints)])
+    with parallel.make_workers(args.workers) as ev:
+        dres = shared_max(P, op.lo[didx], op.hi[didx], gap=gap, work=args.d_work, max_seconds=cap,
+                          lower_hint=d_hints, evaluator=ev)
+    return dres, time.perf_counter() - d_t, time.process_time() - d_c
+
+
+def local_maxima(P, lo, hi, starts):
+    """(k, n) local maximizers of each row ``|D_i|`` of ``P`` from ``starts`` (row i from start i; SciPy's
+    L-BFGS-B on CasADi floats, finite-difference gradients): points of the box, certified by the search."""
+    from scipy.optimize import minimize
+
+    out = []
+    for i, x0 in enumerate(starts):
+        r = minimize(lambda x, i=i: -P.eval_float(x)[i], x0, method="L-BFGS-B", bounds=list(zip(lo, hi)),
+                     options=dict(maxiter=60))
+        out.append(np.clip(r.x, lo, hi))
+    return np.array(out)
 
 
 def _sample_exprs(Q, names, n):
@@ -231,7 +266,7 @@ def main(argv=None):
     ap.add_argument("--e-hints", action="store_true",
                     help="seed the E search with the sampled maximizers (default: its own local search)")
     ap.add_argument("--d-work", type=int, default=600_000, help="cells of the shared d search")
-    ap.add_argument("--d-seconds", type=float, default=None, help="optional clock cap of the d search")
+    ap.add_argument("--d-seconds", type=float, default=None, help="clock cap of the d search (default: what the E search left of the arm's target time)")
     ap.add_argument("--samples", type=int, default=100_000)
     ap.add_argument("--speedup-work", type=int, default=40_000)
     ap.add_argument("--skip-speedup", action="store_true")
