@@ -1,7 +1,8 @@
 """The report's stages on request: ``dracon report --tune RAD --robustness RUNS``.
 
-One small report (a 1-joint pendulum, a 3-run study, ~10 s of CPU): the
-tuner is run by the report, the robustness study is computed here and
+One small report (a 1-joint pendulum, a 3-run study, ~5 s of CPU): the
+tuner is run by the report (with a small search, :class:`SmallSearch`), the
+robustness study is computed here and
 handed in (its compute function raising during the build), and so is the
 C code, without its compile-and-compare check (test_report.py has it).
 """
@@ -29,6 +30,19 @@ class Forbidden:
         raise AssertionError("the robustness study ran although its result was handed in")
 
 
+class SmallSearch:
+    """``api.tune`` as the report calls it, with tests/test_tune.py's search size (8 candidates
+    explored, 8 polish trials instead of 30 and 40, a quarter of the cost): the search itself is
+    tested there; here, that the report runs the tuner with the request's spec and reports its result."""
+
+    def __init__(self, tune):
+        self.tune = tune
+
+    def __call__(self, *args, **kwargs):
+        assert "explore" not in kwargs and "polish" not in kwargs  # the report leaves them to tune
+        return self.tune(*args, **kwargs, explore=8, polish=8)
+
+
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
     root = tmp_path_factory.mktemp("extras")
@@ -40,6 +54,7 @@ def built(tmp_path_factory):
         import dracon.simulate.robustness as rob
 
         mp.setattr(rob, "run_study", Forbidden())
+        mp.setattr(api, "tune", SmallSearch(api.tune))
         res = api.report(dr, out=root / "r", tune_tolerance=0.005, payload=(0.0, 0.5),
                          robustness_result=study, codegen_result=api.codegen(dr, out=root / "c"))
     return res, root / "r", study, src

@@ -22,8 +22,9 @@ from dracon.verify.rho import pointwise_lhs
 
 
 @pytest.fixture(scope="module")
-def puma():
-    result = api.design(case="puma560")
+def puma(puma_design):
+    # api.design(case="puma560"), computed once for this group (tests/conftest.py).
+    result = puma_design
     Q = quantities(result)
     op = operating_set(result.design)
     Xr, _, idx, _ = restrict(Q.M, Q.X, op.lo, op.hi)

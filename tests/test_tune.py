@@ -294,7 +294,9 @@ def test_cli_tune_bad_input_exit_2(capsys):
         assert flag in err
 
 
-def test_cli_propose_planar_3_link_is_consistent_and_hints(capsys):
+def test_cli_propose_planar_3_link_is_consistent_and_hints(capsys, shared_stages):
+    # The proposal answers from the session's memo (tests/conftest.py): the same call as
+    # tests/test_robust_case.py's planar_proposal; the CLI's parsing and printing still run.
     from dracon.cli import main
 
     assert main(["propose", "--case", "planar-3-link", "--json"]) == 1
