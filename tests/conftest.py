@@ -44,6 +44,8 @@ GROUPS = {
     "paper": ("test_readme.py", "test_robust_case.py", "test_api.py", "test_verify.py",
               "test_certified_numbers.py", "test_trig_model.py", "test_tune.py"),
     "puma": ("test_motors.py", "test_scale.py"),
+    # One Sphinx build of docs/ (``docs_build``) for both files.
+    "docs": ("test_docs.py", "test_docs_offline.py"),
 }
 
 
@@ -51,7 +53,7 @@ GROUPS = {
 # 82, paper 66, puma 35, docs 26, codegen_c 19), the rest in collection
 # order: each worker then takes the next group when it runs dry, and no long
 # group is left to start last.
-FIRST = ("test_report.py", "paper", "puma", "test_docs.py", "test_codegen_c.py")
+FIRST = ("test_report.py", "paper", "puma", "docs", "test_codegen_c.py")
 
 
 def pytest_configure(config):
@@ -218,6 +220,21 @@ def planar3_design(stages):
 def puma_design(stages):
     """``api.design(case="puma560")`` (7 s: the diagonal beta's Nelder-Mead over 6 joints)."""
     return stages.design(case="puma560")
+
+
+@pytest.fixture(scope="session")
+def docs_build(tmp_path_factory):
+    """One ``sphinx -W --keep-going -b html`` build of docs/ (about 3 s of CPU): (the finished
+    process, the html directory). The tests assert on its exit status and stderr."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path_factory.mktemp("docs")
+    run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
+                          "-d", str(out / "doctrees"), str(root / "docs"), str(out / "html")],
+                         capture_output=True, text=True, cwd=root, timeout=300)
+    return run, out / "html"
 
 
 @pytest.fixture(autouse=True)

@@ -10,8 +10,6 @@ import importlib.util
 import io
 import json
 import re
-import subprocess
-import sys
 import tomllib
 import warnings
 from pathlib import Path
@@ -399,12 +397,11 @@ SPHINX = all(importlib.util.find_spec(m) for m in ("sphinx", "myst_parser", "num
 
 
 @pytest.mark.skipif(not SPHINX, reason="sphinx, myst-parser, numpydoc not installed (pip install -e '.[docs]')")
-def test_docs_build_without_warnings(tmp_path):
-    run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
-                          "-d", str(tmp_path / "doctrees"), str(DOCS), str(tmp_path / "html")],
-                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+def test_docs_build_without_warnings(docs_build):
+    # The session's one build (tests/conftest.py; tests/test_docs_offline.py reads its pages).
+    run, html = docs_build
     assert run.returncode == 0 and run.stderr == "", run.stderr
-    assert (tmp_path / "html" / "reference" / "schema.html").exists()
+    assert (html / "reference" / "schema.html").exists()
 
 
 def test_guide_toml_examples_make_valid_designs():

@@ -1,6 +1,6 @@
 """The built docs render their equations without a network (MathJax bundled, not from a CDN).
 
-One Sphinx build of docs/ (about 5 s of CPU); its pages are searched for
+One Sphinx build of docs/ (about 3 s of CPU, shared with tests/test_docs.py); its pages are searched for
 any external URL a page would fetch (script, link, img, iframe sources),
 and, where Debian's chromium is installed, one page with equations is
 rendered by headless Chromium with every network request sent to a closed
@@ -12,7 +12,6 @@ from __future__ import annotations
 import importlib.util
 import re
 import subprocess
-import sys
 import tempfile
 from html.parser import HTMLParser
 from pathlib import Path
@@ -21,8 +20,6 @@ import pytest
 
 from dracon.reports.chromium import FLAGS, find_chromium
 
-ROOT = Path(__file__).resolve().parents[1]
-DOCS = ROOT / "docs"
 NEEDED = ("sphinx", "myst_parser", "numpydoc")
 HAVE = all(importlib.util.find_spec(m) for m in NEEDED) and importlib.util.find_spec("sphinx-mathjax-offline")
 
@@ -44,13 +41,11 @@ class _Fetched(HTMLParser):
 
 
 @pytest.fixture(scope="module")
-def html(tmp_path_factory):
-    out = tmp_path_factory.mktemp("docs")
-    run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
-                          "-d", str(out / "doctrees"), str(DOCS), str(out / "html")],
-                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+def html(docs_build):
+    # The session's one build of docs/ (tests/conftest.py), shared with tests/test_docs.py.
+    run, out = docs_build
     assert run.returncode == 0 and run.stderr == "", run.stderr
-    return out / "html"
+    return out
 
 
 def test_pages_load_mathjax_from_their_own_static_folder(html):
