@@ -77,17 +77,24 @@ def save_figure(fig, out, stem, written):
     FigureError
         A path outside ``out`` (a resolved directory), or a write that fails.
     """
-    for ext, canvas in (("svg", FigureCanvasSVG), ("png", FigureCanvasAgg)):
-        p = _target(out, stem, ext)
-        canvas(fig)
-        # Fixed metadata keeps the files reproducible.
-        meta = {"Date": None} if ext == "svg" else {"Software": None}
-        try:
-            with matplotlib.rc_context({"svg.hashsalt": "dracon"}):
-                fig.savefig(p, format=ext, dpi=120, metadata=meta)
-        except OSError as exc:
-            raise FigureError(f"cannot write {p}: {exc.strerror or exc}") from None
-        written.append(p)
+    paths = [(_target(out, stem, ext), ext, canvas) for ext, canvas in (("svg", FigureCanvasSVG),
+                                                                        ("png", FigureCanvasAgg))]
+    engine = fig.get_layout_engine()
+    try:
+        for p, ext, canvas in paths:
+            canvas(fig)
+            # Fixed metadata keeps the files reproducible.
+            meta = {"Date": None} if ext == "svg" else {"Software": None}
+            try:
+                with matplotlib.rc_context({"svg.hashsalt": "dracon"}):
+                    fig.savefig(p, format=ext, dpi=120, metadata=meta)
+            except OSError as exc:
+                raise FigureError(f"cannot write {p}: {exc.strerror or exc}") from None
+            written.append(p)
+            # The layout the SVG was drawn with is the PNG's too: laid out once, not once per file.
+            fig.set_layout_engine("none")
+    finally:
+        fig.set_layout_engine(engine)
 
 
 def output_dir(out_dir):
