@@ -32,7 +32,7 @@ from __future__ import annotations
 
 from pathlib import Path, PurePath
 
-from dracon.design.cases import case_names, load_case
+from dracon.design.cases import DEFAULT_CASE, case_names, load_case
 from dracon.design.config import Design, load_design
 from dracon.design.synthesis import DesignResult, compute_design
 from dracon.errors import DesignError
@@ -43,8 +43,6 @@ __all__ = ["DEFAULT_CASE", "cases", "load", "design", "latex", "simulate", "veri
 # Above this many joints the sympy face is not built (its expressions grow
 # too large to be worth displaying).
 LATEX_MAX_JOINTS = 3
-
-DEFAULT_CASE = "yuan-book-1988"
 
 _SOURCE_KINDS = "a DesignResult, a Design, a path (str or Path) or a built-in design name"
 

@@ -35,7 +35,8 @@ import textwrap
 import warnings
 from pathlib import Path
 
-from dracon import __version__, api
+from dracon import __version__
+from dracon.design.cases import DEFAULT_CASE
 from dracon.errors import DesignError, DesignWarning, DraconError
 from dracon.results import to_json
 from dracon.verify.certify.results import DEFAULT_WORK
@@ -44,6 +45,20 @@ __all__ = ["main", "CtrlC", "UsageError", "flagged",
            "EXIT_OK", "EXIT_NOT_PASSED", "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
 
 EXIT_OK, EXIT_NOT_PASSED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+class _Api:
+    """:mod:`dracon.api`, imported when a command first calls it: ``--help`` and a command line
+    argparse rejects need none of what it imports (CasADi, SciPy, the design step; ~0.5 s).
+    Each attribute is looked up at call time, so a replaced API function is the one called."""
+
+    def __getattr__(self, name):
+        from dracon import api as module
+
+        return getattr(module, name)
+
+
+api = _Api()
 
 # API parameters whose CLI spelling differs from the argparse dest.
 _PARAM_ALIASES = {"checks": "check", "source": "file", "arithmetic": "engine"}
@@ -111,7 +126,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _add_source(p):
     p.add_argument("file", nargs="?", metavar="FILE", help="TOML design file (default: the built-in --case)")
-    p.add_argument("--case", help=f"built-in design, when no FILE is given (default: {api.DEFAULT_CASE}); "
+    p.add_argument("--case", help=f"built-in design, when no FILE is given (default: {DEFAULT_CASE}); "
                                   "see `dracon cases`")
     p.add_argument("--json", action="store_true", help="print one JSON object (default: readable text)")
 

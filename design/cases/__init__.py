@@ -6,7 +6,10 @@ from importlib import resources
 
 from dracon.errors import DesignError
 
-__all__ = ["case_names", "case_text", "load_case", "case_info"]
+__all__ = ["case_names", "case_text", "load_case", "case_info", "DEFAULT_CASE"]
+
+# The design every command and API call uses when given none: the paper's arm.
+DEFAULT_CASE = "yuan-book-1988"
 
 
 def case_names():
