@@ -45,8 +45,8 @@ def cc(compiler, flags, sources, out, cwd, link=True):
 
 
 @pytest.fixture(scope="module")
-def paper():
-    return api.design(case="yuan-book-1988")
+def paper(paper_design):
+    return paper_design  # api.design(case="yuan-book-1988"), once per process (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")

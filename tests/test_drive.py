@@ -28,8 +28,8 @@ DRIVE_17 = DriveModel(encoder_counts=2**17, velocity="difference", delay=1)
 
 
 @pytest.fixture(scope="module")
-def paper():
-    return api.design(case="yuan-book-1988")
+def paper(paper_design):
+    return paper_design  # api.design(case="yuan-book-1988"), once per process (tests/conftest.py)
 
 
 def _max(a):

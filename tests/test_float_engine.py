@@ -237,10 +237,8 @@ def test_decimal_parameters_are_bracketed():
 
 
 @pytest.fixture(scope="module")
-def paper():
-    from dracon import api
-
-    return api.design()
+def paper(paper_design):
+    return paper_design  # api.design(case="yuan-book-1988"), once per process (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")

@@ -27,8 +27,8 @@ OPTS = SimOptions(t_end=1.0, baselines=False, check=False)
 
 
 @pytest.fixture(scope="module")
-def paper():
-    return api.design(case="yuan-book-1988")
+def paper(paper_design):
+    return paper_design  # api.design(case="yuan-book-1988"), once per process (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")

@@ -20,8 +20,8 @@ from dracon.verify.checks import verify
 
 
 @pytest.fixture(scope="module")
-def paper():
-    return api.design()
+def paper(paper_design):
+    return paper_design  # api.design(case="yuan-book-1988"), once per process (tests/conftest.py)
 
 
 def test_diagnosis_names_a_planted_division_by_zero():

@@ -39,8 +39,8 @@ trajectory = { kind = "trapezoid", q0 = 0.0, qf = 1.0, duration = 2.0, v_max = 0
 
 
 @pytest.fixture(scope="module")
-def paper():
-    return api.design(case="yuan-book-1988")
+def paper(paper_design):
+    return paper_design  # api.design(case="yuan-book-1988"), once per process (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")
