@@ -37,7 +37,7 @@ from dracon.reports.progress import StageProgress
 from dracon.reports.report import SCHEMA_PATH, clean
 from dracon.results import to_json
 
-PAPER_TOML = Path(__file__).resolve().parents[1] / "design" / "cases" / "yuan-book-1988.toml"
+PENDULUM_TOML = Path(__file__).resolve().parent / "data" / "pendulum-move.toml"
 INJECT = "<script>alert(1)</script> **bold** _it_ [link](javascript:alert(2)) | # `tick` <img src=x>"
 # The compute function behind each stage (each imported by its caller at call time, so patchable).
 COMPUTE = (("dracon.api", "compute_design"), ("dracon.verify.checks", "verify"),
@@ -82,9 +82,10 @@ def paper(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def stages(tmp_path_factory):
-    """The paper's stages, each computed once in this process with the report's own settings."""
-    dr = api.design()
+def computed(tmp_path_factory, paper_design):
+    """The paper's stages, each computed once in this process with the report's own settings
+    (the design: the session's, tests/conftest.py; computed in this process all the same)."""
+    dr = paper_design
     vr = api.verify(dr, gap=pipeline.VERIFY_GAP, work=pipeline.VERIFY_WORK)
     sr = api.simulate(dr)
     cg = api.codegen(dr, out=tmp_path_factory.mktemp("cg") / "c", check=True)
@@ -92,23 +93,23 @@ def stages(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def given(stages, tmp_path_factory):
+def given(computed, tmp_path_factory):
     """The paper's report from those results, every stage's compute function raising meanwhile."""
     out = tmp_path_factory.mktemp("given") / "r"
     with pytest.MonkeyPatch.context() as mp:
         _forbid_compute(mp)
-        res = api.report(stages["design"], out=out, verify_result=stages["verify"],
-                         simulate_result=stages["simulate"], codegen_result=stages["codegen"])
+        res = api.report(computed["design"], out=out, verify_result=computed["verify"],
+                         simulate_result=computed["simulate"], codegen_result=computed["codegen"])
     return res, out
 
 
 @pytest.fixture(scope="module")
-def planar3(tmp_path_factory):
+def planar3(tmp_path_factory, planar3_design):
     """The 3-joint planar chain's report, built in this process (its stage results at hand), handed a
     verify result of one cell per quantity (the report's own 20000 cost ~30 s here) and the C sources
     without their compile-and-compare check."""
     root = tmp_path_factory.mktemp("p3")
-    dr = api.design("planar-3-link")
+    dr = planar3_design  # api.design(case="planar-3-link"), the session's (tests/conftest.py)
     vr = api.verify(dr, work=1)
     cg = api.codegen(dr, out=root / "c")  # no check: the paper's report has them all
     return api.report(dr, out=root / "p3", verify_result=vr, codegen_result=cg), root / "p3"
@@ -117,11 +118,13 @@ def planar3(tmp_path_factory):
 @pytest.fixture(scope="module")
 def broken(tmp_path_factory):
     """A design named `int` (no C prefix: codegen fails) with markup in its description, into a
-    directory that holds a stray file (replaced: --force); verify with a tiny budget (not under test)."""
+    directory that holds a stray file (replaced: --force); verify with a tiny budget (not under test).
+    The one-joint pendulum of tests/data (a report of a few seconds; nothing here is about the arm)."""
     root = tmp_path_factory.mktemp("broken")
-    text = PAPER_TOML.read_text()
-    text = re.sub(r'^name = .*$', 'name = "int"', text, count=1, flags=re.M)
-    text = re.sub(r'^description = .*$', f"description = {json.dumps(INJECT)}", text, count=1, flags=re.M)
+    text = PENDULUM_TOML.read_text()
+    text, named = re.subn(r'^name = .*$', f'name = "int"\ndescription = {json.dumps(INJECT)}', text, count=1,
+                          flags=re.M)
+    assert named == 1 and "\ndescription" not in PENDULUM_TOML.read_text()
     src = root / "int.toml"
     src.write_text(text)
     out = root / "out"
@@ -167,25 +170,25 @@ def test_results_json_equals_what_the_stages_computed(planar3):
     assert r["codegen"] == {**cg, "out": "c"}
 
 
-def test_paper_results_equal_a_second_computation(paper, stages):
+def test_paper_results_equal_a_second_computation(paper, computed):
     r = _load(paper[1])
     # Every stage is deterministic: equal to the last bit in another process.
-    assert r["design"] == _same(stages["design"])
-    assert r["verify"] == _same(stages["verify"])
-    assert r["closure"] == _same(stages["verify"].closure)
-    assert r["simulate"] == _same(stages["simulate"])
-    assert r["codegen"] == {**_same(stages["codegen"]), "out": "c"}
+    assert r["design"] == _same(computed["design"])
+    assert r["verify"] == _same(computed["verify"])
+    assert r["closure"] == _same(computed["verify"].closure)
+    assert r["simulate"] == _same(computed["simulate"])
+    assert r["codegen"] == {**_same(computed["codegen"]), "out": "c"}
 
 
-def test_given_results_are_used_as_they_are(given, stages):
+def test_given_results_are_used_as_they_are(given, computed):
     res, out = given
     assert res.complete
     p = res.pipeline
-    assert p.result("design") is stages["design"] and p.result("verify") is stages["verify"]
-    assert p.result("closure") is stages["verify"].closure  # verify's own closure check
-    assert p.result("simulate") is stages["simulate"] and p.result("codegen") is stages["codegen"]
-    src = Path(stages["codegen"].out)
-    for f in stages["codegen"].files:  # the given C sources, copied beside the report
+    assert p.result("design") is computed["design"] and p.result("verify") is computed["verify"]
+    assert p.result("closure") is computed["verify"].closure  # verify's own closure check
+    assert p.result("simulate") is computed["simulate"] and p.result("codegen") is computed["codegen"]
+    src = Path(computed["codegen"].out)
+    for f in computed["codegen"].files:  # the given C sources, copied beside the report
         assert (out / "c" / f).read_bytes() == (src / f).read_bytes(), f
 
 
@@ -209,11 +212,11 @@ def test_the_same_input_gives_the_same_report(paper, given):
             assert a == b, f
 
 
-def test_a_result_of_another_design_is_refused(stages, planar3, tmp_path):
+def test_a_result_of_another_design_is_refused(computed, planar3, tmp_path):
     other = planar3[0].pipeline.result("design")
     with pytest.raises(DesignError) as info:
-        api.report(other, out=tmp_path / "r", verify_result=stages["verify"],
-                   simulate_result=stages["simulate"], codegen_result=stages["codegen"])
+        api.report(other, out=tmp_path / "r", verify_result=computed["verify"],
+                   simulate_result=computed["simulate"], codegen_result=computed["codegen"])
     text = " ".join(info.value.problems)
     for k in ("verify_result", "simulate_result", "codegen_result"):
         assert k in text, k
@@ -222,9 +225,9 @@ def test_a_result_of_another_design_is_refused(stages, planar3, tmp_path):
     assert list(tmp_path.iterdir()) == []  # nothing written
 
 
-def test_results_numbers_agree_with_an_independent_grid(paper, stages):
+def test_results_numbers_agree_with_an_independent_grid(paper, computed):
     res = _load(paper[1])
-    dr = stages["design"]
+    dr = computed["design"]
     # Dense grid (81 x 81) values are attained, so they lie below the sups; the optimizer's sup
     # is within 2 % of the grid's best for this smooth function (measured 0.8 %).
     _, _, norm = matching_grid(dr)
