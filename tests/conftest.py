@@ -49,11 +49,14 @@ GROUPS = {
 }
 
 
-# The longest groups first (CPU seconds of a 2-core run, 2026-12-15: report
-# 82, paper 66, puma 35, docs 26, codegen_c 19), the rest in collection
-# order: each worker then takes the next group when it runs dry, and no long
-# group is left to start last.
-FIRST = ("test_report.py", "paper", "puma", "docs", "test_codegen_c.py")
+# The longest groups first, by CPU seconds (2-worker run at load ~10, 2026-12-15
+# session 4): paper 60, report 41, docs 25, puma 21, codegen_c 17.5, arb_engine
+# 9.6, report_extras 9.4, float_engine 9.3, simulate 8.1, cli 6.2, codegen_cross
+# 4.3; the rest (each under 4 s) in collection order. Each worker takes the
+# next group when it runs dry, so no long group is left to start last.
+FIRST = ("paper", "test_report.py", "docs", "puma", "test_codegen_c.py", "test_arb_engine.py",
+         "test_report_extras.py", "test_float_engine.py", "test_simulate.py", "test_cli.py",
+         "test_codegen_cross.py")
 
 
 def pytest_configure(config):
