@@ -18,6 +18,7 @@ exists by a form), or ``undecided`` (budget ran out before the gap closed).
 from __future__ import annotations
 
 import math
+import pickle
 import time
 from dataclasses import dataclass, field, replace
 
@@ -800,10 +801,18 @@ def _slack_plan(run):
     n, cm = run.result.design.n, run.Q.compact
     if cm is None:
         return None, None, []
-    key = (id(run.result.dynamics), tuple(np.asarray(run.result.beta, float).tolist()))
+    # The differences depend on the design (the model, its box) and beta alone:
+    # keyed by the design's pickled bytes, a fresh design of the same file (another
+    # CLI call or test in the same process) reuses them; by the dynamics'
+    # identity when the design does not pickle.
+    try:
+        ident = pickle.dumps(run.result.design)
+    except (pickle.PicklingError, TypeError, AttributeError):
+        ident = id(run.result.dynamics)
+    key = (ident, tuple(np.asarray(run.result.beta, float).tolist()), run.arithmetic)
     # Only the compact graph dracon builds itself is cached (not one passed in).
     hit = _SLACK_CACHE.get(key) if run.compact is True else None
-    if hit is not None and hit[0] is run.result.dynamics:
+    if hit is not None and (isinstance(ident, bytes) or hit[0] is run.result.dynamics):
         return key, hit, []
     ex = difference_expressions(run.result, cm, run.X)
     names = ["compact_vs_derived_E", "compact_vs_derived_M"] + [f"compact_vs_derived_D[{i}]" for i in range(n)]
