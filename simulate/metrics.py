@@ -134,7 +134,9 @@ class JointMetrics:
 
 
 def _trapz(y, t):
-    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t))) if len(t) > 1 else 0.0
+    # a diverged run (a rejected tune candidate) overflows to inf: that is its value, not a warning
+    with np.errstate(over="ignore", invalid="ignore"):
+        return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t))) if len(t) > 1 else 0.0
 
 
 def _time_fraction(flag, t, span):
@@ -157,7 +159,9 @@ def _full_reversals(psi, rho):
 
 
 def _stats(e, t, span):
-    rms = math.sqrt(_trapz(e**2, t) / span) if span > 0 else float(abs(e[0]))
+    with np.errstate(over="ignore"):  # a diverged run's error squares to inf (its RMS is then inf)
+        e2 = e**2
+    rms = math.sqrt(_trapz(e2, t) / span) if span > 0 else float(abs(e[0]))
     return ErrorStats(float(np.max(np.abs(e))), rms, float(e[-1]))
 
 
