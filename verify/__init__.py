@@ -4,7 +4,7 @@ Modules: ``operating`` (the operating set and the quantities over it),
 ``local_search`` (attained sups by multi-start IPOPT), ``closed_form``
 (exact and ball-arithmetic certificates: Lyapunov, linear sups), ``trig_model``
 (the compact trigonometric model of E, D, M), ``rho`` (the forms of the rho
-bound), ``checks`` (brackets and verdicts), ``widening`` (bounds on the compact
+bound), ``checks`` (the brackets and the verdicts), ``verdicts`` (the result types: Bound, Check, VerifyResult), ``widening`` (bounds on the compact
 graph widened to hold for the derived model), ``weighted`` (the
 beta^1/2-weighted norm of E matching is certified in), ``witness`` (points
 by coordinate name), ``propose`` (the design helper).

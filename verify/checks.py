@@ -20,26 +20,26 @@ from __future__ import annotations
 import math
 import pickle
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
 
 from dracon.errors import DraconError
-from dracon.results import Result, jsonable, plain
 
 from flint import arb
 
 from .closed_form import linear_abs_sup, lyapunov_certificate, up
-from .closure import closure, closure_lines
-from .operating import operating_set, quantities
+from .closure import closure
+from .verdicts import CHECK_NAMES, FORM_NAMES, Bound, Check, VerifyResult
+from .operating import operating_set, quantities, restrict
+from .structured import inverse_problem, load_problem, structured_E, structured_d
 from .trig_model import difference_expressions
 from .weighted import WEIGHTED_WHY, WeightedInertia, inverse_beta, weighted_norm_at
 from .widening import CompactSlack, widen, widen_down
-from .witness import witness_coordinates, witness_text
 from dracon.design.split import inertia_eigen_range, sample_box
 
-from .certify import arb_engine, diagnose, float_engine, inverse, loads, quadratic, shared
+from .certify import arb_engine, diagnose, float_engine, quadratic
 from .certify.results import DEFAULT_WORK
 from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function, pointwise_lhs,
                   pointwise_lp, scalar_form)
@@ -48,8 +48,6 @@ from .local_search import smooth_abs, sup_local
 __all__ = ["Bound", "Check", "VerifyResult", "verify", "restrict", "coordinate_names", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
            "ARITHMETICS", "DIFFERENCE_WORK"]
 
-CHECK_NAMES = ("reference_model", "lyapunov", "matching", "rho", "closure")
-FORM_NAMES = ("scalar_form", "elementwise_form", "pointwise_form")
 _EXCHANGE_ROUNDS = 4
 # Cells of the certified sup of each compact-minus-derived difference (E, M,
 # each D_i): a fixed count, so the widening depends only on the input.
@@ -59,292 +57,6 @@ ARITHMETICS = ("float", "arb")
 # quantity. It converges every built-in case to the default 1 % gap with a
 # wide margin (the most any quantity needs is about 3100 cells, see
 # bench/bench_verify.py); a quantity that reaches it is reported "budget".
-
-
-@dataclass(frozen=True, repr=False)
-class Bound(Result):
-    """A workspace sup, bracketed.
-
-    Attributes
-    ----------
-    name : str
-    lower : float
-        Attained.
-    upper : float
-        Certified (inf when no finite enclosure was found in the budget).
-    witness : (3n,) array
-        Point of the operating set attaining ``lower``.
-    status : str
-        "converged", "budget" (the work ran out first) or "time cap"
-        (stopped, or not started, because ``max_seconds`` had passed; the
-        bracket is the one reached, certified all the same: inf if nothing
-        was bounded).
-    seconds : float
-        Elapsed wall time (reported, never decides anything).
-    work : int
-        Cells the certified branch and bound evaluated for this quantity.
-    arithmetic : str
-        "float" (outward-rounded float64), "arb" (arb balls), or how the
-        bound was obtained when no branch and bound ran ("exact", "derived").
-    why : str
-        When the bound is infinite or its gap above the target: what blew
-        up or ran out, the work spent and what would help
-        (:func:`dracon.verify.certify.diagnose.explain`); "" otherwise.
-    """
-
-    name: str
-    lower: float
-    upper: float
-    witness: np.ndarray
-    status: str
-    seconds: float
-    work: int = 0
-    arithmetic: str = ""
-    why: str = ""
-
-    @property
-    def gap(self):
-        """(upper - lower) / max(|lower|, 1e-300)."""
-        return (self.upper - self.lower) / max(abs(self.lower), 1e-300)
-
-    def gap_text(self):
-        """The gap as a percentage, or "-" for a difference that is 0 up to rounding (compact vs derived)."""
-        if self.name.startswith("compact_vs_derived") or self.upper == 0:
-            return "-"
-        return f"{self.gap:.2%}"
-
-    def __post_init__(self):
-        for k in ("lower", "upper", "seconds"):
-            object.__setattr__(self, k, plain(getattr(self, k)))
-
-    def headline(self):
-        return f"{self.name}: [{self.lower:.8g}, {self.upper:.8g}] gap {self.gap_text()}, {self.status}"
-
-    def summary(self):
-        return f"{self.headline()} ({self.seconds:.2f} s)"
-
-    def to_dict(self):
-        return jsonable({
-            "name": self.name,
-            "lower": self.lower,
-            "upper": self.upper,
-            "gap": self.gap,
-            "witness": self.witness,
-            "witness_coordinates": witness_coordinates(self.witness),
-            "status": self.status,
-            "seconds": self.seconds,
-            "work": self.work,
-            "arithmetic": self.arithmetic,
-            "why": self.why,
-        })
-
-
-@dataclass(frozen=True, repr=False)
-class Check(Result):
-    """A verdict.
-
-    Attributes
-    ----------
-    name : str
-    verdict : str
-        "pass", "fail" or "undecided".
-    lower, upper : float or None
-        The bracketed quantity the verdict rests on.
-    witness : list or None
-        Point of the operating set where the condition breaks (``fail``).
-    message : str
-    why : str
-        For an undecided verdict: what kept it undecided and what would help.
-    """
-
-    name: str
-    verdict: str
-    lower: float | None
-    upper: float | None
-    witness: list | None
-    message: str
-    why: str = ""
-
-    @property
-    def gap(self):
-        if self.lower is None or self.upper is None:
-            return None
-        return (self.upper - self.lower) / max(abs(self.lower), 1e-300)
-
-    def __post_init__(self):
-        for k in ("lower", "upper"):
-            object.__setattr__(self, k, plain(getattr(self, k)))
-
-    def headline(self):
-        return f"{self.name}: {self.verdict}"
-
-    def summary(self):
-        line = f"[{self.verdict.upper():>9}] {self.name}: {self.message}"
-        if witness_coordinates(self.witness) is not None:
-            line += f"\n              witness: {witness_text(self.witness)}"
-        if self.why:
-            line += f"\n              why: {self.why}"
-        return line
-
-    def to_dict(self):
-        return jsonable({
-            "name": self.name,
-            "verdict": self.verdict,
-            "lower": self.lower,
-            "upper": self.upper,
-            "gap": self.gap,
-            "witness": self.witness,
-            "witness_coordinates": witness_coordinates(self.witness),
-            "message": self.message,
-            "why": self.why,
-        })
-
-
-@dataclass(frozen=True, repr=False)
-class VerifyResult(Result):
-    """Everything ``dracon verify`` computes.
-
-    Attributes
-    ----------
-    design : DesignResult
-    opset : OperatingSet
-    bounds : dict of str -> Bound
-    rho_required : dict
-        ``{"scalar", "jointwise", "pointwise"}``: each a per-joint list (from
-        certified upper bounds, hence sufficient) or None (no finite rho by
-        that form), plus ``*_lower`` variants from attained values.
-    checks : tuple of Check
-        The verdicts the exit status rests on (``CHECK_NAMES``).
-    forms : tuple of Check
-        Whether a finite rho exists by each form of the bound
-        (``FORM_NAMES``); reported, not part of the exit status.
-    boundary_layer : list of dict
-    notes : list of str
-    seconds : float
-    closure : ClosureResult or None
-        The closure check's details per joint (:mod:`dracon.verify.closure`):
-        whether each joint's invariant V-level set stays inside its boxes.
-    time_capped : bool
-        Some quantity stopped short, or was not started, because the
-        ``max_seconds`` cap had passed (its status is "time cap").
-    """
-
-    design: object
-    opset: object
-    bounds: dict
-    rho_required: dict
-    checks: tuple
-    forms: tuple
-    boundary_layer: list
-    notes: list = field(default_factory=list)
-    seconds: float = 0.0
-    closure: object = None
-    time_capped: bool = False
-
-    @property
-    def passed(self):
-        return all(c.verdict == "pass" for c in self.checks)
-
-    def _rho_lines(self):
-        """The rho table: each form's least sufficient rho, its necessary one, and the design's rho."""
-        rr = self.rho_required
-        fmt = lambda v: "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
-        lines = ["rho required by each form: sufficient (from certified upper bounds) / necessary "
-                 "(from attained values):"]
-        for form in ("scalar", "jointwise", "pointwise"):
-            hi, lo = rr[form], rr[form + "_lower"]
-            if hi is not None:
-                left = fmt(hi)
-            elif lo is None:
-                left = "no finite rho"
-            else:
-                # A finite necessary rho but none certified: undecided, not "none exists".
-                left = "least rho not certified" if form == "pointwise" else "not certified"
-            right = "no finite rho" if lo is None else fmt(lo)
-            lines.append(f"  {form:<10} {left}  /  {right}")
-        rho_d = [j.rho for j in self.design.design.joints]
-        rho_check = next((c for c in self.checks if c.name == "rho"), None)
-        if rho_check is None:
-            lines.append(f"  design rho {rho_d}")
-        elif rho_check.verdict == "pass":
-            lines.append(f"  design rho {rho_d}: certified sufficient by the pointwise form (the rho check, "
-                         f"max ratio <= {rho_check.upper:.6g})")
-        else:
-            lines.append(f"  design rho {rho_d}: {rho_check.verdict} by the pointwise form (the rho check)")
-        return lines
-
-    def headline(self):
-        counts = [sum(c.verdict == v for c in self.checks) for v in ("pass", "fail", "undecided")]
-        return (f"{self.design.design.name}: {'passed' if self.passed else 'NOT passed'} "
-                f"({counts[0]} pass, {counts[1]} fail, {counts[2]} undecided), "
-                f"{len(self.bounds)} bounds, {self.seconds:.1f} s")
-
-    def to_dict(self):
-        bo = self.design.beta_optimal
-        return jsonable({
-            "case": self.design.design.name,
-            "beta": self.design.beta.tolist(),
-            "operating_set": {"lo": self.opset.lo.tolist(), "hi": self.opset.hi.tolist(),
-                              "variables": "X = [q (n), dq (n), r (n)]"},
-            "checks": [c.to_dict() for c in self.checks],
-            "forms": [c.to_dict() for c in self.forms],
-            "quantities": [b.to_dict() for b in self.bounds.values()],
-            "rho_required": self.rho_required,
-            "rho_design": [j.rho for j in self.design.design.joints],
-            "beta_optimal": {"scalar": bo.scalar, "diagonal": bo.diagonal.tolist()},
-            "boundary_layer": self.boundary_layer,
-            "notes": self.notes,
-            "closure": self.closure,
-            "passed": self.passed,
-            "seconds": self.seconds,
-            "time_capped": self.time_capped,
-        })
-
-    def summary(self):
-        lines = [f"verify {self.design.design.name}: beta = {self.design.beta.tolist()}", ""]
-        lines.append("every sup: lower = attained at a point of the set, upper = certified enclosure")
-        lines.append("(lambda_min_M and mu_min_BMB are infs: there the lower end is certified and the upper attained;")
-        lines.append(" work = cells of the certified branch and bound; arithmetic = how the certified end was computed)")
-        lines.append(f"{'quantity':<29} {'lower':>16} {'upper':>16} {'gap':>8} {'work':>7}  arithmetic")
-        for b in self.bounds.values():
-            lines.append(f"{b.name:<29} {b.lower:>16.8g} {b.upper:>16.8g} {b.gap_text():>8} {b.work:>7}  "
-                         f"{b.arithmetic}")
-        whys = [b.why for b in self.bounds.values() if b.why]
-        if whys:
-            lines.append("")
-            lines.append("why some bounds are infinite or wider than the gap:")
-            lines += [f"  {w}" for w in whys]
-        lines.append("")
-        lines += self._rho_lines()
-        lines.append("")
-        for bl, jd in zip(self.boundary_layer, self.design.design.joints):
-            lines.append(
-                f"boundary layer {jd.name}: ultimate bound ||e|| <= {bl['ultimate_bound']:.4g} "
-                f"(box margin {bl['box_margin']:.4g}), psi = {bl['gain'][0]:.4g} e1 + {bl['gain'][1]:.4g} e2 "
-                f"inside, |s| reaches delta only for ||e|| >= {bl['e_reach']:.4g}"
-            )
-        lines.append("")
-        lines.append("forms of the bound (reported; not part of the verdict):")
-        for c in self.forms:
-            lines += [f"  {x}" for x in c.summary().splitlines()]
-        for note in self.notes:
-            lines.append(f"  note: {note}")
-        if self.closure is not None:
-            lines.append("")
-            lines += closure_lines(self.closure)
-        lines.append("")
-        lines.append("checks:")
-        names = [j.name for j in self.design.design.joints]
-        for c in self.checks:
-            lines.append(f"  {c.summary()}")
-            if witness_coordinates(c.witness) is not None:
-                lines[-1] = f"  {c.summary().splitlines()[0]}"
-                lines.append(f"              witness: {witness_text(c.witness, names)}")
-                if c.why:
-                    lines.append(f"              why: {c.why}")
-        lines.append("")
-        lines.append("all checks pass" if self.passed else "NOT all checks pass")
-        return "\n".join(lines)
 
 
 # ---------------------------------------------------------------------------
@@ -408,18 +120,6 @@ def coordinate_names(n, idx=None):
     """Names of the components ``idx`` of X = [q, dq, r]: ``q1, ..., q1', ..., r1, ...``."""
     names = [f"q{i + 1}" for i in range(n)] + [f"q{i + 1}'" for i in range(n)] + [f"r{i + 1}" for i in range(n)]
     return names if idx is None else [names[int(i)] for i in idx]
-
-
-def restrict(expr, X, lo, hi):
-    """Keep only the components of X that ``expr`` depends on."""
-    dep = np.array(ca.which_depends(expr, X, 1, False), bool)
-    if not dep.any():
-        dep[0] = True
-    idx = np.flatnonzero(dep)
-    Xr = ca.SX.sym("x", idx.size)
-    sub = ca.substitute(expr, X[idx.tolist()], Xr)
-    mid = 0.5 * (lo + hi)
-    return Xr, sub, idx, mid
 
 
 def _max_over_outputs(sub, absolute):
@@ -694,7 +394,7 @@ def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="fl
 def _verify_run(run, plan, t_start):
     """The body of :func:`verify` (workers may be computing ``plan``'s quantities meanwhile)."""
     result = run.result
-    design, opset, bounds, Q = result.design, run.opset, run.bounds, run.Q
+    opset, bounds, Q = run.opset, run.bounds, run.Q
     rho_d = plan.rho_d
     # First what needs no certified quantity, while workers compute them: the
     # closure check (arb) and, when workers run and no clock cap is set, the
@@ -705,10 +405,10 @@ def _verify_run(run, plan, t_start):
     _eigen_bounds(run, slack, plan.eigen)
     _weighted_eigen_bounds(run)
     if plan.inverse is not None:
-        _structured_E(run, plan.inverse)
+        structured_E(run, plan.inverse)
     _model_bounds(run, plan.model, slack)
     if plan.load is not None:
-        _structured_d(run, plan.load)
+        structured_d(run, plan.load)
     k_sup, kx_sup, kb_sup = _linear_bounds(run)
     rho_req, rad = _elementwise_forms(run, k_sup, kx_sup, kb_sup)
     Einf = bounds["norm_inf_E"]
@@ -764,8 +464,8 @@ class _Plan:
         self.rho_d = np.array([j.rho for j in run.result.design.joints])
         self.slack_key, self.slack_hit, self.diffs = _slack_plan(run)
         self.eigen = _eigen_specs(run)
-        self.load = _load_problem(run)
-        self.inverse = _inverse_problem(run, self.rho_d)
+        self.load = load_problem(run)
+        self.inverse = inverse_problem(run, self.rho_d)
         self.model = _model_specs(run, self.rho_d, with_d=self.load is None, with_e=self.inverse is None)
         self.ratio = pointwise_lhs(run.Q, self.rho_d)
 
@@ -853,8 +553,8 @@ def _quiet(_message):
 def _model_specs(run, rho_d, with_d=True, with_e=True):
     """(name, expr, smooth, absolute, widening) of Ebar, d and the norms of E (see :func:`_widening`).
 
-    ``with_d`` False: d is left to the structured-load search (:func:`_structured_d`);
-    ``with_e`` False: Ebar and the norms of E to the structured-inverse search (:func:`_structured_E`).
+    ``with_d`` False: d is left to the structured-load search (:func:`structured_d`);
+    ``with_e`` False: Ebar and the norms of E to the structured-inverse search (:func:`structured_E`).
     """
     Q, n = run.Q, run.result.design.n
     eps = 1e-9
@@ -891,158 +591,6 @@ def _model_bounds(run, specs, slack):
     """Ebar, d and the norms of E (the brackets the rho forms rest on), from :func:`_model_specs`."""
     for name, expr, smooth, absolute, how in specs:
         run.bracket(name, expr, smooth=smooth, absolute=absolute, slack=_widening(slack, how))
-
-
-def _load_problem(run):
-    """(LoadProblem, idx) of D = -beta^-1 M^-1 (c + g + f) on the derived graph, or None where it does not apply.
-
-    It applies in the float arithmetic on the derived graph from 3 joints on
-    (on 2 the per-quantity quadratic path already converges in a few hundred
-    cells, and keeps the numbers the docs cite) when the load is a
-    polynomial in dq (no Coulomb friction).
-    """
-    if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 3:
-        return None
-    dyn, n, Q = run.result.dynamics, run.result.design.n, run.Q
-    q, dq = Q.X[:n], Q.X[n:2 * n]
-    rest = dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
-    load = dyn.c(q, dq) + rest
-    Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, run.lo, run.hi)
-    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
-    vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
-    where = {int(i): k for k, i in enumerate(idx)}
-    args = (sb(Q.M), Xr, vidx, np.asarray(run.result.beta, float), sb(ca.fabs(Q.D)))
-    try:  # c as the Christoffel form of M, which is how derive() builds it
-        P = loads.LoadProblem(args[0], sb(rest), *args[1:], coriolis_of=[where.get(int(idx[k]) - n, -1) for k in vidx])
-    except ValueError:  # a velocity fixed by the box, say: the load as given
-        try:
-            P = loads.LoadProblem(args[0], sb(load), *args[1:])
-        except ValueError:  # e.g. Coulomb friction: the generic path
-            return None
-    return P, idx, Xr
-
-
-def _inverse_problem(run, rho_d):
-    """(InverseProblem, idx, Xr) of every E quantity on the derived graph, or None where it does not apply.
-
-    It applies where :func:`_load_problem` does (float arithmetic, derived
-    graph, from 3 joints on). Rows: the n^2 entries |E_ij| (row-major), the n
-    row sums (``norm_inf_E`` is their max), the n rho-weighted row sums
-    ``sum_j |E_ij| rho_j / rho_i`` (``norm_inf_E_weighted``) and ``||E||_F``
-    (``norm_F_E``), the quantities and names of :func:`_model_specs`.
-    """
-    if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 3:
-        return None
-    Q, n = run.Q, run.result.design.n
-    Xr, _, idx, _ = restrict(Q.M, Q.X, run.lo, run.hi)
-    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
-    W, objs = [], []
-    for i in range(n):
-        for j in range(n):
-            w = np.zeros((n, n))
-            w[i, j] = 1.0
-            W.append(w)
-            objs.append(ca.fabs(Q.E[i, j]))
-    for scale in (np.ones(n), np.asarray(rho_d, float)):
-        for i in range(n):
-            w = np.zeros((n, n))
-            w[i, :] = scale / scale[i]
-            W.append(w)
-            objs.append(sum(ca.fabs(Q.E[i, j]) * float(w[i, j]) for j in range(n)))
-    objs.append(ca.sqrt(ca.sumsqr(Q.E)))
-    try:
-        P = inverse.InverseProblem(sb(Q.M), Xr, np.asarray(run.result.beta, float), sb(ca.vertcat(*objs)),
-                                   weights=np.array(W), frobenius=True)
-    except ValueError:  # M with jumps: the generic path
-        return None
-    return P, idx, Xr
-
-
-def _structured_E(run, built):
-    """Ebar[i,j], norm_inf_E, norm_inf_E_weighted and norm_F_E in one shared search on the structured inverse.
-
-    ``built``: what :func:`_inverse_problem` returned (not None). The search
-    (:func:`dracon.verify.certify.shared.shared_max`) gets n times the
-    per-quantity work. A norm that is a max over rows takes the largest
-    attained and the largest certified value of its rows. Independent
-    re-check: the derived graph's float values at 256 seeded points of the
-    box must not exceed any certified bound.
-    """
-    P, idx, Xr = built
-    t0, n = time.perf_counter(), run.result.design.n
-    run.say("certifying Ebar and the norms of E (one shared search, structured inverse) ...")
-    lo, hi = run.lo[idx], run.hi[idx]
-    work = n * run.limits.work
-    res = shared.shared_max(P, lo, hi, gap=run.gap, work=work, max_seconds=run.limits.seconds_left(),
-                            progress=run.ticker("E", work), evaluator=run.evaluator)
-    S = lo + (hi - lo) * np.random.default_rng(0).random((256, lo.size))
-    seen = np.max([P.eval_float(x) for x in S], axis=0)
-    ups = np.array([r.upper for r in res])
-    if np.any(seen > ups + 1e-12 * np.abs(ups)):  # 1e-12: the float samples' own rounding
-        k = int(np.argmax(seen - ups))
-        raise DraconError(f"E row {k}: sampled value {seen[k]!r} exceeds the certified upper bound {ups[k]!r}: "
-                          "inconsistent certificate, please report")
-    names = [f"Ebar[{i},{j}]" for i in range(n) for j in range(n)]
-    groups = [(nm, [k]) for k, nm in enumerate(names)]
-    m = n * n
-    groups += [("norm_inf_E", list(range(m, m + n))), ("norm_inf_E_weighted", list(range(m + n, m + 2 * n))),
-               ("norm_F_E", [m + 2 * n])]
-    for name, rows in groups:
-        lows = [res[k].lower if res[k].witness is not None else -math.inf for k in rows]
-        k_lo, k_up = rows[int(np.argmax(lows))], rows[int(np.argmax([res[k].upper for k in rows]))]
-        r = res[k_lo]
-        w = 0.5 * (run.lo + run.hi)
-        if r.witness is not None:
-            w[idx] = r.witness
-        b = Bound(name, float(r.lower), float(res[k_up].upper), w, run.limits.status(res[k_up]),
-                  time.perf_counter() - t0, int(r.work), "float", "")
-        why = run.why(name, b.lower, res[k_up], P.Menc.fun, Xr, idx,
-                      diag=lambda: diagnose.diagnose_inverse(P, lo, hi))
-        run.bounds[name] = replace(b, why=why)
-        run.report(run.bounds[name])
-    return True
-
-
-def _structured_d(run, built):
-    """d[i] = sup |D_i| for every i in one shared search on the structured load (:mod:`.certify.loads`).
-
-    ``built``: what :func:`_load_problem` returned (not None). Attained
-    values: the search's and a local optimizer's per row (which must lie
-    below the certified bound: an independent re-check). The search gets n
-    times the per-quantity work.
-    """
-    P, idx, Xr = built
-    t0, n, Q = time.perf_counter(), run.result.design.n, run.Q
-    run.say("certifying d[0..] (one shared search, structured load) ...")
-    lo, hi = run.lo[idx], run.hi[idx]
-    locs = []
-    for i in range(n):
-        Xi, sub, ii, _ = restrict(Q.D[i], Q.X, run.lo, run.hi)
-        loc = sup_local(Xi, ca.fabs(sub), run.lo[ii], run.hi[ii], smooth=smooth_abs(sub, 1e-9), n_samples=512,
-                        n_starts=6)
-        full = 0.5 * (run.lo + run.hi)
-        full[ii] = loc.witness
-        locs.append((loc.value, full))
-    hints = np.array([w[idx] for _, w in locs])
-    work = n * run.limits.work
-    res = shared.shared_max(P, lo, hi, gap=run.gap, work=work, max_seconds=run.limits.seconds_left(),
-                            lower_hint=hints, progress=run.ticker("d[0..]", work), evaluator=run.evaluator)
-    for i, r in enumerate(res):
-        val, wloc = locs[i]
-        if val > r.upper:
-            raise DraconError(f"d[{i}]: attained value {val!r} exceeds the certified upper bound {r.upper!r}: "
-                              "inconsistent certificate, please report")
-        better = r.witness is not None and r.lower >= val
-        w = 0.5 * (run.lo + run.hi)
-        if better:
-            w[idx] = r.witness
-        lower = float(r.lower) if better else float(val)
-        b = Bound(f"d[{i}]", lower, float(r.upper), w if better else wloc, run.limits.status(r), time.perf_counter() - t0,
-                  int(r.work), "float", "")
-        why = run.why(b.name, lower, r, P.ingredients, Xr, idx, diag=lambda: diagnose.diagnose_inverse(P, lo, hi))
-        run.bounds[b.name] = replace(b, why=why)
-        run.report(run.bounds[b.name])
-    return True
 
 
 def _linear_bounds(run):

@@ -21,7 +21,7 @@ from dracon.errors import DesignError
 
 from .trig_model import CompactModel, compact_model
 
-__all__ = ["OperatingSet", "reference_range", "operating_set", "Quantities", "quantities", "COMPACT_MAX_JOINTS"]
+__all__ = ["OperatingSet", "reference_range", "operating_set", "Quantities", "quantities", "COMPACT_MAX_JOINTS", "restrict"]
 
 # Chains up to this many joints are certified on the compact graph (widened
 # by its certified difference to the derived one). Measured on planar-3-link:
@@ -164,3 +164,15 @@ def quantities(result, compact=True):
     kx = ca.vertcat(*[ca.dot(ca.DM(g.K_x), ca.vertcat(q[j], dq[j])) for j, g in enumerate(result.joints)])
     kb = ca.vertcat(*[g.K_b * r[j] for j, g in enumerate(result.joints)])
     return Quantities(X, E, D, kx + kb, M, cm)
+
+
+def restrict(expr, X, lo, hi):
+    """Keep only the components of X that ``expr`` depends on."""
+    dep = np.array(ca.which_depends(expr, X, 1, False), bool)
+    if not dep.any():
+        dep[0] = True
+    idx = np.flatnonzero(dep)
+    Xr = ca.SX.sym("x", idx.size)
+    sub = ca.substitute(expr, X[idx.tolist()], Xr)
+    mid = 0.5 * (lo + hi)
+    return Xr, sub, idx, mid

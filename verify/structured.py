@@ -1,0 +1,181 @@
+"""Certified E and d quantities from 3 joints on, each set in one shared search.
+
+For n >= 3 (float arithmetic, derived graph) :func:`dracon.verify.checks.verify`
+bounds the entries and norms of E = beta^-1 M^-1 - I on the structured
+inverse (:mod:`dracon.verify.certify.inverse`) and every d[i] on the
+structured load (:mod:`dracon.verify.certify.loads`), each in one
+:func:`dracon.verify.certify.shared.shared_max` search, instead of one
+branch and bound per quantity. ``run`` is the verify run of
+:mod:`dracon.verify.checks` (its box ``lo``/``hi``, quantities ``Q``, limits,
+progress and reporting).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+
+from dracon.errors import DraconError
+
+from .certify import diagnose, inverse, loads, shared
+from .local_search import smooth_abs, sup_local
+from .operating import restrict
+from .verdicts import Bound
+
+__all__ = ["load_problem", "inverse_problem", "structured_E", "structured_d"]
+
+
+def load_problem(run):
+    """(LoadProblem, idx) of D = -beta^-1 M^-1 (c + g + f) on the derived graph, or None where it does not apply.
+
+    It applies in the float arithmetic on the derived graph from 3 joints on
+    (on 2 the per-quantity quadratic path already converges in a few hundred
+    cells, and keeps the numbers the docs cite) when the load is a
+    polynomial in dq (no Coulomb friction).
+    """
+    if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 3:
+        return None
+    dyn, n, Q = run.result.dynamics, run.result.design.n, run.Q
+    q, dq = Q.X[:n], Q.X[n:2 * n]
+    rest = dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
+    load = dyn.c(q, dq) + rest
+    Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, run.lo, run.hi)
+    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
+    where = {int(i): k for k, i in enumerate(idx)}
+    args = (sb(Q.M), Xr, vidx, np.asarray(run.result.beta, float), sb(ca.fabs(Q.D)))
+    try:  # c as the Christoffel form of M, which is how derive() builds it
+        P = loads.LoadProblem(args[0], sb(rest), *args[1:], coriolis_of=[where.get(int(idx[k]) - n, -1) for k in vidx])
+    except ValueError:  # a velocity fixed by the box, say: the load as given
+        try:
+            P = loads.LoadProblem(args[0], sb(load), *args[1:])
+        except ValueError:  # e.g. Coulomb friction: the generic path
+            return None
+    return P, idx, Xr
+
+
+def inverse_problem(run, rho_d):
+    """(InverseProblem, idx, Xr) of every E quantity on the derived graph, or None where it does not apply.
+
+    It applies where :func:`load_problem` does (float arithmetic, derived
+    graph, from 3 joints on). Rows: the n^2 entries |E_ij| (row-major), the n
+    row sums (``norm_inf_E`` is their max), the n rho-weighted row sums
+    ``sum_j |E_ij| rho_j / rho_i`` (``norm_inf_E_weighted``) and ``||E||_F``
+    (``norm_F_E``), the quantities and names of the generic path (``checks._model_specs``).
+    """
+    if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 3:
+        return None
+    Q, n = run.Q, run.result.design.n
+    Xr, _, idx, _ = restrict(Q.M, Q.X, run.lo, run.hi)
+    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    W, objs = [], []
+    for i in range(n):
+        for j in range(n):
+            w = np.zeros((n, n))
+            w[i, j] = 1.0
+            W.append(w)
+            objs.append(ca.fabs(Q.E[i, j]))
+    for scale in (np.ones(n), np.asarray(rho_d, float)):
+        for i in range(n):
+            w = np.zeros((n, n))
+            w[i, :] = scale / scale[i]
+            W.append(w)
+            objs.append(sum(ca.fabs(Q.E[i, j]) * float(w[i, j]) for j in range(n)))
+    objs.append(ca.sqrt(ca.sumsqr(Q.E)))
+    try:
+        P = inverse.InverseProblem(sb(Q.M), Xr, np.asarray(run.result.beta, float), sb(ca.vertcat(*objs)),
+                                   weights=np.array(W), frobenius=True)
+    except ValueError:  # M with jumps: the generic path
+        return None
+    return P, idx, Xr
+
+
+def structured_E(run, built):
+    """Ebar[i,j], norm_inf_E, norm_inf_E_weighted and norm_F_E in one shared search on the structured inverse.
+
+    ``built``: what :func:`inverse_problem` returned (not None). The search
+    (:func:`dracon.verify.certify.shared.shared_max`) gets n times the
+    per-quantity work. A norm that is a max over rows takes the largest
+    attained and the largest certified value of its rows. Independent
+    re-check: the derived graph's float values at 256 seeded points of the
+    box must not exceed any certified bound.
+    """
+    P, idx, Xr = built
+    t0, n = time.perf_counter(), run.result.design.n
+    run.say("certifying Ebar and the norms of E (one shared search, structured inverse) ...")
+    lo, hi = run.lo[idx], run.hi[idx]
+    work = n * run.limits.work
+    res = shared.shared_max(P, lo, hi, gap=run.gap, work=work, max_seconds=run.limits.seconds_left(),
+                            progress=run.ticker("E", work), evaluator=run.evaluator)
+    S = lo + (hi - lo) * np.random.default_rng(0).random((256, lo.size))
+    seen = np.max([P.eval_float(x) for x in S], axis=0)
+    ups = np.array([r.upper for r in res])
+    if np.any(seen > ups + 1e-12 * np.abs(ups)):  # 1e-12: the float samples' own rounding
+        k = int(np.argmax(seen - ups))
+        raise DraconError(f"E row {k}: sampled value {seen[k]!r} exceeds the certified upper bound {ups[k]!r}: "
+                          "inconsistent certificate, please report")
+    names = [f"Ebar[{i},{j}]" for i in range(n) for j in range(n)]
+    groups = [(nm, [k]) for k, nm in enumerate(names)]
+    m = n * n
+    groups += [("norm_inf_E", list(range(m, m + n))), ("norm_inf_E_weighted", list(range(m + n, m + 2 * n))),
+               ("norm_F_E", [m + 2 * n])]
+    for name, rows in groups:
+        lows = [res[k].lower if res[k].witness is not None else -math.inf for k in rows]
+        k_lo, k_up = rows[int(np.argmax(lows))], rows[int(np.argmax([res[k].upper for k in rows]))]
+        r = res[k_lo]
+        w = 0.5 * (run.lo + run.hi)
+        if r.witness is not None:
+            w[idx] = r.witness
+        b = Bound(name, float(r.lower), float(res[k_up].upper), w, run.limits.status(res[k_up]),
+                  time.perf_counter() - t0, int(r.work), "float", "")
+        why = run.why(name, b.lower, res[k_up], P.Menc.fun, Xr, idx,
+                      diag=lambda: diagnose.diagnose_inverse(P, lo, hi))
+        run.bounds[name] = replace(b, why=why)
+        run.report(run.bounds[name])
+    return True
+
+
+def structured_d(run, built):
+    """d[i] = sup |D_i| for every i in one shared search on the structured load (:mod:`.certify.loads`).
+
+    ``built``: what :func:`load_problem` returned (not None). Attained
+    values: the search's and a local optimizer's per row (which must lie
+    below the certified bound: an independent re-check). The search gets n
+    times the per-quantity work.
+    """
+    P, idx, Xr = built
+    t0, n, Q = time.perf_counter(), run.result.design.n, run.Q
+    run.say("certifying d[0..] (one shared search, structured load) ...")
+    lo, hi = run.lo[idx], run.hi[idx]
+    locs = []
+    for i in range(n):
+        Xi, sub, ii, _ = restrict(Q.D[i], Q.X, run.lo, run.hi)
+        loc = sup_local(Xi, ca.fabs(sub), run.lo[ii], run.hi[ii], smooth=smooth_abs(sub, 1e-9), n_samples=512,
+                        n_starts=6)
+        full = 0.5 * (run.lo + run.hi)
+        full[ii] = loc.witness
+        locs.append((loc.value, full))
+    hints = np.array([w[idx] for _, w in locs])
+    work = n * run.limits.work
+    res = shared.shared_max(P, lo, hi, gap=run.gap, work=work, max_seconds=run.limits.seconds_left(),
+                            lower_hint=hints, progress=run.ticker("d[0..]", work), evaluator=run.evaluator)
+    for i, r in enumerate(res):
+        val, wloc = locs[i]
+        if val > r.upper:
+            raise DraconError(f"d[{i}]: attained value {val!r} exceeds the certified upper bound {r.upper!r}: "
+                              "inconsistent certificate, please report")
+        better = r.witness is not None and r.lower >= val
+        w = 0.5 * (run.lo + run.hi)
+        if better:
+            w[idx] = r.witness
+        lower = float(r.lower) if better else float(val)
+        b = Bound(f"d[{i}]", lower, float(r.upper), w if better else wloc, run.limits.status(r), time.perf_counter() - t0,
+                  int(r.work), "float", "")
+        why = run.why(b.name, lower, r, P.ingredients, Xr, idx, diag=lambda: diagnose.diagnose_inverse(P, lo, hi))
+        run.bounds[b.name] = replace(b, why=why)
+        run.report(run.bounds[b.name])
+    return True
