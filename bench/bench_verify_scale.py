@@ -150,8 +150,8 @@ def run_arm(case, gap, target_s, args):
     names, P, idx, op, Q = e_problem(result)
     n = result.design.n
     exprs = _sample_exprs(Q, names, n)
-    # the sampled maximizers seed the searches' attained values (the sampling
-    # is timed apart: it is the baseline printed beside the brackets)
+    # with --e-hints the sampled maximizers seed the E search's attained values
+    # (the sampling is timed apart: it is the baseline printed beside the brackets)
     t_s = time.perf_counter()
     e_hints = sampled_hints(exprs, names, Q.X, op, args.samples, idx) if args.e_hints else None
     t_s = time.perf_counter() - t_s
@@ -166,8 +166,8 @@ def run_arm(case, gap, target_s, args):
     print(f"\n{case}: design {t_design:.1f} s; E-quantities (one shared search) {e_s:.1f} s wall / {e_cpu:.1f} s "
           f"CPU, {res[0].work} cells; d-quantities (one shared search) {d_s:.1f} s wall / {d_cpu:.1f} s CPU, "
           f"{dres[0].work} cells; all {total:.1f} s (CPU {e_cpu + d_cpu:.1f} s; load average "
-          f"{os.getloadavg()[0]:.1f}; the sampled maximizers seed the attained values, sampling "
-          f"{t_s:.1f} s not counted)")
+          f"{os.getloadavg()[0]:.1f}; the sampled maximizers seed the d search's attained values, and the E "
+          f"search's with --e-hints; sampling {t_s:.1f} s not counted)")
     print(f"  {'quantity':<16} {'lower':>12} {'upper':>12} {'gap':>8} {'sampled max':>12} {'status':>9}")
     worst = 0.0
     for nm, lo_, up_, st, _ in rows:

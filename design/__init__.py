@@ -7,7 +7,7 @@ derivation: M, C, c, g, fd, E, D as CasADi Functions; the sympy face),
 ``split`` (the decentralized split and the matching condition), ``gains``
 (reference models, K_x, K_b, P by ``control.lyap``), ``law`` (the per-joint
 control law as one CasADi Function), ``trajectory`` (desired trajectories as
-piecewise polynomials), ``config`` (design files), ``synthesis`` (the design
+piecewise polynomials), ``config`` (design files: parsing and validation), ``spec`` (the validated Design it returns), ``synthesis`` (the design
 step), ``cases`` (the built-in designs).
 
 Nothing here imports a later stage (verify, simulate, codegen, reports).

@@ -53,7 +53,6 @@ import math
 import re
 import tomllib
 import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +62,7 @@ from dracon.errors import DesignError, DesignWarning
 from . import models, plausibility
 from . import schema as sch
 from .drive_model import DRIVE_KEYS, DriveModel
+from .spec import Claims, Design, JointDesign
 from .gains import ReferenceModel
 from .robot import DHLink, Drive, PlanarLink, PointMass, dh_chain, planar_chain
 from .trajectory import Quintic, TrajectoryError, Trapezoid
@@ -81,108 +81,6 @@ _C_KEYWORDS = frozenset(
     sizeof static struct switch typedef union unsigned void volatile while
     _Bool _Complex _Imaginary main errno assert""".split()
 )
-
-
-@dataclass(frozen=True)
-class JointDesign:
-    """Design choices for one joint.
-
-    Attributes
-    ----------
-    name : str
-    reference : ReferenceModel
-    Q : (2, 2) array
-    rho, delta, alpha : float
-    position, velocity : (2,) arrays
-        [low, high] of the workspace box for q_i and dq_i.
-    trajectory : Trapezoid or Quintic
-    """
-
-    name: str
-    reference: ReferenceModel
-    Q: np.ndarray
-    rho: float
-    delta: float
-    alpha: float
-    position: np.ndarray
-    velocity: np.ndarray
-    trajectory: object
-
-
-@dataclass(frozen=True)
-class Claims:
-    """Numbers a source states about the design, to be checked, not trusted.
-
-    Each attribute is None when not stated.
-    """
-
-    source: str = ""
-    inertia_eigenvalues: tuple | None = None
-    K_x: tuple | None = None
-    K_b: float | None = None
-    P: tuple | None = None
-    matching: bool | None = None
-    accel_time: float | None = None
-    acceleration: float | None = None
-    positions_converge: bool | None = None
-    integral_faster: bool | None = None
-
-
-@dataclass(frozen=True, repr=False)
-class Design:
-    """A validated design.
-
-    Attributes
-    ----------
-    name : str
-    description : str
-    robot : SerialChain
-        With gravity already removed when ``gravity`` is false.
-    gravity : bool
-    beta : (n,) array or str
-        Per-joint beta, or ``"optimal"`` (resolved by the design step).
-    joints : tuple of JointDesign
-    claims : Claims
-    source : str
-        File path or built-in case name.
-    simulate : dict
-        The ``[simulate]`` table (keys of ``SIMULATE_KEYS``), checked for
-        meaning by ``dracon.simulate.SimOptions``.
-    drive : DriveModel
-        The ``[drive]`` table: encoder, velocity estimate, delay, torque
-        limits of the sampled-data run (default: the ideal drive).
-    """
-
-    name: str
-    description: str
-    robot: object
-    gravity: bool
-    beta: object
-    joints: tuple
-    claims: Claims = field(default_factory=Claims)
-    source: str = ""
-    simulate: dict = field(default_factory=dict)
-    drive: DriveModel = field(default_factory=DriveModel)
-
-    @property
-    def n(self):
-        return len(self.joints)
-
-    def __repr__(self):
-        beta = self.beta if isinstance(self.beta, str) else "[" + ", ".join(f"{b:g}" for b in self.beta) + "]"
-        return f"<Design {self.name}: robot {self.robot.name}, {self.n} joints, beta = {beta}>"
-
-    @property
-    def q_box(self):
-        """(lo, hi): (n,) arrays of the joint-position box."""
-        b = np.array([j.position for j in self.joints])
-        return b[:, 0], b[:, 1]
-
-    @property
-    def dq_box(self):
-        """(lo, hi): (n,) arrays of the joint-velocity box."""
-        b = np.array([j.velocity for j in self.joints])
-        return b[:, 0], b[:, 1]
 
 
 # --------------------------------------------------------------------------
