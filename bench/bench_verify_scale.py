@@ -50,10 +50,10 @@ import numpy as np
 from dracon import api
 from dracon.verify.certify import parallel
 from dracon.verify.certify.inverse import InverseProblem
-from dracon.verify.certify.loads import LoadProblem
 from dracon.verify.certify.shared import shared_max
 from dracon.verify.checks import restrict
 from dracon.verify.operating import operating_set, quantities
+from dracon.verify.structured import load_problem_on
 
 
 def e_problem(result):
@@ -104,19 +104,12 @@ def _cpu():
 
 
 def d_problem(result, Q, op):
-    """(LoadProblem, idx) of the d-quantities of a design (derived graph; the Coriolis term as the
-    Christoffel form of M, which is how ``derive`` builds it)."""
-    n, dyn = result.design.n, result.dynamics
-    q, dq = Q.X[:n], Q.X[n:2 * n]
-    rest = dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
-    load = dyn.c(q, dq) + rest
-    Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, op.lo, op.hi)
-    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
-    vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
-    where = {int(i): k for k, i in enumerate(idx)}
-    qpos = [where.get(int(idx[k]) - n, -1) for k in vidx]
-    beta = np.asarray(result.beta, float)
-    return LoadProblem(sb(Q.M), sb(rest), Xr, vidx, beta, sb(ca.fabs(Q.D)), coriolis_of=qpos), idx
+    """(LoadProblem, idx) of the d-quantities of a design: the problem ``dracon verify`` builds for
+    n >= 3 (:func:`dracon.verify.structured.load_problem_on`)."""
+    built = load_problem_on(result, Q, op.lo, op.hi)
+    if built is None:
+        raise SystemExit(f"{result.design.name}: the load is not a polynomial in dq; no structured d search")
+    return built[0], built[1]
 
 
 def sampled_max(expr, X, op, n_samples, seed=0, point=False):

@@ -26,11 +26,11 @@ from .local_search import smooth_abs, sup_local
 from .operating import restrict
 from .verdicts import Bound
 
-__all__ = ["load_problem", "inverse_problem", "structured_E", "structured_d"]
+__all__ = ["load_problem", "load_problem_on", "inverse_problem", "structured_E", "structured_d"]
 
 
 def load_problem(run):
-    """(LoadProblem, idx) of D = -beta^-1 M^-1 (c + g + f) on the derived graph, or None where it does not apply.
+    """(LoadProblem, idx, Xr) of D = -beta^-1 M^-1 (c + g + f) on the derived graph, or None where it does not apply.
 
     It applies in the float arithmetic on the derived graph from 3 joints on
     (on 2 the per-quantity quadratic path already converges in a few hundred
@@ -39,16 +39,27 @@ def load_problem(run):
     """
     if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 3:
         return None
-    dyn, n, Q = run.result.dynamics, run.result.design.n, run.Q
+    return load_problem_on(run.result, run.Q, run.lo, run.hi)
+
+
+def load_problem_on(result, Q, lo, hi):
+    """(LoadProblem, idx, Xr) of a design's D on the box [lo, hi] of X = [q, dq, r] (derived graph ``Q``),
+    or None when the load is not a polynomial in dq (e.g. Coulomb friction).
+
+    idx: the components of X the problem's variables Xr stand for. The
+    Coriolis term is taken as the Christoffel form of M, which is how
+    ``derive`` builds it, else the load as given.
+    """
+    dyn, n = result.dynamics, result.design.n
     q, dq = Q.X[:n], Q.X[n:2 * n]
     rest = dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
     load = dyn.c(q, dq) + rest
-    Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, run.lo, run.hi)
+    Xr, _, idx, _ = restrict(ca.vertcat(ca.vec(Q.M), load, Q.D), Q.X, lo, hi)
     sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
     vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
     where = {int(i): k for k, i in enumerate(idx)}
-    args = (sb(Q.M), Xr, vidx, np.asarray(run.result.beta, float), sb(ca.fabs(Q.D)))
-    try:  # c as the Christoffel form of M, which is how derive() builds it
+    args = (sb(Q.M), Xr, vidx, np.asarray(result.beta, float), sb(ca.fabs(Q.D)))
+    try:  # c as the Christoffel form of M
         P = loads.LoadProblem(args[0], sb(rest), *args[1:], coriolis_of=[where.get(int(idx[k]) - n, -1) for k in vidx])
     except ValueError:  # a velocity fixed by the box, say: the load as given
         try:
