@@ -32,6 +32,7 @@ Layout of a design file (dracon docs, "Design files")::
     rho = 1000.0
     delta = 5.0
     alpha = 2000.0
+    # w0 = "holding"               # optional: w_i(0), N m or "holding" (default 0)
     position = [0.0, 1.5]          # workspace box of q_i, rad
     velocity = [-0.5, 0.5]         # workspace box of dq_i, rad/s
     trajectory = { kind = "trapezoid", q0 = 0.0, qf = 1.5, duration = 5.0, v_max = 0.4 }
@@ -64,6 +65,7 @@ from . import schema as sch
 from .drive_model import DRIVE_KEYS, DriveModel
 from .spec import Claims, Design, JointDesign
 from .gains import ReferenceModel
+from .law import W0_HOLDING
 from .robot import DHLink, Drive, PlanarLink, PointMass, dh_chain, planar_chain
 from .trajectory import Quintic, TrajectoryError, Trapezoid
 
@@ -461,7 +463,8 @@ def _joint(v, p, raw, defaults, robot_name, robot_joint=None):
     pos = v.interval(where("position"), get("position")) if "position" in merged else get("position")
     vel = v.interval(where("velocity"), get("velocity")) if "velocity" in merged else get("velocity")
     traj = _trajectory(v, where("trajectory"), get("trajectory")) if "trajectory" in merged else get("trajectory")
-    if _any_none(name, ref, Q, rho, delta, alpha, pos, vel, traj):
+    w0 = _w0(v, where("w0"), merged["w0"]) if "w0" in merged else 0.0
+    if _any_none(name, ref, Q, rho, delta, alpha, pos, vel, traj, w0):
         return None
     # The desired trajectory must stay in the operating set it is verified on.
     ts = np.linspace(0.0, traj.duration, 2001)
@@ -476,7 +479,18 @@ def _joint(v, p, raw, defaults, robot_name, robot_joint=None):
         return None
     if not where("position").startswith("robot."):  # a robot's own limits are not the user's typo
         v.warnings += plausibility.box_warnings(where("position"), pos)
-    return JointDesign(name, ref, Q, rho, delta, alpha, pos, vel, traj)
+    return JointDesign(name, ref, Q, rho, delta, alpha, pos, vel, traj, w0)
+
+
+def _w0(v, p, raw):
+    """w_i(0): a number (N m) or "holding"; None (with the problem recorded) otherwise."""
+    if isinstance(raw, str):
+        if raw == W0_HOLDING:
+            return raw
+        v.err(p, f'must be a number (N m) or "{W0_HOLDING}", got {_show(raw)}')
+        return None
+    x = v.num(p, raw)
+    return None if x is None else x + 0.0  # -0.0 -> 0.0
 
 
 _TRAJECTORY_KINDS = ("trapezoid", "quintic")

@@ -15,6 +15,13 @@ Joint i's Function takes joint i's signals only (``q``, ``dq``, ``qm``,
 what the generated code can prove. (3-5) without the integral signal is the
 same law with ``w = 0`` held (``w(0) = 0`` and ``w' = 0``).
 
+The integral signal starts at w_i(0) = 0 (docs/method.md s.4) unless the
+design gives a joint's ``w0`` (a number, or ``"holding"``: the nominal
+model's holding torque g_i(q_d(0)), computed once offline); that is a
+documented deviation from s.4 (the paper states only w_i').
+:func:`initial_integral` resolves it for every consumer (both simulations,
+the generated C's initial state).
+
 The sampled-data step (:func:`joint_step`) holds u over a period h and
 advances the integral signal by the explicit Euler step of (3-15),
 ``w_next = w + h alpha_i s_i``, computed from the law's own ``w_dot``.
@@ -25,11 +32,15 @@ from __future__ import annotations
 import math
 
 import casadi as ca
+import numpy as np
 
 from dracon.errors import DesignError
 
 __all__ = ["JOINT_INPUTS", "JOINT_OUTPUTS", "STEP_OUTPUTS", "joint_law", "joint_step", "arm_law",
-           "arm_step", "joint_laws"]
+           "arm_step", "joint_laws", "initial_integral", "W0_HOLDING"]
+
+W0_HOLDING = "holding"
+"""str: the ``w0`` value meaning the nominal model's holding torque at the trajectory's start."""
 
 JOINT_INPUTS = ("q", "dq", "qm", "dqm", "r", "w")
 JOINT_OUTPUTS = ("u", "s", "psi", "w_dot")
@@ -156,3 +167,34 @@ def arm_step(design_result, period, *, psi=True, integral=True):
     steps = tuple(joint_step(f, period, integral=integral, name=f"step_{i}")
                   for i, f in enumerate(joint_laws(design_result, psi=psi)))
     return _arm(steps, "arm_step", STEP_OUTPUTS)
+
+
+def initial_integral(design_result):
+    """w(0) of every joint: the design's ``w0``, ``"holding"`` resolved ((n,) array, N m).
+
+    ``"holding"`` is g_i(q_d(0)) of the design's own (nominal) derived model
+    at the desired start: with the plant at rest there (x = x_m, r = q_d(0))
+    the law's other terms vanish, so u_i(0) = w_i(0) holds the nominal arm.
+    It is a constant of the design, computed once offline; each joint's law
+    still reads only its own signals at run time.
+
+    Parameters
+    ----------
+    design_result : DesignResult
+
+    Returns
+    -------
+    (n,) array
+        0 for every joint that gives no ``w0`` (docs/method.md s.4).
+    """
+    d = design_result.design
+    w0 = np.zeros(d.n)
+    holding = [i for i, jd in enumerate(d.joints) if isinstance(jd.w0, str)]
+    if holding:
+        q0 = np.array([float(jd.trajectory.evaluate([0.0])[0][0]) for jd in d.joints])
+        g = np.asarray(design_result.dynamics.g(q0), float).ravel()
+        w0[holding] = g[holding]
+    for i, jd in enumerate(d.joints):
+        if not isinstance(jd.w0, str):
+            w0[i] = float(jd.w0)
+    return w0

@@ -238,6 +238,12 @@ _JOINT = SchemaTable(
            "the layer.", True, constraint="> 0"),
         _f("alpha", "number", "Integral gain alpha_i of w_i' = alpha_i s_i (3-15).", True,
            constraint="> 0"),
+        _f("w0", "number or \"holding\"", "Initial integral signal w_i(0) of (3-13), (3-15); "
+           "\"holding\" is the holding torque g_i(q(0)) of the nominal model at the trajectory's "
+           "start (computed once from the derived model, so each joint's law still uses only its "
+           "own signals). A value other than 0 deviates from docs/method.md s.4, which states "
+           "w_i(0) = 0 (the paper gives only w_i'); the law without the integral signal (3-5) "
+           "keeps w = 0.", default="0.0", constraint=_NUMBER + ', or "holding"', unit="N m"),
         _f("position", "list of 2 numbers", "[low, high] box of q_i over which every bound is "
            "verified; the trajectory must stay in it.", True, constraint="low < high; a bound "
            "beyond a full turn (|q| > 2 pi) is accepted with a warning", unit="rad"),

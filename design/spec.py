@@ -30,6 +30,12 @@ class JointDesign:
     position, velocity : (2,) arrays
         [low, high] of the workspace box for q_i and dq_i.
     trajectory : Trapezoid or Quintic
+    w0 : float or str
+        Initial integral signal w_i(0), N m, or ``"holding"`` (the nominal
+        model's holding torque g_i(q(0)) at the trajectory's start, resolved
+        by :func:`dracon.design.law.initial_integral`). Default 0, as
+        docs/method.md s.4 states it; any other value is a documented
+        deviation from that statement (the paper gives only w_i').
     """
 
     name: str
@@ -41,6 +47,7 @@ class JointDesign:
     position: np.ndarray
     velocity: np.ndarray
     trajectory: object
+    w0: object = 0.0
 
 
 @dataclass(frozen=True)

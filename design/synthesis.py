@@ -17,6 +17,7 @@ from dracon.errors import DesignError
 from dracon.results import Result, jsonable
 
 from .gains import LyapunovError, joint_gains
+from .law import initial_integral
 from .split import inertia_eigen_range, optimal_beta, sup_norm_E
 
 __all__ = ["Finding", "DesignResult", "compute_design"]
@@ -112,8 +113,9 @@ class DesignResult(Result):
                     "alpha": jd.alpha,
                     "position": jd.position.tolist(),
                     "velocity": jd.velocity.tolist(),
+                    **_w0_entry(jd, w0),
                 }
-                for jd, g in zip(d.joints, self.joints)
+                for jd, g, w0 in zip(d.joints, self.joints, initial_integral(self))
             ],
             "inertia_eigenvalues": {
                 "min": self.eigen.min,
@@ -177,6 +179,11 @@ class DesignResult(Result):
                 f"  Q = {_fmt(g.Q)}, P = {_fmt(g.P)} (residual {g.lyapunov_residual:.1e})",
                 f"  rho = {jd.rho:g}, delta = {jd.delta:g}, alpha = {jd.alpha:g}",
             ]
+            if _has_w0(jd):
+                w0 = initial_integral(self)[d.joints.index(jd)]
+                lines.append(f"  w(0) = {w0:.6g} N m (w0 = {jd.w0 if isinstance(jd.w0, str) else f'{jd.w0:g}'}"
+                             f"{': the nominal holding torque g_i(q_d(0))' if isinstance(jd.w0, str) else ''}; "
+                             f"{W0_DEVIATION})")
         lines.append("")
         if self.findings:
             lines.append(f"findings ({len(self.findings)}):")
@@ -191,6 +198,22 @@ class DesignResult(Result):
 _NORM_NAME = "unweighted 2-norm ||E||_2 (largest singular value)"
 _CERTIFIED_BY = ("dracon verify certifies matching, for any n, in the beta^1/2-weighted 2-norm "
                  "||B^1/2 E B^-1/2||_2 (and for n = 2 in this one)")
+
+
+# Said wherever a w0 other than 0 is shown.
+W0_DEVIATION = ("not 0: a documented deviation from docs/method.md s.4, which states w_i(0) = 0 "
+                "(the paper gives only w_i')")
+
+
+def _has_w0(jd):
+    return isinstance(jd.w0, str) or jd.w0 != 0.0
+
+
+def _w0_entry(jd, w0):
+    """The JSON of a joint's w(0): only when the design gives one (the keys of other designs are unchanged)."""
+    if not _has_w0(jd):
+        return {}
+    return {"w0": float(w0), "w0_given": jd.w0, "w0_note": W0_DEVIATION}
 
 
 def _fmt(a):

@@ -465,7 +465,8 @@ def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0
 
 def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torque_limit=None,
          torque_ratio=None, payload=None, mass_scale=(1.0, 1.0), drive=None, margin=0.05, write=None,
-         certify_seconds=120.0, progress=None, torque_baseline="corner", explore=30, polish=40, ridge=0):
+         certify_seconds=120.0, progress=None, torque_baseline="corner", explore=30, polish=40, ridge=0,
+         w0=None):
     """Search a design that tracks within ``tolerance`` in sampled data (``dracon tune``).
 
     Parameters
@@ -501,6 +502,9 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
         Wall-clock cap on ``verify`` of the chosen design (None: not run;
         its verdicts follow from its default work count below the cap).
     progress : callable(str), optional
+    w0 : float, str or sequence, optional
+        Every candidate's w_i(0), N m or ``"holding"`` (:func:`dracon.tune.with_w0`;
+        not 0 deviates from docs/method.md s.4); default the design's ``w0``.
 
     Returns
     -------
@@ -515,7 +519,7 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     from dataclasses import replace
 
     from dracon.design.drive_model import DriveModel
-    from dracon.tune import TuneSpec, tune as _tune, tune_problems, write_tuned
+    from dracon.tune import tune as _tune, tune_problems, with_w0, write_tuned
     given = _resolve(source, file, case)
     d = given.design if isinstance(given, DesignResult) else given
     if isinstance(drive, dict):
@@ -524,25 +528,32 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     if payload is None:
         payload = (d.simulate.get("payload", 0.0),) * 2
     problems = tune_problems(d, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin,
-                             explore, polish, torque_baseline, ridge)
+                             explore, polish, torque_baseline, ridge, w0)
     if drive is not None and not isinstance(drive, DriveModel):
         problems.append(f"drive: must be a DriveModel or a dict of its fields, got {type(drive).__name__}")
     if problems:
         raise DesignError(problems)
     if drive is not None:
-        d = replace(d, drive=drive.checked(d.robot))
-        given = d
+        d = given = replace(d, drive=drive.checked(d.robot))
     result = design(given) if isinstance(given, DesignResult) and drive is None else compute_design(d)
-    lim = None if torque_limit is None else tuple(
-        float(x) for x in (torque_limit if len(torque_limit) == d.n else list(torque_limit) * d.n))
-    spec = TuneSpec(float(tolerance), float(period), lim, tuple(float(x) for x in payload),
-                    tuple(float(x) for x in mass_scale), None if torque_ratio is None else float(torque_ratio),
-                    torque_baseline)
+    result = result if w0 is None else replace(result, design=with_w0(result.design, w0))  # same model
+    spec = _tune_spec(d.n, tolerance, period, torque_limit, payload, mass_scale, torque_ratio, torque_baseline)
     res = _tune(result, spec, margin=margin, progress=progress, certify_seconds=certify_seconds,
                 explore=explore, polish=polish, ridge=ridge)
     if write is not None and res.design is not None:
         res = replace(res, written=str(write_tuned(res, write)))
     return res
+
+
+def _tune_spec(n, tolerance, period, torque_limit, payload, mass_scale, torque_ratio, torque_baseline):
+    """The TuneSpec of validated :func:`tune` parameters (one torque limit repeated for every joint)."""
+    from dracon.tune import TuneSpec
+
+    lim = None if torque_limit is None else tuple(
+        float(x) for x in (torque_limit if len(torque_limit) == n else list(torque_limit) * n))
+    return TuneSpec(float(tolerance), float(period), lim, tuple(float(x) for x in payload),
+                    tuple(float(x) for x in mass_scale), None if torque_ratio is None else float(torque_ratio),
+                    torque_baseline)
 
 
 def report(source=None, *, file=None, case=None, out=None, force=False, pdf=False, progress=None, target="host",

@@ -472,6 +472,10 @@ def _tune_parser(sub):
     p.add_argument("--drive", metavar="KEY=VALUE,...",
                    help="replace the design's [drive]: e.g. encoder_counts=131072,velocity=difference,delay=1 "
                         "(default: the design's [drive], else the ideal drive)")
+    p.add_argument("--w0", metavar="N_M,...|holding",
+                   help="initial integral signal w_i(0) of every candidate: N m (one value: every joint) or "
+                        "holding (the nominal model's holding torque at the start); not 0 deviates from the "
+                        "method's w_i(0) = 0 (default: the design's w0, else 0)")
     p.add_argument("--write", metavar="OUT.toml", help="write the chosen design there as a commented design file "
                                                        "(default: nothing written)")
     p.add_argument("--figure", metavar="OUT.png", help="draw the trade-off (error vs peak torque and vs the "
@@ -508,6 +512,19 @@ def _torque_limit(text):
         raise DesignError([f"--torque-limit: must be comma-separated N m or Rx, got {text!r}"]) from None
 
 
+def _w0_arg(text):
+    """--w0 text -> None, "holding", or a list of numbers / "holding" (bad items: DesignError naming --w0)."""
+    if text is None:
+        return None
+    out = []
+    for item in (x.strip() for x in text.split(",")):
+        try:
+            out.append(item if item == "holding" else float(item))
+        except ValueError:
+            raise DesignError([f"--w0: must be N m (comma-separated per joint) or holding, got {text!r}"]) from None
+    return out
+
+
 def _tune(args):
     from dracon.design.drive_model import DriveModel
 
@@ -516,7 +533,8 @@ def _tune(args):
     res = api.tune(**_source(args), tolerance=args.tolerance, period=args.period, torque_limit=limit,
                    torque_ratio=ratio, torque_baseline=args.torque_baseline, payload=args.payload,
                    mass_scale=args.mass_scale, drive=drive, write=args.write, explore=args.explore,
-                   polish=args.polish, ridge=args.ridge, progress=None if args.json else _progress)
+                   polish=args.polish, ridge=args.ridge, progress=None if args.json else _progress,
+                   w0=_w0_arg(args.w0))
     fig = None
     if args.figure:
         from dracon.reports.tune_figures import front_figure

@@ -14,7 +14,8 @@ The decentralized law is the design's per-joint law Functions
 on the loop's SX symbols (which inlines them): the law is written once, in ``design/law.py``. Without the
 integral signal it is the same law with w held at 0 (w(0) = 0 and w'
 multiplied by the run's w_on flag); without psi it is the Function built
-with ``psi=False``.
+with ``psi=False``. With it, w starts at the design's w0
+(:func:`dracon.design.law.initial_integral`, 0 unless the design gives one).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from dracon.design.law import joint_laws
+from dracon.design.law import initial_integral, joint_laws
 from dracon.design.trajectory import DEGREE, segments
 
 from .options import SimOptions, SimulationError
@@ -316,7 +317,9 @@ def run_law(design_result, law, options=None, *, plant=None, method="cvodes",
     segs = segments([j.trajectory for j in d.joints], opts.t_end)
     grids = [local_grid(s.end - s.start, opts.output_step) for s in segs]
     t0 = time.perf_counter()
-    X, P, tl, t, fevals = _integrate(loop, law, segs, grids, initial_state(d, opts), method, rtol, atol)
+    # w(0): the design's w0 for (3-13); (3-5) and the baselines hold w = 0.
+    w0 = initial_integral(design_result) if law.kind == "decentralized" and law.integral else None
+    X, P, tl, t, fevals = _integrate(loop, law, segs, grids, initial_state(d, opts, w0), method, rtol, atol)
     wall = time.perf_counter() - t0
     # Algebraic outputs (tau, s, psi, q_d, dq_d) at every sample, in one call.
     outs = loop.outputs(tl, X, P)

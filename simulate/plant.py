@@ -132,18 +132,20 @@ def simulated_plant(design_result, opts):
     return design_result.dynamics if neutral else derive(chain)
 
 
-def initial_state(design, opts):
+def initial_state(design, opts, w0=None):
     """x(0) = [q, dq, q_m, dq_m, w] of a continuous run ((5n,) array).
 
     The plant starts at x_d(0) plus the options' offsets, the reference model
-    at x_d(0), the integral signal at 0.
+    at x_d(0), the integral signal at ``w0`` ((n,) array, N m; default 0:
+    :func:`dracon.design.law.initial_integral` gives the design's).
     """
     n = design.n
     q0 = np.array([j.trajectory.evaluate([0.0])[0][0] for j in design.joints])
     dq0 = np.array([j.trajectory.evaluate([0.0])[1][0] for j in design.joints])
     xq = q0 + opts.vector("q_offset", n)
     xdq = dq0 + opts.vector("dq_offset", n)
-    return np.concatenate([xq, xdq, q0, dq0, np.zeros(n)])
+    w = np.zeros(n) if w0 is None else np.asarray(w0, float).reshape(n)
+    return np.concatenate([xq, xdq, q0, dq0, w])
 
 
 def _inertia_and_load(dyn, q, dq):

@@ -23,7 +23,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 
-from dracon.design.law import arm_step
+from dracon.design.law import arm_step, initial_integral
 from dracon.design.trajectory import desired
 
 from .closed_loop import call_into
@@ -212,7 +212,7 @@ def run_sampled(design_result, period, options=None, *, plant=None, psi=True, in
     options : SimOptions, optional
     plant : Dynamics, optional
     psi, integral : bool
-        Use psi and w (without w, w is held at w(0) = 0).
+        Use psi and w (w from the design's w(0); without w, w is held at 0).
     drive : DriveModel, optional
         Default: the design's ``[drive]`` (the ideal drive when absent).
 
@@ -244,9 +244,8 @@ def run_sampled(design_result, period, options=None, *, plant=None, psi=True, in
     drv = _Drive(drive_model, d.robot, n, h)
     control = _control_function(step, drv, n)
     period_fn = _step_function(control, plant, n, h, opts.rtol, opts.atol)
-    x0 = initial_state(d, opts)[:2 * n]
-    Z0 = drv.initial(x0[:n], x0[n:], _FirstTorque(step, qd[0], dqd[0], r[0]))
-    S0 = np.concatenate([x0, np.zeros(n), Z0])
+    x0, w0 = initial_state(d, opts)[:2 * n], initial_integral(dr) if integral else np.zeros(n)  # (3-5): w = 0
+    S0 = np.concatenate([x0, w0, drv.initial(x0[:n], x0[n:], _FirstTorque(step, qd[0], dqd[0], r[0], w0))])
     Dall = np.hstack([qd, dqd, r]).T  # (3n, N+1)
     t0 = time.perf_counter()
     try:
@@ -279,14 +278,13 @@ def run_sampled(design_result, period, options=None, *, plant=None, psi=True, in
 
 
 class _FirstTorque:
-    """u(q_meas, v) of the law at t_0 (w = 0): the drive's torque before the first sample."""
+    """u(q_meas, v) of the law at t_0 (w = w(0)): the drive's torque before the first sample."""
 
-    def __init__(self, step, qd0, dqd0, r0):
-        self.step, self.args = step, (qd0, dqd0, r0)
+    def __init__(self, step, qd0, dqd0, r0, w0):
+        self.step, self.args, self.w0 = step, (qd0, dqd0, r0), np.asarray(w0, float)
 
     def __call__(self, qm, v):
-        n = len(qm)
-        return self.step(qm, v, *self.args, np.zeros(n))[0].full()
+        return self.step(qm, v, *self.args, self.w0)[0].full()
 
 
 def _whole_run(period_fn, N, jit):
@@ -401,7 +399,8 @@ class FixedStepSampled:
         self.steps, self.compiled = (_whole_run(period_fn, N, jit) if N else (None, False))
         self.D = np.hstack([self.qd, self.dqd, self.r]).T
         self.D_rows = np.ascontiguousarray(self.D[:, :-1].T)  # (N, 3n): the (3n, N) input's memory
-        self.first = _FirstTorque(self.step, self.qd[0], self.dqd[0], self.r[0])
+        self.w0 = initial_integral(dr)
+        self.first = _FirstTorque(self.step, self.qd[0], self.dqd[0], self.r[0], self.w0)
 
     def run(self, payload=0.0, mass_scale=1.0, q_offset=0.0, dq_offset=0.0):
         """One run on the plant with this payload (kg) and these mass scales, from x_d(0) + offsets.
@@ -420,7 +419,7 @@ class FixedStepSampled:
         n, h = self.n, self.h
         opts = replace(self.opts, q_offset=q_offset, dq_offset=dq_offset)
         x0 = initial_state(self.design_result.design, opts)[:2 * n]
-        S0 = np.concatenate([x0, np.zeros(n), self.drive.initial(x0[:n], x0[n:], self.first)])
+        S0 = np.concatenate([x0, self.w0, self.drive.initial(x0[:n], x0[n:], self.first)])
         theta = ParametricPlant.theta(payload, mass_scale, n)
         # Through the buffer API: DM -> numpy conversion would cost as much as the run.
         Ss, recs = np.empty((self.N, len(S0))), np.empty((self.N, 8 * n))

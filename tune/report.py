@@ -2,11 +2,22 @@
 
 from __future__ import annotations
 
+from dracon.design.law import initial_integral
+
 __all__ = ["summary_lines"]
 
 
 def _r(xs, fmt=".4g"):
     return "[" + ", ".join(format(float(x), fmt) for x in xs) + "]"
+
+
+def _w0_lines(res):
+    """The initial integral signal, when a joint's is not 0 (a deviation from docs/method.md s.4)."""
+    if res.design is None or not any(isinstance(j.w0, str) or j.w0 != 0.0 for j in res.design.design.joints):
+        return []
+    given = [j.w0 if isinstance(j.w0, str) else f"{j.w0:g}" for j in res.design.design.joints]
+    return [f"  w(0) = {_r(initial_integral(res.design), '.1f')} N m (w0 = {', '.join(given)}; "
+            "not 0: a deviation from docs/method.md s.4, which states w_i(0) = 0)"]
 
 
 def summary_lines(res):
@@ -33,6 +44,7 @@ def summary_lines(res):
             f"  reference poles: w = {_r(k.w)} rad/s, zeta = {_r(k.zeta)}  (Q = diag(w^2, 1))",
             f"  rho = {_r(c.rho)}, delta = {_r(c.delta)}, alpha = {_r(c.alpha)}",
             f"  boundary-layer gain {_r(k.layer)}, integral gain {_r(k.integral)} (relative, see dracon.tune)",
+            *_w0_lines(res),
             "  per corner (payload kg, mass x): max error rad | peak torque N m, with w / without w (3-5):"]
     for on, off in zip(c.runs, res.integral_off or [None] * len(c.runs)):
         line = f"    {on.payload:g}, {on.mass_scale:g}: {_r(on.max_error)} | {_r(on.peak_torque, '.1f')}"

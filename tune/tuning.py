@@ -8,6 +8,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from dracon.design.law import W0_HOLDING
+from dracon.errors import DesignError
 from dracon.verify.closure import closure
 from dracon.verify.operating import operating_set
 from dracon.verify.propose import propose
@@ -18,7 +20,8 @@ from .result import Finding, TuneResult, pareto
 from .search import EXPLORE, POLISH_EVALS, RIDGE_EVALS, search
 from .writer import write_design
 
-__all__ = ["tune", "certify", "CERTIFY_SECONDS", "MAX_EXPLORE", "tune_problems", "write_tuned", "torque_key"]
+__all__ = ["tune", "certify", "CERTIFY_SECONDS", "MAX_EXPLORE", "tune_problems", "write_tuned", "torque_key",
+           "with_w0", "w0_problems"]
 
 # The largest explore, polish or ridge stage accepted (20 to 40 minutes of CPU on the paper's arm at 1 kHz).
 MAX_EXPLORE = 5000
@@ -324,9 +327,9 @@ def _positive(x):
 
 
 def tune_problems(design, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin,
-                  explore=EXPLORE, polish=POLISH_EVALS, torque_baseline="corner", ridge=RIDGE_EVALS):
+                  explore=EXPLORE, polish=POLISH_EVALS, torque_baseline="corner", ridge=RIDGE_EVALS, w0=None):
     """Every invalid parameter of :func:`dracon.api.tune` (list of str, each naming it)."""
-    out = []
+    out = [] if w0 is None else w0_problems(design, w0)
     if torque_baseline not in ("corner", "nominal"):
         out.append(f"torque_baseline: must be 'corner' or 'nominal', got {torque_baseline!r}")
     for name, v in (("explore", explore), ("polish", polish), ("ridge", ridge)):
@@ -352,6 +355,50 @@ def tune_problems(design, tolerance, period, torque_limit, torque_ratio, payload
     if not (isinstance(margin, (int, float)) and 0 <= margin <= 1):
         out.append(f"margin: must be in [0, 1], got {margin!r}")
     return out
+
+
+def with_w0(design, w0):
+    """``design`` with every joint's initial integral signal set (``dracon tune --w0``).
+
+    Parameters
+    ----------
+    design : Design
+    w0 : float, str or sequence
+        One value for every joint or one per joint: a finite number (N m)
+        or ``"holding"`` (:func:`dracon.design.law.initial_integral`). Not 0
+        is a documented deviation from docs/method.md s.4 (w_i(0) = 0).
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    DesignError
+        Naming ``w0`` and each bad entry.
+    """
+    problems = w0_problems(design, w0)
+    if problems:
+        raise DesignError(problems)
+    vals = _w0_values(w0, design.n)
+    return replace(design, joints=tuple(replace(jd, w0=v if isinstance(v, str) else float(v) + 0.0)
+                                        for jd, v in zip(design.joints, vals)))
+
+
+def _w0_values(w0, n):
+    vals = list(w0) if isinstance(w0, (list, tuple)) else [w0]
+    return vals * n if len(vals) == 1 else vals
+
+
+def w0_problems(design, w0):
+    """Problems of a ``w0`` for :func:`with_w0` (list of str naming ``w0`` and each bad entry)."""
+    vals = _w0_values(w0, design.n)
+    if len(vals) != design.n:
+        return [f"w0: must be 1 or {design.n} values (one per joint), got {len(vals)}"]
+    return [f"w0[{j}]: must be a finite number of N m (|w0| <= 1e12) or \"{W0_HOLDING}\", got {v!r}"
+            for j, v in enumerate(vals)
+            if not ((isinstance(v, str) and v == W0_HOLDING) or (isinstance(v, (int, float)) and not isinstance(
+                v, bool) and math.isfinite(v) and abs(v) <= 1e12))]
 
 
 def _ridge_note(res):

@@ -26,8 +26,10 @@ from dracon.errors import DesignError
 
 __all__ = ["source_text", "design_toml", "write_design", "write_proposal", "JOINT_KEYS", "GAIN_CLAIMS"]
 
-# What the tuner and the helper set per joint (moved out of [defaults]).
-JOINT_KEYS = ("reference", "Q", "rho", "delta", "alpha")
+# What the tuner and the helper set per joint (moved out of [defaults]); w0 is written only when not 0.
+JOINT_KEYS = ("reference", "Q", "rho", "delta", "alpha", "w0")
+# The comment on a written w0 other than 0 (docs/method.md s.4 states w_i(0) = 0).
+W0_NOTE = "w_i(0) != 0: a documented deviation from docs/method.md s.4 (w_i(0) = 0)"
 # Every joint note the writer adds starts so (and is replaced on a rewrite).
 NOTE = "# tuned:"
 # Claims that state the source's gains: they no longer describe the written design.
@@ -89,7 +91,7 @@ def design_toml(result, *, text=None, base_dir=None, out_dir=None, name=None, de
     ----------
     result : DesignResult
         Its beta and every joint's reference model, Q, rho, delta and alpha
-        are written (per joint).
+        are written (per joint), and its w0 when not 0.
     text : str, optional
         Source TOML (default: :func:`source_text` of the design).
     base_dir, out_dir : Path, optional
@@ -142,6 +144,9 @@ def design_toml(result, *, text=None, base_dir=None, out_dir=None, name=None, de
         t["Q"] = [[_num(x) for x in row] for row in np.asarray(jd.Q, float)]
         for k in ("rho", "delta", "alpha"):
             t[k] = _num(getattr(jd, k))
+        if isinstance(jd.w0, str) or jd.w0 != 0.0:
+            t["w0"] = jd.w0 if isinstance(jd.w0, str) else _num(jd.w0)
+            t["w0"].comment(W0_NOTE + (": the nominal holding torque at the start" if isinstance(jd.w0, str) else ""))
         t.add(tomlkit.nl())
     claims = doc.get("claims")
     if claims is not None:

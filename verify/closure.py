@@ -49,6 +49,15 @@ Limitation: with the integral signal (3-13), V_i = e^T P e + w_i^2 / alpha_i
 and eta_i carries E (w), which (3-14) leaves out: |eta_i| <= rho_i is then
 not established by the rho check and this closure says nothing about it.
 
+A design's initial integral signal w_i(0) (its ``w0``, 0 by docs/method.md
+s.4) does not enter this check: (3-5) holds w = 0 from t = 0 whatever w0
+is, so its V_i(0) = e_i(0)^T P_i e_i(0). In the integral law's V_i, written
+in the integral error w_i + eta_i (the term that decreases when w takes
+up eta), the initial level gains (w_i(0) + eta_i(0))^2 / alpha_i, at most
+(|w_i(0)| + rho_i)^2 / alpha_i where |eta_i| <= rho_i; the limitation
+text states that bound for a design whose w0 is not 0 (information, not a
+certified verdict: that law is not covered).
+
 Certified arithmetic
 --------------------
 Every number a verdict rests on is an arb ball at ``PREC`` bits (outward
@@ -72,6 +81,7 @@ from fractions import Fraction
 import numpy as np
 from flint import arb, arb_poly, ctx, fmpq, fmpq_poly
 
+from dracon.design.law import initial_integral
 from dracon.design.trajectory import Quintic, Trapezoid
 from dracon.errors import DesignError, DraconError
 from dracon.results import Result
@@ -528,7 +538,7 @@ def closure_lines(res):
     for j in res.joints:
         out.append(f"closure: joint {j.joint}: [{j.verdict.upper()}] {j.message}; "
                    f"for comparison, the s.6 ultimate bound is ||e|| <= {j.ultimate_bound:.4g}")
-    out.append(f"closure: {INTEGRAL_LIMITATION}")
+    out.append(f"closure: {res.limitation}")
     return out
 
 
@@ -589,7 +599,20 @@ def closure(result, initial_errors=None):
                 joints.append(_joint(jd.name, g, jd, e0[i]))
             except _Undecidable as exc:
                 joints.append(_undecided(jd, e0[i], str(exc)))
-    return ClosureResult(design.name, tuple(joints))
+    return ClosureResult(design.name, tuple(joints), _limitation(result))
+
+
+def _limitation(result):
+    """INTEGRAL_LIMITATION, with the design's w(0) and its integral-term bound when a w0 is not 0."""
+    w0 = initial_integral(result)
+    if not np.any(w0 != 0.0):
+        return INTEGRAL_LIMITATION
+    d = result.design
+    bound = [(abs(w) + float(jd.rho)) ** 2 / float(jd.alpha) for w, jd in zip(w0, d.joints)]
+    return (f"{INTEGRAL_LIMITATION}; the design's w(0) = {[float(f'{w:.6g}') for w in w0]} N m (w0, not 0: a "
+            f"deviation from docs/method.md s.4) does not enter this check ((3-5) holds w = 0); in the integral "
+            f"law's V_i it adds (w_i(0) + eta_i(0))^2/alpha_i <= (|w_i(0)| + rho_i)^2/alpha_i = "
+            f"{[float(f'{b:.4g}') for b in bound]} to the initial level (not certified)")
 
 
 def _undecided(jd, e0, why):
