@@ -401,6 +401,17 @@ def w0_problems(design, w0):
                 v, bool) and math.isfinite(v) and abs(v) <= 1e12))]
 
 
+def _w0_note(design):
+    """The header's line on w(0) when a joint's is not 0 (else nothing: files without w0 keep their text)."""
+    given = [j.w0 for j in design.joints]
+    if not any(isinstance(v, str) or v != 0.0 for v in given):
+        return ""
+    what = ("the nominal model's holding torque at the start (w0 = \"holding\")" if all(v == W0_HOLDING for v in given)
+            else f"w0 = {given}")
+    return (f"w(0): {what}, a documented deviation from docs/method.md s.4, which states w_i(0) = 0\n"
+            "(the paper gives only w_i'); without the integral signal (3-5) w stays 0.\n")
+
+
 def _ridge_note(res):
     """", ridge N" for the header when the ridge stage ran (files made without it keep their text)."""
     r = res.search.get("ridge") or 0
@@ -433,6 +444,7 @@ def write_tuned(res, path):
             f"Outcome: {res.message}.\n"
             f"beta from the design helper; rho by its point exchange at that beta; reference poles,\n"
             f"Q = diag(w^2, 1), delta and alpha from the tuner's knobs (dracon.tune.candidate).\n"
+            + _w0_note(d) +
             "Certificate: " + (", ".join(f"{c['name']} {c['verdict']}" for c in res.certificate.get("verify", {}).get(
                 "checks", [])) or f"closure {res.certificate.get('closure', {}).get('verdict')}")
             + " (see `dracon verify`, `dracon tune` for the finding about the method).")
