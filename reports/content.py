@@ -140,6 +140,8 @@ def gains_section(design_dict):
              "(3-4); the residual is ||A_m^T P + P A_m + Q|| / ||Q||."),
         Table(("joint", "A_m", "b_m", "K_x", "K_b", "Q", "P", "residual of (3-4)", "rho", "delta", "alpha"), rows,
               "Per joint"),
+        *[Para(f"Joint {j['name']}: w(0) = {num(j['w0'])} N m (w0 = {j['w0_given']}); {j['w0_note']}.", "note")
+          for j in design_dict["joints"] if "w0" in j],
     ))
 
 

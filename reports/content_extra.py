@@ -59,6 +59,8 @@ def tune_section(tune_dict, figures):
                                    num(ch["alpha"][i]), num(ch["max_error"][i]), num(ch["peak_torque"][i]))
                                   for i in range(len(k["w"]))),
                             "The chosen design, worst over the corners"))
+        if "w0" in t:  # only when not 0 (a deviation from docs/method.md s.4)
+            blocks.append(Para(f"w(0) = {vec(t['w0'])} N m: {t['w0_note']}.", "note"))
         rows = _corner_rows(ch["runs"], t["baseline_peak_torque"], "with w (3-13)")
         rows += _corner_rows(t["integral_off"], t["baseline_peak_torque"], "without w (3-5)")
         blocks.append(Table(("law", "payload [kg]", "mass scale", "max |q_d - q| [rad]", "peak |tau| [N m]",

@@ -204,3 +204,14 @@ def test_generated_c_starts_at_w0_and_matches_python(pendulums, tmp_path):
     assert T[0, 3] == initial_integral(dr)[0]
     for j, sig in enumerate((ref.q, ref.dq, ref.w, ref.tau)):
         assert np.max(np.abs(T[:, 1 + j:2 + j] - sig)) <= 1e-9 * np.max(np.abs(sig)), j
+
+
+def test_report_gains_section_states_w0(pendulums):
+    from dracon.reports.content import gains_section
+
+    def paras(section):
+        return [b.text for b in section.blocks if hasattr(b, "text") and isinstance(b.text, str)]
+
+    held = paras(gains_section(pendulums["holding"].to_dict()))
+    assert any("w(0) = " in p and "deviation" in p for p in held)
+    assert not any("w(0)" in p for p in paras(gains_section(pendulums["none"].to_dict())))

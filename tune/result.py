@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from dracon.design.law import initial_integral
+from dracon.design.synthesis import W0_DEVIATION
 from dracon.results import Result, jsonable
 
 __all__ = ["TuneResult", "pareto", "Finding"]
@@ -119,7 +123,15 @@ class TuneResult(Result):
             "front": list(self.front), "front_bound": list(self.front_bound),
             "candidates": [e.to_dict() for e in self.evaluations],
             "wall_time_s": self.wall_time_s, "written": self.written, "search": self.search,
+            **self._w0(),
         })
+
+    def _w0(self):
+        """``w0`` (per joint, N m) and its note when the chosen design's w(0) is not 0 (else nothing)."""
+        if self.design is None:
+            return {}
+        w0 = initial_integral(self.design)
+        return {"w0": w0.tolist(), "w0_note": W0_DEVIATION} if np.any(w0 != 0.0) else {}
 
     def summary(self):
         from .report import summary_lines
