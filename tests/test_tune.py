@@ -293,6 +293,8 @@ def test_tuned_case_meets_its_targets_at_10_kg():
     dr = api.design("yuan-book-1988-tuned")
     drive = dr.design.drive
     assert (drive.encoder_counts, drive.velocity, drive.delay) == (2**17, "difference", 1)
+    # w(0) is the nominal holding torque (a documented deviation from docs/method.md s.4)
+    assert all(jd.w0 == "holding" for jd in dr.design.joints)
     plant = derive(perturbed_chain(dr.dynamics.chain, 10.0, 1.0))
     opts = SimOptions(payload=10.0, baselines=False, check=False)
     m = joint_metrics(run_sampled(dr, 1e-3, opts, plant=plant), dr)
@@ -303,8 +305,8 @@ def test_tuned_case_meets_its_targets_at_10_kg():
     assert ct_peak[0] == pytest.approx(3811.0, rel=0.01)
     for j, x in enumerate(m):
         assert x.position_error_vs_desired.max_abs <= 0.01  # the target, rad
-        # The case was tuned to 2.1x the nominal baseline at every payload (its file says why not 2x).
-        assert x.peak_abs_demand <= 2.1 * ct_peak[j]
+        # The strict reading: 2x the nominal baseline, at every payload (10 kg binds).
+        assert x.peak_abs_demand <= 2.0 * ct_peak[j]
         assert not x.chattering
 
 
