@@ -215,3 +215,21 @@ def test_report_gains_section_states_w0(pendulums):
     held = paras(gains_section(pendulums["holding"].to_dict()))
     assert any("w(0) = " in p and "deviation" in p for p in held)
     assert not any("w(0)" in p for p in paras(gains_section(pendulums["none"].to_dict())))
+
+
+def test_cli_tune_bad_w0_exits_2(capsys):
+    from dracon.cli import main
+
+    assert main(["tune", "--case", "yuan-book-1988", "--tolerance", "0.01", "--w0", "hold"]) == 2
+    assert "--w0" in capsys.readouterr().err
+
+
+def test_tune_candidates_keep_w0(pendulums):
+    # exact: a candidate replaces the gains only; with_w0 sets every joint's w0
+    from dracon.tune import Knobs, candidate_result, with_w0
+
+    base = replace(pendulums["none"], design=with_w0(pendulums["none"].design, "holding"))
+    c = candidate_result(base, base.beta, Knobs((12.0,), (1.0,), (0.5,), (0.1,)), [10.0])
+    assert c.design.joints[0].w0 == "holding"
+    assert initial_integral(c)[0] == pytest.approx(HOLDING, rel=1e-12)
+    assert with_w0(base.design, [-3]).joints[0].w0 == -3.0
