@@ -336,7 +336,13 @@ def _sil(b, runs):
               f"run (cvodes, rtol {REFERENCE_RTOL:g}), max |C - Python| / max |Python|: "
               + ", ".join(f"{k} {v:.2g}" for k, v in errs.items())
               + f"; the Python run's own error (vs rtol {10 * REFERENCE_RTOL:g}) {own:.2g}")
-    if own > SIL_TOLERANCE:
+    # Agreement within the tolerance is a pass whatever the reference's own error: the two loops
+    # were observed to agree. A disagreement is only a fault when the reference reproduces itself;
+    # otherwise the loop amplifies integration error (it chatters) and the check cannot decide.
+    if worst > SIL_TOLERANCE and own > SIL_TOLERANCE:
         detail = ("UNDECIDED: the Python sampled run is not reproducible to the tolerance (the sampled loop "
                   "chatters at this period), so no implementation can match it; " + detail)
-    return Check(name, bool(worst <= SIL_TOLERANCE and own <= SIL_TOLERANCE), detail, worst, SIL_TOLERANCE)
+    elif own > SIL_TOLERANCE:
+        detail += (f" (the example agrees within {SIL_TOLERANCE:g} although a 10x looser reference "
+                   "differs by more: the loop is sensitive, the implementations match)")
+    return Check(name, bool(worst <= SIL_TOLERANCE), detail, worst, SIL_TOLERANCE)

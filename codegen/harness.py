@@ -47,7 +47,8 @@ def harness_source(prefix, n):
 #define N {n}
 
 int main(int argc, char **argv) {{
-  double x[3 * N + 1], y_out[2 * N];
+  /* the largest row of any mode: a step reads 6 and writes 4 values, the arm 3N+1 and 2N */
+  double x[{max(6, 3 * n + 1)}], y_out[{max(4, 2 * n)}];
   int mode, k, i, nin, nout;
   if (argc < 3) return 2;
   mode = argv[1][0];

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dracon.design.drive_model import DriveModel
 from dracon.simulate import SimOptions, run_sampled
 
 __all__ = ["sampled_run", "BackgroundRun", "Samples", "REFERENCE_RTOL", "REFERENCE_ATOL"]
@@ -23,7 +24,14 @@ REFERENCE_ATOL = 1e-14
 
 
 def sampled_run(design_result, period, t_end, rtol=REFERENCE_RTOL, atol=REFERENCE_ATOL):
-    """(3-13) sampled every ``period`` s up to ``t_end`` s, from x(0) = x_d(0), w(0) = 0.
+    """(3-13) sampled every ``period`` s up to ``t_end`` s, from x(0) = x_d(0) and the design's w(0),
+    through the ideal drive.
+
+    The generated example reads the true state of its generated plant (the
+    encoder, the velocity estimate and the delay of a ``[drive]`` table are
+    the hardware's, not the controller's), so the reference it is compared
+    with does too: with the design's quantizing drive the two loops would
+    differ by the drive, not by the implementation.
 
     Parameters
     ----------
@@ -39,7 +47,7 @@ def sampled_run(design_result, period, t_end, rtol=REFERENCE_RTOL, atol=REFERENC
         ``t, q, dq, w, tau`` at the samples t_k = k period.
     """
     opts = SimOptions(t_end=float(t_end), rtol=rtol, atol=atol, baselines=False, check=False)
-    return run_sampled(design_result, period, opts)
+    return run_sampled(design_result, period, opts, drive=DriveModel())
 
 
 @dataclass(frozen=True)

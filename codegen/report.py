@@ -10,7 +10,12 @@ Metrics and tolerances (stated once, used by every check):
   solve loses more digits in float).
 - software in the loop: the example (controller + generated plant, RK4)
   against the Python sampled-data run, max |C - Python| / max |Python| per
-  signal (q, dq, w, tau); tolerance 1e-9 (double only).
+  signal (q, dq, w, tau); tolerance 1e-9 (double only). Both loops read the
+  true state (the ideal drive: a ``[drive]`` table's encoder, velocity
+  estimate and delay are the hardware's). Agreement within the tolerance
+  passes; a disagreement is UNDECIDED (not passed) when the Python run
+  does not reproduce itself to the tolerance at 10x looser cvodes
+  tolerances (a chattering loop), a failure otherwise.
 """
 
 from __future__ import annotations

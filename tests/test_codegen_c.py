@@ -13,6 +13,7 @@ import json
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -407,3 +408,21 @@ def test_valgrind_clean(paper, builder):
         p = subprocess.run(["valgrind", "-q", "--error-exitcode=9", exe, mode, "1"], input=Z.tobytes(),
                            capture_output=True)
         assert p.returncode == 0 and p.stderr == b"", p.stderr.decode()[-2000:]
+
+
+def test_loop_check_passes_on_a_design_with_a_quantizing_drive(tmp_path):
+    """The example reads its plant's true state, so a ``[drive]`` table (a hardware encoder, a
+    finite-difference velocity, a sample of delay) must not make the loop check fail or be
+    undecided: the reference run reads the true state too. Before that, this design's Python run
+    quantized q and the example did not, and the two loops differed by O(1) relative. A one-joint
+    arm also checks the harness's buffers (they were sized 2N, 3N+1: too small for N = 1, which
+    gcc's -Warray-bounds caught)."""
+    src = (Path(__file__).parent / "data" / "pendulum-move.toml").read_text()
+    src += '\n[drive]\nencoder_counts = 4096\nvelocity = "difference"\ndelay = 1\n'
+    f = tmp_path / "pendulum-drive.toml"
+    f.write_text(src)
+    r = api.design(f)
+    rep = check(r, generate(r), count=200)
+    sil = {c.name: c for c in rep.checks}["software in the loop (example vs Python sampled run)"]
+    # tolerance: SIL_TOLERANCE (1e-9 relative), as for every design
+    assert sil.passed, sil.detail
