@@ -606,3 +606,39 @@ def test_affine_three_link_tighter_and_sound():
             total += int(np.sum(ok)) * 60
         assert total >= 10**5
     assert np.nanmean(widths["full"]) < np.nanmean(widths[False])
+
+
+def _same_bits(a, b):
+    """Equal as floats, NaN where the other is NaN (the sign of a zero may differ)."""
+    return np.array_equal(a, b, equal_nan=True)
+
+
+def test_fast_affine_is_the_reference_bit_for_bit():
+    """run_affine (tuples, magnitudes computed once) against run_affine_reference
+    (one object per node): the same float operations in the same order, so
+    the same bits, on graphs using every affine rule and its fallbacks
+    (domain errors, division by an interval holding 0, constant divisors,
+    powers, a parameter), batches of 1, 3 and 40 cells with degenerate
+    dimensions; 0 tolerance."""
+    from dracon.verify.certify.float_affine import run_affine, run_affine_reference
+
+    x = ca.SX.sym("x", 3)
+    p = ca.SX.sym("p")
+    a, b, c = x[0], x[1], x[2]
+    exprs = [
+        ca.sin(a) * ca.cos(b) ** 2 - ca.sin(a) * ca.sin(b) ** 2 + c / (2 + ca.cos(a * b)),
+        ca.sqrt(1.5 + a) * ca.exp(0.3 * b) - ca.log(2 + c * c) + ca.atan(a - c),
+        ca.tanh(a * b * c) + (a - b) ** 3 + 1 / (3 + a) - 2 * ca.fabs(b) + ca.fmax(a, c),
+        ca.sqrt(a) + ca.log(b) + 1 / c + a / (b - 0.3) + c ** 5 + (a + b) ** 4 - p / c + a / 3.0 - a * p,
+    ]
+    F = float_engine.FloatFunction.from_expr(ca.vertcat(*exprs), x, p, ["0.7"])
+    kern = F.kernel((0, 1, 2, 3))
+    rng = np.random.default_rng(3)
+    for k in (1, 3, 40):
+        lo = rng.uniform(-1.2, 1.0, (k, 3))
+        hi = lo + rng.uniform(0.0, 0.5, (k, 3)) * (rng.random((k, 3)) > 0.2)
+        zlo, zhi = F.input_arrays(lo.T.copy(), hi.T.copy())
+        for tape in (kern.val, kern.full):
+            ref, fast = run_affine_reference(tape, zlo, zhi, 3), run_affine(tape, zlo, zhi, 3)
+            assert _same_bits(ref[0], fast[0]) and _same_bits(ref[1], fast[1])
+        assert k < 40 or np.any(np.isnan(ref[0]))  # the domain-error fallbacks were met

@@ -63,7 +63,7 @@ import numpy as np
 
 from dracon.verify.certify import float_ops
 
-__all__ = ["run_affine"]
+__all__ = ["run_affine", "run_affine_reference"]
 
 _E = 2.0**-50
 _TINY = 2.0**-1000
@@ -263,8 +263,11 @@ def _div(x, y):
 _BIN = {float_ops.add: _add, float_ops.sub: _sub, float_ops.mul: _mul, float_ops.div: _div}
 
 
-def run_affine(tape, zlo, zhi, n):
-    """Affine evaluation of a float ``Tape`` over cells.
+def run_affine_reference(tape, zlo, zhi, n):
+    """Affine evaluation of a float ``Tape`` over cells, one ``_Node`` object per
+    instruction: the reference implementation that :func:`run_affine` (the
+    same operations in the same order, without the objects) is tested
+    against bit for bit.
 
     Parameters
     ----------
@@ -313,6 +316,239 @@ def run_affine(tape, zlo, zhi, n):
             elif kind == float_ops.K_IPOW:
                 x = w[a]
                 w[o] = _sq(x) if b == 2 else (x if b == 1 else _from_interval(float_ops.ipow(x.iv, b)))
+            else:  # _ASSIGN
+                w[o] = w[a]
+    return ylo, yhi
+
+
+# ---------------------------------------------------------------------------
+# The fast evaluator: the same float operations, in the same order, as the
+# reference above (so the same bits), on plain tuples
+#     (c, v, e, lo, hi, A, R),  A = _absum(v),  R = _uadd(A, e),
+# with A and R computed once per node (the reference recomputes them for every
+# use), no errstate context per node (run_affine sets one for the whole tape)
+# and numpy's ufuncs called directly.
+# ---------------------------------------------------------------------------
+
+_abs, _reduce, _isfinite = np.abs, np.add.reduce, np.isfinite
+_max, _min, _where = np.maximum, np.minimum, np.where
+_rdown, _rup = float_ops.round_down, float_ops.round_up
+
+
+def _fabsum(v):
+    """:func:`_absum` (sum over the noise symbols only for an (n, k) array)."""
+    if type(v) is np.ndarray and v.ndim == 2:
+        return _reduce(_abs(v), 0) * _S + _TINY
+    return _abs(v)
+
+
+def _fnode(c, v, e, nlo, nhi, A=None):
+    """A node (as ``_Node(c, v, e, (nlo, nhi))``), A = _absum(v) if known."""
+    if A is None:
+        A = _fabsum(v)
+    R = (A + e) * _S + _TINY
+    return (c, v, e, _max(_rdown(c - R), nlo), _min(_rup(c + R), nhi), A, R)
+
+
+def _frnd(*terms):
+    """:func:`_rnd` from the magnitudes already reduced (|c| or _absum(v))."""
+    s = terms[0] * _E
+    for t in terms[1:]:
+        s = s + t * _E
+    return (s * _S + _TINY) + _TINY
+
+
+def _ffrom_interval(nat):
+    lo, hi = nat
+    c = 0.5 * lo + 0.5 * hi
+    e = _rup(_max(hi - c, c - lo))
+    return _fnode(c, 0.0, e, lo, hi)
+
+
+def _fadd(x, y):
+    xc, xv, xe, xlo, xhi, xA, _ = x
+    yc, yv, ye, ylo, yhi, yA, _ = y
+    e = ((xe + ye) + _frnd(_abs(xc), _abs(yc), xA, yA)) * _S + _TINY
+    return _fnode(xc + yc, xv + yv, e, _rdown(xlo + ylo), _rup(xhi + yhi))
+
+
+def _fsub(x, y):
+    xc, xv, xe, xlo, xhi, xA, _ = x
+    yc, yv, ye, ylo, yhi, yA, _ = y
+    e = ((xe + ye) + _frnd(_abs(xc), _abs(yc), xA, yA)) * _S + _TINY
+    return _fnode(xc - yc, xv - yv, e, _rdown(xlo - yhi), _rup(xhi - ylo))
+
+
+def _fneg(x):
+    c, v, e, lo, hi, A, _ = x
+    return _fnode(-c, -v, e, -hi, -lo, A)
+
+
+def _ftwice(x):
+    c, v, e, lo, hi, _, _ = x
+    return _fnode(2.0 * c, 2.0 * v, 2.0 * e, 2.0 * lo, 2.0 * hi)
+
+
+def _fmulc(x, k):
+    xc, xv, xe, xlo, xhi, _, _ = x
+    c = xc * k
+    v = xv * k
+    A = _fabsum(v)
+    e = (((xe * abs(k)) * _S + _TINY) + _frnd(_abs(c), A)) * _S + _TINY
+    nlo, nhi = float_ops.mulc((xlo, xhi), k)
+    return _fnode(c, v, e, nlo, nhi, A)
+
+
+def _fdivc(x, k):
+    xc, xv, xe, xlo, xhi, _, _ = x
+    nat = float_ops.divc((xlo, xhi), k)
+    if not (k != 0 and np.isfinite(k)):
+        return _ffrom_interval(nat)
+    c = xc / k
+    v = xv / k
+    A = _fabsum(v)
+    e = (((xe / abs(k)) * _S + _TINY) + _frnd(_abs(c), A)) * _S + _TINY
+    return _fnode(c, v, e, nat[0], nat[1], A)
+
+
+def _fmul(x, y):
+    xc, xv, xe, xlo, xhi, _, rx = x
+    yc, yv, ye, ylo, yhi, _, ry = y
+    c = xc * yc
+    a = xc * yv
+    b = yc * xv
+    v = a + b
+    e = ((((_abs(xc) * ye) * _S + _TINY) + ((_abs(yc) * xe) * _S + _TINY) + ((rx * ry) * _S + _TINY)
+          + _frnd(_abs(c), _fabsum(a), _fabsum(b))) * _S + _TINY)
+    nlo, nhi = float_ops.mul((xlo, xhi), (ylo, yhi))
+    return _fnode(c, v, e, nlo, nhi)
+
+
+def _fsq(x):
+    xc, xv, xe, xlo, xhi, _, rx = x
+    c0 = xc * xc
+    v = (2.0 * xc) * xv
+    h = 0.5 * ((rx * rx) * _S + _TINY)
+    c = c0 + h
+    A = _fabsum(v)
+    e = ((((2.0 * _abs(xc)) * xe) * _S + _TINY) + h + _frnd(_abs(c0), _abs(h), A)) * _S + _TINY
+    nlo, nhi = float_ops.sq((xlo, xhi))
+    return _fnode(c, v, e, nlo, nhi, A)
+
+
+def _flinearize(fn, dfn):
+    """The fast form of :func:`_linearize`."""
+
+    def op(x):
+        xc, xv, xe, a, b, _, _ = x
+        nat = fn((a, b))
+        m = _min(_max(xc, a), b)
+        F0, F1 = fn((m, m))
+        fm = 0.5 * F0 + 0.5 * F1
+        er0 = _rup(_max(F1 - fm, fm - F0))
+        P0, P1 = dfn((a, b))
+        s = 0.5 * P0 + 0.5 * P1
+        dev = _rup(_max(P1 - s, s - P0))
+        dist = _rup(_max(b - m, m - a))
+        sd = s * (xc - m)
+        c = fm + sd
+        v = s * xv
+        A = _fabsum(v)
+        sa = _abs(s)
+        e = (((((sa * xe) * _S + _TINY) + er0 + ((dev * dist) * _S + _TINY)
+               + _frnd(_abs(fm), _abs(sd), _abs(c), A)) + ((sa * _abs(xc - m)) * _S + _TINY) * _E) * _S
+             + _TINY)
+        good = _isfinite(c) & _isfinite(e) & _isfinite(dev) & _isfinite(dist)
+        if np.all(good):
+            return _fnode(c, v, e, nat[0], nat[1], A)
+        fb = _ffrom_interval(nat)
+        c = _where(good, c, fb[0])
+        e = _where(good, e, fb[2])
+        v = _where(good, v, 0.0) if np.ndim(v) == 2 else 0.0
+        return _fnode(c, v, e, nat[0], nat[1])
+
+    return op
+
+
+_finv = _flinearize(float_ops.inv, _d_inv)
+
+
+def _fdiv(x, y):
+    r = _fmul(x, _finv(y))
+    nlo, nhi = float_ops.div((x[3], x[4]), (y[3], y[4]))
+    return _fnode(r[0], r[1], r[2], _max(r[3], nlo), _min(r[4], nhi), r[5])
+
+
+_FUN = {
+    float_ops.neg: _fneg,
+    float_ops.twice: _ftwice,
+    float_ops.sq: _fsq,
+    float_ops.inv: _finv,
+    float_ops.sqrt: _flinearize(float_ops.sqrt, _d_sqrt),
+    float_ops.sin: _flinearize(float_ops.sin, float_ops.cos),
+    float_ops.cos: _flinearize(float_ops.cos, _d_cos),
+    float_ops.exp: _flinearize(float_ops.exp, float_ops.exp),
+    float_ops.log: _flinearize(float_ops.log, float_ops.inv),
+    float_ops.atan: _flinearize(float_ops.atan, _d_atan),
+    float_ops.tanh: _flinearize(float_ops.tanh, _d_tanh),
+}
+_FBIN = {float_ops.add: _fadd, float_ops.sub: _fsub, float_ops.mul: _fmul, float_ops.div: _fdiv}
+
+
+def run_affine(tape, zlo, zhi, n):
+    """Affine evaluation of a float ``Tape`` over cells.
+
+    Parameters
+    ----------
+    tape : float_tape.Tape
+    zlo, zhi : (n_in, k) arrays
+        Cells; rows ``>= n`` (fixed parameters) are entered as intervals.
+    n : int
+        Number of box variables (the first ``n`` rows) that get noise symbols.
+
+    Returns
+    -------
+    lo, hi : (n_out, k) arrays
+        Enclosures of the outputs (NaN / inf where not finite), bit for bit
+        those of :func:`run_affine_reference`.
+    """
+    k = zlo.shape[1]
+    w = [None] * tape.nw
+    ylo = np.zeros((tape.n_out, k))
+    yhi = np.zeros((tape.n_out, k))
+    K_BINARY, K_UNARY, K_MULC, K_IN, K_CONST, K_OUT, K_DIVC, K_IPOW = (
+        float_ops.K_BINARY, float_ops.K_UNARY, float_ops.K_MULC, float_ops.K_IN, float_ops.K_CONST,
+        float_ops.K_OUT, float_ops.K_DIVC, float_ops.K_IPOW)
+    with np.errstate(all="ignore"):
+        mid = np.minimum(np.maximum(0.5 * zlo + 0.5 * zhi, zlo), zhi)
+        rad = float_ops.round_up(np.maximum(zhi - mid, mid - zlo))
+        for kind, o, a, b in tape.ops:
+            if kind == K_BINARY:
+                f = _FBIN.get(b)
+                x, y = w[a[0]], w[a[1]]
+                w[o] = f(x, y) if f is not None else _ffrom_interval(b((x[3], x[4]), (y[3], y[4])))
+            elif kind == K_UNARY:
+                f = _FUN.get(b)
+                x = w[a]
+                w[o] = f(x) if f is not None else _ffrom_interval(b((x[3], x[4])))
+            elif kind == K_MULC:
+                w[o] = _fmulc(w[a], b)
+            elif kind == K_IN:
+                if a < n:
+                    v = np.zeros((n, k))
+                    v[a] = np.where(zhi[a] > zlo[a], rad[a], 0.0)
+                    w[o] = _fnode(mid[a], v, 0.0, zlo[a], zhi[a])
+                else:
+                    w[o] = _ffrom_interval((zlo[a], zhi[a]))
+            elif kind == K_CONST:
+                w[o] = _fnode(a, 0.0, 0.0, a, a)
+            elif kind == K_OUT:
+                ylo[o], yhi[o] = w[a][3], w[a][4]
+            elif kind == K_DIVC:
+                w[o] = _fdivc(w[a], b)
+            elif kind == K_IPOW:
+                x = w[a]
+                w[o] = _fsq(x) if b == 2 else (x if b == 1 else _ffrom_interval(float_ops.ipow((x[3], x[4]), b)))
             else:  # _ASSIGN
                 w[o] = w[a]
     return ylo, yhi
