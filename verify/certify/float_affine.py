@@ -330,6 +330,8 @@ def run_affine_reference(tape, zlo, zhi, n):
 # and numpy's ufuncs called directly.
 # ---------------------------------------------------------------------------
 
+# the constants as 0-d arrays: the same bits, faster than Python floats in numpy calls
+_S0, _TINY0, _E0, _HALF0, _TWO0 = np.array(_S), np.array(_TINY), np.array(_E), np.array(0.5), np.array(2.0)
 _abs, _reduce, _isfinite = np.abs, np.add.reduce, np.isfinite
 _max, _min, _where = np.maximum, np.minimum, np.where
 _rdown, _rup = float_ops.round_down, float_ops.round_up
@@ -338,7 +340,7 @@ _rdown, _rup = float_ops.round_down, float_ops.round_up
 def _fabsum(v):
     """:func:`_absum` (sum over the noise symbols only for an (n, k) array)."""
     if type(v) is np.ndarray and v.ndim == 2:
-        return _reduce(_abs(v), 0) * _S + _TINY
+        return _reduce(_abs(v), 0) * _S0 + _TINY0
     return _abs(v)
 
 
@@ -346,21 +348,21 @@ def _fnode(c, v, e, nlo, nhi, A=None):
     """A node (as ``_Node(c, v, e, (nlo, nhi))``), A = _absum(v) if known."""
     if A is None:
         A = _fabsum(v)
-    R = (A + e) * _S + _TINY
+    R = (A + e) * _S0 + _TINY0
     return (c, v, e, _max(_rdown(c - R), nlo), _min(_rup(c + R), nhi), A, R)
 
 
 def _frnd(*terms):
     """:func:`_rnd` from the magnitudes already reduced (|c| or _absum(v))."""
-    s = terms[0] * _E
+    s = terms[0] * _E0
     for t in terms[1:]:
-        s = s + t * _E
-    return (s * _S + _TINY) + _TINY
+        s = s + t * _E0
+    return (s * _S0 + _TINY0) + _TINY0
 
 
 def _ffrom_interval(nat):
     lo, hi = nat
-    c = 0.5 * lo + 0.5 * hi
+    c = _HALF0 * lo + _HALF0 * hi
     e = _rup(_max(hi - c, c - lo))
     return _fnode(c, 0.0, e, lo, hi)
 
@@ -368,14 +370,14 @@ def _ffrom_interval(nat):
 def _fadd(x, y):
     xc, xv, xe, xlo, xhi, xA, _ = x
     yc, yv, ye, ylo, yhi, yA, _ = y
-    e = ((xe + ye) + _frnd(_abs(xc), _abs(yc), xA, yA)) * _S + _TINY
+    e = ((xe + ye) + _frnd(_abs(xc), _abs(yc), xA, yA)) * _S0 + _TINY0
     return _fnode(xc + yc, xv + yv, e, _rdown(xlo + ylo), _rup(xhi + yhi))
 
 
 def _fsub(x, y):
     xc, xv, xe, xlo, xhi, xA, _ = x
     yc, yv, ye, ylo, yhi, yA, _ = y
-    e = ((xe + ye) + _frnd(_abs(xc), _abs(yc), xA, yA)) * _S + _TINY
+    e = ((xe + ye) + _frnd(_abs(xc), _abs(yc), xA, yA)) * _S0 + _TINY0
     return _fnode(xc - yc, xv - yv, e, _rdown(xlo - yhi), _rup(xhi - ylo))
 
 
@@ -386,7 +388,7 @@ def _fneg(x):
 
 def _ftwice(x):
     c, v, e, lo, hi, _, _ = x
-    return _fnode(2.0 * c, 2.0 * v, 2.0 * e, 2.0 * lo, 2.0 * hi)
+    return _fnode(_TWO0 * c, _TWO0 * v, _TWO0 * e, _TWO0 * lo, _TWO0 * hi)
 
 
 def _fmulc(x, k):
@@ -394,7 +396,7 @@ def _fmulc(x, k):
     c = xc * k
     v = xv * k
     A = _fabsum(v)
-    e = (((xe * abs(k)) * _S + _TINY) + _frnd(_abs(c), A)) * _S + _TINY
+    e = (((xe * abs(k)) * _S0 + _TINY0) + _frnd(_abs(c), A)) * _S0 + _TINY0
     nlo, nhi = float_ops.mulc((xlo, xhi), k)
     return _fnode(c, v, e, nlo, nhi, A)
 
@@ -407,7 +409,7 @@ def _fdivc(x, k):
     c = xc / k
     v = xv / k
     A = _fabsum(v)
-    e = (((xe / abs(k)) * _S + _TINY) + _frnd(_abs(c), A)) * _S + _TINY
+    e = (((xe / abs(k)) * _S0 + _TINY0) + _frnd(_abs(c), A)) * _S0 + _TINY0
     return _fnode(c, v, e, nat[0], nat[1], A)
 
 
@@ -418,8 +420,8 @@ def _fmul(x, y):
     a = xc * yv
     b = yc * xv
     v = a + b
-    e = ((((_abs(xc) * ye) * _S + _TINY) + ((_abs(yc) * xe) * _S + _TINY) + ((rx * ry) * _S + _TINY)
-          + _frnd(_abs(c), _fabsum(a), _fabsum(b))) * _S + _TINY)
+    e = ((((_abs(xc) * ye) * _S0 + _TINY0) + ((_abs(yc) * xe) * _S0 + _TINY0) + ((rx * ry) * _S0 + _TINY0)
+          + _frnd(_abs(c), _fabsum(a), _fabsum(b))) * _S0 + _TINY0)
     nlo, nhi = float_ops.mul((xlo, xhi), (ylo, yhi))
     return _fnode(c, v, e, nlo, nhi)
 
@@ -427,27 +429,39 @@ def _fmul(x, y):
 def _fsq(x):
     xc, xv, xe, xlo, xhi, _, rx = x
     c0 = xc * xc
-    v = (2.0 * xc) * xv
-    h = 0.5 * ((rx * rx) * _S + _TINY)
+    v = (_TWO0 * xc) * xv
+    h = _HALF0 * ((rx * rx) * _S0 + _TINY0)
     c = c0 + h
     A = _fabsum(v)
-    e = ((((2.0 * _abs(xc)) * xe) * _S + _TINY) + h + _frnd(_abs(c0), _abs(h), A)) * _S + _TINY
+    e = ((((_TWO0 * _abs(xc)) * xe) * _S0 + _TINY0) + h + _frnd(_abs(c0), _abs(h), A)) * _S0 + _TINY0
     nlo, nhi = float_ops.sq((xlo, xhi))
     return _fnode(c, v, e, nlo, nhi, A)
 
 
-def _flinearize(fn, dfn):
-    """The fast form of :func:`_linearize`."""
+def _fn_range_and_point(fn, a, b, m):
+    """``fn((a, b))`` and ``fn((m, m))`` by one call on the concatenated
+    arrays (the interval rules are elementwise: the same bits)."""
+    if np.ndim(a) == 1 and np.ndim(b) == 1 and np.ndim(m) == 1:
+        k = a.shape[0]
+        lo, hi = fn((np.concatenate((a, m)), np.concatenate((b, m))))
+        return (lo[:k], hi[:k]), lo[k:], hi[k:]
+    nat = fn((a, b))
+    F0, F1 = fn((m, m))
+    return nat, F0, F1
+
+
+def _flinearize(fn, dfn, dfn_of_range=None):
+    """The fast form of :func:`_linearize`; ``dfn_of_range(nat)`` gives
+    ``dfn((a, b))`` from ``nat = fn((a, b))`` where it is built on it."""
 
     def op(x):
         xc, xv, xe, a, b, _, _ = x
-        nat = fn((a, b))
         m = _min(_max(xc, a), b)
-        F0, F1 = fn((m, m))
-        fm = 0.5 * F0 + 0.5 * F1
+        nat, F0, F1 = _fn_range_and_point(fn, a, b, m)
+        fm = _HALF0 * F0 + _HALF0 * F1
         er0 = _rup(_max(F1 - fm, fm - F0))
-        P0, P1 = dfn((a, b))
-        s = 0.5 * P0 + 0.5 * P1
+        P0, P1 = dfn((a, b)) if dfn_of_range is None else dfn_of_range(nat)
+        s = _HALF0 * P0 + _HALF0 * P1
         dev = _rup(_max(P1 - s, s - P0))
         dist = _rup(_max(b - m, m - a))
         sd = s * (xc - m)
@@ -455,9 +469,9 @@ def _flinearize(fn, dfn):
         v = s * xv
         A = _fabsum(v)
         sa = _abs(s)
-        e = (((((sa * xe) * _S + _TINY) + er0 + ((dev * dist) * _S + _TINY)
-               + _frnd(_abs(fm), _abs(sd), _abs(c), A)) + ((sa * _abs(xc - m)) * _S + _TINY) * _E) * _S
-             + _TINY)
+        e = (((((sa * xe) * _S0 + _TINY0) + er0 + ((dev * dist) * _S0 + _TINY0)
+               + _frnd(_abs(fm), _abs(sd), _abs(c), A)) + ((sa * _abs(xc - m)) * _S0 + _TINY0) * _E0) * _S0
+             + _TINY0)
         good = _isfinite(c) & _isfinite(e) & _isfinite(dev) & _isfinite(dist)
         if np.all(good):
             return _fnode(c, v, e, nat[0], nat[1], A)
@@ -470,7 +484,23 @@ def _flinearize(fn, dfn):
     return op
 
 
-_finv = _flinearize(float_ops.inv, _d_inv)
+def _d_inv_of_range(nat):
+    return float_ops.neg(float_ops.sq(nat))  # _d_inv: -(1/x)^2, 1/x = nat
+
+
+def _d_sqrt_of_range(nat):
+    return float_ops.mulc(float_ops.inv(nat), 0.5)  # _d_sqrt: 0.5 / sqrt(x), sqrt(x) = nat
+
+
+def _d_exp_of_range(nat):
+    return nat
+
+
+def _d_tanh_of_range(nat):
+    return float_ops.sub((1.0, 1.0), float_ops.sq(nat))  # _d_tanh: 1 - tanh(x)^2
+
+
+_finv = _flinearize(float_ops.inv, _d_inv, _d_inv_of_range)
 
 
 def _fdiv(x, y):
@@ -484,15 +514,27 @@ _FUN = {
     float_ops.twice: _ftwice,
     float_ops.sq: _fsq,
     float_ops.inv: _finv,
-    float_ops.sqrt: _flinearize(float_ops.sqrt, _d_sqrt),
+    float_ops.sqrt: _flinearize(float_ops.sqrt, _d_sqrt, _d_sqrt_of_range),
     float_ops.sin: _flinearize(float_ops.sin, float_ops.cos),
     float_ops.cos: _flinearize(float_ops.cos, _d_cos),
-    float_ops.exp: _flinearize(float_ops.exp, float_ops.exp),
+    float_ops.exp: _flinearize(float_ops.exp, float_ops.exp, _d_exp_of_range),
     float_ops.log: _flinearize(float_ops.log, float_ops.inv),
     float_ops.atan: _flinearize(float_ops.atan, _d_atan),
-    float_ops.tanh: _flinearize(float_ops.tanh, _d_tanh),
+    float_ops.tanh: _flinearize(float_ops.tanh, _d_tanh, _d_tanh_of_range),
 }
 _FBIN = {float_ops.add: _fadd, float_ops.sub: _fsub, float_ops.mul: _fmul, float_ops.div: _fdiv}
+
+
+def _fast_ops(tape):
+    """The tape's instructions with their constants (CONST values, MULC and
+    DIVC factors) as 0-d arrays (the same doubles), made once per tape."""
+    ops = getattr(tape, "_affine_ops", None)
+    if ops is None:
+        ops = [(kind, o, np.array(a), b) if kind == float_ops.K_CONST
+               else (kind, o, a, np.array(b)) if kind in (float_ops.K_MULC, float_ops.K_DIVC)
+               else (kind, o, a, b) for kind, o, a, b in tape.ops]
+        tape._affine_ops = ops
+    return ops
 
 
 def run_affine(tape, zlo, zhi, n):
@@ -520,9 +562,9 @@ def run_affine(tape, zlo, zhi, n):
         float_ops.K_BINARY, float_ops.K_UNARY, float_ops.K_MULC, float_ops.K_IN, float_ops.K_CONST,
         float_ops.K_OUT, float_ops.K_DIVC, float_ops.K_IPOW)
     with np.errstate(all="ignore"):
-        mid = np.minimum(np.maximum(0.5 * zlo + 0.5 * zhi, zlo), zhi)
+        mid = np.minimum(np.maximum(_HALF0 * zlo + _HALF0 * zhi, zlo), zhi)
         rad = float_ops.round_up(np.maximum(zhi - mid, mid - zlo))
-        for kind, o, a, b in tape.ops:
+        for kind, o, a, b in _fast_ops(tape):
             if kind == K_BINARY:
                 f = _FBIN.get(b)
                 x, y = w[a[0]], w[a[1]]

@@ -28,6 +28,11 @@ _PIO2 = math.pi / 2
 _TWOPI = 2 * math.pi
 _TRIG_MAX = 2.0**20
 _ENL = 1e-9
+# The same constants as 0-d float64 arrays for the hot paths: numpy multiplies
+# an array by a 0-d array faster than by a Python float (no scalar conversion
+# per call), and with the same bits.
+_C0, _T0, _CL0, _GL0 = np.array(_C), np.array(_T), np.array(_CL), np.array(_GL)
+_ENL0, _ONE0, _TWOPI0, _TRIG_MAX0 = np.array(_ENL), np.array(1.0), np.array(_TWOPI), np.array(_TRIG_MAX)
 
 
 def check_fpu():
@@ -59,19 +64,19 @@ def check_fpu():
 
 
 def round_down(x):
-    return x - (np.abs(x) + _T) * _C
+    return x - (np.abs(x) + _T0) * _C0
 
 
 def round_up(x):
-    return x + (np.abs(x) + _T) * _C
+    return x + (np.abs(x) + _T0) * _C0
 
 
 def _dnl(x):
-    return x - (np.abs(x) * _CL + _GL)
+    return x - (np.abs(x) * _CL0 + _GL0)
 
 
 def _upl(x):
-    return x + (np.abs(x) * _CL + _GL)
+    return x + (np.abs(x) * _CL0 + _GL0)
 
 
 def _pz(*xs):
@@ -188,23 +193,28 @@ def _trig(x, fn, pmax, pmin):
         fa, fb = fn(a), fn(b)
         lo = _dnl(np.minimum(fa, fb))
         hi = _upl(np.maximum(fa, fb))
-        ea = a - _ENL * (1.0 + np.abs(a))
-        eb = b + _ENL * (1.0 + np.abs(b))
-        has_max = np.ceil((ea - pmax) / _TWOPI) <= np.floor((eb - pmax) / _TWOPI)
-        has_min = np.ceil((ea - pmin) / _TWOPI) <= np.floor((eb - pmin) / _TWOPI)
-        full = ~((b - a) < _TWOPI) | ~(np.abs(a) <= _TRIG_MAX) | ~(np.abs(b) <= _TRIG_MAX)
+        aa, ab = np.abs(a), np.abs(b)
+        ea = a - _ENL0 * (_ONE0 + aa)
+        eb = b + _ENL0 * (_ONE0 + ab)
+        has_max = np.ceil((ea - pmax) / _TWOPI0) <= np.floor((eb - pmax) / _TWOPI0)
+        has_min = np.ceil((ea - pmin) / _TWOPI0) <= np.floor((eb - pmin) / _TWOPI0)
+        # ~p | ~q | ~r as ~(p & q & r) (the same booleans, fewer calls)
+        full = ~(((b - a) < _TWOPI0) & (aa <= _TRIG_MAX0) & (ab <= _TRIG_MAX0))
     hi = np.where(has_max | full, 1.0, np.minimum(hi, 1.0))
     lo = np.where(has_min | full, -1.0, np.maximum(lo, -1.0))
     p = _pz(a, b)  # infinite or NaN argument: poison
     return lo + p, hi + p
 
 
+_PIO2_0, _MPIO2_0, _ZERO0, _PI0 = np.array(_PIO2), np.array(-_PIO2), np.array(0.0), np.array(_PI)
+
+
 def sin(x):
-    return _trig(x, np.sin, _PIO2, -_PIO2)
+    return _trig(x, np.sin, _PIO2_0, _MPIO2_0)
 
 
 def cos(x):
-    return _trig(x, np.cos, 0.0, _PI)
+    return _trig(x, np.cos, _ZERO0, _PI0)
 
 
 def exp(x):
