@@ -32,6 +32,7 @@ target is missed.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -146,7 +147,12 @@ def sx_to_codac(f, codac):
 
 
 def codac_max(fun, lo, hi, codac, gap=0.01, max_cells=200_000, max_seconds=30.0):
-    """Best-first branch and bound with codac's interval evaluation: (lower, upper, cells, seconds)."""
+    """Best-first branch and bound with codac's interval evaluation: (lower, upper, cells, seconds).
+
+    The lower bound is the lower end of codac's enclosure at box midpoints (a
+    value attained there), the upper one the largest enclosure over the open
+    boxes: the same certificate as dracon's, in IBEX's outward-rounded
+    intervals (natural and centred forms, ``AnalyticFunction.eval``)."""
     import heapq
 
     t0 = time.perf_counter()
@@ -169,72 +175,138 @@ def codac_max(fun, lo, hi, codac, gap=0.01, max_cells=200_000, max_seconds=30.0)
     return best, upper, cells, time.perf_counter() - t0
 
 
-def _dracon_alone(name, expr, absolute, Q, op):
-    """(gap, seconds) of dracon's certified max of one quantity as ``dracon verify`` runs it
-    (the quadratic path for d[i], the float engine otherwise), compiled before the clock starts."""
-    Xr, sub, idx, _ = restrict(ca.SX(expr), Q.X, op.lo, op.hi)
-    lo, hi = op.lo[idx], op.hi[idx]
-    quad = quadratic.quadratic_variables(sub, Xr) if sub.numel() == 1 else []
-    if quad and len(quad) < Xr.numel():
-        P = quadratic.QuadraticProblem(sub, Xr, quad)
+class _DraconAlone:
+    """dracon's certified max of one quantity as ``dracon verify`` runs it: the
+    quadratic path for d[i] (quadratic in q'), the float engine otherwise.
+    Built (function, tapes, Jacobian) in ``__init__``: ``build_s`` is that cost;
+    ``run()`` is the search alone (seed points, rounds, the witness re-check)."""
+
+    def __init__(self, expr, absolute, Q, op):
         t0 = time.perf_counter()
-        r = quadratic.certified_max_quadratic_in(P, Xr, quad, lo, hi, absolute=absolute, gap=0.01)
-    else:
-        F = float_engine.FloatFunction.from_expr(sub, Xr)
-        out = list(range(sub.numel())) if sub.numel() > 1 else None
-        F.kernel(tuple(range(sub.numel())) if out else (0,))
-        t0 = time.perf_counter()
-        r = float_engine.certified_max(F, lo, hi, output=out, absolute=absolute, gap=0.01)
-    return r.rel_gap, time.perf_counter() - t0
+        Xr, sub, idx, _ = restrict(ca.SX(expr), Q.X, op.lo, op.hi)
+        self.lo, self.hi, self.absolute, self.Xr = op.lo[idx], op.hi[idx], absolute, Xr
+        self.quad = quadratic.quadratic_variables(sub, Xr) if sub.numel() == 1 else []
+        if self.quad and len(self.quad) < Xr.numel():
+            self.P = quadratic.QuadraticProblem(sub, Xr, self.quad)
+        else:
+            self.quad = []
+            self.F = float_engine.FloatFunction.from_expr(sub, Xr)
+            self.out = list(range(sub.numel())) if sub.numel() > 1 else None
+            self.F.kernel(tuple(range(sub.numel())) if self.out else (0,))
+        self.build_s = time.perf_counter() - t0
+
+    def run(self):
+        if self.quad:
+            return quadratic.certified_max_quadratic_in(self.P, self.Xr, self.quad, self.lo, self.hi,
+                                                        absolute=self.absolute, gap=0.01)
+        return float_engine.certified_max(self.F, self.lo, self.hi, output=self.out, absolute=self.absolute,
+                                          gap=0.01)
 
 
 def _round_to_nearest():
-    """IBEX leaves the FPU in a directed rounding mode: set round-to-nearest back
-    (dracon's float arithmetic checks the mode and refuses to run otherwise)."""
+    """IBEX leaves the FPU in a directed rounding mode (already on import:
+    upward): set round-to-nearest back (dracon's float arithmetic checks the
+    mode and refuses to run otherwise; CasADi folds constants while building
+    expressions, so they must not be built under another mode either)."""
     import ctypes
     import ctypes.util
 
     ctypes.CDLL(ctypes.util.find_library("m")).fesetround(0)  # FE_TONEAREST on x86-64 and aarch64
 
 
-def codac_beside(result, v):
-    """The paper's quantities by codac's intervals, beside dracon's times (or a line saying why not)."""
+def _repeats(seconds):
+    """How many timed runs a search of about ``seconds`` gets (min of them is kept)."""
+    return 15 if seconds < 0.01 else 7 if seconds < 0.3 else 3 if seconds < 3.0 else 1
+
+
+def _timed(fn, reset=None):
+    """(result, wall s, CPU s) of one call."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    r = fn()
+    w, c = time.perf_counter() - t0, time.process_time() - c0
+    if reset is not None:
+        reset()
+    return r, w, c
+
+
+def _codac_quantity(codac, expr, absolute, Q, op):
+    """codac's function of one quantity (the max over rows for a vector one) and its box."""
+    e = ca.fabs(expr) if absolute else expr
+    Xr, sub, idx, _ = restrict(ca.SX(e), Q.X, op.lo, op.hi)
+    if sub.numel() > 1:
+        m = sub[0]
+        for k in range(1, sub.numel()):
+            m = ca.fmax(m, sub[k])
+        sub = m
+    t0 = time.perf_counter()
+    fun = sx_to_codac(ca.Function("f", [Xr], [sub]), codac)
+    return fun, op.lo[idx], op.hi[idx], time.perf_counter() - t0
+
+
+def _race(name, expr, absolute, Q, op, codac):
+    """One row: both searches run alternately, min wall and min CPU of each over the repeats."""
+    fun, lo, hi, c_build = _codac_quantity(codac, expr, absolute, Q, op)
+    _round_to_nearest()
+    d = _DraconAlone(expr, absolute, Q, op)
+    (lo_c, up_c, cells_c, _), cw, cc = _timed(lambda: codac_max(fun, lo, hi, codac), _round_to_nearest)
+    rd, dw, dc = _timed(d.run)
+    cws, ccs, dws, dcs = [cw], [cc], [dw], [dc]
+    for _ in range(_repeats(max(cw, dw)) - 1):
+        _, cw, cc = _timed(lambda: codac_max(fun, lo, hi, codac), _round_to_nearest)
+        rd, dw, dc = _timed(d.run)
+        cws.append(cw), ccs.append(cc), dws.append(dw), dcs.append(dc)
+    gap_c = (up_c - lo_c) / max(abs(lo_c), 1e-300)
+    faster = min(dws) <= min(cws) and rd.rel_gap <= 0.01
+    return faster, (f"  {name:<20} {lo_c:>12.7g} {up_c:>12.7g} {gap_c:>7.2%} {cells_c:>7d} {min(cws):>9.4f}"
+                    f" {min(ccs):>8.4f} | {rd.lower:>12.7g} {rd.upper:>12.7g} {rd.rel_gap:>7.2%} {rd.work:>7d}"
+                    f" {min(dws):>9.4f} {min(dcs):>8.4f} | {len(dws):>2d}  {'yes' if faster else 'NO'}"
+                    f"   (build: codac {1e3 * c_build:.1f} ms, dracon {1e3 * d.build_s:.1f} ms)")
+
+
+def codac_beside(result):
+    """The paper's quantities by codac's intervals beside dracon's, measured in the same run (or a
+    line saying why not); returns (text, rows where dracon is at least as fast, rows)."""
     try:
         import codac
     except ImportError:
-        return "  codac: skipped (not installed; `pip install codac` or the `bench` extra: pip install -e .[bench])"
+        return "  codac: skipped (not installed; `pip install codac` or the `bench` extra: pip install -e .[bench])", 0, 0
+    _round_to_nearest()  # before any expression is built (see _round_to_nearest)
     op = operating_set(result.design)
     Q, exprs = paper_expressions(result)
     dyn, n = result.dynamics, result.design.n
     # the issue's anchor: sup |(M^-1 c)_1| / beta_1 (derived graph; no gravity)
     Minv_c = ca.solve(dyn.M(Q.X[:n]), dyn.c(Q.X[:n], Q.X[n:2 * n]))[0] / float(result.beta[0])
-    rows = [f"  codac {getattr(codac, '__version__', '?')} (IBEX intervals), best-first branch and bound to 1 %:",
-            f"  {'quantity':<20} {'codac upper':>14} {'gap':>8} {'cells':>8} {'s':>7} {'dracon s':>9} "
-            f"{'dracon gap':>10}  dracon at least as fast",
-            "  (both: the branch and bound alone on the same expression, compiled before the clock starts; "
-            "dracon as verify calls it, without its local search)"]
+    load = os.getloadavg()
+    rows = [f"  codac {getattr(codac, '__version__', '?')} (IBEX intervals) beside dracon, measured in this run"
+            f" (load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}):",
+            "  Fair by construction: the same expression (restricted to the variables it depends on), the same box,",
+            "  the same target (relative gap <= 1 %), the same certificate (an attained value and an outward-rounded",
+            "  upper bound over a cover of the box). Times are the search alone (codac: bisection + evaluation;",
+            "  dracon: seed points, rounds, witness re-check), the function/tapes built before the clock (build times",
+            "  at the end of each row; no contractor is used). Both run alternately; min over 'runs' repeats.",
+            f"  {'':<20} {'codac':-^58} | {'dracon':-^58} |",
+            f"  {'quantity':<20} {'lower':>12} {'upper':>12} {'gap':>7} {'cells':>7} {'wall s':>9} {'CPU s':>8} |"
+            f" {'lower':>12} {'upper':>12} {'gap':>7} {'cells':>7} {'wall s':>9} {'CPU s':>8} | runs"
+            f" dracon at least as fast"]
     extra = [("|(M^-1 c)_1|/beta_1", Minv_c, True)]
+    wins = 0
     for name, expr, absolute in exprs + extra:
-        e = ca.fabs(expr) if absolute else expr
-        Xr, sub, idx, _ = restrict(ca.SX(e), Q.X, op.lo, op.hi)
-        if sub.numel() > 1:
-            m = sub[0]
-            for k in range(1, sub.numel()):
-                m = ca.fmax(m, sub[k])
-            sub = m
-        f = ca.Function("f", [Xr], [sub])
-        lo_c, up_c, cells, secs = codac_max(sx_to_codac(f, codac), op.lo[idx], op.hi[idx], codac)
-        _round_to_nearest()
-        d_gap, d_s = _dracon_alone(name, expr, absolute, Q, op)
-        gap_c = (up_c - lo_c) / max(abs(lo_c), 1e-300)
-        rows.append(f"  {name:<20} {up_c:>14.7g} {gap_c:>8.2%} {cells:>8d} {secs:>7.2f} {d_s:>9.2f} {d_gap:>10.2%}"
-                    f"  {'yes' if d_s <= secs and d_gap <= max(gap_c, 0.01) else 'NO'}")
-    return "\n".join(rows)
+        faster, line = _race(name, expr, absolute, Q, op, codac)
+        wins += faster
+        rows.append(line)
+    m = len(exprs) + len(extra)
+    rows.append(f"  at least as fast per quantity: {wins} of {m} rows (wall time, dracon's gap <= 1 %)")
+    return "\n".join(rows), wins, m
 
 
-def main():
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
     ok = True
     print(f"casadi {ca.__version__}, numpy {np.__version__}")
+    if "--codac" in argv:  # the codac section alone
+        text, wins, m = codac_beside(api.design(case="yuan-book-1988"))
+        print(text)
+        return 0 if wins == m else 1
     print("\n== yuan-book-1988 (2 joints): target every gap <= 1 % within 5 s ==")
     result, v, secs = run_case("yuan-book-1988", 0.01)
     print(table(v))
@@ -245,7 +317,11 @@ def main():
     print(f"  total {secs:.2f} s, {cells} cells, worst gap {worst:.2%}: {'PASS' if hit else 'FAIL'}")
     print("\n  baselines in the same run (same quantities, paper's arm):")
     print(dense_and_plain(result, v))
-    print(codac_beside(result, v))
+    text, wins, m = codac_beside(result)
+    print(text)
+    if m:
+        ok &= wins == m
+        print(f"  target (issue 9): dracon at least as fast as codac on every row: {'PASS' if wins == m else 'FAIL'}")
 
     print("\n== planar-3-link (3 joints): target every gap <= 5 % within 60 s ==")
     _, v3, secs3 = run_case("planar-3-link", 0.05)
