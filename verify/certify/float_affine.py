@@ -335,6 +335,7 @@ _S0, _TINY0, _E0, _HALF0, _TWO0 = np.array(_S), np.array(_TINY), np.array(_E), n
 _abs, _reduce, _isfinite = np.abs, np.add.reduce, np.isfinite
 _max, _min, _where = np.maximum, np.minimum, np.where
 _rdown, _rup = float_ops.round_down, float_ops.round_up
+_RT0, _RC0 = float_ops.ROUND_T0, float_ops.ROUND_C0  # the constants of round_down / round_up
 
 
 def _fabsum(v):
@@ -347,9 +348,14 @@ def _fabsum(v):
 def _fnode(c, v, e, nlo, nhi, A=None):
     """A node (as ``_Node(c, v, e, (nlo, nhi))``), A = _absum(v) if known."""
     if A is None:
-        A = _fabsum(v)
+        if type(v) is np.ndarray and v.ndim == 2:
+            A = _reduce(_abs(v), 0) * _S0 + _TINY0
+        else:
+            A = _abs(v)
     R = (A + e) * _S0 + _TINY0
-    return (c, v, e, _max(_rdown(c - R), nlo), _min(_rup(c + R), nhi), A, R)
+    lo = c - R  # float_ops.round_down and round_up, inline
+    hi = c + R
+    return (c, v, e, _max(lo - (_abs(lo) + _RT0) * _RC0, nlo), _min(hi + (_abs(hi) + _RT0) * _RC0, nhi), A, R)
 
 
 def _frnd(*terms):

@@ -32,6 +32,9 @@ _ENL = 1e-9
 # an array by a 0-d array faster than by a Python float (no scalar conversion
 # per call), and with the same bits.
 _C0, _T0, _CL0, _GL0 = np.array(_C), np.array(_T), np.array(_CL), np.array(_GL)
+#: the constants of :func:`round_down` / :func:`round_up` (0-d arrays), for
+#: evaluators that inline them
+ROUND_T0, ROUND_C0 = _T0, _C0
 _ENL0, _ONE0, _TWOPI0, _TRIG_MAX0 = np.array(_ENL), np.array(1.0), np.array(_TWOPI), np.array(_TRIG_MAX)
 
 
