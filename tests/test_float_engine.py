@@ -642,3 +642,36 @@ def test_fast_affine_is_the_reference_bit_for_bit():
             ref, fast = run_affine_reference(tape, zlo, zhi, 3), run_affine(tape, zlo, zhi, 3)
             assert _same_bits(ref[0], fast[0]) and _same_bits(ref[1], fast[1])
         assert k < 40 or np.any(np.isnan(ref[0]))  # the domain-error fallbacks were met
+
+
+def test_grouped_affine_is_the_reference_bit_for_bit(paper_q):
+    """float_levels.run_grouped (instructions of one level and rule stacked)
+    against run_affine_reference on the same graphs as above plus the paper's
+    E and D (a wide tape: groups of ~2): 0 tolerance, every shape class met
+    (parameters, constants, products of constants, fallbacks)."""
+    from dracon.verify.certify.float_affine import run_affine_reference
+    from dracon.verify.certify.float_levels import pays, run_grouped, schedule
+
+    x = ca.SX.sym("x", 3)
+    p = ca.SX.sym("p")
+    a, b, c = x[0], x[1], x[2]
+    exprs = [
+        ca.sin(a) * ca.cos(b) ** 2 - ca.sin(a) * ca.sin(b) ** 2 + c / (2 + ca.cos(a * b)),
+        ca.sqrt(1.5 + a) * ca.exp(0.3 * b) - ca.log(2 + c * c) + ca.atan(a - c) + ca.tanh(p * a),
+        ca.tanh(a * b * c) + (a - b) ** 3 + 1 / (3 + a) - 2 * ca.fabs(b) + ca.fmax(a, c) + p * p / 3.0,
+        ca.sqrt(a) + ca.log(b) + 1 / c + a / (b - 0.3) + c ** 5 + (a + b) ** 4 - p / c + ca.sin(p) * a,
+    ]
+    F = float_engine.FloatFunction.from_expr(ca.vertcat(*exprs), x, p, ["0.7"])
+    op, Q = paper_q
+    G = float_engine.FloatFunction.from_expr(ca.vertcat(ca.vec(Q.E), Q.D), Q.X)
+    rng = np.random.default_rng(4)
+    for fun, nv, lo0, w in ((F, 3, -1.2, 2.2), (G, G.n, op.lo, op.hi - op.lo)):
+        kern = fun.kernel(tuple(range(fun.m)))
+        for k in (1, 2, 5, 33):
+            lo = lo0 + w * rng.random((k, nv))
+            hi = lo + rng.uniform(0.0, 0.4, (k, nv)) * (rng.random((k, nv)) > 0.2)
+            zlo, zhi = fun.input_arrays(lo.T.copy(), hi.T.copy())
+            for tape in (kern.val, kern.full):
+                ref, grp = run_affine_reference(tape, zlo, zhi, nv), run_grouped(tape, zlo, zhi, nv)
+                assert _same_bits(ref[0], grp[0]) and _same_bits(ref[1], grp[1])
+        assert schedule(kern.full, nv).mean_group > 1.75 and pays(kern.full, nv, 2)  # the path run_affine takes

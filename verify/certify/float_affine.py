@@ -61,13 +61,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from dracon.verify.certify import float_ops
+from dracon.verify.certify import float_levels, float_ops
 
 __all__ = ["run_affine", "run_affine_reference"]
 
-_E = 2.0**-50
-_TINY = 2.0**-1000
-_S = 1.0 + 2.0**-40
+_E, _TINY, _S = float_ops.AFFINE_E, float_ops.AFFINE_TINY, float_ops.AFFINE_S
 
 
 def _absum(v):
@@ -217,40 +215,20 @@ def _linearize(fn, dfn):
     return op
 
 
-def _d_inv(x):
-    return float_ops.neg(float_ops.sq(float_ops.inv(x)))
-
-
-def _d_sqrt(x):
-    return float_ops.mulc(float_ops.inv(float_ops.sqrt(x)), 0.5)
-
-
-def _d_atan(x):
-    return float_ops.inv(float_ops.add(float_ops.sq(x), (1.0, 1.0)))
-
-
-def _d_tanh(x):
-    return float_ops.sub((1.0, 1.0), float_ops.sq(float_ops.tanh(x)))
-
-
-def _d_cos(x):
-    return float_ops.neg(float_ops.sin(x))
-
-
-_inv = _linearize(float_ops.inv, _d_inv)
+_inv = _linearize(float_ops.inv, float_ops.d_inv)
 
 _UN = {
     float_ops.neg: _neg,
     float_ops.twice: _twice,
     float_ops.sq: _sq,
     float_ops.inv: _inv,
-    float_ops.sqrt: _linearize(float_ops.sqrt, _d_sqrt),
+    float_ops.sqrt: _linearize(float_ops.sqrt, float_ops.d_sqrt),
     float_ops.sin: _linearize(float_ops.sin, float_ops.cos),
-    float_ops.cos: _linearize(float_ops.cos, _d_cos),
+    float_ops.cos: _linearize(float_ops.cos, float_ops.d_cos),
     float_ops.exp: _linearize(float_ops.exp, float_ops.exp),
     float_ops.log: _linearize(float_ops.log, float_ops.inv),
-    float_ops.atan: _linearize(float_ops.atan, _d_atan),
-    float_ops.tanh: _linearize(float_ops.tanh, _d_tanh),
+    float_ops.atan: _linearize(float_ops.atan, float_ops.d_atan),
+    float_ops.tanh: _linearize(float_ops.tanh, float_ops.d_tanh),
 }
 
 
@@ -331,7 +309,7 @@ def run_affine_reference(tape, zlo, zhi, n):
 # ---------------------------------------------------------------------------
 
 # the constants as 0-d arrays: the same bits, faster than Python floats in numpy calls
-_S0, _TINY0, _E0, _HALF0, _TWO0 = np.array(_S), np.array(_TINY), np.array(_E), np.array(0.5), np.array(2.0)
+_S0, _TINY0, _E0, _HALF0, _TWO0 = float_ops.AFFINE_CONSTANTS0
 _abs, _reduce, _isfinite = np.abs, np.add.reduce, np.isfinite
 _max, _min, _where = np.maximum, np.minimum, np.where
 _rdown, _rup = float_ops.round_down, float_ops.round_up
@@ -490,23 +468,7 @@ def _flinearize(fn, dfn, dfn_of_range=None):
     return op
 
 
-def _d_inv_of_range(nat):
-    return float_ops.neg(float_ops.sq(nat))  # _d_inv: -(1/x)^2, 1/x = nat
-
-
-def _d_sqrt_of_range(nat):
-    return float_ops.mulc(float_ops.inv(nat), 0.5)  # _d_sqrt: 0.5 / sqrt(x), sqrt(x) = nat
-
-
-def _d_exp_of_range(nat):
-    return nat
-
-
-def _d_tanh_of_range(nat):
-    return float_ops.sub((1.0, 1.0), float_ops.sq(nat))  # _d_tanh: 1 - tanh(x)^2
-
-
-_finv = _flinearize(float_ops.inv, _d_inv, _d_inv_of_range)
+_finv = _flinearize(float_ops.inv, float_ops.d_inv, float_ops.d_inv_of_range)
 
 
 def _fdiv(x, y):
@@ -520,13 +482,13 @@ _FUN = {
     float_ops.twice: _ftwice,
     float_ops.sq: _fsq,
     float_ops.inv: _finv,
-    float_ops.sqrt: _flinearize(float_ops.sqrt, _d_sqrt, _d_sqrt_of_range),
+    float_ops.sqrt: _flinearize(float_ops.sqrt, float_ops.d_sqrt, float_ops.d_sqrt_of_range),
     float_ops.sin: _flinearize(float_ops.sin, float_ops.cos),
-    float_ops.cos: _flinearize(float_ops.cos, _d_cos),
-    float_ops.exp: _flinearize(float_ops.exp, float_ops.exp, _d_exp_of_range),
+    float_ops.cos: _flinearize(float_ops.cos, float_ops.d_cos),
+    float_ops.exp: _flinearize(float_ops.exp, float_ops.exp, float_ops.d_exp_of_range),
     float_ops.log: _flinearize(float_ops.log, float_ops.inv),
-    float_ops.atan: _flinearize(float_ops.atan, _d_atan),
-    float_ops.tanh: _flinearize(float_ops.tanh, _d_tanh, _d_tanh_of_range),
+    float_ops.atan: _flinearize(float_ops.atan, float_ops.d_atan),
+    float_ops.tanh: _flinearize(float_ops.tanh, float_ops.d_tanh, float_ops.d_tanh_of_range),
 }
 _FBIN = {float_ops.add: _fadd, float_ops.sub: _fsub, float_ops.mul: _fmul, float_ops.div: _fdiv}
 
@@ -558,9 +520,13 @@ def run_affine(tape, zlo, zhi, n):
     -------
     lo, hi : (n_out, k) arrays
         Enclosures of the outputs (NaN / inf where not finite), bit for bit
-        those of :func:`run_affine_reference`.
+        those of :func:`run_affine_reference` (small batches go through
+        :func:`dracon.verify.certify.float_levels.run_grouped`, the same
+        bits again).
     """
     k = zlo.shape[1]
+    if float_levels.pays(tape, n, k):  # small batches: a group of instructions per numpy call
+        return float_levels.run_grouped(tape, zlo, zhi, n)
     w = [None] * tape.nw
     ylo = np.zeros((tape.n_out, k))
     yhi = np.zeros((tape.n_out, k))

@@ -360,6 +360,68 @@ def ipow(x, k):
     return lo_k, hi_k
 
 
+# ---------------------------------------------------------------------------
+# Derivative enclosures of the functions with a linearized affine rule
+# (float_affine, float_levels): d_f(x) encloses f' over x; d_f_of_range(nat)
+# gives the same from nat = f(x) where f' is built on f(x).
+# ---------------------------------------------------------------------------
+
+
+def d_inv(x):
+    return neg(sq(inv(x)))
+
+
+def d_sqrt(x):
+    return mulc(inv(sqrt(x)), 0.5)
+
+
+def d_atan(x):
+    return inv(add(sq(x), (1.0, 1.0)))
+
+
+def d_tanh(x):
+    return sub((1.0, 1.0), sq(tanh(x)))
+
+
+def d_cos(x):
+    return neg(sin(x))
+
+
+def d_inv_of_range(nat):
+    return neg(sq(nat))  # _d_inv: -(1/x)^2, 1/x = nat
+
+
+def d_sqrt_of_range(nat):
+    return mulc(inv(nat), 0.5)  # _d_sqrt: 0.5 / sqrt(x), sqrt(x) = nat
+
+
+def d_exp_of_range(nat):
+    return nat
+
+
+def d_tanh_of_range(nat):
+    return sub((1.0, 1.0), sq(nat))  # _d_tanh: 1 - tanh(x)^2
+
+
+#: f -> (d_f, d_f_of_range or None) for the linearized functions
+DERIVATIVES = {
+    inv: (d_inv, d_inv_of_range),
+    sqrt: (d_sqrt, d_sqrt_of_range),
+    sin: (cos, None),
+    cos: (d_cos, None),
+    exp: (exp, d_exp_of_range),
+    log: (inv, None),
+    atan: (d_atan, None),
+    tanh: (d_tanh, d_tanh_of_range),
+}
+
+#: constants of the affine rules (float_affine's soundness argument): the
+#: rounding allowance E, the absolute guard TINY, the factor S on sums of
+#: error terms; and (S, TINY, E, 0.5, 2.0) as 0-d arrays for the fast paths
+AFFINE_E, AFFINE_TINY, AFFINE_S = 2.0**-50, 2.0**-1000, 1.0 + 2.0**-40
+AFFINE_CONSTANTS0 = (np.array(AFFINE_S), np.array(AFFINE_TINY), np.array(AFFINE_E), np.array(0.5), np.array(2.0))
+
+
 UNARY_RULES = {
     ca.OP_NEG: neg,
     ca.OP_TWICE: twice,
