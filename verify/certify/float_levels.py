@@ -304,20 +304,27 @@ def _div(x, y, twods):
 
 
 class _State:
-    """The stacked node arrays of one evaluation."""
+    """The stacked node arrays of one evaluation: ``F`` (N, 6, k) holds
+    c, e, lo, hi, A, R of every node, ``V`` (N, n, k) its v."""
 
     def __init__(self, N, n, k):
-        self.C, self.E, self.A, self.R = (np.zeros((N, k)) for _ in range(4))
-        self.LO, self.HI = np.zeros((N, k)), np.zeros((N, k))
+        self.F = np.zeros((N, 6, k))
         self.V = np.zeros((N, n, k))
 
     def get(self, ids):
-        return (self.C[ids], self.V[ids], self.E[ids], self.LO[ids], self.HI[ids], self.A[ids], self.R[ids])
+        g = self.F[ids]
+        return (g[:, 0], self.V[ids], g[:, 1], g[:, 2], g[:, 3], g[:, 4], g[:, 5])
+
+    def lohi(self, ids):
+        g = self.F[ids]
+        return g[:, 2], g[:, 3]
 
     def put(self, ids, node):
         c, v, e, lo, hi, A, R = node
-        self.C[ids], self.V[ids], self.E[ids], self.LO[ids], self.HI[ids], self.A[ids], self.R[ids] = (
-            c, v, e, lo, hi, A, R)
+        buf = np.empty((ids.size, 6, self.F.shape[2]))
+        buf[:, 0], buf[:, 1], buf[:, 2], buf[:, 3], buf[:, 4], buf[:, 5] = c, e, lo, hi, A, R
+        self.F[ids] = buf
+        self.V[ids] = v
 
 
 _UNARY = {"neg": _neg, "twice": _twice, "sq": _sq}
@@ -330,7 +337,7 @@ def _group(st, sch, rule, out, a, b, const):
     x = st.get(a)
     if b is not None:
         if isinstance(rule, tuple):  # ("ibin", interval rule)
-            return _from_interval(rule[1]((x[3], x[4]), (st.LO[b], st.HI[b])))
+            return _from_interval(rule[1]((x[3], x[4]), st.lohi(b)))
         return _BINARY[rule](x, st.get(b), (twod, sch.twod[a[0]], sch.twod[b[0]]))
     if isinstance(rule, tuple):
         if rule[0] == "lin":
@@ -373,5 +380,5 @@ def run_grouped(tape, zlo, zhi, n):
         if sch.outputs:
             pos = np.array([p for p, _ in sch.outputs])
             ids = np.array([i for _, i in sch.outputs])
-            ylo[pos], yhi[pos] = st.LO[ids], st.HI[ids]
+            ylo[pos], yhi[pos] = st.lohi(ids)
     return ylo, yhi
