@@ -21,10 +21,16 @@ clock cap); the table prints the cells each quantity used beside its time.
 And, when ``codac`` (2.x, IBEX intervals; the ``bench`` extra) is installed,
 the same quantities on the paper's arm certified by codac's interval
 evaluation (``AnalyticFunction.eval``, natural and centred forms) in a plain
-best-first branch and bound to the same 1 % gap, with per-quantity times
-beside dracon's: the issue's anchor (codac 2.1: 3.1 s for sup |(M^-1 c)_1| /
-beta_1, 0.05 s when q_1 is not split; dracon's d[0]: 0.17 s). Without codac
-the section prints one line saying it was skipped.
+best-first branch and bound to the same 1 % gap, beside dracon's search as
+``dracon verify`` runs it: the issue's anchor (codac 2.1: 3.1 s for sup
+|(M^-1 c)_1| / beta_1, 0.05 s when q_1 is not split; dracon's d[0]: 0.17 s),
+target "dracon at least as fast on every row" (part of the exit status).
+Per row: both brackets, gaps and cells, the wall and CPU seconds of the
+search alone (min over alternating repeats; the function, tapes and Jacobian
+built before the clock, their build times printed), the load average. The
+same expression (restricted to the variables it depends on), the same box,
+the same gap, the same kind of certificate on both sides. Without codac the
+section prints one line saying it was skipped; ``--codac`` runs it alone.
 
 Run: ``python bench/bench_verify.py`` (about 1.5 minutes). Exit status 1 if a
 target is missed.

@@ -112,7 +112,14 @@ error term, intersected node by node with the interval rule above (see that
 module's docstring for its soundness argument). It encloses the same node
 values at every point of the cell, so the natural enclosure, ``J(X)`` and
 everything built on them above stay valid; ``True`` only intersects the
-output values with the affine enclosure, ``False`` is plain intervals.
+output values with the affine enclosure, ``False`` is plain intervals. Small
+batches (the few cells a round of a best-first search bisects) are evaluated
+a group of equal instructions at a time
+(:mod:`dracon.verify.certify.float_levels`), larger ones an instruction at a
+time; both perform the float operations of the one-object-per-node
+reference (``float_affine.run_affine_reference``) in the same order and give
+its bits, so the path taken (which depends on the batch size, hence on how
+the cells are shared among workers) never changes a number.
 
 *Branch and bound.* Why the search is sound: :mod:`dracon.verify.certify.branch`
 (the attained values it uses are lower endpoints of interval evaluations at
