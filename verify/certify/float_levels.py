@@ -58,8 +58,9 @@ class Schedule:
     inputs, params : list of (ssa, row)
         Box variables (noise symbols) and fixed parameters (intervals).
     consts : list of (ssa, value)
-    groups : list of (rule, out ids, a ids, b ids or None, constants or None)
-        In an order where every operand comes first.
+    groups : list of (rule, out ids, a ids, b ids or None, constants or None, operand classes)
+        In an order where every operand comes first; the classes of the
+        operands are True / False, or a (G,) mask where they differ.
     outputs : list of (output position, ssa)
     mean_group : float
         Instructions per group (what the grouping saves).
@@ -91,11 +92,12 @@ class Schedule:
                 ids = [slot[i] for i in ins]
                 lev = 1 + max(level[i] for i in ids)
                 slot[o] = new(is2d, lev)
-                key = (lev, rule, is2d) + tuple(twod[i] for i in ids)
+                key = (lev, rule, is2d)  # operands of either class: mul and div mask them per row
                 groups[key].append((slot[o], ids, const))
         self.n_nodes, self.n = len(twod), n
         self.twod = np.array(twod, dtype=bool)
-        self.groups = [_pack(key[1], members) for key, members in sorted(groups.items(), key=lambda kv: kv[0][0])]
+        self.groups = [_pack(key[1], members, self.twod) for key, members in
+                       sorted(groups.items(), key=lambda kv: kv[0][0])]
         self.mean_group = sum(len(m) for m in groups.values()) / max(len(groups), 1)
 
 
@@ -116,25 +118,32 @@ def _classify(kind, a, b, twods):
             return b.__name__, [a], None, any2d
         if b in float_ops.DERIVATIVES:
             return ("lin", b), [a], None, any2d
-        return ("iun", b), [a], None, False
+        return ("iun", b, None), [a], None, False
     if kind == float_ops.K_MULC:
         return "mulc", [a], b, any2d
     if kind == float_ops.K_DIVC:
         if b != 0 and np.isfinite(b):
             return "divc", [a], b, any2d
-        return ("iun", lambda x, k=b: float_ops.divc(x, k)), [a], None, False
+        return ("iun", float_ops.divc, float(b)), [a], None, False
     # K_IPOW, exponent other than 1
     if b == 2:
         return "sq", [a], None, any2d
-    return ("iun", lambda x, k=b: float_ops.ipow(x, k)), [a], None, False
+    return ("iun", float_ops.ipow, int(b)), [a], None, False
 
 
-def _pack(rule, members):
+def _pack(rule, members, twod):
     out = np.array([m[0] for m in members])
     a = np.array([m[1][0] for m in members])
     bb = np.array([m[1][1] for m in members]) if len(members[0][1]) > 1 else None
     const = np.array([m[2] for m in members], dtype=float)[:, None] if members[0][2] is not None else None
-    return rule, out, a, bb, const
+    classes = (_mask(twod[a]), None if bb is None else _mask(twod[bb]))
+    return rule, out, a, bb, const, classes
+
+
+def _mask(flags):
+    """A group's operand classes: True / False when all agree, else the (G,) mask."""
+    flags = np.asarray(flags, dtype=bool)
+    return bool(flags[0]) if np.all(flags == flags[0]) else flags
 
 
 def schedule(tape, n):
@@ -168,10 +177,7 @@ def pays(tape, n, k):
 def _node(c, v, e, nlo, nhi, twod, A=None):
     """float_affine._fnode for a group (``twod``: the class of ``v``)."""
     if A is None:
-        if np.ndim(v) == 0:
-            A = _abs(v)
-        else:
-            A = _reduce(_abs(v), 1) * _S0 + _TINY0 if twod else _abs(v[:, 0, :])
+        A = _abs(v) if np.ndim(v) == 0 else _absum(v, twod)
     R = (A + e) * _S0 + _TINY0
     lo = c - R
     hi = c + R
@@ -179,7 +185,13 @@ def _node(c, v, e, nlo, nhi, twod, A=None):
 
 
 def _absum(v, twod):
-    return _reduce(_abs(v), 1) * _S0 + _TINY0 if twod else _abs(v[:, 0, :])
+    """float_affine._absum per row: the sum over the noise symbols for the
+    rows whose class is 2-D (``twod`` True, or a (G,) mask), |v| otherwise."""
+    if twod is True:
+        return _reduce(_abs(v), 1) * _S0 + _TINY0
+    if twod is False:
+        return _abs(v[:, 0, :])
+    return _where(twod[:, None], _reduce(_abs(v), 1) * _S0 + _TINY0, _abs(v[:, 0, :]))
 
 
 def _rnd(*terms):
@@ -292,7 +304,8 @@ def _lin(fn, x, twod):
     allgood = np.all(good, axis=1)
     c = _where(good, c, fb[0])
     e = _where(good, e, fb[2])
-    v = _where(good[:, None, :], v, 0.0) if twod else _where(allgood[:, None, None], v, 0.0)
+    v2, v1 = _where(good[:, None, :], v, 0.0), _where(allgood[:, None, None], v, 0.0)
+    v = v2 if twod is True else v1 if twod is False else _where(twod[:, None, None], v2, v1)
     return _node(c, v, e, nat[0], nat[1], twod)
 
 
@@ -332,17 +345,18 @@ _BINARY = {"add": lambda x, y, t: _add(x, y, t[0]), "sub": lambda x, y, t: _sub(
            "div": _div}
 
 
-def _group(st, sch, rule, out, a, b, const):
-    twod = sch.twod[out[0]]
+def _group(st, sch, rule, out, a, b, const, classes):
+    twod = bool(sch.twod[out[0]])
     x = st.get(a)
     if b is not None:
         if isinstance(rule, tuple):  # ("ibin", interval rule)
             return _from_interval(rule[1]((x[3], x[4]), st.lohi(b)))
-        return _BINARY[rule](x, st.get(b), (twod, sch.twod[a[0]], sch.twod[b[0]]))
+        return _BINARY[rule](x, st.get(b), (twod,) + classes)
     if isinstance(rule, tuple):
         if rule[0] == "lin":
             return _lin(rule[1], x, twod)
-        return _from_interval(rule[1]((x[3], x[4])))
+        # ("iun", interval rule, its constant argument or None)
+        return _from_interval(rule[1]((x[3], x[4])) if rule[2] is None else rule[1]((x[3], x[4]), rule[2]))
     if rule == "mulc":
         return _mulc(x, const, twod)
     if rule == "divc":
@@ -375,8 +389,8 @@ def run_grouped(tape, zlo, zhi, n):
             ids = np.array([i for i, _ in sch.consts])
             vals = np.array([float(c) for _, c in sch.consts])[:, None]
             st.put(ids, _node(vals, 0.0, 0.0, vals, vals, False))
-        for rule, out, a, b, const in sch.groups:
-            st.put(out, _group(st, sch, rule, out, a, b, const))
+        for rule, out, a, b, const, classes in sch.groups:
+            st.put(out, _group(st, sch, rule, out, a, b, const, classes))
         if sch.outputs:
             pos = np.array([p for p, _ in sch.outputs])
             ids = np.array([i for _, i in sch.outputs])
