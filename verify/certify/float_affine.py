@@ -496,12 +496,12 @@ _FBIN = {float_ops.add: _fadd, float_ops.sub: _fsub, float_ops.mul: _fmul, float
 def _fast_ops(tape):
     """The tape's instructions with their constants (CONST values, MULC and
     DIVC factors) as 0-d arrays (the same doubles), made once per tape."""
-    ops = getattr(tape, "_affine_ops", None)
+    ops = tape.memo.get("affine_ops")
     if ops is None:
-        ops = [(kind, o, np.array(a), b) if kind == float_ops.K_CONST
-               else (kind, o, a, np.array(b)) if kind in (float_ops.K_MULC, float_ops.K_DIVC)
-               else (kind, o, a, b) for kind, o, a, b in tape.ops]
-        tape._affine_ops = ops
+        ops = tape.memo["affine_ops"] = [
+            (kind, o, np.array(a), b) if kind == float_ops.K_CONST
+            else (kind, o, a, np.array(b)) if kind in (float_ops.K_MULC, float_ops.K_DIVC)
+            else (kind, o, a, b) for kind, o, a, b in tape.ops]
     return ops
 
 

@@ -148,12 +148,10 @@ def _mask(flags):
 
 def schedule(tape, n):
     """The :class:`Schedule` of a tape for ``n`` noise symbols (made once, kept on the tape)."""
-    cache = getattr(tape, "_level_schedules", None)
-    if cache is None:
-        cache = tape._level_schedules = {}
-    if n not in cache:
-        cache[n] = Schedule(tape, n)
-    return cache[n]
+    key = ("level_schedule", n)
+    if key not in tape.memo:
+        tape.memo[key] = Schedule(tape, n)
+    return tape.memo[key]
 
 
 def pays(tape, n, k):

@@ -110,6 +110,9 @@ class Tape:
         #: CasADi op code of each instruction (-1 for inputs, outputs, constants):
         #: what :mod:`dracon.verify.certify.diagnose` names when a node blows up
         self.codes = [ins.op for ins in tape.code]
+        #: what evaluators derive from the instructions once per tape (the
+        #: affine evaluators' constants and schedules), keyed by their name
+        self.memo = {}
 
 
     def run(self, zlo, zhi):
