@@ -5,9 +5,9 @@ instruction at a time; on the small batches of a best-first search (2-8
 cells a round) nearly all of its time is the fixed cost of the ~40 numpy
 calls each affine rule makes, not arithmetic. Here the instructions are
 scheduled by level (an instruction's level is one more than its operands'
-highest) and the instructions of one level that apply the same rule to
-operands of the same shape class form a group, evaluated by one pass of
-the rule over stacked arrays: the calls per group are those of one
+highest) and the instructions of one level that apply the same rule and
+give nodes of the same shape class form a group, evaluated by one pass of
+the rule over stacked arrays: the calls per group are about those of one
 instruction.
 
 The same bits as ``run_affine``: every rule is the same sequence of
@@ -18,8 +18,10 @@ bit for bit). A node whose ``v`` is not an (n, k) array in ``run_affine``
 (constants, parameters, intervals re-entered; products of those) is stored
 as its broadcast to (n, k), which gives the same elementwise results; its
 ``A = |v|`` is read from one row. Its shape class is known from the tape
-alone, so groups never mix classes. Only used where it pays and where the
-layout is the same (``k >= 2`` cells; see :func:`pays`).
+alone: the nodes of a group share theirs, and where operands of both
+classes meet in one group (products, quotients) the sums are taken per row
+by a mask. Only used where it pays and where numpy sums in the same order
+(see :func:`pays`).
 """
 
 from __future__ import annotations
