@@ -32,7 +32,8 @@ import numpy as np
 
 from dracon.verify.certify import float_ops
 
-__all__ = ["Schedule", "schedule", "pays", "run_grouped", "MAX_WORDS", "MIN_MEAN_GROUP"]
+__all__ = ["Schedule", "schedule", "pays", "run_grouped", "MAX_WORDS", "MIN_MEAN_GROUP",
+           "CELLS_PER_GROUP_SIZE"]
 
 _S0, _TINY0, _E0, _HALF0, _TWO0 = float_ops.AFFINE_CONSTANTS0
 _RT0, _RC0 = float_ops.ROUND_T0, float_ops.ROUND_C0
@@ -40,11 +41,15 @@ _abs, _reduce, _isfinite = np.abs, np.add.reduce, np.isfinite
 _max, _min, _where = np.maximum, np.minimum, np.where
 _rdown, _rup = float_ops.round_down, float_ops.round_up
 
-#: most float64 words (nodes x n x k) the stacked v arrays may take: beyond
-#: a few MB the copies of the stacked operands cost more than the calls saved
-MAX_WORDS = 1 << 19
+#: most float64 words (nodes x n x k) the stacked v arrays may take (16 MB)
+MAX_WORDS = 1 << 21
 #: fewest instructions per group on average for the grouping to pay
 MIN_MEAN_GROUP = 1.75
+#: most cells per instruction per group: the copies of the stacked operands
+#: grow with the cells, the calls saved with the group size (measured
+#: crossover, CPU time: about 150 cells for the 2-link tapes, groups of 2.2;
+#: about 260 for the 3-link M and D, groups of 5.4)
+CELLS_PER_GROUP_SIZE = 48
 
 
 class Schedule:
@@ -160,12 +165,14 @@ def pays(tape, n, k):
     """Whether the grouped evaluation is used for ``k`` cells: at least 2
     cells when there are 8 or more noise symbols (numpy sums the 8 or more
     |v_i| of ONE cell pairwise, of several cells in sequence: the grouped
-    layout must match run_affine's), stacks within :data:`MAX_WORDS`, and at
-    least :data:`MIN_MEAN_GROUP` instructions per group."""
+    layout must match run_affine's), at least :data:`MIN_MEAN_GROUP`
+    instructions per group, at most :data:`CELLS_PER_GROUP_SIZE` cells per
+    instruction of a group, and stacks within :data:`MAX_WORDS`."""
     if k < 2 and n >= 8:
         return False
     s = schedule(tape, n)
-    return s.n_nodes * max(n, 1) * k <= MAX_WORDS and s.mean_group >= MIN_MEAN_GROUP
+    return (s.mean_group >= MIN_MEAN_GROUP and k <= CELLS_PER_GROUP_SIZE * s.mean_group
+            and s.n_nodes * max(n, 1) * k <= MAX_WORDS)
 
 
 # ---------------------------------------------------------------------------
