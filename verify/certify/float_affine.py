@@ -61,13 +61,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from dracon.verify.certify import float_ops
+from dracon.verify.certify import float_levels, float_ops
 
-__all__ = ["run_affine"]
+__all__ = ["run_affine", "run_affine_reference"]
 
-_E = 2.0**-50
-_TINY = 2.0**-1000
-_S = 1.0 + 2.0**-40
+_E, _TINY, _S = float_ops.AFFINE_E, float_ops.AFFINE_TINY, float_ops.AFFINE_S
 
 
 def _absum(v):
@@ -217,40 +215,20 @@ def _linearize(fn, dfn):
     return op
 
 
-def _d_inv(x):
-    return float_ops.neg(float_ops.sq(float_ops.inv(x)))
-
-
-def _d_sqrt(x):
-    return float_ops.mulc(float_ops.inv(float_ops.sqrt(x)), 0.5)
-
-
-def _d_atan(x):
-    return float_ops.inv(float_ops.add(float_ops.sq(x), (1.0, 1.0)))
-
-
-def _d_tanh(x):
-    return float_ops.sub((1.0, 1.0), float_ops.sq(float_ops.tanh(x)))
-
-
-def _d_cos(x):
-    return float_ops.neg(float_ops.sin(x))
-
-
-_inv = _linearize(float_ops.inv, _d_inv)
+_inv = _linearize(float_ops.inv, float_ops.d_inv)
 
 _UN = {
     float_ops.neg: _neg,
     float_ops.twice: _twice,
     float_ops.sq: _sq,
     float_ops.inv: _inv,
-    float_ops.sqrt: _linearize(float_ops.sqrt, _d_sqrt),
+    float_ops.sqrt: _linearize(float_ops.sqrt, float_ops.d_sqrt),
     float_ops.sin: _linearize(float_ops.sin, float_ops.cos),
-    float_ops.cos: _linearize(float_ops.cos, _d_cos),
+    float_ops.cos: _linearize(float_ops.cos, float_ops.d_cos),
     float_ops.exp: _linearize(float_ops.exp, float_ops.exp),
     float_ops.log: _linearize(float_ops.log, float_ops.inv),
-    float_ops.atan: _linearize(float_ops.atan, _d_atan),
-    float_ops.tanh: _linearize(float_ops.tanh, _d_tanh),
+    float_ops.atan: _linearize(float_ops.atan, float_ops.d_atan),
+    float_ops.tanh: _linearize(float_ops.tanh, float_ops.d_tanh),
 }
 
 
@@ -263,8 +241,11 @@ def _div(x, y):
 _BIN = {float_ops.add: _add, float_ops.sub: _sub, float_ops.mul: _mul, float_ops.div: _div}
 
 
-def run_affine(tape, zlo, zhi, n):
-    """Affine evaluation of a float ``Tape`` over cells.
+def run_affine_reference(tape, zlo, zhi, n):
+    """Affine evaluation of a float ``Tape`` over cells, one ``_Node`` object per
+    instruction: the reference implementation that :func:`run_affine` (the
+    same operations in the same order, without the objects) is tested
+    against bit for bit.
 
     Parameters
     ----------
@@ -313,6 +294,275 @@ def run_affine(tape, zlo, zhi, n):
             elif kind == float_ops.K_IPOW:
                 x = w[a]
                 w[o] = _sq(x) if b == 2 else (x if b == 1 else _from_interval(float_ops.ipow(x.iv, b)))
+            else:  # _ASSIGN
+                w[o] = w[a]
+    return ylo, yhi
+
+
+# ---------------------------------------------------------------------------
+# The fast evaluator: the same float operations, in the same order, as the
+# reference above (so the same bits), on plain tuples
+#     (c, v, e, lo, hi, A, R),  A = _absum(v),  R = _uadd(A, e),
+# with A and R computed once per node (the reference recomputes them for every
+# use), no errstate context per node (run_affine sets one for the whole tape)
+# and numpy's ufuncs called directly.
+# ---------------------------------------------------------------------------
+
+# the constants as 0-d arrays: the same bits, faster than Python floats in numpy calls
+_S0, _TINY0, _E0, _HALF0, _TWO0 = float_ops.AFFINE_CONSTANTS0
+_abs, _reduce, _isfinite = np.abs, np.add.reduce, np.isfinite
+_max, _min, _where = np.maximum, np.minimum, np.where
+_rdown, _rup = float_ops.round_down, float_ops.round_up
+_RT0, _RC0 = float_ops.ROUND_T0, float_ops.ROUND_C0  # the constants of round_down / round_up
+
+
+def _fabsum(v):
+    """:func:`_absum` (sum over the noise symbols only for an (n, k) array)."""
+    if type(v) is np.ndarray and v.ndim == 2:
+        return _reduce(_abs(v), 0) * _S0 + _TINY0
+    return _abs(v)
+
+
+def _fnode(c, v, e, nlo, nhi, A=None):
+    """A node (as ``_Node(c, v, e, (nlo, nhi))``), A = _absum(v) if known."""
+    if A is None:
+        if type(v) is np.ndarray and v.ndim == 2:
+            A = _reduce(_abs(v), 0) * _S0 + _TINY0
+        else:
+            A = _abs(v)
+    R = (A + e) * _S0 + _TINY0
+    lo = c - R  # float_ops.round_down and round_up, inline
+    hi = c + R
+    return (c, v, e, _max(lo - (_abs(lo) + _RT0) * _RC0, nlo), _min(hi + (_abs(hi) + _RT0) * _RC0, nhi), A, R)
+
+
+def _frnd(*terms):
+    """:func:`_rnd` from the magnitudes already reduced (|c| or _absum(v))."""
+    s = terms[0] * _E0
+    for t in terms[1:]:
+        s = s + t * _E0
+    return (s * _S0 + _TINY0) + _TINY0
+
+
+def _ffrom_interval(nat):
+    lo, hi = nat
+    c = _HALF0 * lo + _HALF0 * hi
+    e = _rup(_max(hi - c, c - lo))
+    return _fnode(c, 0.0, e, lo, hi)
+
+
+def _fadd(x, y):
+    xc, xv, xe, xlo, xhi, xA, _ = x
+    yc, yv, ye, ylo, yhi, yA, _ = y
+    e = ((xe + ye) + _frnd(_abs(xc), _abs(yc), xA, yA)) * _S0 + _TINY0
+    return _fnode(xc + yc, xv + yv, e, _rdown(xlo + ylo), _rup(xhi + yhi))
+
+
+def _fsub(x, y):
+    xc, xv, xe, xlo, xhi, xA, _ = x
+    yc, yv, ye, ylo, yhi, yA, _ = y
+    e = ((xe + ye) + _frnd(_abs(xc), _abs(yc), xA, yA)) * _S0 + _TINY0
+    return _fnode(xc - yc, xv - yv, e, _rdown(xlo - yhi), _rup(xhi - ylo))
+
+
+def _fneg(x):
+    c, v, e, lo, hi, A, _ = x
+    return _fnode(-c, -v, e, -hi, -lo, A)
+
+
+def _ftwice(x):
+    c, v, e, lo, hi, _, _ = x
+    return _fnode(_TWO0 * c, _TWO0 * v, _TWO0 * e, _TWO0 * lo, _TWO0 * hi)
+
+
+def _fmulc(x, k):
+    xc, xv, xe, xlo, xhi, _, _ = x
+    c = xc * k
+    v = xv * k
+    A = _fabsum(v)
+    e = (((xe * abs(k)) * _S0 + _TINY0) + _frnd(_abs(c), A)) * _S0 + _TINY0
+    nlo, nhi = float_ops.mulc((xlo, xhi), k)
+    return _fnode(c, v, e, nlo, nhi, A)
+
+
+def _fdivc(x, k):
+    xc, xv, xe, xlo, xhi, _, _ = x
+    nat = float_ops.divc((xlo, xhi), k)
+    if not (k != 0 and np.isfinite(k)):
+        return _ffrom_interval(nat)
+    c = xc / k
+    v = xv / k
+    A = _fabsum(v)
+    e = (((xe / abs(k)) * _S0 + _TINY0) + _frnd(_abs(c), A)) * _S0 + _TINY0
+    return _fnode(c, v, e, nat[0], nat[1], A)
+
+
+def _fmul(x, y):
+    xc, xv, xe, xlo, xhi, _, rx = x
+    yc, yv, ye, ylo, yhi, _, ry = y
+    c = xc * yc
+    a = xc * yv
+    b = yc * xv
+    v = a + b
+    e = ((((_abs(xc) * ye) * _S0 + _TINY0) + ((_abs(yc) * xe) * _S0 + _TINY0) + ((rx * ry) * _S0 + _TINY0)
+          + _frnd(_abs(c), _fabsum(a), _fabsum(b))) * _S0 + _TINY0)
+    nlo, nhi = float_ops.mul((xlo, xhi), (ylo, yhi))
+    return _fnode(c, v, e, nlo, nhi)
+
+
+def _fsq(x):
+    xc, xv, xe, xlo, xhi, _, rx = x
+    c0 = xc * xc
+    v = (_TWO0 * xc) * xv
+    h = _HALF0 * ((rx * rx) * _S0 + _TINY0)
+    c = c0 + h
+    A = _fabsum(v)
+    e = ((((_TWO0 * _abs(xc)) * xe) * _S0 + _TINY0) + h + _frnd(_abs(c0), _abs(h), A)) * _S0 + _TINY0
+    nlo, nhi = float_ops.sq((xlo, xhi))
+    return _fnode(c, v, e, nlo, nhi, A)
+
+
+def _fn_range_and_point(fn, a, b, m):
+    """``fn((a, b))`` and ``fn((m, m))`` by one call on the concatenated
+    arrays (the interval rules are elementwise: the same bits)."""
+    if np.ndim(a) == 1 and np.ndim(b) == 1 and np.ndim(m) == 1:
+        k = a.shape[0]
+        lo, hi = fn((np.concatenate((a, m)), np.concatenate((b, m))))
+        return (lo[:k], hi[:k]), lo[k:], hi[k:]
+    nat = fn((a, b))
+    F0, F1 = fn((m, m))
+    return nat, F0, F1
+
+
+def _flinearize(fn, dfn, dfn_of_range=None):
+    """The fast form of :func:`_linearize`; ``dfn_of_range(nat)`` gives
+    ``dfn((a, b))`` from ``nat = fn((a, b))`` where it is built on it."""
+
+    def op(x):
+        xc, xv, xe, a, b, _, _ = x
+        m = _min(_max(xc, a), b)
+        nat, F0, F1 = _fn_range_and_point(fn, a, b, m)
+        fm = _HALF0 * F0 + _HALF0 * F1
+        er0 = _rup(_max(F1 - fm, fm - F0))
+        P0, P1 = dfn((a, b)) if dfn_of_range is None else dfn_of_range(nat)
+        s = _HALF0 * P0 + _HALF0 * P1
+        dev = _rup(_max(P1 - s, s - P0))
+        dist = _rup(_max(b - m, m - a))
+        sd = s * (xc - m)
+        c = fm + sd
+        v = s * xv
+        A = _fabsum(v)
+        sa = _abs(s)
+        e = (((((sa * xe) * _S0 + _TINY0) + er0 + ((dev * dist) * _S0 + _TINY0)
+               + _frnd(_abs(fm), _abs(sd), _abs(c), A)) + ((sa * _abs(xc - m)) * _S0 + _TINY0) * _E0) * _S0
+             + _TINY0)
+        good = _isfinite(c) & _isfinite(e) & _isfinite(dev) & _isfinite(dist)
+        if np.all(good):
+            return _fnode(c, v, e, nat[0], nat[1], A)
+        fb = _ffrom_interval(nat)
+        c = _where(good, c, fb[0])
+        e = _where(good, e, fb[2])
+        v = _where(good, v, 0.0) if np.ndim(v) == 2 else 0.0
+        return _fnode(c, v, e, nat[0], nat[1])
+
+    return op
+
+
+_finv = _flinearize(float_ops.inv, float_ops.d_inv, float_ops.d_inv_of_range)
+
+
+def _fdiv(x, y):
+    r = _fmul(x, _finv(y))
+    nlo, nhi = float_ops.div((x[3], x[4]), (y[3], y[4]))
+    return _fnode(r[0], r[1], r[2], _max(r[3], nlo), _min(r[4], nhi), r[5])
+
+
+_FUN = {
+    float_ops.neg: _fneg,
+    float_ops.twice: _ftwice,
+    float_ops.sq: _fsq,
+    float_ops.inv: _finv,
+    float_ops.sqrt: _flinearize(float_ops.sqrt, float_ops.d_sqrt, float_ops.d_sqrt_of_range),
+    float_ops.sin: _flinearize(float_ops.sin, float_ops.cos),
+    float_ops.cos: _flinearize(float_ops.cos, float_ops.d_cos),
+    float_ops.exp: _flinearize(float_ops.exp, float_ops.exp, float_ops.d_exp_of_range),
+    float_ops.log: _flinearize(float_ops.log, float_ops.inv),
+    float_ops.atan: _flinearize(float_ops.atan, float_ops.d_atan),
+    float_ops.tanh: _flinearize(float_ops.tanh, float_ops.d_tanh, float_ops.d_tanh_of_range),
+}
+_FBIN = {float_ops.add: _fadd, float_ops.sub: _fsub, float_ops.mul: _fmul, float_ops.div: _fdiv}
+
+
+def _fast_ops(tape):
+    """The tape's instructions with their constants (CONST values, MULC and
+    DIVC factors) as 0-d arrays (the same doubles), made once per tape."""
+    ops = tape.memo.get("affine_ops")
+    if ops is None:
+        ops = tape.memo["affine_ops"] = [
+            (kind, o, np.array(a), b) if kind == float_ops.K_CONST
+            else (kind, o, a, np.array(b)) if kind in (float_ops.K_MULC, float_ops.K_DIVC)
+            else (kind, o, a, b) for kind, o, a, b in tape.ops]
+    return ops
+
+
+def run_affine(tape, zlo, zhi, n):
+    """Affine evaluation of a float ``Tape`` over cells.
+
+    Parameters
+    ----------
+    tape : float_tape.Tape
+    zlo, zhi : (n_in, k) arrays
+        Cells; rows ``>= n`` (fixed parameters) are entered as intervals.
+    n : int
+        Number of box variables (the first ``n`` rows) that get noise symbols.
+
+    Returns
+    -------
+    lo, hi : (n_out, k) arrays
+        Enclosures of the outputs (NaN / inf where not finite), bit for bit
+        those of :func:`run_affine_reference` (small batches go through
+        :func:`dracon.verify.certify.float_levels.run_grouped`, the same
+        bits again).
+    """
+    k = zlo.shape[1]
+    if float_levels.pays(tape, n, k):  # small batches: a group of instructions per numpy call
+        return float_levels.run_grouped(tape, zlo, zhi, n)
+    w = [None] * tape.nw
+    ylo = np.zeros((tape.n_out, k))
+    yhi = np.zeros((tape.n_out, k))
+    K_BINARY, K_UNARY, K_MULC, K_IN, K_CONST, K_OUT, K_DIVC, K_IPOW = (
+        float_ops.K_BINARY, float_ops.K_UNARY, float_ops.K_MULC, float_ops.K_IN, float_ops.K_CONST,
+        float_ops.K_OUT, float_ops.K_DIVC, float_ops.K_IPOW)
+    with np.errstate(all="ignore"):
+        mid = np.minimum(np.maximum(_HALF0 * zlo + _HALF0 * zhi, zlo), zhi)
+        rad = float_ops.round_up(np.maximum(zhi - mid, mid - zlo))
+        for kind, o, a, b in _fast_ops(tape):
+            if kind == K_BINARY:
+                f = _FBIN.get(b)
+                x, y = w[a[0]], w[a[1]]
+                w[o] = f(x, y) if f is not None else _ffrom_interval(b((x[3], x[4]), (y[3], y[4])))
+            elif kind == K_UNARY:
+                f = _FUN.get(b)
+                x = w[a]
+                w[o] = f(x) if f is not None else _ffrom_interval(b((x[3], x[4])))
+            elif kind == K_MULC:
+                w[o] = _fmulc(w[a], b)
+            elif kind == K_IN:
+                if a < n:
+                    v = np.zeros((n, k))
+                    v[a] = np.where(zhi[a] > zlo[a], rad[a], 0.0)
+                    w[o] = _fnode(mid[a], v, 0.0, zlo[a], zhi[a])
+                else:
+                    w[o] = _ffrom_interval((zlo[a], zhi[a]))
+            elif kind == K_CONST:
+                w[o] = _fnode(a, 0.0, 0.0, a, a)
+            elif kind == K_OUT:
+                ylo[o], yhi[o] = w[a][3], w[a][4]
+            elif kind == K_DIVC:
+                w[o] = _fdivc(w[a], b)
+            elif kind == K_IPOW:
+                x = w[a]
+                w[o] = _fsq(x) if b == 2 else (x if b == 1 else _ffrom_interval(float_ops.ipow((x[3], x[4]), b)))
             else:  # _ASSIGN
                 w[o] = w[a]
     return ylo, yhi

@@ -28,6 +28,14 @@ _PIO2 = math.pi / 2
 _TWOPI = 2 * math.pi
 _TRIG_MAX = 2.0**20
 _ENL = 1e-9
+# The same constants as 0-d float64 arrays for the hot paths: numpy multiplies
+# an array by a 0-d array faster than by a Python float (no scalar conversion
+# per call), and with the same bits.
+_C0, _T0, _CL0, _GL0 = np.array(_C), np.array(_T), np.array(_CL), np.array(_GL)
+#: the constants of :func:`round_down` / :func:`round_up` (0-d arrays), for
+#: evaluators that inline them
+ROUND_T0, ROUND_C0 = _T0, _C0
+_ENL0, _ONE0, _TWOPI0, _TRIG_MAX0 = np.array(_ENL), np.array(1.0), np.array(_TWOPI), np.array(_TRIG_MAX)
 
 
 def check_fpu():
@@ -59,19 +67,19 @@ def check_fpu():
 
 
 def round_down(x):
-    return x - (np.abs(x) + _T) * _C
+    return x - (np.abs(x) + _T0) * _C0
 
 
 def round_up(x):
-    return x + (np.abs(x) + _T) * _C
+    return x + (np.abs(x) + _T0) * _C0
 
 
 def _dnl(x):
-    return x - (np.abs(x) * _CL + _GL)
+    return x - (np.abs(x) * _CL0 + _GL0)
 
 
 def _upl(x):
-    return x + (np.abs(x) * _CL + _GL)
+    return x + (np.abs(x) * _CL0 + _GL0)
 
 
 def _pz(*xs):
@@ -188,23 +196,28 @@ def _trig(x, fn, pmax, pmin):
         fa, fb = fn(a), fn(b)
         lo = _dnl(np.minimum(fa, fb))
         hi = _upl(np.maximum(fa, fb))
-        ea = a - _ENL * (1.0 + np.abs(a))
-        eb = b + _ENL * (1.0 + np.abs(b))
-        has_max = np.ceil((ea - pmax) / _TWOPI) <= np.floor((eb - pmax) / _TWOPI)
-        has_min = np.ceil((ea - pmin) / _TWOPI) <= np.floor((eb - pmin) / _TWOPI)
-        full = ~((b - a) < _TWOPI) | ~(np.abs(a) <= _TRIG_MAX) | ~(np.abs(b) <= _TRIG_MAX)
+        aa, ab = np.abs(a), np.abs(b)
+        ea = a - _ENL0 * (_ONE0 + aa)
+        eb = b + _ENL0 * (_ONE0 + ab)
+        has_max = np.ceil((ea - pmax) / _TWOPI0) <= np.floor((eb - pmax) / _TWOPI0)
+        has_min = np.ceil((ea - pmin) / _TWOPI0) <= np.floor((eb - pmin) / _TWOPI0)
+        # ~p | ~q | ~r as ~(p & q & r) (the same booleans, fewer calls)
+        full = ~(((b - a) < _TWOPI0) & (aa <= _TRIG_MAX0) & (ab <= _TRIG_MAX0))
     hi = np.where(has_max | full, 1.0, np.minimum(hi, 1.0))
     lo = np.where(has_min | full, -1.0, np.maximum(lo, -1.0))
     p = _pz(a, b)  # infinite or NaN argument: poison
     return lo + p, hi + p
 
 
+_PIO2_0, _MPIO2_0, _ZERO0, _PI0 = np.array(_PIO2), np.array(-_PIO2), np.array(0.0), np.array(_PI)
+
+
 def sin(x):
-    return _trig(x, np.sin, _PIO2, -_PIO2)
+    return _trig(x, np.sin, _PIO2_0, _MPIO2_0)
 
 
 def cos(x):
-    return _trig(x, np.cos, 0.0, _PI)
+    return _trig(x, np.cos, _ZERO0, _PI0)
 
 
 def exp(x):
@@ -345,6 +358,68 @@ def ipow(x, k):
     lo_k = np.where(lo >= 0, _pow_mag(alo, k, True), -_pow_mag(alo, k, False))
     hi_k = np.where(hi >= 0, _pow_mag(ahi, k, False), -_pow_mag(ahi, k, True))
     return lo_k, hi_k
+
+
+# ---------------------------------------------------------------------------
+# Derivative enclosures of the functions with a linearized affine rule
+# (float_affine, float_levels): d_f(x) encloses f' over x; d_f_of_range(nat)
+# gives the same from nat = f(x) where f' is built on f(x).
+# ---------------------------------------------------------------------------
+
+
+def d_inv(x):
+    return neg(sq(inv(x)))
+
+
+def d_sqrt(x):
+    return mulc(inv(sqrt(x)), 0.5)
+
+
+def d_atan(x):
+    return inv(add(sq(x), (1.0, 1.0)))
+
+
+def d_tanh(x):
+    return sub((1.0, 1.0), sq(tanh(x)))
+
+
+def d_cos(x):
+    return neg(sin(x))
+
+
+def d_inv_of_range(nat):
+    return neg(sq(nat))  # _d_inv: -(1/x)^2, 1/x = nat
+
+
+def d_sqrt_of_range(nat):
+    return mulc(inv(nat), 0.5)  # _d_sqrt: 0.5 / sqrt(x), sqrt(x) = nat
+
+
+def d_exp_of_range(nat):
+    return nat
+
+
+def d_tanh_of_range(nat):
+    return sub((1.0, 1.0), sq(nat))  # _d_tanh: 1 - tanh(x)^2
+
+
+#: f -> (d_f, d_f_of_range or None) for the linearized functions
+DERIVATIVES = {
+    inv: (d_inv, d_inv_of_range),
+    sqrt: (d_sqrt, d_sqrt_of_range),
+    sin: (cos, None),
+    cos: (d_cos, None),
+    exp: (exp, d_exp_of_range),
+    log: (inv, None),
+    atan: (d_atan, None),
+    tanh: (d_tanh, d_tanh_of_range),
+}
+
+#: constants of the affine rules (float_affine's soundness argument): the
+#: rounding allowance E, the absolute guard TINY, the factor S on sums of
+#: error terms; and (S, TINY, E, 0.5, 2.0) as 0-d arrays for the fast paths
+AFFINE_E, AFFINE_TINY, AFFINE_S = 2.0**-50, 2.0**-1000, 1.0 + 2.0**-40
+AFFINE_CONSTANTS0 = (np.array(AFFINE_S), np.array(AFFINE_TINY), np.array(AFFINE_E), np.array(0.5), np.array(2.0))
 
 
 UNARY_RULES = {
