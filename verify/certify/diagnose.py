@@ -267,9 +267,11 @@ def diagnose_inverse(problem, lo, hi, cells=DIAGNOSIS_CELLS):
     Parameters
     ----------
     problem : object
-        With ``krawczyk_test(lo, hi) -> (ok, Mc)``: per cell, whether the
-        test ``|| |I - C [M]| ||_inf < 1`` held, and M at the centre
-        ((k, p, p) floats); see :class:`dracon.verify.certify.inverse.InverseProblem`.
+        With ``krawczyk_test(lo, hi) -> (ok, Mc)``: per cell, whether M^-1
+        has a finite enclosure (the test ``|| |I - C [M]| ||_inf < 1`` on the
+        hull, or the centred test of
+        :func:`dracon.verify.certify.inverse.centred_inverse`), and M at the
+        centre ((k, p, p) floats); see :class:`dracon.verify.certify.inverse.InverseProblem`.
     lo, hi : (n,) arrays
     cells : int
 
@@ -289,7 +291,9 @@ def diagnose_inverse(problem, lo, hi, cells=DIAGNOSIS_CELLS):
         detail += f" (where the test held: {np.min(lam[ok]):.3g} to {np.max(lam[ok]):.3g})"
     return Diagnosis(k, per, float(np.mean(bad)),
                      "the enclosure of M^-1 is unbounded: the Krawczyk contraction failed "
-                     "(|| |I - C [M]| ||_inf >= 1: [M] too wide for its smallest eigenvalue)", detail=detail)
+                     "(|| |I - C [M]| ||_inf >= 1: [M] too wide for its smallest eigenvalue) and so did "
+                     "the centred test (M(c) + sum_t [dM/dx_t] (x_t - c_t) in the frame of M(c)'s Cholesky "
+                     "factor: the cell too wide for M's relative variation there)", detail=detail)
 
 
 def explain(name, lower, upper, gap, work, reason, diagnosis=None, box=""):

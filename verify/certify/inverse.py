@@ -89,7 +89,7 @@ from dracon.verify.certify import float_ops
 from dracon.verify.certify.float_affine import run_affine
 from dracon.verify.certify.float_tape import CellBounds, FloatFunction
 
-__all__ = ["InverseProblem", "MatrixEnclosure", "imatmul", "inverse_enclosure"]
+__all__ = ["InverseProblem", "MatrixEnclosure", "centred_inverse", "imatmul", "inverse_enclosure"]
 
 _INF = math.inf
 _REFINE = 6  # contractions X <- X ∩ (C + [R] X): the small entries of M^-1 need several
@@ -227,6 +227,242 @@ def inverse_enclosure(A, refine=_REFINE):
     return (np.where(good, X[0], -_INF), np.where(good, X[1], _INF)), np.all(good, axis=(1, 2))
 
 
+# -- centred (congruence) form: nonsingularity and M^-1 on ill-conditioned cells ----------------
+
+_VERTEX_DIMS = 7  # at most 2^7 vertices per cell; with more active dimensions the test is not tried
+_CENTRED_CHUNK = 512  # cells per call of centred_inverse (memory: 2^n vertex matrices per cell)
+
+
+def _mid_rad(A):
+    """Double midpoints and radii rounded up, so that ``[lo, hi]`` lies in ``mid +- rad``."""
+    lo, hi = A
+    with np.errstate(all="ignore"):
+        m = 0.5 * (lo + hi)
+        return m, float_ops.round_up(np.maximum(hi - m, m - lo))
+
+
+def _symmetric(A):
+    """``[A]`` intersected with its transpose: sound where every member that matters is symmetric;
+    the midpoints of the result are then exactly symmetric."""
+    lo, hi = A
+    return np.maximum(lo, np.swapaxes(lo, -1, -2)), np.minimum(hi, np.swapaxes(hi, -1, -2))
+
+
+def _norm2_up(N):
+    """(k,) upper bounds of ``||N||_2`` for nonnegative (k, p, p) ``N``: ``sqrt(||N||_1 ||N||_inf)``."""
+    r1 = np.max(_upsum(N, axis=1), axis=1)
+    ri = np.max(_upsum(N, axis=2), axis=1)
+    return float_ops.round_up(np.sqrt(float_ops.round_up(r1 * ri)))
+
+
+def _float_cholesky(A):
+    """Float Cholesky factorization of the symmetric (K, p, p) ``A``, vectorized over K, never raising.
+
+    Returns
+    -------
+    L : (K, p, p) lower triangular
+    ok : (K,) bool
+        Where it ran to completion (every pivot positive and finite).
+    """
+    K, p, _ = A.shape
+    L = np.zeros_like(A)
+    ok = np.ones(K, dtype=bool)
+    with np.errstate(all="ignore"):
+        for j in range(p):
+            piv = A[:, j, j] - np.sum(L[:, j, :j] ** 2, axis=1)
+            ok &= np.isfinite(piv) & (piv > 0)
+            L[:, j, j] = np.sqrt(np.where(piv > 0, piv, 1.0))
+            if j + 1 < p:
+                dot = np.einsum("kil,kl->ki", L[:, j + 1:, :j], L[:, j, :j])
+                L[:, j + 1:, j] = (A[:, j + 1:, j] - dot) / L[:, j, j][:, None]
+    return L, ok
+
+
+def _shifted_pd(B, mu):
+    """(K,) bool, certain: ``lambda_min(B) > mu + s`` for the symmetric double (K, p, p) ``B``, and
+    the (K,) slack ``s`` (Rump's test, Verification of positive definiteness, BIT 46, 2006).
+
+    ``A = fl(B - mu I)`` (its diagonal off by at most ``2 u |A_ii|``); where
+    the float Cholesky factorization of ``A`` runs to completion, ``L L^T =
+    A + dA`` with ``|dA| <= gamma_{p+1} |L| |L|^T`` (Higham, Accuracy and
+    Stability of Numerical Algorithms, Thm 10.3, any order of the inner
+    products), so ``||dA||_2 <= gamma tr(L L^T) <= gamma tr(A) / (1 -
+    gamma)``; ``L L^T`` is positive semidefinite, hence ``lambda_min(B) >=
+    mu - gamma tr(A) / (1 - gamma) - 2 u max_i |A_ii|``; ``s`` is that
+    slack, rounded up.
+    """
+    K, p, _ = B.shape
+    gam = 2.0 * (p + 2) * _U
+    with np.errstate(all="ignore"):
+        A = B - mu[:, None, None] * np.eye(p)
+        _, ok = _float_cholesky(A)
+        dg = np.abs(np.diagonal(A, axis1=1, axis2=2))
+        tr = _upsum(dg, axis=1)
+        slack = float_ops.round_up(float_ops.round_up(gam * tr) / (1.0 - gam) + 2.0 * _U * np.max(dg, axis=1) + 1e-300)
+        ok &= np.all(np.isfinite(B), axis=(1, 2)) & np.isfinite(slack)
+    return ok, slack
+
+
+def _pmul(T, B):
+    """Point (k, p, p) ``T`` times interval ``B`` (outward): ``T b +- (|T| rb + g |T| |b|)``
+    (the rounding of the float products as in :func:`imatmul`, without its ``ra`` terms)."""
+    b, rb = _mid_rad(B)
+    return _prod(T, b, np.abs(T) @ rb, np.abs(T) @ np.abs(b), T.shape[-1])
+
+
+def _mulp(B, T):
+    """Interval ``B`` times point (k, p, p) ``T`` (outward)."""
+    b, rb = _mid_rad(B)
+    return _prod(b, T, rb @ np.abs(T), np.abs(b) @ np.abs(T), T.shape[-2])
+
+
+def _prod(a, b, t2, t3, q):
+    gam = 2.0 * (q + 4) * _U
+    with np.errstate(all="ignore"):
+        m = a @ b
+        rad = float_ops.round_up((t2 + gam * t3) * (1.0 + 2.0 * gam) + _ETA * q)
+        lo, hi = float_ops.round_down(m - rad), float_ops.round_up(m + rad)
+    bad = ~(np.isfinite(lo) & np.isfinite(hi))
+    return np.where(bad, -_INF, lo), np.where(bad, _INF, hi)
+
+
+def centred_inverse(Mc, dM, d):
+    """Enclosure of ``M(x)^-1`` on cells from a centred form of M in the frame of its Cholesky factor at the centre.
+
+    With ``T ~ L^-1``, ``L L^T ~ M(c)`` (floats; any nonsingular ``T`` is
+    sound), ``T M(x) T^T = I + S(x)``, ``S(x) = S_0 + sum_t A_t (x_t - c_t)``,
+    ``S_0 = T M(c) T^T - I`` and, entry by entry (mean value theorem), ``A_t``
+    in ``[A_t] = T [dM/dx_t] T^T`` (intervals over the cell). Unlike the hull
+    ``[M]``, this keeps each direction's structure, and the frame removes M's
+    conditioning from the test:
+
+    1. *Positive definiteness.* ``F(d) = I + mid S_0 + sum_t mid A_t d_t`` is
+       affine in ``d = x - c``, so on the box of ``d`` (the convex hull of its
+       ``2^n`` vertices) ``lambda_min(F)`` is at least its minimum over the
+       vertices (``lambda_min`` is concave), each bounded below by
+       :func:`_certified_eigmin` (the float rounding of ``F`` at the vertex
+       added to the perturbation). The rest, ``S_0 - mid S_0 + sum_t (A_t -
+       mid A_t) d_t``, has 2-norm at most ``e = ||rad S_0 + sum_t rad A_t
+       |d_t| ||_2``. So ``lambda_min(I + S(x)) >= m = min_v lambda_v - e``; if
+       ``m > 0``, every ``M(x)`` of the cell is positive definite (``T M T^T``
+       PD makes ``T`` nonsingular; a congruence).
+    2. *Inverse.* ``M^-1 = T^T Z T``, ``Z = (I + S)^-1``, ``||Z||_2 <= 1/m``,
+       and ``Z = I - S + S Z S``, so ``M^-1 = T^T T - T^T S_0 T - sum_t (T^T
+       A_t T) d_t + R`` with ``R_ij = (S T e_i)^T Z (S T e_j)``, ``|R_ij| <=
+       u_i u_j / m``, ``u_i >= ||S T e_i||_2`` from ``|S| <= |[S_0]| + sum_t
+       |[A_t]| |d_t|``; also ``|M^-1_ij| <= ||T e_i|| ||T e_j|| / m``
+       (Cauchy-Schwarz). Their intersection is returned.
+
+    Parameters
+    ----------
+    Mc : (lo, hi) of (k, p, p)
+        Enclosures of ``M(c)`` at the centres (point enclosures).
+    dM : list of n (lo, hi) of (k, p, p), or None
+        Enclosures of ``dM/dx_t`` over each cell (None: ``x_t`` fixed in every cell).
+    d : (lo, hi) of (k, n)
+        Enclosures of ``x - c`` over each cell.
+
+    Returns
+    -------
+    X : (lo, hi) of (k, p, p)
+        ``(-inf, inf)`` where step 1 failed.
+    m : (k,) array
+        The certified ``m`` (``-inf`` where not proved).
+    """
+    Mlo, Mhi = Mc
+    k, p, _ = Mlo.shape
+    eye = np.eye(p)
+    act = [t for t in range(len(dM)) if dM[t] is not None]
+    with np.errstate(all="ignore"):
+        A0 = 0.5 * (Mlo + Mhi)
+        A0 = 0.5 * (A0 + np.swapaxes(A0, 1, 2))
+        ok = np.all(np.isfinite(A0), axis=(1, 2)) & (len(act) <= _VERTEX_DIMS)
+        L, chol_ok = _float_cholesky(np.where(ok[:, None, None], A0, eye))
+        ok &= chol_ok
+        T = np.linalg.inv(np.where(ok[:, None, None], L, eye))
+        Tt = np.ascontiguousarray(np.swapaxes(T, 1, 2))
+        S0 = _mulp(_pmul(T, Mc), Tt)
+        S0 = _symmetric((float_ops.round_down(S0[0] - eye), float_ops.round_up(S0[1] - eye)))
+        S0m, S0r = _mid_rad(S0)
+        rd = float_ops.round_up(np.maximum(-d[0], d[1]))  # (k, n) >= |x_t - c_t|
+        Am, Smag, K = [], _mag(*S0), []
+        E = S0r.copy()
+        for t in act:
+            At = _symmetric(_mulp(_pmul(T, dM[t]), Tt))
+            m_, r_ = _mid_rad(At)
+            Am.append(m_)
+            E = float_ops.round_up(E + float_ops.round_up(r_ * rd[:, t, None, None]))
+            Smag = float_ops.round_up(Smag + float_ops.round_up(_mag(*At) * rd[:, t, None, None]))
+            K.append(_mulp(_pmul(Tt, At), T))
+        e = _norm2_up(E)
+        lam = _vertex_eigmin(S0m, Am, [(d[0][:, t], d[1][:, t]) for t in act], np.where(ok & (e < 1.0), e, 2.0))
+        m = float_ops.round_down(lam - e)
+        ok &= np.isfinite(m) & (m > 0)
+        mm = np.where(ok, m, 1.0)
+        # first-order part: T^T T - T^T S_0 T - sum_t (T^T A_t T) d_t
+        X = _prod(Tt, T, 0.0, np.abs(Tt) @ np.abs(T), p)
+        X = float_ops.sub(X, _mulp(_pmul(Tt, S0), T))
+        for j, t in enumerate(act):
+            X = float_ops.sub(X, float_ops.mul(K[j], (d[0][:, t, None, None], d[1][:, t, None, None])))
+        # |S T e_i| <= |S| |T| e_i entrywise; the float product of nonnegatives is at least
+        # (1 - gamma_p) times the exact one (Higham 3.1), so the factor covers it
+        w = float_ops.round_up(np.einsum("kij,kjl->kil", Smag, np.abs(T)) * (1 + 4 * (p + 2) * _U) + 1e-300)
+        u = float_ops.round_up(np.sqrt(_upsum(float_ops.round_up(w * w), axis=1)))  # (k, p) >= ||S T e_i||_2
+        rem = float_ops.round_up(float_ops.round_up(u[:, :, None] * u[:, None, :]) / mm[:, None, None])
+        X = (float_ops.round_down(X[0] - rem), float_ops.round_up(X[1] + rem))
+        tn = float_ops.round_up(np.sqrt(_upsum(float_ops.round_up(T * T), axis=1)) * (1 + 4 * _U))  # ||T e_i||
+        cs = float_ops.round_up(float_ops.round_up(tn[:, :, None] * tn[:, None, :]) / mm[:, None, None])
+        X = (np.maximum(X[0], -cs), np.minimum(X[1], cs))
+        good = ok[:, None, None] & np.isfinite(X[0]) & np.isfinite(X[1])
+    return (np.where(good, X[0], -_INF), np.where(good, X[1], _INF)), np.where(ok, m, -_INF)
+
+
+def _vertex_eigmin(S0m, Am, D, need):
+    """(k,) certified lower bounds of ``min_v lambda_min(I + S0m + sum_t Am_t v_t)`` over the vertices
+    ``v`` of the boxes ``D`` (-inf where not above ``need``).
+
+    Trial levels ``mu = need + f (1 - need)``: ``f = 0.3`` first, then 0.6
+    where it held and 0.08 where it did not; the largest that
+    :func:`_shifted_pd` proves at every vertex of a cell gives its bound
+    ``mu`` minus the slacks. The matrices at the vertices are computed in
+    doubles, ``v @ Am`` a float matrix product of ``len(Am)`` terms: each
+    entry off by at most ``g`` times ``|I + S0m| + sum_t |Am_t| |v_t|``
+    (Higham 3.1), whose largest row sum (over every vertex: with ``|v_t| <=
+    max(-lo_t, hi_t)``) bounds the 2-norm of the error, also subtracted.
+    """
+    k, p, _ = S0m.shape
+    nt = len(Am)
+    g = 2.0 * (nt + 4) * _U
+    V = np.array([[(b >> j) & 1 for j in range(nt)] for b in range(2 ** nt)], dtype=bool)  # (nv, nt)
+    nv = V.shape[0]
+    dlo = np.stack([x[0] for x in D], axis=1) if nt else np.zeros((k, 0))
+    dhi = np.stack([x[1] for x in D], axis=1) if nt else np.zeros((k, 0))
+    vv = np.where(V[None], dhi[:, None, :], dlo[:, None, :])  # (k, nv, nt)
+    Amk = np.stack(Am, axis=1).reshape(k, nt, p * p) if nt else np.zeros((k, 0, p * p))
+    base = (np.eye(p) + S0m).reshape(k, 1, p * p)
+    with np.errstate(all="ignore"):
+        F = (base + vv @ Amk).reshape(k, nv, p, p)  # exactly symmetric: the same operations on ij and ji
+        vmax = np.maximum(np.abs(dlo), np.abs(dhi))[:, None, :]
+        mag = (np.abs(base) + vmax @ np.abs(Amk)).reshape(k, p, p)
+        # a float sum of p nonnegatives is at least (1 - p u) times the exact one: the factor covers it
+        err = float_ops.round_up(np.max(np.sum(mag, axis=2), axis=1) * (g * (1 + g) * (1 + 4 * p * _U)) + 1e-300)
+
+        def proved(f, rows):
+            mu = need[rows] + f * (1.0 - need[rows])
+            ok, slack = _shifted_pd(F[rows].reshape(-1, p, p), np.repeat(mu, nv))
+            b = float_ops.round_down(mu - np.max(slack.reshape(-1, nv), axis=1) - err[rows])
+            return np.all(ok.reshape(-1, nv), axis=1) & (b > need[rows]), b
+
+        out = np.full(k, -_INF)
+        rows = np.flatnonzero(need < 1.0)
+        ok1, b1 = proved(0.3, rows)
+        out[rows[ok1]] = b1[ok1]
+        for f, sub in ((0.6, rows[ok1]), (0.08, rows[~ok1])):
+            if sub.size:
+                ok2, b2 = proved(f, sub)
+                out[sub[ok2]] = b2[ok2]
+    return out
+
 def _inverse_zeros(M):
     """(p, p) bool: the entries of ``M(x)^-1`` that are 0 for every x by the block structure of M.
 
@@ -331,12 +567,41 @@ class MatrixEnclosure:
             vhi = np.where(np.isfinite(s[1]), vhi, Fhi[:nt])
         return self.matrix(vlo, vhi), dM, c, d
 
-    def krawczyk_test(self, lo, hi):
-        """(k,) bool: the Krawczyk test held on the cell; (k, p, p) float M at the centres."""
-        Mcell, _, c, _ = self.on_cells(lo, hi)
-        _, ok = inverse_enclosure(Mcell)
+    def inverse_on_cells(self, lo, hi, centred=True):
+        """``[M^-1]`` on each cell: the Krawczyk-type enclosure of the hull ``[M]``
+        (:func:`inverse_enclosure`), and where it fails, the centred form
+        (:func:`centred_inverse`).
+
+        Returns
+        -------
+        X : (lo, hi) of (k, p, p)
+        how : (k,) int8
+            1 where the hull test held, 2 where only the centred one did, 0 where neither.
+        cells : tuple
+            What :meth:`on_cells` returned (``M``, ``dM``, ``c``, ``d``).
+        """
+        cells = self.on_cells(lo, hi)
+        Mcell, dM, c, d = cells
+        X, ok = inverse_enclosure(Mcell)
+        how = np.where(ok, 1, 0).astype(np.int8)
+        if centred and not np.all(ok):
+            bad = np.flatnonzero(~ok)
+            X = (X[0].copy(), X[1].copy())
+            for s0 in range(0, bad.size, _CENTRED_CHUNK):
+                b = bad[s0:s0 + _CENTRED_CHUNK]
+                (ylo, yhi), m = centred_inverse(self.at_points(c[b]),
+                                                [None if t is None else (t[0][b], t[1][b]) for t in dM],
+                                                (d[0][b], d[1][b]))
+                X[0][b], X[1][b] = ylo, yhi
+                how[b] = np.where(m > 0, 2, 0)
+        return X, how, cells
+
+    def krawczyk_test(self, lo, hi, centred=True):
+        """(k,) bool: M^-1 has a finite enclosure on the cell (the hull's Krawczyk test or, with
+        ``centred``, the centred test held); (k, p, p) float M at the centres."""
+        _, how, (_, _, c, _) = self.inverse_on_cells(lo, hi, centred)
         Mc = self.at_points(c)
-        return ok, 0.5 * (Mc[0] + Mc[1])
+        return how > 0, 0.5 * (Mc[0] + Mc[1])
 
 
 class InverseProblem:
@@ -376,6 +641,8 @@ class InverseProblem:
             raise ValueError("need a square M and a positive beta of its size")
         self.p, self.n = p, int(x.numel())
         self.Menc = MatrixEnclosure(M, x)
+        #: use :func:`centred_inverse` on the cells where the hull's Krawczyk test fails
+        self.centred = True
         self.zero = _inverse_zeros(M)
         self.frobenius = bool(frobenius)
         self.W = np.zeros((0, p, p)) if weights is None else np.asarray(weights, float)
@@ -406,7 +673,7 @@ class InverseProblem:
 
     def krawczyk_test(self, lo, hi):
         """See :meth:`MatrixEnclosure.krawczyk_test` (what :func:`diagnose.diagnose_inverse` reads)."""
-        return self.Menc.krawczyk_test(lo, hi)
+        return self.Menc.krawczyk_test(lo, hi, self.centred)
 
     # -- FloatFunction face ----------------------------------------------------
 
@@ -459,10 +726,9 @@ class InverseProblem:
         c : (k, n) centres
         """
         k, n = lo.shape
-        Mcell, dM, c, d = self.Menc.on_cells(lo, hi)
+        Minv, _, (Mcell, dM, c, d) = self.Menc.inverse_on_cells(lo, hi, self.centred)
         Ec = self._point_E(c)
         with np.errstate(all="ignore"):
-            Minv = _inverse(Mcell)
             Ed = self._E_of(Minv)
             b = (-self.binv[1][None, :, None], -self.binv[0][None, :, None])
             G, mv = [], Ec

@@ -1,0 +1,157 @@
+"""The centred (Cholesky-frame) enclosure of M^-1 for ill-conditioned M (issue 9 part 3, 7 joints).
+
+References are independent of the code under test: a closed-form inverse
+(a rotated diag(1, eps)), numpy's inverse of CasADi's float M of the
+franka-panda, and a matrix family planted singular inside a cell. Each
+tolerance is stated at its assert; every RNG is seeded.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from dracon.design import models
+from dracon.design.dynamics import derive
+from dracon.verify.certify.diagnose import diagnose_inverse
+from dracon.verify.certify.inverse import InverseProblem, MatrixEnclosure, centred_inverse, inverse_enclosure
+
+EPS = 1e-3
+
+# franka-panda's joint limits q2..q7 (q1 does not enter M): the URDF's
+PANDA_LO = np.array([-1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+PANDA_HI = np.array([1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+
+
+def rotated(x):
+    """M(x) = R(x) diag(1, EPS) R(x)^T (CasADi) and its inverse in closed form (numpy, x a float)."""
+    c, s = ca.cos(x[0]), ca.sin(x[0])
+    R = ca.vertcat(ca.horzcat(c, -s), ca.horzcat(s, c))
+    return R @ ca.diag(ca.vertcat(1.0, EPS)) @ R.T
+
+
+def rotated_inverse(x):
+    c, s = np.cos(x), np.sin(x)
+    R = np.array([[c, -s], [s, c]])
+    return R @ np.diag([1.0, 1.0 / EPS]) @ R.T
+
+
+def centred_on(Me, lo, hi):
+    Mcell, dM, c, d = Me.on_cells(lo, hi)
+    return inverse_enclosure(Mcell), centred_inverse(Me.at_points(c), dM, d)
+
+
+@pytest.fixture(scope="module")
+def panda():
+    m = derive(models.franka_panda())
+    x = ca.SX.sym("x", 6)
+    M = ca.substitute(ca.SX(m.M_expr), m.q, ca.vertcat(0, x))
+    return M, x, MatrixEnclosure(M, x), ca.Function("M", [x], [M])
+
+
+def panda_cells(frac, k, seed):
+    rng = np.random.default_rng(seed)
+    w = (PANDA_HI - PANDA_LO) / frac
+    c = PANDA_LO + (PANDA_HI - PANDA_LO - w) * rng.random((k, 6)) + w / 2
+    return c - w / 2, c + w / 2
+
+
+def test_centred_form_holds_the_closed_form_inverse_where_the_hull_fails():
+    # cond(M) = 1e3 and M turns with x: on cells 0.01 wide the hull [M] varies by
+    # 1e-2 against lambda_min 1e-3 (Krawczyk fails), while in the frame of the
+    # Cholesky factor M varies by about 0.3 (the centred test holds). The
+    # enclosure must hold the closed-form inverse at 200 seeded points per cell
+    # (1e-9 relative to 1/EPS: the closed form's own rounding is far below).
+    x = ca.SX.sym("x", 1)
+    Me = MatrixEnclosure(rotated(x), x)
+    lo = np.array([[0.3], [1.1], [-2.0], [2.9]])
+    hi = lo + 0.01
+    (_, hull_ok), ((Ylo, Yhi), m) = centred_on(Me, lo, hi)
+    assert not np.any(hull_ok) and np.all(m > 0)
+    rng = np.random.default_rng(0)
+    for j in range(lo.shape[0]):
+        for xs in lo[j, 0] + 0.01 * rng.random(200):
+            Y = rotated_inverse(xs)
+            tol = 1e-9 / EPS
+            assert np.all(Ylo[j] - tol <= Y) and np.all(Y <= Yhi[j] + tol)
+        # and finite and useful: the second-order remainder u_i u_j / m is about
+        # 0.18 / EPS wide on these cells (the inverse itself varies by 0.02 / EPS)
+        assert np.max(Yhi[j] - Ylo[j]) < 0.25 / EPS
+
+
+def test_centred_form_never_proves_a_singular_cell():
+    # M(x) = [[1, x], [x, 1]] is singular at x = 1: no cell containing 1 may be
+    # proved (a planted violation), while a cell away from it is, and holds the
+    # closed-form inverse [[1, -x], [-x, 1]] / (1 - x^2) at 100 seeded points
+    # (1e-9 relative to its largest entry).
+    x = ca.SX.sym("x", 1)
+    M = ca.vertcat(ca.horzcat(1.0, x), ca.horzcat(x, 1.0))
+    Me = MatrixEnclosure(M, x)
+    lo = np.array([[0.9], [0.999], [0.5], [0.99999]])
+    hi = np.array([[1.1], [1.0], [0.6], [1.00001]])
+    _, ((Ylo, Yhi), m) = centred_on(Me, lo, hi)
+    assert not np.any(m[[0, 1, 3]] > 0) and np.all(np.isinf(Ylo[[0, 1, 3]]))
+    assert m[2] > 0
+    for xs in 0.5 + 0.1 * np.random.default_rng(1).random(100):
+        Y = np.array([[1.0, -xs], [-xs, 1.0]]) / (1 - xs * xs)
+        assert np.all(Ylo[2] - 1e-9 * 4 <= Y) and np.all(Y <= Yhi[2] + 1e-9 * 4)
+
+
+def test_panda_centred_enclosure_holds_numpy_inverse_and_beats_the_hull(panda):
+    # franka-panda (lambda_min(M) about 0.005): on 40 seeded cells 1/64 of the
+    # box in every joint, the centred test must prove some cells the hull's
+    # Krawczyk test cannot, and never fail where the hull holds... is not
+    # claimed (they are different tests); every proved enclosure holds numpy's
+    # inverse at 10 seeded points of its cell (1e-10 relative to the largest
+    # entry: cond(M) < 1e4, so the float reference is good to ~1e-12).
+    _, _, Me, Mf = panda
+    lo, hi = panda_cells(64, 40, seed=2)
+    ((_, _), hull_ok), ((Ylo, Yhi), m) = centred_on(Me, lo, hi)
+    proved = m > 0
+    assert np.count_nonzero(proved & ~hull_ok) >= 5
+    assert np.count_nonzero(proved) > np.count_nonzero(hull_ok)
+    rng = np.random.default_rng(3)
+    for j in np.flatnonzero(proved):
+        S = lo[j] + (hi[j] - lo[j]) * rng.random((10, 6))
+        Y = np.linalg.inv(np.asarray(Mf.map(10)(S.T)).T.reshape(10, 7, 7))
+        tol = 1e-10 * np.max(np.abs(Y))
+        assert np.all(Ylo[j] - tol <= Y) and np.all(Y <= Yhi[j] + tol)
+
+
+def test_panda_E_on_cells_where_only_the_centred_form_holds(panda):
+    # InverseProblem uses the centred form where the hull fails: E = beta^-1
+    # M^-1 - I (beta = 60 for every joint, about franka-panda's) is finite on
+    # the cells the centred test proves and holds the float E at 10 seeded
+    # points per cell (1e-10 relative to the largest entry, as above).
+    M, x, Me, Mf = panda
+    W = np.zeros((1, 7, 7))
+    W[0, 6, :] = 1.0
+    beta = np.full(7, 60.0)
+    E = ca.solve(M, ca.SX.eye(7)) / 60.0 - ca.SX.eye(7)
+    P = InverseProblem(M, x, beta, ca.sum2(ca.fabs(E[6, :])), weights=W)
+    lo, hi = panda_cells(64, 12, seed=4)
+    ((_, _), hull_ok), (_, m) = centred_on(Me, lo, hi)
+    only = np.flatnonzero((m > 0) & ~hull_ok)
+    assert only.size >= 1
+    (Elo, Ehi), _, _, _ = P.enclose_E(lo[only], hi[only])
+    assert np.all(np.isfinite(Elo)) and np.all(np.isfinite(Ehi))
+    rng = np.random.default_rng(5)
+    for i, j in enumerate(only):
+        S = lo[j] + (hi[j] - lo[j]) * rng.random((10, 6))
+        Ef = np.linalg.inv(np.asarray(Mf.map(10)(S.T)).T.reshape(10, 7, 7)) / 60.0 - np.eye(7)
+        tol = 1e-10 * np.max(np.abs(Ef))
+        assert np.all(Elo[i] - tol <= Ef) and np.all(Ef <= Ehi[i] + tol)
+
+
+def test_diagnosis_counts_cells_the_centred_form_proves():
+    # rotated(x) on [0, 0.16] cut into 16 test cells of 0.01: the hull's test
+    # fails on all of them (see the first test), the centred one holds, so the
+    # diagnosis finds no cell without a finite enclosure of M^-1.
+    x = ca.SX.sym("x", 1)
+    Mx = rotated(x)
+    E = ca.solve(Mx, ca.SX.eye(2)) - ca.SX.eye(2)
+    P = InverseProblem(Mx, x, [1.0, 1.0], ca.fabs(E[0, 0]), weights=np.array([[[1.0, 0.0], [0.0, 0.0]]]))
+    assert diagnose_inverse(P, np.array([0.0]), np.array([0.16]), cells=16).infinite == 0.0
+    P.centred = False
+    assert diagnose_inverse(P, np.array([0.0]), np.array([0.16]), cells=16).infinite >= 0.5  # the scaled Krawczyk test rescues a few
