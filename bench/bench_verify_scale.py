@@ -177,7 +177,43 @@ def run_arm(case, gap, target_s, args):
     hit = worst <= gap and total <= target_s
     print(f"  target: every gap <= {gap:.0%} within {target_s:.0f} s: {'met' if hit else 'NOT met'} "
           f"(worst gap {worst:.2%}, {total:.0f} s)")
+    if case != "puma560" and not all(np.isfinite(r.upper) for r in res):
+        inverse_probe(P, op.lo[idx], op.hi[idx], [Q.X[int(i)] for i in idx])
     return ok and hit
+
+
+def inverse_probe(P, lo, hi, names, k=128, seed=0):
+    """Why the E bounds of an arm stay infinite: the hull's Krawczyk test against the centred test
+    (:func:`dracon.verify.certify.inverse.centred_inverse`) on the same seeded cells, the cells the
+    centred test needs (:meth:`MatrixEnclosure.centred_estimate`), and ``dracon verify``'s diagnosis
+    (not counted in the target time)."""
+    from dracon.verify.certify.diagnose import diagnose_inverse
+    from dracon.verify.certify.inverse import centred_inverse, imatmul, inverse_enclosure
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    rng = np.random.default_rng(seed)
+    print(f"  why (the enclosure of M^-1; {k} seeded cells per size, each a cube 1/N of the box in every joint):")
+    print(f"    {'N':>5} {'hull holds':>11} {'centred holds':>14} {'hull r (median)':>16} {'centred m (median)':>19}")
+    for frac in (16, 32, 64, 256):
+        w = (hi - lo) / frac
+        L = lo + (hi - lo - w) * rng.random((k, lo.size))
+        Mcell, dM, c, d = P.Menc.on_cells(L, L + w)
+        _, hull = inverse_enclosure(Mcell)
+        C = np.linalg.inv(0.5 * (Mcell[0] + Mcell[1]))
+        clo, chi = imatmul((C, C), Mcell)
+        eye = np.eye(P.p)
+        r = np.max(np.sum(np.maximum(np.abs(eye - clo), np.abs(eye - chi)), axis=2), axis=1)
+        _, m, _ = centred_inverse(P.Menc.at_points(c), dM, d)
+        print(f"    {frac:>5} {np.mean(hull):>11.0%} {np.mean(m > 0):>14.0%} {np.median(r):>16.3g} "
+              f"{np.median(m):>19.3g}")
+    cells, pieces = P.Menc.centred_estimate(lo, hi)
+    print(f"    hull r = || |I - C [M]| ||_inf (must be < 1); centred m = certified lambda_min of M(c)^-1/2 M M(c)^-1/2 "
+          f"on the cell (must be > 0)")
+    print(f"    the centred test needs about {cells:.2g} cells from M's first-order variation alone (pieces per "
+          "joint: " + ", ".join(f"{nm} {v:.3g}" for nm, v in zip(names, pieces)) + "); its remainder needs more")
+    dg = diagnose_inverse(P, lo, hi)
+    print(f"    dracon verify's diagnosis: {dg.text()}")
+    print(f"    (probe {time.perf_counter() - t0:.1f} s wall / {time.process_time() - c0:.1f} s CPU, not counted)")
 
 
 def d_search(result, Q, op, exprs, gap, args, cap):

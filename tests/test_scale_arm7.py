@@ -39,7 +39,7 @@ def rotated_inverse(x):
 
 def centred_on(Me, lo, hi):
     Mcell, dM, c, d = Me.on_cells(lo, hi)
-    return inverse_enclosure(Mcell), centred_inverse(Me.at_points(c), dM, d)
+    return inverse_enclosure(Mcell), centred_inverse(Me.at_points(c), dM, d)[:2]
 
 
 @pytest.fixture(scope="module")
@@ -154,4 +154,18 @@ def test_diagnosis_counts_cells_the_centred_form_proves():
     P = InverseProblem(Mx, x, [1.0, 1.0], ca.fabs(E[0, 0]), weights=np.array([[[1.0, 0.0], [0.0, 0.0]]]))
     assert diagnose_inverse(P, np.array([0.0]), np.array([0.16]), cells=16).infinite == 0.0
     P.centred = False
-    assert diagnose_inverse(P, np.array([0.0]), np.array([0.16]), cells=16).infinite >= 0.5  # the scaled Krawczyk test rescues a few
+    dg = diagnose_inverse(P, np.array([0.0]), np.array([0.16]), cells=16)
+    assert dg.infinite >= 0.5  # the scaled Krawczyk test rescues a few
+    # the note gives the cells the centred test needs: 0.16 a / 2 = 2.5 (see the next test)
+    assert "about 2.5 cells" in dg.text()
+
+
+def test_cell_estimate_matches_the_closed_form():
+    # rotated(x): in the frame of M's Cholesky factor dM/dx is [[0, a], [a, 0]]
+    # up to sign, a = (1 - EPS) / sqrt(EPS), at every x, so the linear part
+    # stays PD on cells up to 2 / a wide: (hi - lo) a / 2 pieces (1e-9
+    # relative: float eigenvalues of 2 x 2 matrices).
+    x = ca.SX.sym("x", 1)
+    cells, pieces = MatrixEnclosure(rotated(x), x).centred_estimate(np.array([0.0]), np.array([1.0]), points=16)
+    expected = (1 - EPS) / np.sqrt(EPS) / 2
+    assert cells == pytest.approx(expected, rel=1e-9) and pieces[0] == pytest.approx(expected, rel=1e-9)

@@ -289,6 +289,16 @@ def diagnose_inverse(problem, lo, hi, cells=DIAGNOSIS_CELLS):
     detail = f"lambda_min(M) at their centres is {np.min(lam[bad]):.3g} to {np.max(lam[bad]):.3g}"
     if np.any(ok):
         detail += f" (where the test held: {np.min(lam[ok]):.3g} to {np.max(lam[ok]):.3g})"
+    est = getattr(getattr(problem, "Menc", None), "centred_estimate", None)
+    if est is not None:
+        cells_needed, pieces = est(lo, hi)
+        if math.isfinite(cells_needed):
+            detail += (f"; the centred test needs, from M's first-order variation alone (in the frame of its "
+                       f"Cholesky factor, at 256 seeded points), about {cells_needed:.2g} cells "
+                       f"(median pieces per box dimension: {', '.join(f'{v:.3g}' for v in pieces)}), more with "
+                       "its remainder; what would help: a larger lambda_min(M) (e.g. the motors' armature, from a "
+                       "published source) or an enclosure of M^-1 that does not rest on perturbing M from each "
+                       "cell's centre (e.g. an articulated-body factorization of M^-1 enclosed joint by joint)")
     return Diagnosis(k, per, float(np.mean(bad)),
                      "the enclosure of M^-1 is unbounded: the Krawczyk contraction failed "
                      "(|| |I - C [M]| ||_inf >= 1: [M] too wide for its smallest eigenvalue) and so did "

@@ -98,6 +98,15 @@ _U = 2.0 ** -53  # unit roundoff of float64
 _ETA = 2.0 ** -1000  # covers underflow in a product (each at most 2^-1075 off)
 
 
+class _Derivatives(list):
+    """The ``[G_t]`` of :meth:`InverseProblem.enclose_E` (a list), carrying ``split_hint``: the
+    ``hint`` of :meth:`MatrixEnclosure.inverse_on_cells` for :meth:`InverseProblem.split_score`."""
+
+    def __init__(self, hint):
+        super().__init__()
+        self.split_hint = hint
+
+
 class _Kern:
     smooth = True
 
@@ -230,6 +239,8 @@ def inverse_enclosure(A, refine=_REFINE):
 # -- centred (congruence) form: nonsingularity and M^-1 on ill-conditioned cells ----------------
 
 _VERTEX_DIMS = 7  # at most 2^7 vertices per cell; with more active dimensions the test is not tried
+#: condition number of M(c) above which a cell whose hull fails the Krawczyk test gets the centred form
+CENTRED_COND = 100.0
 _CENTRED_CHUNK = 512  # cells per call of centred_inverse (memory: 2^n vertex matrices per cell)
 
 
@@ -368,6 +379,9 @@ def centred_inverse(Mc, dM, d):
         ``(-inf, inf)`` where step 1 failed.
     m : (k,) array
         The certified ``m`` (``-inf`` where not proved).
+    sens : (k, n) array
+        ``|| |[A_t]| ||_inf |x_t - c_t|``: how much each direction adds to
+        ``S`` (a bisection score; 0 for fixed dimensions).
     """
     Mlo, Mhi = Mc
     k, p, _ = Mlo.shape
@@ -387,10 +401,12 @@ def centred_inverse(Mc, dM, d):
         rd = float_ops.round_up(np.maximum(-d[0], d[1]))  # (k, n) >= |x_t - c_t|
         Am, Smag, K = [], _mag(*S0), []
         E = S0r.copy()
+        sens = np.zeros((k, len(dM)))
         for t in act:
             At = _symmetric(_mulp(_pmul(T, dM[t]), Tt))
             m_, r_ = _mid_rad(At)
             Am.append(m_)
+            sens[:, t] = np.max(np.sum(_mag(*At), axis=2), axis=1) * rd[:, t]  # a heuristic: no rounding needed
             E = float_ops.round_up(E + float_ops.round_up(r_ * rd[:, t, None, None]))
             Smag = float_ops.round_up(Smag + float_ops.round_up(_mag(*At) * rd[:, t, None, None]))
             K.append(_mulp(_pmul(Tt, At), T))
@@ -414,7 +430,7 @@ def centred_inverse(Mc, dM, d):
         cs = float_ops.round_up(float_ops.round_up(tn[:, :, None] * tn[:, None, :]) / mm[:, None, None])
         X = (np.maximum(X[0], -cs), np.minimum(X[1], cs))
         good = ok[:, None, None] & np.isfinite(X[0]) & np.isfinite(X[1])
-    return (np.where(good, X[0], -_INF), np.where(good, X[1], _INF)), np.where(ok, m, -_INF)
+    return (np.where(good, X[0], -_INF), np.where(good, X[1], _INF)), np.where(ok, m, -_INF), sens
 
 
 def _vertex_eigmin(S0m, Am, D, need):
@@ -569,8 +585,10 @@ class MatrixEnclosure:
 
     def inverse_on_cells(self, lo, hi, centred=True):
         """``[M^-1]`` on each cell: the Krawczyk-type enclosure of the hull ``[M]``
-        (:func:`inverse_enclosure`), and where it fails, the centred form
-        (:func:`centred_inverse`).
+        (:func:`inverse_enclosure`), and where it fails on a cell whose ``M(c)``
+        has a condition number above :data:`CENTRED_COND`, the centred form
+        (:func:`centred_inverse`; on well-conditioned M the hull's test holds
+        where the centred one would, at a fraction of the cost).
 
         Returns
         -------
@@ -579,27 +597,92 @@ class MatrixEnclosure:
             1 where the hull test held, 2 where only the centred one did, 0 where neither.
         cells : tuple
             What :meth:`on_cells` returned (``M``, ``dM``, ``c``, ``d``).
+        hint : (k, n) array
+            ``sens`` of :func:`centred_inverse` where it was tried, NaN elsewhere.
         """
         cells = self.on_cells(lo, hi)
         Mcell, dM, c, d = cells
         X, ok = inverse_enclosure(Mcell)
         how = np.where(ok, 1, 0).astype(np.int8)
-        if centred and not np.all(ok):
-            bad = np.flatnonzero(~ok)
+        hint = np.full(lo.shape, np.nan)
+        bad = np.flatnonzero(~ok) if centred else np.zeros(0, dtype=int)
+        if bad.size:
+            Mc = self.at_points(c[bad])
+            with np.errstate(all="ignore"):
+                lam = np.linalg.eigvalsh(np.where(np.isfinite(Mc[0]), 0.5 * (Mc[0] + Mc[1]), 0.0))
+                cond = lam[:, -1] / lam[:, 0]
+            sel = ~((cond > 0) & (cond <= CENTRED_COND))  # NaN and negative: tried too (and fail there)
+            bad, Mc = bad[sel], (Mc[0][sel], Mc[1][sel])
+        if bad.size:
             X = (X[0].copy(), X[1].copy())
             for s0 in range(0, bad.size, _CENTRED_CHUNK):
-                b = bad[s0:s0 + _CENTRED_CHUNK]
-                (ylo, yhi), m = centred_inverse(self.at_points(c[b]),
-                                                [None if t is None else (t[0][b], t[1][b]) for t in dM],
-                                                (d[0][b], d[1][b]))
+                b, sl = bad[s0:s0 + _CENTRED_CHUNK], slice(s0, s0 + _CENTRED_CHUNK)
+                (ylo, yhi), m, sens = centred_inverse((Mc[0][sl], Mc[1][sl]),
+                                                      [None if t is None else (t[0][b], t[1][b]) for t in dM],
+                                                      (d[0][b], d[1][b]))
                 X[0][b], X[1][b] = ylo, yhi
                 how[b] = np.where(m > 0, 2, 0)
-        return X, how, cells
+                hint[b] = sens
+        return X, how, cells, hint
+
+    def centred_estimate(self, lo, hi, points=256, seed=0):
+        """How many cells the centred test needs on the box, from the first-order variation of M alone.
+
+        At ``points`` seeded points ``q`` of the box (floats, no
+        certificate: an estimate), with ``A_t = L^-1 dM/dx_t L^-T`` (``L L^T =
+        M(q)``) and cells shaped to them (widths ``w_t`` proportional to ``1 /
+        ||A_t||_2``), the linear part ``I + sum_t A_t (x_t - q_t)`` stays
+        positive definite on the cell ``q +- s w / 2`` exactly up to ``s = 1 /
+        max_v (-lambda_min(sum_t A_t v_t w_t / 2))`` over the vertices ``v``
+        (``lambda_min`` is concave), so covering the box at that density takes
+        about the mean over ``q`` of ``prod_t (hi_t - lo_t) / (s w_t)`` cells.
+        The remainder of the centred form (its ``[dM/dx_t]`` over the cell)
+        needs more: a lower estimate.
+
+        Returns
+        -------
+        cells : float
+        pieces : tuple of float
+            Median over the points of ``(hi_t - lo_t) / (s w_t)``: pieces per box dimension.
+        """
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        n, p = self.n, self.p
+        W = hi - lo
+        act = np.flatnonzero(W > 0)
+        if act.size == 0 or act.size > 12:
+            return math.nan, tuple([math.nan] * n)
+        Q = lo + W * np.random.default_rng(seed).random((points, n))
+        Flo, Fhi = self.kern.full.run(Q.T.copy(), Q.T.copy())
+        nt = len(self.tri)
+        M = self.matrix(0.5 * (Flo[:nt] + Fhi[:nt]), 0.5 * (Flo[:nt] + Fhi[:nt]))[0]
+        V = np.array([[1.0 if (b >> j) & 1 else -1.0 for j in range(act.size)] for b in range(2 ** act.size)])
+        with np.errstate(all="ignore"):
+            ok = np.all(np.isfinite(M), axis=(1, 2)) & (np.linalg.eigvalsh(np.where(np.isfinite(M), M, 0.0))[:, 0] > 0)
+            T = np.linalg.inv(np.linalg.cholesky(np.where(ok[:, None, None], M, np.eye(p))))
+            A = []
+            for t in act:
+                rows = [nt + e * n + t for e in range(nt)]
+                J = self.matrix(0.5 * (Flo[rows] + Fhi[rows]), 0.5 * (Flo[rows] + Fhi[rows]))[0]
+                A.append(T @ J @ np.swapaxes(T, 1, 2))
+            A = np.stack(A, axis=1)  # (points, na, p, p)
+            a = np.maximum(np.linalg.norm(A, ord=2, axis=(2, 3)), 1e-300)
+            w = 1.0 / a  # (points, na)
+            B = np.einsum("vt,kt,ktij->kvij", V, w / 2, A)
+            worst = np.max(-np.linalg.eigvalsh(B)[:, :, 0], axis=1)
+            s = np.where(worst > 0, 1.0 / worst, np.inf)
+            pieces = np.maximum(W[act][None, :] / (s[:, None] * w), 1.0)
+            cells = np.prod(pieces, axis=1)
+        ok &= np.isfinite(cells)
+        if not np.any(ok):
+            return math.nan, tuple([math.nan] * n)
+        out = np.ones(n)
+        out[act] = np.median(pieces[ok], axis=0)
+        return float(np.mean(cells[ok])), tuple(float(v) for v in out)
 
     def krawczyk_test(self, lo, hi, centred=True):
         """(k,) bool: M^-1 has a finite enclosure on the cell (the hull's Krawczyk test or, with
         ``centred``, the centred test held); (k, p, p) float M at the centres."""
-        _, how, (_, _, c, _) = self.inverse_on_cells(lo, hi, centred)
+        _, how, (_, _, c, _), _ = self.inverse_on_cells(lo, hi, centred)
         Mc = self.at_points(c)
         return how > 0, 0.5 * (Mc[0] + Mc[1])
 
@@ -726,12 +809,12 @@ class InverseProblem:
         c : (k, n) centres
         """
         k, n = lo.shape
-        Minv, _, (Mcell, dM, c, d) = self.Menc.inverse_on_cells(lo, hi, self.centred)
+        Minv, _, (Mcell, dM, c, d), hint = self.Menc.inverse_on_cells(lo, hi, self.centred)
         Ec = self._point_E(c)
         with np.errstate(all="ignore"):
             Ed = self._E_of(Minv)
             b = (-self.binv[1][None, :, None], -self.binv[0][None, :, None])
-            G, mv = [], Ec
+            G, mv = _Derivatives(hint), Ec
             for t in range(n):
                 if dM[t] is None:
                     G.append(None)
@@ -770,6 +853,7 @@ class InverseProblem:
         entries ``E`` and the [G_t] (the Frobenius row: scores only)."""
         k, n = width.shape
         nw = self.W.shape[0]
+        hint = getattr(G, "split_hint", None)
         fro = rows >= nw
         Wc = np.where(fro[:, None, None], 1.0, self.W[np.minimum(rows, nw - 1)] if nw else 0.0)
         score = width.copy()
@@ -784,7 +868,9 @@ class InverseProblem:
                     continue
                 s = np.sum((Wc * _mag(*G[t])).reshape(k, -1), axis=1)  # a heuristic: no rounding needed
                 good = np.isfinite(s) & finite
-                score[:, t] = np.where(good, s * width[:, t], width[:, t])
+                # no finite bound: split where the centred test of M^-1 lost most, if it was tried
+                fall = width[:, t] if hint is None else np.where(np.isnan(hint[:, t]), width[:, t], hint[:, t])
+                score[:, t] = np.where(good, s * width[:, t], fall)
                 dlo_, dhi_ = float_ops.mul((ws, ws), G[t])
                 tlo, thi = np.zeros(k), np.zeros(k)
                 for i in range(self.p):
