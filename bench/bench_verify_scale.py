@@ -30,7 +30,14 @@ What it runs, per arm:
 3. beside every bracket, the maximum over ``--samples`` (default 10^5)
    seeded random states of the operating set, measured in the same run
    (CasADi float evaluation of the derived graph; a value reached, no
-   certificate): it must never exceed the certified upper bound.
+   certificate): it must never exceed the certified upper bound;
+4. where an arm's E bounds stay infinite (today the 7-joint arm), why: on
+   the same seeded cells (cubes 1/16 to 1/256 of the box in every joint),
+   how often the hull's Krawczyk test and the centred test
+   (``dracon.verify.certify.inverse.centred_inverse``: M in the frame of
+   M(c)'s Cholesky factor) prove M nonsingular, how many cells the centred
+   test needs (``MatrixEnclosure.centred_estimate``) and ``dracon verify``'s
+   diagnosis (timed apart, not counted in the target time).
 
 Run: ``python bench/bench_verify_scale.py`` (long on a loaded machine; see
 ``--help`` for smaller settings). Exit status 1 if a target is missed or a
@@ -178,7 +185,7 @@ def run_arm(case, gap, target_s, args):
     print(f"  target: every gap <= {gap:.0%} within {target_s:.0f} s: {'met' if hit else 'NOT met'} "
           f"(worst gap {worst:.2%}, {total:.0f} s)")
     if case != "puma560" and not all(np.isfinite(r.upper) for r in res):
-        inverse_probe(P, op.lo[idx], op.hi[idx], [Q.X[int(i)] for i in idx])
+        inverse_probe(P, op.lo[idx], op.hi[idx], [f"q{int(i) + 1}" for i in idx])  # E depends on q only
     return ok and hit
 
 

@@ -266,6 +266,27 @@ def _norm2_up(N):
     return float_ops.round_up(np.sqrt(float_ops.round_up(r1 * ri)))
 
 
+def _centred_enclosure(T, Tt, S0, K, D, Smag, m):
+    """Step 2 of :func:`centred_inverse`: ``T^T T - T^T S_0 T - sum_t K_t d_t +- u_i u_j / m``,
+    intersected with ``+- ||T e_i|| ||T e_j|| / m`` ((lo, hi) of (k, p, p); meaningful where ``m`` is the
+    certified lower bound of ``lambda_min(I + S)`` on the cell)."""
+    p = T.shape[-1]
+    with np.errstate(all="ignore"):
+        X = _prod(Tt, T, 0.0, np.abs(Tt) @ np.abs(T), p)
+        X = float_ops.sub(X, _mulp(_pmul(Tt, S0), T))
+        for Kt, (dlo, dhi) in zip(K, D):
+            X = float_ops.sub(X, float_ops.mul(Kt, (dlo[:, None, None], dhi[:, None, None])))
+        # |S T e_i| <= |S| |T| e_i entrywise; the float product of nonnegatives is at least
+        # (1 - gamma_p) times the exact one (Higham 3.1), so the factor covers it
+        w = float_ops.round_up(np.einsum("kij,kjl->kil", Smag, np.abs(T)) * (1 + 4 * (p + 2) * _U) + 1e-300)
+        u = float_ops.round_up(np.sqrt(_upsum(float_ops.round_up(w * w), axis=1)))  # (k, p) >= ||S T e_i||_2
+        rem = float_ops.round_up(float_ops.round_up(u[:, :, None] * u[:, None, :]) / m[:, None, None])
+        X = (float_ops.round_down(X[0] - rem), float_ops.round_up(X[1] + rem))
+        tn = float_ops.round_up(np.sqrt(_upsum(float_ops.round_up(T * T), axis=1)) * (1 + 4 * _U))  # ||T e_i||
+        cs = float_ops.round_up(float_ops.round_up(tn[:, :, None] * tn[:, None, :]) / m[:, None, None])
+        return np.maximum(X[0], -cs), np.minimum(X[1], cs)
+
+
 def _float_cholesky(A):
     """Float Cholesky factorization of the symmetric (K, p, p) ``A``, vectorized over K, never raising.
 
@@ -414,21 +435,7 @@ def centred_inverse(Mc, dM, d):
         lam = _vertex_eigmin(S0m, Am, [(d[0][:, t], d[1][:, t]) for t in act], np.where(ok & (e < 1.0), e, 2.0))
         m = float_ops.round_down(lam - e)
         ok &= np.isfinite(m) & (m > 0)
-        mm = np.where(ok, m, 1.0)
-        # first-order part: T^T T - T^T S_0 T - sum_t (T^T A_t T) d_t
-        X = _prod(Tt, T, 0.0, np.abs(Tt) @ np.abs(T), p)
-        X = float_ops.sub(X, _mulp(_pmul(Tt, S0), T))
-        for j, t in enumerate(act):
-            X = float_ops.sub(X, float_ops.mul(K[j], (d[0][:, t, None, None], d[1][:, t, None, None])))
-        # |S T e_i| <= |S| |T| e_i entrywise; the float product of nonnegatives is at least
-        # (1 - gamma_p) times the exact one (Higham 3.1), so the factor covers it
-        w = float_ops.round_up(np.einsum("kij,kjl->kil", Smag, np.abs(T)) * (1 + 4 * (p + 2) * _U) + 1e-300)
-        u = float_ops.round_up(np.sqrt(_upsum(float_ops.round_up(w * w), axis=1)))  # (k, p) >= ||S T e_i||_2
-        rem = float_ops.round_up(float_ops.round_up(u[:, :, None] * u[:, None, :]) / mm[:, None, None])
-        X = (float_ops.round_down(X[0] - rem), float_ops.round_up(X[1] + rem))
-        tn = float_ops.round_up(np.sqrt(_upsum(float_ops.round_up(T * T), axis=1)) * (1 + 4 * _U))  # ||T e_i||
-        cs = float_ops.round_up(float_ops.round_up(tn[:, :, None] * tn[:, None, :]) / mm[:, None, None])
-        X = (np.maximum(X[0], -cs), np.minimum(X[1], cs))
+        X = _centred_enclosure(T, Tt, S0, K, [(d[0][:, t], d[1][:, t]) for t in act], Smag, np.where(ok, m, 1.0))
         good = ok[:, None, None] & np.isfinite(X[0]) & np.isfinite(X[1])
     return (np.where(good, X[0], -_INF), np.where(good, X[1], _INF)), np.where(ok, m, -_INF), sens
 
