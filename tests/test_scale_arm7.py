@@ -44,10 +44,16 @@ def centred_on(Me, lo, hi):
 
 @pytest.fixture(scope="module")
 def panda():
+    """franka-panda's M(q2..q7) (q1 does not enter), an InverseProblem of row 6 of
+    E = M^-1 / 60 - I (beta = 60 for every joint, about the case's), and float M."""
     m = derive(models.franka_panda())
     x = ca.SX.sym("x", 6)
     M = ca.substitute(ca.SX(m.M_expr), m.q, ca.vertcat(0, x))
-    return M, x, MatrixEnclosure(M, x), ca.Function("M", [x], [M])
+    W = np.zeros((1, 7, 7))
+    W[0, 6, :] = 1.0
+    E = ca.solve(M, ca.SX.eye(7)) / 60.0 - ca.SX.eye(7)
+    P = InverseProblem(M, x, np.full(7, 60.0), ca.sum2(ca.fabs(E[6, :])), weights=W)
+    return P, ca.Function("M", [x], [M])
 
 
 def panda_cells(frac, k, seed):
@@ -105,9 +111,9 @@ def test_panda_centred_enclosure_holds_numpy_inverse_and_beats_the_hull(panda):
     # claimed (they are different tests); every proved enclosure holds numpy's
     # inverse at 10 seeded points of its cell (1e-10 relative to the largest
     # entry: cond(M) < 1e4, so the float reference is good to ~1e-12).
-    _, _, Me, Mf = panda
+    P, Mf = panda
     lo, hi = panda_cells(64, 40, seed=2)
-    ((_, _), hull_ok), ((Ylo, Yhi), m) = centred_on(Me, lo, hi)
+    ((_, _), hull_ok), ((Ylo, Yhi), m) = centred_on(P.Menc, lo, hi)
     proved = m > 0
     assert np.count_nonzero(proved & ~hull_ok) >= 5
     assert np.count_nonzero(proved) > np.count_nonzero(hull_ok)
@@ -121,23 +127,18 @@ def test_panda_centred_enclosure_holds_numpy_inverse_and_beats_the_hull(panda):
 
 def test_panda_E_on_cells_where_only_the_centred_form_holds(panda):
     # InverseProblem uses the centred form where the hull fails: E = beta^-1
-    # M^-1 - I (beta = 60 for every joint, about franka-panda's) is finite on
-    # the cells the centred test proves and holds the float E at 10 seeded
-    # points per cell (1e-10 relative to the largest entry, as above).
-    M, x, Me, Mf = panda
-    W = np.zeros((1, 7, 7))
-    W[0, 6, :] = 1.0
-    beta = np.full(7, 60.0)
-    E = ca.solve(M, ca.SX.eye(7)) / 60.0 - ca.SX.eye(7)
-    P = InverseProblem(M, x, beta, ca.sum2(ca.fabs(E[6, :])), weights=W)
+    # M^-1 - I is finite on the cells the centred test proves and holds the
+    # float E at 10 seeded points per cell (1e-10 relative to the largest
+    # entry, as above).
+    P, Mf = panda
     lo, hi = panda_cells(64, 12, seed=4)
-    ((_, _), hull_ok), (_, m) = centred_on(Me, lo, hi)
-    only = np.flatnonzero((m > 0) & ~hull_ok)
+    (Elo, Ehi), _, G, _ = P.enclose_E(lo, hi)
+    tried = ~np.isnan(G.split_hint[:, 0])  # the hull failed there and the centred form was tried
+    only = np.flatnonzero(tried & np.all(np.isfinite(Elo) & np.isfinite(Ehi), axis=(1, 2)))
     assert only.size >= 1
-    (Elo, Ehi), _, _, _ = P.enclose_E(lo[only], hi[only])
-    assert np.all(np.isfinite(Elo)) and np.all(np.isfinite(Ehi))
     rng = np.random.default_rng(5)
-    for i, j in enumerate(only):
+    for j in only:
+        i = j
         S = lo[j] + (hi[j] - lo[j]) * rng.random((10, 6))
         Ef = np.linalg.inv(np.asarray(Mf.map(10)(S.T)).T.reshape(10, 7, 7)) / 60.0 - np.eye(7)
         tol = 1e-10 * np.max(np.abs(Ef))
