@@ -20,6 +20,13 @@ float tape, and the inverse is enclosed numerically per cell:
    which the small entries of ``M^-1`` need; twice at points, where ``r``
    is of the order of the rounding), which keeps ``M^-1`` in ``X`` because
    ``M^-1 = C + R M^-1`` with ``R in [R]``, ``M^-1 in X``.
+2'. Where that test fails on a cell whose ``M(c)`` is ill-conditioned (the
+   hull ``[M]`` loses the correlation between its entries), the centred form
+   of :func:`centred_inverse`: ``M`` in the frame of the Cholesky factor of
+   ``M(c)``, ``T M(x) T^T = I + S_0 + sum_t [T dM/dx_t T^T] (x_t - c_t)``,
+   positive definite on the cell by a vertex test of the affine part and
+   Weyl's inequality for the rest, and ``M^-1 = T^T (I + S)^-1 T`` to second
+   order (its own docstring gives the argument).
 3. ``E`` on the cell: the direct enclosure ``beta^-1 [M^-1] - I``
    intersected with the mean-value form ``E(c) + sum_t [G_t] (x_t - c_t)``,
    ``G_t = dE/dx_t = -beta^-1 M^-1 (dM/dx_t) M^-1`` enclosed by
@@ -464,7 +471,9 @@ def _vertex_eigmin(S0m, Am, D, need):
     Amk = np.stack(Am, axis=1).reshape(k, nt, p * p) if nt else np.zeros((k, 0, p * p))
     base = (np.eye(p) + S0m).reshape(k, 1, p * p)
     with np.errstate(all="ignore"):
-        F = (base + vv @ Amk).reshape(k, nv, p, p)  # exactly symmetric: the same operations on ij and ji
+        # the Cholesky test reads the lower triangle only: it certifies the symmetric matrix made of
+        # it, within err of the exact F as every entry is (so F need not be exactly symmetric)
+        F = (base + vv @ Amk).reshape(k, nv, p, p)
         vmax = np.maximum(np.abs(dlo), np.abs(dhi))[:, None, :]
         mag = (np.abs(base) + vmax @ np.abs(Amk)).reshape(k, p, p)
         # a float sum of p nonnegatives is at least (1 - p u) times the exact one: the factor covers it
