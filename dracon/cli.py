@@ -177,8 +177,9 @@ def _verify_parser(sub):
     _add_source(p)
     p.add_argument("--gap", type=float, default=0.01, help="target relative gap between attained and "
                                                            "certified values, in (0, 1]")
-    p.add_argument("--budget", type=float, dest="max_seconds", metavar="SECONDS",
-                   help="alias of --max-seconds (its former name; default none)")
+    p.add_argument("--budget", type=float, dest="budget_seconds", metavar="SECONDS",
+                   help="deprecated former name of --max-seconds: a wall-clock cap in seconds, not the work "
+                   "budget (that is --work); prints a deprecation line on stderr (default none)")
     p.add_argument("--work", type=int, default=None, metavar="N",
                    help="most cells the certified branch and bound evaluates per quantity (default "
                    f"{DEFAULT_WORK}, which converges the built-in cases; the verdict depends only on the "
@@ -348,7 +349,13 @@ def _design(args):
 
 
 def _verify(args):
-    res = api.verify(**_source(args), gap=args.gap, work=args.work, max_seconds=args.max_seconds,
+    max_seconds = args.max_seconds
+    if args.budget_seconds is not None:
+        print("dracon verify: --budget is deprecated: it is the wall-clock cap --max-seconds (seconds); "
+              "the work budget is --work N (cells)", file=sys.stderr)
+        if max_seconds is None:
+            max_seconds = args.budget_seconds
+    res = api.verify(**_source(args), gap=args.gap, work=args.work, max_seconds=max_seconds,
                      checks=args.check, progress=_progress if args.progress or not args.json else None,
                      arithmetic="float" if args.arithmetic == "vec" else args.arithmetic,
                      workers=args.workers, scheduler=args.scheduler)

@@ -70,7 +70,10 @@ def test_cli_exit_status_for_robust_case(robust, capsys, monkeypatch):
     calls = []
     monkeypatch.setattr(api, "verify", _recording(robust, calls))
     assert main(["verify", "--case", "yuan-book-1988-robust", "--budget", "600", "--engine", "vec"]) == 1
-    assert "NOT all checks pass" in capsys.readouterr().out
+    out = capsys.readouterr()
+    assert "NOT all checks pass" in out.out
+    # --budget reads as the work budget but is seconds: its use says so, and names both flags
+    assert "--budget is deprecated" in out.err and "--max-seconds" in out.err and "--work" in out.err
     (_, kwargs), = calls
     assert kwargs["max_seconds"] == 600.0 and kwargs["arithmetic"] == "float" and kwargs["work"] is None
     calls.clear()

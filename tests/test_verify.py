@@ -331,7 +331,7 @@ def test_cli_help_states_the_default_work(capsys):
         main(["verify", "--help"])
     out = " ".join(capsys.readouterr().out.split())
     assert f"default {DEFAULT_WORK}" in out
-    assert "alias of --max-seconds" in out and "vec is an alias of float" in out
+    assert "deprecated former name of --max-seconds" in out and "vec is an alias of float" in out
 
 
 # ---------------------------------------------------------------------------
