@@ -206,6 +206,25 @@ def _depth(obj, d=0):
     return d
 
 
+# Strings and comments of TOML text (triple-quoted first, so their quotes are not read as
+# single-line strings), then a chain of more than MAX_DEPTH dotted key segments.
+_TOML_STRINGS = re.compile(r'"""[\s\S]*?"""|\'\'\'[\s\S]*?\'\'\'|"(?:[^"\\\n]|\\.)*"|\'[^\'\n]*\'')
+_TOML_COMMENT = re.compile(r"#[^\n]*")
+_DEEP_DOTTED_KEY = re.compile(r"[A-Za-z0-9_-]+(?:[ \t]*\.[ \t]*[A-Za-z0-9_-]+){%d,}" % MAX_DEPTH)
+
+
+def _deep_dotted_key(text):
+    """True when ``text`` has a dotted key (or table header) of more than MAX_DEPTH segments.
+
+    Checked before parsing because tomllib's time grows with the square of a
+    dotted key's length: a 1 MB file holding one 500000-segment key would
+    take it most of an hour. Strings and comments are blanked first, so a
+    dotted value inside them never counts.
+    """
+    bare = _TOML_COMMENT.sub("", _TOML_STRINGS.sub("s", text))
+    return _DEEP_DOTTED_KEY.search(bare) is not None
+
+
 # --------------------------------------------------------------------------
 # Robot
 
@@ -769,6 +788,8 @@ def load_design(path):
 
 def loads_design(text, source="<string>", base_dir=None):
     """Parse and validate design TOML text (see :func:`load_design`, :func:`parse_design`)."""
+    if _deep_dotted_key(text):
+        raise DesignError([f"<file>: nesting deeper than {MAX_DEPTH} levels"], source)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

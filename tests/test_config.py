@@ -1056,6 +1056,29 @@ def test_deep_nesting_gives_clean_error(text, tmp_path):
         assert info.value.problems == ["<file>: nesting deeper than 8 levels"]
 
 
+def test_deep_dotted_key_is_refused_before_parsing(monkeypatch):
+    # tomllib's time grows with the square of a dotted key's length (10000 segments: ~1 s, so
+    # 400000, a 0.8 MB file under the size limit, would take it about half an hour): the key is
+    # refused by a linear scan before the parser sees it; a dotted value in a string or a
+    # comment is not a key and is left to the parser.
+    import dracon.design.config as config
+
+    def parser_must_not_run(text):
+        raise AssertionError("tomllib.loads was called")
+
+    deep = "a" + ".a" * 400000 + " = 1\n"
+    assert len(deep.encode()) < MAX_FILE_BYTES
+    monkeypatch.setattr(config.tomllib, "loads", parser_must_not_run)
+    for text in (deep, "[t" + ".t" * 400000 + "]\n", '"q"' + '."q"' * 9 + " = 1\n"):
+        with pytest.raises(DesignError) as info:
+            loads_design(text)
+        assert info.value.problems == ["<file>: nesting deeper than 8 levels"]
+    for text in ('name = "' + "a." * 50 + '"\n', "# " + "a." * 50 + "\n", 'n = """\n' + "a." * 50 + '\n"""\n',
+                 "a" + ".a" * 7 + " = 1\n"):
+        with pytest.raises(AssertionError, match="tomllib.loads was called"):
+            loads_design(text)
+
+
 def test_deep_python_object_to_parse_design():
     deep = []
     for _ in range(100000):
