@@ -23,7 +23,15 @@ the longest groups are handed out first (``FIRST``).
 
 import inspect
 import os
+import sys
 from pathlib import Path, PurePath
+
+# With PYTHONDONTWRITEBYTECODE set (as in many containers, and on this project's
+# machines) every xdist worker and every `python -m dracon` a test starts would compile
+# dracon and the test modules from source, pytest's assertion rewriting included: about
+# 2.5 s of CPU per worker's collection and 1-2 s per subprocess. The suite writes the
+# bytecode caches (__pycache__/, ignored by git); what the tests run is the same source.
+sys.dont_write_bytecode = False
 
 import numpy as np
 import pytest
