@@ -15,6 +15,7 @@ carries HTML and Markdown, with a tiny verify budget.
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -50,8 +51,20 @@ def _load(out):
 
 def _cli(args, cwd):
     """`dracon report ARGS` in a fresh process (numbers then do not depend on what ran before)."""
-    p = subprocess.run([sys.executable, "-m", "dracon", "report", *args], cwd=cwd, capture_output=True, text=True,
-                       timeout=600, check=False)
+    argv = [sys.executable, "-m", "dracon", "report", *args]
+    # Verify bounds its cells on one local process per core it may use. Under pytest-xdist every
+    # core already runs a test worker: the process gets one core (inherited from this thread, which
+    # waits meanwhile), so it forks no pool (about 1.5 s of CPU), as tests/conftest.py arranges for
+    # the in-process verify. The numbers do not depend on the worker count (tests/test_scale.py).
+    cores = os.sched_getaffinity(0) if os.environ.get("PYTEST_XDIST_WORKER") and hasattr(os, "sched_setaffinity") \
+        else None
+    if cores:
+        os.sched_setaffinity(0, {min(cores)})
+    try:
+        p = subprocess.run(argv, cwd=cwd, capture_output=True, text=True, timeout=600, check=False)
+    finally:
+        if cores:
+            os.sched_setaffinity(0, cores)
     return p.returncode, p.stderr
 
 

@@ -1,6 +1,6 @@
 """The report's stages on request: ``dracon report --tune RAD --robustness RUNS``.
 
-One small report (a 1-joint pendulum, a 3-run study, ~5 s of CPU): the
+One small report (a 1-joint pendulum, a 3-run study, ~4 s of CPU): the
 tuner is run by the report (with a small search, :class:`SmallSearch`), the
 robustness study is computed here and
 handed in (its compute function raising during the build), and so is the
@@ -31,16 +31,17 @@ class Forbidden:
 
 
 class SmallSearch:
-    """``api.tune`` as the report calls it, with tests/test_tune.py's search size (8 candidates
-    explored, 8 polish trials instead of 30 and 40, a quarter of the cost): the search itself is
-    tested there; here, that the report runs the tuner with the request's spec and reports its result."""
+    """``api.tune`` as the report calls it, with the smallest search tests/test_tune.py uses (its
+    coarse grid and descents, no explore or polish trials instead of 30 and 40): the search itself
+    is tested there; here, that the report runs the tuner with the request's spec and reports its
+    result, which does not depend on the search's size."""
 
     def __init__(self, tune):
         self.tune = tune
 
     def __call__(self, *args, **kwargs):
         assert "explore" not in kwargs and "polish" not in kwargs  # the report leaves them to tune
-        return self.tune(*args, **kwargs, explore=8, polish=8)
+        return self.tune(*args, **kwargs, explore=0, polish=0)
 
 
 @pytest.fixture(scope="module")
