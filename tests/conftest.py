@@ -36,13 +36,17 @@ sys.dont_write_bytecode = False
 import numpy as np
 import pytest
 
-from dracon import api
-from dracon.design.cases import case_names
-from dracon.verify.certify import parallel
-from dracon.verify.checks import DEFAULT_WORK
+# The real stage functions, taken before any test replaces them: when collection starts, in the
+# process that runs the tests (dracon is imported there, not in pytest-xdist's controller,
+# which only hands out the tests: about 1.5 s less before the workers start).
+_REAL = {}
 
-# The real stage functions, taken before any test replaces them.
-_REAL = {name: getattr(api, name) for name in ("design", "verify", "propose", "simulate")}
+
+def pytest_collectstart(collector):
+    if not _REAL:
+        from dracon import api
+
+        _REAL.update({name: getattr(api, name) for name in ("design", "verify", "propose", "simulate")})
 
 # Files whose tests share stage results (the paper's, the robust case's and
 # planar-3-link's; PUMA's design): one xdist group each, so each result is
@@ -126,6 +130,9 @@ class Stages:
         given = [v for v in (source, file, case) if v is not None]
         if len(given) > 1:
             return None
+        from dracon import api
+        from dracon.design.cases import case_names
+
         if not given:
             return ("case", api.DEFAULT_CASE)
         s = given[0]
@@ -154,6 +161,8 @@ class Stages:
         full = {k: v for k, v in bound.arguments.items() if k not in ("source", "file", "case", "options")}
         full.update(bound.arguments.get("options", {}))
         if stage == "verify" and full["work"] is None:
+            from dracon.verify.checks import DEFAULT_WORK
+
             full["work"] = DEFAULT_WORK  # what api.verify takes for None
         try:
             key = (stage, id(result), _freeze({k: v for k, v in full.items() if k not in skip}))
@@ -191,6 +200,8 @@ def stages():
 @pytest.fixture
 def shared_stages(stages, monkeypatch):
     """dracon.api's design, verify, propose, simulate answered from the memo for one test."""
+    from dracon import api
+
     for name in _REAL:
         monkeypatch.setattr(api, name, getattr(stages, name))
     return stages
@@ -257,4 +268,6 @@ def _one_verify_process_under_xdist(monkeypatch):
     count (tests/test_scale.py runs explicit pools and compares); outside
     xdist the default (one process per core) is left as it is."""
     if os.environ.get("PYTEST_XDIST_WORKER"):
+        from dracon.verify.certify import parallel
+
         monkeypatch.setattr(parallel, "default_workers", lambda: 1)
