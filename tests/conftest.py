@@ -61,14 +61,16 @@ GROUPS = {
 }
 
 
-# The longest groups first, by CPU seconds (2-worker run at load ~10, 2026-12-15
-# session 4): paper 60, report 41, docs 25, puma 21, codegen_c 17.5, arb_engine
-# 9.6, report_extras 9.4, float_engine 9.3, simulate 8.1, cli 6.2, codegen_cross
-# 4.3; the rest (each under 4 s) in collection order. Each worker takes the
-# next group when it runs dry, so no long group is left to start last.
+# The longest groups first, by CPU seconds (2-worker run at load ~11, 2026-12-15
+# session 5; quiet runs take ~20 % less): paper 58, report 40, docs 26, puma 22,
+# codegen_c 21, arb_engine 13, float_engine 11, simulate 10, report_extras 8, cli 6,
+# scale_e 5.6, codegen_cross 4.7; the rest (each under 4.5 s) in collection order.
+# Each worker takes the next group when it runs dry (pytest-xdist keeps one more
+# queued), so no long group is left to start last: the two workers' totals came
+# within 5 % of each other, and the wall time is about half the CPU time.
 FIRST = ("paper", "test_report.py", "docs", "puma", "test_codegen_c.py", "test_arb_engine.py",
-         "test_report_extras.py", "test_float_engine.py", "test_simulate.py", "test_cli.py",
-         "test_codegen_cross.py")
+         "test_float_engine.py", "test_simulate.py", "test_report_extras.py", "test_cli.py",
+         "test_scale_e.py", "test_codegen_cross.py")
 
 
 def pytest_configure(config):
