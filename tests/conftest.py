@@ -23,18 +23,30 @@ the longest groups are handed out first (``FIRST``).
 
 import inspect
 import os
+import sys
 from pathlib import Path, PurePath
+
+# With PYTHONDONTWRITEBYTECODE set (as in many containers, and on this project's
+# machines) every xdist worker and every `python -m dracon` a test starts would compile
+# dracon and the test modules from source, pytest's assertion rewriting included: about
+# 2.5 s of CPU per worker's collection and 1-2 s per subprocess. The suite writes the
+# bytecode caches (__pycache__/, ignored by git); what the tests run is the same source.
+sys.dont_write_bytecode = False
 
 import numpy as np
 import pytest
 
-from dracon import api
-from dracon.design.cases import case_names
-from dracon.verify.certify import parallel
-from dracon.verify.checks import DEFAULT_WORK
+# The real stage functions, taken before any test replaces them: when collection starts, in the
+# process that runs the tests (dracon is imported there, not in pytest-xdist's controller,
+# which only hands out the tests: about 1.5 s less before the workers start).
+_REAL = {}
 
-# The real stage functions, taken before any test replaces them.
-_REAL = {name: getattr(api, name) for name in ("design", "verify", "propose", "simulate")}
+
+def pytest_collectstart(collector):
+    if not _REAL:
+        from dracon import api
+
+        _REAL.update({name: getattr(api, name) for name in ("design", "verify", "propose", "simulate")})
 
 # Files whose tests share stage results (the paper's, the robust case's and
 # planar-3-link's; PUMA's design): one xdist group each, so each result is
@@ -49,14 +61,16 @@ GROUPS = {
 }
 
 
-# The longest groups first, by CPU seconds (2-worker run at load ~10, 2026-12-15
-# session 4): paper 60, report 41, docs 25, puma 21, codegen_c 17.5, arb_engine
-# 9.6, report_extras 9.4, float_engine 9.3, simulate 8.1, cli 6.2, codegen_cross
-# 4.3; the rest (each under 4 s) in collection order. Each worker takes the
-# next group when it runs dry, so no long group is left to start last.
+# The longest groups first, by CPU seconds (2-worker run at load ~11, 2026-12-15
+# session 5; quiet runs take ~20 % less): paper 58, report 40, docs 26, puma 22,
+# codegen_c 21, arb_engine 13, float_engine 11, simulate 10, report_extras 8, cli 6,
+# scale_e 5.6, codegen_cross 4.7; the rest (each under 4.5 s) in collection order.
+# Each worker takes the next group when it runs dry (pytest-xdist keeps one more
+# queued), so no long group is left to start last: the two workers' totals came
+# within 5 % of each other, and the wall time is about half the CPU time.
 FIRST = ("paper", "test_report.py", "docs", "puma", "test_codegen_c.py", "test_arb_engine.py",
-         "test_report_extras.py", "test_float_engine.py", "test_simulate.py", "test_cli.py",
-         "test_codegen_cross.py")
+         "test_float_engine.py", "test_simulate.py", "test_report_extras.py", "test_cli.py",
+         "test_scale_e.py", "test_codegen_cross.py")
 
 
 def pytest_configure(config):
@@ -118,6 +132,9 @@ class Stages:
         given = [v for v in (source, file, case) if v is not None]
         if len(given) > 1:
             return None
+        from dracon import api
+        from dracon.design.cases import case_names
+
         if not given:
             return ("case", api.DEFAULT_CASE)
         s = given[0]
@@ -146,6 +163,8 @@ class Stages:
         full = {k: v for k, v in bound.arguments.items() if k not in ("source", "file", "case", "options")}
         full.update(bound.arguments.get("options", {}))
         if stage == "verify" and full["work"] is None:
+            from dracon.verify.checks import DEFAULT_WORK
+
             full["work"] = DEFAULT_WORK  # what api.verify takes for None
         try:
             key = (stage, id(result), _freeze({k: v for k, v in full.items() if k not in skip}))
@@ -183,6 +202,8 @@ def stages():
 @pytest.fixture
 def shared_stages(stages, monkeypatch):
     """dracon.api's design, verify, propose, simulate answered from the memo for one test."""
+    from dracon import api
+
     for name in _REAL:
         monkeypatch.setattr(api, name, getattr(stages, name))
     return stages
@@ -249,4 +270,6 @@ def _one_verify_process_under_xdist(monkeypatch):
     count (tests/test_scale.py runs explicit pools and compares); outside
     xdist the default (one process per core) is left as it is."""
     if os.environ.get("PYTEST_XDIST_WORKER"):
+        from dracon.verify.certify import parallel
+
         monkeypatch.setattr(parallel, "default_workers", lambda: 1)
