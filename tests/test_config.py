@@ -1040,10 +1040,9 @@ def test_huge_file_is_not_read(tmp_path):
         "name = \"x\"\nrobot = \"pendulum\"\njoints = " + "[" * 10000 + "1" + "]" * 10000,
         "a = " + "{b = " * 10000 + "1" + "}" * 10000,
         "a = " + "[{b = " * 5000 + "1" + "}]" * 5000,
-        # Dotted keys 3000 deep, three times Python's recursion limit as the cases above are ten
-        # times: tomllib's time grows with the square of a dotted key's length (10000 cost 2 s).
-        "a" + ".a" * 3000 + " = 1\n",
-        "[a" + ".a" * 3000 + "]\n",
+        # dotted keys are refused before parsing (test_deep_dotted_key_is_refused_before_parsing)
+        "a" + ".a" * 10000 + " = 1\n",
+        "[a" + ".a" * 10000 + "]\n",
         "a = " + "[" * 12 + "]" * 12,  # parses fine, but deeper than the limit
     ],
     ids=["arrays", "arrays-in-joints", "inline-tables", "mixed", "dotted-key", "table-header", "depth-12"],
