@@ -184,17 +184,17 @@ def d_search(result, Q, op, exprs, gap, args, cap):
     """The shared d search (problem build and local searches counted, the sampled hints not):
     (results, wall s, CPU s)."""
     n = result.design.n
-    d_t, d_c = time.perf_counter(), time.process_time()
+    d_t, d_c = time.perf_counter(), _cpu()
     P, didx = d_problem(result, Q, op)  # building the structured problem counts
-    h_t, h_c = time.perf_counter(), time.process_time()
+    h_t, h_c = time.perf_counter(), _cpu()
     d_hints = sampled_hints(exprs, [f"d[{i}]" for i in range(n)], Q.X, op, args.samples, didx)
     # the hints' sampling does not count (it is the baseline printed beside the brackets)
-    d_t, d_c = d_t + time.perf_counter() - h_t, d_c + time.process_time() - h_c
+    d_t, d_c = d_t + time.perf_counter() - h_t, d_c + _cpu() - h_c
     d_hints = np.vstack([d_hints, local_maxima(P, op.lo[didx], op.hi[didx], d_hints)])
     with parallel.make_workers(args.workers) as ev:
         dres = shared_max(P, op.lo[didx], op.hi[didx], gap=gap, work=args.d_work, max_seconds=cap,
                           lower_hint=d_hints, evaluator=ev)
-    return dres, time.perf_counter() - d_t, time.process_time() - d_c
+    return dres, time.perf_counter() - d_t, _cpu() - d_c
 
 
 def local_maxima(P, lo, hi, starts):

@@ -247,3 +247,65 @@ def test_ldl_enclosure_only_tightens_and_stays_sound():
     for c in range(3):
         y = np.max(np.asarray(fD((a[c] + w * rng.random((300, lo0.size))).T), float), axis=1)
         assert np.all(y <= ub1[c] * (1 + 1e-12))
+
+
+# ---------------------------------------------------------------------------
+# Exact trigonometric-polynomial forms (verify/certify/trigpoly.py)
+
+
+def test_trig_forms_find_identities_and_reject_what_they_cannot_represent():
+    # sin^2 + cos^2 - 1 is 0 and sin cos^2 + sin^3 is sin (closed forms); the
+    # reduced forms must say so exactly; 3 sin(a) cos(b)^2 keeps a and b; sqrt,
+    # a division by a variable and a raw variable have no exact form.
+    from dracon.verify.certify.trigpoly import trig_polynomials
+
+    x = ca.SX.sym("x", 2)
+    s0, c0, c1 = ca.sin(x[0]), ca.cos(x[0]), ca.cos(x[1])
+    f = ca.Function("f", [x], [ca.vertcat(s0 ** 2 + c0 * c0 - 1, s0 * c0 ** 2 + s0 ** 3, 3 * s0 * c1 ** 2 / 2)])
+    T = trig_polynomials(f)
+    assert T.is_zero().tolist() == [True, False, False]
+    s, cb = T.ctx.gens()[0], T.ctx.gens()[3]  # generators s0, s1, c0, c1
+    assert T.polys[1] == s
+    assert T.polys[2] == s * (3 * cb ** 2) / 2 and T.depends().tolist() == [True, True]
+    assert trig_polynomials(ca.Function("g", [x], [s0 + c1 ** 2 - c1 * c1])).depends().tolist() == [True, False]
+    for bad in (ca.sqrt(2 + s0), s0 / (2 + c1), x[0] * c1):
+        with pytest.raises(ValueError):
+            trig_polynomials(ca.Function("h", [x], [bad]))
+
+
+def test_exact_ingredients_equal_the_derived_graph(chain_load):
+    # The rebuilt ingredients (M, dM/du, F from the reduced forms, coefficients
+    # rounded to doubles) against the derived graph at 20 seeded points of the
+    # box: every float value lies in the widened point enclosure, up to 1e-12
+    # of the largest ingredient (the two graphs round differently).
+    P, Xr = chain_load[0], chain_load[1]
+    lo, hi = chain_load[5], chain_load[6]
+    assert P.ing.exact
+    xu = ca.vertcat(*[Xr[i] for i in np.r_[P.uidx, P.dropped].astype(int)])
+    f = ca.Function("ing", [xu], [P._ing])
+    X = lo + (hi - lo) * np.random.default_rng(9).random((20, lo.size))
+    order = np.r_[P.uidx, P.dropped].astype(int)
+    ref = np.asarray(f.map(20)(X[:, order].T), float)  # (N, 20)
+    N = ref.shape[0]
+    elo, ehi = P.ing.points(X[:, P.uidx].T.copy())
+    tol = 1e-12 * np.max(np.abs(ref))
+    assert np.all(elo[:N] - tol <= ref) and np.all(ref <= ehi[:N] + tol)
+
+
+def test_puma560_mass_matrix_and_gravity_do_not_depend_on_q6(chain_load):
+    # Link 6 of puma560 is symmetric about its axis, with its centre of mass on
+    # it: M and g do not depend on q6, so the exact forms drop it (and only
+    # it). Independent check: the derived graph of |D| moves by at most 1e-12
+    # relative when only q6 moves, at 10 seeded points.
+    P, Xr, _, D, _, lo, hi = chain_load
+    if P.p != 6:
+        assert P.dropped.size == 0  # the planar 3-link arm depends on both of its positions
+        return
+    assert P.dropped.tolist() == [4]  # Xr = [q2..q6, dq1..dq6]: position 4 is q6
+    fD = ca.Function("D", [Xr], [D])
+    rng = np.random.default_rng(2)
+    for x in lo + (hi - lo) * rng.random((10, lo.size)):
+        y = x.copy()
+        y[4] = lo[4] + (hi[4] - lo[4]) * rng.random()
+        a, b = np.asarray(fD(x), float), np.asarray(fD(y), float)
+        assert np.all(np.abs(a - b) <= 1e-12 * np.max(np.abs(a)) + 1e-300)

@@ -134,6 +134,7 @@ from dracon.verify.certify.float_tape import FloatFunction
 from dracon.design.dynamics import spd_solve
 from dracon.verify.certify.inverse import MatrixEnclosure, imatmul, inverse_enclosure
 from dracon.verify.certify.tape import compile_sx
+from dracon.verify.certify.trigpoly import trig_graph, trig_polynomials
 
 __all__ = ["LoadProblem", "load_coefficients"]
 
@@ -221,7 +222,7 @@ class LoadProblem:
         On a structure the argument of the module docstring does not cover.
     """
 
-    def __init__(self, M, b, x, vidx, beta, objective, coriolis_of=None, ldl=False):
+    def __init__(self, M, b, x, vidx, beta, objective, coriolis_of=None, ldl=False, exact_trig=True):
         M, b, x = ca.SX(M), ca.SX(b), ca.SX(x)
         p = M.shape[0]
         beta = np.asarray(beta, float).reshape(-1)
@@ -239,10 +240,17 @@ class LoadProblem:
         F, self.mons = load_coefficients(b, x, self.vidx)
         self.nm = len(self.mons)
         self.tri = [(i, j) for i in range(p) for j in range(i + 1)]
+        self.dropped, upos = np.zeros(0, dtype=int), self.uidx
+        if exact_trig:  # positions M and F do not depend on in truth (exact forms): not split, no d/du
+            self.uidx, self.dropped = _positions_used(ca.vertcat(*[M[i, j] for i, j in self.tri], ca.vec(F)), x,
+                                                      self.uidx)
         xu = ca.vertcat(*[x[i] for i in self.uidx])
         self.christoffel = None
         if coriolis_of is not None:
-            self.christoffel = _christoffel_rows(coriolis_of, self.uidx, self.vidx.size, p)
+            # d/du of a dropped position is 0 (exactly): as for a position that is not a box variable
+            gone = set(self.dropped.tolist())
+            cof = [-1 if int(q) in gone else int(q) for q in coriolis_of]
+            self.christoffel = _christoffel_rows(cof, self.uidx, self.vidx.size, p)
             dM = [ca.jacobian(M[i, j], xu) for i, j in self.tri]
             blocks = [ca.vertcat(*[dM[e][t] for e in range(len(self.tri))]) for t in range(self.uidx.size)]
         else:
@@ -252,10 +260,7 @@ class LoadProblem:
         # then F column-major (entry (i, m) at the offset + m * p + i)
         ing = ca.vertcat(*[M[i, j] for i, j in self.tri], *blocks, ca.vec(F))
         self._ing, self._x = ing, x
-        self.fun = FloatFunction.from_expr(ing, xu)
-        self.kern = self.fun.kernel(tuple(range(int(ing.numel()))))
-        if not self.kern.smooth or self.fun.n_params:
-            raise ValueError("M or the load's coefficients have jumps")
+        self.ing = _Ingredients(ing, ca.vertcat(*[x[i] for i in upos]), np.isin(upos, self.uidx), exact_trig)
         self.beta = beta
         self.binv = (float_ops.round_down(1.0 / beta), float_ops.round_up(1.0 / beta))
         self.labels = [f"|D[{i}]|" for i in range(p)]
@@ -309,7 +314,7 @@ class LoadProblem:
         """(lo, hi) of (k, p, nm): enclosures of the load's coefficients F at the (k, n) points ``X``
         (with ``coriolis_of``, the Christoffel part from ``dM/du``; step 0)."""
         Xu = np.atleast_2d(np.asarray(X, float))[:, self.uidx].T.copy()
-        return self._split(*self.kern.full.run(Xu, Xu))[1]
+        return self._split(*self.ing.points(Xu))[1]
 
     def krawczyk_test(self, lo, hi):
         """See :meth:`dracon.verify.certify.inverse.MatrixEnclosure.krawczyk_test`."""
@@ -409,7 +414,7 @@ class LoadProblem:
     def _at_points(self, X):
         """K at the (k, n) points: (lo, hi) of (k, p, nm); and the float Kc, Kt and the point data."""
         Xu = X[:, self.uidx].T.copy()
-        M, F, dM, dF = self._split(*self.kern.full.run(Xu, Xu))
+        M, F, dM, dF = self._split(*self.ing.points(Xu))
         Kc, Kt = self._approx(M, F, dM, dF)
         Rc = self._residual_at(M, F, Kc)
         Minv, _ = inverse_enclosure(M)
@@ -423,7 +428,7 @@ class LoadProblem:
         d = (np.where(act, float_ops.round_down(lo - c), 0.0), np.where(act, float_ops.round_up(hi - c), 0.0))
         Kpt, Kc, Kt, Rc = self._at_points(c)
         u = self.uidx
-        M, F, dM, dF = self._split(*run_affine(self.kern.full, lo[:, u].T.copy(), hi[:, u].T.copy(), u.size))
+        M, F, dM, dF = self._split(*self.ing.cells(lo[:, u].T.copy(), hi[:, u].T.copy()))
         b = (self.beta[None, :, None], self.beta[None, :, None])
         with np.errstate(all="ignore"):
             du = [(d[0][:, t, None, None], d[1][:, t, None, None]) for t in u]
@@ -557,6 +562,63 @@ class LoadProblem:
         vals = np.take_along_axis(alo, np.broadcast_to(best[:, None, :], (k, self.p, self.p)), axis=2)
         # vals[c, i, r]: row i at the point chosen for row r -> (k * p points, m rows)
         return pts.reshape(k * self.p, self.n), np.transpose(vals, (0, 2, 1)).reshape(k * self.p, self.p)
+
+
+class _Ingredients:
+    """The tape of the ingredients (value and Jacobian in the positions, rows ``N + e nu + t`` for
+    d(entry e)/du_t); with ``exact_trig``, rebuilt from their exact reduced trigonometric forms
+    (:mod:`dracon.verify.certify.trigpoly`) where the graph is a trigonometric polynomial, every
+    enclosure widened by the rounding of the forms' coefficients to doubles."""
+
+    def __init__(self, ing, xall, used, exact_trig):
+        # xall: every position symbol the graph may name; used: (len(xall),) the ones kept
+        xu = ca.vertcat(*[xall[t] for t in np.flatnonzero(used)])
+        nu, N = int(xu.numel()), int(ing.numel())
+        self.widen, self.exact = None, False
+        if exact_trig:
+            try:
+                forms = trig_polynomials(ca.Function("ing", [xall], [ing]))
+            except ValueError:  # not a trigonometric polynomial (a prismatic joint, say): the graph as it is
+                forms = None
+            if forms is not None:
+                # the forms do not name the dropped positions (their reduced forms have none of them)
+                ing, w, dw = trig_graph(forms, xall)
+                self.widen = np.concatenate([w, dw[:, used].reshape(-1)])[:, None]  # (N (1 + nu), 1)
+                self.exact = True
+            elif not np.all(used):
+                raise ValueError("positions dropped by exact forms the ingredients do not have")
+        self.fun = FloatFunction.from_expr(ing, xu)
+        self.kern = self.fun.kernel(tuple(range(N)))
+        self.nu = nu
+        if not self.kern.smooth or self.fun.n_params:
+            raise ValueError("M or the load's coefficients have jumps")
+
+    def _widened(self, lo, hi):
+        if self.widen is None:
+            return lo, hi
+        with np.errstate(invalid="ignore"):
+            return float_ops.round_down(lo - self.widen), float_ops.round_up(hi + self.widen)
+
+    def points(self, Xu):
+        """Point enclosures (rows as above) at the (nu, k) points ``Xu``."""
+        return self._widened(*self.kern.full.run(Xu, Xu))
+
+    def cells(self, ulo, uhi):
+        """Affine enclosures on the (nu, k) cells ``[ulo, uhi]``."""
+        return self._widened(*run_affine(self.kern.full, ulo, uhi, self.nu))
+
+
+def _positions_used(ing, x, uidx):
+    """(uidx', dropped): the positions of ``uidx`` the (n_out, 1) SX ``ing`` depends on by its exact
+    reduced trigonometric forms (all of them where it is not a trigonometric polynomial), and the others."""
+    xu = ca.vertcat(*[x[i] for i in uidx])
+    try:
+        used = trig_polynomials(ca.Function("ing0", [xu], [ing])).depends()
+    except ValueError:
+        return uidx, np.zeros(0, dtype=int)
+    if not np.any(used):  # M and F constant: keep one position so the cell machinery has one
+        used[0] = True
+    return uidx[used], uidx[~used]
 
 
 class _LdlTape:

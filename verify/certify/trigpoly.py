@@ -1,0 +1,225 @@
+"""Exact trigonometric-polynomial forms of CasADi graphs (rational arithmetic, no sampling).
+
+The mass matrix of a chain of revolute joints, its derivatives and the
+gravity load are polynomials in ``s_t = sin(u_t)``, ``c_t = cos(u_t)`` with
+the graph's double constants as coefficients. The derived graph computes
+them with large cancellations (``sin^2 + cos^2`` terms, a Hessian of the
+kinetic energy), which interval and affine arithmetic cannot see: on
+puma560, ``dM/dq_6`` is 0 in truth (link 6 is symmetric about its axis) but
+encloses to 1.7e-3 on a cell 1/16 of the box wide, and that enters the
+Christoffel coefficients of ``c_6``.
+
+:func:`trig_polynomials` evaluates the graph once in exact arithmetic
+(python-flint's ``fmpq_mpoly``, rational coefficients): every constant is
+the exact rational value of its double, ``sin``/``cos`` are allowed only of
+a box variable itself, and after every product the result is reduced by
+``s_t^2 = 1 - c_t^2``. The reduced form (every monomial of degree <= 1 in
+each ``s_t``) is unique: a polynomial in ``(s_t, c_t)`` that vanishes on the
+circle ``s_t^2 + c_t^2 = 1`` for every t is, once reduced, the zero
+polynomial (a reduced ``p = a(c) + s b(c)`` with ``p(sin u, cos u) = 0`` for
+all u gives, with ``u -> -u``, ``a(cos u) = b(cos u) sin u = 0`` for all u,
+so ``a = b = 0`` as polynomials in c, variable by variable). So
+
+- an output whose reduced form is 0 is identically 0 as a function (exact
+  zero, by the derivation, not by sampling),
+- an output whose reduced form has no ``s_t``, ``c_t`` does not depend on
+  ``u_t`` at all,
+
+for the real-number function the graph denotes. :func:`trig_graph` rebuilds
+the outputs as SX from the reduced forms, each coefficient the double
+nearest to the rational one, and returns per output a bound on the sum of
+``|q - fl(q)|`` over its terms: since ``|s_t|, |c_t| <= 1``, the rebuilt
+graph's real value differs from the exact one by at most that bound
+everywhere (a widening the caller adds to every enclosure).
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import casadi as ca
+import numpy as np
+from flint import fmpq, fmpq_mpoly_ctx
+
+__all__ = ["TrigForms", "trig_polynomials", "trig_graph"]
+
+
+class _Var:
+    """A box variable itself (allowed only as the argument of sin or cos)."""
+
+    def __init__(self, t):
+        self.t = t
+
+
+class TrigForms:
+    """Reduced exact forms of the outputs of a graph in ``s_t, c_t`` (t < nu).
+
+    Attributes
+    ----------
+    ctx : flint.fmpq_mpoly_ctx
+        Variables ``s_0..s_{nu-1}, c_0..c_{nu-1}``, lex order.
+    polys : list of flint.fmpq_mpoly
+        (n_out,) reduced forms.
+    nu : int
+    """
+
+    def __init__(self, ctx, polys, nu):
+        self.ctx, self.polys, self.nu = ctx, polys, nu
+
+    def is_zero(self):
+        """(n_out,) bool: outputs that are identically zero."""
+        return np.array([p.is_zero() for p in self.polys], dtype=bool)
+
+    def depends(self):
+        """(nu,) bool: the variables some output depends on (its reduced form has s_t or c_t)."""
+        nu = self.nu
+        out = np.zeros(nu, dtype=bool)
+        for p in self.polys:
+            for mon in p.monoms():
+                for t in range(nu):
+                    out[t] |= bool(mon[t] or mon[nu + t])
+        return out
+
+    def derivative(self, t):
+        """TrigForms of d/du_t of every output (d s_t = c_t, d c_t = -s_t; reduced again)."""
+        s, c = self.ctx.gens()[t], self.ctx.gens()[self.nu + t]
+        out = []
+        for p in self.polys:
+            d = p.derivative(t) * c - p.derivative(self.nu + t) * s
+            out.append(_reduce(d, self.ctx, self.nu))
+        return TrigForms(self.ctx, out, self.nu)
+
+
+def _reduce(p, ctx, nu):
+    """p with every s_t^2 replaced by 1 - c_t^2 (repeatedly): degree <= 1 in each s_t."""
+    g = ctx.gens()
+    for t in range(nu):
+        if p.degrees()[t] >= 2:
+            # p = q (s^2 + c^2 - 1) + r exactly, so r = p on the circle whatever q is
+            _, p = divmod(p, g[t] ** 2 + g[nu + t] ** 2 - 1)
+            if p.degrees()[t] >= 2:  # the zero test needs the reduced form: check it
+                raise ValueError("the reduction by s^2 + c^2 = 1 left a square of s")
+    return p
+
+
+def trig_polynomials(f):
+    """Exact reduced forms of the outputs of an SX function of one input ``u`` (nu, 1).
+
+    Parameters
+    ----------
+    f : casadi.Function
+        SX function, one dense column input, one output.
+
+    Returns
+    -------
+    TrigForms
+
+    Raises
+    ------
+    ValueError
+        On an operation other than +, -, *, negation, square, doubling, a
+        division by a constant, constants, and sin/cos of a box variable
+        (e.g. a prismatic joint's raw position, sqrt, a division by a variable).
+    """
+    nu = int(f.size1_in(0))
+    ctx = fmpq_mpoly_ctx.get(tuple([f"s{t}" for t in range(nu)] + [f"c{t}" for t in range(nu)]), "lex")
+    g = ctx.gens()
+    one = ctx.from_dict({tuple([0] * 2 * nu): 1})
+    w = {}
+    if f.n_in() != 1 or f.n_out() != 1 or f.size2_out(0) != 1:
+        raise ValueError("need one input and one column output")
+    # structural zeros of the (sparse) output stay 0; nonzero k is row rows[k]
+    rows = f.sparsity_out(0).row()
+    out = [ctx.from_dict({})] * int(f.size1_out(0))
+    for k in range(f.n_instructions()):
+        op, ins, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_INPUT:
+            w[o[0]] = _Var(int(ins[1]))
+        elif op == ca.OP_OUTPUT:
+            out[rows[int(o[1])]] = _poly(w[ins[0]])
+        elif op == ca.OP_CONST:
+            w[o[0]] = one * _exact(f.instruction_constant(k))
+        elif op in (ca.OP_SIN, ca.OP_COS):
+            x = w[ins[0]]
+            if not isinstance(x, _Var):
+                raise ValueError("sin/cos of something other than a box variable")
+            w[o[0]] = g[x.t] if op == ca.OP_SIN else g[nu + x.t]
+        elif op in _BINARY:
+            a, b = _poly(w[ins[0]]), _poly(w[ins[1]])
+            w[o[0]] = _BINARY[op](a, b, ctx, nu)
+        elif op in _UNARY:
+            w[o[0]] = _UNARY[op](_poly(w[ins[0]]), ctx, nu)
+        else:
+            raise ValueError(f"operation {op} has no exact trigonometric-polynomial form")
+    return TrigForms(ctx, out, nu)
+
+
+def _poly(x):
+    if isinstance(x, _Var):
+        raise ValueError("a box variable outside sin/cos (not a trigonometric polynomial)")
+    return x
+
+
+def _exact(v):
+    fr = Fraction(float(v))
+    return fmpq(fr.numerator, fr.denominator)
+
+
+def _div(a, b, ctx, nu):
+    if b.total_degree() > 0 or b.is_zero():
+        raise ValueError("division by a non-constant (or zero)")
+    return a * (1 / b.coeffs()[0])
+
+
+_BINARY = {
+    ca.OP_ADD: lambda a, b, ctx, nu: a + b,
+    ca.OP_SUB: lambda a, b, ctx, nu: a - b,
+    ca.OP_MUL: lambda a, b, ctx, nu: _reduce(a * b, ctx, nu),
+    ca.OP_DIV: _div,
+}
+_UNARY = {
+    ca.OP_NEG: lambda a, ctx, nu: -a,
+    ca.OP_SQ: lambda a, ctx, nu: _reduce(a * a, ctx, nu),
+    ca.OP_TWICE: lambda a, ctx, nu: 2 * a,
+    ca.OP_ASSIGN: lambda a, ctx, nu: a,
+}
+
+
+def trig_graph(forms, u):
+    """(SX (n_out, 1), (n_out,) value widening, (n_out, nu) derivative widening) of the reduced forms
+    in the symbols ``u`` (nu, 1).
+
+    Each coefficient becomes its nearest double. The value widening of an
+    output is an upper bound (a double) of the sum over its terms of the
+    exact ``|q - fl(q)|`` (every monomial has magnitude <= 1 on the reals);
+    the widening of its derivative by ``u_t``, of the sum of ``|q - fl(q)|
+    (a_t + b_t)`` (``d(s^a c^b)/du = a s^(a-1) c^(b+1) - b s^(a+1) c^(b-1)``
+    has magnitude <= a + b).
+    """
+    nu = forms.nu
+    s = [ca.sin(u[t]) for t in range(nu)]
+    c = [ca.cos(u[t]) for t in range(nu)]
+    rows, widen, dwiden = [], [], []
+    for p in forms.polys:
+        acc, err, derr = ca.SX(0), Fraction(0), [Fraction(0)] * nu
+        for mon, q in zip(p.monoms(), p.coeffs()):
+            fr = Fraction(int(q.p), int(q.q))
+            d = float(fr)
+            e = abs(fr - Fraction(d))
+            err += e
+            term = ca.SX(d)
+            for t in range(nu):
+                a, b = int(mon[t]), int(mon[nu + t])
+                derr[t] += e * (a + b)
+                term = term * s[t] ** a if a else term
+                term = term * c[t] ** b if b else term
+            acc = acc + term
+        rows.append(acc)
+        widen.append(_up(err))
+        dwiden.append([_up(x) for x in derr])
+    return ca.vertcat(*rows), np.array(widen), np.array(dwiden).reshape(len(rows), nu)
+
+
+def _up(fr):
+    """A double >= the nonnegative rational ``fr`` (0 stays 0)."""
+    return float(np.nextafter(float(fr), np.inf)) if fr else 0.0
