@@ -53,7 +53,7 @@ from dracon.verify.certify.inverse import InverseProblem
 from dracon.verify.certify.shared import shared_max
 from dracon.verify.checks import restrict
 from dracon.verify.operating import operating_set, quantities
-from dracon.verify.structured import load_problem_on
+from dracon.verify.structured import independent_fixer, load_problem_on
 
 
 def e_problem(result):
@@ -61,8 +61,9 @@ def e_problem(result):
     Q = quantities(result, compact=False)
     op = operating_set(result.design)
     n = result.design.n
-    Xr, _, idx, _ = restrict(Q.M, Q.X, op.lo, op.hi)
-    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    fix = independent_fixer(Q.M, Q.X, op.lo, op.hi, n)  # as dracon verify: positions M does not depend on
+    Xr, _, idx, _ = restrict(fix(Q.M), Q.X, op.lo, op.hi)
+    sb = lambda e: ca.substitute(fix(e), Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
     names, W, objs = [], [], []
     for i in range(n):
         for j in range(n):

@@ -21,12 +21,12 @@ import numpy as np
 
 from dracon.errors import DraconError
 
-from .certify import diagnose, inverse, loads, shared
+from .certify import diagnose, inverse, loads, shared, trigpoly
 from .local_search import smooth_abs, sup_local
 from .operating import restrict
 from .verdicts import Bound
 
-__all__ = ["load_problem", "load_problem_on", "inverse_problem", "structured_E", "structured_d"]
+__all__ = ["independent_fixer", "load_problem", "load_problem_on", "inverse_problem", "structured_E", "structured_d"]
 
 
 def load_problem(run):
@@ -81,8 +81,9 @@ def inverse_problem(run, rho_d):
     if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 3:
         return None
     Q, n = run.Q, run.result.design.n
-    Xr, _, idx, _ = restrict(Q.M, Q.X, run.lo, run.hi)
-    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    fix = independent_fixer(Q.M, Q.X, run.lo, run.hi, n)
+    Xr, _, idx, _ = restrict(fix(Q.M), Q.X, run.lo, run.hi)
+    sb = lambda e: ca.substitute(fix(e), Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
     W, objs = [], []
     for i in range(n):
         for j in range(n):
@@ -103,6 +104,20 @@ def inverse_problem(run, rho_d):
     except ValueError:  # M with jumps: the generic path
         return None
     return P, idx, Xr
+
+
+def independent_fixer(M, X, lo, hi, n):
+    """A map of SX expressions: the joint positions ``X[:n]`` that M does not depend on in truth (its
+    exact reduced trigonometric forms, :func:`dracon.verify.certify.trigpoly.independent_positions`)
+    replaced by the box's midpoint. The real function of M (and of E, built from M alone) is unchanged,
+    and :func:`dracon.verify.operating.restrict` then leaves those positions out of the box (puma560: q6,
+    its link 6 symmetric about the axis)."""
+    cand = [i for i in range(n) if hi[i] > lo[i] and ca.depends_on(M, X[i])]
+    drop = trigpoly.independent_positions(M, X, cand)
+    if not drop:
+        return lambda e: e
+    mid = ca.DM(0.5 * (np.asarray(lo, float)[drop] + np.asarray(hi, float)[drop]))
+    return lambda e: ca.substitute(ca.SX(e), X[drop], mid)
 
 
 def structured_E(run, built):

@@ -41,7 +41,7 @@ import casadi as ca
 import numpy as np
 from flint import fmpq, fmpq_mpoly_ctx
 
-__all__ = ["TrigForms", "trig_polynomials", "trig_graph"]
+__all__ = ["TrigForms", "independent_positions", "trig_polynomials", "trig_graph"]
 
 
 class _Var:
@@ -223,3 +223,31 @@ def trig_graph(forms, u):
 def _up(fr):
     """A double >= the nonnegative rational ``fr`` (0 stays 0)."""
     return float(np.nextafter(float(fr), np.inf)) if fr else 0.0
+
+
+def independent_positions(expr, x, candidates):
+    """The entries of ``candidates`` (indices into ``x``) that ``expr`` does not depend on, by its exact
+    reduced forms in them (an empty list where ``expr`` is not a trigonometric polynomial in them).
+
+    Parameters
+    ----------
+    expr : casadi.SX
+        Any shape; a function of ``x[candidates]`` alone.
+    x : casadi.SX
+        (n, 1) symbols.
+    candidates : sequence of int
+
+    Returns
+    -------
+    list of int
+        Substituting any value for these symbols leaves the real function unchanged.
+    """
+    cand = [int(i) for i in candidates]
+    if not cand:
+        return []
+    xs = ca.vertcat(*[x[i] for i in cand])
+    try:
+        used = trig_polynomials(ca.Function("e", [xs], [ca.vec(ca.densify(ca.SX(expr)))])).depends()
+    except (ValueError, RuntimeError):  # not a trig polynomial, or it names other symbols (RuntimeError: free)
+        return []
+    return [i for i, u in zip(cand, used) if not u]
