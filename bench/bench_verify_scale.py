@@ -16,7 +16,9 @@ What it runs, per arm:
    and the Frobenius norm in ONE shared search on the structured inverse
    (``dracon.verify.certify.shared.shared_max`` over
    ``dracon.verify.certify.inverse.InverseProblem``, what ``dracon verify``
-   runs for n >= 3), its attained values from its own local search
+   runs for n >= 3; the joint positions M does not depend on in truth, by
+   its exact trigonometric forms, are fixed first: ``independent_fixer`` of
+   ``dracon.verify.structured``, q6 on puma560), its attained values from its own local search
    (``--e-hints``: seeded with the sampled maximizers too), capped at the
    arm's target time (``--e-seconds``);
 2. ``d[i] = |D_i|`` for every i in ONE shared search on the structured load
@@ -24,7 +26,9 @@ What it runs, per arm:
    as the Christoffel form of ``dM/dq``, ``K = -beta^-1 M^-1 F(q)`` as a
    linear model from float solves at the cell's centre plus
    ``-beta^-1 [M^-1] R`` for the second-order residual ``R = F + M beta K~``,
-   the quadratic in dq bounded at the vertices of the velocity cell; today's
+   the quadratic in dq bounded at the vertices of the velocity cell, every
+   ingredient rebuilt from its exact reduced trigonometric form, the
+   positions it does not depend on dropped; today's
    ``dracon verify`` path for n >= 3), ``--d-work`` cells in all, seeded
    with the sampled maximizers polished by L-BFGS-B (counted);
 3. beside every bracket, the maximum over ``--samples`` (default 10^5)

@@ -25,6 +25,17 @@ and ``F_jk = d^2 b / dv_j dv_k`` (j < k). Then ``D(u, v) = K(u) phi(v)`` with
    load (gravity, friction). Without it F comes from ``b`` itself. The
    ingredients (M's lower triangle, its derivatives, F) go through one float
    value+Jacobian tape in the positions, in affine arithmetic on cells.
+   *Exact forms* (``exact_trig=True``, the default): where the ingredients
+   are trigonometric polynomials of the positions (revolute joints), that
+   tape is rebuilt from their exact reduced forms
+   (:mod:`dracon.verify.certify.trigpoly`, rational arithmetic): the
+   derived graph's cancellations are gone before any interval is formed,
+   entries that are 0 in truth are the constant 0, and positions that M
+   and F do not depend on in truth are dropped (``dropped``: never split,
+   their derivatives exactly 0 in the Christoffel sums). On puma560 this
+   drops q6 (link 6 is symmetric about its axis: ``dM/dq6`` is 0 but the
+   derived graph's encloses to 1.7e-3 on a cell 1/16 of the box wide) and
+   closes every d[i] to 5 % in about 12000 cells, against 0 of 6 in 31743 before.
 
 Per cell ``U x V`` with centre ``c`` (positions) and offsets ``d_t = u_t - c_t``:
 
@@ -75,6 +86,14 @@ above is exact for the ``c`` of :func:`~dracon.design.dynamics.derive`
 (derivatives by positions that are not box variables are 0: M does not
 depend on them), and the witness of every row is re-evaluated on the
 derived graph of D (below), an independent check of it.
+
+*Exact forms.* :mod:`~dracon.verify.certify.trigpoly`'s argument: the
+reduced form equals the graph's real function exactly; a form without
+``s_t, c_t`` does not depend on ``u_t`` (so D does not either, as ``D =
+K(u) phi(v)`` with K made of M and F); the rebuilt tape differs from the
+exact form by the rounding of its coefficients to doubles, at most the
+per-output widening (values and each derivative) added outward to every
+enclosure of the ingredients, at points and on cells.
 
 *Steps 1-2.* ``Kc``, ``Kt`` are fixed doubles, so ``R`` is a smooth
 function (sums and products of the tape's smooth outputs) with the
