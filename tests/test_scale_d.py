@@ -309,3 +309,26 @@ def test_puma560_mass_matrix_and_gravity_do_not_depend_on_q6(chain_load):
         y[4] = lo[4] + (hi[4] - lo[4]) * rng.random()
         a, b = np.asarray(fD(x), float), np.asarray(fD(y), float)
         assert np.all(np.abs(a - b) <= 1e-12 * np.max(np.abs(a)) + 1e-300)
+
+
+def test_independent_fixer_drops_only_positions_m_does_not_depend_on():
+    # M(q) = [[2 + sin(q2)^2 + cos(q2)^2, cos(q1)], [cos(q1), 1]] names q1 and
+    # q2, but in truth depends on q1 alone (its (0, 0) entry is 3). The fixer must drop q2, keep q1, and the fixed M must
+    # equal M at 20 seeded points of the box (1e-15: the float evaluation).
+    from dracon.verify.operating import restrict
+    from dracon.verify.structured import independent_fixer
+
+    X = ca.SX.sym("X", 6)  # q1..q3, dq1..dq3
+    q = X[:3]
+    M = ca.vertcat(ca.horzcat(2 + ca.sin(q[1]) ** 2 + ca.cos(q[1]) ** 2, ca.cos(q[0])), ca.horzcat(ca.cos(q[0]), 1))
+    lo, hi = -np.ones(6), np.ones(6)
+    fix = independent_fixer(M, X, lo, hi, 3)
+    _, _, idx, _ = restrict(fix(M), X, lo, hi)
+    assert idx.tolist() == [0]
+    f, g = ca.Function("f", [X], [M]), ca.Function("g", [X], [fix(M)])
+    for x in lo + (hi - lo) * np.random.default_rng(4).random((20, 6)):
+        assert np.max(np.abs(np.asarray(f(x)) - np.asarray(g(x)))) <= 1e-15
+    # a position M does depend on in truth is never dropped, whatever its graph
+    M2 = M + ca.DM([[0, 0], [0, 1]]) * ca.sin(q[1]) * ca.cos(q[1])
+    _, _, idx2, _ = restrict(independent_fixer(M2, X, lo, hi, 3)(M2), X, lo, hi)
+    assert idx2.tolist() == [0, 1]
