@@ -161,6 +161,8 @@ def _poly(x):
 
 
 def _exact(v):
+    if not np.isfinite(v):
+        raise ValueError("a constant that is not finite")
     fr = Fraction(float(v))
     return fmpq(fr.numerator, fr.denominator)
 
