@@ -24,9 +24,12 @@ from dracon.errors import DraconError
 from .certify import diagnose, inverse, loads, shared, trigpoly
 from .local_search import smooth_abs, sup_local
 from .operating import restrict
+from .rho import pointwise_lhs
 from .verdicts import Bound
+from .widening import widen
 
-__all__ = ["independent_fixer", "load_problem", "load_problem_on", "inverse_problem", "structured_E", "structured_d"]
+__all__ = ["independent_fixer", "load_problem", "load_problem_on", "inverse_problem", "pointwise_problem",
+           "structured_E", "structured_d", "structured_ratio"]
 
 
 def load_problem(run):
@@ -205,3 +208,71 @@ def structured_d(run, built):
         run.bounds[b.name] = replace(b, why=why)
         run.report(run.bounds[b.name])
     return True
+
+
+def pointwise_problem(run, rho_d):
+    """(PointwiseProblem, idx, Xr) of the pointwise ratios at ``rho_d`` on the derived graph, or None
+    where :func:`load_problem` does not apply (or the load has no structured form)."""
+    if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 3:
+        return None
+    return pointwise_problem_on(run.result, run.Q, run.lo, run.hi, rho_d)
+
+
+def pointwise_problem_on(result, Q, lo, hi, rho_d):
+    """:func:`pointwise_problem` of a design on the box [lo, hi] of X = [q, dq, r] (derived graph ``Q``)."""
+    dyn, n = result.dynamics, result.design.n
+    q, dq = Q.X[:n], Q.X[n:2 * n]
+    rest = dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
+    lhs = pointwise_lhs(Q, rho_d)
+    Xr, _, idx, _ = restrict(ca.vertcat(lhs, ca.vec(Q.M), rest), Q.X, lo, hi)
+    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
+    where = {int(i): k for k, i in enumerate(idx)}
+    kcoef = [[g.K_x[0], g.K_x[1], g.K_b] for g in result.joints]
+    kvars = [[where.get(j, -1), where.get(n + j, -1), where.get(2 * n + j, -1)] for j in range(n)]
+    try:
+        load = loads.LoadProblem(sb(Q.M), sb(rest), Xr, vidx, np.asarray(result.beta, float), sb(ca.fabs(Q.D)),
+                                 coriolis_of=[where.get(int(idx[k]) - n, -1) for k in vidx])
+        P = loads.PointwiseProblem(load, kcoef, kvars, rho_d, sb(lhs))
+    except ValueError:  # Coulomb friction, a velocity fixed by the box: the generic path
+        return None
+    return P, idx, Xr
+
+
+def structured_ratio(run, built, slack):
+    """pointwise_ratio = max_i sup ratio_i in one shared search on :class:`~.certify.loads.PointwiseProblem`.
+
+    ``built``: what :func:`pointwise_problem` returned (not None); ``slack``
+    as in ``run.bracket``. The largest attained and the largest certified
+    value over the rows; the search gets n times the per-quantity work.
+    Independent re-check: the derived graph's float values at 256 seeded
+    points must not exceed the certified bound.
+    """
+    P, idx, Xr = built
+    t0, n = time.perf_counter(), run.result.design.n
+    run.say("certifying pointwise_ratio (one shared search, structured load and inverse) ...")
+    lo, hi = run.lo[idx], run.hi[idx]
+    work = n * run.limits.work
+    res = shared.shared_max(P, lo, hi, gap=run.gap, work=work, max_seconds=run.limits.seconds_left(),
+                            progress=run.ticker("pointwise_ratio", work), evaluator=run.evaluator)
+    S = lo + (hi - lo) * np.random.default_rng(0).random((256, lo.size))
+    seen = float(np.max([P.eval_float(x) for x in S]))
+    k_up = int(np.argmax([r.upper for r in res]))
+    if seen > res[k_up].upper * (1 + 1e-12):  # 1e-12: the float samples' own rounding
+        raise DraconError(f"pointwise_ratio: sampled value {seen!r} exceeds the certified upper bound "
+                          f"{res[k_up].upper!r}: inconsistent certificate, please report")
+    lows = [r.lower if r.witness is not None else -math.inf for r in res]
+    r = res[int(np.argmax(lows))]
+    w = 0.5 * (run.lo + run.hi)
+    if r.witness is not None:
+        w[idx] = r.witness
+    low, upper = float(r.lower), float(res[k_up].upper)
+    done = r.witness is not None and upper - low <= run.gap * abs(low)
+    b = Bound("pointwise_ratio", low, upper, w, "converged" if done else run.limits.status(res[k_up]),
+              time.perf_counter() - t0, int(r.work), "float", "")
+    why = run.why(b.name, b.lower, res[k_up], P.load.ingredients, Xr, idx,
+                  diag=lambda: diagnose.diagnose_inverse(P.load, lo, hi))
+    b = widen(replace(b, why=why), slack)
+    run.bounds[b.name] = b
+    run.report(b)
+    return b

@@ -155,7 +155,7 @@ from dracon.verify.certify.inverse import MatrixEnclosure, imatmul, inverse_encl
 from dracon.verify.certify.tape import compile_sx
 from dracon.verify.certify.trigpoly import trig_graph, trig_polynomials
 
-__all__ = ["LoadProblem", "load_coefficients"]
+__all__ = ["LoadProblem", "PointwiseProblem", "load_coefficients"]
 
 _INF = math.inf
 #: cells bounded per inner pass (keeps the (cells, rows, vertices) arrays small)
@@ -494,8 +494,11 @@ class LoadProblem:
         return V, cv
 
     def _chunk(self, lo, hi, comp):
+        return self.bound_cells(self._on_cells(lo, hi), lo, hi, comp)
+
+    def bound_cells(self, S, lo, hi, comp):
+        """Steps 5-7 on the cells from the steps 1-4 enclosures ``S`` (:meth:`rows_on_cells`'s results)."""
         k, n = lo.shape
-        S = self._on_cells(lo, hi)
         V, cv = self._vertices(lo, hi)
         phiV = self._phi(V, V)  # (k, nm, nV)
         d, u = S["d"], self.uidx
@@ -581,6 +584,125 @@ class LoadProblem:
         vals = np.take_along_axis(alo, np.broadcast_to(best[:, None, :], (k, self.p, self.p)), axis=2)
         # vals[c, i, r]: row i at the point chosen for row r -> (k * p points, m rows)
         return pts.reshape(k * self.p, self.n), np.transpose(vals, (0, 2, 1)).reshape(k * self.p, self.p)
+
+
+class PointwiseProblem:
+    """The rows ``ratio_i = (|D_i| + sum_j |E_ij| (|k_j| + rho_j)) / rho_i`` of the pointwise form
+    (``METHOD.md`` section 5), ``E = beta^-1 M^-1 - I``, ``k_j = K_x1 q_j + K_x2 dq_j + K_b r_j``,
+    for :func:`dracon.verify.certify.shared.shared_max`.
+
+    Per cell: ``[D_i]``'s bound and ``[M^-1]`` are those of :class:`LoadProblem` on the cell
+    (one enclosure of M^-1 serves both terms); ``|E_ij| <= mag(beta_i^-1 [M^-1]_ij - delta_ij)``;
+    ``|k_j| <= mag`` of its interval (linear, so exact up to rounding). The sum of the three
+    sups bounds the sup of the sum (sound; the gap it leaves where D and k peak at different
+    corners closes as the cells shrink, which the scores ask for).
+
+    Parameters
+    ----------
+    load : LoadProblem
+        On the same variables ``x`` (the box of the ratio: positions, velocities, references).
+    kcoef : (p, 3) array_like
+        ``K_x1, K_x2, K_b`` of each joint.
+    kvars : (p, 3) array_like of int
+        Their variables' positions in ``x`` (-1 where the coefficient is 0).
+    rho : (p,) array_like
+    objective : casadi.SX
+        (p, 1) the ratios on the derived graph (CasADi floats at witnesses).
+    """
+
+    def __init__(self, load, kcoef, kvars, rho, objective):
+        self.load, self.p, self.n, self.m = load, load.p, load.n, load.p
+        self.kcoef, self.kvars = np.asarray(kcoef, float), np.asarray(kvars, int)
+        self.rho = np.asarray(rho, float)
+        if self.kcoef.shape != (self.p, 3) or self.kvars.shape != (self.p, 3) or self.rho.size != self.p \
+                or not np.all(self.rho > 0) or np.any((self.kvars < 0) & (self.kcoef != 0)):
+            raise ValueError("need (p, 3) gains with a variable for every nonzero one and a positive rho")
+        self.labels = [f"ratio[{i}]" for i in range(self.p)]
+        self.max_of_rows = True  # the pointwise form asks for max_i sup ratio_i only (shared_max)
+        self._ffun = ca.Function("ratio", [load._x], [ca.vec(ca.SX(objective))])
+
+    def eval_float(self, x):
+        return np.asarray(self._ffun(np.asarray(x, float)), float).reshape(self.m)
+
+    def _k(self, lo, hi):
+        """(k, p) mag of ``k_j`` over the (k, n) cells, rounded up."""
+        acc = (np.zeros((lo.shape[0], self.p)), np.zeros((lo.shape[0], self.p)))
+        for c in range(3):
+            v = np.maximum(self.kvars[:, c], 0)
+            term = float_ops.mul((self.kcoef[None, :, c], self.kcoef[None, :, c]), (lo[:, v], hi[:, v]))
+            term = tuple(np.where(self.kvars[None, :, c] >= 0, t, 0.0) for t in term)
+            acc = float_ops.add(acc, term)
+        return _mag(*acc)
+
+    def _ratios(self, dhi, Minv, kmag):
+        """(k, p) upper bounds of the ratios from |D| <= dhi (k, p), [M^-1] (k, p, p), |k| <= kmag."""
+        P = self.load
+        b = (P.binv[0][None, :, None], P.binv[1][None, :, None])
+        eye = np.eye(self.p)[None]
+        with np.errstate(all="ignore"):
+            E = _mag(*float_ops.sub(float_ops.mul(b, Minv), (eye, eye)))  # (k, p, p)
+            w = float_ops.round_up(kmag + self.rho[None, :])  # (k, p)
+            s = float_ops.round_up(np.sum(float_ops.round_up(E * w[:, None, :]), axis=2) * (1 + 2.0**-40))
+            tot = float_ops.round_up(dhi + s)
+            r = float_ops.round_up(tot / float_ops.round_down(self.rho)[None, :])
+        return np.where(np.isfinite(r), r, _INF), E
+
+    def eval_points(self, X, output=None):
+        """(k, len(sel)) enclosures of the ratios at the points ``X`` (lower ends; upper ends rounded up)."""
+        X = np.atleast_2d(np.asarray(X, float))
+        sel = list(range(self.m)) if output is None else list(np.atleast_1d(output))
+        P = self.load
+        dlo, dhi = P.eval_points(X)
+        Xu = X[:, P.uidx].T.copy()
+        M = P._split(*P.ing.points(Xu))[0]
+        Minv, _ = inverse_enclosure(M)
+        kmag = self._k(X, X)
+        up_, _ = self._ratios(dhi, Minv, kmag)
+        b = (P.binv[0][None, :, None], P.binv[1][None, :, None])
+        eye = np.eye(self.p)[None]
+        with np.errstate(all="ignore"):
+            Elo = _abs(*float_ops.sub(float_ops.mul(b, Minv), (eye, eye)))[0]
+            klo = _abs(*self._kint(X))[0]
+            s = np.sum(float_ops.round_down(Elo * float_ops.round_down(klo + self.rho[None, :])[:, None, :]), axis=2)
+            lo_ = float_ops.round_down(float_ops.round_down(dlo + float_ops.round_down(s * (1 - 2.0**-40)))
+                                       / float_ops.round_up(self.rho)[None, :])
+        lo_ = np.where(np.isfinite(lo_) & np.isfinite(up_), lo_, -_INF)
+        return lo_[:, sel], up_[:, sel]
+
+    def _kint(self, X):
+        acc = (np.zeros((X.shape[0], self.p)), np.zeros((X.shape[0], self.p)))
+        for c in range(3):
+            v = np.maximum(self.kvars[:, c], 0)
+            term = float_ops.mul((self.kcoef[None, :, c], self.kcoef[None, :, c]), (X[:, v], X[:, v]))
+            acc = float_ops.add(acc, tuple(np.where(self.kvars[None, :, c] >= 0, t, 0.0) for t in term))
+        return acc
+
+    def rows_on_cells(self, lo, hi, comp):
+        """As :meth:`LoadProblem.rows_on_cells`, for the ratios."""
+        float_ops.check_fpu()
+        parts = []
+        for s in range(0, lo.shape[0], _CHUNK):
+            sl = slice(s, s + _CHUNK)
+            parts.append(self._chunk(lo[sl], hi[sl], comp[sl]))
+        return tuple(np.concatenate([pt[i] for pt in parts]) for i in range(4))
+
+    def _chunk(self, lo, hi, comp):
+        P = self.load
+        S = P._on_cells(lo, hi)
+        dub, pts, _, score = P.bound_cells(S, lo, hi, comp)
+        ub, E = self._ratios(dub, S["Minv"], self._k(lo, hi))
+        ar = np.arange(lo.shape[0])
+        pts = pts.reshape(lo.shape[0], self.p, self.n)[ar, comp]  # per cell, the point of its row
+        vals = self.eval_points(pts)[0]
+        # the k terms' variables: split where |E_ij| |K| w / rho_i is large (heuristic, no rounding needed)
+        with np.errstate(all="ignore"):
+            wE = np.nan_to_num(E[ar, comp] / self.rho[comp][:, None], nan=0.0, posinf=0.0)  # (k, p)
+            for c in range(3):
+                for j in range(self.p):
+                    t = self.kvars[j, c]
+                    if t >= 0:
+                        score[:, t] += wE[:, j] * abs(self.kcoef[j, c]) * (hi - lo)[:, t]
+        return ub, pts, vals, score
 
 
 class _Ingredients:

@@ -31,6 +31,12 @@ rows are at most their targets on the whole cell: their ``ub`` goes to
 ``pruned_r``; the cell is replaced by that face (one dimension fewer),
 which is bounded again.
 
+*Max of the rows.* A problem with ``max_of_rows = True`` asks only for
+``max_r y_r``: every row's target is then the largest of the targets, so a
+cell is dropped when every row on it is below ``max_r best_r + gap_r``; the
+bound ``max_r upper_r`` is sound by the same argument (each ``upper_r``
+still bounds ``y_r`` on the whole box).
+
 *Attained values* also come from a projected gradient ascent
 (``problem.local_max``, a heuristic, in floats) from each open row's best
 cell; only the point enclosures at the points it reaches are used.
@@ -132,9 +138,13 @@ class _Shared:
         self.best, self.bestx = np.full(m, -_INF), np.full((m, n), np.nan)
         self.pruned, self.stuck = np.full(m, -_INF), np.full(m, -_INF)
         self.work, self.faces = 0, 0
+        self.max_only = bool(getattr(be.problem, "max_of_rows", False))
 
     def target(self):
-        return self.best + self.gap * np.maximum(np.abs(self.best), self.tiny)
+        t = self.best + self.gap * np.maximum(np.abs(self.best), self.tiny)
+        if self.max_only:  # only the max over the rows is asked for: every row is done below its target
+            return np.full_like(t, np.max(t))
+        return t
 
     def past_deadline(self):
         return self.deadline is not None and self.clock() > self.deadline
@@ -204,8 +214,9 @@ class _Shared:
 
     def excess(self):
         """(k, m) how far each row of each cell is above its best, relative."""
+        best = np.full_like(self.best, np.max(self.best)) if self.max_only else self.best
         with np.errstate(invalid="ignore"):
-            e = (self.ub - self.best[None, :]) / np.maximum(np.abs(self.best), self.tiny)[None, :]
+            e = (self.ub - best[None, :]) / np.maximum(np.abs(best), self.tiny)[None, :]
         return np.where(np.isnan(e), _INF, e)
 
     def step(self, batch, chunk=None):

@@ -202,6 +202,7 @@ def trig_graph(forms, u):
     s = [ca.sin(u[t]) for t in range(nu)]
     c = [ca.cos(u[t]) for t in range(nu)]
     rows, widen, dwiden = [], [], []
+    cache = {}  # monomials shared by every output (one node each in the graph)
     for p in forms.polys:
         acc, err, derr = ca.SX(0), Fraction(0), [Fraction(0)] * nu
         for mon, q in zip(p.monoms(), p.coeffs()):
@@ -209,17 +210,29 @@ def trig_graph(forms, u):
             d = float(fr)
             e = abs(fr - Fraction(d))
             err += e
-            term = ca.SX(d)
             for t in range(nu):
-                a, b = int(mon[t]), int(mon[nu + t])
-                derr[t] += e * (a + b)
-                term = term * s[t] ** a if a else term
-                term = term * c[t] ** b if b else term
-            acc = acc + term
+                derr[t] += e * (int(mon[t]) + int(mon[nu + t]))
+            m = _monomial(tuple(int(z) for z in mon), s, c, cache)
+            acc = acc + (ca.SX(d) if m is None else d * m)
         rows.append(acc)
         widen.append(_up(err))
         dwiden.append([_up(x) for x in derr])
     return ca.vertcat(*rows), np.array(widen), np.array(dwiden).reshape(len(rows), nu)
+
+
+def _monomial(mon, s, c, cache):
+    """SX of ``prod s_t^a_t c_t^b_t`` (None for 1), built from the cached monomial one factor smaller."""
+    if not any(mon):
+        return None
+    if mon not in cache:
+        nu = len(s)
+        k = max(i for i, z in enumerate(mon) if z)
+        smaller = list(mon)
+        smaller[k] -= 1
+        f = s[k] if k < nu else c[k - nu]
+        rest = _monomial(tuple(smaller), s, c, cache)
+        cache[mon] = f if rest is None else rest * f
+    return cache[mon]
 
 
 def _up(fr):
