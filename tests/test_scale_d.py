@@ -332,3 +332,64 @@ def test_independent_fixer_drops_only_positions_m_does_not_depend_on():
     M2 = M + ca.DM([[0, 0], [0, 1]]) * ca.sin(q[1]) * ca.cos(q[1])
     _, _, idx2, _ = restrict(independent_fixer(M2, X, lo, hi, 3)(M2), X, lo, hi)
     assert idx2.tolist() == [0, 1]
+
+
+# ---------------------------------------------------------------------------
+# The pointwise ratios on the structured load and inverse (loads.PointwiseProblem)
+
+
+@pytest.fixture(scope="module")
+def planar3_pointwise(planar3_design):
+    from dracon.verify.operating import operating_set, quantities
+    from dracon.verify.structured import pointwise_problem_on
+
+    Q, op = quantities(planar3_design, compact=False), operating_set(planar3_design.design)
+    rho = np.array([j.rho for j in planar3_design.design.joints])
+    P, idx, Xr = pointwise_problem_on(planar3_design, Q, op.lo, op.hi, rho)
+    return P, Xr, op.lo[idx], op.hi[idx]
+
+
+def test_pointwise_cells_contain_dense_samples(planar3_pointwise):
+    # Cells of 3 % and 20 % of the box at seeded places (on the 20 % ones
+    # M^-1 is not enclosed: inf, which must still pass): the derived graph's
+    # ratios (CasADi floats) at 300 points of a cell (half at velocity
+    # corners) are at most the cell's bounds, the values reported as attained
+    # are at most the derived values at their points, and point enclosures
+    # contain the float values (all relative 1e-12: the float evaluation).
+    P, Xr, lo0, hi0 = planar3_pointwise
+    vidx = P.load.vidx
+    f = ca.Function("r", [Xr], [P._ffun(Xr)])
+    rng = np.random.default_rng(13)
+    finite = 0
+    for frac in (0.03, 0.2):
+        w = frac * (hi0 - lo0)
+        a = lo0 + (hi0 - lo0 - w) * rng.random((2, lo0.size))
+        ub, pts, vals, _ = P.rows_on_cells(a, a + w, np.zeros(2, dtype=int))
+        finite += int(np.all(np.isfinite(ub[:, 0]))) if frac == 0.03 else 0
+        for c in range(2):
+            S = a[c] + w * rng.random((300, lo0.size))
+            S[::2][:, vidx] = np.where(rng.random((150, vidx.size)) < 0.5, a[c][vidx], (a[c] + w)[vidx])
+            y = np.asarray(f.map(300)(S.T), float).T
+            assert np.all(y <= ub[c] * (1 + 1e-12))
+            plo, phi = P.eval_points(S[:20])
+            assert np.all(plo <= y[:20] * (1 + 1e-12)) and np.all(y[:20] <= phi * (1 + 1e-12))
+        ref = np.asarray(f.map(pts.shape[0])(pts.T), float).T
+        assert np.all(vals <= ref * (1 + 1e-12))
+    assert finite == 1  # the 3 % cells have finite bounds (else the test would check little); 20 % ones need not
+
+
+def test_pointwise_search_closes_the_max_and_never_below_samples(planar3_pointwise):
+    # max_of_rows on a sub-box of 4 % of the set: the search stops when the
+    # largest row is within the gap (5 %), and its bound is never below 10^4
+    # seeded samples of the derived graph on the sub-box (relative 1e-12).
+    from dracon.verify.certify.shared import shared_max
+
+    P, Xr, lo0, hi0 = planar3_pointwise
+    lo = lo0 + 0.3 * (hi0 - lo0)
+    hi = lo + 0.04 * (hi0 - lo0)
+    res = shared_max(P, lo, hi, gap=0.05, work=20_000)
+    low, up_ = max(r.lower for r in res), max(r.upper for r in res)
+    assert up_ - low <= 0.05 * low
+    S = lo + (hi - lo) * np.random.default_rng(1).random((10_000, lo.size))
+    seen = np.max(np.asarray(ca.Function("r", [Xr], [P._ffun(Xr)]).map(10_000)(S.T), float))
+    assert seen <= up_ * (1 + 1e-12)

@@ -33,7 +33,8 @@ from .closed_form import linear_abs_sup, lyapunov_certificate, up
 from .closure import closure
 from .verdicts import CHECK_NAMES, FORM_NAMES, Bound, Check, VerifyResult
 from .operating import operating_set, quantities, restrict
-from .structured import inverse_problem, load_problem, structured_E, structured_d
+from .structured import (inverse_problem, load_problem, pointwise_at, pointwise_problem, structured_E, structured_d,
+                         structured_ratio)
 from .trig_model import difference_expressions
 from .weighted import WEIGHTED_WHY, WeightedInertia, inverse_beta, weighted_norm_at
 from .widening import CompactSlack, widen, widen_down
@@ -421,7 +422,10 @@ def _verify_run(run, plan, t_start):
     ]
     # The design's rho against the pointwise condition (the least conservative
     # form): this is the `rho` check.
-    ratio = run.bracket("pointwise_ratio", plan.ratio, slack=slack.ratio(rho_d, k_sup))
+    if plan.pointwise is not None:  # n >= 3: one shared search on the structured load and inverse
+        ratio = structured_ratio(run, plan.pointwise, slack.ratio(rho_d, k_sup))
+    else:
+        ratio = run.bracket("pointwise_ratio", plan.ratio, slack=slack.ratio(rho_d, k_sup))
     checks.append(_rho_check(ratio, rho_d, opset))
     # The guarantee holds only while the state stays in the operating set:
     # each joint's invariant V-level set must lie inside its boxes.
@@ -432,7 +436,7 @@ def _verify_run(run, plan, t_start):
                      "E, D and M were certified on the derived graph")
     elif Q.compact is None:
         notes.append("E, D and M were certified on the derived graph")
-    forms.append(_pointwise_form(run, rho_req, rho_d, slack, k_sup, lp_terms_fn))
+    forms.append(_pointwise_form(run, rho_req, rho_d, slack, k_sup, lp_terms_fn, plan.pointwise))
     rho_req["design"] = rho_d.tolist()
     rho_req["design_certified"] = checks[3].verdict == "pass"
     bl = _boundary_layers(result)
@@ -468,13 +472,15 @@ class _Plan:
         self.inverse = inverse_problem(run, self.rho_d)
         self.model = _model_specs(run, self.rho_d, with_d=self.load is None, with_e=self.inverse is None)
         self.ratio = pointwise_lhs(run.Q, self.rho_d)
+        self.pointwise = pointwise_problem(run, self.rho_d) if self.load is not None else None
 
     def tasks(self):
         """The calls :meth:`_Run.start_ahead` takes, the long ones first (workers take them in order)."""
         out = [("difference", name, (expr,)) for name, expr in self.diffs]
         out += [("measure", name, (expr, smooth, hints, absolute)) for name, expr, smooth, hints, absolute in self.eigen]
         out += [("measure", name, (expr, smooth, (), absolute)) for name, expr, smooth, absolute, _ in self.model]
-        out.append(("measure", "pointwise_ratio", (self.ratio, None, (), False)))
+        if self.pointwise is None:
+            out.append(("measure", "pointwise_ratio", (self.ratio, None, (), False)))
         long = ("compact_vs_derived_D", "d[", "pointwise_ratio")
         return sorted(out, key=lambda t: not t[1].startswith(long))
 
@@ -708,9 +714,10 @@ def _rho_verdict(bratio, rho_d, opset):
                  f"ratio in [{bratio.lower:.6g}, {bratio.upper:.6g}] straddles 1")
 
 
-def _pointwise_form(run, rho_req, rho_d, slack, k_sup, ab):
+def _pointwise_form(run, rho_req, rho_d, slack, k_sup, ab, structured=None):
     """The least rho of the pointwise form: LP on points (``ab``: :func:`lp_terms_function`, None: made
-    here), certified, with the certified search's worst points added until the certificate holds."""
+    here), certified, with the certified search's worst points added until the certificate holds
+    (``structured``: :func:`pointwise_problem`'s result, the n >= 3 search; None: the generic one)."""
     result, lo, hi = run.result, run.lo, run.hi
     if ab is None and run.limits.expired():
         rho_req["pointwise_lower"] = None
@@ -732,8 +739,11 @@ def _pointwise_form(run, rho_req, rho_d, slack, k_sup, ab):
         # little above the least one, and says by how much.
         factor = (1.001, 1.01, 1.03, 1.1)[rnd]
         cand = lp.rho * factor
-        bc = run.bracket(f"pointwise_ratio_least_rho[{rnd}]", pointwise_lhs(run.Q, cand),
-                         slack=slack.ratio(cand, k_sup))
+        name = f"pointwise_ratio_least_rho[{rnd}]"
+        if structured is not None:
+            bc = structured_ratio(run, pointwise_at(run, structured, cand), slack.ratio(cand, k_sup), name)
+        else:
+            bc = run.bracket(name, pointwise_lhs(run.Q, cand), slack=slack.ratio(cand, k_sup))
         if bc.upper <= 1.0:
             rho_req["pointwise"] = cand.tolist()
             return Check("pointwise_form", "pass", bc.lower, bc.upper, None,

@@ -28,8 +28,8 @@ from .rho import pointwise_lhs
 from .verdicts import Bound
 from .widening import widen
 
-__all__ = ["independent_fixer", "load_problem", "load_problem_on", "inverse_problem", "pointwise_problem",
-           "structured_E", "structured_d", "structured_ratio"]
+__all__ = ["independent_fixer", "load_problem", "load_problem_on", "inverse_problem", "pointwise_at",
+           "pointwise_problem", "structured_E", "structured_d", "structured_ratio"]
 
 
 def load_problem(run):
@@ -212,8 +212,12 @@ def structured_d(run, built):
 
 def pointwise_problem(run, rho_d):
     """(PointwiseProblem, idx, Xr) of the pointwise ratios at ``rho_d`` on the derived graph, or None
-    where :func:`load_problem` does not apply (or the load has no structured form)."""
-    if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 3:
+    where it does not apply: from 4 joints on, where :func:`load_problem` applies. On 3 joints the
+    generic search on the derived graph (the symbolic 3 x 3 inverse) converges faster: on
+    planar-3-link this one's sums of sups were still at [1.49, 2.69] after 30000 cells (5.6 s),
+    while the generic one closes to 5 % within verify's 10 s; on puma560 this one closes to 4.3 %
+    in 421 cells, where the generic one was at 8.4 % after 33388 cells (689 s)."""
+    if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 4:
         return None
     return pointwise_problem_on(run.result, run.Q, run.lo, run.hi, rho_d)
 
@@ -239,7 +243,14 @@ def pointwise_problem_on(result, Q, lo, hi, rho_d):
     return P, idx, Xr
 
 
-def structured_ratio(run, built, slack):
+def pointwise_at(run, built, rho):
+    """:func:`pointwise_problem`'s result for another rho (the same structured load, not rebuilt)."""
+    P, idx, Xr = built
+    obj = ca.substitute(pointwise_lhs(run.Q, rho), run.Q.X[idx.tolist()], Xr)
+    return loads.PointwiseProblem(P.load, P.kcoef, P.kvars, rho, obj), idx, Xr
+
+
+def structured_ratio(run, built, slack, name="pointwise_ratio"):
     """pointwise_ratio = max_i sup ratio_i in one shared search on :class:`~.certify.loads.PointwiseProblem`.
 
     ``built``: what :func:`pointwise_problem` returned (not None); ``slack``
@@ -250,16 +261,16 @@ def structured_ratio(run, built, slack):
     """
     P, idx, Xr = built
     t0, n = time.perf_counter(), run.result.design.n
-    run.say("certifying pointwise_ratio (one shared search, structured load and inverse) ...")
+    run.say(f"certifying {name} (one shared search, structured load and inverse) ...")
     lo, hi = run.lo[idx], run.hi[idx]
     work = n * run.limits.work
     res = shared.shared_max(P, lo, hi, gap=run.gap, work=work, max_seconds=run.limits.seconds_left(),
-                            progress=run.ticker("pointwise_ratio", work), evaluator=run.evaluator)
+                            progress=run.ticker(name, work), evaluator=run.evaluator)
     S = lo + (hi - lo) * np.random.default_rng(0).random((256, lo.size))
     seen = float(np.max([P.eval_float(x) for x in S]))
     k_up = int(np.argmax([r.upper for r in res]))
     if seen > res[k_up].upper * (1 + 1e-12):  # 1e-12: the float samples' own rounding
-        raise DraconError(f"pointwise_ratio: sampled value {seen!r} exceeds the certified upper bound "
+        raise DraconError(f"{name}: sampled value {seen!r} exceeds the certified upper bound "
                           f"{res[k_up].upper!r}: inconsistent certificate, please report")
     lows = [r.lower if r.witness is not None else -math.inf for r in res]
     r = res[int(np.argmax(lows))]
@@ -268,7 +279,7 @@ def structured_ratio(run, built, slack):
         w[idx] = r.witness
     low, upper = float(r.lower), float(res[k_up].upper)
     done = r.witness is not None and upper - low <= run.gap * abs(low)
-    b = Bound("pointwise_ratio", low, upper, w, "converged" if done else run.limits.status(res[k_up]),
+    b = Bound(name, low, upper, w, "converged" if done else run.limits.status(res[k_up]),
               time.perf_counter() - t0, int(r.work), "float", "")
     why = run.why(b.name, b.lower, res[k_up], P.load.ingredients, Xr, idx,
                   diag=lambda: diagnose.diagnose_inverse(P.load, lo, hi))

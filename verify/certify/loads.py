@@ -496,8 +496,13 @@ class LoadProblem:
     def _chunk(self, lo, hi, comp):
         return self.bound_cells(self._on_cells(lo, hi), lo, hi, comp)
 
-    def bound_cells(self, S, lo, hi, comp):
-        """Steps 5-7 on the cells from the steps 1-4 enclosures ``S`` (:meth:`rows_on_cells`'s results)."""
+    def bound_cells(self, S, lo, hi, comp, extra=None):
+        """Steps 5-7 on the cells from the steps 1-4 enclosures ``S`` (:meth:`rows_on_cells`'s results).
+
+        ``extra(S, V)``, if given: (k, p, nV) upper bounds, added at each velocity vertex ``V``
+        (k, nv, nV) to both signs' bounds before their max, of a term that is, for every
+        fixed position of the cell, convex in each velocity (:class:`PointwiseProblem`).
+        """
         k, n = lo.shape
         V, cv = self._vertices(lo, hi)
         phiV = self._phi(V, V)  # (k, nm, nV)
@@ -522,6 +527,9 @@ class LoadProblem:
                 ylo, yhi = _meet((ylo, yhi), (llo, lhi))
                 K = _meet(K, K2)
             up_pos, up_neg, vscore = self._curvature(K, lo, hi, comp)
+            if extra is not None:  # step 6 holds for quadratic + convex: the chord argument is the same
+                add = extra(S, V)
+                yhi, ylo = float_ops.round_up(yhi + add), float_ops.round_down(ylo - add)
             ub = np.maximum(float_ops.round_up(np.max(yhi, axis=2) + up_pos),
                             float_ops.round_up(np.max(-ylo, axis=2) + up_neg))
             ub = np.where(np.isfinite(ub), ub, _INF)
@@ -686,14 +694,57 @@ class PointwiseProblem:
             parts.append(self._chunk(lo[sl], hi[sl], comp[sl]))
         return tuple(np.concatenate([pt[i] for pt in parts]) for i in range(4))
 
+    def _magE(self, Minv):
+        """(k, p, p) upper bounds of |E_ij| = |beta_i^-1 M^-1_ij - delta_ij| from [M^-1]."""
+        P = self.load
+        b = (P.binv[0][None, :, None], P.binv[1][None, :, None])
+        eye = np.eye(self.p)[None]
+        with np.errstate(all="ignore"):
+            return _mag(*float_ops.sub(float_ops.mul(b, Minv), (eye, eye)))
+
+    def _extra(self, lo, hi):
+        """``extra`` of :meth:`LoadProblem.bound_cells`: at each velocity vertex, sum_j |E_ij| (|k_j| + rho_j)
+        with ``|k_j|`` the mag of its interval over the cell's q_j, r_j and dq_j at the vertex
+        (convex in dq_j: an absolute value of an affine function)."""
+        vpos = {int(x): i for i, x in enumerate(self.load.vidx)}
+
+        def extra(S, V):
+            E = self._magE(S["Minv"])  # (k, p, p)
+            k, nV = V.shape[0], V.shape[2]
+            acc = (np.zeros((k, self.p, nV)), np.zeros((k, self.p, nV)))
+            for c in range(3):
+                for j in range(self.p):
+                    t, g = self.kvars[j, c], self.kcoef[j, c]
+                    if t < 0 or g == 0:
+                        continue
+                    x = (V[:, vpos[t]], V[:, vpos[t]]) if t in vpos else (lo[:, t, None], hi[:, t, None])
+                    term = float_ops.mul((g, g), x)
+                    acc[0][:, j], acc[1][:, j] = float_ops.add((acc[0][:, j], acc[1][:, j]), term)
+            w = float_ops.round_up(_mag(*acc) + self.rho[None, :, None])  # (k, p_j, nV)
+            with np.errstate(all="ignore"):
+                prod = float_ops.round_up(E[:, :, :, None] * w[:, None, :, :])  # (k, i, j, nV)
+                return float_ops.round_up(np.sum(prod, axis=2) * (1 + 2.0**-40))
+        return extra
+
     def _chunk(self, lo, hi, comp):
         P = self.load
         S = P._on_cells(lo, hi)
-        dub, pts, _, score = P.bound_cells(S, lo, hi, comp)
-        ub, E = self._ratios(dub, S["Minv"], self._k(lo, hi))
+        tot, pts, _, score = P.bound_cells(S, lo, hi, comp, extra=self._extra(lo, hi))
+        E = self._magE(S["Minv"])
+        with np.errstate(all="ignore"):
+            ub = float_ops.round_up(tot / float_ops.round_down(self.rho)[None, :])
+        ub = np.where(np.isfinite(ub), ub, _INF)
         ar = np.arange(lo.shape[0])
         pts = pts.reshape(lo.shape[0], self.p, self.n)[ar, comp]  # per cell, the point of its row
         vals = self.eval_points(pts)[0]
+        # the E terms' positions: d(M^-1)/du_t = -M^-1 (dM/du_t) M^-1, so the spread of row comp of
+        # [E] along u_t is about |M^-1| |dM/du_t| |M^-1| w_t (heuristic, no rounding needed)
+        with np.errstate(all="ignore"):
+            A = _mag(*S["Minv"])
+            wk = (self._k(lo, hi) + self.rho[None, :]) * P.binv[1][comp][:, None] / self.rho[comp][:, None]
+            for j, t in enumerate(P.uidx):
+                G = np.einsum("kp,kpq,kqr->kr", A[ar, comp], _mag(*S["dM"][j]), A)  # (k, p)
+                score[:, t] += np.nan_to_num(np.sum(G * wk, axis=1) * (hi - lo)[:, t], nan=0.0, posinf=0.0)
         # the k terms' variables: split where |E_ij| |K| w / rho_i is large (heuristic, no rounding needed)
         with np.errstate(all="ignore"):
             wE = np.nan_to_num(E[ar, comp] / self.rho[comp][:, None], nan=0.0, posinf=0.0)  # (k, p)
