@@ -31,7 +31,13 @@ What it runs, per arm:
    positions it does not depend on dropped; today's
    ``dracon verify`` path for n >= 3), ``--d-work`` cells in all, seeded
    with the sampled maximizers polished by L-BFGS-B (counted);
-3. beside every bracket, the maximum over ``--samples`` (default 10^5)
+3. the pointwise ratio ``max_i sup ratio_i`` at the design's rho (what
+   ``dracon verify``'s rho check certifies) in ONE shared search on the
+   structured load and inverse (``dracon.verify.certify.loads.PointwiseProblem``,
+   the rows ``(|D_i| + sum_j |E_ij| (|k_j| + rho_j)) / rho_i`` from one
+   ``[M^-1]`` per cell; ``--skip-ratio`` leaves it out), with the time the
+   E and d searches left;
+4. beside every bracket, the maximum over ``--samples`` (default 10^5)
    seeded random states of the operating set, measured in the same run
    (CasADi float evaluation of the derived graph; a value reached, no
    certificate): it must never exceed the certified upper bound.
@@ -57,7 +63,8 @@ from dracon.verify.certify.inverse import InverseProblem
 from dracon.verify.certify.shared import shared_max
 from dracon.verify.checks import restrict
 from dracon.verify.operating import operating_set, quantities
-from dracon.verify.structured import independent_fixer, load_problem_on
+from dracon.verify.rho import pointwise_lhs
+from dracon.verify.structured import independent_fixer, load_problem_on, pointwise_problem_on
 
 
 def e_problem(result):
@@ -159,11 +166,18 @@ def run_arm(case, gap, target_s, args):
     d_cap = args.d_seconds if args.d_seconds is not None else max(target_s - e_s, 1.0)
     dres, d_s, d_cpu = d_search(result, Q, op, exprs, gap, args, d_cap)
     rows += [(f"d[{i}]", r.lower, r.upper, r.status, r.work) for i, r in enumerate(dres)]
-    total = e_s + d_s
+    total, ratio_line = e_s + d_s, ""
+    if not args.skip_ratio:  # the pointwise ratio at the design's rho, what dracon verify's rho check certifies
+        r_cap = max(target_s - total, 1.0)
+        rr, r_s, r_cpu, rexpr = ratio_search(result, Q, op, gap, args, r_cap)
+        exprs["pointwise_ratio"] = rexpr
+        rows.append(("pointwise_ratio", rr[0], rr[1], rr[2], rr[3]))
+        total += r_s
+        ratio_line = f"; pointwise_ratio {r_s:.1f} s wall / {r_cpu:.1f} s CPU, {rr[3]} cells"
     ok = True
     print(f"\n{case}: design {t_design:.1f} s; E-quantities (one shared search) {e_s:.1f} s wall / {e_cpu:.1f} s "
           f"CPU, {res[0].work} cells; d-quantities (one shared search) {d_s:.1f} s wall / {d_cpu:.1f} s CPU, "
-          f"{dres[0].work} cells; all {total:.1f} s (CPU {e_cpu + d_cpu:.1f} s; load average "
+          f"{dres[0].work} cells{ratio_line}; all {total:.1f} s (CPU of E and d {e_cpu + d_cpu:.1f} s; load average "
           f"{os.getloadavg()[0]:.1f}; the sampled maximizers seed the d search's attained values, and the E "
           f"search's with --e-hints; sampling {t_s:.1f} s not counted)")
     print(f"  {'quantity':<16} {'lower':>12} {'upper':>12} {'gap':>8} {'sampled max':>12} {'status':>9}")
@@ -175,8 +189,10 @@ def run_arm(case, gap, target_s, args):
         bad = smax > up_ * (1 + 1e-9) + 1e-15
         ok &= not bad
         print(f"  {nm:<16} {lo_:>12.6g} {up_:>12.6g} {gp:>8.2%} {smax:>12.6g} {st:>9}" + ("  SAMPLE > UPPER" if bad else ""))
-    for cls, pre in (("E", ("Ebar", "row_sum", "norm_F")), ("d", ("d[",))):
+    for cls, pre in (("E", ("Ebar", "row_sum", "norm_F")), ("d", ("d[",)), ("rho", ("pointwise",))):
         gaps = [(up_ - lo_) / max(abs(lo_), 1e-300) for nm, lo_, up_, _, _ in rows if nm.startswith(pre)]
+        if not gaps:
+            continue
         print(f"  class {cls}: {sum(g <= gap for g in gaps)} of {len(gaps)} within {gap:.0%}, worst gap "
               f"{max(gaps):.2%}")
     hit = worst <= gap and total <= target_s
@@ -200,6 +216,21 @@ def d_search(result, Q, op, exprs, gap, args, cap):
         dres = shared_max(P, op.lo[didx], op.hi[didx], gap=gap, work=args.d_work, max_seconds=cap,
                           lower_hint=d_hints, evaluator=ev)
     return dres, time.perf_counter() - d_t, _cpu() - d_c
+
+
+def ratio_search(result, Q, op, gap, args, cap):
+    """pointwise_ratio at the design's rho in one shared search on the structured load and inverse
+    (``dracon.verify.structured.pointwise_problem_on``, what dracon verify runs from 4 joints on):
+    ((lower, upper, status, cells), wall s, CPU s, the ratio's derived expression max_i ratio_i)."""
+    t0, c0 = time.perf_counter(), _cpu()
+    rho = np.array([j.rho for j in result.design.joints])
+    P, idx, Xr = pointwise_problem_on(result, Q, op.lo, op.hi, rho)
+    with parallel.make_workers(args.workers) as ev:
+        res = shared_max(P, op.lo[idx], op.hi[idx], gap=gap, work=args.d_work, max_seconds=cap, evaluator=ev)
+    low, up_ = max(r.lower for r in res), max(r.upper for r in res)
+    status = "converged" if up_ - low <= gap * abs(low) else res[0].status
+    expr = ca.mmax(pointwise_lhs(Q, rho))  # the derived graph's ratios, for the sampled maximum
+    return (low, up_, status, res[0].work), time.perf_counter() - t0, _cpu() - c0, expr
 
 
 def local_maxima(P, lo, hi, starts):
@@ -265,6 +296,7 @@ def main(argv=None):
                     help="seed the E search with the sampled maximizers (default: its own local search)")
     ap.add_argument("--d-work", type=int, default=600_000, help="cells of the shared d search")
     ap.add_argument("--d-seconds", type=float, default=None, help="clock cap of the d search (default: what the E search left of the arm's target time)")
+    ap.add_argument("--skip-ratio", action="store_true", help="no pointwise_ratio search")
     ap.add_argument("--samples", type=int, default=100_000)
     ap.add_argument("--speedup-work", type=int, default=40_000)
     ap.add_argument("--skip-speedup", action="store_true")

@@ -422,7 +422,7 @@ def _verify_run(run, plan, t_start):
     ]
     # The design's rho against the pointwise condition (the least conservative
     # form): this is the `rho` check.
-    if plan.pointwise is not None:  # n >= 3: one shared search on the structured load and inverse
+    if plan.pointwise is not None:  # n >= 4: one shared search on the structured load and inverse
         ratio = structured_ratio(run, plan.pointwise, slack.ratio(rho_d, k_sup))
     else:
         ratio = run.bracket("pointwise_ratio", plan.ratio, slack=slack.ratio(rho_d, k_sup))
@@ -717,7 +717,7 @@ def _rho_verdict(bratio, rho_d, opset):
 def _pointwise_form(run, rho_req, rho_d, slack, k_sup, ab, structured=None):
     """The least rho of the pointwise form: LP on points (``ab``: :func:`lp_terms_function`, None: made
     here), certified, with the certified search's worst points added until the certificate holds
-    (``structured``: :func:`pointwise_problem`'s result, the n >= 3 search; None: the generic one)."""
+    (``structured``: :func:`pointwise_problem`'s result, the n >= 4 search; None: the generic one)."""
     result, lo, hi = run.result, run.lo, run.hi
     if ab is None and run.limits.expired():
         rho_req["pointwise_lower"] = None
