@@ -283,6 +283,11 @@ def structured_ratio(run, built, slack, name="pointwise_ratio"):
               time.perf_counter() - t0, int(r.work), "float", "")
     why = run.why(b.name, b.lower, res[k_up], P.load.ingredients, Xr, idx,
                   diag=lambda: diagnose.diagnose_inverse(P.load, lo, hi))
+    if why:  # which row holds the upper end, and why a small rho_i makes it hard
+        why += (f"; the upper end is row ratio[{k_up}] = (|D_{k_up}| + sum_j |E_{k_up}j| (|k_j| + rho_j)) / "
+                f"rho_{k_up} with rho_{k_up} = {P.rho[k_up]:.4g} (the smallest rho is {float(np.min(P.rho)):.4g}): "
+                f"its gap needs |D_{k_up}| and every |E_{k_up}j| (|k_j| + rho_j) to a fraction of rho_{k_up}, "
+                "so more cells in the positions (where [M^-1] spreads) would help")
     b = widen(replace(b, why=why), slack)
     run.bounds[b.name] = b
     run.report(b)
