@@ -16,7 +16,9 @@ What it runs, per arm:
    and the Frobenius norm in ONE shared search on the structured inverse
    (``dracon.verify.certify.shared.shared_max`` over
    ``dracon.verify.certify.inverse.InverseProblem``, what ``dracon verify``
-   runs for n >= 3), its attained values from its own local search
+   runs for n >= 3; the joint positions M does not depend on in truth, by
+   its exact trigonometric forms, are fixed first: ``independent_fixer`` of
+   ``dracon.verify.structured``, q6 on puma560), its attained values from its own local search
    (``--e-hints``: seeded with the sampled maximizers too), capped at the
    arm's target time (``--e-seconds``);
 2. ``d[i] = |D_i|`` for every i in ONE shared search on the structured load
@@ -24,10 +26,18 @@ What it runs, per arm:
    as the Christoffel form of ``dM/dq``, ``K = -beta^-1 M^-1 F(q)`` as a
    linear model from float solves at the cell's centre plus
    ``-beta^-1 [M^-1] R`` for the second-order residual ``R = F + M beta K~``,
-   the quadratic in dq bounded at the vertices of the velocity cell; today's
+   the quadratic in dq bounded at the vertices of the velocity cell, every
+   ingredient rebuilt from its exact reduced trigonometric form, the
+   positions it does not depend on dropped; today's
    ``dracon verify`` path for n >= 3), ``--d-work`` cells in all, seeded
    with the sampled maximizers polished by L-BFGS-B (counted);
-3. beside every bracket, the maximum over ``--samples`` (default 10^5)
+3. the pointwise ratio ``max_i sup ratio_i`` at the design's rho (what
+   ``dracon verify``'s rho check certifies) in ONE shared search on the
+   structured load and inverse (``dracon.verify.certify.loads.PointwiseProblem``,
+   the rows ``(|D_i| + sum_j |E_ij| (|k_j| + rho_j)) / rho_i`` from one
+   ``[M^-1]`` per cell; ``--skip-ratio`` leaves it out), with the time the
+   E and d searches left;
+4. beside every bracket, the maximum over ``--samples`` (default 10^5)
    seeded random states of the operating set, measured in the same run
    (CasADi float evaluation of the derived graph; a value reached, no
    certificate): it must never exceed the certified upper bound;
@@ -60,7 +70,8 @@ from dracon.verify.certify.inverse import InverseProblem
 from dracon.verify.certify.shared import shared_max
 from dracon.verify.checks import restrict
 from dracon.verify.operating import operating_set, quantities
-from dracon.verify.structured import load_problem_on
+from dracon.verify.rho import pointwise_lhs
+from dracon.verify.structured import independent_fixer, load_problem_on, pointwise_problem_on
 
 
 def e_problem(result):
@@ -68,8 +79,9 @@ def e_problem(result):
     Q = quantities(result, compact=False)
     op = operating_set(result.design)
     n = result.design.n
-    Xr, _, idx, _ = restrict(Q.M, Q.X, op.lo, op.hi)
-    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    fix = independent_fixer(Q.M, Q.X, op.lo, op.hi, n)  # as dracon verify: positions M does not depend on
+    Xr, _, idx, _ = restrict(fix(Q.M), Q.X, op.lo, op.hi)
+    sb = lambda e: ca.substitute(fix(e), Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
     names, W, objs = [], [], []
     for i in range(n):
         for j in range(n):
@@ -161,11 +173,18 @@ def run_arm(case, gap, target_s, args):
     d_cap = args.d_seconds if args.d_seconds is not None else max(target_s - e_s, 1.0)
     dres, d_s, d_cpu = d_search(result, Q, op, exprs, gap, args, d_cap)
     rows += [(f"d[{i}]", r.lower, r.upper, r.status, r.work) for i, r in enumerate(dres)]
-    total = e_s + d_s
+    total, ratio_line = e_s + d_s, ""
+    if not args.skip_ratio:  # the pointwise ratio at the design's rho, what dracon verify's rho check certifies
+        r_cap = max(target_s - total, 1.0)
+        rr, r_s, r_cpu, rexpr = ratio_search(result, Q, op, gap, args, r_cap)
+        exprs["pointwise_ratio"] = rexpr
+        rows.append(("pointwise_ratio", rr[0], rr[1], rr[2], rr[3]))
+        total += r_s
+        ratio_line = f"; pointwise_ratio {r_s:.1f} s wall / {r_cpu:.1f} s CPU, {rr[3]} cells"
     ok = True
     print(f"\n{case}: design {t_design:.1f} s; E-quantities (one shared search) {e_s:.1f} s wall / {e_cpu:.1f} s "
           f"CPU, {res[0].work} cells; d-quantities (one shared search) {d_s:.1f} s wall / {d_cpu:.1f} s CPU, "
-          f"{dres[0].work} cells; all {total:.1f} s (CPU {e_cpu + d_cpu:.1f} s; load average "
+          f"{dres[0].work} cells{ratio_line}; all {total:.1f} s (CPU of E and d {e_cpu + d_cpu:.1f} s; load average "
           f"{os.getloadavg()[0]:.1f}; the sampled maximizers seed the d search's attained values, and the E "
           f"search's with --e-hints; sampling {t_s:.1f} s not counted)")
     print(f"  {'quantity':<16} {'lower':>12} {'upper':>12} {'gap':>8} {'sampled max':>12} {'status':>9}")
@@ -177,8 +196,10 @@ def run_arm(case, gap, target_s, args):
         bad = smax > up_ * (1 + 1e-9) + 1e-15
         ok &= not bad
         print(f"  {nm:<16} {lo_:>12.6g} {up_:>12.6g} {gp:>8.2%} {smax:>12.6g} {st:>9}" + ("  SAMPLE > UPPER" if bad else ""))
-    for cls, pre in (("E", ("Ebar", "row_sum", "norm_F")), ("d", ("d[",))):
+    for cls, pre in (("E", ("Ebar", "row_sum", "norm_F")), ("d", ("d[",)), ("rho", ("pointwise",))):
         gaps = [(up_ - lo_) / max(abs(lo_), 1e-300) for nm, lo_, up_, _, _ in rows if nm.startswith(pre)]
+        if not gaps:
+            continue
         print(f"  class {cls}: {sum(g <= gap for g in gaps)} of {len(gaps)} within {gap:.0%}, worst gap "
               f"{max(gaps):.2%}")
     hit = worst <= gap and total <= target_s
@@ -227,17 +248,32 @@ def d_search(result, Q, op, exprs, gap, args, cap):
     """The shared d search (problem build and local searches counted, the sampled hints not):
     (results, wall s, CPU s)."""
     n = result.design.n
-    d_t, d_c = time.perf_counter(), time.process_time()
+    d_t, d_c = time.perf_counter(), _cpu()
     P, didx = d_problem(result, Q, op)  # building the structured problem counts
-    h_t, h_c = time.perf_counter(), time.process_time()
+    h_t, h_c = time.perf_counter(), _cpu()
     d_hints = sampled_hints(exprs, [f"d[{i}]" for i in range(n)], Q.X, op, args.samples, didx)
     # the hints' sampling does not count (it is the baseline printed beside the brackets)
-    d_t, d_c = d_t + time.perf_counter() - h_t, d_c + time.process_time() - h_c
+    d_t, d_c = d_t + time.perf_counter() - h_t, d_c + _cpu() - h_c
     d_hints = np.vstack([d_hints, local_maxima(P, op.lo[didx], op.hi[didx], d_hints)])
     with parallel.make_workers(args.workers) as ev:
         dres = shared_max(P, op.lo[didx], op.hi[didx], gap=gap, work=args.d_work, max_seconds=cap,
                           lower_hint=d_hints, evaluator=ev)
-    return dres, time.perf_counter() - d_t, time.process_time() - d_c
+    return dres, time.perf_counter() - d_t, _cpu() - d_c
+
+
+def ratio_search(result, Q, op, gap, args, cap):
+    """pointwise_ratio at the design's rho in one shared search on the structured load and inverse
+    (``dracon.verify.structured.pointwise_problem_on``, what dracon verify runs from 4 joints on):
+    ((lower, upper, status, cells), wall s, CPU s, the ratio's derived expression max_i ratio_i)."""
+    t0, c0 = time.perf_counter(), _cpu()
+    rho = np.array([j.rho for j in result.design.joints])
+    P, idx, Xr = pointwise_problem_on(result, Q, op.lo, op.hi, rho)
+    with parallel.make_workers(args.workers) as ev:
+        res = shared_max(P, op.lo[idx], op.hi[idx], gap=gap, work=args.d_work, max_seconds=cap, evaluator=ev)
+    low, up_ = max(r.lower for r in res), max(r.upper for r in res)
+    status = "converged" if up_ - low <= gap * abs(low) else res[0].status
+    expr = ca.mmax(pointwise_lhs(Q, rho))  # the derived graph's ratios, for the sampled maximum
+    return (low, up_, status, res[0].work), time.perf_counter() - t0, _cpu() - c0, expr
 
 
 def local_maxima(P, lo, hi, starts):
@@ -303,6 +339,7 @@ def main(argv=None):
                     help="seed the E search with the sampled maximizers (default: its own local search)")
     ap.add_argument("--d-work", type=int, default=600_000, help="cells of the shared d search")
     ap.add_argument("--d-seconds", type=float, default=None, help="clock cap of the d search (default: what the E search left of the arm's target time)")
+    ap.add_argument("--skip-ratio", action="store_true", help="no pointwise_ratio search")
     ap.add_argument("--samples", type=int, default=100_000)
     ap.add_argument("--speedup-work", type=int, default=40_000)
     ap.add_argument("--skip-speedup", action="store_true")

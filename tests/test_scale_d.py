@@ -247,3 +247,149 @@ def test_ldl_enclosure_only_tightens_and_stays_sound():
     for c in range(3):
         y = np.max(np.asarray(fD((a[c] + w * rng.random((300, lo0.size))).T), float), axis=1)
         assert np.all(y <= ub1[c] * (1 + 1e-12))
+
+
+# ---------------------------------------------------------------------------
+# Exact trigonometric-polynomial forms (verify/certify/trigpoly.py)
+
+
+def test_trig_forms_find_identities_and_reject_what_they_cannot_represent():
+    # sin^2 + cos^2 - 1 is 0 and sin cos^2 + sin^3 is sin (closed forms); the
+    # reduced forms must say so exactly; 3 sin(a) cos(b)^2 keeps a and b; sqrt,
+    # a division by a variable and a raw variable have no exact form.
+    from dracon.verify.certify.trigpoly import trig_polynomials
+
+    x = ca.SX.sym("x", 2)
+    s0, c0, c1 = ca.sin(x[0]), ca.cos(x[0]), ca.cos(x[1])
+    f = ca.Function("f", [x], [ca.vertcat(s0 ** 2 + c0 * c0 - 1, s0 * c0 ** 2 + s0 ** 3, 3 * s0 * c1 ** 2 / 2)])
+    T = trig_polynomials(f)
+    assert T.is_zero().tolist() == [True, False, False]
+    s, cb = T.ctx.gens()[0], T.ctx.gens()[3]  # generators s0, s1, c0, c1
+    assert T.polys[1] == s
+    assert T.polys[2] == s * (3 * cb ** 2) / 2 and T.depends().tolist() == [True, True]
+    assert trig_polynomials(ca.Function("g", [x], [s0 + c1 ** 2 - c1 * c1])).depends().tolist() == [True, False]
+    for bad in (ca.sqrt(2 + s0), s0 / (2 + c1), x[0] * c1):
+        with pytest.raises(ValueError):
+            trig_polynomials(ca.Function("h", [x], [bad]))
+
+
+def test_exact_ingredients_equal_the_derived_graph(chain_load):
+    # The rebuilt ingredients (M, dM/du, F from the reduced forms, coefficients
+    # rounded to doubles) against the derived graph at 20 seeded points of the
+    # box: every float value lies in the widened point enclosure, up to 1e-12
+    # of the largest ingredient (the two graphs round differently).
+    P, Xr = chain_load[0], chain_load[1]
+    lo, hi = chain_load[5], chain_load[6]
+    assert P.ing.exact
+    xu = ca.vertcat(*[Xr[i] for i in np.r_[P.uidx, P.dropped].astype(int)])
+    f = ca.Function("ing", [xu], [P._ing])
+    X = lo + (hi - lo) * np.random.default_rng(9).random((20, lo.size))
+    order = np.r_[P.uidx, P.dropped].astype(int)
+    ref = np.asarray(f.map(20)(X[:, order].T), float)  # (N, 20)
+    N = ref.shape[0]
+    elo, ehi = P.ing.points(X[:, P.uidx].T.copy())
+    tol = 1e-12 * np.max(np.abs(ref))
+    assert np.all(elo[:N] - tol <= ref) and np.all(ref <= ehi[:N] + tol)
+
+
+def test_puma560_mass_matrix_and_gravity_do_not_depend_on_q6(chain_load):
+    # Link 6 of puma560 is symmetric about its axis, with its centre of mass on
+    # it: M and g do not depend on q6, so the exact forms drop it (and only
+    # it). Independent check: the derived graph of |D| moves by at most 1e-12
+    # relative when only q6 moves, at 10 seeded points.
+    P, Xr, _, D, _, lo, hi = chain_load
+    if P.p != 6:
+        assert P.dropped.size == 0  # the planar 3-link arm depends on both of its positions
+        return
+    assert P.dropped.tolist() == [4]  # Xr = [q2..q6, dq1..dq6]: position 4 is q6
+    fD = ca.Function("D", [Xr], [D])
+    rng = np.random.default_rng(2)
+    for x in lo + (hi - lo) * rng.random((10, lo.size)):
+        y = x.copy()
+        y[4] = lo[4] + (hi[4] - lo[4]) * rng.random()
+        a, b = np.asarray(fD(x), float), np.asarray(fD(y), float)
+        assert np.all(np.abs(a - b) <= 1e-12 * np.max(np.abs(a)) + 1e-300)
+
+
+def test_independent_fixer_drops_only_positions_m_does_not_depend_on():
+    # M(q) = [[2 + sin(q2)^2 + cos(q2)^2, cos(q1)], [cos(q1), 1]] names q1 and
+    # q2, but in truth depends on q1 alone (its (0, 0) entry is 3). The fixer must drop q2, keep q1, and the fixed M must
+    # equal M at 20 seeded points of the box (1e-15: the float evaluation).
+    from dracon.verify.operating import restrict
+    from dracon.verify.structured import independent_fixer
+
+    X = ca.SX.sym("X", 6)  # q1..q3, dq1..dq3
+    q = X[:3]
+    M = ca.vertcat(ca.horzcat(2 + ca.sin(q[1]) ** 2 + ca.cos(q[1]) ** 2, ca.cos(q[0])), ca.horzcat(ca.cos(q[0]), 1))
+    lo, hi = -np.ones(6), np.ones(6)
+    fix = independent_fixer(M, X, lo, hi, 3)
+    _, _, idx, _ = restrict(fix(M), X, lo, hi)
+    assert idx.tolist() == [0]
+    f, g = ca.Function("f", [X], [M]), ca.Function("g", [X], [fix(M)])
+    for x in lo + (hi - lo) * np.random.default_rng(4).random((20, 6)):
+        assert np.max(np.abs(np.asarray(f(x)) - np.asarray(g(x)))) <= 1e-15
+    # a position M does depend on in truth is never dropped, whatever its graph
+    M2 = M + ca.DM([[0, 0], [0, 1]]) * ca.sin(q[1]) * ca.cos(q[1])
+    _, _, idx2, _ = restrict(independent_fixer(M2, X, lo, hi, 3)(M2), X, lo, hi)
+    assert idx2.tolist() == [0, 1]
+
+
+# ---------------------------------------------------------------------------
+# The pointwise ratios on the structured load and inverse (loads.PointwiseProblem)
+
+
+@pytest.fixture(scope="module")
+def planar3_pointwise(planar3_design):
+    from dracon.verify.operating import operating_set, quantities
+    from dracon.verify.structured import pointwise_problem_on
+
+    Q, op = quantities(planar3_design, compact=False), operating_set(planar3_design.design)
+    rho = np.array([j.rho for j in planar3_design.design.joints])
+    P, idx, Xr = pointwise_problem_on(planar3_design, Q, op.lo, op.hi, rho)
+    return P, Xr, op.lo[idx], op.hi[idx]
+
+
+def test_pointwise_cells_contain_dense_samples(planar3_pointwise):
+    # Cells of 3 % and 20 % of the box at seeded places (on the 20 % ones
+    # M^-1 is not enclosed: inf, which must still pass): the derived graph's
+    # ratios (CasADi floats) at 300 points of a cell (half at velocity
+    # corners) are at most the cell's bounds, the values reported as attained
+    # are at most the derived values at their points, and point enclosures
+    # contain the float values (all relative 1e-12: the float evaluation).
+    P, Xr, lo0, hi0 = planar3_pointwise
+    vidx = P.load.vidx
+    f = ca.Function("r", [Xr], [P._ffun(Xr)])
+    rng = np.random.default_rng(13)
+    finite = 0
+    for frac in (0.03, 0.2):
+        w = frac * (hi0 - lo0)
+        a = lo0 + (hi0 - lo0 - w) * rng.random((2, lo0.size))
+        ub, pts, vals, _ = P.rows_on_cells(a, a + w, np.zeros(2, dtype=int))
+        finite += int(np.all(np.isfinite(ub[:, 0]))) if frac == 0.03 else 0
+        for c in range(2):
+            S = a[c] + w * rng.random((300, lo0.size))
+            S[::2][:, vidx] = np.where(rng.random((150, vidx.size)) < 0.5, a[c][vidx], (a[c] + w)[vidx])
+            y = np.asarray(f.map(300)(S.T), float).T
+            assert np.all(y <= ub[c] * (1 + 1e-12))
+            plo, phi = P.eval_points(S[:20])
+            assert np.all(plo <= y[:20] * (1 + 1e-12)) and np.all(y[:20] <= phi * (1 + 1e-12))
+        ref = np.asarray(f.map(pts.shape[0])(pts.T), float).T
+        assert np.all(vals <= ref * (1 + 1e-12))
+    assert finite == 1  # the 3 % cells have finite bounds (else the test would check little); 20 % ones need not
+
+
+def test_pointwise_search_closes_the_max_and_never_below_samples(planar3_pointwise):
+    # max_of_rows on a sub-box of 4 % of the set: the search stops when the
+    # largest row is within the gap (5 %), and its bound is never below 10^4
+    # seeded samples of the derived graph on the sub-box (relative 1e-12).
+    from dracon.verify.certify.shared import shared_max
+
+    P, Xr, lo0, hi0 = planar3_pointwise
+    lo = lo0 + 0.3 * (hi0 - lo0)
+    hi = lo + 0.04 * (hi0 - lo0)
+    res = shared_max(P, lo, hi, gap=0.05, work=20_000)
+    low, up_ = max(r.lower for r in res), max(r.upper for r in res)
+    assert up_ - low <= 0.05 * low
+    S = lo + (hi - lo) * np.random.default_rng(1).random((10_000, lo.size))
+    seen = np.max(np.asarray(ca.Function("r", [Xr], [P._ffun(Xr)]).map(10_000)(S.T), float))
+    assert seen <= up_ * (1 + 1e-12)

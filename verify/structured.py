@@ -21,12 +21,15 @@ import numpy as np
 
 from dracon.errors import DraconError
 
-from .certify import diagnose, inverse, loads, shared
+from .certify import diagnose, inverse, loads, shared, trigpoly
 from .local_search import smooth_abs, sup_local
 from .operating import restrict
+from .rho import pointwise_lhs
 from .verdicts import Bound
+from .widening import widen
 
-__all__ = ["load_problem", "load_problem_on", "inverse_problem", "structured_E", "structured_d"]
+__all__ = ["independent_fixer", "load_problem", "load_problem_on", "inverse_problem", "pointwise_at",
+           "pointwise_problem", "structured_E", "structured_d", "structured_ratio"]
 
 
 def load_problem(run):
@@ -81,8 +84,9 @@ def inverse_problem(run, rho_d):
     if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 3:
         return None
     Q, n = run.Q, run.result.design.n
-    Xr, _, idx, _ = restrict(Q.M, Q.X, run.lo, run.hi)
-    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    fix = independent_fixer(Q.M, Q.X, run.lo, run.hi, n)
+    Xr, _, idx, _ = restrict(fix(Q.M), Q.X, run.lo, run.hi)
+    sb = lambda e: ca.substitute(fix(e), Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
     W, objs = [], []
     for i in range(n):
         for j in range(n):
@@ -103,6 +107,20 @@ def inverse_problem(run, rho_d):
     except ValueError:  # M with jumps: the generic path
         return None
     return P, idx, Xr
+
+
+def independent_fixer(M, X, lo, hi, n):
+    """A map of SX expressions: the joint positions ``X[:n]`` that M does not depend on in truth (its
+    exact reduced trigonometric forms, :func:`dracon.verify.certify.trigpoly.independent_positions`)
+    replaced by the box's midpoint. The real function of M (and of E, built from M alone) is unchanged,
+    and :func:`dracon.verify.operating.restrict` then leaves those positions out of the box (puma560: q6,
+    its link 6 symmetric about the axis)."""
+    cand = [i for i in range(n) if hi[i] > lo[i] and ca.depends_on(M, X[i])]
+    drop = trigpoly.independent_positions(M, X, cand)
+    if not drop:
+        return lambda e: e
+    mid = ca.DM(0.5 * (np.asarray(lo, float)[drop] + np.asarray(hi, float)[drop]))
+    return lambda e: ca.substitute(ca.SX(e), X[drop], mid)
 
 
 def structured_E(run, built):
@@ -190,3 +208,87 @@ def structured_d(run, built):
         run.bounds[b.name] = replace(b, why=why)
         run.report(run.bounds[b.name])
     return True
+
+
+def pointwise_problem(run, rho_d):
+    """(PointwiseProblem, idx, Xr) of the pointwise ratios at ``rho_d`` on the derived graph, or None
+    where it does not apply: from 4 joints on, where :func:`load_problem` applies. On 3 joints the
+    generic search on the derived graph (the symbolic 3 x 3 inverse) converges faster: on
+    planar-3-link this one's sums of sups were still at [1.49, 2.69] after 30000 cells (5.6 s),
+    while the generic one closes to 5 % within verify's 10 s; on puma560 this one closes to 4.3 %
+    in 421 cells, where the generic one was at 8.4 % after 33388 cells (689 s)."""
+    if run.arithmetic != "float" or run.Q.compact is not None or run.result.design.n < 4:
+        return None
+    return pointwise_problem_on(run.result, run.Q, run.lo, run.hi, rho_d)
+
+
+def pointwise_problem_on(result, Q, lo, hi, rho_d):
+    """:func:`pointwise_problem` of a design on the box [lo, hi] of X = [q, dq, r] (derived graph ``Q``)."""
+    dyn, n = result.dynamics, result.design.n
+    q, dq = Q.X[:n], Q.X[n:2 * n]
+    rest = dyn.g(q) + (dyn.friction(dq) if dyn.has_friction else 0)
+    lhs = pointwise_lhs(Q, rho_d)
+    Xr, _, idx, _ = restrict(ca.vertcat(lhs, ca.vec(Q.M), rest), Q.X, lo, hi)
+    sb = lambda e: ca.substitute(e, Q.X[idx.tolist()], Xr)  # noqa: E731 - local one-liner
+    vidx = [k for k, i in enumerate(idx) if n <= i < 2 * n]
+    where = {int(i): k for k, i in enumerate(idx)}
+    kcoef = [[g.K_x[0], g.K_x[1], g.K_b] for g in result.joints]
+    kvars = [[where.get(j, -1), where.get(n + j, -1), where.get(2 * n + j, -1)] for j in range(n)]
+    try:
+        load = loads.LoadProblem(sb(Q.M), sb(rest), Xr, vidx, np.asarray(result.beta, float), sb(ca.fabs(Q.D)),
+                                 coriolis_of=[where.get(int(idx[k]) - n, -1) for k in vidx])
+        P = loads.PointwiseProblem(load, kcoef, kvars, rho_d, sb(lhs))
+    except ValueError:  # Coulomb friction, a velocity fixed by the box: the generic path
+        return None
+    return P, idx, Xr
+
+
+def pointwise_at(run, built, rho):
+    """:func:`pointwise_problem`'s result for another rho (the same structured load, not rebuilt)."""
+    P, idx, Xr = built
+    obj = ca.substitute(pointwise_lhs(run.Q, rho), run.Q.X[idx.tolist()], Xr)
+    return loads.PointwiseProblem(P.load, P.kcoef, P.kvars, rho, obj), idx, Xr
+
+
+def structured_ratio(run, built, slack, name="pointwise_ratio"):
+    """pointwise_ratio = max_i sup ratio_i in one shared search on :class:`~.certify.loads.PointwiseProblem`.
+
+    ``built``: what :func:`pointwise_problem` returned (not None); ``slack``
+    as in ``run.bracket``. The largest attained and the largest certified
+    value over the rows; the search gets n times the per-quantity work.
+    Independent re-check: the derived graph's float values at 256 seeded
+    points must not exceed the certified bound.
+    """
+    P, idx, Xr = built
+    t0, n = time.perf_counter(), run.result.design.n
+    run.say(f"certifying {name} (one shared search, structured load and inverse) ...")
+    lo, hi = run.lo[idx], run.hi[idx]
+    work = n * run.limits.work
+    res = shared.shared_max(P, lo, hi, gap=run.gap, work=work, max_seconds=run.limits.seconds_left(),
+                            progress=run.ticker(name, work), evaluator=run.evaluator)
+    S = lo + (hi - lo) * np.random.default_rng(0).random((256, lo.size))
+    seen = float(np.max([P.eval_float(x) for x in S]))
+    k_up = int(np.argmax([r.upper for r in res]))
+    if seen > res[k_up].upper * (1 + 1e-12):  # 1e-12: the float samples' own rounding
+        raise DraconError(f"{name}: sampled value {seen!r} exceeds the certified upper bound "
+                          f"{res[k_up].upper!r}: inconsistent certificate, please report")
+    lows = [r.lower if r.witness is not None else -math.inf for r in res]
+    r = res[int(np.argmax(lows))]
+    w = 0.5 * (run.lo + run.hi)
+    if r.witness is not None:
+        w[idx] = r.witness
+    low, upper = float(r.lower), float(res[k_up].upper)
+    done = r.witness is not None and upper - low <= run.gap * abs(low)
+    b = Bound(name, low, upper, w, "converged" if done else run.limits.status(res[k_up]),
+              time.perf_counter() - t0, int(r.work), "float", "")
+    why = run.why(b.name, b.lower, res[k_up], P.load.ingredients, Xr, idx,
+                  diag=lambda: diagnose.diagnose_inverse(P.load, lo, hi))
+    if why:  # which row holds the upper end, and why a small rho_i makes it hard
+        why += (f"; the upper end is row ratio[{k_up}] = (|D_{k_up}| + sum_j |E_{k_up}j| (|k_j| + rho_j)) / "
+                f"rho_{k_up} with rho_{k_up} = {P.rho[k_up]:.4g} (the smallest rho is {float(np.min(P.rho)):.4g}): "
+                f"its gap needs |D_{k_up}| and every |E_{k_up}j| (|k_j| + rho_j) to a fraction of rho_{k_up}, "
+                "so more cells in the positions (where [M^-1] spreads) would help")
+    b = widen(replace(b, why=why), slack)
+    run.bounds[b.name] = b
+    run.report(b)
+    return b

@@ -25,6 +25,17 @@ and ``F_jk = d^2 b / dv_j dv_k`` (j < k). Then ``D(u, v) = K(u) phi(v)`` with
    load (gravity, friction). Without it F comes from ``b`` itself. The
    ingredients (M's lower triangle, its derivatives, F) go through one float
    value+Jacobian tape in the positions, in affine arithmetic on cells.
+   *Exact forms* (``exact_trig=True``, the default): where the ingredients
+   are trigonometric polynomials of the positions (revolute joints), that
+   tape is rebuilt from their exact reduced forms
+   (:mod:`dracon.verify.certify.trigpoly`, rational arithmetic): the
+   derived graph's cancellations are gone before any interval is formed,
+   entries that are 0 in truth are the constant 0, and positions that M
+   and F do not depend on in truth are dropped (``dropped``: never split,
+   their derivatives exactly 0 in the Christoffel sums). On puma560 this
+   drops q6 (link 6 is symmetric about its axis: ``dM/dq6`` is 0 but the
+   derived graph's encloses to 1.7e-3 on a cell 1/16 of the box wide) and
+   closes every d[i] to 5 % in about 12000 cells, against 0 of 6 in 31743 before.
 
 Per cell ``U x V`` with centre ``c`` (positions) and offsets ``d_t = u_t - c_t``:
 
@@ -75,6 +86,14 @@ above is exact for the ``c`` of :func:`~dracon.design.dynamics.derive`
 (derivatives by positions that are not box variables are 0: M does not
 depend on them), and the witness of every row is re-evaluated on the
 derived graph of D (below), an independent check of it.
+
+*Exact forms.* :mod:`~dracon.verify.certify.trigpoly`'s argument: the
+reduced form equals the graph's real function exactly; a form without
+``s_t, c_t`` does not depend on ``u_t`` (so D does not either, as ``D =
+K(u) phi(v)`` with K made of M and F); the rebuilt tape differs from the
+exact form by the rounding of its coefficients to doubles, at most the
+per-output widening (values and each derivative) added outward to every
+enclosure of the ingredients, at points and on cells.
 
 *Steps 1-2.* ``Kc``, ``Kt`` are fixed doubles, so ``R`` is a smooth
 function (sums and products of the tape's smooth outputs) with the
@@ -134,8 +153,9 @@ from dracon.verify.certify.float_tape import FloatFunction
 from dracon.design.dynamics import spd_solve
 from dracon.verify.certify.inverse import MatrixEnclosure, imatmul, inverse_enclosure
 from dracon.verify.certify.tape import compile_sx
+from dracon.verify.certify.trigpoly import trig_graph, trig_polynomials
 
-__all__ = ["LoadProblem", "load_coefficients"]
+__all__ = ["LoadProblem", "PointwiseProblem", "load_coefficients"]
 
 _INF = math.inf
 #: cells bounded per inner pass (keeps the (cells, rows, vertices) arrays small)
@@ -221,7 +241,7 @@ class LoadProblem:
         On a structure the argument of the module docstring does not cover.
     """
 
-    def __init__(self, M, b, x, vidx, beta, objective, coriolis_of=None, ldl=False):
+    def __init__(self, M, b, x, vidx, beta, objective, coriolis_of=None, ldl=False, exact_trig=True):
         M, b, x = ca.SX(M), ca.SX(b), ca.SX(x)
         p = M.shape[0]
         beta = np.asarray(beta, float).reshape(-1)
@@ -239,10 +259,17 @@ class LoadProblem:
         F, self.mons = load_coefficients(b, x, self.vidx)
         self.nm = len(self.mons)
         self.tri = [(i, j) for i in range(p) for j in range(i + 1)]
+        self.dropped, upos = np.zeros(0, dtype=int), self.uidx
+        if exact_trig:  # positions M and F do not depend on in truth (exact forms): not split, no d/du
+            self.uidx, self.dropped = _positions_used(ca.vertcat(*[M[i, j] for i, j in self.tri], ca.vec(F)), x,
+                                                      self.uidx)
         xu = ca.vertcat(*[x[i] for i in self.uidx])
         self.christoffel = None
         if coriolis_of is not None:
-            self.christoffel = _christoffel_rows(coriolis_of, self.uidx, self.vidx.size, p)
+            # d/du of a dropped position is 0 (exactly): as for a position that is not a box variable
+            gone = set(self.dropped.tolist())
+            cof = [-1 if int(q) in gone else int(q) for q in coriolis_of]
+            self.christoffel = _christoffel_rows(cof, self.uidx, self.vidx.size, p)
             dM = [ca.jacobian(M[i, j], xu) for i, j in self.tri]
             blocks = [ca.vertcat(*[dM[e][t] for e in range(len(self.tri))]) for t in range(self.uidx.size)]
         else:
@@ -252,10 +279,7 @@ class LoadProblem:
         # then F column-major (entry (i, m) at the offset + m * p + i)
         ing = ca.vertcat(*[M[i, j] for i, j in self.tri], *blocks, ca.vec(F))
         self._ing, self._x = ing, x
-        self.fun = FloatFunction.from_expr(ing, xu)
-        self.kern = self.fun.kernel(tuple(range(int(ing.numel()))))
-        if not self.kern.smooth or self.fun.n_params:
-            raise ValueError("M or the load's coefficients have jumps")
+        self.ing = _Ingredients(ing, ca.vertcat(*[x[i] for i in upos]), np.isin(upos, self.uidx), exact_trig)
         self.beta = beta
         self.binv = (float_ops.round_down(1.0 / beta), float_ops.round_up(1.0 / beta))
         self.labels = [f"|D[{i}]|" for i in range(p)]
@@ -309,7 +333,7 @@ class LoadProblem:
         """(lo, hi) of (k, p, nm): enclosures of the load's coefficients F at the (k, n) points ``X``
         (with ``coriolis_of``, the Christoffel part from ``dM/du``; step 0)."""
         Xu = np.atleast_2d(np.asarray(X, float))[:, self.uidx].T.copy()
-        return self._split(*self.kern.full.run(Xu, Xu))[1]
+        return self._split(*self.ing.points(Xu))[1]
 
     def krawczyk_test(self, lo, hi):
         """See :meth:`dracon.verify.certify.inverse.MatrixEnclosure.krawczyk_test`."""
@@ -409,7 +433,7 @@ class LoadProblem:
     def _at_points(self, X):
         """K at the (k, n) points: (lo, hi) of (k, p, nm); and the float Kc, Kt and the point data."""
         Xu = X[:, self.uidx].T.copy()
-        M, F, dM, dF = self._split(*self.kern.full.run(Xu, Xu))
+        M, F, dM, dF = self._split(*self.ing.points(Xu))
         Kc, Kt = self._approx(M, F, dM, dF)
         Rc = self._residual_at(M, F, Kc)
         Minv, _ = inverse_enclosure(M)
@@ -423,7 +447,7 @@ class LoadProblem:
         d = (np.where(act, float_ops.round_down(lo - c), 0.0), np.where(act, float_ops.round_up(hi - c), 0.0))
         Kpt, Kc, Kt, Rc = self._at_points(c)
         u = self.uidx
-        M, F, dM, dF = self._split(*run_affine(self.kern.full, lo[:, u].T.copy(), hi[:, u].T.copy(), u.size))
+        M, F, dM, dF = self._split(*self.ing.cells(lo[:, u].T.copy(), hi[:, u].T.copy()))
         b = (self.beta[None, :, None], self.beta[None, :, None])
         with np.errstate(all="ignore"):
             du = [(d[0][:, t, None, None], d[1][:, t, None, None]) for t in u]
@@ -470,8 +494,16 @@ class LoadProblem:
         return V, cv
 
     def _chunk(self, lo, hi, comp):
+        return self.bound_cells(self._on_cells(lo, hi), lo, hi, comp)
+
+    def bound_cells(self, S, lo, hi, comp, extra=None):
+        """Steps 5-7 on the cells from the steps 1-4 enclosures ``S`` (:meth:`rows_on_cells`'s results).
+
+        ``extra(S, V)``, if given: (k, p, nV) upper bounds, added at each velocity vertex ``V``
+        (k, nv, nV) to both signs' bounds before their max, of a term that is, for every
+        fixed position of the cell, convex in each velocity (:class:`PointwiseProblem`).
+        """
         k, n = lo.shape
-        S = self._on_cells(lo, hi)
         V, cv = self._vertices(lo, hi)
         phiV = self._phi(V, V)  # (k, nm, nV)
         d, u = S["d"], self.uidx
@@ -495,6 +527,9 @@ class LoadProblem:
                 ylo, yhi = _meet((ylo, yhi), (llo, lhi))
                 K = _meet(K, K2)
             up_pos, up_neg, vscore = self._curvature(K, lo, hi, comp)
+            if extra is not None:  # step 6 holds for quadratic + convex: the chord argument is the same
+                add = extra(S, V)
+                yhi, ylo = float_ops.round_up(yhi + add), float_ops.round_down(ylo - add)
             ub = np.maximum(float_ops.round_up(np.max(yhi, axis=2) + up_pos),
                             float_ops.round_up(np.max(-ylo, axis=2) + up_neg))
             ub = np.where(np.isfinite(ub), ub, _INF)
@@ -557,6 +592,225 @@ class LoadProblem:
         vals = np.take_along_axis(alo, np.broadcast_to(best[:, None, :], (k, self.p, self.p)), axis=2)
         # vals[c, i, r]: row i at the point chosen for row r -> (k * p points, m rows)
         return pts.reshape(k * self.p, self.n), np.transpose(vals, (0, 2, 1)).reshape(k * self.p, self.p)
+
+
+class PointwiseProblem:
+    """The rows ``ratio_i = (|D_i| + sum_j |E_ij| (|k_j| + rho_j)) / rho_i`` of the pointwise form
+    (``METHOD.md`` section 5), ``E = beta^-1 M^-1 - I``, ``k_j = K_x1 q_j + K_x2 dq_j + K_b r_j``,
+    for :func:`dracon.verify.certify.shared.shared_max`.
+
+    Per cell: ``[D_i]``'s bound and ``[M^-1]`` are those of :class:`LoadProblem` on the cell
+    (one enclosure of M^-1 serves both terms); ``|E_ij| <= mag(beta_i^-1 [M^-1]_ij - delta_ij)``;
+    ``|k_j| <= mag`` of its interval (linear, so exact up to rounding). The sum of the three
+    sups bounds the sup of the sum (sound; the gap it leaves where D and k peak at different
+    corners closes as the cells shrink, which the scores ask for).
+
+    Parameters
+    ----------
+    load : LoadProblem
+        On the same variables ``x`` (the box of the ratio: positions, velocities, references).
+    kcoef : (p, 3) array_like
+        ``K_x1, K_x2, K_b`` of each joint.
+    kvars : (p, 3) array_like of int
+        Their variables' positions in ``x`` (-1 where the coefficient is 0).
+    rho : (p,) array_like
+    objective : casadi.SX
+        (p, 1) the ratios on the derived graph (CasADi floats at witnesses).
+    """
+
+    def __init__(self, load, kcoef, kvars, rho, objective):
+        self.load, self.p, self.n, self.m = load, load.p, load.n, load.p
+        self.kcoef, self.kvars = np.asarray(kcoef, float), np.asarray(kvars, int)
+        self.rho = np.asarray(rho, float)
+        if self.kcoef.shape != (self.p, 3) or self.kvars.shape != (self.p, 3) or self.rho.size != self.p \
+                or not np.all(self.rho > 0) or np.any((self.kvars < 0) & (self.kcoef != 0)):
+            raise ValueError("need (p, 3) gains with a variable for every nonzero one and a positive rho")
+        self.labels = [f"ratio[{i}]" for i in range(self.p)]
+        self.max_of_rows = True  # the pointwise form asks for max_i sup ratio_i only (shared_max)
+        self._ffun = ca.Function("ratio", [load._x], [ca.vec(ca.SX(objective))])
+
+    def eval_float(self, x):
+        return np.asarray(self._ffun(np.asarray(x, float)), float).reshape(self.m)
+
+    def _k(self, lo, hi):
+        """(k, p) mag of ``k_j`` over the (k, n) cells, rounded up."""
+        acc = (np.zeros((lo.shape[0], self.p)), np.zeros((lo.shape[0], self.p)))
+        for c in range(3):
+            v = np.maximum(self.kvars[:, c], 0)
+            term = float_ops.mul((self.kcoef[None, :, c], self.kcoef[None, :, c]), (lo[:, v], hi[:, v]))
+            term = tuple(np.where(self.kvars[None, :, c] >= 0, t, 0.0) for t in term)
+            acc = float_ops.add(acc, term)
+        return _mag(*acc)
+
+    def _ratios(self, dhi, Minv, kmag):
+        """(k, p) upper bounds of the ratios from |D| <= dhi (k, p), [M^-1] (k, p, p), |k| <= kmag."""
+        P = self.load
+        b = (P.binv[0][None, :, None], P.binv[1][None, :, None])
+        eye = np.eye(self.p)[None]
+        with np.errstate(all="ignore"):
+            E = _mag(*float_ops.sub(float_ops.mul(b, Minv), (eye, eye)))  # (k, p, p)
+            w = float_ops.round_up(kmag + self.rho[None, :])  # (k, p)
+            s = float_ops.round_up(np.sum(float_ops.round_up(E * w[:, None, :]), axis=2) * (1 + 2.0**-40))
+            tot = float_ops.round_up(dhi + s)
+            r = float_ops.round_up(tot / float_ops.round_down(self.rho)[None, :])
+        return np.where(np.isfinite(r), r, _INF), E
+
+    def eval_points(self, X, output=None):
+        """(k, len(sel)) enclosures of the ratios at the points ``X`` (lower ends; upper ends rounded up)."""
+        X = np.atleast_2d(np.asarray(X, float))
+        sel = list(range(self.m)) if output is None else list(np.atleast_1d(output))
+        P = self.load
+        dlo, dhi = P.eval_points(X)
+        Xu = X[:, P.uidx].T.copy()
+        M = P._split(*P.ing.points(Xu))[0]
+        Minv, _ = inverse_enclosure(M)
+        kmag = self._k(X, X)
+        up_, _ = self._ratios(dhi, Minv, kmag)
+        b = (P.binv[0][None, :, None], P.binv[1][None, :, None])
+        eye = np.eye(self.p)[None]
+        with np.errstate(all="ignore"):
+            Elo = _abs(*float_ops.sub(float_ops.mul(b, Minv), (eye, eye)))[0]
+            klo = _abs(*self._kint(X))[0]
+            s = np.sum(float_ops.round_down(Elo * float_ops.round_down(klo + self.rho[None, :])[:, None, :]), axis=2)
+            lo_ = float_ops.round_down(float_ops.round_down(dlo + float_ops.round_down(s * (1 - 2.0**-40)))
+                                       / float_ops.round_up(self.rho)[None, :])
+        lo_ = np.where(np.isfinite(lo_) & np.isfinite(up_), lo_, -_INF)
+        return lo_[:, sel], up_[:, sel]
+
+    def _kint(self, X):
+        acc = (np.zeros((X.shape[0], self.p)), np.zeros((X.shape[0], self.p)))
+        for c in range(3):
+            v = np.maximum(self.kvars[:, c], 0)
+            term = float_ops.mul((self.kcoef[None, :, c], self.kcoef[None, :, c]), (X[:, v], X[:, v]))
+            acc = float_ops.add(acc, tuple(np.where(self.kvars[None, :, c] >= 0, t, 0.0) for t in term))
+        return acc
+
+    def rows_on_cells(self, lo, hi, comp):
+        """As :meth:`LoadProblem.rows_on_cells`, for the ratios."""
+        float_ops.check_fpu()
+        parts = []
+        for s in range(0, lo.shape[0], _CHUNK):
+            sl = slice(s, s + _CHUNK)
+            parts.append(self._chunk(lo[sl], hi[sl], comp[sl]))
+        return tuple(np.concatenate([pt[i] for pt in parts]) for i in range(4))
+
+    def _magE(self, Minv):
+        """(k, p, p) upper bounds of |E_ij| = |beta_i^-1 M^-1_ij - delta_ij| from [M^-1]."""
+        P = self.load
+        b = (P.binv[0][None, :, None], P.binv[1][None, :, None])
+        eye = np.eye(self.p)[None]
+        with np.errstate(all="ignore"):
+            return _mag(*float_ops.sub(float_ops.mul(b, Minv), (eye, eye)))
+
+    def _extra(self, lo, hi):
+        """``extra`` of :meth:`LoadProblem.bound_cells`: at each velocity vertex, sum_j |E_ij| (|k_j| + rho_j)
+        with ``|k_j|`` the mag of its interval over the cell's q_j, r_j and dq_j at the vertex
+        (convex in dq_j: an absolute value of an affine function)."""
+        vpos = {int(x): i for i, x in enumerate(self.load.vidx)}
+
+        def extra(S, V):
+            E = self._magE(S["Minv"])  # (k, p, p)
+            k, nV = V.shape[0], V.shape[2]
+            acc = (np.zeros((k, self.p, nV)), np.zeros((k, self.p, nV)))
+            for c in range(3):
+                for j in range(self.p):
+                    t, g = self.kvars[j, c], self.kcoef[j, c]
+                    if t < 0 or g == 0:
+                        continue
+                    x = (V[:, vpos[t]], V[:, vpos[t]]) if t in vpos else (lo[:, t, None], hi[:, t, None])
+                    term = float_ops.mul((g, g), x)
+                    acc[0][:, j], acc[1][:, j] = float_ops.add((acc[0][:, j], acc[1][:, j]), term)
+            w = float_ops.round_up(_mag(*acc) + self.rho[None, :, None])  # (k, p_j, nV)
+            with np.errstate(all="ignore"):
+                prod = float_ops.round_up(E[:, :, :, None] * w[:, None, :, :])  # (k, i, j, nV)
+                return float_ops.round_up(np.sum(prod, axis=2) * (1 + 2.0**-40))
+        return extra
+
+    def _chunk(self, lo, hi, comp):
+        P = self.load
+        S = P._on_cells(lo, hi)
+        tot, pts, _, score = P.bound_cells(S, lo, hi, comp, extra=self._extra(lo, hi))
+        E = self._magE(S["Minv"])
+        with np.errstate(all="ignore"):
+            ub = float_ops.round_up(tot / float_ops.round_down(self.rho)[None, :])
+        ub = np.where(np.isfinite(ub), ub, _INF)
+        ar = np.arange(lo.shape[0])
+        pts = pts.reshape(lo.shape[0], self.p, self.n)[ar, comp]  # per cell, the point of its row
+        vals = self.eval_points(pts)[0]
+        # the E terms' positions: d(M^-1)/du_t = -M^-1 (dM/du_t) M^-1, so the spread of row comp of
+        # [E] along u_t is about |M^-1| |dM/du_t| |M^-1| w_t (heuristic, no rounding needed)
+        with np.errstate(all="ignore"):
+            A = _mag(*S["Minv"])
+            wk = (self._k(lo, hi) + self.rho[None, :]) * P.binv[1][comp][:, None] / self.rho[comp][:, None]
+            for j, t in enumerate(P.uidx):
+                G = np.einsum("kp,kpq,kqr->kr", A[ar, comp], _mag(*S["dM"][j]), A)  # (k, p)
+                score[:, t] += np.nan_to_num(np.sum(G * wk, axis=1) * (hi - lo)[:, t], nan=0.0, posinf=0.0)
+        # the k terms' variables: split where |E_ij| |K| w / rho_i is large (heuristic, no rounding needed)
+        with np.errstate(all="ignore"):
+            wE = np.nan_to_num(E[ar, comp] / self.rho[comp][:, None], nan=0.0, posinf=0.0)  # (k, p)
+            for c in range(3):
+                for j in range(self.p):
+                    t = self.kvars[j, c]
+                    if t >= 0:
+                        score[:, t] += wE[:, j] * abs(self.kcoef[j, c]) * (hi - lo)[:, t]
+        return ub, pts, vals, score
+
+
+class _Ingredients:
+    """The tape of the ingredients (value and Jacobian in the positions, rows ``N + e nu + t`` for
+    d(entry e)/du_t); with ``exact_trig``, rebuilt from their exact reduced trigonometric forms
+    (:mod:`dracon.verify.certify.trigpoly`) where the graph is a trigonometric polynomial, every
+    enclosure widened by the rounding of the forms' coefficients to doubles."""
+
+    def __init__(self, ing, xall, used, exact_trig):
+        # xall: every position symbol the graph may name; used: (len(xall),) the ones kept
+        xu = ca.vertcat(*[xall[t] for t in np.flatnonzero(used)])
+        nu, N = int(xu.numel()), int(ing.numel())
+        self.widen, self.exact = None, False
+        if exact_trig:
+            try:
+                forms = trig_polynomials(ca.Function("ing", [xall], [ing]))
+            except ValueError:  # not a trigonometric polynomial (a prismatic joint, say): the graph as it is
+                forms = None
+            if forms is not None:
+                # the forms do not name the dropped positions (their reduced forms have none of them)
+                ing, w, dw = trig_graph(forms, xall)
+                self.widen = np.concatenate([w, dw[:, used].reshape(-1)])[:, None]  # (N (1 + nu), 1)
+                self.exact = True
+            elif not np.all(used):
+                raise ValueError("positions dropped by exact forms the ingredients do not have")
+        self.fun = FloatFunction.from_expr(ing, xu)
+        self.kern = self.fun.kernel(tuple(range(N)))
+        self.nu = nu
+        if not self.kern.smooth or self.fun.n_params:
+            raise ValueError("M or the load's coefficients have jumps")
+
+    def _widened(self, lo, hi):
+        if self.widen is None:
+            return lo, hi
+        with np.errstate(invalid="ignore"):
+            return float_ops.round_down(lo - self.widen), float_ops.round_up(hi + self.widen)
+
+    def points(self, Xu):
+        """Point enclosures (rows as above) at the (nu, k) points ``Xu``."""
+        return self._widened(*self.kern.full.run(Xu, Xu))
+
+    def cells(self, ulo, uhi):
+        """Affine enclosures on the (nu, k) cells ``[ulo, uhi]``."""
+        return self._widened(*run_affine(self.kern.full, ulo, uhi, self.nu))
+
+
+def _positions_used(ing, x, uidx):
+    """(uidx', dropped): the positions of ``uidx`` the (n_out, 1) SX ``ing`` depends on by its exact
+    reduced trigonometric forms (all of them where it is not a trigonometric polynomial), and the others."""
+    xu = ca.vertcat(*[x[i] for i in uidx])
+    try:
+        used = trig_polynomials(ca.Function("ing0", [xu], [ing])).depends()
+    except ValueError:
+        return uidx, np.zeros(0, dtype=int)
+    if not np.any(used):  # M and F constant: keep one position so the cell machinery has one
+        used[0] = True
+    return uidx[used], uidx[~used]
 
 
 class _LdlTape:
