@@ -235,8 +235,8 @@ def inverse_probe(P, lo, hi, names, k=128, seed=0):
         print(f"    {frac:>5} {np.mean(hull):>11.0%} {np.mean(m > 0):>14.0%} {np.median(r):>16.3g} "
               f"{np.median(m):>19.3g}")
     cells, pieces = P.Menc.centred_estimate(lo, hi)
-    print(f"    hull r = || |I - C [M]| ||_inf (must be < 1); centred m = certified lambda_min of M(c)^-1/2 M M(c)^-1/2 "
-          f"on the cell (must be > 0)")
+    print("    hull r = || |I - C [M]| ||_inf (must be < 1); centred m = certified lambda_min of M(c)^-1/2 M M(c)^-1/2 "
+          "on the cell (must be > 0)")
     print(f"    the centred test needs about {cells:.2g} cells from M's first-order variation alone (pieces per "
           "joint: " + ", ".join(f"{nm} {v:.3g}" for nm, v in zip(names, pieces)) + "); its remainder needs more")
     dg = diagnose_inverse(P, lo, hi)

@@ -12,7 +12,6 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from dracon import api
 from dracon.verify.certify import diagnose
 from dracon.verify.certify.float_engine import FloatFunction, certified_max
 from dracon.verify.certify.inverse import InverseProblem

@@ -512,7 +512,6 @@ def evaluate_cells(fun, kern, lo, hi, comp_k, comp_s, centred=True):
     """
     check_fpu()
     k, n = lo.shape
-    ms = len(kern.sel)
     ar = np.arange(k)
     c = np.minimum(np.maximum(0.5 * (lo + hi), lo), hi)
     zlo, zhi = fun._z_arrays(c.T.copy(), c.T.copy())

@@ -343,7 +343,7 @@ class LoadProblem:
 
     def _split(self, lo, hi):
         """[M] (k, p, p), [F] (k, p, nm) and, if the rows hold them, their derivatives (lists over u)."""
-        k, p, nm, nt, nu = lo.shape[1], self.p, self.nm, len(self.tri), self.uidx.size
+        p, nm, nt, nu = self.p, self.nm, len(self.tri), self.uidx.size
         nd = nt * nu if self.christoffel is not None else 0
         N = nt + nd + p * nm
         M, dM, F = self._mats(lo, hi, np.arange(N), nd)
@@ -406,7 +406,7 @@ class LoadProblem:
         """Float ``K(c)`` and ``dK/du_t(c)`` from the point enclosures (any finite doubles do: step 2)."""
         mid = lambda A: 0.5 * (A[0] + A[1])  # noqa: E731 - local one-liner
         Mm, Fm = mid(M), mid(F)
-        k, p = Mm.shape[0], self.p
+        p = self.p
         with np.errstate(all="ignore"):
             good = np.all(np.isfinite(Mm), axis=(1, 2))
             Mm = np.where(good[:, None, None], Mm, np.eye(p))
