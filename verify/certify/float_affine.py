@@ -336,12 +336,7 @@ def _fnode(c, v, e, nlo, nhi, A=None):
     return (c, v, e, _max(lo - (_abs(lo) + _RT0) * _RC0, nlo), _min(hi + (_abs(hi) + _RT0) * _RC0, nhi), A, R)
 
 
-def _frnd(*terms):
-    """:func:`_rnd` from the magnitudes already reduced (|c| or _absum(v))."""
-    s = terms[0] * _E0
-    for t in terms[1:]:
-        s = s + t * _E0
-    return (s * _S0 + _TINY0) + _TINY0
+_frnd = float_ops.affine_rounding  # :func:`_rnd` from the magnitudes already reduced (|c| or _absum(v))
 
 
 def _ffrom_interval(nat):

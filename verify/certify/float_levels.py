@@ -201,11 +201,7 @@ def _absum(v, twod):
     return _where(twod[:, None], _reduce(_abs(v), 1) * _S0 + _TINY0, _abs(v[:, 0, :]))
 
 
-def _rnd(*terms):
-    s = terms[0] * _E0
-    for t in terms[1:]:
-        s = s + t * _E0
-    return (s * _S0 + _TINY0) + _TINY0
+_rnd = float_ops.affine_rounding
 
 
 def _from_interval(nat):

@@ -422,6 +422,19 @@ AFFINE_E, AFFINE_TINY, AFFINE_S = 2.0**-50, 2.0**-1000, 1.0 + 2.0**-40
 AFFINE_CONSTANTS0 = (np.array(AFFINE_S), np.array(AFFINE_TINY), np.array(AFFINE_E), np.array(0.5), np.array(2.0))
 
 
+def affine_rounding(*terms):
+    """The rounding allowance of an affine rule: sum_t |t| E, scaled by S, plus TINY twice.
+
+    ``terms`` are magnitudes already reduced (|c| or the sum of |v|), arrays
+    or floats; the 0-d constants keep numpy's scalar fast path.
+    """
+    S0, TINY0, E0 = AFFINE_CONSTANTS0[:3]
+    s = terms[0] * E0
+    for t in terms[1:]:
+        s = s + t * E0
+    return (s * S0 + TINY0) + TINY0
+
+
 UNARY_RULES = {
     ca.OP_NEG: neg,
     ca.OP_TWICE: twice,
