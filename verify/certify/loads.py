@@ -217,6 +217,16 @@ def load_coefficients(b, x, vidx):
     return F, mons
 
 
+
+def _in_chunks(chunk, lo, hi, comp):
+    """``chunk(lo, hi, comp)`` on at most ``_CHUNK`` cells at a time, its four outputs concatenated."""
+    float_ops.check_fpu()
+    parts = []
+    for s in range(0, lo.shape[0], _CHUNK):
+        sl = slice(s, s + _CHUNK)
+        parts.append(chunk(lo[sl], hi[sl], comp[sl]))
+    return tuple(np.concatenate([pt[i] for pt in parts]) for i in range(4))
+
 class LoadProblem:
     """The rows ``|D_i|`` of ``D = -beta^-1 M^-1 b`` for :func:`dracon.verify.certify.shared.shared_max`.
 
@@ -322,12 +332,7 @@ class LoadProblem:
             Points of the cells with values of every row certainly attained there.
         score : (k, n)
         """
-        float_ops.check_fpu()
-        parts = []
-        for s in range(0, lo.shape[0], _CHUNK):
-            sl = slice(s, s + _CHUNK)
-            parts.append(self._chunk(lo[sl], hi[sl], comp[sl]))
-        return tuple(np.concatenate([pt[i] for pt in parts]) for i in range(4))
+        return _in_chunks(self._chunk, lo, hi, comp)
 
     def coefficients(self, X):
         """(lo, hi) of (k, p, nm): enclosures of the load's coefficients F at the (k, n) points ``X``
@@ -687,12 +692,7 @@ class PointwiseProblem:
 
     def rows_on_cells(self, lo, hi, comp):
         """As :meth:`LoadProblem.rows_on_cells`, for the ratios."""
-        float_ops.check_fpu()
-        parts = []
-        for s in range(0, lo.shape[0], _CHUNK):
-            sl = slice(s, s + _CHUNK)
-            parts.append(self._chunk(lo[sl], hi[sl], comp[sl]))
-        return tuple(np.concatenate([pt[i] for pt in parts]) for i in range(4))
+        return _in_chunks(self._chunk, lo, hi, comp)
 
     def _magE(self, Minv):
         """(k, p, p) upper bounds of |E_ij| = |beta_i^-1 M^-1_ij - delta_ij| from [M^-1]."""
