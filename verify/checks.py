@@ -316,8 +316,12 @@ class _Run:
                      time.perf_counter() - t0, int(res.work), self.arithmetic,
                      self.why(name, float(lower), res, sub, Xr, idx))
 
-    def why(self, name, lower, res, sub, Xr, idx, diag=None):
+    def why(self, name, lower, res, sub, Xr, idx, diag=None, work=None):
         """What kept ``res`` (a MaxResult of ``sub(Xr)``) from the gap, and what would help ("" if nothing).
+
+        ``work`` is the cell budget ``res`` ran under (default the
+        per-quantity ``--work``; the shared searches get n times it), so that
+        a search the time cap stopped is not said to have run out of work.
 
         For an infinite bound, the float tape of ``sub`` (an expression or
         a FloatFunction) is diagnosed on a grid of test cells
@@ -328,7 +332,7 @@ class _Run:
         if math.isfinite(res.upper) and res.upper - lower <= self.gap * max(abs(lower), 1e-300):
             return ""
         names = coordinate_names(self.result.design.n, idx)
-        if res.work >= self.limits.work:
+        if res.work >= (self.limits.work if work is None else work):
             reason = "the work budget"
         elif self.limits.end is not None and self.limits.seconds_left() == 0:
             reason = "the time cap (--max-seconds)"

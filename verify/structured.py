@@ -162,7 +162,7 @@ def structured_E(run, built):
         b = Bound(name, float(r.lower), float(res[k_up].upper), w, run.limits.status(res[k_up]),
                   time.perf_counter() - t0, int(r.work), "float", "")
         why = run.why(name, b.lower, res[k_up], P.Menc.fun, Xr, idx,
-                      diag=lambda: diagnose.diagnose_inverse(P, lo, hi))
+                      diag=lambda: diagnose.diagnose_inverse(P, lo, hi), work=work)
         run.bounds[name] = replace(b, why=why)
         run.report(run.bounds[name])
     return True
@@ -204,7 +204,8 @@ def structured_d(run, built):
         lower = float(r.lower) if better else float(val)
         b = Bound(f"d[{i}]", lower, float(r.upper), w if better else wloc, run.limits.status(r), time.perf_counter() - t0,
                   int(r.work), "float", "")
-        why = run.why(b.name, lower, r, P.ingredients, Xr, idx, diag=lambda: diagnose.diagnose_inverse(P, lo, hi))
+        why = run.why(b.name, lower, r, P.ingredients, Xr, idx, diag=lambda: diagnose.diagnose_inverse(P, lo, hi),
+                      work=work)
         run.bounds[b.name] = replace(b, why=why)
         run.report(run.bounds[b.name])
     return True
@@ -282,7 +283,7 @@ def structured_ratio(run, built, slack, name="pointwise_ratio"):
     b = Bound(name, low, upper, w, "converged" if done else run.limits.status(res[k_up]),
               time.perf_counter() - t0, int(r.work), "float", "")
     why = run.why(b.name, b.lower, res[k_up], P.load.ingredients, Xr, idx,
-                  diag=lambda: diagnose.diagnose_inverse(P.load, lo, hi))
+                  diag=lambda: diagnose.diagnose_inverse(P.load, lo, hi), work=work)
     if why:  # which row holds the upper end, and why a small rho_i makes it hard
         why += (f"; the upper end is row ratio[{k_up}] = (|D_{k_up}| + sum_j |E_{k_up}j| (|k_j| + rho_j)) / "
                 f"rho_{k_up} with rho_{k_up} = {P.rho[k_up]:.4g} (the smallest rho is {float(np.min(P.rho)):.4g}): "
