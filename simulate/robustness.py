@@ -187,6 +187,11 @@ class StudyJob:
     draws), computed once by :meth:`make` in the driver and carried as a
     string, so it is the same in every process (a digest of the job as a
     worker unpickled it could differ, and would make the worker compile again).
+
+    ``result`` is the driver's DesignResult pickled under CasADi's pickle
+    context (bytes; empty when not given or not picklable): a Dask worker
+    that did not fork from the driver unpickles it in milliseconds instead
+    of deriving the design again (seconds to minutes for a 6-joint URDF arm).
     """
 
     design: object
@@ -195,12 +200,37 @@ class StudyJob:
     spec: StudySpec
     drive: object = None  # DriveModel; None: the design's [drive]
     key: str = ""
+    result: bytes = b""
 
     @classmethod
-    def make(cls, design, period, options, spec, drive=None):
-        """The job with its ``key``."""
+    def make(cls, design, period, options, spec, drive=None, design_result=None):
+        """The job with its ``key`` (and ``design_result`` pickled, when given)."""
         key = hashlib.sha256(pickle.dumps((design, float(period), options, drive))).hexdigest()
-        return cls(design, float(period), options, spec, drive, key)
+        return cls(design, float(period), options, spec, drive, key, _pickled_result(design_result))
+
+    def design_result(self):
+        """The DesignResult of the job: unpickled from ``result``, else derived from ``design``."""
+        if self.result:
+            import casadi as ca
+
+            with ca.global_unpickle_context():
+                return pickle.loads(self.result)
+        from dracon.design.synthesis import compute_design
+
+        return compute_design(self.design)
+
+
+def _pickled_result(design_result):
+    """bytes of ``design_result`` under CasADi's pickle context (b"" for None or what cannot be pickled)."""
+    if design_result is None:
+        return b""
+    import casadi as ca
+
+    try:
+        with ca.global_pickle_context():
+            return pickle.dumps(design_result)
+    except Exception:  # noqa: BLE001 - any unpicklable part: the worker derives the design instead
+        return b""
 
 
 class _Evaluators:
@@ -217,13 +247,11 @@ class _Evaluators:
         return self.cache.get(job.key)
 
     def get(self, job, design_result=None):
-        """The evaluator of ``job``: cached, else built from ``design_result`` (else derived again) and compiled."""
+        """The evaluator of ``job``: cached, else built from ``design_result`` (else the job's) and compiled."""
         with self.lock:
             if job.key not in self.cache:
                 if design_result is None:  # a worker that did not inherit the driver's
-                    from dracon.design.synthesis import compute_design
-
-                    design_result = compute_design(job.design)
+                    design_result = job.design_result()
                 self.cache.clear()  # one study at a time per process
                 self.cache[job.key] = FixedStepSampled(design_result, job.period, job.options, drive=job.drive,
                                                        jit=True)
@@ -487,7 +515,9 @@ def run_study(design_result, spec, *, period=1e-3, options=None, workers=1, sche
         raise DesignError(problems)
     d = design_result.design
     opts = (options or SimOptions()).resolved(d)
-    job = StudyJob.make(d, float(period), opts, spec, None if drive is None else drive.checked(d.robot))
+    # A Dask worker gets the design result with the job (local workers fork and inherit it).
+    job = StudyJob.make(d, float(period), opts, spec, None if drive is None else drive.checked(d.robot),
+                        design_result=None if scheduler is None else design_result)
     t0 = time.perf_counter()
     tally = _Tally(_Progress(progress, spec.runs))
     if scheduler is None:

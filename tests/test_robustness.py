@@ -19,7 +19,7 @@ from dracon.design.dynamics import derive
 from dracon.errors import DesignError
 from dracon.simulate import SimOptions, perturbed_chain, run_sampled
 from dracon.simulate.plant import ParametricPlant
-from dracon.simulate.robustness import MAX_RUNS, StudySpec, run_study
+from dracon.simulate.robustness import MAX_RUNS, StudyJob, StudySpec, run_study
 from dracon.simulate.sampled import FixedStepSampled
 
 SPEC = StudySpec(runs=6, payload=(0.0, 10.0), mass_scale=(0.8, 1.2), offset=0.02, seed=7)
@@ -116,6 +116,29 @@ def test_dask_local_cluster_gives_the_same_results(paper, study):
         res = run_study(paper, SPEC, period=1e-3, options=OPTS, scheduler=cluster.scheduler_address)
     assert res.to_dict()["runs"] == study.to_dict()["runs"]
     assert res.execution["where"].startswith("dask")
+
+
+def test_dask_job_carries_the_design_result(paper, monkeypatch):
+    # A Dask worker does not fork from the driver: the job it receives (pickled, as Dask sends it)
+    # must give it the driver's design result without deriving the design again, and that result
+    # must run the same loop bit for bit (the driver's and the worker's runs of one perturbation).
+    import pickle
+
+    import dracon.design.synthesis as synthesis
+
+    opts = OPTS.resolved(paper.design)
+    job = pickle.loads(pickle.dumps(StudyJob.make(paper.design, 1e-3, opts, SPEC, design_result=paper)))
+    assert job.result and not StudyJob.make(paper.design, 1e-3, opts, SPEC).result
+
+    def derive_again(design):
+        raise AssertionError("the worker derived the design again")
+
+    monkeypatch.setattr(synthesis, "compute_design", derive_again)
+    mine = job.design_result()
+    p = SPEC.perturbation(3, 2)
+    a = FixedStepSampled(paper, 1e-3, opts).run(p.payload, p.mass_scale, p.q_offset)
+    b = FixedStepSampled(mine, 1e-3, opts).run(p.payload, p.mass_scale, p.q_offset)
+    assert np.array_equal(a.q, b.q) and np.array_equal(a.tau, b.tau)  # tolerance: none (same expressions)
 
 
 def test_unreachable_scheduler_is_a_clear_error(paper):
