@@ -16,7 +16,7 @@ What is measured, in this order:
    compile: they inherit it), both with the evaluator already compiled, so
    the two differ only in how the runs are spread;
 3. unless ``--skip-dask``: the same study on a Dask ``LocalCluster`` of 2
-   processes (each Dask worker derives and compiles the evaluator itself on
+   processes (each Dask worker unpickles the design result and compiles the evaluator on
    its first chunk: that is in its wall time).
 
 Printed per configuration: wall time, CPU time of this process and its
@@ -98,7 +98,7 @@ def main(argv=None):
           f"{os.getloadavg()[0]:.2f})")
     if "Dask LocalCluster(2)" in rows:
         print(f"Dask / local processes: {rows['Dask LocalCluster(2)'][0] / w2:.2f}x the wall time (each Dask "
-              f"worker derives and compiles the evaluator on its first chunk)")
+              f"worker unpickles the design result and compiles the evaluator on its first chunk)")
     print(f"outcomes identical across configurations: {same}")
     worst = rows["1 worker"][2].worst
     print(f"worst max|e_q| = {worst.worst_error:.4g} rad (run #{worst.perturbation.index})")
