@@ -170,7 +170,7 @@ class DesignResult(Result):
             f"diagonal {_fmt(bo.diagonal)} (sup ||E||_2 = {bo.diagonal_norm:.6g}), attained values",
             "",
         ]
-        for jd, g in zip(d.joints, self.joints):
+        for jd, g, w0 in zip(d.joints, self.joints, initial_integral(self)):
             lines += [
                 f"joint {jd.name}: beta = {g.beta:.6g}",
                 f"  A_m = {_fmt(g.reference.A)}, b_m = {_fmt(g.reference.b)}, "
@@ -180,7 +180,6 @@ class DesignResult(Result):
                 f"  rho = {jd.rho:g}, delta = {jd.delta:g}, alpha = {jd.alpha:g}",
             ]
             if _has_w0(jd):
-                w0 = initial_integral(self)[d.joints.index(jd)]
                 lines.append(f"  w(0) = {w0:.6g} N m (w0 = {jd.w0 if isinstance(jd.w0, str) else f'{jd.w0:g}'}"
                              f"{': the nominal holding torque g_i(q_d(0))' if isinstance(jd.w0, str) else ''}; "
                              f"{W0_DEVIATION})")
