@@ -24,6 +24,20 @@ from dracon.verify.certify.sxgraph import check_box, select_outputs
 __all__ = ["FloatBackend", "certified_max", "certified_max_abs", "certify_le"]
 
 _INF = math.inf
+#: (seed, n) -> the (256, n) uniform sample of ``seed_points``: the same for
+#: every box, drawn once (read only)
+_UNIT_SAMPLES = {}
+
+
+def _unit_sample(seed, n):
+    key = (seed, n)
+    u = _UNIT_SAMPLES.get(key)
+    if u is None:
+        if len(_UNIT_SAMPLES) > 64:
+            _UNIT_SAMPLES.clear()
+        u = _UNIT_SAMPLES[key] = np.random.default_rng(seed).random((256, n))
+        u.setflags(write=False)
+    return u
 
 
 class FloatBackend:
@@ -44,6 +58,9 @@ class FloatBackend:
         self.comps_s = np.array([s for _ in range(ms) for s in signs])
         self.use_mono = centred and self.kern.smooth
         self._batch = getattr(fun, "batch_evaluate", None)
+        # the enclosure at the best point seen so far (the witness the search
+        # returns), kept for the re-check at the end: (value, point bytes, lo, hi)
+        self._best_point = (-_INF, None, None, None)
 
     def components(self):
         return np.arange(self.comps_k.size)
@@ -51,7 +68,6 @@ class FloatBackend:
     def seed_points(self, lo, hi, hints):
         """Centre, corners (up to 10 free dimensions), 256 seeded random points, hints."""
         n = self.n
-        rng = np.random.default_rng(self.seed)
         act = np.nonzero(hi > lo)[0]
         pts = [0.5 * (lo + hi)]
         if act.size <= 10:
@@ -61,7 +77,7 @@ class FloatBackend:
                     if bits >> t & 1:
                         p[i] = hi[i]
                 pts.append(p)
-        pts.append(lo + (hi - lo) * rng.random((256, n)))
+        pts.append(lo + (hi - lo) * _unit_sample(self.seed, n))
         if hints is not None:
             H = np.atleast_2d(np.asarray(hints, dtype=float))
             if H.shape[1] != n:
@@ -77,9 +93,19 @@ class FloatBackend:
         v = np.where(np.isfinite(clo) & np.isfinite(chi), v, -_INF)
         return np.max(v, axis=1)
 
+    def _keep_best(self, P, vals, clo, chi):
+        """Remember the enclosure at the first point of largest value if it
+        beats the best so far (the rule by which the search takes its witness)."""
+        if vals.size:
+            j = int(np.argmax(vals))
+            if vals[j] > self._best_point[0]:
+                self._best_point = (float(vals[j]), P[j].tobytes(), clo[j].copy(), chi[j].copy())
+
     def points_lower(self, P):
         plo, phi = self.fun.eval_points(P, output=self.sel)
-        return self._objective_lower(plo, phi)
+        vals = self._objective_lower(plo, phi)
+        self._keep_best(P, vals, plo, phi)
+        return vals
 
     def evaluate(self, lo, hi, comp):
         if self._batch is not None:
@@ -96,8 +122,11 @@ class FloatBackend:
             clo = np.where(up_face, chi, clo)
             chi = np.where(lo_face, clo, chi)
         score = np.where(chi > clo, ev.score, 0.0)
-        return Evaluated(clo, chi, ev.ub, np.ones(comp.size, dtype=bool), dirty, score, ev.c,
-                         self._objective_lower(ev.clo, ev.chi), int(comp.size))
+        vals = self._objective_lower(ev.clo, ev.chi)
+        self._keep_best(ev.c, vals, ev.clo, ev.chi)
+
+        return Evaluated(clo, chi, ev.ub, np.ones(comp.size, dtype=bool), dirty, score, ev.c, vals,
+                         int(comp.size))
 
     def choose_split(self, lo, hi, score):
         """The dimension of largest score, if positive and splittable, else -1."""
@@ -114,8 +143,11 @@ class FloatBackend:
         return float(np.max(y)) if np.all(np.isfinite(y)) else math.nan
 
     def point_enclosure(self, x):
-        plo, phi = self.fun.eval_points(np.atleast_2d(x), output=self.sel)
-        plo, phi = plo[0], phi[0]
+        _, key, plo, phi = self._best_point
+        if key is None or np.asarray(x, dtype=float).tobytes() != key:
+            # not the kept point: evaluate (the same tape, so the same bits)
+            plo, phi = self.fun.eval_points(np.atleast_2d(x), output=self.sel)
+            plo, phi = plo[0], phi[0]
         if self.absolute:
             with np.errstate(invalid="ignore"):
                 lo_ = np.where((plo <= 0) & (phi >= 0), 0.0, np.minimum(np.abs(plo), np.abs(phi)))

@@ -17,6 +17,7 @@ from fractions import Fraction
 import casadi as ca
 import numpy as np
 
+from dracon.verify.certify import float_scalar
 from dracon.verify.certify.float_affine import run_affine
 from dracon.verify.certify.results import UnsupportedOperationError
 from dracon.verify.certify.sxgraph import labels, prepare_expr, prepare_function, select_outputs
@@ -379,6 +380,10 @@ class FloatFunction:
 
     # -- evaluation --------------------------------------------------------
 
+    def param_list(self):
+        """The fixed parameters' intervals as two lists of floats (lo, hi)."""
+        return self._plo.ravel().tolist(), self._phi.ravel().tolist()
+
     def input_arrays(self, xlo, xhi):
         """(n + n_params, k) tape input arrays (lo, hi) from (n, k) box arrays."""
         return self._z_arrays(xlo, xhi)
@@ -456,9 +461,22 @@ class FloatFunction:
 
     def eval_float(self, x):
         """CasADi's float value of ``y`` at the (n,) point ``x`` (parameters at
-        their nearest doubles)."""
+        their nearest doubles).
+
+        Evaluated through a CasADi function buffer (the same virtual machine
+        as a call, without the conversion of the arguments: ~1 us instead of
+        ~25 us, which is most of the witness re-check of a short search).
+        """
         x = np.asarray(x, dtype=float).reshape(self.n)
-        return np.asarray(self._ffun(x, self._pfloat), dtype=float).reshape(self.m)
+        buf = self.__dict__.get("_fbuf")
+        if buf is None:
+            buf = self._fbuf = _FloatBuffer(self._ffun, self.n, self._pfloat, self.m)
+        return buf(x)
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state.pop("_fbuf", None)  # a CasADi buffer does not pickle; made again on use
+        return state
 
     def eval_float_many(self, X):
         """CasADi float values at (k, n) points: (k, m) array (``Function.map``)."""
@@ -471,6 +489,22 @@ class FloatFunction:
             fm = self._maps[k] = self._ffun.map(k)
         P = np.tile(np.asarray(self._pfloat, float).reshape(-1, 1), (1, k))
         return np.asarray(fm(X.T, P), dtype=float).reshape(self.m, k).T
+
+
+class _FloatBuffer:
+    """A CasADi function buffer for ``f(x, p)`` with ``p`` fixed: ``buf(x)`` -> (m,) copy."""
+
+    def __init__(self, f, n, pfloat, m):
+        self.x, self.p, self.y = np.zeros(n), np.array(pfloat, dtype=float), np.zeros(m)
+        self.buf, self.run = f.buffer()
+        self.buf.set_arg(0, memoryview(self.x))
+        self.buf.set_arg(1, memoryview(self.p))
+        self.buf.set_res(0, memoryview(self.y))
+
+    def __call__(self, x):
+        self.x[:] = x
+        self.run()
+        return self.y.copy()
 
 
 def _or_all(xs):
@@ -512,6 +546,13 @@ def evaluate_cells(fun, kern, lo, hi, comp_k, comp_s, centred=True):
     """
     check_fpu()
     k, n = lo.shape
+    aff = getattr(fun, "affine", False)
+    params = getattr(fun, "param_list", None)
+    if (params is not None and k <= 2 * float_scalar.SMALL_CELLS and _few_cells(lo, hi)
+            and float_scalar.usable(kern, n, centred, aff)):
+        # a round or two of a search: the same rules in Python floats, the same bits
+        plo, phi = params()
+        return CellBounds(*float_scalar.evaluate_small(kern, lo, hi, comp_k, comp_s, centred, plo, phi, aff))
     ar = np.arange(k)
     c = np.minimum(np.maximum(0.5 * (lo + hi), lo), hi)
     zlo, zhi = fun._z_arrays(c.T.copy(), c.T.copy())
@@ -519,7 +560,6 @@ def evaluate_cells(fun, kern, lo, hi, comp_k, comp_s, centred=True):
     fclo, fchi = yclo[comp_k, ar], ychi[comp_k, ar]
     centred = centred and kern.smooth
     zlo, zhi = fun._z_arrays(lo.T.copy(), hi.T.copy())
-    aff = getattr(fun, "affine", False)
     if centred and aff == "full":
         # every node (values and Jacobian entries) in affine arithmetic
         # intersected with the interval rule (float_affine)
@@ -549,6 +589,14 @@ def evaluate_cells(fun, kern, lo, hi, comp_k, comp_s, centred=True):
     bhi = np.where(ok, bhi, INF)
     ub = np.where(comp_s > 0, bhi, -blo)
     return CellBounds(blo, bhi, ub, c, yclo.T, ychi.T, score, inc, dec, flat)
+
+
+def _few_cells(lo, hi):
+    """At most :data:`float_scalar.SMALL_CELLS` distinct cells among the rows."""
+    k = lo.shape[0]
+    if k <= float_scalar.SMALL_CELLS:
+        return True
+    return len({(a.tobytes(), b.tobytes()) for a, b in zip(lo, hi)}) <= float_scalar.SMALL_CELLS
 
 
 def _mean_value(kern, F, fc, nat, lo, hi, c, comp_k, comp_s, score, affine_values, z):

@@ -1,0 +1,618 @@
+"""The float engine's cell bounds for tiny batches, in plain Python floats.
+
+A best-first search that closes in a round or two (the paper's arm: most
+quantities in 2 cells) spends nearly all its time in the fixed cost of numpy
+calls on arrays of one or two entries: about 40 calls per affine rule. Here
+the same rules run on Python floats, one cell at a time, and give the same
+bits as :func:`dracon.verify.certify.float_tape.evaluate_cells` on the same
+batch, for three reasons:
+
+- IEEE 754 +, -, *, / and sqrt are correctly rounded, so a Python float
+  operation and numpy's on a float64 entry give the same double; every
+  formula here is the numpy one written out, operation for operation, in the
+  same order (``float_ops``, ``float_affine._f*``, ``float_tape._mean_value``);
+- ``np.maximum`` / ``np.minimum`` (NaN from either operand; the second
+  operand when they compare equal, which decides the sign of a zero) and
+  ``np.where`` are reproduced by :func:`_mx`, :func:`_mn` and conditionals;
+  numpy sums the ``n`` terms of ``sum |v_i|`` in sequence for ``n < 8``
+  (pairwise from 8 on, so the path is only taken for ``n < 8``);
+- the library functions (sin, cos) are numpy's own (``np.sin`` of a Python
+  float), not ``math``'s: the same function as the array path (the tests
+  check the agreement), and the same 16-ulp widening after it.
+
+What the batch shares is kept: a Jacobian term of dimension ``i`` is added
+to the mean-value sum of every cell when any cell of the batch is active in
+``i`` (as the array code does). Only tapes whose every instruction has a rule
+here are run (:func:`supported`); the others, and the affine-values option
+``affine=True``, take the array path.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dracon.verify.certify import float_ops as fo
+
+__all__ = ["supported", "usable", "evaluate_small", "run_interval", "run_affine_cell", "MAX_DIM", "SMALL_CELLS"]
+
+#: most distinct cells in a batch for the float path (measured crossover against
+#: the array path on the paper's arm tapes, see bench/bench_verify.py)
+SMALL_CELLS = 2
+#: most box dimensions (numpy's sums over the noise symbols are sequential below 8)
+MAX_DIM = 7
+
+_INF, _NAN = math.inf, math.nan
+_RC, _RT = 2.0**-51, 2.0**-969  # float_ops.round_down / round_up
+_CL, _GL = 2.0**-48, 1e-300  # float_ops._dnl / _upl
+_S, _TINY, _E = fo.AFFINE_S, fo.AFFINE_TINY, fo.AFFINE_E
+_TWOPI, _TRIG_MAX, _ENL = 2 * math.pi, 2.0**20, 1e-9
+_isfinite, _floor, _ceil = math.isfinite, math.floor, math.ceil
+
+
+def _mx(a, b):
+    """np.maximum(a, b) on floats."""
+    return a if (a > b or a != a) else b
+
+
+def _mn(a, b):
+    """np.minimum(a, b) on floats."""
+    return a if (a < b or a != a) else b
+
+
+def _rd(x):
+    return x - (abs(x) + _RT) * _RC
+
+
+def _ru(x):
+    return x + (abs(x) + _RT) * _RC
+
+
+def _dnl(x):
+    return x - (abs(x) * _CL + _GL)
+
+
+def _upl(x):
+    return x + (abs(x) * _CL + _GL)
+
+
+# ---------------------------------------------------------------------------
+# Interval rules (float_ops) on (lo, hi) float pairs
+# ---------------------------------------------------------------------------
+
+
+def _add(x, y):
+    return _rd(x[0] + y[0]), _ru(x[1] + y[1])
+
+
+def _sub(x, y):
+    return _rd(x[0] - y[1]), _ru(x[1] - y[0])
+
+
+def _neg(x):
+    return -x[1], -x[0]
+
+
+def _twice(x):
+    return 2.0 * x[0], 2.0 * x[1]
+
+
+def _mul(x, y):
+    a, b = x
+    c, d = y
+    p1, p2, p3, p4 = a * c, a * d, b * c, b * d
+    return _rd(_mn(_mn(p1, p2), _mn(p3, p4))), _ru(_mx(_mx(p1, p2), _mx(p3, p4)))
+
+
+def _mulc(x, c):
+    if c >= 0:
+        return _rd(x[0] * c), _ru(x[1] * c)
+    return _rd(x[1] * c), _ru(x[0] * c)
+
+
+def _mag_lo(lo, hi):
+    return lo if lo >= 0 else (-hi if hi <= 0 else 0.0)
+
+
+def _sq(x):
+    lo, hi = x
+    m0 = _mag_lo(lo, hi)
+    m1 = _mx(-lo, hi)
+    return _mx(_rd(m0 * m0), 0.0), _ru(m1 * m1)
+
+
+def _fabs(x):
+    lo, hi = x
+    return _mag_lo(lo, hi), _mx(-lo, hi)
+
+
+def _nonzero_ok(lo, hi):
+    return (lo > 0 or hi < 0) and abs(lo) < _INF and abs(hi) < _INF
+
+
+def _div(x, y):
+    c, d = y
+    if not _nonzero_ok(c, d):
+        return _NAN, _NAN
+    a, b = x
+    q1, q2, q3, q4 = a / c, a / d, b / c, b / d
+    return _rd(_mn(_mn(q1, q2), _mn(q3, q4))), _ru(_mx(_mx(q1, q2), _mx(q3, q4)))
+
+
+def _divc(x, c):
+    if not (c != 0 and _isfinite(c)):
+        return x[0] + _NAN, x[1] + _NAN
+    if c > 0:
+        return _rd(x[0] / c), _ru(x[1] / c)
+    return _rd(x[1] / c), _ru(x[0] / c)
+
+
+def _inv(y):
+    c, d = y
+    if not _nonzero_ok(c, d):
+        return _NAN, _NAN
+    return _rd(1.0 / d), _ru(1.0 / c)
+
+
+def _sqrt(x):
+    lo, hi = x
+    if not lo >= 0:
+        return _NAN, _NAN
+    return _mx(_rd(math.sqrt(lo)), 0.0), _ru(math.sqrt(hi) if hi >= 0 else _NAN)
+
+
+def _crit(ea, eb, p):
+    """float_ops._trig's test ceil((ea - p) / 2 pi) <= floor((eb - p) / 2 pi) (finite operands)."""
+    return _ceil((ea - p) / _TWOPI) <= _floor((eb - p) / _TWOPI)
+
+
+def _trig(x, fn, pmax, pmin):
+    """float_ops._trig on floats, ``fn`` numpy's sin or cos of a float."""
+    a, b = x
+    if not (_isfinite(a) and _isfinite(b)):
+        return _NAN, _NAN  # the poison term of float_ops._trig
+    fa, fb = float(fn(a)), float(fn(b))
+    lo = _dnl(_mn(fa, fb))
+    hi = _upl(_mx(fa, fb))
+    aa, ab = abs(a), abs(b)
+    ea = a - _ENL * (1.0 + aa)
+    eb = b + _ENL * (1.0 + ab)
+    full = not ((b - a) < _TWOPI and aa <= _TRIG_MAX and ab <= _TRIG_MAX)
+    hi = 1.0 if (full or _crit(ea, eb, pmax)) else _mn(hi, 1.0)
+    lo = -1.0 if (full or _crit(ea, eb, pmin)) else _mx(lo, -1.0)
+    return lo + 0.0, hi + 0.0  # + p with p = 0: the same bits as the array rule
+
+
+def _sin(x):
+    return _trig(x, np.sin, math.pi / 2, -math.pi / 2)
+
+
+def _cos(x):
+    return _trig(x, np.cos, 0.0, math.pi)
+
+
+def _fmax(x, y):
+    if not (_isfinite(x[0]) and _isfinite(x[1]) and _isfinite(y[0]) and _isfinite(y[1])):
+        return _NAN, _NAN
+    return _mx(x[0], y[0]) + 0.0, _mx(x[1], y[1]) + 0.0  # + the poison term 0
+
+
+def _fmin(x, y):
+    if not (_isfinite(x[0]) and _isfinite(x[1]) and _isfinite(y[0]) and _isfinite(y[1])):
+        return _NAN, _NAN
+    return _mn(x[0], y[0]) + 0.0, _mn(x[1], y[1]) + 0.0  # + the poison term 0
+
+
+def _sgn(t):
+    return 1.0 if t > 0 else (-1.0 if t < 0 else 0.0)
+
+
+def _sign(x):
+    """float_ops._sign (np.sign of each end, plus the poison term)."""
+    if not (_isfinite(x[0]) and _isfinite(x[1])):
+        return _NAN, _NAN
+    return _sgn(x[0]), _sgn(x[1])
+
+
+_UNARY = {fo.neg: _neg, fo.twice: _twice, fo.sq: _sq, fo.fabs: _fabs, fo.inv: _inv, fo.sqrt: _sqrt,
+          fo.sin: _sin, fo.cos: _cos, fo._sign: _sign}
+_BINARY = {fo.add: _add, fo.sub: _sub, fo.mul: _mul, fo.div: _div, fo._fmax: _fmax, fo._fmin: _fmin}
+
+
+def supported(tape):
+    """Whether every instruction of ``tape`` has a rule here (memoized on the tape)."""
+    ok = tape.memo.get("scalar_ok")
+    if ok is None:
+        ok = True
+        for kind, _, _, b in tape.ops:
+            if ((kind == fo.K_UNARY and b not in _UNARY) or (kind == fo.K_BINARY and b not in _BINARY)
+                    or (kind == fo.K_IPOW and b not in (1, 2))):
+                ok = False
+                break
+        tape.memo["scalar_ok"] = ok
+    return ok
+
+
+def run_interval(tape, zlo, zhi):
+    """``tape.run`` for one cell: lists ``zlo``, ``zhi`` (n_in,) -> lists (n_out,)."""
+    w = [None] * tape.nw
+    ylo, yhi = [0.0] * tape.n_out, [0.0] * tape.n_out
+    for kind, o, a, b in tape.ops:
+        if kind == fo.K_BINARY:
+            w[o] = _BINARY[b](w[a[0]], w[a[1]])
+        elif kind == fo.K_UNARY:
+            w[o] = _UNARY[b](w[a])
+        elif kind == fo.K_MULC:
+            w[o] = _mulc(w[a], b)
+        elif kind == fo.K_IN:
+            w[o] = (zlo[a], zhi[a])
+        elif kind == fo.K_CONST:
+            w[o] = (a, a)
+        elif kind == fo.K_OUT:
+            ylo[o], yhi[o] = w[a]
+        elif kind == fo.K_DIVC:
+            w[o] = _divc(w[a], b)
+        elif kind == fo.K_IPOW:
+            w[o] = _sq(w[a]) if b == 2 else w[a]
+        else:  # K_ASSIGN
+            w[o] = w[a]
+    return ylo, yhi
+
+
+# ---------------------------------------------------------------------------
+# Affine rules (float_affine._f*) for one cell: a node is
+# (c, v, e, lo, hi, A, R) with v a list of n floats (an (n, k) array in
+# run_affine) or a float (a scalar or (k,) array there)
+# ---------------------------------------------------------------------------
+
+
+def _absum(v):
+    if type(v) is list:
+        s = abs(v[0])
+        for t in v[1:]:
+            s = s + abs(t)
+        return s * _S + _TINY
+    return abs(v)
+
+
+def _rnd(*terms):
+    """float_ops.affine_rounding."""
+    s = terms[0] * _E
+    for t in terms[1:]:
+        s = s + t * _E
+    return (s * _S + _TINY) + _TINY
+
+
+def _vadd(x, y):
+    if type(x) is list:
+        return [p + q for p, q in zip(x, y)] if type(y) is list else [p + y for p in x]
+    return [x + q for q in y] if type(y) is list else x + y
+
+
+def _vsub(x, y):
+    if type(x) is list:
+        return [p - q for p, q in zip(x, y)] if type(y) is list else [p - y for p in x]
+    return [x - q for q in y] if type(y) is list else x - y
+
+
+def _vscale(s, v):
+    """s * v (the scalar on the left, as in the array code)."""
+    return [s * t for t in v] if type(v) is list else s * v
+
+
+def _node(c, v, e, nlo, nhi, A=None):
+    if A is None:
+        A = _absum(v)
+    R = (A + e) * _S + _TINY
+    lo = c - R
+    hi = c + R
+    return (c, v, e, _mx(lo - (abs(lo) + _RT) * _RC, nlo), _mn(hi + (abs(hi) + _RT) * _RC, nhi), A, R)
+
+
+def _a_interval(nat):
+    lo, hi = nat
+    c = 0.5 * lo + 0.5 * hi
+    e = _ru(_mx(hi - c, c - lo))
+    return _node(c, 0.0, e, lo, hi)
+
+
+def _a_add(x, y):
+    xc, xv, xe, xlo, xhi, xA, _ = x
+    yc, yv, ye, ylo, yhi, yA, _ = y
+    e = ((xe + ye) + _rnd(abs(xc), abs(yc), xA, yA)) * _S + _TINY
+    return _node(xc + yc, _vadd(xv, yv), e, _rd(xlo + ylo), _ru(xhi + yhi))
+
+
+def _a_sub(x, y):
+    xc, xv, xe, xlo, xhi, xA, _ = x
+    yc, yv, ye, ylo, yhi, yA, _ = y
+    e = ((xe + ye) + _rnd(abs(xc), abs(yc), xA, yA)) * _S + _TINY
+    return _node(xc - yc, _vsub(xv, yv), e, _rd(xlo - yhi), _ru(xhi - ylo))
+
+
+def _a_neg(x):
+    c, v, e, lo, hi, A, _ = x
+    return _node(-c, [-t for t in v] if type(v) is list else -v, e, -hi, -lo, A)
+
+
+def _a_twice(x):
+    c, v, e, lo, hi, _, _ = x
+    return _node(2.0 * c, _vscale(2.0, v), 2.0 * e, 2.0 * lo, 2.0 * hi)
+
+
+def _a_mulc(x, k):
+    xc, xv, xe, xlo, xhi, _, _ = x
+    c = xc * k
+    v = _vscale(k, xv)
+    A = _absum(v)
+    e = (((xe * abs(k)) * _S + _TINY) + _rnd(abs(c), A)) * _S + _TINY
+    nlo, nhi = _mulc((xlo, xhi), k)
+    return _node(c, v, e, nlo, nhi, A)
+
+
+def _a_divc(x, k):
+    xc, xv, xe, xlo, xhi, _, _ = x
+    nat = _divc((xlo, xhi), k)
+    if not (k != 0 and _isfinite(k)):
+        return _a_interval(nat)
+    c = xc / k
+    v = [t / k for t in xv] if type(xv) is list else xv / k
+    A = _absum(v)
+    e = (((xe / abs(k)) * _S + _TINY) + _rnd(abs(c), A)) * _S + _TINY
+    return _node(c, v, e, nat[0], nat[1], A)
+
+
+def _a_mul(x, y):
+    xc, xv, xe, xlo, xhi, _, rx = x
+    yc, yv, ye, ylo, yhi, _, ry = y
+    c = xc * yc
+    a = _vscale(xc, yv)
+    b = _vscale(yc, xv)
+    v = _vadd(a, b)
+    e = ((((abs(xc) * ye) * _S + _TINY) + ((abs(yc) * xe) * _S + _TINY) + ((rx * ry) * _S + _TINY)
+          + _rnd(abs(c), _absum(a), _absum(b))) * _S + _TINY)
+    nlo, nhi = _mul((xlo, xhi), (ylo, yhi))
+    return _node(c, v, e, nlo, nhi)
+
+
+def _a_sq(x):
+    xc, xv, xe, xlo, xhi, _, rx = x
+    c0 = xc * xc
+    v = _vscale(2.0 * xc, xv)
+    h = 0.5 * ((rx * rx) * _S + _TINY)
+    c = c0 + h
+    A = _absum(v)
+    e = ((((2.0 * abs(xc)) * xe) * _S + _TINY) + h + _rnd(abs(c0), abs(h), A)) * _S + _TINY
+    nlo, nhi = _sq((xlo, xhi))
+    return _node(c, v, e, nlo, nhi, A)
+
+
+def _d_cos(x):
+    return _neg(_sin(x))
+
+
+def _d_inv_of_range(nat):
+    return _neg(_sq(nat))
+
+
+def _d_sqrt_of_range(nat):
+    return _mulc(_inv(nat), 0.5)
+
+
+class _Linearized:
+    """float_affine._flinearize(fn, dfn, dfn_of_range) for one cell."""
+
+    def __init__(self, fn, dfn, dfn_of_range=None):
+        self.fn, self.dfn, self.dfn_of_range = fn, dfn, dfn_of_range
+
+    def __call__(self, x):
+        xc, xv, xe, a, b, _, _ = x
+        m = _mn(_mx(xc, a), b)
+        nat = self.fn((a, b))
+        F0, F1 = self.fn((m, m))
+        fm = 0.5 * F0 + 0.5 * F1
+        er0 = _ru(_mx(F1 - fm, fm - F0))
+        P0, P1 = self.dfn((a, b)) if self.dfn_of_range is None else self.dfn_of_range(nat)
+        s = 0.5 * P0 + 0.5 * P1
+        dev = _ru(_mx(P1 - s, s - P0))
+        dist = _ru(_mx(b - m, m - a))
+        sd = s * (xc - m)
+        c = fm + sd
+        v = _vscale(s, xv)
+        A = _absum(v)
+        sa = abs(s)
+        e = (((((sa * xe) * _S + _TINY) + er0 + ((dev * dist) * _S + _TINY)
+               + _rnd(abs(fm), abs(sd), abs(c), A)) + ((sa * abs(xc - m)) * _S + _TINY) * _E) * _S + _TINY)
+        if _isfinite(c) and _isfinite(e) and _isfinite(dev) and _isfinite(dist):
+            return _node(c, v, e, nat[0], nat[1], A)
+        fb = _a_interval(nat)
+        return _node(fb[0], [0.0] * len(v) if type(v) is list else 0.0, fb[2], nat[0], nat[1])
+
+
+_a_inv = _Linearized(_inv, None, _d_inv_of_range)
+
+
+def _a_div(x, y):
+    r = _a_mul(x, _a_inv(y))
+    nlo, nhi = _div((x[3], x[4]), (y[3], y[4]))
+    return _node(r[0], r[1], r[2], _mx(r[3], nlo), _mn(r[4], nhi), r[5])
+
+
+_A_UNARY = {fo.neg: _a_neg, fo.twice: _a_twice, fo.sq: _a_sq, fo.inv: _a_inv,
+            fo.sqrt: _Linearized(_sqrt, None, _d_sqrt_of_range), fo.sin: _Linearized(_sin, _cos),
+            fo.cos: _Linearized(_cos, _d_cos)}
+_A_BINARY = {fo.add: _a_add, fo.sub: _a_sub, fo.mul: _a_mul, fo.div: _a_div}
+
+
+def _frame(lo, hi):
+    """The noise symbol of a box variable: (mid, rad) as run_affine computes them."""
+    mid = _mn(_mx(0.5 * lo + 0.5 * hi, lo), hi)
+    return mid, _ru(_mx(hi - mid, mid - lo))
+
+
+def _a_input(zlo, zhi, a, n):
+    lo, hi = zlo[a], zhi[a]
+    if a >= n:
+        return _a_interval((lo, hi))
+    mid, rad = _frame(lo, hi)
+    v = [0.0] * n
+    v[a] = rad if hi > lo else 0.0
+    return _node(mid, v, 0.0, lo, hi)
+
+
+def run_affine_cell(tape, zlo, zhi, n):
+    """``float_affine.run_affine`` for one cell (lists (n_in,) -> lists (n_out,)), ``n <= MAX_DIM``."""
+    w = [None] * tape.nw
+    ylo, yhi = [0.0] * tape.n_out, [0.0] * tape.n_out
+    for kind, o, a, b in tape.ops:
+        if kind == fo.K_BINARY:
+            f = _A_BINARY.get(b)
+            x, y = w[a[0]], w[a[1]]
+            w[o] = f(x, y) if f is not None else _a_interval(_BINARY[b]((x[3], x[4]), (y[3], y[4])))
+        elif kind == fo.K_UNARY:
+            f = _A_UNARY.get(b)
+            x = w[a]
+            w[o] = f(x) if f is not None else _a_interval(_UNARY[b]((x[3], x[4])))
+        elif kind == fo.K_MULC:
+            w[o] = _a_mulc(w[a], b)
+        elif kind == fo.K_IN:
+            w[o] = _a_input(zlo, zhi, a, n)
+        elif kind == fo.K_CONST:
+            w[o] = _node(a, 0.0, 0.0, a, a)
+        elif kind == fo.K_OUT:
+            ylo[o], yhi[o] = w[a][3], w[a][4]
+        elif kind == fo.K_DIVC:
+            w[o] = _a_divc(w[a], b)
+        elif kind == fo.K_IPOW:
+            w[o] = _a_sq(w[a]) if b == 2 else w[a]
+        else:  # K_ASSIGN
+            w[o] = w[a]
+    return ylo, yhi
+
+
+# ---------------------------------------------------------------------------
+# A batch of cells (float_tape.evaluate_cells)
+# ---------------------------------------------------------------------------
+
+
+def usable(kern, n, centred, affine):
+    """Whether :func:`evaluate_small` computes ``evaluate_cells`` for this kernel and options."""
+    if n > MAX_DIM or not supported(kern.val):
+        return False
+    centred = centred and kern.smooth
+    if centred and affine is True:
+        return False  # the values-only affine centred form: the array path
+    return not centred or supported(kern.full)
+
+
+class _Cell:
+    """The tapes' values on one cell (shared by the items of the batch on it)."""
+
+    __slots__ = ("c", "yclo", "ychi", "Flo", "Fhi")
+
+    def __init__(self, kern, lo, hi, plo, phi, n, centred, affine):
+        c = [_mn(_mx(0.5 * (a + b), a), b) for a, b in zip(lo, hi)]
+        self.c = c
+        self.yclo, self.ychi = run_interval(kern.val, c + plo, c + phi)
+        if centred and affine == "full":
+            self.Flo, self.Fhi = run_affine_cell(kern.full, lo + plo, hi + phi, n)
+        elif centred:
+            self.Flo, self.Fhi = run_interval(kern.full, lo + plo, hi + phi)
+        else:
+            self.Flo, self.Fhi = run_interval(kern.val, lo + plo, hi + phi)
+
+
+def _mean_value_item(Flo, Fhi, fc, nat, lo, hi, c, row, s, ms, active_any, score):
+    """float_tape._mean_value for one item: (blo, bhi, inc, dec, flat, score) lists."""
+    n = len(lo)
+    nlo, nhi = nat
+    base = ms + row * n
+    Jlo, Jhi = Flo[base:base + n], Fhi[base:base + n]
+    active = [b - a > 0 for a, b in zip(lo, hi)]
+    ok = _isfinite(nlo) and _isfinite(nhi)
+    jok = all(_isfinite(p) and _isfinite(q) for p, q in zip(Jlo, Jhi))
+    slo, shi = fc
+    for i in range(n):
+        if active_any[i]:
+            if active[i]:
+                plo, phi = _mul((Jlo[i], Jhi[i]), (_rd(lo[i] - c[i]), _ru(hi[i] - c[i])))
+            else:
+                plo = phi = 0.0
+            slo, shi = _add((slo, shi), (plo, phi))
+    if jok and _isfinite(slo) and _isfinite(shi):
+        blo, bhi = _mx(nlo, slo), _mn(nhi, shi)
+    else:
+        blo, bhi = nlo, nhi
+    inc, dec, flat = [False] * n, [False] * n, [False] * n
+    if jok and ok:
+        for i in range(n):
+            jl, jh = Jlo[i], Jhi[i]
+            if active[i]:
+                sjl, sjh = (jl, jh) if s > 0 else (-jh, -jl)
+                inc[i], dec[i], flat[i] = sjl > 0, sjh < 0, jl == 0 and jh == 0
+            score[i] = _mx(abs(jl), abs(jh)) * (hi[i] - lo[i]) if active[i] else 0.0
+    return blo, bhi, inc, dec, flat, score
+
+
+def evaluate_small(kern, lo, hi, comp_k, comp_s, centred, plo, phi, affine="full"):
+    """``float_tape.evaluate_cells`` on a small batch, the same bits.
+
+    Parameters
+    ----------
+    kern : float_tape.Kernel
+        With :func:`usable` true for these options.
+    lo, hi : (k, n) arrays
+    comp_k, comp_s : (k,) arrays
+        Output row into ``kern.sel`` and sign of each item.
+    centred : bool
+    plo, phi : list of float
+        The fixed parameters' intervals.
+    affine : {"full", False}
+        ``FloatFunction.affine``.
+
+    Returns
+    -------
+    tuple
+        ``(blo, bhi, ub, c, clo, chi, score, inc, dec, flat)`` as numpy arrays
+        (the fields of ``float_tape.CellBounds``): items on the same cell share
+        one evaluation of the tapes.
+    """
+    k, n = lo.shape
+    ms = len(kern.sel)
+    centred = centred and kern.smooth
+    L, H = lo.tolist(), hi.tolist()
+    rows, signs = comp_k.tolist(), comp_s.tolist()
+    active_any = np.any(hi > lo, axis=0).tolist()
+    cells = {}
+    out = [[] for _ in range(10)]
+    for j in range(k):
+        key = (tuple(L[j]), tuple(H[j]))
+        cell = cells.get(key)
+        if cell is None:
+            cell = cells[key] = _Cell(kern, L[j], H[j], plo, phi, n, centred, affine)
+        r, s, lj, hj = rows[j], signs[j], L[j], H[j]
+        nlo, nhi = cell.Flo[r], cell.Fhi[r]
+        ok = _isfinite(nlo) and _isfinite(nhi)
+        pm = kern.pmask_full[r] if ok else kern.pmask[r]
+        act = [b - a > 0 for a, b in zip(lj, hj)]
+        pmj = [bool(p) and q for p, q in zip(pm, act)]
+        if not any(pmj):
+            pmj = [bool(p) and q for p, q in zip(kern.jmask[r], act)]
+        score = [b - a if p else 0.0 for a, b, p in zip(lj, hj, pmj)]
+        blo, bhi = nlo, nhi
+        inc = dec = flat = [False] * n
+        if centred:
+            blo, bhi, inc, dec, flat, score = _mean_value_item(
+                cell.Flo, cell.Fhi, (cell.yclo[r], cell.ychi[r]), (nlo, nhi), lj, hj, cell.c, r, s, ms,
+                active_any, score)
+        blo = blo if ok else -_INF
+        bhi = bhi if ok else _INF
+        for lst, val in zip(out, (blo, bhi, bhi if s > 0 else -blo, cell.c, cell.yclo, cell.ychi, score, inc,
+                                  dec, flat)):
+            lst.append(val)
+
+    f = [np.array(x, dtype=float) for x in out[:7]]
+    b = [np.array(x, dtype=bool).reshape(k, n) for x in out[7:]]
+    return (f[0], f[1], f[2], f[3].reshape(k, n), f[4].reshape(k, ms), f[5].reshape(k, ms), f[6].reshape(k, n),
+            b[0], b[1], b[2])
