@@ -16,8 +16,10 @@ import math
 
 import numpy as np
 
+from dracon.verify.certify import float_scalar
 from dracon.verify.certify.branch import Evaluated, Goal, branch_and_bound, deadline_of, le_result, max_result
 from dracon.verify.certify.float_tape import evaluate_cells, float_bounds
+from dracon.verify.certify.float_ops import check_fpu
 from dracon.verify.certify.results import DEFAULT_WORK, UnsupportedOperationError
 from dracon.verify.certify.sxgraph import check_box, select_outputs
 
@@ -48,8 +50,10 @@ class FloatBackend:
     pool (``components``), so a cell is bisected for the part that needs it.
     """
 
-    def __init__(self, fun, sel, absolute, centred, seed=0):
+    def __init__(self, fun, sel, absolute, centred, seed=0, prune=False):
         self.fun, self.sel, self.absolute, self.centred, self.seed = fun, sel, absolute, centred, seed
+        #: "max" searches: points_lower skips the seed points that cannot hold the best value
+        self.prune = prune
         self.n = fun.n
         self.kern = fun.kernel(sel)
         ms = len(sel)
@@ -102,10 +106,66 @@ class FloatBackend:
                 self._best_point = (float(vals[j]), P[j].tobytes(), clo[j].copy(), chi[j].copy())
 
     def points_lower(self, P):
+        """(k,) a value certainly attained at each point of ``P`` (k, n) (-inf
+        at points skipped as not holding the largest one, see :meth:`_pruned`)."""
+        if self.prune and P.shape[0] > 4 and hasattr(self.fun, "param_list"):
+            g = float_scalar.float_objective(self.kern.val, P, self.fun.param_list()[0], self.absolute)
+            if g is not None:
+                return self._pruned(P, g)
         plo, phi = self.fun.eval_points(P, output=self.sel)
         vals = self._objective_lower(plo, phi)
         self._keep_best(P, vals, plo, phi)
         return vals
+
+    def _pruned(self, P, g):
+        """points_lower, with the enclosures only where the best value can be.
+
+        ``g`` is the objective in plain floats along the value tape, an upper
+        bound of the attained value at each point (``float_scalar.float_objective``).
+        The point of largest ``g`` is enclosed first, giving ``v0``; a point
+        with ``g < v0`` has an attained value below ``v0``, so it is neither
+        the largest value nor tied with it, the only thing a ``"max"`` search
+        takes from a batch of values: it gets -inf. Every other point is
+        enclosed, so the best value and the first point holding it are those
+        of enclosing every point, bit for bit.
+        """
+        j0 = int(np.argmax(np.where(np.isnan(g), _INF, g)))
+        ms = len(self.sel)
+        if ms == 1 and float_scalar.supported(self.kern.val):
+            # one output: the attained value of one point in Python floats
+            # (_objective_lower's rule on a single entry)
+            check_fpu()
+            pl, ph = self.fun.param_list()
+            x = P[j0].tolist()
+            (a,), (b,) = float_scalar.run_interval(self.kern.val, x + pl, x + ph)
+            if not (math.isfinite(a) and math.isfinite(b)):
+                v0 = -_INF
+            else:
+                v0 = float(np.maximum(a, -b)) if self.absolute else a
+            lo0, hi0 = np.array([[a]]), np.array([[b]])
+        else:
+            lo0, hi0 = self._enclose(P[j0:j0 + 1])
+            v0 = self._objective_lower(lo0, hi0)[0]
+        idx = np.nonzero(~(g < v0))[0]  # in P's order; NaN keeps its point
+        vals = np.full(P.shape[0], -_INF)
+        if idx.size == 1 and idx[0] == j0:
+            vals[j0] = v0
+            self._keep_best(P[idx], vals[idx], lo0, hi0)
+            return vals
+        plo, phi = self._enclose(P[idx])
+        vals[idx] = self._objective_lower(plo, phi)
+        self._keep_best(P[idx], vals[idx], plo, phi)
+        return vals
+
+    def _enclose(self, X):
+        """(k, ms) enclosures of the selected outputs at points (Python floats for a few)."""
+        kern = self.kern
+        if X.shape[0] <= 4 and float_scalar.supported(kern.val):
+            check_fpu()
+            pl, ph = self.fun.param_list()
+            rows = [float_scalar.run_interval(kern.val, x + pl, x + ph) for x in X.tolist()]
+            return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+        return self.fun.eval_points(X, output=self.sel)
 
     def evaluate(self, lo, hi, comp):
         if self._batch is not None:
@@ -209,7 +269,7 @@ def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e
     if method not in ("centred", "natural"):
         raise ValueError("method must be 'centred' or 'natural'")
     lo, hi = check_box(fun, lo, hi)
-    be = FloatBackend(fun, sel, absolute, method == "centred")
+    be = FloatBackend(fun, sel, absolute, method == "centred", prune=True)
     r = branch_and_bound(be, lo, hi, _goal("max", gap, tiny, None, work, max_seconds, batch, progress, evaluator, deadline),
                          lower_hint)
     notes = []

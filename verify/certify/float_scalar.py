@@ -35,7 +35,7 @@ import numpy as np
 
 from dracon.verify.certify import float_ops as fo
 
-__all__ = ["supported", "usable", "evaluate_small", "run_interval", "run_affine_cell", "MAX_DIM", "SMALL_CELLS"]
+__all__ = ["float_objective", "supported", "usable", "evaluate_small", "run_interval", "run_affine_cell", "MAX_DIM", "SMALL_CELLS"]
 
 #: most distinct cells in a batch for the float path (measured crossover against
 #: the array path on the paper's arm tapes, see bench/bench_verify.py)
@@ -492,6 +492,66 @@ def run_affine_cell(tape, zlo, zhi, n):
 
 
 # ---------------------------------------------------------------------------
+# The value tape in plain floats: an upper bound of the attained values
+# ---------------------------------------------------------------------------
+
+_FLOAT_UNARY = {fo.neg: np.negative, fo.twice: lambda x: 2.0 * x, fo.sq: lambda x: x * x, fo.fabs: np.abs,
+                fo.inv: lambda x: 1.0 / x, fo.sqrt: np.sqrt, fo.sin: np.sin, fo.cos: np.cos}
+_FLOAT_BINARY = {fo.add: np.add, fo.sub: np.subtract, fo.mul: np.multiply, fo.div: np.divide,
+                 fo._fmax: np.maximum, fo._fmin: np.minimum}
+
+
+def float_objective(tape, P, plo, absolute):
+    """The objective (max over the outputs, of ``|y|`` if ``absolute``) at points
+    ``P`` (k, n) in plain float64 along ``tape``: (k,) or None if the tape has
+    an instruction without a float rule here.
+
+    Why it bounds the attained values: every instruction's interval rule
+    (float_ops) contains the rounded-to-nearest value of its operation at any
+    float operands inside its operand intervals (round-to-nearest is monotone,
+    so ``RN(x + y) >= RN(lo_x + lo_y) > round_down(RN(lo_x + lo_y))``; the
+    products and quotients of x, y lie between those of the corners; sin,
+    cos and sqrt are numpy's own functions, within their 16-ulp widening and
+    hulls). By induction over the tape, started at the point itself (and at
+    ``plo``, inside each parameter's interval), each output's float value
+    lies in its enclosure ``[lo, hi]`` at the point, so the attained value
+    (``lo``, or ``max(lo, -hi)`` for ``|y|``) is at most the float objective.
+    NaN where a float value is NaN (no bound known).
+    """
+    if not supported(tape):
+        return None
+    k = P.shape[0]
+    w = [None] * tape.nw
+    Z = list(P.T.copy()) + list(plo)  # parameters (and constants) as Python floats: numpy broadcasts them
+    outs = [0.0] * tape.n_out
+    with np.errstate(all="ignore"):
+        for kind, o, a, b in tape.ops:
+            if kind == fo.K_BINARY:
+                w[o] = _FLOAT_BINARY[b](w[a[0]], w[a[1]])
+            elif kind == fo.K_UNARY:
+                w[o] = _FLOAT_UNARY[b](w[a])
+            elif kind == fo.K_MULC:
+                w[o] = w[a] * b
+            elif kind == fo.K_IN:
+                w[o] = Z[a]
+            elif kind == fo.K_CONST:
+                w[o] = a
+            elif kind == fo.K_OUT:
+                outs[o] = w[a]
+            elif kind == fo.K_DIVC:
+                w[o] = w[a] / b
+            elif kind == fo.K_IPOW:
+                w[o] = w[a] * w[a] if b == 2 else w[a]
+            else:  # K_ASSIGN
+                w[o] = w[a]
+        g = None
+        for y in outs:  # np.maximum propagates NaN: a NaN row gives NaN
+            y = np.abs(y) if absolute else y
+            g = y if g is None else np.maximum(g, y)
+        return np.broadcast_to(np.asarray(g, dtype=float), (k,))
+
+
+# ---------------------------------------------------------------------------
 # A batch of cells (float_tape.evaluate_cells)
 # ---------------------------------------------------------------------------
 
@@ -555,6 +615,14 @@ def _mean_value_item(Flo, Fhi, fc, nat, lo, hi, c, row, s, ms, active_any, score
     return blo, bhi, inc, dec, flat, score
 
 
+def _masks(kern):
+    """The kernel's masks as lists of bools (made once, kept on its value tape)."""
+    m = kern.val.memo.get("scalar_masks")
+    if m is None:
+        m = kern.val.memo["scalar_masks"] = (kern.jmask.tolist(), kern.pmask.tolist(), kern.pmask_full.tolist())
+    return m
+
+
 def evaluate_small(kern, lo, hi, comp_k, comp_s, centred, plo, phi, affine="full"):
     """``float_tape.evaluate_cells`` on a small batch, the same bits.
 
@@ -581,38 +649,44 @@ def evaluate_small(kern, lo, hi, comp_k, comp_s, centred, plo, phi, affine="full
     k, n = lo.shape
     ms = len(kern.sel)
     centred = centred and kern.smooth
+    jmask, pmask, pmask_full = _masks(kern)
     L, H = lo.tolist(), hi.tolist()
     rows, signs = comp_k.tolist(), comp_s.tolist()
-    active_any = np.any(hi > lo, axis=0).tolist()
+    acts = [[b - a > 0 for a, b in zip(lj, hj)] for lj, hj in zip(L, H)]
+    active_any = [any(col) for col in zip(*acts)]
     cells = {}
-    out = [[] for _ in range(10)]
+    fl, cs, cl, ch, sc, bl = [], [], [], [], [], []
     for j in range(k):
-        key = (tuple(L[j]), tuple(H[j]))
+        lj, hj, act = L[j], H[j], acts[j]
+        key = (tuple(lj), tuple(hj))
         cell = cells.get(key)
         if cell is None:
-            cell = cells[key] = _Cell(kern, L[j], H[j], plo, phi, n, centred, affine)
-        r, s, lj, hj = rows[j], signs[j], L[j], H[j]
+            cell = cells[key] = _Cell(kern, lj, hj, plo, phi, n, centred, affine)
+        r, s = rows[j], signs[j]
         nlo, nhi = cell.Flo[r], cell.Fhi[r]
         ok = _isfinite(nlo) and _isfinite(nhi)
-        pm = kern.pmask_full[r] if ok else kern.pmask[r]
-        act = [b - a > 0 for a, b in zip(lj, hj)]
-        pmj = [bool(p) and q for p, q in zip(pm, act)]
+        pm = pmask_full[r] if ok else pmask[r]
+        pmj = [p and q for p, q in zip(pm, act)]
         if not any(pmj):
-            pmj = [bool(p) and q for p, q in zip(kern.jmask[r], act)]
+            pmj = [p and q for p, q in zip(jmask[r], act)]
         score = [b - a if p else 0.0 for a, b, p in zip(lj, hj, pmj)]
         blo, bhi = nlo, nhi
-        inc = dec = flat = [False] * n
         if centred:
             blo, bhi, inc, dec, flat, score = _mean_value_item(
                 cell.Flo, cell.Fhi, (cell.yclo[r], cell.ychi[r]), (nlo, nhi), lj, hj, cell.c, r, s, ms,
                 active_any, score)
+            bl.append((inc, dec, flat))
+        else:
+            bl.append(([False] * n,) * 3)
         blo = blo if ok else -_INF
         bhi = bhi if ok else _INF
-        for lst, val in zip(out, (blo, bhi, bhi if s > 0 else -blo, cell.c, cell.yclo, cell.ychi, score, inc,
-                                  dec, flat)):
-            lst.append(val)
-
-    f = [np.array(x, dtype=float) for x in out[:7]]
-    b = [np.array(x, dtype=bool).reshape(k, n) for x in out[7:]]
-    return (f[0], f[1], f[2], f[3].reshape(k, n), f[4].reshape(k, ms), f[5].reshape(k, ms), f[6].reshape(k, n),
-            b[0], b[1], b[2])
+        fl.append((blo, bhi, bhi if s > 0 else -blo))
+        cs.append(cell.c)
+        cl.append(cell.yclo)
+        ch.append(cell.ychi)
+        sc.append(score)
+    F = np.array(fl, dtype=float).T.copy()
+    B = np.array(bl, dtype=bool)  # (k, 3, n)
+    return (F[0], F[1], F[2], np.array(cs, dtype=float).reshape(k, n), np.array(cl, dtype=float).reshape(k, ms),
+            np.array(ch, dtype=float).reshape(k, ms), np.array(sc, dtype=float).reshape(k, n),
+            B[:, 0].copy(), B[:, 1].copy(), B[:, 2].copy())

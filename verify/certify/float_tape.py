@@ -17,6 +17,7 @@ from fractions import Fraction
 import casadi as ca
 import numpy as np
 
+from dracon.verify.certify import float_ops as fo
 from dracon.verify.certify import float_scalar
 from dracon.verify.certify.float_affine import run_affine
 from dracon.verify.certify.results import UnsupportedOperationError
@@ -117,20 +118,31 @@ class Tape:
 
 
     def run(self, zlo, zhi):
+        """(n_out, k) enclosures ``lo``, ``hi`` from (n_in, k) input arrays.
+
+        A few rules are replaced by :data:`_FAST_RULES` (the same bits; one
+        errstate for the whole tape instead of one per rule, and the points
+        of a degenerate interval passed as one array computed once).
+        """
         k = zlo.shape[1]
         w = [None] * self.nw
         ylo = np.zeros((self.n_out, k))
         yhi = np.zeros((self.n_out, k))
+        fast = _FAST_RULES
         with np.errstate(all="ignore"):
             for kind, o, a, b in self.ops:
                 if kind == K_BINARY:
-                    w[o] = b(w[a[0]], w[a[1]])
+                    w[o] = fast.get(b, b)(w[a[0]], w[a[1]])
                 elif kind == K_UNARY:
-                    w[o] = b(w[a])
+                    w[o] = fast.get(b, b)(w[a])
                 elif kind == K_MULC:
                     w[o] = mulc(w[a], b)
                 elif kind == K_IN:
-                    w[o] = (zlo[a], zhi[a])
+                    if zhi is zlo:
+                        t = zlo[a]
+                        w[o] = (t, t)
+                    else:
+                        w[o] = (zlo[a], zhi[a])
                 elif kind == K_CONST:
                     w[o] = (a, a)
                 elif kind == K_OUT:
@@ -142,6 +154,88 @@ class Tape:
                 else:  # K_ASSIGN
                     w[o] = w[a]
         return ylo, yhi
+
+
+# ---------------------------------------------------------------------------
+# Faster forms of some interval rules of float_ops for Tape.run (inside its
+# errstate): the same float operations on the same operands, so the same
+# bits, with fewer numpy calls. An interval whose two ends are the same array
+# object (a point: eval_points passes one array for both) is computed once.
+# ---------------------------------------------------------------------------
+
+_CL0, _GL0 = np.array(2.0**-48), np.array(1e-300)  # float_ops._dnl / _upl
+_ENL0, _TWOPI0, _TRIG_MAX0 = np.array(1e-9), np.array(2 * math.pi), np.array(2.0**20)
+_SIN_CRIT = np.array([[math.pi / 2], [-math.pi / 2]])  # float_ops.sin's (pmax, pmin)
+_COS_CRIT = np.array([[0.0], [math.pi]])
+
+
+def _trig_fast(x, fn, crit):
+    """float_ops._trig: both critical-point tests in one pass over (2, k) arrays."""
+    a, b = x
+    a = np.asarray(a, dtype=float)
+    same = b is a
+    b = a if same else np.asarray(b, dtype=float)
+    fa = fn(a)
+    if same:
+        t = np.abs(fa) * _CL0 + _GL0
+        lo, hi = fa - t, fa + t
+        aa = ab = np.abs(a)
+        g = _ENL0 * (1.0 + aa)
+        ea, eb = a - g, a + g
+    else:
+        fb = fn(b)
+        mlo, mhi = np.minimum(fa, fb), np.maximum(fa, fb)
+        lo = mlo - (np.abs(mlo) * _CL0 + _GL0)
+        hi = mhi + (np.abs(mhi) * _CL0 + _GL0)
+        aa, ab = np.abs(a), np.abs(b)
+        ea = a - _ENL0 * (1.0 + aa)
+        eb = b + _ENL0 * (1.0 + ab)
+    has = np.ceil((ea - crit) / _TWOPI0) <= np.floor((eb - crit) / _TWOPI0)  # rows: max, min
+    d = b - a
+    full = ~((d < _TWOPI0) & (aa <= _TRIG_MAX0) & (ab <= _TRIG_MAX0))
+    hi = np.where(has[0] | full, 1.0, np.minimum(hi, 1.0))
+    lo = np.where(has[1] | full, -1.0, np.maximum(lo, -1.0))
+    p = (a - a) + d if same else (a - a) + (b - b)  # b - b is a - a = d when same
+    return lo + p, hi + p
+
+
+def _sin_fast(x):
+    return _trig_fast(x, np.sin, _SIN_CRIT)
+
+
+def _cos_fast(x):
+    return _trig_fast(x, np.cos, _COS_CRIT)
+
+
+def _same_twice(x):
+    """float_ops.twice (exact): a point stays one array."""
+    if x[1] is x[0]:
+        t = 2.0 * x[0]
+        return t, t
+    return 2.0 * x[0], 2.0 * x[1]
+
+
+def _same_neg(x):
+    """float_ops.neg (exact): a point stays one array."""
+    if x[1] is x[0]:
+        t = -x[0]
+        return t, t
+    return -x[1], -x[0]
+
+
+def _div_fast(x, y):
+    """float_ops.div without its errstate (Tape.run has one)."""
+    a, b = x
+    c, d = y
+    ok = ((c > 0) | (d < 0)) & (np.abs(c) < INF) & (np.abs(d) < INF)
+    q1, q2, q3, q4 = a / c, a / d, b / c, b / d
+    lo = np.minimum(np.minimum(q1, q2), np.minimum(q3, q4))
+    hi = np.maximum(np.maximum(q1, q2), np.maximum(q3, q4))
+    return np.where(ok, round_down(lo), math.nan), np.where(ok, round_up(hi), math.nan)
+
+
+_FAST_RULES = {fo.sin: _sin_fast, fo.cos: _cos_fast, fo.twice: _same_twice, fo.neg: _same_neg,
+               fo.div: _div_fast}
 
 
 @dataclass
@@ -423,7 +517,8 @@ class FloatFunction:
         sel = select_outputs(self, output)
         X = np.atleast_2d(np.asarray(X, dtype=float))
         check_fpu()
-        zlo, zhi = self._z_arrays(X.T.copy(), X.T.copy())
+        Xt = X.T.copy()  # one array for both ends: the tape's fast rules see a point
+        zlo, zhi = self._z_arrays(Xt, Xt)
         lo, hi = self.kernel(sel).val.run(zlo, zhi)
         return lo.T, hi.T
 
