@@ -184,12 +184,47 @@ def _trig(x, fn, pmax, pmin):
     return lo + 0.0, hi + 0.0  # + p with p = 0: the same bits as the array rule
 
 
+_PIO2, _MPIO2, _PI = math.pi / 2, -math.pi / 2, math.pi
+
+
 def _sin(x):
-    return _trig(x, np.sin, math.pi / 2, -math.pi / 2)
+    return _trig(x, np.sin, _PIO2, _MPIO2)
 
 
 def _cos(x):
-    return _trig(x, np.cos, 0.0, math.pi)
+    return _trig(x, np.cos, 0.0, _PI)
+
+
+def _clamp(lo, hi, full, ea, eb, pmax, pmin):
+    """The end of float_ops._trig: +-1 where a critical point may be inside."""
+    hi = 1.0 if (full or _crit(ea, eb, pmax)) else _mn(hi, 1.0)
+    lo = -1.0 if (full or _crit(ea, eb, pmin)) else _mx(lo, -1.0)
+    return lo + 0.0, hi + 0.0
+
+
+def _sincos(a, b):
+    """(_sin((a, b)), _cos((a, b))) with the shared parts computed once."""
+    if not (_isfinite(a) and _isfinite(b)):
+        return (_NAN, _NAN), (_NAN, _NAN)
+    aa, ab = abs(a), abs(b)
+    ea = a - _ENL * (1.0 + aa)
+    eb = b + _ENL * (1.0 + ab)
+    full = not ((b - a) < _TWOPI and aa <= _TRIG_MAX and ab <= _TRIG_MAX)
+    out = []
+    for fn, pmax, pmin in ((np.sin, _PIO2, _MPIO2), (np.cos, 0.0, _PI)):
+        fa, fb = float(fn(a)), float(fn(b))
+        out.append(_clamp(_dnl(_mn(fa, fb)), _upl(_mx(fa, fb)), full, ea, eb, pmax, pmin))
+    return out
+
+
+def _trig_point(m, fn, pmax, pmin):
+    """_trig((m, m)) (one library call)."""
+    if not _isfinite(m):
+        return _NAN, _NAN
+    f = float(fn(m))
+    am = abs(m)
+    g = _ENL * (1.0 + am)
+    return _clamp(_dnl(f), _upl(f), not am <= _TRIG_MAX, m - g, m + g, pmax, pmin)
 
 
 def _fmax(x, y):
@@ -306,8 +341,11 @@ def _node(c, v, e, nlo, nhi, A=None):
         A = _absum(v)
     R = (A + e) * _S + _TINY
     lo = c - R
+    lo = lo - (abs(lo) + _RT) * _RC
     hi = c + R
-    return (c, v, e, _mx(lo - (abs(lo) + _RT) * _RC, nlo), _mn(hi + (abs(hi) + _RT) * _RC, nhi), A, R)
+    hi = hi + (abs(hi) + _RT) * _RC
+    # _mx(lo, nlo), _mn(hi, nhi) inline
+    return (c, v, e, lo if (lo > nlo or lo != lo) else nlo, hi if (hi < nhi or hi != hi) else nhi, A, R)
 
 
 def _a_interval(nat):
@@ -406,14 +444,17 @@ class _Linearized:
     def __init__(self, fn, dfn, dfn_of_range=None):
         self.fn, self.dfn, self.dfn_of_range = fn, dfn, dfn_of_range
 
+    def _parts(self, a, b, m):
+        """(fn((a, b)), fn((m, m)), the derivative's enclosure on (a, b))."""
+        nat = self.fn((a, b))
+        return nat, self.fn((m, m)), self.dfn((a, b)) if self.dfn_of_range is None else self.dfn_of_range(nat)
+
     def __call__(self, x):
         xc, xv, xe, a, b, _, _ = x
         m = _mn(_mx(xc, a), b)
-        nat = self.fn((a, b))
-        F0, F1 = self.fn((m, m))
+        nat, (F0, F1), (P0, P1) = self._parts(a, b, m)
         fm = 0.5 * F0 + 0.5 * F1
         er0 = _ru(_mx(F1 - fm, fm - F0))
-        P0, P1 = self.dfn((a, b)) if self.dfn_of_range is None else self.dfn_of_range(nat)
         s = 0.5 * P0 + 0.5 * P1
         dev = _ru(_mx(P1 - s, s - P0))
         dist = _ru(_mx(b - m, m - a))
@@ -430,6 +471,20 @@ class _Linearized:
         return _node(fb[0], [0.0] * len(v) if type(v) is list else 0.0, fb[2], nat[0], nat[1])
 
 
+class _LinearizedTrig(_Linearized):
+    """_Linearized(_sin, _cos) or _Linearized(_cos, _d_cos), the library calls shared."""
+
+    def __init__(self, is_sin):
+        super().__init__(_sin if is_sin else _cos, _cos if is_sin else _d_cos)
+        self.is_sin = is_sin
+
+    def _parts(self, a, b, m):
+        sr, cr = _sincos(a, b)
+        if self.is_sin:
+            return sr, _trig_point(m, np.sin, _PIO2, _MPIO2), cr
+        return cr, _trig_point(m, np.cos, 0.0, _PI), (-sr[1], -sr[0])
+
+
 _a_inv = _Linearized(_inv, None, _d_inv_of_range)
 
 
@@ -440,8 +495,8 @@ def _a_div(x, y):
 
 
 _A_UNARY = {fo.neg: _a_neg, fo.twice: _a_twice, fo.sq: _a_sq, fo.inv: _a_inv,
-            fo.sqrt: _Linearized(_sqrt, None, _d_sqrt_of_range), fo.sin: _Linearized(_sin, _cos),
-            fo.cos: _Linearized(_cos, _d_cos)}
+            fo.sqrt: _Linearized(_sqrt, None, _d_sqrt_of_range), fo.sin: _LinearizedTrig(True),
+            fo.cos: _LinearizedTrig(False)}
 _A_BINARY = {fo.add: _a_add, fo.sub: _a_sub, fo.mul: _a_mul, fo.div: _a_div}
 
 

@@ -1,0 +1,202 @@
+"""The float engine's small-batch paths give the bits of its array paths.
+
+``float_scalar`` bounds tiny batches in Python floats, ``float_tape``'s fast
+interval rules replace some of ``float_ops``'s, and ``float_bb`` prunes seed
+points by their float values: none may change a number. Each test compares
+against the independent implementation it replaces (the array path, the
+one-object-per-node affine reference, ``float_ops``'s rules), bit for bit
+(sign bits included), on seeded random graphs and boxes.
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from dracon.verify.certify import float_affine, float_ops, float_scalar, float_tape
+from dracon.verify.certify.float_bb import certified_max
+from dracon.verify.certify.float_tape import FloatFunction
+
+
+def _same(a, b):
+    """Bit-for-bit equality of float arrays (NaN equal to NaN, -0 unlike +0)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return a.shape == b.shape and np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b))
+
+
+def _random_expr(rng, x, depth, minmax=True):
+    """A random scalar SX graph over ``x`` from the operations float_scalar has rules for
+    (fmax / fmin only if ``minmax``: their derivatives are comparisons, which it has not)."""
+    if depth == 0 or rng.random() < 0.15:
+        return x[int(rng.integers(x.numel()))] if rng.random() < 0.8 else ca.SX(float(rng.normal()))
+    a = _random_expr(rng, x, depth - 1, minmax)
+    op = int(rng.integers(12 if minmax else 10))
+    op = op if minmax or op < 4 else op + 2
+    if op < 6:
+        b = _random_expr(rng, x, depth - 1, minmax)
+        return [a + b, a - b, a * b, a / (2.5 + ca.cos(b)), ca.fmax(a, b), ca.fmin(a, b)][op]
+    return [ca.sin(a), ca.cos(a), ca.sqrt(1.0 + a * a), a ** 2, ca.fabs(a), 3.7 * a - 2.0 / (1.5 + ca.sin(a))][op - 6]
+
+
+def _random_function(seed, n=2, m=2, depth=4, minmax=True):
+    rng = np.random.default_rng(seed)
+    x = ca.SX.sym("x", n)
+    y = ca.vertcat(*[_random_expr(rng, x, depth, minmax) for _ in range(m)])
+    return FloatFunction.from_expr(y, x)
+
+
+def _random_cells(rng, n, k, scale):
+    a = rng.normal(size=(k, n)) * scale
+    w = np.abs(rng.normal(size=(k, n))) * scale * rng.choice([0.0, 1e-6, 0.1, 1.0], size=(k, n))
+    return a, a + w
+
+
+def _array_path(monkeypatch, *args):
+    monkeypatch.setattr(float_scalar, "SMALL_CELLS", -1)  # evaluate_cells takes its array path
+    r = float_tape.evaluate_cells(*args)
+    monkeypatch.undo()
+    return r
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_small_batch_same_bits_as_array_path(seed, monkeypatch):
+    # tolerance: none (bit for bit, every field of the cell bounds)
+    F = _random_function(seed)
+    rng = np.random.default_rng(100 + seed)
+    checked = 0
+    for affine in ("full", False):
+        F.affine = affine
+        for trial in range(4):
+            sel = (0, 1) if trial % 2 else (1,)
+            kern = F.kernel(sel)
+            lo1, hi1 = _random_cells(rng, F.n, 2, [0.3, 1.0, 4.0][trial % 3])
+            if trial == 3:
+                hi1[0, 0] = lo1[0, 0]  # a cell of zero width in one dimension
+            lo, hi = np.vstack([lo1, lo1[:1]]), np.vstack([hi1, hi1[:1]])  # two distinct cells, one twice
+            ck = rng.integers(len(sel), size=3)
+            cs = rng.choice([1.0, -1.0], size=3)
+            for centred in (True, False):
+                if not float_scalar.usable(kern, F.n, centred, affine):
+                    continue
+                small = float_tape.evaluate_cells(F, kern, lo, hi, ck, cs, centred)
+                ref = _array_path(monkeypatch, F, kern, lo, hi, ck, cs, centred)
+                for name in ("blo", "bhi", "ub", "c", "clo", "chi", "score", "inc", "dec", "flat"):
+                    assert _same(getattr(small, name), getattr(ref, name)), (seed, affine, trial, centred, name)
+                checked += 1
+    assert checked >= 8  # the natural form always has rules here (the centred one where J has)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_affine_cell_matches_reference(seed):
+    # the one-object-per-node affine reference (float_affine.run_affine_reference); bit for bit
+    F = _random_function(seed, n=3, m=1, depth=5, minmax=False)
+    kern = F.kernel((0,))
+    assert float_scalar.supported(kern.full)
+    rng = np.random.default_rng(seed)
+    for _ in range(5):
+        lo, hi = _random_cells(rng, F.n, 1, 1.0)
+        ylo, yhi = float_scalar.run_affine_cell(kern.full, lo[0].tolist(), hi[0].tolist(), F.n)
+        rlo, rhi = float_affine.run_affine_reference(kern.full, lo.T.copy(), hi.T.copy(), F.n)
+        assert _same(ylo, rlo[:, 0]) and _same(yhi, rhi[:, 0])
+        ilo, ihi = float_scalar.run_interval(kern.val, lo[0].tolist(), hi[0].tolist())
+        tlo, thi = kern.val.run(lo.T.copy(), hi.T.copy())
+        assert _same(ilo, tlo[:, 0]) and _same(ihi, thi[:, 0])
+
+
+def test_fast_tape_rules_match_float_ops():
+    # float_tape's replacements of float_ops's rules, on intervals with NaN, inf, zero width,
+    # huge arguments and both ends one array; bit for bit
+    rng = np.random.default_rng(7)
+    pairs = [(float_ops.sin, float_tape._sin_fast), (float_ops.cos, float_tape._cos_fast),
+             (float_ops.twice, float_tape._same_twice), (float_ops.neg, float_tape._same_neg)]
+    for trial in range(40):
+        scale = 10.0 ** int(rng.integers(-3, 8))
+        a = rng.normal(size=64) * scale
+        b = a + np.abs(rng.normal(size=64)) * scale * rng.choice([0.0, 1e-9, 1.0, 10.0], size=64)
+        a[::17], b[::13] = np.nan, np.inf
+        c = rng.normal(size=64) * scale
+        d = c + np.abs(rng.normal(size=64)) * scale
+        with np.errstate(all="ignore"):
+            for f, g in pairs:
+                for x in ((a, b), (a, a)):
+                    assert all(_same(u, v) for u, v in zip(f(x), g(x)))
+            assert all(_same(u, v) for u, v in zip(float_ops.div((a, b), (c, d)), float_tape._div_fast((a, b), (c, d))))
+
+
+def test_numpy_sin_of_a_float_is_the_array_value():
+    # float_scalar calls np.sin / np.cos on Python floats; the array path on arrays: the same
+    # function? (seeded sample over the range the trig rules use, 2^20); bit for bit
+    rng = np.random.default_rng(3)
+    X = np.concatenate([rng.uniform(-7, 7, 3000), rng.uniform(-2.0**20, 2.0**20, 1000)])
+    for fn in (np.sin, np.cos):
+        assert _same(fn(X), [float(fn(float(t))) for t in X])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_float_objective_bounds_attained_values(seed):
+    # the pruning rule's premise: at a point, the interval's attained value (lo, or
+    # max(lo, -hi) for |y|) never exceeds the plain-float value along the tape
+    F = _random_function(seed, n=2, m=2)
+    kern = F.kernel((0, 1))
+    rng = np.random.default_rng(seed)
+    P = rng.normal(size=(300, 2)) * 2.0
+    lo, hi = F.eval_points(P, output=(0, 1))
+    for absolute in (False, True):
+        g = float_scalar.float_objective(kern.val, P, [], absolute)
+        with np.errstate(invalid="ignore"):
+            att = np.maximum(lo, -hi) if absolute else lo
+        att = np.where(np.isfinite(lo) & np.isfinite(hi), att, -np.inf).max(axis=1)
+        assert np.all(np.isnan(g) | (att <= g))
+
+
+def test_certified_max_unchanged_by_the_small_paths(monkeypatch):
+    # a 2-cell search (the paper's Ebar kind: a rational function of cos q) and a longer one,
+    # with every new path switched off as the reference; bit for bit
+    q = ca.SX.sym("q", 2)
+    y1 = (1000.0 * (-309.0 - 328.5 * ca.cos(q[1]))) / (132370.875 - 53956.125 * ca.cos(2 * q[1]))
+    y2 = ca.sin(q[0]) * ca.cos(q[1]) + 0.3 * q[0] * q[1] ** 2
+    box = (np.array([-0.1, -0.1]), np.array([1.6, 1.6]))
+    results = []
+    for switched_off in (False, True):
+        if switched_off:
+            monkeypatch.setattr(float_scalar, "SMALL_CELLS", -1)
+            monkeypatch.setattr(float_scalar, "float_objective", lambda *a: None)
+        out = []
+        for y, absolute in ((y1, True), (y2, False)):
+            F = FloatFunction.from_expr(y, q)
+            r = certified_max(F, *box, absolute=absolute, gap=1e-3)
+            out.append((r.lower, r.upper, r.work, tuple(r.witness), r.value_float))
+        results.append(out)
+    assert results[0] == results[1]
+    assert results[0][1][2] > 4  # the second search runs more than a round (not only tiny batches)
+
+
+def test_eval_float_buffer_and_pickling():
+    # the CasADi function buffer gives the call's values (exact), and a function that has
+    # used it still pickles (the buffer is dropped and made again)
+    F = _random_function(5, n=2, m=2)
+    x = np.array([0.3, -1.2])
+    ref = np.asarray(F._ffun(x, F._pfloat), dtype=float).ravel()
+    assert _same(F.eval_float(x), ref)
+    with ca.global_pickle_context():  # as parallel.py ships a back end
+        data = pickle.dumps(F)
+    with ca.global_unpickle_context():
+        G = pickle.loads(data)
+    assert _same(G.eval_float(x), ref)
+
+
+def test_seed_sample_is_the_generators():
+    # the cached (seed, n) sample of seed_points is what a fresh generator draws; exact
+    from dracon.verify.certify.float_bb import FloatBackend
+
+    F = _random_function(1, n=3, m=1)
+    be = FloatBackend(F, (0,), False, True, seed=0)
+    lo, hi = np.zeros(3), np.array([1.0, 2.0, 3.0])
+    P = be.seed_points(lo, hi, None)
+    U = np.random.default_rng(0).random((256, 3))
+    assert _same(P[-256:], lo + (hi - lo) * U)
+    assert math.isfinite(P.sum())
