@@ -209,15 +209,25 @@ class _DraconAlone:
                                           gap=0.01)
 
 
+_LIBM = None
+
+
 def _round_to_nearest():
     """IBEX leaves the FPU in a directed rounding mode (already on import:
     upward): set round-to-nearest back (dracon's float arithmetic checks the
     mode and refuses to run otherwise; CasADi folds constants while building
     expressions, so they must not be built under another mode either)."""
-    import ctypes
-    import ctypes.util
+    global _LIBM
+    if _LIBM is None:
+        # found once: ctypes.util.find_library runs ldconfig in a subprocess,
+        # and the fork leaves this process's pages copy-on-write, which made
+        # the next timed run (dracon's, right after this reset) pay a page
+        # fault per page it wrote (+0.2-0.4 ms on the 2-cell rows)
+        import ctypes
+        import ctypes.util
 
-    ctypes.CDLL(ctypes.util.find_library("m")).fesetround(0)  # FE_TONEAREST on x86-64 and aarch64
+        _LIBM = ctypes.CDLL(ctypes.util.find_library("m"))
+    _LIBM.fesetround(0)  # FE_TONEAREST on x86-64 and aarch64
 
 
 def _repeats(seconds):

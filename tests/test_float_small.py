@@ -111,8 +111,8 @@ def test_fast_tape_rules_match_float_ops():
     # float_tape's replacements of float_ops's rules, on intervals with NaN, inf, zero width,
     # huge arguments and both ends one array; bit for bit
     rng = np.random.default_rng(7)
-    pairs = [(float_ops.sin, float_tape._sin_fast), (float_ops.cos, float_tape._cos_fast),
-             (float_ops.twice, float_tape._same_twice), (float_ops.neg, float_tape._same_neg)]
+    unary = [(f, g) for f, g in float_tape.FAST_RULES.items() if f is not float_ops.div]
+    assert len(unary) == 4
     for trial in range(40):
         scale = 10.0 ** int(rng.integers(-3, 8))
         a = rng.normal(size=64) * scale
@@ -121,10 +121,10 @@ def test_fast_tape_rules_match_float_ops():
         c = rng.normal(size=64) * scale
         d = c + np.abs(rng.normal(size=64)) * scale
         with np.errstate(all="ignore"):
-            for f, g in pairs:
+            for f, g in unary:
                 for x in ((a, b), (a, a)):
                     assert all(_same(u, v) for u, v in zip(f(x), g(x)))
-            assert all(_same(u, v) for u, v in zip(float_ops.div((a, b), (c, d)), float_tape._div_fast((a, b), (c, d))))
+            assert all(_same(u, v) for u, v in zip(float_ops.div((a, b), (c, d)), float_tape.FAST_RULES[float_ops.div]((a, b), (c, d))))
 
 
 def test_numpy_sin_of_a_float_is_the_array_value():
@@ -176,17 +176,19 @@ def test_certified_max_unchanged_by_the_small_paths(monkeypatch):
 
 
 def test_eval_float_buffer_and_pickling():
-    # the CasADi function buffer gives the call's values (exact), and a function that has
+    # the CasADi function buffer gives a plain call's values (exact), and a function that has
     # used it still pickles (the buffer is dropped and made again)
-    F = _random_function(5, n=2, m=2)
-    x = np.array([0.3, -1.2])
-    ref = np.asarray(F._ffun(x, F._pfloat), dtype=float).ravel()
-    assert _same(F.eval_float(x), ref)
+    x = ca.SX.sym("x", 2)
+    y = ca.vertcat(ca.sin(x[0]) * x[1] / (2 + ca.cos(x[1])), x[0] ** 2 - 0.1 * x[1])
+    F = FloatFunction.from_expr(y, x)
+    x0 = np.array([0.3, -1.2])
+    ref = np.asarray(ca.Function("f", [x], [y])(x0), dtype=float).ravel()
+    assert _same(F.eval_float(x0), ref)
     with ca.global_pickle_context():  # as parallel.py ships a back end
         data = pickle.dumps(F)
     with ca.global_unpickle_context():
         G = pickle.loads(data)
-    assert _same(G.eval_float(x), ref)
+    assert _same(G.eval_float(x0), ref)
 
 
 def test_seed_sample_is_the_generators():

@@ -119,7 +119,21 @@ a group of equal instructions at a time
 time; both perform the float operations of the one-object-per-node
 reference (``float_affine.run_affine_reference``) in the same order and give
 its bits, so the path taken (which depends on the batch size, hence on how
-the cells are shared among workers) never changes a number.
+the cells are shared among workers) never changes a number. Batches of at
+most two distinct cells in at most 7 dimensions (the root and first round of
+a search that closes at once) are bounded in Python floats by
+:mod:`dracon.verify.certify.float_scalar`: the same rules operation for
+operation (IEEE +, -, *, /, sqrt round the same in Python as in numpy;
+``np.sin`` / ``np.cos`` of a float are the array functions), the same bits.
+
+*Seed points.* A ``"max"`` search takes from its seed points only the
+largest attained value and the first point holding it. Along the value
+tape in plain floats each output's value lies in its enclosure at the point
+(round-to-nearest is monotone, every interval rule contains the rounded
+result of its operation at operands inside its operand intervals), so the
+float objective bounds the attained value; only the points whose float
+objective is not below the attained value of the best of them are enclosed
+(``float_bb``), and the result is that of enclosing all of them, bit for bit.
 
 *Branch and bound.* Why the search is sound: :mod:`dracon.verify.certify.branch`
 (the attained values it uses are lower endpoints of interval evaluations at

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 
+import casadi as ca
 import numpy as np
 
 from dracon.verify.certify import float_ops as fo
@@ -251,8 +252,9 @@ def _sign(x):
 
 
 _UNARY = {fo.neg: _neg, fo.twice: _twice, fo.sq: _sq, fo.fabs: _fabs, fo.inv: _inv, fo.sqrt: _sqrt,
-          fo.sin: _sin, fo.cos: _cos, fo._sign: _sign}
-_BINARY = {fo.add: _add, fo.sub: _sub, fo.mul: _mul, fo.div: _div, fo._fmax: _fmax, fo._fmin: _fmin}
+          fo.sin: _sin, fo.cos: _cos, fo.UNARY_RULES[ca.OP_SIGN]: _sign}
+_BINARY = {fo.add: _add, fo.sub: _sub, fo.mul: _mul, fo.div: _div, fo.BINARY_RULES[ca.OP_FMAX]: _fmax,
+           fo.BINARY_RULES[ca.OP_FMIN]: _fmin}
 
 
 def supported(tape):
@@ -553,7 +555,7 @@ def run_affine_cell(tape, zlo, zhi, n):
 _FLOAT_UNARY = {fo.neg: np.negative, fo.twice: lambda x: 2.0 * x, fo.sq: lambda x: x * x, fo.fabs: np.abs,
                 fo.inv: lambda x: 1.0 / x, fo.sqrt: np.sqrt, fo.sin: np.sin, fo.cos: np.cos}
 _FLOAT_BINARY = {fo.add: np.add, fo.sub: np.subtract, fo.mul: np.multiply, fo.div: np.divide,
-                 fo._fmax: np.maximum, fo._fmin: np.minimum}
+                 fo.BINARY_RULES[ca.OP_FMAX]: np.maximum, fo.BINARY_RULES[ca.OP_FMIN]: np.minimum}
 
 
 def float_objective(tape, P, plo, absolute):

@@ -48,7 +48,7 @@ from dracon.verify.certify.float_ops import (
     check_fpu,
 )
 
-__all__ = ["FloatFunction"]
+__all__ = ["FloatFunction", "FAST_RULES"]
 
 
 # ---------------------------------------------------------------------------
@@ -120,7 +120,7 @@ class Tape:
     def run(self, zlo, zhi):
         """(n_out, k) enclosures ``lo``, ``hi`` from (n_in, k) input arrays.
 
-        A few rules are replaced by :data:`_FAST_RULES` (the same bits; one
+        A few rules are replaced by :data:`FAST_RULES` (the same bits; one
         errstate for the whole tape instead of one per rule, and the points
         of a degenerate interval passed as one array computed once).
         """
@@ -128,7 +128,7 @@ class Tape:
         w = [None] * self.nw
         ylo = np.zeros((self.n_out, k))
         yhi = np.zeros((self.n_out, k))
-        fast = _FAST_RULES
+        fast = FAST_RULES
         with np.errstate(all="ignore"):
             for kind, o, a, b in self.ops:
                 if kind == K_BINARY:
@@ -234,7 +234,8 @@ def _div_fast(x, y):
     return np.where(ok, round_down(lo), math.nan), np.where(ok, round_up(hi), math.nan)
 
 
-_FAST_RULES = {fo.sin: _sin_fast, fo.cos: _cos_fast, fo.twice: _same_twice, fo.neg: _same_neg,
+#: float_ops rule -> its faster form in Tape.run (the same bits; tests/test_float_small.py)
+FAST_RULES = {fo.sin: _sin_fast, fo.cos: _cos_fast, fo.twice: _same_twice, fo.neg: _same_neg,
                fo.div: _div_fast}
 
 
