@@ -154,25 +154,32 @@ def test_float_objective_bounds_attained_values(seed):
 
 
 def test_certified_max_unchanged_by_the_small_paths(monkeypatch):
-    # a 2-cell search (the paper's Ebar kind: a rational function of cos q) and a longer one,
-    # with every new path switched off as the reference; bit for bit
+    # 2-cell searches (the paper's Ebar kind: a rational function of cos q), a monotone one
+    # (faces), a 2-output one and longer ones, with every new path switched off as the
+    # reference; bit for bit
+    from dracon.verify.certify.float_bb import FloatBackend
+
     q = ca.SX.sym("q", 2)
-    y1 = (1000.0 * (-309.0 - 328.5 * ca.cos(q[1]))) / (132370.875 - 53956.125 * ca.cos(2 * q[1]))
-    y2 = ca.sin(q[0]) * ca.cos(q[1]) + 0.3 * q[0] * q[1] ** 2
+    ebar = (1000.0 * (-309.0 - 328.5 * ca.cos(q[1]))) / (132370.875 - 53956.125 * ca.cos(2 * q[1]))
+    cases = [(ebar, True, None), (ca.sin(q[0]) * ca.cos(q[1]) + 0.3 * q[0] * q[1] ** 2, False, None),
+             (ca.exp(0.1 * q[0]) + q[1], False, None), (ca.vertcat(ebar, ca.cos(q[0]) * q[1]), True, [0, 1]),
+             (ca.sqrt(2.0 + ca.sin(3 * q[0] * q[1])), True, None),
+             (ca.sin(5 * q[0]) * ca.cos(4 * q[1]) + q[0] * q[1] / (3.0 + q[0]), False, None)]
     box = (np.array([-0.1, -0.1]), np.array([1.6, 1.6]))
     results = []
     for switched_off in (False, True):
         if switched_off:
             monkeypatch.setattr(float_scalar, "SMALL_CELLS", -1)
             monkeypatch.setattr(float_scalar, "float_objective", lambda *a: None)
+            monkeypatch.setattr(FloatBackend, "SMALL_FINISH", 0)
         out = []
-        for y, absolute in ((y1, True), (y2, False)):
+        for y, absolute, output in cases:
             F = FloatFunction.from_expr(y, q)
-            r = certified_max(F, *box, absolute=absolute, gap=1e-3)
-            out.append((r.lower, r.upper, r.work, tuple(r.witness), r.value_float))
+            r = certified_max(F, *box, absolute=absolute, output=output, gap=1e-4)
+            out.append((r.lower, r.upper, r.work, r.open_cells, tuple(r.witness), r.value_float))
         results.append(out)
     assert results[0] == results[1]
-    assert results[0][1][2] > 4  # the second search runs more than a round (not only tiny batches)
+    assert results[0][0][2] == 2 and max(r[2] for r in results[0]) > 20  # tiny and longer searches
 
 
 def test_eval_float_buffer_and_pickling():

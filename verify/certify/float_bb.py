@@ -50,6 +50,9 @@ class FloatBackend:
     pool (``components``), so a cell is bisected for the part that needs it.
     """
 
+    #: most cells whose evaluation ends in Python floats (one output; the same values)
+    SMALL_FINISH = 4
+
     def __init__(self, fun, sel, absolute, centred, seed=0, prune=False):
         self.fun, self.sel, self.absolute, self.centred, self.seed = fun, sel, absolute, centred, seed
         #: "max" searches: points_lower skips the seed points that cannot hold the best value
@@ -172,6 +175,8 @@ class FloatBackend:
             ev = self._batch(self.kern, lo, hi, self.comps_k[comp], self.comps_s[comp], self.centred)
         else:
             ev = evaluate_cells(self.fun, self.kern, lo, hi, self.comps_k[comp], self.comps_s[comp], self.centred)
+        if comp.size <= self.SMALL_FINISH and len(self.sel) == 1:
+            return self._finish_small(lo, hi, comp, ev)
         clo, chi = lo.copy(), hi.copy()
         dirty = np.zeros(comp.size, dtype=bool)
         if self.use_mono:
@@ -188,6 +193,36 @@ class FloatBackend:
         return Evaluated(clo, chi, ev.ub, np.ones(comp.size, dtype=bool), dirty, score, ev.c, vals,
                          int(comp.size))
 
+    def _finish_small(self, lo, hi, comp, ev):
+        """The end of :meth:`evaluate` for a few cells and one output, in Python
+        floats (selections and the one-entry objective rule: the same values)."""
+        k = comp.size
+        L, H, sc = lo.tolist(), hi.tolist(), ev.score.tolist()
+        inc, dec, flat = ev.inc.tolist(), ev.dec.tolist(), ev.flat.tolist()
+        dirty = [False] * k
+        if self.use_mono:
+            for j in range(k):
+                up = inc[j]
+                down = [p or q for p, q in zip(dec[j], flat[j])]
+                dirty[j] = any(up) or any(down)
+                lj, hj = L[j], H[j]
+                lj = [b if u else a for a, b, u in zip(lj, hj, up)]
+                H[j] = [a if w else b for a, b, w in zip(lj, hj, down)]
+                L[j] = lj
+        score = [[t if b > a else 0.0 for a, b, t in zip(lj, hj, sj)] for lj, hj, sj in zip(L, H, sc)]
+        vals = []
+        for a, b in zip(ev.clo[:, 0].tolist(), ev.chi[:, 0].tolist()):
+            if math.isfinite(a) and math.isfinite(b):
+                vals.append(float(np.maximum(a, -b)) if self.absolute else a)
+            else:
+                vals.append(-_INF)
+        vals = np.array(vals)
+        self._keep_best(ev.c, vals, ev.clo, ev.chi)
+        n = lo.shape[1]
+        return Evaluated(np.array(L, dtype=float).reshape(k, n), np.array(H, dtype=float).reshape(k, n), ev.ub,
+                         np.ones(k, dtype=bool), np.array(dirty, dtype=bool), np.array(score, dtype=float).reshape(k, n),
+                         ev.c, vals, int(k))
+
     def choose_split(self, lo, hi, score):
         """The dimension of largest score, if positive and splittable, else -1."""
         d = np.argmax(score, axis=1)
@@ -197,7 +232,12 @@ class FloatBackend:
         return np.where((score[ar, d] > 0) & (a < mid) & (mid < b), d, -1)
 
     def objective_float(self, x):
-        y = self.fun.eval_float(x)[list(self.sel)]
+        y = self.fun.eval_float(x)
+        if len(self.sel) == 1:  # the max of one value: the value
+            v = float(y[self.sel[0]])
+            v = abs(v) if self.absolute else v
+            return v if math.isfinite(v) else math.nan
+        y = y[list(self.sel)]
         if self.absolute:
             y = np.abs(y)
         return float(np.max(y)) if np.all(np.isfinite(y)) else math.nan
@@ -208,6 +248,12 @@ class FloatBackend:
             # not the kept point: evaluate (the same tape, so the same bits)
             plo, phi = self.fun.eval_points(np.atleast_2d(x), output=self.sel)
             plo, phi = plo[0], phi[0]
+        if len(plo) == 1:  # one output: the rule below on floats
+            a, b = float(plo[0]), float(phi[0])
+            if not self.absolute:
+                return a, b
+            lo_ = 0.0 if (a <= 0 and b >= 0) else float(np.minimum(abs(a), abs(b)))
+            return lo_, float(np.maximum(abs(a), abs(b)))
         if self.absolute:
             with np.errstate(invalid="ignore"):
                 lo_ = np.where((plo <= 0) & (phi >= 0), 0.0, np.minimum(np.abs(plo), np.abs(phi)))

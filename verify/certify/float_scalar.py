@@ -306,6 +306,8 @@ def run_interval(tape, zlo, zhi):
 
 def _absum(v):
     if type(v) is list:
+        if len(v) == 1:
+            return abs(v[0]) * _S + _TINY
         s = abs(v[0])
         for t in v[1:]:
             s = s + abs(t)
@@ -313,21 +315,32 @@ def _absum(v):
     return abs(v)
 
 
-def _rnd(*terms):
-    """float_ops.affine_rounding."""
-    s = terms[0] * _E
-    for t in terms[1:]:
-        s = s + t * _E
-    return (s * _S + _TINY) + _TINY
+# float_ops.affine_rounding of 2, 3 and 4 magnitudes (its sum, in its order)
+
+
+def _rnd2(a, b):
+    return ((a * _E + b * _E) * _S + _TINY) + _TINY  # _rnd(a, b)
+
+
+def _rnd3(a, b, c):
+    return (((a * _E + b * _E) + c * _E) * _S + _TINY) + _TINY  # _rnd(a, b, c)
+
+
+def _rnd4(a, b, c, d):
+    return ((((a * _E + b * _E) + c * _E) + d * _E) * _S + _TINY) + _TINY  # _rnd(a, b, c, d)
 
 
 def _vadd(x, y):
+    if type(x) is list and len(x) == 1:
+        return [x[0] + y[0]] if type(y) is list else [x[0] + y]
     if type(x) is list:
         return [p + q for p, q in zip(x, y)] if type(y) is list else [p + y for p in x]
     return [x + q for q in y] if type(y) is list else x + y
 
 
 def _vsub(x, y):
+    if type(x) is list and len(x) == 1:
+        return [x[0] - y[0]] if type(y) is list else [x[0] - y]
     if type(x) is list:
         return [p - q for p, q in zip(x, y)] if type(y) is list else [p - y for p in x]
     return [x - q for q in y] if type(y) is list else x - y
@@ -335,7 +348,9 @@ def _vsub(x, y):
 
 def _vscale(s, v):
     """s * v (the scalar on the left, as in the array code)."""
-    return [s * t for t in v] if type(v) is list else s * v
+    if type(v) is list:
+        return [s * v[0]] if len(v) == 1 else [s * t for t in v]
+    return s * v
 
 
 def _node(c, v, e, nlo, nhi, A=None):
@@ -360,14 +375,14 @@ def _a_interval(nat):
 def _a_add(x, y):
     xc, xv, xe, xlo, xhi, xA, _ = x
     yc, yv, ye, ylo, yhi, yA, _ = y
-    e = ((xe + ye) + _rnd(abs(xc), abs(yc), xA, yA)) * _S + _TINY
+    e = ((xe + ye) + _rnd4(abs(xc), abs(yc), xA, yA)) * _S + _TINY
     return _node(xc + yc, _vadd(xv, yv), e, _rd(xlo + ylo), _ru(xhi + yhi))
 
 
 def _a_sub(x, y):
     xc, xv, xe, xlo, xhi, xA, _ = x
     yc, yv, ye, ylo, yhi, yA, _ = y
-    e = ((xe + ye) + _rnd(abs(xc), abs(yc), xA, yA)) * _S + _TINY
+    e = ((xe + ye) + _rnd4(abs(xc), abs(yc), xA, yA)) * _S + _TINY
     return _node(xc - yc, _vsub(xv, yv), e, _rd(xlo - yhi), _ru(xhi - ylo))
 
 
@@ -386,7 +401,7 @@ def _a_mulc(x, k):
     c = xc * k
     v = _vscale(k, xv)
     A = _absum(v)
-    e = (((xe * abs(k)) * _S + _TINY) + _rnd(abs(c), A)) * _S + _TINY
+    e = (((xe * abs(k)) * _S + _TINY) + _rnd2(abs(c), A)) * _S + _TINY
     nlo, nhi = _mulc((xlo, xhi), k)
     return _node(c, v, e, nlo, nhi, A)
 
@@ -399,7 +414,7 @@ def _a_divc(x, k):
     c = xc / k
     v = [t / k for t in xv] if type(xv) is list else xv / k
     A = _absum(v)
-    e = (((xe / abs(k)) * _S + _TINY) + _rnd(abs(c), A)) * _S + _TINY
+    e = (((xe / abs(k)) * _S + _TINY) + _rnd2(abs(c), A)) * _S + _TINY
     return _node(c, v, e, nat[0], nat[1], A)
 
 
@@ -411,7 +426,7 @@ def _a_mul(x, y):
     b = _vscale(yc, xv)
     v = _vadd(a, b)
     e = ((((abs(xc) * ye) * _S + _TINY) + ((abs(yc) * xe) * _S + _TINY) + ((rx * ry) * _S + _TINY)
-          + _rnd(abs(c), _absum(a), _absum(b))) * _S + _TINY)
+          + _rnd3(abs(c), _absum(a), _absum(b))) * _S + _TINY)
     nlo, nhi = _mul((xlo, xhi), (ylo, yhi))
     return _node(c, v, e, nlo, nhi)
 
@@ -423,7 +438,7 @@ def _a_sq(x):
     h = 0.5 * ((rx * rx) * _S + _TINY)
     c = c0 + h
     A = _absum(v)
-    e = ((((2.0 * abs(xc)) * xe) * _S + _TINY) + h + _rnd(abs(c0), abs(h), A)) * _S + _TINY
+    e = ((((2.0 * abs(xc)) * xe) * _S + _TINY) + h + _rnd3(abs(c0), abs(h), A)) * _S + _TINY
     nlo, nhi = _sq((xlo, xhi))
     return _node(c, v, e, nlo, nhi, A)
 
@@ -466,7 +481,7 @@ class _Linearized:
         A = _absum(v)
         sa = abs(s)
         e = (((((sa * xe) * _S + _TINY) + er0 + ((dev * dist) * _S + _TINY)
-               + _rnd(abs(fm), abs(sd), abs(c), A)) + ((sa * abs(xc - m)) * _S + _TINY) * _E) * _S + _TINY)
+               + _rnd4(abs(fm), abs(sd), abs(c), A)) + ((sa * abs(xc - m)) * _S + _TINY) * _E) * _S + _TINY)
         if _isfinite(c) and _isfinite(e) and _isfinite(dev) and _isfinite(dist):
             return _node(c, v, e, nat[0], nat[1], A)
         fb = _a_interval(nat)
@@ -710,9 +725,10 @@ def evaluate_small(kern, lo, hi, comp_k, comp_s, centred, plo, phi, affine="full
     L, H = lo.tolist(), hi.tolist()
     rows, signs = comp_k.tolist(), comp_s.tolist()
     acts = [[b - a > 0 for a, b in zip(lj, hj)] for lj, hj in zip(L, H)]
-    active_any = [any(col) for col in zip(*acts)]
+    active_any = [any(col) for col in zip(*acts)] if k > 1 else acts[0]
     cells = {}
-    fl, cs, cl, ch, sc, bl = [], [], [], [], [], []
+    flo, blo_ = [], []
+    no = [False] * n
     for j in range(k):
         lj, hj, act = L[j], H[j], acts[j]
         key = (tuple(lj), tuple(hj))
@@ -732,18 +748,15 @@ def evaluate_small(kern, lo, hi, comp_k, comp_s, centred, plo, phi, affine="full
             blo, bhi, inc, dec, flat, score = _mean_value_item(
                 cell.Flo, cell.Fhi, (cell.yclo[r], cell.ychi[r]), (nlo, nhi), lj, hj, cell.c, r, s, ms,
                 active_any, score)
-            bl.append((inc, dec, flat))
+            blo_.append(inc + dec + flat)
         else:
-            bl.append(([False] * n,) * 3)
+            blo_.append(no * 3)
         blo = blo if ok else -_INF
         bhi = bhi if ok else _INF
-        fl.append((blo, bhi, bhi if s > 0 else -blo))
-        cs.append(cell.c)
-        cl.append(cell.yclo)
-        ch.append(cell.ychi)
-        sc.append(score)
-    F = np.array(fl, dtype=float).T.copy()
-    B = np.array(bl, dtype=bool)  # (k, 3, n)
-    return (F[0], F[1], F[2], np.array(cs, dtype=float).reshape(k, n), np.array(cl, dtype=float).reshape(k, ms),
-            np.array(ch, dtype=float).reshape(k, ms), np.array(sc, dtype=float).reshape(k, n),
-            B[:, 0].copy(), B[:, 1].copy(), B[:, 2].copy())
+        flo.append([blo, bhi, bhi if s > 0 else -blo] + cell.c + cell.yclo + cell.ychi + score)
+    # one array per type; the fields are its column blocks (read only downstream)
+    F = np.array(flo, dtype=float).reshape(k, 3 + 2 * n + 2 * ms)
+    B = np.array(blo_, dtype=bool).reshape(k, 3 * n)
+    c0, s0 = 3 + n + 2 * ms, 3 + n
+    return (F[:, 0], F[:, 1], F[:, 2], F[:, 3:3 + n], F[:, s0:s0 + ms], F[:, s0 + ms:c0], F[:, c0:],
+            B[:, :n], B[:, n:2 * n], B[:, 2 * n:])
