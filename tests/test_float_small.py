@@ -30,16 +30,18 @@ def _same(a, b):
 
 def _random_expr(rng, x, depth, minmax=True):
     """A random scalar SX graph over ``x`` from the operations float_scalar has rules for
-    (fmax / fmin only if ``minmax``: their derivatives are comparisons, which it has not)."""
+    (fmax / fmin / sign only if ``minmax``: the derivatives of the first two are comparisons,
+    which it has not)."""
     if depth == 0 or rng.random() < 0.15:
         return x[int(rng.integers(x.numel()))] if rng.random() < 0.8 else ca.SX(float(rng.normal()))
     a = _random_expr(rng, x, depth - 1, minmax)
-    op = int(rng.integers(12 if minmax else 10))
+    op = int(rng.integers(13 if minmax else 10))
     op = op if minmax or op < 4 else op + 2
     if op < 6:
         b = _random_expr(rng, x, depth - 1, minmax)
         return [a + b, a - b, a * b, a / (2.5 + ca.cos(b)), ca.fmax(a, b), ca.fmin(a, b)][op]
-    return [ca.sin(a), ca.cos(a), ca.sqrt(1.0 + a * a), a ** 2, ca.fabs(a), 3.7 * a - 2.0 / (1.5 + ca.sin(a))][op - 6]
+    return [ca.sin(a), ca.cos(a), ca.sqrt(1.0 + a * a), a ** 2, ca.fabs(a), 3.7 * a - 2.0 / (1.5 + ca.sin(a)),
+            0.5 * ca.sign(a)][op - 6]
 
 
 def _random_function(seed, n=2, m=2, depth=4, minmax=True):

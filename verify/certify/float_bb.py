@@ -50,7 +50,7 @@ class FloatBackend:
     pool (``components``), so a cell is bisected for the part that needs it.
     """
 
-    #: most cells whose evaluation ends in Python floats (one output; the same values)
+    #: most cells whose evaluation ends in Python floats (the same values)
     SMALL_FINISH = 4
 
     def __init__(self, fun, sel, absolute, centred, seed=0, prune=False):
@@ -175,7 +175,7 @@ class FloatBackend:
             ev = self._batch(self.kern, lo, hi, self.comps_k[comp], self.comps_s[comp], self.centred)
         else:
             ev = evaluate_cells(self.fun, self.kern, lo, hi, self.comps_k[comp], self.comps_s[comp], self.centred)
-        if comp.size <= self.SMALL_FINISH and len(self.sel) == 1:
+        if comp.size <= self.SMALL_FINISH:
             return self._finish_small(lo, hi, comp, ev)
         clo, chi = lo.copy(), hi.copy()
         dirty = np.zeros(comp.size, dtype=bool)
@@ -194,8 +194,8 @@ class FloatBackend:
                          int(comp.size))
 
     def _finish_small(self, lo, hi, comp, ev):
-        """The end of :meth:`evaluate` for a few cells and one output, in Python
-        floats (selections and the one-entry objective rule: the same values)."""
+        """The end of :meth:`evaluate` for a few cells, in Python floats
+        (selections, and the objective rule of one output: the same values)."""
         k = comp.size
         L, H, sc = lo.tolist(), hi.tolist(), ev.score.tolist()
         inc, dec, flat = ev.inc.tolist(), ev.dec.tolist(), ev.flat.tolist()
@@ -210,13 +210,16 @@ class FloatBackend:
                 H[j] = [a if w else b for a, b, w in zip(lj, hj, down)]
                 L[j] = lj
         score = [[t if b > a else 0.0 for a, b, t in zip(lj, hj, sj)] for lj, hj, sj in zip(L, H, sc)]
-        vals = []
-        for a, b in zip(ev.clo[:, 0].tolist(), ev.chi[:, 0].tolist()):
-            if math.isfinite(a) and math.isfinite(b):
-                vals.append(float(np.maximum(a, -b)) if self.absolute else a)
-            else:
-                vals.append(-_INF)
-        vals = np.array(vals)
+        if len(self.sel) == 1:
+            vals = []
+            for a, b in zip(ev.clo[:, 0].tolist(), ev.chi[:, 0].tolist()):
+                if math.isfinite(a) and math.isfinite(b):
+                    vals.append(float(np.maximum(a, -b)) if self.absolute else a)
+                else:
+                    vals.append(-_INF)
+            vals = np.array(vals)
+        else:
+            vals = self._objective_lower(ev.clo, ev.chi)
         self._keep_best(ev.c, vals, ev.clo, ev.chi)
         n = lo.shape[1]
         return Evaluated(np.array(L, dtype=float).reshape(k, n), np.array(H, dtype=float).reshape(k, n), ev.ub,

@@ -568,7 +568,8 @@ def run_affine_cell(tape, zlo, zhi, n):
 # ---------------------------------------------------------------------------
 
 _FLOAT_UNARY = {fo.neg: np.negative, fo.twice: lambda x: 2.0 * x, fo.sq: lambda x: x * x, fo.fabs: np.abs,
-                fo.inv: lambda x: 1.0 / x, fo.sqrt: np.sqrt, fo.sin: np.sin, fo.cos: np.cos}
+                fo.inv: lambda x: 1.0 / x, fo.sqrt: np.sqrt, fo.sin: np.sin, fo.cos: np.cos,
+                fo.UNARY_RULES[ca.OP_SIGN]: np.sign}
 _FLOAT_BINARY = {fo.add: np.add, fo.sub: np.subtract, fo.mul: np.multiply, fo.div: np.divide,
                  fo.BINARY_RULES[ca.OP_FMAX]: np.maximum, fo.BINARY_RULES[ca.OP_FMIN]: np.minimum}
 
@@ -584,13 +585,13 @@ def float_objective(tape, P, plo, absolute):
     so ``RN(x + y) >= RN(lo_x + lo_y) > round_down(RN(lo_x + lo_y))``; the
     products and quotients of x, y lie between those of the corners; sin,
     cos and sqrt are numpy's own functions, within their 16-ulp widening and
-    hulls). By induction over the tape, started at the point itself (and at
+    hulls; sign, fabs, fmax and fmin are monotone or exact). By induction over the tape, started at the point itself (and at
     ``plo``, inside each parameter's interval), each output's float value
     lies in its enclosure ``[lo, hi]`` at the point, so the attained value
     (``lo``, or ``max(lo, -hi)`` for ``|y|``) is at most the float objective.
     NaN where a float value is NaN (no bound known).
     """
-    if not supported(tape):
+    if not supported(tape) or set(_UNARY) - set(_FLOAT_UNARY) or set(_BINARY) - set(_FLOAT_BINARY):
         return None
     k = P.shape[0]
     w = [None] * tape.nw
