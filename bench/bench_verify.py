@@ -26,8 +26,9 @@ best-first branch and bound to the same 1 % gap, beside dracon's search as
 |(M^-1 c)_1| / beta_1, 0.05 s when q_1 is not split; dracon's d[0]: 0.17 s),
 target "dracon at least as fast on every row" (part of the exit status).
 Per row: both brackets, gaps and cells, the wall and CPU seconds of the
-search alone (min over alternating repeats; the function, tapes and Jacobian
-built before the clock, their build times printed), the load average. The
+search alone (min over alternating repeats after one untimed run of each;
+the function, tapes and Jacobian built before the clock, their build times
+printed), the load average at the start and the end. The
 same expression (restricted to the variables it depends on), the same box,
 the same gap, the same kind of certificate on both sides. Without codac the
 section prints one line saying it was skipped; ``--codac`` runs it alone.
@@ -264,6 +265,11 @@ def _race(name, expr, absolute, Q, op, codac):
     fun, lo, hi, c_build = _codac_quantity(codac, expr, absolute, Q, op)
     _round_to_nearest()
     d = _DraconAlone(expr, absolute, Q, op)
+    # one untimed run of each first: what either builds lazily on first use (dracon: the
+    # tapes' schedules and masks, the CasADi buffer) and first-touch page faults are not
+    # the search
+    _timed(lambda: codac_max(fun, lo, hi, codac), _round_to_nearest)
+    d.run()
     (lo_c, up_c, cells_c, _), cw, cc = _timed(lambda: codac_max(fun, lo, hi, codac), _round_to_nearest)
     rd, dw, dc = _timed(d.run)
     cws, ccs, dws, dcs = [cw], [cc], [dw], [dc]
@@ -273,9 +279,9 @@ def _race(name, expr, absolute, Q, op, codac):
         cws.append(cw), ccs.append(cc), dws.append(dw), dcs.append(dc)
     gap_c = (up_c - lo_c) / max(abs(lo_c), 1e-300)
     faster = min(dws) <= min(cws) and rd.rel_gap <= 0.01
-    return faster, (f"  {name:<20} {lo_c:>12.7g} {up_c:>12.7g} {gap_c:>7.2%} {cells_c:>7d} {min(cws):>9.4f}"
-                    f" {min(ccs):>8.4f} | {rd.lower:>12.7g} {rd.upper:>12.7g} {rd.rel_gap:>7.2%} {rd.work:>7d}"
-                    f" {min(dws):>9.4f} {min(dcs):>8.4f} | {len(dws):>2d}  {'yes' if faster else 'NO'}"
+    return faster, (f"  {name:<20} {lo_c:>12.7g} {up_c:>12.7g} {gap_c:>7.2%} {cells_c:>7d} {min(cws):>9.3g}"
+                    f" {min(ccs):>8.3g} | {rd.lower:>12.7g} {rd.upper:>12.7g} {rd.rel_gap:>7.2%} {rd.work:>7d}"
+                    f" {min(dws):>9.3g} {min(dcs):>8.3g} | {len(dws):>2d}  {'yes' if faster else 'NO'}"
                     f"   (build: codac {1e3 * c_build:.1f} ms, dracon {1e3 * d.build_s:.1f} ms)")
 
 
@@ -312,6 +318,7 @@ def codac_beside(result):
         rows.append(line)
     m = len(exprs) + len(extra)
     rows.append(f"  at least as fast per quantity: {wins} of {m} rows (wall time, dracon's gap <= 1 %)")
+    rows.append(f"  load average at the end {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return "\n".join(rows), wins, m
 
 
