@@ -502,7 +502,25 @@ class _LinearizedTrig(_Linearized):
         return cr, _trig_point(m, np.cos, 0.0, _PI), (-sr[1], -sr[0])
 
 
-_a_inv = _Linearized(_inv, None, _d_inv_of_range)
+class _LinearizedInv(_Linearized):
+    """_Linearized(_inv, None, _d_inv_of_range) with its rules written out (the same operations)."""
+
+    def __init__(self):
+        super().__init__(_inv, None, _d_inv_of_range)
+
+    def _parts(self, a, b, m):
+        nat = (_rd(1.0 / b), _ru(1.0 / a)) if _nonzero_ok(a, b) else (_NAN, _NAN)
+        if _nonzero_ok(m, m):
+            t = 1.0 / m
+            F = (_rd(t), _ru(t))
+        else:
+            F = (_NAN, _NAN)
+        lo, hi = nat
+        m0, m1 = _mag_lo(lo, hi), _mx(-lo, hi)
+        return nat, F, (-_ru(m1 * m1), -_mx(_rd(m0 * m0), 0.0))  # _neg(_sq(nat))
+
+
+_a_inv = _LinearizedInv()
 
 
 def _a_div(x, y):
