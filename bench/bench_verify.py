@@ -26,9 +26,10 @@ best-first branch and bound to the same 1 % gap, beside dracon's search as
 |(M^-1 c)_1| / beta_1, 0.05 s when q_1 is not split; dracon's d[0]: 0.17 s),
 target "dracon at least as fast on every row" (part of the exit status).
 Per row: both brackets, gaps and cells, the wall and CPU seconds of the
-search alone (min over alternating repeats after one untimed run of each;
-the function, tapes and Jacobian built before the clock, their build times
-printed), the load average at the start and the end. The
+search alone (min over alternating repeats, the first run of each a warm-up
+where there are repeats; the function, tapes and Jacobian built before the
+clock, their build times printed), the load average at the start and the
+end. The
 same expression (restricted to the variables it depends on), the same box,
 the same gap, the same kind of certificate on both sides. Without codac the
 section prints one line saying it was skipped; ``--codac`` runs it alone.
@@ -265,15 +266,16 @@ def _race(name, expr, absolute, Q, op, codac):
     fun, lo, hi, c_build = _codac_quantity(codac, expr, absolute, Q, op)
     _round_to_nearest()
     d = _DraconAlone(expr, absolute, Q, op)
-    # one untimed run of each first: what either builds lazily on first use (dracon: the
-    # tapes' schedules and masks, the CasADi buffer) and first-touch page faults are not
-    # the search
-    _timed(lambda: codac_max(fun, lo, hi, codac), _round_to_nearest)
-    d.run()
     (lo_c, up_c, cells_c, _), cw, cc = _timed(lambda: codac_max(fun, lo, hi, codac), _round_to_nearest)
     rd, dw, dc = _timed(d.run)
     cws, ccs, dws, dcs = [cw], [cc], [dw], [dc]
-    for _ in range(_repeats(max(cw, dw)) - 1):
+    reps = _repeats(max(cw, dw))
+    if reps > 1:
+        # the first run of each is a warm-up when there are repeats: what either builds
+        # lazily on first use (dracon: the tapes' schedules and masks, the CasADi buffer)
+        # and first-touch page faults are not the search
+        cws, ccs, dws, dcs = [], [], [], []
+    for _ in range(reps if reps > 1 else 0):
         _, cw, cc = _timed(lambda: codac_max(fun, lo, hi, codac), _round_to_nearest)
         rd, dw, dc = _timed(d.run)
         cws.append(cw), ccs.append(cc), dws.append(dw), dcs.append(dc)
