@@ -480,7 +480,10 @@ def test_help_has_description_defaults_and_exit_statuses(command, capsys):
 def test_ctrl_c_ends_with_one_line_and_130(tmp_path):
     # Also the test of `python -m dracon`. SIGINT while verification runs, often inside
     # IPOPT, where CasADi catches the KeyboardInterrupt (dracon.cli.CtrlC re-delivers it).
-    proc = subprocess.Popen([sys.executable, "-m", "dracon", "verify"], cwd=tmp_path,
+    # --workers 1: the process bounds the cells itself, so the signal lands in its own
+    # solvers (not while it waits on a pool), and its first progress line comes after one
+    # quantity instead of the pool's first four (about 2 s of CPU sooner).
+    proc = subprocess.Popen([sys.executable, "-m", "dracon", "verify", "--workers", "1"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         first = proc.stderr.readline()  # the first progress line: verification is under way

@@ -60,11 +60,14 @@ def builder(paper, tmp_path_factory):
             gen = generate(paper, precision)
             root = tmp_path_factory.mktemp(f"c_{precision}")
             b = Build(paper, gen, root)
-            srcs = b.controller + b.plant
-            objs = [cc("gcc", [*FLAGS, "-fstack-usage"], [s], s[:-2] + ".o", root, link=False) for s in b.controller]
-            exe = cc("gcc", FLAGS, ["harness.c", *srcs], "harness", root)
-            cc("gcc", FLAGS, ["main.c", *srcs], "example", root)
-            cache[precision] = gen, root, exe, objs
+            # Each source compiled once (-fstack-usage only writes the .su files the stack
+            # test reads), the harness and the example linked from the same objects.
+            objs = [cc("gcc", [*FLAGS, "-fstack-usage"], [s], s[:-2] + ".o", root, link=False)
+                    for s in ["harness.c", "main.c", *b.controller, *b.plant]]
+            lib = [o.name for o in objs[2:]]
+            exe = cc("gcc", FLAGS, ["harness.o", *lib], "harness", root)
+            cc("gcc", FLAGS, ["main.o", *lib], "example", root)
+            cache[precision] = gen, root, exe, objs[2:2 + len(b.controller)]
         return cache[precision]
 
     return get
@@ -95,13 +98,10 @@ def law_cases(paper, gen, seed=0, count=10000):
 # Compilers
 
 
-def test_clang_strict(built, tmp_path):
-    if shutil.which("clang") is None:
-        pytest.skip("clang not on PATH")
-    gen, root, _, _ = built
-    srcs = [f"{P}_j1.c", f"{P}_j2.c", f"{P}_arm.c", f"{P}_plant.c"]
-    cc("clang", FLAGS, ["harness.c", *srcs], "harness_clang", root)
-    cc("clang", FLAGS, ["main.c", *srcs], "example_clang", root)
+# clang with FLAGS on every generated file (harness and example included), warning-free: the
+# "clang strict" check of `codegen --check`, which test_cli_check_passes_on_the_paper (double)
+# and tests/test_codegen_cross.py::test_check_target_cortex_m4 (float) run and hold to these
+# flags, written out in each test file.
 
 
 def test_sanitizers_clean_and_equal(paper, built):
@@ -305,9 +305,9 @@ def test_float_objects_have_no_double(builder):
         assert not re.search(r"\b(cvtss2sd|cvtsd2ss|addsd|subsd|mulsd|divsd|maxsd|comisd|ucomisd)\b", dis)
 
 
-def test_two_designs_link_into_one_program(tmp_path):
-    a = generate(api.design(case="yuan-book-1988"))
-    b = generate(api.design(case="planar-3-link"), "float")
+def test_two_designs_link_into_one_program(paper, planar3_design, tmp_path):
+    a = generate(paper)
+    b = generate(planar3_design, "float")
     for g in (a, b):
         for name, text in g.files.items():
             if name.endswith((".c", ".h")) and name != "main.c":
@@ -342,15 +342,19 @@ def test_cli_check_passes_on_the_paper(tmp_path, capsys):
     status = main(["codegen", "--out", str(tmp_path / "c"), "--check", "--json"])
     data = json.loads(capsys.readouterr().out)
     assert status == 0 and data["passed"] is True
-    names = {c["name"] for c in data["check"]["checks"]}
-    assert {"gcc strict", "clang strict", "decentralized", "symbols (nm)"} <= names
+    by = {c["name"]: c for c in data["check"]["checks"]}
+    assert {"gcc strict", "clang strict", "decentralized", "symbols (nm)"} <= set(by)
     assert all(c["passed"] for c in data["check"]["checks"])
+    # Both compilers with the issue's warning set (FLAGS above, not the code's own list), no -Wno-*:
+    # every generated file, the harness and the example, and no diagnostics at all.
+    for compiler in ("gcc", "clang"):
+        assert by[f"{compiler} strict"]["detail"] == f"{compiler} {' '.join(FLAGS)}: no diagnostics"
 
 
-def test_loop_check_undecided_when_the_python_run_chatters():
+def test_loop_check_undecided_when_the_python_run_chatters(planar3_design):
     """planar-3-link at h = 1 ms chatters: its Python run changes by O(1) with the cvodes tolerance,
     so the loop check must not pass (it says why) while every arithmetic check passes."""
-    r = api.design(case="planar-3-link")
+    r = planar3_design  # api.design(case="planar-3-link"), once per process (tests/conftest.py)
     rep = check(r, generate(r), count=1000)
     by = {c.name: c for c in rep.checks}
     sil = by["software in the loop (example vs Python sampled run)"]
@@ -369,16 +373,16 @@ def test_check_catches_a_planted_fault(paper):
     assert by["back-to-back plant (gcc vs CasADi)"].passed
 
 
-def _write(tmp_path):
-    gen = generate(api.design(case="yuan-book-1988"))
+def _write(paper, tmp_path):
+    gen = generate(paper)
     for name, text in gen.files.items():
         (tmp_path / name).write_text(text)
 
 
 @pytest.mark.skipif(shutil.which("make") is None, reason="make not on PATH")
-def test_makefile_builds_the_example(tmp_path):
+def test_makefile_builds_the_example(paper, tmp_path):
     """The shipped Makefile works as it is (the user's compiler, its default flags)."""
-    _write(tmp_path)
+    _write(paper, tmp_path)
     subprocess.run(["make", "-s", "CC=gcc"], cwd=tmp_path, check=True, capture_output=True)
     out = subprocess.run([tmp_path / "example"], capture_output=True, text=True, check=True).stdout
     assert out.count("max |q_d - q|") == 2
@@ -386,8 +390,8 @@ def test_makefile_builds_the_example(tmp_path):
 
 
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not on PATH")
-def test_cmake_builds_the_example(tmp_path):
-    _write(tmp_path)
+def test_cmake_builds_the_example(paper, tmp_path):
+    _write(paper, tmp_path)
     build = tmp_path / "cmake-build"
     subprocess.run(["cmake", "-S", tmp_path, "-B", build, "-DCMAKE_C_COMPILER=gcc"], check=True, capture_output=True)
     subprocess.run(["cmake", "--build", build], check=True, capture_output=True)

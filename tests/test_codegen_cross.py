@@ -103,6 +103,10 @@ def test_check_target_cortex_m4(paper):
     rep = check(paper, generate(paper, "float"), "cortex-m4", count=1000, loop=False)
     by = {c.name: c for c in rep.checks}
     assert rep.passed, rep.summary()
+    # The float build with both host compilers and the warning set (written out above),
+    # every file included (tests/test_codegen_c.py's test_cli_check_passes_on_the_paper: double).
+    for compiler in ("gcc", "clang"):
+        assert by[f"{compiler} strict"].detail == f"{compiler} {' '.join([*STRICT, '-ffp-contract=off'])}: no diagnostics"
     assert by["cortex-m4 flash per joint step"].value <= 1024
     assert {s["file"] for s in rep.sizes} == {f"{P}_j1.c", f"{P}_j2.c", f"{P}_arm.c"}
     assert all(s["ram"] == 0 for s in rep.sizes)

@@ -30,8 +30,8 @@ BETA = np.array([0.003938, 0.01958])  # the design helper's beta for the paper's
 
 
 @pytest.fixture(scope="module")
-def paper():
-    return api.design(PAPER)
+def paper(paper_design):
+    return paper_design  # api.design(case="yuan-book-1988"), once per process (tests/conftest.py)
 
 
 # ---------------------------------------------------------------------------
@@ -203,6 +203,11 @@ def test_write_proposal_round_trip(paper, tmp_path):
 # The search end to end, on a pendulum (one joint: seconds, not a minute).
 
 PENDULUM = (Path(__file__).parent / "data" / "pendulum-move.toml").read_text()
+# Sampled at 250 Hz: 500 samples of the 2 s move a run (the search's grid scales with the rate,
+# so every stage runs as at 1 kHz), and a few candidates in the explore and polish stages: what
+# these tests check (the search's stages, the front, the file, the findings) holds at any size.
+PERIOD = 4e-3
+EXPLORE, POLISH = 4, 4
 
 
 @pytest.fixture(scope="module")
@@ -210,8 +215,8 @@ def pendulum_tuned(tmp_path_factory):
     d = tmp_path_factory.mktemp("pend")
     src = d / "pendulum.toml"
     src.write_text(PENDULUM)
-    res = api.tune(src, tolerance=0.005, period=2e-3, payload=(0.0, 0.5), write=d / "tuned.toml",
-                   certify_seconds=None, explore=8, polish=8)
+    res = api.tune(src, tolerance=0.005, period=PERIOD, payload=(0.0, 0.5), write=d / "tuned.toml",
+                   certify_seconds=None, explore=EXPLORE, polish=POLISH)
     return res, d / "tuned.toml"
 
 
@@ -224,7 +229,7 @@ def test_tune_pendulum_meets_and_the_file_reproduces_it(pendulum_tuned):
     # as the tuner reports for that corner (same run, 1e-12 relative).
     back = api.design(path)
     plant = derive(perturbed_chain(back.dynamics.chain, 0.5, 1.0))
-    run = run_sampled(back, 2e-3, SimOptions(payload=0.5, baselines=False, check=False), plant=plant)
+    run = run_sampled(back, PERIOD, SimOptions(payload=0.5, baselines=False, check=False), plant=plant)
     err = joint_metrics(run, back)[0].position_error_vs_desired.max_abs
     assert err == pytest.approx(c.runs[1].max_error[0], rel=1e-12)
     d = res.to_dict()
@@ -242,12 +247,19 @@ def test_ridge_stage_adds_to_the_same_search(pendulum_tuned, tmp_path):
     from dracon.tune.search import search
 
     res, _ = pendulum_tuned
-    spec = replace(res.spec, torque_limit=None, torque_ratio=None)
-    ev = Evaluator(with_beta(res.design, res.beta), spec)
-    plain, chosen = search(ev, spec, explore=0, polish=0)
-    more, best = search(ev, spec, explore=0, polish=0, ridge=4)
+    # The fixture's search (no ridge stage), as api.tune set it up: the pendulum's design at the
+    # helper's beta, the same spec (no torque limit) and margin.
+    spec = res.spec
+    assert spec.torque_limit is None and spec.torque_ratio is None
+    src = tmp_path / "p.toml"
+    src.write_text(PENDULUM)
+    plain = res.evaluations
+    chosen = min((e for e in plain if e.complete), key=lambda e: e.score(spec))
+    ev = Evaluator(with_beta(api.design(src), res.beta), spec, 0.05)
+    more, best = search(ev, spec, explore=EXPLORE, polish=POLISH, ridge=4)
     # ridge = 0 searches as before: the earlier stages evaluate the same candidates with the same
-    # numbers when the ridge stage follows (it draws from its own seed) ...
+    # numbers (computed afresh here, by another Evaluator) when the ridge stage follows (it draws
+    # from its own seed) ...
     assert [e.knobs.key() for e in plain] == [e.knobs.key() for e in more[:len(plain)]]
     assert [e.max_error for e in plain] == [e.max_error for e in more[:len(plain)]]
     # ... and it adds at most 4 candidates, from which the best complete one can only improve.
@@ -255,15 +267,15 @@ def test_ridge_stage_adds_to_the_same_search(pendulum_tuned, tmp_path):
     assert best.complete and best.score(spec) <= chosen.score(spec)
     # The written file's header names the stage only when it ran.
     assert "ridge" not in write_tuned(res, tmp_path / "a.toml").read_text()
-    assert "polish 8, ridge 4 (seeded)" in write_tuned(replace(res, search={**res.search, "ridge": 4}),
-                                                       tmp_path / "b.toml").read_text()
+    assert f"polish {POLISH}, ridge 4 (seeded)" in write_tuned(replace(res, search={**res.search, "ridge": 4}),
+                                                                tmp_path / "b.toml").read_text()
 
 
 def test_velocity_noise_finding_shows_the_spread_of_the_peak(tmp_path):
     src = tmp_path / "p.toml"
     src.write_text(PENDULUM)
     drive = {"encoder_counts": 4096, "velocity": "difference", "delay": 1}
-    r = api.tune(src, tolerance=0.005, period=2e-3, payload=(0.0, 0.5), drive=drive, certify_seconds=None,
+    r = api.tune(src, tolerance=0.005, period=PERIOD, payload=(0.0, 0.5), drive=drive, certify_seconds=None,
                  explore=0, polish=0)
     f = [x for x in r.findings if x.code == "velocity-noise"][0].message
     lo, hi = (float(x) for x in re.search(r"ranges over \[([-\d.e+]+)\] \.\. \[([-\d.e+]+)\]", f).groups())
@@ -271,16 +283,15 @@ def test_velocity_noise_finding_shows_the_spread_of_the_peak(tmp_path):
     run = [x for x in r.chosen.runs if x.payload == payload][0]
     # The chosen design's own peak is one of the draws (rounded to 0.1 N m in the text) ...
     assert lo - 0.05 <= run.peak_torque[0] <= hi + 0.05
-    # ... and with a 12-bit encoder differenced at 500 Hz, 1e-4 moves of the knobs move the peak.
+    # ... and with a 12-bit encoder differenced at 250 Hz, 1e-4 moves of the knobs move the peak.
     assert hi > lo
 
 
-def test_tune_says_which_constraint_binds(pendulum_tuned, tmp_path):
-    res, _ = pendulum_tuned
+def test_tune_says_which_constraint_binds(tmp_path):
     src = tmp_path / "p.toml"
     src.write_text(PENDULUM)
     # A torque limit below the pendulum's own gravity torque (m g l / 2 ~ 4.9 N m) cannot be met.
-    r = api.tune(src, tolerance=0.005, period=2e-3, torque_limit=[1.0], certify_seconds=None, explore=0, polish=0)
+    r = api.tune(src, tolerance=0.005, period=PERIOD, torque_limit=[1.0], certify_seconds=None, explore=0, polish=0)
     assert not r.met
     assert "cannot be met" in r.message and "torque: joint 1" in r.message
 
