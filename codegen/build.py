@@ -30,7 +30,8 @@ class Build:
         """Compile every controller and plant source (once per tag); return {source: object path}."""
         key = (cc, tuple(flags), tag)
         if key not in self._objects:
-            self._objects[key] = {src: compile_c(cc, flags, [src], f"{tag}_{src[:-2]}.o", cwd=self.root)
+            self._objects[key] = {src: compile_c(cc, flags, [src], f"{tag}_{src[:-2]}.o", cwd=self.root,
+                                                 cache=True)
                                   for src in self.controller + self.plant}
         return self._objects[key]
 
@@ -39,9 +40,9 @@ class Build:
         key = (cc, tuple(flags), tag, main)
         if key not in self._programs:  # the armhf check links the gcc harness the host checks built
             objs = self.objects(cc, flags, tag)
-            mo = compile_c(cc, flags, [main], f"{tag}_{main[:-2]}.o", cwd=self.root)
+            mo = compile_c(cc, flags, [main], f"{tag}_{main[:-2]}.o", cwd=self.root, cache=True)
             self._programs[key] = compile_c(cc, flags, [mo.name, *(o.name for o in objs.values())],
-                                            f"{tag}_{main[:-2]}", cwd=self.root, link=True)
+                                            f"{tag}_{main[:-2]}", cwd=self.root, link=True, cache=True)
         return self._programs[key]
 
 

@@ -4,18 +4,36 @@ Nothing here is needed to *generate* code; ``--check`` and the tests need a
 host C compiler, and ``--target cortex-m4`` the ARM cross tools and qemu.
 A missing tool is a :class:`~dracon.errors.DesignError` naming it and the
 Debian package that provides it (the CLI exits with status 2).
+
+Compilations of the checks' scratch directories (:class:`dracon.codegen.build.Build`)
+go through :data:`COMPILE_CACHE`: a compile or link whose inputs are all
+the same as an earlier one in this process (the compiler binary, the flags,
+the output's name, the bytes of every source and of every header beside
+them; no ``-I`` or response file) writes the files that compile wrote
+instead of running it again. Only a compile without diagnostics is kept, so
+a hit is what the compiler gave for the same input. ``check`` of a design
+whose files partly equal an earlier one's (another precision's harness, a
+changed joint, a second ``check`` in a notebook) compiles only what changed.
+One difference: with ``-g`` an object's debug information names the
+directory it was first compiled in. ``DRACON_COMPILE_CACHE=0`` in the
+environment turns the cache off.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
 import shutil
 import subprocess
+import threading
+from collections import OrderedDict
 from pathlib import Path
 
 from dracon.codegen.emit import CodegenError
 from dracon.errors import DesignError
 
-__all__ = ["STRICT", "SANITIZE", "CORTEX_M4", "PACKAGES", "require", "have", "run", "compile_c"]
+__all__ = ["STRICT", "SANITIZE", "CORTEX_M4", "PACKAGES", "require", "have", "run", "compile_c",
+           "CompileCache", "COMPILE_CACHE"]
 
 # The warning set every generated file must pass, no -Wno-* anywhere.
 STRICT = ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wfloat-conversion", "-Wdouble-promotion",
@@ -64,7 +82,104 @@ def run(argv, *, cwd=None, stdin=None, what=None, timeout=600):
     return p.stdout, p.stderr.decode(errors="replace")
 
 
-def compile_c(cc, flags, sources, output, *, cwd, link=False, libs=("-lm",)):
+# Environment variables through which the same command line may compile differently.
+_COMPILER_ENV = ("CPATH", "C_INCLUDE_PATH", "LIBRARY_PATH", "COMPILER_PATH", "GCC_EXEC_PREFIX")
+
+
+def _listing(cwd):
+    """{name: (size, mtime_ns)} of the regular files in ``cwd``."""
+    out = {}
+    with os.scandir(cwd) as it:
+        for e in it:
+            if e.is_file(follow_symlinks=False):
+                st = e.stat(follow_symlinks=False)
+                out[e.name] = (st.st_size, st.st_mtime_ns)
+    return out
+
+
+class CompileCache:
+    """Files written by diagnostic-free compiles, keyed by everything the compile read (see the module).
+
+    Parameters
+    ----------
+    max_bytes : int
+        The least recently used entries go beyond this total size.
+    """
+
+    def __init__(self, max_bytes=256 * 2**20):
+        self.max_bytes = max_bytes
+        self.hits = self.misses = 0
+        self._entries = OrderedDict()  # key -> ((name, mode, bytes), ...)
+        self._size = 0
+        self._lock = threading.Lock()
+
+    @staticmethod
+    def enabled():
+        """bool: ``DRACON_COMPILE_CACHE`` is not ``0`` (or ``off``, ``false``, ``no``)."""
+        return os.environ.get("DRACON_COMPILE_CACHE", "1").strip().lower() not in ("0", "off", "false", "no")
+
+    @staticmethod
+    def key(argv, cwd):
+        """The key of ``argv`` run in ``cwd``, or None when the inputs are not all known."""
+        if any(a.startswith(("-I", "-include", "-iquote", "-isystem", "-idirafter", "@", "-L", "-B"))
+               for a in argv[1:]):
+            return None
+        exe = shutil.which(argv[0])
+        if exe is None:
+            return None
+        st = os.stat(os.path.realpath(exe))
+        root = Path(cwd)
+        digest = hashlib.sha256()
+        # Every file the command reads and every header beside them (what #include "..." finds).
+        named = [a for i, a in enumerate(argv[1:], 1)
+                 if not a.startswith("-") and argv[i - 1] != "-o" and (root / a).is_file()]
+        for name in sorted(set(named) | {p.name for p in root.glob("*.h")}):
+            digest.update(name.encode() + b"\0" + (root / name).read_bytes() + b"\0")
+        env = tuple(os.environ.get(k) for k in _COMPILER_ENV)
+        return (os.path.realpath(exe), st.st_size, st.st_mtime_ns, tuple(argv[1:]), env, digest.hexdigest())
+
+    def restore(self, key, cwd):
+        """Write the files of ``key`` into ``cwd``; False when there is no such entry."""
+        with self._lock:
+            files = self._entries.get(key)
+            if files is None:
+                self.misses += 1
+                return False
+            self._entries.move_to_end(key)
+            self.hits += 1
+        for name, mode, data in files:
+            path = Path(cwd) / name
+            path.unlink(missing_ok=True)  # a fresh file, as the compiler writes it
+            path.write_bytes(data)
+            os.chmod(path, mode)
+        return True
+
+    def store(self, key, cwd, before):
+        """Keep the files the compile wrote in ``cwd`` (new or changed since the listing ``before``)."""
+        after = _listing(cwd)
+        files = tuple((name, os.stat(Path(cwd) / name).st_mode & 0o777, (Path(cwd) / name).read_bytes())
+                      for name, sig in sorted(after.items()) if before.get(name) != sig)
+        size = sum(len(f[2]) for f in files)
+        with self._lock:
+            if key in self._entries or size > self.max_bytes:
+                return
+            self._entries[key] = files
+            self._size += size
+            while self._size > self.max_bytes:
+                _, old = self._entries.popitem(last=False)
+                self._size -= sum(len(f[2]) for f in old)
+
+    def clear(self):
+        """Forget every entry."""
+        with self._lock:
+            self._entries.clear()
+            self._size = 0
+
+
+COMPILE_CACHE = CompileCache()
+
+
+def compile_c(cc, flags, sources, output, *, cwd, link=False, libs=("-lm",), cache=False):
     """Compile (and optionally link) C sources with ``flags``; no diagnostics allowed.
 
     Parameters
@@ -77,6 +192,9 @@ def compile_c(cc, flags, sources, output, *, cwd, link=False, libs=("-lm",)):
     cwd : Path
     link : bool
     libs : sequence of str
+    cache : bool
+        Through :data:`COMPILE_CACHE` (see the module; off with
+        ``DRACON_COMPILE_CACHE=0``).
 
     Returns
     -------
@@ -87,10 +205,16 @@ def compile_c(cc, flags, sources, output, *, cwd, link=False, libs=("-lm",)):
     CodegenError
         A compiler error or any warning (the compiler's stderr must be empty).
     """
-    argv = [cc, *flags, *([] if link else ["-c"]), *map(str, sources), "-o", str(output)]
+    argv = [cc, *map(str, flags), *([] if link else ["-c"]), *map(str, sources), "-o", str(output)]
     if link:
         argv += list(libs)
+    key = CompileCache.key(argv, cwd) if cache and CompileCache.enabled() else None
+    if key is not None and COMPILE_CACHE.restore(key, cwd):
+        return Path(cwd) / output
+    before = _listing(cwd) if key is not None else None
     _, err = run(argv, cwd=cwd, what=" ".join(map(str, argv[:1] + list(flags))))
     if err.strip():
         raise CodegenError(f"{cc}: diagnostics (must be none):\n{err[:4000]}")
+    if key is not None:
+        COMPILE_CACHE.store(key, cwd, before)
     return Path(cwd) / output

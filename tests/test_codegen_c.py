@@ -362,7 +362,44 @@ def test_loop_check_undecided_when_the_python_run_chatters(planar3_design):
     assert all(c.passed for c in rep.checks if c is not sil)
 
 
+def test_compile_cache_gives_the_compilers_own_files(tmp_path, monkeypatch):
+    """A compile repeated on the same bytes writes what the compiler wrote (the .su file too); a
+    changed header compiles again; a compile with a diagnostic is never kept."""
+    from dracon.codegen.emit import CodegenError
+    from dracon.codegen.toolchain import COMPILE_CACHE, compile_c
+
+    def tree(name, header="#define K 2.0\n", body="double f(double x) { return K * x; }\n"):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "k.h").write_text(header)
+        (d / "f.c").write_text('#include "k.h"\n' + body)
+        return d
+
+    flags = [*FLAGS, "-fstack-usage"]
+    runs = []
+    for name, header, cache in (("a", "#define K 2.0\n", True), ("b", "#define K 2.0\n", True),
+                                ("c", "#define K 3.0\n", True), ("fresh", "#define K 2.0\n", False)):
+        before = COMPILE_CACHE.hits
+        d = tree(name, header)
+        obj = compile_c("gcc", flags, ["f.c"], "f.o", cwd=d, cache=cache)
+        runs.append((COMPILE_CACHE.hits - before, obj.read_bytes(), (d / "f.su").read_text()))
+    assert [r[0] for r in runs] == [0, 1, 0, 0]  # b is a's inputs again; c has another header
+    assert runs[1][1:] == runs[3][1:]  # the kept files are the compiler's: as a compile without the cache
+    assert runs[2][1] != runs[0][1]
+    monkeypatch.setenv("DRACON_COMPILE_CACHE", "0")
+    before = COMPILE_CACHE.hits
+    compile_c("gcc", flags, ["f.c"], "f2.o", cwd=tree("off"), cache=True)
+    assert COMPILE_CACHE.hits == before  # turned off
+    monkeypatch.delenv("DRACON_COMPILE_CACHE")
+    for name in ("w1", "w2"):  # -Wfloat-conversion: an error under -Werror, each time
+        with pytest.raises(CodegenError, match="float-conversion"):
+            compile_c("gcc", FLAGS, ["f.c"], "f.o", cwd=tree(name, body="float g(double x) { return x; }\n"),
+                      cache=True)
+
+
 def test_check_catches_a_planted_fault(paper):
+    # After test_cli_check_passes_on_the_paper in this process, only the planted file and the
+    # programs linking it are compiled again (COMPILE_CACHE, checked above).
     gen = generate(paper)
     name = f"{P}_j1.c"
     assert gen.files[name].count("a3=5.;") == 1  # delta = 5 in joint 1's kernel

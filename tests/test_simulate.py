@@ -24,7 +24,7 @@ from dracon.design.synthesis import compute_design
 from dracon.design.trajectory import Quintic, Trapezoid
 from dracon.errors import DesignError
 from dracon.design.trajectory import desired, trajectory_pieces
-from dracon.reports.figures import FigureError, write_figures
+from dracon.reports.figures import FigureError, save_figure, simulation_figures, write_figures
 from dracon.simulate import (
     Law,
     SimOptions,
@@ -371,9 +371,18 @@ def test_write_figures(paper_sim, tmp_path):
             ET.parse(p)
     text = (tmp_path / "figs" / "positions.svg").read_text()
     assert "yuan-book-1988" in text
-    # Reproducible: a second write gives identical bytes.
-    again = write_figures(paper_sim, tmp_path / "again")
-    assert all(a.read_bytes() == b.read_bytes() for a, b in zip(paths, again))
+    # Reproducible: drawn again, a figure gives identical bytes. Every figure is written by the
+    # same save_figure (fixed metadata, SVG hash salt); two are redrawn (each figure's drawing
+    # costs ~0.25 s): the first, and the one with every run's lines.
+    again = tmp_path / "again"
+    again.mkdir()
+    redrawn = []
+    for stem, fig in simulation_figures(paper_sim):
+        if stem in ("positions", "baselines"):
+            save_figure(fig, again.resolve(), stem, redrawn)
+    assert len(redrawn) == 4
+    for p in redrawn:
+        assert p.read_bytes() == (tmp_path / "figs" / p.name).read_bytes(), p.name
 
 
 def test_figures_refuse_symlink_escape(paper_sim, tmp_path):
