@@ -77,24 +77,21 @@ def test_flash_and_ram_per_joint(m4):
 
 
 def test_armhf_under_qemu_equals_host(paper, tmp_path):
-    # tolerance: exact, bit for bit (only correctly rounded operations; -ffp-contract=off on both)
-    for prec in ("double", "float"):
-        gen = generate(paper, prec)
-        (tmp_path / prec).mkdir()
-        b = Build(paper, gen, tmp_path / prec)
-        srcs = ["harness.c", *b.controller, *b.plant]
-        sh("arm-linux-gnueabihf-gcc", *STRICT, "-ffp-contract=off", "-static", *srcs, "-o", "h_arm", "-lm",
-           cwd=b.root)
-        sh("gcc", *STRICT, "-ffp-contract=off", *srcs, "-o", "h_host", "-lm", cwd=b.root)
-        rng = np.random.default_rng(8)
-        for k in (1, 2):
-            for X in hz.law_inputs(gen.functions.steps[k - 1], paper.joints[k - 1], paper.design.joints[k - 1],
-                                   rng, 2000).values():
-                if prec == "float":
-                    X = X.astype(np.float32).astype(np.float64)
-                A = hz.run_harness(b.root / "h_arm", "s", k, X, 2, emulator="qemu-arm", cwd=b.root)
-                H = hz.run_harness(b.root / "h_host", "s", k, X, 2, cwd=b.root)
-                np.testing.assert_array_equal(A, H)
+    # tolerance: exact, bit for bit (only correctly rounded operations; -ffp-contract=off on both).
+    # Double here; the float build's law, trajectory and plant under qemu-arm are the check
+    # "armhf under qemu-arm equals host" that test_check_target_cortex_m4 requires to pass.
+    gen = generate(paper, "double")
+    b = Build(paper, gen, tmp_path)
+    srcs = ["harness.c", *b.controller, *b.plant]
+    sh("arm-linux-gnueabihf-gcc", *STRICT, "-ffp-contract=off", "-static", *srcs, "-o", "h_arm", "-lm", cwd=b.root)
+    sh("gcc", *STRICT, "-ffp-contract=off", *srcs, "-o", "h_host", "-lm", cwd=b.root)
+    rng = np.random.default_rng(8)
+    for k in (1, 2):
+        for X in hz.law_inputs(gen.functions.steps[k - 1], paper.joints[k - 1], paper.design.joints[k - 1],
+                               rng, 2000).values():
+            A = hz.run_harness(b.root / "h_arm", "s", k, X, 2, emulator="qemu-arm", cwd=b.root)
+            H = hz.run_harness(b.root / "h_host", "s", k, X, 2, cwd=b.root)
+            np.testing.assert_array_equal(A, H)
 
 
 def test_check_target_cortex_m4(paper):
@@ -103,6 +100,7 @@ def test_check_target_cortex_m4(paper):
     rep = check(paper, generate(paper, "float"), "cortex-m4", count=1000, loop=False)
     by = {c.name: c for c in rep.checks}
     assert rep.passed, rep.summary()
+    assert by["armhf under qemu-arm equals host"].passed
     # The float build with both host compilers and the warning set (written out above),
     # every file included (tests/test_codegen_c.py's test_cli_check_passes_on_the_paper: double).
     for compiler in ("gcc", "clang"):
