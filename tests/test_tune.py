@@ -208,13 +208,16 @@ PENDULUM = (Path(__file__).parent / "data" / "pendulum-move.toml").read_text()
 # these tests check (the search's stages, the front, the file, the findings) holds at any size.
 PERIOD = 4e-3
 EXPLORE, POLISH = 4, 4
+# The tuned pendulum's drive: a 12-bit encoder, finite-difference velocity, one sample of delay
+# (the velocity-noise finding needs a velocity estimate; the ideal drive: test_tune_says_which_constraint_binds).
+DRIVE = '\n[drive]\nencoder_counts = 4096\nvelocity = "difference"\ndelay = 1\n'
 
 
 @pytest.fixture(scope="module")
 def pendulum_tuned(tmp_path_factory):
     d = tmp_path_factory.mktemp("pend")
     src = d / "pendulum.toml"
-    src.write_text(PENDULUM)
+    src.write_text(PENDULUM + DRIVE)
     res = api.tune(src, tolerance=0.005, period=PERIOD, payload=(0.0, 0.5), write=d / "tuned.toml",
                    certify_seconds=None, explore=EXPLORE, polish=POLISH)
     return res, d / "tuned.toml"
@@ -252,7 +255,7 @@ def test_ridge_stage_adds_to_the_same_search(pendulum_tuned, tmp_path):
     spec = res.spec
     assert spec.torque_limit is None and spec.torque_ratio is None
     src = tmp_path / "p.toml"
-    src.write_text(PENDULUM)
+    src.write_text(PENDULUM + DRIVE)
     plain = res.evaluations
     chosen = min((e for e in plain if e.complete), key=lambda e: e.score(spec))
     ev = Evaluator(with_beta(api.design(src), res.beta), spec, 0.05)
@@ -271,12 +274,9 @@ def test_ridge_stage_adds_to_the_same_search(pendulum_tuned, tmp_path):
                                                                 tmp_path / "b.toml").read_text()
 
 
-def test_velocity_noise_finding_shows_the_spread_of_the_peak(tmp_path):
-    src = tmp_path / "p.toml"
-    src.write_text(PENDULUM)
-    drive = {"encoder_counts": 4096, "velocity": "difference", "delay": 1}
-    r = api.tune(src, tolerance=0.005, period=PERIOD, payload=(0.0, 0.5), drive=drive, certify_seconds=None,
-                 explore=0, polish=0)
+def test_velocity_noise_finding_shows_the_spread_of_the_peak(pendulum_tuned):
+    r, _ = pendulum_tuned
+    assert (r.design.design.drive.encoder_counts, r.design.design.drive.velocity) == (4096, "difference")
     f = [x for x in r.findings if x.code == "velocity-noise"][0].message
     lo, hi = (float(x) for x in re.search(r"ranges over \[([-\d.e+]+)\] \.\. \[([-\d.e+]+)\]", f).groups())
     payload = float(re.search(r"binding corner \(payload ([\d.]+) kg", f).group(1))
