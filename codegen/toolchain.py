@@ -154,11 +154,14 @@ class CompileCache:
             os.chmod(path, mode)
         return True
 
-    def store(self, key, cwd, before):
-        """Keep the files the compile wrote in ``cwd`` (new or changed since the listing ``before``)."""
+    def store(self, key, cwd, output, before):
+        """Keep the files the compile wrote in ``cwd``: ``output`` and its side files (``stem.su``),
+        new or changed since the listing ``before`` (other compiles may write beside them meanwhile)."""
         after = _listing(cwd)
+        stem = Path(output).stem + "."
         files = tuple((name, os.stat(Path(cwd) / name).st_mode & 0o777, (Path(cwd) / name).read_bytes())
-                      for name, sig in sorted(after.items()) if before.get(name) != sig)
+                      for name, sig in sorted(after.items())
+                      if (name == str(output) or name.startswith(stem)) and before.get(name) != sig)
         size = sum(len(f[2]) for f in files)
         with self._lock:
             if key in self._entries or size > self.max_bytes:
@@ -216,5 +219,5 @@ def compile_c(cc, flags, sources, output, *, cwd, link=False, libs=("-lm",), cac
     if err.strip():
         raise CodegenError(f"{cc}: diagnostics (must be none):\n{err[:4000]}")
     if key is not None:
-        COMPILE_CACHE.store(key, cwd, before)
+        COMPILE_CACHE.store(key, cwd, output, before)
     return Path(cwd) / output
