@@ -59,6 +59,13 @@ def check(design_result, generated, target="host", *, count=10000, seed=0, loop=
     ------
     DesignError
         Unknown target, or a compiler or emulator missing.
+
+    Notes
+    -----
+    The builds' compiles go through :data:`dracon.codegen.toolchain.COMPILE_CACHE`:
+    in one process, a file compiled before from the same bytes with the same
+    compiler and flags is not compiled again (``DRACON_COMPILE_CACHE=0``
+    turns that off).
     """
     if target not in TARGETS:
         raise DesignError([f"--target: must be one of {', '.join(TARGETS)}, got {target!r}"])

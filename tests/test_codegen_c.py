@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -368,10 +369,12 @@ def test_compile_cache_gives_the_compilers_own_files(tmp_path, monkeypatch):
     from dracon.codegen.emit import CodegenError
     from dracon.codegen.toolchain import COMPILE_CACHE, compile_c
 
+    token = os.urandom(8).hex()  # sources no earlier compile of this process has seen
+
     def tree(name, header="#define K 2.0\n", body="double f(double x) { return K * x; }\n"):
         d = tmp_path / name
         d.mkdir()
-        (d / "k.h").write_text(header)
+        (d / "k.h").write_text(f"/* {token} */\n" + header)
         (d / "f.c").write_text('#include "k.h"\n' + body)
         return d
 
