@@ -92,7 +92,9 @@ def save_figure(fig, out, stem, written):
                 raise FigureError(f"cannot write {p}: {exc.strerror or exc}") from None
             written.append(p)
             # The layout the SVG was drawn with is the PNG's too: laid out once, not once per file.
-            fig.set_layout_engine("none")
+            # None, not "none": matplotlib's savefig makes a whole extra (unrendered) draw before
+            # printing whenever the figure has any layout engine, even the "none" placeholder.
+            fig.set_layout_engine(None)
     finally:
         fig.set_layout_engine(engine)
 

@@ -6,10 +6,11 @@ fresh process (the one subprocess); the paper's stages once in this
 process, and from them a second report with every stage's compute
 function made to raise (given results are used, never recomputed; it must
 equal the first byte for byte apart from the timestamp: the same input
-gives the same report, in another process, given or computed); the
-3-joint planar chain with a one-cell verify budget and unchecked C handed in; a design whose
-name is a C keyword (its codegen stage fails) and whose description
-carries HTML and Markdown, with a tiny verify budget.
+gives the same report, in another process, given or computed); a design
+whose name is a C keyword (its codegen stage fails) and whose description
+carries HTML and Markdown. A report of a design with other than two joints
+and no claims of a paper is tests/test_report_extras.py's one-joint
+pendulum (``test_a_one_joint_report_without_claims``).
 """
 
 from __future__ import annotations
@@ -117,18 +118,6 @@ def given(computed, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def planar3(tmp_path_factory, planar3_design):
-    """The 3-joint planar chain's report, built in this process (its stage results at hand), handed a
-    verify result of one cell per quantity (the report's own 20000 cost ~30 s here) and the C sources
-    without their compile-and-compare check."""
-    root = tmp_path_factory.mktemp("p3")
-    dr = planar3_design  # api.design(case="planar-3-link"), the session's (tests/conftest.py)
-    vr = api.verify(dr, work=1)
-    cg = api.codegen(dr, out=root / "c")  # no check: the paper's report has them all
-    return api.report(dr, out=root / "p3", verify_result=vr, codegen_result=cg), root / "p3"
-
-
-@pytest.fixture(scope="module")
 def broken(tmp_path_factory):
     """A design named `int` (no C prefix: codegen fails) with markup in its description, into a
     directory that holds a stray file (replaced: --force); verify with a tiny budget (not under test).
@@ -173,8 +162,8 @@ def _same(x):
     return json.loads(to_json(clean(x.to_dict())))
 
 
-def test_results_json_equals_what_the_stages_computed(planar3):
-    res, out = planar3
+def test_results_json_equals_what_the_stages_computed(given):
+    res, out = given
     r = _load(out)
     # Exact equality (tolerance 0): the report copies the stages' values, never rounds them.
     for name in ("design", "verify", "closure", "simulate"):
@@ -225,8 +214,8 @@ def test_the_same_input_gives_the_same_report(paper, given):
             assert a == b, f
 
 
-def test_a_result_of_another_design_is_refused(computed, planar3, tmp_path):
-    other = planar3[0].pipeline.result("design")
+def test_a_result_of_another_design_is_refused(computed, tmp_path):
+    other = api.design(PENDULUM_TOML)  # any design but the paper's (the one-joint pendulum: 0.1 s)
     with pytest.raises(DesignError) as info:
         api.report(other, out=tmp_path / "r", verify_result=computed["verify"],
                    simulate_result=computed["simulate"], codegen_result=computed["codegen"])
@@ -346,18 +335,6 @@ def test_html_renders_in_chromium_and_prints(paper, tmp_path):
     print_pdf(find_chromium(), paper[1] / "report.html", pdf)
     head = pdf.read_bytes()
     assert head.startswith(b"%PDF") and len(head) > 20000
-
-
-def test_three_joint_report(planar3):
-    res, out = planar3
-    assert res.complete
-    r = _load(out)
-    assert len(r["design"]["joints"]) == 3
-    assert r["codegen"]["check"] is None  # handed in without it
-    assert "matching_heatmap" not in {f["stem"] for f in r["figures"]}  # the heat map is for 2 joints
-    assert r["paper"] == []  # this design states no claims
-    _parse(out / "report.html")
-    assert (out / "c" / "planar_3_link_j3.c").is_file()
 
 
 def test_failing_stage_still_reports_and_text_cannot_inject(broken):

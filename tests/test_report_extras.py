@@ -1,6 +1,7 @@
 """The report's stages on request: ``dracon report --tune RAD --robustness RUNS``.
 
-One small report (a 1-joint pendulum, a 3-run study, ~4 s of CPU): the
+One small report (a 1-joint pendulum, a 3-run study, ~4 s of CPU; it is also the suite's report
+of a design with other than two joints and no claims): the
 tuner is run by the report (with a small search, :class:`SmallSearch`), the
 robustness study is computed here and
 handed in (its compute function raising during the build), and so is the
@@ -109,3 +110,19 @@ def test_bad_requests_are_refused_before_anything_runs(built, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--tune: must be" in err and "--robustness: must be" in err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_one_joint_report_without_claims(built):
+    # A design of other than the paper's two joints, stating no claims, with its C code handed in
+    # without the compile-and-compare check (in place of a 3-joint planar chain, whose verify alone
+    # costs ~4 s: the report's branches on the joint count are "two joints" or not, and one joint is
+    # the other side of each).
+    res, out, _, _ = built
+    r = _load(out)
+    assert res.complete and len(r["design"]["joints"]) == 1
+    assert r["codegen"]["check"] is None  # handed in without it
+    assert "matching_heatmap" not in {f["stem"] for f in r["figures"]}  # the heat map is for 2 joints
+    assert r["paper"] == []  # this design states no claims
+    html5lib = pytest.importorskip("html5lib")
+    html5lib.HTMLParser(strict=True).parse((out / "report.html").read_text())  # raises on any parse error
+    assert (out / "c" / "pendulum_move_j1.c").is_file()
