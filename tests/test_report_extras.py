@@ -22,7 +22,10 @@ from dracon.cli import main
 from dracon.reports.report import SCHEMA_PATH, clean
 from dracon.results import to_json
 
-PENDULUM = (Path(__file__).parent / "data" / "pendulum-move.toml").read_text()
+# The pendulum sampled every 4 ms instead of the file's 1 ms: each of the tuner's ~35 sampled runs
+# (and the simulation's) is that much shorter, and nothing here depends on the period (test_tune.py
+# tests the search on this pendulum at 2 ms and 1 ms).
+PENDULUM = (Path(__file__).parent / "data" / "pendulum-move.toml").read_text() + "\n[simulate]\nperiod = 4e-3\n"
 STUDY = {"runs": 3, "payload": (0.0, 0.5), "mass_scale": (0.9, 1.1), "offset": 0.01, "seed": 7}
 
 
