@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import re
 import textwrap
+from contextlib import contextmanager
 from pathlib import Path
 
 import matplotlib
@@ -36,7 +37,8 @@ from matplotlib.figure import Figure
 
 from dracon.errors import DraconError
 
-__all__ = ["write_figures", "simulation_figures", "FigureError", "save_figure", "new_figure", "output_dir"]
+__all__ = ["write_figures", "simulation_figures", "FigureError", "save_figure", "new_figure", "output_dir",
+           "laid_out"]
 
 _STYLE = {
     "adaptive": ("C0", "-"),
@@ -69,6 +71,34 @@ def _target(out, stem, ext):
     return p
 
 
+@contextmanager
+def laid_out(fig):
+    """``fig`` laid out once, its layout engine off while it is saved (restored after).
+
+    matplotlib's ``savefig`` draws the whole figure once more, unrendered, before it prints
+    whenever the figure has a layout engine (even the ``"none"`` placeholder): laid out here,
+    each file saved inside the block costs one draw. The layout is the one ``savefig`` would
+    compute (the same renderer measures the text: the figure's canvas), so the files are the
+    same, byte for byte.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        With its canvas set (FigureCanvasSVG or FigureCanvasAgg).
+    """
+    engine, dpi = fig.get_layout_engine(), fig.dpi
+    if engine is not None:
+        engine.execute(fig)
+        # A vector canvas measures at 72 dpi and leaves the figure there: back to its own dpi
+        # (the resolution of any rasterized artist), as savefig restores it.
+        fig.dpi = dpi
+        fig.set_layout_engine(None)  # None, not "none": see above
+    try:
+        yield fig
+    finally:
+        fig.set_layout_engine(engine)
+
+
 def save_figure(fig, out, stem, written):
     """Write ``fig`` as ``out/stem.svg`` and ``.png`` (reproducible metadata), appending the paths to ``written``.
 
@@ -79,8 +109,9 @@ def save_figure(fig, out, stem, written):
     """
     paths = [(_target(out, stem, ext), ext, canvas) for ext, canvas in (("svg", FigureCanvasSVG),
                                                                         ("png", FigureCanvasAgg))]
-    engine = fig.get_layout_engine()
-    try:
+    FigureCanvasSVG(fig)
+    # Laid out once (measured on the SVG canvas, as before the first file), not once per file.
+    with laid_out(fig):
         for p, ext, canvas in paths:
             canvas(fig)
             # Fixed metadata keeps the files reproducible.
@@ -91,12 +122,6 @@ def save_figure(fig, out, stem, written):
             except OSError as exc:
                 raise FigureError(f"cannot write {p}: {exc.strerror or exc}") from None
             written.append(p)
-            # The layout the SVG was drawn with is the PNG's too: laid out once, not once per file.
-            # None, not "none": matplotlib's savefig makes a whole extra (unrendered) draw before
-            # printing whenever the figure has any layout engine, even the "none" placeholder.
-            fig.set_layout_engine(None)
-    finally:
-        fig.set_layout_engine(engine)
 
 
 def output_dir(out_dir):

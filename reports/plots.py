@@ -14,7 +14,7 @@ import numpy as np
 from matplotlib.backends.backend_svg import FigureCanvasSVG
 from matplotlib.figure import Figure
 
-from .figures import simulation_figures
+from .figures import laid_out, simulation_figures
 from .robustness_figures import robustness_histograms, robustness_worst
 from .tune_figures import front_plot
 
@@ -45,7 +45,8 @@ def svg_text(fig):
     """
     FigureCanvasSVG(fig)
     buf = io.StringIO()
-    with matplotlib.rc_context({"svg.hashsalt": "dracon", "svg.fonttype": "none"}):
+    # Laid out once: savefig would draw the figure twice (see laid_out).
+    with matplotlib.rc_context({"svg.hashsalt": "dracon", "svg.fonttype": "none"}), laid_out(fig):
         fig.savefig(buf, format="svg", metadata={"Date": None})
     return buf.getvalue()
 
