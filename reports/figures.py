@@ -87,15 +87,16 @@ def laid_out(fig):
         With its canvas set (FigureCanvasSVG or FigureCanvasAgg).
     """
     engine, dpi = fig.get_layout_engine(), fig.dpi
-    if engine is not None:
-        engine.execute(fig)
-        # A vector canvas measures at 72 dpi and leaves the figure there: back to its own dpi
-        # (the resolution of any rasterized artist), as savefig restores it.
-        fig.dpi = dpi
-        fig.set_layout_engine(None)  # None, not "none": see above
     try:
+        if engine is not None:
+            engine.execute(fig)
+            # A vector canvas measures at 72 dpi and leaves the figure there: back to its own dpi
+            # (the resolution of any rasterized artist), as savefig restores it.
+            fig.dpi = dpi
+            fig.set_layout_engine(None)  # None, not "none": see above
         yield fig
     finally:
+        fig.dpi = dpi
         fig.set_layout_engine(engine)
 
 
