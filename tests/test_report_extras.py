@@ -1,11 +1,11 @@
 """The report's stages on request: ``dracon report --tune RAD --robustness RUNS``.
 
-One small report (a 1-joint pendulum, a 3-run study, ~4 s of CPU; it is also the suite's report
-of a design with other than two joints and no claims): the
-tuner is run by the report (with a small search, :class:`SmallSearch`), the
-robustness study is computed here and
-handed in (its compute function raising during the build), and so is the
-C code, without its compile-and-compare check (test_report.py has it).
+One small report (a 1-joint pendulum sampled every 4 ms, a 3-run study, ~3 s
+of CPU): the tuner is run by the report (with a small search,
+:class:`SmallSearch`), the robustness study is computed here and handed in
+(its compute function raising during the build), and so is the C code,
+without its compile-and-compare check (test_report.py has it). It is also
+the suite's report of a design with other than two joints and no claims.
 """
 
 from __future__ import annotations
