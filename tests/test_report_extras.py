@@ -1,10 +1,11 @@
 """The report's stages on request: ``dracon report --tune RAD --robustness RUNS``.
 
-One small report (a 1-joint pendulum, a 3-run study, ~4 s of CPU): the
-tuner is run by the report (with a small search, :class:`SmallSearch`), the
-robustness study is computed here and
-handed in (its compute function raising during the build), and so is the
-C code, without its compile-and-compare check (test_report.py has it).
+One small report (a 1-joint pendulum sampled every 4 ms, a 3-run study, ~3 s
+of CPU): the tuner is run by the report (with a small search,
+:class:`SmallSearch`), the robustness study is computed here and handed in
+(its compute function raising during the build), and so is the C code,
+without its compile-and-compare check (test_report.py has it). It is also
+the suite's report of a design with other than two joints and no claims.
 """
 
 from __future__ import annotations
@@ -21,7 +22,10 @@ from dracon.cli import main
 from dracon.reports.report import SCHEMA_PATH, clean
 from dracon.results import to_json
 
-PENDULUM = (Path(__file__).parent / "data" / "pendulum-move.toml").read_text()
+# The pendulum sampled every 4 ms instead of the file's 1 ms: each of the tuner's ~35 sampled runs
+# (and the simulation's) is that much shorter, and nothing here depends on the period (test_tune.py
+# tests the search on this pendulum at 2 ms and 1 ms).
+PENDULUM = (Path(__file__).parent / "data" / "pendulum-move.toml").read_text() + "\n[simulate]\nperiod = 4e-3\n"
 STUDY = {"runs": 3, "payload": (0.0, 0.5), "mass_scale": (0.9, 1.1), "offset": 0.01, "seed": 7}
 
 
@@ -109,3 +113,19 @@ def test_bad_requests_are_refused_before_anything_runs(built, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--tune: must be" in err and "--robustness: must be" in err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_one_joint_report_without_claims(built):
+    # A design of other than the paper's two joints, stating no claims, with its C code handed in
+    # without the compile-and-compare check (in place of a 3-joint planar chain, whose verify alone
+    # costs ~4 s: the report's branches on the joint count are "two joints" or not, and one joint is
+    # the other side of each).
+    res, out, _, _ = built
+    r = _load(out)
+    assert res.complete and len(r["design"]["joints"]) == 1
+    assert r["codegen"]["check"] is None  # handed in without it
+    assert "matching_heatmap" not in {f["stem"] for f in r["figures"]}  # the heat map is for 2 joints
+    assert r["paper"] == []  # this design states no claims
+    html5lib = pytest.importorskip("html5lib")
+    html5lib.HTMLParser(strict=True).parse((out / "report.html").read_text())  # raises on any parse error
+    assert (out / "c" / "pendulum_move_j1.c").is_file()
