@@ -211,3 +211,29 @@ def test_seed_sample_is_the_generators():
     U = np.random.default_rng(0).random((256, 3))
     assert _same(P[-256:], lo + (hi - lo) * U)
     assert math.isfinite(P.sum())
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_cells_bounds_do_not_depend_on_its_batch(seed, monkeypatch):
+    # tolerance: none (bit for bit). The parallel evaluators split a batch into contiguous
+    # parts (verify/certify/parallel.py), so a cell must get the same bounds whatever else
+    # is in its batch: here a batch mixing cells flat in some dimensions with cells active
+    # in them, against each cell alone and the batch in two halves.
+    F = _random_function(300 + seed, n=3)
+    rng = np.random.default_rng(400 + seed)
+    kern = F.kernel((0, 1))
+    lo, hi = _random_cells(rng, F.n, 8, 1.0)
+    hi[::2, seed % 3] = lo[::2, seed % 3]  # every other cell flat in one dimension
+    hi[1, :] = lo[1, :]  # a point
+    ck = rng.integers(2, size=8)
+    cs = rng.choice([1.0, -1.0], size=8)
+    for centred in (True, False):
+        whole = _array_path(monkeypatch, F, kern, lo, hi, ck, cs, centred)
+        halves = [_array_path(monkeypatch, F, kern, lo[s], hi[s], ck[s], cs[s], centred)
+                  for s in (slice(0, 3), slice(3, 8))]
+        for name in ("blo", "bhi", "ub", "score", "inc", "dec", "flat"):
+            joined = np.concatenate([np.asarray(getattr(h, name)) for h in halves])
+            assert _same(getattr(whole, name), joined), (seed, centred, name)
+            for j in range(8):
+                alone = float_tape.evaluate_cells(F, kern, lo[j:j + 1], hi[j:j + 1], ck[j:j + 1], cs[j:j + 1], centred)
+                assert _same(np.asarray(getattr(whole, name))[j], np.asarray(getattr(alone, name))[0]), (seed, centred, name, j)

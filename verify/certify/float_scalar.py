@@ -20,9 +20,9 @@ batch, for three reasons:
   float), not ``math``'s: the same function as the array path (the tests
   check the agreement), and the same 16-ulp widening after it.
 
-What the batch shares is kept: a Jacobian term of dimension ``i`` is added
-to the mean-value sum of every cell when any cell of the batch is active in
-``i`` (as the array code does). Only tapes whose every instruction has a rule
+A Jacobian term of dimension ``i`` enters the mean-value sum of a cell only
+when that cell is active in ``i`` (as in the array code: a cell's bounds do not
+depend on the other cells of its batch). Only tapes whose every instruction has a rule
 here are run (:func:`supported`); the others, and the affine-values option
 ``affine=True``, take the array path.
 """
@@ -674,7 +674,7 @@ class _Cell:
             self.Flo, self.Fhi = run_interval(kern.val, lo + plo, hi + phi)
 
 
-def _mean_value_item(Flo, Fhi, fc, nat, lo, hi, c, row, s, ms, active_any, score):
+def _mean_value_item(Flo, Fhi, fc, nat, lo, hi, c, row, s, ms, score):
     """float_tape._mean_value for one item: (blo, bhi, inc, dec, flat, score) lists."""
     n = len(lo)
     nlo, nhi = nat
@@ -685,11 +685,8 @@ def _mean_value_item(Flo, Fhi, fc, nat, lo, hi, c, row, s, ms, active_any, score
     jok = all(_isfinite(p) and _isfinite(q) for p, q in zip(Jlo, Jhi))
     slo, shi = fc
     for i in range(n):
-        if active_any[i]:
-            if active[i]:
-                plo, phi = _mul((Jlo[i], Jhi[i]), (_rd(lo[i] - c[i]), _ru(hi[i] - c[i])))
-            else:
-                plo = phi = 0.0
+        if active[i]:
+            plo, phi = _mul((Jlo[i], Jhi[i]), (_rd(lo[i] - c[i]), _ru(hi[i] - c[i])))
             slo, shi = _add((slo, shi), (plo, phi))
     if jok and _isfinite(slo) and _isfinite(shi):
         blo, bhi = _mx(nlo, slo), _mn(nhi, shi)
@@ -744,7 +741,6 @@ def evaluate_small(kern, lo, hi, comp_k, comp_s, centred, plo, phi, affine="full
     L, H = lo.tolist(), hi.tolist()
     rows, signs = comp_k.tolist(), comp_s.tolist()
     acts = [[b - a > 0 for a, b in zip(lj, hj)] for lj, hj in zip(L, H)]
-    active_any = [any(col) for col in zip(*acts)] if k > 1 else acts[0]
     cells = {}
     flo, blo_ = [], []
     no = [False] * n
@@ -766,7 +762,7 @@ def evaluate_small(kern, lo, hi, comp_k, comp_s, centred, plo, phi, affine="full
         if centred:
             blo, bhi, inc, dec, flat, score = _mean_value_item(
                 cell.Flo, cell.Fhi, (cell.yclo[r], cell.ychi[r]), (nlo, nhi), lj, hj, cell.c, r, s, ms,
-                active_any, score)
+                score)
             blo_.append(inc + dec + flat)
         else:
             blo_.append(no * 3)

@@ -719,8 +719,13 @@ def _mean_value(kern, F, fc, nat, lo, hi, c, comp_k, comp_s, score, affine_value
         phi = np.where(active, phi, 0.0)
         slo, shi = fc
         for i in range(n):
+            # Only the cells active in dimension i take its term: adding a 0 still rounds
+            # outward, and a cell's bounds must not depend on what else is in its batch
+            # (the split of a batch across workers would change them).
             if np.any(active[:, i]):
-                slo, shi = add((slo, shi), (plo[:, i], phi[:, i]))
+                tlo, thi = add((slo, shi), (plo[:, i], phi[:, i]))
+                slo = np.where(active[:, i], tlo, slo)
+                shi = np.where(active[:, i], thi, shi)
     mv = jok & np.isfinite(slo) & np.isfinite(shi)
     blo = np.where(mv, np.maximum(nlo, slo), nlo)
     bhi = np.where(mv, np.minimum(nhi, shi), nhi)

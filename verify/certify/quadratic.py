@@ -247,10 +247,11 @@ class QuadraticProblem:
                 Jhi = Fhi[mG:].reshape(mG, n, k)
                 slo, shi = pclo, pchi
                 for i in range(n):
-                    if np.any(active[:, i]):
+                    if np.any(active[:, i]):  # only the active cells (see float_tape._mean_value)
                         plo, phi = float_ops.mul((Jlo[:, i], Jhi[:, i]), (dlo[i], dhi[i]))
-                        slo, shi = float_ops.add((slo, shi), (np.where(active[:, i], plo, 0.0),
-                                                          np.where(active[:, i], phi, 0.0)))
+                        tlo, thi = float_ops.add((slo, shi), (plo, phi))
+                        slo = np.where(active[:, i], tlo, slo)
+                        shi = np.where(active[:, i], thi, shi)
                 jok = np.all(np.isfinite(Jlo) & np.isfinite(Jhi), axis=1)
                 mv = jok & np.isfinite(slo) & np.isfinite(shi)
                 blo = np.where(mv, np.maximum(blo, slo), blo)
