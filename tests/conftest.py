@@ -166,6 +166,12 @@ class Stages:
             from dracon.verify.checks import DEFAULT_WORK
 
             full["work"] = DEFAULT_WORK  # what api.verify takes for None
+        if stage == "verify" and full["workers"] is None and full["scheduler"] is None:
+            from dracon.verify.certify import parallel
+
+            # What api.verify takes for None (one under xdist, see _one_verify_process_under_xdist):
+            # a call that names that count shares the result.
+            full["workers"] = parallel.default_workers()
         try:
             key = (stage, id(result), _freeze({k: v for k, v in full.items() if k not in skip}))
         except _Uncacheable:
@@ -261,15 +267,21 @@ def docs_build(tmp_path_factory):
     return run, out / "html"
 
 
-@pytest.fixture(autouse=True)
-def _one_verify_process_under_xdist(monkeypatch):
+@pytest.fixture(scope="session", autouse=True)
+def _one_verify_process_under_xdist():
     """Under pytest-xdist every core already runs a test worker: a verify that
     gives no ``workers`` bounds its cells in its own process instead of
     forking one helper per core (about 1 s of fork and pickling per call,
     no speed-up on busy cores). The numbers are the same for any worker
     count (tests/test_scale.py runs explicit pools and compares); outside
-    xdist the default (one process per core) is left as it is."""
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        from dracon.verify.certify import parallel
+    xdist the default (one process per core) is left as it is. Session-scoped
+    and autouse, so it is in place before the session's shared results
+    (``paper_verify``, ...) are computed, not only during each test."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        yield
+        return
+    from dracon.verify.certify import parallel
 
-        monkeypatch.setattr(parallel, "default_workers", lambda: 1)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(parallel, "default_workers", lambda: 1)
+        yield

@@ -129,7 +129,7 @@ def test_planted_matching_violation_fails_with_witness(puma):
 def test_planted_rho_violation_fails_with_witness(puma):
     # rho = 0.98 of what the worst of 4000 seeded states needs (a uniform
     # scale of the design's rho): the pointwise ratio <= 1 must fail, with a
-    # witness in the set whose float ratio is > 1.
+    # witness in the set whose float ratio is > 1 (float values at a point: no tolerance).
     result, Q, op, _, _ = puma
     rho_d = np.array([j.rho for j in result.design.joints])
     rng = np.random.default_rng(5)
@@ -145,11 +145,14 @@ def test_planted_rho_violation_fails_with_witness(puma):
     need = np.max(A / (1 - B), axis=0)  # s needed at each state
     k = int(np.argmax(need))
     rho = 0.98 * need[k] * rho_d
-    lhs = pointwise_lhs(Q, rho)
+    # The joint whose ratio sets need[k]: its output alone must fail (so must the max over the
+    # six). One output compiles in a sixth of the time of six; the pool of several outputs that
+    # fail is test_planted_matching_violation_fails_with_witness's.
+    i = int(np.argmax(A[:, k] / (1 - B[:, k])))
+    lhs = pointwise_lhs(Q, rho)[i]
     Xr, sub, idx, _ = restrict(lhs, Q.X, op.lo, op.hi)
     f = float_engine.FloatFunction.from_expr(sub, Xr)
-    res = float_engine.certify_le(f, op.lo[idx], op.hi[idx], 1.0, output=list(range(n)), work=5000,
-                                  lower_hint=S[k][idx])
+    res = float_engine.certify_le(f, op.lo[idx], op.hi[idx], 1.0, work=5000, lower_hint=S[k][idx])
     assert res.verdict == "fail"
     w = np.asarray(res.witness)
     assert np.all(op.lo[idx] <= w) and np.all(w <= op.hi[idx])
@@ -198,20 +201,8 @@ def test_dask_cluster_same_numbers():
     assert _same(ref, got)
 
 
-def test_verify_workers_same_verdict():
-    # the paper's arm on 1 and 2 workers: same bounds and verdicts, with quantities
-    # certified whole on the workers (on the derived graph: the compact one's
-    # differences would double the cost and add no path)
-    from dracon.verify.checks import verify
-
-    r = api.design(case="yuan-book-1988")
-    a = verify(r, compact=False)
-    with parallel.LocalWorkers(2) as ev:
-        b = verify(r, compact=False, evaluator=ev)
-        assert ev.stats().tasks > 0
-    assert {k: (v.lower, v.upper, v.work) for k, v in a.bounds.items()} == \
-        {k: (v.lower, v.upper, v.work) for k, v in b.bounds.items()}
-    assert [c.verdict for c in a.checks] == [c.verdict for c in b.checks]
+# The paper's verify on 1 and 2 workers: tests/test_verify.py::test_verify_workers_same_verdict
+# (in the paper's group, where the one-process run is already computed).
 
 
 def _square_or_fail(i):

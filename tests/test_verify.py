@@ -279,10 +279,30 @@ def _numbers(res):
 
 def test_same_input_same_numbers(paper, paper_verify):
     # The budget is a count of cells: a second run gives identical numbers,
-    # verdicts and work, bit for bit (no tolerance).
-    again = verify(paper, gap=0.01)
+    # verdicts and work, bit for bit (no tolerance); asking for progress lines
+    # changes none of them, and the lines name the quantity, the cells and the arithmetic.
+    lines = []
+    again = verify(paper, gap=0.01, progress=lines.append)
     assert _numbers(again) == _numbers(paper_verify)
     assert all(b.work >= 1 for b in again.bounds.values() if b.arithmetic == "float")
+    rep = [x for x in lines if x.startswith("  d[0]:")]
+    assert rep and "cells" in rep[0] and "float" in rep[0] and " s, " in rep[0]
+
+
+def test_verify_workers_same_verdict(stages, paper):
+    # The paper's arm in one process and on 2 local workers: same bounds, work and
+    # verdicts, bit for bit, with quantities certified whole on the workers. The
+    # one-process run is the memo's api.verify(workers=1) (under pytest-xdist the
+    # shared paper_verify itself, tests/conftest.py); the one on workers runs here.
+    from dracon.verify.certify import parallel
+
+    a = stages.verify(case="yuan-book-1988", workers=1)
+    with parallel.LocalWorkers(2) as ev:
+        b = verify(paper, gap=0.01, evaluator=ev)
+        assert ev.stats().tasks > 0
+    assert {k: (v.lower, v.upper, v.work) for k, v in a.bounds.items()} == \
+        {k: (v.lower, v.upper, v.work) for k, v in b.bounds.items()}
+    assert [c.verdict for c in a.checks] == [c.verdict for c in b.checks]
 
 
 def test_slow_clock_changes_nothing(paper, paper_verify, monkeypatch):
@@ -439,11 +459,7 @@ def test_gap_above_one_is_an_error(capsys):
     assert json.loads(out) == {"errors": ["--gap: must be a number in (0, 1], got 2.0"]}
 
 
-def test_progress_lines_name_quantity_work_and_arithmetic(paper):
-    lines = []
-    verify(paper, gap=0.01, progress=lines.append)
-    rep = [x for x in lines if x.startswith("  d[0]:")]
-    assert rep and "cells" in rep[0] and "float" in rep[0] and " s, " in rep[0]
+# The progress lines: test_same_input_same_numbers (with the check that they change no number).
 
 
 def test_design_labels_its_matching_figures_as_attained(planar3):
