@@ -397,18 +397,23 @@ def test_random_functions_bracket_grid_maxima():
     # (allowance 1e-12 for the grid's float evaluation), the attained lower
     # bound is <= upper, the witness lies in the box, and certify_le never
     # passes a threshold that a grid point exceeds.
+    # The grid is evaluated by numpy from the formula (the same operations in the same order;
+    # CasADi's evaluation of the 90601 points cost 20 times more, and numpy is independent of
+    # the graph the engine reads): the 1e-12 allowance covers the two libms' rounding.
     rng = np.random.default_rng(8)
     x = ca.SX.sym("x", 2)
     for trial in range(30):
         a = rng.standard_normal(6)
-        f = (a[0] * ca.sin(a[1] * x[0] + x[1]) * ca.cos(2 * x[1]) + a[2] * x[0] * x[1]
-             + a[3] / (1 + (x[0] - a[4]) ** 2) + a[5] * ca.sqrt(1 + x[1] ** 2))
-        F = float_engine.FloatFunction.from_expr(f, x)
+
+        def formula(x0, x1, sin, cos, sqrt, a=a):
+            return (a[0] * sin(a[1] * x0 + x1) * cos(2 * x1) + a[2] * x0 * x1
+                    + a[3] / (1 + (x0 - a[4]) ** 2) + a[5] * sqrt(1 + x1 ** 2))
+
+        F = float_engine.FloatFunction.from_expr(formula(x[0], x[1], ca.sin, ca.cos, ca.sqrt), x)
         lo = rng.uniform(-3, 0, 2)
         hi = lo + rng.uniform(0.1, 4, 2)
         g0, g1 = np.meshgrid(np.linspace(lo[0], hi[0], 301), np.linspace(lo[1], hi[1], 301))
-        G = np.c_[g0.ravel(), g1.ravel()]
-        V = F.eval_float_many(G)[:, 0]
+        V = formula(g0.ravel(), g1.ravel(), np.sin, np.cos, np.sqrt)
         ab = bool(trial % 2)
         gmax = float(np.max(np.abs(V) if ab else V))
         r = float_engine.certified_max(F, lo, hi, absolute=ab, gap=1e-4)
