@@ -54,23 +54,26 @@ def pytest_collectstart(collector):
 # 2-worker run.
 GROUPS = {
     "paper": ("test_readme.py", "test_robust_case.py", "test_api.py", "test_verify.py",
-              "test_certified_numbers.py", "test_trig_model.py", "test_tune.py"),
+              "test_certified_numbers.py", "test_trig_model.py", "test_tune.py", "test_propose_fast.py"),
     "puma": ("test_motors.py", "test_scale.py"),
     # One Sphinx build of docs/ (``docs_build``) for both files.
     "docs": ("test_docs.py", "test_docs_offline.py"),
 }
 
 
-# The longest groups first, by CPU seconds (2-worker run at load ~11, 2026-12-15
-# session 5; quiet runs take ~20 % less): paper 58, report 40, docs 26, puma 22,
-# codegen_c 21, arb_engine 13, float_engine 11, simulate 10, report_extras 8, cli 6,
-# scale_e 5.6, codegen_cross 4.7; the rest (each under 4.5 s) in collection order.
-# Each worker takes the next group when it runs dry (pytest-xdist keeps one more
-# queued), so no long group is left to start last: the two workers' totals came
-# within 5 % of each other, and the wall time is about half the CPU time.
-FIRST = ("paper", "test_report.py", "docs", "puma", "test_codegen_c.py", "test_arb_engine.py",
-         "test_float_engine.py", "test_simulate.py", "test_report_extras.py", "test_cli.py",
-         "test_scale_e.py", "test_codegen_cross.py")
+# Estimated seconds of test time of each group on one worker of a quiet 2-worker run (the
+# groups of 3 s or more; a file not named here is its own group, with GROUPS above). The
+# groups are handed out longest first (FIRST), then the rest in collection order: each worker
+# takes the next group when it runs dry (pytest-xdist keeps one more queued), so no long group
+# is left to start last and the workers finish together. When files change, re-measure and
+# check the balance: ``python -m pytest -q -n 2 --dist loadgroup -p no:cacheprovider
+# --durations=0 > run.txt; python tools/suite_balance.py run.txt`` prints each group's measured
+# seconds beside these, when each worker ends, and a table to paste here.
+# (Measured at the start of session 6, 97 s wall; to update once the suite's cuts are in.)
+COST = {"paper": 40.9, "test_report.py": 30.3, "test_codegen_c.py": 18.7, "docs": 16.5, "puma": 14.6,
+        "test_arb_engine.py": 9.6, "test_float_engine.py": 8.1, "test_simulate.py": 7.2,
+        "test_report_extras.py": 6.6, "test_cli.py": 5.7, "test_codegen_cross.py": 4.1, "test_scale_e.py": 3.9}
+FIRST = tuple(sorted(COST, key=COST.get, reverse=True))
 
 
 def pytest_configure(config):
