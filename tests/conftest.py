@@ -55,7 +55,7 @@ def pytest_collectstart(collector):
 GROUPS = {
     "paper": ("test_readme.py", "test_robust_case.py", "test_api.py", "test_verify.py",
               "test_certified_numbers.py", "test_trig_model.py", "test_tune.py", "test_propose_fast.py"),
-    "puma": ("test_motors.py", "test_scale.py"),
+    "puma": ("test_motors.py", "test_scale.py", "test_scale_e.py"),
     # One Sphinx build of docs/ (``docs_build``) for both files.
     "docs": ("test_docs.py", "test_docs_offline.py"),
 }
@@ -72,7 +72,7 @@ GROUPS = {
 # (Measured at the start of session 6, 97 s wall; to update once the suite's cuts are in.)
 COST = {"paper": 40.9, "test_report.py": 30.3, "test_codegen_c.py": 18.7, "docs": 16.5, "puma": 14.6,
         "test_arb_engine.py": 9.6, "test_float_engine.py": 8.1, "test_simulate.py": 7.2,
-        "test_report_extras.py": 6.6, "test_cli.py": 5.7, "test_codegen_cross.py": 4.1, "test_scale_e.py": 3.9}
+        "test_report_extras.py": 6.6, "test_cli.py": 5.7, "test_codegen_cross.py": 4.1}
 FIRST = tuple(sorted(COST, key=COST.get, reverse=True))
 
 

@@ -171,11 +171,18 @@ trajectory = {{ kind = "quintic", q0 = 0.0, qf = 1.0, duration = 2.0 }}
 """
 
 
-def test_design_file_drives_and_verifier_quantities_keep_friction():
+@pytest.fixture(scope="module")
+def fric2():
+    """The design step of _FRICTION_DESIGN, shared by the tests that read it."""
+    return compute_design(loads_design(_FRICTION_DESIGN.format(extra="")))
+
+
+def test_design_file_drives_and_verifier_quantities_keep_friction(fric2):
     design = loads_design(_FRICTION_DESIGN.format(extra=""))
     assert design.robot.has_friction
     np.testing.assert_array_equal(design.robot.armature, [0.2, 0.1])
-    result = compute_design(design)
+    result = fric2
+    np.testing.assert_array_equal(result.design.robot.armature, [0.2, 0.1])
     qs = quantities(result)
     Dq = ca.Function("D", [qs.X], [qs.D])
     rng = np.random.default_rng(6)
@@ -243,17 +250,15 @@ def test_compact_path_carries_the_armature():
         np.testing.assert_allclose(np.array(E(np.r_[q, 0.0, 0.0, 0.0, 0.0])), E_ref, rtol=1e-9, atol=1e-12)
 
 
-def test_certified_bound_on_D_covers_friction(tmp_path):
+def test_certified_bound_on_D_covers_friction(fric2):
     # The certified upper bound on sup |D_i| (verify) must cover the
     # frictional D sampled here with a numpy reference: friction is not
-    # ignored by the certified path.
+    # ignored by the certified path. (A design file's way to api.verify: tests/test_api.py.)
     from dracon import api
 
-    p = tmp_path / "fric2.toml"
-    p.write_text(_FRICTION_DESIGN.format(extra=""))
-    res = api.verify(p, budget=10.0)
+    res = api.verify(fric2, budget=10.0)
     assert any("D includes joint friction" in nt for nt in res.notes)
-    dyn = derive(loads_design(p.read_text()).robot)
+    dyn = derive(loads_design(_FRICTION_DESIGN.format(extra="")).robot)
     beta = np.array([0.5, 2.0])
     rng = np.random.default_rng(8)
     Q = rng.uniform(-0.2, 1.2, (400, 2))
