@@ -511,12 +511,14 @@ def _slack_plan(run):
     n, cm = run.result.design.n, run.Q.compact
     if cm is None:
         return None, None, []
-    # The differences depend on the design (the model, its box) and beta alone:
-    # keyed by the design's pickled bytes, a fresh design of the same file (another
-    # CLI call or test in the same process) reuses them; by the dynamics'
-    # identity when the design does not pickle.
+    # The differences depend on the model (the chain, gravity removed or not), beta and
+    # the operating box alone, not on rho, delta, the name or the source: keyed by
+    # those pickled, a fresh design of the same arm (another CLI call, a design that
+    # changes only rho, a test in the same process) reuses them; by the dynamics'
+    # identity when the chain does not pickle.
+    design = run.result.design
     try:
-        ident = pickle.dumps(run.result.design)
+        ident = pickle.dumps((design.robot, design.gravity, run.lo.tobytes(), run.hi.tobytes()))
     except (pickle.PicklingError, TypeError, AttributeError):
         ident = id(run.result.dynamics)
     key = (ident, tuple(np.asarray(run.result.beta, float).tolist()), run.arithmetic)
