@@ -6,7 +6,6 @@ point), dense sampling (a certified bound is never below a sampled value),
 and the arb arithmetic against the float one on a small box.
 """
 
-import json
 
 import casadi as ca
 import numpy as np
@@ -15,7 +14,6 @@ import pytest
 from dracon.verify.certify import diagnose
 from dracon.verify.certify.float_engine import FloatFunction, certified_max
 from dracon.verify.certify.inverse import InverseProblem
-from dracon.verify.checks import verify
 
 
 @pytest.fixture(scope="module")
@@ -57,21 +55,8 @@ def test_diagnosis_of_the_inverse_names_small_eigenvalues():
     assert abs(lam_bad) < 0.1
 
 
-def test_verify_says_why_when_the_work_runs_out(paper):
-    # 50 cells per quantity leave d[0] (about 2000 needed) wider than the gap:
-    # its bound must say so with the work spent and what would help, in the
-    # text and in the JSON.
-    res = verify(paper, gap=0.01, work=50, compact=False)  # the derived graph: no compact-difference searches
-    b = res.bounds["d[0]"]
-    assert b.status == "budget" and b.gap > 0.01
-    assert 50 <= b.work <= 52 and f"after {b.work} cells" in b.why  # a round can overshoot by a cell or two
-    assert "more --work" in b.why
-    text = res.summary()
-    assert "why some bounds are infinite or wider than the gap:" in text and b.why in text
-    doc = json.loads(json.dumps(res.to_dict()))
-    assert any(q["name"] == "d[0]" and q["why"] == b.why for q in doc["quantities"])
-    conv = [q for q in doc["quantities"] if q["status"] == "converged" and q["gap"] <= 0.01]
-    assert conv and all(q["why"] == "" for q in conv)
+# Why a bound stopped by the work is wider than the gap (text and JSON):
+# tests/test_verify.py::test_work_cap_is_counted (the same 50-cell run of the paper's case).
 
 
 # ---------------------------------------------------------------------------

@@ -335,12 +335,22 @@ def test_max_seconds_caps_and_stays_sound(paper, paper_verify, monkeypatch):
 
 def test_work_cap_is_counted(paper, paper_verify):
     # work = 50 cells per quantity: d[0] needs about 2000, so it stops at the
-    # cap ("budget"), within one round of bisection, and stays sound.
+    # cap ("budget"), within one round of bisection (a round can overshoot by a
+    # cell or two), and stays sound.
     small = verify(paper, gap=0.01, work=50)
     b, ref = small.bounds["d[0]"], paper_verify.bounds["d[0]"]
     assert b.status == "budget" and ref.status == "converged"
     assert 50 <= b.work <= 52
     assert b.upper >= ref.lower and b.lower <= ref.upper
+    # Its bound, wider than the gap, says so with the work spent and what would
+    # help, in the text and in the JSON; a converged one has no such line.
+    assert b.gap > 0.01 and f"after {b.work} cells" in b.why and "more --work" in b.why
+    text = small.summary()
+    assert "why some bounds are infinite or wider than the gap:" in text and b.why in text
+    doc = json.loads(json.dumps(small.to_dict()))
+    assert any(q["name"] == "d[0]" and q["why"] == b.why for q in doc["quantities"])
+    conv = [q for q in doc["quantities"] if q["status"] == "converged" and q["gap"] <= 0.01]
+    assert conv and all(q["why"] == "" for q in conv)
 
 
 def test_cli_help_states_the_default_work(capsys):
