@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from dracon import api
 from dracon.design.config import loads_design
 from dracon.design.synthesis import compute_design
 from dracon.design.trajectory import Quintic, Trapezoid
@@ -44,8 +43,9 @@ trajectory = { kind = "quintic", q0 = 0.0, qf = 1.0, duration = 2.0 }
 
 
 @pytest.fixture(scope="module")
-def designs():
-    return {c: api.design(case=c) for c in CASES}
+def designs(stages):
+    # api.design of each case, shared with the process's other tests (tests/conftest.py)
+    return {c: stages.design(case=c) for c in CASES}
 
 
 def with_delta(result, deltas):
@@ -135,13 +135,13 @@ def test_robust_case_numbers(designs):
 
 
 @pytest.mark.parametrize("case", CASES + ("planar-3-link",))
-def test_certified_numbers_agree_with_float_recomputation(case):
+def test_certified_numbers_agree_with_float_recomputation(case, stages):
     # Independent floats: scipy's generalized eigenvalues, numpy inverse, and
     # the margin sampled on 200001 times over [0, 1.2 T]. Certified and float
     # numbers agree to 1e-9 relative; a sampled margin is never below the
     # certified (exact) minimum, and comes within 1e-9 of it (the extremes sit
     # at grid points or on plateaus for these trajectories).
-    res = api.design(case=case)
+    res = stages.design(case=case)  # api.design(case=case), shared (tests/conftest.py)
     cl = closure(res)
     for g, jd, j in zip(res.joints, res.design.joints, cl.joints):
         t = np.linspace(0.0, 1.2 * jd.trajectory.duration, 200001)

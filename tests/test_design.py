@@ -9,7 +9,6 @@ import pytest
 import scipy.linalg
 
 from dracon.design import models
-from dracon.design.cases import load_case
 from dracon.design.config import loads_design
 from dracon.design.dynamics import derive
 from dracon.design.gains import LyapunovError, ReferenceModel, joint_gains, lyapunov_P
@@ -36,8 +35,9 @@ def chain3():
 
 
 @pytest.fixture(scope="module")
-def paper():
-    return compute_design(load_case("yuan-book-1988"))
+def paper(paper_design):
+    # compute_design(load_case("yuan-book-1988")) as api.design gives it, shared (tests/conftest.py)
+    return paper_design
 
 
 # ----------------------------------------------------------------- Lyapunov

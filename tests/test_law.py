@@ -70,11 +70,9 @@ def test_bad_parameters(gains):
         joint_step(joint_law(gains, 1.0, 1.0, 1.0), 0.0)
 
 
-def test_arm_law_is_decentralized():
+def test_arm_law_is_decentralized(paper_design):
     # structural: output i of the arm law depends only on joint i's inputs
-    from dracon import api
-
-    r = api.design(case="yuan-book-1988")
+    r = paper_design  # api.design(case="yuan-book-1988"), shared (tests/conftest.py)
     for F in (arm_law(r), arm_step(r, 1e-3)):
         n = r.design.n
         for out in range(F.n_out()):

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from dracon import api
 from dracon.errors import DraconError
 from dracon.verify.trig_model import check_equivalence, compact_model, to_casadi
 from dracon.verify.certify.float_engine import FloatFunction
@@ -73,13 +72,13 @@ def test_symbolic_beta(result):
         assert np.max(np.abs(D1 - D0)) <= 1e-9 * np.max(np.abs(D0))
 
 
-def test_max_joints():
-    r = api.design(case="planar-3-link")
+def test_max_joints(planar3_design):
+    r = planar3_design  # api.design(case="planar-3-link"), shared (tests/conftest.py)
     assert compact_model(r, max_joints=2) is None
 
 
-def test_equivalence_check_catches_a_wrong_model():
-    r = api.design()
+def test_equivalence_check_catches_a_wrong_model(paper_design):
+    r = paper_design  # api.design(), shared (tests/conftest.py)
     cm = compact_model(r)
     bad = type(cm)(cm.q, cm.dq, None, cm.M, cm.g, cm.c, cm.E * (1 + 1e-7), cm.D, cm.solve)
     with pytest.raises(DraconError, match="differs"):
