@@ -331,12 +331,15 @@ def test_threshold_above_planted_peak_passes():
 def test_division_by_interval_containing_zero(method):
     """1/x0 on [-1, 1] is unbounded: the certified max is never finite, and
     certify_le never passes (a fail must carry a true witness)."""
+    # 300 cells: the two cells at the pole are bisected about 150 times each (width 2^-150,
+    # where 2000 cells reach 2^-1000: the same normal doubles, the same cells containing 0);
+    # the search spends all its work on them (two open cells at the end either way).
     x = ca.SX.sym("x")
     for expr in (1 / x, ca.atan(1 / x) * 0 + 1 / x, ca.sin(1 / x) + 1 / (x * x)):
         F = arb_engine.ArbFunction.from_expr(expr, x)
-        r = arb_engine.certified_max(F, [-1], [1], work=2000, method=method)
+        r = arb_engine.certified_max(F, [-1], [1], work=300, method=method)
         assert r.status == "budget" and r.upper == math.inf
-        le = arb_engine.certify_le(F, [-1], [1], 100.0, work=2000, method=method)
+        le = arb_engine.certify_le(F, [-1], [1], 100.0, work=300, method=method)
         assert le.verdict in ("fail", "undecided")
         if le.verdict == "fail":
             assert -1 <= le.witness[0] <= 1 and F.eval_float(le.witness)[0] > 100
