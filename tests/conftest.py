@@ -61,18 +61,20 @@ GROUPS = {
 }
 
 
-# Estimated seconds of test time of each group on one worker of a quiet 2-worker run (the
-# groups of 3 s or more; a file not named here is its own group, with GROUPS above). The
-# groups are handed out longest first (FIRST), then the rest in collection order: each worker
-# takes the next group when it runs dry (pytest-xdist keeps one more queued), so no long group
-# is left to start last and the workers finish together. When files change, re-measure and
-# check the balance: ``python -m pytest -q -n 2 --dist loadgroup -p no:cacheprovider
-# --durations=0 > run.txt; python tools/suite_balance.py run.txt`` prints each group's measured
-# seconds beside these, when each worker ends, and a table to paste here.
-# (Measured at the start of session 6, 97 s wall; to update once the suite's cuts are in.)
-COST = {"paper": 40.9, "test_report.py": 30.3, "test_codegen_c.py": 18.7, "docs": 16.5, "puma": 14.6,
-        "test_arb_engine.py": 9.6, "test_float_engine.py": 8.1, "test_simulate.py": 7.2,
-        "test_report_extras.py": 6.6, "test_cli.py": 5.7, "test_codegen_cross.py": 4.1}
+# Seconds of test time of each group in one measured 2-worker run (the groups of 9 s or more
+# there; a file not named here is its own group, with GROUPS above). Only their order matters:
+# the groups are handed out longest first (FIRST), then the rest in collection order; each
+# worker takes the next group when it runs dry (pytest-xdist keeps one more queued), so no long
+# group is left to start last and the workers finish together. Figures of any run will do,
+# quiet or loaded, as long as they come from one run. When files change, re-measure and check
+# the balance: ``python -m pytest -q -n 2 --dist loadgroup -p no:cacheprovider --durations=0 >
+# run.txt; python tools/suite_balance.py run.txt`` prints each group's seconds beside these,
+# when each worker would end under this order, and a table to paste here.
+# (Measured 2026-12-15 on branch suitec at load 9, 402 s wall: about 4x a quiet run.)
+COST = {"paper": 194, "test_report.py": 133, "test_codegen_c.py": 82, "docs": 66, "puma": 43,
+        "test_simulate.py": 37, "test_report_extras.py": 33, "test_float_engine.py": 24, "test_arb_engine.py": 23,
+        "test_cli.py": 23, "test_codegen_cross.py": 21, "test_drive.py": 19, "test_robustness.py": 12,
+        "test_config.py": 11, "test_dynamics.py": 9}
 FIRST = tuple(sorted(COST, key=COST.get, reverse=True))
 
 

@@ -98,7 +98,8 @@ def main(argv=None):
         ends = replay(order, seconds, args.workers)
         print(f"{label}: workers end at {', '.join(f'{t:.1f}' for t in ends)} s "
               f"(spread {ends[-1] - ends[0]:.1f} s, {100 * (ends[-1] - ends[0]) / max(ends[-1], 1e-9):.0f} %)")
-    big = {g: round(s, 1) for g, s in sorted(seconds.items(), key=lambda kv: -kv[1]) if s >= 3.0}
+    # The groups of at least 1/40 of a worker's share: the rest go in collection order.
+    big = {g: round(s) for g, s in sorted(seconds.items(), key=lambda kv: -kv[1]) if s >= total / args.workers / 40}
     print("COST = {" + ", ".join(f"{g!r}: {s}" for g, s in big.items()) + "}")
     return 0
 
