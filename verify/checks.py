@@ -512,16 +512,17 @@ def _slack_plan(run):
     if cm is None:
         return None, None, []
     # The differences depend on the model (the chain, gravity removed or not), beta and
-    # the operating box alone, not on rho, delta, the name or the source: keyed by
-    # those pickled, a fresh design of the same arm (another CLI call, a design that
-    # changes only rho, a test in the same process) reuses them; by the dynamics'
-    # identity when the chain does not pickle.
+    # the operating box alone, not on rho, delta, the name, the source or the run's
+    # arithmetic: keyed by those pickled, a fresh design of the same arm (another CLI
+    # call, a design that changes only rho, a test in the same process) reuses them;
+    # by the dynamics' identity when the chain does not pickle.
     design = run.result.design
     try:
         ident = pickle.dumps((design.robot, design.gravity, run.lo.tobytes(), run.hi.tobytes()))
     except (pickle.PicklingError, TypeError, AttributeError):
         ident = id(run.result.dynamics)
-    key = (ident, tuple(np.asarray(run.result.beta, float).tolist()), run.arithmetic)
+    # Not the run's arithmetic: the differences are always certified in floats (difference_bound).
+    key = (ident, tuple(np.asarray(run.result.beta, float).tolist()))
     # Only the compact graph dracon builds itself is cached (not one passed in).
     hit = _SLACK_CACHE.get(key) if run.compact is True else None
     if hit is not None and (isinstance(ident, bytes) or hit[0] is run.result.dynamics):
