@@ -171,15 +171,21 @@ def _run(f, lo, hi, evaluator=None):
     return float_engine.certified_max(f, lo, hi, gap=1e-12, work=30000, evaluator=evaluator)
 
 
+@pytest.fixture(scope="module")
+def farmed():
+    """(f, lo, hi, the serial run of _run): one serial reference for the pool tests."""
+    f, lo, hi = _farmed_problem()
+    return f, lo, hi, _run(f, lo, hi)
+
+
 def _same(a, b):
     return (a.lower, a.upper, a.work, a.status, tuple(a.witness)) == (b.lower, b.upper, b.work, b.status,
                                                                         tuple(b.witness))
 
 
-def test_local_workers_same_numbers():
+def test_local_workers_same_numbers(farmed):
     # 2 local processes give bit-identical results to the serial evaluation
-    f, lo, hi = _farmed_problem()
-    ref = _run(f, lo, hi)
+    f, lo, hi, ref = farmed
     with parallel.LocalWorkers(2) as pool:
         got = _run(f, lo, hi, pool)
         st = pool.stats()
@@ -187,11 +193,10 @@ def test_local_workers_same_numbers():
     assert _same(ref, got)
 
 
-def test_dask_cluster_same_numbers():
+def test_dask_cluster_same_numbers(farmed):
     # a LocalCluster of 2 worker processes: bit-identical to the serial evaluation
     distributed = pytest.importorskip("distributed")
-    f, lo, hi = _farmed_problem()
-    ref = _run(f, lo, hi)
+    f, lo, hi, ref = farmed
     # worker threads (cheaper to start than processes): the parts still travel as pickled bytes
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                                   dashboard_address=None) as cluster:
