@@ -18,7 +18,8 @@ computed once per test process:
 
 With ``--dist loadgroup`` the files that share results run on one worker
 (``GROUPS``); every other file is its own group, as with ``--dist loadfile``;
-the longest groups are handed out first (``FIRST``).
+the longest groups are handed out first (``FIRST``, ordered by the measured
+``COST``; ``tools/suite_balance.py`` checks the balance from a run's durations).
 """
 
 import inspect
