@@ -18,7 +18,8 @@ computed once per test process:
 
 With ``--dist loadgroup`` the files that share results run on one worker
 (``GROUPS``); every other file is its own group, as with ``--dist loadfile``;
-the longest groups are handed out first (``FIRST``).
+the longest groups are handed out first (``FIRST``, ordered by the measured
+``COST``; ``tools/suite_balance.py`` checks the balance from a run's durations).
 """
 
 import inspect
@@ -54,23 +55,28 @@ def pytest_collectstart(collector):
 # 2-worker run.
 GROUPS = {
     "paper": ("test_readme.py", "test_robust_case.py", "test_api.py", "test_verify.py",
-              "test_certified_numbers.py", "test_trig_model.py", "test_tune.py"),
-    "puma": ("test_motors.py", "test_scale.py"),
+              "test_certified_numbers.py", "test_trig_model.py", "test_tune.py", "test_propose_fast.py"),
+    "puma": ("test_motors.py", "test_scale.py", "test_scale_e.py"),
     # One Sphinx build of docs/ (``docs_build``) for both files.
     "docs": ("test_docs.py", "test_docs_offline.py"),
 }
 
 
-# The longest groups first, by CPU seconds (2-worker run at load ~11, 2026-12-15
-# session 5; quiet runs take ~20 % less): paper 58, report 40, docs 26, puma 22,
-# codegen_c 21, arb_engine 13, float_engine 11, simulate 10, report_extras 8, cli 6,
-# scale_e 5.6, codegen_cross 4.7; the rest (each under 4.5 s) in collection order.
-# Each worker takes the next group when it runs dry (pytest-xdist keeps one more
-# queued), so no long group is left to start last: the two workers' totals came
-# within 5 % of each other, and the wall time is about half the CPU time.
-FIRST = ("paper", "test_report.py", "docs", "puma", "test_codegen_c.py", "test_arb_engine.py",
-         "test_float_engine.py", "test_simulate.py", "test_report_extras.py", "test_cli.py",
-         "test_scale_e.py", "test_codegen_cross.py")
+# Seconds of test time of each group in one measured 2-worker run (the groups of 9 s or more
+# there; a file not named here is its own group, with GROUPS above). Only their order matters:
+# the groups are handed out longest first (FIRST), then the rest in collection order; each
+# worker takes the next group when it runs dry (pytest-xdist keeps one more queued), so no long
+# group is left to start last and the workers finish together. Figures of any run will do,
+# quiet or loaded, as long as they come from one run. When files change, re-measure and check
+# the balance: ``python -m pytest -q -n 2 --dist loadgroup -p no:cacheprovider --durations=0 >
+# run.txt; python tools/suite_balance.py run.txt`` prints each group's seconds beside these,
+# when each worker would end under this order, and a table to paste here.
+# (Measured 2026-12-15 on branch suitec at load 9, 402 s wall: about 4x a quiet run.)
+COST = {"paper": 194, "test_report.py": 133, "test_codegen_c.py": 82, "docs": 66, "puma": 43,
+        "test_simulate.py": 37, "test_report_extras.py": 33, "test_float_engine.py": 24, "test_arb_engine.py": 23,
+        "test_cli.py": 23, "test_codegen_cross.py": 21, "test_drive.py": 19, "test_robustness.py": 12,
+        "test_config.py": 11, "test_dynamics.py": 9}
+FIRST = tuple(sorted(COST, key=COST.get, reverse=True))
 
 
 def pytest_configure(config):
@@ -166,6 +172,12 @@ class Stages:
             from dracon.verify.checks import DEFAULT_WORK
 
             full["work"] = DEFAULT_WORK  # what api.verify takes for None
+        if stage == "verify" and full["workers"] is None and full["scheduler"] is None:
+            from dracon.verify.certify import parallel
+
+            # What api.verify takes for None (one under xdist, see _one_verify_process_under_xdist):
+            # a call that names that count shares the result.
+            full["workers"] = parallel.default_workers()
         try:
             key = (stage, id(result), _freeze({k: v for k, v in full.items() if k not in skip}))
         except _Uncacheable:
@@ -261,15 +273,21 @@ def docs_build(tmp_path_factory):
     return run, out / "html"
 
 
-@pytest.fixture(autouse=True)
-def _one_verify_process_under_xdist(monkeypatch):
+@pytest.fixture(scope="session", autouse=True)
+def _one_verify_process_under_xdist():
     """Under pytest-xdist every core already runs a test worker: a verify that
     gives no ``workers`` bounds its cells in its own process instead of
     forking one helper per core (about 1 s of fork and pickling per call,
     no speed-up on busy cores). The numbers are the same for any worker
     count (tests/test_scale.py runs explicit pools and compares); outside
-    xdist the default (one process per core) is left as it is."""
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        from dracon.verify.certify import parallel
+    xdist the default (one process per core) is left as it is. Session-scoped
+    and autouse, so it is in place before the session's shared results
+    (``paper_verify``, ...) are computed, not only during each test."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        yield
+        return
+    from dracon.verify.certify import parallel
 
-        monkeypatch.setattr(parallel, "default_workers", lambda: 1)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(parallel, "default_workers", lambda: 1)
+        yield

@@ -279,10 +279,30 @@ def _numbers(res):
 
 def test_same_input_same_numbers(paper, paper_verify):
     # The budget is a count of cells: a second run gives identical numbers,
-    # verdicts and work, bit for bit (no tolerance).
-    again = verify(paper, gap=0.01)
+    # verdicts and work, bit for bit (no tolerance); asking for progress lines
+    # changes none of them, and the lines name the quantity, the cells and the arithmetic.
+    lines = []
+    again = verify(paper, gap=0.01, progress=lines.append)
     assert _numbers(again) == _numbers(paper_verify)
     assert all(b.work >= 1 for b in again.bounds.values() if b.arithmetic == "float")
+    rep = [x for x in lines if x.startswith("  d[0]:")]
+    assert rep and "cells" in rep[0] and "float" in rep[0] and " s, " in rep[0]
+
+
+def test_verify_workers_same_verdict(stages, paper):
+    # The paper's arm in one process and on 2 local workers: same bounds, work and
+    # verdicts, bit for bit, with quantities certified whole on the workers. The
+    # one-process run is the memo's api.verify(workers=1) (under pytest-xdist the
+    # shared paper_verify itself, tests/conftest.py); the one on workers runs here.
+    from dracon.verify.certify import parallel
+
+    a = stages.verify(case="yuan-book-1988", workers=1)
+    with parallel.LocalWorkers(2) as ev:
+        b = verify(paper, gap=0.01, evaluator=ev)
+        assert ev.stats().tasks > 0
+    assert {k: (v.lower, v.upper, v.work) for k, v in a.bounds.items()} == \
+        {k: (v.lower, v.upper, v.work) for k, v in b.bounds.items()}
+    assert [c.verdict for c in a.checks] == [c.verdict for c in b.checks]
 
 
 def test_slow_clock_changes_nothing(paper, paper_verify, monkeypatch):
@@ -315,12 +335,22 @@ def test_max_seconds_caps_and_stays_sound(paper, paper_verify, monkeypatch):
 
 def test_work_cap_is_counted(paper, paper_verify):
     # work = 50 cells per quantity: d[0] needs about 2000, so it stops at the
-    # cap ("budget"), within one round of bisection, and stays sound.
+    # cap ("budget"), within one round of bisection (a round can overshoot by a
+    # cell or two), and stays sound.
     small = verify(paper, gap=0.01, work=50)
     b, ref = small.bounds["d[0]"], paper_verify.bounds["d[0]"]
     assert b.status == "budget" and ref.status == "converged"
     assert 50 <= b.work <= 52
     assert b.upper >= ref.lower and b.lower <= ref.upper
+    # Its bound, wider than the gap, says so with the work spent and what would
+    # help, in the text and in the JSON; a converged one has no such line.
+    assert b.gap > 0.01 and f"after {b.work} cells" in b.why and "more --work" in b.why
+    text = small.summary()
+    assert "why some bounds are infinite or wider than the gap:" in text and b.why in text
+    doc = json.loads(json.dumps(small.to_dict()))
+    assert any(q["name"] == "d[0]" and q["why"] == b.why for q in doc["quantities"])
+    conv = [q for q in doc["quantities"] if q["status"] == "converged" and q["gap"] <= 0.01]
+    assert conv and all(q["why"] == "" for q in conv)
 
 
 def test_cli_help_states_the_default_work(capsys):
@@ -439,11 +469,7 @@ def test_gap_above_one_is_an_error(capsys):
     assert json.loads(out) == {"errors": ["--gap: must be a number in (0, 1], got 2.0"]}
 
 
-def test_progress_lines_name_quantity_work_and_arithmetic(paper):
-    lines = []
-    verify(paper, gap=0.01, progress=lines.append)
-    rep = [x for x in lines if x.startswith("  d[0]:")]
-    assert rep and "cells" in rep[0] and "float" in rep[0] and " s, " in rep[0]
+# The progress lines: test_same_input_same_numbers (with the check that they change no number).
 
 
 def test_design_labels_its_matching_figures_as_attained(planar3):
