@@ -21,7 +21,7 @@ from dracon.errors import DraconError
 
 from .split import subsystem
 
-__all__ = ["ReferenceModel", "JointGains", "joint_gains", "lyapunov_P", "python_control_lyap", "LyapunovError"]
+__all__ = ["ReferenceModel", "JointGains", "joint_gains", "lyapunov_P", "LyapunovError"]
 
 
 class LyapunovError(DraconError):
@@ -80,37 +80,8 @@ class ReferenceModel:
         return (ddq - self.a2 * dq - self.a1 * q) / self.beta_m
 
 
-def python_control_lyap(A, Q):
-    """python-control's ``lyap(A, Q)``: X with A X + X A^T + Q = 0, by the solver it picks.
-
-    python-control solves with Slycot's SB03MD when Slycot is installed and
-    otherwise with ``scipy.linalg.solve_continuous_lyapunov(A, -Q)``
-    (``control/mateqn.py``, ``method=None``). Without Slycot that scipy call
-    is made here directly: the same numbers bit for bit, without importing
-    python-control, which imports matplotlib.pyplot (about 1 s that every
-    command that designs paid at start).
-
-    Parameters
-    ----------
-    A, Q : (k, k) arrays
-
-    Returns
-    -------
-    (k, k) array
-    """
-    try:
-        import slycot  # noqa: F401  (python-control's first choice when present)
-    except ImportError:
-        from scipy.linalg import solve_continuous_lyapunov
-
-        return solve_continuous_lyapunov(np.array(A, ndmin=2), -np.array(Q, ndmin=2))
-    import control
-
-    return control.lyap(A, Q)
-
-
 def lyapunov_P(A_m, Q):
-    """Solve A_m^T P + P A_m = -Q with python-control's ``lyap`` and check the result.
+    """Solve A_m^T P + P A_m = -Q with python-control and check the result.
 
     Parameters
     ----------
@@ -143,7 +114,9 @@ def lyapunov_P(A_m, Q):
         np.linalg.cholesky(Q)
     except np.linalg.LinAlgError:
         raise LyapunovError("Q is not positive definite") from None
-    P = python_control_lyap(A_m.T, Q)  # lyap(A, Q): A X + X A^T + Q = 0
+    import control  # ~1 s to import; only the design step needs it
+
+    P = control.lyap(A_m.T, Q)  # lyap(A, Q): A X + X A^T + Q = 0
     residual = float(np.linalg.norm(A_m.T @ P + P @ A_m + Q) / np.linalg.norm(Q))
     if residual > 1e-10:
         raise LyapunovError(f"Lyapunov residual {residual:.3e} exceeds 1e-10")
