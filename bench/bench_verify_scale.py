@@ -45,7 +45,9 @@ What it runs, per arm:
    the same seeded cells (cubes 1/16 to 1/256 of the box in every joint),
    how often the hull's Krawczyk test and the centred test
    (``dracon.verify.certify.inverse.centred_inverse``: M in the frame of
-   M(c)'s Cholesky factor) prove M nonsingular, how many cells the centred
+   M(c)'s Cholesky factor; first order from ``[dM/dq]`` over the cell, and
+   the second-order Taylor form of ``MatrixEnclosure.taylor_centre`` that
+   the searches use) prove M nonsingular, how many cells the centred
    test needs (``MatrixEnclosure.centred_estimate``) and ``dracon verify``'s
    diagnosis (timed apart, not counted in the target time).
 
@@ -221,7 +223,9 @@ def inverse_probe(P, lo, hi, names, k=128, seed=0):
     t0, c0 = time.perf_counter(), time.process_time()
     rng = np.random.default_rng(seed)
     print(f"  why (the enclosure of M^-1; {k} seeded cells per size, each a cube 1/N of the box in every joint):")
-    print(f"    {'N':>5} {'hull holds':>11} {'centred holds':>14} {'hull r (median)':>16} {'centred m (median)':>19}")
+    tay = P.Menc.taylor is not None
+    print(f"    {'N':>5} {'hull holds':>11} {'centred holds':>14} {'Taylor holds':>13} {'hull r (median)':>16} "
+          f"{'centred m (median)':>19} {'Taylor m (median)':>18}")
     for frac in (16, 32, 64, 256):
         w = (hi - lo) / frac
         L = lo + (hi - lo - w) * rng.random((k, lo.size))
@@ -232,11 +236,17 @@ def inverse_probe(P, lo, hi, names, k=128, seed=0):
         eye = np.eye(P.p)
         r = np.max(np.sum(np.maximum(np.abs(eye - clo), np.abs(eye - chi)), axis=2), axis=1)
         _, m, _ = centred_inverse(P.Menc.at_points(c), dM, d)
-        print(f"    {frac:>5} {np.mean(hull):>11.0%} {np.mean(m > 0):>14.0%} {np.median(r):>16.3g} "
-              f"{np.median(m):>19.3g}")
+        if tay:
+            Mt, Jt, qt = P.Menc.taylor_centre(c, d)
+            mt = centred_inverse(Mt, Jt, d, qt)[1]
+        else:
+            mt = np.full(k, np.nan)
+        print(f"    {frac:>5} {np.mean(hull):>11.0%} {np.mean(m > 0):>14.0%} {np.mean(mt > 0):>13.0%} "
+              f"{np.median(r):>16.3g} {np.median(m):>19.3g} {np.median(mt):>18.3g}")
     cells, pieces = P.Menc.centred_estimate(lo, hi)
     print("    hull r = || |I - C [M]| ||_inf (must be < 1); centred m = certified lambda_min of M(c)^-1/2 M M(c)^-1/2 "
-          "on the cell (must be > 0)")
+          "on the cell (must be > 0), from [dM/dq] over the cell (first order) or, Taylor, from the exact "
+          "dM/dq and d2M/dq2 at the centre and a third-order remainder (what the searches use)")
     print(f"    the centred test needs about {cells:.2g} cells from M's first-order variation alone (pieces per "
           "joint: " + ", ".join(f"{nm} {v:.3g}" for nm, v in zip(names, pieces)) + "); its remainder needs more")
     dg = diagnose_inverse(P, lo, hi)

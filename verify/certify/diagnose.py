@@ -299,10 +299,13 @@ def diagnose_inverse(problem, lo, hi, cells=DIAGNOSIS_CELLS):
                        "its remainder; what would help: a larger lambda_min(M) (e.g. the motors' armature, from a "
                        "published source) or an enclosure of M^-1 that does not rest on perturbing M from each "
                        "cell's centre (e.g. an articulated-body factorization of M^-1 enclosed joint by joint)")
+    menc = getattr(problem, "Menc", None)
+    form = ("M(c) + sum_t dM/dx_t(c) (x_t - c_t) + the exact Hessian term and a third-order remainder"
+            if menc is not None and menc.taylor is not None else "M(c) + sum_t [dM/dx_t] (x_t - c_t)")
     return Diagnosis(k, per, float(np.mean(bad)),
                      "the enclosure of M^-1 is unbounded: the Krawczyk contraction failed "
                      "(|| |I - C [M]| ||_inf >= 1: [M] too wide for its smallest eigenvalue) and so did "
-                     "the centred test (M(c) + sum_t [dM/dx_t] (x_t - c_t) in the frame of M(c)'s Cholesky "
+                     f"the centred test ({form} in the frame of M(c)'s Cholesky "
                      "factor: the cell too wide for M's relative variation there)", detail=detail)
 
 

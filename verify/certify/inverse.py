@@ -26,7 +26,13 @@ float tape, and the inverse is enclosed numerically per cell:
    ``M(c)``, ``T M(x) T^T = I + S_0 + sum_t [T dM/dx_t T^T] (x_t - c_t)``,
    positive definite on the cell by a vertex test of the affine part and
    Weyl's inequality for the rest, and ``M^-1 = T^T (I + S)^-1 T`` to second
-   order (its own docstring gives the argument).
+   order (its own docstring gives the argument). Where the entries of M are
+   trigonometric polynomials (revolute joints), its input is the
+   second-order Taylor form of :meth:`MatrixEnclosure.taylor_centre`: the
+   exact ``dM/dx_t`` at the centre (so the vertex test sees the first-order
+   part without widening), the exact Hessian at the centre applied in the
+   frame, and a third-order remainder; otherwise ``[dM/dx_t]`` over the cell
+   (first order).
 3. ``E`` on the cell: the direct enclosure ``beta^-1 [M^-1] - I``
    intersected with the mean-value form ``E(c) + sum_t [G_t] (x_t - c_t)``,
    ``G_t = dE/dx_t = -beta^-1 M^-1 (dM/dx_t) M^-1`` enclosed by
@@ -92,7 +98,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from dracon.verify.certify import float_ops
+from dracon.verify.certify import float_ops, trigpoly
 from dracon.verify.certify.float_affine import run_affine
 from dracon.verify.certify.float_tape import CellBounds, FloatFunction
 
@@ -365,7 +371,7 @@ def _prod(a, b, t2, t3, q):
     return np.where(bad, -_INF, lo), np.where(bad, _INF, hi)
 
 
-def centred_inverse(Mc, dM, d):
+def centred_inverse(Mc, dM, d, quad=None):
     """Enclosure of ``M(x)^-1`` on cells from a centred form of M in the frame of its Cholesky factor at the centre.
 
     With ``T ~ L^-1``, ``L L^T ~ M(c)`` (floats; any nonsingular ``T`` is
@@ -400,6 +406,17 @@ def centred_inverse(Mc, dM, d):
         Enclosures of ``dM/dx_t`` over each cell (None: ``x_t`` fixed in every cell).
     d : (lo, hi) of (k, n)
         Enclosures of ``x - c`` over each cell.
+    quad : list of (w, (lo, hi) of (k, p, p)), optional
+        A second-order term: every ``M(x)`` is ``M_0 + sum_t A'_t d_t +
+        sum_l H_l w_l(x)`` with ``M_0`` in ``Mc``, ``A'_t`` in ``dM[t]``,
+        ``H_l`` in the given (point) enclosures and ``|w_l(x)| <= w`` ((k,)
+        arrays; :meth:`MatrixEnclosure.taylor_centre`: ``H_l`` the Hessian
+        entries ``d^2 M / dx_t dx_u (c)`` and ``w`` ``r_t r_u`` or
+        ``r_t^2 / 2``). Its part of ``S``, ``sum_l (T H_l T^T) w_l``, has
+        2-norm at most ``sum_l || |[T H_l T^T]| ||_2 w`` (added to ``e``)
+        and modulus at most ``sum_l |[T H_l T^T]| w`` entrywise (added to
+        ``|S|``): the frame is applied to each point ``H_l`` before any
+        modulus is taken, which keeps the signs inside ``T H_l T^T``.
 
     Returns
     -------
@@ -439,6 +456,11 @@ def centred_inverse(Mc, dM, d):
             Smag = float_ops.round_up(Smag + float_ops.round_up(_mag(*At) * rd[:, t, None, None]))
             K.append(_mulp(_pmul(Tt, At), T))
         e = _norm2_up(E)
+        for w, H in quad or ():
+            Bm = _mag(*_mulp(_pmul(T, H), Tt))
+            w = float_ops.round_up(w)[:, None, None]
+            e = float_ops.round_up(e + float_ops.round_up(_norm2_up(Bm) * w[:, 0, 0]))
+            Smag = float_ops.round_up(Smag + float_ops.round_up(Bm * w))
         lam = _vertex_eigmin(S0m, Am, [(d[0][:, t], d[1][:, t]) for t in act], np.where(ok & (e < 1.0), e, 2.0))
         m = float_ops.round_down(lam - e)
         ok &= np.isfinite(m) & (m > 0)
@@ -494,6 +516,16 @@ def _vertex_eigmin(S0m, Am, D, need):
                 ok2, b2 = proved(f, sub)
                 out[sub[ok2]] = b2[ok2]
     return out
+
+def _taylor_forms(fun):
+    """:class:`~dracon.verify.certify.trigpoly.TaylorForms` of the SX function ``fun`` (one column input,
+    one column output), or None where its outputs are not trigonometric polynomials of the input (a
+    prismatic joint, say)."""
+    try:
+        return trigpoly.TaylorForms(trigpoly.trig_polynomials(fun))
+    except (ValueError, RuntimeError):  # RuntimeError: free symbols
+        return None
+
 
 def _inverse_zeros(M):
     """(p, p) bool: the entries of ``M(x)^-1`` that are 0 for every x by the block structure of M.
@@ -552,6 +584,23 @@ class MatrixEnclosure:
         if not self.kern.smooth or self.fun.n_params:
             raise ValueError("M has jumps or parameters: the structured inverse needs a smooth M(x)")
         self.affine = affine
+        self._tri_fun = ca.Function("Mtri", [x], [ca.vertcat(*[M[i, j] for i, j in self.tri])])
+        self._taylor, self._taylor_done = None, False
+
+    @property
+    def taylor(self):
+        """Second-order Taylor forms of the entries from their exact trigonometric forms
+        (:class:`~dracon.verify.certify.trigpoly.TaylorForms`; None where M is not a trigonometric
+        polynomial of x): the centred form's input (:meth:`taylor_centre`). Built on first use
+        (about a second on a 7-joint arm; never on an arm whose cells all pass the hull's test)."""
+        if not self._taylor_done:
+            self._taylor, self._taylor_done = _taylor_forms(self._tri_fun), True
+        return self._taylor
+
+    @taylor.setter
+    def taylor(self, value):
+        """None: the centred form from the first-order ``[dM/dx_t]`` over each cell instead."""
+        self._taylor, self._taylor_done = value, True
 
     def matrix(self, vlo, vhi):
         """(k, p, p) interval M from the (nt, k) lower-triangle rows."""
@@ -599,6 +648,45 @@ class MatrixEnclosure:
             vhi = np.where(np.isfinite(s[1]), vhi, Fhi[:nt])
         return self.matrix(vlo, vhi), dM, c, d
 
+    def taylor_centre(self, c, d):
+        """Point ``[M(c)]`` widened by the third-order remainder, point ``[dM/dx_t(c)]`` and the Hessian
+        term: the input of :func:`centred_inverse` from :attr:`taylor` (its argument).
+
+        ``M(x) = M(c) + sum_t J_t d_t + sum_{t<=u} H_tu w_tu(x) + R_3`` entry by
+        entry, ``J_t = dM/dx_t(c)``, ``H_tu = d^2 M / dx_t dx_u (c)``, ``w_tu =
+        d_t d_u`` (``t < u``) and ``d_t^2 / 2`` (``t = u``), so ``|w_tu| <= r_t
+        r_u`` (``r_t^2 / 2``) with ``r_t >= |d_t|``, and ``|R_3| <= r3``
+        (:class:`~dracon.verify.certify.trigpoly.TaylorForms`). With ``[M_0] =
+        [M(c)] +- r3``, every ``M(x)`` of the cell is ``M_0 + sum_t J_t d_t +
+        sum H_tu w_tu`` with ``M_0`` in ``[M_0]``: what :func:`centred_inverse`
+        needs of ``Mc``, ``dM`` and ``quad``. The first-order part is exact up
+        to rounding (the vertex test sees it whole) and only terms of order
+        ``r^2`` enter its radius.
+
+        Parameters
+        ----------
+        c : (k, n) centres
+        d : (lo, hi) of (k, n), enclosures of ``x - c`` (0 in a fixed dimension)
+
+        Returns
+        -------
+        Mc : (lo, hi) of (k, p, p)
+        J : list of n (lo, hi) of (k, p, p), None where ``d_t`` is 0 in every cell
+        quad : list of (w (k,), (lo, hi) of (k, p, p))
+        """
+        r = float_ops.round_up(np.maximum(-d[0], d[1]))
+        (vlo, vhi), (glo, ghi), (hlo, hhi), r3, _ = self.taylor.expand(c, r)
+        Mc = self.matrix(float_ops.round_down(vlo - r3), float_ops.round_up(vhi + r3))
+        # a dimension fixed in every cell, or one M does not depend on (exact forms), has no first-order term
+        act = [bool(r[:, t].any() and self.taylor.depends[t]) for t in range(self.n)]
+        J = [self.matrix(glo[t], ghi[t]) if act[t] else None for t in range(self.n)]
+        quad = []
+        for p_, (t, u) in enumerate(self.taylor.pairs):
+            if act[t] and act[u]:
+                w = float_ops.round_up(r[:, t] * r[:, u]) * (1.0 if t != u else 0.5)
+                quad.append((w, self.matrix(hlo[p_], hhi[p_])))
+        return Mc, J, quad
+
     def inverse_on_cells(self, lo, hi, centred=True):
         """``[M^-1]`` on each cell: the Krawczyk-type enclosure of the hull ``[M]``
         (:func:`inverse_enclosure`), and where it fails on a cell whose ``M(c)``
@@ -633,9 +721,12 @@ class MatrixEnclosure:
             X = (X[0].copy(), X[1].copy())
             for s0 in range(0, bad.size, _CENTRED_CHUNK):
                 b, sl = bad[s0:s0 + _CENTRED_CHUNK], slice(s0, s0 + _CENTRED_CHUNK)
-                (ylo, yhi), m, sens = centred_inverse((Mc[0][sl], Mc[1][sl]),
-                                                      [None if t is None else (t[0][b], t[1][b]) for t in dM],
-                                                      (d[0][b], d[1][b]))
+                db = (d[0][b], d[1][b])
+                if self.taylor is not None:
+                    Mb, Jb, qb = self.taylor_centre(c[b], db)
+                else:
+                    Mb, Jb, qb = (Mc[0][sl], Mc[1][sl]), [None if t is None else (t[0][b], t[1][b]) for t in dM], None
+                (ylo, yhi), m, sens = centred_inverse(Mb, Jb, db, qb)
                 X[0][b], X[1][b] = ylo, yhi
                 how[b] = np.where(m > 0, 2, 0)
                 hint[b] = sens

@@ -41,7 +41,9 @@ import casadi as ca
 import numpy as np
 from flint import fmpq, fmpq_mpoly_ctx
 
-__all__ = ["TrigForms", "independent_positions", "trig_polynomials", "trig_graph"]
+from dracon.verify.certify import float_ops
+
+__all__ = ["TaylorForms", "TrigForms", "independent_positions", "trig_polynomials", "trig_graph"]
 
 
 class _Var:
@@ -266,3 +268,160 @@ def independent_positions(expr, x, candidates):
     except (ValueError, RuntimeError):  # not a trig polynomial, or it names other symbols (RuntimeError: free)
         return []
     return [i for i, u in zip(cand, used) if not u]
+
+
+_U = 2.0 ** -53
+_LIB = 2.0 ** -48  # library sin/cos: relative error at most 16 ulp (float_ops' assumption)
+
+
+class TaylorForms:
+    """Second-order Taylor expansions of reduced forms at points, with certified third-order remainders.
+
+    For every output ``p`` (a reduced form, exact rational coefficients
+    ``a_k`` of monomials ``m_k = prod_t s_t^{a_tk} c_t^{b_tk}``) and points
+    ``c`` with offsets ``|x - c| <= r`` (entrywise):
+
+    - enclosures of ``p(c)``, ``dp/du_t(c)`` and ``d^2 p/du_t du_u(c)`` (the
+      exact derivative forms of :meth:`TrigForms.derivative`, evaluated in
+      floats with the error bound below: point enclosures);
+    - ``r3 >= |p(x) - p(c) - grad p(c) d - d^T H(c) d / 2|`` and
+      ``rg_t >= |dp/du_t(x) - dp/du_t(c) - sum_u H_tu(c) d_u|``, ``d = x - c``.
+
+    *Remainders.* ``g(s) = m_k(c + s d)`` is, with ``s = (e^{iu} - e^{-iu})
+    / 2i`` and ``c = (e^{iu} + e^{-iu}) / 2``, a sum of ``C_W e^{i W.(c + s
+    d)}`` over integer vectors ``W`` with ``|W_t| <= n_tk = a_tk + b_tk``
+    and ``sum |C_W| <= 1``; so ``|g^(j)(s)| <= Omega_k^j``, ``Omega_k = sum_t
+    n_tk |d_t|``, and Taylor's theorem with the Lagrange remainder gives
+    ``|m_k(x) - (m_k(c) + g'(0) + g''(0) / 2)| <= Omega_k^3 / 6``; summed with
+    ``|a_k|`` over the terms of ``p``. Likewise ``d m_k / du_t`` is such a
+    sum with ``sum |C_W W_t| <= n_tk``, whence ``rg_t <= sum_k |a_k| n_tk
+    Omega_k^2 / 2``. (``|a_k| <= |fl(a_k)| (1 + 2^-52)``.)
+
+    *Point values.* ``fl(sin c_t)``, ``fl(cos c_t)`` are within ``2^-48``
+    relatively (plus 1e-300) of the exact values, all of magnitude <= 1; a
+    monomial of degree ``D`` is a float product of ``D`` of them (at most
+    ``D + nu`` roundings, products with 1 exact), so within ``e_D = (D + nu +
+    2) 2^-47`` (plus 1e-290) of the exact one and of magnitude <= ``1 +
+    e_D``. A float sum of ``N`` products with the double coefficients is
+    within ``gamma_N sum |fl(a_k)| |m~_k|`` of its exact value (Higham 3.1,
+    any order), and the double coefficients within the widening of
+    :func:`trig_graph` of the rational ones. Each output's bound is that sum
+    of constants (one per output, independent of the point).
+    """
+
+    def __init__(self, forms):
+        nu = forms.nu
+        self.nu = nu
+        #: (nu,) bool: the variables some output depends on (the others have zero derivatives, exactly)
+        self.depends = forms.depends()
+        d1 = [forms.derivative(t) for t in range(nu)]
+        self.pairs = [(t, u) for t in range(nu) for u in range(t, nu)]
+        hess = [d1[t].derivative(u) for t, u in self.pairs]
+        polys = list(forms.polys)
+        self.nval = len(polys)
+        for f in d1 + hess:
+            polys += f.polys
+        index, mons, degs, rows, cols, vals, errs = {}, [], [], [], [], [], []
+        for j, p in enumerate(polys):
+            wid, deg, n0 = fmpq(0), 0, len(vals)
+            for mon, q in zip(p.monoms(), p.coeffs()):
+                k = index.get(mon)
+                if k is None:
+                    k = index[mon] = len(mons)
+                    mons.append(mon)
+                    degs.append(int(sum(mon)))
+                dq = int(q.p) / int(q.q)  # Python's int division rounds correctly: the nearest double
+                wid += abs(q - fmpq(*dq.as_integer_ratio()))
+                rows.append(k)
+                vals.append(dq)
+                deg = max(deg, degs[k])
+            nt = len(vals) - n0
+            cols += [j] * nt
+            a1 = float(np.sum(np.abs(vals[n0:]))) * (1.0 + 2.0 * (nt + 2) * _U)  # >= sum |fl(a_k)|
+            e_d = (deg + nu + 2) * 2.0 ** -47
+            err = a1 * (1.0 + 1e-9) * (e_d + 2.0 * (nt + 2) * _U * (1.0 + e_d)) + nt * 1e-290
+            errs.append(_up(Fraction(err) + Fraction(int(wid.p), int(wid.q))) if (err or wid != 0) else 0.0)
+        self.mons = np.array(mons, dtype=int).reshape(-1, 2 * nu)
+        self._cT = _csr(cols, rows, vals, (len(polys), len(mons)))
+        self.err = np.array(errs)
+        self.bmax = int(self.mons[:, nu:].max()) if len(mons) else 0
+        self.amax = int(self.mons[:, :nu].max()) if len(mons) else 0
+        if self.amax > 1:
+            raise ValueError("not a reduced form (a square of s)")
+        # the value outputs' monomials: the remainders' Omega_k and |a_k| (n_tk) sums
+        vrows = [r for r, c in zip(rows, cols) if c < self.nval]
+        vm = sorted(set(vrows))
+        self._vm = np.array(vm, dtype=int)
+        pos = {m: i for i, m in enumerate(vm)}
+        vcols = [c for c in cols if c < self.nval]
+        vabs = [abs(v) * (1.0 + 2.0 ** -52) for v, c in zip(vals, cols) if c < self.nval]
+        vr = [pos[r] for r in vrows]
+        self._n = (self.mons[self._vm, :nu] + self.mons[self._vm, nu:]).astype(float)  # (nvm, nu) n_tk
+        self._a3T = _csr(vcols, vr, np.array(vabs) / 6.0 * (1.0 + 4 * _U), (self.nval, len(vm)))
+        # rows t * nval + e: |a_k| n_tk / 2 of output e
+        gcols = [t * self.nval + c for t in range(nu) for c in vcols]
+        gvals = np.concatenate([np.array(vabs) * self._n[vr, t] / 2.0 * (1.0 + 4 * _U) for t in range(nu)])
+        self._agT = _csr(gcols, vr * nu, gvals, (nu * self.nval, len(vm)))
+        codes = self.mons[:, :nu] + 2 * self.mons[:, nu:]
+        self._groups = [tuple(range(g, min(g + 2, nu))) for g in range(0, nu, 2)]
+        nc = 2 * (self.bmax + 1)
+        self._gcode = [sum(codes[:, t] * nc ** i for i, t in enumerate(grp)) for grp in self._groups]
+
+    def _monomials(self, C):
+        """(nmon, k) float values of every monomial at the (k, nu) points ``C``."""
+        k, nu = C.shape
+        s, c = np.sin(C.T), np.cos(C.T)
+        nc = 2 * (self.bmax + 1)
+        tabs = []
+        for t in range(nu):
+            T = np.empty((nc, k))
+            cp = np.ones(k)
+            for b in range(self.bmax + 1):
+                T[2 * b] = cp
+                T[2 * b + 1] = cp * s[t]
+                cp = cp * c[t]
+            tabs.append(T)
+        out = None
+        for grp, code in zip(self._groups, self._gcode):
+            G = tabs[grp[0]]
+            for t in grp[1:]:
+                G = (tabs[t][:, None, :] * G[None, :, :]).reshape(-1, k)
+            v = G[code]
+            out = v if out is None else np.multiply(out, v, out=out)
+        return out if out is not None else np.ones((0, k))
+
+    def expand(self, C, r):
+        """Taylor data at the (k, nu) points ``C`` for offsets ``|d| <= r`` ((k, nu), nonnegative).
+
+        Returns
+        -------
+        val : (lo, hi) of (nval, k)
+        grad : (lo, hi) of (nu, nval, k)
+        hess : (lo, hi) of (len(pairs), nval, k), ``pairs`` the (t, u), t <= u
+        r3 : (nval, k)
+        rg : (nu, nval, k)
+        """
+        k = C.shape[0]
+        nu, nv = self.nu, self.nval
+        with np.errstate(all="ignore"):
+            y = self._cT @ self._monomials(C)  # (npoly, k)
+            err = self.err[:, None]
+            lo, hi = float_ops.round_down(y - err), float_ops.round_up(y + err)
+            # Omega_k (nonnegative sums of nu products: the factor covers their rounding)
+            om = (self._n @ np.asarray(r, float).T) * (1.0 + 4 * (nu + 2) * _U) + 1e-300  # (nvm, k)
+            o2 = om * om * (1.0 + 4 * _U)
+            o3 = o2 * om * (1.0 + 4 * _U)
+            g = 1.0 + 2.0 * (len(self._vm) + 4) * _U
+            r3 = float_ops.round_up((self._a3T @ o3) * g + 1e-290)
+            rg = float_ops.round_up((self._agT @ o2) * g + 1e-290).reshape(nu, nv, k)
+        val = (lo[:nv], hi[:nv])
+        grad = tuple(z[nv:nv * (1 + nu)].reshape(nu, nv, k) for z in (lo, hi))
+        hess = tuple(z[nv * (1 + nu):].reshape(len(self.pairs), nv, k) for z in (lo, hi))
+        return val, grad, hess, r3, rg
+
+
+def _csr(rows, cols, vals, shape):
+    from scipy.sparse import csr_matrix
+
+    return csr_matrix((np.asarray(vals, float), (np.asarray(rows, int), np.asarray(cols, int))), shape=shape)
+

@@ -1,0 +1,138 @@
+"""Second-order Taylor forms from the exact trigonometric forms, and the centred inverse built on them.
+
+References are independent of the code under test: derivatives by hand in
+closed form, the Lagrange bound of one frequency (sup |cos'''| = 1), CasADi's
+float M of the franka-panda and numpy's inverse of it, and a matrix family
+planted singular inside a cell. Each tolerance is stated at its assert;
+every RNG is seeded.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from dracon.design import models
+from dracon.design.dynamics import derive
+from dracon.verify.certify.inverse import MatrixEnclosure, centred_inverse
+from dracon.verify.certify.trigpoly import TaylorForms, trig_polynomials
+
+# franka-panda's joint limits q2..q7 (q1 does not enter M): the URDF's
+PANDA_LO = np.array([-1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+PANDA_HI = np.array([1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+
+
+def small_forms():
+    """TaylorForms of f = [3 sin u0 cos^2 u1 - cos(u0 + u1), 2 cos^2 u0, cos u0] (u in R^2)."""
+    u = ca.SX.sym("u", 2)
+    f = ca.vertcat(3 * ca.sin(u[0]) * ca.cos(u[1]) ** 2 - (ca.cos(u[0]) * ca.cos(u[1]) - ca.sin(u[0]) * ca.sin(u[1])),
+                   2 * ca.cos(u[0]) * ca.cos(u[0]), ca.cos(u[0]))
+    return TaylorForms(trig_polynomials(ca.Function("f", [u], [f]))), ca.Function("f", [u], [f])
+
+
+def closed_forms(u0, u1):
+    """(value (3,), gradient (2, 3), Hessian over pairs (0,0), (0,1), (1,1): (3, 3)) by hand."""
+    s0, c0, s1, c1 = np.sin(u0), np.cos(u0), np.sin(u1), np.cos(u1)
+    cs, sn = np.cos(u0 + u1), np.sin(u0 + u1)
+    val = [3 * s0 * c1 ** 2 - cs, 2 * c0 ** 2, c0]
+    grad = [[3 * c0 * c1 ** 2 + sn, -2 * np.sin(2 * u0), -s0], [-6 * s0 * c1 * s1 + sn, 0.0, 0.0]]
+    hess = [[-3 * s0 * c1 ** 2 + cs, -4 * np.cos(2 * u0), -c0], [-6 * c0 * c1 * s1 + cs, 0.0, 0.0],
+            [-6 * s0 * (c1 ** 2 - s1 ** 2) + cs, 0.0, 0.0]]
+    return np.array(val), np.array(grad), np.array(hess)
+
+
+def test_taylor_point_values_hold_the_closed_form_derivatives():
+    # at 50 seeded points the point enclosures of the value, the gradient and
+    # the Hessian must hold the hand-derived closed forms (slack 1e-13: the
+    # closed forms' own float rounding, values of order 10), and be narrow
+    # (each below 4e-12 wide: the allowance for the library's sin and cos,
+    # 2^-48 relative each, times degree and coefficients of about 10)
+    T, _ = small_forms()
+    assert T.pairs == [(0, 0), (0, 1), (1, 1)]
+    C = np.random.default_rng(0).uniform(-4, 4, (50, 2))
+    val, grad, hess, _, _ = T.expand(C, np.zeros((50, 2)))
+    for k, (u0, u1) in enumerate(C):
+        v, g, h = closed_forms(u0, u1)
+        for (lo, hi), ref in ((val, v), (grad, g), (hess, h)):
+            assert np.all(lo[..., k] - 1e-13 <= ref) and np.all(ref <= hi[..., k] + 1e-13)
+            assert np.all(hi[..., k] - lo[..., k] < 4e-12)
+
+
+def test_taylor_remainders_bound_the_error_and_are_the_lagrange_bound_for_one_frequency():
+    # on 20 seeded cells (half-widths up to 0.4) the third-order remainder of
+    # the value and the second-order one of the gradient bound the error of
+    # the closed-form Taylor polynomials at 40 seeded points per cell (slack
+    # 1e-12, the closed forms' rounding); for cos u0 alone (one frequency) the
+    # bound is the Lagrange bound r0^3 / 6 itself (within 1e-12 relative)
+    T, _ = small_forms()
+    rng = np.random.default_rng(1)
+    C = rng.uniform(-3, 3, (20, 2))
+    R = rng.uniform(0.0, 0.4, (20, 2))
+    _, _, _, r3, rg = T.expand(C, R)
+    for k in range(20):
+        v0, g0, h0 = closed_forms(*C[k])
+        for d in R[k] * rng.uniform(-1, 1, (40, 2)):
+            v, g, _ = closed_forms(*(C[k] + d))
+            quad = 0.5 * h0[0] * d[0] ** 2 + h0[1] * d[0] * d[1] + 0.5 * h0[2] * d[1] ** 2
+            assert np.all(np.abs(v - (v0 + d @ g0 + quad)) <= r3[:, k] + 1e-12)
+            gq = np.array([h0[0] * d[0] + h0[1] * d[1], h0[1] * d[0] + h0[2] * d[1]])
+            assert np.all(np.abs(g - (g0 + gq)) <= rg[:, :, k] + 1e-12)
+        assert r3[2, k] == pytest.approx(R[k, 0] ** 3 / 6, rel=1e-12) and r3[2, k] >= R[k, 0] ** 3 / 6
+
+
+@pytest.fixture(scope="module")
+def panda():
+    """franka-panda's M(q2..q7) as a MatrixEnclosure, and its float M."""
+    m = derive(models.franka_panda())
+    x = ca.SX.sym("x", 6)
+    M = ca.substitute(ca.SX(m.M_expr), m.q, ca.vertcat(0, x))
+    return MatrixEnclosure(M, x), ca.Function("M", [x], [M])
+
+
+def test_panda_taylor_centred_form_holds_numpy_inverse_and_proves_more_cells(panda):
+    # on 24 seeded cubes 1/64 of the box in every joint the Taylor form must
+    # prove at least 4 cells more than the first-order centred form (the
+    # bench's probe at N = 64: 83 % against 47 % of 128 cells; they are
+    # different tests, so neither set need contain the other), and every
+    # proved enclosure must hold numpy's inverse of CasADi's float M at 8
+    # seeded points of its cell (1e-10 relative to the largest entry:
+    # cond(M) < 1e4, so the float reference is good to ~1e-12)
+    Me, Mf = panda
+    rng = np.random.default_rng(2)
+    w = (PANDA_HI - PANDA_LO) / 64
+    lo = PANDA_LO + (PANDA_HI - PANDA_LO - w) * rng.random((24, 6))
+    hi = lo + w
+    _, dM, c, d = Me.on_cells(lo, hi)
+    m_old = centred_inverse(Me.at_points(c), dM, d)[1]
+    Mt, Jt, qt = Me.taylor_centre(c, d)
+    (Ylo, Yhi), m_new, _ = centred_inverse(Mt, Jt, d, qt)
+    assert np.count_nonzero(m_new > 0) >= np.count_nonzero(m_old > 0) + 4
+    for j in np.flatnonzero(m_new > 0):
+        S = lo[j] + (hi[j] - lo[j]) * rng.random((8, 6))
+        Y = np.linalg.inv(np.asarray(Mf.map(8)(S.T)).T.reshape(8, 7, 7))
+        tol = 1e-10 * np.max(np.abs(Y))
+        assert np.all(Ylo[j] - tol <= Y) and np.all(Y <= Yhi[j] + tol)
+
+
+def test_taylor_centred_form_never_proves_a_singular_cell():
+    # M(u) = [[1, cos u], [cos u, 1]] is singular at u = 0: no cell containing
+    # 0 may be proved (a planted violation), while a cell away from it is and
+    # holds the closed-form inverse [[1, -c], [-c, 1]] / (1 - c^2) at 100
+    # seeded points (1e-9 relative to its largest entry)
+    u = ca.SX.sym("u", 1)
+    M = ca.vertcat(ca.horzcat(1.0, ca.cos(u)), ca.horzcat(ca.cos(u), 1.0))
+    Me = MatrixEnclosure(M, u)
+    lo = np.array([[-0.2], [-1e-3], [1.0], [-1e-6]])
+    hi = np.array([[0.2], [0.0], [1.1], [1e-6]])
+    c = 0.5 * (lo + hi)
+    d = (lo - c, hi - c)  # exact here: the ends and centres are small dyadics or rounding-free
+    Mt, Jt, qt = Me.taylor_centre(c, d)
+    (Ylo, Yhi), m, _ = centred_inverse(Mt, Jt, d, qt)
+    assert not np.any(m[[0, 1, 3]] > 0) and np.all(np.isinf(Ylo[[0, 1, 3]]))
+    assert m[2] > 0
+    for us in 1.0 + 0.1 * np.random.default_rng(3).random(100):
+        cu = np.cos(us)
+        Y = np.array([[1.0, -cu], [-cu, 1.0]]) / (1 - cu * cu)
+        tol = 1e-9 * np.max(np.abs(Y))
+        assert np.all(Ylo[2] - tol <= Y) and np.all(Y <= Yhi[2] + tol)
