@@ -249,9 +249,37 @@ def inverse_probe(P, lo, hi, names, k=128, seed=0):
           "dM/dq and d2M/dq2 at the centre and a third-order remainder (what the searches use)")
     print(f"    the centred test needs about {cells:.2g} cells from M's first-order variation alone (pieces per "
           "joint: " + ", ".join(f"{nm} {v:.3g}" for nm, v in zip(names, pieces)) + "); its remainder needs more")
+    if P.Menc.taylor is not None and all(np.isfinite(pieces)):
+        for taylor in (False, True):
+            sc, need = cells_needed(P.Menc, lo, hi, np.asarray(pieces), taylor)
+            print(f"    the {'Taylor' if taylor else 'first-order'} centred test holds on cells of that shape "
+                  f"scaled by {np.median(sc):.3g} (median of 48 seeded centres; least {np.min(sc):.3g}): about "
+                  f"{np.mean(need):.2g} cells (median {np.median(need):.2g})")
     dg = diagnose_inverse(P, lo, hi)
     print(f"    dracon verify's diagnosis: {dg.text()}")
     print(f"    (probe {time.perf_counter() - t0:.1f} s wall / {time.process_time() - c0:.1f} s CPU, not counted)")
+
+
+def cells_needed(Me, lo, hi, pieces, taylor, k=48, seed=7, steps=12):
+    """Per seeded centre, the largest scale ``s`` (bisection in log s on [1e-3, 1]) at which the centred
+    test holds on the cell of widths ``s (hi - lo) / pieces`` around it (first order, or the Taylor form of
+    ``MatrixEnclosure.taylor_centre``), and the cells of that size the box would take: ((k,), (k,))."""
+    from dracon.verify.certify.inverse import centred_inverse
+
+    W = hi - lo
+    P = lo + W * np.random.default_rng(seed).random((k, lo.size))
+    a, b = np.full(k, 1e-3), np.ones(k)
+    for _ in range(steps):
+        m = np.sqrt(a * b)
+        w = W / pieces * m[:, None]
+        _, dM, c, d = Me.on_cells(P - w / 2, P + w / 2)
+        if taylor:
+            Mt, Jt, qt = Me.taylor_centre(c, d)
+            ok = centred_inverse(Mt, Jt, d, qt)[1] > 0
+        else:
+            ok = centred_inverse(Me.at_points(c), dM, d)[1] > 0
+        a, b = np.where(ok, m, a), np.where(ok, b, m)
+    return a, np.prod(pieces) / a ** lo.size
 
 
 def d_search(result, Q, op, exprs, gap, args, cap):

@@ -428,34 +428,12 @@ def centred_inverse(Mc, dM, d, quad=None):
         ``|| |[A_t]| ||_inf |x_t - c_t|``: how much each direction adds to
         ``S`` (a bisection score; 0 for fixed dimensions).
     """
-    Mlo, Mhi = Mc
-    k, p, _ = Mlo.shape
-    eye = np.eye(p)
     act = [t for t in range(len(dM)) if dM[t] is not None]
     with np.errstate(all="ignore"):
-        A0 = 0.5 * (Mlo + Mhi)
-        A0 = 0.5 * (A0 + np.swapaxes(A0, 1, 2))
-        ok = np.all(np.isfinite(A0), axis=(1, 2)) & (len(act) <= _VERTEX_DIMS)
-        L, chol_ok = _float_cholesky(np.where(ok[:, None, None], A0, eye))
-        ok &= chol_ok
-        T = np.linalg.inv(np.where(ok[:, None, None], L, eye))
-        Tt = np.ascontiguousarray(np.swapaxes(T, 1, 2))
-        S0 = _mulp(_pmul(T, Mc), Tt)
-        S0 = _symmetric((float_ops.round_down(S0[0] - eye), float_ops.round_up(S0[1] - eye)))
+        ok, T, Tt, S0 = _cholesky_frame(Mc, len(act) <= _VERTEX_DIMS)
         S0m, S0r = _mid_rad(S0)
         rd = float_ops.round_up(np.maximum(-d[0], d[1]))  # (k, n) >= |x_t - c_t|
-        Am, Smag, K = [], _mag(*S0), []
-        E = S0r.copy()
-        sens = np.zeros((k, len(dM)))
-        for t in act:
-            At = _symmetric(_mulp(_pmul(T, dM[t]), Tt))
-            m_, r_ = _mid_rad(At)
-            Am.append(m_)
-            sens[:, t] = np.max(np.sum(_mag(*At), axis=2), axis=1) * rd[:, t]  # a heuristic: no rounding needed
-            E = float_ops.round_up(E + float_ops.round_up(r_ * rd[:, t, None, None]))
-            Smag = float_ops.round_up(Smag + float_ops.round_up(_mag(*At) * rd[:, t, None, None]))
-            K.append(_mulp(_pmul(Tt, At), T))
-        e = _norm2_up(E)
+        Am, K, Smag, e, sens = _frame_terms(T, Tt, dM, act, rd, S0, S0r)
         for w, H in quad or ():
             Bm = _mag(*_mulp(_pmul(T, H), Tt))
             w = float_ops.round_up(w)[:, None, None]
@@ -467,6 +445,41 @@ def centred_inverse(Mc, dM, d, quad=None):
         X = _centred_enclosure(T, Tt, S0, K, [(d[0][:, t], d[1][:, t]) for t in act], Smag, np.where(ok, m, 1.0))
         good = ok[:, None, None] & np.isfinite(X[0]) & np.isfinite(X[1])
     return (np.where(good, X[0], -_INF), np.where(good, X[1], _INF)), np.where(ok, m, -_INF), sens
+
+
+def _cholesky_frame(Mc, ok):
+    """(ok (k,), T, T^T, [S_0] = T [Mc] T^T - I) of :func:`centred_inverse`: ``T`` the float inverse of
+    the float Cholesky factor of the midpoint of ``Mc`` (any nonsingular ``T`` is sound), ``ok`` where the
+    factorization ran (and ``ok`` was given True)."""
+    Mlo, Mhi = Mc
+    eye = np.eye(Mlo.shape[1])
+    A0 = 0.5 * (Mlo + Mhi)
+    A0 = 0.5 * (A0 + np.swapaxes(A0, 1, 2))
+    ok = np.all(np.isfinite(A0), axis=(1, 2)) & ok
+    L, chol_ok = _float_cholesky(np.where(ok[:, None, None], A0, eye))
+    ok &= chol_ok
+    T = np.linalg.inv(np.where(ok[:, None, None], L, eye))
+    Tt = np.ascontiguousarray(np.swapaxes(T, 1, 2))
+    S0 = _mulp(_pmul(T, Mc), Tt)
+    return ok, T, Tt, _symmetric((float_ops.round_down(S0[0] - eye), float_ops.round_up(S0[1] - eye)))
+
+
+def _frame_terms(T, Tt, dM, act, rd, S0, S0r):
+    """The first-order terms of :func:`centred_inverse` in the frame ``T``: the midpoints of ``[A_t] =
+    T [dM/dx_t] T^T`` (list over ``act``), ``[K_t] = T^T [A_t] T``, the bound ``|S| <= |[S_0]| + sum_t
+    |[A_t]| r_t`` (entrywise), ``e = || rad S_0 + sum_t rad A_t r_t ||_2`` (rounded up) and the (k, n)
+    scores ``sens``."""
+    Am, K, Smag, E = [], [], _mag(*S0), S0r.copy()
+    sens = np.zeros((T.shape[0], len(dM)))
+    for t in act:
+        At = _symmetric(_mulp(_pmul(T, dM[t]), Tt))
+        m_, r_ = _mid_rad(At)
+        Am.append(m_)
+        sens[:, t] = np.max(np.sum(_mag(*At), axis=2), axis=1) * rd[:, t]  # a heuristic: no rounding needed
+        E = float_ops.round_up(E + float_ops.round_up(r_ * rd[:, t, None, None]))
+        Smag = float_ops.round_up(Smag + float_ops.round_up(_mag(*At) * rd[:, t, None, None]))
+        K.append(_mulp(_pmul(Tt, At), T))
+    return Am, K, Smag, _norm2_up(E), sens
 
 
 def _vertex_eigmin(S0m, Am, D, need):
