@@ -136,3 +136,29 @@ def test_taylor_centred_form_never_proves_a_singular_cell():
         Y = np.array([[1.0, -cu], [-cu, 1.0]]) / (1 - cu * cu)
         tol = 1e-9 * np.max(np.abs(Y))
         assert np.all(Ylo[2] - tol <= Y) and np.all(Y <= Yhi[2] + tol)
+
+
+def test_taylor_centred_form_holds_the_inverse_where_the_quadratic_term_dominates():
+    # M(u) = [[2 + cos u, 1/2], [1/2, 1]] on cells centred where dM/du = -sin u
+    # vanishes (u = 0, pi): the change of M^-1 over the cell is then all second
+    # order, so the enclosure must carry the Hessian term itself (not only in
+    # its remainder). Reference: the closed-form 2 x 2 inverse at 200 seeded
+    # points per cell (1e-12 relative to its largest entry, far below the
+    # change, about 1e-3 of it on these cells)
+    u = ca.SX.sym("u", 1)
+    M = ca.vertcat(ca.horzcat(2 + ca.cos(u), 0.5), ca.horzcat(0.5, 1.0))
+    Me = MatrixEnclosure(M, u)
+    lo = np.array([[-0.125], [np.pi - 0.125], [0.5]])
+    hi = np.array([[0.125], [np.pi + 0.125], [0.75]])
+    c = 0.5 * (lo + hi)
+    d = (lo - c, hi - c)  # exact: Sterbenz (the ends within a factor 2 of the centre) or the centre 0
+    Mt, Jt, qt = Me.taylor_centre(c, d)
+    (Ylo, Yhi), m, _ = centred_inverse(Mt, Jt, d, qt)
+    assert np.all(m > 0)
+    rng = np.random.default_rng(4)
+    for j in range(3):
+        for us in lo[j, 0] + (hi[j, 0] - lo[j, 0]) * rng.random(200):
+            a = 2 + np.cos(us)
+            Y = np.array([[1.0, -0.5], [-0.5, a]]) / (a - 0.25)
+            tol = 1e-12 * np.max(np.abs(Y))
+            assert np.all(Ylo[j] - tol <= Y) and np.all(Y <= Yhi[j] + tol)

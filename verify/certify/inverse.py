@@ -279,16 +279,19 @@ def _norm2_up(N):
     return float_ops.round_up(np.sqrt(float_ops.round_up(r1 * ri)))
 
 
-def _centred_enclosure(T, Tt, S0, K, D, Smag, m):
-    """Step 2 of :func:`centred_inverse`: ``T^T T - T^T S_0 T - sum_t K_t d_t +- u_i u_j / m``,
+def _centred_enclosure(T, Tt, S0, K, D, Smag, m, qrad=None):
+    """Step 2 of :func:`centred_inverse`: ``T^T T - T^T S_0 T - sum_t K_t d_t +- qrad +- u_i u_j / m``,
     intersected with ``+- ||T e_i|| ||T e_j|| / m`` ((lo, hi) of (k, p, p); meaningful where ``m`` is the
-    certified lower bound of ``lambda_min(I + S)`` on the cell)."""
+    certified lower bound of ``lambda_min(I + S)`` on the cell; ``qrad`` (k, p, p) bounds the quadratic
+    term's ``|T^T B(x) T|``, if any)."""
     p = T.shape[-1]
     with np.errstate(all="ignore"):
         X = _prod(Tt, T, 0.0, np.abs(Tt) @ np.abs(T), p)
         X = float_ops.sub(X, _mulp(_pmul(Tt, S0), T))
         for Kt, (dlo, dhi) in zip(K, D):
             X = float_ops.sub(X, float_ops.mul(Kt, (dlo[:, None, None], dhi[:, None, None])))
+        if qrad is not None:
+            X = (float_ops.round_down(X[0] - qrad), float_ops.round_up(X[1] + qrad))
         # |S T e_i| <= |S| |T| e_i entrywise; the float product of nonnegatives is at least
         # (1 - gamma_p) times the exact one (Higham 3.1), so the factor covers it
         w = float_ops.round_up(np.einsum("kij,kjl->kil", Smag, np.abs(T)) * (1 + 4 * (p + 2) * _U) + 1e-300)
@@ -415,8 +418,10 @@ def centred_inverse(Mc, dM, d, quad=None):
         ``r_t^2 / 2``). Its part of ``S``, ``sum_l (T H_l T^T) w_l``, has
         2-norm at most ``sum_l || |[T H_l T^T]| ||_2 w`` (added to ``e``)
         and modulus at most ``sum_l |[T H_l T^T]| w`` entrywise (added to
-        ``|S|``): the frame is applied to each point ``H_l`` before any
-        modulus is taken, which keeps the signs inside ``T H_l T^T``.
+        ``|S|``), and its part of step 2's ``-T^T S T``, ``-sum_l T^T (T H_l
+        T^T) T w_l``, lies within ``+- sum_l |[T^T [T H_l T^T] T]| w``
+        (added to the enclosure): the frame is applied to each point ``H_l``
+        before any modulus is taken, which keeps the signs inside it.
 
     Returns
     -------
@@ -434,15 +439,19 @@ def centred_inverse(Mc, dM, d, quad=None):
         S0m, S0r = _mid_rad(S0)
         rd = float_ops.round_up(np.maximum(-d[0], d[1]))  # (k, n) >= |x_t - c_t|
         Am, K, Smag, e, sens = _frame_terms(T, Tt, dM, act, rd, S0, S0r)
+        qrad = None if not quad else np.zeros_like(T)
         for w, H in quad or ():
-            Bm = _mag(*_mulp(_pmul(T, H), Tt))
+            B = _mulp(_pmul(T, H), Tt)
+            Bm = _mag(*B)
             w = float_ops.round_up(w)[:, None, None]
             e = float_ops.round_up(e + float_ops.round_up(_norm2_up(Bm) * w[:, 0, 0]))
             Smag = float_ops.round_up(Smag + float_ops.round_up(Bm * w))
+            qrad = float_ops.round_up(qrad + float_ops.round_up(_mag(*_mulp(_pmul(Tt, B), T)) * w))
         lam = _vertex_eigmin(S0m, Am, [(d[0][:, t], d[1][:, t]) for t in act], np.where(ok & (e < 1.0), e, 2.0))
         m = float_ops.round_down(lam - e)
         ok &= np.isfinite(m) & (m > 0)
-        X = _centred_enclosure(T, Tt, S0, K, [(d[0][:, t], d[1][:, t]) for t in act], Smag, np.where(ok, m, 1.0))
+        X = _centred_enclosure(T, Tt, S0, K, [(d[0][:, t], d[1][:, t]) for t in act], Smag, np.where(ok, m, 1.0),
+                               qrad)
         good = ok[:, None, None] & np.isfinite(X[0]) & np.isfinite(X[1])
     return (np.where(good, X[0], -_INF), np.where(good, X[1], _INF)), np.where(ok, m, -_INF), sens
 
