@@ -250,20 +250,23 @@ def inverse_probe(P, lo, hi, names, k=128, seed=0):
     print(f"    the centred test needs about {cells:.2g} cells from M's first-order variation alone (pieces per "
           "joint: " + ", ".join(f"{nm} {v:.3g}" for nm, v in zip(names, pieces)) + "); its remainder needs more")
     if P.Menc.taylor is not None and all(np.isfinite(pieces)):
-        for taylor in (False, True):
-            sc, need = cells_needed(P.Menc, lo, hi, np.asarray(pieces), taylor)
-            print(f"    the {'Taylor' if taylor else 'first-order'} centred test holds on cells of that shape "
-                  f"scaled by {np.median(sc):.3g} (median of 48 seeded centres; least {np.min(sc):.3g}): about "
-                  f"{np.mean(need):.2g} cells (median {np.median(need):.2g})")
+        for mode in ("first-order", "Taylor", "exact"):
+            sc, need = cells_needed(P.Menc, lo, hi, np.asarray(pieces), mode)
+            label = ("the Taylor test if its third-order remainder were exact (left out: an estimate, not a "
+                     "certificate)" if mode == "exact" else f"the {mode} centred test")
+            print(f"    {label} holds on cells of that shape scaled by {np.median(sc):.3g} (median of 48 seeded "
+                  f"centres; least {np.min(sc):.3g}): about {np.mean(need):.2g} cells (median {np.median(need):.2g})")
     dg = diagnose_inverse(P, lo, hi)
     print(f"    dracon verify's diagnosis: {dg.text()}")
     print(f"    (probe {time.perf_counter() - t0:.1f} s wall / {time.process_time() - c0:.1f} s CPU, not counted)")
 
 
-def cells_needed(Me, lo, hi, pieces, taylor, k=48, seed=7, steps=12):
+def cells_needed(Me, lo, hi, pieces, mode, k=48, seed=7, steps=12):
     """Per seeded centre, the largest scale ``s`` (bisection in log s on [1e-3, 1]) at which the centred
-    test holds on the cell of widths ``s (hi - lo) / pieces`` around it (first order, or the Taylor form of
-    ``MatrixEnclosure.taylor_centre``), and the cells of that size the box would take: ((k,), (k,))."""
+    test holds on the cell of widths ``s (hi - lo) / pieces`` around it, and the cells of that size the
+    box would take: ((k,), (k,)). ``mode``: "first-order" (``[dM/dq]`` over the cell), "Taylor"
+    (``MatrixEnclosure.taylor_centre``, what the searches use) or "exact" (the same without its
+    third-order remainder and rounding: what a perfect remainder would reach; not sound)."""
     from dracon.verify.certify.inverse import centred_inverse
 
     W = hi - lo
@@ -273,8 +276,11 @@ def cells_needed(Me, lo, hi, pieces, taylor, k=48, seed=7, steps=12):
         m = np.sqrt(a * b)
         w = W / pieces * m[:, None]
         _, dM, c, d = Me.on_cells(P - w / 2, P + w / 2)
-        if taylor:
+        if mode != "first-order":
             Mt, Jt, qt = Me.taylor_centre(c, d)
+            if mode == "exact":
+                mid = 0.5 * (Mt[0] + Mt[1])
+                Mt = (mid, mid)
             ok = centred_inverse(Mt, Jt, d, qt)[1] > 0
         else:
             ok = centred_inverse(Me.at_points(c), dM, d)[1] > 0
