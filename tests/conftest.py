@@ -55,7 +55,10 @@ def pytest_collectstart(collector):
 # 2-worker run.
 GROUPS = {
     "paper": ("test_readme.py", "test_robust_case.py", "test_api.py", "test_verify.py",
-              "test_certified_numbers.py", "test_trig_model.py", "test_tune.py", "test_propose_fast.py"),
+              "test_certified_numbers.py", "test_trig_model.py", "test_tune.py", "test_propose_fast.py",
+              # the report's in-process paper stages reuse the process's compact model and its
+              # certified differences from the paper's verify (verify/checks.py caches them)
+              "test_report.py"),
     "puma": ("test_motors.py", "test_scale.py", "test_scale_e.py"),
     # One Sphinx build of docs/ (``docs_build``) for both files.
     "docs": ("test_docs.py", "test_docs_offline.py"),
@@ -71,11 +74,10 @@ GROUPS = {
 # the balance: ``python -m pytest -q -n 2 --dist loadgroup -p no:cacheprovider --durations=0 >
 # run.txt; python tools/suite_balance.py run.txt`` prints each group's seconds beside these,
 # when each worker would end under this order, and a table to paste here.
-# (Measured 2026-12-15 on branch suitec at load 9, 402 s wall: about 4x a quiet run.)
-COST = {"paper": 194, "test_report.py": 133, "test_codegen_c.py": 82, "docs": 66, "puma": 43,
-        "test_simulate.py": 37, "test_report_extras.py": 33, "test_float_engine.py": 24, "test_arb_engine.py": 23,
-        "test_cli.py": 23, "test_codegen_cross.py": 21, "test_drive.py": 19, "test_robustness.py": 12,
-        "test_config.py": 11, "test_dynamics.py": 9}
+# (Measured 2026-12-15 on main after session 6's merges, quiet: 121.7 s of test time in all, 67 s wall.)
+COST = {"paper": 45, "docs": 16, "test_codegen_c.py": 14, "puma": 9, "test_arb_engine.py": 5, "test_float_engine.py": 5,
+        "test_simulate.py": 4, "test_cli.py": 4, "test_codegen_cross.py": 3, "test_report_extras.py": 3,
+        "test_drive.py": 2, "test_robustness.py": 2}
 FIRST = tuple(sorted(COST, key=COST.get, reverse=True))
 
 
