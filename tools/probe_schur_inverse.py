@@ -37,6 +37,16 @@ seeded cubes 1/N of the operating box (every joint M depends on),
 Usage::
 
     python tools/probe_schur_inverse.py [--case franka-panda] [--dets]
+
+Measured on franka-panda (2026-12-15, this machine, 26 s CPU; ``--dets`` adds
+det M: 597 661 terms, about 125 s): ``[M^-1]`` finite on 0 / 0 / 2 / 66 /
+100 / 100 % of the cubes 1/8, 1/16, 1/32, 1/64, 1/128, 1/256 of the box, its
+width 9-17 times the sampled range (the ideal factor hulls: about 2 times);
+finite from cubes about 1/60 of the box on (median; 1/53 with the remainder
+dropped), i.e. 2e10-5e10 cells for the whole box, against about 4e5 that
+600 s afford; about 1.2 ms CPU per cell. The top pivots d_1, d_2 are what
+fails (their enclosures 7 and 2 times their sampled range on cubes 1/64);
+the deep ones (few variables) are near their sampled ranges.
 """
 
 from __future__ import annotations
