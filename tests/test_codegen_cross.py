@@ -11,7 +11,6 @@ import subprocess
 import numpy as np
 import pytest
 
-from dracon import api
 from dracon.codegen import generate
 from dracon.codegen import harness as hz
 from dracon.codegen.build import Build

@@ -398,7 +398,6 @@ def test_figures_refuse_symlink_escape(paper_sim, tmp_path):
 def test_design_file_simulate_table(tmp_path):
     # The [simulate] table of a design file sets the options (here t_end,
     # payload, no sampled run); a bad value is a DesignError naming the field.
-    from dracon import api
     from dracon.design.cases import case_text
     from dracon.errors import DesignError
 
@@ -422,7 +421,6 @@ def test_chattering_flagged_for_a_thin_layer_not_for_a_wide_one():
     # RELIABILITY item 20: a boundary layer far thinner than the motion makes
     # psi switch between +-rho (the sampled run at 1 ms shows it), a wide one
     # does not. Pendulum with gravity on and a wrong beta, so eta != 0.
-    from dracon import api
     from dracon.design.config import loads_design
     from dracon.design.synthesis import compute_design
     from dracon.simulate import SimOptions, simulate
