@@ -493,3 +493,33 @@ def test_lyapunov_certificate_when_the_residual_ball_straddles_zero():
     P = np.array([[60.445714285714295, 0.5000000000000001], [0.5000000000000001, 0.010382059800664454]])
     cert = lyapunov_certificate(A, P, np.diag([1183.36, 1.0]))
     assert cert.passed and 0.0 <= cert.residual_upper <= 1e-12
+
+
+def test_shared_search_stopped_by_the_time_cap_says_so(planar3_design, monkeypatch):
+    # On 3 joints the E quantities come from one shared search with n x --work cells
+    # (verify/structured.py). Here the time cap "fires" once that search has spent 2 x --work
+    # cells (a clock that jumps past the cap right after it; no wall time is measured): its
+    # bounds must say the time cap stopped them, not the work budget, which they did not use up.
+    import time as time_module
+
+    from dracon.verify import structured
+
+    W = 60
+    real_clock, real_search = time_module.perf_counter, structured.shared.shared_max
+    jump = {"s": 0.0}
+
+    def search_then_cap(P, lo, hi, *, work, **kw):
+        res = real_search(P, lo, hi, work=2 * W, **kw)
+        jump["s"] = 1e9
+        return res
+
+    monkeypatch.setattr(time_module, "perf_counter", lambda: real_clock() + jump["s"])
+    monkeypatch.setattr(structured.shared, "shared_max", search_then_cap)
+    r = verify(planar3_design, gap=0.01, work=W, max_seconds=1e6)
+    monkeypatch.undo()
+    b = r.bounds["Ebar[0,1]"]
+    # Preconditions of what is tested: the search stopped short of the gap after more than
+    # --work cells and fewer than its n x --work.
+    # (a round may overshoot its budget by a few cells)
+    assert b.upper - b.lower > 0.01 * abs(b.lower) and W < b.work < 3 * W, (b.work, b.lower, b.upper)
+    assert "time cap" in b.why and "work budget" not in b.why, b.why
