@@ -523,3 +523,5 @@ def test_shared_search_stopped_by_the_time_cap_says_so(planar3_design, monkeypat
     # (a round may overshoot its budget by a few cells)
     assert b.upper - b.lower > 0.01 * abs(b.lower) and W < b.work < 3 * W, (b.work, b.lower, b.upper)
     assert "time cap" in b.why and "work budget" not in b.why, b.why
+    # and its advice is the cap, not more --work
+    assert "a larger --max-seconds" in b.why and "more --work" not in b.why, b.why

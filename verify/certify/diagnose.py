@@ -339,15 +339,17 @@ def explain(name, lower, upper, gap, work, reason, diagnosis=None, box=""):
     if math.isfinite(upper) and rel <= gap:
         return ""
     stop = reason or "the search ended"
+    # Stopped by the clock, the search had work left: the cap is what to raise, not --work.
+    capped = f"a larger --max-seconds, or none ({work} cells were spent before the cap)" if "time cap" in stop else None
     if not math.isfinite(upper):
         what = f"{name}: no finite upper bound after {work} cells ({stop})"
         if diagnosis is not None:
             what += f"; {diagnosis.text()}"
+        more = capped or f"more --work ({work} cells were spent; the search splits the cells where it blows up)"
         help_ = ("would help: a smaller box" + (f" (narrower ranges of {box})" if box else "")
-                 + f", more --work ({work} cells were spent; the search splits the cells where it blows up), "
-                 "or a model whose expression avoids the blow-up (e.g. the structured inverse for n > 3)")
+                 + f", {more}, or a model whose expression avoids the blow-up (e.g. the structured inverse for n > 3)")
     else:
         what = f"{name}: gap {rel:.2%} > {gap:.2%} after {work} cells ({stop})"
-        help_ = (f"would help: more --work ({work} cells were spent), a larger --gap, or a smaller box"
-                 + (f" ({box})" if box else ""))
+        more = capped or f"more --work ({work} cells were spent)"
+        help_ = f"would help: {more}, a larger --gap, or a smaller box" + (f" ({box})" if box else "")
     return f"{what}; {help_}"
