@@ -437,20 +437,11 @@ def _flinearize(fn, dfn, dfn_of_range=None):
         xc, xv, xe, a, b, _, _ = x
         m = _min(_max(xc, a), b)
         nat, F0, F1 = _fn_range_and_point(fn, a, b, m)
-        fm = _HALF0 * F0 + _HALF0 * F1
-        er0 = _rup(_max(F1 - fm, fm - F0))
-        P0, P1 = dfn((a, b)) if dfn_of_range is None else dfn_of_range(nat)
-        s = _HALF0 * P0 + _HALF0 * P1
-        dev = _rup(_max(P1 - s, s - P0))
-        dist = _rup(_max(b - m, m - a))
-        sd = s * (xc - m)
-        c = fm + sd
+        P = dfn((a, b)) if dfn_of_range is None else dfn_of_range(nat)
+        fm, er0, s, dev, dist, sd, c = float_ops.affine_linearization(F0, F1, P, xc, a, b, m)
         v = s * xv
         A = _fabsum(v)
-        sa = _abs(s)
-        e = (((((sa * xe) * _S0 + _TINY0) + er0 + ((dev * dist) * _S0 + _TINY0)
-               + _frnd(_abs(fm), _abs(sd), _abs(c), A)) + ((sa * _abs(xc - m)) * _S0 + _TINY0) * _E0) * _S0
-             + _TINY0)
+        e = float_ops.affine_linearization_error(s, xe, xc, m, er0, dev, dist, fm, sd, c, A)
         good = _isfinite(c) & _isfinite(e) & _isfinite(dev) & _isfinite(dist)
         if np.all(good):
             return _fnode(c, v, e, nat[0], nat[1], A)

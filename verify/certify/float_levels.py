@@ -286,19 +286,11 @@ def _lin(fn, x, twod):
     k = a.shape[1]
     lo2, hi2 = fn((np.concatenate((a, m), axis=1), np.concatenate((b, m), axis=1)))
     nat, F0, F1 = (lo2[:, :k], hi2[:, :k]), lo2[:, k:], hi2[:, k:]
-    fm = _HALF0 * F0 + _HALF0 * F1
-    er0 = _rup(_max(F1 - fm, fm - F0))
-    P0, P1 = dfn((a, b)) if dfn_of_range is None else dfn_of_range(nat)
-    s = _HALF0 * P0 + _HALF0 * P1
-    dev = _rup(_max(P1 - s, s - P0))
-    dist = _rup(_max(b - m, m - a))
-    sd = s * (xc - m)
-    c = fm + sd
+    P = dfn((a, b)) if dfn_of_range is None else dfn_of_range(nat)
+    fm, er0, s, dev, dist, sd, c = float_ops.affine_linearization(F0, F1, P, xc, a, b, m)
     v = s[:, None, :] * xv
     A = _absum(v, twod)
-    sa = _abs(s)
-    e = (((((sa * xe) * _S0 + _TINY0) + er0 + ((dev * dist) * _S0 + _TINY0)
-           + _rnd(_abs(fm), _abs(sd), _abs(c), A)) + ((sa * _abs(xc - m)) * _S0 + _TINY0) * _E0) * _S0 + _TINY0)
+    e = float_ops.affine_linearization_error(s, xe, xc, m, er0, dev, dist, fm, sd, c, A)
     good = _isfinite(c) & _isfinite(e) & _isfinite(dev) & _isfinite(dist)
     if np.all(good):
         return _node(c, v, e, nat[0], nat[1], twod, A)

@@ -435,6 +435,46 @@ def affine_rounding(*terms):
     return (s * S0 + TINY0) + TINY0
 
 
+def affine_linearization(F0, F1, P, xc, a, b, m):
+    """The slope and the terms of the error of a linearized unary rule (the fast affine paths).
+
+    ``fn`` is replaced on ``[a, b]`` by ``fm + s (x - m)`` around the point
+    ``m`` (the centre ``xc`` clamped to ``[a, b]``): ``(F0, F1) = fn((m, m))``,
+    ``P = (P0, P1)`` encloses ``fn'`` on ``[a, b]`` (float_affine's soundness
+    argument). Elementwise, so one code for any shape of the operands
+    (float_affine's one node, float_levels' group of nodes).
+
+    Returns
+    -------
+    fm, er0, s, dev, dist, sd, c
+        ``fm`` the midpoint of ``fn(m)`` and ``er0`` its radius, ``s`` the
+        slope and ``dev`` its radius, ``dist >= |x - m|``, ``sd = s (xc - m)``
+        and the new centre ``c = fm + sd``.
+    """
+    H0 = AFFINE_CONSTANTS0[3]
+    P0, P1 = P
+    fm = H0 * F0 + H0 * F1
+    er0 = round_up(np.maximum(F1 - fm, fm - F0))
+    s = H0 * P0 + H0 * P1
+    dev = round_up(np.maximum(P1 - s, s - P0))
+    dist = round_up(np.maximum(b - m, m - a))
+    sd = s * (xc - m)
+    return fm, er0, s, dev, dist, sd, fm + sd
+
+
+def affine_linearization_error(s, xe, xc, m, er0, dev, dist, fm, sd, c, A):
+    """The error term of a linearized unary rule from :func:`affine_linearization`'s terms.
+
+    ``xe`` is the operand's error term and ``A`` the sum of ``|v|`` of the
+    result's noise coefficients ``v = s xv`` (their layout is the caller's).
+    """
+    S0, TINY0, E0 = AFFINE_CONSTANTS0[:3]
+    sa = np.abs(s)
+    return (((((sa * xe) * S0 + TINY0) + er0 + ((dev * dist) * S0 + TINY0)
+              + affine_rounding(np.abs(fm), np.abs(sd), np.abs(c), A)) + ((sa * np.abs(xc - m)) * S0 + TINY0) * E0)
+            * S0 + TINY0)
+
+
 UNARY_RULES = {
     ca.OP_NEG: neg,
     ca.OP_TWICE: twice,
