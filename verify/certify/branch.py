@@ -200,6 +200,13 @@ class _Pool:
     def add(self, lo, hi, comp, ub, score, dirty):
         seq = np.arange(self.count, self.count + ub.size)
         self.count += ub.size
+        if not len(self):
+            # into an empty pool: the arrays themselves (what the concatenation would copy)
+            self.lo, self.hi = lo.astype(self.lo.dtype), hi.astype(self.hi.dtype)
+            self.comp, self.ub = comp.astype(self.comp.dtype), ub.astype(self.ub.dtype)
+            self.score, self.dirty = score.astype(self.score.dtype), dirty.astype(self.dirty.dtype)
+            self.seq = seq
+            return
         self.lo, self.hi = np.concatenate([self.lo, lo]), np.concatenate([self.hi, hi])
         self.comp, self.ub = np.concatenate([self.comp, comp]), np.concatenate([self.ub, ub])
         self.score = np.concatenate([self.score, score])
@@ -373,7 +380,7 @@ def branch_and_bound(backend, lo, hi, goal, hints=None):
     comp = backend.components()
     nc = comp.size
     t1 = time.perf_counter()
-    root = backend.evaluate(np.tile(lo, (nc, 1)), np.tile(hi, (nc, 1)), comp)
+    root = backend.evaluate(lo[None, :].repeat(nc, axis=0), hi[None, :].repeat(nc, axis=0), comp)
     s.pace(time.perf_counter() - t1, nc)
     s.absorb(root, comp, np.full(nc, _INF))
     last = t0

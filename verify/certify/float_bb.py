@@ -42,6 +42,25 @@ def _unit_sample(seed, n):
     return u
 
 
+#: (n, active dimensions) -> the (2^a, n) masks of the corners in ``seed_points``' order (read only)
+_CORNER_MASKS = {}
+
+
+def _corner_masks(n, act):
+    key = (n, act)
+    m = _CORNER_MASKS.get(key)
+    if m is None:
+        if len(_CORNER_MASKS) > 256:
+            _CORNER_MASKS.clear()
+        m = np.zeros((2 ** len(act), n), dtype=bool)
+        for bits in range(2 ** len(act)):
+            for t, i in enumerate(act):
+                m[bits, i] = bool(bits >> t & 1)
+        m.setflags(write=False)
+        _CORNER_MASKS[key] = m
+    return m
+
+
 class FloatBackend:
     """Bounds of the objective (max of the selected outputs, of ``|y|`` if
     ``absolute``) on batches of cells in outward-rounded float64.
@@ -63,6 +82,7 @@ class FloatBackend:
         signs = (1.0, -1.0) if absolute else (1.0,)
         self.comps_k = np.array([k for k in range(ms) for _ in signs])
         self.comps_s = np.array([s for _ in range(ms) for s in signs])
+        self.rows_list, self.signs_list = self.comps_k.tolist(), self.comps_s.tolist()
         self.use_mono = centred and self.kern.smooth
         self._batch = getattr(fun, "batch_evaluate", None)
         # the enclosure at the best point seen so far (the witness the search
@@ -76,22 +96,20 @@ class FloatBackend:
         """Centre, corners (up to 10 free dimensions), 256 seeded random points, hints."""
         n = self.n
         act = np.nonzero(hi > lo)[0]
-        pts = [0.5 * (lo + hi)]
-        if act.size <= 10:
-            for bits in range(2 ** act.size):
-                p = lo.copy()
-                for t, i in enumerate(act):
-                    if bits >> t & 1:
-                        p[i] = hi[i]
-                pts.append(p)
-        pts.append(lo + (hi - lo) * _unit_sample(self.seed, n))
-        if hints is not None:
-            H = np.atleast_2d(np.asarray(hints, dtype=float))
-            if H.shape[1] != n:
-                raise ValueError(f"lower_hint points must have {n} coordinates")
-            H = H[np.all(np.isfinite(H), axis=1)]
-            pts.append(np.minimum(np.maximum(H, lo), hi))
-        return np.vstack([np.atleast_2d(p) for p in pts])
+        nc = 2 ** act.size if act.size <= 10 else 0
+        P = np.empty((1 + nc + 256, n))
+        P[0] = 0.5 * (lo + hi)
+        if nc:
+            # corner ``bits``: hi in the active dimensions whose bit is set, lo elsewhere
+            P[1:1 + nc] = np.where(_corner_masks(n, tuple(act.tolist())), hi, lo)
+        P[1 + nc:] = lo + (hi - lo) * _unit_sample(self.seed, n)
+        if hints is None:
+            return P
+        H = np.atleast_2d(np.asarray(hints, dtype=float))
+        if H.shape[1] != n:
+            raise ValueError(f"lower_hint points must have {n} coordinates")
+        H = H[np.all(np.isfinite(H), axis=1)]
+        return np.vstack([P, np.minimum(np.maximum(H, lo), hi)])
 
     def _objective_lower(self, clo, chi):
         """(k,) certain lower bound of the objective at points, from (k, ms)."""
@@ -153,7 +171,8 @@ class FloatBackend:
         vals = np.full(P.shape[0], -_INF)
         if idx.size == 1 and idx[0] == j0:
             vals[j0] = v0
-            self._keep_best(P[idx], vals[idx], lo0, hi0)
+            if v0 > self._best_point[0]:  # _keep_best on the one point
+                self._best_point = (float(v0), P[j0].tobytes(), lo0[0].copy(), hi0[0].copy())
             return vals
         plo, phi = self._enclose(P[idx])
         vals[idx] = self._objective_lower(plo, phi)
@@ -171,6 +190,10 @@ class FloatBackend:
         return self.fun.eval_points(X, output=self.sel)
 
     def evaluate(self, lo, hi, comp):
+        if comp.size <= self.SMALL_FINISH:
+            ev = self._evaluate_small(lo, hi, comp)
+            if ev is not None:
+                return ev
         if self._batch is not None:
             ev = self._batch(self.kern, lo, hi, self.comps_k[comp], self.comps_s[comp], self.centred)
         else:
@@ -192,6 +215,61 @@ class FloatBackend:
 
         return Evaluated(clo, chi, ev.ub, np.ones(comp.size, dtype=bool), dirty, score, ev.c, vals,
                          int(comp.size))
+
+    def _evaluate_small(self, lo, hi, comp):
+        """:meth:`evaluate` of a few cells that ``evaluate_cells`` bounds in Python floats
+        (``float_scalar.small_items``, under the same conditions and after the same FPU
+        check), finished in Python floats too: the same values without the numpy
+        arrays in between. None where ``evaluate_cells`` takes its array path."""
+        fun = self.fun
+        aff = getattr(fun, "affine", False)
+        k, n = lo.shape
+        if (self._batch is not None or not hasattr(fun, "param_list") or k > 2 * float_scalar.SMALL_CELLS
+                or not float_scalar.few_cells(lo, hi) or not float_scalar.usable(self.kern, n, self.centred, aff)):
+            return None
+        check_fpu()
+        plo, phi = fun.param_list()
+        L, H = lo.tolist(), hi.tolist()
+        ci = comp.tolist()
+        items = float_scalar.small_items(self.kern, L, H, [self.rows_list[j] for j in ci],
+                                         [self.signs_list[j] for j in ci], self.centred, plo, phi, aff)
+        return self._finish_items(L, H, items)
+
+    def _finish_items(self, L, H, items):
+        """The end of :meth:`_finish_small` on ``float_scalar.small_items``'s lists."""
+        k, n = len(items), len(L[0])
+        dirty = [False] * k
+        if self.use_mono:
+            for j, it in enumerate(items):
+                up, down = it[7], [p or q for p, q in zip(it[8], it[9])]
+                dirty[j] = any(up) or any(down)
+                lj, hj = L[j], H[j]
+                lj = [b if u else a for a, b, u in zip(lj, hj, up)]
+                H[j] = [a if w else b for a, b, w in zip(lj, hj, down)]
+                L[j] = lj
+        score = [[t if b > a else 0.0 for a, b, t in zip(lj, hj, it[6])] for lj, hj, it in zip(L, H, items)]
+        if len(self.sel) == 1:
+            vals = []
+            for it in items:
+                a, b = it[4][0], it[5][0]
+                if math.isfinite(a) and math.isfinite(b):
+                    vals.append(float(np.maximum(a, -b)) if self.absolute else a)
+                else:
+                    vals.append(-_INF)
+        else:
+            vals = self._objective_lower(np.array([it[4] for it in items]), np.array([it[5] for it in items]))
+            vals = vals.tolist()
+        # _keep_best's rule: the first point of largest value, if it beats the best so far
+        j = max(range(k), key=vals.__getitem__)
+        if vals[j] > self._best_point[0]:
+            it = items[j]
+            self._best_point = (float(vals[j]), np.array(it[3], dtype=float).tobytes(), np.array(it[4], dtype=float),
+                                np.array(it[5], dtype=float))
+        return Evaluated(np.array(L, dtype=float).reshape(k, n), np.array(H, dtype=float).reshape(k, n),
+                         np.array([it[2] for it in items], dtype=float), np.ones(k, dtype=bool),
+                         np.array(dirty, dtype=bool), np.array(score, dtype=float).reshape(k, n),
+                         np.array([it[3] for it in items], dtype=float).reshape(k, n), np.array(vals, dtype=float),
+                         int(k))
 
     def _finish_small(self, lo, hi, comp, ev):
         """The end of :meth:`evaluate` for a few cells, in Python floats

@@ -36,7 +36,7 @@ import numpy as np
 
 from dracon.verify.certify import float_ops as fo
 
-__all__ = ["float_objective", "supported", "usable", "evaluate_small", "run_interval", "run_affine_cell", "MAX_DIM", "SMALL_CELLS"]
+__all__ = ["float_objective", "supported", "usable", "evaluate_small", "small_items", "few_cells", "run_interval", "run_affine_cell", "MAX_DIM", "SMALL_CELLS"]
 
 #: most distinct cells in a batch for the float path (measured crossover against
 #: the array path on the paper's arm tapes, see bench/bench_verify.py)
@@ -590,6 +590,8 @@ _FLOAT_UNARY = {fo.neg: np.negative, fo.twice: lambda x: 2.0 * x, fo.sq: lambda 
                 fo.UNARY_RULES[ca.OP_SIGN]: np.sign}
 _FLOAT_BINARY = {fo.add: np.add, fo.sub: np.subtract, fo.mul: np.multiply, fo.div: np.divide,
                  fo.BINARY_RULES[ca.OP_FMAX]: np.maximum, fo.BINARY_RULES[ca.OP_FMIN]: np.minimum}
+#: every instruction with an interval rule here has a float rule (else float_objective gives None)
+_FLOAT_RULES_COMPLETE = not (set(_UNARY) - set(_FLOAT_UNARY) or set(_BINARY) - set(_FLOAT_BINARY))
 
 
 def float_objective(tape, P, plo, absolute):
@@ -609,7 +611,7 @@ def float_objective(tape, P, plo, absolute):
     (``lo``, or ``max(lo, -hi)`` for ``|y|``) is at most the float objective.
     NaN where a float value is NaN (no bound known).
     """
-    if not supported(tape) or set(_UNARY) - set(_FLOAT_UNARY) or set(_BINARY) - set(_FLOAT_BINARY):
+    if not (_FLOAT_RULES_COMPLETE and supported(tape)):
         return None
     k = P.shape[0]
     w = [None] * tape.nw
@@ -711,6 +713,62 @@ def _masks(kern):
     return m
 
 
+def small_items(kern, L, H, rows, signs, centred, plo, phi, affine="full"):
+    """The items of :func:`evaluate_small` as Python lists (no numpy): the same values.
+
+    Parameters
+    ----------
+    kern : float_tape.Kernel
+        With :func:`usable` true for these options.
+    L, H : list of list of float
+        (k, n) cells.
+    rows, signs : list
+        (k,) output row into ``kern.sel`` (int) and sign (+1.0 / -1.0) of each item.
+    centred : bool
+    plo, phi : list of float
+        The fixed parameters' intervals.
+    affine : {"full", False}
+        ``FloatFunction.affine``.
+
+    Returns
+    -------
+    list of tuple
+        (k,) ``(blo, bhi, ub, c, yclo, ychi, score, inc, dec, flat)`` per item
+        (floats; ``c`` (n,), ``yclo``, ``ychi`` (ms,) lists shared by the items on
+        one cell; ``score`` (n,) floats; ``inc``, ``dec``, ``flat`` (n,) bools).
+    """
+    n = len(L[0])
+    ms = len(kern.sel)
+    centred = centred and kern.smooth
+    jmask, pmask, pmask_full = _masks(kern)
+    cells = {}
+    no = [False] * n
+    items = []
+    for lj, hj, r, s in zip(L, H, rows, signs):
+        act = [b - a > 0 for a, b in zip(lj, hj)]
+        key = (tuple(lj), tuple(hj))
+        cell = cells.get(key)
+        if cell is None:
+            cell = cells[key] = _Cell(kern, lj, hj, plo, phi, n, centred, affine)
+        nlo, nhi = cell.Flo[r], cell.Fhi[r]
+        ok = _isfinite(nlo) and _isfinite(nhi)
+        pm = pmask_full[r] if ok else pmask[r]
+        pmj = [p and q for p, q in zip(pm, act)]
+        if not any(pmj):
+            pmj = [p and q for p, q in zip(jmask[r], act)]
+        score = [b - a if p else 0.0 for a, b, p in zip(lj, hj, pmj)]
+        blo, bhi = nlo, nhi
+        inc = dec = flat = no
+        if centred:
+            blo, bhi, inc, dec, flat, score = _mean_value_item(
+                cell.Flo, cell.Fhi, (cell.yclo[r], cell.ychi[r]), (nlo, nhi), lj, hj, cell.c, r, s, ms,
+                score)
+        blo = blo if ok else -_INF
+        bhi = bhi if ok else _INF
+        items.append((blo, bhi, bhi if s > 0 else -blo, cell.c, cell.yclo, cell.ychi, score, inc, dec, flat))
+    return items
+
+
 def evaluate_small(kern, lo, hi, comp_k, comp_s, centred, plo, phi, affine="full"):
     """``float_tape.evaluate_cells`` on a small batch, the same bits.
 
@@ -732,46 +790,26 @@ def evaluate_small(kern, lo, hi, comp_k, comp_s, centred, plo, phi, affine="full
     tuple
         ``(blo, bhi, ub, c, clo, chi, score, inc, dec, flat)`` as numpy arrays
         (the fields of ``float_tape.CellBounds``): items on the same cell share
-        one evaluation of the tapes.
+        one evaluation of the tapes (:func:`small_items`).
     """
     k, n = lo.shape
     ms = len(kern.sel)
-    centred = centred and kern.smooth
-    jmask, pmask, pmask_full = _masks(kern)
-    L, H = lo.tolist(), hi.tolist()
-    rows, signs = comp_k.tolist(), comp_s.tolist()
-    acts = [[b - a > 0 for a, b in zip(lj, hj)] for lj, hj in zip(L, H)]
-    cells = {}
-    flo, blo_ = [], []
-    no = [False] * n
-    for j in range(k):
-        lj, hj, act = L[j], H[j], acts[j]
-        key = (tuple(lj), tuple(hj))
-        cell = cells.get(key)
-        if cell is None:
-            cell = cells[key] = _Cell(kern, lj, hj, plo, phi, n, centred, affine)
-        r, s = rows[j], signs[j]
-        nlo, nhi = cell.Flo[r], cell.Fhi[r]
-        ok = _isfinite(nlo) and _isfinite(nhi)
-        pm = pmask_full[r] if ok else pmask[r]
-        pmj = [p and q for p, q in zip(pm, act)]
-        if not any(pmj):
-            pmj = [p and q for p, q in zip(jmask[r], act)]
-        score = [b - a if p else 0.0 for a, b, p in zip(lj, hj, pmj)]
-        blo, bhi = nlo, nhi
-        if centred:
-            blo, bhi, inc, dec, flat, score = _mean_value_item(
-                cell.Flo, cell.Fhi, (cell.yclo[r], cell.ychi[r]), (nlo, nhi), lj, hj, cell.c, r, s, ms,
-                score)
-            blo_.append(inc + dec + flat)
-        else:
-            blo_.append(no * 3)
-        blo = blo if ok else -_INF
-        bhi = bhi if ok else _INF
-        flo.append([blo, bhi, bhi if s > 0 else -blo] + cell.c + cell.yclo + cell.ychi + score)
+    items = small_items(kern, lo.tolist(), hi.tolist(), comp_k.tolist(), comp_s.tolist(), centred, plo, phi,
+                        affine)
+    flo = [[blo, bhi, ub] + c + yclo + ychi + score for blo, bhi, ub, c, yclo, ychi, score, _, _, _ in items]
+    bools = [inc + dec + flat for *_, inc, dec, flat in items]
     # one array per type; the fields are its column blocks (read only downstream)
     F = np.array(flo, dtype=float).reshape(k, 3 + 2 * n + 2 * ms)
-    B = np.array(blo_, dtype=bool).reshape(k, 3 * n)
+    B = np.array(bools, dtype=bool).reshape(k, 3 * n)
     c0, s0 = 3 + n + 2 * ms, 3 + n
     return (F[:, 0], F[:, 1], F[:, 2], F[:, 3:3 + n], F[:, s0:s0 + ms], F[:, s0 + ms:c0], F[:, c0:],
             B[:, :n], B[:, n:2 * n], B[:, 2 * n:])
+
+
+def few_cells(lo, hi):
+    """Whether the (k, n) arrays ``lo``, ``hi`` hold at most :data:`SMALL_CELLS` distinct
+    cells (distinct as bytes: -0.0 is not 0.0)."""
+    k = lo.shape[0]
+    if k <= SMALL_CELLS:
+        return True
+    return len({(a.tobytes(), b.tobytes()) for a, b in zip(lo, hi)}) <= SMALL_CELLS

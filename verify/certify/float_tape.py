@@ -644,7 +644,7 @@ def evaluate_cells(fun, kern, lo, hi, comp_k, comp_s, centred=True):
     k, n = lo.shape
     aff = getattr(fun, "affine", False)
     params = getattr(fun, "param_list", None)
-    if (params is not None and k <= 2 * float_scalar.SMALL_CELLS and _few_cells(lo, hi)
+    if (params is not None and k <= 2 * float_scalar.SMALL_CELLS and float_scalar.few_cells(lo, hi)
             and float_scalar.usable(kern, n, centred, aff)):
         # a round or two of a search: the same rules in Python floats, the same bits
         plo, phi = params()
@@ -685,14 +685,6 @@ def evaluate_cells(fun, kern, lo, hi, comp_k, comp_s, centred=True):
     bhi = np.where(ok, bhi, INF)
     ub = np.where(comp_s > 0, bhi, -blo)
     return CellBounds(blo, bhi, ub, c, yclo.T, ychi.T, score, inc, dec, flat)
-
-
-def _few_cells(lo, hi):
-    """At most :data:`float_scalar.SMALL_CELLS` distinct cells among the rows."""
-    k = lo.shape[0]
-    if k <= float_scalar.SMALL_CELLS:
-        return True
-    return len({(a.tobytes(), b.tobytes()) for a, b in zip(lo, hi)}) <= float_scalar.SMALL_CELLS
 
 
 def _mean_value(kern, F, fc, nat, lo, hi, c, comp_k, comp_s, score, affine_values, z):

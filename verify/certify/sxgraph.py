@@ -113,8 +113,8 @@ def check_box(fun, lo, hi):
     hi = np.asarray(hi, dtype=float).reshape(-1)
     if lo.shape != (fun.n,) or hi.shape != (fun.n,):
         raise ValueError(f"lo and hi must have shape ({fun.n},)")
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
         raise ValueError("box corners must be finite")
-    if np.any(lo > hi):
+    if (lo > hi).any():
         raise ValueError("need lo <= hi")
     return lo, hi
