@@ -201,10 +201,12 @@ class _Pool:
         seq = np.arange(self.count, self.count + ub.size)
         self.count += ub.size
         if not len(self):
-            # into an empty pool: the arrays themselves (what the concatenation would copy)
-            self.lo, self.hi = lo.astype(self.lo.dtype), hi.astype(self.hi.dtype)
-            self.comp, self.ub = comp.astype(self.comp.dtype), ub.astype(self.ub.dtype)
-            self.score, self.dirty = score.astype(self.score.dtype), dirty.astype(self.dirty.dtype)
+            # into an empty pool: the arrays themselves, what the concatenation would copy
+            # (the caller's own: absorb's masked copies)
+            self.lo, self.hi = lo.astype(self.lo.dtype, copy=False), hi.astype(self.hi.dtype, copy=False)
+            self.comp, self.ub = comp.astype(self.comp.dtype, copy=False), ub.astype(self.ub.dtype, copy=False)
+            self.score = score.astype(self.score.dtype, copy=False)
+            self.dirty = dirty.astype(self.dirty.dtype, copy=False)
             self.seq = seq
             return
         self.lo, self.hi = np.concatenate([self.lo, lo]), np.concatenate([self.hi, hi])

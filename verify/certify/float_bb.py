@@ -61,6 +61,25 @@ def _corner_masks(n, act):
     return m
 
 
+#: (outputs, absolute) -> the items' rows and signs (arrays read only, and as lists)
+_COMPONENTS = {}
+
+
+def _components(ms, absolute):
+    key = (ms, absolute)
+    c = _COMPONENTS.get(key)
+    if c is None:
+        if len(_COMPONENTS) > 64:
+            _COMPONENTS.clear()
+        signs = (1.0, -1.0) if absolute else (1.0,)
+        k = np.array([k for k in range(ms) for _ in signs])
+        s = np.array([s for _ in range(ms) for s in signs])
+        k.setflags(write=False)
+        s.setflags(write=False)
+        c = _COMPONENTS[key] = (k, s, k.tolist(), s.tolist())
+    return c
+
+
 class FloatBackend:
     """Bounds of the objective (max of the selected outputs, of ``|y|`` if
     ``absolute``) on batches of cells in outward-rounded float64.
@@ -78,11 +97,7 @@ class FloatBackend:
         self.prune = prune
         self.n = fun.n
         self.kern = fun.kernel(sel)
-        ms = len(sel)
-        signs = (1.0, -1.0) if absolute else (1.0,)
-        self.comps_k = np.array([k for k in range(ms) for _ in signs])
-        self.comps_s = np.array([s for _ in range(ms) for s in signs])
-        self.rows_list, self.signs_list = self.comps_k.tolist(), self.comps_s.tolist()
+        self.comps_k, self.comps_s, self.rows_list, self.signs_list = _components(len(sel), bool(absolute))
         self.use_mono = centred and self.kern.smooth
         self._batch = getattr(fun, "batch_evaluate", None)
         # the enclosure at the best point seen so far (the witness the search
@@ -163,7 +178,7 @@ class FloatBackend:
                 v0 = -_INF
             else:
                 v0 = float(np.maximum(a, -b)) if self.absolute else a
-            lo0, hi0 = np.array([[a]]), np.array([[b]])
+            lo0 = hi0 = None  # np.array([[a]]), np.array([[b]]) where needed
         else:
             lo0, hi0 = self._enclose(P[j0:j0 + 1])
             v0 = self._objective_lower(lo0, hi0)[0]
@@ -172,7 +187,8 @@ class FloatBackend:
         if idx.size == 1 and idx[0] == j0:
             vals[j0] = v0
             if v0 > self._best_point[0]:  # _keep_best on the one point
-                self._best_point = (float(v0), P[j0].tobytes(), lo0[0].copy(), hi0[0].copy())
+                self._best_point = (float(v0), P[j0].tobytes(), np.array([a]) if lo0 is None else lo0[0].copy(),
+                                    np.array([b]) if hi0 is None else hi0[0].copy())
             return vals
         plo, phi = self._enclose(P[idx])
         vals[idx] = self._objective_lower(plo, phi)
@@ -265,11 +281,12 @@ class FloatBackend:
             it = items[j]
             self._best_point = (float(vals[j]), np.array(it[3], dtype=float).tobytes(), np.array(it[4], dtype=float),
                                 np.array(it[5], dtype=float))
-        return Evaluated(np.array(L, dtype=float).reshape(k, n), np.array(H, dtype=float).reshape(k, n),
-                         np.array([it[2] for it in items], dtype=float), np.ones(k, dtype=bool),
-                         np.array(dirty, dtype=bool), np.array(score, dtype=float).reshape(k, n),
-                         np.array([it[3] for it in items], dtype=float).reshape(k, n), np.array(vals, dtype=float),
-                         int(k))
+        # one (k, 4 n + 2) array, the fields its column blocks (read only downstream)
+        A = np.array([lj + hj + sj + it[3] + [it[2], v] for lj, hj, sj, it, v in zip(L, H, score, items, vals)],
+                     dtype=float).reshape(k, 4 * n + 2)
+        B = np.array([[True, d] for d in dirty], dtype=bool).reshape(k, 2)
+        return Evaluated(A[:, :n], A[:, n:2 * n], A[:, 4 * n], B[:, 0], B[:, 1], A[:, 2 * n:3 * n],
+                         A[:, 3 * n:4 * n], A[:, 4 * n + 1], int(k))
 
     def _finish_small(self, lo, hi, comp, ev):
         """The end of :meth:`evaluate` for a few cells, in Python floats

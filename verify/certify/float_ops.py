@@ -38,6 +38,14 @@ ROUND_T0, ROUND_C0 = _T0, _C0
 _ENL0, _ONE0, _TWOPI0, _TRIG_MAX0 = np.array(_ENL), np.array(1.0), np.array(_TWOPI), np.array(_TRIG_MAX)
 
 
+# check_fpu's operands (read only; the operations are done at each call)
+_FPU_A = np.array([1.0, -1.0, 2.0**-1022, 2.0**-1023])
+_FPU_B = np.array([3 * 2.0**-54, -3 * 2.0**-54, 0.0, 0.0])
+_FPU_F = np.array([0.5, 2.0])
+for _a in (_FPU_A, _FPU_B, _FPU_F):
+    _a.setflags(write=False)
+
+
 def check_fpu():
     """Raise RuntimeError unless numpy float64 rounds to nearest with subnormals.
 
@@ -47,10 +55,8 @@ def check_fpu():
     flush-to-zero) and ``2^-1023 * 2`` is ``2^-1022`` (0 under
     denormals-are-zero).
     """
-    a = np.array([1.0, -1.0, 2.0**-1022, 2.0**-1023])
-    b = np.array([3 * 2.0**-54, -3 * 2.0**-54, 0.0, 0.0])
-    s = a + b
-    t = a[2:] * np.array([0.5, 2.0])
+    s = _FPU_A + _FPU_B
+    t = _FPU_A[2:] * _FPU_F
     ok = (s[0] == 1 + 2.0**-52 and s[1] == -(1 + 2.0**-52) and t[0] == 2.0**-1023
           and t[1] == 2.0**-1022)
     if not ok:

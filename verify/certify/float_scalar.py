@@ -83,12 +83,18 @@ def _upl(x):
 # ---------------------------------------------------------------------------
 
 
+# The rules below write _rd, _ru, _mn and _mx out (the same operations: a
+# function call costs more than the arithmetic on floats).
+
+
 def _add(x, y):
-    return _rd(x[0] + y[0]), _ru(x[1] + y[1])
+    lo, hi = x[0] + y[0], x[1] + y[1]
+    return lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC  # _rd(lo), _ru(hi)
 
 
 def _sub(x, y):
-    return _rd(x[0] - y[1]), _ru(x[1] - y[0])
+    lo, hi = x[0] - y[1], x[1] - y[0]
+    return lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC  # _rd(lo), _ru(hi)
 
 
 def _neg(x):
@@ -102,14 +108,26 @@ def _twice(x):
 def _mul(x, y):
     a, b = x
     c, d = y
-    p1, p2, p3, p4 = a * c, a * d, b * c, b * d
-    return _rd(_mn(_mn(p1, p2), _mn(p3, p4))), _ru(_mx(_mx(p1, p2), _mx(p3, p4)))
+    return _mul4(a * c, a * d, b * c, b * d)
+
+
+def _mul4(p1, p2, p3, p4):
+    """_rd(_mn(_mn(p1, p2), _mn(p3, p4))), _ru(_mx(_mx(p1, p2), _mx(p3, p4)))."""
+    q = p1 if (p1 < p2 or p1 != p1) else p2
+    r = p3 if (p3 < p4 or p3 != p3) else p4
+    lo = q if (q < r or q != q) else r
+    q = p1 if (p1 > p2 or p1 != p1) else p2
+    r = p3 if (p3 > p4 or p3 != p3) else p4
+    hi = q if (q > r or q != q) else r
+    return lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC
 
 
 def _mulc(x, c):
     if c >= 0:
-        return _rd(x[0] * c), _ru(x[1] * c)
-    return _rd(x[1] * c), _ru(x[0] * c)
+        lo, hi = x[0] * c, x[1] * c
+    else:
+        lo, hi = x[1] * c, x[0] * c
+    return lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC  # _rd(lo), _ru(hi)
 
 
 def _mag_lo(lo, hi):
@@ -137,8 +155,7 @@ def _div(x, y):
     if not _nonzero_ok(c, d):
         return _NAN, _NAN
     a, b = x
-    q1, q2, q3, q4 = a / c, a / d, b / c, b / d
-    return _rd(_mn(_mn(q1, q2), _mn(q3, q4))), _ru(_mx(_mx(q1, q2), _mx(q3, q4)))
+    return _mul4(a / c, a / d, b / c, b / d)
 
 
 def _divc(x, c):
@@ -197,9 +214,16 @@ def _cos(x):
 
 
 def _clamp(lo, hi, full, ea, eb, pmax, pmin):
-    """The end of float_ops._trig: +-1 where a critical point may be inside."""
-    hi = 1.0 if (full or _crit(ea, eb, pmax)) else _mn(hi, 1.0)
-    lo = -1.0 if (full or _crit(ea, eb, pmin)) else _mx(lo, -1.0)
+    """The end of float_ops._trig: +-1 where a critical point may be inside
+    (_crit, _mn and _mx written out)."""
+    if full or _ceil((ea - pmax) / _TWOPI) <= _floor((eb - pmax) / _TWOPI):
+        hi = 1.0
+    elif not (hi < 1.0 or hi != hi):
+        hi = 1.0
+    if full or _ceil((ea - pmin) / _TWOPI) <= _floor((eb - pmin) / _TWOPI):
+        lo = -1.0
+    elif not (lo > -1.0 or lo != lo):
+        lo = -1.0
     return lo + 0.0, hi + 0.0
 
 
@@ -211,11 +235,15 @@ def _sincos(a, b):
     ea = a - _ENL * (1.0 + aa)
     eb = b + _ENL * (1.0 + ab)
     full = not ((b - a) < _TWOPI and aa <= _TRIG_MAX and ab <= _TRIG_MAX)
-    out = []
-    for fn, pmax, pmin in ((np.sin, _PIO2, _MPIO2), (np.cos, 0.0, _PI)):
-        fa, fb = float(fn(a)), float(fn(b))
-        out.append(_clamp(_dnl(_mn(fa, fb)), _upl(_mx(fa, fb)), full, ea, eb, pmax, pmin))
-    return out
+    # per function: _clamp(_dnl(_mn(fa, fb)), _upl(_mx(fa, fb)), ...) with _dnl, _upl, _mn, _mx written out
+    fa, fb = float(np.sin(a)), float(np.sin(b))
+    lo = fa if (fa < fb or fa != fa) else fb
+    hi = fa if (fa > fb or fa != fa) else fb
+    sr = _clamp(lo - (abs(lo) * _CL + _GL), hi + (abs(hi) * _CL + _GL), full, ea, eb, _PIO2, _MPIO2)
+    fa, fb = float(np.cos(a)), float(np.cos(b))
+    lo = fa if (fa < fb or fa != fa) else fb
+    hi = fa if (fa > fb or fa != fa) else fb
+    return sr, _clamp(lo - (abs(lo) * _CL + _GL), hi + (abs(hi) * _CL + _GL), full, ea, eb, 0.0, _PI)
 
 
 def _trig_point(m, fn, pmax, pmin):
@@ -401,7 +429,8 @@ def _a_mulc(x, k):
     c = xc * k
     v = _vscale(k, xv)
     A = _absum(v)
-    e = (((xe * abs(k)) * _S + _TINY) + _rnd2(abs(c), A)) * _S + _TINY
+    # _rnd2(abs(c), A) written out
+    e = (((xe * abs(k)) * _S + _TINY) + (((abs(c) * _E + A * _E) * _S + _TINY) + _TINY)) * _S + _TINY
     nlo, nhi = _mulc((xlo, xhi), k)
     return _node(c, v, e, nlo, nhi, A)
 
@@ -425,9 +454,10 @@ def _a_mul(x, y):
     a = _vscale(xc, yv)
     b = _vscale(yc, xv)
     v = _vadd(a, b)
+    # the last term is _rnd3(abs(c), _absum(a), _absum(b)) written out
     e = ((((abs(xc) * ye) * _S + _TINY) + ((abs(yc) * xe) * _S + _TINY) + ((rx * ry) * _S + _TINY)
-          + _rnd3(abs(c), _absum(a), _absum(b))) * _S + _TINY)
-    nlo, nhi = _mul((xlo, xhi), (ylo, yhi))
+          + ((((abs(c) * _E + _absum(a) * _E) + _absum(b) * _E) * _S + _TINY) + _TINY)) * _S + _TINY)
+    nlo, nhi = _mul4(xlo * ylo, xlo * yhi, xhi * ylo, xhi * yhi)  # _mul((xlo, xhi), (ylo, yhi))
     return _node(c, v, e, nlo, nhi)
 
 
@@ -467,25 +497,38 @@ class _Linearized:
         return nat, self.fn((m, m)), self.dfn((a, b)) if self.dfn_of_range is None else self.dfn_of_range(nat)
 
     def __call__(self, x):
+        # _mn, _mx, _ru and _rnd4 written out (the same operations)
         xc, xv, xe, a, b, _, _ = x
-        m = _mn(_mx(xc, a), b)
+        m = xc if (xc > a or xc != xc) else a
+        m = m if (m < b or m != m) else b  # _mn(_mx(xc, a), b)
         nat, (F0, F1), (P0, P1) = self._parts(a, b, m)
         fm = 0.5 * F0 + 0.5 * F1
-        er0 = _ru(_mx(F1 - fm, fm - F0))
+        p, q = F1 - fm, fm - F0
+        er0 = p if (p > q or p != p) else q
+        er0 = er0 + (abs(er0) + _RT) * _RC  # _ru(_mx(F1 - fm, fm - F0))
         s = 0.5 * P0 + 0.5 * P1
-        dev = _ru(_mx(P1 - s, s - P0))
-        dist = _ru(_mx(b - m, m - a))
+        p, q = P1 - s, s - P0
+        dev = p if (p > q or p != p) else q
+        dev = dev + (abs(dev) + _RT) * _RC  # _ru(_mx(P1 - s, s - P0))
+        p, q = b - m, m - a
+        dist = p if (p > q or p != p) else q
+        dist = dist + (abs(dist) + _RT) * _RC  # _ru(_mx(b - m, m - a))
         sd = s * (xc - m)
         c = fm + sd
         v = _vscale(s, xv)
         A = _absum(v)
         sa = abs(s)
+        rnd = ((((abs(fm) * _E + abs(sd) * _E) + abs(c) * _E) + A * _E) * _S + _TINY) + _TINY
         e = (((((sa * xe) * _S + _TINY) + er0 + ((dev * dist) * _S + _TINY)
-               + _rnd4(abs(fm), abs(sd), abs(c), A)) + ((sa * abs(xc - m)) * _S + _TINY) * _E) * _S + _TINY)
+               + rnd) + ((sa * abs(xc - m)) * _S + _TINY) * _E) * _S + _TINY)
         if _isfinite(c) and _isfinite(e) and _isfinite(dev) and _isfinite(dist):
             return _node(c, v, e, nat[0], nat[1], A)
         fb = _a_interval(nat)
         return _node(fb[0], [0.0] * len(v) if type(v) is list else 0.0, fb[2], nat[0], nat[1])
+
+
+#: (a, b) -> _sincos(a, b) for the cell run_affine_cell is evaluating
+_SINCOS = {}
 
 
 class _LinearizedTrig(_Linearized):
@@ -496,7 +539,17 @@ class _LinearizedTrig(_Linearized):
         self.is_sin = is_sin
 
     def _parts(self, a, b, m):
-        sr, cr = _sincos(a, b)
+        # sin and cos nodes of one argument (a tape's sin(q), cos(q)) share the four
+        # library calls: _sincos is a function of the floats a, b (its values for
+        # +0.0 and -0.0 are the same: the widening and "+ 0.0" drop the zero's
+        # sign), kept for the cell being evaluated (cleared by run_affine_cell)
+        key = (a, b)
+        r = _SINCOS.get(key)
+        if r is None:
+            if len(_SINCOS) > 64:  # called outside run_affine_cell
+                _SINCOS.clear()
+            r = _SINCOS[key] = _sincos(a, b)
+        sr, cr = r
         if self.is_sin:
             return sr, _trig_point(m, np.sin, _PIO2, _MPIO2), cr
         return cr, _trig_point(m, np.cos, 0.0, _PI), (-sr[1], -sr[0])
@@ -509,15 +562,24 @@ class _LinearizedInv(_Linearized):
         super().__init__(_inv, None, _d_inv_of_range)
 
     def _parts(self, a, b, m):
-        nat = (_rd(1.0 / b), _ru(1.0 / a)) if _nonzero_ok(a, b) else (_NAN, _NAN)
-        if _nonzero_ok(m, m):
+        # _nonzero_ok, _rd, _ru, _mag_lo and _mx written out (the same operations)
+        if (a > 0 or b < 0) and abs(a) < _INF and abs(b) < _INF:
+            lo, hi = 1.0 / b, 1.0 / a
+            lo, hi = lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC
+        else:
+            lo = hi = _NAN
+        if (m > 0 or m < 0) and abs(m) < _INF:
             t = 1.0 / m
-            F = (_rd(t), _ru(t))
+            F = (t - (abs(t) + _RT) * _RC, t + (abs(t) + _RT) * _RC)
         else:
             F = (_NAN, _NAN)
-        lo, hi = nat
-        m0, m1 = _mag_lo(lo, hi), _mx(-lo, hi)
-        return nat, F, (-_ru(m1 * m1), -_mx(_rd(m0 * m0), 0.0))  # _neg(_sq(nat))
+        m0 = lo if lo >= 0 else (-hi if hi <= 0 else 0.0)
+        m1 = -lo if (-lo > hi or -lo != -lo) else hi
+        d0 = m0 * m0
+        d0 = d0 - (abs(d0) + _RT) * _RC
+        d0 = d0 if (d0 > 0.0 or d0 != d0) else 0.0
+        d1 = m1 * m1
+        return (lo, hi), F, (-(d1 + (abs(d1) + _RT) * _RC), -d0)  # _neg(_sq(nat))
 
 
 _a_inv = _LinearizedInv()
@@ -551,33 +613,68 @@ def _a_input(zlo, zhi, a, n):
     return _node(mid, v, 0.0, lo, hi)
 
 
+class _OnRange:
+    """An interval rule as an affine one: the node of the operands' ranges' image."""
+
+    def __init__(self, rule):
+        self.rule = rule
+
+    def __call__(self, *xs):
+        return _a_interval(self.rule(*[(x[3], x[4]) for x in xs]))
+
+
+def _identity(x):
+    return x
+
+
+def _affine_program(tape):
+    """``tape.ops`` for :func:`run_affine_cell`: ``(code, o, a, f)`` with the rule
+    resolved and each constant's node made (nodes are tuples of floats, never
+    changed); made once per tape (its memo)."""
+    prog = tape.memo.get("affine_program")
+    if prog is None:
+        prog = []
+        for kind, o, a, b in tape.ops:
+            if kind == fo.K_BINARY:
+                f = _A_BINARY.get(b)
+                prog.append((0, o, a, f if f is not None else _OnRange(_BINARY[b])))
+            elif kind == fo.K_UNARY:
+                f = _A_UNARY.get(b)
+                prog.append((1, o, a, f if f is not None else _OnRange(_UNARY[b])))
+            elif kind == fo.K_IPOW:
+                prog.append((1, o, a, _a_sq if b == 2 else _identity))
+            elif kind in (fo.K_MULC, fo.K_DIVC):
+                prog.append((2, o, a, (_a_mulc if kind == fo.K_MULC else _a_divc, b)))
+            elif kind == fo.K_CONST:
+                prog.append((3, o, a, _node(a, 0.0, 0.0, a, a)))
+            elif kind == fo.K_IN:
+                prog.append((4, o, a, None))
+            elif kind == fo.K_OUT:
+                prog.append((5, o, a, None))
+            else:  # K_ASSIGN
+                prog.append((1, o, a, _identity))
+        tape.memo["affine_program"] = prog
+    return prog
+
+
 def run_affine_cell(tape, zlo, zhi, n):
     """``float_affine.run_affine`` for one cell (lists (n_in,) -> lists (n_out,)), ``n <= MAX_DIM``."""
     w = [None] * tape.nw
     ylo, yhi = [0.0] * tape.n_out, [0.0] * tape.n_out
-    for kind, o, a, b in tape.ops:
-        if kind == fo.K_BINARY:
-            f = _A_BINARY.get(b)
-            x, y = w[a[0]], w[a[1]]
-            w[o] = f(x, y) if f is not None else _a_interval(_BINARY[b]((x[3], x[4]), (y[3], y[4])))
-        elif kind == fo.K_UNARY:
-            f = _A_UNARY.get(b)
-            x = w[a]
-            w[o] = f(x) if f is not None else _a_interval(_UNARY[b]((x[3], x[4])))
-        elif kind == fo.K_MULC:
-            w[o] = _a_mulc(w[a], b)
-        elif kind == fo.K_IN:
+    _SINCOS.clear()  # the library values of this cell only (see _LinearizedTrig)
+    for code, o, a, f in _affine_program(tape):
+        if code == 0:
+            w[o] = f(w[a[0]], w[a[1]])
+        elif code == 1:
+            w[o] = f(w[a])
+        elif code == 2:
+            w[o] = f[0](w[a], f[1])
+        elif code == 3:
+            w[o] = f
+        elif code == 4:
             w[o] = _a_input(zlo, zhi, a, n)
-        elif kind == fo.K_CONST:
-            w[o] = _node(a, 0.0, 0.0, a, a)
-        elif kind == fo.K_OUT:
+        else:
             ylo[o], yhi[o] = w[a][3], w[a][4]
-        elif kind == fo.K_DIVC:
-            w[o] = _a_divc(w[a], b)
-        elif kind == fo.K_IPOW:
-            w[o] = _a_sq(w[a]) if b == 2 else w[a]
-        else:  # K_ASSIGN
-            w[o] = w[a]
     return ylo, yhi
 
 
