@@ -255,7 +255,7 @@ class _Search:
         """Attained values at points: update the best, look for violations."""
         if vals.size == 0:
             return
-        j = int(np.argmax(vals))
+        j = int(vals.argmax())
         if vals[j] > self.best_v:
             self.best_v, self.best_x = float(vals[j]), points[j].copy()
         thr = self.goal.threshold
@@ -284,7 +284,7 @@ class _Search:
         self.pool.add(ev.lo[keep], ev.hi[keep], comp[keep], ub[keep], ev.score[keep], ev.dirty[keep])
 
     def upper(self):
-        top = float(np.max(self.pool.ub)) if len(self.pool) else -_INF
+        top = float(self.pool.ub.max()) if len(self.pool) else -_INF
         return max(top, self.stuck_ub, self.best_v, self.pruned)
 
     def step(self):
@@ -345,8 +345,10 @@ class _Search:
                     return "converged", ""
         elif self.failure is not None:
             return "budget", "witness certain in interval arithmetic and confirmed in floats"
-        if goal.mode == "max":
-            self.pool.keep(self.pool.ub > self.best_v)
+        if goal.mode == "max" and len(self.pool):
+            keep = self.pool.ub > self.best_v
+            if not keep.all():  # else keeping every cell changes nothing
+                self.pool.keep(keep)
         if not len(self.pool):
             return "budget", ""
         if self.work >= goal.work:

@@ -165,7 +165,8 @@ class FloatBackend:
         enclosed, so the best value and the first point holding it are those
         of enclosing every point, bit for bit.
         """
-        j0 = int(np.argmax(np.where(np.isnan(g), _INF, g)))
+        nan = np.isnan(g)
+        j0 = int(np.where(nan, _INF, g).argmax() if nan.any() else g.argmax())  # NaN counts as +inf
         ms = len(self.sel)
         if ms == 1 and float_scalar.supported(self.kern.val):
             # one output: the attained value of one point in Python floats
@@ -174,10 +175,7 @@ class FloatBackend:
             pl, ph = self.fun.param_list()
             x = P[j0].tolist()
             (a,), (b,) = float_scalar.run_interval(self.kern.val, x + pl, x + ph)
-            if not (math.isfinite(a) and math.isfinite(b)):
-                v0 = -_INF
-            else:
-                v0 = float(np.maximum(a, -b)) if self.absolute else a
+            v0 = float_scalar.point_value(a, b, self.absolute)
             lo0 = hi0 = None  # np.array([[a]]), np.array([[b]]) where needed
         else:
             lo0, hi0 = self._enclose(P[j0:j0 + 1])
@@ -254,27 +252,25 @@ class FloatBackend:
     def _finish_items(self, L, H, items):
         """The end of :meth:`_finish_small` on ``float_scalar.small_items``'s lists."""
         k, n = len(items), len(L[0])
-        dirty = [False] * k
-        if self.use_mono:
-            for j, it in enumerate(items):
+        rows, dirty, vals = [], [], []
+        one = len(self.sel) == 1
+        for lj, hj, it in zip(L, H, items):
+            d = False
+            if self.use_mono:
                 up, down = it[7], [p or q for p, q in zip(it[8], it[9])]
-                dirty[j] = any(up) or any(down)
-                lj, hj = L[j], H[j]
-                lj = [b if u else a for a, b, u in zip(lj, hj, up)]
-                H[j] = [a if w else b for a, b, w in zip(lj, hj, down)]
-                L[j] = lj
-        score = [[t if b > a else 0.0 for a, b, t in zip(lj, hj, it[6])] for lj, hj, it in zip(L, H, items)]
-        if len(self.sel) == 1:
-            vals = []
-            for it in items:
-                a, b = it[4][0], it[5][0]
-                if math.isfinite(a) and math.isfinite(b):
-                    vals.append(float(np.maximum(a, -b)) if self.absolute else a)
-                else:
-                    vals.append(-_INF)
-        else:
+                d = any(up) or any(down)
+                if d:  # else the face is the cell itself
+                    lj = [b if u else a for a, b, u in zip(lj, hj, up)]
+                    hj = [a if w else b for a, b, w in zip(lj, hj, down)]
+            dirty.append(d)
+            v = float_scalar.point_value(it[4][0], it[5][0], self.absolute) if one else 0.0
+            vals.append(v)
+            rows.append(lj + hj + [t if b > a else 0.0 for a, b, t in zip(lj, hj, it[6])] + it[3] + [it[2], v])
+        if not one:
             vals = self._objective_lower(np.array([it[4] for it in items]), np.array([it[5] for it in items]))
             vals = vals.tolist()
+            for r, v in zip(rows, vals):
+                r[-1] = v
         # _keep_best's rule: the first point of largest value, if it beats the best so far
         j = max(range(k), key=vals.__getitem__)
         if vals[j] > self._best_point[0]:
@@ -282,8 +278,7 @@ class FloatBackend:
             self._best_point = (float(vals[j]), np.array(it[3], dtype=float).tobytes(), np.array(it[4], dtype=float),
                                 np.array(it[5], dtype=float))
         # one (k, 4 n + 2) array, the fields its column blocks (read only downstream)
-        A = np.array([lj + hj + sj + it[3] + [it[2], v] for lj, hj, sj, it, v in zip(L, H, score, items, vals)],
-                     dtype=float).reshape(k, 4 * n + 2)
+        A = np.array(rows, dtype=float).reshape(k, 4 * n + 2)
         B = np.array([[True, d] for d in dirty], dtype=bool).reshape(k, 2)
         return Evaluated(A[:, :n], A[:, n:2 * n], A[:, 4 * n], B[:, 0], B[:, 1], A[:, 2 * n:3 * n],
                          A[:, 3 * n:4 * n], A[:, 4 * n + 1], int(k))

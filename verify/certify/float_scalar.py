@@ -36,7 +36,7 @@ import numpy as np
 
 from dracon.verify.certify import float_ops as fo
 
-__all__ = ["float_objective", "supported", "usable", "evaluate_small", "small_items", "few_cells", "run_interval", "run_affine_cell", "MAX_DIM", "SMALL_CELLS"]
+__all__ = ["float_objective", "supported", "usable", "evaluate_small", "small_items", "few_cells", "point_value", "run_interval", "run_affine_cell", "MAX_DIM", "SMALL_CELLS"]
 
 #: most distinct cells in a batch for the float path (measured crossover against
 #: the array path on the paper's arm tapes, see bench/bench_verify.py)
@@ -448,6 +448,11 @@ def _a_divc(x, k):
 
 
 def _a_mul(x, y):
+    return _node(*_a_mul_parts(x, y))
+
+
+def _a_mul_parts(x, y):
+    """(c, v, e, nlo, nhi) of _a_mul's node."""
     xc, xv, xe, xlo, xhi, _, rx = x
     yc, yv, ye, ylo, yhi, _, ry = y
     c = xc * yc
@@ -458,7 +463,7 @@ def _a_mul(x, y):
     e = ((((abs(xc) * ye) * _S + _TINY) + ((abs(yc) * xe) * _S + _TINY) + ((rx * ry) * _S + _TINY)
           + ((((abs(c) * _E + _absum(a) * _E) + _absum(b) * _E) * _S + _TINY) + _TINY)) * _S + _TINY)
     nlo, nhi = _mul4(xlo * ylo, xlo * yhi, xhi * ylo, xhi * yhi)  # _mul((xlo, xhi), (ylo, yhi))
-    return _node(c, v, e, nlo, nhi)
+    return c, v, e, nlo, nhi
 
 
 def _a_sq(x):
@@ -586,9 +591,23 @@ _a_inv = _LinearizedInv()
 
 
 def _a_div(x, y):
-    r = _a_mul(x, _a_inv(y))
-    nlo, nhi = _div((x[3], x[4]), (y[3], y[4]))
-    return _node(r[0], r[1], r[2], _mx(r[3], nlo), _mn(r[4], nhi), r[5])
+    """``r = _a_mul(x, _a_inv(y))`` intersected with the quotient's interval:
+    ``_node(r[0], r[1], r[2], _mx(r[3], dlo), _mn(r[4], dhi), r[5])``, written
+    out: that second node's radius and rounded ends are r's (the same
+    operations on the same floats), computed once."""
+    c, v, e, nlo, nhi = _a_mul_parts(x, _a_inv(y))
+    A = _absum(v)
+    R = (A + e) * _S + _TINY
+    lo = c - R
+    lo = lo - (abs(lo) + _RT) * _RC
+    hi = c + R
+    hi = hi + (abs(hi) + _RT) * _RC
+    lo1 = lo if (lo > nlo or lo != lo) else nlo  # r[3], r[4]
+    hi1 = hi if (hi < nhi or hi != hi) else nhi
+    dlo, dhi = _div((x[3], x[4]), (y[3], y[4]))
+    mlo = lo1 if (lo1 > dlo or lo1 != lo1) else dlo
+    mhi = hi1 if (hi1 < dhi or hi1 != hi1) else dhi
+    return (c, v, e, lo if (lo > mlo or lo != lo) else mlo, hi if (hi < mhi or hi != hi) else mhi, A, R)
 
 
 _A_UNARY = {fo.neg: _a_neg, fo.twice: _a_twice, fo.sq: _a_sq, fo.inv: _a_inv,
@@ -901,6 +920,17 @@ def evaluate_small(kern, lo, hi, comp_k, comp_s, centred, plo, phi, affine="full
     c0, s0 = 3 + n + 2 * ms, 3 + n
     return (F[:, 0], F[:, 1], F[:, 2], F[:, 3:3 + n], F[:, s0:s0 + ms], F[:, s0 + ms:c0], F[:, c0:],
             B[:, :n], B[:, n:2 * n], B[:, 2 * n:])
+
+
+def point_value(a, b, absolute):
+    """The value certainly attained at a point whose one output is enclosed in
+    ``[a, b]`` (floats): ``max(a, -b)`` for ``|y|`` (``np.maximum``'s rule: the
+    second operand on a tie), else ``a``; -inf unless both are finite."""
+    if not (_isfinite(a) and _isfinite(b)):
+        return -_INF
+    if absolute:
+        return a if a > -b else -b
+    return a
 
 
 def few_cells(lo, hi):
