@@ -182,16 +182,29 @@ class BranchResult:
     pruned: float
 
 
+#: n -> the empty arrays of a pool (read only)
+_EMPTY_POOLS = {}
+
+
+def _empty_pool(n):
+    e = _EMPTY_POOLS.get(n)
+    if e is None:
+        e = (np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, dtype=int), np.zeros(0), np.zeros((0, n)),
+             np.zeros(0, dtype=bool), np.zeros(0, dtype=int))
+        for a in e:
+            a.setflags(write=False)
+        if len(_EMPTY_POOLS) > 64:
+            _EMPTY_POOLS.clear()
+        _EMPTY_POOLS[n] = e
+    return e
+
+
 class _Pool:
     """Open cells: corners, component, bound, split data, insertion order."""
 
     def __init__(self, n):
-        self.lo, self.hi = np.zeros((0, n)), np.zeros((0, n))
-        self.comp = np.zeros(0, dtype=int)
-        self.ub = np.zeros(0)
-        self.score = np.zeros((0, n))
-        self.dirty = np.zeros(0, dtype=bool)
-        self.seq = np.zeros(0, dtype=int)
+        # the pool replaces its arrays and never writes into them: empty ones are shared
+        self.lo, self.hi, self.comp, self.ub, self.score, self.dirty, self.seq = _empty_pool(n)
         self.count = 0
 
     def __len__(self):
@@ -201,8 +214,8 @@ class _Pool:
         seq = np.arange(self.count, self.count + ub.size)
         self.count += ub.size
         if not len(self):
-            # into an empty pool: the arrays themselves, what the concatenation would copy
-            # (the caller's own: absorb's masked copies)
+            # into an empty pool: the arrays themselves (what the concatenation would copy;
+            # nothing writes into them)
             self.lo, self.hi = lo.astype(self.lo.dtype, copy=False), hi.astype(self.hi.dtype, copy=False)
             self.comp, self.ub = comp.astype(self.comp.dtype, copy=False), ub.astype(self.ub.dtype, copy=False)
             self.score = score.astype(self.score.dtype, copy=False)
@@ -281,7 +294,10 @@ class _Search:
         else:
             cut = self.best_v
         keep = ev.keep & (ub > cut)
-        self.pool.add(ev.lo[keep], ev.hi[keep], comp[keep], ub[keep], ev.score[keep], ev.dirty[keep])
+        if keep.all():  # the arrays as they are (the pool never writes into its arrays)
+            self.pool.add(ev.lo, ev.hi, comp, ub, ev.score, ev.dirty)
+        else:
+            self.pool.add(ev.lo[keep], ev.hi[keep], comp[keep], ub[keep], ev.score[keep], ev.dirty[keep])
 
     def upper(self):
         top = float(self.pool.ub.max()) if len(self.pool) else -_INF

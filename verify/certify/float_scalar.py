@@ -403,15 +403,19 @@ def _a_interval(nat):
 def _a_add(x, y):
     xc, xv, xe, xlo, xhi, xA, _ = x
     yc, yv, ye, ylo, yhi, yA, _ = y
-    e = ((xe + ye) + _rnd4(abs(xc), abs(yc), xA, yA)) * _S + _TINY
-    return _node(xc + yc, _vadd(xv, yv), e, _rd(xlo + ylo), _ru(xhi + yhi))
+    # _rnd4(abs(xc), abs(yc), xA, yA), _rd(xlo + ylo), _ru(xhi + yhi) written out
+    e = ((xe + ye) + (((((abs(xc) * _E + abs(yc) * _E) + xA * _E) + yA * _E) * _S + _TINY) + _TINY)) * _S + _TINY
+    lo, hi = xlo + ylo, xhi + yhi
+    return _node(xc + yc, _vadd(xv, yv), e, lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC)
 
 
 def _a_sub(x, y):
     xc, xv, xe, xlo, xhi, xA, _ = x
     yc, yv, ye, ylo, yhi, yA, _ = y
-    e = ((xe + ye) + _rnd4(abs(xc), abs(yc), xA, yA)) * _S + _TINY
-    return _node(xc - yc, _vsub(xv, yv), e, _rd(xlo - yhi), _ru(xhi - ylo))
+    # _rnd4(abs(xc), abs(yc), xA, yA), _rd(xlo - yhi), _ru(xhi - ylo) written out
+    e = ((xe + ye) + (((((abs(xc) * _E + abs(yc) * _E) + xA * _E) + yA * _E) * _S + _TINY) + _TINY)) * _S + _TINY
+    lo, hi = xlo - yhi, xhi - ylo
+    return _node(xc - yc, _vsub(xv, yv), e, lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC)
 
 
 def _a_neg(x):
@@ -431,8 +435,19 @@ def _a_mulc(x, k):
     A = _absum(v)
     # _rnd2(abs(c), A) written out
     e = (((xe * abs(k)) * _S + _TINY) + (((abs(c) * _E + A * _E) * _S + _TINY) + _TINY)) * _S + _TINY
-    nlo, nhi = _mulc((xlo, xhi), k)
-    return _node(c, v, e, nlo, nhi, A)
+    # _mulc((xlo, xhi), k) and _node(c, v, e, nlo, nhi, A) written out
+    if k >= 0:
+        nlo, nhi = xlo * k, xhi * k
+    else:
+        nlo, nhi = xhi * k, xlo * k
+    nlo = nlo - (abs(nlo) + _RT) * _RC
+    nhi = nhi + (abs(nhi) + _RT) * _RC
+    R = (A + e) * _S + _TINY
+    lo = c - R
+    lo = lo - (abs(lo) + _RT) * _RC
+    hi = c + R
+    hi = hi + (abs(hi) + _RT) * _RC
+    return (c, v, e, lo if (lo > nlo or lo != lo) else nlo, hi if (hi < nhi or hi != hi) else nhi, A, R)
 
 
 def _a_divc(x, k):
@@ -527,7 +542,13 @@ class _Linearized:
         e = (((((sa * xe) * _S + _TINY) + er0 + ((dev * dist) * _S + _TINY)
                + rnd) + ((sa * abs(xc - m)) * _S + _TINY) * _E) * _S + _TINY)
         if _isfinite(c) and _isfinite(e) and _isfinite(dev) and _isfinite(dist):
-            return _node(c, v, e, nat[0], nat[1], A)
+            nlo, nhi = nat  # _node(c, v, e, nat[0], nat[1], A) written out
+            R = (A + e) * _S + _TINY
+            lo = c - R
+            lo = lo - (abs(lo) + _RT) * _RC
+            hi = c + R
+            hi = hi + (abs(hi) + _RT) * _RC
+            return (c, v, e, lo if (lo > nlo or lo != lo) else nlo, hi if (hi < nhi or hi != hi) else nhi, A, R)
         fb = _a_interval(nat)
         return _node(fb[0], [0.0] * len(v) if type(v) is list else 0.0, fb[2], nat[0], nat[1])
 
@@ -757,6 +778,8 @@ def float_objective(tape, P, plo, absolute):
         for y in outs:  # np.maximum propagates NaN: a NaN row gives NaN
             y = np.abs(y) if absolute else y
             g = y if g is None else np.maximum(g, y)
+        if type(g) is np.ndarray and g.shape == (k,) and g.dtype == np.float64:
+            return g
         return np.broadcast_to(np.asarray(g, dtype=float), (k,))
 
 
