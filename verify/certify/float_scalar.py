@@ -191,15 +191,15 @@ def _trig(x, fn, pmax, pmin):
     if not (_isfinite(a) and _isfinite(b)):
         return _NAN, _NAN  # the poison term of float_ops._trig
     fa, fb = float(fn(a)), float(fn(b))
-    lo = _dnl(_mn(fa, fb))
-    hi = _upl(_mx(fa, fb))
+    lo = fa if (fa < fb or fa != fa) else fb  # _dnl(_mn(fa, fb)), _upl(_mx(fa, fb)) written out
+    hi = fa if (fa > fb or fa != fa) else fb
+    lo = lo - (abs(lo) * _CL + _GL)
+    hi = hi + (abs(hi) * _CL + _GL)
     aa, ab = abs(a), abs(b)
     ea = a - _ENL * (1.0 + aa)
     eb = b + _ENL * (1.0 + ab)
     full = not ((b - a) < _TWOPI and aa <= _TRIG_MAX and ab <= _TRIG_MAX)
-    hi = 1.0 if (full or _crit(ea, eb, pmax)) else _mn(hi, 1.0)
-    lo = -1.0 if (full or _crit(ea, eb, pmin)) else _mx(lo, -1.0)
-    return lo + 0.0, hi + 0.0  # + p with p = 0: the same bits as the array rule
+    return _clamp(lo, hi, full, ea, eb, pmax, pmin)  # (+ 0.0: + p with p = 0, the array rule's bits)
 
 
 _PIO2, _MPIO2, _PI = math.pi / 2, -math.pi / 2, math.pi
@@ -299,29 +299,54 @@ def supported(tape):
     return ok
 
 
+def _identity(x):
+    return x
+
+
+def _interval_program(tape):
+    """``tape.ops`` for :func:`run_interval`: ``(code, o, a, f)`` with the rule resolved
+    and each constant's interval made; made once per tape (its memo)."""
+    prog = tape.memo.get("interval_program")
+    if prog is None:
+        prog = []
+        for kind, o, a, b in tape.ops:
+            if kind == fo.K_BINARY:
+                prog.append((0, o, a, _BINARY[b]))
+            elif kind == fo.K_UNARY:
+                prog.append((1, o, a, _UNARY[b]))
+            elif kind == fo.K_IPOW:
+                prog.append((1, o, a, _sq if b == 2 else _identity))
+            elif kind in (fo.K_MULC, fo.K_DIVC):
+                prog.append((2, o, a, (_mulc if kind == fo.K_MULC else _divc, b)))
+            elif kind == fo.K_CONST:
+                prog.append((3, o, a, (a, a)))
+            elif kind == fo.K_IN:
+                prog.append((4, o, a, None))
+            elif kind == fo.K_OUT:
+                prog.append((5, o, a, None))
+            else:  # K_ASSIGN
+                prog.append((1, o, a, _identity))
+        tape.memo["interval_program"] = prog
+    return prog
+
+
 def run_interval(tape, zlo, zhi):
     """``tape.run`` for one cell: lists ``zlo``, ``zhi`` (n_in,) -> lists (n_out,)."""
     w = [None] * tape.nw
     ylo, yhi = [0.0] * tape.n_out, [0.0] * tape.n_out
-    for kind, o, a, b in tape.ops:
-        if kind == fo.K_BINARY:
-            w[o] = _BINARY[b](w[a[0]], w[a[1]])
-        elif kind == fo.K_UNARY:
-            w[o] = _UNARY[b](w[a])
-        elif kind == fo.K_MULC:
-            w[o] = _mulc(w[a], b)
-        elif kind == fo.K_IN:
+    for code, o, a, f in _interval_program(tape):
+        if code == 0:
+            w[o] = f(w[a[0]], w[a[1]])
+        elif code == 1:
+            w[o] = f(w[a])
+        elif code == 2:
+            w[o] = f[0](w[a], f[1])
+        elif code == 3:
+            w[o] = f
+        elif code == 4:
             w[o] = (zlo[a], zhi[a])
-        elif kind == fo.K_CONST:
-            w[o] = (a, a)
-        elif kind == fo.K_OUT:
+        else:
             ylo[o], yhi[o] = w[a]
-        elif kind == fo.K_DIVC:
-            w[o] = _divc(w[a], b)
-        elif kind == fo.K_IPOW:
-            w[o] = _sq(w[a]) if b == 2 else w[a]
-        else:  # K_ASSIGN
-            w[o] = w[a]
     return ylo, yhi
 
 
@@ -663,10 +688,6 @@ class _OnRange:
         return _a_interval(self.rule(*[(x[3], x[4]) for x in xs]))
 
 
-def _identity(x):
-    return x
-
-
 def _affine_program(tape):
     """``tape.ops`` for :func:`run_affine_cell`: ``(code, o, a, f)`` with the rule
     resolved and each constant's node made (nodes are tuples of floats, never
@@ -801,11 +822,12 @@ def usable(kern, n, centred, affine):
 class _Cell:
     """The tapes' values on one cell (shared by the items of the batch on it)."""
 
-    __slots__ = ("c", "yclo", "ychi", "Flo", "Fhi")
+    __slots__ = ("c", "act", "yclo", "ychi", "Flo", "Fhi")
 
     def __init__(self, kern, lo, hi, plo, phi, n, centred, affine):
         c = [_mn(_mx(0.5 * (a + b), a), b) for a, b in zip(lo, hi)]
         self.c = c
+        self.act = [b - a > 0 for a, b in zip(lo, hi)]
         self.yclo, self.ychi = run_interval(kern.val, c + plo, c + phi)
         if centred and affine == "full":
             self.Flo, self.Fhi = run_affine_cell(kern.full, lo + plo, hi + phi, n)
@@ -815,13 +837,13 @@ class _Cell:
             self.Flo, self.Fhi = run_interval(kern.val, lo + plo, hi + phi)
 
 
-def _mean_value_item(Flo, Fhi, fc, nat, lo, hi, c, row, s, ms, score):
-    """float_tape._mean_value for one item: (blo, bhi, inc, dec, flat, score) lists."""
+def _mean_value_row(Flo, Fhi, fc, nat, lo, hi, c, active, row, ms, score):
+    """float_tape._mean_value for one cell and output row: ``(blo, bhi, score, Jlo,
+    Jhi, good)`` (what does not depend on the item's sign; :func:`_signs` the rest)."""
     n = len(lo)
     nlo, nhi = nat
     base = ms + row * n
     Jlo, Jhi = Flo[base:base + n], Fhi[base:base + n]
-    active = [b - a > 0 for a, b in zip(lo, hi)]
     ok = _isfinite(nlo) and _isfinite(nhi)
     jok = all(_isfinite(p) and _isfinite(q) for p, q in zip(Jlo, Jhi))
     slo, shi = fc
@@ -833,15 +855,42 @@ def _mean_value_item(Flo, Fhi, fc, nat, lo, hi, c, row, s, ms, score):
         blo, bhi = _mx(nlo, slo), _mn(nhi, shi)
     else:
         blo, bhi = nlo, nhi
+    good = jok and ok
+    if good:
+        score = [_mx(abs(jl), abs(jh)) * (b - a) if t else 0.0 for jl, jh, a, b, t in zip(Jlo, Jhi, lo, hi, active)]
+    return blo, bhi, score, Jlo, Jhi, good
+
+
+def _signs(Jlo, Jhi, active, s, good):
+    """The (inc, dec, flat) lists of float_tape._mean_value for the sign ``s`` of an item."""
+    n = len(Jlo)
     inc, dec, flat = [False] * n, [False] * n, [False] * n
-    if jok and ok:
+    if good:
         for i in range(n):
-            jl, jh = Jlo[i], Jhi[i]
             if active[i]:
+                jl, jh = Jlo[i], Jhi[i]
                 sjl, sjh = (jl, jh) if s > 0 else (-jh, -jl)
                 inc[i], dec[i], flat[i] = sjl > 0, sjh < 0, jl == 0 and jh == 0
-            score[i] = _mx(abs(jl), abs(jh)) * (hi[i] - lo[i]) if active[i] else 0.0
-    return blo, bhi, inc, dec, flat, score
+    return inc, dec, flat
+
+
+def _row_part(kern, cell, lo, hi, r, centred, ms):
+    """What the items of one cell and output row share: ``(blo, bhi, score, Jlo, Jhi, good)``."""
+    jmask, pmask, pmask_full = _masks(kern)
+    act = cell.act
+    nlo, nhi = cell.Flo[r], cell.Fhi[r]
+    ok = _isfinite(nlo) and _isfinite(nhi)
+    pm = pmask_full[r] if ok else pmask[r]
+    pmj = [p and q for p, q in zip(pm, act)]
+    if not any(pmj):
+        pmj = [p and q for p, q in zip(jmask[r], act)]
+    score = [b - a if p else 0.0 for a, b, p in zip(lo, hi, pmj)]
+    if not centred:
+        blo, bhi, Jlo, Jhi, good = nlo, nhi, None, None, False
+    else:
+        blo, bhi, score, Jlo, Jhi, good = _mean_value_row(cell.Flo, cell.Fhi, (cell.yclo[r], cell.ychi[r]),
+                                                          (nlo, nhi), lo, hi, cell.c, act, r, ms, score)
+    return (blo if ok else -_INF), (bhi if ok else _INF), score, Jlo, Jhi, good
 
 
 def _masks(kern):
@@ -879,31 +928,22 @@ def small_items(kern, L, H, rows, signs, centred, plo, phi, affine="full"):
     n = len(L[0])
     ms = len(kern.sel)
     centred = centred and kern.smooth
-    jmask, pmask, pmask_full = _masks(kern)
-    cells = {}
+    cells, parts = {}, {}
     no = [False] * n
     items = []
     for lj, hj, r, s in zip(L, H, rows, signs):
-        act = [b - a > 0 for a, b in zip(lj, hj)]
+        # cells equal as floats share their evaluation (and their rows' parts: what
+        # tells +0.0 from -0.0 among the bounds' operations is rounded away)
         key = (tuple(lj), tuple(hj))
         cell = cells.get(key)
         if cell is None:
             cell = cells[key] = _Cell(kern, lj, hj, plo, phi, n, centred, affine)
-        nlo, nhi = cell.Flo[r], cell.Fhi[r]
-        ok = _isfinite(nlo) and _isfinite(nhi)
-        pm = pmask_full[r] if ok else pmask[r]
-        pmj = [p and q for p, q in zip(pm, act)]
-        if not any(pmj):
-            pmj = [p and q for p, q in zip(jmask[r], act)]
-        score = [b - a if p else 0.0 for a, b, p in zip(lj, hj, pmj)]
-        blo, bhi = nlo, nhi
-        inc = dec = flat = no
-        if centred:
-            blo, bhi, inc, dec, flat, score = _mean_value_item(
-                cell.Flo, cell.Fhi, (cell.yclo[r], cell.ychi[r]), (nlo, nhi), lj, hj, cell.c, r, s, ms,
-                score)
-        blo = blo if ok else -_INF
-        bhi = bhi if ok else _INF
+        part = parts.get((key, r))
+        if part is None:
+            part = parts[(key, r)] = _row_part(kern, cell, lj, hj, r, centred, ms)
+        blo, bhi, score, Jlo, Jhi, good = part
+        inc, dec, flat = _signs(Jlo, Jhi, cell.act, s, good) if centred else (no, no, no)
+        # (score is shared by the items of a row: read only downstream)
         items.append((blo, bhi, bhi if s > 0 else -blo, cell.c, cell.yclo, cell.ychi, score, inc, dec, flat))
     return items
 
