@@ -345,8 +345,10 @@ class FloatBackend:
             a, b = float(plo[0]), float(phi[0])
             if not self.absolute:
                 return a, b
-            lo_ = 0.0 if (a <= 0 and b >= 0) else float(np.minimum(abs(a), abs(b)))
-            return lo_, float(np.maximum(abs(a), abs(b)))
+            # np.minimum / np.maximum of two floats: NaN from either, the second on a tie
+            p, q = abs(a), abs(b)
+            lo_ = 0.0 if (a <= 0 and b >= 0) else (p if (p < q or p != p) else q)
+            return lo_, (p if (p > q or p != p) else q)
         if self.absolute:
             with np.errstate(invalid="ignore"):
                 lo_ = np.where((plo <= 0) & (phi >= 0), 0.0, np.minimum(np.abs(plo), np.abs(phi)))

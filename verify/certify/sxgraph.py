@@ -9,7 +9,10 @@ end is shared here; the arithmetic of the two engines stays independent.
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
+
 import numpy as np
 
 __all__ = ["labels", "prepare_expr", "prepare_function", "select_outputs", "check_box"]
@@ -113,8 +116,9 @@ def check_box(fun, lo, hi):
     hi = np.asarray(hi, dtype=float).reshape(-1)
     if lo.shape != (fun.n,) or hi.shape != (fun.n,):
         raise ValueError(f"lo and hi must have shape ({fun.n},)")
-    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+    a, b = lo.tolist(), hi.tolist()  # the checks in Python floats (the same tests)
+    if not all(math.isfinite(t) for t in a + b):
         raise ValueError("box corners must be finite")
-    if (lo > hi).any():
+    if any(p > q for p, q in zip(a, b)):
         raise ValueError("need lo <= hi")
     return lo, hi
