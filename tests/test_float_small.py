@@ -237,3 +237,73 @@ def test_a_cells_bounds_do_not_depend_on_its_batch(seed, monkeypatch):
             for j in range(8):
                 alone = float_tape.evaluate_cells(F, kern, lo[j:j + 1], hi[j:j + 1], ck[j:j + 1], cs[j:j + 1], centred)
                 assert _same(np.asarray(getattr(whole, name))[j], np.asarray(getattr(alone, name))[0]), (seed, centred, name, j)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_backend_small_finish_same_bits_as_array_path(seed, monkeypatch):
+    # tolerance: none (bit for bit). FloatBackend bounds a batch of at most 4 items on at most 2
+    # cells in Python floats from start to end (float_scalar.small_items, _finish_items); the
+    # reference is the same call with float_scalar's paths off (evaluate_cells' arrays, then
+    # _finish_small). Batches as a search makes them: |y|'s two signs on one cell, several
+    # outputs, faces (monotone cells), a cell of zero width; graphs with sin and cos of one
+    # argument (the library values a cell's affine rules share).
+    from dracon.verify.certify.float_bb import FloatBackend
+
+    rng = np.random.default_rng(500 + seed)
+    x = ca.SX.sym("x", 2)
+    pair = rng.normal() * x[0] + x[1]
+    y = ca.vertcat(_random_expr(rng, x, 4, minmax=False) + ca.sin(pair) * ca.cos(pair),
+                   ca.cos(x[0]) / (2.5 + ca.sin(x[0])) + 0.1 * x[1])
+    F = FloatFunction.from_expr(y, x)
+    checked = 0
+    for sel, absolute in (((0,), True), ((0, 1), False), ((1,), False), ((0, 1), True)):
+        for trial in range(3):
+            lo1, hi1 = _random_cells(rng, 2, 2, [0.05, 0.5, 2.0][trial])
+            if trial == 2:
+                hi1[1, 0] = lo1[1, 0]
+            results = []
+            for off in (False, True):
+                be = FloatBackend(F, sel, absolute, True)
+                comp = be.components()
+                k = min(4, 2 * comp.size)
+                comp = np.resize(comp, k)
+                lo, hi = lo1[np.arange(k) % 2], hi1[np.arange(k) % 2]
+                if off:
+                    monkeypatch.setattr(float_scalar, "SMALL_CELLS", -1)
+                ev = be.evaluate(lo, hi, comp)
+                monkeypatch.undo()
+                results.append((ev, be._best_point))
+            (a, pa), (b, pb) = results
+            for name in ("lo", "hi", "ub", "keep", "dirty", "score", "points", "point_lower"):
+                assert _same(getattr(a, name), getattr(b, name)), (seed, sel, trial, name)
+            assert a.count == b.count and pa[0] == pb[0] and pa[1] == pb[1]
+            assert (pa[2] is None) == (pb[2] is None) and (pa[2] is None or (_same(pa[2], pb[2])
+                                                                           and _same(pa[3], pb[3])))
+            checked += 1
+    assert checked == 12
+
+
+def test_seed_points_are_the_centre_corners_and_sample():
+    # exact: seed_points against the points written out one by one (the centre, every corner
+    # of the free dimensions in binary order, the seeded sample, hints projected into the box)
+    from dracon.verify.certify.float_bb import FloatBackend
+
+    rng = np.random.default_rng(3)
+    for n in (1, 3, 11):
+        F = _random_function(7, n=n, m=1)
+        be = FloatBackend(F, (0,), False, True)
+        lo = rng.normal(size=n)
+        hi = lo + np.abs(rng.normal(size=n)) * (np.arange(n) % 3 != 1)  # some dimensions fixed
+        hints = rng.normal(size=(2, n))
+        act = [i for i in range(n) if hi[i] > lo[i]]
+        pts = [0.5 * (lo + hi)]
+        if len(act) <= 10:
+            for bits in range(2 ** len(act)):
+                p = lo.copy()
+                for t, i in enumerate(act):
+                    if bits >> t & 1:
+                        p[i] = hi[i]
+                pts.append(p)
+        pts += list(lo + (hi - lo) * np.random.default_rng(0).random((256, n)))
+        pts += list(np.minimum(np.maximum(hints, lo), hi))
+        assert _same(be.seed_points(lo, hi, hints), np.array(pts))

@@ -100,6 +100,9 @@ class FloatBackend:
         self.comps_k, self.comps_s, self.rows_list, self.signs_list = _components(len(sel), bool(absolute))
         self.use_mono = centred and self.kern.smooth
         self._batch = getattr(fun, "batch_evaluate", None)
+        #: the fixed parameters' intervals as lists (FloatFunction.param_list; read only), None
+        #: for a problem without them
+        self.params = fun.param_list() if hasattr(fun, "param_list") else None
         # the enclosure at the best point seen so far (the witness the search
         # returns), kept for the re-check at the end: (value, point bytes, lo, hi)
         self._best_point = (-_INF, None, None, None)
@@ -144,8 +147,8 @@ class FloatBackend:
     def points_lower(self, P):
         """(k,) a value certainly attained at each point of ``P`` (k, n) (-inf
         at points skipped as not holding the largest one, see :meth:`_pruned`)."""
-        if self.prune and P.shape[0] > 4 and hasattr(self.fun, "param_list"):
-            g = float_scalar.float_objective(self.kern.val, P, self.fun.param_list()[0], self.absolute)
+        if self.prune and P.shape[0] > 4 and self.params is not None:
+            g = float_scalar.float_objective(self.kern.val, P, self.params[0], self.absolute)
             if g is not None:
                 return self._pruned(P, g)
         plo, phi = self.fun.eval_points(P, output=self.sel)
@@ -172,7 +175,7 @@ class FloatBackend:
             # one output: the attained value of one point in Python floats
             # (_objective_lower's rule on a single entry)
             check_fpu()
-            pl, ph = self.fun.param_list()
+            pl, ph = self.params
             x = P[j0].tolist()
             (a,), (b,) = float_scalar.run_interval(self.kern.val, x + pl, x + ph)
             v0 = float_scalar.point_value(a, b, self.absolute)
@@ -198,7 +201,7 @@ class FloatBackend:
         kern = self.kern
         if X.shape[0] <= 4 and float_scalar.supported(kern.val):
             check_fpu()
-            pl, ph = self.fun.param_list()
+            pl, ph = self.params
             rows = [float_scalar.run_interval(kern.val, x + pl, x + ph) for x in X.tolist()]
             return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
         return self.fun.eval_points(X, output=self.sel)
@@ -238,11 +241,11 @@ class FloatBackend:
         fun = self.fun
         aff = getattr(fun, "affine", False)
         k, n = lo.shape
-        if (self._batch is not None or not hasattr(fun, "param_list") or k > 2 * float_scalar.SMALL_CELLS
+        if (self._batch is not None or self.params is None or k > 2 * float_scalar.SMALL_CELLS
                 or not float_scalar.few_cells(lo, hi) or not float_scalar.usable(self.kern, n, self.centred, aff)):
             return None
         check_fpu()
-        plo, phi = fun.param_list()
+        plo, phi = self.params
         L, H = lo.tolist(), hi.tolist()
         ci = comp.tolist()
         items = float_scalar.small_items(self.kern, L, H, [self.rows_list[j] for j in ci],
