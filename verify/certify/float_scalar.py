@@ -752,6 +752,35 @@ _FLOAT_BINARY = {fo.add: np.add, fo.sub: np.subtract, fo.mul: np.multiply, fo.di
 _FLOAT_RULES_COMPLETE = not (set(_UNARY) - set(_FLOAT_UNARY) or set(_BINARY) - set(_FLOAT_BINARY))
 
 
+def _float_program(tape):
+    """``tape.ops`` for :func:`float_objective`: ``(code, o, a, f)`` with the numpy
+    function (or constant) resolved; made once per tape (its memo)."""
+    prog = tape.memo.get("float_program")
+    if prog is None:
+        prog = []
+        for kind, o, a, b in tape.ops:
+            if kind == fo.K_BINARY:
+                prog.append((0, o, a, _FLOAT_BINARY[b]))
+            elif kind == fo.K_UNARY:
+                prog.append((1, o, a, _FLOAT_UNARY[b]))
+            elif kind == fo.K_MULC:
+                prog.append((2, o, a, b))
+            elif kind == fo.K_DIVC:
+                prog.append((3, o, a, b))
+            elif kind == fo.K_IN:
+                prog.append((4, o, a, None))
+            elif kind == fo.K_CONST:
+                prog.append((5, o, a, a))
+            elif kind == fo.K_OUT:
+                prog.append((6, o, a, None))
+            elif kind == fo.K_IPOW and b == 2:
+                prog.append((7, o, a, None))
+            else:  # K_ASSIGN, K_IPOW 1
+                prog.append((8, o, a, None))
+        tape.memo["float_program"] = prog
+    return prog
+
+
 def float_objective(tape, P, plo, absolute):
     """The objective (max over the outputs, of ``|y|`` if ``absolute``) at points
     ``P`` (k, n) in plain float64 along ``tape``: (k,) or None if the tape has
@@ -776,24 +805,24 @@ def float_objective(tape, P, plo, absolute):
     Z = list(P.T.copy()) + list(plo)  # parameters (and constants) as Python floats: numpy broadcasts them
     outs = [0.0] * tape.n_out
     with np.errstate(all="ignore"):
-        for kind, o, a, b in tape.ops:
-            if kind == fo.K_BINARY:
-                w[o] = _FLOAT_BINARY[b](w[a[0]], w[a[1]])
-            elif kind == fo.K_UNARY:
-                w[o] = _FLOAT_UNARY[b](w[a])
-            elif kind == fo.K_MULC:
-                w[o] = w[a] * b
-            elif kind == fo.K_IN:
+        for code, o, a, f in _float_program(tape):
+            if code == 0:
+                w[o] = f(w[a[0]], w[a[1]])
+            elif code == 1:
+                w[o] = f(w[a])
+            elif code == 2:
+                w[o] = w[a] * f
+            elif code == 3:
+                w[o] = w[a] / f
+            elif code == 4:
                 w[o] = Z[a]
-            elif kind == fo.K_CONST:
-                w[o] = a
-            elif kind == fo.K_OUT:
+            elif code == 5:
+                w[o] = f
+            elif code == 6:
                 outs[o] = w[a]
-            elif kind == fo.K_DIVC:
-                w[o] = w[a] / b
-            elif kind == fo.K_IPOW:
-                w[o] = w[a] * w[a] if b == 2 else w[a]
-            else:  # K_ASSIGN
+            elif code == 7:
+                w[o] = w[a] * w[a]
+            else:  # K_ASSIGN, K_IPOW 1
                 w[o] = w[a]
         g = None
         for y in outs:  # np.maximum propagates NaN: a NaN row gives NaN
