@@ -104,7 +104,8 @@ class FloatBackend:
         #: for a problem without them
         self.params = fun.param_list() if hasattr(fun, "param_list") else None
         # the enclosure at the best point seen so far (the witness the search
-        # returns), kept for the re-check at the end: (value, point bytes, lo, hi)
+        # returns), kept for the re-check at the end: (value, point bytes, lo, hi),
+        # lo and hi (ms,) arrays or lists of floats
         self._best_point = (-_INF, None, None, None)
 
     def components(self):
@@ -113,13 +114,13 @@ class FloatBackend:
     def seed_points(self, lo, hi, hints):
         """Centre, corners (up to 10 free dimensions), 256 seeded random points, hints."""
         n = self.n
-        act = np.nonzero(hi > lo)[0]
-        nc = 2 ** act.size if act.size <= 10 else 0
+        act = tuple(i for i, (a, b) in enumerate(zip(lo.tolist(), hi.tolist())) if b > a)  # free dimensions
+        nc = 2 ** len(act) if len(act) <= 10 else 0
         P = np.empty((1 + nc + 256, n))
         P[0] = 0.5 * (lo + hi)
         if nc:
             # corner ``bits``: hi in the active dimensions whose bit is set, lo elsewhere
-            P[1:1 + nc] = np.where(_corner_masks(n, tuple(act.tolist())), hi, lo)
+            P[1:1 + nc] = np.where(_corner_masks(n, act), hi, lo)
         P[1 + nc:] = lo + (hi - lo) * _unit_sample(self.seed, n)
         if hints is None:
             return P
@@ -188,8 +189,8 @@ class FloatBackend:
         if idx.size == 1 and idx[0] == j0:
             vals[j0] = v0
             if v0 > self._best_point[0]:  # _keep_best on the one point
-                self._best_point = (float(v0), P[j0].tobytes(), np.array([a]) if lo0 is None else lo0[0].copy(),
-                                    np.array([b]) if hi0 is None else hi0[0].copy())
+                self._best_point = (float(v0), P[j0].tobytes(), [a] if lo0 is None else lo0[0].copy(),
+                                    [b] if hi0 is None else hi0[0].copy())
             return vals
         plo, phi = self._enclose(P[idx])
         vals[idx] = self._objective_lower(plo, phi)
@@ -278,8 +279,7 @@ class FloatBackend:
         j = max(range(k), key=vals.__getitem__)
         if vals[j] > self._best_point[0]:
             it = items[j]
-            self._best_point = (float(vals[j]), np.array(it[3], dtype=float).tobytes(), np.array(it[4], dtype=float),
-                                np.array(it[5], dtype=float))
+            self._best_point = (float(vals[j]), np.array(it[3], dtype=float).tobytes(), list(it[4]), list(it[5]))
         # one (k, 4 n + 2) array, the fields its column blocks (read only downstream)
         A = np.array(rows, dtype=float).reshape(k, 4 * n + 2)
         B = np.array([[True, d] for d in dirty], dtype=bool).reshape(k, 2)
@@ -352,6 +352,7 @@ class FloatBackend:
             p, q = abs(a), abs(b)
             lo_ = 0.0 if (a <= 0 and b >= 0) else (p if (p < q or p != p) else q)
             return lo_, (p if (p > q or p != p) else q)
+        plo, phi = np.asarray(plo, dtype=float), np.asarray(phi, dtype=float)
         if self.absolute:
             with np.errstate(invalid="ignore"):
                 lo_ = np.where((plo <= 0) & (phi >= 0), 0.0, np.minimum(np.abs(plo), np.abs(phi)))
