@@ -92,10 +92,11 @@ def test_small_batch_same_bits_as_array_path(seed, monkeypatch):
     assert checked >= 8  # the natural form always has rules here (the centred one where J has)
 
 
-@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("seed", range(12))
 def test_affine_cell_matches_reference(seed):
-    # the one-object-per-node affine reference (float_affine.run_affine_reference); bit for bit
-    F = _random_function(seed, n=3, m=1, depth=5, minmax=False)
+    # the one-object-per-node affine reference (float_affine.run_affine_reference); bit for bit;
+    # one box dimension too (the rules' paths for one noise symbol)
+    F = _random_function(seed, n=3 if seed < 8 else 1, m=1, depth=5, minmax=False)
     kern = F.kernel((0,))
     assert float_scalar.supported(kern.full)
     rng = np.random.default_rng(seed)

@@ -456,8 +456,12 @@ def _a_twice(x):
 def _a_mulc(x, k):
     xc, xv, xe, xlo, xhi, _, _ = x
     c = xc * k
-    v = _vscale(k, xv)
-    A = _absum(v)
+    if type(xv) is list and len(xv) == 1:  # _vscale, _absum written out
+        v = [k * xv[0]]
+        A = abs(v[0]) * _S + _TINY
+    else:
+        v = _vscale(k, xv)
+        A = _absum(v)
     # _rnd2(abs(c), A) written out
     e = (((xe * abs(k)) * _S + _TINY) + (((abs(c) * _E + A * _E) * _S + _TINY) + _TINY)) * _S + _TINY
     # _mulc((xlo, xhi), k) and _node(c, v, e, nlo, nhi, A) written out
@@ -496,12 +500,19 @@ def _a_mul_parts(x, y):
     xc, xv, xe, xlo, xhi, _, rx = x
     yc, yv, ye, ylo, yhi, _, ry = y
     c = xc * yc
-    a = _vscale(xc, yv)
-    b = _vscale(yc, xv)
-    v = _vadd(a, b)
+    if type(xv) is list and type(yv) is list and len(xv) == 1:
+        # one noise symbol: _vscale, _vadd and _absum written out
+        a0, b0 = xc * yv[0], yc * xv[0]
+        v = [a0 + b0]
+        sa, sb = abs(a0) * _S + _TINY, abs(b0) * _S + _TINY
+    else:
+        a = _vscale(xc, yv)
+        b = _vscale(yc, xv)
+        v = _vadd(a, b)
+        sa, sb = _absum(a), _absum(b)
     # the last term is _rnd3(abs(c), _absum(a), _absum(b)) written out
     e = ((((abs(xc) * ye) * _S + _TINY) + ((abs(yc) * xe) * _S + _TINY) + ((rx * ry) * _S + _TINY)
-          + ((((abs(c) * _E + _absum(a) * _E) + _absum(b) * _E) * _S + _TINY) + _TINY)) * _S + _TINY)
+          + ((((abs(c) * _E + sa * _E) + sb * _E) * _S + _TINY) + _TINY)) * _S + _TINY)
     nlo, nhi = _mul4(xlo * ylo, xlo * yhi, xhi * ylo, xhi * yhi)  # _mul((xlo, xhi), (ylo, yhi))
     return c, v, e, nlo, nhi
 
@@ -560,8 +571,12 @@ class _Linearized:
         dist = dist + (abs(dist) + _RT) * _RC  # _ru(_mx(b - m, m - a))
         sd = s * (xc - m)
         c = fm + sd
-        v = _vscale(s, xv)
-        A = _absum(v)
+        if type(xv) is list and len(xv) == 1:  # _vscale, _absum written out
+            v = [s * xv[0]]
+            A = abs(v[0]) * _S + _TINY
+        else:
+            v = _vscale(s, xv)
+            A = _absum(v)
         sa = abs(s)
         rnd = ((((abs(fm) * _E + abs(sd) * _E) + abs(c) * _E) + A * _E) * _S + _TINY) + _TINY
         e = (((((sa * xe) * _S + _TINY) + er0 + ((dev * dist) * _S + _TINY)
