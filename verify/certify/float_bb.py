@@ -103,6 +103,7 @@ class FloatBackend:
         #: the fixed parameters' intervals as lists (FloatFunction.param_list; read only), None
         #: for a problem without them
         self.params = fun.param_list() if hasattr(fun, "param_list") else None
+        self._usable = {}  # FloatFunction.affine -> whether float_scalar bounds this kernel's cells
         # the enclosure at the best point seen so far (the witness the search
         # returns), kept for the re-check at the end: (value, point bytes, lo, hi),
         # lo and hi (ms,) arrays or lists of floats
@@ -169,8 +170,9 @@ class FloatBackend:
         enclosed, so the best value and the first point holding it are those
         of enclosing every point, bit for bit.
         """
-        nan = np.isnan(g)
-        j0 = int(np.where(nan, _INF, g).argmax() if nan.any() else g.argmax())  # NaN counts as +inf
+        j0 = int(g.argmax())  # the first NaN if there is one (then NaN counts as +inf)
+        if g[j0] != g[j0]:
+            j0 = int(np.where(np.isnan(g), _INF, g).argmax())
         ms = len(self.sel)
         if ms == 1 and float_scalar.supported(self.kern.val):
             # one output: the attained value of one point in Python floats
@@ -239,11 +241,13 @@ class FloatBackend:
         (``float_scalar.small_items``, under the same conditions and after the same FPU
         check), finished in Python floats too: the same values without the numpy
         arrays in between. None where ``evaluate_cells`` takes its array path."""
-        fun = self.fun
-        aff = getattr(fun, "affine", False)
+        aff = getattr(self.fun, "affine", False)
         k, n = lo.shape
-        if (self._batch is not None or self.params is None or k > 2 * float_scalar.SMALL_CELLS
-                or not float_scalar.few_cells(lo, hi) or not float_scalar.usable(self.kern, n, self.centred, aff)):
+        usable = self._usable.get(aff)
+        if usable is None:  # this back end's kernel and options (the affine option read as evaluate_cells does)
+            usable = self._usable[aff] = (self._batch is None and self.params is not None
+                                          and float_scalar.usable(self.kern, n, self.centred, aff))
+        if not usable or k > 2 * float_scalar.SMALL_CELLS or not float_scalar.few_cells(lo, hi):
             return None
         check_fpu()
         plo, phi = self.params
