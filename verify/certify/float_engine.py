@@ -124,7 +124,10 @@ most two distinct cells in at most 7 dimensions (the root and first round of
 a search that closes at once) are bounded in Python floats by
 :mod:`dracon.verify.certify.float_scalar`: the same rules operation for
 operation (IEEE +, -, *, /, sqrt round the same in Python as in numpy;
-``np.sin`` / ``np.cos`` of a float are the array functions), the same bits.
+``np.sin`` / ``np.cos`` of a float are the array functions), the same bits;
+the float back end then finishes such a batch (faces, scores, attained values)
+in Python floats as well, with the array code's rules (``np.maximum``'s tie rule
+included), before the search takes it as arrays.
 
 *Seed points.* A ``"max"`` search takes from its seed points only the
 largest attained value and the first point holding it. Along the value
