@@ -33,23 +33,21 @@ from .closed_form import linear_abs_sup, lyapunov_certificate, up
 from .closure import closure
 from .verdicts import CHECK_NAMES, FORM_NAMES, Bound, Check, VerifyResult
 from .operating import operating_set, quantities, restrict
-from .structured import (inverse_problem, load_problem, pointwise_at, pointwise_problem, structured_E, structured_d,
-                         structured_ratio)
+from .exchange import pointwise_form
+from .structured import inverse_problem, load_problem, pointwise_problem, structured_E, structured_d, structured_ratio
 from .trig_model import difference_expressions
 from .weighted import WEIGHTED_WHY, WeightedInertia, inverse_beta, weighted_norm_at
 from .widening import CompactSlack, widen, widen_down
-from dracon.design.split import inertia_eigen_range, sample_box
+from dracon.design.split import inertia_eigen_range
 
 from .certify import arb_engine, diagnose, float_engine, quadratic
 from .certify.results import DEFAULT_WORK
-from .rho import (boundary_layer, elementwise_form, lp_terms, lp_terms_function, pointwise_lhs,
-                  pointwise_lp, scalar_form)
+from .rho import boundary_layer, elementwise_form, lp_terms_function, pointwise_lhs, scalar_form
 from .local_search import smooth_abs, sup_local
 
 __all__ = ["Bound", "Check", "VerifyResult", "verify", "restrict", "coordinate_names", "CHECK_NAMES", "FORM_NAMES", "DEFAULT_WORK",
            "ARITHMETICS", "DIFFERENCE_WORK"]
 
-_EXCHANGE_ROUNDS = 4
 # Cells of the certified sup of each compact-minus-derived difference (E, M,
 # each D_i): a fixed count, so the widening depends only on the input.
 DIFFERENCE_WORK = 20_000
@@ -440,7 +438,7 @@ def _verify_run(run, plan, t_start):
                      "E, D and M were certified on the derived graph")
     elif Q.compact is None:
         notes.append("E, D and M were certified on the derived graph")
-    forms.append(_pointwise_form(run, rho_req, rho_d, slack, k_sup, lp_terms_fn, plan.pointwise))
+    forms.append(pointwise_form(run, rho_req, rho_d, slack, k_sup, lp_terms_fn, plan.pointwise))
     rho_req["design"] = rho_d.tolist()
     rho_req["design_certified"] = checks[3].verdict == "pass"
     bl = _boundary_layers(result)
@@ -719,47 +717,6 @@ def _rho_verdict(bratio, rho_d, opset):
                      f"attained {bratio.lower:.6g} at the witness")
     return Check("rho", "undecided", bratio.lower, bratio.upper, None,
                  f"ratio in [{bratio.lower:.6g}, {bratio.upper:.6g}] straddles 1")
-
-
-def _pointwise_form(run, rho_req, rho_d, slack, k_sup, ab, structured=None):
-    """The least rho of the pointwise form: LP on points (``ab``: :func:`lp_terms_function`, None: made
-    here), certified, with the certified search's worst points added until the certificate holds
-    (``structured``: :func:`pointwise_problem`'s result, the n >= 4 search; None: the generic one)."""
-    result, lo, hi = run.result, run.lo, run.hi
-    if ab is None and run.limits.expired():
-        rho_req["pointwise_lower"] = None
-        return Check("pointwise_form", "undecided", None, None, None, "not started: the time cap had passed")
-    ab = lp_terms_function(result) if ab is None else ab
-    S = sample_box(lo, hi, 256, 0)
-    S = np.vstack([S] + [b.witness for b in run.bounds.values()])
-    beta = np.asarray(result.beta, float)
-    for rnd in range(_EXCHANGE_ROUNDS):
-        a, B = lp_terms(ab, S, beta)
-        lp = pointwise_lp(a, B)
-        if not lp.feasible:
-            rho_req["pointwise_lower"] = None
-            return Check("pointwise_form", "fail", None, None, None,
-                         f"the LP for the least rho is infeasible on {len(S)} operating points: no finite "
-                         f"rho exists by the pointwise form at this beta")
-        rho_req["pointwise_lower"] = lp.rho.tolist()
-        # Grow the safety factor as rounds go: the certified rho is then a
-        # little above the least one, and says by how much.
-        factor = (1.001, 1.01, 1.03, 1.1)[rnd]
-        cand = lp.rho * factor
-        name = f"pointwise_ratio_least_rho[{rnd}]"
-        if structured is not None:
-            bc = structured_ratio(run, pointwise_at(run, structured, cand), slack.ratio(cand, k_sup), name)
-        else:
-            bc = run.bracket(name, pointwise_lhs(run.Q, cand), slack=slack.ratio(cand, k_sup))
-        if bc.upper <= 1.0:
-            rho_req["pointwise"] = cand.tolist()
-            return Check("pointwise_form", "pass", bc.lower, bc.upper, None,
-                         f"certified sufficient rho = {np.round(cand, 6).tolist()} (least on {len(S)} points "
-                         f"x {factor:g}); the design has {rho_d.tolist()}")
-        S = np.vstack([S, bc.witness])
-    return Check("pointwise_form", "undecided", None, None, None,
-                 f"least rho on {len(S)} points {np.round(lp.rho, 6).tolist()} not certified "
-                 f"after {_EXCHANGE_ROUNDS} rounds")
 
 
 def _boundary_layers(result):

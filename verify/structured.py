@@ -29,7 +29,8 @@ from .verdicts import Bound
 from .widening import widen
 
 __all__ = ["independent_fixer", "load_problem", "load_problem_on", "inverse_problem", "pointwise_at",
-           "pointwise_problem", "structured_E", "structured_d", "structured_ratio"]
+           "pointwise_problem", "structured_E", "structured_d", "structured_ratio",
+           "structured_decision"]
 
 
 def load_problem(run):
@@ -251,6 +252,41 @@ def pointwise_at(run, built, rho):
     return loads.PointwiseProblem(P.load, P.kcoef, P.kvars, rho, obj), idx, Xr
 
 
+def _sample_check(P, lo, hi, res, name):
+    """The row of the largest certified bound, after checking it against 256 seeded float samples."""
+    S = lo + (hi - lo) * np.random.default_rng(0).random((256, lo.size))
+    seen = float(np.max([P.eval_float(x) for x in S]))
+    k_up = int(np.argmax([r.upper for r in res]))
+    if seen > res[k_up].upper * (1 + 1e-12):  # 1e-12: the float samples' own rounding
+        raise DraconError(f"{name}: sampled value {seen!r} exceeds the certified upper bound "
+                          f"{res[k_up].upper!r}: inconsistent certificate, please report")
+    return k_up
+
+
+def structured_decision(run, built, threshold, work, name, hints=None):
+    """Is max_i sup ratio_i <= ``threshold``? :func:`structured_ratio`'s search in decision mode.
+
+    ``built``: :func:`pointwise_at`'s result; ``work``: most cells;
+    ``hints``: (k, len(idx)) points seeding the attained values. The search
+    (:func:`~.certify.shared.shared_max` with ``threshold``) stops at a point
+    certainly above it, drops the cells at most it, else ends at the gap or
+    the budget; its bounds are re-checked against seeded float samples as in
+    :func:`structured_ratio`.
+
+    Returns
+    -------
+    tuple of MaxResult
+        One per row ratio_i.
+    """
+    P, idx, _ = built
+    lo, hi = run.lo[idx], run.hi[idx]
+    res = shared.shared_max(P, lo, hi, gap=run.gap, work=work, max_seconds=run.limits.seconds_left(),
+                            lower_hint=hints, progress=run.ticker(name, work), evaluator=run.evaluator,
+                            threshold=threshold)
+    _sample_check(P, lo, hi, res, name)
+    return res
+
+
 def structured_ratio(run, built, slack, name="pointwise_ratio"):
     """pointwise_ratio = max_i sup ratio_i in one shared search on :class:`~.certify.loads.PointwiseProblem`.
 
@@ -267,12 +303,7 @@ def structured_ratio(run, built, slack, name="pointwise_ratio"):
     work = n * run.limits.work
     res = shared.shared_max(P, lo, hi, gap=run.gap, work=work, max_seconds=run.limits.seconds_left(),
                             progress=run.ticker(name, work), evaluator=run.evaluator)
-    S = lo + (hi - lo) * np.random.default_rng(0).random((256, lo.size))
-    seen = float(np.max([P.eval_float(x) for x in S]))
-    k_up = int(np.argmax([r.upper for r in res]))
-    if seen > res[k_up].upper * (1 + 1e-12):  # 1e-12: the float samples' own rounding
-        raise DraconError(f"{name}: sampled value {seen!r} exceeds the certified upper bound "
-                          f"{res[k_up].upper!r}: inconsistent certificate, please report")
+    k_up = _sample_check(P, lo, hi, res, name)
     lows = [r.lower if r.witness is not None else -math.inf for r in res]
     r = res[int(np.argmax(lows))]
     w = 0.5 * (run.lo + run.hi)

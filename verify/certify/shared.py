@@ -127,8 +127,9 @@ class _RowView:
 class _Shared:
     """State of one shared search (``clock``: the time source; ``deadline``: on that clock, or None)."""
 
-    def __init__(self, be, gap, tiny, evaluator=None, clock=time.perf_counter, deadline=None):
+    def __init__(self, be, gap, tiny, evaluator=None, clock=time.perf_counter, deadline=None, threshold=None):
         self.be, self.gap, self.tiny, self.evaluator = be, gap, tiny, evaluator
+        self.threshold = threshold
         self.clock, self.deadline = clock, deadline
         n, m = be.n, be.m
         self.lo, self.hi = np.zeros((0, n)), np.zeros((0, n))
@@ -143,8 +144,14 @@ class _Shared:
     def target(self):
         t = self.best + self.gap * np.maximum(np.abs(self.best), self.tiny)
         if self.max_only:  # only the max over the rows is asked for: every row is done below its target
-            return np.full_like(t, np.max(t))
+            t = np.full_like(t, np.max(t))
+        if self.threshold is not None:  # the decision: a row at most the threshold is done too
+            t = np.maximum(t, self.threshold)
         return t
+
+    def above(self):
+        """True when a row's attained value is certainly above the threshold (the decision is made)."""
+        return self.threshold is not None and bool(np.max(self.best) > self.threshold)
 
     def past_deadline(self):
         return self.deadline is not None and self.clock() > self.deadline
@@ -283,7 +290,7 @@ _CHUNK = 512  # cells bisected between two looks at the clock when a deadline is
 
 
 def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_seconds=None, lower_hint=None,
-               batch=4096, progress=None, seed=0, evaluator=None, clock=time.perf_counter):
+               batch=4096, progress=None, seed=0, evaluator=None, clock=time.perf_counter, threshold=None):
     """Certified maxima of every row of ``problem`` over the box, in one search.
 
     Parameters
@@ -301,6 +308,15 @@ def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_
         Bounds the batches of cells (:mod:`dracon.verify.certify.parallel`; None: here).
     clock : callable
         Seconds (the time cap's clock; tests pass a fake one).
+    threshold : float, optional
+        Decide ``max_r y_r <= threshold`` instead of bracketing to the gap
+        (None: off, the search above unchanged). The search then stops as
+        soon as a row's certainly attained value exceeds ``threshold`` (note
+        "above threshold"), drops a cell once each row on it is at most
+        ``max(threshold, its target)`` (so a sup well below the threshold
+        passes fast: every ``upper <= threshold``, note "at most the
+        threshold" unless the gap was reached too), and otherwise stops at the
+        gap or the budget as without it.
 
     Returns
     -------
@@ -310,7 +326,8 @@ def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_
     t0 = clock()
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     be = RowsBackend(problem)
-    s = _Shared(be, float(gap), float(tiny), evaluator, clock, None if max_seconds is None else t0 + max_seconds)
+    s = _Shared(be, float(gap), float(tiny), evaluator, clock, None if max_seconds is None else t0 + max_seconds,
+                None if threshold is None else float(threshold))
     rng = np.random.default_rng(seed)
     P = np.vstack([0.5 * (lo + hi), lo + (hi - lo) * rng.random((256, lo.size))]
                   + ([] if lower_hint is None else [np.clip(np.atleast_2d(lower_hint), lo, hi)]))
@@ -321,6 +338,9 @@ def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_
     reason, last = "", t0
     chunk = None if max_seconds is None else _CHUNK
     while s.seq.size:
+        if s.above():
+            reason = "above threshold"
+            break
         if s.work >= work:
             reason = "work budget"
             break
@@ -342,6 +362,10 @@ def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_
             s.offer(B, problem.eval_points(B)[0])
         s.climb_from_pool(problem, lo, hi)
         s.prune()
+    if not reason and s.above():
+        reason = "above threshold"
+    elif not reason and threshold is not None and np.max(s.upper()) <= threshold:
+        reason = "at most the threshold"
     return _results(problem, s, reason, clock() - t0)
 
 
@@ -356,6 +380,8 @@ def _results(problem, s, reason, seconds):
         rel = g / max(abs(low), s.tiny) if x is not None else _INF
         done = x is not None and g <= s.gap * max(abs(low), s.tiny)
         notes = [] if done else [reason or "cells that cannot be split still exceed the target"]
+        if done and s.threshold is not None and reason:  # the decision's outcome, whether or not the gap closed
+            notes = [reason]
         if not math.isfinite(u):
             notes.append("no finite enclosure of M^-1 on some cell (Krawczyk test r < 1 failed)")
         out.append(MaxResult(lower=low, upper=u, witness=x, value_float=vf, gap=g, rel_gap=rel, work=s.work,
