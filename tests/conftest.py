@@ -56,6 +56,7 @@ def pytest_collectstart(collector):
 GROUPS = {
     "paper": ("test_readme.py", "test_robust_case.py", "test_api.py", "test_verify.py",
               "test_certified_numbers.py", "test_trig_model.py", "test_tune.py", "test_propose_fast.py",
+              "test_pointwise_rounds.py",
               # the report's in-process paper stages reuse the process's compact model and its
               # certified differences from the paper's verify (verify/checks.py caches them)
               "test_report.py"),
@@ -227,6 +228,14 @@ def shared_stages(stages, monkeypatch):
 def paper_design(stages):
     """``api.design(case="yuan-book-1988")``."""
     return stages.design(case="yuan-book-1988")
+
+
+@pytest.fixture(scope="session")
+def paper_lp_terms(paper_design):
+    """``lp_terms_function(paper_design)``: the pointwise form's LP terms (a symbolic step of a second)."""
+    from dracon.verify.rho import lp_terms_function
+
+    return lp_terms_function(paper_design)
 
 
 @pytest.fixture(scope="session")

@@ -12,7 +12,7 @@ from scipy.optimize import linprog
 
 from dracon.design.split import sample_box
 from dracon.verify.operating import operating_set
-from dracon.verify.rho import LPTerms, least_rho, lp_terms_function, pointwise_lp
+from dracon.verify.rho import LPTerms, least_rho, pointwise_lp
 
 # The paper's design and compact model are computed by that group's files
 # anyway (tests/conftest.py's memo and trig_model's cache).
@@ -104,9 +104,9 @@ def test_least_rho_undecided_and_degenerate_inputs():
 
 
 @pytest.fixture(scope="module")
-def paper_terms(paper_design):
+def paper_terms(paper_design, paper_lp_terms):
     opset = operating_set(paper_design.design)
-    ab = lp_terms_function(paper_design)
+    ab = paper_lp_terms
     S = sample_box(opset.lo, opset.hi, 256, 0)
     return paper_design, ab, S
 

@@ -1,0 +1,94 @@
+"""The pointwise form's decision searches and exchange rounds (verify/exchange.py, shared_max(threshold=))."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from dracon.verify.certify.shared import shared_max
+from dracon.verify.exchange import RatioSampler
+from dracon.verify.operating import operating_set, quantities
+from dracon.verify.rho import pointwise_lhs
+from dracon.verify.structured import pointwise_problem_on
+
+
+@pytest.fixture(scope="module")
+def paper_ratio(paper_design):
+    """The structured pointwise problem (shared_max's) of the paper's arm on a sub-box of 4 % of its set,
+    and the ratios on the derived graph built here from pointwise_lhs (the independent float evaluation)."""
+    Q, op = quantities(paper_design, compact=False), operating_set(paper_design.design)
+    rho = np.array([j.rho for j in paper_design.design.joints])
+    P, idx, Xr = pointwise_problem_on(paper_design, Q, op.lo, op.hi, rho)
+    lo0, hi0 = op.lo[idx], op.hi[idx]
+    lo = lo0 + 0.3 * (hi0 - lo0)
+    hi = lo + 0.04 * (hi0 - lo0)
+    f = ca.Function("r", [Xr], [ca.substitute(pointwise_lhs(Q, rho), Q.X[idx.tolist()], Xr)])
+    plain = shared_max(P, lo, hi, gap=0.05, work=20_000)
+    return P, f, lo, hi, plain
+
+
+def _fields(res):
+    return [(r.lower, r.upper, None if r.witness is None else r.witness.tolist(), r.work, r.status, r.notes)
+            for r in res]
+
+
+def test_no_threshold_is_the_plain_search(paper_ratio):
+    # threshold=None is the default: the same results, bit for bit
+    P, _, lo, hi, plain = paper_ratio
+    assert _fields(shared_max(P, lo, hi, gap=0.05, work=20_000, threshold=None)) == _fields(plain)
+
+
+def test_threshold_above_the_sup_passes_below_it(paper_ratio):
+    # T 10 % above the plain search's certified max: every row's certified bound <= T, and 10^4 seeded
+    # samples of the derived graph stay below the bound (relative 1e-12: the float evaluation)
+    P, f, lo, hi, plain = paper_ratio
+    T = 1.1 * max(r.upper for r in plain)
+    res = shared_max(P, lo, hi, gap=0.05, work=20_000, threshold=T)
+    up_ = max(r.upper for r in res)
+    assert up_ <= T and res[0].notes == ["at most the threshold"]
+    S = lo + (hi - lo) * np.random.default_rng(3).random((10_000, lo.size))
+    assert np.max(np.asarray(f.map(10_000)(S.T), float)) <= up_ * (1 + 1e-12)
+
+
+def test_threshold_below_the_sup_stops_at_a_witness(paper_ratio):
+    # T 10 % below the plain search's attained max: a row is certainly above T at a point of the box,
+    # and the derived graph's CasADi float value there is > T too (no tolerance needed: 10 % margin
+    # against rounding of order 1e-15); the search stops with "above threshold"
+    P, f, lo, hi, plain = paper_ratio
+    T = 0.9 * max(r.lower for r in plain)
+    res = shared_max(P, lo, hi, gap=0.05, work=20_000, threshold=T)
+    k = int(np.argmax([r.lower for r in res]))
+    w = res[k].witness
+    assert res[k].lower > T and "above threshold" in res[k].notes
+    assert np.all(lo <= w) and np.all(w <= hi)
+    assert float(np.asarray(f(w), float).ravel()[k]) > T
+    assert res[k].work <= plain[0].work
+
+
+def test_sampler_ratios_are_the_derived_graph(paper_design, paper_lp_terms):
+    # the float search's ratios from the LP's terms equal pointwise_lhs on the derived graph at any rho
+    # (200 seeded points of the set, relative 1e-12)
+    Q, op = quantities(paper_design, compact=False), operating_set(paper_design.design)
+    beta = np.asarray(paper_design.beta, float)
+    s = RatioSampler(paper_lp_terms, beta, op.lo, op.hi, count=200, seed=5)
+    rho = np.array([300.0, 70.0])
+    f = ca.Function("r", [Q.X], [pointwise_lhs(Q, rho)])
+    ref = np.asarray(f.map(200)(s.X.T), float).T
+    assert np.allclose(s.ratios(rho, s.a, s.B), ref, rtol=1e-12, atol=0)
+
+
+def test_rounds_rho_survives_dense_sampling(robust_verify):
+    # The robust case (2 joints, certify_le rounds): the certified rho of the pointwise form is never
+    # violated by 2 x 10^4 seeded points of the operating set (half with the velocities and references
+    # at their ends), on the derived graph in CasADi floats (max ratio <= 1 + 1e-12: the float rounding)
+    res = robust_verify
+    form = {c.name: c for c in res.forms}["pointwise_form"]
+    rho = np.array(res.rho_required["pointwise"])
+    assert form.verdict == "pass" and np.all(rho >= np.array(res.rho_required["pointwise_lower"]))
+    design = res.design
+    Q, op = quantities(design, compact=False), operating_set(design.design)
+    n = design.design.n
+    rng = np.random.default_rng(11)
+    X = op.lo + (op.hi - op.lo) * rng.random((20_000, op.lo.size))
+    X[::2, n:] = np.where(rng.random((10_000, 2 * n)) < 0.5, op.lo[n:], op.hi[n:])
+    vals = np.asarray(ca.Function("r", [Q.X], [pointwise_lhs(Q, rho)]).map(20_000)(X.T), float)
+    assert np.max(vals) <= 1 + 1e-12
