@@ -33,7 +33,7 @@ from .closed_form import linear_abs_sup, lyapunov_certificate, up
 from .closure import closure
 from .verdicts import CHECK_NAMES, FORM_NAMES, Bound, Check, VerifyResult
 from .operating import operating_set, quantities, restrict
-from .exchange import pointwise_form
+from .exchange import ROUNDS_NOTE, pointwise_form
 from .structured import inverse_problem, load_problem, pointwise_problem, structured_E, structured_d, structured_ratio
 from .trig_model import difference_expressions
 from .weighted import WEIGHTED_WHY, WeightedInertia, inverse_beta, weighted_norm_at
@@ -439,6 +439,8 @@ def _verify_run(run, plan, t_start):
     elif Q.compact is None:
         notes.append("E, D and M were certified on the derived graph")
     forms.append(pointwise_form(run, rho_req, rho_d, slack, k_sup, lp_terms_fn, plan.pointwise))
+    if any(name.startswith("pointwise_ratio_least_rho[") for name in bounds):
+        notes.append(ROUNDS_NOTE)
     rho_req["design"] = rho_d.tolist()
     rho_req["design_certified"] = checks[3].verdict == "pass"
     bl = _boundary_layers(result)

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from flint import arb
@@ -46,9 +46,12 @@ from .structured import pointwise_at, structured_decision
 from .verdicts import Bound, Check
 from .widening import widen
 
-__all__ = ["ROUND_MARGINS", "MAX_ROUNDS", "ROUND_WORK_SHARE", "FLOAT_ITERATIONS", "FLOAT_TOLERANCE", "RatioSampler",
+__all__ = ["ROUNDS_NOTE", "ROUND_MARGINS", "MAX_ROUNDS", "ROUND_WORK_SHARE", "FLOAT_ITERATIONS", "FLOAT_TOLERANCE", "RatioSampler",
            "RoundOutcome", "float_exchange", "decide_round", "pointwise_form"]
 
+#: what the rounds' rows of the bounds table are (a note of the run when they ran)
+ROUNDS_NOTE = ("pointwise_ratio_least_rho[k] are the rounds of the pointwise form's least rho: each decides whether "
+               "max_i sup ratio_i <= 1 at its rho (passed when upper <= 1), not a bracket to the gap")
 #: each round's candidate is the least rho on the points with every ratio <= 1 / (1 + margin);
 #: the rounds go down this ladder while they pass (see :class:`_Rounds`), to the run's gap
 ROUND_MARGINS = (0.5, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001)
@@ -56,7 +59,7 @@ ROUND_MARGINS = (0.5, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001)
 MAX_ROUNDS = 8
 #: each round's certified search may use this fraction of --work cells (n times that from 4 joints,
 #: like every shared search)
-ROUND_WORK_SHARE = 0.025
+ROUND_WORK_SHARE = 0.02
 #: most LP + float-search iterations per round
 FLOAT_ITERATIONS = 40
 #: a point joins the LP's set when a float ratio there exceeds 1 + this at the LP's least rho
@@ -332,7 +335,10 @@ class _Rounds:
                 f"after {iters} LP and float-search iterations; is the ratio <= 1 on the whole set?) ...")
         out = decide_round(run, name, lp.rho, self.slack.ratio(lp.rho, self.k_sup), self.work,
                            sampler.worst(lp.rho)[0], self.structured)
-        run.bounds[name] = out.bound
+        more = "" if out.verdict != "undecided" else f" ({out.bound.work} cells; more --work gives each round more)"
+        why = "" if out.verdict == "pass" else (f"{name}: round {rnd} of the pointwise form (margin {margin:g}) did "
+                                                f"not pass: {out.verdict}, {out.reason}{more}")
+        run.bounds[name] = replace(out.bound, why=why)
         run.report(out.bound)
         run.say(f"  round {rnd}: {out.verdict}, {out.bound.work} of {self.work} cells: {out.reason}")
         if out.verdict == "pass":
