@@ -9,6 +9,7 @@ floats, dense sampling of the derived model.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from fractions import Fraction
 
 import numpy as np
@@ -199,16 +200,19 @@ def test_true_compact_difference_is_tiny(robust_verify):
 
 
 def test_rho_lines_never_contradict(robust_verify):
-    # The robust case: the least rho of the pointwise form is not certified
-    # (its LP candidate sits at the edge), while the design's rho is: the
-    # table says so instead of "no finite rho" next to a passing rho check.
+    # The robust case: the pointwise form's rounds certify a least rho, at most the design's (whose
+    # rho check passes); with none certified (the same result without it) the table says "least rho
+    # not certified", never "no finite rho", next to a passing rho check.
     res = robust_verify
     rho = next(c for c in res.checks if c.name == "rho")
     assert rho.verdict == "pass"
-    text = res.summary()
-    table = text[text.index("rho required by each form"):text.index("boundary layer")]
-    point = next(x for x in table.splitlines() if x.strip().startswith("pointwise"))
-    assert "no finite rho" not in point.split("/")[0] and "least rho not certified" in point
+    assert np.all(np.array(res.rho_required["pointwise"]) <= np.array(res.rho_required["design"]))
+    for r in (res, replace(res, rho_required={**res.rho_required, "pointwise": None})):
+        text = r.summary()
+        table = text[text.index("rho required by each form"):text.index("boundary layer")]
+        point = next(x for x in table.splitlines() if x.strip().startswith("pointwise"))
+        assert "no finite rho" not in point.split("/")[0]
+        assert ("least rho not certified" in point) == (r.rho_required["pointwise"] is None)
     assert "design rho [77460.0, 35120.0]: certified sufficient by the pointwise form" in table
     assert res.rho_required["design_certified"] is True
     assert res.rho_required["design"] == [77460.0, 35120.0]

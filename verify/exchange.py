@@ -2,27 +2,39 @@
 
 By the pointwise form (METHOD.md s.5) a rho works iff
 ``max_i sup_X ratio_i(X; rho) <= 1`` with ``ratio_i = (|D_i| + sum_j |E_ij|
-(|k_j| + rho_j)) / rho_i``. The least such rho on a finite set S of points
-is an LP (:func:`dracon.verify.rho.pointwise_lp`); over the whole operating
-set it is certified by one search. Each round:
+(|k_j| + rho_j)) / rho_i``. The least rho with every ratio <= ``1/(1 + m)``
+on a finite set S of points is an LP (:func:`dracon.verify.rho.pointwise_lp`
+with ``scale``); over the whole operating set a rho is certified by one
+search. A round, at the margin ``m``:
 
 1. *Float exchange* (cheap, heuristic, never certifies anything): the LP's
-   least rho on S; the ratios at that rho in floats at a seeded sample of
-   the set and along a local random search from each row's worst sample
-   point (:class:`RatioSampler`: the LP's own terms ``a``, ``B``, computed
-   once per point, so any rho costs a few array operations); the points
-   where a ratio exceeds ``1 + FLOAT_TOLERANCE`` join S, and again, until
-   none does (or :data:`FLOAT_ITERATIONS`).
-2. *Certified decision* of ``max_i sup ratio_i(cand) <= 1`` for
-   ``cand = least rho x factor`` (:data:`ROUND_FACTORS`), at a threshold
-   ``T = 1 - widening`` (the compact-vs-derived slack, rounded down), within
-   :data:`ROUND_WORK_SHARE` of ``--work`` cells: ``shared_max(threshold=T)``
-   on the structured problem from 4 joints, the engine's ``certify_le``
-   otherwise. It stops at the first point certainly above T (the round
-   fails), when every cell is at most T (the round passes: cand is
-   certified sufficient), or at the gap or the budget (undecided).
-3. Otherwise every row's best point of the search joins S, and the next
-   round (a larger factor) begins.
+   rho on S; the ratios at that rho in floats at a seeded sample of the set
+   and along a local random search from each row's worst sample points
+   (:class:`RatioSampler`: the LP's own terms ``a``, ``B``, computed once per
+   point, so any rho costs a few array operations); the points where a ratio
+   exceeds ``(1 + FLOAT_TOLERANCE) / (1 + m)`` join S, and again, until none
+   does (or :data:`FLOAT_ITERATIONS`).
+2. *Certified decision* of ``max_i sup ratio_i(cand) <= 1`` for that rho,
+   at the threshold ``T = 1 - widening`` (the compact-vs-derived slack,
+   rounded down), within :data:`ROUND_WORK_SHARE` of ``--work`` cells (n
+   times that from 4 joints, like every shared search):
+   ``shared_max(threshold=T)`` on the structured problem from 4 joints, the
+   engine's ``certify_le`` otherwise. It stops at the first point certainly
+   above T, when every cell is at most T (the round passes), or at the gap
+   or the budget (undecided).
+3. The margins go down :data:`ROUND_MARGINS` (those above the run's gap;
+   one no rho meets on S is passed over) while the rounds pass; the tightest
+   pass is the form's certified rho. A round that does not pass adds each
+   row's best point of its search to S; before any pass, one that found a
+   point above T is played again at the same margin (at most
+   :data:`MAX_ROUNDS` rounds).
+
+Why: scaling the LP's least rho by a factor (the rounds before these) leaves
+the rows whose ratio is mostly ``sum_j |E_ij| rho_j / rho_i`` (the wrist
+rows of puma560, rho_i ~ 0.04 against rho_j ~ 50) at 1, which no search can
+certify; a margin on every ratio can be. Measured on puma560 at ``--gap
+0.05``: margin 0.1 passes in 8069 cells, the LP least rho x 1.1 stayed at
+[0.98, 1.024] after 62407 (session 5).
 
 Soundness rests on step 2 alone: a pass means the certified upper bound of
 ``max_i ratio_i(cand)`` over the whole set, widened by the slack, is <= 1.
@@ -53,7 +65,7 @@ __all__ = ["ROUNDS_NOTE", "ROUND_MARGINS", "MAX_ROUNDS", "ROUND_WORK_SHARE", "FL
 ROUNDS_NOTE = ("pointwise_ratio_least_rho[k] are the rounds of the pointwise form's least rho: each decides whether "
                "max_i sup ratio_i <= 1 at its rho (passed when upper <= 1), not a bracket to the gap")
 #: each round's candidate is the least rho on the points with every ratio <= 1 / (1 + margin);
-#: the rounds go down this ladder while they pass (see :class:`_Rounds`), to the run's gap
+#: the rounds go down this ladder while they pass (see :class:`_Rounds`), the margins above the run's gap
 ROUND_MARGINS = (0.5, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001)
 #: most rounds (an "above" round before any pass is played again)
 MAX_ROUNDS = 8
@@ -301,8 +313,9 @@ class _Rounds:
         self.run, self.rho_req, self.slack, self.k_sup = run, rho_req, slack, k_sup
         self.structured, self.work = structured, work
         self.i, self.count, self.done, self.S = 0, 0, False, None
-        # no margin finer than the gap asked for: the search could not tell it apart anyway
-        self.margins = [m for m in ROUND_MARGINS if m >= run.gap] or [ROUND_MARGINS[-1]]
+        # only margins above the gap: one at the gap asks the search to resolve the ratio to the gap,
+        # where the brackets stop (puma560 at --gap 0.05: 0.1 passes in 8069 cells, 0.05 not in 12000)
+        self.margins = [m for m in ROUND_MARGINS if m > run.gap] or [ROUND_MARGINS[0]]
         self.best = None  # (cand, margin, points, Bound) of the tightest round passed
         self.last = "the time cap had passed"
 
