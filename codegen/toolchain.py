@@ -17,14 +17,23 @@ changed joint, a second ``check`` in a notebook) compiles only what changed.
 One difference: with ``-g`` an object's debug information names the
 directory it was first compiled in. ``DRACON_COMPILE_CACHE=0`` in the
 environment turns the cache off.
+
+With ``DRACON_COMPILE_CACHE_DIR`` set to a directory, each kept compile is
+also written there (one file per entry, replaced atomically) and a compile
+this process has not seen is looked up there, so other processes (a second
+``dracon codegen --check`` or ``dracon report`` of the same design, parallel
+test workers) reuse it, as with ccache. The entry is the same files the
+memory cache keeps, under the same key; the directory is not cleaned up.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import subprocess
+import tempfile
 import threading
 from collections import OrderedDict
 from pathlib import Path
@@ -138,14 +147,70 @@ class CompileCache:
         env = tuple(os.environ.get(k) for k in _COMPILER_ENV)
         return (os.path.realpath(exe), st.st_size, st.st_mtime_ns, tuple(argv[1:]), env, digest.hexdigest())
 
+    @staticmethod
+    def directory():
+        """Path or None: ``DRACON_COMPILE_CACHE_DIR``, where entries are shared with other processes."""
+        d = os.environ.get("DRACON_COMPILE_CACHE_DIR", "").strip()
+        return Path(d) if d else None
+
+    @staticmethod
+    def _entry_path(directory, key):
+        return directory / (hashlib.sha256(repr(key).encode()).hexdigest() + ".entry")
+
+    def _load(self, key):
+        """The files of ``key`` from the shared directory, kept in memory too; None when absent."""
+        directory = self.directory()
+        if directory is None:
+            return None
+        try:
+            data = self._entry_path(directory, key).read_bytes()
+            head, _, body = data.partition(b"\n")
+            meta = json.loads(head)
+            if meta.get("key") != repr(key):
+                return None
+            files, at = [], 0
+            for name, mode, size in meta["files"]:
+                if not isinstance(name, str) or name != Path(name).name or name in ("", ".", ".."):
+                    return None
+                files.append((name, int(mode) & 0o777, body[at:at + size]))
+                at += size
+            if at != len(body):
+                return None
+        except (OSError, ValueError, TypeError, KeyError):
+            return None
+        files = tuple(files)
+        self._keep(key, files)
+        return files
+
+    def _save(self, key, files):
+        """Write the entry of ``key`` into the shared directory (atomically; errors ignored)."""
+        directory = self.directory()
+        if directory is None:
+            return
+        head = json.dumps({"key": repr(key), "files": [[n, m, len(b)] for n, m, b in files]}).encode()
+        tmp = None
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=directory, suffix=".part")
+            with os.fdopen(fd, "wb") as f:
+                f.write(head + b"\n" + b"".join(b for _, _, b in files))
+            os.replace(tmp, self._entry_path(directory, key))
+        except OSError:
+            if tmp is not None:
+                Path(tmp).unlink(missing_ok=True)
+
     def restore(self, key, cwd):
         """Write the files of ``key`` into ``cwd``; False when there is no such entry."""
         with self._lock:
             files = self._entries.get(key)
+            if files is not None:
+                self._entries.move_to_end(key)
+        if files is None:
+            files = self._load(key)
+        with self._lock:
             if files is None:
                 self.misses += 1
                 return False
-            self._entries.move_to_end(key)
             self.hits += 1
         for name, mode, data in files:
             path = Path(cwd) / name
@@ -162,18 +227,24 @@ class CompileCache:
         files = tuple((name, os.stat(Path(cwd) / name).st_mode & 0o777, (Path(cwd) / name).read_bytes())
                       for name, sig in sorted(after.items())
                       if (name == str(output) or name.startswith(stem)) and before.get(name) != sig)
+        if self._keep(key, files):
+            self._save(key, files)
+
+    def _keep(self, key, files):
+        """Keep ``files`` in memory under ``key``; False when already kept or too large."""
         size = sum(len(f[2]) for f in files)
         with self._lock:
             if key in self._entries or size > self.max_bytes:
-                return
+                return False
             self._entries[key] = files
             self._size += size
             while self._size > self.max_bytes:
                 _, old = self._entries.popitem(last=False)
                 self._size -= sum(len(f[2]) for f in old)
+        return True
 
     def clear(self):
-        """Forget every entry."""
+        """Forget every entry kept in memory (the shared directory is left as it is)."""
         with self._lock:
             self._entries.clear()
             self._size = 0

@@ -82,6 +82,20 @@ FIRST = tuple(sorted(COST, key=COST.get, reverse=True))
 
 
 def pytest_configure(config):
+    # One compile cache directory for the session (dracon.codegen.toolchain): made here, in the
+    # controller (or the one process without xdist), before the workers start, so the workers and
+    # every `dracon` they start inherit it, and a file compiled by one (the paper's codegen check:
+    # tests/test_report.py's fresh `dracon report` and in-process stages, tests/test_codegen_c.py)
+    # is not compiled again by the others. Only diagnostic-free compiles are kept, under a key of
+    # every input (see the module); tests/test_codegen_c.py checks that a hit gives the compiler's files.
+    if not os.environ.get("PYTEST_XDIST_WORKER") and not os.environ.get("DRACON_COMPILE_CACHE_DIR"):
+        import shutil
+        import tempfile
+
+        cache = tempfile.mkdtemp(prefix="dracon-compile-cache-")
+        os.environ["DRACON_COMPILE_CACHE_DIR"] = cache
+        config.add_cleanup(lambda: shutil.rmtree(cache, ignore_errors=True))
+        config.add_cleanup(lambda: os.environ.pop("DRACON_COMPILE_CACHE_DIR", None))
     # xdist registers the mark; without xdist (-p no:xdist) it is still known.
     config.addinivalue_line("markers", "xdist_group(name): run these tests on one xdist worker")
     # xdist would order the groups by their number of tests (test_config's

@@ -400,6 +400,32 @@ def test_compile_cache_gives_the_compilers_own_files(tmp_path, monkeypatch):
                       cache=True)
 
 
+def test_compile_cache_directory_gives_another_process_the_compilers_files(tmp_path, monkeypatch):
+    """With DRACON_COMPILE_CACHE_DIR a compile kept by one process is found by another (a cache that
+    has seen nothing, as in a fresh process): the compiler's own bytes; a damaged entry is a miss."""
+    from dracon.codegen.toolchain import CompileCache, compile_c
+
+    monkeypatch.setenv("DRACON_COMPILE_CACHE_DIR", str(tmp_path / "shared"))
+    token = os.urandom(8).hex()  # sources no earlier compile has seen
+    dirs = []
+    for name in ("first", "other", "fresh"):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "f.c").write_text(f"/* {token} */\ndouble f(double x) {{ return 2.0 * x; }}\n")
+        dirs.append(d)
+    first, other, fresh = dirs
+    compile_c("gcc", FLAGS, ["f.c"], "f.o", cwd=first, cache=True)  # kept, and written to the directory
+    argv = ["gcc", *FLAGS, "-c", "f.c", "-o", "f.o"]
+    key = CompileCache.key(argv, other)
+    assert key == CompileCache.key(argv, first)
+    assert CompileCache().restore(key, other)  # nothing in memory: read from the directory
+    compile_c("gcc", FLAGS, ["f.c"], "f.o", cwd=fresh, cache=False)
+    assert (other / "f.o").read_bytes() == (fresh / "f.o").read_bytes() == (first / "f.o").read_bytes()
+    (entry,) = (tmp_path / "shared").glob("*.entry")
+    entry.write_bytes(entry.read_bytes()[:-1])  # truncated: not used
+    assert not CompileCache().restore(key, tmp_path)
+
+
 def test_check_catches_a_planted_fault(paper):
     # After test_cli_check_passes_on_the_paper in this process, only the planted file and the
     # programs linking it are compiled again (COMPILE_CACHE, checked above).
