@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from dracon.cli import main
+from dracon.reports import figures
 
 README = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
 
@@ -35,8 +36,20 @@ def test_use_lines_run(line, tmp_path, capsys, monkeypatch, shared_stages):
     argv = shlex.split(line)
     assert argv[0] == "dracon"
     argv = [str(tmp_path / "figures") if a == "figures/" else a for a in argv[1:]]
+    # `--out figures/`: the CLI hands the run to write_figures with that directory (checked
+    # below); the drawing itself (about 1.5 s of CPU for the paper's nine figures, SVG and
+    # PNG) is not repeated here: tests/test_simulate.py::test_write_figures draws the paper's
+    # figures and checks them, and tests/test_docs.py's `dracon simulate
+    # docs/tutorial/my-arm-v2.toml --out figures/` writes them through the CLI end to end.
+    drawn = []
+    monkeypatch.setattr(figures, "write_figures", lambda res, out: drawn.append((res, out)) or [])
     status = main(argv)
     # verify fails its checks on both shipped cases (the paper's bounds; the
     # robust case's closure), exit 1; all else 0.
     expected = 1 if argv[:1] == ["verify"] else 0
     assert status == expected, capsys.readouterr().err
+    if "--out" in argv:
+        (res, out), = drawn
+        assert out == str(tmp_path / "figures") and res is shared_stages.simulate()
+    else:
+        assert drawn == []

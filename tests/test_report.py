@@ -96,12 +96,13 @@ def paper(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def computed(tmp_path_factory, paper_design):
+def computed(tmp_path_factory, paper_design, stages):
     """The paper's stages, each computed once in this process with the report's own settings
-    (the design: the session's, tests/conftest.py; computed in this process all the same)."""
+    (the design and the simulation: the session's, tests/conftest.py, which tests/test_readme.py's
+    `dracon simulate` shares; computed in this process all the same)."""
     dr = paper_design
     vr = api.verify(dr, gap=pipeline.VERIFY_GAP, work=pipeline.VERIFY_WORK)
-    sr = api.simulate(dr)
+    sr = stages.simulate(case="yuan-book-1988")  # api.simulate(dr): the report's own call
     cg = api.codegen(dr, out=tmp_path_factory.mktemp("cg") / "c", check=True)
     return {"design": dr, "verify": vr, "simulate": sr, "codegen": cg}
 
