@@ -1,7 +1,8 @@
 """How evenly the xdist groups of tests/conftest.py share the suite's workers.
 
 Reads the per-test durations of a run (``python -m pytest -n 2 --dist loadgroup
---durations=0 ... > run.txt``; the lines ``1.23s call tests/test_x.py::name``),
+--durations=0 ... > run.txt``; the lines ``1.23s call tests/test_x.py::name``;
+on a loaded machine rather the CPU seconds tools/suite_cpu.py writes in that format),
 adds them up by xdist group (``GROUPS`` of tests/conftest.py: a file not named
 there is its own group), and replays pytest-xdist's loadgroup hand-out on
 ``--workers`` workers: groups in the order conftest gives them (``FIRST``,
