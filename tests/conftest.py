@@ -277,16 +277,36 @@ def puma_design(stages):
 
 @pytest.fixture(scope="session")
 def docs_build(tmp_path_factory):
-    """One ``sphinx -W --keep-going -b html`` build of docs/ (about 3 s of CPU): (the finished
-    process, the html directory). The tests assert on its exit status and stderr."""
+    """One build of docs/ as ``python -m sphinx -W --keep-going -q -b html`` does it, in this
+    process (about 1.3 s of CPU; 2.1 s in a fresh one, most of it importing what this process has
+    imported already): (the finished build as a process, the html directory). The tests assert on
+    its exit status and its stderr, which holds what a fresh process would print there: Sphinx's
+    warnings (errors under -W), anything written to stderr, and the Python warnings shown under
+    Python's default filters."""
+    import contextlib
+    import io
     import subprocess
-    import sys
+    import warnings
 
+    application = pytest.importorskip("sphinx.application")
+    from sphinx.util.console import nocolor
+
+    nocolor()  # plain text, as Sphinx writes to a stderr that is not a terminal
     root = Path(__file__).resolve().parents[1]
     out = tmp_path_factory.mktemp("docs")
-    run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
-                          "-d", str(out / "doctrees"), str(root / "docs"), str(out / "html")],
-                         capture_output=True, text=True, cwd=root, timeout=300)
+    log, err = io.StringIO(), io.StringIO()
+    with warnings.catch_warnings(record=True) as caught, pytest.MonkeyPatch.context() as mp, \
+            contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+        mp.chdir(root)
+        warnings.resetwarnings()  # Python's default filters, as in a fresh `python -m sphinx`
+        for category in (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning):
+            warnings.simplefilter("ignore", category)
+        app = application.Sphinx(str(root / "docs"), str(root / "docs"), str(out / "html"), str(out / "doctrees"),
+                                 "html", status=None, warning=log, warningiserror=True, keep_going=True)
+        app.build()
+    shown = "".join(warnings.formatwarning(w.message, w.category, w.filename, w.lineno) for w in caught)
+    run = subprocess.CompletedProcess(["sphinx", "-W", "--keep-going", "-q", "-b", "html"], app.statuscode, "",
+                                      log.getvalue() + err.getvalue() + shown)
     return run, out / "html"
 
 
