@@ -65,7 +65,7 @@ GROUPS = {
 }
 
 
-# Seconds of test time of each group in one measured 2-worker run (the 12 longest groups
+# Seconds of test time of each group in one measured 2-worker run (the longest groups
 # there; a file not named here is its own group, with GROUPS above). Only their order matters:
 # the groups are handed out longest first (FIRST), then the rest in collection order; each
 # worker takes the next group when it runs dry (pytest-xdist keeps one more queued), so no long
@@ -73,12 +73,13 @@ GROUPS = {
 # quiet or loaded, as long as they come from one run. When files change, re-measure and check
 # the balance: ``python -m pytest -q -n 2 --dist loadgroup -p no:cacheprovider --durations=0 >
 # run.txt; python tools/suite_balance.py run.txt`` prints each group's seconds beside these,
-# when each worker would end under this order, and a table to paste here.
-# (Measured 2026-12-15 in session 7 after its changes, under a load of 3-5 from other jobs: 277.7 s
-# of test time in all, 153 s wall, 129 s of CPU.)
-COST = {"paper": 97, "docs": 35, "test_codegen_c.py": 30, "puma": 19, "test_float_engine.py": 15, "test_simulate.py": 13,
-        "test_cli.py": 13, "test_arb_engine.py": 12, "test_codegen_cross.py": 9, "test_report_extras.py": 7,
-        "test_drive.py": 6, "test_robustness.py": 4}
+# when each worker would end under this order, and a table to paste here (on a loaded machine
+# the CPU seconds of tools/suite_cpu.py instead of the --durations lines).
+# (Measured 2026-12-15 in session 7 after its changes, as CPU seconds (tools/suite_cpu.py: the
+# machine was shared with other jobs), 110.8 s of test CPU in all, 121 s of CPU and 78 s wall.)
+COST = {"paper": 38, "docs": 14, "test_codegen_c.py": 13, "puma": 8, "test_arb_engine.py": 5, "test_float_engine.py": 5,
+        "test_simulate.py": 4, "test_cli.py": 4, "test_codegen_cross.py": 3, "test_report_extras.py": 3,
+        "test_drive.py": 3, "test_robustness.py": 2, "test_config.py": 1}
 FIRST = tuple(sorted(COST, key=COST.get, reverse=True))
 
 
