@@ -66,7 +66,7 @@ GROUPS = {
 }
 
 
-# Seconds of test time of each group in one measured 2-worker run (the groups of 9 s or more
+# Seconds of test time of each group in one measured 2-worker run (the longest groups
 # there; a file not named here is its own group, with GROUPS above). Only their order matters:
 # the groups are handed out longest first (FIRST), then the rest in collection order; each
 # worker takes the next group when it runs dry (pytest-xdist keeps one more queued), so no long
@@ -74,15 +74,31 @@ GROUPS = {
 # quiet or loaded, as long as they come from one run. When files change, re-measure and check
 # the balance: ``python -m pytest -q -n 2 --dist loadgroup -p no:cacheprovider --durations=0 >
 # run.txt; python tools/suite_balance.py run.txt`` prints each group's seconds beside these,
-# when each worker would end under this order, and a table to paste here.
-# (Measured 2026-12-15 on main after session 6's merges, quiet: 121.7 s of test time in all, 67 s wall.)
-COST = {"paper": 45, "docs": 16, "test_codegen_c.py": 14, "puma": 9, "test_arb_engine.py": 5, "test_float_engine.py": 5,
+# when each worker would end under this order, and a table to paste here (on a loaded machine
+# the CPU seconds of tools/suite_cpu.py instead of the --durations lines).
+# (Measured 2026-12-15 in session 7 after its changes, as CPU seconds (tools/suite_cpu.py: the
+# machine was shared with other jobs), 110.8 s of test CPU in all, 121 s of CPU and 78 s wall.)
+COST = {"paper": 38, "docs": 14, "test_codegen_c.py": 13, "puma": 8, "test_arb_engine.py": 5, "test_float_engine.py": 5,
         "test_simulate.py": 4, "test_cli.py": 4, "test_codegen_cross.py": 3, "test_report_extras.py": 3,
-        "test_drive.py": 2, "test_robustness.py": 2}
+        "test_drive.py": 3, "test_robustness.py": 2, "test_config.py": 1}
 FIRST = tuple(sorted(COST, key=COST.get, reverse=True))
 
 
 def pytest_configure(config):
+    # One compile cache directory for the session (dracon.codegen.toolchain): made here, in the
+    # controller (or the one process without xdist), before the workers start, so the workers and
+    # every `dracon` they start inherit it, and a file compiled by one (the paper's codegen check:
+    # tests/test_report.py's fresh `dracon report` and in-process stages, tests/test_codegen_c.py)
+    # is not compiled again by the others. Only diagnostic-free compiles are kept, under a key of
+    # every input (see the module); tests/test_codegen_c.py checks that a hit gives the compiler's files.
+    if not os.environ.get("PYTEST_XDIST_WORKER") and not os.environ.get("DRACON_COMPILE_CACHE_DIR"):
+        import shutil
+        import tempfile
+
+        cache = tempfile.mkdtemp(prefix="dracon-compile-cache-")
+        os.environ["DRACON_COMPILE_CACHE_DIR"] = cache
+        config.add_cleanup(lambda: shutil.rmtree(cache, ignore_errors=True))
+        config.add_cleanup(lambda: os.environ.pop("DRACON_COMPILE_CACHE_DIR", None))
     # xdist registers the mark; without xdist (-p no:xdist) it is still known.
     config.addinivalue_line("markers", "xdist_group(name): run these tests on one xdist worker")
     # xdist would order the groups by their number of tests (test_config's
@@ -271,16 +287,36 @@ def puma_design(stages):
 
 @pytest.fixture(scope="session")
 def docs_build(tmp_path_factory):
-    """One ``sphinx -W --keep-going -b html`` build of docs/ (about 3 s of CPU): (the finished
-    process, the html directory). The tests assert on its exit status and stderr."""
+    """One build of docs/ as ``python -m sphinx -W --keep-going -q -b html`` does it, in this
+    process (about 1.3 s of CPU; 2.1 s in a fresh one, most of it importing what this process has
+    imported already): (the finished build as a process, the html directory). The tests assert on
+    its exit status and its stderr, which holds what a fresh process would print there: Sphinx's
+    warnings (errors under -W), anything written to stderr, and the Python warnings shown under
+    Python's default filters."""
+    import contextlib
+    import io
     import subprocess
-    import sys
+    import warnings
 
+    application = pytest.importorskip("sphinx.application")
+    from sphinx.util.console import nocolor
+
+    nocolor()  # plain text, as Sphinx writes to a stderr that is not a terminal
     root = Path(__file__).resolve().parents[1]
     out = tmp_path_factory.mktemp("docs")
-    run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
-                          "-d", str(out / "doctrees"), str(root / "docs"), str(out / "html")],
-                         capture_output=True, text=True, cwd=root, timeout=300)
+    log, err = io.StringIO(), io.StringIO()
+    with warnings.catch_warnings(record=True) as caught, pytest.MonkeyPatch.context() as mp, \
+            contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+        mp.chdir(root)
+        warnings.resetwarnings()  # Python's default filters, as in a fresh `python -m sphinx`
+        for category in (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning):
+            warnings.simplefilter("ignore", category)
+        app = application.Sphinx(str(root / "docs"), str(root / "docs"), str(out / "html"), str(out / "doctrees"),
+                                 "html", status=None, warning=log, warningiserror=True, keep_going=True)
+        app.build()
+    shown = "".join(warnings.formatwarning(w.message, w.category, w.filename, w.lineno) for w in caught)
+    run = subprocess.CompletedProcess(["sphinx", "-W", "--keep-going", "-q", "-b", "html"], app.statuscode, "",
+                                      log.getvalue() + err.getvalue() + shown)
     return run, out / "html"
 
 
