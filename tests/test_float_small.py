@@ -17,7 +17,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from dracon.verify.certify import float_affine, float_ops, float_scalar, float_tape
+from dracon.verify.certify import branch, float_affine, float_ops, float_scalar, float_tape
 from dracon.verify.certify.float_bb import certified_max
 from dracon.verify.certify.float_tape import FloatFunction
 
@@ -169,9 +169,18 @@ def test_certified_max_unchanged_by_the_small_paths(monkeypatch):
              (ca.sqrt(2.0 + ca.sin(3 * q[0] * q[1])), True, None),
              (ca.sin(5 * q[0]) * ca.cos(4 * q[1]) + q[0] * q[1] / (3.0 + q[0]), False, None)]
     box = (np.array([-0.1, -0.1]), np.array([1.6, 1.6]))
-    results = []
+    results, closed = [], []
+    at_root = branch._closed_at_root
+
+    def counted(*args):  # the root-closing path, counted where it returns a result
+        r = at_root(*args)
+        closed.append(r is not None)
+        return r
+
+    monkeypatch.setattr(branch, "_closed_at_root", counted)
     for switched_off in (False, True):
         if switched_off:
+            monkeypatch.setattr(branch, "_closed_at_root", lambda *a: None)
             monkeypatch.setattr(float_scalar, "SMALL_CELLS", -1)
             monkeypatch.setattr(float_scalar, "float_objective", lambda *a: None)
             monkeypatch.setattr(FloatBackend, "SMALL_FINISH", 0)
@@ -179,9 +188,12 @@ def test_certified_max_unchanged_by_the_small_paths(monkeypatch):
         for y, absolute, output in cases:
             F = FloatFunction.from_expr(y, q)
             r = certified_max(F, *box, absolute=absolute, output=output, gap=1e-4)
-            out.append((r.lower, r.upper, r.work, r.open_cells, tuple(r.witness), r.value_float))
+            out.append((r.lower, r.upper, r.work, r.open_cells, tuple(r.witness), r.value_float, r.status,
+                        tuple(r.notes)))
         results.append(out)
+    assert [_same(a[:2] + a[4] + a[5:6], b[:2] + b[4] + b[5:6]) for a, b in zip(*results)] == [True] * len(cases)
     assert results[0] == results[1]
+    assert any(closed) and not all(closed)  # both driver paths ran
     assert results[0][0][2] == 2 and max(r[2] for r in results[0]) > 20  # tiny and longer searches
 
 

@@ -32,6 +32,9 @@ remaining cells, the cells doubles cannot split, the pruned bounds and the
 attained value, so the objective is <= ``upper`` on the box; ``lower`` is
 attained at ``witness``.
 
+A ``"max"`` search whose first evaluation of the whole box already meets the
+gap ends there without the pool (the same result, in Python floats).
+
 The budget is ``work``, a count of cells evaluated: the same call gives the
 same result on any machine. ``max_seconds`` is an optional wall-clock cap on
 top (the only path by which the machine's speed can change a result). It is
@@ -402,6 +405,9 @@ def branch_and_bound(backend, lo, hi, goal, hints=None):
     t1 = time.perf_counter()
     root = backend.evaluate(lo[None, :].repeat(nc, axis=0), hi[None, :].repeat(nc, axis=0), comp)
     s.pace(time.perf_counter() - t1, nc)
+    closed = _closed_at_root(s, root, t0)
+    if closed is not None:
+        return closed
     s.absorb(root, comp, np.full(nc, _INF))
     last = t0
     while True:
@@ -418,6 +424,43 @@ def branch_and_bound(backend, lo, hi, goal, hints=None):
     return BranchResult(s.best_v, s.best_x, s.upper(), s.work, len(s.pool) + s.stuck_n, s.stuck_n,
                         time.perf_counter() - t0, status, reason, s.failure, not len(s.pool),
                         s.unconfirmed, s.pruned)
+
+
+def _closed_at_root(s, ev, t0):
+    """The result of a ``"max"`` search whose root batch already meets the gap, or None.
+
+    What ``s.absorb(ev, comp, inf)`` and the first ``s.stop_reason`` compute when
+    they end in "converged", on Python floats and without the pool: the best
+    value and point (``offer``: the first point of largest value), the cells kept
+    (``keep`` and a bound above the best: ``np.minimum(ub, inf)`` is ``ub``),
+    their largest bound and ``upper``. None (the pool path, from the same state:
+    nothing here changes ``s``) where the search goes on, or where a NaN value
+    or a kept zero bound (whose sign ``np.max`` decides) is involved.
+    """
+    goal = s.goal
+    if goal.mode != "max" or ev.count > 8:
+        return None
+    vals, ub, keep = ev.point_lower.tolist(), ev.ub.tolist(), ev.keep.tolist()
+    j = -1
+    for i, v in enumerate(vals):  # offer: vals.argmax() (no NaN), taken if above the best
+        if v != v:
+            return None
+        if j < 0 or v > vals[j]:
+            j = i
+    best_v, best_x = s.best_v, s.best_x
+    if j >= 0 and vals[j] > best_v:
+        best_v, best_x = vals[j], ev.points[j].copy()
+    if best_x is None:  # nothing attained yet: the pool path
+        return None
+    kept = [u for u, k in zip(ub, keep) if k and u > best_v]
+    if 0.0 in kept:  # (a NaN bound is kept by neither path)
+        return None
+    top = max(kept) if kept else -_INF
+    u = max(top, s.stuck_ub, best_v, s.pruned)  # s.upper()
+    if not (math.isfinite(u) and u - best_v <= goal.gap * max(abs(best_v), goal.tiny)):
+        return None
+    return BranchResult(best_v, best_x, u, s.work + ev.count, len(kept), 0, time.perf_counter() - t0,
+                        "converged", "", None, not kept, s.unconfirmed, s.pruned)
 
 
 def recheck(backend, x, lower, upper):
