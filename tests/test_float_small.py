@@ -130,6 +130,18 @@ def test_fast_tape_rules_match_float_ops():
             assert all(_same(u, v) for u, v in zip(float_ops.div((a, b), (c, d)), float_tape.FAST_RULES[float_ops.div]((a, b), (c, d))))
 
 
+def test_trig_rules_of_points_match_float_ops():
+    # float_scalar's sin / cos of an interval with equal ends (one library call) against
+    # float_ops's rule on arrays, signed zeros and both zero orders included; bit for bit
+    rng = np.random.default_rng(11)
+    pts = [0.0, -0.0, 1.0, -2.5, math.pi, 2.0**20, 2.0**21] + rng.uniform(-9, 9, 40).tolist()
+    pairs = [(t, t) for t in pts] + [(-0.0, 0.0), (0.0, -0.0)]
+    for mine, ref in ((float_scalar._sin, float_ops.sin), (float_scalar._cos, float_ops.cos)):
+        for a, b in pairs:
+            lo, hi = ref((np.array([a]), np.array([b])))
+            assert _same(mine((a, b)), [lo[0], hi[0]])
+
+
 def test_numpy_sin_of_a_float_is_the_array_value():
     # float_scalar calls np.sin / np.cos on Python floats; the array path on arrays: the same
     # function? (seeded sample over the range the trig rules use, 2^20); bit for bit

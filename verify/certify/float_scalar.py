@@ -190,7 +190,10 @@ def _trig(x, fn, pmax, pmin):
     a, b = x
     if not (_isfinite(a) and _isfinite(b)):
         return _NAN, _NAN  # the poison term of float_ops._trig
-    fa, fb = float(fn(a)), float(fn(b))
+    # one library call for a point: equal ends give the same value, but for the sign of
+    # a zero (sin of -0.0 and 0.0), which the widening below drops
+    fa = float(fn(a))
+    fb = fa if a == b else float(fn(b))
     lo = fa if (fa < fb or fa != fa) else fb  # _dnl(_mn(fa, fb)), _upl(_mx(fa, fb)) written out
     hi = fa if (fa > fb or fa != fa) else fb
     lo = lo - (abs(lo) * _CL + _GL)
