@@ -652,6 +652,8 @@ class _LinearizedInv(_Linearized):
 
 
 _a_inv = _LinearizedInv()
+#: id(node) -> (node, _a_inv(node)) for the cell run_affine_cell is evaluating
+_INVERSES = {}
 
 
 def _a_div(x, y):
@@ -659,7 +661,15 @@ def _a_div(x, y):
     ``_node(r[0], r[1], r[2], _mx(r[3], dlo), _mn(r[4], dhi), r[5])``, written
     out: that second node's radius and rounded ends are r's (the same
     operations on the same floats), computed once."""
-    c, v, e, nlo, nhi = _a_mul_parts(x, _a_inv(y))
+    # quotients by one node (a tape's x1 / d, x2 / d) share its reciprocal: a function of
+    # the node's floats, kept for the cell being evaluated (cleared by run_affine_cell;
+    # the node itself is kept with it, so its id is not reused meanwhile)
+    r = _INVERSES.get(id(y))
+    if r is None or r[0] is not y:
+        if len(_INVERSES) > 64:  # called outside run_affine_cell
+            _INVERSES.clear()
+        r = _INVERSES[id(y)] = (y, _a_inv(y))
+    c, v, e, nlo, nhi = _a_mul_parts(x, r[1])
     A = _absum(v)
     R = (A + e) * _S + _TINY
     lo = c - R
@@ -741,6 +751,7 @@ def run_affine_cell(tape, zlo, zhi, n):
     w = [None] * tape.nw
     ylo, yhi = [0.0] * tape.n_out, [0.0] * tape.n_out
     _SINCOS.clear()  # the library values of this cell only (see _LinearizedTrig)
+    _INVERSES.clear()  # and its reciprocals (see _a_div)
     for code, o, a, f in _affine_program(tape):
         if code == 0:
             w[o] = f(w[a[0]], w[a[1]])
