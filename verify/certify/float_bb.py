@@ -115,14 +115,17 @@ class FloatBackend:
     def seed_points(self, lo, hi, hints):
         """Centre, corners (up to 10 free dimensions), 256 seeded random points, hints."""
         n = self.n
-        act = tuple(i for i, (a, b) in enumerate(zip(lo.tolist(), hi.tolist())) if b > a)  # free dimensions
+        L, H = lo.tolist(), hi.tolist()
+        act = tuple(i for i, (a, b) in enumerate(zip(L, H)) if b > a)  # free dimensions
         nc = 2 ** len(act) if len(act) <= 10 else 0
         P = np.empty((1 + nc + 256, n))
-        P[0] = 0.5 * (lo + hi)
+        P[0] = [0.5 * (a + b) for a, b in zip(L, H)]  # 0.5 * (lo + hi) (the same floats)
         if nc:
             # corner ``bits``: hi in the active dimensions whose bit is set, lo elsewhere
             P[1:1 + nc] = np.where(_corner_masks(n, act), hi, lo)
-        P[1 + nc:] = lo + (hi - lo) * _unit_sample(self.seed, n)
+        S = P[1 + nc:]
+        np.multiply(hi - lo, _unit_sample(self.seed, n), out=S)  # lo + (hi - lo) * u, in place
+        np.add(lo, S, out=S)
         if hints is None:
             return P
         H = np.atleast_2d(np.asarray(hints, dtype=float))
