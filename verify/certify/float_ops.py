@@ -42,7 +42,8 @@ _ENL0, _ONE0, _TWOPI0, _TRIG_MAX0 = np.array(_ENL), np.array(1.0), np.array(_TWO
 _FPU_A = np.array([1.0, -1.0, 2.0**-1022, 2.0**-1023])
 _FPU_B = np.array([3 * 2.0**-54, -3 * 2.0**-54, 0.0, 0.0])
 _FPU_F = np.array([0.5, 2.0])
-for _a in (_FPU_A, _FPU_B, _FPU_F):
+_FPU_S = _FPU_A[2:]
+for _a in (_FPU_A, _FPU_B, _FPU_F, _FPU_S):
     _a.setflags(write=False)
 
 
@@ -55,10 +56,10 @@ def check_fpu():
     flush-to-zero) and ``2^-1023 * 2`` is ``2^-1022`` (0 under
     denormals-are-zero).
     """
-    s = _FPU_A + _FPU_B
-    t = _FPU_A[2:] * _FPU_F
-    ok = (s[0] == 1 + 2.0**-52 and s[1] == -(1 + 2.0**-52) and t[0] == 2.0**-1023
-          and t[1] == 2.0**-1022)
+    # numpy does the operations; their results are compared as Python floats (exactly)
+    s0, s1, _, _ = (_FPU_A + _FPU_B).tolist()
+    t0, t1 = (_FPU_S * _FPU_F).tolist()
+    ok = s0 == 1 + 2.0**-52 and s1 == -(1 + 2.0**-52) and t0 == 2.0**-1023 and t1 == 2.0**-1022
     if not ok:
         raise RuntimeError(
             "floating-point environment is not IEEE round-to-nearest with subnormals "
