@@ -80,6 +80,18 @@ def _components(ms, absolute):
     return c
 
 
+#: k -> np.ones(k, dtype=bool), read only (the keep field of a small batch; nothing writes into it)
+_ALL_KEPT = {}
+
+
+def _all_kept(k):
+    a = _ALL_KEPT.get(k)
+    if a is None:
+        a = _ALL_KEPT[k] = np.ones(k, dtype=bool)
+        a.setflags(write=False)
+    return a
+
+
 class FloatBackend:
     """Bounds of the objective (max of the selected outputs, of ``|y|`` if
     ``absolute``) on batches of cells in outward-rounded float64.
@@ -289,9 +301,8 @@ class FloatBackend:
             self._best_point = (float(vals[j]), np.array(it[3], dtype=float).tobytes(), list(it[4]), list(it[5]))
         # one (k, 4 n + 2) array, the fields its column blocks (read only downstream)
         A = np.array(rows, dtype=float).reshape(k, 4 * n + 2)
-        B = np.array([[True, d] for d in dirty], dtype=bool).reshape(k, 2)
-        return Evaluated(A[:, :n], A[:, n:2 * n], A[:, 4 * n], B[:, 0], B[:, 1], A[:, 2 * n:3 * n],
-                         A[:, 3 * n:4 * n], A[:, 4 * n + 1], int(k))
+        return Evaluated(A[:, :n], A[:, n:2 * n], A[:, 4 * n], _all_kept(k), np.array(dirty, dtype=bool),
+                         A[:, 2 * n:3 * n], A[:, 3 * n:4 * n], A[:, 4 * n + 1], int(k))
 
     def _finish_small(self, lo, hi, comp, ev):
         """The end of :meth:`evaluate` for a few cells, in Python floats
@@ -367,8 +378,22 @@ class FloatBackend:
         return float(np.max(plo)), float(np.max(phi))
 
 
+#: the Goals of searches without a clock, a progress callback or an evaluator, by their
+#: arguments and the arguments' types (frozen, so shared)
+_GOALS = {}
+
+
 def _goal(mode, gap, tiny, thr, work, max_seconds, batch, progress, evaluator, deadline):
-    return Goal(mode, gap, tiny, thr, int(work), max_seconds, int(batch), progress, evaluator, deadline)
+    plain = progress is None and evaluator is None and deadline is None and max_seconds is None
+    if not plain:
+        return Goal(mode, gap, tiny, thr, int(work), max_seconds, int(batch), progress, evaluator, deadline)
+    key = (mode, type(gap), gap, type(tiny), tiny, thr, work, batch)
+    g = _GOALS.get(key)
+    if g is None:
+        if len(_GOALS) > 64:
+            _GOALS.clear()
+        g = _GOALS[key] = Goal(mode, gap, tiny, thr, int(work), None, int(batch))
+    return g
 
 
 def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e-12,
