@@ -903,7 +903,7 @@ def _mean_value_row(Flo, Fhi, fc, nat, lo, hi, c, active, row, ms, score):
     base = ms + row * n
     Jlo, Jhi = Flo[base:base + n], Fhi[base:base + n]
     ok = _isfinite(nlo) and _isfinite(nhi)
-    jok = all(_isfinite(p) and _isfinite(q) for p, q in zip(Jlo, Jhi))
+    jok = all(map(_isfinite, Jlo)) and all(map(_isfinite, Jhi))  # every end finite
     slo, shi = fc
     for i in range(n):
         if active[i]:
