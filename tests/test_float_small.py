@@ -17,7 +17,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from dracon.verify.certify import float_affine, float_ops, float_scalar, float_tape
+from dracon.verify.certify import branch, float_affine, float_ops, float_scalar, float_tape
 from dracon.verify.certify.float_bb import certified_max
 from dracon.verify.certify.float_tape import FloatFunction
 
@@ -130,6 +130,18 @@ def test_fast_tape_rules_match_float_ops():
             assert all(_same(u, v) for u, v in zip(float_ops.div((a, b), (c, d)), float_tape.FAST_RULES[float_ops.div]((a, b), (c, d))))
 
 
+def test_trig_rules_of_points_match_float_ops():
+    # float_scalar's sin / cos of an interval with equal ends (one library call) against
+    # float_ops's rule on arrays, signed zeros and both zero orders included; bit for bit
+    rng = np.random.default_rng(11)
+    pts = [0.0, -0.0, 1.0, -2.5, math.pi, 2.0**20, 2.0**21] + rng.uniform(-9, 9, 40).tolist()
+    pairs = [(t, t) for t in pts] + [(-0.0, 0.0), (0.0, -0.0)]
+    for mine, ref in ((float_scalar._sin, float_ops.sin), (float_scalar._cos, float_ops.cos)):
+        for a, b in pairs:
+            lo, hi = ref((np.array([a]), np.array([b])))
+            assert _same(mine((a, b)), [lo[0], hi[0]])
+
+
 def test_numpy_sin_of_a_float_is_the_array_value():
     # float_scalar calls np.sin / np.cos on Python floats; the array path on arrays: the same
     # function? (seeded sample over the range the trig rules use, 2^20); bit for bit
@@ -169,9 +181,18 @@ def test_certified_max_unchanged_by_the_small_paths(monkeypatch):
              (ca.sqrt(2.0 + ca.sin(3 * q[0] * q[1])), True, None),
              (ca.sin(5 * q[0]) * ca.cos(4 * q[1]) + q[0] * q[1] / (3.0 + q[0]), False, None)]
     box = (np.array([-0.1, -0.1]), np.array([1.6, 1.6]))
-    results = []
+    results, closed = [], []
+    at_root = branch._closed_at_root
+
+    def counted(*args):  # the root-closing path, counted where it returns a result
+        r = at_root(*args)
+        closed.append(r is not None)
+        return r
+
+    monkeypatch.setattr(branch, "_closed_at_root", counted)
     for switched_off in (False, True):
         if switched_off:
+            monkeypatch.setattr(branch, "_closed_at_root", lambda *a: None)
             monkeypatch.setattr(float_scalar, "SMALL_CELLS", -1)
             monkeypatch.setattr(float_scalar, "float_objective", lambda *a: None)
             monkeypatch.setattr(FloatBackend, "SMALL_FINISH", 0)
@@ -179,9 +200,12 @@ def test_certified_max_unchanged_by_the_small_paths(monkeypatch):
         for y, absolute, output in cases:
             F = FloatFunction.from_expr(y, q)
             r = certified_max(F, *box, absolute=absolute, output=output, gap=1e-4)
-            out.append((r.lower, r.upper, r.work, r.open_cells, tuple(r.witness), r.value_float))
+            out.append((r.lower, r.upper, r.work, r.open_cells, tuple(r.witness), r.value_float, r.status,
+                        tuple(r.notes)))
         results.append(out)
+    assert [_same(a[:2] + a[4] + a[5:6], b[:2] + b[4] + b[5:6]) for a, b in zip(*results)] == [True] * len(cases)
     assert results[0] == results[1]
+    assert any(closed) and not all(closed)  # both driver paths ran
     assert results[0][0][2] == 2 and max(r[2] for r in results[0]) > 20  # tiny and longer searches
 
 

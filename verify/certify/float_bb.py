@@ -80,6 +80,18 @@ def _components(ms, absolute):
     return c
 
 
+#: k -> np.ones(k, dtype=bool), read only (the keep field of a small batch; nothing writes into it)
+_ALL_KEPT = {}
+
+
+def _all_kept(k):
+    a = _ALL_KEPT.get(k)
+    if a is None:
+        a = _ALL_KEPT[k] = np.ones(k, dtype=bool)
+        a.setflags(write=False)
+    return a
+
+
 class FloatBackend:
     """Bounds of the objective (max of the selected outputs, of ``|y|`` if
     ``absolute``) on batches of cells in outward-rounded float64.
@@ -115,14 +127,17 @@ class FloatBackend:
     def seed_points(self, lo, hi, hints):
         """Centre, corners (up to 10 free dimensions), 256 seeded random points, hints."""
         n = self.n
-        act = tuple(i for i, (a, b) in enumerate(zip(lo.tolist(), hi.tolist())) if b > a)  # free dimensions
+        L, H = lo.tolist(), hi.tolist()
+        act = tuple(i for i, (a, b) in enumerate(zip(L, H)) if b > a)  # free dimensions
         nc = 2 ** len(act) if len(act) <= 10 else 0
         P = np.empty((1 + nc + 256, n))
-        P[0] = 0.5 * (lo + hi)
+        P[0] = [0.5 * (a + b) for a, b in zip(L, H)]  # 0.5 * (lo + hi) (the same floats)
         if nc:
             # corner ``bits``: hi in the active dimensions whose bit is set, lo elsewhere
             P[1:1 + nc] = np.where(_corner_masks(n, act), hi, lo)
-        P[1 + nc:] = lo + (hi - lo) * _unit_sample(self.seed, n)
+        S = P[1 + nc:]
+        np.multiply(hi - lo, _unit_sample(self.seed, n), out=S)  # lo + (hi - lo) * u, in place
+        np.add(lo, S, out=S)
         if hints is None:
             return P
         H = np.atleast_2d(np.asarray(hints, dtype=float))
@@ -286,9 +301,8 @@ class FloatBackend:
             self._best_point = (float(vals[j]), np.array(it[3], dtype=float).tobytes(), list(it[4]), list(it[5]))
         # one (k, 4 n + 2) array, the fields its column blocks (read only downstream)
         A = np.array(rows, dtype=float).reshape(k, 4 * n + 2)
-        B = np.array([[True, d] for d in dirty], dtype=bool).reshape(k, 2)
-        return Evaluated(A[:, :n], A[:, n:2 * n], A[:, 4 * n], B[:, 0], B[:, 1], A[:, 2 * n:3 * n],
-                         A[:, 3 * n:4 * n], A[:, 4 * n + 1], int(k))
+        return Evaluated(A[:, :n], A[:, n:2 * n], A[:, 4 * n], _all_kept(k), np.array(dirty, dtype=bool),
+                         A[:, 2 * n:3 * n], A[:, 3 * n:4 * n], A[:, 4 * n + 1], int(k))
 
     def _finish_small(self, lo, hi, comp, ev):
         """The end of :meth:`evaluate` for a few cells, in Python floats
@@ -364,8 +378,22 @@ class FloatBackend:
         return float(np.max(plo)), float(np.max(phi))
 
 
+#: the Goals of searches without a clock, a progress callback or an evaluator, by their
+#: arguments and the arguments' types (frozen, so shared)
+_GOALS = {}
+
+
 def _goal(mode, gap, tiny, thr, work, max_seconds, batch, progress, evaluator, deadline):
-    return Goal(mode, gap, tiny, thr, int(work), max_seconds, int(batch), progress, evaluator, deadline)
+    plain = progress is None and evaluator is None and deadline is None and max_seconds is None
+    if not plain:
+        return Goal(mode, gap, tiny, thr, int(work), max_seconds, int(batch), progress, evaluator, deadline)
+    key = (mode, type(gap), gap, type(tiny), tiny, thr, work, batch)
+    g = _GOALS.get(key)
+    if g is None:
+        if len(_GOALS) > 64:
+            _GOALS.clear()
+        g = _GOALS[key] = Goal(mode, gap, tiny, thr, int(work), None, int(batch))
+    return g
 
 
 def certified_max(fun, lo, hi, *, output=None, absolute=False, gap=1e-2, tiny=1e-12,
