@@ -4,11 +4,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from dracon.verify import exchange
 from dracon.verify.certify.shared import shared_max
-from dracon.verify.exchange import RatioSampler
+from dracon.verify.exchange import RatioSampler, RoundOutcome
 from dracon.verify.operating import operating_set, quantities
-from dracon.verify.rho import pointwise_lhs
+from dracon.verify.rho import lp_terms_function, pointwise_lhs
 from dracon.verify.structured import pointwise_problem_on
+from dracon.verify.verdicts import Bound
 
 
 @pytest.fixture(scope="module")
@@ -92,3 +94,70 @@ def test_rounds_rho_survives_dense_sampling(robust_verify):
     X[::2, n:] = np.where(rng.random((10_000, 2 * n)) < 0.5, op.lo[n:], op.hi[n:])
     vals = np.asarray(ca.Function("r", [Q.X], [pointwise_lhs(Q, rho)]).map(20_000)(X.T), float)
     assert np.max(vals) <= 1 + 1e-12
+
+
+class _Limits:
+    work = 100_000
+
+    @staticmethod
+    def expired():
+        return False
+
+
+class _Run:
+    """What pointwise_form reads of a verification run (verify/checks.py), without its searches."""
+
+    def __init__(self, design):
+        op = operating_set(design.design)
+        # a gap below the ladder's smaller margins, so that it does not end the rounds first
+        self.result, self.lo, self.hi, self.gap = design, op.lo, op.hi, 1e-4
+        self.bounds, self.limits, self.said = {}, _Limits(), []
+
+    def say(self, text):
+        self.said.append(text)
+
+    def report(self, bound):
+        pass
+
+
+class _NoSlack:
+    @staticmethod
+    def ratio(rho, k_sup):
+        return 0.0
+
+
+def test_rounds_replay_a_margin_after_a_point_above_then_tighten(robust_verify, monkeypatch):
+    # The ladder's control flow (exchange's module docstring), with the certified decisions scripted
+    # (above, pass, pass, undecided) on the robust case's real LP terms and float exchange: a round
+    # that finds a point above before any pass is played again at the same margin with that point
+    # added to the LP's set; each pass tightens the margin; the first round that does not pass after
+    # a pass ends the rounds, and the form's rho is the tightest pass's candidate
+    design = robust_verify.design
+    run = _Run(design)
+    above = 0.5 * (run.lo + run.hi)
+    script = iter([("above", above[None]), ("pass", np.zeros((0, run.lo.size))),
+                   ("pass", np.zeros((0, run.lo.size))), ("undecided", np.zeros((0, run.lo.size)))])
+    cands = []
+
+    def scripted(run_, name, cand, slack, work, hints, structured=None):
+        verdict, pts = next(script)
+        cands.append(np.array(cand))
+        b = Bound(name, 0.9, 0.99 if verdict == "pass" else 1.2, above, "decided", 0.0, 1, "float")
+        return RoundOutcome(verdict, b, pts, "scripted")
+
+    monkeypatch.setattr(exchange, "decide_round", scripted)
+    rho_req = {}
+    check = exchange.pointwise_form(run, rho_req, np.array([j.rho for j in design.design.joints]), _NoSlack(),
+                                    np.zeros(design.design.n), lp_terms_function(design))
+    asked = [t for t in run.said if t.startswith("certifying")]
+    margins = [t.split("1/(1 + ")[1].split(")")[0] for t in asked]
+    sizes = [int(t.split("least rho on ")[1].split(" ")[0]) for t in asked]
+    # the robust case meets no margin above 0.05 on the points (those are passed over without a search)
+    ladder = [f"{m:g}" for m in exchange.ROUND_MARGINS]
+    k = ladder.index(margins[0])
+    assert margins == [ladder[k], ladder[k], ladder[k + 1], ladder[k + 2]]
+    assert sizes[1] >= sizes[0] + 1  # the point above joined the LP's set
+    assert check.verdict == "pass" and f"1/(1 + {margins[2]})" in check.message and "not tighter: round 3" in check.message
+    assert rho_req["pointwise"] == cands[2].tolist()
+    assert [b.why == "" for b in (run.bounds[f"pointwise_ratio_least_rho[{k}]"] for k in range(4))] == \
+        [False, True, True, False]  # a why for each round that did not pass
