@@ -12,6 +12,7 @@ of :mod:`dracon.verify.certify.float_engine`; of the search: that of
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -26,70 +27,48 @@ from dracon.verify.certify.sxgraph import check_box, select_outputs
 __all__ = ["FloatBackend", "certified_max", "certified_max_abs", "certify_le"]
 
 _INF = math.inf
-#: (seed, n) -> the (256, n) uniform sample of ``seed_points``: the same for
-#: every box, drawn once (read only)
-_UNIT_SAMPLES = {}
 
 
-def _unit_sample(seed, n):
-    key = (seed, n)
-    u = _UNIT_SAMPLES.get(key)
-    if u is None:
-        if len(_UNIT_SAMPLES) > 64:
-            _UNIT_SAMPLES.clear()
-        u = _UNIT_SAMPLES[key] = np.random.default_rng(seed).random((256, n))
-        u.setflags(write=False)
-    return u
+# Small read-only arrays the searches reuse, made once per key (functools.lru_cache: the
+# arrays are never written, so sharing them cannot change a result).
 
 
-#: (n, active dimensions) -> the (2^a, n) masks of the corners in ``seed_points``' order (read only)
-_CORNER_MASKS = {}
-
-
-def _corner_masks(n, act):
-    key = (n, act)
-    m = _CORNER_MASKS.get(key)
-    if m is None:
-        if len(_CORNER_MASKS) > 256:
-            _CORNER_MASKS.clear()
-        m = np.zeros((2 ** len(act), n), dtype=bool)
-        for bits in range(2 ** len(act)):
-            for t, i in enumerate(act):
-                m[bits, i] = bool(bits >> t & 1)
-        m.setflags(write=False)
-        _CORNER_MASKS[key] = m
-    return m
-
-
-#: (outputs, absolute) -> the items' rows and signs (arrays read only, and as lists)
-_COMPONENTS = {}
-
-
-def _components(ms, absolute):
-    key = (ms, absolute)
-    c = _COMPONENTS.get(key)
-    if c is None:
-        if len(_COMPONENTS) > 64:
-            _COMPONENTS.clear()
-        signs = (1.0, -1.0) if absolute else (1.0,)
-        k = np.array([k for k in range(ms) for _ in signs])
-        s = np.array([s for _ in range(ms) for s in signs])
-        k.setflags(write=False)
-        s.setflags(write=False)
-        c = _COMPONENTS[key] = (k, s, k.tolist(), s.tolist())
-    return c
-
-
-#: k -> np.ones(k, dtype=bool), read only (the keep field of a small batch; nothing writes into it)
-_ALL_KEPT = {}
-
-
-def _all_kept(k):
-    a = _ALL_KEPT.get(k)
-    if a is None:
-        a = _ALL_KEPT[k] = np.ones(k, dtype=bool)
+def _read_only(*arrays):
+    for a in arrays:
         a.setflags(write=False)
-    return a
+    return arrays[0] if len(arrays) == 1 else arrays
+
+
+@functools.lru_cache(maxsize=64)
+def _unit_sample(seed, n):
+    """The (256, n) uniform sample of ``seed_points``: the same for every box, drawn once."""
+    return _read_only(np.random.default_rng(seed).random((256, n)))
+
+
+@functools.lru_cache(maxsize=256)
+def _corner_masks(n, act):
+    """The (2^a, n) masks of the corners of the active dimensions ``act``, in ``seed_points``' order."""
+    m = np.zeros((2 ** len(act), n), dtype=bool)
+    for bits in range(2 ** len(act)):
+        for t, i in enumerate(act):
+            m[bits, i] = bool(bits >> t & 1)
+    return _read_only(m)
+
+
+@functools.lru_cache(maxsize=64)
+def _components(ms, absolute):
+    """The items' rows and signs of ``ms`` outputs (arrays, and the same as lists)."""
+    signs = (1.0, -1.0) if absolute else (1.0,)
+    k = np.array([k for k in range(ms) for _ in signs])
+    s = np.array([s for _ in range(ms) for s in signs])
+    _read_only(k, s)
+    return k, s, k.tolist(), s.tolist()
+
+
+@functools.lru_cache(maxsize=None)
+def _all_kept(k):
+    """np.ones(k, dtype=bool), read only (the keep field of a small batch; nothing writes into it)."""
+    return _read_only(np.ones(k, dtype=bool))
 
 
 class FloatBackend:
