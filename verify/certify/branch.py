@@ -47,6 +47,7 @@ reached, certified as always, with ``reason`` "time cap".
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -185,20 +186,13 @@ class BranchResult:
     pruned: float
 
 
-#: n -> the empty arrays of a pool (read only)
-_EMPTY_POOLS = {}
-
-
+@functools.lru_cache(maxsize=64)
 def _empty_pool(n):
-    e = _EMPTY_POOLS.get(n)
-    if e is None:
-        e = (np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, dtype=int), np.zeros(0), np.zeros((0, n)),
-             np.zeros(0, dtype=bool), np.zeros(0, dtype=int))
-        for a in e:
-            a.setflags(write=False)
-        if len(_EMPTY_POOLS) > 64:
-            _EMPTY_POOLS.clear()
-        _EMPTY_POOLS[n] = e
+    """The empty arrays of a pool of ``n``-dimensional cells (read only: shared by every pool)."""
+    e = (np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, dtype=int), np.zeros(0), np.zeros((0, n)),
+         np.zeros(0, dtype=bool), np.zeros(0, dtype=int))
+    for a in e:
+        a.setflags(write=False)
     return e
 
 
