@@ -40,7 +40,9 @@ class Bound(Result):
         "converged", "budget" (the work ran out first) or "time cap"
         (stopped, or not started, because ``max_seconds`` had passed; the
         bracket is the one reached, certified all the same: inf if nothing
-        was bounded).
+        was bounded), or "decided" (a round of the pointwise form's least rho,
+        :mod:`dracon.verify.exchange`: the search stopped once it decided
+        whether the quantity is <= 1, so the bracket is not at the gap).
     seconds : float
         Elapsed wall time (reported, never decides anything).
     work : int
