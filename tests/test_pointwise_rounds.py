@@ -161,3 +161,14 @@ def test_rounds_replay_a_margin_after_a_point_above_then_tighten(robust_verify, 
     assert rho_req["pointwise"] == cands[2].tolist()
     assert [b.why == "" for b in (run.bounds[f"pointwise_ratio_least_rho[{k}]"] for k in range(4))] == \
         [False, True, True, False]  # a why for each round that did not pass
+
+
+def test_a_decided_round_shows_what_it_decided_not_a_gap():
+    # a round stops once it knows which side of 1 the ratio is on: its gap column says that side
+    # (the bracket's width is not a target missed); a bracket that straddles 1 keeps its gap
+    x = np.zeros(6)
+    below = Bound("pointwise_ratio_least_rho[0]", 0.8, 0.97, x, "decided", 0.0, 26, "float")
+    above = Bound("pointwise_ratio_least_rho[1]", 1.2, 1.6, x, "decided", 0.0, 9, "float")
+    open_ = Bound("pointwise_ratio_least_rho[2]", 0.99, 1.02, x, "budget", 0.0, 2000, "float")
+    assert (below.gap_text(), above.gap_text(), open_.gap_text()) == ("<= 1", "> 1", "3.03%")
+    assert below.headline().endswith("] decided <= 1, decided") and "] gap 3.03%, budget" in open_.headline()

@@ -250,7 +250,7 @@ class _Run:
         return b
 
     def report(self, b):
-        self.say(f"  {b.name}: [{b.lower:.8g}, {b.upper:.8g}] gap {b.gap_text()} "
+        self.say(f"  {b.name}: [{b.lower:.8g}, {b.upper:.8g}] {b.gap_label()} "
                  f"({b.work} cells, {b.arithmetic}, {b.seconds:.2f} s, {b.status})")
 
     def measure(self, name, expr, smooth, hints, absolute):

@@ -72,9 +72,13 @@ class Bound(Result):
         return (self.upper - self.lower) / max(abs(self.lower), 1e-300)
 
     def gap_text(self):
-        """The gap as a percentage, or "-" for a difference that is 0 up to rounding (compact vs derived)."""
+        """The gap as a percentage; "-" for a difference that is 0 up to rounding (compact vs
+        derived); for a decision (status "decided", the pointwise form's rounds), what it
+        decided: "<= 1" or "> 1" (its bracket stops there, not at the gap)."""
         if self.name.startswith("compact_vs_derived") or self.upper == 0:
             return "-"
+        if self.status == "decided":
+            return "<= 1" if self.upper <= 1.0 else "> 1" if self.lower > 1.0 else f"{self.gap:.2%}"
         return f"{self.gap:.2%}"
 
     def __post_init__(self):
@@ -82,7 +86,12 @@ class Bound(Result):
             object.__setattr__(self, k, plain(getattr(self, k)))
 
     def headline(self):
-        return f"{self.name}: [{self.lower:.8g}, {self.upper:.8g}] gap {self.gap_text()}, {self.status}"
+        return f"{self.name}: [{self.lower:.8g}, {self.upper:.8g}] {self.gap_label()}, {self.status}"
+
+    def gap_label(self):
+        """``gap 0.93%`` (or ``gap -``), or for a decision ``decided <= 1`` / ``decided > 1``."""
+        word = "decided" if self.status == "decided" and self.gap_text()[0] in "<>" else "gap"
+        return f"{word} {self.gap_text()}"
 
     def summary(self):
         return f"{self.headline()} ({self.seconds:.2f} s)"
