@@ -172,3 +172,16 @@ def test_a_decided_round_shows_what_it_decided_not_a_gap():
     open_ = Bound("pointwise_ratio_least_rho[2]", 0.99, 1.02, x, "budget", 0.0, 2000, "float")
     assert (below.gap_text(), above.gap_text(), open_.gap_text()) == ("<= 1", "> 1", "3.03%")
     assert below.headline().endswith("] decided <= 1, decided") and "] gap 3.03%, budget" in open_.headline()
+
+
+def test_progress_of_a_max_over_rows_shows_its_attained_end(paper_ratio):
+    # The pointwise ratio asks for max_i sup ratio_i only: the progress line's bracket is that
+    # quantity's, so its lower end is the largest row's attained value (it was the smallest row's,
+    # which read as far below the result). A clock that moves 1 s a call makes every round report.
+    P, _, lo, hi, plain = paper_ratio
+    ticks, seen = iter(range(10**6)), []
+    res = shared_max(P, lo, hi, gap=0.05, work=20_000, progress=seen.append, clock=lambda: float(next(ticks)))
+    assert [(r.lower, r.upper) for r in res] == [(r.lower, r.upper) for r in plain]  # the clock changes nothing
+    lows = [r.lower for r in res]
+    assert seen and min(lows) < seen[-1]["lower"] <= max(lows)
+    assert all(a["lower"] <= b["lower"] for a, b in zip(seen, seen[1:]))  # attained values only grow

@@ -350,7 +350,10 @@ def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_
         now = clock()
         if progress is not None and now - last > 0.25:
             last = now
-            progress(dict(lower=float(np.min(s.best)), upper=float(np.max(s.upper())), cells=s.work,
+            # the bracket of what is sought: the max over the rows when only it is asked for
+            # (its attained end is the largest row's), else the range over every row's bracket
+            low = np.max(s.best) if s.max_only else np.min(s.best)
+            progress(dict(lower=float(low), upper=float(np.max(s.upper())), cells=s.work,
                           elapsed=now - t0, open=int(s.seq.size)))
         if s.step(min(batch, s.seq.size, max(1, (work - s.work) // 2)), chunk):
             reason = "time cap"
