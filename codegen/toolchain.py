@@ -24,6 +24,8 @@ this process has not seen is looked up there, so other processes (a second
 ``dracon codegen --check`` or ``dracon report`` of the same design, parallel
 test workers) reuse it, as with ccache. The entry is the same files the
 memory cache keeps, under the same key; the directory is not cleaned up.
+Its entries are taken as the compiler's output (checked for form, not for
+origin), so the directory must be writable by the user alone, as ccache's.
 """
 
 from __future__ import annotations
