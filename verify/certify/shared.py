@@ -153,6 +153,22 @@ class _Shared:
         """True when a row's attained value is certainly above the threshold (the decision is made)."""
         return self.threshold is not None and bool(np.max(self.best) > self.threshold)
 
+    def stop_reason(self, work):
+        """Why the search stops before its next round ("" when it goes on)."""
+        if self.above():
+            return "above threshold"
+        if self.work >= work:
+            return "work budget"
+        return "time cap" if self.past_deadline() else ""
+
+    def progress_info(self, elapsed):
+        """The progress callback's dict: the bracket of what is sought (the max over the rows when
+        only it is asked for, whose attained end is the largest row's; else the range over every
+        row's bracket), cells, seconds and open cells."""
+        low = np.max(self.best) if self.max_only else np.min(self.best)
+        return dict(lower=float(low), upper=float(np.max(self.upper())), cells=self.work, elapsed=elapsed,
+                    open=int(self.seq.size))
+
     def past_deadline(self):
         return self.deadline is not None and self.clock() > self.deadline
 
@@ -338,23 +354,13 @@ def shared_max(problem, lo, hi, *, gap=1e-2, tiny=1e-12, work=DEFAULT_WORK, max_
     reason, last = "", t0
     chunk = None if max_seconds is None else _CHUNK
     while s.seq.size:
-        if s.above():
-            reason = "above threshold"
-            break
-        if s.work >= work:
-            reason = "work budget"
-            break
-        if s.past_deadline():
-            reason = "time cap"
+        reason = s.stop_reason(work)
+        if reason:
             break
         now = clock()
         if progress is not None and now - last > 0.25:
             last = now
-            # the bracket of what is sought: the max over the rows when only it is asked for
-            # (its attained end is the largest row's), else the range over every row's bracket
-            low = np.max(s.best) if s.max_only else np.min(s.best)
-            progress(dict(lower=float(low), upper=float(np.max(s.upper())), cells=s.work,
-                          elapsed=now - t0, open=int(s.seq.size)))
+            progress(s.progress_info(now - t0))
         if s.step(min(batch, s.seq.size, max(1, (work - s.work) // 2)), chunk):
             reason = "time cap"
             break
