@@ -309,10 +309,10 @@ class _Rounds:
     at the same margin with the points found; an undecided one ends them.
     """
 
-    def __init__(self, run, rho_req, slack, k_sup, structured, work):
+    def __init__(self, run, rho_req, slack, k_sup, structured, work, S):
         self.run, self.rho_req, self.slack, self.k_sup = run, rho_req, slack, k_sup
         self.structured, self.work = structured, work
-        self.i, self.count, self.done, self.S = 0, 0, False, None
+        self.i, self.count, self.done, self.S = 0, 0, False, S
         # only margins above the gap: one at the gap asks the search to resolve the ratio to the gap,
         # where the brackets stop (puma560 at --gap 0.05: 0.1 passes in 8069 cells, 0.05 not in 12000)
         self.margins = [m for m in ROUND_MARGINS if m > run.gap] or [ROUND_MARGINS[0]]
@@ -323,14 +323,15 @@ class _Rounds:
         """bool: whether another round is to be played."""
         return not self.done and self.i < len(self.margins)
 
-    def play(self, S, sampler):
-        """Play a round from the points ``S``: a fail Check when no finite rho exists, else None.
+    def play(self, sampler):
+        """Play a round from the points so far (``S``, grown here): a fail Check when no finite rho
+        exists, else None.
 
         A margin no rho meets on the points (the LP infeasible) is passed over for the next one,
         without a certified search.
         """
         run, margin, rnd = self.run, self.margins[self.i], self.count
-        lp, S, iters = float_exchange(S, sampler, 1.0 / (1.0 + margin))
+        lp, S, iters = float_exchange(self.S, sampler, 1.0 / (1.0 + margin))
         self.S = S
         plain = pointwise_lp(S.a, S.B)
         if not plain.feasible:
@@ -397,12 +398,11 @@ def pointwise_form(run, rho_req, rho_d, slack, k_sup, ab, structured=None):
     S, sampler = _PointSet(X0, *lp_terms(ab, X0, beta)), RatioSampler(ab, beta, lo, hi)
     work = max(1, int(ROUND_WORK_SHARE * run.limits.work)) * (result.design.n if structured is not None else 1)
     rho_req["pointwise_lower"] = None
-    rounds = _Rounds(run, rho_req, slack, k_sup, structured, work)
+    rounds = _Rounds(run, rho_req, slack, k_sup, structured, work, S)
     while rounds.next_margin() and rounds.count < MAX_ROUNDS and not run.limits.expired():
-        failed = rounds.play(S, sampler)
+        failed = rounds.play(sampler)
         if failed is not None:
             return failed
-        S = rounds.S
     if rounds.best is not None:
         cand, margin, size, b = rounds.best
         rho_req["pointwise"] = cand.tolist()
@@ -414,7 +414,7 @@ def pointwise_form(run, rho_req, rho_d, slack, k_sup, ab, structured=None):
     low = rho_req.get("pointwise_lower")
     least = "" if low is None else f" {np.round(low, 6).tolist()}"
     return Check("pointwise_form", "undecided", None, None, None,
-                 f"least rho on {len(S.X)} points{least} not certified after {rounds.count} rounds of at "
+                 f"least rho on {len(rounds.S.X)} points{least} not certified after {rounds.count} rounds of at "
                  f"most {work} cells each; last: {last}",
                  f"would help: more --work (each round's search gets {ROUND_WORK_SHARE:g} of it"
                  f"{', times n' if structured is not None else ''}) or --max-seconds; the form is reported, "
