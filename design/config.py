@@ -207,10 +207,14 @@ def _depth(obj, d=0):
 
 
 # Strings and comments of TOML text (triple-quoted first, so their quotes are not read as
-# single-line strings), then a chain of more than MAX_DEPTH dotted key segments.
+# single-line strings), then a chain of more than MAX_DEPTH dotted key segments. A chain starts
+# only where a run of key characters starts (the lookbehind), and a segment never gives back
+# characters (possessive ``++``: the next one must be a blank or a dot, outside the class anyway):
+# without both, a run of L key characters (a 20000-digit number) was retried from each of its
+# characters with backtracking, O(L^2): 5.3 s for 20000 digits. Now linear in the text.
 _TOML_STRINGS = re.compile(r'"""[\s\S]*?"""|\'\'\'[\s\S]*?\'\'\'|"(?:[^"\\\n]|\\.)*"|\'[^\'\n]*\'')
 _TOML_COMMENT = re.compile(r"#[^\n]*")
-_DEEP_DOTTED_KEY = re.compile(r"[A-Za-z0-9_-]+(?:[ \t]*\.[ \t]*[A-Za-z0-9_-]+){%d,}" % MAX_DEPTH)
+_DEEP_DOTTED_KEY = re.compile(r"(?<![A-Za-z0-9_-])[A-Za-z0-9_-]++(?:[ \t]*\.[ \t]*[A-Za-z0-9_-]++){%d,}" % MAX_DEPTH)
 
 
 def _deep_dotted_key(text):

@@ -1172,7 +1172,9 @@ def test_unhashable_trajectory_kind():
              "defaults.trajectory.kind", "must be 'trapezoid' or 'quintic'")
 
 
-@pytest.mark.parametrize("digits", [400, 5000])
+# 100000 digits: the check for deep dotted keys (run before parsing) is linear in the text; it
+# once retried a run of digits from each digit, 5.3 s at 20000 digits and minutes at 100000.
+@pytest.mark.parametrize("digits", [400, 5000, 100000])
 def test_huge_integers(digits):
     text = case_text("yuan-book-1988").replace("rho = 1000.0", "rho = 1" + "0" * digits)
     with pytest.raises(DesignError) as ei:
