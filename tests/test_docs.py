@@ -21,6 +21,7 @@ from dracon.cli import main
 from dracon.design.cases import case_names, load_case
 from dracon.design.config import loads_design, parse_design
 from dracon.errors import DesignError, DesignWarning
+from dracon.reports import figures
 from dracon.simulate import SimOptions
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -320,8 +321,19 @@ def test_docs_command_prints_what_is_shown(command, shown, tmp_path, monkeypatch
     # The stages answer from the session's memo (tests/conftest.py): the
     # tutorial's v2 is verified once for its command and its Python example.
     monkeypatch.chdir(ROOT)
+    # `dracon simulate ... --out figures/`: the CLI hands the run to write_figures with that
+    # directory (checked below), as in tests/test_readme.py; the drawing itself (about 1.4 s of CPU
+    # for nine figures, SVG and PNG) is tests/test_simulate.py::test_write_figures's, and the
+    # report's figures are drawn by the reports' own commands here and in tests/test_report.py.
+    drawn = []
+    monkeypatch.setattr(figures, "write_figures", lambda res, out: drawn.append((res, out)) or [])
     got, expected, real = dracon_docs.run_shown(command, tmp_path / "figures")
     assert got == expected, command
+    if " simulate " in f" {command} " and "--out figures/" in command:
+        (res, out), = drawn
+        assert out == str(tmp_path / "figures") and res.design_result.design.name == command.split()[2].split("/")[-1][:-5]
+    else:
+        assert drawn == []
     # `python docs/_ext/dracon_docs.py --refresh docs/tutorial.md` rewrites outputs that changed.
     assert dracon_docs.shown_in(shown, real), f"not in the output of {command!r}:\n" + "\n".join(shown) + \
         "\n--- real output:\n" + "\n".join(real)

@@ -39,8 +39,7 @@ def test_use_lines_run(line, tmp_path, capsys, monkeypatch, shared_stages):
     # `--out figures/`: the CLI hands the run to write_figures with that directory (checked
     # below); the drawing itself (about 1.5 s of CPU for the paper's nine figures, SVG and
     # PNG) is not repeated here: tests/test_simulate.py::test_write_figures draws the paper's
-    # figures and checks them, and tests/test_docs.py's `dracon simulate
-    # docs/tutorial/my-arm-v2.toml --out figures/` writes them through the CLI end to end.
+    # figures and checks them (tests/test_docs.py checks the tutorial's `--out figures/` alike).
     drawn = []
     monkeypatch.setattr(figures, "write_figures", lambda res, out: drawn.append((res, out)) or [])
     status = main(argv)
