@@ -103,7 +103,7 @@ class _V:
             return None
         for k in obj:
             if k not in allowed:
-                self.err(f"{path}.{k}" if path else k, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+                self.err(f"{path}.{_key(k)}" if path else _key(k), f"unknown key (allowed: {', '.join(sorted(allowed))})")
         for k in required:
             if k not in obj:
                 self.err(f"{path}.{k}" if path else k, "missing")
@@ -194,6 +194,18 @@ def _any_none(*xs):
 def _show(v):
     s = repr(v)
     return s if len(s) <= 60 else s[:57] + "..."
+
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]{1,60}")
+
+
+def _key(k):
+    """An unknown key as the error names it: a bare key of at most 60 characters as it is, any
+    other (longer, or quoted in the file with blanks, quotes or control characters) as its
+    shortened repr, so that no message grows with the key or writes escape codes to a terminal."""
+    if _BARE_KEY.fullmatch(k):
+        return k
+    return f"{_show(k)} ({len(k)} characters)" if len(k) > 60 else _show(k)
 
 
 def _depth(obj, d=0):

@@ -314,6 +314,20 @@ def test_defaults_must_be_a_table_of_joint_keys():
     find(problems(set_in(yuan_design(), "defaults", 5)), "defaults", "must be a table", "got 5")
 
 
+def test_an_unknown_key_is_named_short_and_escaped():
+    # A bare key of up to 60 characters as it is; a longer one by its first characters and its
+    # length (the message does not grow with it); a quoted one with a control character by its
+    # repr (no escape code reaches the terminal).
+    raw = yuan_design()
+    raw["defaults"]["k" * 100000] = 1.0
+    (p,) = [p for p in problems(raw) if "unknown key" in p]
+    assert p.startswith("defaults.'kkkk") and "(100000 characters): unknown key" in p and len(p) < 300
+    raw = yuan_design()
+    raw["defaults"]["\x1b[31mred"] = 1.0
+    (p,) = [p for p in problems(raw) if "unknown key" in p]
+    assert p.startswith("defaults.'\\x1b[31mred': unknown key") and "\x1b" not in p
+
+
 JOINT_KEYS = ["reference", "Q", "rho", "delta", "alpha", "position", "velocity", "trajectory"]
 
 
@@ -434,7 +448,8 @@ def test_unknown_key_with_code_in_its_name(tmp_path):
     raw = planar_design()
     raw[key] = 1
     probs = problems(raw)
-    find(probs, key, "unknown key")
+    # Named by its repr, shortened (it is longer than 60 characters).
+    find(probs, f"{repr(key)[:57]}... ({len(key)} characters)", "unknown key")
     assert not marker.exists()
 
 
