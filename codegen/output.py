@@ -17,6 +17,7 @@ from pathlib import Path
 
 from dracon.codegen.sources import MANIFEST
 from dracon.errors import DesignError
+from dracon.writable import folder_problem, write_problem
 
 __all__ = ["write_files", "check_out_dir", "existing_hash"]
 
@@ -63,6 +64,12 @@ def check_out_dir(out):
         elif any(path.iterdir()) and not (path / MANIFEST).is_file():
             problems.append(f"--out: {out} is a non-empty directory without {MANIFEST} "
                             f"(not written by dracon codegen); refusing to replace its files")
+    # The files are written beside the directory first (then renamed into place): its folder must
+    # take a new entry, whatever the permission bits say (root on /proc, a read-only mount).
+    if not problems:
+        problem = folder_problem(_ancestor(path), "--out")
+        if problem is not None:
+            problems.append(problem)
     if problems:
         raise DesignError(problems)
     return path
@@ -119,6 +126,15 @@ def write_files(files, out, digest):
     if path.is_dir() and existing_hash(path) == digest and sorted(p.name for p in path.iterdir()) == sorted(files):
         if all((path / name).read_text() == text for name, text in files.items()):
             return path, False
+    try:
+        _replace_with(files, path)
+    except OSError as exc:
+        raise DesignError([write_problem(path, "--out", exc)]) from None
+    return path, True
+
+
+def _replace_with(files, path):
+    """Write ``files`` into a new directory beside ``path``, then rename it to ``path`` (OSError passes)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
     try:
@@ -142,4 +158,3 @@ def write_files(files, out, digest):
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return path, True

@@ -69,7 +69,8 @@ from .law import W0_HOLDING
 from .robot import DHLink, Drive, PlanarLink, PointMass, dh_chain, planar_chain
 from .trajectory import Quintic, TrajectoryError, Trapezoid
 
-__all__ = ["Design", "JointDesign", "Claims", "load_design", "loads_design", "parse_design", "MAX_FILE_BYTES"]
+__all__ = ["Design", "JointDesign", "Claims", "load_design", "loads_design", "parse_design", "MAX_FILE_BYTES",
+           "MAX_MAGNITUDE"]
 
 MAX_FILE_BYTES = 1 << 20
 MAX_DEPTH = 8
@@ -84,6 +85,10 @@ _C_KEYWORDS = frozenset(
     _Bool _Complex _Imaginary main errno assert""".split()
 )
 
+
+# Every number of a design file has a magnitude of at most this (the validator's num; its
+# messages write it "1e12").
+MAX_MAGNITUDE = 1e12
 
 # --------------------------------------------------------------------------
 # A small collecting validator.
@@ -121,8 +126,8 @@ class _V:
         if not math.isfinite(v):
             self.err(path, f"must be finite, got {v}")
             return None
-        if abs(v) > 1e12:
-            self.err(path, f"magnitude must be <= 1e12, got {v:g}")
+        if abs(v) > MAX_MAGNITUDE:
+            self.err(path, f"magnitude must be <= 1e12, got {v:g}")  # MAX_MAGNITUDE
             return None
         if lo is not None and (v <= lo if lo_strict else v < lo):
             self.err(path, f"must be {'>' if lo_strict else '>='} {lo:g}, got {v:g}")

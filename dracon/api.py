@@ -316,8 +316,13 @@ def propose(source=None, *, file=None, case=None, margin=0.05, progress=None, wr
     from dracon.verify.operating import operating_set
     from dracon.verify.propose import propose as _propose
 
-    if not (isinstance(margin, (int, float)) and 0 <= margin <= 1):
-        raise DesignError([f"margin: must be in [0, 1], got {margin!r}"])
+    from dracon.tune import write_path_problems
+
+    problems = [] if isinstance(margin, (int, float)) and 0 <= margin <= 1 else [
+        f"margin: must be in [0, 1], got {margin!r}"]
+    problems += [] if write is None else write_path_problems(write)  # before the search, not after it
+    if problems:
+        raise DesignError(problems)
     result = design(source, file=file, case=case)
     prop = _propose(result, operating_set(result.design), margin=margin, progress=progress)
     if write is not None and prop.feasible:
@@ -519,18 +524,18 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     from dataclasses import replace
 
     from dracon.design.drive_model import DriveModel
-    from dracon.tune import tune as _tune, tune_problems, with_w0, write_tuned
+    from dracon.tune import tune as _tune, tune_problems, with_w0, write_path_problems, write_tuned
     given = _resolve(source, file, case)
     d = given.design if isinstance(given, DesignResult) else given
     if isinstance(drive, dict):
         drive = DriveModel(**drive)
     period = d.simulate.get("period", 1e-3) if period is None else period
-    if payload is None:
-        payload = (d.simulate.get("payload", 0.0),) * 2
+    payload = (d.simulate.get("payload", 0.0),) * 2 if payload is None else payload
     problems = tune_problems(d, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin,
                              explore, polish, torque_baseline, ridge, w0)
     if drive is not None and not isinstance(drive, DriveModel):
         problems.append(f"drive: must be a DriveModel or a dict of its fields, got {type(drive).__name__}")
+    problems += [] if write is None else write_path_problems(write)  # before the search, not after it
     if problems:
         raise DesignError(problems)
     if drive is not None:

@@ -19,6 +19,7 @@ from pathlib import Path
 import matplotlib
 
 from dracon.errors import DesignError
+from dracon.writable import folder_problem, write_problem
 from dracon.codegen.emit import CodegenError
 from dracon.results import Result, jsonable, to_json
 
@@ -89,6 +90,10 @@ def _check_out(out, force):
         raise DesignError([f"out: {out} exists and holds other files; give --force to replace it"])
     if not out.parent.is_dir():
         raise DesignError([f"out: the parent directory {out.parent} does not exist"])
+    # The report is written beside ``out`` first, then renamed into place.
+    problem = folder_problem(out.parent, "out")
+    if problem is not None:
+        raise DesignError([problem])
 
 
 def _draw(pipeline):
@@ -157,6 +162,14 @@ def _relocated(pipeline, tmp, out):
         return pipeline  # not computed here (given, or failed): left as it is
     moved = StageOutcome("codegen", "ok", replace(cg, out=out / CODEGEN_SUBDIR))
     return Pipeline({**pipeline.outcomes, "codegen": moved})
+
+
+def _written(write, out, *args):
+    """``write(*args)``; an OSError of it (disk full, a folder gone) is the DesignError that names ``out``."""
+    try:
+        write(*args)
+    except OSError as exc:
+        raise DesignError([write_problem(out, "out", exc)]) from None
 
 
 def _move_into_place(tmp, out):
@@ -234,12 +247,12 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
         progress.start("write")
         measured = _measure(pipeline, tmp / CODEGEN_SUBDIR, progress)
         doc, results = assemble(pipeline, figs, timestamp(), design.name, measured)
-        _write(tmp, doc, results, figs)
+        _written(_write, out, tmp, doc, results, figs)
         if pdf:
             print_pdf(chromium, tmp / "report.html", tmp / "report.pdf")
         progress.done("write")
         files = tuple(sorted(str(p.relative_to(tmp)) for p in tmp.rglob("*") if p.is_file()))
-        _move_into_place(tmp, out)
+        _written(_move_into_place, out, tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

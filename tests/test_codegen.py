@@ -260,7 +260,7 @@ def test_failed_write_leaves_previous_set(tmp_path, gen, gen_float, monkeypatch)
 
     original = Path.write_text
     monkeypatch.setattr(Path, "write_text", failing_write)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(DesignError, match=r"--out: cannot write .*: disk full"):  # named, not a raw OSError
         write_files(gen_float.files, out, gen_float.hash)
     monkeypatch.undo()
     assert {p.name: p.read_text() for p in out.iterdir()} == before

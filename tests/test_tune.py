@@ -105,6 +105,30 @@ def test_candidate_reuses_the_model_and_equals_a_fresh_design(paper):
         assert np.array_equal(a.K_x, b.K_x) and a.K_b == b.K_b and np.array_equal(a.P, b.P)
 
 
+def test_file_limits_agree_with_the_design_file_validator(paper):
+    # A candidate whose design a file cannot hold is left out of the search (the paper's arm at
+    # w = 400 rad/s and integral gain 1 has alpha = integral w^3 / (beta^2 p12) = 8.3e12 at the
+    # shoulder). file_limits names the same field the file validator refuses in the written text
+    # (write_design validates it so before writing), and finds nothing where the text loads.
+    from dracon.design.config import loads_design
+    from dracon.tune.evaluate import file_limits
+    from dracon.tune.writer import design_toml
+
+    for w, integral, bad in ((40.0, 0.1, False), (400.0, 0.1, False), (400.0, 1.0, True)):
+        knobs = Knobs((w, w), (1.0, 1.0), (0.3, 0.3), (integral, integral))
+        c = candidate_result(paper, BETA, knobs, np.array([2e7, 1e7]))
+        over = file_limits(c)
+        alpha = [integral_alpha(g, integral, w) for g in c.joints]
+        assert bool(over) == bad == (max(alpha) > 1e12)
+        if not bad:
+            loads_design(design_toml(c))
+            continue
+        assert over[0].startswith("joints[0].alpha = ")
+        with pytest.raises(DesignError) as info:
+            loads_design(design_toml(c))  # what write_design checks before writing
+        assert any(p.startswith("joints[0].alpha: magnitude must be <= 1e12") for p in info.value.problems)
+
+
 def test_coarse_grid_reaches_down_at_short_periods():
     from dracon.tune.search import W_FLOOR, W_GRID, w_grid
 

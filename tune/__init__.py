@@ -11,8 +11,8 @@ from .candidate import Knobs, candidate_result
 from .evaluate import CornerRun, Evaluation, Evaluator, TuneSpec
 from .result import TuneResult
 from .tuning import certify, tune, tune_problems, with_w0, write_tuned
-from .writer import design_toml, write_design, write_proposal
+from .writer import design_toml, write_design, write_path_problems, write_proposal
 
 __all__ = ["tune", "TuneSpec", "TuneResult", "Evaluation", "CornerRun", "Evaluator", "Knobs",
            "candidate_result", "certify", "tune_problems", "with_w0", "write_tuned", "design_toml", "write_design",
-           "write_proposal"]
+           "write_proposal", "write_path_problems"]

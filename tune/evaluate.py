@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from dracon.design.config import MAX_MAGNITUDE
 from dracon.design.split import sup_norm_E
 from dracon.errors import DraconError
 from dracon.results import Result, jsonable
@@ -35,7 +36,7 @@ from dracon.verify.propose import rho_on_points
 
 from .candidate import candidate_result
 
-__all__ = ["TuneSpec", "CornerRun", "Evaluation", "Evaluator", "with_beta", "corners"]
+__all__ = ["TuneSpec", "CornerRun", "Evaluation", "Evaluator", "with_beta", "corners", "file_limits"]
 
 
 @dataclass(frozen=True)
@@ -239,6 +240,37 @@ def with_beta(base, beta):
                    matching=sup_norm_E(base.dynamics, beta, q_lo, q_hi))
 
 
+def file_limits(dr):
+    """The values of a candidate's design a design file could not hold, as ``"joints[i].key = value"``.
+
+    The knobs set each joint's reference model, Q, rho, delta and alpha; a design file holds only
+    finite numbers of magnitude at most :data:`dracon.design.config.MAX_MAGNITUDE`, rho, delta and
+    alpha > 0. alpha = integral w^3 / (beta^2 p12) (:func:`dracon.tune.candidate.integral_alpha`)
+    passes that limit at high bandwidths and small beta (the paper's arm, w near 400 rad/s).
+
+    Parameters
+    ----------
+    dr : DesignResult
+
+    Returns
+    -------
+    list of str
+        Empty when every value fits.
+    """
+    out = []
+    for i, j in enumerate(dr.design.joints):
+        ref = j.reference
+        values = [("rho", j.rho, True), ("delta", j.delta, True), ("alpha", j.alpha, True),
+                  ("reference.a1", ref.a1, False), ("reference.a2", ref.a2, False),
+                  ("reference.beta_m", ref.beta_m, False)]
+        values += [(f"Q[{a}][{b}]", j.Q[a][b], False) for a in range(2) for b in range(2)]
+        for key, x, positive in values:
+            x = float(x)
+            if not (math.isfinite(x) and abs(x) <= MAX_MAGNITUDE and (x > 0 or not positive)):
+                out.append(f"joints[{i}].{key} = {x:.6g}")
+    return out
+
+
 class Evaluator:
     """Simulates and checks candidates, sharing one design derivation.
 
@@ -258,6 +290,8 @@ class Evaluator:
         self.corners = corners(spec)
         self._plants = {}
         self._rho = {}
+        # knobs key -> the first value beyond a design file's limits (those candidates are left out)
+        self.unwritable = {}
         self._sim = dict(base.design.simulate)
         for k in ("payload", "mass_scale", "period", "baselines"):
             self._sim.pop(k, None)
@@ -286,11 +320,18 @@ class Evaluator:
         return self._rho[key]
 
     def result(self, knobs, rho=None):
-        """DesignResult of ``knobs`` (rho from :meth:`rho` unless given), or None without a finite rho."""
+        """DesignResult of ``knobs`` (rho from :meth:`rho` unless given), or None without a finite rho
+        or when a value of the design could not be written to a design file (see :func:`file_limits`;
+        counted in :attr:`unwritable`)."""
         rho = self.rho(knobs) if rho is None else rho
         if rho is None:
             return None
-        return candidate_result(self.base, self.base.beta, knobs, rho)
+        dr = candidate_result(self.base, self.base.beta, knobs, rho)
+        over = file_limits(dr)
+        if over:
+            self.unwritable[knobs.key()] = over[0]
+            return None
+        return dr
 
     def limit(self, corner):
         """Per joint torque limit at ``corner`` (the tighter of the absolute and relative ones), or None."""

@@ -159,6 +159,15 @@ def _message(met, chosen, evals, spec):
             f"torque demand {[round(p, 1) for p in chosen.peak_torque]} N m; {within}")
 
 
+def _unwritable_note(ev):
+    """What the search left out because a design file could not hold the candidate's values ("" if none)."""
+    if not ev.unwritable:
+        return ""
+    first = next(iter(ev.unwritable.values()))
+    return (f"; {len(ev.unwritable)} candidate(s) left out: a value of their design is beyond what a design "
+            f"file holds (finite, magnitude <= 1e12; rho, delta, alpha > 0), first {first}")
+
+
 def _velocity_noise(ev, dr, fin):
     """Finding: the chosen design at its binding corner with the drive's velocity estimate and with the true one.
 
@@ -292,7 +301,8 @@ def tune(result, spec, *, margin=0.05, progress=None, certify_seconds=CERTIFY_SE
     noise = _velocity_noise(ev, dr, fin) if dr is not None else None
     return TuneResult(result.design.name, spec, met, fin, dr, np.asarray(beta), base_peak, off, closing, cert,
                       evals, front, front_b, found + ((noise,) if noise is not None else ()),
-                      _message(met, fin, evals, spec) + ("" if fin is not None else f"; design helper: {prop.message}"),
+                      _message(met, fin, evals, spec) + ("" if fin is not None else f"; design helper: {prop.message}")
+                      + _unwritable_note(ev),
                       time.perf_counter() - t0, search={"explore": int(explore), "polish": int(polish),
                                                               "ridge": int(ridge)})
 

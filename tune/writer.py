@@ -23,8 +23,10 @@ from dracon.design.cases import case_names, case_text
 from dracon.design.config import loads_design
 from dracon.design.drive_model import DRIVE_KEYS, DriveModel
 from dracon.errors import DesignError
+from dracon.writable import folder_problem, write_problem
 
-__all__ = ["source_text", "design_toml", "write_design", "write_proposal", "JOINT_KEYS", "GAIN_CLAIMS"]
+__all__ = ["source_text", "design_toml", "write_design", "write_proposal", "write_path_problems", "JOINT_KEYS",
+           "GAIN_CLAIMS"]
 
 # What the tuner and the helper set per joint (moved out of [defaults]); w0 is written only when not 0.
 JOINT_KEYS = ("reference", "Q", "rho", "delta", "alpha", "w0")
@@ -228,12 +230,22 @@ def write_design(result, path, **kw):
     """
     out = Path(path)
     folder = out.resolve().parent
-    if not folder.is_dir():
-        raise DesignError([f"write: folder {str(folder)!r} does not exist"])
+    problems = write_path_problems(out)
+    if problems:
+        raise DesignError(problems)
     if out.is_file() and "text" not in kw and _same_design(out, result.design):
         kw["text"], kw["base_dir"] = out.read_text(encoding="utf-8"), folder
     text = design_toml(result, out_dir=folder, **kw)
     loads_design(text, str(out), folder)  # raises DesignError: nothing written
+    try:
+        _replace_file(folder, out, text)
+    except OSError as exc:
+        raise DesignError([write_problem(out, "write", exc)]) from None
+    return out
+
+
+def _replace_file(folder, out, text):
+    """``text`` into a new file in ``folder``, then renamed to ``out`` (OSError passes, nothing left)."""
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{out.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
@@ -243,7 +255,31 @@ def write_design(result, path, **kw):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
-    return out
+
+
+def write_path_problems(path):
+    """Why a design file cannot be written at ``path`` (``write: ...``): an empty list when it can.
+
+    Checked by :func:`write_design` and, with the other parameters and before any search, by
+    ``api.propose`` and ``api.tune`` given ``write``: the folder must exist and take a new file
+    (:func:`dracon.writable.folder_problem`), and ``path`` must not be a directory.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    list of str
+    """
+    out = Path(path)
+    folder = out.resolve().parent
+    if not folder.is_dir():
+        return [f"write: folder {str(folder)!r} does not exist"]
+    if out.is_dir():
+        return [f"write: {str(out)!r} is a directory"]
+    problem = folder_problem(folder, "write")
+    return [] if problem is None else [problem]
 
 
 def write_proposal(result, proposal, path):
