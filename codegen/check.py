@@ -68,7 +68,7 @@ def check(design_result, generated, target="host", *, count=10000, seed=0, loop=
     turns that off).
     """
     if target not in TARGETS:
-        raise DesignError([f"--target: must be one of {', '.join(TARGETS)}, got {target!r}"])
+        raise DesignError([f"target: must be one of {', '.join(TARGETS)}, got {target!r}"])
     require(*tools_for(target))
     with tempfile.TemporaryDirectory(prefix="dracon-codegen-") as tmp:
         b = Build(design_result, generated, tmp)

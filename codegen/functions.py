@@ -163,7 +163,7 @@ def controller_functions(design_result, period=None):
     problems = []
     if isinstance(period, bool) or not isinstance(period, (int, float)) or not (
             math.isfinite(period) and 0 < period <= 10):
-        problems.append(f"--period: must be a number of seconds in (0, 10], got {period!r}")
+        problems.append(f"period: must be a number of seconds in (0, 10], got {period!r}")
     for i, jd in enumerate(d.joints):
         bad = check_identifier(f"joints[{i}].name", jd.name)
         if bad:

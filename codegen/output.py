@@ -47,27 +47,29 @@ def check_out_dir(out):
         writable, or it is a non-empty directory dracon did not write.
     """
     if out is None or str(out) == "":
-        raise DesignError(["--out: an output directory is required"])
+        raise DesignError(["out: an output directory is required"])
+    if not isinstance(out, (str, os.PathLike)):
+        raise DesignError([f"out: must be a path (str or Path), got {type(out).__name__}"])
     path = Path(os.path.abspath(os.fspath(out)))
     problems = []
     if path.is_symlink():
-        problems.append(f"--out: {out} is a symbolic link; give the directory itself")
+        problems.append(f"out: {out} is a symbolic link; give the directory itself")
     elif path.exists() and not path.is_dir():
-        problems.append(f"--out: {out} exists and is not a directory")
+        problems.append(f"out: {out} exists and is not a directory")
     elif not _ancestor(path).is_dir():
-        problems.append(f"--out: {_ancestor(path)} exists and is not a directory")
+        problems.append(f"out: {_ancestor(path)} exists and is not a directory")
     elif not os.access(_ancestor(path), os.W_OK | os.X_OK):
-        problems.append(f"--out: the directory {_ancestor(path)} is not writable")
+        problems.append(f"out: the directory {_ancestor(path)} is not writable")
     elif path.is_dir():
         if not os.access(path, os.W_OK | os.X_OK):
-            problems.append(f"--out: {out} is not writable")
+            problems.append(f"out: {out} is not writable")
         elif any(path.iterdir()) and not (path / MANIFEST).is_file():
-            problems.append(f"--out: {out} is a non-empty directory without {MANIFEST} "
+            problems.append(f"out: {out} is a non-empty directory without {MANIFEST} "
                             f"(not written by dracon codegen); refusing to replace its files")
     # The files are written beside the directory first (then renamed into place): its folder must
     # take a new entry, whatever the permission bits say (root on /proc, a read-only mount).
     if not problems:
-        problem = folder_problem(_ancestor(path), "--out")
+        problem = folder_problem(_ancestor(path), "out")
         if problem is not None:
             problems.append(problem)
     if problems:
@@ -129,7 +131,7 @@ def write_files(files, out, digest):
     try:
         _replace_with(files, path)
     except OSError as exc:
-        raise DesignError([write_problem(path, "--out", exc)]) from None
+        raise DesignError([write_problem(path, "out", exc)]) from None
     return path, True
 
 

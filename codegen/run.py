@@ -95,9 +95,9 @@ def codegen(design_result, out, *, precision="double", period=None, run_check=Fa
     """
     problems = []
     if precision not in ("double", "float"):
-        problems.append(f"--precision: must be 'double' or 'float', got {precision!r}")
+        problems.append(f"precision: must be 'double' or 'float', got {precision!r}")
     if target not in TARGETS:
-        problems.append(f"--target: must be one of {', '.join(TARGETS)}, got {target!r}")
+        problems.append(f"target: must be one of {', '.join(TARGETS)}, got {target!r}")
     try:
         check_out_dir(out)
     except DesignError as exc:

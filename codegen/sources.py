@@ -122,7 +122,7 @@ def generate(design_result, precision="double", period=None):
         Bad precision, period or names.
     """
     if precision not in ("double", "float"):
-        raise DesignError([f"--precision: must be 'double' or 'float', got {precision!r}"])
+        raise DesignError([f"precision: must be 'double' or 'float', got {precision!r}"])
     fns = controller_functions(design_result, period)
     p, real = fns.prefix, f"{fns.prefix}_real"
     steps = [kernel(f, f"{p}_j{k + 1}_law_kernel", real, precision) for k, f in enumerate(fns.steps)]

@@ -70,7 +70,7 @@ def require(*tools):
     """Raise DesignError naming every tool of ``tools`` that is not on PATH."""
     missing = [t for t in tools if not have(t)]
     if missing:
-        raise DesignError([f"--check: {t} not found on PATH (Debian package: {PACKAGES.get(t, t)})"
+        raise DesignError([f"check: {t} not found on PATH (Debian package: {PACKAGES.get(t, t)})"
                            for t in missing])
 
 

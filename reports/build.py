@@ -10,6 +10,7 @@ when asked, ``report.pdf``.
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import tempfile
@@ -231,6 +232,8 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
     given, carried = given_stages(given)
     if carried is not None and (source is None or source is carried.design):
         source = carried
+    if out is not None and not isinstance(out, (str, os.PathLike)):
+        raise DesignError([f"out: must be a path (str or Path), got {type(out).__name__}"])
     design = api.load(source)
     out = Path(out if out is not None else default_out(design.name)).absolute()
     _check_out(out, force)

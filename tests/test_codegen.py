@@ -178,10 +178,11 @@ def test_whitelist_rejects_unknown_constructs():
 
 
 def test_bad_options(paper):
-    with pytest.raises(DesignError, match="--precision"):
+    # The API names its parameters (the CLI shows them as its flags: test_cli_bad_input_exit_2).
+    with pytest.raises(DesignError, match="^invalid input: 1 problem\\(s\\)\n  - precision: "):
         generate(paper, "long double")
     for period in (0.0, -1e-3, float("nan"), float("inf"), True, "1e-3"):
-        with pytest.raises(DesignError, match="--period"):
+        with pytest.raises(DesignError, match="\n  - period: must be a number of seconds"):
             generate(paper, "double", period=period)
 
 
@@ -260,7 +261,7 @@ def test_failed_write_leaves_previous_set(tmp_path, gen, gen_float, monkeypatch)
 
     original = Path.write_text
     monkeypatch.setattr(Path, "write_text", failing_write)
-    with pytest.raises(DesignError, match=r"--out: cannot write .*: disk full"):  # named, not a raw OSError
+    with pytest.raises(DesignError, match=r"out: cannot write .*: disk full"):  # named, not a raw OSError
         write_files(gen_float.files, out, gen_float.hash)
     monkeypatch.undo()
     assert {p.name: p.read_text() for p in out.iterdir()} == before

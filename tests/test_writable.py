@@ -84,3 +84,9 @@ def test_the_output_is_one_problem_among_the_others():
     with pytest.raises(DesignError) as info:
         api.propose(case="yuan-book-1988", margin=2.0, write="/proc/dracon.toml")
     assert [p.split(":")[0] for p in info.value.problems] == ["margin", "write"]
+
+
+@pytest.mark.parametrize("stage", ["report", "codegen"])
+def test_an_output_that_is_not_a_path_is_named(stage, paper_design):
+    with pytest.raises(DesignError, match=r"^invalid input: 1 problem\(s\)\n  - out: must be a path \(str or Path\), got int$"):
+        getattr(api, stage)(paper_design, out=5)
