@@ -413,8 +413,18 @@ def _reachable(address, timeout):
     from urllib.parse import urlsplit
 
     u = urlsplit(address if "://" in address else f"tcp://{address}")
-    if u.scheme != "tcp" or u.hostname is None or u.port is None:
+    if u.scheme != "tcp":
         return  # another protocol (tls://, inproc://...): let Dask try
+    try:
+        port = u.port  # ValueError when it is not a number in 0..65535
+    except ValueError as exc:
+        port = exc
+    if u.hostname is None or not isinstance(port, int):
+        # Refused here: Dask's Client would fail too, then leave a half-made client whose
+        # clean-up prints a traceback at exit.
+        why = f": {port}" if isinstance(port, ValueError) else ""
+        raise ConnectionError(f"scheduler: {address!r} is not a scheduler address: expected tcp://HOST:PORT "
+                              f"(or HOST:PORT){why}")
     try:
         socket.create_connection((u.hostname, u.port), timeout=timeout).close()
     except OSError as exc:
