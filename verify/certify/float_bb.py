@@ -65,6 +65,12 @@ def _components(ms, absolute):
     return k, s, k.tolist(), s.tolist()
 
 
+@functools.lru_cache(maxsize=64)
+def _minus_inf(k):
+    """np.full(k, -inf), read only (copied where written)."""
+    return _read_only(np.full(k, -_INF))
+
+
 @functools.lru_cache(maxsize=None)
 def _all_kept(k):
     """np.ones(k, dtype=bool), read only (the keep field of a small batch; nothing writes into it)."""
@@ -165,7 +171,8 @@ class FloatBackend:
         of enclosing every point, bit for bit.
         """
         j0 = int(g.argmax())  # the first NaN if there is one (then NaN counts as +inf)
-        if g[j0] != g[j0]:
+        nan = g[j0] != g[j0]
+        if nan:
             j0 = int(np.where(np.isnan(g), _INF, g).argmax())
         ms = len(self.sel)
         if ms == 1 and float_scalar.supported(self.kern.val):
@@ -180,14 +187,19 @@ class FloatBackend:
         else:
             lo0, hi0 = self._enclose(P[j0:j0 + 1])
             v0 = self._objective_lower(lo0, hi0)[0]
-        idx = np.nonzero(~(g < v0))[0]  # in P's order; NaN keeps its point
-        vals = np.full(P.shape[0], -_INF)
-        if idx.size == 1 and idx[0] == j0:
+        if not nan and v0 == v0:  # no NaN in g or v0: ~(g < v0) is g >= v0
+            keep = g >= v0
+            only = keep[j0] and np.count_nonzero(keep) == 1
+        else:
+            keep, only = ~(g < v0), False  # NaN keeps its point
+        vals = _minus_inf(P.shape[0]).copy()
+        if only:  # (np.nonzero(keep) is [j0])
             vals[j0] = v0
             if v0 > self._best_point[0]:  # _keep_best on the one point
                 self._best_point = (float(v0), P[j0].tobytes(), [a] if lo0 is None else lo0[0].copy(),
                                     [b] if hi0 is None else hi0[0].copy())
             return vals
+        idx = np.nonzero(keep)[0]  # in P's order
         plo, phi = self._enclose(P[idx])
         vals[idx] = self._objective_lower(plo, phi)
         self._keep_best(P[idx], vals[idx], plo, phi)

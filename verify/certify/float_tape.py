@@ -116,7 +116,6 @@ class Tape:
         #: affine evaluators' constants and schedules), keyed by their name
         self.memo = {}
 
-
     def run(self, zlo, zhi):
         """(n_out, k) enclosures ``lo``, ``hi`` from (n_in, k) input arrays.
 
@@ -422,6 +421,9 @@ class FloatFunction:
 
     def kernel(self, sel):
         """Compiled value and value+Jacobian tapes for outputs ``sel`` (cached)."""
+        kern = self._kernels.get(sel) if type(sel) is tuple else None  # (a tuple of ints: its own key)
+        if kern is not None:
+            return kern
         sel = tuple(int(s) for s in sel)
         if sel in self._kernels:
             return self._kernels[sel]

@@ -10,6 +10,7 @@ end is shared here; the arithmetic of the two engines stays independent.
 from __future__ import annotations
 
 import math
+import operator
 
 import casadi as ca
 
@@ -112,13 +113,16 @@ def select_outputs(fun, output):
 
 def check_box(fun, lo, hi):
     """The box corners as (n,) float arrays; ValueError unless finite with lo <= hi."""
-    lo = np.asarray(lo, dtype=float).reshape(-1)
-    hi = np.asarray(hi, dtype=float).reshape(-1)
+    # (n,) float64 arrays are taken as they are (what asarray and reshape would give)
+    if type(lo) is not np.ndarray or lo.ndim != 1 or lo.dtype != np.float64:
+        lo = np.asarray(lo, dtype=float).reshape(-1)
+    if type(hi) is not np.ndarray or hi.ndim != 1 or hi.dtype != np.float64:
+        hi = np.asarray(hi, dtype=float).reshape(-1)
     if lo.shape != (fun.n,) or hi.shape != (fun.n,):
         raise ValueError(f"lo and hi must have shape ({fun.n},)")
     a, b = lo.tolist(), hi.tolist()  # the checks in Python floats (the same tests)
-    if not all(math.isfinite(t) for t in a + b):
+    if not (all(map(math.isfinite, a)) and all(map(math.isfinite, b))):
         raise ValueError("box corners must be finite")
-    if any(p > q for p, q in zip(a, b)):
+    if any(map(operator.gt, a, b)):
         raise ValueError("need lo <= hi")
     return lo, hi
