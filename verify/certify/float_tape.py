@@ -116,6 +116,7 @@ class Tape:
         #: affine evaluators' constants and schedules), keyed by their name
         self.memo = {}
 
+
     def run(self, zlo, zhi):
         """(n_out, k) enclosures ``lo``, ``hi`` from (n_in, k) input arrays.
 
