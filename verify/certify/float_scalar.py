@@ -152,7 +152,7 @@ def _nonzero_ok(lo, hi):
 
 def _div(x, y):
     c, d = y
-    if not _nonzero_ok(c, d):
+    if not ((c > 0 or d < 0) and abs(c) < _INF and abs(d) < _INF):  # _nonzero_ok(c, d)
         return _NAN, _NAN
     a, b = x
     return _mul4(a / c, a / d, b / c, b / d)
@@ -256,7 +256,8 @@ def _trig_point(m, fn, pmax, pmin):
     f = float(fn(m))
     am = abs(m)
     g = _ENL * (1.0 + am)
-    return _clamp(_dnl(f), _upl(f), not am <= _TRIG_MAX, m - g, m + g, pmax, pmin)
+    d = abs(f) * _CL + _GL  # _dnl(f), _upl(f) written out
+    return _clamp(f - d, f + d, not am <= _TRIG_MAX, m - g, m + g, pmax, pmin)
 
 
 def _fmax(x, y):
@@ -421,6 +422,17 @@ def _node(c, v, e, nlo, nhi, A=None):
     return (c, v, e, lo if (lo > nlo or lo != lo) else nlo, hi if (hi < nhi or hi != hi) else nhi, A, R)
 
 
+def _node1(c, t, e, nlo, nhi):
+    """_node(c, [t], e, nlo, nhi) (one noise symbol: _absum([t]) is abs(t) * _S + _TINY), written out."""
+    A = abs(t) * _S + _TINY
+    R = (A + e) * _S + _TINY
+    lo = c - R
+    lo = lo - (abs(lo) + _RT) * _RC
+    hi = c + R
+    hi = hi + (abs(hi) + _RT) * _RC
+    return (c, [t], e, lo if (lo > nlo or lo != lo) else nlo, hi if (hi < nhi or hi != hi) else nhi, A, R)
+
+
 def _a_interval(nat):
     lo, hi = nat
     c = 0.5 * lo + 0.5 * hi
@@ -434,6 +446,9 @@ def _a_add(x, y):
     # _rnd4(abs(xc), abs(yc), xA, yA), _rd(xlo + ylo), _ru(xhi + yhi) written out
     e = ((xe + ye) + (((((abs(xc) * _E + abs(yc) * _E) + xA * _E) + yA * _E) * _S + _TINY) + _TINY)) * _S + _TINY
     lo, hi = xlo + ylo, xhi + yhi
+    if type(xv) is list and type(yv) is list and len(xv) == 1:
+        # one noise symbol: _vadd and _node(c, v, e, nlo, nhi) (its _absum) written out
+        return _node1(xc + yc, xv[0] + yv[0], e, lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC)
     return _node(xc + yc, _vadd(xv, yv), e, lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC)
 
 
@@ -443,6 +458,8 @@ def _a_sub(x, y):
     # _rnd4(abs(xc), abs(yc), xA, yA), _rd(xlo - yhi), _ru(xhi - ylo) written out
     e = ((xe + ye) + (((((abs(xc) * _E + abs(yc) * _E) + xA * _E) + yA * _E) * _S + _TINY) + _TINY)) * _S + _TINY
     lo, hi = xlo - yhi, xhi - ylo
+    if type(xv) is list and type(yv) is list and len(xv) == 1:  # as in _a_add
+        return _node1(xc - yc, xv[0] - yv[0], e, lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC)
     return _node(xc - yc, _vsub(xv, yv), e, lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC)
 
 
@@ -453,6 +470,8 @@ def _a_neg(x):
 
 def _a_twice(x):
     c, v, e, lo, hi, _, _ = x
+    if type(v) is list and len(v) == 1:  # _vscale written out
+        return _node1(2.0 * c, 2.0 * v[0], 2.0 * e, 2.0 * lo, 2.0 * hi)
     return _node(2.0 * c, _vscale(2.0, v), 2.0 * e, 2.0 * lo, 2.0 * hi)
 
 
@@ -495,7 +514,10 @@ def _a_divc(x, k):
 
 
 def _a_mul(x, y):
-    return _node(*_a_mul_parts(x, y))
+    c, v, e, nlo, nhi = _a_mul_parts(x, y)
+    if type(v) is list and len(v) == 1:
+        return _node1(c, v[0], e, nlo, nhi)
+    return _node(c, v, e, nlo, nhi)
 
 
 def _a_mul_parts(x, y):
@@ -700,6 +722,13 @@ def _a_input(zlo, zhi, a, n):
     lo, hi = zlo[a], zhi[a]
     if a >= n:
         return _a_interval((lo, hi))
+    if n == 1:  # _frame and _node written out
+        t = 0.5 * lo + 0.5 * hi
+        t = t if (t > lo or t != t) else lo
+        mid = t if (t < hi or t != t) else hi
+        p, q = hi - mid, mid - lo
+        r = p if (p > q or p != p) else q
+        return _node1(mid, (r + (abs(r) + _RT) * _RC) if hi > lo else 0.0, 0.0, lo, hi)
     mid, rad = _frame(lo, hi)
     v = [0.0] * n
     v[a] = rad if hi > lo else 0.0
@@ -831,7 +860,9 @@ def float_objective(tape, P, plo, absolute):
         return None
     k = P.shape[0]
     w = [None] * tape.nw
-    Z = list(P.T.copy()) + list(plo)  # parameters (and constants) as Python floats: numpy broadcasts them
+    # parameters (and constants) as Python floats: numpy broadcasts them (one box dimension: P's
+    # column is contiguous, taken as it is)
+    Z = ([P[:, 0]] if P.shape[1] == 1 else list(P.T.copy())) + list(plo)
     outs = [0.0] * tape.n_out
     with np.errstate(all="ignore"):
         for code, o, a, f in _float_program(tape):
@@ -883,7 +914,11 @@ class _Cell:
     __slots__ = ("c", "act", "yclo", "ychi", "Flo", "Fhi")
 
     def __init__(self, kern, lo, hi, plo, phi, n, centred, affine):
-        c = [_mn(_mx(0.5 * (a + b), a), b) for a, b in zip(lo, hi)]
+        c = []
+        for a, b in zip(lo, hi):  # _mn(_mx(0.5 * (a + b), a), b) written out
+            t = 0.5 * (a + b)
+            t = t if (t > a or t != t) else a
+            c.append(t if (t < b or t != t) else b)
         self.c = c
         self.act = [b - a > 0 for a, b in zip(lo, hi)]
         self.yclo, self.ychi = run_interval(kern.val, c + plo, c + phi)
@@ -907,8 +942,14 @@ def _mean_value_row(Flo, Fhi, fc, nat, lo, hi, c, active, row, ms, score):
     slo, shi = fc
     for i in range(n):
         if active[i]:
-            plo, phi = _mul((Jlo[i], Jhi[i]), (_rd(lo[i] - c[i]), _ru(hi[i] - c[i])))
-            slo, shi = _add((slo, shi), (plo, phi))
+            # _add((slo, shi), _mul((Jlo[i], Jhi[i]), (_rd(lo[i] - c[i]), _ru(hi[i] - c[i])))) written out
+            d0, d1, a, b = lo[i] - c[i], hi[i] - c[i], Jlo[i], Jhi[i]
+            d0 = d0 - (abs(d0) + _RT) * _RC
+            d1 = d1 + (abs(d1) + _RT) * _RC
+            plo, phi = _mul4(a * d0, a * d1, b * d0, b * d1)
+            slo, shi = slo + plo, shi + phi
+            slo = slo - (abs(slo) + _RT) * _RC
+            shi = shi + (abs(shi) + _RT) * _RC
     if jok and _isfinite(slo) and _isfinite(shi):
         blo, bhi = _mx(nlo, slo), _mn(nhi, shi)
     else:
