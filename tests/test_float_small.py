@@ -314,11 +314,11 @@ def test_seed_points_are_the_centre_corners_and_sample():
     from dracon.verify.certify.float_bb import FloatBackend
 
     rng = np.random.default_rng(3)
-    for n in (1, 3, 11):
+    for n, width in ((1, 1.0), (1, 0.0), (3, 1.0), (11, 1.0)):  # (one dimension: free, then fixed)
         F = _random_function(7, n=n, m=1)
         be = FloatBackend(F, (0,), False, True)
         lo = rng.normal(size=n)
-        hi = lo + np.abs(rng.normal(size=n)) * (np.arange(n) % 3 != 1)  # some dimensions fixed
+        hi = lo + width * np.abs(rng.normal(size=n)) * (np.arange(n) % 3 != 1)  # some dimensions fixed
         hints = rng.normal(size=(2, n))
         act = [i for i in range(n) if hi[i] > lo[i]]
         pts = [0.5 * (lo + hi)]

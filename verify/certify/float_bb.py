@@ -77,6 +77,12 @@ def _all_kept(k):
     return _read_only(np.ones(k, dtype=bool))
 
 
+@functools.lru_cache(maxsize=None)
+def _none_dirty(k):
+    """np.zeros(k, dtype=bool), read only (the dirty field of a small batch without faces)."""
+    return _read_only(np.zeros(k, dtype=bool))
+
+
 class FloatBackend:
     """Bounds of the objective (max of the selected outputs, of ``|y|`` if
     ``absolute``) on batches of cells in outward-rounded float64.
@@ -116,10 +122,13 @@ class FloatBackend:
         act = tuple(i for i, (a, b) in enumerate(zip(L, H)) if b > a)  # free dimensions
         nc = 2 ** len(act) if len(act) <= 10 else 0
         P = np.empty((1 + nc + 256, n))
-        P[0] = [0.5 * (a + b) for a, b in zip(L, H)]  # 0.5 * (lo + hi) (the same floats)
-        if nc:
-            # corner ``bits``: hi in the active dimensions whose bit is set, lo elsewhere
-            P[1:1 + nc] = np.where(_corner_masks(n, act), hi, lo)
+        if nc == 2 and n == 1:  # one free dimension: the centre, lo, hi (the rows below, written out)
+            P[:3, 0] = (0.5 * (L[0] + H[0]), L[0], H[0])
+        else:
+            P[0] = [0.5 * (a + b) for a, b in zip(L, H)]  # 0.5 * (lo + hi) (the same floats)
+            if nc:
+                # corner ``bits``: hi in the active dimensions whose bit is set, lo elsewhere
+                P[1:1 + nc] = np.where(_corner_masks(n, act), hi, lo)
         S = P[1 + nc:]
         np.multiply(hi - lo, _unit_sample(self.seed, n), out=S)  # lo + (hi - lo) * u, in place
         np.add(lo, S, out=S)
@@ -286,14 +295,19 @@ class FloatBackend:
             for r, v in zip(rows, vals):
                 r[-1] = v
         # _keep_best's rule: the first point of largest value, if it beats the best so far
-        j = max(range(k), key=vals.__getitem__)
+        # (max(range(k), key=vals.__getitem__) written out: a later value replaces only if larger)
+        j = 0
+        for i in range(1, k):
+            if vals[i] > vals[j]:
+                j = i
         if vals[j] > self._best_point[0]:
             it = items[j]
             self._best_point = (float(vals[j]), np.array(it[3], dtype=float).tobytes(), list(it[4]), list(it[5]))
         # one (k, 4 n + 2) array, the fields its column blocks (read only downstream)
         A = np.array(rows, dtype=float).reshape(k, 4 * n + 2)
-        return Evaluated(A[:, :n], A[:, n:2 * n], A[:, 4 * n], _all_kept(k), np.array(dirty, dtype=bool),
-                         A[:, 2 * n:3 * n], A[:, 3 * n:4 * n], A[:, 4 * n + 1], int(k))
+        return Evaluated(A[:, :n], A[:, n:2 * n], A[:, 4 * n], _all_kept(k),
+                         np.array(dirty, dtype=bool) if True in dirty else _none_dirty(k),
+                         A[:, 2 * n:3 * n], A[:, 3 * n:4 * n], A[:, 4 * n + 1], k)
 
     def _finish_small(self, lo, hi, comp, ev):
         """The end of :meth:`evaluate` for a few cells, in Python floats

@@ -692,7 +692,7 @@ def _a_div(x, y):
             _INVERSES.clear()
         r = _INVERSES[id(y)] = (y, _a_inv(y))
     c, v, e, nlo, nhi = _a_mul_parts(x, r[1])
-    A = _absum(v)
+    A = abs(v[0]) * _S + _TINY if (type(v) is list and len(v) == 1) else _absum(v)  # _absum(v)
     R = (A + e) * _S + _TINY
     lo = c - R
     lo = lo - (abs(lo) + _RT) * _RC
@@ -700,7 +700,11 @@ def _a_div(x, y):
     hi = hi + (abs(hi) + _RT) * _RC
     lo1 = lo if (lo > nlo or lo != lo) else nlo  # r[3], r[4]
     hi1 = hi if (hi < nhi or hi != hi) else nhi
-    dlo, dhi = _div((x[3], x[4]), (y[3], y[4]))
+    a, b, c0, d0 = x[3], x[4], y[3], y[4]  # _div((a, b), (c0, d0)) written out
+    if (c0 > 0 or d0 < 0) and abs(c0) < _INF and abs(d0) < _INF:
+        dlo, dhi = _mul4(a / c0, a / d0, b / c0, b / d0)
+    else:
+        dlo = dhi = _NAN
     mlo = lo1 if (lo1 > dlo or lo1 != lo1) else dlo
     mhi = hi1 if (hi1 < dhi or hi1 != hi1) else dhi
     return (c, v, e, lo if (lo > mlo or lo != lo) else mlo, hi if (hi < mhi or hi != hi) else mhi, A, R)
