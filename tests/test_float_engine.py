@@ -39,6 +39,24 @@ def test_fpu_environment():
     float_engine.check_fpu()  # round-to-nearest with subnormals, else RuntimeError
 
 
+@pytest.mark.skipif(__import__("platform").machine() not in ("x86_64", "AMD64"), reason="x86-64 fenv constants")
+def test_fpu_check_refuses_directed_rounding():
+    # each directed mode (C99 fesetround, the constants of x86-64's fenv.h) is refused; exact
+    import ctypes
+    import ctypes.util
+
+    libm = ctypes.CDLL(ctypes.util.find_library("m"))
+    try:
+        for mode in (0x400, 0x800, 0xC00):  # FE_DOWNWARD, FE_UPWARD, FE_TOWARDZERO
+            libm.fesetround(mode)
+            with pytest.raises(RuntimeError, match="round-to-nearest"):
+                float_engine.check_fpu()
+            libm.fesetround(0)
+    finally:
+        libm.fesetround(0)  # FE_TONEAREST
+    float_engine.check_fpu()
+
+
 def _random_intervals(rng, k, scale):
     a = rng.standard_normal(k) * scale
     b = a + np.abs(rng.standard_normal(k)) * scale * rng.choice([0.0, 1e-12, 1e-3, 1.0], k)

@@ -106,7 +106,6 @@ class FloatBackend:
         #: the fixed parameters' intervals as lists (FloatFunction.param_list; read only), None
         #: for a problem without them
         self.params = fun.param_list() if hasattr(fun, "param_list") else None
-        self._usable = {}  # FloatFunction.affine -> whether float_scalar bounds this kernel's cells
         # the enclosure at the best point seen so far (the witness the search
         # returns), kept for the re-check at the end: (value, point bytes, lo, hi),
         # lo and hi (ms,) arrays or lists of floats
@@ -256,13 +255,10 @@ class FloatBackend:
         (``float_scalar.small_items``, under the same conditions and after the same FPU
         check), finished in Python floats too: the same values without the numpy
         arrays in between. None where ``evaluate_cells`` takes its array path."""
-        aff = getattr(self.fun, "affine", False)
+        aff = getattr(self.fun, "affine", False)  # (read as evaluate_cells reads it)
         k, n = lo.shape
-        usable = self._usable.get(aff)
-        if usable is None:  # this back end's kernel and options (the affine option read as evaluate_cells does)
-            usable = self._usable[aff] = (self._batch is None and self.params is not None
-                                          and float_scalar.usable(self.kern, n, self.centred, aff))
-        if not usable or k > 2 * float_scalar.SMALL_CELLS or not float_scalar.few_cells(lo, hi):
+        if (self._batch is not None or self.params is None or k > 2 * float_scalar.SMALL_CELLS
+                or not float_scalar.usable(self.kern, n, self.centred, aff) or not float_scalar.few_cells(lo, hi)):
             return None
         check_fpu()
         plo, phi = self.params

@@ -38,13 +38,12 @@ ROUND_T0, ROUND_C0 = _T0, _C0
 _ENL0, _ONE0, _TWOPI0, _TRIG_MAX0 = np.array(_ENL), np.array(1.0), np.array(_TWOPI), np.array(_TRIG_MAX)
 
 
-# check_fpu's operands (read only; the operations are done at each call)
+# check_fpu's operands (read only; the sum is done at each call)
 _FPU_A = np.array([1.0, -1.0, 2.0**-1022, 2.0**-1023])
-_FPU_B = np.array([3 * 2.0**-54, -3 * 2.0**-54, 0.0, 0.0])
-_FPU_F = np.array([0.5, 2.0])
-_FPU_S = _FPU_A[2:]
-for _a in (_FPU_A, _FPU_B, _FPU_F, _FPU_S):
+_FPU_B = np.array([3 * 2.0**-54, -3 * 2.0**-54, -(2.0**-1023), 2.0**-1023])
+for _a in (_FPU_A, _FPU_B):
     _a.setflags(write=False)
+_FPU_OK = [1 + 2.0**-52, -(1 + 2.0**-52), 2.0**-1023, 2.0**-1022]
 
 
 def check_fpu():
@@ -52,15 +51,13 @@ def check_fpu():
 
     ``1 + 3*2^-54`` rounds up to ``1 + 2^-52`` only under round-to-nearest or
     upward; ``-(1 + 3*2^-54)`` rounds to ``-(1 + 2^-52)`` only under
-    round-to-nearest or downward; ``2^-1022 * 0.5`` is a subnormal (0 under
-    flush-to-zero) and ``2^-1023 * 2`` is ``2^-1022`` (0 under
-    denormals-are-zero).
+    round-to-nearest or downward; ``2^-1022 - 2^-1023`` is a subnormal (0 under
+    flush-to-zero, ``2^-1022`` under denormals-are-zero) and ``2^-1023 + 2^-1023``
+    is ``2^-1022`` (0 under denormals-are-zero). One numpy addition of two
+    arrays computes the four.
     """
     # numpy does the operations; their results are compared as Python floats (exactly)
-    s0, s1, _, _ = (_FPU_A + _FPU_B).tolist()
-    t0, t1 = (_FPU_S * _FPU_F).tolist()
-    ok = s0 == 1 + 2.0**-52 and s1 == -(1 + 2.0**-52) and t0 == 2.0**-1023 and t1 == 2.0**-1022
-    if not ok:
+    if (_FPU_A + _FPU_B).tolist() != _FPU_OK:
         raise RuntimeError(
             "floating-point environment is not IEEE round-to-nearest with subnormals "
             "(rounding mode changed, or flush-to-zero set by a library); "

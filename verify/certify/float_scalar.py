@@ -218,12 +218,13 @@ def _cos(x):
 
 def _clamp(lo, hi, full, ea, eb, pmax, pmin):
     """The end of float_ops._trig: +-1 where a critical point may be inside
-    (_crit, _mn and _mx written out)."""
-    if full or _ceil((ea - pmax) / _TWOPI) <= _floor((eb - pmax) / _TWOPI):
+    (_crit, _mn and _mx written out; for finite u, v, ``ceil(u) <= floor(v)``, an
+    integer in [u, v], is ``floor(v) >= u``, Python comparing the int and the float exactly)."""
+    if full or _floor((eb - pmax) / _TWOPI) >= (ea - pmax) / _TWOPI:
         hi = 1.0
     elif not (hi < 1.0 or hi != hi):
         hi = 1.0
-    if full or _ceil((ea - pmin) / _TWOPI) <= _floor((eb - pmin) / _TWOPI):
+    if full or _floor((eb - pmin) / _TWOPI) >= (ea - pmin) / _TWOPI:
         lo = -1.0
     elif not (lo > -1.0 or lo != lo):
         lo = -1.0
@@ -538,8 +539,15 @@ def _a_mul_parts(x, y):
     # the last term is _rnd3(abs(c), _absum(a), _absum(b)) written out
     e = ((((abs(xc) * ye) * _S + _TINY) + ((abs(yc) * xe) * _S + _TINY) + ((rx * ry) * _S + _TINY)
           + ((((abs(c) * _E + sa * _E) + sb * _E) * _S + _TINY) + _TINY)) * _S + _TINY)
-    nlo, nhi = _mul4(xlo * ylo, xlo * yhi, xhi * ylo, xhi * yhi)  # _mul((xlo, xhi), (ylo, yhi))
-    return c, v, e, nlo, nhi
+    # _mul((xlo, xhi), (ylo, yhi)): _mul4 written out
+    p1, p2, p3, p4 = xlo * ylo, xlo * yhi, xhi * ylo, xhi * yhi
+    q = p1 if (p1 < p2 or p1 != p1) else p2
+    r = p3 if (p3 < p4 or p3 != p3) else p4
+    nlo = q if (q < r or q != q) else r
+    q = p1 if (p1 > p2 or p1 != p1) else p2
+    r = p3 if (p3 > p4 or p3 != p3) else p4
+    nhi = q if (q > r or q != q) else r
+    return c, v, e, nlo - (abs(nlo) + _RT) * _RC, nhi + (abs(nhi) + _RT) * _RC
 
 
 def _a_sq(x):
@@ -903,13 +911,20 @@ def float_objective(tape, P, plo, absolute):
 
 
 def usable(kern, n, centred, affine):
-    """Whether :func:`evaluate_small` computes ``evaluate_cells`` for this kernel and options."""
-    if n > MAX_DIM or not supported(kern.val):
-        return False
-    centred = centred and kern.smooth
-    if centred and affine is True:
-        return False  # the values-only affine centred form: the array path
-    return not centred or supported(kern.full)
+    """Whether :func:`evaluate_small` computes ``evaluate_cells`` for this kernel and options
+    (memoized on its value tape)."""
+    key = ("scalar_usable", n, bool(centred), affine)
+    ok = kern.val.memo.get(key)
+    if ok is None:
+        if n > MAX_DIM or not supported(kern.val):
+            ok = False
+        elif centred and kern.smooth:
+            # (the values-only affine centred form, affine=True, takes the array path)
+            ok = affine is not True and supported(kern.full)
+        else:
+            ok = True
+        kern.val.memo[key] = ok
+    return ok
 
 
 class _Cell:
