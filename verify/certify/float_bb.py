@@ -272,17 +272,19 @@ class FloatBackend:
         """The end of :meth:`_finish_small` on ``float_scalar.small_items``'s lists."""
         k, n = len(items), len(L[0])
         rows, dirty, vals = [], [], []
-        one = len(self.sel) == 1
+        one, mono, absolute = len(self.sel) == 1, self.use_mono, self.absolute
         for lj, hj, it in zip(L, H, items):
-            d = False
-            if self.use_mono:
+            # (inc, dec and flat hold bools: any() is ``True in``)
+            d = mono and (True in it[7] or True in it[8] or True in it[9])
+            if d:  # else the face is the cell itself
                 up, down = it[7], [p or q for p, q in zip(it[8], it[9])]
-                d = any(up) or any(down)
-                if d:  # else the face is the cell itself
-                    lj = [b if u else a for a, b, u in zip(lj, hj, up)]
-                    hj = [a if w else b for a, b, w in zip(lj, hj, down)]
+                lj = [b if u else a for a, b, u in zip(lj, hj, up)]
+                hj = [a if w else b for a, b, w in zip(lj, hj, down)]
             dirty.append(d)
-            v = float_scalar.point_value(it[4][0], it[5][0], self.absolute) if one else 0.0
+            v = 0.0
+            if one:  # float_scalar.point_value(a, b, absolute) written out
+                a, b = it[4][0], it[5][0]
+                v = (a if (not absolute or a > -b) else -b) if (math.isfinite(a) and math.isfinite(b)) else -_INF
             vals.append(v)
             rows.append(lj + hj + [t if b > a else 0.0 for a, b, t in zip(lj, hj, it[6])] + it[3] + [it[2], v])
         if not one:

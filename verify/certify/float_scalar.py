@@ -984,11 +984,16 @@ def _signs(Jlo, Jhi, active, s, good):
     n = len(Jlo)
     inc, dec, flat = [False] * n, [False] * n, [False] * n
     if good:
+        pos = s > 0
         for i in range(n):
             if active[i]:
                 jl, jh = Jlo[i], Jhi[i]
-                sjl, sjh = (jl, jh) if s > 0 else (-jh, -jl)
-                inc[i], dec[i], flat[i] = sjl > 0, sjh < 0, jl == 0 and jh == 0
+                # (s J)_lo > 0, (s J)_hi < 0: -jh > 0 is jh < 0 and -jl < 0 is jl > 0 (NaN: False both ways)
+                if pos:
+                    inc[i], dec[i] = jl > 0, jh < 0
+                else:
+                    inc[i], dec[i] = jh < 0, jl > 0
+                flat[i] = jl == 0 and jh == 0
     return inc, dec, flat
 
 
