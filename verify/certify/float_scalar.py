@@ -531,6 +531,15 @@ def _a_mul_parts(x, y):
         a0, b0 = xc * yv[0], yc * xv[0]
         v = [a0 + b0]
         sa, sb = abs(a0) * _S + _TINY, abs(b0) * _S + _TINY
+    elif type(yv) is list and len(yv) == 1 and type(xv) is not list:
+        # x without noise symbols (a float v), y with one: _vscale, _vadd, _absum written out
+        a0, b0 = xc * yv[0], yc * xv
+        v = [a0 + b0]
+        sa, sb = abs(a0) * _S + _TINY, abs(b0)
+    elif type(xv) is list and len(xv) == 1 and type(yv) is not list:  # the other way round
+        a0, b0 = xc * yv, yc * xv[0]
+        v = [a0 + b0]
+        sa, sb = abs(a0), abs(b0) * _S + _TINY
     else:
         a = _vscale(xc, yv)
         b = _vscale(yc, xv)
