@@ -38,12 +38,15 @@ ROUND_T0, ROUND_C0 = _T0, _C0
 _ENL0, _ONE0, _TWOPI0, _TRIG_MAX0 = np.array(_ENL), np.array(1.0), np.array(_TWOPI), np.array(_TRIG_MAX)
 
 
-# check_fpu's operands (read only; the sum is done at each call)
-_FPU_A = np.array([1.0, -1.0, 2.0**-1022, 2.0**-1023])
-_FPU_B = np.array([3 * 2.0**-54, -3 * 2.0**-54, -(2.0**-1023), 2.0**-1023])
+# check_fpu's operands and expected sums (read only; the sum is done at each call), written as
+# hexadecimal literals: exact whatever the rounding mode at import (a library imported first may
+# have set another one, under which pow(2, -1022) need not be exact)
+_H = float.fromhex
+_FPU_A = np.array([1.0, -1.0, _H("0x1p-1022"), _H("0x1p-1023")])
+_FPU_B = np.array([_H("0x1.8p-53"), _H("-0x1.8p-53"), _H("-0x1p-1023"), _H("0x1p-1023")])
 for _a in (_FPU_A, _FPU_B):
     _a.setflags(write=False)
-_FPU_OK = [1 + 2.0**-52, -(1 + 2.0**-52), 2.0**-1023, 2.0**-1022]
+_FPU_OK = [_H("0x1.0000000000001p0"), _H("-0x1.0000000000001p0"), _H("0x1p-1023"), _H("0x1p-1022")]
 
 
 def check_fpu():
