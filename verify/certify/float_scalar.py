@@ -29,6 +29,7 @@ here are run (:func:`supported`); the others, and the affine-values option
 
 from __future__ import annotations
 
+import functools
 import math
 
 import casadi as ca
@@ -822,13 +823,23 @@ def run_affine_cell(tape, zlo, zhi, n):
 # The value tape in plain floats: an upper bound of the attained values
 # ---------------------------------------------------------------------------
 
-_FLOAT_UNARY = {fo.neg: np.negative, fo.twice: lambda x: 2.0 * x, fo.sq: lambda x: x * x, fo.fabs: np.abs,
-                fo.inv: lambda x: 1.0 / x, fo.sqrt: np.sqrt, fo.sin: np.sin, fo.cos: np.cos,
+# (2 x and 1 / x with the constant a 0-d array, see _zero_d: the same bits)
+_FLOAT_UNARY = {fo.neg: np.negative, fo.twice: functools.partial(np.multiply, np.array(2.0)),
+                fo.sq: lambda x: x * x, fo.fabs: np.abs, fo.inv: functools.partial(np.divide, np.array(1.0)),
+                fo.sqrt: np.sqrt, fo.sin: np.sin, fo.cos: np.cos,
                 fo.UNARY_RULES[ca.OP_SIGN]: np.sign}
 _FLOAT_BINARY = {fo.add: np.add, fo.sub: np.subtract, fo.mul: np.multiply, fo.div: np.divide,
                  fo.BINARY_RULES[ca.OP_FMAX]: np.maximum, fo.BINARY_RULES[ca.OP_FMIN]: np.minimum}
 #: every instruction with an interval rule here has a float rule (else float_objective gives None)
 _FLOAT_RULES_COMPLETE = not (set(_UNARY) - set(_FLOAT_UNARY) or set(_BINARY) - set(_FLOAT_BINARY))
+
+
+def _zero_d(x):
+    """``x`` as a read-only 0-d float64 array: numpy operates on an array and a 0-d array
+    faster than on an array and a Python float (no conversion per call), with the same bits."""
+    a = np.array(x, dtype=float)
+    a.setflags(write=False)
+    return a
 
 
 def _float_program(tape):
@@ -843,13 +854,13 @@ def _float_program(tape):
             elif kind == fo.K_UNARY:
                 prog.append((1, o, a, _FLOAT_UNARY[b]))
             elif kind == fo.K_MULC:
-                prog.append((2, o, a, b))
+                prog.append((2, o, a, _zero_d(b)))
             elif kind == fo.K_DIVC:
-                prog.append((3, o, a, b))
+                prog.append((3, o, a, _zero_d(b)))
             elif kind == fo.K_IN:
                 prog.append((4, o, a, None))
             elif kind == fo.K_CONST:
-                prog.append((5, o, a, a))
+                prog.append((5, o, a, _zero_d(a)))
             elif kind == fo.K_OUT:
                 prog.append((6, o, a, None))
             elif kind == fo.K_IPOW and b == 2:
