@@ -25,8 +25,9 @@ AVX on x86_64), which is IEEE 754 binary64 with round-to-nearest as long as
 nobody changed the rounding mode or switched on flush-to-zero /
 denormals-are-zero (some ``-ffast-math`` shared libraries do that when
 loaded). :func:`check_fpu` tests both (a sum that rounds differently in each
-directed mode, subnormal products and operands) before every evaluation
-batch and raises if the environment is not the default one.
+directed mode, a sum with a subnormal result and one of subnormal operands,
+in one numpy addition) before every evaluation batch and raises if the
+environment is not the default one.
 
 *Basic operations (+, -, *, /, sqrt).* IEEE 754 rounds them correctly: for a
 finite computed result ``r`` of an exact real ``v``, ``|v - r| <= 2^-53 |r|``
