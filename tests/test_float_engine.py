@@ -57,6 +57,40 @@ def test_fpu_check_refuses_directed_rounding():
     float_engine.check_fpu()
 
 
+@pytest.mark.skipif(__import__("platform").machine() not in ("x86_64", "AMD64"), reason="x86-64 fenv constants")
+def test_modules_compiled_under_upward_rounding_refuse_to_load():
+    # the float engine's modules compiled (constants folded) under FE_UPWARD, as after importing a
+    # library that sets it: their constants are checked against hexadecimal literals and the
+    # module refuses to load; compiled under round-to-nearest it loads (exact comparisons)
+    import ctypes
+    import ctypes.util
+    import sys
+    import types
+
+    from dracon.verify.certify import float_scalar, float_tape
+
+    def load(code, name):
+        m = types.ModuleType(name)
+        m.__package__ = float_ops.__package__
+        sys.modules[name] = m  # (a dataclass looks its module up)
+        try:
+            exec(code, m.__dict__)
+        finally:
+            del sys.modules[name]
+
+    libm = ctypes.CDLL(ctypes.util.find_library("m"))
+    for mod in (float_ops, float_scalar, float_tape):
+        src = open(mod.__file__).read()
+        load(compile(src, mod.__file__, "exec"), mod.__name__ + "_copy")  # round-to-nearest: loads
+        try:
+            libm.fesetround(0x800)  # FE_UPWARD
+            code = compile(src, mod.__file__, "exec")
+        finally:
+            libm.fesetround(0)
+        with pytest.raises(RuntimeError, match="not the doubles they spell"):
+            load(code, mod.__name__ + "_copy")
+
+
 def _random_intervals(rng, k, scale):
     a = rng.standard_normal(k) * scale
     b = a + np.abs(rng.standard_normal(k)) * scale * rng.choice([0.0, 1e-12, 1e-3, 1.0], k)

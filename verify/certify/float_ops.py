@@ -15,7 +15,7 @@ import math
 import casadi as ca
 import numpy as np
 
-__all__ = ["check_fpu", "SUPPORTED"]
+__all__ = ["check_fpu", "check_constants", "SUPPORTED"]
 
 INF = math.inf
 _NAN = math.nan
@@ -427,6 +427,27 @@ DERIVATIVES = {
 #: error terms; and (S, TINY, E, 0.5, 2.0) as 0-d arrays for the fast paths
 AFFINE_E, AFFINE_TINY, AFFINE_S = 2.0**-50, 2.0**-1000, 1.0 + 2.0**-40
 AFFINE_CONSTANTS0 = (np.array(AFFINE_S), np.array(AFFINE_TINY), np.array(AFFINE_E), np.array(0.5), np.array(2.0))
+
+
+def check_constants(where, pairs):
+    """Raise RuntimeError unless each ``(value, hexadecimal literal)`` pair is equal.
+
+    A module's float constants (``2.0**-51``, ``1e-300``) are computed when it is
+    compiled, by ``pow`` and the decimal parser under the rounding mode of that
+    moment: compiled after a library that sets another mode was imported (codac's
+    IBEX sets upward rounding on import), ``2.0**-51`` is not 2^-51. A
+    hexadecimal literal is read exactly in any mode.
+    """
+    bad = [h for v, h in pairs if float(v) != float.fromhex(h)]
+    if bad:
+        raise RuntimeError(f"{where}: the constants {bad} are not the doubles they spell (the module was compiled "
+                           "under a non-default rounding mode, after a library that sets one was imported): "
+                           "delete its __pycache__ and import dracon first")
+
+
+check_constants(__name__, [(_C, "0x1p-51"), (_T, "0x1p-969"), (_CL, "0x1p-48"), (_GL, "0x1.56e1fc2f8f359p-997"),
+                           (_TRIG_MAX, "0x1p20"), (_ENL, "0x1.12e0be826d695p-30"), (AFFINE_E, "0x1p-50"),
+                           (AFFINE_TINY, "0x1p-1000"), (AFFINE_S, "0x1.0000000001p0")])
 
 
 def affine_rounding(*terms):

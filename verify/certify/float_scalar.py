@@ -51,6 +51,8 @@ _CL, _GL = 2.0**-48, 1e-300  # float_ops._dnl / _upl
 _S, _TINY, _E = fo.AFFINE_S, fo.AFFINE_TINY, fo.AFFINE_E
 _TWOPI, _TRIG_MAX, _ENL = 2 * math.pi, 2.0**20, 1e-9
 _isfinite, _floor, _ceil = math.isfinite, math.floor, math.ceil
+fo.check_constants(__name__, [(_RC, "0x1p-51"), (_RT, "0x1p-969"), (_CL, "0x1p-48"), (_GL, "0x1.56e1fc2f8f359p-997"),
+                              (_TRIG_MAX, "0x1p20"), (_ENL, "0x1.12e0be826d695p-30")])
 
 
 def _mx(a, b):

@@ -45,6 +45,7 @@ from dracon.verify.certify.float_ops import (
     mul,
     mulc,
     round_up,
+    check_constants,
     check_fpu,
 )
 
@@ -165,6 +166,8 @@ class Tape:
 
 _CL0, _GL0 = np.array(2.0**-48), np.array(1e-300)  # float_ops._dnl / _upl
 _ENL0, _TWOPI0, _TRIG_MAX0 = np.array(1e-9), np.array(2 * math.pi), np.array(2.0**20)
+check_constants(__name__, [(_CL0, "0x1p-48"), (_GL0, "0x1.56e1fc2f8f359p-997"), (_ENL0, "0x1.12e0be826d695p-30"),
+                           (_TRIG_MAX0, "0x1p20")])
 _SIN_CRIT = np.array([[math.pi / 2], [-math.pi / 2]])  # float_ops.sin's (pmax, pmin)
 _COS_CRIT = np.array([[0.0], [math.pi]])
 
