@@ -65,10 +65,22 @@ def _components(ms, absolute):
     return k, s, k.tolist(), s.tolist()
 
 
+@functools.lru_cache(maxsize=64)
+def _minus_inf(k):
+    """np.full(k, -inf), read only (copied where written)."""
+    return _read_only(np.full(k, -_INF))
+
+
 @functools.lru_cache(maxsize=None)
 def _all_kept(k):
     """np.ones(k, dtype=bool), read only (the keep field of a small batch; nothing writes into it)."""
     return _read_only(np.ones(k, dtype=bool))
+
+
+@functools.lru_cache(maxsize=None)
+def _none_dirty(k):
+    """np.zeros(k, dtype=bool), read only (the dirty field of a small batch without faces)."""
+    return _read_only(np.zeros(k, dtype=bool))
 
 
 class FloatBackend:
@@ -94,7 +106,6 @@ class FloatBackend:
         #: the fixed parameters' intervals as lists (FloatFunction.param_list; read only), None
         #: for a problem without them
         self.params = fun.param_list() if hasattr(fun, "param_list") else None
-        self._usable = {}  # FloatFunction.affine -> whether float_scalar bounds this kernel's cells
         # the enclosure at the best point seen so far (the witness the search
         # returns), kept for the re-check at the end: (value, point bytes, lo, hi),
         # lo and hi (ms,) arrays or lists of floats
@@ -110,10 +121,13 @@ class FloatBackend:
         act = tuple(i for i, (a, b) in enumerate(zip(L, H)) if b > a)  # free dimensions
         nc = 2 ** len(act) if len(act) <= 10 else 0
         P = np.empty((1 + nc + 256, n))
-        P[0] = [0.5 * (a + b) for a, b in zip(L, H)]  # 0.5 * (lo + hi) (the same floats)
-        if nc:
-            # corner ``bits``: hi in the active dimensions whose bit is set, lo elsewhere
-            P[1:1 + nc] = np.where(_corner_masks(n, act), hi, lo)
+        if nc == 2 and n == 1:  # one free dimension: the centre, lo, hi (the rows below, written out)
+            P[:3, 0] = (0.5 * (L[0] + H[0]), L[0], H[0])
+        else:
+            P[0] = [0.5 * (a + b) for a, b in zip(L, H)]  # 0.5 * (lo + hi) (the same floats)
+            if nc:
+                # corner ``bits``: hi in the active dimensions whose bit is set, lo elsewhere
+                P[1:1 + nc] = np.where(_corner_masks(n, act), hi, lo)
         S = P[1 + nc:]
         np.multiply(hi - lo, _unit_sample(self.seed, n), out=S)  # lo + (hi - lo) * u, in place
         np.add(lo, S, out=S)
@@ -165,7 +179,8 @@ class FloatBackend:
         of enclosing every point, bit for bit.
         """
         j0 = int(g.argmax())  # the first NaN if there is one (then NaN counts as +inf)
-        if g[j0] != g[j0]:
+        nan = g[j0] != g[j0]
+        if nan:
             j0 = int(np.where(np.isnan(g), _INF, g).argmax())
         ms = len(self.sel)
         if ms == 1 and float_scalar.supported(self.kern.val):
@@ -180,14 +195,19 @@ class FloatBackend:
         else:
             lo0, hi0 = self._enclose(P[j0:j0 + 1])
             v0 = self._objective_lower(lo0, hi0)[0]
-        idx = np.nonzero(~(g < v0))[0]  # in P's order; NaN keeps its point
-        vals = np.full(P.shape[0], -_INF)
-        if idx.size == 1 and idx[0] == j0:
+        if not nan and v0 == v0:  # no NaN in g or v0: ~(g < v0) is g >= v0
+            keep = g >= v0
+            only = keep[j0] and np.count_nonzero(keep) == 1
+        else:
+            keep, only = ~(g < v0), False  # NaN keeps its point
+        vals = _minus_inf(P.shape[0]).copy()
+        if only:  # (np.nonzero(keep) is [j0])
             vals[j0] = v0
             if v0 > self._best_point[0]:  # _keep_best on the one point
                 self._best_point = (float(v0), P[j0].tobytes(), [a] if lo0 is None else lo0[0].copy(),
                                     [b] if hi0 is None else hi0[0].copy())
             return vals
+        idx = np.nonzero(keep)[0]  # in P's order
         plo, phi = self._enclose(P[idx])
         vals[idx] = self._objective_lower(plo, phi)
         self._keep_best(P[idx], vals[idx], plo, phi)
@@ -235,13 +255,10 @@ class FloatBackend:
         (``float_scalar.small_items``, under the same conditions and after the same FPU
         check), finished in Python floats too: the same values without the numpy
         arrays in between. None where ``evaluate_cells`` takes its array path."""
-        aff = getattr(self.fun, "affine", False)
+        aff = getattr(self.fun, "affine", False)  # (read as evaluate_cells reads it)
         k, n = lo.shape
-        usable = self._usable.get(aff)
-        if usable is None:  # this back end's kernel and options (the affine option read as evaluate_cells does)
-            usable = self._usable[aff] = (self._batch is None and self.params is not None
-                                          and float_scalar.usable(self.kern, n, self.centred, aff))
-        if not usable or k > 2 * float_scalar.SMALL_CELLS or not float_scalar.few_cells(lo, hi):
+        if (self._batch is not None or self.params is None or k > 2 * float_scalar.SMALL_CELLS
+                or not float_scalar.usable(self.kern, n, self.centred, aff) or not float_scalar.few_cells(lo, hi)):
             return None
         check_fpu()
         plo, phi = self.params
@@ -255,17 +272,19 @@ class FloatBackend:
         """The end of :meth:`_finish_small` on ``float_scalar.small_items``'s lists."""
         k, n = len(items), len(L[0])
         rows, dirty, vals = [], [], []
-        one = len(self.sel) == 1
+        one, mono, absolute = len(self.sel) == 1, self.use_mono, self.absolute
         for lj, hj, it in zip(L, H, items):
-            d = False
-            if self.use_mono:
+            # (inc, dec and flat hold bools: any() is ``True in``)
+            d = mono and (True in it[7] or True in it[8] or True in it[9])
+            if d:  # else the face is the cell itself
                 up, down = it[7], [p or q for p, q in zip(it[8], it[9])]
-                d = any(up) or any(down)
-                if d:  # else the face is the cell itself
-                    lj = [b if u else a for a, b, u in zip(lj, hj, up)]
-                    hj = [a if w else b for a, b, w in zip(lj, hj, down)]
+                lj = [b if u else a for a, b, u in zip(lj, hj, up)]
+                hj = [a if w else b for a, b, w in zip(lj, hj, down)]
             dirty.append(d)
-            v = float_scalar.point_value(it[4][0], it[5][0], self.absolute) if one else 0.0
+            v = 0.0
+            if one:  # float_scalar.point_value(a, b, absolute) written out
+                a, b = it[4][0], it[5][0]
+                v = (a if (not absolute or a > -b) else -b) if (math.isfinite(a) and math.isfinite(b)) else -_INF
             vals.append(v)
             rows.append(lj + hj + [t if b > a else 0.0 for a, b, t in zip(lj, hj, it[6])] + it[3] + [it[2], v])
         if not one:
@@ -274,14 +293,19 @@ class FloatBackend:
             for r, v in zip(rows, vals):
                 r[-1] = v
         # _keep_best's rule: the first point of largest value, if it beats the best so far
-        j = max(range(k), key=vals.__getitem__)
+        # (max(range(k), key=vals.__getitem__) written out: a later value replaces only if larger)
+        j = 0
+        for i in range(1, k):
+            if vals[i] > vals[j]:
+                j = i
         if vals[j] > self._best_point[0]:
             it = items[j]
             self._best_point = (float(vals[j]), np.array(it[3], dtype=float).tobytes(), list(it[4]), list(it[5]))
         # one (k, 4 n + 2) array, the fields its column blocks (read only downstream)
         A = np.array(rows, dtype=float).reshape(k, 4 * n + 2)
-        return Evaluated(A[:, :n], A[:, n:2 * n], A[:, 4 * n], _all_kept(k), np.array(dirty, dtype=bool),
-                         A[:, 2 * n:3 * n], A[:, 3 * n:4 * n], A[:, 4 * n + 1], int(k))
+        return Evaluated(A[:, :n], A[:, n:2 * n], A[:, 4 * n], _all_kept(k),
+                         np.array(dirty, dtype=bool) if True in dirty else _none_dirty(k),
+                         A[:, 2 * n:3 * n], A[:, 3 * n:4 * n], A[:, 4 * n + 1], k)
 
     def _finish_small(self, lo, hi, comp, ev):
         """The end of :meth:`evaluate` for a few cells, in Python floats

@@ -15,7 +15,7 @@ import math
 import casadi as ca
 import numpy as np
 
-__all__ = ["check_fpu", "SUPPORTED"]
+__all__ = ["check_fpu", "check_constants", "SUPPORTED"]
 
 INF = math.inf
 _NAN = math.nan
@@ -38,13 +38,15 @@ ROUND_T0, ROUND_C0 = _T0, _C0
 _ENL0, _ONE0, _TWOPI0, _TRIG_MAX0 = np.array(_ENL), np.array(1.0), np.array(_TWOPI), np.array(_TRIG_MAX)
 
 
-# check_fpu's operands (read only; the operations are done at each call)
-_FPU_A = np.array([1.0, -1.0, 2.0**-1022, 2.0**-1023])
-_FPU_B = np.array([3 * 2.0**-54, -3 * 2.0**-54, 0.0, 0.0])
-_FPU_F = np.array([0.5, 2.0])
-_FPU_S = _FPU_A[2:]
-for _a in (_FPU_A, _FPU_B, _FPU_F, _FPU_S):
+# check_fpu's operands and expected sums (read only; the sum is done at each call), written as
+# hexadecimal literals: exact whatever the rounding mode at import (a library imported first may
+# have set another one, under which pow(2, -1022) need not be exact)
+_H = float.fromhex
+_FPU_A = np.array([1.0, -1.0, _H("0x1p-1022"), _H("0x1p-1023")])
+_FPU_B = np.array([_H("0x1.8p-53"), _H("-0x1.8p-53"), _H("-0x1p-1023"), _H("0x1p-1023")])
+for _a in (_FPU_A, _FPU_B):
     _a.setflags(write=False)
+_FPU_OK = [_H("0x1.0000000000001p0"), _H("-0x1.0000000000001p0"), _H("0x1p-1023"), _H("0x1p-1022")]
 
 
 def check_fpu():
@@ -52,15 +54,13 @@ def check_fpu():
 
     ``1 + 3*2^-54`` rounds up to ``1 + 2^-52`` only under round-to-nearest or
     upward; ``-(1 + 3*2^-54)`` rounds to ``-(1 + 2^-52)`` only under
-    round-to-nearest or downward; ``2^-1022 * 0.5`` is a subnormal (0 under
-    flush-to-zero) and ``2^-1023 * 2`` is ``2^-1022`` (0 under
-    denormals-are-zero).
+    round-to-nearest or downward; ``2^-1022 - 2^-1023`` is a subnormal (0 under
+    flush-to-zero, ``2^-1022`` under denormals-are-zero) and ``2^-1023 + 2^-1023``
+    is ``2^-1022`` (0 under denormals-are-zero). One numpy addition of two
+    arrays computes the four.
     """
     # numpy does the operations; their results are compared as Python floats (exactly)
-    s0, s1, _, _ = (_FPU_A + _FPU_B).tolist()
-    t0, t1 = (_FPU_S * _FPU_F).tolist()
-    ok = s0 == 1 + 2.0**-52 and s1 == -(1 + 2.0**-52) and t0 == 2.0**-1023 and t1 == 2.0**-1022
-    if not ok:
+    if (_FPU_A + _FPU_B).tolist() != _FPU_OK:
         raise RuntimeError(
             "floating-point environment is not IEEE round-to-nearest with subnormals "
             "(rounding mode changed, or flush-to-zero set by a library); "
@@ -427,6 +427,27 @@ DERIVATIVES = {
 #: error terms; and (S, TINY, E, 0.5, 2.0) as 0-d arrays for the fast paths
 AFFINE_E, AFFINE_TINY, AFFINE_S = 2.0**-50, 2.0**-1000, 1.0 + 2.0**-40
 AFFINE_CONSTANTS0 = (np.array(AFFINE_S), np.array(AFFINE_TINY), np.array(AFFINE_E), np.array(0.5), np.array(2.0))
+
+
+def check_constants(where, pairs):
+    """Raise RuntimeError unless each ``(value, hexadecimal literal)`` pair is equal.
+
+    A module's float constants (``2.0**-51``, ``1e-300``) are computed when it is
+    compiled, by ``pow`` and the decimal parser under the rounding mode of that
+    moment: compiled after a library that sets another mode was imported (codac's
+    IBEX sets upward rounding on import), ``2.0**-51`` is not 2^-51. A
+    hexadecimal literal is read exactly in any mode.
+    """
+    bad = [h for v, h in pairs if float(v) != float.fromhex(h)]
+    if bad:
+        raise RuntimeError(f"{where}: the constants {bad} are not the doubles they spell (the module was compiled "
+                           "under a non-default rounding mode, after a library that sets one was imported): "
+                           "delete its __pycache__ and import dracon first")
+
+
+check_constants(__name__, [(_C, "0x1p-51"), (_T, "0x1p-969"), (_CL, "0x1p-48"), (_GL, "0x1.56e1fc2f8f359p-997"),
+                           (_TRIG_MAX, "0x1p20"), (_ENL, "0x1.12e0be826d695p-30"), (AFFINE_E, "0x1p-50"),
+                           (AFFINE_TINY, "0x1p-1000"), (AFFINE_S, "0x1.0000000001p0")])
 
 
 def affine_rounding(*terms):

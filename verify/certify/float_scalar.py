@@ -29,6 +29,7 @@ here are run (:func:`supported`); the others, and the affine-values option
 
 from __future__ import annotations
 
+import functools
 import math
 
 import casadi as ca
@@ -50,6 +51,8 @@ _CL, _GL = 2.0**-48, 1e-300  # float_ops._dnl / _upl
 _S, _TINY, _E = fo.AFFINE_S, fo.AFFINE_TINY, fo.AFFINE_E
 _TWOPI, _TRIG_MAX, _ENL = 2 * math.pi, 2.0**20, 1e-9
 _isfinite, _floor, _ceil = math.isfinite, math.floor, math.ceil
+fo.check_constants(__name__, [(_RC, "0x1p-51"), (_RT, "0x1p-969"), (_CL, "0x1p-48"), (_GL, "0x1.56e1fc2f8f359p-997"),
+                              (_TRIG_MAX, "0x1p20"), (_ENL, "0x1.12e0be826d695p-30")])
 
 
 def _mx(a, b):
@@ -152,7 +155,7 @@ def _nonzero_ok(lo, hi):
 
 def _div(x, y):
     c, d = y
-    if not _nonzero_ok(c, d):
+    if not ((c > 0 or d < 0) and abs(c) < _INF and abs(d) < _INF):  # _nonzero_ok(c, d)
         return _NAN, _NAN
     a, b = x
     return _mul4(a / c, a / d, b / c, b / d)
@@ -218,12 +221,13 @@ def _cos(x):
 
 def _clamp(lo, hi, full, ea, eb, pmax, pmin):
     """The end of float_ops._trig: +-1 where a critical point may be inside
-    (_crit, _mn and _mx written out)."""
-    if full or _ceil((ea - pmax) / _TWOPI) <= _floor((eb - pmax) / _TWOPI):
+    (_crit, _mn and _mx written out; for finite u, v, ``ceil(u) <= floor(v)``, an
+    integer in [u, v], is ``floor(v) >= u``, Python comparing the int and the float exactly)."""
+    if full or _floor((eb - pmax) / _TWOPI) >= (ea - pmax) / _TWOPI:
         hi = 1.0
     elif not (hi < 1.0 or hi != hi):
         hi = 1.0
-    if full or _ceil((ea - pmin) / _TWOPI) <= _floor((eb - pmin) / _TWOPI):
+    if full or _floor((eb - pmin) / _TWOPI) >= (ea - pmin) / _TWOPI:
         lo = -1.0
     elif not (lo > -1.0 or lo != lo):
         lo = -1.0
@@ -256,7 +260,8 @@ def _trig_point(m, fn, pmax, pmin):
     f = float(fn(m))
     am = abs(m)
     g = _ENL * (1.0 + am)
-    return _clamp(_dnl(f), _upl(f), not am <= _TRIG_MAX, m - g, m + g, pmax, pmin)
+    d = abs(f) * _CL + _GL  # _dnl(f), _upl(f) written out
+    return _clamp(f - d, f + d, not am <= _TRIG_MAX, m - g, m + g, pmax, pmin)
 
 
 def _fmax(x, y):
@@ -421,6 +426,17 @@ def _node(c, v, e, nlo, nhi, A=None):
     return (c, v, e, lo if (lo > nlo or lo != lo) else nlo, hi if (hi < nhi or hi != hi) else nhi, A, R)
 
 
+def _node1(c, t, e, nlo, nhi):
+    """_node(c, [t], e, nlo, nhi) (one noise symbol: _absum([t]) is abs(t) * _S + _TINY), written out."""
+    A = abs(t) * _S + _TINY
+    R = (A + e) * _S + _TINY
+    lo = c - R
+    lo = lo - (abs(lo) + _RT) * _RC
+    hi = c + R
+    hi = hi + (abs(hi) + _RT) * _RC
+    return (c, [t], e, lo if (lo > nlo or lo != lo) else nlo, hi if (hi < nhi or hi != hi) else nhi, A, R)
+
+
 def _a_interval(nat):
     lo, hi = nat
     c = 0.5 * lo + 0.5 * hi
@@ -434,6 +450,9 @@ def _a_add(x, y):
     # _rnd4(abs(xc), abs(yc), xA, yA), _rd(xlo + ylo), _ru(xhi + yhi) written out
     e = ((xe + ye) + (((((abs(xc) * _E + abs(yc) * _E) + xA * _E) + yA * _E) * _S + _TINY) + _TINY)) * _S + _TINY
     lo, hi = xlo + ylo, xhi + yhi
+    if type(xv) is list and type(yv) is list and len(xv) == 1:
+        # one noise symbol: _vadd and _node(c, v, e, nlo, nhi) (its _absum) written out
+        return _node1(xc + yc, xv[0] + yv[0], e, lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC)
     return _node(xc + yc, _vadd(xv, yv), e, lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC)
 
 
@@ -443,6 +462,8 @@ def _a_sub(x, y):
     # _rnd4(abs(xc), abs(yc), xA, yA), _rd(xlo - yhi), _ru(xhi - ylo) written out
     e = ((xe + ye) + (((((abs(xc) * _E + abs(yc) * _E) + xA * _E) + yA * _E) * _S + _TINY) + _TINY)) * _S + _TINY
     lo, hi = xlo - yhi, xhi - ylo
+    if type(xv) is list and type(yv) is list and len(xv) == 1:  # as in _a_add
+        return _node1(xc - yc, xv[0] - yv[0], e, lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC)
     return _node(xc - yc, _vsub(xv, yv), e, lo - (abs(lo) + _RT) * _RC, hi + (abs(hi) + _RT) * _RC)
 
 
@@ -453,6 +474,8 @@ def _a_neg(x):
 
 def _a_twice(x):
     c, v, e, lo, hi, _, _ = x
+    if type(v) is list and len(v) == 1:  # _vscale written out
+        return _node1(2.0 * c, 2.0 * v[0], 2.0 * e, 2.0 * lo, 2.0 * hi)
     return _node(2.0 * c, _vscale(2.0, v), 2.0 * e, 2.0 * lo, 2.0 * hi)
 
 
@@ -495,7 +518,10 @@ def _a_divc(x, k):
 
 
 def _a_mul(x, y):
-    return _node(*_a_mul_parts(x, y))
+    c, v, e, nlo, nhi = _a_mul_parts(x, y)
+    if type(v) is list and len(v) == 1:
+        return _node1(c, v[0], e, nlo, nhi)
+    return _node(c, v, e, nlo, nhi)
 
 
 def _a_mul_parts(x, y):
@@ -508,6 +534,15 @@ def _a_mul_parts(x, y):
         a0, b0 = xc * yv[0], yc * xv[0]
         v = [a0 + b0]
         sa, sb = abs(a0) * _S + _TINY, abs(b0) * _S + _TINY
+    elif type(yv) is list and len(yv) == 1 and type(xv) is not list:
+        # x without noise symbols (a float v), y with one: _vscale, _vadd, _absum written out
+        a0, b0 = xc * yv[0], yc * xv
+        v = [a0 + b0]
+        sa, sb = abs(a0) * _S + _TINY, abs(b0)
+    elif type(xv) is list and len(xv) == 1 and type(yv) is not list:  # the other way round
+        a0, b0 = xc * yv, yc * xv[0]
+        v = [a0 + b0]
+        sa, sb = abs(a0), abs(b0) * _S + _TINY
     else:
         a = _vscale(xc, yv)
         b = _vscale(yc, xv)
@@ -516,8 +551,15 @@ def _a_mul_parts(x, y):
     # the last term is _rnd3(abs(c), _absum(a), _absum(b)) written out
     e = ((((abs(xc) * ye) * _S + _TINY) + ((abs(yc) * xe) * _S + _TINY) + ((rx * ry) * _S + _TINY)
           + ((((abs(c) * _E + sa * _E) + sb * _E) * _S + _TINY) + _TINY)) * _S + _TINY)
-    nlo, nhi = _mul4(xlo * ylo, xlo * yhi, xhi * ylo, xhi * yhi)  # _mul((xlo, xhi), (ylo, yhi))
-    return c, v, e, nlo, nhi
+    # _mul((xlo, xhi), (ylo, yhi)): _mul4 written out
+    p1, p2, p3, p4 = xlo * ylo, xlo * yhi, xhi * ylo, xhi * yhi
+    q = p1 if (p1 < p2 or p1 != p1) else p2
+    r = p3 if (p3 < p4 or p3 != p3) else p4
+    nlo = q if (q < r or q != q) else r
+    q = p1 if (p1 > p2 or p1 != p1) else p2
+    r = p3 if (p3 > p4 or p3 != p3) else p4
+    nhi = q if (q > r or q != q) else r
+    return c, v, e, nlo - (abs(nlo) + _RT) * _RC, nhi + (abs(nhi) + _RT) * _RC
 
 
 def _a_sq(x):
@@ -670,7 +712,7 @@ def _a_div(x, y):
             _INVERSES.clear()
         r = _INVERSES[id(y)] = (y, _a_inv(y))
     c, v, e, nlo, nhi = _a_mul_parts(x, r[1])
-    A = _absum(v)
+    A = abs(v[0]) * _S + _TINY if (type(v) is list and len(v) == 1) else _absum(v)  # _absum(v)
     R = (A + e) * _S + _TINY
     lo = c - R
     lo = lo - (abs(lo) + _RT) * _RC
@@ -678,7 +720,11 @@ def _a_div(x, y):
     hi = hi + (abs(hi) + _RT) * _RC
     lo1 = lo if (lo > nlo or lo != lo) else nlo  # r[3], r[4]
     hi1 = hi if (hi < nhi or hi != hi) else nhi
-    dlo, dhi = _div((x[3], x[4]), (y[3], y[4]))
+    a, b, c0, d0 = x[3], x[4], y[3], y[4]  # _div((a, b), (c0, d0)) written out
+    if (c0 > 0 or d0 < 0) and abs(c0) < _INF and abs(d0) < _INF:
+        dlo, dhi = _mul4(a / c0, a / d0, b / c0, b / d0)
+    else:
+        dlo = dhi = _NAN
     mlo = lo1 if (lo1 > dlo or lo1 != lo1) else dlo
     mhi = hi1 if (hi1 < dhi or hi1 != hi1) else dhi
     return (c, v, e, lo if (lo > mlo or lo != lo) else mlo, hi if (hi < mhi or hi != hi) else mhi, A, R)
@@ -700,6 +746,13 @@ def _a_input(zlo, zhi, a, n):
     lo, hi = zlo[a], zhi[a]
     if a >= n:
         return _a_interval((lo, hi))
+    if n == 1:  # _frame and _node written out
+        t = 0.5 * lo + 0.5 * hi
+        t = t if (t > lo or t != t) else lo
+        mid = t if (t < hi or t != t) else hi
+        p, q = hi - mid, mid - lo
+        r = p if (p > q or p != p) else q
+        return _node1(mid, (r + (abs(r) + _RT) * _RC) if hi > lo else 0.0, 0.0, lo, hi)
     mid, rad = _frame(lo, hi)
     v = [0.0] * n
     v[a] = rad if hi > lo else 0.0
@@ -772,13 +825,23 @@ def run_affine_cell(tape, zlo, zhi, n):
 # The value tape in plain floats: an upper bound of the attained values
 # ---------------------------------------------------------------------------
 
-_FLOAT_UNARY = {fo.neg: np.negative, fo.twice: lambda x: 2.0 * x, fo.sq: lambda x: x * x, fo.fabs: np.abs,
-                fo.inv: lambda x: 1.0 / x, fo.sqrt: np.sqrt, fo.sin: np.sin, fo.cos: np.cos,
+# (2 x and 1 / x with the constant a 0-d array, see _zero_d: the same bits)
+_FLOAT_UNARY = {fo.neg: np.negative, fo.twice: functools.partial(np.multiply, np.array(2.0)),
+                fo.sq: lambda x: x * x, fo.fabs: np.abs, fo.inv: functools.partial(np.divide, np.array(1.0)),
+                fo.sqrt: np.sqrt, fo.sin: np.sin, fo.cos: np.cos,
                 fo.UNARY_RULES[ca.OP_SIGN]: np.sign}
 _FLOAT_BINARY = {fo.add: np.add, fo.sub: np.subtract, fo.mul: np.multiply, fo.div: np.divide,
                  fo.BINARY_RULES[ca.OP_FMAX]: np.maximum, fo.BINARY_RULES[ca.OP_FMIN]: np.minimum}
 #: every instruction with an interval rule here has a float rule (else float_objective gives None)
 _FLOAT_RULES_COMPLETE = not (set(_UNARY) - set(_FLOAT_UNARY) or set(_BINARY) - set(_FLOAT_BINARY))
+
+
+def _zero_d(x):
+    """``x`` as a read-only 0-d float64 array: numpy operates on an array and a 0-d array
+    faster than on an array and a Python float (no conversion per call), with the same bits."""
+    a = np.array(x, dtype=float)
+    a.setflags(write=False)
+    return a
 
 
 def _float_program(tape):
@@ -793,13 +856,13 @@ def _float_program(tape):
             elif kind == fo.K_UNARY:
                 prog.append((1, o, a, _FLOAT_UNARY[b]))
             elif kind == fo.K_MULC:
-                prog.append((2, o, a, b))
+                prog.append((2, o, a, _zero_d(b)))
             elif kind == fo.K_DIVC:
-                prog.append((3, o, a, b))
+                prog.append((3, o, a, _zero_d(b)))
             elif kind == fo.K_IN:
                 prog.append((4, o, a, None))
             elif kind == fo.K_CONST:
-                prog.append((5, o, a, a))
+                prog.append((5, o, a, _zero_d(a)))
             elif kind == fo.K_OUT:
                 prog.append((6, o, a, None))
             elif kind == fo.K_IPOW and b == 2:
@@ -831,7 +894,9 @@ def float_objective(tape, P, plo, absolute):
         return None
     k = P.shape[0]
     w = [None] * tape.nw
-    Z = list(P.T.copy()) + list(plo)  # parameters (and constants) as Python floats: numpy broadcasts them
+    # parameters (and constants) as Python floats: numpy broadcasts them (one box dimension: P's
+    # column is contiguous, taken as it is)
+    Z = ([P[:, 0]] if P.shape[1] == 1 else list(P.T.copy())) + list(plo)
     outs = [0.0] * tape.n_out
     with np.errstate(all="ignore"):
         for code, o, a, f in _float_program(tape):
@@ -868,13 +933,20 @@ def float_objective(tape, P, plo, absolute):
 
 
 def usable(kern, n, centred, affine):
-    """Whether :func:`evaluate_small` computes ``evaluate_cells`` for this kernel and options."""
-    if n > MAX_DIM or not supported(kern.val):
-        return False
-    centred = centred and kern.smooth
-    if centred and affine is True:
-        return False  # the values-only affine centred form: the array path
-    return not centred or supported(kern.full)
+    """Whether :func:`evaluate_small` computes ``evaluate_cells`` for this kernel and options
+    (memoized on its value tape)."""
+    key = ("scalar_usable", n, bool(centred), affine)
+    ok = kern.val.memo.get(key)
+    if ok is None:
+        if n > MAX_DIM or not supported(kern.val):
+            ok = False
+        elif centred and kern.smooth:
+            # (the values-only affine centred form, affine=True, takes the array path)
+            ok = affine is not True and supported(kern.full)
+        else:
+            ok = True
+        kern.val.memo[key] = ok
+    return ok
 
 
 class _Cell:
@@ -883,7 +955,11 @@ class _Cell:
     __slots__ = ("c", "act", "yclo", "ychi", "Flo", "Fhi")
 
     def __init__(self, kern, lo, hi, plo, phi, n, centred, affine):
-        c = [_mn(_mx(0.5 * (a + b), a), b) for a, b in zip(lo, hi)]
+        c = []
+        for a, b in zip(lo, hi):  # _mn(_mx(0.5 * (a + b), a), b) written out
+            t = 0.5 * (a + b)
+            t = t if (t > a or t != t) else a
+            c.append(t if (t < b or t != t) else b)
         self.c = c
         self.act = [b - a > 0 for a, b in zip(lo, hi)]
         self.yclo, self.ychi = run_interval(kern.val, c + plo, c + phi)
@@ -907,8 +983,14 @@ def _mean_value_row(Flo, Fhi, fc, nat, lo, hi, c, active, row, ms, score):
     slo, shi = fc
     for i in range(n):
         if active[i]:
-            plo, phi = _mul((Jlo[i], Jhi[i]), (_rd(lo[i] - c[i]), _ru(hi[i] - c[i])))
-            slo, shi = _add((slo, shi), (plo, phi))
+            # _add((slo, shi), _mul((Jlo[i], Jhi[i]), (_rd(lo[i] - c[i]), _ru(hi[i] - c[i])))) written out
+            d0, d1, a, b = lo[i] - c[i], hi[i] - c[i], Jlo[i], Jhi[i]
+            d0 = d0 - (abs(d0) + _RT) * _RC
+            d1 = d1 + (abs(d1) + _RT) * _RC
+            plo, phi = _mul4(a * d0, a * d1, b * d0, b * d1)
+            slo, shi = slo + plo, shi + phi
+            slo = slo - (abs(slo) + _RT) * _RC
+            shi = shi + (abs(shi) + _RT) * _RC
     if jok and _isfinite(slo) and _isfinite(shi):
         blo, bhi = _mx(nlo, slo), _mn(nhi, shi)
     else:
@@ -924,11 +1006,16 @@ def _signs(Jlo, Jhi, active, s, good):
     n = len(Jlo)
     inc, dec, flat = [False] * n, [False] * n, [False] * n
     if good:
+        pos = s > 0
         for i in range(n):
             if active[i]:
                 jl, jh = Jlo[i], Jhi[i]
-                sjl, sjh = (jl, jh) if s > 0 else (-jh, -jl)
-                inc[i], dec[i], flat[i] = sjl > 0, sjh < 0, jl == 0 and jh == 0
+                # (s J)_lo > 0, (s J)_hi < 0: -jh > 0 is jh < 0 and -jl < 0 is jl > 0 (NaN: False both ways)
+                if pos:
+                    inc[i], dec[i] = jl > 0, jh < 0
+                else:
+                    inc[i], dec[i] = jh < 0, jl > 0
+                flat[i] = jl == 0 and jh == 0
     return inc, dec, flat
 
 
