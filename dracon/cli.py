@@ -687,6 +687,10 @@ def _classify(exc, flags):
     """The _Failure of an exception (flags: dest -> flag of the command)."""
     if isinstance(exc, DesignError):
         return _Failure(EXIT_BAD_INPUT, [flagged(p, flags) for p in exc.problems], exc.source, listed=True)
+    # A simulation whose integrator failed (the loop diverged): a numerical outcome, not bad input.
+    # Matched by name: dracon.simulate is not imported for the other commands.
+    if any(c.__name__ == "SimulationError" for c in type(exc).__mro__):
+        return _Failure(EXIT_NOT_PASSED, [_one_line(exc)])
     if isinstance(exc, DraconError):
         return _Failure(EXIT_BAD_INPUT, [_one_line(exc)])
     # Matched by name: the certified engine's error class lives in its own module.

@@ -29,7 +29,7 @@ import numpy as np
 from dracon.design.law import initial_integral, joint_laws
 from dracon.design.trajectory import DEGREE, segments
 
-from .options import SimOptions, SimulationError
+from .options import SimOptions, SimulationError, solver_quiet, solver_reason
 from .plant import initial_state, simulated_plant
 from .run import Run
 
@@ -252,9 +252,10 @@ def _integrate(loop, law, segs, grids, x0, method, rtol, atol):
         sl = slice(k, k + len(grid))
         if method == "cvodes":
             try:
-                call_into(loop.integrator(grid, rtol, atol), {"x0": X[k - 1].copy(), "p": p}, {"xf": X[sl]})
+                with solver_quiet():
+                    call_into(loop.integrator(grid, rtol, atol), {"x0": X[k - 1].copy(), "p": p}, {"xf": X[sl]})
             except RuntimeError as exc:
-                raise SimulationError(f"cvodes failed on [{seg.start:g}, {seg.end:g}] s: {exc}") from None
+                raise SimulationError(f"cvodes failed on [{seg.start:g}, {seg.end:g}] s: {solver_reason(exc)}") from None
         else:
             Y, nfev = _scipy_segment(loop.rhs, X[k - 1], p, grid, method, rtol, atol, seg)
             X[sl] = Y.T

@@ -7,14 +7,18 @@ count when resolved); every invalid field is reported at once, named
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
+import re
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from dracon.errors import DesignError, DraconError
 
-__all__ = ["SimOptions", "SimulationError", "MAX_OUTPUT_SAMPLES", "MAX_SAMPLED_STEPS", "MAX_T_END"]
+__all__ = ["SimOptions", "SimulationError", "solver_quiet", "solver_reason", "MAX_OUTPUT_SAMPLES",
+           "MAX_SAMPLED_STEPS", "MAX_T_END"]
 
 # Limits that keep a run's memory and time bounded.
 MAX_OUTPUT_SAMPLES = 2_000_000
@@ -24,6 +28,39 @@ MAX_T_END = 1.0e5
 
 class SimulationError(DraconError):
     """The integrator failed (e.g. the closed loop diverged)."""
+
+
+@contextlib.contextmanager
+def solver_quiet():
+    """Keep CasADi's own messages of a failing call off the terminal.
+
+    When an integration fails, CasADi prints the numerical inputs of every
+    Function on the way down (about 40 lines for a sampled-data run) and
+    CVODES its ``mxstep`` line, through Python's ``sys.stderr``; the exception
+    that follows carries what happened (:func:`solver_reason`). What a
+    successful call prints (nothing, with these options) is dropped too.
+    """
+    with contextlib.redirect_stderr(io.StringIO()):
+        yield
+
+
+_SUNDIALS_FLAG = re.compile(r'returned "(CV_[A-Z_]+)"')
+_CV_MEANING = {"CV_TOO_MUCH_WORK": "the step count ran out within one interval: the loop is likely unstable or "
+                                   "very stiff there",
+               "CV_CONV_FAILURE": "the corrector did not converge: the loop is likely unstable or very stiff there",
+               "CV_ERR_FAILURE": "the error test failed repeatedly: the loop is likely unstable or very stiff there"}
+
+
+def solver_reason(exc):
+    """One short line of a CasADi integrator's RuntimeError: the CVODES flag and what it means, or the
+    error's last line."""
+    text = str(exc)
+    m = _SUNDIALS_FLAG.search(text)
+    if m is not None:
+        flag = m.group(1)
+        return f"cvodes returned {flag}" + (f" ({_CV_MEANING[flag]})" if flag in _CV_MEANING else "")
+    lines = [x.strip() for x in text.strip().splitlines() if x.strip()]
+    return lines[-1][:300] if lines else type(exc).__name__
 
 
 def _finite(v):

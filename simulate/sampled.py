@@ -27,7 +27,7 @@ from dracon.design.law import arm_step, initial_integral
 from dracon.design.trajectory import desired
 
 from .closed_loop import call_into
-from .options import SimOptions, SimulationError
+from .options import SimOptions, SimulationError, solver_quiet, solver_reason
 from .plant import ParametricPlant, initial_state, simulated_plant
 from .run import Law, Run
 
@@ -250,11 +250,12 @@ def run_sampled(design_result, period, options=None, *, plant=None, psi=True, in
     t0 = time.perf_counter()
     try:
         if N:
-            Ss, recs = (v.full() for v in period_fn.mapaccum("steps", N)(S0, Dall[:, :N]))
+            with solver_quiet():
+                Ss, recs = (v.full() for v in period_fn.mapaccum("steps", N)(S0, Dall[:, :N]))
         else:
             Ss, recs = np.zeros((len(S0), 0)), np.zeros((8 * n, 0))
     except RuntimeError as exc:
-        raise SimulationError(f"sampled-data run (h = {h:g} s) failed: {exc}") from None
+        raise SimulationError(f"sampled-data run (h = {h:g} s) failed: {solver_reason(exc)}") from None
     wall = time.perf_counter() - t0
     if not np.all(np.isfinite(Ss)):
         raise SimulationError(f"the sampled-data loop (h = {h:g} s) diverged")
