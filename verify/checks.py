@@ -154,6 +154,9 @@ class _Run:
         # Sylvester certificates use the derived M itself: they need no widening.
         self.M_derived = result.dynamics.M(self.X[:result.design.n])
         self.bounds = {}
+        # (id of a FloatFunction, its box dims, with diag) -> (that function, its diagnosis): the rows of a
+        # shared search share their tape and box, so one diagnosis serves them all (see why)
+        self.diagnoses = {}
 
     def ticker(self, name, work=None):
         """The branch and bound's progress callback for ``name`` (None when nobody listens)."""
@@ -314,6 +317,22 @@ class _Run:
                      time.perf_counter() - t0, int(res.work), self.arithmetic,
                      self.why(name, float(lower), res, sub, Xr, idx))
 
+    def diagnosis(self, sub, Xr, idx, names, diag):
+        """Why the enclosure of ``sub`` is infinite on the box (:func:`_diagnosed`), computed once per tape.
+
+        The rows of a shared search (Ebar's 36 entries and the norms on puma560 and ur5) pass one
+        FloatFunction and one ``diag`` of the same problem: the diagnosis (1024 test cells and the
+        inverse's own, 0.3 to 2 s) is the same text for each, so it is kept (with the function, so
+        that its id is not reused). An expression is diagnosed each time.
+        """
+        if not isinstance(sub, float_engine.FloatFunction):
+            return _diagnosed(sub, Xr, self.lo[idx], self.hi[idx], names, diag)
+        key = (id(sub), tuple(int(i) for i in idx), diag is not None)
+        hit = self.diagnoses.get(key)
+        if hit is None:
+            hit = self.diagnoses[key] = (sub, _diagnosed(sub, Xr, self.lo[idx], self.hi[idx], names, diag))
+        return hit[1]
+
     def why(self, name, lower, res, sub, Xr, idx, diag=None, work=None):
         """What kept ``res`` (a MaxResult of ``sub(Xr)``) from the gap, and what would help ("" if nothing).
 
@@ -338,14 +357,20 @@ class _Run:
             reason = "; ".join(res.notes)
         found = None
         if not math.isfinite(res.upper):
-            fun = sub if isinstance(sub, float_engine.FloatFunction) else float_engine.FloatFunction.from_expr(sub, Xr)
-            found = diagnose.diagnose_function(fun, self.lo[idx], self.hi[idx], names=names)
-            if diag is not None:
-                extra = diag()
-                if extra.infinite > 0:
-                    found = replace(found, detail=(found.detail + "; " if found.detail else "") + extra.text())
+            found = self.diagnosis(sub, Xr, idx, names, diag)
         return diagnose.explain(name, lower, float(res.upper), self.gap, int(res.work), reason, found,
                                 box=", ".join(names))
+
+
+def _diagnosed(sub, Xr, lo, hi, names, diag):
+    """diagnose_function of ``sub`` on the box, with ``diag()``'s own text added when it found infinite cells."""
+    fun = sub if isinstance(sub, float_engine.FloatFunction) else float_engine.FloatFunction.from_expr(sub, Xr)
+    found = diagnose.diagnose_function(fun, lo, hi, names=names)
+    if diag is not None:
+        extra = diag()
+        if extra.infinite > 0:
+            found = replace(found, detail=(found.detail + "; " if found.detail else "") + extra.text())
+    return found
 
 
 def verify(result, gap=0.01, work=DEFAULT_WORK, max_seconds=None, arithmetic="float", progress=None, compact=True,
