@@ -149,18 +149,17 @@ def test_unreachable_scheduler_is_a_clear_error(paper):
     assert exc.value.problems[0].startswith("scheduler: no Dask scheduler answered at 'tcp://127.0.0.1:9'")
 
 
-@pytest.mark.parametrize("address, why", [("notaurl", ""), ("127.0.0.1:99999", ": Port out of range 0-65535"),
-                                          ("tcp://:8786", "")])
-def test_a_malformed_scheduler_address_is_refused_before_dask(address, why, paper, capfd):
+def test_a_malformed_scheduler_address_is_refused_before_dask(paper, capfd):
     # No Dask Client is made (a failed one prints a traceback from its clean-up at exit).
     pytest.importorskip("distributed")
-    with pytest.raises(DesignError) as exc:
-        run_study(paper, StudySpec(runs=1), options=OPTS, scheduler=address)
-    assert exc.value.problems == [f"scheduler: {address!r} is not a scheduler address: expected tcp://HOST:PORT "
-                                  f"(or HOST:PORT){why}"]
+    for address, why in (("notaurl", ""), ("127.0.0.1:99999", ": Port out of range 0-65535"), ("tcp://:8786", "")):
+        with pytest.raises(DesignError) as exc:
+            run_study(paper, StudySpec(runs=1), options=OPTS, scheduler=address)
+        assert exc.value.problems == [f"scheduler: {address!r} is not a scheduler address: expected "
+                                      f"tcp://HOST:PORT (or HOST:PORT){why}"]
     import gc
 
-    gc.collect()
+    gc.collect()  # a half-made Client's clean-up would run (and print) here
     assert "Traceback" not in capfd.readouterr().err
 
 
