@@ -34,15 +34,6 @@ from pathlib import Path, PurePath
 # bytecode caches (__pycache__/, ignored by git); what the tests run is the same source.
 sys.dont_write_bytecode = False
 
-import gc
-
-# A full (generation 2) collection scans every live object, and a test worker holds ~600 MB of
-# them (sympy's caches, CasADi graphs, compiled tapes): at CPython's default thresholds
-# (700, 10, 10) each worker spent 1.1-2.5 s in 9-13 full collections over a run (measured with
-# gc.callbacks). One full collection per 100 of generation 1 instead of per 10: 0.2-0.5 s, peak
-# RSS +4 % (605/537 -> 626/573 MB). Young objects are collected as before; results are the same.
-gc.set_threshold(700, 10, 100)
-
 import numpy as np
 import pytest
 
