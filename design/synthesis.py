@@ -20,10 +20,16 @@ from .gains import LyapunovError, joint_gains
 from .law import initial_integral
 from .split import inertia_eigen_range, optimal_beta, sup_norm_E
 
-__all__ = ["Finding", "DesignResult", "compute_design"]
+__all__ = ["Finding", "DesignResult", "compute_design", "MAX_INERTIA_CONDITION"]
 
 # Relative difference above which a stated number "differs" from dracon's.
 CLAIM_RTOL = 0.01
+# Largest lambda_max / lambda_min of M over the position box a design may have. Real arms are at
+# 1e1 to 1e4 (the paper's arm 43, franka-panda without armature ~700); past 1e12 float64 no longer
+# resolves M's smallest eigenvalue (its rounding error is ~1e-16 lambda_max), so M^-1, E and the
+# gains are noise: values each valid alone (a 1e11 m point mass arm, a 1e11 gear ratio) gave
+# ZeroDivisionError and LinAlgError ("SVD did not converge") in the design step.
+MAX_INERTIA_CONDITION = 1e12
 
 
 @dataclass(frozen=True)
@@ -241,7 +247,7 @@ def compute_design(design):
     """
     dyn = derive(design.robot)
     q_lo, q_hi = design.q_box
-    eig = inertia_eigen_range(dyn, q_lo, q_hi)
+    eig = _usable_eigen_range(dyn, q_lo, q_hi, design.source)
     bo = optimal_beta(dyn, q_lo, q_hi, eig)
     beta = bo.diagonal if isinstance(design.beta, str) else np.asarray(design.beta, float)
     match = sup_norm_E(dyn, beta, q_lo, q_hi)
@@ -256,6 +262,22 @@ def compute_design(design):
     joints = tuple(joints)
     findings = _findings(design, eig, match, bo, beta, joints)
     return DesignResult(design, dyn, beta, joints, eig, match, bo, tuple(findings))
+
+
+def _usable_eigen_range(dyn, q_lo, q_hi, source):
+    """inertia_eigen_range, or DesignError when M is not numerically positive definite on the box."""
+    try:
+        eig = inertia_eigen_range(dyn, q_lo, q_hi)
+        lo, hi = eig.min, eig.max
+    except np.linalg.LinAlgError:  # non-finite entries
+        eig, lo, hi = None, float("nan"), float("nan")
+    if eig is not None and np.isfinite(lo) and np.isfinite(hi) and 0 < lo and hi <= MAX_INERTIA_CONDITION * lo:
+        return eig
+    raise DesignError([f"robot: M(q) over the position box has eigenvalues from {lo:.4g} to {hi:.4g} kg m^2: "
+                       f"it must be positive with lambda_max / lambda_min <= {MAX_INERTIA_CONDITION:g} for float64 "
+                       "to resolve M^-1 (real arms: 1e1 to 1e4); the links' masses, lengths, centres of mass, "
+                       "point masses and armatures are each within their limits but together out of scale: "
+                       "check their units"], source)
 
 
 def _findings(design, eig, match, bo, beta, joints):

@@ -295,3 +295,28 @@ def load_case_text():
     from dracon.design.cases import case_text
 
     return case_text("yuan-book-1988")
+
+
+@pytest.mark.parametrize("edit", [("gear_ratio = [100.0, 100.0]", "gear_ratio = [1e11, 0.5]"),
+                                  ("length = 0.5", "length = 1e11")])
+def test_an_arm_out_of_scale_is_refused_by_its_inertia(edit):
+    # Each value is within its limit, together they make M's condition 1e17 to 1e23: float64 cannot
+    # resolve M^-1 (this was a ZeroDivisionError in the design step). Closed form of the first: the
+    # shoulder's armature 2e-5 * (1e11)^2 = 2e17 kg m^2 on M's diagonal.
+    import warnings
+    from pathlib import Path
+
+    from dracon.design.synthesis import MAX_INERTIA_CONDITION
+    from dracon.errors import DesignError
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "tutorial" / "my-arm-v2.toml").read_text()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the plausibility warnings about these values
+        design = loads_design(text.replace(*edit))
+    with pytest.raises(DesignError) as info:
+        compute_design(design)
+    (p,) = info.value.problems
+    assert p.startswith("robot: M(q) over the position box has eigenvalues from ")
+    assert f"lambda_max / lambda_min <= {MAX_INERTIA_CONDITION:g}" in p
+    if edit[1].startswith("gear_ratio"):
+        assert " to 2e+17 kg m^2" in p
