@@ -252,10 +252,13 @@ def _limits(j, problems):
     if lim is not None:
         vel = float(lim.velocity) if lim.velocity else None
         eff = float(lim.effort) if lim.effort else None
-    for k, v in (("velocity", vel), ("effort", eff)):
+    def checked(k, v):  # a bad limit is reported and left out, so that the chain can still be built
         if v is not None and not (math.isfinite(v) and v > 0):
             problems.append(f"joint {j.name!r}: limit {k} must be finite and > 0, got {v}")
-    return pos, vel, eff
+            return None
+        return v
+
+    return pos, checked("velocity", vel), checked("effort", eff)
 
 
 def _drive(j, problems):

@@ -281,6 +281,14 @@ def test_revolute_without_limit_and_zero_axis_name_the_joint():
     assert "joint 'j1': axis must be a nonzero finite vector" in problems_of(zero_axis)
 
 
+@pytest.mark.parametrize("attr", ['velocity="-3.0"', 'effort="-1"', 'effort="nan"', 'velocity="inf"'])
+def test_a_bad_velocity_or_effort_limit_names_the_joint(attr):
+    # Reported with every other problem (it was a ValueError from the joint's constructor: exit 3).
+    key = attr.split("=")[0]
+    bad = two_link().replace(f'{key}="{"3.0" if key == "velocity" else "40"}"', attr, 1)
+    assert f"joint 'j1': limit {key} must be finite and > 0, got " in problems_of(bad)
+
+
 def test_packaged_panda_limits_become_the_design_boxes():
     from dracon.design.cases import load_case
 
