@@ -17,6 +17,7 @@ from dracon.codegen.reference_run import REFERENCE_ATOL, REFERENCE_RTOL, Backgro
 from dracon.codegen.report import SIL_TOLERANCE, TOLERANCE, Check, rel_error
 from dracon.codegen.sources import PLANT_SUBSTEPS
 from dracon.codegen.toolchain import SANITIZE, STRICT, run
+from dracon.simulate import SimulationError
 
 __all__ = ["run_all", "HOST_FLAGS", "DOUBLE_SYMBOLS", "allowed_undefined", "undefined_symbols",
            "defined_symbols", "double_instructions", "sil_errors", "reference_runs"]
@@ -331,6 +332,9 @@ def _sil(b, runs):
         errs, own = sil_errors(b, out.decode(), runs)
     except CodegenError as exc:
         return Check(name, False, str(exc))
+    except SimulationError as exc:  # the loop diverges at this period: nothing to compare the example with
+        return Check(name, False, f"UNDECIDED: the Python sampled-data run, the reference, fails ({exc}), so the "
+                                  "example cannot be compared with it; every other check stands")
     worst = max(errs.values())
     detail = (f"controller + generated plant (RK4, {PLANT_SUBSTEPS} steps a period) vs the Python sampled-data "
               f"run (cvodes, rtol {REFERENCE_RTOL:g}), max |C - Python| / max |Python|: "

@@ -496,3 +496,25 @@ def test_loop_check_passes_on_a_design_with_a_quantizing_drive(tmp_path):
     sil = {c.name: c for c in rep.checks}["software in the loop (example vs Python sampled run)"]
     # tolerance: SIL_TOLERANCE (1e-9 relative), as for every design
     assert sil.passed, sil.detail
+
+
+def test_loop_check_undecided_when_the_python_run_fails(tmp_path, monkeypatch):
+    """A design whose sampled loop diverges at its period (puma560-nomotor at 1 ms: cvodes runs out of
+    steps) has no reference run: the loop check says so (it ended the whole --check with that
+    error), and every other check still runs. The same pendulum as above (its compiles are cached),
+    its reference made to fail."""
+    from dracon.simulate import SimulationError
+
+    def fails(self):
+        raise SimulationError("sampled-data run (h = 0.001 s) failed: cvodes returned CV_TOO_MUCH_WORK")
+
+    src = (Path(__file__).parent / "data" / "pendulum-move.toml").read_text()
+    f = tmp_path / "pendulum-drive.toml"
+    f.write_text(src + '\n[drive]\nencoder_counts = 4096\nvelocity = "difference"\ndelay = 1\n')
+    r = api.design(f)
+    monkeypatch.setattr(BackgroundRun, "result", fails)
+    rep = check(r, generate(r), count=200)
+    by = {c.name: c for c in rep.checks}
+    sil = by.pop("software in the loop (example vs Python sampled run)")
+    assert not sil.passed and sil.detail.startswith("UNDECIDED: the Python sampled-data run, the reference, fails (")
+    assert "CV_TOO_MUCH_WORK" in sil.detail and by and all(c.passed for c in by.values())
