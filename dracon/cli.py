@@ -379,6 +379,7 @@ def _simulate(args):
         opts["period"] = None
     if args.no_baselines:
         opts["baselines"] = False
+    _check_figure_dir(args)
     res = api.simulate(**_source(args), **opts)
     paths = []
     if args.out:
@@ -430,7 +431,18 @@ def _robustness_parser(sub):
     return p
 
 
+def _check_figure_dir(args):
+    """--out refused before the run when its figures could not be written there (nothing is created)."""
+    if args.out:
+        from dracon.writable import directory_problem
+
+        problem = directory_problem(args.out, "out")
+        if problem is not None:
+            raise DesignError([problem])
+
+
 def _robustness(args):
+    _check_figure_dir(args)
     res = api.robustness(**_source(args), runs=args.runs, payload=args.payload, mass_scale=args.mass_scale,
                          offset=args.offset, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                          period=args.period, progress=_progress if args.progress or not args.json else None)

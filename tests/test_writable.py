@@ -40,8 +40,11 @@ class Forbidden:
     (["report", "--out", "/proc/dracon-out"], "--out"),
     (["propose", "--write", "/proc/dracon.toml"], "--write"),
     (["tune", "--tolerance", "0.01", "--write", "/proc/dracon.toml"], "--write"),
+    (["simulate", "--out", "/proc/dracon-out"], "--out"),
+    (["robustness", "--runs", "2", "--out", "/proc/dracon-out"], "--out"),
 ])
 def test_an_unwritable_output_is_refused_before_any_work(argv, flag, capsys, monkeypatch):
+    import dracon.api as dracon_api
     import dracon.codegen.run as codegen_run
     import dracon.reports.pipeline as pipeline
     import dracon.tune as tune
@@ -52,10 +55,23 @@ def test_an_unwritable_output_is_refused_before_any_work(argv, flag, capsys, mon
     monkeypatch.setattr(pipeline, "run_pipeline", Forbidden("the report's stages"))
     monkeypatch.setattr(propose, "propose", Forbidden("the design helper"))
     monkeypatch.setattr(tune, "tune", Forbidden("the tuner"))
+    monkeypatch.setattr(dracon_api, "simulate", Forbidden("the simulation"))
+    monkeypatch.setattr(dracon_api, "robustness", Forbidden("the Monte-Carlo study"))
     assert main(argv) == 2
     out, err = capsys.readouterr()
     assert "Traceback" not in err and "internal error" not in err
     assert f"  - {flag}: cannot write in /proc: " in err, err
+
+
+@pytest.mark.parametrize("command", [["simulate"], ["robustness", "--runs", "2"]])
+def test_a_file_is_not_a_figure_directory(command, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(api, "simulate", Forbidden("the simulation"))
+    monkeypatch.setattr(api, "robustness", Forbidden("the Monte-Carlo study"))
+    f = tmp_path / "f"
+    f.write_text("x")
+    assert main([*command, "--out", str(f)]) == 2
+    assert f"  - --out: {f} exists and is not a directory" in capsys.readouterr().err
+    assert f.read_text() == "x" and sorted(tmp_path.iterdir()) == [f]
 
 
 def test_a_directory_is_not_a_design_file(tmp_path):
