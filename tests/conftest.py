@@ -76,11 +76,11 @@ GROUPS = {
 # run.txt; python tools/suite_balance.py run.txt`` prints each group's seconds beside these,
 # when each worker would end under this order, and a table to paste here (on a loaded machine
 # the CPU seconds of tools/suite_cpu.py instead of the --durations lines).
-# (Measured 2026-12-15 in session 7 after its changes, as CPU seconds (tools/suite_cpu.py: the
-# machine was shared with other jobs), 110.8 s of test CPU in all, 121 s of CPU and 78 s wall.)
-COST = {"paper": 38, "docs": 14, "test_codegen_c.py": 13, "puma": 8, "test_arb_engine.py": 5, "test_float_engine.py": 5,
-        "test_simulate.py": 4, "test_cli.py": 4, "test_codegen_cross.py": 3, "test_report_extras.py": 3,
-        "test_drive.py": 3, "test_robustness.py": 2, "test_config.py": 1}
+# (Measured 2026-12-15 in session 8 after its changes, quiet, --durations: 117.5 s of test time in
+# all, 64.5 s wall; tools/suite_balance.py: the workers end within 0.1 s of each other.)
+COST = {"paper": 42, "test_codegen_c.py": 14, "docs": 12, "puma": 9, "test_arb_engine.py": 5, "test_float_engine.py": 5,
+        "test_simulate.py": 4, "test_cli.py": 4, "test_codegen_cross.py": 4, "test_report_extras.py": 3,
+        "test_drive.py": 3, "test_robustness.py": 3, "test_scale_d.py": 1}
 FIRST = tuple(sorted(COST, key=COST.get, reverse=True))
 
 
