@@ -6,9 +6,8 @@ full disk. The only reliable test is to write: :func:`folder_problem` makes an
 empty directory in the folder and removes it again. The commands that write
 (``codegen --out``, ``report --out``, ``propose``/``tune --write``,
 ``simulate``/``robustness --out``) call it on their output's folder before
-they compute anything, so that an output that
-cannot be written is a clear input error at once (exit 2), not an internal
-error after minutes of work.
+they compute anything, so that an output that cannot be written is a clear
+input error at once (exit 2), not an internal error after minutes of work.
 """
 
 from __future__ import annotations
@@ -27,7 +26,7 @@ def folder_problem(folder, field):
     folder : str or Path
         An existing directory.
     field : str
-        What the problem names (``"--out"``, ``"write"``).
+        The parameter the problem names (``"out"``, ``"write"``; the CLI shows its flag).
 
     Returns
     -------
@@ -50,6 +49,10 @@ def directory_problem(path, field):
     ----------
     path : str or Path
     field : str
+
+    Returns
+    -------
+    str or None
     """
     p = os.path.abspath(os.fspath(path))
     if os.path.exists(p) and not os.path.isdir(p):

@@ -100,6 +100,8 @@ def _final(ev, chosen, margin, progress):
         return chosen, probe, prop.message
     rho = np.array([_sig_up(r, 4) for r in prop.rho])
     dr = ev.result(chosen.knobs, rho)
+    if dr is None:  # that rho is beyond what a design file holds (file_limits): the search's rho stays
+        return chosen, probe, f"{prop.message}; its rho {rho.tolist()} is beyond what a design file holds"
     fin = ev.complete(ev.evaluate(chosen.knobs, "final", dr))
     return fin, dr, prop.message
 
