@@ -250,8 +250,9 @@ def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_second
 
     from dracon.verify.checks import ARITHMETICS, CHECK_NAMES, DEFAULT_WORK, verify as _verify
 
+    cap_name = "max_seconds"
     if max_seconds is None and budget is not None:
-        max_seconds = budget
+        max_seconds, cap_name = budget, "budget"  # its deprecated name: the error names what was given
     if engine is not None:
         arithmetic = "float" if engine == "vec" else engine
     work = DEFAULT_WORK if work is None else work
@@ -262,11 +263,8 @@ def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_second
         problems.append(f"gap: must be a number in (0, 1], got {gap!r}")
     if isinstance(work, bool) or not isinstance(work, int) or not 1 <= work <= 10**9:
         problems.append(f"work: must be a whole number of cells in [1, 10^9], got {work!r}")
-    if max_seconds is not None and not (isinstance(max_seconds, (int, float)) and 0 < max_seconds <= 86400):
-        problems.append(f"max_seconds: must be a number of seconds in (0, 86400] or none, got {max_seconds!r}")
-    for c in checks or ():
-        if c not in CHECK_NAMES:
-            problems.append(f"checks: unknown check {c!r} (known: {', '.join(CHECK_NAMES)})")
+    problems += [] if max_seconds is None else _seconds_problems(cap_name, max_seconds)
+    problems += _checks_problems(checks, CHECK_NAMES)
     if arithmetic not in ARITHMETICS:
         problems.append(f"arithmetic: must be one of {', '.join(map(repr, ARITHMETICS))}, got {arithmetic!r}")
     problems += _worker_problems(workers, scheduler)
@@ -282,6 +280,22 @@ def verify(source=None, *, file=None, case=None, gap=0.01, work=None, max_second
     if checks:
         res = replace(res, checks=tuple(c for c in res.checks if c.name in checks))
     return res
+
+
+def _seconds_problems(name, seconds):
+    """Problems with a wall-clock cap ``name`` (a number of seconds in (0, 86400])."""
+    if isinstance(seconds, bool) or not (isinstance(seconds, (int, float)) and 0 < seconds <= 86400):
+        return [f"{name}: must be a number of seconds in (0, 86400] or none, got {seconds!r}"]
+    return []
+
+
+def _checks_problems(checks, known):
+    """Problems with verify's ``checks`` (None, or a list of names from ``known``)."""
+    if checks is None:
+        return []
+    if isinstance(checks, str) or not isinstance(checks, (list, tuple, set, frozenset)):
+        return [f"checks: must be a list of check names ({', '.join(known)}), got {checks!r}"]
+    return [f"checks: unknown check {c!r} (known: {', '.join(known)})" for c in checks if c not in known]
 
 
 def _worker_problems(workers, scheduler):
@@ -368,7 +382,9 @@ def dynamics(source=None, *, file=None, case=None, q=None, qd=None):
             if flag == "q":
                 problems.append(f"q: missing (give {d.n} comma-separated joint positions)")
             continue
-        if len(vals) != d.n:
+        if isinstance(vals, (str, bytes)) or not hasattr(vals, "__len__"):
+            problems.append(f"{flag}: must be a sequence of {d.n} joint values, got {vals!r}")
+        elif len(vals) != d.n:
             problems.append(f"{flag}: robot {d.robot.name!r} has {d.n} joints, got {len(vals)} values")
         elif not all(isinstance(x, (int, float)) and math.isfinite(x) for x in vals):
             problems.append(f"{flag}: values must be finite numbers, got {list(vals)}")
@@ -445,6 +461,7 @@ def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0
         workers, scheduler, period).
     """
     from dracon.simulate import SimOptions
+    from dracon.design.drive_model import DriveModel
     from dracon.simulate.robustness import StudySpec, execution_problems, run_study
     from dracon.verify.certify.parallel import default_workers
 
@@ -454,10 +471,16 @@ def robustness(source=None, *, file=None, case=None, runs=100, payload=(0.0, 0.0
     if period is not None and not (isinstance(period, (int, float)) and not isinstance(period, bool)
                                    and 0 < period <= 1.0):
         problems.append(f"period: must be a number of seconds in (0, 1], got {period!r}")
-    try:
-        spec = StudySpec(runs, tuple(payload), tuple(mass_scale), offset, seed)
-    except DesignError as exc:
-        problems = exc.problems + problems
+    for name, pair in (("payload", payload), ("mass_scale", mass_scale)):
+        if isinstance(pair, (str, bytes, dict)) or not hasattr(pair, "__len__"):
+            problems.append(f"{name}: must be a range (LO, HI) of two numbers, got {pair!r}")
+    if drive is not None and not isinstance(drive, DriveModel):
+        problems.append(f"drive: must be a DriveModel, got {type(drive).__name__}")
+    if not any(p.startswith(("payload:", "mass_scale:")) for p in problems):
+        try:
+            spec = StudySpec(runs, tuple(payload), tuple(mass_scale), offset, seed)
+        except DesignError as exc:
+            problems = exc.problems + problems
     if problems:
         raise DesignError(problems)
     result = design(source, file=file, case=case)
@@ -527,8 +550,7 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     from dracon.tune import tune as _tune, tune_problems, with_w0, write_path_problems, write_tuned
     given = _resolve(source, file, case)
     d = given.design if isinstance(given, DesignResult) else given
-    if isinstance(drive, dict):
-        drive = DriveModel(**drive)
+    drive = DriveModel(**drive) if isinstance(drive, dict) else drive
     period = d.simulate.get("period", 1e-3) if period is None else period
     payload = (d.simulate.get("payload", 0.0),) * 2 if payload is None else payload
     problems = tune_problems(d, tolerance, period, torque_limit, torque_ratio, payload, mass_scale, margin,
@@ -536,6 +558,7 @@ def tune(source=None, *, file=None, case=None, tolerance=None, period=None, torq
     if drive is not None and not isinstance(drive, DriveModel):
         problems.append(f"drive: must be a DriveModel or a dict of its fields, got {type(drive).__name__}")
     problems += [] if write is None else write_path_problems(write)  # before the search, not after it
+    problems += [] if certify_seconds is None else _seconds_problems("certify_seconds", certify_seconds)
     if problems:
         raise DesignError(problems)
     if drive is not None:
@@ -554,8 +577,9 @@ def _tune_spec(n, tolerance, period, torque_limit, payload, mass_scale, torque_r
     """The TuneSpec of validated :func:`tune` parameters (one torque limit repeated for every joint)."""
     from dracon.tune import TuneSpec
 
-    lim = None if torque_limit is None else tuple(
-        float(x) for x in (torque_limit if len(torque_limit) == n else list(torque_limit) * n))
+    lims = None if torque_limit is None else (
+        list(torque_limit) if isinstance(torque_limit, (list, tuple)) else [torque_limit])
+    lim = None if lims is None else tuple(float(x) for x in (lims if len(lims) == n else lims * n))
     return TuneSpec(float(tolerance), float(period), lim, tuple(float(x) for x in payload),
                     tuple(float(x) for x in mass_scale), None if torque_ratio is None else float(torque_ratio),
                     torque_baseline)

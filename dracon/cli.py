@@ -499,6 +499,7 @@ def _tune_parser(sub):
                                                        "(default: nothing written)")
     p.add_argument("--figure", metavar="OUT.png", help="draw the trade-off (error vs peak torque and vs the "
                                                         "certified ultimate bound) there (default: no figure)")
+    p.flags["torque_ratio"] = "--torque-limit"  # its Rx form
     return p
 
 

@@ -231,3 +231,32 @@ def test_solver_warnings_do_not_reach_the_terminal(capfd):
     out, err = capfd.readouterr()
     assert "failed" not in out + err and "Ipopt" not in out + err, out + err
     assert math.isfinite(found.value)
+
+
+PENDULUM_FILE = Path(__file__).resolve().parent / "data" / "pendulum-move.toml"
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    return api.design(PENDULUM_FILE)  # one joint, 0.1 s
+
+
+@pytest.mark.parametrize("stage, kwargs, head", [
+    ("verify", {"checks": 5}, "checks: must be a list of check names"),
+    ("verify", {"checks": "rho"}, "checks: must be a list of check names"),
+    ("verify", {"budget": -1}, "budget: must be a number of seconds in (0, 86400]"),
+    ("dynamics", {"q": 0.1}, "q: must be a sequence of 1 joint values, got 0.1"),
+    ("propose", {"write": 5}, "write: must be a path (str or Path), got int"),
+    ("tune", {"tolerance": 0.5, "write": 5}, "write: must be a path (str or Path), got int"),
+    ("tune", {"tolerance": 0.5, "certify_seconds": "x"}, "certify_seconds: must be a number of seconds"),
+    ("tune", {"tolerance": 0.5, "torque_ratio": 0}, "torque_ratio: must be a ratio > 0 and <= 1e6"),
+    ("tune", {"tolerance": 0.5, "torque_limit": 1e300}, "torque_limit[0]: must be a torque > 0 and <= 1e12"),
+    ("robustness", {"runs": 1, "payload": 5}, "payload: must be a range (LO, HI) of two numbers, got 5"),
+    ("robustness", {"runs": 1, "drive": "x"}, "drive: must be a DriveModel, got str"),
+])
+def test_an_api_parameter_of_the_wrong_kind_is_named(stage, kwargs, head, pendulum):
+    # Each was a raw TypeError, AttributeError or ValueError (or named another parameter), found by
+    # calling every keyword of every stage with junk values.
+    with pytest.raises(DesignError) as info:
+        getattr(api, stage)(pendulum, **kwargs)
+    assert any(p.startswith(head) for p in info.value.problems), info.value.problems

@@ -316,7 +316,8 @@ def test_tune_says_which_constraint_binds(tmp_path):
     src.write_text(PENDULUM)
     # A torque limit below the pendulum's own gravity torque (m g l / 2 ~ 4.9 N m) cannot be met,
     # at any rate (here 100 Hz: 200 samples a run).
-    r = api.tune(src, tolerance=0.005, period=1e-2, torque_limit=[1.0], certify_seconds=None, explore=0, polish=0)
+    # torque_limit as one number for every joint (the CLI passes a list): it raised TypeError in the spec.
+    r = api.tune(src, tolerance=0.005, period=1e-2, torque_limit=1.0, certify_seconds=None, explore=0, polish=0)
     assert not r.met
     assert "cannot be met" in r.message and "torque: joint 1" in r.message
 

@@ -358,10 +358,11 @@ def tune_problems(design, tolerance, period, torque_limit, torque_ratio, payload
         vals = list(torque_limit) if isinstance(torque_limit, (list, tuple)) else [torque_limit]
         if len(vals) not in (1, design.n):
             out.append(f"torque_limit: must be 1 or {design.n} numbers (one per joint), got {len(vals)}")
-        out += [f"torque_limit[{j}]: must be a torque > 0 (N m), got {v!r}"
-                for j, v in enumerate(vals) if not _positive(v)]
-    if torque_ratio is not None and not _positive(torque_ratio):
-        out.append(f"torque_limit: a ratio to the computed-torque baseline must be > 0, got {torque_ratio!r}x")
+        out += [f"torque_limit[{j}]: must be a torque > 0 and <= 1e12 (N m), got {v!r}"
+                for j, v in enumerate(vals) if not (_positive(v) and v <= 1e12)]
+    if torque_ratio is not None and not (_positive(torque_ratio) and torque_ratio <= 1e6):
+        out.append(f"torque_ratio: must be a ratio > 0 and <= 1e6 to the computed-torque baseline's peak, "
+                   f"got {torque_ratio!r}")
     out += _pair("payload", payload, lambda x: 0 <= x <= 1e6)
     out += _pair("mass_scale", mass_scale, lambda x: 0 < x <= 1e6)
     if not (isinstance(margin, (int, float)) and 0 <= margin <= 1):

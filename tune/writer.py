@@ -272,6 +272,8 @@ def write_path_problems(path):
     -------
     list of str
     """
+    if not isinstance(path, (str, os.PathLike)):
+        return [f"write: must be a path (str or Path), got {type(path).__name__}"]
     out = Path(path)
     folder = out.resolve().parent
     if not folder.is_dir():
