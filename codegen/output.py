@@ -17,7 +17,7 @@ from pathlib import Path
 
 from dracon.codegen.sources import MANIFEST
 from dracon.errors import DesignError
-from dracon.writable import folder_problem, write_problem
+from dracon.writable import folder_problem, path_problem, write_problem
 
 __all__ = ["write_files", "check_out_dir", "existing_hash"]
 
@@ -48,8 +48,8 @@ def check_out_dir(out):
     """
     if out is None or str(out) == "":
         raise DesignError(["out: an output directory is required"])
-    if not isinstance(out, (str, os.PathLike)):
-        raise DesignError([f"out: must be a path (str or Path), got {type(out).__name__}"])
+    if (problem := path_problem(out, "out")) is not None:
+        raise DesignError([problem])
     path = Path(os.path.abspath(os.fspath(out)))
     problems = []
     if path.is_symlink():

@@ -15,7 +15,14 @@ from __future__ import annotations
 import os
 import tempfile
 
-__all__ = ["folder_problem", "directory_problem", "write_problem"]
+__all__ = ["path_problem", "folder_problem", "directory_problem", "write_problem"]
+
+
+def path_problem(value, field):
+    """A problem text when an output ``value`` is not a path (str or os.PathLike), else None."""
+    if isinstance(value, (str, os.PathLike)):
+        return None
+    return f"{field}: must be a path (str or Path), got {type(value).__name__}"
 
 
 def folder_problem(folder, field):

@@ -10,7 +10,6 @@ when asked, ``report.pdf``.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import tempfile
@@ -20,7 +19,7 @@ from pathlib import Path
 import matplotlib
 
 from dracon.errors import DesignError
-from dracon.writable import folder_problem, write_problem
+from dracon.writable import folder_problem, path_problem, write_problem
 from dracon.codegen.emit import CodegenError
 from dracon.results import Result, jsonable, to_json
 
@@ -232,8 +231,8 @@ def build_report(source, out, *, api, force=False, pdf=False, progress=None, tar
     given, carried = given_stages(given)
     if carried is not None and (source is None or source is carried.design):
         source = carried
-    if out is not None and not isinstance(out, (str, os.PathLike)):
-        raise DesignError([f"out: must be a path (str or Path), got {type(out).__name__}"])
+    if out is not None and (problem := path_problem(out, "out")) is not None:
+        raise DesignError([problem])
     design = api.load(source)
     out = Path(out if out is not None else default_out(design.name)).absolute()
     _check_out(out, force)

@@ -23,7 +23,7 @@ from dracon.design.cases import case_names, case_text
 from dracon.design.config import loads_design
 from dracon.design.drive_model import DRIVE_KEYS, DriveModel
 from dracon.errors import DesignError
-from dracon.writable import folder_problem, write_problem
+from dracon.writable import folder_problem, path_problem, write_problem
 
 __all__ = ["source_text", "design_toml", "write_design", "write_proposal", "write_path_problems", "JOINT_KEYS",
            "GAIN_CLAIMS"]
@@ -272,8 +272,8 @@ def write_path_problems(path):
     -------
     list of str
     """
-    if not isinstance(path, (str, os.PathLike)):
-        return [f"write: must be a path (str or Path), got {type(path).__name__}"]
+    if (problem := path_problem(path, "write")) is not None:
+        return [problem]
     out = Path(path)
     folder = out.resolve().parent
     if not folder.is_dir():
