@@ -162,3 +162,67 @@ def test_taylor_centred_form_holds_the_inverse_where_the_quadratic_term_dominate
             Y = np.array([[1.0, -0.5], [-0.5, a]]) / (a - 0.25)
             tol = 1e-12 * np.max(np.abs(Y))
             assert np.all(Ylo[j] - tol <= Y) and np.all(Y <= Yhi[j] + tol)
+
+
+def test_fourier_remainder_is_the_lagrange_bound_of_an_angle_sum_and_half_the_monomials():
+    # cos(u0 + u1), built as c0 c1 - s0 s1 (two monomials, one frequency): its
+    # third-order remainder is the Lagrange bound of one frequency,
+    # (r0 + r1)^3 / 6 (sup |cos'''| = 1 along the segment), within 1e-12
+    # relative and never below it; the monomials' bound, two monomials each
+    # with Omega = r0 + r1, is twice that (same tolerance)
+    u = ca.SX.sym("u", 2)
+    f = ca.cos(u[0]) * ca.cos(u[1]) - ca.sin(u[0]) * ca.sin(u[1])
+    T = TaylorForms(trig_polynomials(ca.Function("f", [u], [f])))
+    R = np.random.default_rng(5).uniform(0.0, 0.5, (30, 2))
+    _, _, _, r3, _ = T.expand(np.zeros((30, 2)), R)
+    ref = (R[:, 0] + R[:, 1]) ** 3 / 6
+    assert np.all(r3[0] >= ref) and np.allclose(r3[0], ref, rtol=1e-12, atol=0)
+    T.fourier = None  # the monomials' bound alone
+    _, _, _, r3m, _ = T.expand(np.zeros((30, 2)), R)
+    assert np.allclose(r3m[0], 2 * ref, rtol=1e-12, atol=0)
+
+
+def test_panda_fourier_remainder_bounds_the_taylor_error_below_the_monomials_bound(panda):
+    # on 12 seeded cubes 1/16 of the box: at 8 seeded points each, CasADi's
+    # float M minus the second-order Taylor polynomial at the centre (its
+    # point enclosures' midpoints) is within r3 (slack 1e-11: the float M's
+    # and the midpoints' rounding, entries of order 1); r3 never exceeds the
+    # monomials' bound and is below half of it on most entries (measured
+    # median 0.40: the angle sums of the rotations cancel between monomials)
+    Me, Mf = panda
+    T = Me.taylor
+    rng = np.random.default_rng(6)
+    w = (PANDA_HI - PANDA_LO) / 16
+    C = PANDA_LO + w / 2 + (PANDA_HI - PANDA_LO - w) * rng.random((12, 6))
+    R = np.tile(w / 2, (12, 1))
+    val, grad, hess, r3, _ = T.expand(C, R)
+    fourier, T.fourier = T.fourier, None
+    try:
+        r3m = T.expand(C, R)[3]
+    finally:
+        T.fourier = fourier
+    assert np.all(r3 <= r3m) and np.median(r3[r3m > 0] / r3m[r3m > 0]) < 0.5
+    tri = Me.tri
+    mid = [0.5 * (z[0] + z[1]) for z in (val, grad, hess)]
+    for k in range(12):
+        for d in R[k] * rng.uniform(-1, 1, (8, 6)):
+            Mx = np.asarray(Mf(C[k] + d))
+            taylor = mid[0][:, k] + d @ mid[1][:, :, k]
+            for p, (t, u) in enumerate(T.pairs):
+                taylor = taylor + mid[2][p, :, k] * d[t] * d[u] * (0.5 if t == u else 1.0)
+            err = np.abs(np.array([Mx[i, j] for i, j in tri]) - taylor)
+            assert np.all(err <= r3[:, k] + 1e-11)
+
+
+def test_fourier_modes_fall_back_to_the_monomials_when_too_many(monkeypatch):
+    # with the term limit at 1 no modes are built and r3 is the monomials'
+    # bound exactly (the same floats)
+    from dracon.verify.certify import trigpoly
+
+    T, _ = small_forms()
+    R = np.random.default_rng(7).uniform(0.0, 0.4, (10, 2))
+    T.fourier = None
+    r3m = T.expand(np.zeros((10, 2)), R)[3]
+    monkeypatch.setattr(trigpoly.FourierModes, "MAX_TERMS", 1)
+    T2, _ = small_forms()
+    assert T2.fourier is None and np.array_equal(T2.expand(np.zeros((10, 2)), R)[3], r3m)

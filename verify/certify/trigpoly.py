@@ -43,7 +43,7 @@ from flint import fmpq, fmpq_mpoly_ctx
 
 from dracon.verify.certify import float_ops
 
-__all__ = ["TaylorForms", "TrigForms", "independent_positions", "trig_polynomials", "trig_graph"]
+__all__ = ["FourierModes", "TaylorForms", "TrigForms", "independent_positions", "trig_polynomials", "trig_graph"]
 
 
 class _Var:
@@ -297,6 +297,17 @@ class TaylorForms:
     sum with ``sum |C_W W_t| <= n_tk``, whence ``rg_t <= sum_k |a_k| n_tk
     Omega_k^2 / 2``. (``|a_k| <= |fl(a_k)| (1 + 2^-52)``.)
 
+    *The value's remainder from Fourier modes* (:class:`FourierModes`):
+    ``p`` itself is ``sum_W G_W e^{i W.u}``, ``G_W = sum_k a_k C_kW``, and the
+    same argument on ``p(c + s d)`` gives ``r3 <= sum_W |G_W| Omega_W^3 / 6``
+    with ``Omega_W = sum_t |W_t| |d_t|``. It is never larger than the sum over
+    monomials (``|G_W| <= sum_k |a_k| |C_kW|``, ``sum_W |C_kW| <= 1`` and
+    ``Omega_W <= Omega_k`` on the modes of ``m_k``) and much smaller where
+    monomials cancel: ``cos(u0 + u1) = c0 c1 - s0 s1`` is one frequency, and
+    its bound is ``(|d0| + |d1|)^3 / 6``, half the monomials' (about 15 times
+    fewer cells for the centred test on franka-panda's box). ``r3`` is the
+    smaller of the two bounds; ``rg`` stays the monomials' bound.
+
     *Point values.* ``fl(sin c_t)``, ``fl(cos c_t)`` are within ``2^-48``
     relatively (plus 1e-300) of the exact values, all of magnitude <= 1; a
     monomial of degree ``D`` is a float product of ``D`` of them (at most
@@ -362,6 +373,8 @@ class TaylorForms:
         gcols = [t * self.nval + c for t in range(nu) for c in vcols]
         gvals = np.concatenate([np.array(vabs) * self._n[vr, t] / 2.0 * (1.0 + 4 * _U) for t in range(nu)])
         self._agT = _csr(gcols, vr * nu, gvals, (nu * self.nval, len(vm)))
+        #: the value outputs' Fourier modes (None where there would be too many; the monomials' r3 alone)
+        self.fourier = FourierModes.build(polys[:self.nval], nu)
         codes = self.mons[:, :nu] + 2 * self.mons[:, nu:]
         self._groups = [tuple(range(g, min(g + 2, nu))) for g in range(0, nu, 2)]
         nc = 2 * (self.bmax + 1)
@@ -414,10 +427,121 @@ class TaylorForms:
             g = 1.0 + 2.0 * (len(self._vm) + 4) * _U
             r3 = float_ops.round_up((self._a3T @ o3) * g + 1e-290)
             rg = float_ops.round_up((self._agT @ o2) * g + 1e-290).reshape(nu, nv, k)
+            if self.fourier is not None:
+                r3 = np.minimum(r3, self.fourier.remainder(r, r3))
         val = (lo[:nv], hi[:nv])
         grad = tuple(z[nv:nv * (1 + nu)].reshape(nu, nv, k) for z in (lo, hi))
         hess = tuple(z[nv * (1 + nu):].reshape(len(self.pairs), nv, k) for z in (lo, hi))
         return val, grad, hess, r3, rg
+
+
+class FourierModes:
+    """The Fourier modes ``W`` (integer vectors) of reduced forms, with upper bounds of ``|G_W|``.
+
+    A monomial ``prod_t s_t^a_t c_t^b_t`` is ``prod_t (-i/2)^a_t 2^-b_t (z_t -
+    1/z_t)^a_t (z_t + 1/z_t)^b_t`` with ``z_t = e^{i u_t}``: a sum over the
+    modes ``W`` with ``|W_t| <= a_t + b_t`` of ``i^-A C_W z^W``, ``A = sum_t
+    a_t``, ``C_W`` a product of binomials over a power of two (exact in
+    doubles) whose absolute values sum to 1. ``G_W`` sums ``fl(a_k) i^-A_k
+    C_kW`` over the monomials, real and imaginary parts apart, in floats.
+
+    *Rounding.* Each term is ``fl(a_k)`` times ``nu`` factors, each product
+    rounded; a mode's sum of ``N`` terms (at most ``N_max``) is within
+    ``(N_max - 1) 2^-53`` times the sum of their magnitudes (recursive
+    summation), and ``fl(a_k)`` within ``2^-53 |a_k|`` of ``a_k``. Summed over
+    the modes with ``Omega_W^3 <= Omega_k^3``, these errors are at most
+    ``(N_max + nu + 2) 2^-53`` (to first order) times the monomials' bound
+    ``sum_k |a_k| Omega_k^3 / 6``; :meth:`remainder` adds four times that;
+    ``|x + iy|`` is taken 8 ulp up.
+    """
+
+    #: more expanded terms than this: no modes (the monomials' bound alone)
+    MAX_TERMS = 2 * 10 ** 7
+
+    def __init__(self, absG, W, nmax):
+        self.absG, self.W = absG, W
+        self.eps = (nmax + W.shape[1] + 2) * 2.0 ** -52  # twice the first-order rounding allowance
+
+    @classmethod
+    def build(cls, polys, nu):
+        """FourierModes of the reduced forms ``polys`` in ``nu`` angles, or None (none, or too many terms)."""
+        rows, codes, coef = [], [], []
+        for j, p in enumerate(polys):
+            for mon, q in zip(p.monoms(), p.coeffs()):
+                rows.append(j)
+                codes.append([(mon[t], mon[nu + t]) for t in range(nu)])
+                coef.append(int(q.p) / int(q.q))  # the nearest double
+        if not rows:
+            return None
+        codes = np.array(codes, dtype=np.int64)  # (terms, nu, 2): a_t, b_t
+        deg = codes.sum(axis=2)  # a_t + b_t: the largest |W_t|
+        if float(np.prod(deg + 1, axis=1, dtype=float).sum()) > cls.MAX_TERMS:
+            return None
+        m = int(deg.max())
+        base = 2 * m + 1
+        if base ** nu * len(polys) >= 2 ** 62:  # the bucket keys are int64
+            return None
+        term, key, c = np.arange(len(rows)), np.zeros(len(rows), np.int64), np.array(coef)
+        phase = (-codes[:, :, 0].sum(axis=1)) % 4  # i^-A
+        for t in range(nu):
+            a, b = codes[term, t, 0], codes[term, t, 1]
+            ws, cs = _expansion_table(m)
+            n_t = a + b + 1
+            rep = np.repeat(np.arange(term.size), n_t)
+            off = np.arange(rep.size) - np.repeat(np.cumsum(n_t) - n_t, n_t)  # 0 .. n_t - 1
+            idx = (a[rep] * (m + 1) + b[rep]) * (2 * m + 1) + off
+            term, key = term[rep], key[rep] * base + (ws[idx] + m)
+            c = c[rep] * cs[idx]
+        # one bucket per (output, mode): real and imaginary parts apart
+        rows = np.asarray(rows)[term]
+        u, inv, counts = np.unique(rows * base ** nu + key, return_inverse=True, return_counts=True)
+        ph = phase[term]
+        re, im = np.zeros(u.size), np.zeros(u.size)
+        np.add.at(re, inv[ph % 2 == 0], np.where(ph[ph % 2 == 0] == 0, 1.0, -1.0) * c[ph % 2 == 0])
+        np.add.at(im, inv[ph % 2 == 1], np.where(ph[ph % 2 == 1] == 1, 1.0, -1.0) * c[ph % 2 == 1])
+        mag = np.hypot(re, im) * (1.0 + 8 * _U)
+        out, mode = u // base ** nu, u % base ** nu
+        modes, col = np.unique(mode, return_inverse=True)
+        digits = np.array([(modes // base ** (nu - 1 - t)) % base for t in range(nu)]).T - m  # (nW, nu)
+        keep = mag > 0
+        absG = _csr(out[keep], col[keep], mag[keep], (len(polys), modes.size))
+        return cls(absG, np.abs(digits).astype(float), int(counts.max()))
+
+    def remainder(self, r, r3_monomials):
+        """(nval, k) upper bounds of ``sum_W |G_W| Omega_W^3 / 6`` at the (k, nu) radii ``r``, plus the
+        rounding allowance (a share of ``r3_monomials``, the monomials' bound at the same radii)."""
+        nu = self.W.shape[1]
+        with np.errstate(all="ignore"):
+            om = (self.W @ np.asarray(r, float).T) * (1.0 + 4 * (nu + 2) * _U) + 1e-300  # (nW, k)
+            o3 = om * om * (1.0 + 4 * _U) * om * (1.0 + 4 * _U)
+            g = (1.0 + 2.0 * (self.W.shape[0] + 4) * _U) * (1.0 + 4 * _U) / 6.0
+            return float_ops.round_up((self.absG @ o3) * g + 2.0 * self.eps * r3_monomials + 1e-290)
+
+
+def _expansion_table(m):
+    """(ws, cs): for a in {0, 1}, b <= m - 1 (row (a (m + 1) + b), 2m + 1 slots each), the modes w and
+    real coefficients of ``2^-(a+b) (z - 1/z)^a (z + 1/z)^b`` (the ``(-i)^a`` goes into the phase), the
+    first ``a + b + 1`` slots used, w ascending."""
+    from math import comb
+
+    ws, cs = np.zeros((2 * (m + 1), 2 * m + 1), np.int64), np.zeros((2 * (m + 1), 2 * m + 1))
+    for a in (0, 1):
+        for b in range(m + 1):
+            if a + b > m:
+                continue
+            poly = np.zeros(2 * m + 1)  # index w + m
+            for j in range(b + 1):
+                w = b - 2 * j
+                if a == 0:
+                    poly[w + m] += comb(b, j)
+                else:
+                    poly[w + 1 + m] += comb(b, j)
+                    poly[w - 1 + m] -= comb(b, j)
+            w = np.arange(-(a + b), a + b + 1, 2)
+            row = a * (m + 1) + b
+            ws[row, :w.size] = w
+            cs[row, :w.size] = poly[w + m] * 2.0 ** -(a + b)
+    return ws.ravel(), cs.ravel()
 
 
 def _csr(rows, cols, vals, shape):
