@@ -78,7 +78,13 @@ def test_taylor_remainders_bound_the_error_and_are_the_lagrange_bound_for_one_fr
             assert np.all(np.abs(v - (v0 + d @ g0 + quad)) <= r3[:, k] + 1e-12)
             gq = np.array([h0[0] * d[0] + h0[1] * d[1], h0[1] * d[0] + h0[2] * d[1]])
             assert np.all(np.abs(g - (g0 + gq)) <= rg[:, :, k] + 1e-12)
-        assert r3[2, k] == pytest.approx(R[k, 0] ** 3 / 6, rel=1e-12) and r3[2, k] >= R[k, 0] ** 3 / 6
+        # the fourth-order form: |cos''' (c0)| r0^3 / 6 + r0^4 / 24 (one frequency: |W.d| <= r0), or the
+        # third-order bound where smaller (1e-12 relative: the point value of sin c0)
+        fourth = abs(np.sin(C[k, 0])) * R[k, 0] ** 3 / 6 + R[k, 0] ** 4 / 24
+        assert r3[2, k] == pytest.approx(min(R[k, 0] ** 3 / 6, fourth), rel=1e-12)
+    T.triples = []  # the third-order bounds alone: for cos u0 the Lagrange bound itself
+    r3 = T.expand(C, R)[3]
+    assert np.allclose(r3[2], R[:, 0] ** 3 / 6, rtol=1e-12, atol=0) and np.all(r3[2] >= R[:, 0] ** 3 / 6)
 
 
 @pytest.fixture(scope="module")
@@ -173,6 +179,7 @@ def test_fourier_remainder_is_the_lagrange_bound_of_an_angle_sum_and_half_the_mo
     u = ca.SX.sym("u", 2)
     f = ca.cos(u[0]) * ca.cos(u[1]) - ca.sin(u[0]) * ca.sin(u[1])
     T = TaylorForms(trig_polynomials(ca.Function("f", [u], [f])))
+    T.triples = []  # the third-order bounds (the fourth-order form: the test above)
     R = np.random.default_rng(5).uniform(0.0, 0.5, (30, 2))
     _, _, _, r3, _ = T.expand(np.zeros((30, 2)), R)
     ref = (R[:, 0] + R[:, 1]) ** 3 / 6

@@ -305,8 +305,19 @@ class TaylorForms:
     ``Omega_W <= Omega_k`` on the modes of ``m_k``) and much smaller where
     monomials cancel: ``cos(u0 + u1) = c0 c1 - s0 s1`` is one frequency, and
     its bound is ``(|d0| + |d1|)^3 / 6``, half the monomials' (about 15 times
-    fewer cells for the centred test on franka-panda's box). ``r3`` is the
-    smaller of the two bounds; ``rg`` stays the monomials' bound.
+    fewer cells for the centred test on franka-panda's box).
+
+    *The fourth-order form* (up to :attr:`THIRD_MAX_NU` variables):
+    ``p(x) - T2(x) = T3(d) / 6 + R4`` with ``T3`` the exact third
+    derivatives at the centre (point enclosures, from their reduced forms like
+    the Hessian's), ``|T3(d)| <= sum_tuv |T3_tuv| r_t r_u r_v`` over the
+    ordered triples, and ``|R4| <= sum_W |G_W| Omega_W^4 / 24`` by the same
+    argument one order up. It is smaller again where the cell is small
+    (franka-panda: about 6 times fewer cells for the centred test on its
+    box, 10 times on a box 0.4 rad wide per joint).
+
+    ``r3`` (a bound of ``|p(x) - T2(x)|``) is the smallest of the three;
+    ``rg`` stays the monomials' bound.
 
     *Point values.* ``fl(sin c_t)``, ``fl(cos c_t)`` are within ``2^-48``
     relatively (plus 1e-300) of the exact values, all of magnitude <= 1; a
@@ -320,6 +331,9 @@ class TaylorForms:
     of constants (one per output, independent of the point).
     """
 
+    #: the third derivatives at the centres (the fourth-order form) up to this many variables
+    THIRD_MAX_NU = 7
+
     def __init__(self, forms):
         nu = forms.nu
         self.nu = nu
@@ -328,33 +342,22 @@ class TaylorForms:
         d1 = [forms.derivative(t) for t in range(nu)]
         self.pairs = [(t, u) for t in range(nu) for u in range(t, nu)]
         hess = [d1[t].derivative(u) for t, u in self.pairs]
+        #: (t, u, v), t <= u <= v: the third derivatives evaluated at the centres (the fourth-order
+        #: remainder's form, with :attr:`fourier`); none beyond THIRD_MAX_NU variables
+        self.triples = ([(t, u, v) for t in range(nu) for u in range(t, nu) for v in range(u, nu)]
+                        if nu <= self.THIRD_MAX_NU else [])
+        at = {pair: i for i, pair in enumerate(self.pairs)}
+        third = [hess[at[(t, u)]].derivative(v) for t, u, v in self.triples]
+        #: (ntrip,) how many ordered triples each of :attr:`triples` stands for (6, 3 or 1)
+        self._mult = np.array([{3: 6.0, 2: 3.0, 1: 1.0}[len({t, u, v})] for t, u, v in self.triples])
         polys = list(forms.polys)
         self.nval = len(polys)
-        for f in d1 + hess:
+        for f in d1 + hess + third:
             polys += f.polys
-        index, mons, degs, rows, cols, vals, errs = {}, [], [], [], [], [], []
-        for j, p in enumerate(polys):
-            wid, deg, n0 = fmpq(0), 0, len(vals)
-            for mon, q in zip(p.monoms(), p.coeffs()):
-                k = index.get(mon)
-                if k is None:
-                    k = index[mon] = len(mons)
-                    mons.append(mon)
-                    degs.append(int(sum(mon)))
-                dq = int(q.p) / int(q.q)  # Python's int division rounds correctly: the nearest double
-                wid += abs(q - fmpq(*dq.as_integer_ratio()))
-                rows.append(k)
-                vals.append(dq)
-                deg = max(deg, degs[k])
-            nt = len(vals) - n0
-            cols += [j] * nt
-            a1 = float(np.sum(np.abs(vals[n0:]))) * (1.0 + 2.0 * (nt + 2) * _U)  # >= sum |fl(a_k)|
-            e_d = (deg + nu + 2) * 2.0 ** -47
-            err = a1 * (1.0 + 1e-9) * (e_d + 2.0 * (nt + 2) * _U * (1.0 + e_d)) + nt * 1e-290
-            errs.append(_up(Fraction(err) + Fraction(int(wid.p), int(wid.q))) if (err or wid != 0) else 0.0)
-        self.mons = np.array(mons, dtype=int).reshape(-1, 2 * nu)
+        mons, rows, cols, vals, errs = _term_table(polys, self.nval * (1 + nu + len(self.pairs)), nu)
+        self.mons = mons
         self._cT = _csr(cols, rows, vals, (len(polys), len(mons)))
-        self.err = np.array(errs)
+        self.err = errs
         self.bmax = int(self.mons[:, nu:].max()) if len(mons) else 0
         self.amax = int(self.mons[:, :nu].max()) if len(mons) else 0
         if self.amax > 1:
@@ -412,6 +415,7 @@ class TaylorForms:
         grad : (lo, hi) of (nu, nval, k)
         hess : (lo, hi) of (len(pairs), nval, k), ``pairs`` the (t, u), t <= u
         r3 : (nval, k)
+            ``>= |p(x) - T2(x)|``, ``T2`` the second-order Taylor polynomial at ``C``.
         rg : (nu, nval, k)
         """
         k = C.shape[0]
@@ -427,12 +431,28 @@ class TaylorForms:
             g = 1.0 + 2.0 * (len(self._vm) + 4) * _U
             r3 = float_ops.round_up((self._a3T @ o3) * g + 1e-290)
             rg = float_ops.round_up((self._agT @ o2) * g + 1e-290).reshape(nu, nv, k)
+            n2 = nv * (1 + nu + len(self.pairs))
             if self.fourier is not None:
-                r3 = np.minimum(r3, self.fourier.remainder(r, r3))
+                r3f, r4f = self.fourier.remainders(r, r3)
+                r3 = np.minimum(r3, r3f)
+                if self.triples:
+                    r3 = np.minimum(r3, self._third_order(lo[n2:], hi[n2:], r) + r4f)
         val = (lo[:nv], hi[:nv])
         grad = tuple(z[nv:nv * (1 + nu)].reshape(nu, nv, k) for z in (lo, hi))
-        hess = tuple(z[nv * (1 + nu):].reshape(len(self.pairs), nv, k) for z in (lo, hi))
+        hess = tuple(z[nv * (1 + nu):n2].reshape(len(self.pairs), nv, k) for z in (lo, hi))
         return val, grad, hess, r3, rg
+
+    def _third_order(self, lo, hi, r):
+        """(nval, k) upper bounds of ``|T3(d)| / 6``, ``T3`` the third derivatives at the centres (point
+        enclosures ``lo``, ``hi`` of (ntrip * nval, k)) applied to ``|d| <= r``: ``sum`` over the triples
+        of their multiplicity times ``|T3_tuv| r_t r_u r_v / 6`` (nonnegative terms; the factor covers
+        the products' and the sum's rounding)."""
+        nt, nv, k = len(self.triples), self.nval, lo.shape[1]
+        mag = np.maximum(np.abs(lo), np.abs(hi)).reshape(nt, nv, k)
+        rr = np.asarray(r, float)
+        w = np.array([rr[:, t] * rr[:, u] * rr[:, v] for t, u, v in self.triples]) * self._mult[:, None]
+        g = (1.0 + 2.0 * (nt + 8) * _U) / 6.0
+        return float_ops.round_up(np.einsum("pjk,pk->jk", mag, w) * g + 1e-290)
 
 
 class FourierModes:
@@ -458,8 +478,8 @@ class FourierModes:
     #: more expanded terms than this: no modes (the monomials' bound alone)
     MAX_TERMS = 2 * 10 ** 7
 
-    def __init__(self, absG, W, nmax):
-        self.absG, self.W = absG, W
+    def __init__(self, absG, W, nmax, m):
+        self.absG, self.W, self.m = absG, W, m
         self.eps = (nmax + W.shape[1] + 2) * 2.0 ** -52  # twice the first-order rounding allowance
 
     @classmethod
@@ -505,17 +525,26 @@ class FourierModes:
         digits = np.array([(modes // base ** (nu - 1 - t)) % base for t in range(nu)]).T - m  # (nW, nu)
         keep = mag > 0
         absG = _csr(out[keep], col[keep], mag[keep], (len(polys), modes.size))
-        return cls(absG, np.abs(digits).astype(float), int(counts.max()))
+        return cls(absG, np.abs(digits).astype(float), int(counts.max()), m)
 
-    def remainder(self, r, r3_monomials):
-        """(nval, k) upper bounds of ``sum_W |G_W| Omega_W^3 / 6`` at the (k, nu) radii ``r``, plus the
-        rounding allowance (a share of ``r3_monomials``, the monomials' bound at the same radii)."""
+    def remainders(self, r, r3_monomials):
+        """(r3, r4), each (nval, k): upper bounds of ``sum_W |G_W| Omega_W^3 / 6`` and of ``sum_W |G_W|
+        Omega_W^4 / 24`` (the Lagrange remainders of the second- and the third-order Taylor polynomial)
+        at the (k, nu) radii ``r``, each plus its rounding allowance: a share of ``r3_monomials``, the
+        monomials' bound at the same radii (for the fourth order times ``m sum_t r_t / 4``, since
+        ``Omega_k <= m sum_t r_t`` with ``m`` the largest ``|W_t|``)."""
         nu = self.W.shape[1]
+        rr = np.asarray(r, float)
         with np.errstate(all="ignore"):
-            om = (self.W @ np.asarray(r, float).T) * (1.0 + 4 * (nu + 2) * _U) + 1e-300  # (nW, k)
+            om = (self.W @ rr.T) * (1.0 + 4 * (nu + 2) * _U) + 1e-300  # (nW, k)
             o3 = om * om * (1.0 + 4 * _U) * om * (1.0 + 4 * _U)
-            g = (1.0 + 2.0 * (self.W.shape[0] + 4) * _U) * (1.0 + 4 * _U) / 6.0
-            return float_ops.round_up((self.absG @ o3) * g + 2.0 * self.eps * r3_monomials + 1e-290)
+            o4 = o3 * om * (1.0 + 4 * _U)
+            g = (1.0 + 2.0 * (self.W.shape[0] + 4) * _U) * (1.0 + 4 * _U)
+            ext = float_ops.round_up(self.m * rr.sum(axis=1) * (1.0 + 4 * (nu + 2) * _U) / 4.0)  # (k,)
+            r3 = float_ops.round_up((self.absG @ o3) * (g / 6.0) + 2.0 * self.eps * r3_monomials + 1e-290)
+            r4 = float_ops.round_up((self.absG @ o4) * (g / 24.0) + 2.0 * self.eps * r3_monomials * ext
+                                    + 1e-290)
+        return r3, r4
 
 
 def _expansion_table(m):
@@ -542,6 +571,62 @@ def _expansion_table(m):
             ws[row, :w.size] = w
             cs[row, :w.size] = poly[w + m] * 2.0 ** -(a + b)
     return ws.ravel(), cs.ravel()
+
+
+def _term_table(polys, n_exact, nu):
+    """Every term of every output of ``polys``: (mons (nmon, 2 nu) in order of first appearance, rows
+    (the terms' monomials), cols (their outputs), vals (their doubles), errs (nout,): each output's
+    bound on its float sum's error at a point, see :class:`TaylorForms`).
+
+    The first ``n_exact`` outputs count ``|q - fl(q)|`` exactly (a rational subtraction per term);
+    the others (the third derivatives) bound it by ``2^-53 |fl(q)|`` per term, twice over.
+    """
+    terms, cols, vals, exact = [], [], [], []
+    for j, p in enumerate(polys):
+        # Python's int division rounds correctly: the nearest double
+        pv = [int(q.p) / int(q.q) for q in p.coeffs()]
+        if j < n_exact:
+            wid = fmpq(0)
+            for q, dq in zip(p.coeffs(), pv):
+                den = int(q.q)
+                if den & (den - 1) or abs(int(q.p)) >= 2 ** 53:  # not a double already (a dyadic)
+                    wid += abs(q - fmpq(*dq.as_integer_ratio()))
+            exact.append((float(np.sum(np.abs(pv))), wid))
+        terms += p.monoms()
+        cols += [j] * len(pv)
+        vals += pv
+    E = np.array(terms, dtype=np.int64).reshape(-1, 2 * nu)
+    counts = np.bincount(np.asarray(cols, dtype=np.int64), minlength=len(polys))
+    starts = np.cumsum(counts) - counts
+    tdeg = E.sum(axis=1)
+    deg = np.array([int(tdeg[a:a + c].max()) if c else 0 for a, c in zip(starts, counts)])
+    errs = np.zeros(len(polys))
+    for j, (s1, wid) in enumerate(exact):
+        nt = int(counts[j])
+        a1 = s1 * (1.0 + 2.0 * (nt + 2) * _U)  # >= sum |fl(a_k)|
+        e_d = (int(deg[j]) + nu + 2) * 2.0 ** -47
+        err = a1 * (1.0 + 1e-9) * (e_d + 2.0 * (nt + 2) * _U * (1.0 + e_d)) + nt * 1e-290
+        errs[j] = _up(Fraction(err) + Fraction(int(wid.p), int(wid.q))) if (err or wid != 0) else 0.0
+    if len(polys) > n_exact:
+        nt = counts[n_exact:].astype(float)
+        at = int(starts[n_exact])
+        s1 = np.bincount(np.asarray(cols[at:], dtype=np.int64) - n_exact, weights=np.abs(np.asarray(vals[at:])),
+                         minlength=nt.size)  # sequential sums of nonnegative terms
+        a1 = s1 * (1.0 + 2.0 * (nt + 2) * _U) * (1.0 + 2.0 * (nt + 2) * _U)
+        e_d = (deg[n_exact:] + nu + 2) * 2.0 ** -47
+        err = a1 * (1.0 + 1e-9) * (e_d + 2.0 * (nt + 2) * _U * (1.0 + e_d) + 2.0 ** -51) + 2 * nt * 1e-290
+        errs[n_exact:] = np.where(err > 0, float_ops.round_up(err * (1.0 + 2.0 ** -40)), 0.0)
+    # the distinct monomials, numbered in order of first appearance
+    base = int(E.max()) + 1 if E.size else 1
+    if base ** (2 * nu) < 2 ** 62:  # each monomial one integer key (a 1-D unique is much faster)
+        _, first, inv = np.unique(E @ (base ** np.arange(2 * nu, dtype=np.int64)), return_index=True,
+                                  return_inverse=True)
+    else:
+        _, first, inv = np.unique(E, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return E[first[order]], rank[inv.ravel()].tolist(), cols, vals, errs
 
 
 def _csr(rows, cols, vals, shape):
