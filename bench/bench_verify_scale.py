@@ -3,8 +3,9 @@
 Targets (issue 9, parts 3 and 4):
 
 - ``puma560``: every quantity within 5 % in at most 120 s on this machine;
-- the 7-joint arm (``--arm7``, default the built-in ``franka-panda``) within
-  10 % in at most 600 s;
+- the 7-joint arm (``--arm7``, default the built-in ``franka-panda``; a design
+  file too, e.g. ``bench/franka-task-box.toml``, the same arm on a box 0.4 rad
+  wide per joint) within 10 % in at most 600 s;
 - speed-up from 1 to 2 local workers of at least 1.7x (wall time; the CPU
   time of the driver is printed beside it, the machine may be shared), and
   the cost of the Dask path (a ``LocalCluster`` of 2 processes) against
@@ -159,7 +160,7 @@ def sampled_hints(exprs, names, X, op, n_samples, idx):
 def run_arm(case, gap, target_s, args):
     """Brackets of an arm's E- and d-quantities, with sampled maxima."""
     t_design = time.perf_counter()
-    result = api.design(case=case)
+    result = api.design(case) if case.endswith(".toml") else api.design(case=case)
     t_design = time.perf_counter() - t_design
     names, P, idx, op, Q = e_problem(result)
     n = result.design.n
@@ -373,7 +374,9 @@ def workers_speedup(case, work):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--arm7", default="franka-panda", help="the 7-joint arm (built-in case)")
+    ap.add_argument("--arm7", default="franka-panda",
+                    help="the 7-joint arm: a built-in case or a design file (bench/franka-task-box.toml: the same arm "
+                         "on a box 0.4 rad wide per joint)")
     ap.add_argument("--skip-arm7", action="store_true")
     ap.add_argument("--workers", type=int, default=None, help="local workers (default: the cores)")
     ap.add_argument("--e-work", type=int, default=2_000_000, help="cells of the shared E search")

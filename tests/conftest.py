@@ -63,6 +63,8 @@ GROUPS = {
     "puma": ("test_motors.py", "test_scale.py", "test_scale_e.py"),
     # One Sphinx build of docs/ (``docs_build``) for both files.
     "docs": ("test_docs.py", "test_docs_offline.py"),
+    # One build of franka-panda's Taylor forms (``panda_inertia``).
+    "arm7": ("test_inverse_taylor.py", "test_scale_arm7.py"),
 }
 
 
@@ -80,7 +82,7 @@ GROUPS = {
 # all, 64.5 s wall; tools/suite_balance.py: the workers end within 0.1 s of each other.)
 COST = {"paper": 42, "test_codegen_c.py": 14, "docs": 12, "puma": 9, "test_arb_engine.py": 5, "test_float_engine.py": 5,
         "test_simulate.py": 4, "test_cli.py": 4, "test_codegen_cross.py": 4, "test_report_extras.py": 3,
-        "test_drive.py": 3, "test_robustness.py": 3, "test_scale_d.py": 1}
+        "test_drive.py": 3, "test_robustness.py": 3, "arm7": 3, "test_scale_d.py": 1}
 FIRST = tuple(sorted(COST, key=COST.get, reverse=True))
 
 
@@ -283,6 +285,24 @@ def planar3_design(stages):
 def puma_design(stages):
     """``api.design(case="puma560")`` (7 s: the diagonal beta's Nelder-Mead over 6 joints)."""
     return stages.design(case="puma560")
+
+
+@pytest.fixture(scope="session")
+def panda_inertia():
+    """franka-panda's M(q2..q7) (q1 does not enter) as (M (7, 7) SX, x (6, 1) SX, the float
+    ``casadi.Function`` of it, its :class:`~dracon.verify.certify.trigpoly.TaylorForms`): the
+    Taylor forms take about a second to build, and tests/test_inverse_taylor.py and
+    tests/test_scale_arm7.py (one group) hand the same ones to their enclosures of this M."""
+    import casadi as ca
+
+    from dracon.design import models
+    from dracon.design.dynamics import derive
+    from dracon.verify.certify.inverse import MatrixEnclosure
+
+    m = derive(models.franka_panda())
+    x = ca.SX.sym("x", 6)
+    M = ca.substitute(ca.SX(m.M_expr), m.q, ca.vertcat(0, x))
+    return M, x, ca.Function("M", [x], [M]), MatrixEnclosure(M, x).taylor
 
 
 @pytest.fixture(scope="session")

@@ -13,8 +13,6 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from dracon.design import models
-from dracon.design.dynamics import derive
 from dracon.verify.certify.inverse import MatrixEnclosure, centred_inverse
 from dracon.verify.certify.trigpoly import TaylorForms, trig_polynomials
 
@@ -88,12 +86,12 @@ def test_taylor_remainders_bound_the_error_and_are_the_lagrange_bound_for_one_fr
 
 
 @pytest.fixture(scope="module")
-def panda():
-    """franka-panda's M(q2..q7) as a MatrixEnclosure, and its float M."""
-    m = derive(models.franka_panda())
-    x = ca.SX.sym("x", 6)
-    M = ca.substitute(ca.SX(m.M_expr), m.q, ca.vertcat(0, x))
-    return MatrixEnclosure(M, x), ca.Function("M", [x], [M])
+def panda(panda_inertia):
+    """franka-panda's M(q2..q7) as a MatrixEnclosure (the session's Taylor forms of it), and its float M."""
+    M, x, Mf, taylor = panda_inertia
+    Me = MatrixEnclosure(M, x)
+    Me.taylor = taylor
+    return Me, Mf
 
 
 def test_panda_taylor_centred_form_holds_numpy_inverse_and_proves_more_cells(panda):

@@ -12,8 +12,6 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from dracon.design import models
-from dracon.design.dynamics import derive
 from dracon.verify.certify.diagnose import diagnose_inverse
 from dracon.verify.certify.inverse import InverseProblem, MatrixEnclosure, centred_inverse, inverse_enclosure
 
@@ -43,17 +41,17 @@ def centred_on(Me, lo, hi):
 
 
 @pytest.fixture(scope="module")
-def panda():
+def panda(panda_inertia):
     """franka-panda's M(q2..q7) (q1 does not enter), an InverseProblem of row 6 of
-    E = M^-1 / 60 - I (beta = 60 for every joint, about the case's), and float M."""
-    m = derive(models.franka_panda())
-    x = ca.SX.sym("x", 6)
-    M = ca.substitute(ca.SX(m.M_expr), m.q, ca.vertcat(0, x))
+    E = M^-1 / 60 - I (beta = 60 for every joint, about the case's; the session's Taylor
+    forms of M), and float M."""
+    M, x, Mf, taylor = panda_inertia
     W = np.zeros((1, 7, 7))
     W[0, 6, :] = 1.0
     E = ca.solve(M, ca.SX.eye(7)) / 60.0 - ca.SX.eye(7)
     P = InverseProblem(M, x, np.full(7, 60.0), ca.sum2(ca.fabs(E[6, :])), weights=W)
-    return P, ca.Function("M", [x], [M])
+    P.Menc.taylor = taylor
+    return P, Mf
 
 
 def panda_cells(frac, k, seed):

@@ -297,10 +297,10 @@ def diagnose_inverse(problem, lo, hi, cells=DIAGNOSIS_CELLS):
                        f"Cholesky factor, at 256 seeded points), about {cells_needed:.2g} cells "
                        f"(median pieces per box dimension: {', '.join(f'{v:.3g}' for v in pieces)}), more with "
                        "its remainder; what would help: a larger lambda_min(M) (e.g. the motors' armature, from a "
-                       "published source) or a smaller operating box (on franka-panda's box neither the Taylor "
-                       "centred form nor a bottom-up LDL^T enclosure of M^-1, tools/probe_schur_inverse.py, gets "
-                       "below about 1e10 cells, and the articulated-body recursion, tools/probe_aba_inverse.py, "
-                       "does no better)")
+                       "published source) or a smaller operating box (on franka-panda's box the Taylor centred "
+                       "form needs about 8e8 cells, a bottom-up LDL^T enclosure of M^-1, "
+                       "tools/probe_schur_inverse.py, about 1e10, and the articulated-body recursion, "
+                       "tools/probe_aba_inverse.py, does no better)")
     menc = getattr(problem, "Menc", None)
     form = ("M(c) + sum_t dM/dx_t(c) (x_t - c_t) + the exact Hessian term and a third-order remainder"
             if menc is not None and menc.taylor is not None else "M(c) + sum_t [dM/dx_t] (x_t - c_t)")
