@@ -471,7 +471,7 @@ class FourierModes:
     summation), and ``fl(a_k)`` within ``2^-53 |a_k|`` of ``a_k``. Summed over
     the modes with ``Omega_W^3 <= Omega_k^3``, these errors are at most
     ``(N_max + nu + 2) 2^-53`` (to first order) times the monomials' bound
-    ``sum_k |a_k| Omega_k^3 / 6``; :meth:`remainder` adds four times that;
+    ``sum_k |a_k| Omega_k^3 / 6``; :meth:`remainders` adds four times that;
     ``|x + iy|`` is taken 8 ulp up.
     """
 
@@ -503,9 +503,9 @@ class FourierModes:
             return None
         term, key, c = np.arange(len(rows)), np.zeros(len(rows), np.int64), np.array(coef)
         phase = (-codes[:, :, 0].sum(axis=1)) % 4  # i^-A
+        ws, cs = _expansion_table(m)
         for t in range(nu):
             a, b = codes[term, t, 0], codes[term, t, 1]
-            ws, cs = _expansion_table(m)
             n_t = a + b + 1
             rep = np.repeat(np.arange(term.size), n_t)
             off = np.arange(rep.size) - np.repeat(np.cumsum(n_t) - n_t, n_t)  # 0 .. n_t - 1
@@ -548,7 +548,7 @@ class FourierModes:
 
 
 def _expansion_table(m):
-    """(ws, cs): for a in {0, 1}, b <= m - 1 (row (a (m + 1) + b), 2m + 1 slots each), the modes w and
+    """(ws, cs): for a in {0, 1} and a + b <= m (row a (m + 1) + b, 2m + 1 slots each), the modes w and
     real coefficients of ``2^-(a+b) (z - 1/z)^a (z + 1/z)^b`` (the ``(-i)^a`` goes into the phase), the
     first ``a + b + 1`` slots used, w ascending."""
     from math import comb
