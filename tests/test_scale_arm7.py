@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from dracon.verify.certify.diagnose import diagnose_inverse
-from dracon.verify.certify.inverse import InverseProblem, MatrixEnclosure, centred_inverse, inverse_enclosure
+from dracon.verify.certify.inverse import InverseProblem, MatrixEnclosure, centred_inverse, certify_pd, inverse_enclosure
 
 EPS = 1e-3
 
@@ -168,3 +168,41 @@ def test_cell_estimate_matches_the_closed_form():
     cells, pieces = MatrixEnclosure(rotated(x), x).centred_estimate(np.array([0.0]), np.array([1.0]), points=16)
     expected = (1 - EPS) / np.sqrt(EPS) / 2
     assert cells == pytest.approx(expected, rel=1e-9) and pieces[0] == pytest.approx(expected, rel=1e-9)
+
+
+def test_certify_pd_brackets_the_closed_form_eigenvalues():
+    # M(u) = [[2 + cos u, 1/2], [1/2, 1]] on u in [0, pi]: lambda_min and lambda_max in closed
+    # form on a 20001-point grid (their extrema are at the ends, the grid holds both); a shift 1 %
+    # inside either is proved, 1 % outside fails with a witness where numpy's eigenvalue is on the
+    # wrong side of the shift
+    u = ca.SX.sym("u", 1)
+    Me = MatrixEnclosure(ca.vertcat(ca.horzcat(2 + ca.cos(u), 0.5), ca.horzcat(0.5, 1.0)), u)
+    g = np.linspace(0.0, np.pi, 20001)
+    a = 2 + np.cos(g)
+    disc = np.sqrt(((a - 1) / 2) ** 2 + 0.25)
+    lmin, lmax = np.min((a + 1) / 2 - disc), np.max((a + 1) / 2 + disc)
+    lo, hi = np.array([0.0]), np.array([np.pi])
+    for sign, ext in ((1.0, lmin), (-1.0, lmax)):
+        inside, outside = ext * (1 - 0.01 * sign), ext * (1 + 0.01 * sign)
+        res = certify_pd(Me, lo, hi, (np.full(2, inside), np.full(2, inside)), sign, work=5000)
+        assert res.verdict == "pass" and res.work < 5000
+        res = certify_pd(Me, lo, hi, (np.full(2, outside), np.full(2, outside)), sign, work=5000)
+        assert res.verdict == "fail"
+        (uw,) = res.witness
+        ev = np.linalg.eigvalsh([[2 + np.cos(uw), 0.5], [0.5, 1.0]])
+        assert (ev[0] <= outside) if sign > 0 else (ev[1] >= outside)
+
+
+def test_panda_certify_pd_on_a_task_box(panda):
+    # franka-panda's M on a box 0.2 rad wide per joint at the centre of bench/franka-task-box.toml's
+    # (q2..q7): lambda_min(M) >= 0.9 times the least of 400 seeded samples is proved (49 cells), and
+    # 1.02 times it fails with a witness at which numpy's lambda_min is below the shift
+    P, Mf = panda
+    c = np.array([0.25, 0.25, -1.25, 0.25, 1.75, 0.25])
+    lo, hi = c - 0.1, c + 0.1
+    S = lo + (hi - lo) * np.random.default_rng(8).random((400, 6))
+    lam = min(np.linalg.eigvalsh(np.asarray(Mf(x)))[0] for x in S)
+    res = certify_pd(P.Menc, lo, hi, (np.full(7, 0.9 * lam), np.full(7, 0.9 * lam)), 1.0, work=20000)
+    assert res.verdict == "pass"
+    res = certify_pd(P.Menc, lo, hi, (np.full(7, 1.02 * lam), np.full(7, 1.02 * lam)), 1.0, work=20000)
+    assert res.verdict == "fail" and np.linalg.eigvalsh(np.asarray(Mf(res.witness)))[0] <= 1.02 * lam

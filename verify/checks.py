@@ -40,7 +40,8 @@ from .weighted import WEIGHTED_WHY, WeightedInertia, inverse_beta, weighted_norm
 from .widening import CompactSlack, widen, widen_down
 from dracon.design.split import inertia_eigen_range
 
-from .certify import arb_engine, diagnose, float_engine, quadratic
+from .certify import arb_engine, diagnose, float_engine, float_ops, quadratic
+from .certify.inverse import certify_pd
 from .certify.results import DEFAULT_WORK
 from .rho import boundary_layer, elementwise_form, lp_terms_function, pointwise_lhs, scalar_form
 from .local_search import smooth_abs, sup_local
@@ -157,6 +158,8 @@ class _Run:
         # (id of a FloatFunction, its box dims, with diag) -> (that function, its diagnosis): the rows of a
         # shared search share their tape and box, so one diagnosis serves them all (see why)
         self.diagnoses = {}
+        # (InverseProblem, idx, Xr) of the structured path, set by the run (None: not used)
+        self.structured_inverse = None
 
     def ticker(self, name, work=None):
         """The branch and bound's progress callback for ``name`` (None when nobody listens)."""
@@ -430,6 +433,7 @@ def _verify_run(run, plan, t_start):
     closed = closure(result)
     lp_terms_fn = lp_terms_function(result) if run.ahead is not None and run.limits.end is None else None
     slack = _compact_slack(run, plan)
+    run.structured_inverse = plan.inverse  # the eigenvalue bounds use its M from CENTRED_EIGEN_JOINTS on
     _eigen_bounds(run, slack, plan.eigen)
     _weighted_eigen_bounds(run)
     if plan.inverse is not None:
@@ -853,11 +857,20 @@ def _weighted_eigen_bounds(run):
         run.report(run.bounds[name])
 
 
+#: From this many joints the eigenvalue bounds of M are certified by the centred test of M - L C
+#: (:func:`dracon.verify.certify.inverse.certify_pd`, on the structured inverse's enclosure of M)
+#: instead of Sylvester's leading minors: symbolic 7 x 7 determinants, which no cell search closed
+#: even on a box 0.4 rad wide per joint of franka-panda (bench/franka-task-box.toml).
+CENTRED_EIGEN_JOINTS = 7
+
+
 def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
     """An eigenvalue bound of M (or of M against diag(scale)) certified by the leading minors.
 
     Certifies sign (M - L diag(scale)) > 0 with L = att / (1 + t) (sign > 0)
-    or att (1 + t), t = ``target`` (default 0.99 gap).
+    or att (1 + t), t = ``target`` (default 0.99 gap); from
+    :data:`CENTRED_EIGEN_JOINTS` joints on the structured path by the centred
+    test (:func:`_centred_eigen_bound`).
     """
     n = run.result.design.n
     if run.limits.expired():  # not started: the time cap has passed
@@ -867,6 +880,8 @@ def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
     c = np.ones(n) if scale is None else np.asarray(scale, float)
     t = 0.99 * run.gap if target is None else target  # a hair inside the target, so rounding cannot cross it
     L = att / (1 + t) if sign > 0 else att * (1 + t)
+    if n >= CENTRED_EIGEN_JOINTS and run.structured_inverse is not None:
+        return _centred_eigen_bound(run, name, (att, L, t), sign, witness, c)
     S = sign * (run.M_derived - L * ca.DM(np.diag(c)))
     minors = ca.vertcat(*[-ca.det(S[:k, :k]) / float(np.prod(abs(L) * c[:k])) for k in range(1, n + 1)])
     Xr, sub, idx, _ = restrict(minors, run.X, run.lo, run.hi)
@@ -888,6 +903,32 @@ def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
                f"larger --gap (the bound aimed at is L = attained / (1 + 0.99 gap))")
     return Bound(name, lo_b, hi_b, witness, run.limits.status(res),
                  time.perf_counter() - t0, int(res.work), run.arithmetic, why)
+
+
+def _centred_eigen_bound(run, name, aim, sign, witness, c):
+    """:func:`_sylvester_bound` by the centred test: ``sign (M - L diag(c)) > 0`` on the q box, M as the
+    structured inverse encloses it (positions M does not depend on left out); ``aim`` = (attained value,
+    L, t). The shift ``L c`` enters rounded outward, so the statement holds for the exact product."""
+    att, L, t = aim
+    P, idx, Xr = run.structured_inverse
+    t0 = time.perf_counter()
+    Lc = L * c
+    shift = (float_ops.round_down(Lc), float_ops.round_up(Lc))
+    res = certify_pd(P.Menc, run.lo[idx], run.hi[idx], shift, sign, work=run.limits.work,
+                     max_seconds=run.limits.seconds_left())
+    cert = L if res.verdict == "pass" else (-math.inf if sign > 0 else math.inf)
+    lo_b, hi_b = (cert, att) if sign > 0 else (att, cert)
+    why = ""
+    if res.verdict != "pass":
+        names = coordinate_names(run.result.design.n, idx)
+        found = (f"found a point where it is not ({', '.join(f'{nm} = {v:.6g}' for nm, v in zip(names, res.witness))}: "
+                 "the attained value is not the extremum)" if res.verdict == "fail"
+                 else f"did not close after {res.work} cells ({res.reason})")
+        why = (f"{name}: the centred test of {'M - L' if sign > 0 else 'U - M'} (L/U = {L:.6g}, the attained value "
+               f"{att:.6g} moved by {t:.3g}) {found}; would help: more --work, a smaller q box "
+               f"({', '.join(names)}), or a larger --gap (the bound aimed at is L = attained / (1 + 0.99 gap))")
+    return Bound(name, lo_b, hi_b, witness, run.limits.status(res), time.perf_counter() - t0, int(res.work),
+                 run.arithmetic, why)
 
 
 def _trajectory_margin(jd):

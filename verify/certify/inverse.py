@@ -94,6 +94,7 @@ enclosure: an independent check of steps 1-4 at every witness.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -102,7 +103,8 @@ from dracon.verify.certify import float_ops, trigpoly
 from dracon.verify.certify.float_affine import run_affine
 from dracon.verify.certify.float_tape import CellBounds, FloatFunction
 
-__all__ = ["InverseProblem", "MatrixEnclosure", "centred_inverse", "imatmul", "inverse_enclosure"]
+__all__ = ["InverseProblem", "MatrixEnclosure", "PDResult", "centred_inverse", "certify_pd", "imatmul",
+           "inverse_enclosure"]
 
 _INF = math.inf
 _REFINE = 6  # contractions X <- X ∩ (C + [R] X): the small entries of M^-1 need several
@@ -814,6 +816,109 @@ class MatrixEnclosure:
         _, how, (_, _, c, _), _ = self.inverse_on_cells(lo, hi, centred)
         Mc = self.at_points(c)
         return how > 0, 0.5 * (Mc[0] + Mc[1])
+
+
+@dataclass(frozen=True)
+class PDResult:
+    """What :func:`certify_pd` found.
+
+    Attributes
+    ----------
+    verdict : str
+        "pass" (proved on the whole box), "fail" (a point where it does not hold) or "undecided".
+    work : int
+        Cells bounded.
+    witness : (n,) array or None
+        The failing point.
+    reason : str
+        "converged", "budget", "time cap" or "witness".
+    """
+
+    verdict: str
+    work: int
+    witness: object
+    reason: str
+
+
+def _shifted(Mc, J, quad, shift, sign):
+    """The centred form's input for ``sign (M - diag(shift))`` from M's (``shift``: (lo, hi) of (p,))."""
+    D = (np.diag(shift[0])[None], np.diag(shift[1])[None])
+    if sign > 0:
+        S = float_ops.sub(Mc, (D[0], D[1]))
+        return S, J, quad
+    S = float_ops.sub((D[0], D[1]), Mc)
+    neg = lambda z: None if z is None else (-z[1], -z[0])  # noqa: E731 - exact
+    return S, [neg(z) for z in J], [(w, neg(H)) for w, H in quad or ()]
+
+
+def certify_pd(Menc, lo, hi, shift, sign=1.0, work=100000, max_seconds=None, chunk=256):
+    """Certify ``sign (M(x) - diag(shift)) > 0`` on the box ``[lo, hi]`` by bisection on the centred test.
+
+    A cell is proved where :func:`centred_inverse` of the shifted centred
+    form (:meth:`MatrixEnclosure.taylor_centre` where M has Taylor forms,
+    else ``[dM/dx_t]`` over the cell) certifies ``m > 0``: every matrix of
+    the cell is then positive definite. A cell that is not is split in two
+    along the direction its ``sens`` score says adds most, unless the float
+    ``lambda_min`` of ``sign (M(c) - diag(mid shift))`` at its centre is <= 0:
+    then the centre is a witness and the answer is "fail". Cells are taken
+    breadth first, ``chunk`` at a time, in a fixed order, so the answer and
+    the work are the same on any machine.
+
+    Parameters
+    ----------
+    Menc : MatrixEnclosure
+    lo, hi : (n,) arrays
+    shift : (lo, hi) of (p,) arrays
+        An enclosure of the diagonal shift (e.g. ``L c_i`` rounded outward):
+        the statement holds for every shift in it.
+    sign : float
+        +1: ``M > diag(shift)``; -1: ``diag(shift) > M``.
+    work : int
+        Most cells to bound.
+    max_seconds : float, optional
+        Clock cap, checked between batches.
+    chunk : int
+
+    Returns
+    -------
+    PDResult
+    """
+    import time
+
+    t0 = time.perf_counter()
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    queue, cells = [(lo, hi)], 0
+    while queue:
+        if cells >= work:
+            return PDResult("undecided", cells, None, "budget")
+        if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
+            return PDResult("undecided", cells, None, "time cap")
+        batch, queue = queue[:chunk], queue[chunk:]
+        L = np.array([b[0] for b in batch])
+        H = np.array([b[1] for b in batch])
+        cells += len(batch)
+        Mcell, dM, c, d = Menc.on_cells(L, H)
+        if Menc.taylor is not None:
+            Mc, J, quad = Menc.taylor_centre(c, d)
+        else:
+            Mc, J, quad = Menc.at_points(c), dM, None
+        S, J, quad = _shifted(Mc, J, quad, shift, sign)
+        _, m, sens = centred_inverse(S, J, d, quad)
+        for j in np.flatnonzero(~(m > 0)):
+            with np.errstate(all="ignore"):
+                Sc = 0.5 * (S[0][j] + S[1][j])
+                lam = np.linalg.eigvalsh(Sc)[0] if np.all(np.isfinite(Sc)) else math.nan
+            if lam <= 0:
+                return PDResult("fail", cells, c[j].copy(), "witness")
+            score = sens[j] if np.all(np.isfinite(sens[j])) and np.any(sens[j] > 0) else (H[j] - L[j]) / np.maximum(hi - lo, 1e-300)
+            t = int(np.argmax(score))
+            mid = 0.5 * (L[j][t] + H[j][t])
+            if not L[j][t] < mid < H[j][t]:
+                return PDResult("undecided", cells, None, "budget")  # a cell too small to split
+            a_hi, b_lo = H[j].copy(), L[j].copy()
+            a_hi[t], b_lo[t] = mid, mid
+            queue += [(L[j], a_hi), (b_lo, H[j])]
+    return PDResult("pass", cells, None, "converged")
 
 
 class InverseProblem:
