@@ -407,6 +407,22 @@ def test_planar_3_link_matching_certified_where_design_says_satisfied(planar3, p
     assert worst <= b.upper and worst >= 0.98 * b.lower
 
 
+def test_centred_eigen_bounds_equal_sylvesters_on_planar_3_link(planar3, planar3_verify, monkeypatch):
+    # Two methods for the same certificates: the leading minors (planar3_verify, 3 joints) and the
+    # centred test of M - L C (dracon.verify.certify.inverse.certify_pd, used from
+    # CENTRED_EIGEN_JOINTS joints, lowered to 3 here). Both aim at the same L from the same
+    # attained values, so where both prove it the four bounds are the same floats (exactly)
+    from dracon.verify import checks
+
+    monkeypatch.setattr(checks, "CENTRED_EIGEN_JOINTS", 3)
+    res = api.verify(planar3, gap=0.01, work=600, checks=["matching"])
+    for name in ("lambda_min_M", "lambda_max_M", "mu_min_BMB", "mu_max_BMB"):
+        a, b = res.bounds[name], planar3_verify.bounds[name]
+        assert a.status == b.status == "converged" and (a.lower, a.upper) == (b.lower, b.upper)
+    m = next(c for c in res.checks if c.name == "matching")
+    assert m.verdict == "pass"
+
+
 def test_weighted_norm_is_the_induced_norm(planar3):
     # ||B^1/2 E B^-1/2||_2 = max |1/mu - 1|: two computations at seeded
     # points agree to 1e-10 (relative), and it bounds |E u| in the weighted
