@@ -36,6 +36,7 @@ everywhere (a widening the caller adds to every enclosure).
 from __future__ import annotations
 
 from fractions import Fraction
+from itertools import chain
 
 import casadi as ca
 import numpy as np
@@ -595,7 +596,7 @@ def _term_table(polys, n_exact, nu):
         terms += p.monoms()
         cols += [j] * len(pv)
         vals += pv
-    E = np.array(terms, dtype=np.int64).reshape(-1, 2 * nu)
+    E = np.fromiter(chain.from_iterable(terms), dtype=np.int64, count=2 * nu * len(terms)).reshape(-1, 2 * nu)
     counts = np.bincount(np.asarray(cols, dtype=np.int64), minlength=len(polys))
     starts = np.cumsum(counts) - counts
     tdeg = E.sum(axis=1)
