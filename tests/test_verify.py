@@ -408,13 +408,13 @@ def test_planar_3_link_matching_certified_where_design_says_satisfied(planar3, p
 
 
 def test_centred_eigen_bounds_equal_sylvesters_on_planar_3_link(planar3, planar3_verify, monkeypatch):
-    # Two methods for the same certificates: the leading minors (planar3_verify, 3 joints) and the
-    # centred test of M - L C (dracon.verify.certify.inverse.certify_pd, used from
-    # CENTRED_EIGEN_JOINTS joints, lowered to 3 here). Both aim at the same L from the same
-    # attained values, so where both prove it the four bounds are the same floats (exactly)
+    # Two methods for the same certificates: the centred test of M - L C
+    # (dracon.verify.certify.inverse.certify_pd, what planar3_verify used, from CENTRED_EIGEN_JOINTS
+    # joints) and the leading minors (the threshold raised above 3 here). Both aim at the same L from
+    # the same attained values, so where both prove it the four bounds are the same floats (exactly)
     from dracon.verify import checks
 
-    monkeypatch.setattr(checks, "CENTRED_EIGEN_JOINTS", 3)
+    monkeypatch.setattr(checks, "CENTRED_EIGEN_JOINTS", 99)
     res = api.verify(planar3, gap=0.01, work=600, checks=["matching"])
     for name in ("lambda_min_M", "lambda_max_M", "mu_min_BMB", "mu_max_BMB"):
         a, b = res.bounds[name], planar3_verify.bounds[name]

@@ -857,11 +857,14 @@ def _weighted_eigen_bounds(run):
         run.report(run.bounds[name])
 
 
-#: From this many joints the eigenvalue bounds of M are certified by the centred test of M - L C
+#: From this many joints (where the structured inverse applies: float arithmetic, the derived
+#: graph) the eigenvalue bounds of M are certified by the centred test of M - L C
 #: (:func:`dracon.verify.certify.inverse.certify_pd`, on the structured inverse's enclosure of M)
-#: instead of Sylvester's leading minors: symbolic 7 x 7 determinants, which no cell search closed
-#: even on a box 0.4 rad wide per joint of franka-panda (bench/franka-task-box.toml).
-CENTRED_EIGEN_JOINTS = 7
+#: instead of Sylvester's leading minors. The same bounds (L is aimed at from the attained value
+#: either way) in far fewer cells: puma560's lambda_min/max and mu_min/max of B^1/2 M B^1/2 in
+#: 1/7/29/11 cells against the minors' 54/2394/28680/5274; at 7 joints the symbolic determinants
+#: closed on no box tried (franka-panda, bench/franka-task-box.toml: not after 100001 cells).
+CENTRED_EIGEN_JOINTS = 3
 
 
 def _sylvester_bound(run, name, att, sign, witness, scale=None, target=None):
