@@ -783,9 +783,11 @@ def _eigen_bounds(run, slack, specs):
 
     n = 2: the eigenvalues in closed form, tr/2 -+ sqrt(((M11 - M22)/2)^2 +
     M12^2), bracketed like every other quantity. n > 2: from the attained
-    values of the design step, a bound L (U) is certified by showing every
-    leading principal minor of M - L I (U I - M) positive over the box
-    (Sylvester), with L = lambda_min / (1 + gap) and U = lambda_max (1 + gap).
+    values of the design step, a bound L (U) is certified by showing M - L I
+    (U I - M) positive definite over the box, with L = lambda_min / (1 + gap)
+    and U = lambda_max (1 + gap): by the centred test where the structured
+    inverse applies (:data:`CENTRED_EIGEN_JOINTS`), else every leading
+    principal minor positive (Sylvester).
     The closed form runs on the compact graph and is widened by its
     certified difference (Weyl); the minors use the derived M. ``specs``:
     :func:`_eigen_specs`.

@@ -5,8 +5,9 @@ B^1/2, so ||B^1/2 E B^-1/2||_2 = max |1/mu - 1| over the eigenvalues mu of
 the symmetric B^1/2 M B^1/2. It is the norm induced by the vector norm
 ||B^1/2 x||_2, hence a norm the method's argument (|E u| <= ||E|| |u| in a
 consistent vector norm, docs/method.md s.2) can use. :mod:`dracon.verify.checks`
-certifies the range of mu by Sylvester's criterion on M - L C and U C' - M
-with diagonal C >= B^-1 >= C' (:func:`inverse_beta`).
+certifies the range of mu by showing M - L C and U C' - M positive definite
+(the centred test, or Sylvester's criterion where the structured inverse does
+not apply) with diagonal C >= B^-1 >= C' (:func:`inverse_beta`).
 """
 
 from __future__ import annotations
