@@ -206,3 +206,27 @@ def test_panda_certify_pd_on_a_task_box(panda):
     assert res.verdict == "pass"
     res = certify_pd(P.Menc, lo, hi, (np.full(7, 1.02 * lam), np.full(7, 1.02 * lam)), 1.0, work=20000)
     assert res.verdict == "fail" and np.linalg.eigvalsh(np.asarray(Mf(res.witness)))[0] <= 1.02 * lam
+
+
+def test_load_bound_uses_the_centred_form_where_the_hull_fails():
+    # D = -beta^-1 M^-1 b with M = rotated(x) (the hull's Krawczyk test fails on cells 0.01 wide,
+    # the centred one holds: test_centred_form_holds_the_closed_form_inverse_where_the_hull_fails)
+    # and b = [v^2, v]: every row's bound on those cells must be finite and at least |D_i| from the
+    # closed-form inverse at 100 seeded points per cell (slack 1e-9 relative to 1/EPS)
+    from dracon.verify.certify.loads import LoadProblem
+
+    x = ca.SX.sym("x", 2)  # (position, velocity)
+    M = rotated(x)
+    b = ca.vertcat(x[1] ** 2, x[1])
+    beta = np.array([1.0, 1.0])
+    D = -ca.solve(M, b)
+    P = LoadProblem(M, b, x, [1], beta, ca.fabs(D))
+    lo = np.array([[0.3, -1.0], [1.1, 0.5], [-2.0, -0.2], [2.9, 1.0]])
+    hi = lo + np.array([0.01, 0.5])
+    ub = P.rows_on_cells(lo, hi, np.zeros(4, dtype=int))[0]
+    assert np.all(np.isfinite(ub))
+    rng = np.random.default_rng(9)
+    for j in range(lo.shape[0]):
+        for xs, vs in lo[j] + (hi[j] - lo[j]) * rng.random((100, 2)):
+            d = np.abs(rotated_inverse(xs) @ np.array([vs * vs, vs]))
+            assert np.all(d <= ub[j] + 1e-9 / EPS)

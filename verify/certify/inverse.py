@@ -743,18 +743,25 @@ class MatrixEnclosure:
             bad, Mc = bad[sel], (Mc[0][sel], Mc[1][sel])
         if bad.size:
             X = (X[0].copy(), X[1].copy())
-            for s0 in range(0, bad.size, _CENTRED_CHUNK):
-                b, sl = bad[s0:s0 + _CENTRED_CHUNK], slice(s0, s0 + _CENTRED_CHUNK)
-                db = (d[0][b], d[1][b])
-                if self.taylor is not None:
-                    Mb, Jb, qb = self.taylor_centre(c[b], db)
-                else:
-                    Mb, Jb, qb = (Mc[0][sl], Mc[1][sl]), [None if t is None else (t[0][b], t[1][b]) for t in dM], None
-                (ylo, yhi), m, sens = centred_inverse(Mb, Jb, db, qb)
-                X[0][b], X[1][b] = ylo, yhi
-                how[b] = np.where(m > 0, 2, 0)
-                hint[b] = sens
+            self.centred_fill(X, how, hint, bad, c, d, dM, Mc)
         return X, how, cells, hint
+
+    def centred_fill(self, X, how, hint, bad, c, d, dM, Mc=None):
+        """The centred form (:func:`centred_inverse`) on the cells ``bad``, written into ``X`` (and ``how``
+        = 2 where it held, 0 where not, ``hint`` its ``sens``), from the Taylor forms where M has them,
+        else from ``dM`` over the cells and ``Mc`` (point enclosures of M at the ``bad`` centres)."""
+        for s0 in range(0, bad.size, _CENTRED_CHUNK):
+            b, sl = bad[s0:s0 + _CENTRED_CHUNK], slice(s0, s0 + _CENTRED_CHUNK)
+            db = (d[0][b], d[1][b])
+            if self.taylor is not None:
+                Mb, Jb, qb = self.taylor_centre(c[b], db)
+            else:
+                Mc = self.at_points(c[bad]) if Mc is None else Mc
+                Mb, Jb, qb = (Mc[0][sl], Mc[1][sl]), [None if t is None else (t[0][b], t[1][b]) for t in dM], None
+            (ylo, yhi), m, sens = centred_inverse(Mb, Jb, db, qb)
+            X[0][b], X[1][b] = ylo, yhi
+            how[b] = np.where(m > 0, 2, 0)
+            hint[b] = sens
 
     def centred_estimate(self, lo, hi, points=256, seed=0):
         """How many cells the centred test needs on the box, from the first-order variation of M alone.

@@ -288,7 +288,7 @@ class LoadProblem:
         # triangle of M, (with coriolis_of) its derivatives by each position,
         # then F column-major (entry (i, m) at the offset + m * p + i)
         ing = ca.vertcat(*[M[i, j] for i, j in self.tri], *blocks, ca.vec(F))
-        self._ing, self._x = ing, x
+        self._ing, self._x, self._M, self._centred_enc = ing, x, M, None
         self.ing = _Ingredients(ing, ca.vertcat(*[x[i] for i in upos]), np.isin(upos, self.uidx), exact_trig)
         self.beta = beta
         self.binv = (float_ops.round_down(1.0 / beta), float_ops.round_up(1.0 / beta))
@@ -465,11 +465,28 @@ class LoadProblem:
                 g = float_ops.add(float_ops.add(dF[j], imatmul(dM[j], Zl)), imatmul(M, float_ops.mul(b, (Kt[j], Kt[j]))))
                 dR.append(g)
                 R = float_ops.add(R, float_ops.mul(g, du[j]))
-            Minv, _ = inverse_enclosure(M)
+            Minv, ok = inverse_enclosure(M)
+            if not ok.all():  # the centred form on the cells where the hull's test failed
+                Minv = self._centred(Minv, ok, c, d, dM)
             zero = np.zeros_like(Kc)
             Err = self._correct((zero, zero), Minv, R)
             K = float_ops.add(Kl, Err)
         return dict(K=K, Kpt=Kpt, Kc=Kc, Kt=Kt, Err=Err, c=c, d=d, dR=dR, Minv=Minv, dM=dM)
+
+    def _centred(self, Minv, ok, c, d, dM):
+        """``[M^-1]`` where the hull's test failed (``~ok``) from M's centred form in the positions used
+        (:meth:`MatrixEnclosure.centred_fill`; its Taylor forms built on first use)."""
+        if self._centred_enc is None:
+            xu = ca.vertcat(*[self._x[i] for i in self.uidx])
+            M = self._M
+            if self.dropped.size:  # positions M does not depend on in truth (exact forms): any value will do
+                M = ca.substitute(M, ca.vertcat(*[self._x[i] for i in self.dropped]), ca.DM.zeros(self.dropped.size))
+            self._centred_enc = MatrixEnclosure(M, xu)
+        u = self.uidx
+        X = (Minv[0].copy(), Minv[1].copy())
+        how, hint = np.zeros(ok.size, np.int8), np.full((ok.size, u.size), np.nan)
+        self._centred_enc.centred_fill(X, how, hint, np.flatnonzero(~ok), c[:, u], (d[0][:, u], d[1][:, u]), dM)
+        return X
 
     def _phi(self, vlo, vhi):
         """(k, nm, V) intervals of the monomials at V points whose coordinates are (k, nv, V) [vlo, vhi]."""
