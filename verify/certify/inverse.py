@@ -94,6 +94,8 @@ enclosure: an independent check of steps 1-4 at every witness.
 from __future__ import annotations
 
 import math
+import time
+from collections import deque
 from dataclasses import dataclass
 
 import casadi as ca
@@ -743,13 +745,14 @@ class MatrixEnclosure:
             bad, Mc = bad[sel], (Mc[0][sel], Mc[1][sel])
         if bad.size:
             X = (X[0].copy(), X[1].copy())
-            self.centred_fill(X, how, hint, bad, c, d, dM, Mc)
+            self.centred_fill(X, bad, c, d, dM, Mc, how, hint)
         return X, how, cells, hint
 
-    def centred_fill(self, X, how, hint, bad, c, d, dM, Mc=None):
-        """The centred form (:func:`centred_inverse`) on the cells ``bad``, written into ``X`` (and ``how``
-        = 2 where it held, 0 where not, ``hint`` its ``sens``), from the Taylor forms where M has them,
-        else from ``dM`` over the cells and ``Mc`` (point enclosures of M at the ``bad`` centres)."""
+    def centred_fill(self, X, bad, c, d, dM, Mc=None, how=None, hint=None):
+        """The centred form (:func:`centred_inverse`) on the cells ``bad``, written into ``X`` (and, when
+        given, ``how`` = 2 where it held, 0 where not, ``hint`` its ``sens``), from the Taylor forms where
+        M has them, else from ``dM`` over the cells and ``Mc`` (point enclosures of M at the ``bad``
+        centres; computed here when None)."""
         for s0 in range(0, bad.size, _CENTRED_CHUNK):
             b, sl = bad[s0:s0 + _CENTRED_CHUNK], slice(s0, s0 + _CENTRED_CHUNK)
             db = (d[0][b], d[1][b])
@@ -760,8 +763,10 @@ class MatrixEnclosure:
                 Mb, Jb, qb = (Mc[0][sl], Mc[1][sl]), [None if t is None else (t[0][b], t[1][b]) for t in dM], None
             (ylo, yhi), m, sens = centred_inverse(Mb, Jb, db, qb)
             X[0][b], X[1][b] = ylo, yhi
-            how[b] = np.where(m > 0, 2, 0)
-            hint[b] = sens
+            if how is not None:
+                how[b] = np.where(m > 0, 2, 0)
+            if hint is not None:
+                hint[b] = sens
 
     def centred_estimate(self, lo, hi, points=256, seed=0):
         """How many cells the centred test needs on the box, from the first-order variation of M alone.
@@ -890,21 +895,19 @@ def certify_pd(Menc, lo, hi, shift, sign=1.0, work=100000, max_seconds=None, chu
     -------
     PDResult
     """
-    import time
-
     t0 = time.perf_counter()
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    queue, cells = [(lo, hi)], 0
+    queue, cells = deque([(lo, hi)]), 0
     while queue:
         if cells >= work:
             return PDResult("undecided", cells, None, "budget")
         if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
             return PDResult("undecided", cells, None, "time cap")
-        batch, queue = queue[:chunk], queue[chunk:]
+        batch = [queue.popleft() for _ in range(min(chunk, len(queue)))]
         L = np.array([b[0] for b in batch])
         H = np.array([b[1] for b in batch])
         cells += len(batch)
-        Mcell, dM, c, d = Menc.on_cells(L, H)
+        _, dM, c, d = Menc.on_cells(L, H)
         if Menc.taylor is not None:
             Mc, J, quad = Menc.taylor_centre(c, d)
         else:
@@ -924,7 +927,7 @@ def certify_pd(Menc, lo, hi, shift, sign=1.0, work=100000, max_seconds=None, chu
                 return PDResult("undecided", cells, None, "budget")  # a cell too small to split
             a_hi, b_lo = H[j].copy(), L[j].copy()
             a_hi[t], b_lo[t] = mid, mid
-            queue += [(L[j], a_hi), (b_lo, H[j])]
+            queue.extend([(L[j], a_hi), (b_lo, H[j])])
     return PDResult("pass", cells, None, "converged")
 
 

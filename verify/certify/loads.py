@@ -484,8 +484,7 @@ class LoadProblem:
             self._centred_enc = MatrixEnclosure(M, xu)
         u = self.uidx
         X = (Minv[0].copy(), Minv[1].copy())
-        how, hint = np.zeros(ok.size, np.int8), np.full((ok.size, u.size), np.nan)
-        self._centred_enc.centred_fill(X, how, hint, np.flatnonzero(~ok), c[:, u], (d[0][:, u], d[1][:, u]), dM)
+        self._centred_enc.centred_fill(X, np.flatnonzero(~ok), c[:, u], (d[0][:, u], d[1][:, u]), dM)
         return X
 
     def _phi(self, vlo, vhi):
